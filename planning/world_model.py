@@ -1,0 +1,94 @@
+"""The world model: plain data that `sim` produces and `planning` consumes (no Drake, no torch).
+
+Everything is in the tray frame T (planning.frames), in metres. A world model is either the
+ground truth of a simulated tray (sim.world.TrayWorld.world_model()) or one perceived from a depth
+image (planning.verifier builds that one); the verifier treats both alike.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+PART_KINDS = ("leaf", "stem", "plug", "wall", "substrate")
+"""leaf: cotyledons, true leaves and the heart bud (damage when touched); stem: the hypocotyl
+(damage when touched or pinched); plug: the substrate plug of one cell (the fingers are meant to
+enter it); wall: the tray's sheet (a collision, not damage); substrate: the visible top surface."""
+
+
+@dataclass(frozen=True)
+class MeshPart:
+    """One triangle mesh of the world, in the tray frame.
+
+    kind: one of PART_KINDS; name: unique, e.g. "r3c5/cotyledon0"; cell: (row, col) of the cell
+    the part belongs to (the seedling's own cell), or None for tray-wide parts such as the walls;
+    vertices: (N, 3) float64 metres; faces: (M, 3) int32 vertex indices, counter-clockwise seen
+    from outside; rgba: colour for rendering, components in [0, 1].
+    """
+
+    kind: str
+    name: str
+    cell: tuple[int, int] | None
+    vertices: np.ndarray
+    faces: np.ndarray
+    rgba: tuple[float, float, float, float] = (0.5, 0.5, 0.5, 1.0)
+
+    def __post_init__(self) -> None:
+        if self.kind not in PART_KINDS:
+            raise ValueError(f"part kind {self.kind!r} is not one of {', '.join(PART_KINDS)}")
+
+
+@dataclass(frozen=True)
+class CellGeometry:
+    """One cell of the tray and what grows in it, tray frame, metres.
+
+    centre: (2,) centre of the top opening; opening: (2,) inner side lengths of the top opening
+    along x and y; bottom: (2,) inner side lengths at the bottom; depth: rim to bottom;
+    substrate_z: height of the substrate surface (negative: below the rim);
+    stem_base: (3,) where the stem leaves the substrate, None for an empty cell;
+    leaf_axis: direction (radians, tray frame, in [0, pi)) of the line joining the cotyledon tips,
+    None for an empty cell; canopy_top_z: highest point of the seedling, None for an empty cell.
+    """
+
+    row: int
+    col: int
+    centre: np.ndarray
+    opening: np.ndarray
+    bottom: np.ndarray
+    depth: float
+    substrate_z: float
+    stem_base: np.ndarray | None = None
+    leaf_axis: float | None = None
+    canopy_top_z: float | None = None
+
+    @property
+    def empty(self) -> bool:
+        return self.stem_base is None
+
+
+@dataclass(frozen=True)
+class WorldModel:
+    """A whole tray: its cells and every mesh part, tray frame, metres.
+
+    tray_type: number of cells (32, 50, 72, 128, 200, 288); rows, cols: the grid (rows along y,
+    cols along x, cell (0, 0) at the -x, -y corner); pitch: (2,) cell pitch along x and y.
+    """
+
+    tray_type: int
+    rows: int
+    cols: int
+    pitch: np.ndarray
+    cells: tuple[CellGeometry, ...]
+    parts: tuple[MeshPart, ...] = field(default=())
+
+    def cell(self, row: int, col: int) -> CellGeometry:
+        if not (0 <= row < self.rows and 0 <= col < self.cols):
+            raise ValueError(
+                f"cell ({row}, {col}) is outside the {self.rows} x {self.cols} tray "
+                f"(rows 0-{self.rows - 1}, cols 0-{self.cols - 1})"
+            )
+        return self.cells[row * self.cols + col]
+
+    def parts_of(self, kind: str) -> list[MeshPart]:
+        return [p for p in self.parts if p.kind == kind]
