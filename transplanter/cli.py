@@ -1,0 +1,59 @@
+"""The `transplanter` command: one sub-command per module in transplanter.commands.
+
+Each module `transplanter.commands.<name>` defines `register(subparsers)`, which adds its parser
+and sets `func=run`; heavy imports (Drake, torch) happen inside `run` so `--help` stays fast.
+Bad input raises `UsageError` (or ValueError / OSError with a one-line message); it is printed
+as one line, without a traceback, and the exit status is 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+COMMANDS = ("demo", "dataset", "verify", "train", "evaluate", "simulate", "compare", "tune")
+
+
+class UsageError(Exception):
+    """A user's mistake: printed as one line, exit status 2."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="transplanter",
+        description="Low-damage robotic transplanting of plug seedlings (LRGN + Drake + Ruckig).",
+    )
+    parser.add_argument("--debug", action="store_true", help="show tracebacks of errors")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in COMMANDS:
+        try:
+            module = importlib.import_module(f"transplanter.commands.{name}")
+        except ModuleNotFoundError as e:
+            if e.name != f"transplanter.commands.{name}":
+                raise
+            continue
+        module.register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except (UsageError, ValueError, OSError) as e:
+        if args.debug:
+            raise
+        print(f"transplanter {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"transplanter {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
