@@ -129,7 +129,7 @@ class CameraModel:
 
 
 def image_angle(du: float, dv: float) -> float:
-    """Image angle (radians, counter-clockwise on screen from +u) of the pixel direction (du, dv)."""
+    """Image angle (rad, counter-clockwise on screen from +u) of the pixel direction (du, dv)."""
     return math.atan2(-dv, du)
 
 

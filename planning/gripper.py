@@ -59,7 +59,7 @@ class GripperGeometry:
     max_opening: float
 
     def finger_centres(self, opening: float) -> np.ndarray:
-        """(2, 2) x_G, y_G of the two blade centres' section for an opening w (inner faces +-w/2)."""
+        """(2, 2) x_G, y_G of the two blade section centres for opening w (inner faces +-w/2)."""
         half = 0.5 * opening + 0.5 * self.finger_thickness
         return np.array([[half, 0.0], [-half, 0.0]])
 
