@@ -1,0 +1,531 @@
+"""The pick-and-place motion: jerk-limited Ruckig segments over the gantry, wrist and fingers.
+
+Joint space is planning.gripper.JOINT_NAMES: (x, y, z) the tool point (TCP, finger-tip centre)
+in the world frame W (m), phi the wrist (grasp) angle (rad), and the two finger joints, each half
+the opening w (m). Heights in MotionConfig are TCP heights in the tray frame T; the tray sits at
+X_WT = translation p_WT (no rotation), so a tray point p_T is the TCP position p_WT + p_T.
+
+One pick and place is a chain of state-to-state Ruckig segments (the community edition plans no
+intermediate waypoints offline; a segment may end at a non-zero velocity):
+
+  rise (only when the start is below the safe height) -> travel (at the safe height to above the
+  cell, rotating to phi and opening to w on the way) -> fast_descent (up to V1, arriving at E =
+  canopy top + e_height with z velocity -V2, no stop) -> slow_descent (up to V2 down to the
+  insertion depth) -> close -> grip_dwell -> lift (vertical to the carry height) -> carry (to
+  above the place pose) -> place_descent -> open -> release_dwell -> place_rise.
+
+Below the source cell's canopy top x, y and phi never move and w moves only while z stands still
+(the grip): by segment design, and checked on the result (`check_vertical_approach`). Ruckig
+ignores position limits, so every segment's position extrema are checked against the URDF.
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+import numpy as np
+import ruckig
+
+from planning.config import check_positive, from_dict, require
+from planning.config import to_dict as _config_to_dict
+from planning.gripper import JOINT_NAMES, JointLimit, joint_limits
+from planning.world_model import CellGeometry
+
+X, Y, Z, PHI, FL, FR = range(6)
+_UNITS = ("m", "m", "m", "rad", "m", "m")
+_TOL = 1e-9  # m or rad: what counts as "did not move" and as "on the limit"
+
+
+@dataclass(frozen=True)
+class AxisLimits:
+    """Kinematic limits of one axis: m/s, m/s^2, m/s^3 (rad/s, rad/s^2, rad/s^3 for phi)."""
+
+    velocity: float
+    acceleration: float
+    jerk: float
+
+
+PlacePose = tuple[float, float, float, float]
+"""A place pose in the world: TCP (x, y, z) in m where the plug is released, wrist angle phi."""
+
+_AXES = ("x", "y", "z", "phi", "finger")
+
+
+@dataclass(frozen=True)
+class MotionConfig:
+    """Limits and set points of the pick-and-place motion (SI units; heights are TCP, tray frame).
+
+    Defaults suit a fast transplanter gantry over a 40-70 mm pepper canopy: fingers 120 mm long,
+    so at the safe height the palm is far above every leaf and the tips clear the tallest canopy.
+    """
+
+    x_velocity: float = 1.0  # gantry x maximum speed (m/s)
+    x_acceleration: float = 10.0  # gantry x maximum acceleration (m/s^2)
+    x_jerk: float = 200.0  # gantry x maximum jerk (m/s^3)
+    y_velocity: float = 1.0  # gantry y maximum speed (m/s)
+    y_acceleration: float = 10.0  # gantry y maximum acceleration (m/s^2)
+    y_jerk: float = 200.0  # gantry y maximum jerk (m/s^3)
+    z_velocity: float = 0.8  # gantry z (vertical) maximum speed (m/s)
+    z_acceleration: float = 10.0  # gantry z maximum acceleration (m/s^2)
+    z_jerk: float = 200.0  # gantry z maximum jerk (m/s^3)
+    phi_velocity: float = 10.0  # wrist rotation maximum speed (rad/s)
+    phi_acceleration: float = 100.0  # wrist rotation maximum acceleration (rad/s^2)
+    phi_jerk: float = 2000.0  # wrist rotation maximum jerk (rad/s^3)
+    finger_velocity: float = 0.2  # each finger joint (half the opening) maximum speed (m/s)
+    finger_acceleration: float = 4.0  # each finger joint maximum acceleration (m/s^2)
+    finger_jerk: float = 100.0  # each finger joint maximum jerk (m/s^3)
+    safe_height: float = 0.10  # TCP height for travel over the tray: tips above every canopy
+    v1: float = 0.3  # fast descent speed V1 down to point E (m/s)
+    v2: float = 0.05  # slow approach speed V2 from E to the insertion depth (m/s)
+    e_height: float = 0.01  # point E: where V1 hands over to V2, this far above the canopy top
+    insertion_depth: float = 0.025  # finger tips this far below the substrate surface at the grip
+    closed_opening: float = 0.010  # opening between the fingers' inner faces when gripping
+    lift_height: float = 0.12  # TCP height while carrying: the hanging plug clears every canopy
+    lift_speed: float = 0.2  # maximum z speed pulling the plug out of the cell (m/s)
+    place_poses_W: tuple[PlacePose, ...] = ((0.60, 0.0, 0.08, 0.0),)  # release poses, world
+    release_opening: float = 0.025  # opening the fingers open to at the place pose
+    grip_dwell: float = 0.10  # standstill after closing, before the lift (s, may be 0)
+    release_dwell: float = 0.05  # standstill after opening, before the rise (s, may be 0)
+
+    def __post_init__(self) -> None:
+        check_positive(self, " ".join(f"{a}_{k}" for a in _AXES
+                                      for k in ("velocity", "acceleration", "jerk")))
+        check_positive(
+            self,
+            "safe_height v1 v2 e_height insertion_depth closed_opening lift_height lift_speed "
+            "release_opening",
+        )
+        require(self.v2 <= self.v1, "v2", f"must not exceed v1 = {self.v1}, got {self.v2}")
+        require(self.v1 <= self.z_velocity, "v1",
+                f"must not exceed z_velocity = {self.z_velocity}, got {self.v1}")
+        require(self.lift_speed <= self.z_velocity, "lift_speed",
+                f"must not exceed z_velocity = {self.z_velocity}, got {self.lift_speed}")
+        require(self.lift_height >= self.safe_height, "lift_height",
+                f"must be at least safe_height = {self.safe_height}, got {self.lift_height}")
+        require(self.grip_dwell >= 0, "grip_dwell", f"must be >= 0, got {self.grip_dwell}")
+        require(self.release_dwell >= 0, "release_dwell",
+                f"must be >= 0, got {self.release_dwell}")
+        require(len(self.place_poses_W) > 0, "place_poses_W", "needs at least one pose")
+        for i, pose in enumerate(self.place_poses_W):
+            require(len(pose) == 4 and all(math.isfinite(v) for v in pose),
+                    f"place_poses_W[{i}]", f"must be 4 finite numbers (x, y, z, phi), got {pose}")
+
+    def axis_limits(self) -> tuple[AxisLimits, ...]:
+        """The limits in JOINT_NAMES order (the finger limits twice)."""
+        axes = [AxisLimits(*(getattr(self, f"{a}_{k}") for k in ("velocity", "acceleration",
+                                                                   "jerk"))) for a in _AXES]
+        return (*axes, axes[-1])
+
+    def to_dict(self) -> dict:
+        """Plain YAML/JSON-ready dict (motion_config_from_dict reads it back)."""
+        return _config_to_dict(self)
+
+
+def motion_config_from_dict(d: dict | None) -> MotionConfig:
+    """A MotionConfig from a mapping (missing keys keep their defaults).
+
+    Raises ValueError naming the field for an unknown key, a wrong type or a value <= 0."""
+    return from_dict(MotionConfig, d)
+
+
+class CellHeights(NamedTuple):
+    """The heights of one cell the motion needs: tray frame z (m) of the substrate surface and of
+    the highest point of the seedling (the canopy top)."""
+
+    substrate_z: float
+    canopy_top_z: float
+
+    @staticmethod
+    def from_cell(cell: CellGeometry) -> CellHeights:
+        """The heights of a non-empty CellGeometry."""
+        if cell.canopy_top_z is None:
+            raise ValueError(f"cell ({cell.row}, {cell.col}) is empty: it has no canopy to pick")
+        return CellHeights(float(cell.substrate_z), float(cell.canopy_top_z))
+
+
+@dataclass(frozen=True)
+class Segment:
+    """One state-to-state piece of a trajectory, JOINT_NAMES order.
+
+    name: the phase; t_start, duration: s; q_start, q_end, qd_end: the boundary states;
+    trajectory: the Ruckig trajectory (local time from 0), or None for a standstill at q_end."""
+
+    name: str
+    t_start: float
+    duration: float
+    q_start: np.ndarray
+    q_end: np.ndarray
+    qd_end: np.ndarray
+    trajectory: ruckig.Trajectory | None = field(default=None, repr=False)
+
+    @property
+    def t_end(self) -> float:
+        return self.t_start + self.duration
+
+    def at(self, t_local: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(q, qd, qdd) at local time t_local in [0, duration]."""
+        if self.trajectory is None:
+            return self.q_end.copy(), np.zeros(6), np.zeros(6)
+        q, qd, qdd = self.trajectory.at_time(t_local)
+        return np.array(q), np.array(qd), np.array(qdd)
+
+    def position_extrema(self) -> tuple[np.ndarray, np.ndarray]:
+        """(6,) minimum and (6,) maximum position of every joint over the segment."""
+        if self.trajectory is None:
+            return self.q_end.copy(), self.q_end.copy()
+        ext = self.trajectory.position_extrema
+        return np.array([b.min for b in ext]), np.array([b.max for b in ext])
+
+
+class JointTrajectory:
+    """A chain of Segments: the desired joint state at any time t (s, from the start).
+
+    Cheap to sample (a bisection and one Ruckig evaluation), so it can feed a simulator's
+    desired-state port at every step."""
+
+    def __init__(self, segments: Sequence[Segment]) -> None:
+        if not segments:
+            raise ValueError("a trajectory needs at least one segment")
+        self.segments = tuple(segments)
+        self._starts = [s.t_start for s in self.segments]
+
+    @property
+    def duration(self) -> float:
+        """Total time (s)."""
+        return self.segments[-1].t_end
+
+    @property
+    def phases(self) -> list[tuple[str, float, float]]:
+        """(name, t_start, t_end) of every segment, in order (s)."""
+        return [(s.name, s.t_start, s.t_end) for s in self.segments]
+
+    def phase_durations(self) -> dict[str, float]:
+        """Duration (s) of every phase by name (a name that occurs twice adds up)."""
+        out: dict[str, float] = {}
+        for s in self.segments:
+            out[s.name] = out.get(s.name, 0.0) + s.duration
+        return out
+
+    def phase(self, name: str) -> Segment:
+        """The first segment called `name`."""
+        for s in self.segments:
+            if s.name == name:
+                return s
+        raise ValueError(f"no phase {name!r}; phases: {', '.join(s.name for s in self.segments)}")
+
+    @property
+    def start_q(self) -> np.ndarray:
+        return self.segments[0].q_start.copy()
+
+    @property
+    def end_q(self) -> np.ndarray:
+        """The final joint position (at rest): the start state of the next plan."""
+        return self.segments[-1].q_end.copy()
+
+    def _segment_at(self, t: float) -> tuple[Segment, float]:
+        t = min(max(t, 0.0), self.duration)
+        i = max(bisect.bisect_right(self._starts, t) - 1, 0)
+        seg = self.segments[i]
+        return seg, min(t - seg.t_start, seg.duration)
+
+    def sample(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(q, qd, qdd), each (6,) in JOINT_NAMES order, at time t (s; clamped to the duration,
+        so before the start and after the end the trajectory rests at its end points)."""
+        seg, tl = self._segment_at(float(t))
+        q, qd, qdd = seg.at(tl)
+        if t < 0.0 or t > self.duration:
+            qd[:] = 0.0
+            qdd[:] = 0.0
+        return q, qd, qdd
+
+    def sample_many(self, ts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(q, qd, qdd), each (N, 6), at the N times ts (s), clamped as in sample()."""
+        ts = np.asarray(ts, dtype=float).reshape(-1)
+        out = np.zeros((3, ts.size, 6))
+        for k, t in enumerate(ts):
+            seg, tl = self._segment_at(float(t))
+            if seg.trajectory is None:
+                out[0, k] = seg.q_end
+            elif 0.0 <= t <= self.duration:
+                out[:, k] = seg.trajectory.at_time(tl)
+            else:
+                out[0, k] = seg.trajectory.at_time(tl)[0]
+        return out[0], out[1], out[2]
+
+
+@dataclass(frozen=True)
+class PickInfo:
+    """What a pick-and-place plan aimed at (world frame W, m and rad).
+
+    phi: the wrist angle used at the grasp (the grasp's phi or phi + pi, whichever is nearer);
+    z_insert, z_e, z_safe, z_carry: TCP heights of the grip, point E, travel and carrying;
+    canopy_top_z: the source cell's canopy top; place: the release pose (x, y, z, phi used)."""
+
+    phi: float
+    z_insert: float
+    z_e: float
+    z_safe: float
+    z_carry: float
+    canopy_top_z: float
+    place: tuple[float, float, float, float]
+
+
+class PickPlaceTrajectory(JointTrajectory):
+    """One pick and place (see the module docstring for its phases)."""
+
+    def __init__(self, segments: Sequence[Segment], info: PickInfo) -> None:
+        super().__init__(segments)
+        self.info = info
+
+    @property
+    def pick_cycle_time(self) -> float:
+        """Time (s) from leaving the start state (at rest) to being ready for the next pick: at
+        rest above the place pose after releasing the plug (the end of place_rise, which is the
+        whole trajectory). Planned from the end state of a previous pick (start_q = end_q of the
+        last plan), this is the steady-state time per plant of one gripper."""
+        return self.phase("place_rise").t_end
+
+
+def _limit_error(seg: str, i: int, value: float, lim: JointLimit) -> ValueError:
+    side, bound = ("lower", lim.lower) if value < lim.lower else ("upper", lim.upper)
+    return ValueError(
+        f"{seg}: {lim.name} would reach {value:.4f} {_UNITS[i]}, beyond its {side} limit "
+        f"{bound:.4f} {_UNITS[i]} (allowed [{lim.lower:.4f}, {lim.upper:.4f}])"
+    )
+
+
+def _check_in_limits(seg: str, q: np.ndarray, limits: Sequence[JointLimit]) -> None:
+    for i, lim in enumerate(limits):
+        if not (lim.lower - _TOL <= q[i] <= lim.upper + _TOL):
+            raise _limit_error(seg, i, float(q[i]), lim)
+
+
+def _check_config_against_urdf(config: MotionConfig, limits: Sequence[JointLimit]) -> None:
+    for name, axis, lim in zip(_AXES, config.axis_limits()[:5], limits[:5], strict=True):
+        require(axis.velocity <= lim.velocity + _TOL, f"{name}_velocity",
+                f"{axis.velocity} exceeds the URDF velocity limit {lim.velocity} of {lim.name}")
+
+
+class _Planner:
+    """Chains Ruckig segments from a start state, checking every one against the joint limits."""
+
+    def __init__(self, q0: np.ndarray, config: MotionConfig, limits: Sequence[JointLimit]):
+        self.config = config
+        self.limits = limits
+        self.otg = ruckig.Ruckig(6)
+        self.inp = ruckig.InputParameter(6)
+        axes = config.axis_limits()
+        self.vmax = np.array([a.velocity for a in axes])
+        self.inp.max_acceleration = [a.acceleration for a in axes]
+        self.inp.max_jerk = [a.jerk for a in axes]
+        self.q = np.array(q0, dtype=float)
+        self.qd = np.zeros(6)
+        self.t = 0.0
+        self.segments: list[Segment] = []
+
+    def move(self, name: str, target: np.ndarray, target_qd: np.ndarray | None = None,
+             z_speed: float | None = None) -> None:
+        """Append a segment to `target` (arriving at target_qd, default rest); z_speed caps the
+        z velocity of this segment."""
+        target = np.asarray(target, dtype=float)
+        target_qd = np.zeros(6) if target_qd is None else np.asarray(target_qd, dtype=float)
+        _check_in_limits(f"{name} target", target, self.limits)
+        vmax = self.vmax.copy()
+        if z_speed is not None:
+            vmax[Z] = z_speed
+        inp = self.inp
+        inp.current_position = self.q.tolist()
+        inp.current_velocity = self.qd.tolist()
+        inp.current_acceleration = [0.0] * 6
+        inp.target_position = target.tolist()
+        inp.target_velocity = target_qd.tolist()
+        inp.target_acceleration = [0.0] * 6
+        inp.max_velocity = vmax.tolist()
+        traj = ruckig.Trajectory(6)
+        try:
+            result = self.otg.calculate(inp, traj)
+        except ruckig.RuckigError as e:
+            raise ValueError(f"{name}: Ruckig rejected the segment: {e}") from None
+        if result != ruckig.Result.Working:
+            raise ValueError(f"{name}: Ruckig found no trajectory ({result})")
+        seg = Segment(name, self.t, traj.duration, self.q.copy(), target.copy(),
+                      target_qd.copy(), traj)
+        lo, hi = seg.position_extrema()
+        for i, lim in enumerate(self.limits):
+            if lo[i] < lim.lower - _TOL:
+                raise _limit_error(name, i, float(lo[i]), lim)
+            if hi[i] > lim.upper + _TOL:
+                raise _limit_error(name, i, float(hi[i]), lim)
+        self._append(seg)
+
+    def dwell(self, name: str, duration: float) -> None:
+        self._append(Segment(name, self.t, duration, self.q.copy(), self.q.copy(), np.zeros(6)))
+
+    def _append(self, seg: Segment) -> None:
+        self.segments.append(seg)
+        self.q, self.qd, self.t = seg.q_end.copy(), seg.qd_end.copy(), seg.t_end
+
+    def with_(self, **axes: float) -> np.ndarray:
+        """The current position with some axes replaced (x, y, z, phi, w = the opening)."""
+        q = self.q.copy()
+        for k, v in axes.items():
+            if k == "w":
+                q[FL] = q[FR] = 0.5 * v
+            else:
+                q[{"x": X, "y": Y, "z": Z, "phi": PHI}[k]] = v
+        return q
+
+
+def nearest_symmetric_angle(phi: float, current: float, lim: JointLimit) -> float:
+    """phi + k pi (a two-finger grasp is symmetric under + pi) nearest to `current` (rad) within
+    the wrist limits; ValueError when none is."""
+    k0 = math.floor((current - phi) / math.pi)
+    options = [phi + k * math.pi for k in range(k0 - 1, k0 + 3)]
+    options = [a for a in options if lim.lower - _TOL <= a <= lim.upper + _TOL]
+    if not options:
+        raise ValueError(
+            f"grasp angle {phi:.4f} rad has no equivalent phi + k pi within the {lim.name} "
+            f"limits [{lim.lower:.4f}, {lim.upper:.4f}] rad"
+        )
+    return min(options, key=lambda a: abs(a - current))
+
+
+def _check_start(q: np.ndarray, limits: Sequence[JointLimit]) -> np.ndarray:
+    q = np.asarray(q, dtype=float).reshape(-1)
+    if q.shape != (6,) or not np.all(np.isfinite(q)):
+        raise ValueError(f"start_q must be 6 finite joint positions {JOINT_NAMES}, got {q}")
+    _check_in_limits("start_q", q, limits)
+    return q
+
+
+def plan_pick_and_place(
+    grasp: Sequence[float],
+    cell: CellHeights | Sequence[float],
+    start_q: Sequence[float],
+    place: int | Sequence[float] = 0,
+    config: MotionConfig | None = None,
+    *,
+    p_WT: Sequence[float],
+    limits: Sequence[JointLimit] | None = None,
+) -> PickPlaceTrajectory:
+    """Plan one pick and place of a seedling (phases in the module docstring).
+
+    grasp: (x, y, phi, w) in the tray frame (m, rad, m), e.g. a planning.grasp.TrayGrasp;
+    cell: (substrate_z, canopy_top_z) of that cell, tray frame (m), e.g. CellHeights.from_cell;
+    start_q: (6,) joint positions at rest (the end_q of the previous plan, or home);
+    place: an index into config.place_poses_W, or an explicit world pose (x, y, z, phi);
+    p_WT: (3,) position of the tray frame in the world (m); limits: the joint limits (default:
+    the URDF's). Raises ValueError naming the axis, value and limit for an out-of-reach target
+    and naming the quantity for an inconsistent cell or grasp.
+    """
+    config = MotionConfig() if config is None else config
+    limits = joint_limits() if limits is None else tuple(limits)
+    _check_config_against_urdf(config, limits)
+    q0 = _check_start(start_q, limits)
+    x_T, y_T, phi_g, w = (float(v) for v in grasp)
+    substrate_z, canopy_top_z = (float(v) for v in cell)
+    p_WT = np.asarray(p_WT, dtype=float).reshape(3)
+    if isinstance(place, int | np.integer):
+        if not 0 <= place < len(config.place_poses_W):
+            raise ValueError(f"place index {place} is outside 0-{len(config.place_poses_W) - 1}"
+                             " (config.place_poses_W)")
+        place_pose = config.place_poses_W[int(place)]
+    else:
+        place_pose = tuple(float(v) for v in place)
+        if len(place_pose) != 4:
+            raise ValueError(f"place must be an index or a world pose (x, y, z, phi), got {place}")
+
+    if canopy_top_z < substrate_z:
+        raise ValueError(f"canopy top z = {canopy_top_z:.4f} m lies below the substrate "
+                         f"z = {substrate_z:.4f} m")
+    if canopy_top_z + config.e_height >= config.safe_height:
+        raise ValueError(
+            f"point E (canopy top {canopy_top_z:.4f} m + e_height {config.e_height:.4f} m) is not "
+            f"below safe_height {config.safe_height:.4f} m: raise safe_height"
+        )
+    if not config.closed_opening < w:
+        raise ValueError(f"grasp opening w = {w:.4f} m must exceed closed_opening "
+                         f"{config.closed_opening:.4f} m")
+    z_off = p_WT[2]
+    z_safe = z_off + config.safe_height
+    z_carry = z_off + config.lift_height
+    z_e = z_off + canopy_top_z + config.e_height
+    z_insert = z_off + substrate_z - config.insertion_depth
+    x_W, y_W = p_WT[0] + x_T, p_WT[1] + y_T
+    if place_pose[2] > z_carry:
+        raise ValueError(f"place pose z = {place_pose[2]:.4f} m lies above the carry height "
+                         f"{z_carry:.4f} m (p_WT z + lift_height)")
+
+    p = _Planner(q0, config, limits)
+    phi = nearest_symmetric_angle(phi_g, q0[PHI], limits[PHI])
+    if q0[Z] < z_safe - _TOL:
+        p.move("rise", p.with_(z=z_safe))
+    p.move("travel", p.with_(x=x_W, y=y_W, z=z_safe, phi=phi, w=w))
+    down_v2 = np.zeros(6)
+    down_v2[Z] = -config.v2
+    p.move("fast_descent", p.with_(z=z_e), target_qd=down_v2, z_speed=config.v1)
+    p.move("slow_descent", p.with_(z=z_insert), z_speed=config.v2)
+    p.move("close", p.with_(w=config.closed_opening))
+    p.dwell("grip_dwell", config.grip_dwell)
+    p.move("lift", p.with_(z=z_carry), z_speed=config.lift_speed)
+    place_phi = nearest_symmetric_angle(place_pose[3], phi, limits[PHI])
+    p.move("carry", p.with_(x=place_pose[0], y=place_pose[1], phi=place_phi))
+    p.move("place_descent", p.with_(z=place_pose[2]), z_speed=config.v1)
+    p.move("open", p.with_(w=config.release_opening))
+    p.dwell("release_dwell", config.release_dwell)
+    p.move("place_rise", p.with_(z=z_carry))
+
+    info = PickInfo(phi, float(z_insert), float(z_e), float(z_safe), float(z_carry),
+                    float(z_off + canopy_top_z),
+                    (place_pose[0], place_pose[1], place_pose[2], place_phi))
+    traj = PickPlaceTrajectory(p.segments, info)
+    check_vertical_approach(traj, info.canopy_top_z, z_safe)
+    return traj
+
+
+def check_vertical_approach(traj: JointTrajectory, canopy_top_z_W: float,
+                            safe_z_W: float) -> None:
+    """Check, exactly from every segment's position extrema, that the approach is vertical:
+
+    1. in any segment that goes below the canopy top (world z, m), x, y and phi do not move, and
+       the opening moves only while z stands still (the grip and the release);
+    2. any segment that moves x, y or phi stays at or above the safe travel height safe_z_W.
+    Raises ValueError naming the segment and the axis."""
+    for seg in traj.segments:
+        lo, hi = seg.position_extrema()
+        span = hi - lo
+        moves_xyphi = [JOINT_NAMES[i] for i in (X, Y, PHI) if span[i] > _TOL]
+        if lo[Z] < canopy_top_z_W - _TOL:
+            if moves_xyphi:
+                raise ValueError(
+                    f"{seg.name}: {', '.join(moves_xyphi)} move while the TCP is below the "
+                    f"canopy top (z down to {lo[Z]:.4f} m < {canopy_top_z_W:.4f} m)"
+                )
+            if max(span[FL], span[FR]) > _TOL and span[Z] > _TOL:
+                raise ValueError(f"{seg.name}: the opening changes while z moves below the "
+                                 f"canopy top ({canopy_top_z_W:.4f} m)")
+        if moves_xyphi and lo[Z] < safe_z_W - _TOL:
+            raise ValueError(
+                f"{seg.name}: {', '.join(moves_xyphi)} move below the safe travel height "
+                f"(z down to {lo[Z]:.4f} m < {safe_z_W:.4f} m)"
+            )
+
+
+def plan_move(q_from: Sequence[float], q_to: Sequence[float], config: MotionConfig | None = None,
+              *, name: str = "move", limits: Sequence[JointLimit] | None = None) -> JointTrajectory:
+    """A plain jerk-limited joint move from rest at q_from to rest at q_to (e.g. to home), all
+    axes time-synchronised. No collision awareness: the caller picks collision-free end points
+    (for example both above the safe height). Limits checked as in plan_pick_and_place."""
+    config = MotionConfig() if config is None else config
+    limits = joint_limits() if limits is None else tuple(limits)
+    _check_config_against_urdf(config, limits)
+    p = _Planner(_check_start(q_from, limits), config, limits)
+    q_to = np.asarray(q_to, dtype=float).reshape(-1)
+    if q_to.shape != (6,) or not np.all(np.isfinite(q_to)):
+        raise ValueError(f"q_to must be 6 finite joint positions {JOINT_NAMES}, got {q_to}")
+    p.move(name, q_to)
+    return JointTrajectory(p.segments)
