@@ -1,0 +1,94 @@
+"""The overhead camera: a plain-data config, its pinhole model for `planning`, and Drake cameras.
+
+The camera is the paper's Hikvision MV-CU060-10GC: 3072 x 2048 pixels, 50 cm above the tray,
+looking straight down (planning.frames: x_C = +x_T, y_C = -y_T, so tray +y points up in the
+image). The field of view is chosen so the 540 x 280 mm tray fills the image width with a small
+margin: about 5.5 pixels per millimetre on the rim plane (the paper's crops suggest about 5.7).
+
+`camera_model` gives the intrinsics and the pose X_TC as plain numbers; `render_cameras` gives
+Drake render cameras built from exactly those numbers, so that a rendered image agrees with
+CameraModel.project (tested in tests/test_scene.py).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from planning.frames import CameraModel
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """The overhead camera. Lengths in metres, angles in degrees (a config a person edits)."""
+
+    width: int = 3072  # image width in pixels (the paper's camera)
+    height: int = 2048  # image height in pixels
+    height_above_tray: float = 0.50  # optical centre above the tray rim plane z_T = 0 (m)
+    fov_y_deg: float = 40.86  # vertical field of view: 5.5 px/mm on the rim, 558 x 372 mm seen
+    near: float = 0.05  # render clipping: nearest distance drawn (m)
+    far: float = 2.0  # render clipping: farthest distance drawn (m)
+    depth_min: float = 0.05  # depth image: nearer than this reads 0 (m)
+    depth_max: float = 2.0  # depth image: farther than this reads +inf (m)
+    renderer_name: str = "vtk"  # name of the SceneGraph renderer the camera uses
+
+    def __post_init__(self) -> None:
+        if self.width <= 0 or self.height <= 0:
+            raise ValueError(f"camera size {self.width} x {self.height}: both must be > 0 px")
+        if not 0.0 < self.fov_y_deg < 180.0:
+            raise ValueError(f"camera fov_y_deg {self.fov_y_deg}: must lie in (0, 180) degrees")
+        if self.height_above_tray <= 0.0:
+            raise ValueError(f"camera height_above_tray {self.height_above_tray}: must be > 0 m")
+        if not 0.0 < self.near < self.far or not 0.0 < self.depth_min < self.depth_max:
+            raise ValueError("camera clipping/depth ranges: need 0 < near < far, 0 < min < max")
+
+
+def camera_model(config: CameraConfig = CameraConfig()) -> CameraModel:
+    """The pinhole model of `config` in the tray frame: centred over the tray origin, looking
+    down, principal point at the image centre ((w - 1) / 2, (h - 1) / 2, as Drake's CameraInfo)."""
+    return CameraModel.looking_down(
+        config.width, config.height, math.radians(config.fov_y_deg), config.height_above_tray
+    )
+
+
+def X_TC_matrix(model: CameraModel) -> np.ndarray:
+    """The 4x4 homogeneous pose of the camera frame C in the tray frame T."""
+    X = np.eye(4)
+    X[:3, :3] = model.R_TC
+    X[:3, 3] = model.p_TC
+    return X
+
+
+def render_cameras(model: CameraModel, config: CameraConfig = CameraConfig()):
+    """(ColorRenderCamera, DepthRenderCamera) of Drake with the intrinsics of `model`; the sensor
+    body frame is the camera frame itself (X_BS = identity), so X_WB = X_WT X_TC."""
+    from pydrake.geometry import (
+        ClippingRange,
+        ColorRenderCamera,
+        DepthRange,
+        DepthRenderCamera,
+        RenderCameraCore,
+    )
+    from pydrake.math import RigidTransform
+    from pydrake.systems.sensors import CameraInfo
+
+    intrinsics = CameraInfo(
+        width=model.width,
+        height=model.height,
+        focal_x=model.fx,
+        focal_y=model.fy,
+        center_x=model.cx,
+        center_y=model.cy,
+    )
+    core = RenderCameraCore(
+        config.renderer_name,
+        intrinsics,
+        ClippingRange(config.near, config.far),
+        RigidTransform(),
+    )
+    return (
+        ColorRenderCamera(core, show_window=False),
+        DepthRenderCamera(core, DepthRange(config.depth_min, config.depth_max)),
+    )
