@@ -290,18 +290,20 @@ class PickPlaceTrajectory(JointTrajectory):
         return self.phase("place_rise").t_end
 
 
-def _limit_error(seg: str, i: int, value: float, lim: JointLimit) -> ValueError:
+def _limit_error(seg: str, i: int, value: float, lim: JointLimit,
+                 verb: str = "would reach") -> ValueError:
     side, bound = ("lower", lim.lower) if value < lim.lower else ("upper", lim.upper)
     return ValueError(
-        f"{seg}: {lim.name} would reach {value:.4f} {_UNITS[i]}, beyond its {side} limit "
+        f"{seg}: {lim.name} {verb} {value:.4f} {_UNITS[i]}, beyond its {side} limit "
         f"{bound:.4f} {_UNITS[i]} (allowed [{lim.lower:.4f}, {lim.upper:.4f}])"
     )
 
 
-def _check_in_limits(seg: str, q: np.ndarray, limits: Sequence[JointLimit]) -> None:
+def _check_in_limits(seg: str, q: np.ndarray, limits: Sequence[JointLimit],
+                     verb: str = "would reach") -> None:
     for i, lim in enumerate(limits):
         if not (lim.lower - _TOL <= q[i] <= lim.upper + _TOL):
-            raise _limit_error(seg, i, float(q[i]), lim)
+            raise _limit_error(seg, i, float(q[i]), lim, verb)
 
 
 def _check_config_against_urdf(config: MotionConfig, limits: Sequence[JointLimit]) -> None:
@@ -398,7 +400,7 @@ def _check_start(q: np.ndarray, limits: Sequence[JointLimit]) -> np.ndarray:
     q = np.asarray(q, dtype=float).reshape(-1)
     if q.shape != (6,) or not np.all(np.isfinite(q)):
         raise ValueError(f"start_q must be 6 finite joint positions {JOINT_NAMES}, got {q}")
-    _check_in_limits("start_q", q, limits)
+    _check_in_limits("start_q", q, limits, verb="=")
     return q
 
 
