@@ -45,9 +45,10 @@ class CameraConfig:
             raise ValueError("camera clipping/depth ranges: need 0 < near < far, 0 < min < max")
 
 
-def camera_model(config: CameraConfig = CameraConfig()) -> CameraModel:
+def camera_model(config: CameraConfig | None = None) -> CameraModel:
     """The pinhole model of `config` in the tray frame: centred over the tray origin, looking
     down, principal point at the image centre ((w - 1) / 2, (h - 1) / 2, as Drake's CameraInfo)."""
+    config = config or CameraConfig()
     return CameraModel.looking_down(
         config.width, config.height, math.radians(config.fov_y_deg), config.height_above_tray
     )
@@ -61,9 +62,10 @@ def X_TC_matrix(model: CameraModel) -> np.ndarray:
     return X
 
 
-def render_cameras(model: CameraModel, config: CameraConfig = CameraConfig()):
+def render_cameras(model: CameraModel, config: CameraConfig | None = None):
     """(ColorRenderCamera, DepthRenderCamera) of Drake with the intrinsics of `model`; the sensor
     body frame is the camera frame itself (X_BS = identity), so X_WB = X_WT X_TC."""
+    config = config or CameraConfig()
     from pydrake.geometry import (
         ClippingRange,
         ColorRenderCamera,

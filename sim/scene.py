@@ -214,10 +214,11 @@ def _box_instance(name: str, X_PG, size, rgba, label: int | None):
     return instance
 
 
-def add_gantry(plant, config: SceneConfig = SceneConfig()):
+def add_gantry(plant, config: SceneConfig | None = None):
     """Parse the gantry URDF (no network, no package:// URLs), weld gantry_base to the world at
     the identity (joint positions = TCP position in the world) and park the TCP at
     `config.park_tcp_W` with the fingers open. Returns the model instance."""
+    config = config or SceneConfig()
     from pydrake.math import RigidTransform
     from pydrake.multibody.parsing import Parser
 
@@ -271,7 +272,7 @@ def add_tray(
     plant,
     world: WorldModel,
     X_WT: np.ndarray,
-    config: SceneConfig = SceneConfig(),
+    config: SceneConfig | None = None,
     label_offset: int = PART_LABEL_OFFSET,
     prefix: str = "",
 ):
@@ -279,6 +280,7 @@ def add_tray(
     and one body per seedling (see the module docstring). Returns (seedlings model instance,
     {(row, col): body}, {render label: part name}). `prefix` names the bodies and geometries
     of a second tray apart."""
+    config = config or SceneConfig()
     from pydrake.math import RigidTransform
     from pydrake.multibody.tree import SpatialInertia
 
@@ -352,8 +354,9 @@ def _proximity():
     return ProximityProperties()
 
 
-def add_table(plant, config: SceneConfig = SceneConfig()) -> None:
+def add_table(plant, config: SceneConfig | None = None) -> None:
     """A table slab (visual + collision) on the world body with its top face at world z = 0."""
+    config = config or SceneConfig()
     from pydrake.math import RigidTransform
 
     X_WG = RigidTransform([0.3, 0.0, -0.5 * config.table_size[2]])
@@ -366,10 +369,17 @@ def add_table(plant, config: SceneConfig = SceneConfig()) -> None:
     )
 
 
-def add_camera(builder, scene_graph, camera: CameraModel, X_WT: np.ndarray,
-               camera_config: CameraConfig = CameraConfig(), name: str = "camera"):
+def add_camera(
+    builder,
+    scene_graph,
+    camera: CameraModel,
+    X_WT: np.ndarray,
+    camera_config: CameraConfig | None = None,
+    name: str = "camera",
+):
     """An RgbdSensor fixed in the world at X_WC = X_WT X_TC of `camera`, rendering with the
     intrinsics of `camera`; its query port connected to `scene_graph`. Returns the sensor."""
+    camera_config = camera_config or CameraConfig()
     from pydrake.math import RigidTransform
     from pydrake.systems.sensors import RgbdSensor
 
@@ -391,8 +401,8 @@ def add_tray_scene(
     builder,
     world,
     X_WT=None,
-    camera_config: CameraConfig = CameraConfig(),
-    config: SceneConfig = SceneConfig(),
+    camera_config: CameraConfig | None = None,
+    config: SceneConfig | None = None,
     finalize: bool = True,
 ) -> TrayScene:
     """Add the whole scene of one tray to `builder` (see the module docstring).
@@ -400,6 +410,8 @@ def add_tray_scene(
     world: a sim.world.TrayWorld or a planning.world_model.WorldModel; X_WT: the tray pose in
     the world (4x4, a RigidTransform or a translation); default: the TrayWorld's configured
     p_WT, else sim.world.X_WT_DEFAULT."""
+    camera_config = camera_config or CameraConfig()
+    config = config or SceneConfig()
     from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
 
     world_model, p_WT = _as_world_model(world)
@@ -452,8 +464,8 @@ class TrayRenderer:
         self,
         world,
         X_WT=None,
-        camera_config: CameraConfig = CameraConfig(),
-        config: SceneConfig = SceneConfig(),
+        camera_config: CameraConfig | None = None,
+        config: SceneConfig | None = None,
     ) -> None:
         from pydrake.systems.framework import DiagramBuilder
 
