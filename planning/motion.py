@@ -151,15 +151,19 @@ class CellHeights(NamedTuple):
 class Segment:
     """One state-to-state piece of a trajectory, JOINT_NAMES order.
 
-    name: the phase; t_start, duration: s; q_start, q_end, qd_end: the boundary states;
-    trajectory: the Ruckig trajectory (local time from 0), or None for a standstill at q_end."""
+    name: the phase; t_start, duration: s; q_start, qd_start, q_end, qd_end: the boundary states
+    (accelerations are zero there); max_velocity: the per-joint speed limits this segment was
+    planned with; trajectory: the Ruckig trajectory (local time from 0), or None for a
+    standstill at q_end."""
 
     name: str
     t_start: float
     duration: float
     q_start: np.ndarray
+    qd_start: np.ndarray
     q_end: np.ndarray
     qd_end: np.ndarray
+    max_velocity: np.ndarray
     trajectory: ruckig.Trajectory | None = field(default=None, repr=False)
 
     @property
@@ -354,8 +358,8 @@ class _Planner:
             raise ValueError(f"{name}: Ruckig rejected the segment: {e}") from None
         if result != ruckig.Result.Working:
             raise ValueError(f"{name}: Ruckig found no trajectory ({result})")
-        seg = Segment(name, self.t, traj.duration, self.q.copy(), target.copy(),
-                      target_qd.copy(), traj)
+        seg = Segment(name, self.t, traj.duration, self.q.copy(), self.qd.copy(), target.copy(),
+                      target_qd.copy(), vmax, traj)
         lo, hi = seg.position_extrema()
         for i, lim in enumerate(self.limits):
             if lo[i] < lim.lower - _TOL:
@@ -365,7 +369,9 @@ class _Planner:
         self._append(seg)
 
     def dwell(self, name: str, duration: float) -> None:
-        self._append(Segment(name, self.t, duration, self.q.copy(), self.q.copy(), np.zeros(6)))
+        z = np.zeros(6)
+        self._append(Segment(name, self.t, duration, self.q.copy(), z, self.q.copy(), z,
+                             self.vmax.copy()))
 
     def _append(self, seg: Segment) -> None:
         self.segments.append(seg)
@@ -486,6 +492,10 @@ def plan_pick_and_place(
                     (place_pose[0], place_pose[1], place_pose[2], place_phi))
     traj = PickPlaceTrajectory(p.segments, info)
     check_vertical_approach(traj, info.canopy_top_z, z_safe)
+    # Ruckig may rise a little first when E is close below the start, but must never pass
+    # below E faster than V2.
+    if traj.phase("fast_descent").position_extrema()[0][Z] < z_e - _TOL:
+        raise ValueError(f"fast_descent passes below point E (z = {z_e:.4f} m)")
     return traj
 
 

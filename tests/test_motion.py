@@ -62,6 +62,14 @@ def test_sampled_velocity_acceleration_jerk_within_limits(grasp, config, start):
     assert np.all(np.abs(jerk) <= jmax * (1 + 1e-4) + 1e-6)
     # Every axis that moves uses its limits somewhere (the limits are not just loose bounds).
     assert np.max(np.abs(qd[:, 0])) > 0.5 * vmax[0]
+    # Each segment keeps its own speed caps (V1, V2, the lift speed on z).
+    caps = {"fast_descent": config.v1, "slow_descent": config.v2, "lift": config.lift_speed,
+            "place_descent": config.v1}
+    for seg in traj.segments:
+        assert seg.max_velocity[2] == pytest.approx(caps.get(seg.name, config.z_velocity))
+        ts_seg = np.linspace(0.0, seg.duration, 200)
+        qd_seg = np.array([seg.at(t)[1] for t in ts_seg])
+        assert np.all(np.abs(qd_seg) <= seg.max_velocity * (1 + 1e-6) + 1e-9), seg.name
     # Positions stay inside the URDF limits.
     for i, lim in enumerate(joint_limits()):
         assert lim.lower - 1e-9 <= q[:, i].min() and q[:, i].max() <= lim.upper + 1e-9
