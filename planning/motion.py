@@ -425,7 +425,8 @@ def plan_pick_and_place(
     grasp: (x, y, phi, w) in the tray frame (m, rad, m), e.g. a planning.grasp.TrayGrasp;
     cell: (substrate_z, canopy_top_z) of that cell, tray frame (m), e.g. CellHeights.from_cell;
     start_q: (6,) joint positions at rest (the end_q of the previous plan, or home);
-    place: an index into config.place_poses_W, or an explicit world pose (x, y, z, phi);
+    place: an index into config.place_poses_W, an explicit world pose (x, y, z, phi), or a (6,)
+    joint vector whose x, y, z, phi are taken (its fingers are not: release_opening applies);
     p_WT: (3,) position of the tray frame in the world (m); limits: the joint limits (default:
     the URDF's). Raises ValueError naming the axis, value and limit for an out-of-reach target
     and naming the quantity for an inconsistent cell or grasp.
@@ -444,8 +445,11 @@ def plan_pick_and_place(
         place_pose = config.place_poses_W[int(place)]
     else:
         place_pose = tuple(float(v) for v in place)
-        if len(place_pose) != 4:
-            raise ValueError(f"place must be an index or a world pose (x, y, z, phi), got {place}")
+        if len(place_pose) == 6:  # a joint vector: its TCP position and wrist angle
+            place_pose = place_pose[:4]
+        if len(place_pose) != 4 or not all(math.isfinite(v) for v in place_pose):
+            raise ValueError(f"place must be an index, a world pose (x, y, z, phi) or a joint "
+                             f"vector {JOINT_NAMES}, got {place}")
 
     if canopy_top_z < substrate_z:
         raise ValueError(f"canopy top z = {canopy_top_z:.4f} m lies below the substrate "

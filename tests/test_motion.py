@@ -235,6 +235,8 @@ def test_out_of_reach_targets_are_clear_errors():
         _plan(place=(0.6, 0.0, 0.25, 0.0))
     with pytest.raises(ValueError, match="place index 3"):
         _plan(place=3)
+    with pytest.raises(ValueError, match=r"place must be an index, a world pose"):
+        _plan(place=(0.6, 0.0, 0.08))
     with pytest.raises(ValueError, match=r"start_q: gantry_z = 0\.4000 m, beyond its upper"):
         _plan(start=np.array([0.6, 0.0, 0.4, 0.0, 0.01, 0.01]))
     with pytest.raises(ValueError, match="start_q must be 6"):
@@ -261,6 +263,10 @@ def test_config_round_trip_and_urdf_velocity_limit():
     assert motion_config_from_dict(config.to_dict()) == config
     traj = _plan(config=config, place=1)
     assert traj.end_q[:2] == pytest.approx([0.6, -0.1])
+    # A place given as a joint vector: its x, y, z and phi.
+    traj = _plan(place=np.array([0.5, 0.1, 0.09, 0.3, 0.0, 0.0]))
+    q = traj.sample(traj.phase("open").t_start)[0]
+    assert q[:4] == pytest.approx([0.5, 0.1, 0.09, 0.3])
     # A config faster than the URDF allows (gantry_x: 1.5 m/s) is refused at planning time.
     fast = motion_config_from_dict({"x_velocity": 2.0})
     with pytest.raises(ValueError, match=r"x_velocity.*1\.5.*gantry_x"):
