@@ -24,7 +24,7 @@ from __future__ import annotations
 import bisect
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import NamedTuple
 
 import numpy as np
@@ -259,6 +259,22 @@ class JointTrajectory:
             else:
                 out[0, k] = seg.trajectory.at_time(tl)[0]
         return out[0], out[1], out[2]
+
+
+def concatenate(trajectories: Sequence[JointTrajectory]) -> JointTrajectory:
+    """One trajectory that runs the given ones back to back (e.g. home, then picks), each starting
+    where the previous one ended (checked to 1e-9 m or rad; all of them start and end at rest)."""
+    if not trajectories:
+        raise ValueError("concatenate needs at least one trajectory")
+    segments: list[Segment] = []
+    t = 0.0
+    for k, traj in enumerate(trajectories):
+        if segments and np.max(np.abs(traj.start_q - segments[-1].q_end)) > _TOL:
+            raise ValueError(f"trajectory {k} starts at {traj.start_q}, not where trajectory "
+                             f"{k - 1} ends ({segments[-1].q_end})")
+        segments += [replace(s, t_start=t + s.t_start) for s in traj.segments]
+        t = segments[-1].t_end
+    return JointTrajectory(segments)
 
 
 @dataclass(frozen=True)

@@ -11,6 +11,7 @@ from planning.motion import (
     JointTrajectory,
     MotionConfig,
     check_vertical_approach,
+    concatenate,
     motion_config_from_dict,
     nearest_symmetric_angle,
     plan_move,
@@ -300,3 +301,19 @@ def test_cell_heights_from_cell():
     assert CellHeights.from_cell(full) == (-0.004, 0.06)
     with pytest.raises(ValueError, match=r"cell \(1, 2\) is empty"):
         CellHeights.from_cell(CellGeometry(**kw))
+
+
+def test_concatenate_runs_back_to_back():
+    home = np.array([0.0, 0.0, 0.25, 0.0, 0.0, 0.0])
+    to_start = plan_move(home, START)
+    pick = _plan()
+    back = plan_move(pick.end_q, home)
+    run = concatenate([to_start, pick, back])
+    assert run.duration == pytest.approx(to_start.duration + pick.duration + back.duration)
+    assert len(run.segments) == len(pick.segments) + 2
+    t = to_start.duration + 1.0
+    for a, b in zip(run.sample(t), pick.sample(1.0), strict=True):
+        assert a == pytest.approx(b, abs=1e-9)
+    assert run.end_q == pytest.approx(home)
+    with pytest.raises(ValueError, match="trajectory 1 starts at"):
+        concatenate([to_start, plan_move(home, START)])
