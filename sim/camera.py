@@ -47,7 +47,8 @@ class CameraConfig:
 
 def camera_model(config: CameraConfig | None = None) -> CameraModel:
     """The pinhole model of `config` in the tray frame: centred over the tray origin, looking
-    down, principal point at the image centre ((w - 1) / 2, (h - 1) / 2, as Drake's CameraInfo)."""
+    down, principal point at the image centre ((w - 1) / 2, (h - 1) / 2), pixel centres at
+    integer coordinates (planning.frames)."""
     config = config or CameraConfig()
     return CameraModel.looking_down(
         config.width, config.height, math.radians(config.fov_y_deg), config.height_above_tray
@@ -76,13 +77,17 @@ def render_cameras(model: CameraModel, config: CameraConfig | None = None):
     from pydrake.math import RigidTransform
     from pydrake.systems.sensors import CameraInfo
 
+    # RenderEngineVtk draws pixel (i, j) at the continuous image point (i + 0.5, j + 0.5) of
+    # CameraInfo's principal-point convention (measured: a projected edge lands half a pixel
+    # early), while CameraModel puts pixel centres at integers; shifting the principal point by
+    # half a pixel makes the rendered image agree with CameraModel.project (tests/test_scene.py).
     intrinsics = CameraInfo(
         width=model.width,
         height=model.height,
         focal_x=model.fx,
         focal_y=model.fy,
-        center_x=model.cx,
-        center_y=model.cy,
+        center_x=model.cx + 0.5,
+        center_y=model.cy + 0.5,
     )
     core = RenderCameraCore(
         config.renderer_name,

@@ -24,6 +24,10 @@ Render labels: the k-th MeshPart of the world model gets RenderLabel(PART_LABEL_
 returned `part_labels` maps label -> part name. Other labels (the gantry's, the table's) are
 below PART_LABEL_OFFSET; the background reads RenderLabel.kEmpty.
 
+Thin leaves: RenderEngineVtk neither culls back faces nor shades them dark (two-sided lighting),
+so an open leaf sheet looks the same from both sides without duplicated faces (tested);
+`SceneConfig.double_sided_kinds` can still write chosen kinds double-sided (sim.obj).
+
 Lighting imitates the paper's light box: a bright head light along the optical axis plus four
 oblique fill lights and a light neutral background, no shadows.
 """
@@ -63,7 +67,7 @@ class SceneConfig:
     head_light: float = 0.9  # intensity of the light along the optical axis
     fill_light: float = 0.18  # intensity of each of the four oblique fill lights
     fill_elevation_deg: float = 50.0  # fill lights' elevation above the horizon (deg)
-    double_sided_kinds: tuple[str, ...] = ("leaf",)  # open sheets drawn from both sides
+    double_sided_kinds: tuple[str, ...] = ()  # kinds written twice (VTK already lights both sides)
 
     def __post_init__(self) -> None:
         if self.time_step <= 0.0:
@@ -327,7 +331,7 @@ def add_tray(
             )
         X_WB = RigidTransform(X_WT @ _translation(p_TB))
         if config.free_seedlings:
-            plant.SetDefaultFreeBodyPose(body, X_WB)
+            plant.SetDefaultFloatingBaseBodyPose(body, X_WB)
         else:
             plant.WeldFrames(plant.world_frame(), body.body_frame(), X_WB)
         bodies[(row, col)] = body
