@@ -8,12 +8,11 @@ STAMP := $(VENV)/.installed
 
 $(STAMP): pyproject.toml constraints.txt
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV) || python3 -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -c constraints.txt -e ".[dev]"
 	@touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/transplanter demo --out out/demo
+	$(BIN)/transplanter demo --out out/demo --force
 
 test: $(STAMP) browser
 	$(BIN)/ruff check .
