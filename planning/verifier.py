@@ -1,0 +1,398 @@
+"""The grasp verifier: FCL models of a tray and the swept volumes of a pick, checked in advance.
+
+`GraspVerifier(world)` builds python-fcl models once: a BVHModel of the true triangles of every
+leaf, stem, plug and wall of the whole tray (tray frame T, metres), one broadphase manager
+(DynamicAABBTree) per part kind. A grasp g = [x, y, phi, w] (planning.grasp.TrayGrasp, on the
+substrate surface of its cell) is executed as the motion of issue 3: travel with the tool point
+(TCP, at the finger tips) at `safe_height`, descend vertically with constant x, y, phi, w to
+`insertion_depth` below the substrate, close, lift. The verifier checks, and reports separately:
+
+1. approach: each finger blade's swept volume from the safe height down to the insertion depth.
+   A vertical translation of a box sweeps exactly a taller box (python-fcl's continuousCollide
+   crashes on a BVHModel, and is not needed). Checked against the leaves and stems of every cell
+   (the broadphase keeps the query local: this cell and its neighbours in practice).
+2. closing: at insertion depth both blades slide inward, squeezing the plug, from the opening w
+   to `closed_opening` (the same number as planning.motion's MotionConfig.closed_opening), then
+   lift the plug vertically. The swept volume of one blade over the stroke and the lift is one
+   box per finger: across from the closed to the open inner face, up from the tips at insertion
+   depth to the blade's top at the safe height. It must keep `stem_clearance` from every stem (no
+   pinch) and `leaf_clearance` from every leaf (a drooping cotyledon, a neighbour's leaf over the
+   gap between the fingers).
+3. landing: the blade sections at the substrate surface and at the tip depth lie inside the cell's
+   (tapered) cross-section at least `wall_margin` from its sides, from the cell geometry; the
+   blade sweeps are also tested against the wall meshes with FCL, at least `wall_margin` apart.
+   The tips must stay above the cell bottom.
+4. palm: the palm's swept volume over the descent keeps `palm_clearance` from every leaf and stem,
+   and the palm's lower face at insertion depth is `palm_clearance` above the cell's canopy top.
+
+Signed clearances: FCL's distance is exact for a box against a triangle mesh when they are apart
+(cross-checked against dense point sampling in the tests). When they intersect, python-fcl 0.7
+returns -1 for a BVHModel instead of a signed distance, so the penetration is estimated as the
+deepest of FCL's box-triangle contacts (`Contact.penetration_depth`) and reported negated. The
+verdict's clearances are the smallest over all sweeps of one grasp, per kind.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+
+import fcl
+import numpy as np
+
+from planning.grasp import TrayGrasp
+from planning.gripper import GripperGeometry, gripper_geometry
+from planning.world_model import CellGeometry, MeshPart, WorldModel
+
+CHECKS = ("approach", "closing", "landing", "palm")
+"""The four checks of a grasp, in the order of the pick."""
+
+CLEARANCE_KINDS = ("leaf", "stem", "wall")
+"""The kinds of a verdict's clearance map."""
+
+
+@dataclass(frozen=True)
+class VerifierConfig:
+    """How a pick is executed and how much room it needs. Metres, tray frame."""
+
+    insertion_depth: float = 0.025  # tips below the substrate surface when closing
+    safe_height: float = 0.10  # tip height (tray z) of the travel between cells, above any canopy
+    closed_opening: float = 0.010  # blade opening after closing on the plug (MotionConfig's)
+    leaf_clearance: float = 0.001  # least distance from a finger sweep to any leaf
+    stem_clearance: float = 0.001  # least distance from a finger sweep to any stem (no pinch)
+    wall_margin: float = 0.001  # least distance from a blade to a cell wall
+    palm_clearance: float = 0.005  # least distance from the palm to leaves, stems, canopy top
+
+    def __post_init__(self) -> None:
+        for name in (
+            "insertion_depth",
+            "closed_opening",
+            "leaf_clearance",
+            "stem_clearance",
+            "wall_margin",
+            "palm_clearance",
+        ):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"VerifierConfig.{name} must be a finite value >= 0, got {value}")
+        if not math.isfinite(self.safe_height):
+            raise ValueError(f"VerifierConfig.safe_height must be finite, got {self.safe_height}")
+
+    def closed_width(self, w: float) -> float:
+        """Opening (m) between the blade inner faces after closing from the opening w (a grasp
+        narrower than closed_opening does not close further)."""
+        return min(w, self.closed_opening)
+
+
+@dataclass(frozen=True)
+class Clearance:
+    """The nearest part of one kind: signed distance (m, negative = penetration estimate), which
+    part, and which gripper element ("left finger", "right finger", "palm")."""
+
+    distance: float
+    part: str | None = None
+    element: str | None = None
+
+
+@dataclass
+class Verdict:
+    """The answer for one grasp: ok, the reasons of a rejection (one line each), the signed
+    clearances (m) to leaves, stems and walls (inf when the world has none of a kind), and the
+    pass/fail of each check in CHECKS."""
+
+    ok: bool
+    reasons: list[str]
+    clearance: dict[str, float]
+    checks: dict[str, bool]
+    grasp: TrayGrasp
+    cell: tuple[int, int]
+    nearest: dict[str, Clearance] = field(default_factory=dict)
+
+
+def _mm(x: float) -> str:
+    return f"{x * 1e3:.1f} mm"
+
+
+def _bvh(part: MeshPart) -> fcl.BVHModel:
+    verts = np.ascontiguousarray(part.vertices, dtype=np.float64)
+    faces = np.ascontiguousarray(part.faces, dtype=np.int32)
+    if verts.ndim != 2 or verts.shape[1] != 3 or faces.ndim != 2 or faces.shape[1] != 3:
+        raise ValueError(f"part {part.name!r}: vertices must be (N, 3) and faces (M, 3)")
+    if len(faces) and (faces.min() < 0 or faces.max() >= len(verts)):
+        raise ValueError(f"part {part.name!r}: a face indexes a vertex that does not exist")
+    m = fcl.BVHModel()
+    m.beginModel(len(verts), len(faces))
+    m.addSubModel(verts, faces)
+    m.endModel()
+    return m
+
+
+def _rot_z(phi: float) -> np.ndarray:
+    c, s = math.cos(phi), math.sin(phi)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+@dataclass(frozen=True)
+class _Sweep:
+    """A box in the wrist frame G rotated by phi: centre (x_G, y_G, z_T) and size, with a name."""
+
+    check: str
+    element: str
+    centre: tuple[float, float, float]
+    size: tuple[float, float, float]
+    kinds: tuple[str, ...]
+
+
+class GraspVerifier:
+    """FCL checks of grasps against one world model (truth from sim, or perceived from depth)."""
+
+    def __init__(
+        self,
+        world: WorldModel,
+        gripper: GripperGeometry | None = None,
+        config: VerifierConfig | None = None,
+    ) -> None:
+        self.world = world
+        self.gripper = gripper_geometry() if gripper is None else gripper
+        self.config = VerifierConfig() if config is None else config
+        self._names: dict[int, str] = {}
+        self._managers: dict[str, fcl.DynamicAABBTreeCollisionManager] = {}
+        # Keep the geometries alive: the manager holds raw pointers to them.
+        self._objects: list[fcl.CollisionObject] = []
+        by_kind: dict[str, list[fcl.CollisionObject]] = {}
+        for part in world.parts:
+            if part.kind == "substrate" or len(part.faces) == 0:
+                continue  # the fingers are meant to enter the substrate
+            geom = _bvh(part)
+            obj = fcl.CollisionObject(geom, fcl.Transform())
+            self._names[id(geom)] = part.name
+            self._objects.append(obj)
+            by_kind.setdefault(part.kind, []).append(obj)
+        for kind, objs in by_kind.items():
+            mgr = fcl.DynamicAABBTreeCollisionManager()
+            mgr.registerObjects(objs)
+            mgr.setup()
+            self._managers[kind] = mgr
+
+    # -- geometry of one pick -------------------------------------------------------------
+
+    def _sweeps(self, grasp: TrayGrasp, cell: CellGeometry) -> list[_Sweep]:
+        g, cfg = self.gripper, self.config
+        t, fw, length = g.finger_thickness, g.finger_width, g.finger_length
+        z_ins = cell.substrate_z - cfg.insertion_depth
+        z_top = max(cfg.safe_height, z_ins) + length
+        wc = cfg.closed_width(grasp.w)
+        sweeps = []
+        for side, element in ((1.0, "left finger"), (-1.0, "right finger")):
+            sweeps.append(
+                _Sweep(
+                    "approach",
+                    element,
+                    (side * (0.5 * grasp.w + 0.5 * t), 0.0, 0.5 * (z_ins + z_top)),
+                    (t, fw, z_top - z_ins),
+                    ("leaf", "stem", "wall"),
+                )
+            )
+            inner, outer = 0.5 * wc, 0.5 * grasp.w + t
+            sweeps.append(
+                _Sweep(
+                    "closing",
+                    element,
+                    (side * 0.5 * (inner + outer), 0.0, 0.5 * (z_ins + z_top)),
+                    (outer - inner, fw, z_top - z_ins),
+                    ("leaf", "stem", "wall"),
+                )
+            )
+        px, py, pz = g.palm_size
+        palm_low = z_ins + g.palm_bottom
+        palm_high = max(cfg.safe_height, z_ins) + g.palm_bottom + pz
+        sweeps.append(
+            _Sweep(
+                "palm",
+                "palm",
+                (0.0, 0.0, 0.5 * (palm_low + palm_high)),
+                (px, py, palm_high - palm_low),
+                ("leaf", "stem"),
+            )
+        )
+        return sweeps
+
+    @staticmethod
+    def _box(size: tuple[float, float, float], R: np.ndarray, p: np.ndarray):
+        return fcl.CollisionObject(fcl.Box(*size), fcl.Transform(R, p))
+
+    def _query(self, kind: str, obj: fcl.CollisionObject) -> tuple[float, list[str]]:
+        """Signed distance (m) from obj to the nearest part of `kind` and the names of the parts
+        it hits (all of them when it penetrates, the nearest one otherwise)."""
+        mgr = self._managers.get(kind)
+        if mgr is None:
+            return math.inf, []
+        ddata = fcl.DistanceData(fcl.DistanceRequest(), fcl.DistanceResult())
+        mgr.distance(obj, ddata, fcl.defaultDistanceCallback)
+        d = ddata.result.min_distance
+        if d > 0.0:
+            return float(d), [self._names.get(id(ddata.result.o1), "?")]
+        cdata = fcl.CollisionData(
+            fcl.CollisionRequest(num_max_contacts=100000, enable_contact=True),
+            fcl.CollisionResult(),
+        )
+        mgr.collide(obj, cdata, fcl.defaultCollisionCallback)
+        depth: dict[str, float] = {}
+        for c in cdata.result.contacts:
+            name = self._names.get(id(c.o1)) or self._names.get(id(c.o2), "?")
+            depth[name] = max(depth.get(name, 0.0), float(c.penetration_depth))
+        if not depth:  # touching: distance 0 without a reported contact
+            return 0.0, [self._names.get(id(ddata.result.o1), "?")]
+        names = sorted(depth, key=lambda n: -depth[n])
+        return -depth[names[0]], names
+
+    # -- the checks ---------------------------------------------------------------------
+
+    def cell_at(self, x: float, y: float) -> tuple[int, int]:
+        """The (row, col) of the cell whose pitch rectangle holds the tray point (x, y) m."""
+        w = self.world
+        col = math.floor(x / w.pitch[0] + 0.5 * w.cols)
+        row = math.floor(y / w.pitch[1] + 0.5 * w.rows)
+        if not (0 <= row < w.rows and 0 <= col < w.cols):
+            raise ValueError(
+                f"grasp point ({_mm(x)}, {_mm(y)}) is outside the {w.rows} x {w.cols} tray"
+            )
+        return row, col
+
+    def verify(self, grasp: Sequence[float], cell: tuple[int, int] | None = None) -> Verdict:
+        """Check one tray-frame grasp (x, y m, phi rad, w m) for the cell (row, col) (default:
+        the cell under the grasp point) and return its Verdict."""
+        grasp = TrayGrasp(*(float(v) for v in grasp))
+        if not all(math.isfinite(v) for v in grasp):
+            raise ValueError(f"grasp {tuple(grasp)} has a non-finite value")
+        if grasp.w < 0.0:
+            raise ValueError(f"grasp opening w must be >= 0 m, got {grasp.w}")
+        rc = self.cell_at(grasp.x, grasp.y) if cell is None else (int(cell[0]), int(cell[1]))
+        geo = self.world.cell(*rc)
+        cfg, g = self.config, self.gripper
+        reasons: list[str] = []
+        checks = dict.fromkeys(CHECKS, True)
+        nearest = {k: Clearance(math.inf) for k in CLEARANCE_KINDS}
+        limits = {"leaf": cfg.leaf_clearance, "stem": cfg.stem_clearance, "wall": cfg.wall_margin}
+
+        def fail(check: str, text: str) -> None:
+            checks[check] = False
+            reasons.append(f"{check}: {text}")
+
+        if grasp.w > g.max_opening + 1e-12:
+            fail("approach", f"opening {_mm(grasp.w)} exceeds the gripper's {_mm(g.max_opening)}")
+
+        R = _rot_z(grasp.phi)
+        p0 = np.array([grasp.x, grasp.y, 0.0])
+        for sw in self._sweeps(grasp, geo):
+            c = np.array(sw.centre)
+            p = p0 + np.array([R[0, 0] * c[0] + R[0, 1] * c[1], R[1, 0] * c[0] + R[1, 1] * c[1],
+                               c[2]])
+            obj = self._box(sw.size, R, p)
+            for kind in sw.kinds:
+                d, names = self._query(kind, obj)
+                if d < nearest[kind].distance:
+                    nearest[kind] = Clearance(d, names[0] if names else None, sw.element)
+                need = cfg.palm_clearance if sw.check == "palm" else limits[kind]
+                check = "landing" if kind == "wall" else sw.check
+                if d < 0.0:
+                    fail(check, f"{sw.element} hits {kind} {', '.join(names)} "
+                                f"({sw.check} sweep, penetration {_mm(-d)})")
+                elif d < need:
+                    fail(check, f"{sw.element} {_mm(d)} from {kind} {names[0]} "
+                                f"({sw.check} sweep, needs {_mm(need)})")
+
+        wall_geo = self._landing(grasp, geo, fail)
+        if wall_geo < nearest["wall"].distance:
+            nearest["wall"] = Clearance(wall_geo, f"r{rc[0]}c{rc[1]}/opening", "finger")
+
+        if geo.canopy_top_z is not None:
+            palm_z = geo.substrate_z - cfg.insertion_depth + g.palm_bottom
+            gap = palm_z - geo.canopy_top_z
+            if gap < cfg.palm_clearance:
+                fail("palm", f"palm bottom {_mm(gap)} above the canopy top of "
+                             f"r{rc[0]}c{rc[1]} (needs {_mm(cfg.palm_clearance)})")
+        return Verdict(
+            ok=not reasons,
+            reasons=reasons,
+            clearance={k: nearest[k].distance for k in CLEARANCE_KINDS},
+            checks=checks,
+            grasp=grasp,
+            cell=rc,
+            nearest=nearest,
+        )
+
+    def _landing(self, grasp: TrayGrasp, geo: CellGeometry, fail) -> float:
+        """Check the blade sections against the cell's tapered cross-section at the substrate and
+        at the tips; return the smallest signed distance (m) of a blade corner to a side."""
+        g, cfg = self.gripper, self.config
+        z_ins = geo.substrate_z - cfg.insertion_depth
+        if z_ins < -geo.depth:
+            fail("landing", f"tips {_mm(-geo.depth - z_ins)} below the cell bottom "
+                            f"(insertion depth {_mm(cfg.insertion_depth)})")
+        R = _rot_z(grasp.phi)[:2, :2]
+        t, hw = g.finger_thickness, 0.5 * g.finger_width
+        worst = math.inf
+        for side, element in ((1.0, "left finger"), (-1.0, "right finger")):
+            a, b = side * 0.5 * grasp.w, side * (0.5 * grasp.w + t)
+            corners = np.array([[a, -hw], [a, hw], [b, -hw], [b, hw]]) @ R.T
+            corners += np.array([grasp.x, grasp.y]) - geo.centre[:2]
+            for z, where in ((geo.substrate_z, "substrate"), (z_ins, "tip depth")):
+                frac = min(max(-z / geo.depth, 0.0), 1.0) if geo.depth > 0 else 0.0
+                half = 0.5 * (np.asarray(geo.opening) + (np.asarray(geo.bottom)
+                                                         - np.asarray(geo.opening)) * frac)
+                inside = float(np.min(half[None, :] - np.abs(corners)))
+                worst = min(worst, inside)
+                if inside < cfg.wall_margin:
+                    state = "outside" if inside < 0 else "within the wall margin of"
+                    fail("landing", f"{element} {_mm(abs(inside))} {state} the cell opening "
+                                    f"at the {where} (needs {_mm(cfg.wall_margin)} inside)")
+        return worst
+
+    def verify_tray(self, grasps: dict[tuple[int, int], Sequence[float]]) -> dict:
+        """Verdicts for a whole tray: {(row, col): TrayGrasp} -> {(row, col): Verdict}, all
+        through the same broadphase managers built once for the tray."""
+        return {rc: self.verify(g, rc) for rc, g in grasps.items()}
+
+    def pose_clearance(
+        self, x: float, y: float, z: float, phi: float, w: float,
+        kinds: Iterable[str] = ("leaf", "stem", "plug", "wall"),
+    ) -> dict[str, Clearance]:
+        """Signed clearance of the gripper at one pose (TCP x, y, z m in the tray frame, angle phi
+        rad, opening w m): both blades and the palm against every part of each kind. For the
+        damage audit of executed states (negative = penetration, with the part's name)."""
+        g = self.gripper
+        R = _rot_z(phi)
+        elements = [
+            ("left finger", (0.5 * w + 0.5 * g.finger_thickness, 0.0, 0.5 * g.finger_length),
+             (g.finger_thickness, g.finger_width, g.finger_length)),
+            ("right finger", (-(0.5 * w + 0.5 * g.finger_thickness), 0.0, 0.5 * g.finger_length),
+             (g.finger_thickness, g.finger_width, g.finger_length)),
+            ("palm", (0.0, 0.0, g.palm_bottom + 0.5 * g.palm_size[2]), g.palm_size),
+        ]
+        out = {k: Clearance(math.inf) for k in kinds}
+        for element, c, size in elements:
+            obj = self._box(tuple(size), R, np.array([x, y, z]) + R @ np.array(c))
+            for kind in kinds:
+                d, names = self._query(kind, obj)
+                if d < out[kind].distance:
+                    out[kind] = Clearance(d, names[0] if names else None, element)
+        return out
+
+
+def choose_grasp(
+    candidates: Sequence[Sequence[float]],
+    verifier: GraspVerifier,
+    cell: tuple[int, int] | None = None,
+) -> tuple[TrayGrasp | None, list[Verdict]]:
+    """The first of the ranked tray-frame candidates that the verifier accepts, with the verdicts
+    of every candidate tried (in order); (None, verdicts) when none passes: the cell is skipped
+    and flagged. Nothing unverified is ever returned."""
+    verdicts = []
+    for cand in candidates:
+        v = verifier.verify(cand, cell)
+        verdicts.append(v)
+        if v.ok:
+            return v.grasp, verdicts
+    return None, verdicts
