@@ -1,0 +1,34 @@
+"""`transplanter evaluate`: rectangle-metric accuracy, empty cells, size and speed of LRGN."""
+
+from __future__ import annotations
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "evaluate",
+        help="evaluate LRGN weights on a dataset split (paper Table 4 metrics)",
+        description="Accuracy at Jaccard 0.25/0.30/0.35/0.40, edge-cell accuracy, empty-cell "
+        "precision/recall, parameters, FLOPs and images/s (batch 1 and 16, fp32 and bf16).",
+    )
+    p.add_argument("--data", required=True, help="dataset folder written by `transplanter dataset`")
+    p.add_argument("--weights", required=True, help="weights.pt of `transplanter train`")
+    p.add_argument("--split", choices=("train", "val", "all"), default="val",
+                   help="which manifest split to score (default: val)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--speed-repeats", type=int, default=3,
+                   help="timed repeats per speed figure (0 skips timing; default 3)")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    import json
+
+    from transplanter.perception.evaluate import evaluate, format_report
+
+    result = evaluate(args.weights, args.data, args.split, args.speed_repeats,
+                      progress=not args.json)
+    if args.json:
+        print(json.dumps(result, allow_nan=False, default=float))
+    else:
+        print(format_report(result))
+    return 0

@@ -1,0 +1,55 @@
+"""`transplanter train`: train LRGN on a dataset folder (see transplanter.perception.train)."""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import replace
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "train",
+        help="train the LRGN grasp network on a rendered dataset",
+        description="Train LRGN (Yuan et al. 2025) on DIR/manifest.csv. The run folder gets "
+        "checkpoint.pt (exact resume), weights.pt (best validation epoch) and history.json.",
+    )
+    p.add_argument("--data", required=True, help="dataset folder written by `transplanter dataset`")
+    p.add_argument("--out", required=True, help="run folder (must be new unless --resume/--force)")
+    p.add_argument("--preset", choices=("paper", "cpu"), default="cpu",
+                   help="paper: Adam 1e-3, batch 16, 200 epochs, lr halved every 50, 350 px, "
+                   "fp32; cpu: 224 px, batch 8, bf16, 30 epochs (default: cpu)")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out exactly")
+    p.add_argument("--force", action="store_true", help="start again in an existing --out")
+    p.add_argument("--epochs", type=int, help="override the preset's number of epochs")
+    p.add_argument("--seed", type=int, help="override the seed (default 0)")
+    p.add_argument("--variant", help="LRGN variant: lrgn (default), baseline, +drm, +pag, "
+                   "+dgfm, +mam, ema, cbam, eca")
+    p.add_argument("--batch-size", type=int, help="override the preset's batch size")
+    p.add_argument("--input-size", type=int, help="override the preset's input size (px)")
+    p.add_argument("--imagenet", help="local torchvision MobileNetV2 ImageNet weights (.pth)")
+    p.add_argument("--max-batches", type=int, help=argparse.SUPPRESS)
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from transplanter.perception.train import PRESETS, train
+
+    cfg = PRESETS[args.preset]
+    overrides = {
+        "epochs": args.epochs,
+        "seed": args.seed,
+        "variant": args.variant,
+        "batch_size": args.batch_size,
+        "input_size": args.input_size,
+        "imagenet": args.imagenet,
+    }
+    cfg = replace(cfg, **{k: v for k, v in overrides.items() if v is not None})
+    entry = train(args.data, args.out, cfg, resume=args.resume, force=args.force,
+                  progress=not args.no_progress, max_batches=args.max_batches)
+    val = entry.get("val")
+    msg = f"trained {entry.get('epoch', 0)} epochs into {args.out}"
+    if val:
+        msg += f"; val accuracy@0.25 {100 * (val['accuracy']['0.25'] or 0):.2f}%"
+    print(msg)
+    return 0

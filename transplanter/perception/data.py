@@ -1,0 +1,180 @@
+"""The grasp dataset written by `transplanter dataset` (or converted from Cornell), as a
+torch Dataset.
+
+Layout of DIR: manifest.csv with columns sample_id, tray, row, col, empty, split, image, label
+(split "train" or "val"; image and label are paths relative to DIR), images/<id>.png (RGB crop,
+350 x 350), labels/<id>.npz with the dense labels region / angle / width (see encoding.py), the
+reference grasp `grasp` = (u, v, phi, w) in crop pixels (NaN for an empty cell),
+`wall_distance_mm` (stem to the nearest cell wall, NaN when empty) and `crop_frame` (JSON of
+planning.frames.CropFrame).
+
+Each item is a dict: "image" uint8 (S, S, 3) at the network input size S; compact targets at
+that size (loss.py): "region" float (S, S), "angle_bin" int64 (S, S), "width" float (S, S);
+and, in crop pixels of the original image, "grasp" float64 (4,), "empty" bool, "edge" bool (the
+stem is within EDGE_PX crop pixels of the cell wall), "index" int. Training items are augmented
+(encoding.AugmentConfig) with randomness drawn from (seed, epoch, index), so a run is
+reproducible and a resumed run sees the same samples as an uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from planning.frames import CropFrame
+from transplanter.perception import encoding
+from transplanter.perception.encoding import AugmentConfig
+
+SPLITS = ("train", "val", "all")
+EDGE_PX = 15.0
+"""A seedling whose stem lies within this many crop pixels of the cell wall counts as 'edge'
+(the paper reports a 3.2% accuracy drop there)."""
+
+MANIFEST_COLUMNS = ("sample_id", "tray", "row", "col", "empty", "split", "image", "label")
+
+
+@dataclass(frozen=True)
+class Sample:
+    """One row of manifest.csv (paths resolved against the dataset folder)."""
+
+    sample_id: str
+    tray: int
+    row: int
+    col: int
+    empty: bool
+    split: str
+    image: Path
+    label: Path
+
+
+def _as_bool(text: str) -> bool:
+    t = text.strip().lower()
+    if t in ("1", "true", "yes"):
+        return True
+    if t in ("0", "false", "no", ""):
+        return False
+    raise ValueError(f"manifest: 'empty' must be 0/1 or true/false, got {text!r}")
+
+
+def read_manifest(data_dir: str | Path, split: str = "all") -> list[Sample]:
+    """Rows of DIR/manifest.csv in the given split ("train", "val" or "all")."""
+    if split not in SPLITS:
+        raise ValueError(f"split must be one of {SPLITS}, got {split!r}")
+    data_dir = Path(data_dir)
+    path = data_dir / "manifest.csv"
+    if not path.is_file():
+        raise ValueError(f"{path} not found: --data must be a folder written by "
+                         "`transplanter dataset`")
+    with path.open(newline="") as f:
+        reader = csv.DictReader(f)
+        missing = [c for c in MANIFEST_COLUMNS if c not in (reader.fieldnames or ())]
+        if missing:
+            raise ValueError(f"{path} lacks the columns {missing}")
+        rows = [
+            Sample(
+                sample_id=r["sample_id"],
+                tray=int(r["tray"]),
+                row=int(r["row"]),
+                col=int(r["col"]),
+                empty=_as_bool(r["empty"]),
+                split=r["split"].strip(),
+                image=data_dir / r["image"],
+                label=data_dir / r["label"],
+            )
+            for r in reader
+        ]
+    return [s for s in rows if split == "all" or s.split == split]
+
+
+def load_image(path: Path) -> np.ndarray:
+    """An RGB uint8 image (H, W, 3)."""
+    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise ValueError(f"cannot read image {path}")
+    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+
+
+def load_label(path: Path) -> dict:
+    """The label npz as a dict of arrays (crop_frame decoded to a dict)."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            d = {k: z[k] for k in z.files}
+    except (OSError, ValueError) as e:
+        raise ValueError(f"cannot read label {path}: {e}") from e
+    if "crop_frame" in d:
+        d["crop_frame"] = json.loads(str(d["crop_frame"]))
+    return d
+
+
+def wall_distance_px(label: dict) -> float:
+    """The stem's distance to the cell wall in crop pixels (NaN when unknown or empty)."""
+    mm = float(np.asarray(label.get("wall_distance_mm", np.nan)))
+    if not math.isfinite(mm) or "crop_frame" not in label:
+        return math.nan
+    frame = CropFrame.from_dict(label["crop_frame"])
+    return mm * 1e-3 / frame.metres_per_pixel()
+
+
+class GraspDataset(Dataset):
+    """Crops and targets of one split of a dataset folder (see the module docstring)."""
+
+    def __init__(self, data_dir: str | Path, split: str = "train", input_size: int = 350,
+                 augment: AugmentConfig | None = None, seed: int = 0,
+                 angle_classes: int = encoding.ANGLE_CLASSES):
+        self.samples = read_manifest(data_dir, split)
+        if not self.samples:
+            raise ValueError(f"{data_dir}: no samples in split {split!r}")
+        self.input_size = input_size
+        self.augment = augment
+        self.seed = seed
+        self.epoch = 0
+        self.angle_classes = angle_classes
+
+    def set_epoch(self, epoch: int) -> None:
+        """Select the augmentation randomness of this epoch."""
+        self.epoch = epoch
+
+    def __len__(self) -> int:
+        return len(self.samples)
+
+    def __getitem__(self, index: int) -> dict:
+        s = self.samples[index]
+        image = load_image(s.image)
+        label = load_label(s.label)
+        src = image.shape[0]
+        if image.shape[:2] != (src, src) or label["region"].shape != (src, src):
+            raise ValueError(f"{s.sample_id}: image and label maps must be square and equal size")
+        size = self.input_size
+        image = encoding.resize_image(image, size)
+        A = encoding.resize_affine(src, size)
+        if self.augment is not None:
+            rng = np.random.default_rng([self.seed, self.epoch, index])
+            A_aug = encoding.random_affine(rng, size, self.augment)
+            image = encoding.jitter_colour(encoding.warp_image(image, A_aug, size), rng,
+                                           self.augment)
+            A = encoding.affine_compose(A, A_aug)
+        region, angle, width = encoding.warp_labels(label["region"], label["angle"],
+                                                    label["width"], A, size)
+        angle_bin = np.where(region, encoding.angle_bin(np.nan_to_num(angle),
+                                                        self.angle_classes), -1)
+        grasp = np.asarray(label.get("grasp", [np.nan] * 4), dtype=np.float64).reshape(4)
+        return {
+            "image": torch.from_numpy(np.ascontiguousarray(image)),
+            "region": torch.from_numpy(region.astype(np.float32)),
+            "angle_bin": torch.from_numpy(angle_bin.astype(np.int64)),
+            "width": torch.from_numpy(
+                np.where(region, width / encoding.WIDTH_SCALE, 0.0).astype(np.float32)
+            ),
+            "grasp": torch.from_numpy(grasp),
+            "empty": bool(s.empty),
+            "edge": bool(wall_distance_px(label) < EDGE_PX),
+            "index": index,
+        }

@@ -1,0 +1,224 @@
+"""Inference: `GraspDetector` turns cell crops into ranked grasp candidates and an empty score.
+
+As in the paper (Section 2.5): the region map is smoothed lightly (Gaussian, sigma 2 input px)
+and its peaks are the grasp centres; at each centre the angle is the best of the K/2 two-finger
+angle classes (the probabilities of bins k and k + K/2 are added, since both encode one grasp)
+and the width is the width map times omega. The top few peaks (non-maximum suppression over a
+window) are returned best first for the verifier to choose from. A cell is called empty when its
+highest smoothed region probability is below the checkpoint's `empty_threshold`.
+
+Checkpoints (written by train.py) are dicts loaded with torch.load(weights_only=True):
+{"format": CHECKPOINT_FORMAT, "config": LRGNConfig.to_dict(), "input_size": int,
+ "empty_threshold": float, "model": state_dict, ...training state...}.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from transplanter.perception import encoding
+from transplanter.perception.lrgn import LRGN, LRGNConfig, normalise
+
+CHECKPOINT_FORMAT = "transplanter-lrgn-1"
+PRECISIONS = ("fp32", "bf16")
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """One grasp candidate in crop pixels: centre (u, v), angle phi (rad, image convention of
+    planning.frames, in [0, pi)), opening w (px), and its smoothed region probability."""
+
+    u: float
+    v: float
+    phi: float
+    w: float
+    score: float
+
+    @property
+    def grasp(self) -> tuple[float, float, float, float]:
+        """(u, v, phi, w) as planning.rectangle and planning.grasp.ImageGrasp take it."""
+        return (self.u, self.v, self.phi, self.w)
+
+
+@dataclass(frozen=True)
+class Detection:
+    """Result for one crop: candidates best first, the empty-cell score (1 - the highest
+    smoothed region probability) and the decision `empty`."""
+
+    candidates: tuple[Candidate, ...]
+    empty_score: float
+    empty: bool
+
+    @property
+    def best(self) -> Candidate | None:
+        return self.candidates[0] if self.candidates else None
+
+
+def load_checkpoint(path: str | Path) -> dict:
+    """A checkpoint dict (see the module docstring); a missing, corrupt or foreign file raises
+    a one-line ValueError."""
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"weights file {path} not found")
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # torch raises many types (pickle, zip, runtime) for a bad file
+        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        raise ValueError(f"{path} is not a readable PyTorch checkpoint ({first[:120]})") from e
+    if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
+        raise ValueError(f"{path} is not an LRGN checkpoint (expected format "
+                         f"{CHECKPOINT_FORMAT!r}, written by `transplanter train`)")
+    return ckpt
+
+
+def build_model(ckpt: dict, path: str | Path = "checkpoint") -> LRGN:
+    """The LRGN of a checkpoint, its weights loaded; a mismatch raises a one-line ValueError."""
+    try:
+        config = LRGNConfig.from_dict(ckpt["config"])
+    except (KeyError, TypeError, ValueError) as e:
+        raise ValueError(f"{path}: bad LRGN config in checkpoint: {e}") from e
+    model = LRGN(config)
+    try:
+        model.load_state_dict(ckpt["model"], strict=True)
+    except (KeyError, RuntimeError) as e:
+        msg = str(e).strip().splitlines()[0] if str(e).strip() else "no model weights"
+        raise ValueError(f"{path}: weights do not match the LRGN architecture ({msg[:160]})") from e
+    return model
+
+
+def gaussian_kernel(sigma: float) -> torch.Tensor:
+    r = max(1, int(math.ceil(3 * sigma)))
+    x = torch.arange(-r, r + 1, dtype=torch.float32)
+    k = torch.exp(-0.5 * (x / sigma) ** 2)
+    return k / k.sum()
+
+
+def smooth(maps: torch.Tensor, sigma: float) -> torch.Tensor:
+    """Separable Gaussian blur of (B, 1, H, W) maps (replicated edges)."""
+    k = gaussian_kernel(sigma).to(maps.dtype)
+    r = (k.numel() - 1) // 2
+    x = F.pad(maps, (r, r, r, r), mode="replicate")
+    x = F.conv2d(x, k.view(1, 1, 1, -1))
+    return F.conv2d(x, k.view(1, 1, -1, 1))
+
+
+class GraspDetector:
+    """LRGN inference on square RGB crops.
+
+    weights_path: a checkpoint of `transplanter train`; device: torch device string;
+    precision: "fp32" or "bf16" (bfloat16 autocast, several times faster on AMX CPUs);
+    candidates: how many peaks to return; nms_px: half-size of the suppression window (crop px);
+    sigma_px: smoothing of the region map (crop px); empty_threshold: overrides the checkpoint's.
+    """
+
+    def __init__(self, weights_path: str | Path, device: str = "cpu", precision: str = "bf16",
+                 candidates: int = 5, nms_px: float = 10.0, sigma_px: float = 2.0,
+                 empty_threshold: float | None = None, batch_size: int = 16):
+        if precision not in PRECISIONS:
+            raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
+        if candidates < 1:
+            raise ValueError(f"candidates must be >= 1, got {candidates}")
+        ckpt = load_checkpoint(weights_path)
+        self._setup(build_model(ckpt, weights_path), int(ckpt.get("input_size", 350)), device,
+                    precision, candidates, nms_px, sigma_px,
+                    float(ckpt.get("empty_threshold", 0.5) if empty_threshold is None
+                          else empty_threshold), batch_size)
+
+    @classmethod
+    def from_model(cls, model: LRGN, input_size: int, device: str = "cpu",
+                   precision: str = "bf16", candidates: int = 5, nms_px: float = 10.0,
+                   sigma_px: float = 2.0, empty_threshold: float = 0.5,
+                   batch_size: int = 16) -> GraspDetector:
+        """A detector around a model in memory (used for validation during training); the
+        model is put in eval mode."""
+        if precision not in PRECISIONS:
+            raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
+        det = cls.__new__(cls)
+        det._setup(model, input_size, device, precision, candidates, nms_px, sigma_px,
+                   empty_threshold, batch_size)
+        return det
+
+    def _setup(self, model, input_size, device, precision, candidates, nms_px, sigma_px,
+               empty_threshold, batch_size):
+        self.model = model.eval().to(device).to(memory_format=torch.channels_last)
+        self.input_size = input_size
+        self.empty_threshold = empty_threshold
+        self.device = torch.device(device)
+        self.precision = precision
+        self.candidates = candidates
+        self.nms_px = nms_px
+        self.sigma_px = sigma_px
+        self.batch_size = batch_size
+        self.config = self.model.config
+
+    @torch.no_grad()
+    def predict_maps(self, crops: np.ndarray) -> dict[str, torch.Tensor]:
+        """Sigmoid maps at the network input size for uint8 crops (B, H, W, 3): region
+        (B, 1, S, S), angle (B, K, S, S), width (B, 1, S, S) (width / omega)."""
+        crops = self._check(crops)
+        resized = np.stack([encoding.resize_image(c, self.input_size) for c in crops])
+        x = normalise(torch.from_numpy(resized)).to(self.device)
+        outs = []
+        for i in range(0, x.shape[0], self.batch_size):
+            with torch.autocast(self.device.type, dtype=torch.bfloat16,
+                                enabled=self.precision == "bf16"):
+                o = self.model(x[i:i + self.batch_size])
+            outs.append({k: torch.sigmoid(v.float()) for k, v in o.items()})
+        return {k: torch.cat([o[k] for o in outs]) for k in outs[0]}
+
+    def detect(self, crops: np.ndarray) -> list[Detection]:
+        """Ranked candidates (crop pixels) and the empty decision for each crop of a uint8
+        batch (B, H, W, 3), H == W (e.g. the 350 x 350 cell crops)."""
+        crops = self._check(crops)
+        maps = self.predict_maps(crops)
+        return self.decode(maps, crops.shape[1])
+
+    def decode(self, maps: dict[str, torch.Tensor], crop_size: int) -> list[Detection]:
+        """Detections from sigmoid maps at the input size (see predict_maps)."""
+        s = crop_size / self.input_size  # crop px per input px
+        region = smooth(maps["region"], max(self.sigma_px / s, 0.5))
+        r = max(1, int(round(self.nms_px / s)))
+        peaks = region == F.max_pool2d(region, 2 * r + 1, stride=1, padding=r)
+        scores = torch.where(peaks, region, torch.zeros_like(region)).flatten(1)
+        top = torch.topk(scores, self.candidates, dim=1)
+        k = maps["angle"].shape[1]
+        half = k // 2
+        angle_pair = maps["angle"][:, :half] + maps["angle"][:, half:]
+        size = self.input_size
+        out = []
+        for b in range(region.shape[0]):
+            peak = float(region[b].max())
+            cands = []
+            for j, (score, flat) in enumerate(zip(top.values[b].tolist(), top.indices[b].tolist(),
+                                                  strict=True)):
+                if j > 0 and score <= 0.0:
+                    break
+                v, u = divmod(flat, size)
+                kb = int(torch.argmax(angle_pair[b, :, v, u]))
+                w = float(maps["width"][b, 0, v, u]) * encoding.WIDTH_SCALE
+                cands.append(Candidate(
+                    u=(u + 0.5) * s - 0.5,
+                    v=(v + 0.5) * s - 0.5,
+                    phi=float(encoding.bin_angle(kb, k)),
+                    w=w * s,
+                    score=float(score) if score > 0 else peak,
+                ))
+            out.append(Detection(tuple(cands), 1.0 - peak, peak < self.empty_threshold))
+        return out
+
+    @staticmethod
+    def _check(crops: np.ndarray) -> np.ndarray:
+        crops = np.asarray(crops)
+        if crops.ndim == 3:
+            crops = crops[None]
+        if crops.ndim != 4 or crops.shape[-1] != 3 or crops.shape[1] != crops.shape[2]:
+            raise ValueError(f"crops must be uint8 (B, H, H, 3) RGB, got shape {crops.shape}")
+        if crops.dtype != np.uint8:
+            raise ValueError(f"crops must be uint8, got {crops.dtype}")
+        return crops

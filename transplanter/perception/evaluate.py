@@ -1,0 +1,150 @@
+"""Evaluation of a GraspDetector on a dataset split: the paper's Table 4 metrics and more.
+
+* accuracy[t]: the fraction of non-empty cells whose best candidate is correct by the rectangle
+  metric of planning.rectangle (angle within 30 degrees modulo pi, Jaccard index strictly above
+  t), for t in 0.25 / 0.30 / 0.35 / 0.40. The truth of a cell is its label's reference grasp
+  (u, v, phi, w) in crop pixels (one truth per cell: stricter than the paper's several
+  annotated rectangles). A non-empty cell that the detector calls empty counts as a failure.
+* edge_accuracy: the same at 0.25 on cells whose stem is within data.EDGE_PX (15) crop pixels
+  of the cell wall.
+* empty_precision / empty_recall: of the cells called empty, the fraction that are; of the
+  empty cells, the fraction called empty (None when there is nothing to divide by).
+* params, flops (FlopCounterMode, one 350 x 350 crop; a multiply-add is 2 FLOPs) and
+  images_per_s (full detect() calls at batch 1 and 16, fp32 and bf16, median of repeats).
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+from collections.abc import Iterable
+
+import numpy as np
+from tqdm import tqdm
+
+from planning.rectangle import PAPER_THRESHOLDS, max_jaccard
+from transplanter.perception.data import (
+    EDGE_PX,
+    load_image,
+    load_label,
+    read_manifest,
+    wall_distance_px,
+)
+from transplanter.perception.detector import GraspDetector
+from transplanter.perception.lrgn import count_flops, count_parameters
+
+
+def _ratio(num: int, den: int) -> float | None:
+    return num / den if den else None
+
+
+def score_detections(detections, labels: Iterable[dict], empties: Iterable[bool],
+                     thresholds=PAPER_THRESHOLDS) -> dict:
+    """Accuracy, edge accuracy and empty precision/recall of detections against labels
+    (load_label dicts) and the manifest's empty flags; see the module docstring."""
+    correct = {t: 0 for t in thresholds}
+    n_full = n_edge = edge_ok = 0
+    tp = called_empty = n_empty = 0
+    for det, label, empty in zip(detections, labels, empties, strict=True):
+        called_empty += det.empty
+        if empty:
+            n_empty += 1
+            tp += det.empty
+            continue
+        n_full += 1
+        grasp = np.asarray(label["grasp"], dtype=float).reshape(4)
+        mj = 0.0
+        if not det.empty and det.best is not None and np.all(np.isfinite(grasp)):
+            mj = max_jaccard(det.best.grasp, [tuple(grasp)])
+        for t in thresholds:
+            correct[t] += mj > t
+        if wall_distance_px(label) < EDGE_PX:
+            n_edge += 1
+            edge_ok += mj > thresholds[0]
+    return {
+        "accuracy": {f"{t:.2f}": _ratio(correct[t], n_full) for t in thresholds},
+        "edge_accuracy": _ratio(edge_ok, n_edge),
+        "empty_precision": _ratio(tp, called_empty),
+        "empty_recall": _ratio(tp, n_empty),
+        "counts": {"cells": n_full + n_empty, "seedlings": n_full, "edge": n_edge,
+                   "empty": n_empty},
+    }
+
+
+def evaluate_split(detector: GraspDetector, data_dir, split: str = "val",
+                   batch_size: int = 16, progress: bool = True) -> dict:
+    """score_detections over every cell of a split of a dataset folder."""
+    samples = read_manifest(data_dir, split)
+    if not samples:
+        raise ValueError(f"{data_dir}: no samples in split {split!r}")
+    detections, labels = [], []
+    bar = tqdm(total=len(samples), desc=f"evaluate {split}", unit="img", disable=not progress,
+               leave=False)
+    for i in range(0, len(samples), batch_size):
+        chunk = samples[i:i + batch_size]
+        crops = np.stack([load_image(s.image) for s in chunk])
+        detections += detector.detect(crops)
+        labels += [load_label(s.label) for s in chunk]
+        bar.update(len(chunk))
+    bar.close()
+    return score_detections(detections, labels, [s.empty for s in samples])
+
+
+def images_per_second(detector: GraspDetector, batch: int, repeats: int = 3,
+                      crop_size: int = 350) -> float:
+    """Median throughput of detector.detect on random uint8 crops (one warm-up call)."""
+    crops = np.random.default_rng(0).integers(0, 256, (batch, crop_size, crop_size, 3),
+                                              dtype=np.uint8)
+    detector.detect(crops)
+    times = []
+    for _ in range(max(1, repeats)):
+        t0 = time.perf_counter()
+        detector.detect(crops)
+        times.append(time.perf_counter() - t0)
+    return batch / statistics.median(times)
+
+
+def evaluate(weights, data_dir, split: str = "val", speed_repeats: int = 3,
+             progress: bool = True) -> dict:
+    """Every figure of `transplanter evaluate` as one JSON-ready dict."""
+    detector = GraspDetector(weights, precision="bf16")
+    result = evaluate_split(detector, data_dir, split, progress=progress)
+    result["params"] = count_parameters(detector.model)
+    result["flops"] = count_flops(detector.model, 350)
+    result["flops_at_input_size"] = count_flops(detector.model, detector.input_size)
+    result["input_size"] = detector.input_size
+    speeds: dict[str, dict[str, float | None]] = {}
+    for precision in ("fp32", "bf16"):
+        detector.precision = precision
+        speeds[precision] = {
+            str(b): images_per_second(detector, b, speed_repeats) if speed_repeats > 0 else None
+            for b in (1, 16)
+        }
+    result["images_per_s"] = speeds
+    return result
+
+
+def format_report(r: dict) -> str:
+    """A plain-text table of an evaluate() result."""
+    def pct(x):
+        return "n/a" if x is None else f"{100 * x:.2f}%"
+
+    c = r["counts"]
+    lines = [
+        f"cells {c['cells']} (seedlings {c['seedlings']}, empty {c['empty']}, "
+        f"edge {c['edge']})",
+        "Jaccard threshold  accuracy",
+    ]
+    lines += [f"  {t:>8}          {pct(a)}" for t, a in r["accuracy"].items()]
+    lines += [
+        f"edge accuracy (stem within {EDGE_PX:.0f} px of the wall, J 0.25): "
+        f"{pct(r['edge_accuracy'])}",
+        f"empty cells: precision {pct(r['empty_precision'])}, recall {pct(r['empty_recall'])}",
+        f"parameters {r['params'] / 1e6:.2f} M; FLOPs at 350 x 350 {r['flops'] / 1e9:.2f} G "
+        f"(network input {r['input_size']} px: {r['flops_at_input_size'] / 1e9:.2f} G)",
+        "images/s        batch 1   batch 16",
+    ]
+    for p, s in r["images_per_s"].items():
+        lines.append(f"  {p:<12} " + "  ".join(
+            f"{'n/a' if s[b] is None else f'{s[b]:.2f}':>8}" for b in ("1", "16")))
+    return "\n".join(lines)

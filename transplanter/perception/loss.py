@@ -1,0 +1,63 @@
+"""The LRGN loss (paper Section 2.5): sigmoid + binary cross-entropy on each head, weighted
+1 L_region + 10 L_angle + 5 L_width (AFFGA-Net's public code uses 1 / 10 / 1).
+
+Every term is the mean over all pixels (and, for the angle, all K channels), as in AFFGA-Net:
+the angle and width targets are zero outside the grasp region, so the heads also learn to stay
+silent there. The logits may be bfloat16 (autocast); the loss is computed in float32.
+
+Targets come in the compact form of data.py: region (B, H, W) 0/1, angle_bin (B, H, W) the bin
+of the grasp angle (-1 outside the region), width (B, H, W) = width_px / omega. The angle term
+equals BCE against the K-channel encoding of encoding.encode (1 at the bins of phi and phi + pi)
+but gathers the two labelled logits instead of building the (B, K, H, W) one-hot tensor.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+
+
+@dataclass(frozen=True)
+class LossWeights:
+    """Weights of the three BCE terms."""
+
+    region: float = 1.0  # L_reg
+    angle: float = 10.0  # L_ang
+    width: float = 5.0  # L_wid (AFFGA-Net's code: 1.0)
+
+
+def bce_with_logits(logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Mean of BCE(sigmoid(logits), target) = softplus(x) - t x, in float32 (the value of
+    F.binary_cross_entropy_with_logits; this form is several times faster on the CPU)."""
+    x = logits.float()
+    return F.softplus(x).mean() - (target * x).mean()
+
+
+def angle_bce(logits: torch.Tensor, angle_bin: torch.Tensor) -> torch.Tensor:
+    """Mean BCE of angle logits (B, K, H, W) against the two-hot encoding of angle_bin
+    (B, H, W), int64, -1 outside the region."""
+    x = logits.float()
+    k = x.shape[1]
+    inside = (angle_bin >= 0).float()
+    k1 = angle_bin.clamp_min(0)
+    k2 = (k1 + k // 2) % k
+    picked = x.gather(1, k1[:, None]) + x.gather(1, k2[:, None])
+    return F.softplus(x).mean() - (picked[:, 0] * inside).sum() / x.numel()
+
+
+def grasp_loss(outputs: dict[str, torch.Tensor], region: torch.Tensor, angle_bin: torch.Tensor,
+               width: torch.Tensor, weights: LossWeights = LossWeights()
+               ) -> dict[str, torch.Tensor]:
+    """outputs: logits {"region" (B,1,H,W), "angle" (B,K,H,W), "width" (B,1,H,W)}; compact
+    targets as in the module docstring. Returns {"loss": the weighted total, "region", "angle",
+    "width": the unweighted terms}."""
+    terms = {
+        "region": bce_with_logits(outputs["region"][:, 0], region),
+        "angle": angle_bce(outputs["angle"], angle_bin),
+        "width": bce_with_logits(outputs["width"][:, 0], width),
+    }
+    total = (weights.region * terms["region"] + weights.angle * terms["angle"]
+             + weights.width * terms["width"])
+    return {"loss": total, **terms}

@@ -1,0 +1,249 @@
+"""Training LRGN on a dataset folder, with exact resume and reproducible runs.
+
+A run folder RUN holds:
+  checkpoint.pt  the full state after the last finished epoch (model, optimiser, scheduler,
+                 torch RNG state, epoch, history, best score), written atomically
+  weights.pt     the model of the best validation epoch (what GraspDetector loads)
+  history.json   per-epoch losses, learning rate, time and validation figures
+A fixed seed fixes the initial weights, the sample order (a permutation drawn from
+(seed, epoch)), the augmentations (drawn from (seed, epoch, index)) and dropout (the saved torch
+RNG state), so `resume` continues an interrupted run exactly as if it had not stopped.
+
+Presets:
+  paper  Adam lr 1e-3, batch 16, 200 epochs, lr halved every 50 epochs, 350 px input, fp32
+         (the paper's recipe, for a GPU).
+  cpu    the same optimiser at 224 px input (the 350 px crops resized by 0.64), batch 8,
+         bfloat16 autocast + channels_last and a compiled loss, 30 epochs with the lr halved
+         every 10: sized for about 45 minutes on a two-core AMX CPU for ~850 training crops
+         (see models/lrgn/MODEL_CARD.md for the measured epoch time).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import asdict, dataclass, field, fields, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from transplanter.io import atomic_path, write_text_atomic
+from transplanter.perception.data import GraspDataset
+from transplanter.perception.detector import CHECKPOINT_FORMAT, GraspDetector
+from transplanter.perception.encoding import AugmentConfig
+from transplanter.perception.evaluate import evaluate_split
+from transplanter.perception.loss import LossWeights, grasp_loss
+from transplanter.perception.lrgn import LRGN, LRGNConfig, normalise
+
+PRECISIONS = ("fp32", "bf16")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """One training recipe (plain data, stored in the checkpoint)."""
+
+    variant: str = "lrgn"  # LRGNConfig.named variant (ablations: baseline, +drm, ...)
+    epochs: int = 200  # passes over the training split
+    batch_size: int = 16  # crops per optimiser step
+    lr: float = 1e-3  # Adam learning rate
+    lr_step_epochs: int = 50  # the lr is multiplied by lr_gamma every this many epochs
+    lr_gamma: float = 0.5  # lr factor per step
+    weight_decay: float = 0.0  # Adam L2 weight decay
+    input_size: int = 350  # network input (crops are resized to input_size x input_size)
+    precision: str = "fp32"  # "fp32" or "bf16" (CPU autocast)
+    compile_loss: bool = False  # torch.compile the loss (a fused kernel; ~6x faster on CPU)
+    val_every: int = 5  # validate with the rectangle metric every this many epochs (and last)
+    seed: int = 0  # seeds weights, sample order, augmentation and dropout
+    imagenet: str = ""  # optional local torchvision MobileNetV2 ImageNet weights file
+    loss: LossWeights = field(default_factory=LossWeights)  # weights of the three BCE terms
+    augment: AugmentConfig = field(default_factory=AugmentConfig)  # training augmentation
+
+    def __post_init__(self):
+        if self.precision not in PRECISIONS:
+            raise ValueError(f"precision must be one of {PRECISIONS}, got {self.precision!r}")
+        for name in ("epochs", "batch_size", "lr_step_epochs", "input_size", "val_every"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        LRGNConfig.named(self.variant)
+
+    def to_dict(self) -> dict:
+        return json.loads(json.dumps(asdict(self)))
+
+    @staticmethod
+    def from_dict(d: dict) -> TrainConfig:
+        d = dict(d)
+        known = {f.name for f in fields(TrainConfig)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ValueError(f"unknown TrainConfig fields {unknown}")
+        if "loss" in d:
+            d["loss"] = LossWeights(**d["loss"])
+        if "augment" in d:
+            a = dict(d["augment"])
+            a["scale"] = tuple(a.get("scale", AugmentConfig().scale))
+            d["augment"] = AugmentConfig(**a)
+        return TrainConfig(**d)
+
+
+PRESETS = {
+    "paper": TrainConfig(),
+    "cpu": TrainConfig(epochs=30, batch_size=8, lr_step_epochs=10, input_size=224,
+                       precision="bf16", compile_loss=True, val_every=5),
+}
+
+
+def make_model(cfg: TrainConfig) -> LRGN:
+    model = LRGN(LRGNConfig.named(cfg.variant))
+    if cfg.imagenet:
+        model.backbone.load_imagenet(cfg.imagenet)
+    return model
+
+
+def weights_dict(model: LRGN, cfg: TrainConfig, extra: dict | None = None) -> dict:
+    """The part of a checkpoint GraspDetector needs."""
+    return {
+        "format": CHECKPOINT_FORMAT,
+        "config": model.config.to_dict(),
+        "input_size": cfg.input_size,
+        "empty_threshold": 0.5,
+        "model": model.state_dict(),
+        **(extra or {}),
+    }
+
+
+def save_atomic(obj: dict, path: Path) -> None:
+    with atomic_path(path) as tmp:
+        torch.save(obj, tmp)
+
+
+def epoch_order(seed: int, epoch: int, n: int) -> np.ndarray:
+    """The sample order of one epoch (a permutation drawn from (seed, epoch))."""
+    return np.random.default_rng([seed, epoch, 7919]).permutation(n)
+
+
+def collate(items: list[dict]) -> dict:
+    return {k: torch.stack([it[k] for it in items]) for k in ("image", "region", "angle_bin",
+                                                              "width")}
+
+
+def train(data_dir, run_dir, cfg: TrainConfig, resume: bool = False, force: bool = False,
+          progress: bool = True, max_batches: int | None = None) -> dict:
+    """Train (or resume) a run; returns the final history entry. max_batches limits the
+    batches per epoch (for timing and tests)."""
+    run_dir = Path(run_dir)
+    ckpt_path = run_dir / "checkpoint.pt"
+    if resume and force:
+        raise ValueError("--resume and --force exclude each other")
+    if resume:
+        if not ckpt_path.is_file():
+            raise ValueError(f"cannot resume: {ckpt_path} not found")
+    elif run_dir.exists() and any(run_dir.iterdir()) and not force:
+        raise ValueError(f"run folder {run_dir} exists and is not empty: pass --resume to "
+                         "continue it or --force to start it again")
+    state = None
+    if resume:
+        state = torch.load(ckpt_path, map_location="cpu", weights_only=True)
+        if state.get("format") != CHECKPOINT_FORMAT or "optimizer" not in state:
+            raise ValueError(f"{ckpt_path} is not a training checkpoint of `transplanter train`")
+        saved = TrainConfig.from_dict(state["train_config"])
+        # Only the length of the run may change on resume; the recipe is the saved one.
+        cfg = replace(saved, epochs=cfg.epochs)
+
+    torch.manual_seed(cfg.seed)
+    model = make_model(cfg).to(memory_format=torch.channels_last)
+    optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    scheduler = torch.optim.lr_scheduler.StepLR(optimizer, cfg.lr_step_epochs, cfg.lr_gamma)
+    history: list[dict] = []
+    best = -1.0
+    start_epoch = 0
+    if state is not None:
+        model.load_state_dict(state["model"])
+        optimizer.load_state_dict(state["optimizer"])
+        scheduler.load_state_dict(state["scheduler"])
+        torch.set_rng_state(state["torch_rng"])
+        history = list(state["history"])
+        best = float(state["best"])
+        start_epoch = int(state["epoch"])
+
+    train_set = GraspDataset(data_dir, "train", cfg.input_size, cfg.augment, cfg.seed,
+                             model.config.angle_classes)
+    try:
+        GraspDataset(data_dir, "val", cfg.input_size)
+        has_val = True
+    except ValueError:
+        has_val = False
+    steps = len(train_set) // cfg.batch_size
+    if steps == 0:
+        raise ValueError(f"{len(train_set)} training samples are fewer than one batch of "
+                         f"{cfg.batch_size}")
+    if max_batches is not None:
+        steps = min(steps, max_batches)
+    loss_fn = torch.compile(grasp_loss) if cfg.compile_loss else grasp_loss
+    run_dir.mkdir(parents=True, exist_ok=True)
+    write_text_atomic(run_dir / "train_config.json", json.dumps(cfg.to_dict(), indent=2))
+
+    bar = tqdm(total=cfg.epochs * steps, initial=start_epoch * steps, desc="train",
+               unit="batch", disable=not progress, dynamic_ncols=True)
+    entry: dict = history[-1] if history else {}
+    for epoch in range(start_epoch, cfg.epochs):
+        model.train()
+        train_set.set_epoch(epoch)
+        order = epoch_order(cfg.seed, epoch, len(train_set))
+        sums = {"loss": 0.0, "region": 0.0, "angle": 0.0, "width": 0.0}
+        t0 = time.perf_counter()
+        lr = optimizer.param_groups[0]["lr"]
+        for step in range(steps):
+            idx = order[step * cfg.batch_size:(step + 1) * cfg.batch_size]
+            batch = collate([train_set[int(i)] for i in idx])
+            x = normalise(batch["image"])
+            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.precision == "bf16"):
+                out = model(x)
+            terms = loss_fn(out, batch["region"], batch["angle_bin"], batch["width"], cfg.loss)
+            optimizer.zero_grad(set_to_none=True)
+            terms["loss"].backward()
+            optimizer.step()
+            for k in sums:
+                sums[k] += float(terms[k].detach())
+            bar.update(1)
+            bar.set_postfix(epoch=epoch + 1, loss=f"{sums['loss'] / (step + 1):.4f}",
+                            lr=f"{lr:.2e}")
+        scheduler.step()
+        entry = {"epoch": epoch + 1, "lr": lr, "seconds": time.perf_counter() - t0,
+                 **{f"train_{k}": v / steps for k, v in sums.items()}}
+        last = epoch + 1 == cfg.epochs
+        if has_val and ((epoch + 1) % cfg.val_every == 0 or last):
+            detector = GraspDetector.from_model(model, cfg.input_size, precision=cfg.precision)
+            val = evaluate_split(detector, data_dir, "val", progress=False)
+            entry["val"] = val
+            score = val["accuracy"]["0.25"] or 0.0
+            bar.write(f"epoch {epoch + 1}: val accuracy@0.25 {100 * score:.2f}%, empty "
+                      f"precision {val['empty_precision']}, recall {val['empty_recall']}")
+            if score >= best:
+                best = score
+                save_atomic(weights_dict(model, cfg, {"val": val, "epoch": epoch + 1}),
+                            run_dir / "weights.pt")
+            model.train()
+        elif not has_val and last:
+            save_atomic(weights_dict(model, cfg, {"epoch": epoch + 1}), run_dir / "weights.pt")
+        history.append(entry)
+        save_atomic(
+            {
+                **weights_dict(model, cfg),
+                "optimizer": optimizer.state_dict(),
+                "scheduler": scheduler.state_dict(),
+                "torch_rng": torch.get_rng_state(),
+                "epoch": epoch + 1,
+                "history": history,
+                "best": best,
+                "train_config": cfg.to_dict(),
+            },
+            ckpt_path,
+        )
+        write_text_atomic(run_dir / "history.json", json.dumps(history, indent=2))
+    bar.close()
+    if not math.isfinite(entry.get("train_loss", 0.0)):
+        raise ValueError("training diverged (non-finite loss)")
+    return entry
