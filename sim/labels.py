@@ -1,0 +1,382 @@
+"""Ground-truth grasps of a cell (the oracle) and the dense per-crop labels made from them.
+
+The paper's labelling principles, made geometric:
+1. the grasp point as close as possible to the seedling centre (the stem base);
+2. the closing direction phi perpendicular to the line joining the two cotyledons;
+3. the finger landing points as far as possible from the cell walls.
+
+The fingers (planning.gripper: blades `finger_thickness` along the closing direction and
+`finger_width` across it, inner faces at +-w/2 from the grasp point) descend vertically from
+above the canopy to `grasp_insertion_depth` below the substrate. A vertical sweep of a box is a
+taller box, and every leaf and stem lies between the substrate and the canopy top, so a blade is
+collision-free exactly when its footprint (a rectangle in xy) misses the xy projection of every
+leaf and stem triangle of this cell and its neighbours. Here that test is exact: in the grasp
+frame (u along phi, v across) each triangle is clipped to the blade's v band, which leaves an
+interval of u, and a blade collides iff its u interval overlaps one of them. The blades must
+also fit, with `grasp_wall_margin`, inside the tapered cell at the depth of their tips.
+
+The search scores (angle offset, shift along v) combinations in order of how far they depart
+from principles 1-2, and for each one every pair of finger positions on a 0.2 mm grid; a grasp
+that collides or leaves the cell is kept only as a penalised last resort, so the oracle is the
+principled grasp whenever a collision-free one exists near it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from planning.frames import CropFrame
+from planning.grasp import wrap_grasp_angle
+from planning.gripper import gripper_geometry
+
+if TYPE_CHECKING:
+    from sim.world import TrayWorld
+
+Grasp = tuple[float, float, float, float]
+
+GRID_STEP = 0.0002
+"""Spacing (m) of the finger positions the oracle tries along the closing direction."""
+
+ANGLE_OFFSETS = np.radians([0.0, 5.0, -5.0, 10.0, -10.0, 15.0, -15.0, 20.0, -20.0, 30.0, -30.0,
+                            45.0, -45.0, 90.0])
+"""Departures (rad) from the perpendicular to the cotyledon axis that the oracle may take."""
+
+V_SHIFTS = 1e-3 * np.array([0.0, 1.0, -1.0, 2.0, -2.0, 3.0, -3.0, 4.0, -4.0, 5.0, -5.0,
+                            6.0, -6.0, 8.0, -8.0])
+"""Shifts (m) of the grasp point across the closing direction (along the cotyledon axis)."""
+
+SIGMA_POSITION = 0.001  # m: 1 mm away from the stem base costs 1
+SIGMA_ANGLE = math.radians(2.0)  # rad: 2 degrees off the perpendicular costs 1
+WALL_GAIN_CAP = 0.0015  # m: wall clearance beyond this earns nothing more
+LEAF_GAIN_CAP = 0.001  # m: leaf / stem clearance beyond this earns nothing more
+GAIN_SCALE = 0.001  # m: 1 mm of (capped) clearance earns 1
+PENALTY = 1.0e4  # per blade that collides or leaves the cell (the last-resort ranking)
+STRADDLE_PENALTY = 2.0  # when the stem base is not between the fingers
+MAX_CANDIDATES = 8
+
+
+@dataclass(frozen=True)
+class CellObstacles:
+    """What the blades must miss around one cell: the xy projections (n, 3, 2) of every leaf and
+    stem triangle of the cell and its neighbours near the opening, tray frame, metres."""
+
+    triangles: np.ndarray
+
+
+def cell_obstacles(world: TrayWorld, row: int, col: int) -> CellObstacles:
+    """Leaf and stem triangles (projected to xy) of the cell and its 8 neighbours that reach
+    within the cell's top opening."""
+    tray = world.tray
+    centre = tray.cell_centre(row, col)
+    half = 0.5 * tray.top_opening + 0.001
+    tris = []
+    for cell in [world.contents(row, col), *world.neighbours(row, col)]:
+        for part in cell.parts:
+            if part.kind not in ("leaf", "stem"):
+                continue
+            t = part.vertices[part.faces][:, :, :2]
+            lo, hi = t.min(axis=1), t.max(axis=1)
+            near = ((lo < centre + half) & (hi > centre - half)).all(axis=1)
+            tris.append(t[near])
+    triangles = np.concatenate(tris) if tris else np.zeros((0, 3, 2))
+    return CellObstacles(triangles=triangles)
+
+
+def band_intervals(tri_uv: np.ndarray, v0: float, v1: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact u extent (lo, hi) of each triangle (n, 3, 2 as u, v) clipped to the band
+    v0 <= v <= v1, for the triangles that meet the band."""
+    U, V = tri_uv[..., 0], tri_uv[..., 1]
+    cands = [np.where((V >= v0) & (V <= v1), U, np.nan)]
+    for k in range(3):
+        ua, va = U[:, k], V[:, k]
+        ub, vb = U[:, (k + 1) % 3], V[:, (k + 1) % 3]
+        dv = vb - va
+        safe = np.where(dv == 0.0, 1.0, dv)
+        for line in (v0, v1):
+            s = (line - va) / safe
+            ok = (dv != 0.0) & (s >= 0.0) & (s <= 1.0)
+            cands.append(np.where(ok, ua + s * (ub - ua), np.nan)[:, None])
+    c = np.concatenate(cands, axis=1)
+    meets = ~np.isnan(c).all(axis=1)
+    c = c[meets]
+    return np.nanmin(c, axis=1), np.nanmax(c, axis=1)
+
+
+def to_grasp_frame(xy: np.ndarray, origin: np.ndarray, phi: float) -> np.ndarray:
+    """Tray xy (..., 2) -> (u, v): u along phi, v across it, relative to `origin`."""
+    d = np.asarray(xy) - origin
+    c, s = math.cos(phi), math.sin(phi)
+    return np.stack([d[..., 0] * c + d[..., 1] * s, -d[..., 0] * s + d[..., 1] * c], axis=-1)
+
+
+def merge_intervals(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The union of intervals [lo_i, hi_i] as sorted disjoint intervals."""
+    if len(lo) == 0:
+        return lo, hi
+    order = np.argsort(lo)
+    lo, hi = lo[order], hi[order]
+    reach = np.maximum.accumulate(hi)
+    start = np.concatenate([[True], lo[1:] > reach[:-1]])
+    groups = np.cumsum(start) - 1
+    return lo[start], np.maximum.reduceat(hi, np.flatnonzero(start))[: groups[-1] + 1]
+
+
+def _blade_checks(lo: np.ndarray, hi: np.ndarray, inner: np.ndarray, sign: float,
+                  thickness: float, clearance: float) -> tuple[np.ndarray, np.ndarray]:
+    """For blades whose inner face is at u = inner (k,) and which extend `thickness` toward
+    sign * u: (collides (k,) bool, clearance (k,) m to the nearest interval, capped)."""
+    a = inner if sign > 0 else inner - thickness
+    b = a + thickness
+    if len(lo) == 0:
+        return np.zeros(len(inner), bool), np.full(len(inner), LEAF_GAIN_CAP)
+    gap = np.maximum(lo[None, :] - b[:, None], a[:, None] - hi[None, :]).min(axis=1)
+    return gap < clearance, np.minimum(gap, LEAF_GAIN_CAP)
+
+
+def _wall_clearance(origin: np.ndarray, centre: np.ndarray, phi: float, u0: np.ndarray,
+                    u1: np.ndarray, half_v: float, limit: float) -> np.ndarray:
+    """Clearance (m) between blade rectangles (u in [u0, u1], v in +-half_v around `origin`,
+    grasp frame at phi) and a square of half-side `limit` around `centre`; negative: outside."""
+    c, s = math.cos(phi), math.sin(phi)
+    eu, ev = np.array([c, s]), np.array([-s, c])
+    worst = np.full(len(u0), -np.inf)
+    for u in (u0, u1):
+        for v in (-half_v, half_v):
+            p = (origin - centre)[None, :] + u[:, None] * eu[None, :] + v * ev[None, :]
+            worst = np.maximum(worst, np.abs(p).max(axis=1))
+    return limit - worst
+
+
+@dataclass(frozen=True)
+class _Scored:
+    cost: float
+    grasp: Grasp
+    feasible: bool
+
+
+class _CellSearch:
+    """The oracle's search for one non-empty cell."""
+
+    def __init__(self, world: TrayWorld, row: int, col: int) -> None:
+        cfg = world.config
+        seedling = world.seedling(row, col)
+        assert seedling is not None
+        gripper = gripper_geometry()
+        self.t = gripper.finger_thickness
+        self.half_v = 0.5 * gripper.finger_width
+        self.w_max = gripper.max_opening
+        self.w_min = cfg.grasp_min_opening
+        self.clearance = cfg.grasp_leaf_clearance
+        self.margin = cfg.grasp_wall_margin
+        tray = world.tray
+        self.centre = tray.cell_centre(row, col)
+        z_tip = world.contents(row, col).substrate_z - cfg.grasp_insertion_depth
+        self.limit = tray.inner_half_side(z_tip)
+        self.base = seedling.stem_base[:2].copy()
+        self.phi0 = seedling.leaf_axis + 0.5 * math.pi
+        self.triangles = cell_obstacles(world, row, col).triangles
+        self.reach = 0.5 * tray.top_opening
+        self.grid = np.arange(-self.reach, self.reach + 1e-9, GRID_STEP)
+
+    def score(self, d_phi: float, shift: float, soft: bool = False) -> _Scored | None:
+        """Best finger pair for one (angle offset, shift along v) combination; None when no pair
+        is collision-free and inside the cell, unless `soft`, which then ranks the pairs with
+        PENALTY per offending blade (the last resort)."""
+        phi = self.phi0 + d_phi
+        ev = np.array([-math.sin(phi), math.cos(phi)])
+        origin = self.base + shift * ev
+        tri_uv = to_grasp_frame(self.triangles, origin, phi)
+        band = self.half_v + self.clearance
+        lo, hi = merge_intervals(*band_intervals(tri_uv, -band, band))
+        reach = min(self.reach, self.limit + float(np.abs(origin - self.centre).max()))
+        g = self.grid[np.abs(self.grid) <= reach + self.t]
+        hit_p, clear_p = _blade_checks(lo, hi, g, +1.0, self.t, self.clearance)
+        hit_m, clear_m = _blade_checks(lo, hi, g, -1.0, self.t, self.clearance)
+        wall_p = _wall_clearance(origin, self.centre, phi, g, g + self.t, self.half_v, self.limit)
+        wall_m = _wall_clearance(origin, self.centre, phi, g - self.t, g, self.half_v, self.limit)
+        bad_p = hit_p.astype(float) + (wall_p < self.margin)
+        bad_m = hit_m.astype(float) + (wall_m < self.margin)
+        if soft:
+            ip, im = np.arange(len(g)), np.arange(len(g))
+        else:
+            ip, im = np.flatnonzero(bad_p == 0), np.flatnonzero(bad_m == 0)
+            if len(ip) == 0 or len(im) == 0:
+                return None
+        P, M = g[ip][:, None], g[im][None, :]
+        w = P - M
+        c = 0.5 * (P + M)
+        bad = bad_p[ip][:, None] + bad_m[im][None, :]
+        gain = (np.minimum(np.minimum(wall_p[ip][:, None], wall_m[im][None, :]), WALL_GAIN_CAP)
+                + np.minimum(clear_p[ip][:, None], clear_m[im][None, :])) / GAIN_SCALE
+        cost = (c**2 / SIGMA_POSITION**2 + _prior(d_phi, shift) - gain + PENALTY * bad
+                + STRADDLE_PENALTY * ((P <= 0.0) | (M >= 0.0)))
+        cost = np.where((w >= self.w_min) & (w <= self.w_max), cost, np.inf)
+        k = int(np.argmin(cost))
+        if not np.isfinite(cost.flat[k]):
+            return None
+        i, j = divmod(k, cost.shape[1])
+        eu = np.array([math.cos(phi), math.sin(phi)])
+        xy = origin + c[i, j] * eu
+        grasp = (float(xy[0]), float(xy[1]), wrap_grasp_angle(phi), float(w[i, j]))
+        return _Scored(float(cost[i, j]), grasp, bool(bad[i, j] == 0))
+
+
+def _prior(d_phi: float, shift: float) -> float:
+    """The part of the cost fixed by the combination (a lower bound once gains are added)."""
+    return (shift / SIGMA_POSITION) ** 2 + (d_phi / SIGMA_ANGLE) ** 2
+
+
+COMBOS = sorted(
+    ((float(a), float(s)) for a in ANGLE_OFFSETS for s in V_SHIFTS), key=lambda c: _prior(*c)
+)
+"""Every (angle offset, shift) combination, in order of its fixed cost."""
+
+
+def _ranked(world: TrayWorld, row: int, col: int, count: int) -> list[_Scored]:
+    """Scored combinations, best first, evaluated in order of their fixed cost until none left
+    can beat the best (branch and bound) and `count` feasible ones are known. When no
+    combination has a feasible grasp, all are ranked again with penalties (last resort)."""
+    search = _CellSearch(world, row, col)
+    max_gain = (WALL_GAIN_CAP + LEAF_GAIN_CAP) / GAIN_SCALE
+    scored: list[_Scored] = []
+    best = math.inf
+    for d_phi, shift in COMBOS:
+        if _prior(d_phi, shift) - max_gain > best and len(scored) >= count:
+            break
+        s = search.score(d_phi, shift)
+        if s is not None:
+            scored.append(s)
+            best = min(best, s.cost)
+    if not scored:
+        scored = [s for c in COMBOS if (s := search.score(*c, soft=True)) is not None]
+    scored.sort(key=lambda s: s.cost)
+    return scored
+
+
+def oracle_grasp(world: TrayWorld, row: int, col: int) -> Grasp | None:
+    """The ground-truth grasp (x, y, phi, w) of a cell (tray frame; m, rad with phi in [0, pi);
+    w between the finger inner faces), None for an empty cell: the lowest-cost grasp over all
+    combinations of angle offset and shift (exact, by branch and bound on the fixed cost)."""
+    if world.seedling(row, col) is None:
+        return None
+    return _ranked(world, row, col, 1)[0].grasp
+
+
+def oracle_candidates(world: TrayWorld, row: int, col: int) -> list[Grasp]:
+    """Ranked ground-truth grasps of a cell, best first ([0] is `oracle_grasp`), empty for an
+    empty cell: the best grasps of further combinations (angle offsets, shifts along the
+    cotyledon axis), collision-free ones first, for a verifier to fall back on."""
+    first = oracle_grasp(world, row, col)
+    if first is None:
+        return []
+    out: list[Grasp] = [first]
+    for s in _ranked(world, row, col, MAX_CANDIDATES):
+        if all(_distinct(s.grasp, g) for g in out):
+            out.append(s.grasp)
+        if len(out) == MAX_CANDIDATES:
+            break
+    return out
+
+
+def _distinct(a: Grasp, b: Grasp) -> bool:
+    d_phi = abs(wrap_grasp_angle(a[2] - b[2]))
+    d_phi = min(d_phi, math.pi - d_phi)
+    return math.hypot(a[0] - b[0], a[1] - b[1]) > 5e-4 or d_phi > 1e-3 or abs(a[3] - b[3]) > 5e-4
+
+
+def grasp_clear(world: TrayWorld, row: int, col: int, grasp: Grasp) -> bool:
+    """Whether a tray grasp's blades miss every leaf and stem around the cell and fit inside the
+    tapered cell with the configured margins (the oracle's own exact test)."""
+    return bool(grasps_clear(world, row, col, np.array([grasp]))[0])
+
+
+def grasps_clear(world: TrayWorld, row: int, col: int, grasps: np.ndarray) -> np.ndarray:
+    """`grasp_clear` for many grasps (k, 4) at once -> (k,) bool."""
+    cfg = world.config
+    gripper = gripper_geometry()
+    t, half_v = gripper.finger_thickness, 0.5 * gripper.finger_width
+    tray = world.tray
+    centre = tray.cell_centre(row, col)
+    limit = tray.inner_half_side(world.contents(row, col).substrate_z - cfg.grasp_insertion_depth)
+    triangles = cell_obstacles(world, row, col).triangles
+    band = half_v + cfg.grasp_leaf_clearance
+    out = np.empty(len(grasps), bool)
+    for k, (x, y, phi, w) in enumerate(np.asarray(grasps, dtype=float)):
+        origin = np.array([x, y])
+        lo, hi = band_intervals(to_grasp_frame(triangles, origin, phi), -band, band)
+        inner = np.array([0.5 * w])
+        hit_p, _ = _blade_checks(lo, hi, inner, +1.0, t, cfg.grasp_leaf_clearance)
+        hit_m, _ = _blade_checks(lo, hi, -inner, -1.0, t, cfg.grasp_leaf_clearance)
+        wall_p = _wall_clearance(origin, centre, phi, inner, inner + t, half_v, limit)
+        wall_m = _wall_clearance(origin, centre, phi, -inner - t, -inner, half_v, limit)
+        out[k] = not (hit_p[0] or hit_m[0]) and min(wall_p[0], wall_m[0]) >= cfg.grasp_wall_margin
+    return out
+
+
+def wall_distance(world: TrayWorld, row: int, col: int) -> float:
+    """Distance (m) from the stem base to the nearest inner wall at the substrate surface; NaN
+    for an empty cell."""
+    seedling = world.seedling(row, col)
+    if seedling is None:
+        return math.nan
+    cell = world.contents(row, col)
+    half = world.tray.inner_half_side(cell.substrate_z)
+    offset = np.abs(seedling.stem_base[:2] - world.tray.cell_centre(row, col))
+    return float(half - offset.max())
+
+
+def dense_labels(world: TrayWorld, row: int, col: int, crop: CropFrame) -> dict:
+    """AFFGA-style dense labels of one cell crop, from the oracle grasp.
+
+    region: (size, size) bool, the crop pixels whose tray point (on the crop's plane) is within
+    `label_region_radius` of the oracle grasp point and from which the oracle grasp (same phi,
+    w) is still collision-free (the whole disc when even the oracle is a last resort); angle:
+    (size, size) float32 image angle of the grasp in radians, stored in [0, pi) (phi and
+    phi + pi are the same two-finger grasp), NaN outside the region; width: (size, size) float32
+    opening in crop pixels, 0 outside the region. Metadata: stem_xy_mm (2,) stem base in the
+    tray frame; leaf_axis_deg, the cotyledon line's direction in the tray frame, [0, 180);
+    wall_distance_mm, stem base to the nearest wall at the substrate; grasp (4,) the oracle
+    grasp (u, v, phi, w) in crop pixels / radians. Empty cell: no region, NaN metadata."""
+    size = crop.size
+    region = np.zeros((size, size), bool)
+    angle = np.full((size, size), np.nan, np.float32)
+    width = np.zeros((size, size), np.float32)
+    seedling = world.seedling(row, col)
+    grasp = world.oracle_grasp(row, col)
+    if seedling is None or grasp is None:
+        nan2 = np.full(2, np.nan)
+        return {"region": region, "angle": angle, "width": width, "stem_xy_mm": nan2,
+                "leaf_axis_deg": np.float64(np.nan), "wall_distance_mm": np.float64(np.nan),
+                "grasp": np.full(4, np.nan)}
+    x, y, phi, w = grasp
+    u, v, phi_px, w_px = crop.grasp_to_crop(x, y, phi, w)
+    radius = world.config.label_region_radius
+    # Only pixels near the grasp point can be in the region: map a window around it.
+    r_px = radius / crop.metres_per_pixel(np.array([u, v])) + 2.0
+    a0, a1 = max(int(math.floor(u - r_px)), 0), min(int(math.ceil(u + r_px)) + 1, size)
+    b0, b1 = max(int(math.floor(v - r_px)), 0), min(int(math.ceil(v + r_px)) + 1, size)
+    if a0 < a1 and b0 < b1:
+        aa, bb = np.meshgrid(np.arange(a0, a1), np.arange(b0, b1))
+        xy = crop.to_tray(np.stack([aa, bb], axis=-1).astype(float))
+        disc = np.hypot(xy[..., 0] - x, xy[..., 1] - y) <= radius
+        inside = disc.copy()
+        if disc.any() and grasp_clear(world, row, col, grasp):
+            pts = xy[disc]
+            shifted = np.column_stack([pts, np.full(len(pts), phi), np.full(len(pts), w)])
+            inside[disc] = grasps_clear(world, row, col, shifted)
+        region[b0:b1, a0:a1] = inside
+    angle[region] = wrap_grasp_angle(phi_px)
+    width[region] = w_px
+    return {
+        "region": region,
+        "angle": angle,
+        "width": width,
+        "stem_xy_mm": 1e3 * seedling.stem_base[:2].astype(float),
+        "leaf_axis_deg": np.float64(math.degrees(seedling.leaf_axis)),
+        "wall_distance_mm": np.float64(1e3 * wall_distance(world, row, col)),
+        "grasp": np.array([u, v, phi_px, w_px]),
+    }
