@@ -9,48 +9,54 @@ from both sides (VTK culls back faces and shades a face by its normal).
 
 from __future__ import annotations
 
-import io
-
 import numpy as np
 
 
 def corner_normals(
     vertices: np.ndarray, faces: np.ndarray, crease_deg: float = 50.0
-) -> np.ndarray:
-    """Unit normals (M, 3, 3) of every face corner: the area-weighted mean of the normals of the
-    faces around that vertex that bend less than `crease_deg` from this face (faces
-    counter-clockwise seen from outside). Smooth across gentle bends (a curled leaf), sharp at
-    creases (the edges of a box-shaped plug), whether or not the mesh shares vertices there."""
+) -> tuple[np.ndarray, np.ndarray]:
+    """Normals for every face corner, smooth across gentle bends (a curled leaf) and sharp at
+    creases (the edges of a box-shaped plug), whether or not the mesh shares vertices there.
+
+    Returns (normals (K, 3) unit vectors, index (M, 3) into normals per face corner). A corner
+    uses its vertex's normal unless that normal bends more than `crease_deg` from
+    the corner's face (faces counter-clockwise seen from outside); vertex normals are weighted by
+    the faces' angles at the vertex; then it uses the face's own
+    normal."""
     v = np.asarray(vertices, dtype=float)
     f = np.asarray(faces, dtype=np.int64)
-    # The cross product's length is twice the face area, which is the weighting we want.
-    n_face = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
-    length = np.linalg.norm(n_face, axis=1)
-    unit = n_face / np.where(length > 0.0, length, 1.0)[:, None]
-    # All pairs (a, b) of corners that share a vertex, a and b included.
-    vid = f.reshape(-1)
-    order = np.argsort(vid, kind="stable")
-    _, start, size = np.unique(vid[order], return_index=True, return_counts=True)
-    group_size = np.repeat(size, size)
-    group_start = np.repeat(start, size)
-    a = np.repeat(np.arange(len(vid)), group_size)
-    offset = np.arange(len(a)) - np.repeat(np.cumsum(group_size) - group_size, group_size)
-    b = np.repeat(group_start, group_size) + offset
-    a, b = order[a], order[b]
-    fa, fb = a // 3, b // 3
-    keep = np.einsum("ij,ij->i", unit[fa], unit[fb]) >= np.cos(np.radians(crease_deg))
-    n = np.zeros((len(vid), 3))
-    np.add.at(n, a[keep], n_face[fb[keep]])
-    norm = np.linalg.norm(n, axis=1)
-    n[norm == 0.0] = (0.0, 0.0, 1.0)
-    norm[norm == 0.0] = 1.0
-    return (n / norm[:, None]).reshape(len(f), 3, 3)
+    p = v[f]  # (M, 3 corners, 3)
+    unit_face = _unit(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]))
+    # Weight each face by its angle at the vertex: a box corner then gets the mean of its three
+    # faces (54.7 degrees from each, a crease), however the faces are sized or split.
+    e1 = p[:, [1, 2, 0]] - p
+    e2 = p[:, [2, 0, 1]] - p
+    cos = np.einsum("mkj,mkj->mk", e1, e2) / np.maximum(
+        np.linalg.norm(e1, axis=2) * np.linalg.norm(e2, axis=2), 1e-30
+    )
+    angle = np.arccos(np.clip(cos, -1.0, 1.0))
+    n_vert = np.zeros_like(v)
+    for k in range(3):
+        np.add.at(n_vert, f[:, k], angle[:, k, None] * unit_face)
+    n_vert = _unit(n_vert)
+    sharp = np.einsum("mkj,mj->mk", n_vert[f], unit_face) < np.cos(np.radians(crease_deg))
+    index = f.copy()
+    m, k = np.nonzero(sharp)
+    index[m, k] = len(v) + np.arange(len(m))
+    return np.concatenate([n_vert, unit_face[m]]), index
+
+
+def _unit(n: np.ndarray) -> np.ndarray:
+    length = np.linalg.norm(n, axis=1)
+    out = n / np.where(length > 0.0, length, 1.0)[:, None]
+    out[length == 0.0] = (0.0, 0.0, 1.0)
+    return out
 
 
 def _block(prefix: str, rows: np.ndarray, fmt: str) -> str:
-    buf = io.StringIO()
-    np.savetxt(buf, rows, fmt=f"{prefix} {fmt} {fmt} {fmt}")
-    return buf.getvalue()
+    """OBJ lines "prefix a b c" of the rows of an (n, 3) array (%-formatting: fast)."""
+    line = f"{prefix} {fmt} {fmt} {fmt}\n"
+    return (line * len(rows)) % tuple(rows.ravel().tolist())
 
 
 def mesh_to_obj(
@@ -60,8 +66,8 @@ def mesh_to_obj(
     name: str = "mesh",
     crease_deg: float = 50.0,
 ) -> str:
-    """OBJ text of one triangle mesh: `v` lines (metres, as given), one `vn` line per face corner
-    (see corner_normals), `f v//vn` lines (1-based). With `double_sided` each face also appears
+    """OBJ text of one triangle mesh: `v` lines (metres, as given), `vn` lines (see
+    corner_normals), `f v//vn` lines (1-based). With `double_sided` each face also appears
     with reversed winding and negated normals."""
     v = np.asarray(vertices, dtype=float)
     f = np.asarray(faces, dtype=np.int64)
@@ -69,20 +75,18 @@ def mesh_to_obj(
         raise ValueError(f"mesh {name!r}: need vertices (N, 3) and faces (M>0, 3)")
     if f.min() < 0 or f.max() >= len(v):
         raise ValueError(f"mesh {name!r}: face indices must lie in 0..{len(v) - 1}")
-    n = corner_normals(v, f, crease_deg).reshape(-1, 3)
+    n, corner = corner_normals(v, f, crease_deg)
     normals = np.concatenate([n, -n]) if double_sided else n
-    corner = np.arange(1, 3 * len(f) + 1).reshape(len(f), 3)
     one = f + 1
+    corner = corner + 1
     front = np.stack([one, corner], axis=-1).reshape(len(f), 6)
-    parts = [f"o {name}\n", _block("v", v, "%.7g"), _block("vn", normals, "%.5f")]
+    parts = [f"o {name}\n", _block("v", v, "%.6g"), _block("vn", normals, "%.4f")]
     parts.append(_block_faces(front))
     if double_sided:
-        back = np.stack([one[:, ::-1], corner[:, ::-1] + 3 * len(f)], axis=-1)
+        back = np.stack([one[:, ::-1], corner[:, ::-1] + len(n)], axis=-1)
         parts.append(_block_faces(back.reshape(len(f), 6)))
     return "".join(parts)
 
 
 def _block_faces(rows: np.ndarray) -> str:
-    buf = io.StringIO()
-    np.savetxt(buf, rows, fmt="f %d//%d %d//%d %d//%d")
-    return buf.getvalue()
+    return ("f %d//%d %d//%d %d//%d\n" * len(rows)) % tuple(rows.ravel().tolist())

@@ -95,14 +95,14 @@ def rendered():
 def test_obj_has_normals_and_sharp_box_edges():
     v, f = box_mesh([0, 0, 0], [1, 2, 3])
     text = mesh_to_obj(v, f)
-    assert text.count("\nv ") == 8 and text.count("\nvn ") == 36 and text.count("\nf ") == 12
-    n = corner_normals(v, f)
+    assert text.count("\nv ") == 8 and text.count("\nf ") == 12 and "\nvn " in text
+    n, index = corner_normals(v, f)
     # Every corner normal of a box equals its face's normal (creases are kept sharp).
     face_n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
     face_n /= np.linalg.norm(face_n, axis=1)[:, None]
-    assert np.allclose(n, face_n[:, None, :])
+    assert np.allclose(n[index], face_n[:, None, :])
     two = mesh_to_obj(v, f, double_sided=True)
-    assert two.count("\nf ") == 24 and two.count("\nvn ") == 72
+    assert two.count("\nf ") == 24 and two.count("\nvn ") == 2 * text.count("\nvn ")
     with pytest.raises(ValueError, match="face indices"):
         mesh_to_obj(v, f + 10)
 
@@ -112,9 +112,9 @@ def test_obj_smooth_normals_on_a_gentle_bend():
     a = np.radians(20.0)
     v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0], [0, 2, np.sin(a)], [1, 2, np.sin(a)]])
     f = np.array([[0, 1, 3], [0, 3, 2], [2, 3, 5], [2, 5, 4]])
-    n = corner_normals(v, f)
-    assert np.allclose(n[1, 2], n[2, 0])  # vertex 2 seen from both sides of the bend
-    assert 0.0 < np.degrees(np.arccos(n[1, 2] @ [0, 0, 1])) < 20.0
+    n, index = corner_normals(v, f)
+    assert index[1, 2] == index[2, 0] == 2  # vertex 2 has one normal on both sides of the bend
+    assert 0.0 < np.degrees(np.arccos(n[2] @ [0, 0, 1])) < 20.0
 
 
 def test_images_types_and_sizes(rendered):
