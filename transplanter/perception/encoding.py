@@ -167,9 +167,10 @@ def warp_labels(region, angle, width, A: np.ndarray, size: int):
 
 
 def warp_image(image: np.ndarray, A: np.ndarray, size: int) -> np.ndarray:
-    """Warp an RGB uint8 image with the 2x3 map A (bilinear, edges replicated)."""
+    """Warp an RGB uint8 image with the 2x3 map A (bilinear; edges replicated, not mirrored,
+    so no unlabelled mirror image of a seedling appears)."""
     return cv2.warpAffine(image, A, (size, size), flags=cv2.INTER_LINEAR,
-                          borderMode=cv2.BORDER_REFLECT_101)
+                          borderMode=cv2.BORDER_REPLICATE)
 
 
 def jitter_colour(image: np.ndarray, rng: np.random.Generator, cfg: AugmentConfig) -> np.ndarray:

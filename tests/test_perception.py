@@ -1,0 +1,386 @@
+"""LRGN perception: network shapes and sizes, label encoding and augmentation, loss, training,
+resume, the detector and its checkpoint errors, evaluation. Tiny inputs, fp32."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from dataclasses import replace
+
+import cv2
+import numpy as np
+import pytest
+import torch
+import torch.nn.functional as F
+
+from planning.frames import CameraModel, CropFrame, image_angle
+from planning.grasp import angle_distance
+from transplanter.perception import encoding
+from transplanter.perception.data import GraspDataset, read_manifest
+from transplanter.perception.detector import GraspDetector
+from transplanter.perception.evaluate import score_detections
+from transplanter.perception.loss import angle_bce, bce_with_logits, grasp_loss
+from transplanter.perception.lrgn import (
+    LRGN,
+    LRGNConfig,
+    count_flops,
+    count_parameters,
+    normalise,
+)
+from transplanter.perception.mobilenet import MobileNetV2Features
+from transplanter.perception.train import TrainConfig, train
+
+TINY = dict(drm_channels=64, branch_channels=32, shallow_channels=16, fuse_channels=32,
+            head_channels=16, dropout=0.0)
+
+
+# --- a tiny synthetic dataset in the format of `transplanter dataset` ------------------------
+
+def draw_cell(size: int, rng: np.random.Generator, empty: bool):
+    """A brown cell with (unless empty) a green 'seedling': two leaves along a random axis and a
+    stem at a random point. The grasp closes across the leaf axis at the stem."""
+    img = np.zeros((size, size, 3), np.uint8)
+    img[:] = (110, 80, 50)
+    region = np.zeros((size, size), bool)
+    angle = np.full((size, size), np.nan, np.float32)
+    width = np.full((size, size), np.nan, np.float32)
+    if empty:
+        return img, region, angle, width, (math.nan,) * 4
+    c = rng.uniform(0.3, 0.7, 2) * size
+    axis = rng.uniform(0, math.pi)
+    d = np.array([math.cos(axis), -math.sin(axis)])
+    half = 0.3 * size
+    p0, p1 = (c - half * d).astype(int), (c + half * d).astype(int)
+    cv2.line(img, tuple(int(t) for t in p0), tuple(int(t) for t in p1), (40, 170, 40),
+             max(2, size // 12))
+    cv2.circle(img, tuple(int(t) for t in c), max(2, size // 20), (230, 230, 120), -1)
+    yy, xx = np.mgrid[:size, :size]
+    region = (xx - c[0]) ** 2 + (yy - c[1]) ** 2 <= (size / 16) ** 2
+    phi = encoding.bin_angle(encoding.angle_bin(axis + math.pi / 2))
+    w = 0.25 * size
+    angle[region] = phi
+    width[region] = w
+    return img, region, angle, width, (float(c[0]), float(c[1]), float(phi), w)
+
+
+def write_dataset(root, n_train=8, n_val=4, size=64, seed=0, empty_every=4):
+    rng = np.random.default_rng(seed)
+    (root / "images").mkdir(parents=True)
+    (root / "labels").mkdir()
+    camera = CameraModel.looking_down(640, 480, math.radians(60), 0.5)
+    rows = []
+    for i in range(n_train + n_val):
+        sid = f"s{i:04d}"
+        empty = i % empty_every == empty_every - 1
+        img, region, angle, width, grasp = draw_cell(size, rng, empty)
+        cv2.imwrite(str(root / "images" / f"{sid}.png"), cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
+        frame = CropFrame(camera, 100.0, 100.0, 2.0 * size, size, 0.0)
+        np.savez(
+            root / "labels" / f"{sid}.npz", region=region, angle=angle, width=width,
+            stem_xy_mm=np.array([0.0, 0.0]), leaf_axis_deg=np.float32(0.0),
+            wall_distance_mm=np.float32(np.nan if empty else (1.0 if i % 2 else 10.0)),
+            grasp=np.array(grasp, np.float64), crop_frame=json.dumps(frame.to_dict()),
+        )
+        rows.append(dict(sample_id=sid, tray=i // 4, row=i % 4, col=0, empty=int(empty),
+                         split="train" if i < n_train else "val", image=f"images/{sid}.png",
+                         label=f"labels/{sid}.npz"))
+    with (root / "manifest.csv").open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    return root
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    return write_dataset(tmp_path_factory.mktemp("ds"))
+
+
+# --- network ---------------------------------------------------------------------------------
+
+def test_mobilenet_names_and_size_match_torchvision():
+    m = MobileNetV2Features()
+    keys = m.state_dict().keys()
+    for k in ("features.0.0.weight", "features.1.conv.0.0.weight", "features.1.conv.1.weight",
+              "features.2.conv.0.0.weight", "features.2.conv.3.running_mean",
+              "features.17.conv.2.weight"):
+        assert k in keys
+    # torchvision's mobilenet_v2: 3,504,872 parameters = features.0-17 + features.18 (412,160)
+    # + classifier (1,281,000).
+    assert count_parameters(m) == 3_504_872 - 412_160 - 1_281_000
+    out = m(torch.zeros(1, 3, 64, 64))
+    assert {k: tuple(v.shape[1:]) for k, v in out.items()} == {
+        "s2": (16, 32, 32), "s4": (24, 16, 16), "s8": (32, 8, 8), "s16": (96, 4, 4),
+        "s32": (320, 4, 4)}
+
+
+def test_imagenet_loading(tmp_path):
+    src = MobileNetV2Features()
+    state = {k: torch.randn_like(v.float()).to(v.dtype) for k, v in src.state_dict().items()}
+    state["features.18.0.weight"] = torch.zeros(1280, 320, 1, 1)  # ignored extras
+    state["classifier.1.weight"] = torch.zeros(1000, 1280)
+    torch.save(state, tmp_path / "mnv2.pth")
+    m = MobileNetV2Features()
+    m.load_imagenet(tmp_path / "mnv2.pth")
+    assert torch.equal(m.state_dict()["features.3.conv.1.0.weight"],
+                       state["features.3.conv.1.0.weight"])
+    del state["features.5.conv.2.weight"]
+    torch.save(state, tmp_path / "bad.pth")
+    with pytest.raises(ValueError, match="lacks"):
+        m.load_imagenet(tmp_path / "bad.pth")
+
+
+def test_lrgn_shapes_params_and_flops():
+    model = LRGN().eval()
+    n = count_parameters(model)
+    assert 12e6 < n < 16e6  # paper: 12.67 M (see the lrgn docstring for the gap)
+    with torch.no_grad():
+        out = model(torch.zeros(1, 3, 96, 96))
+    assert out["region"].shape == (1, 1, 96, 96)
+    assert out["angle"].shape == (1, 120, 96, 96)
+    assert out["width"].shape == (1, 1, 96, 96)
+    baseline = LRGN(LRGNConfig.named("baseline"))
+    assert count_parameters(baseline) < n / 2
+    assert count_flops(LRGN(LRGNConfig.named("baseline", **TINY)), 64) > 0
+
+
+@pytest.mark.parametrize("variant", LRGNConfig.VARIANTS)
+def test_every_variant_runs(variant):
+    model = LRGN(LRGNConfig.named(variant, **TINY))
+    out = model(torch.randn(2, 3, 48, 48))
+    assert out["angle"].shape == (2, 120, 48, 48)
+    assert torch.isfinite(out["region"]).all()
+
+
+def test_mam_alpha_and_bad_names():
+    assert float(LRGN(LRGNConfig(**TINY)).att_s.alpha.detach()) == 1.0
+    with pytest.raises(ValueError, match="unknown LRGN variant"):
+        LRGNConfig.named("resnet")
+    with pytest.raises(ValueError, match="attention"):
+        LRGNConfig(attention="se")
+
+
+# --- encoding and augmentation ---------------------------------------------------------------
+
+def test_encode_decode_round_trip():
+    h = w = 20
+    region = np.zeros((h, w), bool)
+    region[5:9, 6:12] = True
+    k = np.arange(region.sum()) % 120
+    angle = np.full((h, w), np.nan, np.float32)
+    angle[region] = encoding.bin_angle(k)
+    width = np.full((h, w), np.nan, np.float32)
+    width[region] = np.linspace(10, 150, region.sum())
+    t = encoding.encode(region, angle, width)
+    assert t.angle.shape == (120, h, w)
+    # Two-finger symmetry: exactly the bins of phi and phi + pi are set inside the region.
+    assert np.all(t.angle.sum(axis=0)[region] == 2) and t.angle[:, ~region].sum() == 0
+    r2, a2, w2 = encoding.decode(t)
+    assert np.array_equal(r2, region)
+    assert np.allclose(a2[region], angle[region], atol=1e-6)
+    assert np.allclose(w2[region], width[region], rtol=1e-6)
+    t2 = encoding.encode(r2, a2, w2)
+    assert np.array_equal(t2.angle, t.angle) and np.allclose(t2.width, t.width)
+    # An arbitrary angle decodes to within half a bin (1.5 degrees), modulo pi.
+    phi = 2.0
+    one = np.ones((1, 1), bool)
+    _, a, _ = encoding.decode(encoding.encode(one, np.full((1, 1), phi), np.ones((1, 1))))
+    assert angle_distance(float(a[0, 0]), phi) <= math.radians(1.5) + 1e-9
+
+
+def _line_angle(mask: np.ndarray) -> float:
+    """Image angle of the principal axis of a mask's pixels."""
+    vv, uu = np.nonzero(mask)
+    pts = np.stack([uu - uu.mean(), vv - vv.mean()], 1)
+    _, _, vt = np.linalg.svd(pts, full_matrices=False)
+    return image_angle(*vt[0])
+
+
+@pytest.mark.parametrize("kind", ["hflip", "vflip", "rot", "rot_scale_shift"])
+def test_augmentation_transforms_angles_like_the_image(kind):
+    size, phi = 101, math.radians(20)
+    c = np.array([50.0, 50.0])
+    d = np.array([math.cos(phi), -math.sin(phi)])
+    img = np.zeros((size, size, 3), np.uint8)
+    p0, p1 = (c - 35 * d).round().astype(int), (c + 35 * d).round().astype(int)
+    cv2.line(img, tuple(int(t) for t in p0), tuple(int(t) for t in p1), (255, 255, 255), 3)
+    cc = (size - 1) / 2
+    A = {
+        "hflip": np.array([[-1.0, 0, 2 * cc], [0, 1, 0]]),
+        "vflip": np.array([[1.0, 0, 0], [0, -1, 2 * cc]]),
+        "rot": cv2.getRotationMatrix2D((cc, cc), 35.0, 1.0),
+        "rot_scale_shift": encoding.affine_compose(cv2.getRotationMatrix2D((cc, cc), -70, 0.8),
+                                                   np.array([[1.0, 0, 5], [0, 1, -3]])),
+    }[kind]
+    warped = encoding.warp_image(img, A, size)
+    seen = _line_angle(warped[..., 0] > 128)
+    region = np.zeros((size, size), bool)
+    region[48:53, 48:53] = True
+    r2, a2, w2 = encoding.warp_labels(region, np.where(region, phi, np.nan),
+                                      np.where(region, 30.0, np.nan), A, size)
+    assert r2.any()
+    assert angle_distance(float(a2[r2][0]), seen) < math.radians(2)
+    expected = {"hflip": math.pi - phi, "vflip": -phi, "rot": phi + math.radians(35)}
+    if kind in expected:
+        assert angle_distance(float(a2[r2][0]), expected[kind]) < 1e-6
+        assert np.allclose(w2[r2], 30.0)
+    else:
+        assert np.allclose(w2[r2], 24.0)
+    u, v, p, w = encoding.transform_grasp((50.0, 50.0, phi, 30.0), A)
+    assert angle_distance(p, seen) < math.radians(2)
+    assert r2[int(round(v)), int(round(u))]
+
+
+def test_dataset_items_and_augmentation_reproducible(dataset):
+    assert len(read_manifest(dataset, "train")) == 8 and len(read_manifest(dataset, "val")) == 4
+    ds = GraspDataset(dataset, "train", 48, encoding.AugmentConfig(), seed=3)
+    a = ds[0]
+    assert a["image"].shape == (48, 48, 3) and a["image"].dtype == torch.uint8
+    assert a["angle_bin"].shape == (48, 48)
+    inside = a["region"] > 0
+    assert inside.any() and (a["angle_bin"][inside] >= 0).all()
+    assert (a["angle_bin"][~inside] == -1).all()
+    assert torch.equal(ds[0]["image"], a["image"])
+    ds.set_epoch(1)
+    assert not torch.equal(ds[0]["image"], a["image"])
+    with pytest.raises(ValueError, match="split"):
+        read_manifest(dataset, "test")
+
+
+# --- loss and training -----------------------------------------------------------------------
+
+def test_loss_matches_dense_bce():
+    torch.manual_seed(0)
+    region = np.zeros((6, 7), bool)
+    region[2:4, 3:6] = True
+    angle = np.where(region, 1.1, np.nan)
+    width = np.where(region, 40.0, np.nan)
+    t = encoding.encode(region, angle, width)
+    logits = {"region": torch.randn(1, 1, 6, 7), "angle": torch.randn(1, 120, 6, 7),
+              "width": torch.randn(1, 1, 6, 7)}
+    k = torch.from_numpy(np.where(region, encoding.angle_bin(np.nan_to_num(angle)), -1))
+    dense = F.binary_cross_entropy_with_logits(logits["angle"], torch.from_numpy(t.angle)[None])
+    assert torch.allclose(angle_bce(logits["angle"], k[None]), dense, atol=1e-6)
+    reg = torch.from_numpy(t.region)
+    assert torch.allclose(bce_with_logits(logits["region"][:, 0], reg),
+                          F.binary_cross_entropy_with_logits(logits["region"], reg[None]),
+                          atol=1e-6)
+    terms = grasp_loss(logits, reg, k[None], torch.from_numpy(t.width))
+    expected = terms["region"] + 10 * terms["angle"] + 5 * terms["width"]
+    assert torch.allclose(terms["loss"], expected)
+
+
+def test_a_few_steps_drive_the_loss_down(dataset):
+    torch.manual_seed(0)
+    ds = GraspDataset(dataset, "train", 48)
+    batch = [ds[i] for i in range(4)]
+    x = normalise(torch.stack([b["image"] for b in batch]))
+    targets = [torch.stack([b[k] for b in batch]) for k in ("region", "angle_bin", "width")]
+    model = LRGN(LRGNConfig(**TINY))
+    opt = torch.optim.Adam(model.parameters(), 1e-2)
+    losses = []
+    for _ in range(15):
+        loss = grasp_loss(model(x), *targets)["loss"]
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(float(loss.detach()))
+    assert losses[-1] < 0.5 * losses[0]
+
+
+def _tiny_cfg(**kw):
+    base = dict(epochs=2, batch_size=4, input_size=48, val_every=1)
+    return TrainConfig(**{**base, **kw})
+
+
+@pytest.fixture(scope="module")
+def tiny_variant(monkeypatch_module):
+    """Train the TINY architecture under the name 'lrgn' (a full LRGN costs seconds a step)."""
+    from transplanter.perception import train as train_mod
+
+    def make_model(cfg):
+        return LRGN(LRGNConfig.named(cfg.variant, **TINY))
+
+    monkeypatch_module.setattr(train_mod, "make_model", make_model)
+
+
+@pytest.fixture(scope="module")
+def monkeypatch_module():
+    mp = pytest.MonkeyPatch()
+    yield mp
+    mp.undo()
+
+
+def test_train_resume_exact_and_refuses_overwrite(dataset, tmp_path, tiny_variant):
+    cfg = _tiny_cfg()
+    full = train(dataset, tmp_path / "full", cfg, progress=False)
+    assert (tmp_path / "full" / "weights.pt").is_file()
+    assert "val" in full and "0.25" in full["val"]["accuracy"]
+    with pytest.raises(ValueError, match="--resume"):
+        train(dataset, tmp_path / "full", cfg, progress=False)
+    # One epoch, then resume to two: the same weights as the uninterrupted run.
+    train(dataset, tmp_path / "split", replace(cfg, epochs=1), progress=False)
+    train(dataset, tmp_path / "split", cfg, resume=True, progress=False)
+    a = torch.load(tmp_path / "full" / "checkpoint.pt", weights_only=True)
+    b = torch.load(tmp_path / "split" / "checkpoint.pt", weights_only=True)
+    assert a["epoch"] == b["epoch"] == 2
+    for k, v in a["model"].items():
+        assert torch.equal(v, b["model"][k]), k
+    with pytest.raises(ValueError, match="cannot resume"):
+        train(dataset, tmp_path / "nothing", cfg, resume=True, progress=False)
+
+
+def test_detector_and_checkpoint_errors(dataset, tmp_path, tiny_variant):
+    train(dataset, tmp_path / "run", _tiny_cfg(epochs=1), progress=False)
+    weights = tmp_path / "run" / "weights.pt"
+    det = GraspDetector(weights, precision="fp32", candidates=3)
+    crops = np.stack([cv2.cvtColor(cv2.imread(str(s.image)), cv2.COLOR_BGR2RGB)
+                      for s in read_manifest(dataset, "val")])
+    dets = det.detect(crops)
+    assert len(dets) == len(crops)
+    for d in dets:
+        assert 1 <= len(d.candidates) <= 3
+        scores = [c.score for c in d.candidates]
+        assert scores == sorted(scores, reverse=True)
+        assert all(0 <= c.phi < math.pi and -1 <= c.u <= 64 for c in d.candidates)
+        assert 0.0 <= d.empty_score <= 1.0
+    assert det.detect(crops[:1].copy())[0].best is not None
+    bf = GraspDetector(weights, precision="bf16").detect(crops[:2])
+    assert len(bf) == 2
+    # Errors: corrupt file, foreign file, wrong architecture, bad input.
+    (tmp_path / "corrupt.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(ValueError, match="not a readable"):
+        GraspDetector(tmp_path / "corrupt.pt")
+    torch.save({"weight": torch.zeros(2)}, tmp_path / "foreign.pt")
+    with pytest.raises(ValueError, match="not an LRGN checkpoint"):
+        GraspDetector(tmp_path / "foreign.pt")
+    ckpt = torch.load(weights, weights_only=True)
+    ckpt["config"]["head_channels"] = 24
+    torch.save(ckpt, tmp_path / "wrong.pt")
+    with pytest.raises(ValueError, match="do not match"):
+        GraspDetector(tmp_path / "wrong.pt")
+    with pytest.raises(ValueError, match="not found"):
+        GraspDetector(tmp_path / "missing.pt")
+    with pytest.raises(ValueError, match="uint8"):
+        det.detect(crops.astype(np.float32))
+
+
+def test_score_detections_counts():
+    from transplanter.perception.detector import Candidate, Detection
+
+    truth = (30.0, 30.0, 0.5, 20.0)
+    labels = [
+        {"grasp": np.array(truth), "wall_distance_mm": np.nan},
+        {"grasp": np.array(truth), "wall_distance_mm": np.nan},
+        {"grasp": np.full(4, np.nan), "wall_distance_mm": np.nan},
+        {"grasp": np.full(4, np.nan), "wall_distance_mm": np.nan},
+    ]
+    good = Candidate(30.0, 30.0, 0.5 + math.radians(29), 20.0, 0.9)
+    bad_angle = Candidate(30.0, 30.0, 0.5 + math.radians(31), 20.0, 0.9)
+    dets = [Detection((good,), 0.1, False), Detection((bad_angle,), 0.1, False),
+            Detection((good,), 0.9, True), Detection((good,), 0.2, False)]
+    r = score_detections(dets, labels, [False, False, True, True])
+    assert r["accuracy"]["0.25"] == 0.5
+    assert r["empty_precision"] == 1.0 and r["empty_recall"] == 0.5
+    assert r["edge_accuracy"] is None
