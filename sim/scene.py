@@ -8,7 +8,9 @@ Factories in Drake's AddToBuilder style, reusable by the full-system diagram:
   substrate, every seedling, and an RgbdSensor over the tray; it returns a `TrayScene` holding
   the handles. Pass `finalize=False` to add more (a destination tray, controllers) before
   calling `plant.Finalize()` yourself.
-* `TrayRenderer` builds that diagram once for a tray and renders colour, depth and label images.
+* `render_scene(scene, context)` reads that camera's colour, depth and label images.
+* `TrayRenderer` renders the same view of many trays quickly (one render engine, geometry
+  swapped per tray), for datasets and benchmarks.
 
 Seedlings: each seedling (its plug, stem and leaves) is ONE rigid body named "seedling_r{r}c{c}"
 in the model instance "seedlings", with its body frame B at the cell centre on the substrate
@@ -49,6 +51,9 @@ PART_LABEL_OFFSET = 100
 
 TABLE_LABEL = 1
 """Render label of the table under the trays."""
+
+TABLE_CENTRE_W = np.array([0.3, 0.0, 0.0])
+"""Centre of the table's top face in the world (m): under the source tray and the place area."""
 
 
 @dataclass(frozen=True)
@@ -363,7 +368,7 @@ def add_table(plant, config: SceneConfig | None = None) -> None:
     config = config or SceneConfig()
     from pydrake.math import RigidTransform
 
-    X_WG = RigidTransform([0.3, 0.0, -0.5 * config.table_size[2]])
+    X_WG = RigidTransform(TABLE_CENTRE_W - [0.0, 0.0, 0.5 * config.table_size[2]])
     plant.RegisterVisualGeometry(
         plant.world_body(),
         _box_instance("table_visual", X_WG, config.table_size, config.table_rgba, TABLE_LABEL),
@@ -462,30 +467,78 @@ class RenderedTray:
 
 
 class TrayRenderer:
-    """Builds the scene diagram of one tray once and renders its images on demand."""
+    """A fast overhead renderer for many trays: SceneGraph + RgbdSensor only, built once.
+
+    It draws exactly what `add_tray_scene`'s camera sees with the gantry parked (the table, the
+    tray and its seedlings, the same properties, lights and camera), but keeps one render
+    engine for every tray: `set_world` swaps the tray's geometry in the Context instead of
+    building a new diagram (which costs a new render context each time)."""
 
     def __init__(
         self,
-        world,
+        world=None,
         X_WT=None,
         camera_config: CameraConfig | None = None,
         config: SceneConfig | None = None,
     ) -> None:
+        from pydrake.geometry import SceneGraph
+        from pydrake.math import RigidTransform
         from pydrake.systems.framework import DiagramBuilder
 
+        self.camera_config = camera_config or CameraConfig()
+        self.config = config or SceneConfig()
+        self.camera = camera_model(self.camera_config)
         builder = DiagramBuilder()
-        self.scene = add_tray_scene(builder, world, X_WT, camera_config, config)
-        self.diagram = builder.Build()
-        self.context = self.diagram.CreateDefaultContext()
-        self._sensor_context = self.scene.sensor.GetMyContextFromRoot(self.context)
+        self._scene_graph = builder.AddSystem(SceneGraph())
+        self._source = self._scene_graph.RegisterSource("tray_renderer")
+        size = self.config.table_size
+        self._scene_graph.RegisterAnchoredGeometry(
+            self._source,
+            _box_instance(
+                "table_visual", RigidTransform(TABLE_CENTRE_W - [0, 0, 0.5 * size[2]]), size,
+                self.config.table_rgba, TABLE_LABEL,
+            ),
+        )
+        add_renderer(self._scene_graph, self.camera_config, self.config)
+        self._sensor = add_camera(
+            builder, self._scene_graph, self.camera, np.eye(4), self.camera_config
+        )
+        self._diagram = builder.Build()
+        self._context = self._diagram.CreateDefaultContext()
+        self._sg_context = self._scene_graph.GetMyMutableContextFromRoot(self._context)
+        self._sensor_context = self._sensor.GetMyMutableContextFromRoot(self._context)
+        self._ids: list = []
+        self.part_labels: dict[int, str] = {}
+        self.X_WT = np.eye(4)
+        if world is not None:
+            self.set_world(world, X_WT)
 
-    @property
-    def camera(self) -> CameraModel:
-        return self.scene.camera
+    def set_world(self, world, X_WT=None) -> None:
+        """Show `world` (a TrayWorld or WorldModel) at X_WT (default as in add_tray_scene)."""
+        from pydrake.math import RigidTransform
+
+        world_model, p_WT = _as_world_model(world)
+        self.X_WT = _default_X_WT(p_WT) if X_WT is None else _as_matrix(X_WT)
+        sg, ctx = self._scene_graph, self._sg_context
+        for gid in self._ids:
+            sg.RemoveGeometry(ctx, self._source, gid)
+        X_WG = RigidTransform(self.X_WT)
+        double_sided = set(self.config.double_sided_kinds)
+        self._ids = []
+        self.part_labels = {}
+        for k, part in enumerate(world_model.parts):
+            label = PART_LABEL_OFFSET + k
+            instance = _geometry_instance(part, X_WG, label, part.kind in double_sided)
+            self._ids.append(sg.RegisterGeometry(ctx, self._source, sg.world_frame_id(), instance))
+            self.part_labels[label] = part.name
+        X_TC = np.eye(4)
+        X_TC[:3, :3] = self.camera.R_TC
+        X_TC[:3, 3] = self.camera.p_TC
+        self._sensor.SetX_PB(self._sensor_context, RigidTransform(self.X_WT @ X_TC))
 
     def render(self, depth: bool = True, label: bool = True) -> RenderedTray:
-        """Colour (and, when asked, depth and label) images of the tray with the gantry parked."""
-        sensor, ctx = self.scene.sensor, self._sensor_context
+        """Colour (and, when asked, depth and label) images of the current tray."""
+        sensor, ctx = self._sensor, self._sensor_context
         rgba = sensor.color_image_output_port().Eval(ctx).data
         rgb = np.ascontiguousarray(rgba[:, :, :3])
         d = lab = None
@@ -493,4 +546,15 @@ class TrayRenderer:
             d = np.array(sensor.depth_image_32F_output_port().Eval(ctx).data[:, :, 0])
         if label:
             lab = np.array(sensor.label_image_output_port().Eval(ctx).data[:, :, 0], np.int32)
-        return RenderedTray(rgb, d, lab, self.scene.camera, self.scene.part_labels)
+        return RenderedTray(rgb, d, lab, self.camera, dict(self.part_labels))
+
+
+def render_scene(scene: TrayScene, context) -> RenderedTray:
+    """The images of `scene`'s camera in the diagram Context `context` (e.g. during a
+    simulation, with the gantry wherever it is)."""
+    sensor = scene.sensor
+    ctx = sensor.GetMyContextFromRoot(context)
+    rgb = np.ascontiguousarray(sensor.color_image_output_port().Eval(ctx).data[:, :, :3])
+    depth = np.array(sensor.depth_image_32F_output_port().Eval(ctx).data[:, :, 0])
+    label = np.array(sensor.label_image_output_port().Eval(ctx).data[:, :, 0], np.int32)
+    return RenderedTray(rgb, depth, label, scene.camera, dict(scene.part_labels))

@@ -12,7 +12,13 @@ import pytest
 from planning.world_model import CellGeometry, MeshPart, WorldModel
 from sim.camera import CameraConfig, camera_model
 from sim.obj import corner_normals, mesh_to_obj
-from sim.scene import PART_LABEL_OFFSET, SceneConfig, TrayRenderer, add_tray_scene
+from sim.scene import (
+    PART_LABEL_OFFSET,
+    SceneConfig,
+    TrayRenderer,
+    add_tray_scene,
+    render_scene,
+)
 
 X_WT = np.array([0.0, 0.0, 0.05])
 
@@ -182,7 +188,7 @@ def test_leaf_sheets_render_from_both_sides(rendered):
 def test_gantry_parked_outside_the_view(rendered):
     _, renderer, out = rendered
     labels = set(np.unique(out.label).tolist())
-    part_labels = set(renderer.scene.part_labels)
+    part_labels = set(renderer.part_labels)
     from pydrake.geometry import RenderLabel
 
     from sim.scene import TABLE_LABEL
@@ -221,6 +227,29 @@ def test_one_body_per_seedling_welded_or_free():
         # The gantry is parked at the configured TCP position (joint positions = TCP in W).
         q = plant.GetPositions(context, scene.gantry)
         assert np.allclose(q[:3], SceneConfig().park_tcp_W)
+
+
+def test_plant_scene_camera_sees_what_the_renderer_draws(rendered):
+    from pydrake.systems.framework import DiagramBuilder
+
+    world, _, out = rendered
+    builder = DiagramBuilder()
+    scene = add_tray_scene(builder, world, X_WT=X_WT)
+    diagram = builder.Build()
+    images = render_scene(scene, diagram.CreateDefaultContext())
+    assert np.array_equal(images.label, out.label)
+    assert np.abs(images.rgb.astype(int) - out.rgb).max() <= 1
+    assert np.allclose(images.depth, out.depth, atol=1e-5)
+
+
+def test_renderer_swaps_trays_deterministically(rendered):
+    world, renderer, out = rendered
+    other = toy_world(rows=2, cols=4, pitch=(0.135, 0.14))
+    renderer.set_world(other, X_WT)
+    swapped = renderer.render(depth=False, label=False).rgb
+    assert not np.array_equal(swapped, out.rgb)
+    renderer.set_world(world, X_WT)
+    assert np.array_equal(renderer.render(depth=False, label=False).rgb, out.rgb)
 
 
 def test_camera_model_matches_config():
