@@ -4,7 +4,8 @@
   metric of planning.rectangle (angle within 30 degrees modulo pi, Jaccard index strictly above
   t), for t in 0.25 / 0.30 / 0.35 / 0.40. The truth of a cell is its label's reference grasp
   (u, v, phi, w) in crop pixels (one truth per cell: stricter than the paper's several
-  annotated rectangles). A non-empty cell that the detector calls empty counts as a failure.
+  annotated rectangles), or all of `grasps` (N, 4) where a label has them (Cornell). A
+  non-empty cell that the detector calls empty counts as a failure.
 * edge_accuracy: the same at 0.25 on cells whose stem is within data.EDGE_PX (15) crop pixels
   of the cell wall.
 * empty_precision / empty_recall: of the cells called empty, the fraction that are; of the
@@ -52,10 +53,12 @@ def score_detections(detections, labels: Iterable[dict], empties: Iterable[bool]
             tp += det.empty
             continue
         n_full += 1
-        grasp = np.asarray(label["grasp"], dtype=float).reshape(4)
+        truths = np.asarray(label["grasps"] if "grasps" in label else label["grasp"],
+                            dtype=float).reshape(-1, 4)
+        truths = [tuple(t) for t in truths if np.all(np.isfinite(t))]
         mj = 0.0
-        if not det.empty and det.best is not None and np.all(np.isfinite(grasp)):
-            mj = max_jaccard(det.best.grasp, [tuple(grasp)])
+        if not det.empty and det.best is not None and truths:
+            mj = max_jaccard(det.best.grasp, truths)
         for t in thresholds:
             correct[t] += mj > t
         if wall_distance_px(label) < EDGE_PX:
