@@ -1,0 +1,423 @@
+"""The synthetic grasp dataset: rendered trays cut into labelled per-cell crops, on disk.
+
+Layout of a dataset directory DIR (every file written atomically):
+
+    DIR/dataset.json          what the directory holds (tray type, seed, world and camera
+                              configs, crop size and margin); a run with other settings refuses
+    DIR/trays/t0003.json      tray 3: its seed, world config, X_WT, camera model, crop plane and
+                              its samples with the SHA-1 of each file; written LAST, so a tray
+                              is complete exactly when this file exists and its files match
+    DIR/images/<id>.png       the 350 x 350 RGB crop of sample <id> = t0003_r02c05
+    DIR/labels/<id>.npz       region (bool), angle (float32 rad, NaN outside the region), width
+                              (float32 crop px), stem_xy_mm, leaf_axis_deg, wall_distance_mm
+                              (NaN for an empty cell), grasp (u, v, phi, w in crop px / rad),
+                              empty, row, col and crop_frame (the CropFrame as JSON text, so a
+                              grasp maps back to the tray frame: CropFrame.from_dict)
+    DIR/manifest.csv          one row per sample of the complete trays (MANIFEST_COLUMNS)
+    DIR/preview.png           with preview=True: crops with their labels drawn
+
+Tray i is grown from the seed `tray_seed(S, i)`; trays with i % 5 == 4 form the validation split
+(train : val = 8 : 2 as in the paper, stable when more trays are added). The npz archives are
+written with fixed timestamps, so the same settings give byte-identical files.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import hashlib
+import io
+import json
+import math
+import os
+import tempfile
+import zipfile
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from planning import config as config_io
+from planning.frames import CropFrame, image_direction
+from sim.camera import CameraConfig
+from sim.crops import cut_crops
+from sim.labels import dense_labels
+from sim.scene import TrayRenderer
+from sim.world import WorldConfig, X_WT_of, grow_tray
+
+FORMAT_VERSION = 1
+MANIFEST_COLUMNS = (
+    "sample_id", "tray", "row", "col", "empty", "split", "image", "label",
+    "tray_seed", "stem_x_mm", "stem_y_mm", "leaf_axis_deg", "wall_distance_mm",
+)
+LABEL_KEYS = (
+    "region", "angle", "width", "stem_xy_mm", "leaf_axis_deg", "wall_distance_mm", "grasp",
+    "empty", "row", "col", "crop_frame",
+)
+VAL_EVERY = 5  # tray i is in the validation split when i % VAL_EVERY == VAL_EVERY - 1
+
+
+@dataclass(frozen=True)
+class DatasetSpec:
+    """What a dataset directory holds; two runs may share a directory only when these agree."""
+
+    seed: int
+    world: WorldConfig
+    camera: CameraConfig = dataclasses.field(default_factory=CameraConfig)
+    crop_size: int = 350
+    crop_margin: float = 1.5
+
+    def to_dict(self) -> dict:
+        return {
+            "format": FORMAT_VERSION,
+            "seed": self.seed,
+            "tray_type": self.world.tray_type,
+            "crop_size": self.crop_size,
+            "crop_margin": self.crop_margin,
+            "world": self.world.to_dict(),
+            "camera": config_io.to_dict(self.camera),
+        }
+
+
+@dataclass
+class DatasetSummary:
+    """What a build did: trays rendered now / skipped as complete / repaired, samples written."""
+
+    out: Path
+    trays: int
+    rendered: int
+    skipped: int
+    repaired: int
+    samples: int
+    empty: int
+
+
+def tray_seed(seed: int, tray: int) -> int:
+    """The seed of tray `tray` in a dataset of seed `seed` (independent streams per tray)."""
+    return int(np.random.SeedSequence([seed, tray]).generate_state(1)[0])
+
+
+def sample_id(tray: int, row: int, col: int) -> str:
+    return f"t{tray:04d}_r{row:02d}c{col:02d}"
+
+
+def split_of(tray: int) -> str:
+    return "val" if tray % VAL_EVERY == VAL_EVERY - 1 else "train"
+
+
+def npz_bytes(arrays: dict) -> bytes:
+    """A compressed .npz archive of `arrays` with fixed timestamps (byte-reproducible)."""
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as archive:
+        for key, value in arrays.items():
+            info = zipfile.ZipInfo(f"{key}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+            info.compress_type = zipfile.ZIP_DEFLATED
+            with archive.open(info, "w", force_zip64=True) as f:
+                np.lib.format.write_array(f, np.asanyarray(value), allow_pickle=False)
+    return buf.getvalue()
+
+
+def png_bytes(rgb: np.ndarray) -> bytes:
+    ok, data = cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+    if not ok:
+        raise OSError("PNG encoding failed")
+    return data.tobytes()
+
+
+def read_image(path: str | Path) -> np.ndarray:
+    """A dataset crop as RGB uint8 (H, W, 3); ValueError when missing or not a PNG."""
+    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise ValueError(f"{path}: missing or not a readable PNG")
+    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+
+
+def read_label(path: str | Path) -> dict:
+    """A sample's labels (LABEL_KEYS) as numpy values; crop_frame as a CropFrame."""
+    with np.load(path, allow_pickle=False) as z:
+        out = {k: z[k] for k in z.files}
+    out["crop_frame"] = CropFrame.from_dict(json.loads(str(out["crop_frame"])))
+    return out
+
+
+def _sha1(data: bytes) -> str:
+    return hashlib.sha1(data).hexdigest()
+
+
+def _file_ok(path: Path, sha1: str) -> bool:
+    try:
+        return _sha1(path.read_bytes()) == sha1
+    except OSError:
+        return False
+
+
+def _atomic_bytes(path: Path, data: bytes) -> None:
+    """Write `data` to `path` atomically: a temporary file beside it, then a rename. (The same
+    as transplanter.io.write_bytes_atomic, which sim may not import: imports run downward.)"""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _atomic_text(path: Path, text: str) -> None:
+    _atomic_bytes(path, text.encode())
+
+
+def _label_arrays(labels: dict, frame: CropFrame, row: int, col: int, empty: bool) -> dict:
+    arrays = {k: labels[k] for k in LABEL_KEYS if k in labels}
+    arrays["empty"] = np.bool_(empty)
+    arrays["row"] = np.int32(row)
+    arrays["col"] = np.int32(col)
+    arrays["crop_frame"] = np.str_(json.dumps(frame.to_dict()))
+    return arrays
+
+
+def _manifest_row(tray: int, seed: int, row: int, col: int, empty: bool, labels: dict) -> dict:
+    sid = sample_id(tray, row, col)
+    stem = np.asarray(labels["stem_xy_mm"], dtype=float)
+    return {
+        "sample_id": sid,
+        "tray": tray,
+        "row": row,
+        "col": col,
+        "empty": int(empty),
+        "split": split_of(tray),
+        "image": f"images/{sid}.png",
+        "label": f"labels/{sid}.npz",
+        "tray_seed": seed,
+        "stem_x_mm": _num(stem[0]),
+        "stem_y_mm": _num(stem[1]),
+        "leaf_axis_deg": _num(labels["leaf_axis_deg"]),
+        "wall_distance_mm": _num(labels["wall_distance_mm"]),
+    }
+
+
+def _num(x) -> str:
+    x = float(x)
+    return "nan" if math.isnan(x) else f"{x:.4f}"
+
+
+def _check_spec(out: Path, spec: DatasetSpec) -> None:
+    """Write DIR/dataset.json, or refuse when it holds another spec (naming what differs)."""
+    path = out / "dataset.json"
+    wanted = spec.to_dict()
+    if path.exists():
+        try:
+            have = json.loads(path.read_text())
+        except (OSError, ValueError):
+            raise ValueError(f"{path}: unreadable; remove it or choose another --out") from None
+        diff = [k for k in wanted if have.get(k) != wanted[k]]
+        if diff:
+            detail = ", ".join(
+                f"{k} {have.get(k)!r} here vs {wanted[k]!r} asked"
+                for k in diff
+                if k not in ("world", "camera")
+            )
+            names = ", ".join(diff)
+            raise ValueError(
+                f"{out} already holds a dataset with other settings ({names}"
+                + (f": {detail}" if detail else "")
+                + "); use the same settings to resume or choose another --out"
+            )
+        return
+    _atomic_text(path, json.dumps(wanted, indent=1, sort_keys=True) + "\n")
+
+
+def check_writable(out: Path) -> None:
+    """Create `out` if needed and make sure files can be written there (one-line OSError)."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=out, prefix=".probe."):
+            pass
+    except OSError as e:
+        raise OSError(f"cannot write to {out}: {e.strerror or e}") from None
+
+
+def _tray_record(out: Path, tray: int) -> dict | None:
+    path = out / "trays" / f"t{tray:04d}.json"
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def _bad_samples(out: Path, record: dict) -> set[str]:
+    """The sample ids of a tray record whose image or label file is missing or corrupt."""
+    bad = set()
+    for s in record["samples"]:
+        image = out / "images" / f"{s['sample_id']}.png"
+        label = out / "labels" / f"{s['sample_id']}.npz"
+        if not (_file_ok(image, s["image_sha1"]) and _file_ok(label, s["label_sha1"])):
+            bad.add(s["sample_id"])
+    return bad
+
+
+def build_dataset(
+    out: str | Path,
+    trays: int,
+    spec: DatasetSpec,
+    preview: bool = False,
+    progress: bool = True,
+    renderer: TrayRenderer | None = None,
+    on_tray: Callable[[int], None] | None = None,
+) -> DatasetSummary:
+    """Render trays 0..trays-1 of `spec` into `out` (see the module docstring), resuming: a tray
+    whose record exists and whose files match it is skipped, a tray with missing or corrupt
+    samples (a half-written sample, a damaged file) is rendered again and those samples
+    rewritten. `on_tray(i)` is called after tray i is complete (tests use it to interrupt)."""
+    from tqdm import tqdm
+
+    out = Path(out)
+    if isinstance(trays, bool) or not isinstance(trays, int) or trays < 1:
+        raise ValueError(f"--trays {trays}: must be a whole number >= 1")
+    if spec.seed < 0:
+        raise ValueError(f"--seed {spec.seed}: must be >= 0")
+    check_writable(out)
+    _check_spec(out, spec)
+    cells = spec.world.tray_type
+    summary = DatasetSummary(out, trays, 0, 0, 0, 0, 0)
+    bar = tqdm(total=trays * cells, unit="cell", desc="dataset", disable=not progress)
+    for tray in range(trays):
+        record = _tray_record(out, tray)
+        redo: set[str] | None = None
+        if record is not None:
+            redo = _bad_samples(out, record)
+            if not redo:
+                summary.skipped += 1
+                bar.update(cells)
+                continue
+            summary.repaired += 1
+        else:
+            summary.rendered += 1
+        if renderer is None:
+            renderer = TrayRenderer(camera_config=spec.camera)
+        _render_tray(out, tray, spec, renderer, redo, bar)
+        if on_tray is not None:
+            on_tray(tray)
+    bar.close()
+    rows = write_manifest(out)
+    summary.samples = len(rows)
+    summary.empty = sum(int(r["empty"]) for r in rows)
+    if preview:
+        write_preview(out, out / "preview.png")
+    return summary
+
+
+def _render_tray(out: Path, tray: int, spec: DatasetSpec, renderer: TrayRenderer,
+                 redo: set[str] | None, bar) -> None:
+    seed = tray_seed(spec.seed, tray)
+    world = grow_tray(spec.world, seed)
+    model = world.world_model()
+    renderer.set_world(world)
+    rgb = renderer.render(depth=False, label=False).rgb
+    crops = cut_crops(rgb, renderer.camera, model, spec.crop_size, spec.crop_margin)
+    samples = []
+    for crop in crops:
+        sid = sample_id(tray, crop.row, crop.col)
+        empty = model.cell(crop.row, crop.col).empty
+        labels = dense_labels(world, crop.row, crop.col, crop.frame)
+        image = png_bytes(crop.image)
+        label = npz_bytes(_label_arrays(labels, crop.frame, crop.row, crop.col, empty))
+        if redo is None or sid in redo:
+            _atomic_bytes(out / "images" / f"{sid}.png", image)
+            _atomic_bytes(out / "labels" / f"{sid}.npz", label)
+        row = _manifest_row(tray, seed, crop.row, crop.col, empty, labels)
+        row["image_sha1"] = _sha1(image)
+        row["label_sha1"] = _sha1(label)
+        samples.append(row)
+        bar.update(1)
+    record = {
+        "tray": tray,
+        "seed": seed,
+        "split": split_of(tray),
+        "world": spec.world.to_dict(),
+        "X_WT": X_WT_of(spec.world).tolist(),
+        "camera": renderer.camera.to_dict(),
+        "crop": {"size": spec.crop_size, "margin": spec.crop_margin,
+                 "plane_z": crops[0].frame.plane_z},
+        "samples": samples,
+    }
+    # The record goes last: its presence marks the tray complete.
+    _atomic_text(out / "trays" / f"t{tray:04d}.json", json.dumps(record, indent=1) + "\n")
+
+
+def write_manifest(out: Path) -> list[dict]:
+    """DIR/manifest.csv from every complete tray record, in tray order. Returns its rows."""
+    rows = []
+    for path in sorted((out / "trays").glob("t*.json")):
+        record = json.loads(path.read_text())
+        rows.extend({k: s[k] for k in MANIFEST_COLUMNS} for s in record["samples"])
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=MANIFEST_COLUMNS, lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    _atomic_text(out / "manifest.csv", buf.getvalue())
+    return rows
+
+
+def read_manifest(out: str | Path) -> list[dict]:
+    with open(Path(out) / "manifest.csv", newline="") as f:
+        return list(csv.DictReader(f))
+
+
+REGION_RGB = (40, 90, 255)
+GRASP_RGB = (0, 230, 0)
+
+
+def draw_labels(image: np.ndarray, labels: dict) -> np.ndarray:
+    """A copy of crop `image` (RGB) with its labels drawn as in the paper's Fig. 12b: the
+    graspable region tinted blue, the oracle grasp as a green line between the two finger
+    points (u, v) +- w/2 along phi, with short bars for the blades; an empty cell gets an X."""
+    out = image.copy()
+    region = np.asarray(labels["region"], bool)
+    out[region] = (0.45 * out[region] + 0.55 * np.array(REGION_RGB)).astype(np.uint8)
+    grasp = np.asarray(labels["grasp"], dtype=float)
+    size = out.shape[0]
+    t = max(1, size // 175)
+    if np.all(np.isfinite(grasp)):
+        u, v, phi, w = grasp
+        d = image_direction(phi) * (w / 2.0)
+        n = np.array([-d[1], d[0]]) / max(np.hypot(*d), 1e-9) * (0.04 * size)
+        c = np.array([u, v])
+        a, b = c - d, c + d
+        cv2.line(out, _pt(a), _pt(b), GRASP_RGB, t, cv2.LINE_AA)
+        for end in (a, b):
+            cv2.line(out, _pt(end - n), _pt(end + n), GRASP_RGB, t, cv2.LINE_AA)
+    elif bool(labels.get("empty", False)):
+        m = size // 10
+        cv2.line(out, (m, m), (size - m, size - m), (255, 60, 60), t, cv2.LINE_AA)
+        cv2.line(out, (m, size - m), (size - m, m), (255, 60, 60), t, cv2.LINE_AA)
+    return out
+
+
+def _pt(p) -> tuple[int, int]:
+    return int(round(float(p[0]))), int(round(float(p[1])))
+
+
+def crop_grid(images: list[np.ndarray], cols: int, tile: int = 175, gap: int = 4) -> np.ndarray:
+    """Tiles (each resized to `tile` px) in a grid with `cols` columns on a white background."""
+    rows = max(1, math.ceil(len(images) / cols))
+    grid = np.full((rows * (tile + gap) + gap, cols * (tile + gap) + gap, 3), 255, np.uint8)
+    for k, im in enumerate(images):
+        r, c = divmod(k, cols)
+        y, x = gap + r * (tile + gap), gap + c * (tile + gap)
+        small = cv2.resize(im, (tile, tile), interpolation=cv2.INTER_AREA)
+        grid[y : y + tile, x : x + tile] = small
+    return grid
+
+
+def write_preview(out: Path, path: Path, count: int = 32, cols: int = 8) -> None:
+    """A PNG grid of the first `count` samples of the manifest with their labels drawn."""
+    tiles = []
+    for row in read_manifest(out)[:count]:
+        image = read_image(out / row["image"])
+        tiles.append(draw_labels(image, read_label(out / row["label"])))
+    _atomic_bytes(path, png_bytes(crop_grid(tiles, cols)))
