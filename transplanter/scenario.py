@@ -1,0 +1,194 @@
+"""The scenario of one full-system run: a typed tree of plain-data configs, loaded from YAML.
+
+A scenario names everything `transplanter simulate` needs: how the tray is grown (sim.world), the
+camera and the Drake scene (sim.camera, sim.scene), the pick-and-place motion (planning.motion),
+the verifier's clearances (planning.verifier; its insertion depth and safe height are the
+motion's), the perception and verification modes, the
+destination of the plugs, the cell order and the damage audit. Every field has a default (the
+built-in default scenario is a 128-cell pepper tray); `load_scenario(path)` reads a YAML file
+with planning.config, so an unknown key, a wrong type or an impossible value is a one-line
+ValueError naming the field (e.g. `motion.insertion_depth: ...`).
+
+SI units throughout (m, rad, s); the YAML is the same numbers a person can edit.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+from planning.config import from_dict, load_yaml, require, to_dict
+from planning.motion import MotionConfig
+from planning.verifier import VerifierConfig
+from sim.camera import CameraConfig
+from sim.scene import SceneConfig
+from sim.trays import tray_standard
+from sim.world import WorldConfig
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+
+DEFAULT_WEIGHTS = "models/lrgn/weights.pt"
+"""The shipped LRGN weights (relative paths are taken from the repository root)."""
+
+PERCEPTION_MODES = ("lrgn", "oracle", "fixed")
+"""lrgn: the shipped network; oracle: the ground-truth labels (perfect perception); fixed: what a
+conventional machine does (cell centre, angle 0, a fixed opening)."""
+
+VERIFY_MODES = ("truth", "depth", "off")
+"""truth: the verifier sees the ground-truth meshes; depth: an obstacle model built from the
+depth image; off: candidates are executed unverified."""
+
+ORDERS = ("serpentine", "row-major")
+"""Cell order: serpentine (row 0 along +x, row 1 back along -x, ...) or row by row along +x."""
+
+
+@dataclass(frozen=True)
+class PerceptionConfig:
+    """How cells are perceived (see PERCEPTION_MODES)."""
+
+    mode: str = "lrgn"  # lrgn, oracle or fixed
+    weights: str = DEFAULT_WEIGHTS  # LRGN checkpoint (relative: from the repository root)
+    precision: str = "bf16"  # LRGN inference precision: bf16 (fast on AMX CPUs) or fp32
+    candidates: int = 5  # ranked candidates per cell handed to the verifier
+    crop_size: int = 350  # cell crop side (px), the paper's
+    crop_margin: float = 1.5  # crop side / cell pitch (shows the neighbours' overhanging leaves)
+    fixed_opening_fraction: float = 0.6  # fixed mode: opening = this x the cell's top opening
+
+    def __post_init__(self) -> None:
+        require(self.mode in PERCEPTION_MODES, "mode",
+                f"must be one of {', '.join(PERCEPTION_MODES)}, got {self.mode!r}")
+        require(self.precision in ("bf16", "fp32"), "precision",
+                f"must be bf16 or fp32, got {self.precision!r}")
+        require(self.candidates >= 1, "candidates", f"must be >= 1, got {self.candidates}")
+        require(self.crop_size > 0, "crop_size", f"must be > 0 px, got {self.crop_size}")
+        require(self.crop_margin > 0, "crop_margin", f"must be > 0, got {self.crop_margin}")
+        require(0.0 < self.fixed_opening_fraction <= 1.0, "fixed_opening_fraction",
+                f"must lie in (0, 1], got {self.fixed_opening_fraction}")
+
+    def weights_path(self) -> Path:
+        """The weights file as an absolute path (relative ones from the repository root)."""
+        p = Path(self.weights).expanduser()
+        return p if p.is_absolute() else REPO_ROOT / p
+
+
+@dataclass(frozen=True)
+class DestinationConfig:
+    """Where the plugs go: by default the cells of a tray beside the source (at +x), filled in
+    row-major order; when it is full it is conveyed away and an empty one takes its place. A
+    non-empty `place_poses_W` replaces the tray's cells by explicit release poses (used in turn).
+    """
+
+    tray_type: int = 50  # the destination tray's cell count (its standard, sim.trays)
+    p_WD: tuple[float, float, float] = (0.60, 0.0, 0.05)  # destination tray frame in the world (m)
+    place_poses_W: tuple[tuple[float, float, float, float], ...] = ()  # explicit TCP (x, y, z, phi)
+    place_clearance: float = 0.002  # plug bottom above the destination cell bottom at release (m)
+    conveyor_step_W: tuple[float, float, float] = (0.0, -0.40, 0.0)  # a full tray moves away (m)
+
+    def __post_init__(self) -> None:
+        require(len(self.p_WD) == 3 and all(math.isfinite(v) for v in self.p_WD), "p_WD",
+                f"must be 3 finite numbers, got {self.p_WD}")
+        try:
+            tray_standard(self.tray_type)
+        except ValueError as e:
+            raise ValueError(f"tray_type: {e}") from None
+        require(self.place_clearance >= 0.0, "place_clearance",
+                f"must be >= 0 m, got {self.place_clearance}")
+        for i, pose in enumerate(self.place_poses_W):
+            require(all(math.isfinite(v) for v in pose), f"place_poses_W[{i}]",
+                    f"must be 4 finite numbers (x, y, z, phi), got {pose}")
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One full-system run (see the module docstring)."""
+
+    seed: int = 0  # the tray's seed (sim.world.grow_tray)
+    world: WorldConfig = field(default_factory=WorldConfig)  # the source tray and its seedlings
+    camera: CameraConfig = field(default_factory=CameraConfig)  # the overhead camera
+    scene: SceneConfig = field(default_factory=SceneConfig)  # the Drake plant and its look
+    motion: MotionConfig = field(default_factory=MotionConfig)  # Ruckig limits and set points
+    verifier: VerifierConfig = field(default_factory=VerifierConfig)  # verifier clearances
+    perception: PerceptionConfig = field(default_factory=PerceptionConfig)  # perception mode
+    verify: str = "truth"  # truth, depth or off (VERIFY_MODES)
+    destination: DestinationConfig = field(default_factory=DestinationConfig)  # where plugs go
+    order: str = "serpentine"  # cell order: serpentine or row-major
+    max_cells: int = 0  # visit only the first this many cells of the order (0: all)
+    control_period: float = 0.005  # planner and plug-carrier update period (s)
+    audit_period: float = 0.002  # executed-state sampling period of the damage audit (s)
+    meshcat_period: float = 0.04  # Meshcat publish period when it is asked for (s)
+
+    def __post_init__(self) -> None:
+        require(not isinstance(self.seed, bool) and self.seed >= 0, "seed",
+                f"must be a non-negative integer, got {self.seed}")
+        require(self.verify in VERIFY_MODES, "verify",
+                f"must be one of {', '.join(VERIFY_MODES)}, got {self.verify!r}")
+        require(self.order in ORDERS, "order",
+                f"must be one of {', '.join(ORDERS)}, got {self.order!r}")
+        require(self.max_cells >= 0, "max_cells", f"must be >= 0 (0: all), got {self.max_cells}")
+        for name in ("control_period", "audit_period", "meshcat_period"):
+            value = getattr(self, name)
+            require(math.isfinite(value) and value > 0.0, name, f"must be > 0 s, got {value}")
+        require(self.control_period >= self.scene.time_step, "control_period",
+                f"must be >= scene.time_step = {self.scene.time_step}, got {self.control_period}")
+        tray = tray_standard(self.world.tray_type)
+        deepest = self.world.substrate_depth_range[1] + self.motion.insertion_depth
+        require(deepest < tray.depth, "motion.insertion_depth",
+                f"{self.motion.insertion_depth} m below a substrate up to "
+                f"{self.world.substrate_depth_range[1]} m deep reaches {deepest:.4f} m, deeper "
+                f"than the {self.world.tray_type}-cell tray's {tray.depth:.4f} m cells")
+        for name in ("insertion_depth", "safe_height"):
+            mine, default = getattr(self.verifier, name), getattr(VerifierConfig(), name)
+            require(mine in (default, getattr(self.motion, name)), f"verifier.{name}",
+                    f"is set by motion.{name} (one number for the plan and its check); "
+                    f"leave it out, got {mine}")
+        canopy = self.world.stem_height_range[1] + self.world.cotyledon_length_range[1]
+        require(self.motion.safe_height > canopy, "motion.safe_height",
+                f"must clear the tallest possible canopy (about {canopy:.3f} m above the rim), "
+                f"got {self.motion.safe_height}")
+
+    def verifier_config(self) -> VerifierConfig:
+        """The verifier's config: this scenario's `verifier` section with the motion's insertion
+        depth and safe height (the fingers close by its `closing_stroke`, planner_system)."""
+        return replace(self.verifier, insertion_depth=self.motion.insertion_depth,
+                       safe_height=self.motion.safe_height)
+
+    def with_overrides(self, *, tray_type: int | None = None, seed: int | None = None,
+                       perception: str | None = None, verify: str | None = None) -> Scenario:
+        """A copy with the command-line overrides applied (None keeps the value); values are
+        validated as in a YAML file and errors name the field."""
+        data = to_dict(self)
+        if tray_type is not None:
+            data["world"]["tray_type"] = tray_type
+        if perception is not None:
+            data["perception"]["mode"] = perception
+        if seed is not None:
+            data["seed"] = seed
+        if verify is not None:
+            data["verify"] = verify
+        return scenario_from_dict(data)
+
+    def to_dict(self) -> dict:
+        """Plain YAML/JSON-ready dict (scenario_from_dict reads it back)."""
+        return to_dict(self)
+
+
+def scenario_from_dict(d: dict | None) -> Scenario:
+    """A Scenario from a mapping (missing keys keep their defaults); ValueError naming the field
+    for an unknown key, a wrong type or an impossible value."""
+    return from_dict(Scenario, d)
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Load a Scenario from a YAML file; errors name the file and the field."""
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"scenario file {path} not found")
+    return load_yaml(Scenario, path)
+
+
+def default_scenario(**overrides) -> Scenario:
+    """The built-in default scenario (a 128-cell tray, LRGN perception, truth verification),
+    with Scenario.with_overrides applied."""
+    return Scenario().with_overrides(**overrides)
+
