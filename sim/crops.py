@@ -1,11 +1,11 @@
 """Per-cell crops of the tray image (the paper's Figure 2), each with its CropFrame.
 
 Each crop is a square of the full image centred on the projection of the cell's centre on the
-plane z = plane_z (tray frame, by default the substrate surface), whose side is the larger cell
-pitch times `margin` (so the neighbours' overhanging leaves appear, as in real trays), resized to
-`size` x `size` with cv2.INTER_AREA. The window is cut at whole pixels (the CropFrame records the
-exact corner), so the crop follows planning.frames.CropFrame's pixel-centre convention exactly;
-where the window leaves the image the border pixels are repeated.
+plane z = plane_z (tray frame, by default the cell's substrate surface), whose side is the
+larger cell pitch times `margin` (so the neighbours' overhanging leaves appear, as in real
+trays), resized to `size` x `size` with cv2.INTER_AREA. The window is cut at whole pixels (the
+CropFrame records the exact corner), so the crop follows planning.frames.CropFrame's
+pixel-centre convention exactly; where the window leaves the image the border pixels repeat.
 """
 
 from __future__ import annotations
@@ -38,11 +38,12 @@ def cell_centres(tray) -> tuple[np.ndarray, np.ndarray]:
     return np.array(centres, dtype=float), np.asarray(tray.pitch, dtype=float)
 
 
-def default_plane_z(tray) -> float:
-    """The substrate surface of a WorldModel (mean over its cells); 0 (the rim) otherwise."""
+def default_plane_z(tray) -> np.ndarray:
+    """(rows*cols,) crop plane heights: each cell's own substrate surface for a WorldModel (where
+    the fingers land), the rim (0) for a bare tray standard."""
     if isinstance(tray, WorldModel):
-        return float(np.mean([c.substrate_z for c in tray.cells]))
-    return 0.0
+        return np.array([c.substrate_z for c in tray.cells], dtype=float)
+    return np.zeros(tray.rows * tray.cols)
 
 
 def crop_frames(
@@ -52,22 +53,22 @@ def crop_frames(
     margin: float = 1.5,
     plane_z: float | None = None,
 ) -> list[tuple[int, int, CropFrame]]:
-    """(row, col, CropFrame) of every cell in row-major order (see the module docstring)."""
+    """(row, col, CropFrame) of every cell in row-major order (see the module docstring);
+    plane_z: one height for every cell (tray frame, m), default default_plane_z(tray)."""
     if size <= 0:
         raise ValueError(f"crop size {size}: must be > 0 px")
     if margin <= 0.0:
         raise ValueError(f"crop margin {margin}: must be > 0 (1.5: half a neighbour each side)")
-    z = default_plane_z(tray) if plane_z is None else float(plane_z)
     centres, pitch = cell_centres(tray)
-    p = np.concatenate([centres, np.full((len(centres), 1), z)], axis=1)
-    uv = camera.project(p)
-    side_px = float(round(margin * float(pitch.max()) * camera.pixels_per_metre(z)))
-    # The window [u0 - 0.5, u0 + side - 0.5] (pixel edges) is centred on the projected centre.
-    corner = np.round(uv - 0.5 * side_px + 0.5)
+    z = default_plane_z(tray) if plane_z is None else np.full(len(centres), float(plane_z))
+    uv = camera.project(np.concatenate([centres, z[:, None]], axis=1))
     frames = []
-    for k, (u0, v0) in enumerate(corner):
+    for k in range(len(centres)):
         row, col = divmod(k, tray.cols)
-        frames.append((row, col, CropFrame(camera, float(u0), float(v0), side_px, size, z)))
+        side_px = float(round(margin * float(pitch.max()) * camera.pixels_per_metre(z[k])))
+        # The window [u0 - 0.5, u0 + side - 0.5] (pixel edges) is centred on the projection.
+        u0, v0 = np.round(uv[k] - 0.5 * side_px + 0.5)
+        frames.append((row, col, CropFrame(camera, float(u0), float(v0), side_px, size, z[k])))
     return frames
 
 
@@ -96,8 +97,8 @@ def cut_crops(
     """Every cell's crop of the tray image `image` (H, W[, C], seen by `camera`), row-major.
 
     tray: a WorldModel or a sim.trays.TrayStandard (its cell grid and pitch); plane_z: the plane
-    (tray frame, m) the CropFrames map to, default the substrate surface (default_plane_z). Cut
-    label images with interpolation=cv2.INTER_NEAREST."""
+    (tray frame, m) the CropFrames map to, default each cell's substrate surface
+    (default_plane_z). Cut label images with interpolation=cv2.INTER_NEAREST."""
     if image.shape[:2] != (camera.height, camera.width):
         raise ValueError(
             f"image is {image.shape[1]} x {image.shape[0]} px but the camera's is "
@@ -105,15 +106,16 @@ def cut_crops(
         )
     frames = crop_frames(camera, tray, size, margin, plane_z)
     h, w = image.shape[:2]
-    side = int(frames[0][2].side_px)
-    us = [int(f.u0) for _, _, f in frames]
-    vs = [int(f.v0) for _, _, f in frames]
-    pad = max(0, -min(us), -min(vs), max(us) + side - w, max(vs) + side - h)
+    pad = max(
+        max(0, -int(f.u0), -int(f.v0), int(f.u0 + f.side_px) - w, int(f.v0 + f.side_px) - h)
+        for _, _, f in frames
+    )
     if pad:  # pad once for all cells rather than per crop
         image = cv2.copyMakeBorder(image, pad, pad, pad, pad, cv2.BORDER_REPLICATE)
     crops = []
-    for (row, col, frame), u0, v0 in zip(frames, us, vs, strict=True):
-        window = image[v0 + pad : v0 + pad + side, u0 + pad : u0 + pad + side]
+    for row, col, frame in frames:
+        u0, v0, side = int(frame.u0) + pad, int(frame.v0) + pad, int(frame.side_px)
+        window = image[v0 : v0 + side, u0 : u0 + side]
         if side == size:
             out = np.ascontiguousarray(window)
         else:
