@@ -2,8 +2,8 @@
 
 Layout of a dataset directory DIR (every file written atomically):
 
-    DIR/dataset.json          what the directory holds (tray type, seed, world and camera
-                              configs, crop size and margin); a run with other settings refuses
+    DIR/dataset.json          what the directory holds (tray type, seed, world, camera and
+                              scene configs, crop size and margin); other settings are refused
     DIR/trays/t0003.json      tray 3: its seed, world config, X_WT, camera model, crop plane and
                               its samples with the SHA-1 of each file; written LAST, so a tray
                               is complete exactly when this file exists and its files match
@@ -44,7 +44,7 @@ from planning.frames import CropFrame, image_direction
 from sim.camera import CameraConfig
 from sim.crops import cut_crops
 from sim.labels import dense_labels
-from sim.scene import TrayRenderer
+from sim.scene import SceneConfig, TrayRenderer
 from sim.world import WorldConfig, X_WT_of, grow_tray
 
 FORMAT_VERSION = 1
@@ -66,6 +66,7 @@ class DatasetSpec:
     seed: int
     world: WorldConfig
     camera: CameraConfig = dataclasses.field(default_factory=CameraConfig)
+    scene: SceneConfig = dataclasses.field(default_factory=SceneConfig)
     crop_size: int = 350
     crop_margin: float = 1.5
 
@@ -78,6 +79,7 @@ class DatasetSpec:
             "crop_margin": self.crop_margin,
             "world": self.world.to_dict(),
             "camera": config_io.to_dict(self.camera),
+            "scene": config_io.to_dict(self.scene),
         }
 
 
@@ -219,7 +221,7 @@ def _check_spec(out: Path, spec: DatasetSpec) -> None:
             detail = ", ".join(
                 f"{k} {have.get(k)!r} here vs {wanted[k]!r} asked"
                 for k in diff
-                if k not in ("world", "camera")
+                if k not in ("world", "camera", "scene")
             )
             names = ", ".join(diff)
             raise ValueError(
@@ -298,7 +300,7 @@ def build_dataset(
         else:
             summary.rendered += 1
         if renderer is None:
-            renderer = TrayRenderer(camera_config=spec.camera)
+            renderer = TrayRenderer(camera_config=spec.camera, config=spec.scene)
         _render_tray(out, tray, spec, renderer, redo, bar)
         if on_tray is not None:
             on_tray(tray)

@@ -1,0 +1,74 @@
+"""`transplanter dataset`: render N trays into labelled 350 x 350 per-cell crops (sim.dataset)."""
+
+from __future__ import annotations
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "dataset",
+        help="render trays into a labelled per-cell grasp dataset",
+        description="Render N simulated trays and write per-cell crops (images/*.png), dense "
+        "grasp labels (labels/*.npz), manifest.csv (train/val split 8:2 by tray) and one record "
+        "per tray (trays/*.json). Resumes an interrupted run in the same folder; refuses a "
+        "folder that holds a dataset of other settings.",
+    )
+    p.add_argument("--out", required=True, help="output folder (created if missing)")
+    p.add_argument("--trays", type=int, default=10, help="number of trays (default 10)")
+    p.add_argument("--tray-type", type=int, default=None,
+                   help="cells per tray: 32, 50, 72, 128, 200 or 288 (default: the scenario's, "
+                   "128)")
+    p.add_argument("--seed", type=int, default=None,
+                   help="dataset seed; tray i grows from a seed derived from (seed, i) "
+                   "(default: the scenario's, 0)")
+    p.add_argument("--scenario", default=None,
+                   help="scenario YAML: its world, camera, scene and perception crop settings "
+                   "are used")
+    p.add_argument("--preview", action="store_true",
+                   help="also write preview.png: crops with their labels drawn")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from pathlib import Path
+
+    from sim.trays import TRAY_TYPES
+    from transplanter.cli import UsageError
+    from transplanter.scenario import default_scenario, load_scenario
+
+    if args.trays < 1:
+        raise UsageError(f"--trays {args.trays}: must be >= 1")
+    if args.seed is not None and args.seed < 0:
+        raise UsageError(f"--seed {args.seed}: must be >= 0")
+    if args.tray_type is not None and args.tray_type not in TRAY_TYPES:
+        raise UsageError(
+            f"--tray-type {args.tray_type}: unknown tray type; use one of "
+            + ", ".join(map(str, TRAY_TYPES))
+        )
+    base = load_scenario(args.scenario) if args.scenario else default_scenario()
+    scenario = base.with_overrides(tray_type=args.tray_type, seed=args.seed)
+
+    import time
+
+    from sim.dataset import DatasetSpec, build_dataset
+
+    spec = DatasetSpec(
+        seed=scenario.seed,
+        world=scenario.world,
+        camera=scenario.camera,
+        scene=scenario.scene,
+        crop_size=scenario.perception.crop_size,
+        crop_margin=scenario.perception.crop_margin,
+    )
+    t0 = time.perf_counter()
+    summary = build_dataset(Path(args.out), args.trays, spec, preview=args.preview)
+    wall = time.perf_counter() - t0
+    print(
+        f"{summary.out}: {summary.samples} samples ({summary.empty} empty) from "
+        f"{summary.trays} trays of {spec.world.tray_type} cells, seed {spec.seed}; "
+        f"rendered {summary.rendered}, repaired {summary.repaired}, skipped {summary.skipped} "
+        f"(complete) in {wall:.1f} s"
+    )
+    print(f"  manifest: {summary.out / 'manifest.csv'}")
+    if args.preview:
+        print(f"  preview:  {summary.out / 'preview.png'}")
+    return 0
