@@ -11,13 +11,13 @@ substrate surface of its cell) is executed as the motion of issue 3: travel with
    A vertical translation of a box sweeps exactly a taller box (python-fcl's continuousCollide
    crashes on a BVHModel, and is not needed). Checked against the leaves and stems of every cell
    (the broadphase keeps the query local: this cell and its neighbours in practice).
-2. closing: at insertion depth both blades slide inward, squeezing the plug, from the opening w
-   to `closed_opening` (the same number as planning.motion's MotionConfig.closed_opening), then
-   lift the plug vertically. The swept volume of one blade over the stroke and the lift is one
-   box per finger: across from the closed to the open inner face, up from the tips at insertion
-   depth to the blade's top at the safe height. It must keep `stem_clearance` from every stem (no
-   pinch) and `leaf_clearance` from every leaf (a drooping cotyledon, a neighbour's leaf over the
-   gap between the fingers).
+2. closing: at insertion depth both blades slide inward by `closing_stroke`, squeezing the plug,
+   from the opening w to `closed_width(w) = max(w - 2 closing_stroke, 0)` (planning.motion should
+   close to the same width), then lift the plug vertically. The swept volume of one blade over
+   the stroke and the lift is one box per finger: across from the closed to the open inner face,
+   up from the tips at insertion depth to the blade's top at the safe height (it contains the
+   approach sweep). It must keep `closing_clearance` from every stem (no pinch) and leaf (a
+   leaning stem's bud, a drooping cotyledon, a neighbour's leaf over the gap).
 3. landing: the blade sections at the substrate surface and at the tip depth lie inside the cell's
    (tapered) cross-section at least `wall_margin` from its sides, from the cell geometry; the
    blade sweeps are also tested against the wall meshes with FCL, at least `wall_margin` apart.
@@ -25,11 +25,16 @@ substrate surface of its cell) is executed as the motion of issue 3: travel with
 4. palm: the palm's swept volume over the descent keeps `palm_clearance` from every leaf and stem,
    and the palm's lower face at insertion depth is `palm_clearance` above the cell's canopy top.
 
-Signed clearances: FCL's distance is exact for a box against a triangle mesh when they are apart
-(cross-checked against dense point sampling in the tests). When they intersect, python-fcl 0.7
-returns -1 for a BVHModel instead of a signed distance, so the penetration is estimated as the
-deepest of FCL's box-triangle contacts (`Contact.penetration_depth`) and reported negated. The
-verdict's clearances are the smallest over all sweeps of one grasp, per kind.
+Queries: one broadphase manager (DynamicAABBTree) holds every part; a sweep grown by
+`clearance_range` collects the parts near it, and FCL's box-mesh distance is taken to each.
+Signed clearances: that distance is exact when apart (cross-checked against dense point sampling
+in the tests) and reported up to `clearance_range` (a larger clearance reads as that value, "at
+least"). When a box and a mesh intersect, python-fcl 0.7 returns -1 for a BVHModel instead of a
+signed distance, and its contact penetration depths are GJK/EPA depths of single triangles in
+the tall box (tens of mm for a leaf inside a sweep): instead the penetration is the depth of the
+deepest point of the part inside the box (largest distance to the box's faces over the vertices
+and centroids of the part's triangles clipped to the box), reported negated. The verdict's
+clearances are the smallest over all sweeps of one grasp, per kind.
 """
 
 from __future__ import annotations
@@ -58,31 +63,39 @@ class VerifierConfig:
 
     insertion_depth: float = 0.025  # tips below the substrate surface when closing
     safe_height: float = 0.10  # tip height (tray z) of the travel between cells, above any canopy
-    closed_opening: float = 0.010  # blade opening after closing on the plug (MotionConfig's)
-    leaf_clearance: float = 0.001  # least distance from a finger sweep to any leaf
-    stem_clearance: float = 0.001  # least distance from a finger sweep to any stem (no pinch)
-    wall_margin: float = 0.001  # least distance from a blade to a cell wall
+    closing_stroke: float = 0.0003  # how far each blade slides inward to squeeze the plug
+    closing_clearance: float = 0.0001  # least distance of the closing stroke to a stem or leaf
+    leaf_clearance: float = 0.0005  # least distance from a finger sweep to any leaf (sim's oracle)
+    stem_clearance: float = 0.0005  # least distance from a finger sweep to any stem (no pinch)
+    wall_margin: float = 0.001  # least distance from a blade to a cell wall (sim's oracle)
     palm_clearance: float = 0.005  # least distance from the palm to leaves, stems, canopy top
+    clearance_range: float = 0.005  # clearances are exact up to here, reported as this beyond
 
     def __post_init__(self) -> None:
         for name in (
             "insertion_depth",
-            "closed_opening",
+            "closing_stroke",
+            "closing_clearance",
             "leaf_clearance",
             "stem_clearance",
             "wall_margin",
             "palm_clearance",
+            "clearance_range",
         ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"VerifierConfig.{name} must be a finite value >= 0, got {value}")
+        largest = max(self.leaf_clearance, self.stem_clearance, self.wall_margin,
+                      self.palm_clearance, self.closing_clearance)
+        if self.clearance_range < largest:
+            raise ValueError(f"VerifierConfig.clearance_range ({self.clearance_range}) must be at "
+                             f"least the largest clearance asked for ({largest})")
         if not math.isfinite(self.safe_height):
             raise ValueError(f"VerifierConfig.safe_height must be finite, got {self.safe_height}")
 
     def closed_width(self, w: float) -> float:
-        """Opening (m) between the blade inner faces after closing from the opening w (a grasp
-        narrower than closed_opening does not close further)."""
-        return min(w, self.closed_opening)
+        """Opening (m) between the blade inner faces after closing from the opening w."""
+        return max(w - 2.0 * self.closing_stroke, 0.0)
 
 
 @dataclass(frozen=True)
@@ -98,8 +111,9 @@ class Clearance:
 @dataclass
 class Verdict:
     """The answer for one grasp: ok, the reasons of a rejection (one line each), the signed
-    clearances (m) to leaves, stems and walls (inf when the world has none of a kind), and the
-    pass/fail of each check in CHECKS."""
+    clearances (m) to leaves, stems and walls over all sweeps (negative: penetration; capped at
+    VerifierConfig.clearance_range, meaning "at least"; inf when the world has no part of a
+    kind), the pass/fail of each check in CHECKS, and the nearest part of each kind."""
 
     ok: bool
     reasons: list[str]
@@ -108,6 +122,12 @@ class Verdict:
     grasp: TrayGrasp
     cell: tuple[int, int]
     nearest: dict[str, Clearance] = field(default_factory=dict)
+
+
+_TOL = 1e-7
+"""Tolerance (m) of the clearance comparisons: a grasp placed exactly at a margin passes."""
+
+_ONE_CONTACT = fcl.CollisionRequest(num_max_contacts=1, enable_contact=False)
 
 
 def _mm(x: float) -> str:
@@ -144,8 +164,42 @@ class _Sweep:
     kinds: tuple[str, ...]
 
 
+def _clip_depth(tris: np.ndarray, half: np.ndarray) -> float:
+    """Deepest point (m) inside the box |q_i| <= half_i of the triangles (k, 3, 3) given in the
+    box frame: the largest min_i(half_i - |q_i|) over the vertices and centroids of the triangles
+    clipped to the box (Sutherland-Hodgman), 0 when nothing lies inside."""
+    lo, hi = tris.min(axis=1), tris.max(axis=1)
+    tris = tris[np.all((hi >= -half) & (lo <= half), axis=1)]
+    best = 0.0
+    for tri in tris:
+        poly = list(tri)
+        for axis in range(3):
+            for sign in (1.0, -1.0):
+                out = []
+                for k, a in enumerate(poly):
+                    b = poly[(k + 1) % len(poly)]
+                    da, db = half[axis] - sign * a[axis], half[axis] - sign * b[axis]
+                    if da >= 0.0:
+                        out.append(a)
+                    if (da >= 0.0) != (db >= 0.0):
+                        out.append(a + (b - a) * (da / (da - db)))
+                poly = out
+                if not poly:
+                    break
+            if not poly:
+                break
+        if poly:
+            pts = np.vstack([np.array(poly), np.mean(poly, axis=0)])
+            best = max(best, float(np.max(np.min(half - np.abs(pts), axis=1))))
+    return best
+
+
 class GraspVerifier:
-    """FCL checks of grasps against one world model (truth from sim, or perceived from depth)."""
+    """FCL checks of grasps against one world model (truth from sim, or perceived from depth).
+
+    The FCL models are built once in the constructor; every query runs through one broadphase
+    manager (DynamicAABBTree) of all parts: a box grown by `clearance_range` finds the parts near
+    a sweep, then FCL's exact box-mesh distance is taken to each of them."""
 
     def __init__(
         self,
@@ -156,24 +210,23 @@ class GraspVerifier:
         self.world = world
         self.gripper = gripper_geometry() if gripper is None else gripper
         self.config = VerifierConfig() if config is None else config
-        self._names: dict[int, str] = {}
-        self._managers: dict[str, fcl.DynamicAABBTreeCollisionManager] = {}
-        # Keep the geometries alive: the manager holds raw pointers to them.
+        self._parts: list[MeshPart] = []
         self._objects: list[fcl.CollisionObject] = []
-        by_kind: dict[str, list[fcl.CollisionObject]] = {}
+        # Keep the geometries alive: the manager holds raw pointers to them.
+        self._geoms: list[fcl.BVHModel] = []
+        self._index: dict[int, int] = {}
         for part in world.parts:
             if part.kind == "substrate" or len(part.faces) == 0:
                 continue  # the fingers are meant to enter the substrate
             geom = _bvh(part)
-            obj = fcl.CollisionObject(geom, fcl.Transform())
-            self._names[id(geom)] = part.name
-            self._objects.append(obj)
-            by_kind.setdefault(part.kind, []).append(obj)
-        for kind, objs in by_kind.items():
-            mgr = fcl.DynamicAABBTreeCollisionManager()
-            mgr.registerObjects(objs)
-            mgr.setup()
-            self._managers[kind] = mgr
+            self._index[id(geom)] = len(self._parts)
+            self._parts.append(part)
+            self._geoms.append(geom)
+            self._objects.append(fcl.CollisionObject(geom, fcl.Transform()))
+        self._manager = fcl.DynamicAABBTreeCollisionManager()
+        self._manager.registerObjects(self._objects)
+        self._manager.setup()
+        self._kinds = {p.kind for p in self._parts}
 
     # -- geometry of one pick -------------------------------------------------------------
 
@@ -185,15 +238,6 @@ class GraspVerifier:
         wc = cfg.closed_width(grasp.w)
         sweeps = []
         for side, element in ((1.0, "left finger"), (-1.0, "right finger")):
-            sweeps.append(
-                _Sweep(
-                    "approach",
-                    element,
-                    (side * (0.5 * grasp.w + 0.5 * t), 0.0, 0.5 * (z_ins + z_top)),
-                    (t, fw, z_top - z_ins),
-                    ("leaf", "stem", "wall"),
-                )
-            )
             inner, outer = 0.5 * wc, 0.5 * grasp.w + t
             sweeps.append(
                 _Sweep(
@@ -201,6 +245,15 @@ class GraspVerifier:
                     element,
                     (side * 0.5 * (inner + outer), 0.0, 0.5 * (z_ins + z_top)),
                     (outer - inner, fw, z_top - z_ins),
+                    ("leaf", "stem", "wall"),
+                )
+            )
+            sweeps.append(
+                _Sweep(
+                    "approach",
+                    element,
+                    (side * (0.5 * grasp.w + 0.5 * t), 0.0, 0.5 * (z_ins + z_top)),
+                    (t, fw, z_top - z_ins),
                     ("leaf", "stem", "wall"),
                 )
             )
@@ -218,34 +271,64 @@ class GraspVerifier:
         )
         return sweeps
 
-    @staticmethod
-    def _box(size: tuple[float, float, float], R: np.ndarray, p: np.ndarray):
-        return fcl.CollisionObject(fcl.Box(*size), fcl.Transform(R, p))
-
-    def _query(self, kind: str, obj: fcl.CollisionObject) -> tuple[float, list[str]]:
-        """Signed distance (m) from obj to the nearest part of `kind` and the names of the parts
-        it hits (all of them when it penetrates, the nearest one otherwise)."""
-        mgr = self._managers.get(kind)
-        if mgr is None:
-            return math.inf, []
-        ddata = fcl.DistanceData(fcl.DistanceRequest(), fcl.DistanceResult())
-        mgr.distance(obj, ddata, fcl.defaultDistanceCallback)
-        d = ddata.result.min_distance
-        if d > 0.0:
-            return float(d), [self._names.get(id(ddata.result.o1), "?")]
-        cdata = fcl.CollisionData(
-            fcl.CollisionRequest(num_max_contacts=100000, enable_contact=True),
-            fcl.CollisionResult(),
+    def _near(self, size: tuple[float, float, float], R: np.ndarray, p: np.ndarray) -> set[int]:
+        """Indices of the parts that may lie within clearance_range of the box (size, rotation
+        R, centre p, tray frame): a superset, found through the broadphase manager."""
+        half = 0.5 * np.asarray(size)
+        reach = self.config.clearance_range
+        # The broadphase query is the axis-aligned box around the grown sweep: FCL bounds a
+        # rotated object by a cube of its bounding-sphere radius, which for a 250 mm tall blade
+        # sweep would take in most of the tray.
+        grown = fcl.CollisionObject(
+            fcl.Box(*(2.0 * (np.abs(R) @ (half + reach)))), fcl.Transform(p)
         )
-        mgr.collide(obj, cdata, fcl.defaultCollisionCallback)
-        depth: dict[str, float] = {}
-        for c in cdata.result.contacts:
-            name = self._names.get(id(c.o1)) or self._names.get(id(c.o2), "?")
-            depth[name] = max(depth.get(name, 0.0), float(c.penetration_depth))
-        if not depth:  # touching: distance 0 without a reported contact
-            return 0.0, [self._names.get(id(ddata.result.o1), "?")]
-        names = sorted(depth, key=lambda n: -depth[n])
-        return -depth[names[0]], names
+        near: set[int] = set()
+
+        def narrow(o1: fcl.CollisionObject, o2: fcl.CollisionObject, _: object) -> bool:
+            # One contact per pair is enough to name the part (the default callback would
+            # collect every triangle's contact).
+            result = fcl.CollisionResult()
+            if fcl.collide(o1, o2, _ONE_CONTACT, result):
+                for c in result.contacts[:1]:
+                    i = self._index.get(id(c.o1), self._index.get(id(c.o2)))
+                    if i is not None:
+                        near.add(i)
+            return False
+
+        self._manager.collide(grown, None, narrow)
+        return near
+
+    def _box_query(
+        self,
+        size: tuple[float, float, float],
+        R: np.ndarray,
+        p: np.ndarray,
+        kinds: Iterable[str],
+        near: set[int] | None = None,
+    ) -> dict[str, list[tuple[float, str]]]:
+        """Parts of `kinds` within clearance_range of the box (size, rotation R, centre p, tray
+        frame): kind -> [(signed distance m, part name)], nearest first. `near`: candidates
+        from _near of a box that contains this one grown by the same range."""
+        if near is None:
+            near = self._near(size, R, p)
+        reach = self.config.clearance_range
+        half = 0.5 * np.asarray(size)
+        box = fcl.CollisionObject(fcl.Box(*size), fcl.Transform(R, p))
+        out: dict[str, list[tuple[float, str]]] = {k: [] for k in kinds}
+        for i in near:
+            part = self._parts[i]
+            if part.kind not in out:
+                continue
+            d = fcl.distance(box, self._objects[i], fcl.DistanceRequest(), fcl.DistanceResult())
+            if d >= reach:
+                continue
+            if d <= 0.0:  # python-fcl returns -1 for a BVHModel in collision
+                tris = (np.asarray(part.vertices)[np.asarray(part.faces)] - p) @ R
+                d = -_clip_depth(tris, half)
+            out[part.kind].append((float(d), part.name))
+        for hits in out.values():
+            hits.sort()
+        return out
 
     # -- the checks ---------------------------------------------------------------------
 
@@ -273,8 +356,15 @@ class GraspVerifier:
         cfg, g = self.config, self.gripper
         reasons: list[str] = []
         checks = dict.fromkeys(CHECKS, True)
-        nearest = {k: Clearance(math.inf) for k in CLEARANCE_KINDS}
+        reach = cfg.clearance_range
+        nearest = {
+            k: Clearance(reach if k in self._kinds else math.inf) for k in CLEARANCE_KINDS
+        }
         limits = {"leaf": cfg.leaf_clearance, "stem": cfg.stem_clearance, "wall": cfg.wall_margin}
+        # wall_margin is horizontal (as the landing check's); FCL measures normal to the wall,
+        # which is tilted by the taper.
+        slope = 0.5 * float(np.max(np.asarray(geo.opening) - np.asarray(geo.bottom))) / geo.depth
+        cos_taper = math.cos(math.atan(slope))
 
         def fail(check: str, text: str) -> None:
             checks[check] = False
@@ -285,22 +375,31 @@ class GraspVerifier:
 
         R = _rot_z(grasp.phi)
         p0 = np.array([grasp.x, grasp.y, 0.0])
+        near_of: dict[str, set[int]] = {}
         for sw in self._sweeps(grasp, geo):
-            c = np.array(sw.centre)
-            p = p0 + np.array([R[0, 0] * c[0] + R[0, 1] * c[1], R[1, 0] * c[0] + R[1, 1] * c[1],
-                               c[2]])
-            obj = self._box(sw.size, R, p)
-            for kind in sw.kinds:
-                d, names = self._query(kind, obj)
+            p = p0 + R @ np.array(sw.centre)
+            if sw.check == "closing":
+                near_of[sw.element] = self._near(sw.size, R, p)
+            # A finger's closing sweep contains its approach sweep: one broadphase for both.
+            near = near_of.get(sw.element)
+            for kind, hits in self._box_query(sw.size, R, p, sw.kinds, near).items():
+                if not hits:
+                    continue
+                d, name = hits[0]
                 if d < nearest[kind].distance:
-                    nearest[kind] = Clearance(d, names[0] if names else None, sw.element)
-                need = cfg.palm_clearance if sw.check == "palm" else limits[kind]
+                    nearest[kind] = Clearance(d, name, sw.element)
+                need = (cfg.palm_clearance if sw.check == "palm"
+                        else cfg.closing_clearance if sw.check == "closing" and kind != "wall"
+                        else limits[kind])
+                if kind == "wall":
+                    need *= cos_taper
                 check = "landing" if kind == "wall" else sw.check
-                if d < 0.0:
-                    fail(check, f"{sw.element} hits {kind} {', '.join(names)} "
+                inside = [n for dd, n in hits if dd < 0.0]
+                if inside:
+                    fail(check, f"{sw.element} hits {kind} {', '.join(inside)} "
                                 f"({sw.check} sweep, penetration {_mm(-d)})")
-                elif d < need:
-                    fail(check, f"{sw.element} {_mm(d)} from {kind} {names[0]} "
+                elif d < need - _TOL:
+                    fail(check, f"{sw.element} {_mm(d)} from {kind} {name} "
                                 f"({sw.check} sweep, needs {_mm(need)})")
 
         wall_geo = self._landing(grasp, geo, fail)
@@ -310,7 +409,7 @@ class GraspVerifier:
         if geo.canopy_top_z is not None:
             palm_z = geo.substrate_z - cfg.insertion_depth + g.palm_bottom
             gap = palm_z - geo.canopy_top_z
-            if gap < cfg.palm_clearance:
+            if gap < cfg.palm_clearance - _TOL:
                 fail("palm", f"palm bottom {_mm(gap)} above the canopy top of "
                              f"r{rc[0]}c{rc[1]} (needs {_mm(cfg.palm_clearance)})")
         return Verdict(
@@ -344,7 +443,7 @@ class GraspVerifier:
                                                          - np.asarray(geo.opening)) * frac)
                 inside = float(np.min(half[None, :] - np.abs(corners)))
                 worst = min(worst, inside)
-                if inside < cfg.wall_margin:
+                if inside < cfg.wall_margin - _TOL:
                     state = "outside" if inside < 0 else "within the wall margin of"
                     fail("landing", f"{element} {_mm(abs(inside))} {state} the cell opening "
                                     f"at the {where} (needs {_mm(cfg.wall_margin)} inside)")
@@ -352,7 +451,7 @@ class GraspVerifier:
 
     def verify_tray(self, grasps: dict[tuple[int, int], Sequence[float]]) -> dict:
         """Verdicts for a whole tray: {(row, col): TrayGrasp} -> {(row, col): Verdict}, all
-        through the same broadphase managers built once for the tray."""
+        through the same broadphase manager built once for the tray."""
         return {rc: self.verify(g, rc) for rc, g in grasps.items()}
 
     def pose_clearance(
@@ -360,24 +459,26 @@ class GraspVerifier:
         kinds: Iterable[str] = ("leaf", "stem", "plug", "wall"),
     ) -> dict[str, Clearance]:
         """Signed clearance of the gripper at one pose (TCP x, y, z m in the tray frame, angle phi
-        rad, opening w m): both blades and the palm against every part of each kind. For the
-        damage audit of executed states (negative = penetration, with the part's name)."""
+        rad, opening w m): both blades and the palm against every part of each kind, capped at
+        clearance_range (inf for a kind the world lacks). For the damage audit of executed
+        states: negative = penetration (the deepest point inside a blade), with the part's name."""
         g = self.gripper
         R = _rot_z(phi)
+        blade = (g.finger_thickness, g.finger_width, g.finger_length)
+        off = 0.5 * w + 0.5 * g.finger_thickness
         elements = [
-            ("left finger", (0.5 * w + 0.5 * g.finger_thickness, 0.0, 0.5 * g.finger_length),
-             (g.finger_thickness, g.finger_width, g.finger_length)),
-            ("right finger", (-(0.5 * w + 0.5 * g.finger_thickness), 0.0, 0.5 * g.finger_length),
-             (g.finger_thickness, g.finger_width, g.finger_length)),
+            ("left finger", (off, 0.0, 0.5 * g.finger_length), blade),
+            ("right finger", (-off, 0.0, 0.5 * g.finger_length), blade),
             ("palm", (0.0, 0.0, g.palm_bottom + 0.5 * g.palm_size[2]), g.palm_size),
         ]
-        out = {k: Clearance(math.inf) for k in kinds}
+        kinds = tuple(kinds)
+        reach = self.config.clearance_range
+        out = {k: Clearance(reach if k in self._kinds else math.inf) for k in kinds}
         for element, c, size in elements:
-            obj = self._box(tuple(size), R, np.array([x, y, z]) + R @ np.array(c))
-            for kind in kinds:
-                d, names = self._query(kind, obj)
-                if d < out[kind].distance:
-                    out[kind] = Clearance(d, names[0] if names else None, element)
+            p = np.array([x, y, z]) + R @ np.array(c)
+            for kind, hits in self._box_query(tuple(size), R, p, kinds).items():
+                if hits and hits[0][0] < out[kind].distance:
+                    out[kind] = Clearance(hits[0][0], hits[0][1], element)
         return out
 
 

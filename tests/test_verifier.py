@@ -116,10 +116,13 @@ def test_clean_cell_perpendicular_grasp_is_accepted(clean_world):
     v = ver.verify(centre_grasp((1, 1)), (1, 1))
     assert v.ok, v.reasons
     assert all(v.checks.values())
-    # Closed to 10 mm, the inner faces stand 5 mm from the stem axis: 4 mm from the stem's 1 mm
-    # half-width face and 2 mm from the edges of the 3 mm half-wide leaves.
-    assert v.clearance["leaf"] == pytest.approx(0.002, abs=1e-6)
-    assert v.clearance["stem"] == pytest.approx(0.004, abs=1e-6)
+    # Closed by 0.3 mm a side, the inner faces stand 6.7 mm from the stem axis: 5.7 mm from the
+    # stem's 1 mm half-width face and 3.7 mm from the edges of the 3 mm half-wide leaves.
+    assert v.clearance["leaf"] == pytest.approx(0.0037, abs=1e-6)
+    assert v.clearance["stem"] == pytest.approx(0.005)  # 5.7 mm, capped at clearance_range
+    wide = GraspVerifier(clean_world, config=VerifierConfig(clearance_range=0.01))
+    assert wide.verify(centre_grasp((1, 1)), (1, 1)).clearance["stem"] == pytest.approx(
+        0.0057, abs=1e-6)
     assert 0.0 < v.clearance["wall"] < 0.015
 
 
@@ -133,12 +136,18 @@ def test_fingers_through_a_leaf_are_rejected_with_the_reason(clean_world):
 
 
 def test_leaf_closer_than_the_clearance_is_rejected(clean_world):
-    # The closed blades pass 2 mm from the leaf edges: a 2.5 mm clearance rejects the grasp.
-    ver = GraspVerifier(clean_world, config=VerifierConfig(leaf_clearance=0.0025))
+    # The closed blades pass 3.7 mm from the leaf edges, the open ones 4 mm: asking 3.8 mm of
+    # the closing stroke rejects the grasp on the closing check alone.
+    ver = GraspVerifier(clean_world, config=VerifierConfig(closing_clearance=0.0038))
     v = ver.verify(centre_grasp((1, 1)), (1, 1))
     assert not v.ok and v.checks["approach"] and not v.checks["closing"]
-    assert any(r.startswith("closing: left finger 2.0 mm from leaf r1c1/cotyledon")
-               and "needs 2.5 mm" in r for r in v.reasons)
+    assert any(r.startswith("closing: left finger 3.7 mm from leaf r1c1/cotyledon")
+               and "needs 3.8 mm" in r for r in v.reasons)
+    # 4.5 mm of the approach rejects it on both.
+    v = GraspVerifier(clean_world, config=VerifierConfig(leaf_clearance=0.0045)).verify(
+        centre_grasp((1, 1)), (1, 1))
+    assert not v.checks["approach"]
+    assert any(r.startswith("approach: left finger 4.0 mm from leaf") for r in v.reasons)
 
 
 def test_neighbours_overhanging_leaf():
@@ -198,13 +207,16 @@ def test_palm_below_the_canopy():
 
 def test_closing_pinches_an_offset_stem():
     # Stem 4.2 mm off the grasp centre along the closing line: the open blade (inner face at
-    # 7 mm) clears it, the closing stroke to 10 mm (inner face at 5 mm) runs through it.
+    # 7 mm) clears it by 1.8 mm, a 2 mm closing stroke (inner face at 5 mm) runs through it.
     world = hand_world({(1, 1): {"offset": (0.0042, 0.0), "axis": math.pi / 2,
                                  "leaf_half_width": 0.001}})
-    v = GraspVerifier(world).verify(centre_grasp((1, 1)), (1, 1))
+    ver = GraspVerifier(world, config=VerifierConfig(closing_stroke=0.002))
+    v = ver.verify(centre_grasp((1, 1)), (1, 1))
     assert v.checks["approach"], v.reasons
     assert not v.checks["closing"]
     assert any(r.startswith("closing: left finger hits stem r1c1/stem") for r in v.reasons)
+    # The default 0.3 mm stroke leaves 1.5 mm: accepted.
+    assert GraspVerifier(world).verify(centre_grasp((1, 1)), (1, 1)).ok
 
 
 def test_opening_beyond_the_gripper_and_bad_input(clean_world):
@@ -291,7 +303,8 @@ def test_pose_clearance_matches_dense_sampling():
     f = np.array(faces, np.int32)
     part = MeshPart("leaf", "r1c1/curly", (1, 1), v, f)
     world = hand_world({}, extra_parts=[part], walls=False)
-    ver = GraspVerifier(world)
+    ver = GraspVerifier(world, config=VerifierConfig(clearance_range=0.05))
+    capped = GraspVerifier(world)  # default range: clearances beyond 5 mm read as 5 mm
     pts = sample_triangles(v, f, 8e-5)  # every surface point within ~0.05 mm of a sample
     checked = 0
     for _ in range(30):
@@ -310,9 +323,11 @@ def test_pose_clearance_matches_dense_sampling():
         ):
             centre = np.array([x0, y0, z0]) + R @ np.array([cx, 0.0, cz])
             ref = min(ref, point_box_distance(pts, centre, R, size).min())
+        low = capped.pose_clearance(x0, y0, z0, phi, w, kinds=("leaf",))["leaf"].distance
         if ref > 1e-4:
             checked += 1
             assert got == pytest.approx(ref, abs=1e-4), (x0, y0, z0, phi, w)
+            assert low == pytest.approx(min(ref, 0.005), abs=1e-4)
         else:
-            assert got < 1e-4
+            assert got < 1e-4 and low < 1e-4
     assert checked >= 15
