@@ -92,8 +92,8 @@ def test_crops_of_a_bare_tray_standard_use_the_rim_plane(tray):
     frames = crop_frames(camera, tray_standard(128))
     assert len(frames) == 128 and all(f.plane_z == 0.0 for _, _, f in frames)
     _, _, f = frames[0]
-    assert f.to_tray(np.array([174.5, 174.5])) == pytest.approx(tray_standard(128).cell_centre(0, 0),
-                                                                abs=0.2e-3)
+    centre = tray_standard(128).cell_centre(0, 0)
+    assert f.to_tray(np.array([174.5, 174.5])) == pytest.approx(centre, abs=0.2e-3)
 
 
 def test_bad_crop_input(tray):
