@@ -1,0 +1,188 @@
+"""The dataset: schema, split, determinism, resume (interrupted, half-written, corrupt), errors.
+
+One small dataset (two 32-cell trays) is built per module, interrupted after the first tray and
+resumed, so the resume path is exercised without extra rendering.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import shutil
+
+import numpy as np
+import pytest
+
+from sim.dataset import (
+    LABEL_KEYS,
+    MANIFEST_COLUMNS,
+    DatasetSpec,
+    build_dataset,
+    read_image,
+    read_label,
+    read_manifest,
+    sample_id,
+    split_of,
+    tray_seed,
+)
+from sim.scene import TrayRenderer
+from sim.world import WorldConfig, grow_tray
+from transplanter.cli import main
+
+SPEC = DatasetSpec(seed=7, world=WorldConfig(tray_type=32))
+
+
+class Interrupt(Exception):
+    pass
+
+
+def _stop_after_first(tray: int) -> None:
+    if tray == 0:
+        raise Interrupt
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    out = tmp_path_factory.mktemp("ds") / "data"
+    renderer = TrayRenderer(camera_config=SPEC.camera)
+    with pytest.raises(Interrupt):
+        build_dataset(out, 2, SPEC, progress=False, renderer=renderer, on_tray=_stop_after_first)
+    after_interrupt = sorted(p.name for p in (out / "trays").glob("*.json"))
+    summary = build_dataset(out, 2, SPEC, preview=True, progress=False, renderer=renderer)
+    return out, renderer, after_interrupt, summary
+
+
+def _digest(path) -> str:
+    return hashlib.sha1(path.read_bytes()).hexdigest()
+
+
+def test_interrupted_run_resumes_skipping_the_complete_tray(built):
+    out, _, after_interrupt, summary = built
+    assert after_interrupt == ["t0000.json"]
+    assert (summary.rendered, summary.skipped, summary.repaired) == (1, 1, 0)
+    assert summary.samples == 64
+    again = build_dataset(out, 2, SPEC, progress=False)
+    assert (again.rendered, again.skipped, again.repaired) == (0, 2, 0)
+
+
+def test_manifest_schema_and_split(built):
+    out, _, _, _ = built
+    with open(out / "manifest.csv", newline="") as f:
+        header = next(csv.reader(f))
+    assert tuple(header[: len(MANIFEST_COLUMNS)]) == MANIFEST_COLUMNS
+    rows = read_manifest(out)
+    assert len(rows) == 64 and len({r["sample_id"] for r in rows}) == 64
+    assert {r["split"] for r in rows} == {"train"}  # trays 0 and 1
+    assert [split_of(i) for i in range(10)].count("val") == 2  # 8 : 2 by tray
+    assert rows[9]["sample_id"] == sample_id(0, 1, 1) and rows[9]["tray"] == "0"
+    world = grow_tray(SPEC.world, tray_seed(SPEC.seed, 0)).world_model()
+    for r in rows[:32]:
+        assert r["empty"] == str(int(world.cell(int(r["row"]), int(r["col"])).empty))
+        assert (out / r["image"]).is_file() and (out / r["label"]).is_file()
+
+
+def test_sample_files_schema(built):
+    out, _, _, _ = built
+    rows = read_manifest(out)
+    seen_empty = seen_full = False
+    for r in rows:
+        image = read_image(out / r["image"])
+        assert image.shape == (350, 350, 3) and image.dtype == np.uint8
+        lab = read_label(out / r["label"])
+        assert set(LABEL_KEYS) <= set(lab)
+        assert lab["region"].shape == (350, 350) and lab["region"].dtype == bool
+        assert lab["angle"].dtype == np.float32 and lab["width"].dtype == np.float32
+        assert np.all(np.isnan(lab["angle"][~lab["region"]]))
+        if r["empty"] == "1":
+            seen_empty = True
+            assert not lab["region"].any()
+            assert np.all(np.isnan(lab["stem_xy_mm"])) and np.isnan(lab["leaf_axis_deg"])
+            assert np.isnan(lab["wall_distance_mm"])
+        else:
+            seen_full = True
+            assert lab["region"].any()
+            assert np.all(np.isfinite(lab["angle"][lab["region"]]))
+            # The stored CropFrame maps the grasp back to the tray, next to the stem base.
+            x, y, _, w = lab["crop_frame"].grasp_to_tray(*lab["grasp"])
+            stem = lab["stem_xy_mm"] / 1e3
+            assert np.hypot(x - stem[0], y - stem[1]) < 0.01 and 0.0 < w < 0.06
+    assert seen_empty and seen_full
+
+
+def test_same_seed_same_tray_image_hash(built):
+    _, renderer, _, _ = built
+    world = grow_tray(SPEC.world, tray_seed(SPEC.seed, 1))
+    renderer.set_world(world)
+    first = hashlib.sha1(renderer.render(depth=False, label=False).rgb.tobytes()).hexdigest()
+    fresh = TrayRenderer(grow_tray(SPEC.world, tray_seed(SPEC.seed, 1)))
+    again = hashlib.sha1(fresh.render(depth=False, label=False).rgb.tobytes()).hexdigest()
+    assert first == again
+    renderer.set_world(grow_tray(SPEC.world, tray_seed(SPEC.seed, 2)))
+    other = renderer.render(depth=False, label=False).rgb
+    assert hashlib.sha1(other.tobytes()).hexdigest() != first
+
+
+def test_corrupt_and_half_written_samples_are_redone(built, tmp_path):
+    out, renderer, _, _ = built
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy)
+    png = copy / "images" / f"{sample_id(1, 2, 3)}.png"
+    npz = copy / "labels" / f"{sample_id(1, 0, 5)}.npz"
+    want_png, want_npz = _digest(png), _digest(npz)
+    png.write_bytes(png.read_bytes()[:100])  # a damaged image
+    npz.unlink()  # a half-written sample: its image landed, its label did not
+    summary = build_dataset(copy, 2, SPEC, progress=False, renderer=renderer)
+    assert (summary.rendered, summary.skipped, summary.repaired) == (0, 1, 1)
+    # Rewritten byte for byte as before: the dataset is a pure function of its settings.
+    assert _digest(png) == want_png and _digest(npz) == want_npz
+
+
+def test_preview_is_written(built):
+    out, _, _, _ = built
+    grid = read_image(out / "preview.png")
+    assert grid.shape[0] > 300 and grid.shape[1] > 1000
+    blue = (grid[..., 2] > 150) & (grid[..., 0] < 120) & (grid[..., 1] < 160)
+    green = (grid[..., 1] > 200) & (grid[..., 0] < 60) & (grid[..., 2] < 60)
+    assert blue.sum() > 20 and green.sum() > 20
+
+
+def test_refuses_other_settings_in_the_same_directory(built):
+    out, _, _, _ = built
+    with pytest.raises(ValueError, match="seed"):
+        build_dataset(out, 2, DatasetSpec(seed=8, world=SPEC.world), progress=False)
+    with pytest.raises(ValueError, match="tray_type"):
+        build_dataset(out, 2, DatasetSpec(seed=7, world=WorldConfig(tray_type=50)),
+                      progress=False)
+
+
+def test_bad_counts_and_unwritable_directory(tmp_path):
+    with pytest.raises(ValueError, match="trays"):
+        build_dataset(tmp_path / "a", -1, SPEC, progress=False)
+    with pytest.raises(ValueError, match="seed"):
+        build_dataset(tmp_path / "a", 1, DatasetSpec(seed=-1, world=SPEC.world), progress=False)
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    with pytest.raises(OSError, match="cannot write"):
+        build_dataset(blocker / "sub", 1, SPEC, progress=False)
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--tray-type", "100"], "--tray-type 100: unknown tray type; use one of 32, 50"),
+        (["--trays", "-2"], "--trays -2: must be >= 1"),
+        (["--seed", "-1"], "--seed -1: must be >= 0"),
+    ],
+)
+def test_cli_bad_input_is_one_line(tmp_path, capsys, argv, message):
+    rc = main(["dataset", "--out", str(tmp_path / "x"), *argv])
+    err = capsys.readouterr().err
+    assert rc == 2 and message in err and len(err.strip().splitlines()) == 1
+
+
+def test_cli_unwritable_directory_is_one_line(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    rc = main(["dataset", "--out", str(blocker / "sub"), "--trays", "1", "--tray-type", "32"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "cannot write" in err and len(err.strip().splitlines()) == 1
