@@ -55,6 +55,7 @@ WALL_GAIN_CAP = 0.0015  # m: wall clearance beyond this earns nothing more
 LEAF_GAIN_CAP = 0.001  # m: leaf / stem clearance beyond this earns nothing more
 GAIN_SCALE = 0.001  # m: 1 mm of (capped) clearance earns 1
 PENALTY = 1.0e4  # per blade that collides or leaves the cell (the last-resort ranking)
+WALL_WEIGHT = 10.0  # a blade outside the cell counts as this many colliding blades
 STRADDLE_PENALTY = 2.0  # when the stem base is not between the fingers
 MAX_CANDIDATES = 8
 
@@ -67,12 +68,19 @@ class CellObstacles:
     triangles: np.ndarray
 
 
+def tip_half_side(world: TrayWorld, row: int, col: int) -> float:
+    """Inner half-side (m) of the cell at the depth of the inserted finger tips."""
+    z_tip = world.contents(row, col).substrate_z - world.config.grasp_insertion_depth
+    return world.tray.inner_half_side(z_tip)
+
+
 def cell_obstacles(world: TrayWorld, row: int, col: int) -> CellObstacles:
     """Leaf and stem triangles (projected to xy) of the cell and its 8 neighbours that reach
-    within the cell's top opening."""
+    into the square a blade must stay in (the cell's section at the finger tips): the only
+    ones a blade that fits the cell can touch."""
     tray = world.tray
     centre = tray.cell_centre(row, col)
-    half = 0.5 * tray.top_opening + 0.001
+    half = tip_half_side(world, row, col) + 1e-4
     tris = []
     for cell in [world.contents(row, col), *world.neighbours(row, col)]:
         for part in cell.parts:
@@ -139,16 +147,16 @@ def _blade_checks(lo: np.ndarray, hi: np.ndarray, inner: np.ndarray, sign: float
 
 def _wall_clearance(origin: np.ndarray, centre: np.ndarray, phi: float, u0: np.ndarray,
                     u1: np.ndarray, half_v: float, limit: float) -> np.ndarray:
-    """Clearance (m) between blade rectangles (u in [u0, u1], v in +-half_v around `origin`,
-    grasp frame at phi) and a square of half-side `limit` around `centre`; negative: outside."""
+    """Clearance (m) between blade rectangles (u in [u0, u1], v in +-half_v around `origin`
+    (2,) or one origin per rectangle (k, 2), grasp frame at phi) and a square of half-side
+    `limit` around `centre`; negative: outside."""
     c, s = math.cos(phi), math.sin(phi)
-    eu, ev = np.array([c, s]), np.array([-s, c])
-    worst = np.full(len(u0), -np.inf)
-    for u in (u0, u1):
-        for v in (-half_v, half_v):
-            p = (origin - centre)[None, :] + u[:, None] * eu[None, :] + v * ev[None, :]
-            worst = np.maximum(worst, np.abs(p).max(axis=1))
-    return limit - worst
+    d = np.atleast_2d(np.asarray(origin, dtype=float) - centre)
+    dx, dy = d[:, 0], d[:, 1]
+    # Corners at u in {u0, u1}, v = +-half_v: |x| peaks at the worse u plus half_v |sin|.
+    x = np.maximum(np.abs(dx + u0 * c), np.abs(dx + u1 * c)) + half_v * abs(s)
+    y = np.maximum(np.abs(dy + u0 * s), np.abs(dy + u1 * s)) + half_v * abs(c)
+    return limit - np.maximum(x, y)
 
 
 @dataclass(frozen=True)
@@ -174,34 +182,41 @@ class _CellSearch:
         self.margin = cfg.grasp_wall_margin
         tray = world.tray
         self.centre = tray.cell_centre(row, col)
-        z_tip = world.contents(row, col).substrate_z - cfg.grasp_insertion_depth
-        self.limit = tray.inner_half_side(z_tip)
+        self.limit = tip_half_side(world, row, col)
         self.base = seedling.stem_base[:2].copy()
         self.phi0 = seedling.leaf_axis + 0.5 * math.pi
         self.triangles = cell_obstacles(world, row, col).triangles
         self.reach = 0.5 * tray.top_opening
         self.grid = np.arange(-self.reach, self.reach + 1e-9, GRID_STEP)
 
-    def score(self, d_phi: float, shift: float, soft: bool = False) -> _Scored | None:
-        """Best finger pair for one (angle offset, shift along v) combination; None when no pair
-        is collision-free and inside the cell, unless `soft`, which then ranks the pairs with
-        PENALTY per offending blade (the last resort)."""
+    def score(self, d_phi: float, shift: float, mode: str = "clear") -> _Scored | None:
+        """Best finger pair for one (angle offset, shift along v) combination, or None.
+
+        mode "clear": only pairs whose blades miss every leaf and stem and fit the cell;
+        "inside": pairs that fit the cell, PENALTY per blade that touches a leaf or stem;
+        "any": every pair, penalised also (WALL_WEIGHT times) for leaving the cell."""
         phi = self.phi0 + d_phi
         ev = np.array([-math.sin(phi), math.cos(phi)])
         origin = self.base + shift * ev
+        reach = min(self.reach, self.limit + float(np.abs(origin - self.centre).max()))
+        g = self.grid[np.abs(self.grid) <= reach + self.t]
+        wall_p = _wall_clearance(origin, self.centre, phi, g, g + self.t, self.half_v, self.limit)
+        wall_m = _wall_clearance(origin, self.centre, phi, g - self.t, g, self.half_v, self.limit)
+        in_p, in_m = wall_p >= self.margin, wall_m >= self.margin
+        if mode != "any" and not (in_p.any() and in_m.any()):
+            return None
         tri_uv = to_grasp_frame(self.triangles, origin, phi)
         band = self.half_v + self.clearance
         lo, hi = merge_intervals(*band_intervals(tri_uv, -band, band))
-        reach = min(self.reach, self.limit + float(np.abs(origin - self.centre).max()))
-        g = self.grid[np.abs(self.grid) <= reach + self.t]
         hit_p, clear_p = _blade_checks(lo, hi, g, +1.0, self.t, self.clearance)
         hit_m, clear_m = _blade_checks(lo, hi, g, -1.0, self.t, self.clearance)
-        wall_p = _wall_clearance(origin, self.centre, phi, g, g + self.t, self.half_v, self.limit)
-        wall_m = _wall_clearance(origin, self.centre, phi, g - self.t, g, self.half_v, self.limit)
-        bad_p = hit_p.astype(float) + (wall_p < self.margin)
-        bad_m = hit_m.astype(float) + (wall_m < self.margin)
-        if soft:
+        # Blades in the tray sheet are worse than blades brushing a leaf.
+        bad_p = hit_p.astype(float) + WALL_WEIGHT * (wall_p < self.margin)
+        bad_m = hit_m.astype(float) + WALL_WEIGHT * (wall_m < self.margin)
+        if mode == "any":
             ip, im = np.arange(len(g)), np.arange(len(g))
+        elif mode == "inside":
+            ip, im = np.flatnonzero(in_p), np.flatnonzero(in_m)
         else:
             ip, im = np.flatnonzero(bad_p == 0), np.flatnonzero(bad_m == 0)
             if len(ip) == 0 or len(im) == 0:
@@ -239,7 +254,8 @@ COMBOS = sorted(
 def _ranked(world: TrayWorld, row: int, col: int, count: int) -> list[_Scored]:
     """Scored combinations, best first, evaluated in order of their fixed cost until none left
     can beat the best (branch and bound) and `count` feasible ones are known. When no
-    combination has a feasible grasp, all are ranked again with penalties (last resort)."""
+    combination has a collision-free grasp, the grasps that fit the cell are ranked with
+    penalties for touching leaves, and when none fits, all grasps (the last resort)."""
     search = _CellSearch(world, row, col)
     max_gain = (WALL_GAIN_CAP + LEAF_GAIN_CAP) / GAIN_SCALE
     scored: list[_Scored] = []
@@ -251,8 +267,9 @@ def _ranked(world: TrayWorld, row: int, col: int, count: int) -> list[_Scored]:
         if s is not None:
             scored.append(s)
             best = min(best, s.cost)
-    if not scored:
-        scored = [s for c in COMBOS if (s := search.score(*c, soft=True)) is not None]
+    for mode in ("inside", "any"):
+        if not scored:
+            scored = [s for c in COMBOS if (s := search.score(*c, mode)) is not None]
     scored.sort(key=lambda s: s.cost)
     return scored
 
@@ -269,12 +286,21 @@ def oracle_grasp(world: TrayWorld, row: int, col: int) -> Grasp | None:
 def oracle_candidates(world: TrayWorld, row: int, col: int) -> list[Grasp]:
     """Ranked ground-truth grasps of a cell, best first ([0] is `oracle_grasp`), empty for an
     empty cell: the best grasps of further combinations (angle offsets, shifts along the
-    cotyledon axis), collision-free ones first, for a verifier to fall back on."""
+    cotyledon axis), collision-free ones first, then (when fewer than MAX_CANDIDATES are) the
+    least-offending ones, for a verifier to fall back on."""
     first = oracle_grasp(world, row, col)
     if first is None:
         return []
     out: list[Grasp] = [first]
-    for s in _ranked(world, row, col, MAX_CANDIDATES):
+    ranked = _ranked(world, row, col, MAX_CANDIDATES)
+    if len(ranked) < MAX_CANDIDATES:
+        # Too few collision-free grasps: pad with the least-offending ones near the principles
+        # (a verifier with another model of the world may still accept one).
+        search = _CellSearch(world, row, col)
+        soft = [s for c in COMBOS[: 2 * MAX_CANDIDATES]
+                if (s := search.score(*c, "inside")) is not None and not s.feasible]
+        ranked += sorted(soft, key=lambda s: s.cost)
+    for s in ranked:
         if all(_distinct(s.grasp, g) for g in out):
             out.append(s.grasp)
         if len(out) == MAX_CANDIDATES:
@@ -289,32 +315,46 @@ def _distinct(a: Grasp, b: Grasp) -> bool:
 
 
 def grasp_clear(world: TrayWorld, row: int, col: int, grasp: Grasp) -> bool:
-    """Whether a tray grasp's blades miss every leaf and stem around the cell and fit inside the
-    tapered cell with the configured margins (the oracle's own exact test)."""
-    return bool(grasps_clear(world, row, col, np.array([grasp]))[0])
+    """Whether a tray grasp's blades miss every leaf and stem around the cell (by at least
+    `grasp_leaf_clearance`) and fit inside the tapered cell at the tips with
+    `grasp_wall_margin`: the oracle's own exact test."""
+    x, y, phi, w = grasp
+    return bool(shifted_grasps_clear(world, row, col, grasp, np.array([[x, y]]), 0.0)[0])
 
 
-def grasps_clear(world: TrayWorld, row: int, col: int, grasps: np.ndarray) -> np.ndarray:
-    """`grasp_clear` for many grasps (k, 4) at once -> (k,) bool."""
+def shifted_grasps_clear(world: TrayWorld, row: int, col: int, grasp: Grasp, xy: np.ndarray,
+                         v_step: float = 1e-4) -> np.ndarray:
+    """`grasp_clear` of the grasp moved to each tray point xy (k, 2) with the same phi and w
+    -> (k,) bool. The points' offsets across the closing direction are grouped in steps of
+    `v_step` m and each group is tested with the blade band widened by half a step, so the
+    answer errs only toward "not clear"."""
     cfg = world.config
     gripper = gripper_geometry()
     t, half_v = gripper.finger_thickness, 0.5 * gripper.finger_width
     tray = world.tray
     centre = tray.cell_centre(row, col)
-    limit = tray.inner_half_side(world.contents(row, col).substrate_z - cfg.grasp_insertion_depth)
-    triangles = cell_obstacles(world, row, col).triangles
-    band = half_v + cfg.grasp_leaf_clearance
-    out = np.empty(len(grasps), bool)
-    for k, (x, y, phi, w) in enumerate(np.asarray(grasps, dtype=float)):
-        origin = np.array([x, y])
-        lo, hi = band_intervals(to_grasp_frame(triangles, origin, phi), -band, band)
-        inner = np.array([0.5 * w])
-        hit_p, _ = _blade_checks(lo, hi, inner, +1.0, t, cfg.grasp_leaf_clearance)
-        hit_m, _ = _blade_checks(lo, hi, -inner, -1.0, t, cfg.grasp_leaf_clearance)
-        wall_p = _wall_clearance(origin, centre, phi, inner, inner + t, half_v, limit)
-        wall_m = _wall_clearance(origin, centre, phi, -inner - t, -inner, half_v, limit)
-        out[k] = not (hit_p[0] or hit_m[0]) and min(wall_p[0], wall_m[0]) >= cfg.grasp_wall_margin
-    return out
+    limit = tip_half_side(world, row, col)
+    x, y, phi, w = grasp
+    origin = np.array([x, y])
+    tri_uv = to_grasp_frame(cell_obstacles(world, row, col).triangles, origin, phi)
+    uv = to_grasp_frame(np.asarray(xy, dtype=float), origin, phi)
+    band = half_v + cfg.grasp_leaf_clearance + 0.5 * v_step
+    groups = np.round(uv[:, 1] / v_step).astype(int) if v_step > 0 else np.zeros(len(uv), int)
+    ok = np.empty(len(uv), bool)
+    for key in np.unique(groups):
+        sel = groups == key
+        v = key * v_step if v_step > 0 else float(uv[sel, 1][0])
+        lo, hi = merge_intervals(*band_intervals(tri_uv, v - band, v + band))
+        du = uv[sel, 0]
+        hit_p, _ = _blade_checks(lo, hi, du + 0.5 * w, +1.0, t, cfg.grasp_leaf_clearance)
+        hit_m, _ = _blade_checks(lo, hi, du - 0.5 * w, -1.0, t, cfg.grasp_leaf_clearance)
+        ok[sel] = ~hit_p & ~hit_m
+    moved = np.asarray(xy, dtype=float)
+    for inner0, inner1 in ((0.5 * w, 0.5 * w + t), (-0.5 * w - t, -0.5 * w)):
+        clear = _wall_clearance(moved, centre, phi, np.array([inner0]), np.array([inner1]),
+                                half_v, limit)
+        ok &= clear >= cfg.grasp_wall_margin
+    return ok
 
 
 def wall_distance(world: TrayWorld, row: int, col: int) -> float:
@@ -366,8 +406,7 @@ def dense_labels(world: TrayWorld, row: int, col: int, crop: CropFrame) -> dict:
         inside = disc.copy()
         if disc.any() and grasp_clear(world, row, col, grasp):
             pts = xy[disc]
-            shifted = np.column_stack([pts, np.full(len(pts), phi), np.full(len(pts), w)])
-            inside[disc] = grasps_clear(world, row, col, shifted)
+            inside[disc] = shifted_grasps_clear(world, row, col, grasp, pts)
         region[b0:b1, a0:a1] = inside
     angle[region] = wrap_grasp_angle(phi_px)
     width[region] = w_px

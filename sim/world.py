@@ -128,9 +128,13 @@ class WorldConfig:
         require(self.substrate_depth_range[1] < 0.5 * tray.depth, "substrate_depth_range",
                 f"must stay above half the cell depth ({0.5 * tray.depth:.4f} m), "
                 f"got {self.substrate_depth_range}")
-        require(self.edge_wall_distance_range[1] < 0.4 * tray.bottom, "edge_wall_distance_range",
-                f"must be below {0.4 * tray.bottom:.4f} m for a {self.tray_type}-cell tray, "
-                f"got {self.edge_wall_distance_range}")
+        half = tray.inner_half_side(-self.substrate_depth_range[1])
+        lo, hi = self.edge_wall_distance_range
+        require(0.5 * self.stem_diameter_range[1] < lo and hi < 0.5 * half,
+                "edge_wall_distance_range",
+                f"must lie between the largest stem radius ({0.5 * self.stem_diameter_range[1]} m)"
+                f" and half the cell's half-side ({0.5 * half:.4f} m for a {self.tray_type}-cell"
+                f" tray), got {self.edge_wall_distance_range}")
 
     def to_dict(self) -> dict:
         """Plain YAML/JSON-ready dict (tuples become lists); world_config_from_dict inverts it."""
