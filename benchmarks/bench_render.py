@@ -1,0 +1,86 @@
+"""Render + crop + label throughput of whole trays (cells per second), 32- and 128-cell trays.
+
+For each tray type and repeat (a new seed each time) it times: growing the tray (sim.world),
+loading its geometry into the reusable TrayRenderer (sim.scene), rendering the 3072 x 2048 colour
+image, cutting the 350 x 350 crops (sim.crops) and computing every cell's dense labels
+(sim.labels). The baseline, measured in the same run, builds a fresh Drake diagram per tray
+(add_tray_scene: plant + SceneGraph + RgbdSensor) and renders it, as a one-off render would.
+Target: a whole 128-cell tray in under 2 s.
+
+    .venv/bin/python benchmarks/bench_render.py [--repeats 3] [--trays 32 128]
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+from sim.crops import cut_crops
+from sim.labels import dense_labels
+from sim.scene import TrayRenderer, add_tray_scene, render_scene
+from sim.world import WorldConfig, grow_tray
+
+STAGES = ("grow", "load", "render", "crop", "label")
+
+
+def time_reusable(renderer: TrayRenderer, tray_type: int, seed: int) -> dict[str, float]:
+    t = [time.perf_counter()]
+    world = grow_tray(WorldConfig(tray_type=tray_type), seed)
+    model = world.world_model()
+    t.append(time.perf_counter())
+    renderer.set_world(world)
+    t.append(time.perf_counter())
+    rgb = renderer.render(depth=False, label=False).rgb
+    t.append(time.perf_counter())
+    crops = cut_crops(rgb, renderer.camera, model)
+    t.append(time.perf_counter())
+    for c in crops:
+        dense_labels(world, c.row, c.col, c.frame)
+    t.append(time.perf_counter())
+    return {name: t[k + 1] - t[k] for k, name in enumerate(STAGES)}
+
+
+def time_fresh_diagram(tray_type: int, seed: int) -> float:
+    """Seconds to grow a tray, build its full scene diagram and render the colour image."""
+    from pydrake.systems.framework import DiagramBuilder
+
+    t0 = time.perf_counter()
+    world = grow_tray(WorldConfig(tray_type=tray_type), seed)
+    builder = DiagramBuilder()
+    scene = add_tray_scene(builder, world)
+    diagram = builder.Build()
+    render_scene(scene, diagram.CreateDefaultContext())
+    return time.perf_counter() - t0
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=3, help="trays per type (median)")
+    parser.add_argument("--trays", type=int, nargs="+", default=[32, 128], help="tray types")
+    args = parser.parse_args()
+
+    renderer = TrayRenderer()
+    renderer.set_world(grow_tray(WorldConfig(tray_type=32), 999))
+    renderer.render(depth=False, label=False)  # the first render sets up the GL context
+    header = (f"{'tray':>5} {'cells':>5} " + " ".join(f"{s + ' s':>8}" for s in STAGES)
+              + f" {'total s':>8} {'cells/s':>8} {'render-only s':>13} {'fresh s':>8}"
+              f" {'fresh/reuse':>11}")
+    print(header)
+    print("-" * len(header))
+    for tray_type in args.trays:
+        runs = [time_reusable(renderer, tray_type, seed) for seed in range(args.repeats)]
+        med = {s: statistics.median(r[s] for r in runs) for s in STAGES}
+        total = statistics.median(sum(r.values()) for r in runs)
+        scene_s = statistics.median(r["grow"] + r["load"] + r["render"] for r in runs)
+        fresh = statistics.median(time_fresh_diagram(tray_type, seed)
+                                  for seed in range(args.repeats))
+        print(f"{tray_type:>5} {tray_type:>5} " + " ".join(f"{med[s]:>8.2f}" for s in STAGES)
+              + f" {total:>8.2f} {tray_type / total:>8.1f} {scene_s:>13.2f} {fresh:>8.2f}"
+              f" {fresh / scene_s:>11.2f}")
+    print(f"(median of {args.repeats} trays per type; render-only = grow + load + render with "
+          "the reusable TrayRenderer; fresh = grow + new add_tray_scene diagram + render)")
+
+
+if __name__ == "__main__":
+    main()
