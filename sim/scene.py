@@ -173,7 +173,10 @@ def add_renderer(scene_graph, camera_config: CameraConfig, config: SceneConfig) 
     scene_graph.AddRenderer(camera_config.renderer_name, MakeRenderEngineVtk(params))
 
 
-def _geometry_instance(part: MeshPart, X_BG, label: int, double_sided: bool):
+def geometry_instance(part: MeshPart, X_BG, label: int, double_sided: bool = False):
+    """A GeometryInstance of `part` (in-memory OBJ mesh, vertices in the part's frame, posed at
+    X_BG in its parent frame) with illustration and perception properties: its rgba and
+    RenderLabel(label)."""
     from pydrake.common import MemoryFile
     from pydrake.geometry import (
         GeometryInstance,
@@ -197,6 +200,9 @@ def _geometry_instance(part: MeshPart, X_BG, label: int, double_sided: bool):
     instance.set_illustration_properties(illustration)
     instance.set_perception_properties(perception)
     return instance
+
+
+_geometry_instance = geometry_instance  # the name transplanter.carry imports
 
 
 def _box_instance(name: str, X_PG, size, rgba, label: int | None):
@@ -307,7 +313,7 @@ def add_tray(
         if part.cell is None or part.kind in ("wall", "substrate"):
             plant.RegisterVisualGeometry(
                 world_body,
-                _geometry_instance(part, RX_WT, label, part.kind in double_sided),
+                geometry_instance(part, RX_WT, label, part.kind in double_sided),
             )
         else:
             by_cell.setdefault(tuple(part.cell), []).append((label, part))
@@ -332,7 +338,7 @@ def add_tray(
         X_BT = RigidTransform(_translation(-p_TB))
         for label, part in parts:
             plant.RegisterVisualGeometry(
-                body, _geometry_instance(part, X_BT, label, part.kind in double_sided)
+                body, geometry_instance(part, X_BT, label, part.kind in double_sided)
             )
         X_WB = RigidTransform(X_WT @ _translation(p_TB))
         if config.free_seedlings:
@@ -528,7 +534,7 @@ class TrayRenderer:
         self.part_labels = {}
         for k, part in enumerate(world_model.parts):
             label = PART_LABEL_OFFSET + k
-            instance = _geometry_instance(part, X_WG, label, part.kind in double_sided)
+            instance = geometry_instance(part, X_WG, label, part.kind in double_sided)
             self._ids.append(sg.RegisterGeometry(ctx, self._source, sg.world_frame_id(), instance))
             self.part_labels[label] = part.name
         X_TC = np.eye(4)
