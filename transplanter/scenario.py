@@ -31,6 +31,10 @@ REPO_ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_WEIGHTS = "models/lrgn/weights.pt"
 """The shipped LRGN weights (relative paths are taken from the repository root)."""
 
+DEFAULT_TIME_STEP = 0.002
+"""The plant's step (s) in a scenario: the PD-tracked gantry follows the plan within 0.01 mm at
+1 and at 2 ms (measured), and 2 ms halves the simulation's cost."""
+
 PERCEPTION_MODES = ("lrgn", "oracle", "fixed")
 """lrgn: the shipped network; oracle: the ground-truth labels (perfect perception); fixed: what a
 conventional machine does (cell centre, angle 0, a fixed opening)."""
@@ -106,7 +110,7 @@ class Scenario:
     seed: int = 0  # the tray's seed (sim.world.grow_tray)
     world: WorldConfig = field(default_factory=WorldConfig)  # the source tray and its seedlings
     camera: CameraConfig = field(default_factory=CameraConfig)  # the overhead camera
-    scene: SceneConfig = field(default_factory=SceneConfig)  # the Drake plant and its look
+    scene: SceneConfig = field(default_factory=lambda: SceneConfig(time_step=DEFAULT_TIME_STEP))
     motion: MotionConfig = field(default_factory=MotionConfig)  # Ruckig limits and set points
     verifier: VerifierConfig = field(default_factory=VerifierConfig)  # verifier clearances
     perception: PerceptionConfig = field(default_factory=PerceptionConfig)  # perception mode

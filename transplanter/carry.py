@@ -1,0 +1,205 @@
+"""The plug attachment: the seedlings as a SceneGraph geometry source, carried kinematically.
+
+Every seedling (its plug, stem and leaves: the WorldModel parts of its cell other than the wall
+and the substrate surface) is registered by `SeedlingCarrier` on one SceneGraph frame of its own
+(visual geometry: illustration for Meshcat, perception with render labels for the camera). The
+carrier's pose output (a FramePoseVector) puts each seedling's mesh frame M (the source tray frame
+T at the seedling's initial pose: the meshes keep their tray-frame vertices) at
+
+* X_WM = X_WT while it stands in the source tray;
+* X_WM = X_WG(q) X_GM while it is held, where G is the wrist (TCP) frame of the executed gantry
+  state q (p_WG = q[0:3], R_WG = RotZ(q[3]); planning.gripper) and X_GM = X_WG^-1 X_WM is latched
+  when the fingers have closed on it;
+* X_WM = X_WG X_GM latched when the fingers open at the place pose; it stays there (and moves by
+  the destination's conveyor step when its tray is full and conveyed away).
+
+Why kinematic, through SceneGraph and not the plant: it is exact (the plug moves rigidly with the
+fingers, as a plug squeezed by two blades does, with no contact parameters to tune and nothing to
+slip), and it is cheap: the plant keeps only the gantry's 6 degrees of freedom (the tray's walls
+and substrate are welded geometry), where 128 floating seedling bodies would add 768 and contact
+between fingers and leaves would need a stiff, finely stepped contact model. Damage is not
+measured through contact forces at all: transplanter.damage checks the executed finger states
+against the true meshes with FCL.
+
+Which seedling is held comes from the planner's `grip` output (GripCommand) and is latched in
+this system's abstract state by a periodic unrestricted update; the planner holds the wrist still
+(grip dwell, release) across both transitions, so the latching period does not move the plug.
+The poses of the seedlings that are not held live in the Context as a FramePoseVector, so the
+output is a copy of it plus at most one pose computed from q at every evaluation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.geometry import FramePoseVector, GeometryFrame
+from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.systems.framework import EventStatus, LeafSystem
+
+from planning.world_model import MeshPart, WorldModel
+from sim.scene import _geometry_instance
+
+SEEDLING_KINDS = ("plug", "stem", "leaf")
+"""The part kinds that travel with a plug (walls and substrate surfaces stay in the tray)."""
+
+
+@dataclass(frozen=True)
+class GripCommand:
+    """What the planner asks of the carrier now: the (row, col) of the seedling held between the
+    fingers (None when none is), and the destination round (how many full destination trays have
+    been conveyed away)."""
+
+    held: tuple[int, int] | None = None
+    round: int = 0
+
+    def __deepcopy__(self, memo):  # immutable: a copy may share it
+        return self
+
+
+@dataclass(frozen=True)
+class CarrierEvent:
+    """One latched transition of a seedling: kind "attach", "release" or "convey"; time t (s);
+    X_WM (4x4, world) the seedling's mesh-frame pose from then on (the grip pose X_GM for
+    "attach")."""
+
+    cell: tuple[int, int]
+    kind: str
+    t: float
+    X: np.ndarray
+
+    def __deepcopy__(self, memo):
+        return self
+
+
+@dataclass(frozen=True)
+class CarrierState:
+    """The carrier's discrete knowledge: the held seedling and X_GM (4x4) or None, the placed
+    seedlings {cell: (X_WM at release, round placed)}, the current round, and every event."""
+
+    held: tuple[int, int] | None = None
+    X_GM: np.ndarray | None = None
+    placed: tuple[tuple[tuple[int, int], np.ndarray, int], ...] = ()
+    round: int = 0
+    events: tuple[CarrierEvent, ...] = ()
+    X_GM_rt: object = None  # X_GM as a pydrake RigidTransform (for the per-step pose output)
+
+    def __deepcopy__(self, memo):
+        return self
+
+
+def X_WG_of(q: np.ndarray) -> np.ndarray:
+    """The 4x4 wrist (TCP) pose in the world of a gantry joint vector q (JOINT_NAMES order)."""
+    c, s = np.cos(q[3]), np.sin(q[3])
+    X = np.eye(4)
+    X[:2, :2] = [[c, -s], [s, c]]
+    X[:3, 3] = q[:3]
+    return X
+
+
+def seedling_parts(world: WorldModel) -> dict[tuple[int, int], list[tuple[int, MeshPart]]]:
+    """{(row, col): [(index in world.parts, part), ...]} of the parts that travel with a plug."""
+    out: dict[tuple[int, int], list[tuple[int, MeshPart]]] = {}
+    for k, part in enumerate(world.parts):
+        if part.cell is not None and part.kind in SEEDLING_KINDS:
+            out.setdefault(tuple(part.cell), []).append((k, part))
+    return out
+
+
+def tray_wide(world: WorldModel) -> WorldModel:
+    """The world model without the parts that travel with a plug (walls, substrate surfaces and
+    parts of no cell): what the plant welds to the world."""
+    keep = tuple(p for p in world.parts if p.cell is None or p.kind not in SEEDLING_KINDS)
+    return replace(world, parts=keep)
+
+
+class SeedlingCarrier(LeafSystem):
+    """The seedlings' geometry source (see the module docstring).
+
+    Inputs: `gantry_state` (12,) = (q, v) of the gantry in planning.gripper.JOINT_NAMES order;
+    `grip` (GripCommand). Output: `geometry_pose` (FramePoseVector) for
+    scene_graph.get_source_pose_port(source_id). Abstract state: the FramePoseVector of the
+    seedlings that are not held, and a CarrierState."""
+
+    def __init__(self, scene_graph, world: WorldModel, X_WT: np.ndarray, label_offset: int,
+                 period: float, conveyor_step_W=(0.0, 0.0, 0.0)):
+        super().__init__()
+        self.source_id = scene_graph.RegisterSource("seedling_carrier")
+        self.X_WT = np.asarray(X_WT, dtype=float)
+        self.conveyor_step_W = np.asarray(conveyor_step_W, dtype=float)
+        self.frames: dict[tuple[int, int], object] = {}
+        self.part_labels: dict[int, str] = {}
+        X_MG = RigidTransform()
+        label = label_offset
+        for cell, parts in sorted(seedling_parts(world).items()):
+            frame = scene_graph.RegisterFrame(
+                self.source_id, GeometryFrame(f"seedling_r{cell[0]}c{cell[1]}"))
+            for _, part in parts:
+                scene_graph.RegisterGeometry(
+                    self.source_id, frame, _geometry_instance(part, X_MG, label, False))
+                self.part_labels[label] = part.name
+                label += 1
+            self.frames[cell] = frame
+        poses = FramePoseVector()
+        X0 = RigidTransform(self.X_WT)
+        for frame in self.frames.values():
+            poses.set_value(frame, X0)
+        self._poses_index = self.DeclareAbstractState(AbstractValue.Make(poses))
+        self._state_index = self.DeclareAbstractState(AbstractValue.Make(CarrierState()))
+        self.gantry_state_port = self.DeclareVectorInputPort("gantry_state", 12)
+        self.grip_port = self.DeclareAbstractInputPort(
+            "grip", AbstractValue.Make(GripCommand()))
+        self.pose_port = self.DeclareAbstractOutputPort(
+            "geometry_pose", lambda: AbstractValue.Make(FramePoseVector()), self._calc_poses,
+            prerequisites_of_calc={self.all_state_ticket(),
+                                   self.gantry_state_port.ticket()})
+        self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._update)
+
+    def carrier_state(self, context) -> CarrierState:
+        """The CarrierState in this system's `context`."""
+        return context.get_abstract_state(self._state_index).get_value()
+
+    def _calc_poses(self, context, output) -> None:
+        output.SetFrom(context.get_abstract_state(self._poses_index))
+        s = self.carrier_state(context)
+        if s.held is not None:
+            q = self.gantry_state_port.Eval(context)
+            X_WG = RigidTransform(RotationMatrix.MakeZRotation(q[3]), q[:3])
+            output.get_mutable_value().set_value(self.frames[s.held], X_WG @ s.X_GM_rt)
+
+    def _update(self, context, state):
+        s = self.carrier_state(context)
+        grip: GripCommand = self.grip_port.Eval(context)
+        if grip.held == s.held and grip.round == s.round:
+            return EventStatus.DidNothing()
+        t = context.get_time()
+        poses = state.get_mutable_abstract_state(self._poses_index).get_mutable_value()
+        X_WG = X_WG_of(np.asarray(self.gantry_state_port.Eval(context)[:6]))
+        events = list(s.events)
+        placed = dict((c, (X, r)) for c, X, r in s.placed)
+        held, X_GM = s.held, s.X_GM
+        if held is not None and grip.held != held:
+            X_WM = X_WG @ X_GM
+            placed[held] = (X_WM, s.round)
+            poses.set_value(self.frames[held], RigidTransform(X_WM))
+            events.append(CarrierEvent(held, "release", t, X_WM))
+            held, X_GM = None, None
+        if grip.round != s.round:
+            for cell, (X_WM, r) in placed.items():
+                X = X_WM.copy()
+                X[:3, 3] += self.conveyor_step_W * (grip.round - r)
+                poses.set_value(self.frames[cell], RigidTransform(X))
+                if r == s.round:  # this round's plugs leave with their tray now
+                    events.append(CarrierEvent(cell, "convey", t, X))
+        if grip.held is not None and grip.held != held:
+            held = grip.held
+            X_WM = poses.value(self.frames[held]).GetAsMatrix4()
+            X_GM = np.linalg.inv(X_WG) @ X_WM
+            events.append(CarrierEvent(held, "attach", t, X_GM))
+        state.get_mutable_abstract_state(self._state_index).set_value(CarrierState(
+            held=held, X_GM=X_GM,
+            placed=tuple((c, X, r) for c, (X, r) in placed.items()),
+            round=grip.round, events=tuple(events),
+            X_GM_rt=None if X_GM is None else RigidTransform(X_GM)))
+        return EventStatus.Succeeded()

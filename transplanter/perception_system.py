@@ -1,0 +1,184 @@
+"""The perception LeafSystem: at t = 0 it images the tray and stores per-cell grasp candidates.
+
+`PerceptionSystem` has an initialization event (run by Simulator.Initialize) that reads the
+RgbdSensor's colour image (and, for depth verification, its depth image), cuts the per-cell
+crops (sim.crops, the paper's Figure 2), runs the mode's perception and stores a
+`PerceptionResult` in its abstract state; its output port `candidates` is that result.
+
+Modes (transplanter.scenario.PERCEPTION_MODES):
+* lrgn: transplanter.perception.detector.GraspDetector on the 350 x 350 crops; each candidate's
+  crop-pixel grasp becomes a tray-frame grasp through the crop's CropFrame (paper Eq. 2/4). A
+  cell the detector calls empty gets no candidates.
+* oracle: the ground-truth ranked grasps of sim.labels (perfect perception); empty cells known.
+* fixed: a conventional machine: the cell centre, angle 0 and a fixed opening
+  (`fixed_opening`); it knows which cells are empty (the presence sensor such machines carry),
+  so that it is compared with the others on the same seedlings.
+For `verify: depth` the obstacle model the verifier uses is built here from the depth image
+(planning.depth_model.depth_world_model); the colour image is read only when a mode needs it, so
+oracle and fixed runs with truth verification render nothing.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import EventStatus, LeafSystem
+from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
+
+from planning.frames import CameraModel
+from planning.grasp import ImageGrasp, TrayGrasp
+from planning.gripper import gripper_geometry
+from planning.world_model import WorldModel
+from sim.trays import tray_standard
+from transplanter.scenario import Scenario
+
+
+@dataclass(frozen=True)
+class PerceptionResult:
+    """What perception saw at t = 0: per cell (row, col) the ranked tray-frame candidates
+    (TrayGrasp: x, y m, phi rad, w m), whether the cell was perceived empty, the obstacle world
+    model for depth verification (None otherwise), and the perception time (s, crops + detector
+    + depth model; the render is the camera's)."""
+
+    candidates: dict[tuple[int, int], tuple[TrayGrasp, ...]]
+    perceived_empty: dict[tuple[int, int], bool]
+    obstacles: WorldModel | None = None
+    time_s: float = 0.0
+
+    def __deepcopy__(self, memo):  # immutable once made: copies of the Context may share it
+        return self
+
+
+def fixed_opening(scenario: Scenario) -> float:
+    """The fixed mode's opening w (m): `fixed_opening_fraction` x the cell's top opening, capped
+    so that both blades fit the tapered cell at the tip depth with the verifier's wall margin
+    (the deepest substrate plus the insertion depth)."""
+    tray = tray_standard(scenario.world.tray_type)
+    g = gripper_geometry()
+    z_tip = -scenario.world.substrate_depth_range[1] - scenario.motion.insertion_depth
+    fit = 2.0 * tray.inner_half_side(z_tip) - 2.0 * g.finger_thickness \
+        - 2.0 * scenario.verifier.wall_margin
+    return min(scenario.perception.fixed_opening_fraction * tray.top_opening, fit)
+
+
+def _empty_result(world: WorldModel) -> dict:
+    return {(c.row, c.col): () for c in world.cells}
+
+
+class PerceptionSystem(LeafSystem):
+    """See the module docstring. Inputs `color_image` (ImageRgba8U) and `depth_image`
+    (ImageDepth32F) from the RgbdSensor; output `candidates` (PerceptionResult).
+
+    tray_world: the sim.world.TrayWorld (for the oracle and the cell grid); camera: the sensor's
+    CameraModel (tray frame); detector: a GraspDetector for lrgn mode (None otherwise)."""
+
+    def __init__(self, scenario: Scenario, tray_world, camera: CameraModel, detector=None):
+        super().__init__()
+        self.scenario = scenario
+        self.tray_world = tray_world
+        self.world = tray_world.world_model()
+        self.camera = camera
+        self.detector = detector
+        mode = scenario.perception.mode
+        if mode == "lrgn" and detector is None:
+            raise ValueError("perception mode lrgn needs a GraspDetector")
+        self.color_port = self.DeclareAbstractInputPort(
+            "color_image", AbstractValue.Make(ImageRgba8U()))
+        self.depth_port = self.DeclareAbstractInputPort(
+            "depth_image", AbstractValue.Make(ImageDepth32F()))
+        empty = PerceptionResult(_empty_result(self.world), {})
+        self._index = self.DeclareAbstractState(AbstractValue.Make(empty))
+        self.DeclareAbstractOutputPort(
+            "candidates", lambda: AbstractValue.Make(empty), self._calc_candidates,
+            prerequisites_of_calc={self.abstract_state_ticket(self._index)})
+        self.DeclareInitializationUnrestrictedUpdateEvent(self._perceive)
+
+    def result(self, context) -> PerceptionResult:
+        """The PerceptionResult in this system's `context`."""
+        return context.get_abstract_state(self._index).get_value()
+
+    def _calc_candidates(self, context, output) -> None:
+        output.set_value(self.result(context))
+
+    def _perceive(self, context, state):
+        t0 = time.perf_counter()
+        mode = self.scenario.perception.mode
+        if mode == "lrgn":
+            rgba = self.color_port.Eval(context).data
+            candidates, empty = self._lrgn(np.ascontiguousarray(rgba[:, :, :3]))
+        elif mode == "oracle":
+            candidates, empty = self._oracle()
+        else:
+            candidates, empty = self._fixed()
+        obstacles = None
+        if self.scenario.verify == "depth":
+            depth = np.array(self.depth_port.Eval(context).data[:, :, 0])
+            obstacles = _depth_world_model(depth, self.camera, self.world)
+        result = PerceptionResult(candidates, empty, obstacles, time.perf_counter() - t0)
+        state.get_mutable_abstract_state(self._index).set_value(result)
+        return EventStatus.Succeeded()
+
+    def _oracle(self):
+        candidates, empty = {}, {}
+        for cell in self.world.cells:
+            rc = (cell.row, cell.col)
+            empty[rc] = cell.empty
+            candidates[rc] = tuple(TrayGrasp(*g) for g in
+                                   self.tray_world.oracle_candidates(*rc)[
+                                       :self.scenario.perception.candidates])
+        return candidates, empty
+
+    def _fixed(self):
+        w = fixed_opening(self.scenario)
+        candidates, empty = {}, {}
+        for cell in self.world.cells:
+            rc = (cell.row, cell.col)
+            empty[rc] = cell.empty
+            candidates[rc] = () if cell.empty else (
+                TrayGrasp(float(cell.centre[0]), float(cell.centre[1]), 0.0, w),)
+        return candidates, empty
+
+    def _lrgn(self, rgb: np.ndarray):
+        from sim.crops import cut_crops
+
+        p = self.scenario.perception
+        crops = cut_crops(rgb, self.camera, self.world, p.crop_size, p.crop_margin)
+        detections = self.detector.detect(np.stack([c.image for c in crops]))
+        candidates, empty = {}, {}
+        for crop, det in zip(crops, detections, strict=True):
+            rc = (crop.row, crop.col)
+            empty[rc] = bool(det.empty)
+            grasps = []
+            if not det.empty:
+                for cand in det.candidates[:p.candidates]:
+                    g = ImageGrasp(cand.u, cand.v, cand.phi, cand.w).to_tray(crop.frame)
+                    if all(math.isfinite(v) for v in g):
+                        grasps.append(g)
+            candidates[rc] = tuple(grasps)
+        return candidates, empty
+
+
+def _depth_world_model(depth: np.ndarray, camera: CameraModel, world: WorldModel) -> WorldModel:
+    try:
+        from planning.depth_model import depth_world_model
+    except ModuleNotFoundError as e:
+        raise ValueError("verify depth needs planning.depth_model, which is not installed") from e
+    return depth_world_model(depth, camera, world)
+
+
+def make_detector(scenario: Scenario):
+    """The GraspDetector of the scenario's lrgn weights; ValueError with what to do when the
+    weights file is missing."""
+    path = scenario.perception.weights_path()
+    if not path.is_file():
+        raise ValueError(
+            f"perception lrgn: weights {path} not found (train them with `transplanter train` "
+            f"and set perception.weights, or use --perception oracle or fixed)")
+    from transplanter.perception.detector import GraspDetector
+
+    return GraspDetector(path, precision=scenario.perception.precision,
+                         candidates=scenario.perception.candidates)

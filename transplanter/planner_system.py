@@ -1,0 +1,330 @@
+"""The planner LeafSystem: cell by cell, the first verified candidate, planned and executed.
+
+`PlannerSystem` visits the cells in the scenario's order (serpentine by default). When the gantry
+is at rest at the end of the previous pick (a periodic unrestricted update every
+`control_period` checks), it takes the next cell's ranked candidates from the perception output
+and, unless the cell was perceived empty, verifies them in rank order with planning.verifier's
+GraspVerifier (on the ground-truth or the depth-perceived world model, or not at all with
+`verify: off`) and plans the first verified one with planning.motion.plan_pick_and_place; a cell
+without a verified, reachable candidate is skipped and its reason recorded (nothing unverified is
+executed unless verification is off). The trajectory starts at the update's time.
+
+The fingers close by the verifier's `closing_stroke` per blade (to `closed_width(w)`, the width
+the verifier checked) and reopen to w at the place pose, so the release and the rise retrace the
+verified approach. The release pose puts the plug bottom `place_clearance` above the destination
+cell's bottom, with the wrist angle of the grip (the square plug stays aligned with the cells).
+
+Outputs: `desired_state` (12,) = (q, qd) of the trajectory at the context time, for the plant's
+desired-state input (PD tracking); `grip` (carry.GripCommand): the seedling between the closed
+fingers, from the end of `close` to the start of `open`. State (abstract, a PlannerState): the
+next cell, the current trajectory and its start time, the per-cell CellRecords, the verifier, and
+the time spent planning. When every cell is done and the last trajectory has ended the update
+returns ReachedTermination, which ends the one Simulator.AdvanceTo of the tray.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, replace
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
+
+from planning.grasp import TrayGrasp
+from planning.gripper import joint_limits
+from planning.motion import (
+    CellHeights,
+    PickPlaceTrajectory,
+    nearest_symmetric_angle,
+    plan_pick_and_place,
+)
+from planning.verifier import GraspVerifier
+from planning.world_model import WorldModel
+from sim.trays import tray_standard
+from transplanter.carry import GripCommand
+from transplanter.perception_system import PerceptionResult
+from transplanter.scenario import Scenario
+
+PROGRESS_PERIOD = 0.5
+"""Simulated seconds between progress reports."""
+
+OUTCOMES = ("picked", "skipped", "empty")
+"""picked: a seedling taken to the destination; skipped: a seedling left in the tray (the reason
+is recorded); empty: a cell that holds no seedling (an air pick is recorded when perception
+thought otherwise)."""
+
+
+def cell_order(rows: int, cols: int, order: str, max_cells: int = 0) -> tuple[tuple[int, int], ...]:
+    """The (row, col) visiting order: "serpentine" (row 0 along +x, row 1 back, ...) or
+    "row-major"; the first `max_cells` of it (0: all)."""
+    cells = []
+    for r in range(rows):
+        cols_r = range(cols) if order == "row-major" or r % 2 == 0 else range(cols - 1, -1, -1)
+        cells.extend((r, c) for c in cols_r)
+    return tuple(cells[:max_cells] if max_cells else cells)
+
+
+@dataclass(frozen=True)
+class CellRecord:
+    """The outcome of one cell (see OUTCOMES). grasp: the executed tray-frame grasp (None when
+    nothing ran); clearance: the verifier's signed clearances (m) of that grasp {leaf, stem, wall}
+    (None with verification off); tried: candidates verified; times in s of simulated time:
+    t_start, t_lift (lift begins: the seedling leaves the tray), t_release (the fingers have
+    opened at the place pose), t_end; cycle_time: the pick's cycle time; place: the release pose
+    (x, y, z m, phi rad, world) and the destination round."""
+
+    row: int
+    col: int
+    empty: bool
+    outcome: str
+    reason: str | None = None
+    grasp: TrayGrasp | None = None
+    clearance: dict[str, float] | None = None
+    tried: int = 0
+    t_start: float | None = None
+    t_lift: float | None = None
+    t_release: float | None = None
+    t_end: float | None = None
+    cycle_time: float | None = None
+    place: tuple[float, float, float, float] | None = None
+    round: int = 0
+
+    def __deepcopy__(self, memo):
+        return self
+
+
+@dataclass(frozen=True)
+class PlannerState:
+    """The planner's state (see the module docstring). Immutable: updates make a new one."""
+
+    next_index: int = 0
+    traj: PickPlaceTrajectory | None = None
+    t_start: float = 0.0
+    cell: tuple[int, int] | None = None
+    hold: tuple[float, float] = (0.0, 0.0)  # (close end, open start) of traj, local time (s)
+    carrying: bool = False  # the current trajectory carries a seedling
+    q_rest: tuple[float, ...] = ()
+    records: tuple[CellRecord, ...] = ()
+    n_placed: int = 0
+    round: int = 0
+    verifier: GraspVerifier | None = None
+    planning_time_s: float = 0.0
+    done: bool = False
+
+    def __deepcopy__(self, memo):
+        return self
+
+
+def park_q(scenario: Scenario) -> np.ndarray:
+    """The gantry's joint vector at rest when imaging: TCP at scene.park_tcp_W, wrist 0, fingers
+    fully open (sim.scene.add_gantry's defaults)."""
+    lim = joint_limits()
+    return np.array([*scenario.scene.park_tcp_W, 0.0, lim[4].upper, lim[5].upper])
+
+
+class PlaceSchedule:
+    """The release poses of successive picks (world frame): the destination tray's cells in
+    row-major order, or the scenario's explicit list, used in turn; `round` counts how often the
+    list has been used up (a full destination tray is conveyed away)."""
+
+    def __init__(self, scenario: Scenario):
+        self.scenario = scenario
+        dest = scenario.destination
+        self.explicit = tuple(dest.place_poses_W)
+        self.tray = tray_standard(dest.tray_type)
+        self.p_WD = np.asarray(dest.p_WD, dtype=float)
+        self.count = len(self.explicit) or self.tray.cells
+        lim = joint_limits()
+        for i in range(self.count):
+            x, y = self.xy(i)
+            for axis, v, jl in (("x", x, lim[0]), ("y", y, lim[1])):
+                if not jl.lower <= v <= jl.upper:
+                    raise ValueError(
+                        f"destination: place {i} at {axis} = {v:.3f} m is outside the gantry's "
+                        f"{axis} travel [{jl.lower}, {jl.upper}] m")
+
+    def xy(self, i: int) -> tuple[float, float]:
+        j = i % self.count
+        if self.explicit:
+            return float(self.explicit[j][0]), float(self.explicit[j][1])
+        r, c = divmod(j, self.tray.cols)
+        centre = self.tray.cell_centre(r, c)
+        return float(self.p_WD[0] + centre[0]), float(self.p_WD[1] + centre[1])
+
+    def pose(self, i: int, phi: float, source_depth: float, substrate_z: float
+             ) -> tuple[tuple[float, float, float, float], int]:
+        """(release pose (x, y, z, phi) world, round) of the i-th pick gripped at wrist angle
+        phi from a cell of depth source_depth with its substrate at substrate_z (tray frame)."""
+        j, rnd = i % self.count, i // self.count
+        if self.explicit:
+            return tuple(float(v) for v in self.explicit[j]), rnd
+        x, y = self.xy(i)
+        m = self.scenario.motion
+        plug_below_tcp = source_depth + substrate_z - m.insertion_depth
+        z = (self.p_WD[2] - self.tray.depth + self.scenario.destination.place_clearance
+             + plug_below_tcp)
+        return (x, y, float(z), float(phi)), rnd
+
+
+class PlannerSystem(LeafSystem):
+    """See the module docstring. Input `candidates` (PerceptionResult). Outputs `desired_state`
+    (12,) and `grip` (GripCommand). `truth`: the ground-truth WorldModel of the source tray."""
+
+    def __init__(self, scenario: Scenario, truth: WorldModel, p_WT):
+        super().__init__()
+        self.scenario = scenario
+        self.truth = truth
+        self.p_WT = np.asarray(p_WT, dtype=float)
+        self.order = cell_order(truth.rows, truth.cols, scenario.order, scenario.max_cells)
+        self.places = PlaceSchedule(scenario)
+        self.source_depth = tray_standard(truth.tray_type).depth
+        self.candidates_port = self.DeclareAbstractInputPort(
+            "candidates", AbstractValue.Make(PerceptionResult({}, {})))
+        initial = PlannerState(q_rest=tuple(park_q(scenario)))
+        self._index = self.DeclareAbstractState(AbstractValue.Make(initial))
+        ticket = {self.abstract_state_ticket(self._index), self.time_ticket()}
+        self.DeclareVectorOutputPort("desired_state", BasicVector(12), self._calc_desired,
+                                     prerequisites_of_calc=ticket)
+        self.DeclareAbstractOutputPort("grip", lambda: AbstractValue.Make(GripCommand()),
+                                       self._calc_grip, prerequisites_of_calc=ticket)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(scenario.control_period, 0.0, self._update)
+        self.progress = None  # a callable(cells done) for a progress bar (a side effect only)
+        self.DeclarePeriodicPublishEvent(PROGRESS_PERIOD, 0.0, self._publish_progress)
+
+    def _publish_progress(self, context):
+        if self.progress is not None:
+            self.progress(self.planner_state(context).next_index)
+        return EventStatus.Succeeded()
+
+    def planner_state(self, context) -> PlannerState:
+        """The PlannerState in this system's `context`."""
+        return context.get_abstract_state(self._index).get_value()
+
+    # -- outputs ------------------------------------------------------------------------
+
+    def _calc_desired(self, context, output) -> None:
+        s = self.planner_state(context)
+        if s.traj is None:
+            output.SetFromVector(np.concatenate([s.q_rest, np.zeros(6)]))
+            return
+        q, qd, _ = s.traj.sample(context.get_time() - s.t_start)
+        output.SetFromVector(np.concatenate([q, qd]))
+
+    def _calc_grip(self, context, output) -> None:
+        s = self.planner_state(context)
+        held = None
+        if s.traj is not None and s.carrying:
+            tl = context.get_time() - s.t_start
+            if s.hold[0] <= tl < s.hold[1]:
+                held = s.cell
+        output.set_value(GripCommand(held, s.round))
+
+    # -- the update ---------------------------------------------------------------------
+
+    def _update(self, context, state):
+        s = self.planner_state(context)
+        t = context.get_time()
+        if s.traj is not None and t < s.t_start + s.traj.duration - 1e-9:
+            return EventStatus.DidNothing()
+        if s.done:
+            return EventStatus.ReachedTermination(self, "every cell is done")
+        perception: PerceptionResult = self.candidates_port.Eval(context)
+        t0 = time.perf_counter()
+        verifier = s.verifier
+        if verifier is None and self.scenario.verify != "off":
+            model = self.truth if self.scenario.verify == "truth" else perception.obstacles
+            if model is None:
+                raise RuntimeError("verify depth: perception produced no obstacle model")
+            verifier = GraspVerifier(model, config=self.scenario.verifier_config())
+        q = np.array(s.traj.end_q if s.traj is not None else s.q_rest)
+        records = list(s.records)
+        k, traj, rec = s.next_index, None, None
+        while k < len(self.order) and traj is None:
+            rc = self.order[k]
+            k += 1
+            rec, traj = self._plan_cell(rc, perception, verifier, q, t, s.n_placed)
+            records.append(rec)
+        done = traj is None
+        new = PlannerState(
+            next_index=k,
+            traj=traj,
+            t_start=t,
+            cell=None if traj is None else (rec.row, rec.col),
+            hold=(0.0, 0.0) if traj is None else (traj.phase("close").t_end,
+                                                   traj.phase("open").t_start),
+            carrying=traj is not None and not rec.empty,
+            q_rest=tuple(q),
+            records=tuple(records),
+            n_placed=s.n_placed + (traj is not None),
+            round=rec.round if traj is not None else s.round,
+            verifier=verifier,
+            planning_time_s=s.planning_time_s + time.perf_counter() - t0,
+            done=done,
+        )
+        state.get_mutable_abstract_state(self._index).set_value(new)
+        if done:
+            return EventStatus.ReachedTermination(self, "every cell is done")
+        return EventStatus.Succeeded()
+
+    def _heights(self, model: WorldModel, rc: tuple[int, int]) -> CellHeights:
+        cell = model.cell(*rc)
+        if cell.canopy_top_z is not None:
+            return CellHeights.from_cell(cell)
+        # No canopy seen (an empty-looking cell): start the slow approach as high as allowed.
+        m = self.scenario.motion
+        return CellHeights(float(cell.substrate_z), m.safe_height - m.e_height - 1e-3)
+
+    def _plan_cell(self, rc, perception: PerceptionResult, verifier, q, t, n_placed):
+        """(CellRecord, trajectory or None) of one cell."""
+        truth_cell = self.truth.cell(*rc)
+        base = CellRecord(rc[0], rc[1], truth_cell.empty,
+                          "empty" if truth_cell.empty else "skipped")
+        if perception.perceived_empty.get(rc, False):
+            return (base if truth_cell.empty else replace(base, reason="perceived empty")), None
+        candidates = perception.candidates.get(rc, ())
+        if not candidates:
+            return replace(base, reason=None if truth_cell.empty else "no candidate"), None
+        model = verifier.world if verifier is not None else self.truth
+        heights = self._heights(model, rc)
+        first_reason = None
+        for n, cand in enumerate(candidates, start=1):
+            verdict = None
+            if verifier is not None:
+                verdict = verifier.verify(cand, rc)
+                if not verdict.ok:
+                    first_reason = first_reason or verdict.reasons[0]
+                    continue
+                cand = verdict.grasp
+            try:
+                traj, place, rnd = self._plan(TrayGrasp(*cand), heights, q, n_placed)
+            except ValueError as e:
+                first_reason = first_reason or f"motion: {e}"
+                continue
+            return replace(
+                base,
+                outcome="empty" if truth_cell.empty else "picked",
+                grasp=TrayGrasp(*cand),
+                clearance=None if verdict is None else dict(verdict.clearance),
+                tried=n,
+                t_start=t,
+                t_lift=t + traj.phase("lift").t_start,
+                t_release=t + traj.phase("open").t_end,
+                t_end=t + traj.duration,
+                cycle_time=traj.pick_cycle_time,
+                place=place,
+                round=rnd,
+            ), traj
+        what = "verified, reachable" if verifier is not None else "reachable"
+        reason = f"no {what} candidate of {len(candidates)}: {first_reason}"
+        return replace(base, reason=reason, tried=len(candidates)), None
+
+    def _plan(self, grasp: TrayGrasp, heights: CellHeights, q: np.ndarray, n_placed: int):
+        m = self.scenario.motion
+        closed = self.scenario.verifier_config().closed_width(grasp.w)
+        config = replace(m, closed_opening=closed, release_opening=grasp.w)
+        # The wrist angle the plan will use at the grip (phi or phi + pi, nearer the start).
+        phi = nearest_symmetric_angle(grasp.phi, float(q[3]), joint_limits()[3])
+        place, rnd = self.places.pose(n_placed, phi, self.source_depth, heights.substrate_z)
+        traj = plan_pick_and_place(grasp, heights, q, place, config, p_WT=self.p_WT)
+        return traj, place, rnd

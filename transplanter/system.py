@@ -1,0 +1,247 @@
+"""The full system: one Drake diagram that transplants a whole tray, built from a Scenario.
+
+`build_system(scenario)` grows the tray (sim.world) and adds to one DiagramBuilder:
+
+* the plant and SceneGraph (sim.scene.add_tray_scene): the gantry + gripper of
+  models/urdf/gantry_gripper.urdf with PD-controlled actuators (its drake:controller_gains)
+  tracking a desired state, gravity compensated (SceneConfig.gantry_gravity), a SAP-family
+  discrete solver; the table and the source tray's walls and substrate. The plant is given only
+  the tray-wide parts of the world, so it keeps 6 degrees of freedom: the seedlings are the
+  SeedlingCarrier's geometry (transplanter.carry, the kinematic plug attachment, and why);
+* the destination: a tray (by default 50 cells, at +x beside the source; sim.scene.add_tray with
+  a prefix, welded, empty) whose cells are the release poses, or the scenario's explicit poses;
+* the RgbdSensor over the source tray (in add_tray_scene);
+* PerceptionSystem (transplanter.perception_system), PlannerSystem
+  (transplanter.planner_system), SeedlingCarrier, a VectorLogSink of the executed gantry state
+  for the damage audit, and a MeshcatVisualizer when a Meshcat is given.
+
+`run_system(system)` runs the whole tray in ONE Simulator.AdvanceTo (the planner ends it when the
+last pick is done), audits the executed states (transplanter.damage) and returns a TrayRun.
+
+The camera images the tray once, at t = 0 (the perception system's initialization event). After
+that the renderer is removed from the simulation's Context: SceneGraph would otherwise push every
+moving seedling's pose into the VTK renderer at every 1 ms plant step (measured: 2.7 ms a step,
+thirty times the plant's own cost), for images nobody takes.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from pydrake.geometry import Meshcat, MeshcatVisualizer, MeshcatVisualizerParams, Role
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import LogVectorOutput
+
+from planning.world_model import WorldModel
+from sim.scene import PART_LABEL_OFFSET, add_tray, add_tray_scene
+from sim.world import WorldConfig, grow_tray
+from transplanter.carry import CarrierState, SeedlingCarrier, tray_wide
+from transplanter.damage import Damage, DamageAudit, Presence
+from transplanter.perception_system import PerceptionResult, PerceptionSystem, make_detector
+from transplanter.planner_system import CellRecord, PlannerState, PlannerSystem
+from transplanter.scenario import Scenario
+
+MAX_PICK_TIME = 20.0
+"""Upper bound (s) of simulated time per cell for the AdvanceTo target; the planner's
+termination ends the run long before."""
+
+
+@dataclass
+class TransplanterSystem:
+    """Handles of one built diagram (build_system)."""
+
+    scenario: Scenario
+    tray_world: object  # sim.world.TrayWorld
+    diagram: object
+    scene: object  # sim.scene.TrayScene
+    perception: PerceptionSystem
+    planner: PlannerSystem
+    carrier: SeedlingCarrier
+    logger: object  # VectorLogSink of the gantry state
+    meshcat: Meshcat | None = None
+    visualizer: object | None = None
+    part_labels: dict[int, str] = field(default_factory=dict)
+    build_time_s: float = 0.0
+
+
+@dataclass
+class TrayRun:
+    """What one run produced: the per-cell records (in visiting order), the damaged seedlings,
+    the perception result, the planner's and carrier's final states, the executed samples (times
+    (N,) s, gantry states (N, 12)), and timings (s): wall time of the whole run, of the
+    simulation, of the audit; the simulated time."""
+
+    scenario: Scenario
+    world: WorldModel
+    records: tuple[CellRecord, ...]
+    damage: dict[tuple[int, int], Damage]
+    perception: PerceptionResult
+    planner: PlannerState
+    carrier: CarrierState
+    times: np.ndarray
+    states: np.ndarray
+    sim_time_s: float
+    wall_time_s: float
+    sim_wall_s: float
+    audit_wall_s: float
+    build_wall_s: float
+
+
+def destination_world(scenario: Scenario) -> WorldModel:
+    """The destination tray: the walls of an empty tray of destination.tray_type cells, their
+    part names prefixed "destination/" (SceneGraph names must differ from the source tray's)."""
+    config = WorldConfig(tray_type=scenario.destination.tray_type, empty_fraction=1.0)
+    dest = grow_tray(config, 0).world_model()
+    walls = tuple(replace(p, name=f"destination/{p.name}") for p in dest.parts if p.kind == "wall")
+    return replace(dest, parts=walls)
+
+
+def build_system(scenario: Scenario, meshcat: Meshcat | None = None) -> TransplanterSystem:
+    """Build the diagram of `scenario` (see the module docstring). lrgn perception loads its
+    detector here (ValueError naming the weights file when it is missing)."""
+    t0 = time.perf_counter()
+    detector = make_detector(scenario) if scenario.perception.mode == "lrgn" else None
+    tray_world = grow_tray(scenario.world, scenario.seed)
+    truth = tray_world.world_model()
+    X_WT = tray_world.X_WT
+    builder = DiagramBuilder()
+    plant_world = tray_wide(truth)
+    scene = add_tray_scene(builder, plant_world, X_WT, scenario.camera, scenario.scene,
+                           finalize=False)
+    plant, scene_graph = scene.plant, scene.scene_graph
+    part_labels = dict(scene.part_labels)
+
+    X_WD = np.eye(4)
+    X_WD[:3, 3] = scenario.destination.p_WD
+    dest_offset = PART_LABEL_OFFSET + len(plant_world.parts)
+    if not scenario.destination.place_poses_W:
+        _, _, dest_labels = add_tray(plant, destination_world(scenario), X_WD, scenario.scene,
+                                     label_offset=dest_offset, prefix="destination_")
+        part_labels.update(dest_labels)
+    plant.Finalize()
+
+    carrier = builder.AddNamedSystem("seedling_carrier", SeedlingCarrier(
+        scene_graph, truth, X_WT, dest_offset + 10000, scenario.control_period,
+        scenario.destination.conveyor_step_W))
+    part_labels.update(carrier.part_labels)
+    builder.Connect(carrier.get_output_port(), scene_graph.get_source_pose_port(carrier.source_id))
+    gantry_state = plant.get_state_output_port(scene.gantry)
+    builder.Connect(gantry_state, carrier.gantry_state_port)
+
+    perception = builder.AddNamedSystem(
+        "perception", PerceptionSystem(scenario, tray_world, scene.camera, detector))
+    builder.Connect(scene.sensor.color_image_output_port(), perception.color_port)
+    builder.Connect(scene.sensor.depth_image_32F_output_port(), perception.depth_port)
+
+    planner = builder.AddNamedSystem("planner", PlannerSystem(scenario, truth, X_WT[:3, 3]))
+    builder.Connect(perception.GetOutputPort("candidates"), planner.candidates_port)
+    builder.Connect(planner.GetOutputPort("desired_state"),
+                    plant.get_desired_state_input_port(scene.gantry))
+    builder.Connect(planner.GetOutputPort("grip"), carrier.grip_port)
+
+    logger = LogVectorOutput(gantry_state, builder, scenario.audit_period)
+    visualizer = None
+    if meshcat is not None:
+        visualizer = MeshcatVisualizer.AddToBuilder(
+            builder, scene_graph, meshcat,
+            MeshcatVisualizerParams(publish_period=scenario.meshcat_period,
+                                    role=Role.kIllustration))
+    diagram = builder.Build()
+    diagram.set_name("transplanter")
+    return TransplanterSystem(scenario, tray_world, diagram, scene, perception, planner, carrier,
+                              logger, meshcat, visualizer, part_labels,
+                              time.perf_counter() - t0)
+
+
+def presences(records, carrier: CarrierState, X_WT: np.ndarray, t_end: float) -> list[Presence]:
+    """Where every seedling was, and when (for the damage audit): in the source tray until its
+    lift, at its release pose from the release until it is conveyed away (carrier events)."""
+    out = []
+    lifted = {(r.row, r.col): r.t_lift for r in records if r.outcome == "picked"}
+    for r in records:
+        if not r.empty:
+            out.append(Presence((r.row, r.col), 0.0, lifted.get((r.row, r.col), np.inf), X_WT))
+    release = {}
+    for ev in carrier.events:
+        if ev.kind == "release":
+            release[ev.cell] = (ev.t, ev.X)
+        elif ev.kind == "convey" and ev.cell in release:
+            t0, X = release.pop(ev.cell)
+            out.append(Presence(ev.cell, t0, ev.t, X))
+    for cell, (t0, X) in release.items():
+        out.append(Presence(cell, t0, np.inf, X))
+    return out
+
+
+def run_system(system: TransplanterSystem, progress: bool = True,
+               record: bool = False) -> TrayRun:
+    """Simulate the whole tray in one AdvanceTo, audit it, and return the TrayRun. `record`
+    starts a Meshcat recording (system.meshcat) before and publishes it after the run."""
+    from tqdm import tqdm
+
+    t_wall = time.perf_counter()
+    scenario = system.scenario
+    diagram = system.diagram
+    simulator = Simulator(diagram)
+    context = simulator.get_mutable_context()
+    planner_ctx = system.planner.GetMyContextFromRoot(context)
+    n_cells = len(system.planner.order)
+    bar = tqdm(total=n_cells, unit="cell", desc="transplanting", disable=not progress,
+               leave=False)
+
+    def progress(done: int) -> None:
+        if done != bar.n:
+            bar.update(done - bar.n)
+
+    system.planner.progress = progress
+    if record and system.visualizer is not None:
+        system.visualizer.StartRecording(False)
+    simulator.Initialize()
+    sg_ctx = system.scene.scene_graph.GetMyMutableContextFromRoot(context)
+    system.scene.scene_graph.RemoveRenderer(sg_ctx, scenario.camera.renderer_name)
+    t_sim = time.perf_counter()
+    simulator.AdvanceTo(MAX_PICK_TIME * n_cells + 10.0)
+    sim_wall = time.perf_counter() - t_sim
+    bar.update(n_cells - bar.n)
+    bar.close()
+    if record and system.visualizer is not None:
+        system.visualizer.StopRecording()
+        system.visualizer.PublishRecording()
+
+    planner_state = system.planner.planner_state(planner_ctx)
+    carrier_state = system.carrier.carrier_state(system.carrier.GetMyContextFromRoot(context))
+    perception = system.perception.result(system.perception.GetMyContextFromRoot(context))
+    log = system.logger.FindLog(context)
+    times, states = np.array(log.sample_times()), np.array(log.data()).T
+    records = planner_state.records
+    t_audit = time.perf_counter()
+    truth = system.tray_world.world_model()
+    audit = DamageAudit(truth)
+    during = [(r.t_start, r.t_end, (r.row, r.col)) for r in records if r.t_start is not None]
+    damage = audit.audit(times, states[:, :6],
+                         presences(records, carrier_state, system.tray_world.X_WT,
+                                   context.get_time()), during)
+    audit_wall = time.perf_counter() - t_audit
+    return TrayRun(
+        scenario=scenario, world=truth, records=records, damage=damage, perception=perception,
+        planner=planner_state, carrier=carrier_state, times=times, states=states,
+        sim_time_s=context.get_time(),
+        wall_time_s=time.perf_counter() - t_wall + system.build_time_s,
+        sim_wall_s=sim_wall, audit_wall_s=audit_wall, build_wall_s=system.build_time_s,
+    )
+
+
+def make_meshcat() -> Meshcat:
+    """A Meshcat server on localhost only (never every interface), on a free port."""
+    from pydrake.geometry import MeshcatParams
+
+    return Meshcat(MeshcatParams(host="localhost", port=0))
+
+
+def simulate(scenario: Scenario, meshcat: Meshcat | None = None, progress: bool = True,
+             record: bool = False) -> TrayRun:
+    """Build and run the scenario's tray (build_system + run_system)."""
+    return run_system(build_system(scenario, meshcat), progress=progress, record=record)
