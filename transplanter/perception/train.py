@@ -12,10 +12,12 @@ RNG state), so `resume` continues an interrupted run exactly as if it had not st
 Presets:
   paper  Adam lr 1e-3, batch 16, 200 epochs, lr halved every 50 epochs, 350 px input, fp32
          (the paper's recipe, for a GPU).
-  cpu    the same optimiser at 224 px input (the 350 px crops resized by 0.64), batch 8,
-         bfloat16 autocast + channels_last and a compiled loss, 30 epochs with the lr halved
-         every 10: sized for about 45 minutes on a two-core AMX CPU for ~850 training crops
-         (see models/lrgn/MODEL_CARD.md for the measured epoch time).
+  cpu    the same optimiser at 192 px input (the 350 px crops resized by 0.55), batch 8,
+         bfloat16 autocast + channels_last and a compiled loss, 24 epochs with the lr halved
+         every 8. Why: a bf16 training step of the full LRGN costs about 0.11 s per 192 px
+         crop on two AMX cores (0.15 s at 224 px, 0.4 s at 350 px; fp32 is 5-8x slower), so
+         ~850 crops x 24 epochs fit in about 40 minutes; 192 px still puts ~1.8 crop px in one
+         input px, well inside the rectangle metric's tolerance.
 """
 
 from __future__ import annotations
@@ -90,8 +92,8 @@ class TrainConfig:
 
 PRESETS = {
     "paper": TrainConfig(),
-    "cpu": TrainConfig(epochs=30, batch_size=8, lr_step_epochs=10, input_size=224,
-                       precision="bf16", compile_loss=True, val_every=5),
+    "cpu": TrainConfig(epochs=24, batch_size=8, lr_step_epochs=8, input_size=192,
+                       precision="bf16", compile_loss=True, val_every=4),
 }
 
 
