@@ -46,6 +46,10 @@ from transplanter.carry import GripCommand
 from transplanter.perception_system import PerceptionResult
 from transplanter.scenario import Scenario
 
+SKIP_KINDS = ("perceived empty", "no candidate", "not verified", "unreachable")
+"""Why a seedling is left in the tray: the detector called its cell empty; it gave no candidate;
+no candidate passed the verifier; every verified candidate was out of the gantry's reach."""
+
 PROGRESS_PERIOD = 0.5
 """Simulated seconds between progress reports."""
 
@@ -79,6 +83,7 @@ class CellRecord:
     empty: bool
     outcome: str
     reason: str | None = None
+    skip: str | None = None  # why a seedling was left: one of SKIP_KINDS
     grasp: TrayGrasp | None = None
     clearance: dict[str, float] | None = None
     tried: int = 0
@@ -132,7 +137,7 @@ class PlaceSchedule:
         self.scenario = scenario
         dest = scenario.destination
         self.explicit = tuple(dest.place_poses_W)
-        self.tray = tray_standard(dest.tray_type)
+        self.tray = tray_standard(scenario.destination_tray_type())
         self.p_WD = np.asarray(dest.p_WD, dtype=float)
         self.count = len(self.explicit) or self.tray.cells
         lim = joint_limits()
@@ -281,13 +286,16 @@ class PlannerSystem(LeafSystem):
         base = CellRecord(rc[0], rc[1], truth_cell.empty,
                           "empty" if truth_cell.empty else "skipped")
         if perception.perceived_empty.get(rc, False):
-            return (base if truth_cell.empty else replace(base, reason="perceived empty")), None
+            return (base if truth_cell.empty else
+                    replace(base, reason="perceived empty", skip="perceived empty")), None
         candidates = perception.candidates.get(rc, ())
         if not candidates:
-            return replace(base, reason=None if truth_cell.empty else "no candidate"), None
+            if truth_cell.empty:
+                return base, None
+            return replace(base, reason="no candidate", skip="no candidate"), None
         model = verifier.world if verifier is not None else self.truth
         heights = self._heights(model, rc)
-        first_reason = None
+        first_reason, verified = None, 0
         for n, cand in enumerate(candidates, start=1):
             verdict = None
             if verifier is not None:
@@ -296,6 +304,7 @@ class PlannerSystem(LeafSystem):
                     first_reason = first_reason or verdict.reasons[0]
                     continue
                 cand = verdict.grasp
+            verified += 1
             try:
                 traj, place, rnd = self._plan(TrayGrasp(*cand), heights, q, n_placed)
             except ValueError as e:
@@ -317,7 +326,10 @@ class PlannerSystem(LeafSystem):
             ), traj
         what = "verified, reachable" if verifier is not None else "reachable"
         reason = f"no {what} candidate of {len(candidates)}: {first_reason}"
-        return replace(base, reason=reason, tried=len(candidates)), None
+        if truth_cell.empty:  # nothing was there to leave behind
+            return replace(base, reason=reason, tried=len(candidates)), None
+        return replace(base, reason=reason, skip="unreachable" if verified else "not verified",
+                       tried=len(candidates)), None
 
     def _plan(self, grasp: TrayGrasp, heights: CellHeights, q: np.ndarray, n_placed: int):
         m = self.scenario.motion

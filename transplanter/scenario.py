@@ -83,7 +83,7 @@ class DestinationConfig:
     non-empty `place_poses_W` replaces the tray's cells by explicit release poses (used in turn).
     """
 
-    tray_type: int = 50  # the destination tray's cell count (its standard, sim.trays)
+    tray_type: int | None = None  # destination cells; None: 50, or the source's if its are larger
     p_WD: tuple[float, float, float] = (0.60, 0.0, 0.05)  # destination tray frame in the world (m)
     place_poses_W: tuple[tuple[float, float, float, float], ...] = ()  # explicit TCP (x, y, z, phi)
     place_clearance: float = 0.002  # plug bottom above the destination cell bottom at release (m)
@@ -92,10 +92,11 @@ class DestinationConfig:
     def __post_init__(self) -> None:
         require(len(self.p_WD) == 3 and all(math.isfinite(v) for v in self.p_WD), "p_WD",
                 f"must be 3 finite numbers, got {self.p_WD}")
-        try:
-            tray_standard(self.tray_type)
-        except ValueError as e:
-            raise ValueError(f"tray_type: {e}") from None
+        if self.tray_type is not None:
+            try:
+                tray_standard(self.tray_type)
+            except ValueError as e:
+                raise ValueError(f"tray_type: {e}") from None
         require(self.place_clearance >= 0.0, "place_clearance",
                 f"must be >= 0 m, got {self.place_clearance}")
         for i, pose in enumerate(self.place_poses_W):
@@ -150,6 +151,14 @@ class Scenario:
         require(self.motion.safe_height > canopy, "motion.safe_height",
                 f"must clear the tallest possible canopy (about {canopy:.3f} m above the rim), "
                 f"got {self.motion.safe_height}")
+
+    def destination_tray_type(self) -> int:
+        """The destination tray's cell count: destination.tray_type, or by default 50, unless the
+        source's cells are larger than a 50-cell tray's (then the source's own type)."""
+        if self.destination.tray_type is not None:
+            return self.destination.tray_type
+        source = tray_standard(self.world.tray_type)
+        return 50 if source.top_opening <= tray_standard(50).top_opening else source.cells
 
     def verifier_config(self) -> VerifierConfig:
         """The verifier's config: this scenario's `verifier` section with the motion's insertion

@@ -93,7 +93,7 @@ class TrayRun:
 def destination_world(scenario: Scenario) -> WorldModel:
     """The destination tray: the walls of an empty tray of destination.tray_type cells, their
     part names prefixed "destination/" (SceneGraph names must differ from the source tray's)."""
-    config = WorldConfig(tray_type=scenario.destination.tray_type, empty_fraction=1.0)
+    config = WorldConfig(tray_type=scenario.destination_tray_type(), empty_fraction=1.0)
     dest = grow_tray(config, 0).world_model()
     walls = tuple(replace(p, name=f"destination/{p.name}") for p in dest.parts if p.kind == "wall")
     return replace(dest, parts=walls)
@@ -145,6 +145,9 @@ def build_system(scenario: Scenario, meshcat: Meshcat | None = None) -> Transpla
     logger = LogVectorOutput(gantry_state, builder, scenario.audit_period)
     visualizer = None
     if meshcat is not None:
+        # Look at both trays from the front (-y), a little above them.
+        meshcat.SetCameraPose(camera_in_world=[0.30, -0.75, 0.55],
+                              target_in_world=[0.30, 0.0, 0.05])
         visualizer = MeshcatVisualizer.AddToBuilder(
             builder, scene_graph, meshcat,
             MeshcatVisualizerParams(publish_period=scenario.meshcat_period,
@@ -198,7 +201,7 @@ def run_system(system: TransplanterSystem, progress: bool = True,
 
     system.planner.progress = progress
     if record and system.visualizer is not None:
-        system.visualizer.StartRecording(False)
+        system.visualizer.StartRecording(False)  # recorded frames only: faster
     simulator.Initialize()
     sg_ctx = system.scene.scene_graph.GetMyMutableContextFromRoot(context)
     system.scene.scene_graph.RemoveRenderer(sg_ctx, scenario.camera.renderer_name)

@@ -1,0 +1,87 @@
+"""`transplanter simulate`: transplant one whole tray in the full Drake system and report it.
+
+With no arguments it runs the built-in default scenario (a 128-cell tray, LRGN perception, truth
+verification). Prints the summary table (transplanter.report); `--report` writes the JSON report,
+`--meshcat` serves Meshcat on localhost and prints its URL, `--record` writes the whole cycle as a
+self-contained HTML recording. Existing output files are kept unless --force.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from transplanter.cli import UsageError
+
+PERCEPTION = ("lrgn", "oracle", "fixed")
+VERIFY = ("truth", "depth", "off")
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "simulate", help="transplant one tray in the full Drake system and report it",
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--scenario", type=Path, help="scenario YAML (default: the built-in one)")
+    p.add_argument("--tray-type", type=int, help="cells of the source tray (32, 50, 72, 128, ...)")
+    p.add_argument("--seed", type=int, help="the tray's seed")
+    p.add_argument("--perception", choices=PERCEPTION, help="perception mode")
+    p.add_argument("--verify", choices=VERIFY, help="verification mode")
+    p.add_argument("--max-cells", type=int, help="visit only the first N cells of the order")
+    p.add_argument("--meshcat", action="store_true", help="serve Meshcat on localhost")
+    p.add_argument("--record", type=Path, help="write a self-contained HTML recording")
+    p.add_argument("--report", type=Path, help="write the JSON report")
+    p.add_argument("--force", action="store_true", help="overwrite existing output files")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=run)
+
+
+def check_outputs(paths, force: bool) -> None:
+    """UsageError when an output exists (without force) or names a folder."""
+    for path in paths:
+        if path is None:
+            continue
+        if path.is_dir():
+            raise UsageError(f"{path} is a folder; give a file name")
+        if path.exists() and not force:
+            raise UsageError(f"{path} exists; pass --force to overwrite it")
+
+
+def load(args) -> object:
+    """The scenario of the arguments: the file (or the default) with the overrides."""
+    from planning.config import to_dict
+    from transplanter.scenario import Scenario, load_scenario, scenario_from_dict
+
+    scenario = load_scenario(args.scenario) if args.scenario else Scenario()
+    scenario = scenario.with_overrides(tray_type=args.tray_type, seed=args.seed,
+                                       perception=args.perception, verify=args.verify)
+    if getattr(args, "max_cells", None) is not None:
+        data = to_dict(scenario)
+        data["max_cells"] = args.max_cells
+        scenario = scenario_from_dict(data)
+    return scenario
+
+
+def run(args) -> int:
+    check_outputs((args.report, args.record), args.force)
+    if args.record is not None and args.record.suffix.lower() not in (".html", ".htm"):
+        raise UsageError(f"--record {args.record}: the recording is HTML; name it *.html")
+    scenario = load(args)
+
+    from transplanter.io import write_text_atomic
+    from transplanter.report import build_report, summary_table, write_report
+    from transplanter.system import build_system, make_meshcat, run_system
+
+    meshcat = make_meshcat() if (args.meshcat or args.record) else None
+    if meshcat is not None and args.meshcat:
+        print(f"Meshcat: {meshcat.web_url()}", flush=True)
+    system = build_system(scenario, meshcat)
+    result = run_system(system, progress=not args.no_progress, record=args.record is not None)
+    report = build_report(result)
+    print(summary_table(report))
+    if args.report is not None:
+        write_report(report, args.report)
+        print(f"report: {args.report}")
+    if args.record is not None:
+        write_text_atomic(args.record, meshcat.StaticHtml())
+        print(f"recording: {args.record}")
+    return 0

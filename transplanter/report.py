@@ -1,0 +1,137 @@
+"""The per-tray report: the summary table `transplanter simulate` prints and its JSON file.
+
+JSON schema (millimetres and degrees here only; the code is SI):
+
+    {"summary": {"cells", "empty", "picked", "skipped", "damaged", "damage_rate", "success_rate",
+                 "cycle_time_s", "seedlings_per_hour", "planning_cells_per_s"},
+     "cells": [{"row", "col", "empty", "outcome", "grasp", "clearance_mm", "damage", "time_s"}],
+     "skipped_by_reason": {kind: count}, "skip_reasons": [{"row", "col", "reason"}],
+     "timing": {...}, "run": {...}, "scenario": {...}}
+
+* cells: the visited cells; empty: those that hold no seedling (ground truth); picked: seedlings
+  taken to the destination; skipped: seedlings left in the tray (kinds in skipped_by_reason);
+  damaged: seedlings whose leaf or stem a gripper element penetrated at an executed state
+  (transplanter.damage); damage_rate = damaged / non-empty; success_rate = picked / non-empty;
+  cycle_time_s: mean pick cycle time of the executed picks (s); seedlings_per_hour: picked per
+  hour of simulated time from the first pick's start to the last pick's end, for one gripper
+  head; planning_cells_per_s: visited cells / (perception + verification + motion planning time).
+* a cell: outcome picked, skipped or empty (planner_system.OUTCOMES); grasp: the executed grasp
+  {x_mm, y_mm, phi_deg, w_mm} in the tray frame or null; clearance_mm: the verifier's signed
+  clearances {leaf, stem, wall} of that grasp (null with verification off); damage: null or
+  {kind, part, depth_mm, element, time_s, during: [row, col] of the pick that caused it};
+  time_s: the pick's cycle time (s), null when nothing ran.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections import Counter
+from pathlib import Path
+
+from transplanter.io import write_text_atomic
+
+SUMMARY_KEYS = ("cells", "empty", "picked", "skipped", "damaged", "damage_rate", "success_rate",
+                "cycle_time_s", "seedlings_per_hour", "planning_cells_per_s")
+CELL_KEYS = ("row", "col", "empty", "outcome", "grasp", "clearance_mm", "damage", "time_s")
+
+
+def _mm(x: float) -> float:
+    return round(1e3 * float(x), 3) if math.isfinite(x) else None
+
+
+def _grasp(g) -> dict | None:
+    if g is None:
+        return None
+    return {"x_mm": _mm(g.x), "y_mm": _mm(g.y), "phi_deg": round(math.degrees(g.phi), 2),
+            "w_mm": _mm(g.w)}
+
+
+def _damage(d) -> dict | None:
+    if d is None:
+        return None
+    return {"kind": d.kind, "part": d.part, "depth_mm": _mm(d.depth), "element": d.element,
+            "time_s": round(d.t, 4), "during": None if d.during is None else list(d.during)}
+
+
+def build_report(run) -> dict:
+    """The report dict of a transplanter.system.TrayRun (schema in the module docstring)."""
+    records = sorted(run.records, key=lambda r: (r.row, r.col))
+    visited = {(r.row, r.col) for r in records}
+    n = len(records)
+    empty = sum(r.empty for r in records)
+    planted = n - empty
+    picked = sum(r.outcome == "picked" for r in records)
+    skipped = sum(r.outcome == "skipped" for r in records)
+    damaged = sum(1 for c in run.damage if c in visited)
+    executed = [r for r in records if r.t_start is not None]
+    cycle = sum(r.cycle_time for r in executed) / len(executed) if executed else None
+    span = (max(r.t_end for r in executed) - min(r.t_start for r in executed)) if executed else 0
+    planning_s = run.perception.time_s + run.planner.planning_time_s
+    summary = {
+        "cells": n,
+        "empty": empty,
+        "picked": picked,
+        "skipped": skipped,
+        "damaged": damaged,
+        "damage_rate": damaged / planted if planted else 0.0,
+        "success_rate": picked / planted if planted else 0.0,
+        "cycle_time_s": cycle,
+        "seedlings_per_hour": 3600.0 * picked / span if span > 0 else 0.0,
+        "planning_cells_per_s": n / planning_s if planning_s > 0 else None,
+    }
+    cells = []
+    for r in records:
+        clearance = None if r.clearance is None else {k: _mm(v) for k, v in r.clearance.items()}
+        cells.append({
+            "row": r.row, "col": r.col, "empty": bool(r.empty), "outcome": r.outcome,
+            "grasp": _grasp(r.grasp), "clearance_mm": clearance,
+            "damage": _damage(run.damage.get((r.row, r.col))),
+            "time_s": None if r.cycle_time is None else round(r.cycle_time, 4),
+        })
+    s = run.scenario
+    return {
+        "summary": summary,
+        "cells": cells,
+        "skipped_by_reason": dict(Counter(r.skip for r in records if r.outcome == "skipped")),
+        "skip_reasons": [{"row": r.row, "col": r.col, "reason": r.reason}
+                         for r in records if r.outcome == "skipped"],
+        "damage_outside_visited": [_damage(d) | {"cell": list(c)}
+                                   for c, d in sorted(run.damage.items()) if c not in visited],
+        "timing": {"wall_s": run.wall_time_s, "simulated_s": run.sim_time_s,
+                   "simulation_wall_s": run.sim_wall_s, "audit_wall_s": run.audit_wall_s,
+                   "build_wall_s": run.build_wall_s, "perception_s": run.perception.time_s,
+                   "planning_s": run.planner.planning_time_s},
+        "run": {"tray_type": s.world.tray_type, "seed": s.seed, "perception": s.perception.mode,
+                "verify": s.verify},
+        "scenario": s.to_dict(),
+    }
+
+
+def summary_table(report: dict) -> str:
+    """The summary as a few aligned lines of text."""
+    s, run, timing = report["summary"], report["run"], report["timing"]
+    reasons = ", ".join(f"{k} {v}" for k, v in sorted(report["skipped_by_reason"].items()))
+    cycle = "-" if s["cycle_time_s"] is None else f"{s['cycle_time_s']:.2f} s"
+    planning = ("-" if s["planning_cells_per_s"] is None
+                else f"{s['planning_cells_per_s']:.1f} cells/s")
+    rows = [
+        ("cells", f"{s['cells']}"),
+        ("empty", f"{s['empty']}"),
+        ("picked", f"{s['picked']}  (success rate {100 * s['success_rate']:.1f} %)"),
+        ("skipped", f"{s['skipped']}" + (f"  ({reasons})" if reasons else "")),
+        ("damaged", f"{s['damaged']}  (damage rate {100 * s['damage_rate']:.2f} %)"),
+        ("mean pick cycle", cycle),
+        ("seedlings per hour", f"{s['seedlings_per_hour']:.0f}  (one gripper head)"),
+        ("planning throughput", f"{planning}  (perception + verification + motion)"),
+        ("wall time", f"{timing['wall_s']:.1f} s  (simulated {timing['simulated_s']:.1f} s)"),
+    ]
+    head = (f"{run['tray_type']}-cell tray, seed {run['seed']}, perception {run['perception']}, "
+            f"verify {run['verify']}")
+    width = max(len(k) for k, _ in rows)
+    return "\n".join([head] + [f"  {k:<{width}}  {v}" for k, v in rows])
+
+
+def write_report(report: dict, path: str | Path) -> None:
+    """Write the report as JSON, atomically."""
+    write_text_atomic(path, json.dumps(report, indent=1, allow_nan=False) + "\n")
