@@ -30,7 +30,7 @@ Thin leaves: RenderEngineVtk neither culls back faces nor shades them dark (two-
 so an open leaf sheet looks the same from both sides without duplicated faces (tested);
 `SceneConfig.double_sided_kinds` can still write chosen kinds double-sided (sim.obj).
 
-Lighting imitates the paper's light box: a bright head light along the optical axis plus four
+Lighting imitates the paper's light box: a bright head light along the optical axis plus two
 oblique fill lights and a light neutral background, no shadows.
 """
 
@@ -69,9 +69,9 @@ class SceneConfig:
     table_rgba: tuple[float, float, float, float] = (0.80, 0.80, 0.78, 1.0)  # light-box floor
     table_size: tuple[float, float, float] = (1.8, 0.9, 0.02)  # table slab, top at world z=0 (m)
     background_rgb: tuple[float, float, float] = (0.92, 0.92, 0.92)  # light-box walls
-    head_light: float = 0.9  # intensity of the light along the optical axis
-    fill_light: float = 0.18  # intensity of each of the four oblique fill lights
-    fill_elevation_deg: float = 50.0  # fill lights' elevation above the horizon (deg)
+    head_light: float = 1.0  # intensity of the light along the optical axis
+    fill_light: float = 0.5  # intensity of each of the two low side lights (0: none)
+    fill_elevation_deg: float = 15.0  # side lights' elevation: low, to light the stems' sides
     double_sided_kinds: tuple[str, ...] = ()  # kinds written twice (VTK already lights both sides)
 
     def __post_init__(self) -> None:
@@ -146,7 +146,11 @@ def _make_lights(config: SceneConfig):
     ]
     c = np.cos(np.radians(config.fill_elevation_deg))
     s = np.sin(np.radians(config.fill_elevation_deg))
-    for ax, ay in ((1, 0), (-1, 0), (0, 1), (0, -1)) if config.fill_light > 0 else ():
+    # Two low side lights from opposite diagonals light the sides of the stems (which the head
+    # light grazes) while adding little to flat surfaces; VTK lights back faces too. Each light
+    # costs shading time on every pixel, so two rather than four.
+    r = np.sqrt(0.5)
+    for ax, ay in ((r, r), (-r, -r)) if config.fill_light > 0 else ():
         lights.append(
             LightParameter(
                 type="directional",
