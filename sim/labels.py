@@ -83,22 +83,22 @@ def cell_obstacles(world: TrayWorld, row: int, col: int) -> CellObstacles:
     half = tip_half_side(world, row, col) + 1e-4
     tris = []
     for cell in [world.contents(row, col), *world.neighbours(row, col)]:
-        for part in cell.parts:
-            if part.kind not in ("leaf", "stem"):
-                continue
-            t = part.vertices[part.faces][:, :, :2]
-            lo, hi = t.min(axis=1), t.max(axis=1)
-            near = ((lo < centre + half) & (hi > centre - half)).all(axis=1)
-            tris.append(t[near])
-    triangles = np.concatenate(tris) if tris else np.zeros((0, 3, 2))
+        t = world.leaf_and_stem_triangles(cell.row, cell.col)[:, :, :2]
+        lo, hi = t.min(axis=1), t.max(axis=1)
+        tris.append(t[((lo < centre + half) & (hi > centre - half)).all(axis=1)])
+    triangles = np.concatenate(tris)
     return CellObstacles(triangles=triangles)
 
 
 def band_intervals(tri_uv: np.ndarray, v0: float, v1: float) -> tuple[np.ndarray, np.ndarray]:
     """Exact u extent (lo, hi) of each triangle (n, 3, 2 as u, v) clipped to the band
     v0 <= v <= v1, for the triangles that meet the band."""
-    U, V = tri_uv[..., 0], tri_uv[..., 1]
-    cands = [np.where((V >= v0) & (V <= v1), U, np.nan)]
+    V = tri_uv[..., 1]
+    meets = (V.min(axis=1) <= v1) & (V.max(axis=1) >= v0)
+    U, V = tri_uv[meets, :, 0], V[meets]
+    inside = (V >= v0) & (V <= v1)
+    lo = np.where(inside, U, np.inf).min(axis=1)
+    hi = np.where(inside, U, -np.inf).max(axis=1)
     for k in range(3):
         ua, va = U[:, k], V[:, k]
         ub, vb = U[:, (k + 1) % 3], V[:, (k + 1) % 3]
@@ -107,11 +107,10 @@ def band_intervals(tri_uv: np.ndarray, v0: float, v1: float) -> tuple[np.ndarray
         for line in (v0, v1):
             s = (line - va) / safe
             ok = (dv != 0.0) & (s >= 0.0) & (s <= 1.0)
-            cands.append(np.where(ok, ua + s * (ub - ua), np.nan)[:, None])
-    c = np.concatenate(cands, axis=1)
-    meets = ~np.isnan(c).all(axis=1)
-    c = c[meets]
-    return np.nanmin(c, axis=1), np.nanmax(c, axis=1)
+            u = ua + s * (ub - ua)
+            lo = np.minimum(lo, np.where(ok, u, np.inf))
+            hi = np.maximum(hi, np.where(ok, u, -np.inf))
+    return lo, hi
 
 
 def to_grasp_frame(xy: np.ndarray, origin: np.ndarray, phi: float) -> np.ndarray:
@@ -166,6 +165,82 @@ class _Scored:
     feasible: bool
 
 
+def band_intervals_many(tri_uv: np.ndarray, v0: np.ndarray, v1: np.ndarray
+                        ) -> tuple[np.ndarray, np.ndarray]:
+    """`band_intervals` for K bands at once: (lo, hi) each (K, n), +inf / -inf where a
+    triangle misses the band."""
+    v0, v1 = np.asarray(v0)[:, None], np.asarray(v1)[:, None]
+    U = [tri_uv[None, :, k, 0] for k in range(3)]
+    V = [tri_uv[None, :, k, 1] for k in range(3)]
+    shape = (len(v0), len(tri_uv))
+    lo, hi = np.full(shape, np.inf), np.full(shape, -np.inf)
+
+    def take(u: np.ndarray, ok: np.ndarray) -> None:
+        np.minimum(lo, np.where(ok, u, np.inf), out=lo)
+        np.maximum(hi, np.where(ok, u, -np.inf), out=hi)
+
+    for k in range(3):
+        take(U[k], (V[k] >= v0) & (V[k] <= v1))
+        ua, va, ub, vb = U[k], V[k], U[(k + 1) % 3], V[(k + 1) % 3]
+        dv = vb - va
+        safe = np.where(dv == 0.0, 1.0, dv)
+        for line in (v0, v1):
+            t = (line - va) / safe
+            take(ua + t * (ub - ua), (dv != 0.0) & (t >= 0.0) & (t <= 1.0))
+    return lo, hi
+
+
+_FAR = 1.0  # m: stands in for "no interval" (far beyond any cell)
+
+
+def blade_gaps(lo: np.ndarray, hi: np.ndarray, a: np.ndarray, b: np.ndarray,
+               clearance: float) -> np.ndarray:
+    """Gap (m) between blades spanning u in [a_j, b_j] (G,) and the nearest interval of each
+    of K rows (lo, hi (K, n), +-inf for none) -> (K, G); exact whenever it is >= clearance
+    (the blade is clear), below clearance otherwise.
+
+    Sorted by lo with a running maximum of hi, the intervals that start before b + clearance
+    all end before a - clearance exactly when the blade is clear; the first interval starting
+    after gives the gap on the other side."""
+    K, n = lo.shape
+    if n == 0:
+        return np.full((K, len(a)), _FAR)
+    order = np.argsort(lo, axis=1)
+    lo_s = np.minimum(np.take_along_axis(lo, order, axis=1), _FAR)
+    hi_run = np.maximum.accumulate(np.take_along_axis(hi, order, axis=1), axis=1)
+    offset = 4.0 * _FAR * np.arange(K)[:, None]  # rows side by side in one sorted array
+    query = (b[None, :] + clearance) + offset
+    idx = np.searchsorted((lo_s + offset).ravel(), query.ravel()).reshape(K, -1)
+    idx -= n * np.arange(K)[:, None]
+    rows = np.arange(K)[:, None]
+    left = np.where(idx > 0, hi_run[rows, np.maximum(idx - 1, 0)], -np.inf)
+    right = np.where(idx < n, lo_s[rows, np.minimum(idx, n - 1)], _FAR)
+    return np.minimum(a[None, :] - left, right - b[None, :])
+
+
+def _wall_clearance_many(origins: np.ndarray, centre: np.ndarray, phi: float, u0: np.ndarray,
+                         u1: np.ndarray, half_v: float, limit: float) -> np.ndarray:
+    """`_wall_clearance` for K origins (K, 2) and G blades (u0, u1 (G,)) -> (K, G)."""
+    c, s = math.cos(phi), math.sin(phi)
+    d = origins - centre
+    dx, dy = d[:, :1], d[:, 1:]
+    x = np.maximum(np.abs(dx + u0 * c), np.abs(dx + u1 * c)) + half_v * abs(s)
+    y = np.maximum(np.abs(dy + u0 * s), np.abs(dy + u1 * s)) + half_v * abs(c)
+    return limit - np.maximum(x, y)
+
+
+@dataclass(frozen=True)
+class _AngleBatch:
+    """Per-blade results for one angle offset and every shift in V_SHIFTS (rows) and every
+    inner-face position of the grid (columns): wall and leaf clearances (m)."""
+
+    phi: float
+    wall_p: np.ndarray
+    wall_m: np.ndarray
+    leaf_p: np.ndarray
+    leaf_m: np.ndarray
+
+
 class _CellSearch:
     """The oracle's search for one non-empty cell."""
 
@@ -186,8 +261,26 @@ class _CellSearch:
         self.base = seedling.stem_base[:2].copy()
         self.phi0 = seedling.leaf_axis + 0.5 * math.pi
         self.triangles = cell_obstacles(world, row, col).triangles
-        self.reach = 0.5 * tray.top_opening
-        self.grid = np.arange(-self.reach, self.reach + 1e-9, GRID_STEP)
+        reach = 0.5 * tray.top_opening
+        self.grid = np.arange(-reach, reach + 1e-9, GRID_STEP)
+        self.batches: dict[float, _AngleBatch] = {}
+
+    def batch(self, d_phi: float) -> _AngleBatch:
+        if d_phi not in self.batches:
+            phi = self.phi0 + d_phi
+            ev = np.array([-math.sin(phi), math.cos(phi)])
+            origins = self.base[None, :] + V_SHIFTS[:, None] * ev[None, :]
+            g, t = self.grid, self.t
+            args = (self.centre, phi)
+            wall_p = _wall_clearance_many(origins, *args, g, g + t, self.half_v, self.limit)
+            wall_m = _wall_clearance_many(origins, *args, g - t, g, self.half_v, self.limit)
+            tri_uv = to_grasp_frame(self.triangles, self.base, phi)
+            band = self.half_v + self.clearance
+            lo, hi = band_intervals_many(tri_uv, V_SHIFTS - band, V_SHIFTS + band)
+            leaf_p = blade_gaps(lo, hi, g, g + t, self.clearance)
+            leaf_m = blade_gaps(lo, hi, g - t, g, self.clearance)
+            self.batches[d_phi] = _AngleBatch(phi, wall_p, wall_m, leaf_p, leaf_m)
+        return self.batches[d_phi]
 
     def score(self, d_phi: float, shift: float, mode: str = "clear") -> _Scored | None:
         """Best finger pair for one (angle offset, shift along v) combination, or None.
@@ -195,24 +288,17 @@ class _CellSearch:
         mode "clear": only pairs whose blades miss every leaf and stem and fit the cell;
         "inside": pairs that fit the cell, PENALTY per blade that touches a leaf or stem;
         "any": every pair, penalised also (WALL_WEIGHT times) for leaving the cell."""
-        phi = self.phi0 + d_phi
-        ev = np.array([-math.sin(phi), math.cos(phi)])
-        origin = self.base + shift * ev
-        reach = min(self.reach, self.limit + float(np.abs(origin - self.centre).max()))
-        g = self.grid[np.abs(self.grid) <= reach + self.t]
-        wall_p = _wall_clearance(origin, self.centre, phi, g, g + self.t, self.half_v, self.limit)
-        wall_m = _wall_clearance(origin, self.centre, phi, g - self.t, g, self.half_v, self.limit)
+        bt = self.batch(d_phi)
+        k = int(np.flatnonzero(V_SHIFTS == shift)[0])
+        g = self.grid
+        wall_p, wall_m = bt.wall_p[k], bt.wall_m[k]
         in_p, in_m = wall_p >= self.margin, wall_m >= self.margin
         if mode != "any" and not (in_p.any() and in_m.any()):
             return None
-        tri_uv = to_grasp_frame(self.triangles, origin, phi)
-        band = self.half_v + self.clearance
-        lo, hi = merge_intervals(*band_intervals(tri_uv, -band, band))
-        hit_p, clear_p = _blade_checks(lo, hi, g, +1.0, self.t, self.clearance)
-        hit_m, clear_m = _blade_checks(lo, hi, g, -1.0, self.t, self.clearance)
+        clear_p, clear_m = bt.leaf_p[k], bt.leaf_m[k]
         # Blades in the tray sheet are worse than blades brushing a leaf.
-        bad_p = hit_p.astype(float) + WALL_WEIGHT * (wall_p < self.margin)
-        bad_m = hit_m.astype(float) + WALL_WEIGHT * (wall_m < self.margin)
+        bad_p = (clear_p < self.clearance) + WALL_WEIGHT * ~in_p
+        bad_m = (clear_m < self.clearance) + WALL_WEIGHT * ~in_m
         if mode == "any":
             ip, im = np.arange(len(g)), np.arange(len(g))
         elif mode == "inside":
@@ -226,16 +312,18 @@ class _CellSearch:
         c = 0.5 * (P + M)
         bad = bad_p[ip][:, None] + bad_m[im][None, :]
         gain = (np.minimum(np.minimum(wall_p[ip][:, None], wall_m[im][None, :]), WALL_GAIN_CAP)
-                + np.minimum(clear_p[ip][:, None], clear_m[im][None, :])) / GAIN_SCALE
+                + np.minimum(np.minimum(clear_p[ip][:, None], clear_m[im][None, :]),
+                             LEAF_GAIN_CAP)) / GAIN_SCALE
         cost = (c**2 / SIGMA_POSITION**2 + _prior(d_phi, shift) - gain + PENALTY * bad
                 + STRADDLE_PENALTY * ((P <= 0.0) | (M >= 0.0)))
         cost = np.where((w >= self.w_min) & (w <= self.w_max), cost, np.inf)
-        k = int(np.argmin(cost))
-        if not np.isfinite(cost.flat[k]):
+        best = int(np.argmin(cost))
+        if not np.isfinite(cost.flat[best]):
             return None
-        i, j = divmod(k, cost.shape[1])
-        eu = np.array([math.cos(phi), math.sin(phi)])
-        xy = origin + c[i, j] * eu
+        i, j = divmod(best, cost.shape[1])
+        phi = bt.phi
+        origin = self.base + shift * np.array([-math.sin(phi), math.cos(phi)])
+        xy = origin + c[i, j] * np.array([math.cos(phi), math.sin(phi)])
         grasp = (float(xy[0]), float(xy[1]), wrap_grasp_angle(phi), float(w[i, j]))
         return _Scored(float(cost[i, j]), grasp, bool(bad[i, j] == 0))
 
@@ -251,12 +339,11 @@ COMBOS = sorted(
 """Every (angle offset, shift) combination, in order of its fixed cost."""
 
 
-def _ranked(world: TrayWorld, row: int, col: int, count: int) -> list[_Scored]:
+def _ranked(search: _CellSearch, count: int) -> list[_Scored]:
     """Scored combinations, best first, evaluated in order of their fixed cost until none left
     can beat the best (branch and bound) and `count` feasible ones are known. When no
     combination has a collision-free grasp, the grasps that fit the cell are ranked with
     penalties for touching leaves, and when none fits, all grasps (the last resort)."""
-    search = _CellSearch(world, row, col)
     max_gain = (WALL_GAIN_CAP + LEAF_GAIN_CAP) / GAIN_SCALE
     scored: list[_Scored] = []
     best = math.inf
@@ -280,7 +367,7 @@ def oracle_grasp(world: TrayWorld, row: int, col: int) -> Grasp | None:
     combinations of angle offset and shift (exact, by branch and bound on the fixed cost)."""
     if world.seedling(row, col) is None:
         return None
-    return _ranked(world, row, col, 1)[0].grasp
+    return _ranked(_CellSearch(world, row, col), 1)[0].grasp
 
 
 def oracle_candidates(world: TrayWorld, row: int, col: int) -> list[Grasp]:
@@ -288,15 +375,15 @@ def oracle_candidates(world: TrayWorld, row: int, col: int) -> list[Grasp]:
     empty cell: the best grasps of further combinations (angle offsets, shifts along the
     cotyledon axis), collision-free ones first, then (when fewer than MAX_CANDIDATES are) the
     least-offending ones, for a verifier to fall back on."""
-    first = oracle_grasp(world, row, col)
+    first = world.oracle_grasp(row, col)
     if first is None:
         return []
     out: list[Grasp] = [first]
-    ranked = _ranked(world, row, col, MAX_CANDIDATES)
+    search = _CellSearch(world, row, col)
+    ranked = _ranked(search, MAX_CANDIDATES)
     if len(ranked) < MAX_CANDIDATES:
         # Too few collision-free grasps: pad with the least-offending ones near the principles
         # (a verifier with another model of the world may still accept one).
-        search = _CellSearch(world, row, col)
         soft = [s for c in COMBOS[: 2 * MAX_CANDIDATES]
                 if (s := search.score(*c, "inside")) is not None and not s.feasible]
         ranked += sorted(soft, key=lambda s: s.cost)

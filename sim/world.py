@@ -269,6 +269,7 @@ class TrayWorld:
             for c in range(self.tray.cols)
         )
         self._world_model: WorldModel | None = None
+        self._triangles: dict[tuple[int, int], np.ndarray] = {}
         self._oracle: dict[tuple[int, int], tuple[float, float, float, float] | None] = {}
         self._candidates: dict[tuple[int, int], list[tuple[float, float, float, float]]] = {}
 
@@ -284,6 +285,18 @@ class TrayWorld:
 
     def seedling(self, row: int, col: int) -> Seedling | None:
         return self.contents(row, col).seedling
+
+    def leaf_and_stem_triangles(self, row: int, col: int) -> np.ndarray:
+        """(n, 3, 3) every leaf and stem triangle of the seedling in (row, col) (tray frame,
+        m; empty for an empty cell): what a finger must not touch."""
+        key = (row, col)
+        if key not in self._triangles:
+            parts = [p for p in self.contents(row, col).parts if p.kind in ("leaf", "stem")]
+            self._triangles[key] = (
+                np.concatenate([p.vertices[p.faces] for p in parts]) if parts
+                else np.zeros((0, 3, 3))
+            )
+        return self._triangles[key]
 
     def neighbours(self, row: int, col: int) -> list[CellContents]:
         """The up to 8 cells around (row, col) (not the cell itself)."""

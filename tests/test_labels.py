@@ -27,23 +27,35 @@ def crop_of(world, row, col, size=350, margin=1.3):
                      cell.substrate_z)
 
 
-def leaf_and_stem_points(world, row, col, per_triangle=8, seed=0):
-    """Random points on every leaf and stem triangle of the cell and its neighbours, plus the
-    vertices (a test independent of the oracle's exact interval method)."""
-    rng = np.random.default_rng(seed)
+def _cell_points(cell, per_triangle, rng):
     pts = []
-    for cell in [world.contents(row, col), *world.neighbours(row, col)]:
-        for p in cell.parts:
-            if p.kind not in ("leaf", "stem"):
-                continue
-            tri = p.vertices[p.faces]
-            r = rng.uniform(size=(len(tri), per_triangle, 2))
-            flip = r.sum(-1) > 1.0
-            r[flip] = 1.0 - r[flip]
-            e1, e2 = tri[:, None, 1] - tri[:, None, 0], tri[:, None, 2] - tri[:, None, 0]
-            pts += [(tri[:, None, 0] + r[..., :1] * e1 + r[..., 1:] * e2).reshape(-1, 3),
-                    p.vertices]
-    return np.concatenate(pts)
+    for p in cell.parts:
+        if p.kind not in ("leaf", "stem"):
+            continue
+        tri = p.vertices[p.faces]
+        r = rng.uniform(size=(len(tri), per_triangle, 2))
+        flip = r.sum(-1) > 1.0
+        r[flip] = 1.0 - r[flip]
+        e1, e2 = tri[:, None, 1] - tri[:, None, 0], tri[:, None, 2] - tri[:, None, 0]
+        pts += [(tri[:, None, 0] + r[..., :1] * e1 + r[..., 1:] * e2).reshape(-1, 3), p.vertices]
+    return np.concatenate(pts) if pts else np.zeros((0, 3))
+
+
+_POINTS: dict = {}
+
+
+def leaf_and_stem_points(world, row, col, per_triangle=8):
+    """Random points on every leaf and stem triangle of the cell and its neighbours, plus the
+    vertices, near the cell (a test independent of the oracle's exact interval method)."""
+    key = id(world)
+    if key not in _POINTS:
+        rng = np.random.default_rng(0)
+        _POINTS[key] = (world, [_cell_points(c, per_triangle, rng) for c in world.cells])
+    cells = _POINTS[key][1]
+    pts = np.concatenate([cells[c.row * world.tray.cols + c.col]
+                          for c in [world.contents(row, col), *world.neighbours(row, col)]])
+    centre = world.tray.cell_centre(row, col)
+    return pts[(np.abs(pts[:, :2] - centre) <= 0.5 * world.tray.top_opening).all(axis=1)]
 
 
 def blade_boxes_hit(world, row, col, grasp, points):
