@@ -131,7 +131,9 @@ def test_fingers_through_a_leaf_are_rejected_with_the_reason(clean_world):
     assert not v.ok and not v.checks["approach"]
     assert any(r.startswith("approach: left finger hits leaf r1c1/cotyledon") for r in v.reasons)
     assert any(r.startswith("approach: right finger hits leaf r1c1/cotyledon") for r in v.reasons)
-    assert v.clearance["leaf"] < 0.0
+    # The leaf crosses the whole blade section: its deepest point lies half the (closing sweep's
+    # 2 + 0.3 mm) thickness inside.
+    assert v.clearance["leaf"] == pytest.approx(-0.00115, abs=1e-6)
     assert v.nearest["leaf"].part.startswith("r1c1/cotyledon")
 
 
