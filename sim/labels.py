@@ -24,6 +24,7 @@ principled grasp whenever a collision-free one exists near it.
 from __future__ import annotations
 
 import math
+import weakref
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -74,10 +75,20 @@ def tip_half_side(world: TrayWorld, row: int, col: int) -> float:
     return world.tray.inner_half_side(z_tip)
 
 
+_OBSTACLES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
 def cell_obstacles(world: TrayWorld, row: int, col: int) -> CellObstacles:
     """Leaf and stem triangles (projected to xy) of the cell and its 8 neighbours that reach
     into the square a blade must stay in (the cell's section at the finger tips): the only
-    ones a blade that fits the cell can touch."""
+    ones a blade that fits the cell can touch. Kept for as long as the world lives."""
+    per_world = _OBSTACLES.setdefault(world, {})
+    if (row, col) not in per_world:
+        per_world[(row, col)] = _cell_obstacles(world, row, col)
+    return per_world[(row, col)]
+
+
+def _cell_obstacles(world: TrayWorld, row: int, col: int) -> CellObstacles:
     tray = world.tray
     centre = tray.cell_centre(row, col)
     half = tip_half_side(world, row, col) + 1e-4
@@ -90,58 +101,11 @@ def cell_obstacles(world: TrayWorld, row: int, col: int) -> CellObstacles:
     return CellObstacles(triangles=triangles)
 
 
-def band_intervals(tri_uv: np.ndarray, v0: float, v1: float) -> tuple[np.ndarray, np.ndarray]:
-    """Exact u extent (lo, hi) of each triangle (n, 3, 2 as u, v) clipped to the band
-    v0 <= v <= v1, for the triangles that meet the band."""
-    V = tri_uv[..., 1]
-    meets = (V.min(axis=1) <= v1) & (V.max(axis=1) >= v0)
-    U, V = tri_uv[meets, :, 0], V[meets]
-    inside = (V >= v0) & (V <= v1)
-    lo = np.where(inside, U, np.inf).min(axis=1)
-    hi = np.where(inside, U, -np.inf).max(axis=1)
-    for k in range(3):
-        ua, va = U[:, k], V[:, k]
-        ub, vb = U[:, (k + 1) % 3], V[:, (k + 1) % 3]
-        dv = vb - va
-        safe = np.where(dv == 0.0, 1.0, dv)
-        for line in (v0, v1):
-            s = (line - va) / safe
-            ok = (dv != 0.0) & (s >= 0.0) & (s <= 1.0)
-            u = ua + s * (ub - ua)
-            lo = np.minimum(lo, np.where(ok, u, np.inf))
-            hi = np.maximum(hi, np.where(ok, u, -np.inf))
-    return lo, hi
-
-
 def to_grasp_frame(xy: np.ndarray, origin: np.ndarray, phi: float) -> np.ndarray:
     """Tray xy (..., 2) -> (u, v): u along phi, v across it, relative to `origin`."""
     d = np.asarray(xy) - origin
     c, s = math.cos(phi), math.sin(phi)
     return np.stack([d[..., 0] * c + d[..., 1] * s, -d[..., 0] * s + d[..., 1] * c], axis=-1)
-
-
-def merge_intervals(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The union of intervals [lo_i, hi_i] as sorted disjoint intervals."""
-    if len(lo) == 0:
-        return lo, hi
-    order = np.argsort(lo)
-    lo, hi = lo[order], hi[order]
-    reach = np.maximum.accumulate(hi)
-    start = np.concatenate([[True], lo[1:] > reach[:-1]])
-    groups = np.cumsum(start) - 1
-    return lo[start], np.maximum.reduceat(hi, np.flatnonzero(start))[: groups[-1] + 1]
-
-
-def _blade_checks(lo: np.ndarray, hi: np.ndarray, inner: np.ndarray, sign: float,
-                  thickness: float, clearance: float) -> tuple[np.ndarray, np.ndarray]:
-    """For blades whose inner face is at u = inner (k,) and which extend `thickness` toward
-    sign * u: (collides (k,) bool, clearance (k,) m to the nearest interval, capped)."""
-    a = inner if sign > 0 else inner - thickness
-    b = a + thickness
-    if len(lo) == 0:
-        return np.zeros(len(inner), bool), np.full(len(inner), LEAF_GAIN_CAP)
-    gap = np.maximum(lo[None, :] - b[:, None], a[:, None] - hi[None, :]).min(axis=1)
-    return gap < clearance, np.minimum(gap, LEAF_GAIN_CAP)
 
 
 def _wall_clearance(origin: np.ndarray, centre: np.ndarray, phi: float, u0: np.ndarray,
@@ -167,8 +131,10 @@ class _Scored:
 
 def band_intervals_many(tri_uv: np.ndarray, v0: np.ndarray, v1: np.ndarray
                         ) -> tuple[np.ndarray, np.ndarray]:
-    """`band_intervals` for K bands at once: (lo, hi) each (K, n), +inf / -inf where a
-    triangle misses the band."""
+    """Exact u extent of each triangle (n, 3, 2 as u, v) clipped to each of K bands
+    v0_k <= v <= v1_k: (lo, hi) each (K, n), +inf / -inf where a triangle misses the band.
+    The clipped triangle's u extent is spanned by its vertices inside the band and the points
+    where its edges cross the band's two lines."""
     v0, v1 = np.asarray(v0)[:, None], np.asarray(v1)[:, None]
     U = [tri_uv[None, :, k, 0] for k in range(3)]
     V = [tri_uv[None, :, k, 1] for k in range(3)]
@@ -194,28 +160,29 @@ _FAR = 1.0  # m: stands in for "no interval" (far beyond any cell)
 
 
 def blade_gaps(lo: np.ndarray, hi: np.ndarray, a: np.ndarray, b: np.ndarray,
-               clearance: float) -> np.ndarray:
+               clearance: float, rows: np.ndarray | None = None) -> np.ndarray:
     """Gap (m) between blades spanning u in [a_j, b_j] (G,) and the nearest interval of each
-    of K rows (lo, hi (K, n), +-inf for none) -> (K, G); exact whenever it is >= clearance
-    (the blade is clear), below clearance otherwise.
+    of K rows (lo, hi (K, n), +-inf for none) -> (K, G); or, with `rows` (G,), only blade j
+    against row rows[j] -> (G,). Exact whenever it is >= clearance (the blade is clear),
+    below clearance otherwise.
 
     Sorted by lo with a running maximum of hi, the intervals that start before b + clearance
     all end before a - clearance exactly when the blade is clear; the first interval starting
     after gives the gap on the other side."""
     K, n = lo.shape
+    shape = (K, len(a)) if rows is None else (len(a),)
     if n == 0:
-        return np.full((K, len(a)), _FAR)
+        return np.full(shape, _FAR)
     order = np.argsort(lo, axis=1)
     lo_s = np.minimum(np.take_along_axis(lo, order, axis=1), _FAR)
     hi_run = np.maximum.accumulate(np.take_along_axis(hi, order, axis=1), axis=1)
-    offset = 4.0 * _FAR * np.arange(K)[:, None]  # rows side by side in one sorted array
-    query = (b[None, :] + clearance) + offset
-    idx = np.searchsorted((lo_s + offset).ravel(), query.ravel()).reshape(K, -1)
-    idx -= n * np.arange(K)[:, None]
-    rows = np.arange(K)[:, None]
-    left = np.where(idx > 0, hi_run[rows, np.maximum(idx - 1, 0)], -np.inf)
-    right = np.where(idx < n, lo_s[rows, np.minimum(idx, n - 1)], _FAR)
-    return np.minimum(a[None, :] - left, right - b[None, :])
+    # Rows side by side in one sorted array, 4 _FAR apart.
+    r = np.broadcast_to(np.arange(K)[:, None], shape) if rows is None else rows
+    query = b + clearance + 4.0 * _FAR * r
+    idx = np.searchsorted((lo_s + 4.0 * _FAR * np.arange(K)[:, None]).ravel(), query) - n * r
+    left = np.where(idx > 0, hi_run[r, np.maximum(idx - 1, 0)], -np.inf)
+    right = np.where(idx < n, lo_s[r, np.minimum(idx, n - 1)], _FAR)
+    return np.minimum(a - left, right - b)
 
 
 def _wall_clearance_many(origins: np.ndarray, centre: np.ndarray, phi: float, u0: np.ndarray,
@@ -413,30 +380,30 @@ def shifted_grasps_clear(world: TrayWorld, row: int, col: int, grasp: Grasp, xy:
                          v_step: float = 1e-4) -> np.ndarray:
     """`grasp_clear` of the grasp moved to each tray point xy (k, 2) with the same phi and w
     -> (k,) bool. The points' offsets across the closing direction are grouped in steps of
-    `v_step` m and each group is tested with the blade band widened by half a step, so the
-    answer errs only toward "not clear"."""
+    `v_step` m (0: exact, one group per point) and each group is tested with the blade band
+    widened by half a step, so the answer errs only toward "not clear"."""
     cfg = world.config
     gripper = gripper_geometry()
     t, half_v = gripper.finger_thickness, 0.5 * gripper.finger_width
-    tray = world.tray
-    centre = tray.cell_centre(row, col)
+    centre = world.tray.cell_centre(row, col)
     limit = tip_half_side(world, row, col)
     x, y, phi, w = grasp
     origin = np.array([x, y])
     tri_uv = to_grasp_frame(cell_obstacles(world, row, col).triangles, origin, phi)
-    uv = to_grasp_frame(np.asarray(xy, dtype=float), origin, phi)
+    moved = np.asarray(xy, dtype=float).reshape(-1, 2)
+    uv = to_grasp_frame(moved, origin, phi)
+    if v_step > 0:
+        keys, group = np.unique(np.round(uv[:, 1] / v_step).astype(int), return_inverse=True)
+        v = keys * v_step
+    else:
+        v, group = uv[:, 1], np.arange(len(uv))
     band = half_v + cfg.grasp_leaf_clearance + 0.5 * v_step
-    groups = np.round(uv[:, 1] / v_step).astype(int) if v_step > 0 else np.zeros(len(uv), int)
-    ok = np.empty(len(uv), bool)
-    for key in np.unique(groups):
-        sel = groups == key
-        v = key * v_step if v_step > 0 else float(uv[sel, 1][0])
-        lo, hi = merge_intervals(*band_intervals(tri_uv, v - band, v + band))
-        du = uv[sel, 0]
-        hit_p, _ = _blade_checks(lo, hi, du + 0.5 * w, +1.0, t, cfg.grasp_leaf_clearance)
-        hit_m, _ = _blade_checks(lo, hi, du - 0.5 * w, -1.0, t, cfg.grasp_leaf_clearance)
-        ok[sel] = ~hit_p & ~hit_m
-    moved = np.asarray(xy, dtype=float)
+    lo, hi = band_intervals_many(tri_uv, v - band, v + band)
+    du = uv[:, 0]
+    cl = cfg.grasp_leaf_clearance
+    gap_p = blade_gaps(lo, hi, du + 0.5 * w, du + 0.5 * w + t, cl, group)
+    gap_m = blade_gaps(lo, hi, du - 0.5 * w - t, du - 0.5 * w, cl, group)
+    ok = (gap_p >= cl) & (gap_m >= cl)
     for inner0, inner1 in ((0.5 * w, 0.5 * w + t), (-0.5 * w - t, -0.5 * w)):
         clear = _wall_clearance(moved, centre, phi, np.array([inner0]), np.array([inner1]),
                                 half_v, limit)
