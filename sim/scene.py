@@ -12,15 +12,16 @@ Factories in Drake's AddToBuilder style, reusable by the full-system diagram:
 * `TrayRenderer` renders the same view of many trays quickly (one render engine, geometry
   swapped per tray), for datasets and benchmarks.
 
-Seedlings: each seedling (its plug, stem and leaves) is ONE rigid body named "seedling_r{r}c{c}"
-in the model instance "seedlings", with its body frame B at the cell centre on the substrate
-surface (p_TB = (x_cell, y_cell, substrate_z)); its meshes keep their tray-frame vertices and are
-posed at X_BG = X_BT. By default (`SceneConfig.free_seedlings = False`) every seedling body is
-welded to the world at X_WB = X_WT X_TB. With `free_seedlings=True` the bodies are free
-(floating) bodies placed at the same default poses, with gravity disabled for the "seedlings"
-instance, so a full-system diagram can move a picked plug with the gripper by setting that
-body's pose (kinematic attachment) in the Context. The plug carries its mass (substrate density)
-and no collision geometry, so the fingers can enter it; the walls collide as thin boxes.
+Seedlings: each cell's plug with its seedling (stem and leaves; an empty cell's body holds just
+the plug) is ONE rigid body named "seedling_r{r}c{c}" in the model instance "seedlings", with
+its body frame B at the cell centre on the substrate surface (p_TB = (x_cell, y_cell,
+substrate_z)); its meshes keep their tray-frame vertices and are posed at X_BG = X_BT. By
+default (`SceneConfig.free_seedlings = False`) every seedling body is welded to the world at
+X_WB = X_WT X_TB. With `free_seedlings=True` the bodies are free (floating) bodies placed at the
+same default poses, with gravity disabled for the "seedlings" instance, so a full-system
+diagram can move a picked plug with the gripper by setting that body's pose (kinematic
+attachment) in the Context. The plug carries its mass (substrate density) and no collision
+geometry, so the fingers can enter it; the walls collide as thin boxes.
 
 Render labels: the k-th MeshPart of the world model gets RenderLabel(PART_LABEL_OFFSET + k); the
 returned `part_labels` maps label -> part name. Other labels (the gantry's, the table's) are
@@ -30,8 +31,8 @@ Thin leaves: RenderEngineVtk neither culls back faces nor shades them dark (two-
 so an open leaf sheet looks the same from both sides without duplicated faces (tested);
 `SceneConfig.double_sided_kinds` can still write chosen kinds double-sided (sim.obj).
 
-Lighting imitates the paper's light box: a bright head light along the optical axis plus two
-oblique fill lights and a light neutral background, no shadows.
+Lighting imitates the paper's light box: a bright head light along the optical axis, two low
+side lights for the stems' sides and a light neutral background, no shadows.
 """
 
 from __future__ import annotations
