@@ -51,7 +51,7 @@ V_SHIFTS = 1e-3 * np.array([0.0, 1.0, -1.0, 2.0, -2.0, 3.0, -3.0, 4.0, -4.0, 5.0
 """Shifts (m) of the grasp point across the closing direction (along the cotyledon axis)."""
 
 SIGMA_POSITION = 0.001  # m: 1 mm away from the stem base costs 1
-SIGMA_ANGLE = math.radians(2.0)  # rad: 2 degrees off the perpendicular costs 1
+SIGMA_ANGLE = math.radians(0.5)  # rad: 5 degrees off the perpendicular cost more than 8 mm
 WALL_GAIN_CAP = 0.0015  # m: wall clearance beyond this earns nothing more
 LEAF_GAIN_CAP = 0.001  # m: leaf / stem clearance beyond this earns nothing more
 GAIN_SCALE = 0.001  # m: 1 mm of (capped) clearance earns 1
@@ -132,10 +132,13 @@ class _Scored:
 def band_intervals_many(tri_uv: np.ndarray, v0: np.ndarray, v1: np.ndarray
                         ) -> tuple[np.ndarray, np.ndarray]:
     """Exact u extent of each triangle (n, 3, 2 as u, v) clipped to each of K bands
-    v0_k <= v <= v1_k: (lo, hi) each (K, n), +inf / -inf where a triangle misses the band.
+    v0_k <= v <= v1_k: (lo, hi) each (K, m) for the m triangles that meet any band, +inf /
+    -inf where a triangle misses a band.
     The clipped triangle's u extent is spanned by its vertices inside the band and the points
     where its edges cross the band's two lines."""
     v0, v1 = np.asarray(v0)[:, None], np.asarray(v1)[:, None]
+    V_all = tri_uv[..., 1]
+    tri_uv = tri_uv[(V_all.max(axis=1) >= v0.min()) & (V_all.min(axis=1) <= v1.max())]
     U = [tri_uv[None, :, k, 0] for k in range(3)]
     V = [tri_uv[None, :, k, 1] for k in range(3)]
     shape = (len(v0), len(tri_uv))

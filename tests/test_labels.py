@@ -148,7 +148,7 @@ def test_oracle_follows_the_labelling_principles(trays):
             assert off < half_s
             # The grasp point stays near the stem base (the seedling centre).
             assert math.hypot(x - s.stem_base[0], y - s.stem_base[1]) < 0.5 * tray.top_opening
-    assert perpendicular / n >= 0.85
+    assert perpendicular / n >= 0.95
 
 
 def test_oracle_is_centred_on_an_upright_centred_seedling():
