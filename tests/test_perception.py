@@ -384,3 +384,19 @@ def test_score_detections_counts():
     assert r["accuracy"]["0.25"] == 0.5
     assert r["empty_precision"] == 1.0 and r["empty_recall"] == 0.5
     assert r["edge_accuracy"] is None
+
+
+def test_empty_threshold_calibration():
+    from transplanter.perception.detector import Detection
+    from transplanter.perception.evaluate import (
+        calibrate_empty_threshold,
+        with_empty_threshold,
+    )
+
+    peaks = [0.05, 0.1, 0.3, 0.35, 0.4, 0.02]
+    empties = [True, True, False, False, False, True]
+    dets = [Detection((), 1.0 - p, p < 0.5) for p in peaks]
+    t = calibrate_empty_threshold(dets, empties)
+    assert 0.1 < t < 0.3
+    assert [d.empty for d in with_empty_threshold(dets, t)] == empties
+    assert calibrate_empty_threshold(dets, [False] * 6) == 0.5

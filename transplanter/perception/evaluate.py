@@ -9,7 +9,9 @@
 * edge_accuracy: the same at 0.25 on cells whose stem is within data.EDGE_PX (15) crop pixels
   of the cell wall.
 * empty_precision / empty_recall: of the cells called empty, the fraction that are; of the
-  empty cells, the fraction called empty (None when there is nothing to divide by).
+  empty cells, the fraction called empty (None when there is nothing to divide by). A cell is
+  called empty when its peak region probability is below the weights' empty_threshold, which
+  training calibrates on its validation split (calibrate_empty_threshold).
 * params, flops (FlopCounterMode, one 350 x 350 crop; a multiply-add is 2 FLOPs) and
   images_per_s (full detect() calls at batch 1 and 16, fp32 and bf16, median of repeats).
 """
@@ -19,6 +21,7 @@ from __future__ import annotations
 import statistics
 import time
 from collections.abc import Iterable
+from dataclasses import replace
 
 import numpy as np
 from tqdm import tqdm
@@ -31,7 +34,7 @@ from transplanter.perception.data import (
     read_manifest,
     wall_distance_px,
 )
-from transplanter.perception.detector import GraspDetector
+from transplanter.perception.detector import Detection, GraspDetector
 from transplanter.perception.lrgn import count_flops, count_parameters
 
 
@@ -74,9 +77,9 @@ def score_detections(detections, labels: Iterable[dict], empties: Iterable[bool]
     }
 
 
-def evaluate_split(detector: GraspDetector, data_dir, split: str = "val",
-                   batch_size: int = 16, progress: bool = True) -> dict:
-    """score_detections over every cell of a split of a dataset folder."""
+def detect_split(detector: GraspDetector, data_dir, split: str = "val",
+                 batch_size: int = 16, progress: bool = True):
+    """Detections, labels (load_label dicts) and manifest empty flags of every cell of a split."""
     samples = read_manifest(data_dir, split)
     if not samples:
         raise ValueError(f"{data_dir}: no samples in split {split!r}")
@@ -90,7 +93,33 @@ def evaluate_split(detector: GraspDetector, data_dir, split: str = "val",
         labels += [load_label(s.label) for s in chunk]
         bar.update(len(chunk))
     bar.close()
-    return score_detections(detections, labels, [s.empty for s in samples])
+    return detections, labels, [s.empty for s in samples]
+
+
+def evaluate_split(detector: GraspDetector, data_dir, split: str = "val",
+                   batch_size: int = 16, progress: bool = True) -> dict:
+    """score_detections over every cell of a split of a dataset folder."""
+    return score_detections(*detect_split(detector, data_dir, split, batch_size, progress))
+
+
+def with_empty_threshold(detections: list[Detection], threshold: float) -> list[Detection]:
+    """The detections re-decided with another empty threshold (on the peak probability)."""
+    return [replace(d, empty=(1.0 - d.empty_score) < threshold) for d in detections]
+
+
+def calibrate_empty_threshold(detections: list[Detection], empties: list[bool]) -> float:
+    """The peak-probability threshold that classifies the most cells correctly as empty or not
+    (midway in the widest gap among the best); 0.5 when the split has a single class."""
+    peaks = np.array([1.0 - d.empty_score for d in detections])
+    empty = np.asarray(empties, dtype=bool)
+    if empty.all() or not empty.any():
+        return 0.5
+    cuts = np.unique(np.concatenate([[0.0], peaks, [1.0 + 1e-9]]))
+    mids = (cuts[:-1] + cuts[1:]) / 2.0
+    right = np.array([np.sum((peaks < t) == empty) for t in mids])
+    best = np.flatnonzero(right == right.max())
+    gaps = cuts[best + 1] - cuts[best]
+    return float(mids[best[np.argmax(gaps)]])
 
 
 def images_per_second(detector: GraspDetector, batch: int, repeats: int = 3,

@@ -3,7 +3,8 @@
 A run folder RUN holds:
   checkpoint.pt  the full state after the last finished epoch (model, optimiser, scheduler,
                  torch RNG state, epoch, history, best score), written atomically
-  weights.pt     the model of the best validation epoch (what GraspDetector loads)
+  weights.pt     the model of the best validation epoch (what GraspDetector loads), with the
+                 empty-cell threshold calibrated on the validation split
   history.json   per-epoch losses, learning rate, time and validation figures
 A fixed seed fixes the initial weights, the sample order (a permutation drawn from
 (seed, epoch)), the augmentations (drawn from (seed, epoch, index)) and dropout (the saved torch
@@ -36,7 +37,12 @@ from transplanter.io import atomic_path, write_text_atomic
 from transplanter.perception.data import GraspDataset
 from transplanter.perception.detector import CHECKPOINT_FORMAT, GraspDetector
 from transplanter.perception.encoding import AugmentConfig
-from transplanter.perception.evaluate import evaluate_split
+from transplanter.perception.evaluate import (
+    calibrate_empty_threshold,
+    detect_split,
+    score_detections,
+    with_empty_threshold,
+)
 from transplanter.perception.loss import LossWeights, grasp_loss
 from transplanter.perception.lrgn import LRGN, LRGNConfig, normalise
 
@@ -218,14 +224,19 @@ def train(data_dir, run_dir, cfg: TrainConfig, resume: bool = False, force: bool
         last = epoch + 1 == cfg.epochs
         if has_val and ((epoch + 1) % cfg.val_every == 0 or last):
             detector = GraspDetector.from_model(model, cfg.input_size, precision=cfg.precision)
-            val = evaluate_split(detector, data_dir, "val", progress=False)
+            dets, labels, empties = detect_split(detector, data_dir, "val", progress=False)
+            threshold = calibrate_empty_threshold(dets, empties)
+            val = score_detections(with_empty_threshold(dets, threshold), labels, empties)
+            val["empty_threshold"] = threshold
             entry["val"] = val
             score = val["accuracy"]["0.25"] or 0.0
             bar.write(f"epoch {epoch + 1}: val accuracy@0.25 {100 * score:.2f}%, empty "
-                      f"precision {val['empty_precision']}, recall {val['empty_recall']}")
+                      f"threshold {threshold:.3f}, precision {val['empty_precision']}, "
+                      f"recall {val['empty_recall']}")
             if score >= best:
                 best = score
-                save_atomic(weights_dict(model, cfg, {"val": val, "epoch": epoch + 1}),
+                save_atomic(weights_dict(model, cfg, {"val": val, "epoch": epoch + 1,
+                                                      "empty_threshold": threshold}),
                             run_dir / "weights.pt")
             model.train()
         elif not has_val and last:
