@@ -51,7 +51,7 @@ V_SHIFTS = 1e-3 * np.array([0.0, 1.0, -1.0, 2.0, -2.0, 3.0, -3.0, 4.0, -4.0, 5.0
 """Shifts (m) of the grasp point across the closing direction (along the cotyledon axis)."""
 
 SIGMA_POSITION = 0.001  # m: 1 mm away from the stem base costs 1
-SIGMA_ANGLE = math.radians(0.5)  # rad: 5 degrees off the perpendicular cost more than 8 mm
+SIGMA_ANGLE = math.radians(1.0)  # rad: 5 degrees off the perpendicular cost as much as 5 mm
 WALL_GAIN_CAP = 0.0015  # m: wall clearance beyond this earns nothing more
 LEAF_GAIN_CAP = 0.001  # m: leaf / stem clearance beyond this earns nothing more
 GAIN_SCALE = 0.001  # m: 1 mm of (capped) clearance earns 1
