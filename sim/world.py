@@ -228,7 +228,8 @@ def grow_cell(config: WorldConfig, tray: TrayStandard, seed: int, row: int, col:
     surface = np.empty((n, n, 3))
     surface[..., 0] = centre[0] + g[:, None]
     surface[..., 1] = centre[1] + g[None, :]
-    bumps = rng.uniform(-3e-4, 3e-4, (n, n))
+    # Loose peat: small bumps, never below the plug's flat top so the surface is what shows.
+    bumps = rng.uniform(0.0, 4e-4, (n, n))
     bumps[[0, -1], :] = 0.0
     bumps[:, [0, -1]] = 0.0
     surface[..., 2] = substrate_z + bumps
