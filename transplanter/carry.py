@@ -13,6 +13,16 @@ T at the seedling's initial pose: the meshes keep their tray-frame vertices) at
 * X_WM = X_WG X_GM latched when the fingers open at the place pose; it stays there (and moves by
   the destination's conveyor step when its tray is full and conveyed away).
 
+The camera images the tray once, at t = 0 (transplanter.perception_system), and the full system
+removes the renderer from the Context right after (transplanter.system), so the copy of the
+seedlings the camera renders (perception role: colours and render labels) is registered as
+anchored geometry at the tray pose, and the moving frames carry the illustration copy only,
+registered when a visualizer is attached (`illustrate`). Measured, a 128-cell tray's 640 meshes
+on moving frames cost SceneGraph 0.2 ms a plant step even without a renderer (the whole plant
+step costs about 0.1 ms), and 2.7 ms with the VTK renderer; frames no one draws are not worth
+that. The latched state (which seedling is held, X_GM, the release poses) is the same either
+way, and the damage audit reads it.
+
 Why kinematic, through SceneGraph and not the plant: it is exact (the plug moves rigidly with the
 fingers, as a plug squeezed by two blades does, with no contact parameters to tune and nothing to
 slip), and it is cheap: the plant keeps only the gantry's 6 degrees of freedom (the tray's walls
@@ -34,7 +44,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.geometry import FramePoseVector, GeometryFrame
+from pydrake.geometry import FramePoseVector, GeometryFrame, GeometryInstance
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.framework import EventStatus, LeafSystem
 
@@ -123,28 +133,36 @@ class SeedlingCarrier(LeafSystem):
     seedlings that are not held, and a CarrierState."""
 
     def __init__(self, scene_graph, world: WorldModel, X_WT: np.ndarray, label_offset: int,
-                 period: float, conveyor_step_W=(0.0, 0.0, 0.0)):
+                 period: float, conveyor_step_W=(0.0, 0.0, 0.0), illustrate: bool = True):
         super().__init__()
         self.source_id = scene_graph.RegisterSource("seedling_carrier")
         self.X_WT = np.asarray(X_WT, dtype=float)
         self.conveyor_step_W = np.asarray(conveyor_step_W, dtype=float)
         self.frames: dict[tuple[int, int], object] = {}
         self.part_labels: dict[int, str] = {}
-        X_MG = RigidTransform()
+        X_WT_rt = RigidTransform(self.X_WT)
         label = label_offset
         for cell, parts in sorted(seedling_parts(world).items()):
-            frame = scene_graph.RegisterFrame(
-                self.source_id, GeometryFrame(f"seedling_r{cell[0]}c{cell[1]}"))
+            frame = None
+            if illustrate:
+                frame = scene_graph.RegisterFrame(
+                    self.source_id, GeometryFrame(f"seedling_r{cell[0]}c{cell[1]}"))
+                self.frames[cell] = frame
             for _, part in parts:
-                scene_graph.RegisterGeometry(
-                    self.source_id, frame, _geometry_instance(part, X_MG, label, False))
+                # The camera's copy: anchored at the tray pose (see the module docstring).
+                full = _geometry_instance(part, X_WT_rt, label, False)
+                camera_copy = GeometryInstance(X_WT_rt, full.shape(), full.name())
+                camera_copy.set_perception_properties(full.perception_properties())
+                scene_graph.RegisterAnchoredGeometry(self.source_id, camera_copy)
                 self.part_labels[label] = part.name
                 label += 1
-            self.frames[cell] = frame
+                if frame is not None:
+                    moving = GeometryInstance(RigidTransform(), full.shape(), full.name())
+                    moving.set_illustration_properties(full.illustration_properties())
+                    scene_graph.RegisterGeometry(self.source_id, frame, moving)
         poses = FramePoseVector()
-        X0 = RigidTransform(self.X_WT)
         for frame in self.frames.values():
-            poses.set_value(frame, X0)
+            poses.set_value(frame, X_WT_rt)
         self._poses_index = self.DeclareAbstractState(AbstractValue.Make(poses))
         self._state_index = self.DeclareAbstractState(AbstractValue.Make(CarrierState()))
         self.gantry_state_port = self.DeclareVectorInputPort("gantry_state", 12)
@@ -163,10 +181,14 @@ class SeedlingCarrier(LeafSystem):
     def _calc_poses(self, context, output) -> None:
         output.SetFrom(context.get_abstract_state(self._poses_index))
         s = self.carrier_state(context)
-        if s.held is not None:
+        if s.held is not None and self.frames:
             q = self.gantry_state_port.Eval(context)
             X_WG = RigidTransform(RotationMatrix.MakeZRotation(q[3]), q[:3])
             output.get_mutable_value().set_value(self.frames[s.held], X_WG @ s.X_GM_rt)
+
+    def _set(self, poses, cell, X_WM: np.ndarray) -> None:
+        if cell in self.frames:
+            poses.set_value(self.frames[cell], RigidTransform(X_WM))
 
     def _update(self, context, state):
         s = self.carrier_state(context)
@@ -182,19 +204,19 @@ class SeedlingCarrier(LeafSystem):
         if held is not None and grip.held != held:
             X_WM = X_WG @ X_GM
             placed[held] = (X_WM, s.round)
-            poses.set_value(self.frames[held], RigidTransform(X_WM))
+            self._set(poses, held, X_WM)
             events.append(CarrierEvent(held, "release", t, X_WM))
             held, X_GM = None, None
         if grip.round != s.round:
             for cell, (X_WM, r) in placed.items():
                 X = X_WM.copy()
                 X[:3, 3] += self.conveyor_step_W * (grip.round - r)
-                poses.set_value(self.frames[cell], RigidTransform(X))
+                self._set(poses, cell, X)
                 if r == s.round:  # this round's plugs leave with their tray now
                     events.append(CarrierEvent(cell, "convey", t, X))
         if grip.held is not None and grip.held != held:
             held = grip.held
-            X_WM = poses.value(self.frames[held]).GetAsMatrix4()
+            X_WM = self.X_WT  # every seedling is picked from the source tray
             X_GM = np.linalg.inv(X_WG) @ X_WM
             events.append(CarrierEvent(held, "attach", t, X_GM))
         state.get_mutable_abstract_state(self._state_index).set_value(CarrierState(

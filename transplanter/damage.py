@@ -18,9 +18,14 @@ record keeps the deepest penetration (m), the part, the element, the time and th
 picked then. The depth is the verifier's definition (planning.verifier: the deepest point of
 the part's triangles inside the box), so the audit and the verifier measure alike.
 
-Speed: a sample-by-seedling bounding-box test (numpy, vectorised) leaves only the pairs that
-can touch; those get a boolean FCL box-mesh collide (a few microseconds) per part, and only a
-collision gets the depth computation. A whole 128-cell tray audits in seconds.
+Speed: the samples are first taken in blocks of BLOCK: per block and element one box that holds
+the element's boxes over the block (the motion near the plants is vertical, so that box is
+hardly larger than the blade's sweep). Only blocks whose bounds overlap a part's get a boolean
+FCL box-mesh collide (a few microseconds), and only the samples of a colliding block are checked
+one by one. The first pass is conservative (its boxes contain the samples' boxes), so which
+seedlings are damaged is exactly what checking every sample gives; the depth (a clipping of the
+part's triangles to the blade, costly) is taken at up to DEPTH_SAMPLES colliding samples of each
+block, so a reported depth may be slightly below the deepest one.
 """
 
 from __future__ import annotations
@@ -120,18 +125,9 @@ class DamageAudit:
         gantry states) for the seedlings' presences; `during`: (t0, t1, cell) of each pick, to
         name the cell being picked at a damage."""
         times = np.asarray(times, dtype=float)
-        names, centres, half, phi = element_boxes(q, self.gripper)
-        c, s = np.abs(np.cos(phi)), np.abs(np.sin(phi))
-        # World AABB half extents of each element: |R| h for a rotation about z.
-        ext = np.empty(centres.shape)
-        ext[..., 0] = c[:, None] * half[None, :, 0] + s[:, None] * half[None, :, 1]
-        ext[..., 1] = s[:, None] * half[None, :, 0] + c[:, None] * half[None, :, 1]
-        ext[..., 2] = half[None, :, 2]
-        lo, hi = centres - ext, centres + ext
-        lo_all, hi_all = lo.min(axis=1), hi.max(axis=1)
-        boxes = [fcl.Box(*(2.0 * h)) for h in half]
+        samples = _Boxes(*element_boxes(q, self.gripper))
+        blocks = samples.blocks(BLOCK)
         worst: dict[tuple[int, int], Damage] = {}
-        request = fcl.CollisionRequest()
         for pres in presences:
             parts = self.parts.get(pres.cell)
             if not parts:
@@ -139,35 +135,112 @@ class DamageAudit:
             i0, i1 = np.searchsorted(times, [pres.t0, pres.t1], side="left")
             if i1 <= i0:
                 continue
-            R_WM, p_WM = pres.X_WM[:3, :3], pres.X_WM[:3, 3]
-            world_v = [p.vertices @ R_WM.T + p_WM for p in parts]
-            s_lo = np.min([v.min(axis=0) for v in world_v], axis=0)
-            s_hi = np.max([v.max(axis=0) for v in world_v], axis=0)
-            near = np.all((lo_all[i0:i1] <= s_hi) & (hi_all[i0:i1] >= s_lo), axis=1)
-            idx = np.nonzero(near)[0] + i0
-            if idx.size == 0:
-                continue
             X_MW = np.linalg.inv(pres.X_WM)
+            world_v = [p.vertices @ pres.X_WM[:3, :3].T + pres.X_WM[:3, 3] for p in parts]
+            b0, b1 = i0 // BLOCK, (i1 - 1) // BLOCK + 1
             for part, v in zip(parts, world_v, strict=True):
                 p_lo, p_hi = v.min(axis=0), v.max(axis=0)
-                hit = np.all((lo[idx] <= p_hi) & (hi[idx] >= p_lo), axis=2)  # (n, E)
-                for k, e in zip(*np.nonzero(hit), strict=True):
-                    i = idx[k]
-                    R_WB = _rot_z(phi[i])
-                    R_MB = X_MW[:3, :3] @ R_WB
-                    p_MB = X_MW[:3, :3] @ centres[i, e] + X_MW[:3, 3]
-                    box = fcl.CollisionObject(boxes[e], fcl.Transform(R_MB, p_MB))
-                    if not fcl.collide(box, part.object, request, fcl.CollisionResult()):
+                # Blocks of samples first (a box around each element's boxes over the block),
+                # then the samples of the blocks that collide.
+                for b, e in blocks.overlapping(p_lo, p_hi, b0, b1):
+                    if not blocks.collides(b, e, part, X_MW):
                         continue
-                    depth = _clip_depth((part.triangles - p_MB) @ R_MB, half[e])
-                    if depth <= 0.0:
+                    s0, s1 = max(b * BLOCK, i0), min((b + 1) * BLOCK, i1)
+                    hits = [i for i in samples.overlapping_samples(p_lo, p_hi, s0, s1, e)
+                            if samples.collides(i, e, part, X_MW)]
+                    if not hits:
                         continue
-                    old = worst.get(pres.cell)
-                    if old is None or depth > old.depth:
-                        t = float(times[i])
-                        worst[pres.cell] = Damage(pres.cell, part.part.kind, part.part.name,
-                                                  float(depth), names[e], t, _during(during, t))
+                    # The depth computation is costly (triangle clipping): take it at up to
+                    # DEPTH_SAMPLES colliding samples of the block, spread evenly.
+                    pick = np.unique(np.linspace(0, len(hits) - 1, min(len(hits), DEPTH_SAMPLES))
+                                     .round().astype(int))
+                    for i in (hits[j] for j in pick):
+                        depth = samples.depth(i, e, part, X_MW)
+                        old = worst.get(pres.cell)
+                        if old is None or depth > old.depth:
+                            t = float(times[i])
+                            worst[pres.cell] = Damage(pres.cell, part.part.kind, part.part.name,
+                                                      float(depth), samples.names[e], t,
+                                                      _during(during, t))
         return worst
+
+
+BLOCK = 25
+"""Samples per block of the audit's first pass (50 ms at the default 2 ms audit period)."""
+
+DEPTH_SAMPLES = 3
+"""Colliding samples per block whose penetration depth is computed (the first, middle, last)."""
+
+_REQUEST = fcl.CollisionRequest()
+
+
+class _Boxes:
+    """Oriented boxes about z: centres (N, E, 3) world, half sizes (E, 3) or (N, E, 3) in their
+    own frame, angles (N,); with their world axis-aligned bounds."""
+
+    def __init__(self, names, centres, half, phi):
+        self.names = names
+        self.centres = centres
+        self.half = np.broadcast_to(half, centres.shape)
+        self.phi = phi
+        c, s = np.abs(np.cos(phi))[:, None], np.abs(np.sin(phi))[:, None]
+        ext = np.empty(centres.shape)
+        ext[..., 0] = c * self.half[..., 0] + s * self.half[..., 1]
+        ext[..., 1] = s * self.half[..., 0] + c * self.half[..., 1]
+        ext[..., 2] = self.half[..., 2]
+        self.lo, self.hi = centres - ext, centres + ext
+
+    def blocks(self, k: int) -> _Boxes:
+        """Per block of k samples and element, a box in the block's first sample's frame that
+        contains the element's boxes of the whole block (grown for the rotation within it)."""
+        n, e = self.centres.shape[:2]
+        nb = -(-n // k)
+        pad = nb * k - n
+        c = np.concatenate([self.centres, np.repeat(self.centres[-1:], pad, 0)]).reshape(
+            nb, k, e, 3)
+        h = np.concatenate([self.half, np.repeat(self.half[-1:], pad, 0)]).reshape(nb, k, e, 3)
+        phi = np.concatenate([self.phi, np.repeat(self.phi[-1:], pad)]).reshape(nb, k)
+        phi0 = phi[:, 0]
+        co, si = np.cos(phi0)[:, None, None], np.sin(phi0)[:, None, None]
+        d = c - c[:, :1]
+        local = np.stack([co * d[..., 0] + si * d[..., 1], -si * d[..., 0] + co * d[..., 1],
+                          d[..., 2]], axis=-1)
+        dphi = np.abs(phi - phi0[:, None]).max(axis=1)[:, None]
+        grow = dphi * np.linalg.norm(h[:, 0, :, :2], axis=-1)  # (nb, e): rotation of a section
+        lo = (local - h).min(axis=1)
+        hi = (local + h).max(axis=1)
+        lo[..., :2] -= grow[..., None]
+        hi[..., :2] += grow[..., None]
+        mid = 0.5 * (lo + hi)
+        centre = c[:, 0] + np.stack([co[..., 0] * mid[..., 0] - si[..., 0] * mid[..., 1],
+                                     si[..., 0] * mid[..., 0] + co[..., 0] * mid[..., 1],
+                                     mid[..., 2]], axis=-1)
+        return _Boxes(self.names, centre, 0.5 * (hi - lo), phi0)
+
+    def overlapping(self, lo, hi, b0: int, b1: int):
+        """(box index, element) pairs in [b0, b1) whose bounds overlap [lo, hi]."""
+        hit = np.all((self.lo[b0:b1] <= hi) & (self.hi[b0:b1] >= lo), axis=2)
+        for b, e in zip(*np.nonzero(hit), strict=True):
+            yield b0 + int(b), int(e)
+
+    def overlapping_samples(self, lo, hi, s0: int, s1: int, e: int):
+        hit = np.all((self.lo[s0:s1, e] <= hi) & (self.hi[s0:s1, e] >= lo), axis=1)
+        return s0 + np.nonzero(hit)[0]
+
+    def _in_mesh_frame(self, i: int, e: int, X_MW: np.ndarray):
+        R_MB = X_MW[:3, :3] @ _rot_z(self.phi[i])
+        p_MB = X_MW[:3, :3] @ self.centres[i, e] + X_MW[:3, 3]
+        return R_MB, p_MB
+
+    def collides(self, i: int, e: int, part: _Part, X_MW: np.ndarray) -> bool:
+        R_MB, p_MB = self._in_mesh_frame(i, e, X_MW)
+        box = fcl.CollisionObject(fcl.Box(*(2.0 * self.half[i, e])), fcl.Transform(R_MB, p_MB))
+        return bool(fcl.collide(box, part.object, _REQUEST, fcl.CollisionResult()))
+
+    def depth(self, i: int, e: int, part: _Part, X_MW: np.ndarray) -> float:
+        """Penetration (m) of the part into box (i, e) (planning.verifier's definition)."""
+        R_MB, p_MB = self._in_mesh_frame(i, e, X_MW)
+        return _clip_depth((part.triangles - p_MB) @ R_MB, self.half[i, e])
 
 
 def _rot_z(phi: float) -> np.ndarray:

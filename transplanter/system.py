@@ -125,9 +125,11 @@ def build_system(scenario: Scenario, meshcat: Meshcat | None = None) -> Transpla
 
     carrier = builder.AddNamedSystem("seedling_carrier", SeedlingCarrier(
         scene_graph, truth, X_WT, dest_offset + 10000, scenario.control_period,
-        scenario.destination.conveyor_step_W))
+        scenario.destination.conveyor_step_W, illustrate=meshcat is not None))
     part_labels.update(carrier.part_labels)
-    builder.Connect(carrier.get_output_port(), scene_graph.get_source_pose_port(carrier.source_id))
+    if carrier.frames:
+        builder.Connect(carrier.get_output_port(),
+                        scene_graph.get_source_pose_port(carrier.source_id))
     gantry_state = plant.get_state_output_port(scene.gantry)
     builder.Connect(gantry_state, carrier.gantry_state_port)
 
