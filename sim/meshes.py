@@ -28,13 +28,6 @@ def face_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
 
 
-def face_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """(M, 3) unit normals by the right-hand rule of each face's winding."""
-    a, b, c = (vertices[faces[:, i]] for i in range(3))
-    n = np.cross(b - a, c - a)
-    return n / np.linalg.norm(n, axis=1, keepdims=True)
-
-
 def _finish(vertices: np.ndarray, faces: np.ndarray) -> Mesh:
     """Closed mesh with float64 vertices, int32 faces, turned outward if it came inside out."""
     vertices = np.ascontiguousarray(vertices, dtype=np.float64)
@@ -248,16 +241,3 @@ def merge(meshes: list[Mesh]) -> Mesh:
         np.ascontiguousarray(np.concatenate(vertices), np.float64),
         np.ascontiguousarray(np.concatenate(faces), np.int32),
     )
-
-
-def obj_text(vertices: np.ndarray, faces: np.ndarray) -> str:
-    """Wavefront OBJ text of a mesh with one normal per face (flat shading); Drake's VTK
-    renderer requires normals."""
-    normals = face_normals(vertices, faces)
-    lines = [f"v {x:.7f} {y:.7f} {z:.7f}" for x, y, z in vertices]
-    lines += [f"vn {x:.5f} {y:.5f} {z:.5f}" for x, y, z in normals]
-    lines += [
-        f"f {a + 1}//{n + 1} {b + 1}//{n + 1} {c + 1}//{n + 1}"
-        for n, (a, b, c) in enumerate(faces)
-    ]
-    return "\n".join(lines) + "\n"

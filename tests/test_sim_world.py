@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from planning.world_model import PART_KINDS
-from sim.meshes import mesh_problems, obj_text, signed_volume
+from sim.meshes import mesh_problems, signed_volume
 from sim.trays import TRAY_TYPES, tray_standard
 from sim.world import (
     X_WT_DEFAULT,
@@ -145,8 +145,6 @@ def test_world_model_parts_are_valid_meshes(tray128):
                         )[:, 2].sum()
     assert signed_volume(cot.vertices, cot.faces) == pytest.approx(
         0.5 * area * tray128.config.leaf_thickness, rel=0.2)
-    text = obj_text(cot.vertices, cot.faces)
-    assert text.count("\nvn ") + text.startswith("vn ") == len(cot.faces)
 
 
 def test_walls_have_the_sheet_thickness_and_taper(tray128):
@@ -234,3 +232,25 @@ def test_leaves_overhang_the_neighbouring_cells(tray128):
     assert np.median(overhang) > 0.003
     assert np.percentile(overhang, 90) > 0.005
     assert overhang.max() < 0.025
+
+
+def test_mesh_checks_catch_broken_meshes():
+    from sim.meshes import ellipsoid, frustum, square_loop
+
+    v, f = ellipsoid(np.zeros(3), np.array([0.01, 0.02, 0.03]))
+    assert mesh_problems(v, f) == []
+    # An 80-face icosphere holds 87% of its sphere.
+    assert signed_volume(v, f) == pytest.approx(0.87 * 4 / 3 * math.pi * 6e-6, rel=0.02)
+    assert any("inward" in p for p in mesh_problems(v, f[:, ::-1].copy()))
+    flipped = f.copy()
+    flipped[0] = flipped[0, ::-1]
+    assert any("winding" in p for p in mesh_problems(v, flipped))
+    assert any("not closed" in p for p in mesh_problems(v, f[1:].copy()))
+    degenerate = np.concatenate([f, np.array([[0, 0, 1]], np.int32)])
+    assert any("area" in p for p in mesh_problems(v, degenerate))
+    assert any("range" in p for p in mesh_problems(v, f + np.int32(len(v))))
+    assert any("float64" in p for p in mesh_problems(v.astype(np.float32), f))
+    bv, bf = frustum(square_loop(np.zeros(2), 0.01, -0.02), square_loop(np.zeros(2), 0.015, 0.0))
+    # A tapered box: (h / 3) (A1 + A2 + sqrt(A1 A2)).
+    a1, a2 = 0.02**2, 0.03**2
+    assert signed_volume(bv, bf) == pytest.approx(0.02 / 3 * (a1 + a2 + math.sqrt(a1 * a2)))
