@@ -201,7 +201,9 @@ def test_oracle_works_on_every_tray_type(cells, clear_at_least):
 def test_dense_labels_of_a_cell(trays):
     world = trays[0]
     cell = next(c for c in world.cells if c.seedling is not None
-                and grasp_clear(world, c.row, c.col, world.oracle_grasp(c.row, c.col)))
+                and grasp_clear(world, c.row, c.col, world.oracle_grasp(c.row, c.col))
+                and angle_distance(world.oracle_grasp(c.row, c.col)[2],
+                                   c.seedling.leaf_axis + 0.5 * math.pi) < 1e-6)
     crop = crop_of(world, cell.row, cell.col)
     lab = dense_labels(world, cell.row, cell.col, crop)
     region, angle, width = lab["region"], lab["angle"], lab["width"]
@@ -214,6 +216,10 @@ def test_dense_labels_of_a_cell(trays):
     u, v, phi_px, w_px = lab["grasp"]
     assert (u, v, phi_px, w_px) == pytest.approx(crop.grasp_to_crop(x, y, phi, w))
     assert np.allclose(width[region], w_px)
+    assert np.allclose(angle[region], phi_px % math.pi)
+    # Looking straight down, the image angle is the tray angle: perpendicular to the cotyledons.
+    assert angle_distance(float(angle[region][0]),
+                          cell.seedling.leaf_axis + 0.5 * math.pi) < math.radians(1.5)
     assert w_px == pytest.approx(w / crop.metres_per_pixel(), rel=0.01)
     # The region surrounds the grasp point, within the configured radius on the tray.
     bb, aa = np.nonzero(region)
