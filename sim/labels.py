@@ -313,7 +313,8 @@ def _ranked(search: _CellSearch, count: int) -> list[_Scored]:
     """Scored combinations, best first, evaluated in order of their fixed cost until none left
     can beat the best (branch and bound) and `count` feasible ones are known. When no
     combination has a collision-free grasp, the grasps that fit the cell are ranked with
-    penalties for touching leaves, and when none fits, all grasps (the last resort)."""
+    penalties for touching leaves (perpendicular ones if any fits), and when none fits, all
+    grasps (the last resort)."""
     max_gain = (WALL_GAIN_CAP + LEAF_GAIN_CAP) / GAIN_SCALE
     scored: list[_Scored] = []
     best = math.inf
@@ -324,9 +325,11 @@ def _ranked(search: _CellSearch, count: int) -> list[_Scored]:
         if s is not None:
             scored.append(s)
             best = min(best, s.cost)
-    for mode in ("inside", "any"):
+    # Last resorts keep the perpendicular angle when any such grasp fits the cell.
+    perpendicular = [c for c in COMBOS if c[0] == 0.0]
+    for mode, combos in (("inside", perpendicular), ("inside", COMBOS), ("any", COMBOS)):
         if not scored:
-            scored = [s for c in COMBOS if (s := search.score(*c, mode)) is not None]
+            scored = [s for c in combos if (s := search.score(*c, mode)) is not None]
     scored.sort(key=lambda s: s.cost)
     return scored
 
