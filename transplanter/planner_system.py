@@ -157,14 +157,18 @@ class PlaceSchedule:
         centre = self.tray.cell_centre(r, c)
         return float(self.p_WD[0] + centre[0]), float(self.p_WD[1] + centre[1])
 
-    def pose(self, i: int, phi: float, source_depth: float, substrate_z: float
+    def pose(self, i: int, phi: float, source_depth: float, substrate_z: float,
+             offset: tuple[float, float] = (0.0, 0.0)
              ) -> tuple[tuple[float, float, float, float], int]:
         """(release pose (x, y, z, phi) world, round) of the i-th pick gripped at wrist angle
-        phi from a cell of depth source_depth with its substrate at substrate_z (tray frame)."""
+        phi, `offset` (m) from its plug's centre (grasp point minus cell centre, tray frame),
+        from a cell of depth source_depth with its substrate at substrate_z (tray frame): the
+        TCP keeps its offset so that the plug lands centred in the destination cell."""
         j, rnd = i % self.count, i // self.count
         if self.explicit:
             return tuple(float(v) for v in self.explicit[j]), rnd
         x, y = self.xy(i)
+        x, y = x + offset[0], y + offset[1]  # no rotation in the carry: the offset is kept
         m = self.scenario.motion
         plug_below_tcp = source_depth + substrate_z - m.insertion_depth
         z = (self.p_WD[2] - self.tray.depth + self.scenario.destination.place_clearance
@@ -306,7 +310,7 @@ class PlannerSystem(LeafSystem):
                 cand = verdict.grasp
             verified += 1
             try:
-                traj, place, rnd = self._plan(TrayGrasp(*cand), heights, q, n_placed)
+                traj, place, rnd = self._plan(TrayGrasp(*cand), truth_cell, heights, q, n_placed)
             except ValueError as e:
                 first_reason = first_reason or f"motion: {e}"
                 continue
@@ -331,12 +335,15 @@ class PlannerSystem(LeafSystem):
         return replace(base, reason=reason, skip="unreachable" if verified else "not verified",
                        tried=len(candidates)), None
 
-    def _plan(self, grasp: TrayGrasp, heights: CellHeights, q: np.ndarray, n_placed: int):
+    def _plan(self, grasp: TrayGrasp, cell, heights: CellHeights, q: np.ndarray,
+              n_placed: int):
         m = self.scenario.motion
         closed = self.scenario.verifier_config().closed_width(grasp.w)
         config = replace(m, closed_opening=closed, release_opening=grasp.w)
         # The wrist angle the plan will use at the grip (phi or phi + pi, nearer the start).
         phi = nearest_symmetric_angle(grasp.phi, float(q[3]), joint_limits()[3])
-        place, rnd = self.places.pose(n_placed, phi, self.source_depth, heights.substrate_z)
+        centre = cell.centre
+        place, rnd = self.places.pose(n_placed, phi, self.source_depth, heights.substrate_z,
+                                      (grasp.x - centre[0], grasp.y - centre[1]))
         traj = plan_pick_and_place(grasp, heights, q, place, config, p_WT=self.p_WT)
         return traj, place, rnd

@@ -1,0 +1,149 @@
+"""The full system end to end: a 32-cell tray with the oracle, verification against damage, the
+fixed baseline's damage, empty cells, the report schema and the command line."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from planning.config import to_dict
+from sim.trays import tray_standard
+from transplanter.cli import main
+from transplanter.report import CELL_KEYS, SUMMARY_KEYS, build_report
+from transplanter.scenario import Scenario, scenario_from_dict
+from transplanter.system import simulate
+
+
+def scenario(tray_type: int, perception: str, verify: str, seed: int = 0, max_cells: int = 0,
+             **world) -> Scenario:
+    data = to_dict(Scenario())
+    data["world"].update(tray_type=tray_type, **world)
+    data["perception"]["mode"] = perception
+    data.update(verify=verify, seed=seed, max_cells=max_cells)
+    return scenario_from_dict(data)
+
+
+@pytest.fixture(scope="module")
+def oracle_run():
+    """A whole 32-cell tray with a quarter of the cells empty, oracle perception, truth
+    verification."""
+    return simulate(scenario(32, "oracle", "truth", seed=3, empty_fraction=0.25), progress=False)
+
+
+def test_oracle_tray_end_to_end(oracle_run):
+    report = build_report(oracle_run)
+    s = report["summary"]
+    assert s["cells"] == 32
+    assert 0 < s["empty"] < 32
+    assert s["damaged"] == 0
+    assert s["success_rate"] >= 0.97
+    assert s["picked"] + s["skipped"] + s["empty"] == 32
+    # One AdvanceTo ran every pick: the simulated time covers all of them, back to back.
+    executed = [r for r in oracle_run.records if r.t_start is not None]
+    assert len(executed) == s["picked"]
+    for a, b in zip(executed, executed[1:], strict=False):
+        assert b.t_start >= a.t_end - 1e-9
+    assert oracle_run.sim_time_s >= executed[-1].t_end
+    assert s["cycle_time_s"] > 0 and s["seedlings_per_hour"] > 0
+
+
+def test_empty_cells_are_skipped(oracle_run):
+    empties = [r for r in oracle_run.records if r.empty]
+    assert empties
+    for r in empties:
+        assert r.outcome == "empty" and r.t_start is None and r.grasp is None
+
+
+def test_executed_states_follow_the_plan_into_the_cell(oracle_run):
+    """The PD-tracked gantry descends vertically at the grasp point: x, y within 0.1 mm."""
+    p_WT = np.asarray(oracle_run.scenario.world.p_WT)
+    for r in oracle_run.records:
+        if r.outcome != "picked":
+            continue
+        m = (oracle_run.times >= r.t_start) & (oracle_run.times < r.t_lift)
+        q = oracle_run.states[m]
+        low = q[:, 2] < p_WT[2] + 0.02  # the tips below 20 mm above the rim
+        assert low.any()
+        assert np.abs(q[low, 0] - (p_WT[0] + r.grasp.x)).max() < 1e-4
+        assert np.abs(q[low, 1] - (p_WT[1] + r.grasp.y)).max() < 1e-4
+
+
+def test_plugs_are_released_into_destination_cells(oracle_run):
+    s = oracle_run.scenario
+    dest = tray_standard(s.destination_tray_type())
+    p_WD = np.asarray(s.destination.p_WD)
+    releases = [e for e in oracle_run.carrier.events if e.kind == "release"]
+    picked = [r for r in oracle_run.records if r.outcome == "picked"]
+    assert [e.cell for e in releases] == [(r.row, r.col) for r in picked]
+    for k, e in enumerate(releases):
+        cell = oracle_run.world.cell(*e.cell)
+        plug_bottom_M = np.array([cell.centre[0], cell.centre[1], -cell.depth, 1.0])
+        p = (e.X @ plug_bottom_M)[:3] - p_WD
+        r, c = divmod(k % dest.cells, dest.cols)
+        assert np.allclose(p[:2], dest.cell_centre(r, c), atol=1e-3)
+        assert -dest.depth < p[2] < -dest.depth + 0.005
+
+
+def test_report_schema(oracle_run, tmp_path):
+    report = build_report(oracle_run)
+    assert tuple(report["summary"]) == SUMMARY_KEYS
+    assert len(report["cells"]) == 32
+    for cell in report["cells"]:
+        assert tuple(cell) == CELL_KEYS
+        if cell["outcome"] == "picked":
+            assert set(cell["grasp"]) == {"x_mm", "y_mm", "phi_deg", "w_mm"}
+            assert set(cell["clearance_mm"]) == {"leaf", "stem", "wall"}
+            assert cell["time_s"] > 0
+    json.loads(json.dumps(report, allow_nan=False))
+
+
+def test_verification_removes_the_fixed_baselines_damage():
+    """The conventional machine (cell centre, angle 0, a fixed opening) damages seedlings; the
+    same candidates through the truth verifier damage none (the skipped ones are left)."""
+    unverified = simulate(scenario(128, "fixed", "off", seed=0, max_cells=6), progress=False)
+    assert len(unverified.damage) > 0
+    d = next(iter(unverified.damage.values()))
+    assert d.kind in ("leaf", "stem") and d.depth > 0
+    verified = simulate(scenario(128, "fixed", "truth", seed=0, max_cells=6), progress=False)
+    assert verified.damage == {}
+    assert any(r.outcome == "skipped" and r.skip == "not verified" for r in verified.records)
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_zero_damage_with_verification(seed):
+    run = simulate(scenario(128, "oracle", "truth", seed=seed, max_cells=4), progress=False)
+    assert run.damage == {}
+    assert all(r.outcome in ("picked", "empty") for r in run.records)
+
+
+def test_command_line_report_and_no_overwrite(tmp_path, capsys):
+    path = tmp_path / "scenario.yaml"
+    path.write_text("world: {tray_type: 32}\nperception: {mode: oracle}\nmax_cells: 1\n")
+    out = tmp_path / "report.json"
+    args = ["simulate", "--scenario", str(path), "--report", str(out), "--no-progress"]
+    assert main(args) == 0
+    printed = capsys.readouterr().out
+    assert "picked" in printed and "seedlings per hour" in printed
+    report = json.loads(out.read_text())
+    assert report["summary"]["cells"] == 1
+    before = out.read_text()
+    assert main(args) == 2
+    assert "--force" in capsys.readouterr().err
+    assert out.read_text() == before
+
+
+@pytest.mark.parametrize("text, field", [
+    ("motion: {insertion_depth: 0.05}\n", "motion.insertion_depth"),
+    ("motion: {z_velocity: 0}\n", "motion.z_velocity"),
+    ("perception: {mode: magic}\n", "perception.mode"),
+    ("wrold: {}\n", "wrold"),
+    ("seed: one\n", "seed"),
+])
+def test_command_line_bad_scenario(tmp_path, capsys, text, field):
+    path = tmp_path / "bad.yaml"
+    path.write_text(text)
+    assert main(["simulate", "--scenario", str(path), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert field in err and len(err.splitlines()) == 1
