@@ -85,6 +85,7 @@ def test_sample_files_schema(built):
     out, _, _, _ = built
     rows = read_manifest(out)
     seen_empty = seen_full = False
+    worlds = {t: grow_tray(SPEC.world, tray_seed(SPEC.seed, t)) for t in (0, 1)}
     for r in rows:
         image = read_image(out / r["image"])
         assert image.shape == (350, 350, 3) and image.dtype == np.uint8
@@ -102,10 +103,11 @@ def test_sample_files_schema(built):
             seen_full = True
             assert lab["region"].any()
             assert np.all(np.isfinite(lab["angle"][lab["region"]]))
-            # The stored CropFrame maps the grasp back to the tray, next to the stem base.
-            x, y, _, w = lab["crop_frame"].grasp_to_tray(*lab["grasp"])
-            stem = lab["stem_xy_mm"] / 1e3
-            assert np.hypot(x - stem[0], y - stem[1]) < 0.01 and 0.0 < w < 0.06
+            # The stored CropFrame maps the grasp back onto the tray's oracle grasp.
+            x, y, phi, w = lab["crop_frame"].grasp_to_tray(*lab["grasp"])
+            ox, oy, ophi, ow = worlds[int(r["tray"])].oracle_grasp(int(r["row"]), int(r["col"]))
+            assert np.hypot(x - ox, y - oy) < 0.5e-3 and abs(w - ow) < 0.5e-3
+            assert abs(np.remainder(phi - ophi + np.pi / 2, np.pi) - np.pi / 2) < np.radians(0.5)
     assert seen_empty and seen_full
 
 
