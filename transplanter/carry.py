@@ -17,11 +17,12 @@ The camera images the tray once, at t = 0 (transplanter.perception_system), and 
 removes the renderer from the Context right after (transplanter.system), so the copy of the
 seedlings the camera renders (perception role: colours and render labels) is registered as
 anchored geometry at the tray pose, and the moving frames carry the illustration copy only,
-registered when a visualizer is attached (`illustrate`). Measured, a 128-cell tray's 640 meshes
-on moving frames cost SceneGraph 0.2 ms a plant step even without a renderer (the whole plant
-step costs about 0.1 ms), and 2.7 ms with the VTK renderer; frames no one draws are not worth
-that. The latched state (which seedling is held, X_GM, the release poses) is the same either
-way, and the damage audit reads it.
+registered when a visualizer is attached (`illustrate`); the camera's copy is registered only
+when an image is taken (`camera`: lrgn perception or depth verification). Measured, a 128-cell
+tray's 640 meshes on moving frames cost SceneGraph 0.2 ms a plant step even without a renderer
+(the whole plant step costs about 0.1 ms), and 2.7 ms with the VTK renderer; frames no one draws
+are not worth that. The latched state (which seedling is held, X_GM, the release poses) is the
+same either way, and the damage audit reads it.
 
 Why kinematic, through SceneGraph and not the plant: it is exact (the plug moves rigidly with the
 fingers, as a plug squeezed by two blades does, with no contact parameters to tune and nothing to
@@ -133,7 +134,8 @@ class SeedlingCarrier(LeafSystem):
     seedlings that are not held, and a CarrierState."""
 
     def __init__(self, scene_graph, world: WorldModel, X_WT: np.ndarray, label_offset: int,
-                 period: float, conveyor_step_W=(0.0, 0.0, 0.0), illustrate: bool = True):
+                 period: float, conveyor_step_W=(0.0, 0.0, 0.0), illustrate: bool = True,
+                 camera: bool = True):
         super().__init__()
         self.source_id = scene_graph.RegisterSource("seedling_carrier")
         self.X_WT = np.asarray(X_WT, dtype=float)
@@ -148,13 +150,15 @@ class SeedlingCarrier(LeafSystem):
                 frame = scene_graph.RegisterFrame(
                     self.source_id, GeometryFrame(f"seedling_r{cell[0]}c{cell[1]}"))
                 self.frames[cell] = frame
+            if not (camera or illustrate):
+                continue
             for _, part in parts:
-                # The camera's copy: anchored at the tray pose (see the module docstring).
                 full = _geometry_instance(part, X_WT_rt, label, False)
-                camera_copy = GeometryInstance(X_WT_rt, full.shape(), full.name())
-                camera_copy.set_perception_properties(full.perception_properties())
-                scene_graph.RegisterAnchoredGeometry(self.source_id, camera_copy)
-                self.part_labels[label] = part.name
+                if camera:  # the camera's copy: anchored at the tray pose
+                    camera_copy = GeometryInstance(X_WT_rt, full.shape(), full.name())
+                    camera_copy.set_perception_properties(full.perception_properties())
+                    scene_graph.RegisterAnchoredGeometry(self.source_id, camera_copy)
+                    self.part_labels[label] = part.name
                 label += 1
                 if frame is not None:
                     moving = GeometryInstance(RigidTransform(), full.shape(), full.name())

@@ -74,15 +74,19 @@ class PerceptionSystem(LeafSystem):
     (ImageDepth32F) from the RgbdSensor; output `candidates` (PerceptionResult).
 
     tray_world: the sim.world.TrayWorld (for the oracle and the cell grid); camera: the sensor's
-    CameraModel (tray frame); detector: a GraspDetector for lrgn mode (None otherwise)."""
+    CameraModel (tray frame); detector: a GraspDetector for lrgn mode (None otherwise); cells:
+    the (row, col) to perceive (default all; the planner's visiting order)."""
 
-    def __init__(self, scenario: Scenario, tray_world, camera: CameraModel, detector=None):
+    def __init__(self, scenario: Scenario, tray_world, camera: CameraModel, detector=None,
+                 cells: tuple[tuple[int, int], ...] | None = None):
         super().__init__()
         self.scenario = scenario
         self.tray_world = tray_world
         self.world = tray_world.world_model()
         self.camera = camera
         self.detector = detector
+        every = tuple((c.row, c.col) for c in self.world.cells)
+        self.cells = set(every if cells is None else cells)
         mode = scenario.perception.mode
         if mode == "lrgn" and detector is None:
             raise ValueError("perception mode lrgn needs a GraspDetector")
@@ -122,9 +126,12 @@ class PerceptionSystem(LeafSystem):
         state.get_mutable_abstract_state(self._index).set_value(result)
         return EventStatus.Succeeded()
 
+    def _cells(self):
+        return [c for c in self.world.cells if (c.row, c.col) in self.cells]
+
     def _oracle(self):
         candidates, empty = {}, {}
-        for cell in self.world.cells:
+        for cell in self._cells():
             rc = (cell.row, cell.col)
             empty[rc] = cell.empty
             candidates[rc] = tuple(TrayGrasp(*g) for g in
@@ -135,7 +142,7 @@ class PerceptionSystem(LeafSystem):
     def _fixed(self):
         w = fixed_opening(self.scenario)
         candidates, empty = {}, {}
-        for cell in self.world.cells:
+        for cell in self._cells():
             rc = (cell.row, cell.col)
             empty[rc] = cell.empty
             candidates[rc] = () if cell.empty else (
@@ -146,7 +153,8 @@ class PerceptionSystem(LeafSystem):
         from sim.crops import cut_crops
 
         p = self.scenario.perception
-        crops = cut_crops(rgb, self.camera, self.world, p.crop_size, p.crop_margin)
+        crops = [c for c in cut_crops(rgb, self.camera, self.world, p.crop_size, p.crop_margin)
+                 if (c.row, c.col) in self.cells]
         detections = self.detector.detect(np.stack([c.image for c in crops]))
         candidates, empty = {}, {}
         for crop, det in zip(crops, detections, strict=True):

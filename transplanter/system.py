@@ -125,7 +125,8 @@ def build_system(scenario: Scenario, meshcat: Meshcat | None = None) -> Transpla
 
     carrier = builder.AddNamedSystem("seedling_carrier", SeedlingCarrier(
         scene_graph, truth, X_WT, dest_offset + 10000, scenario.control_period,
-        scenario.destination.conveyor_step_W, illustrate=meshcat is not None))
+        scenario.destination.conveyor_step_W, illustrate=meshcat is not None,
+        camera=scenario.perception.mode == "lrgn" or scenario.verify == "depth"))
     part_labels.update(carrier.part_labels)
     if carrier.frames:
         builder.Connect(carrier.get_output_port(),
@@ -133,12 +134,14 @@ def build_system(scenario: Scenario, meshcat: Meshcat | None = None) -> Transpla
     gantry_state = plant.get_state_output_port(scene.gantry)
     builder.Connect(gantry_state, carrier.gantry_state_port)
 
+    planner = PlannerSystem(scenario, truth, X_WT[:3, 3])
     perception = builder.AddNamedSystem(
-        "perception", PerceptionSystem(scenario, tray_world, scene.camera, detector))
+        "perception", PerceptionSystem(scenario, tray_world, scene.camera, detector,
+                                       cells=planner.order))
     builder.Connect(scene.sensor.color_image_output_port(), perception.color_port)
     builder.Connect(scene.sensor.depth_image_32F_output_port(), perception.depth_port)
 
-    planner = builder.AddNamedSystem("planner", PlannerSystem(scenario, truth, X_WT[:3, 3]))
+    builder.AddNamedSystem("planner", planner)
     builder.Connect(perception.GetOutputPort("candidates"), planner.candidates_port)
     builder.Connect(planner.GetOutputPort("desired_state"),
                     plant.get_desired_state_input_port(scene.gantry))
