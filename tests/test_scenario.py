@@ -1,0 +1,102 @@
+"""The typed scenario: defaults, YAML round trip, overrides and field-naming errors."""
+
+from __future__ import annotations
+
+import pytest
+import yaml
+
+from planning.config import to_dict
+from transplanter.perception_system import fixed_opening, make_detector
+from transplanter.planner_system import cell_order
+from transplanter.scenario import (
+    Scenario,
+    default_scenario,
+    load_scenario,
+    scenario_from_dict,
+)
+
+
+def test_default_is_a_128_cell_lrgn_tray():
+    s = default_scenario()
+    assert s.world.tray_type == 128
+    assert s.perception.mode == "lrgn" and s.verify == "truth"
+    assert s.destination_tray_type() == 50
+    v = s.verifier_config()
+    assert v.insertion_depth == s.motion.insertion_depth
+    assert v.safe_height == s.motion.safe_height
+
+
+def test_yaml_round_trip(tmp_path):
+    s = default_scenario(tray_type=72, seed=4, perception="oracle", verify="off")
+    path = tmp_path / "s.yaml"
+    path.write_text(yaml.safe_dump(to_dict(s)))
+    assert load_scenario(path) == s
+
+
+def test_overrides_are_validated():
+    assert default_scenario(tray_type=32).destination_tray_type() == 32  # larger plugs
+    with pytest.raises(ValueError, match="world.tray_type"):
+        default_scenario(tray_type=100)
+    with pytest.raises(ValueError, match="perception.mode"):
+        default_scenario(perception="camera")
+    with pytest.raises(ValueError, match="^verify"):
+        default_scenario(verify="maybe")
+
+
+@pytest.mark.parametrize("data, field", [
+    ({"motion": {"insertion_depth": 0.045}}, "motion.insertion_depth"),  # deeper than the cell
+    ({"motion": {"x_velocity": 0.0}}, "motion.x_velocity"),
+    ({"motion": {"finger_jerk": -5.0}}, "motion.finger_jerk"),
+    ({"motion": {"safe_height": 0.05, "lift_height": 0.2}}, "motion.safe_height"),
+    ({"world": {"empty_fraction": 1.5}}, "world.empty_fraction"),
+    ({"camera": {"width": "wide"}}, "camera.width"),
+    ({"verifier": {"safe_height": 0.3}}, "verifier.safe_height"),
+    ({"destination": {"tray_type": 99}}, "destination.tray_type"),
+    ({"destination": {"p_WD": [0.6, 0.0]}}, "destination.p_WD"),
+    ({"audit_period": 0}, "audit_period"),
+    ({"control_period": 0.0001}, "control_period"),
+    ({"max_cells": -1}, "max_cells"),
+    ({"order": "random"}, "order"),
+    ({"perception": {"fixed_opening_fraction": 0.0}}, "perception.fixed_opening_fraction"),
+    ({"sede": 3}, "sede"),
+])
+def test_bad_scenarios_name_the_field(data, field):
+    with pytest.raises(ValueError) as e:
+        scenario_from_dict(data)
+    msg = str(e.value)
+    assert msg.startswith(field) and "\n" not in msg
+
+
+def test_missing_file_and_bad_yaml(tmp_path):
+    with pytest.raises(ValueError, match="not found"):
+        load_scenario(tmp_path / "nope.yaml")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("world: [unclosed\n")
+    with pytest.raises(ValueError, match="not valid YAML"):
+        load_scenario(bad)
+
+
+def test_lrgn_without_weights_is_a_clear_error(tmp_path):
+    data = to_dict(Scenario())
+    data["perception"]["weights"] = str(tmp_path / "missing.pt")
+    with pytest.raises(ValueError, match="missing.pt not found.*--perception oracle"):
+        make_detector(scenario_from_dict(data))
+
+
+def test_serpentine_order_and_limit():
+    order = cell_order(2, 3, "serpentine")
+    assert order == ((0, 0), (0, 1), (0, 2), (1, 2), (1, 1), (1, 0))
+    assert cell_order(2, 3, "row-major", 4) == ((0, 0), (0, 1), (0, 2), (1, 0))
+
+
+@pytest.mark.parametrize("tray_type", [32, 50, 72, 128, 200, 288])
+def test_fixed_opening_fits_the_cell(tray_type):
+    from planning.gripper import gripper_geometry
+    from sim.trays import tray_standard
+
+    s = default_scenario(tray_type=tray_type)
+    w = fixed_opening(s)
+    tray = tray_standard(tray_type)
+    z_tip = -s.world.substrate_depth_range[1] - s.motion.insertion_depth
+    assert 0 < w <= s.perception.fixed_opening_fraction * tray.top_opening
+    assert w + 2 * gripper_geometry().finger_thickness < 2 * tray.inner_half_side(z_tip)
