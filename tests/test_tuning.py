@@ -213,6 +213,25 @@ def test_metrics_of_a_real_run(tiny_run):
     assert np.allclose(-prof["vz"][through][:50], 0.08, rtol=0.02)
 
 
+def test_min_clearance_skipping_is_exact(tiny_run):
+    # The bound-based skipping gives the same minimum as evaluating every sample.
+    from planning.verifier import GraspVerifier, VerifierConfig
+
+    verifier = GraspVerifier(tiny_run.world,
+                             config=VerifierConfig(clearance_range=tuning.CLEARANCE_RANGE))
+    r = tiny_run.records[0]
+    p_WT = np.asarray(tiny_run.scenario.world.p_WT)
+    near = ((tiny_run.times >= r.t_start) & (tiny_run.times < r.t_lift)
+            & (tiny_run.states[:, 2] < p_WT[2] + 0.08))
+    q_T = tiny_run.states[near, :6].copy()
+    q_T[:, :3] -= p_WT
+    assert 100 < len(q_T)
+    full = tuning.min_leaf_clearance(verifier, q_T, stride=1)
+    assert tuning.min_leaf_clearance(verifier, q_T) == full
+    assert tuning.min_leaf_clearance(verifier, q_T, stride=50) == full
+    assert full < tuning.CLEARANCE_RANGE
+
+
 def test_metrics_see_a_lateral_offset(tiny_run):
     # The metrics can fail: the same run with the executed gantry 2 mm off along y.
     from dataclasses import replace

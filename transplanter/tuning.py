@@ -25,7 +25,8 @@ metrics are measured from the EXECUTED gantry states (the audit log of every `au
   a penetration;
 * damage_rate, success_rate: from transplanter.report (damaged / non-empty, picked / non-empty).
 
-`sweep(...)` runs the settings on a local process pool or a Ray cluster, writes
+`sweep(...)` runs the settings on a local process pool or a Ray cluster (Ray is an optional
+extra, imported only there; a remote cluster's nodes need this package installed), writes
 DIR/results.csv atomically after each finished setting (rows keyed by the setting values, so a
 rerun skips them) and DIR/sweep.json (what was swept: tray type, seed, trays, base scenario; a
 rerun with different ones is refused). `recommend(...)` chooses the fastest admissible setting;
@@ -244,6 +245,63 @@ def _entry_speed(z: np.ndarray, vz: np.ndarray, surface: float) -> float:
     return float(abs(vz[i] + s * (vz[i + 1] - vz[i])))
 
 
+CLEARANCE_STRIDE = 8
+"""min_leaf_clearance evaluates every this many samples first, then only those a bound allows
+to be closer than the minimum found."""
+
+
+def _motion_bound(q: np.ndarray, i: np.ndarray, j: np.ndarray, reach: float) -> np.ndarray:
+    """An upper bound (m) on how far any point of the gripper moves between states q[i] and q[j]
+    (tray-frame joint vectors): the TCP's displacement, the rotation about the vertical through
+    the TCP times the farthest point's radius `reach`, and the larger finger joint change."""
+    d = q[j] - q[i]
+    return (np.linalg.norm(d[:, :3], axis=1) + reach * np.abs(d[:, 3])
+            + np.abs(d[:, 4:6]).max(axis=1))
+
+
+def min_leaf_clearance(verifier, q_T: np.ndarray, stride: int = CLEARANCE_STRIDE) -> float:
+    """The smallest signed leaf clearance (m, capped at the verifier's clearance_range) of the
+    gripper over the states q_T (N, 6): TCP x, y, z in the TRAY frame, wrist angle, the finger
+    joints (the opening is their sum), each by GraspVerifier.pose_clearance.
+
+    Exact, and cheaper than every sample: a clearance changes by no more than the gripper
+    moves (a distance to fixed meshes is 1-Lipschitz in a rigid motion; so is the verifier's
+    penetration depth, up to its clipping of triangles), so after every `stride`-th sample a sample j is evaluated only when the
+    bound d_i - motion(i, j) from its evaluated neighbours i falls below the smallest clearance
+    found so far; every skipped sample is provably no closer than the result."""
+    cap = verifier.config.clearance_range
+    n = len(q_T)
+    if n == 0:
+        return cap
+    g = verifier.gripper
+    max_w = float(q_T[:, 4:6].sum(axis=1).max())
+    reach = max(math.hypot(0.5 * max_w + g.finger_thickness, 0.5 * g.finger_width),
+                math.hypot(0.5 * g.palm_size[0], 0.5 * g.palm_size[1]))
+
+    def at(k: int) -> float:
+        q = q_T[k]
+        d = verifier.pose_clearance(q[0], q[1], q[2], q[3], q[4] + q[5],
+                                    kinds=("leaf",))["leaf"].distance
+        return min(d, cap)
+
+    coarse = np.unique(np.r_[np.arange(0, n, stride), n - 1])
+    d = {int(k): at(int(k)) for k in coarse}
+    best = min(d.values())
+    rest = np.setdiff1d(np.arange(n), coarse)
+    if rest.size:
+        pos = np.searchsorted(coarse, rest)
+        prev, nxt = coarse[pos - 1], coarse[np.minimum(pos, coarse.size - 1)]
+        dc = np.array([d[int(k)] for k in coarse])
+        lower = np.maximum(dc[pos - 1] - _motion_bound(q_T, prev, rest, reach),
+                           dc[np.minimum(pos, coarse.size - 1)]
+                           - _motion_bound(q_T, nxt, rest, reach))
+        for k in rest[np.argsort(lower)]:  # the likeliest minima first: best falls fastest
+            if lower[np.searchsorted(rest, k)] >= best:
+                break
+            best = min(best, at(int(k)))
+    return float(best)
+
+
 def pick_metrics(run, record, verifier) -> PickMetrics:
     """The executed-state metrics of one picked CellRecord of a TrayRun (run.times, run.states:
     TCP x, y, z in the world, wrist angle, the finger joints, then velocities). `verifier`: a
@@ -264,12 +322,9 @@ def pick_metrics(run, record, verifier) -> PickMetrics:
     # Only samples whose tips are low enough to come within range of a leaf need FCL.
     highest = max(c.canopy_top_z for c in run.world.cells if c.canopy_top_z is not None)
     near = approach & (xw[:, 2] < p_WT[2] + highest + CLEARANCE_RANGE)
-    clearance = CLEARANCE_RANGE
-    for k in np.flatnonzero(near):
-        q = x[i0 + k]
-        c = verifier.pose_clearance(q[0] - p_WT[0], q[1] - p_WT[1], q[2] - p_WT[2], q[3],
-                                    q[4] + q[5], kinds=("leaf",))["leaf"]
-        clearance = min(clearance, c.distance)
+    q_T = x[i0 + np.flatnonzero(near), :6].copy()
+    q_T[:, :3] -= p_WT
+    clearance = min_leaf_clearance(verifier, q_T)
     return PickMetrics((record.row, record.col), max_lateral, entry, float(clearance),
                        float(record.cycle_time))
 
