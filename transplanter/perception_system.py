@@ -109,22 +109,35 @@ class PerceptionSystem(LeafSystem):
         output.set_value(self.result(context))
 
     def _perceive(self, context, state):
+        mode, verify = self.scenario.perception.mode, self.scenario.verify
+        rgb = depth = None
+        if mode == "lrgn":
+            rgb = np.ascontiguousarray(self.color_port.Eval(context).data[:, :, :3])
+        if verify == "depth":
+            depth = np.array(self.depth_port.Eval(context).data[:, :, 0])
+        state.get_mutable_abstract_state(self._index).set_value(self.perceive(rgb, depth))
+        return EventStatus.Succeeded()
+
+    def perceive(self, rgb: np.ndarray | None = None, depth: np.ndarray | None = None
+                 ) -> PerceptionResult:
+        """The PerceptionResult of the colour image rgb (H, W, 3) uint8 (lrgn mode) and the
+        depth image (H, W) m (depth verification); oracle and fixed need neither."""
         t0 = time.perf_counter()
         mode = self.scenario.perception.mode
         if mode == "lrgn":
-            rgba = self.color_port.Eval(context).data
-            candidates, empty = self._lrgn(np.ascontiguousarray(rgba[:, :, :3]))
+            if rgb is None:
+                raise ValueError("perception lrgn needs the colour image")
+            candidates, empty = self._lrgn(rgb)
         elif mode == "oracle":
             candidates, empty = self._oracle()
         else:
             candidates, empty = self._fixed()
         obstacles = None
         if self.scenario.verify == "depth":
-            depth = np.array(self.depth_port.Eval(context).data[:, :, 0])
+            if depth is None:
+                raise ValueError("verify depth needs the depth image")
             obstacles = _depth_world_model(depth, self.camera, self.world)
-        result = PerceptionResult(candidates, empty, obstacles, time.perf_counter() - t0)
-        state.get_mutable_abstract_state(self._index).set_value(result)
-        return EventStatus.Succeeded()
+        return PerceptionResult(candidates, empty, obstacles, time.perf_counter() - t0)
 
     def _cells(self):
         return [c for c in self.world.cells if (c.row, c.col) in self.cells]

@@ -242,17 +242,14 @@ class PlannerSystem(LeafSystem):
         t0 = time.perf_counter()
         verifier = s.verifier
         if verifier is None and self.scenario.verify != "off":
-            model = self.truth if self.scenario.verify == "truth" else perception.obstacles
-            if model is None:
-                raise RuntimeError("verify depth: perception produced no obstacle model")
-            verifier = GraspVerifier(model, config=self.scenario.verifier_config())
+            verifier = self.make_verifier(perception)
         q = np.array(s.traj.end_q if s.traj is not None else s.q_rest)
         records = list(s.records)
         k, traj, rec = s.next_index, None, None
         while k < len(self.order) and traj is None:
             rc = self.order[k]
             k += 1
-            rec, traj = self._plan_cell(rc, perception, verifier, q, t, s.n_placed)
+            rec, traj = self.plan_cell(rc, perception, verifier, q, t, s.n_placed)
             records.append(rec)
         done = traj is None
         new = PlannerState(
@@ -276,6 +273,16 @@ class PlannerSystem(LeafSystem):
             return EventStatus.ReachedTermination(self, "every cell is done")
         return EventStatus.Succeeded()
 
+    def make_verifier(self, perception: PerceptionResult) -> GraspVerifier | None:
+        """The GraspVerifier of the scenario's verify mode: on the ground truth, on the
+        perceived obstacle model (depth), or None (off)."""
+        if self.scenario.verify == "off":
+            return None
+        model = self.truth if self.scenario.verify == "truth" else perception.obstacles
+        if model is None:
+            raise ValueError("verify depth: perception produced no obstacle model")
+        return GraspVerifier(model, config=self.scenario.verifier_config())
+
     def _heights(self, model: WorldModel, rc: tuple[int, int]) -> CellHeights:
         cell = model.cell(*rc)
         if cell.canopy_top_z is not None:
@@ -284,8 +291,12 @@ class PlannerSystem(LeafSystem):
         m = self.scenario.motion
         return CellHeights(float(cell.substrate_z), m.safe_height - m.e_height - 1e-3)
 
-    def _plan_cell(self, rc, perception: PerceptionResult, verifier, q, t, n_placed):
-        """(CellRecord, trajectory or None) of one cell."""
+    def plan_cell(self, rc: tuple[int, int], perception: PerceptionResult,
+                  verifier: GraspVerifier | None, q: np.ndarray, t: float, n_placed: int
+                  ) -> tuple[CellRecord, PickPlaceTrajectory | None]:
+        """(CellRecord, trajectory or None) of cell rc: its candidates verified in rank order
+        and the first verified, reachable one planned from the rest state q (6,), starting at
+        time t (s), released at the n_placed-th place pose."""
         truth_cell = self.truth.cell(*rc)
         base = CellRecord(rc[0], rc[1], truth_cell.empty,
                           "empty" if truth_cell.empty else "skipped")

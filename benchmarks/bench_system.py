@@ -1,0 +1,102 @@
+"""Planning throughput of the full system: perception + verification + motion, cells per second.
+
+Runs exactly the code the diagram runs at each cell (PerceptionSystem.perceive, then
+PlannerSystem.plan_cell: the verifier on the ranked candidates, planning.motion for the first
+verified one) over a whole tray without simulating it, for several perception / verify modes,
+and prints the median of the repeats and the ratio against the baseline measured in the same
+run: fixed perception without verification (motion planning alone). The target: at least 10
+cells per second (the fastest commercial lines place about 10 plants per second).
+
+    .venv/bin/python benchmarks/bench_system.py [--tray-type 128] [--seed 0] [--repeats 3]
+
+lrgn rows run only when the shipped weights exist (their time includes the detector on every
+crop; the render is the camera's and is not counted).
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import numpy as np
+
+from planning.config import to_dict
+from sim.world import grow_tray
+from transplanter.planner_system import PlannerSystem, park_q
+from transplanter.scenario import Scenario, scenario_from_dict
+
+MODES = (("fixed", "off"), ("fixed", "truth"), ("oracle", "truth"), ("lrgn", "off"),
+         ("lrgn", "truth"))
+
+
+def scenario_of(tray_type: int, seed: int, perception: str, verify: str) -> Scenario:
+    data = to_dict(Scenario())
+    data["world"]["tray_type"] = tray_type
+    data["perception"]["mode"] = perception
+    data.update(seed=seed, verify=verify)
+    return scenario_from_dict(data)
+
+
+def plan_tray(scenario: Scenario, rgb: np.ndarray | None) -> tuple[float, int, int]:
+    """(seconds, cells, planned) of perceiving and planning every cell of the tray."""
+    from sim.camera import camera_model
+    from transplanter.perception_system import PerceptionSystem, make_detector
+
+    tray_world = grow_tray(scenario.world, scenario.seed)
+    truth = tray_world.world_model()
+    detector = make_detector(scenario) if scenario.perception.mode == "lrgn" else None
+    planner = PlannerSystem(scenario, truth, tray_world.X_WT[:3, 3])
+    perception = PerceptionSystem(scenario, tray_world, camera_model(scenario.camera), detector,
+                                  cells=planner.order)
+    t0 = time.perf_counter()
+    result = perception.perceive(rgb)
+    verifier = planner.make_verifier(result)
+    q, t, placed = park_q(scenario), 0.0, 0
+    for rc in planner.order:
+        record, traj = planner.plan_cell(rc, result, verifier, q, t, placed)
+        if traj is not None:
+            q, t, placed = traj.end_q, t + traj.duration, placed + 1
+    return time.perf_counter() - t0, len(planner.order), placed
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--tray-type", type=int, default=128)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--repeats", type=int, default=3)
+    args = ap.parse_args()
+    base = scenario_of(args.tray_type, args.seed, "fixed", "off")
+    have_weights = base.perception.weights_path().is_file()
+    rgb = None
+    if have_weights:
+        from sim.scene import TrayRenderer
+
+        tray_world = grow_tray(base.world, args.seed)
+        rgb = TrayRenderer(tray_world, camera_config=base.camera).render(
+            depth=False, label=False).rgb
+    rows = []
+    for perception, verify in MODES:
+        if perception == "lrgn" and not have_weights:
+            rows.append((perception, verify, None, 0, 0))
+            continue
+        s = scenario_of(args.tray_type, args.seed, perception, verify)
+        runs = [plan_tray(s, rgb) for _ in range(args.repeats)]
+        secs = statistics.median(r[0] for r in runs)
+        rows.append((perception, verify, secs, runs[0][1], runs[0][2]))
+    baseline = rows[0][3] / rows[0][2]
+    print(f"planning throughput, {args.tray_type}-cell tray, seed {args.seed}, "
+          f"median of {args.repeats}")
+    print(f"{'perception':<11}{'verify':<8}{'cells':>6}{'planned':>9}{'time s':>9}"
+          f"{'cells/s':>9}{'vs fixed/off':>14}")
+    for perception, verify, secs, cells, planned in rows:
+        if secs is None:
+            print(f"{perception:<11}{verify:<8}{'(no LRGN weights)':>47}")
+            continue
+        rate = cells / secs
+        print(f"{perception:<11}{verify:<8}{cells:>6}{planned:>9}{secs:>9.3f}{rate:>9.1f}"
+              f"{rate / baseline:>13.2f}x")
+
+
+if __name__ == "__main__":
+    main()
