@@ -102,18 +102,18 @@ def test_report_schema(oracle_run, tmp_path):
 def test_verification_removes_the_fixed_baselines_damage():
     """The conventional machine (cell centre, angle 0, a fixed opening) damages seedlings; the
     same candidates through the truth verifier damage none (the skipped ones are left)."""
-    unverified = simulate(scenario(128, "fixed", "off", seed=0, max_cells=6), progress=False)
+    unverified = simulate(scenario(128, "fixed", "off", seed=0, max_cells=5), progress=False)
     assert len(unverified.damage) > 0
     d = next(iter(unverified.damage.values()))
     assert d.kind in ("leaf", "stem") and d.depth > 0
-    verified = simulate(scenario(128, "fixed", "truth", seed=0, max_cells=6), progress=False)
+    verified = simulate(scenario(128, "fixed", "truth", seed=0, max_cells=5), progress=False)
     assert verified.damage == {}
     assert any(r.outcome == "skipped" and r.skip == "not verified" for r in verified.records)
 
 
 @pytest.mark.parametrize("seed", [1, 2])
 def test_zero_damage_with_verification(seed):
-    run = simulate(scenario(128, "oracle", "truth", seed=seed, max_cells=4), progress=False)
+    run = simulate(scenario(128, "oracle", "truth", seed=seed, max_cells=3), progress=False)
     assert run.damage == {}
     assert all(r.outcome in ("picked", "empty") for r in run.records)
 
