@@ -21,8 +21,9 @@ metrics are measured from the EXECUTED gantry states (the audit log of every `au
   (interpolated between samples): what hits the plug;
 * min_clearance_mm: the smallest FCL distance of the executed finger blades and palm to any leaf
   of the tray (planning.verifier.GraspVerifier.pose_clearance on the ground-truth meshes)
-  over every approach (from a pick's start to its lift), capped at CLEARANCE_RANGE; negative is
-  a penetration;
+  over every approach (from a pick's start until the tips reach the bottom of the descent; the
+  closing stroke that follows is not an approach setting's doing), capped at CLEARANCE_RANGE;
+  negative is a penetration;
 * damage_rate, success_rate: from transplanter.report (damaged / non-empty, picked / non-empty).
 
 `sweep(...)` runs the settings on a local process pool or a Ray cluster (Ray is an optional
@@ -245,6 +246,9 @@ def _entry_speed(z: np.ndarray, vz: np.ndarray, surface: float) -> float:
     return float(abs(vz[i] + s * (vz[i + 1] - vz[i])))
 
 
+BOTTOM_TOL = 1e-4
+"""m: the tips are at the bottom of the descent within this of its lowest executed height."""
+
 CLEARANCE_STRIDE = 8
 """min_leaf_clearance evaluates every this many samples first, then only those a bound allows
 to be closer than the minimum found."""
@@ -266,9 +270,10 @@ def min_leaf_clearance(verifier, q_T: np.ndarray, stride: int = CLEARANCE_STRIDE
 
     Exact, and cheaper than every sample: a clearance changes by no more than the gripper
     moves (a distance to fixed meshes is 1-Lipschitz in a rigid motion; so is the verifier's
-    penetration depth, up to its clipping of triangles), so after every `stride`-th sample a sample j is evaluated only when the
-    bound d_i - motion(i, j) from its evaluated neighbours i falls below the smallest clearance
-    found so far; every skipped sample is provably no closer than the result."""
+    penetration depth, up to its clipping of triangles), so after every `stride`-th sample a
+    sample j is evaluated only when the bound d_i - motion(i, j) from its evaluated neighbours
+    i falls below the smallest clearance found so far; every skipped sample is provably no
+    closer than the result."""
     cap = verifier.config.clearance_range
     n = len(q_T)
     if n == 0:
@@ -317,8 +322,15 @@ def pick_metrics(run, record, verifier) -> PickMetrics:
     goal = p_WT[:2] + np.array([record.grasp.x, record.grasp.y])
     lateral = np.hypot(xw[dip, 0] - goal[0], xw[dip, 1] - goal[1])
     max_lateral = float(lateral.max()) if lateral.size else 0.0
-    approach = tw < record.t_lift
-    entry = _entry_speed(xw[approach, 2], xw[approach, 8], p_WT[2] + float(cell.substrate_z))
+    before_lift = tw < record.t_lift
+    entry = _entry_speed(xw[before_lift, 2], xw[before_lift, 8],
+                         p_WT[2] + float(cell.substrate_z))
+    # The approach ends where the tips first reach the bottom of the descent: the closing
+    # stroke there is the verifier's closing check (planned 0.1 mm from leaves), which the
+    # approach settings do not move.
+    z = xw[before_lift, 2]
+    bottom = int(np.argmax(z <= z.min() + BOTTOM_TOL))
+    approach = np.arange(len(tw)) <= bottom
     # Only samples whose tips are low enough to come within range of a leaf need FCL.
     highest = max(c.canopy_top_z for c in run.world.cells if c.canopy_top_z is not None)
     near = approach & (xw[:, 2] < p_WT[2] + highest + CLEARANCE_RANGE)
