@@ -103,6 +103,10 @@ def test_results_round_trip_with_a_swept_axis_limit(tmp_path):
     tuning.write_results(path, rows[1:], motion)
     with path.open() as f:
         assert next(csv.reader(f)) == ["v1", "v2", "e_height", *tuning.METRIC_COLUMNS]
+    # A swept axis gets its column even when its only value is the base's.
+    tuning.write_results(path, rows[1:], motion, swept=("v2", "x_jerk"))
+    with path.open() as f:
+        assert next(csv.reader(f)) == ["v1", "v2", "e_height", "x_jerk", *tuning.METRIC_COLUMNS]
 
 
 def test_folder_of_another_sweep_is_refused(tmp_path):

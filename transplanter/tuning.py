@@ -442,12 +442,14 @@ def read_results(path: Path, motion: MotionConfig) -> dict[tuple[float, ...], di
     return rows
 
 
-def write_results(path: Path, rows: Iterable[Mapping[str, float]], motion: MotionConfig) -> None:
-    """Write the rows atomically: SETTING_COLUMNS, then every other TUNABLE that differs from
-    `motion` in some row (a swept axis limit), then METRIC_COLUMNS; rows sorted by setting."""
+def write_results(path: Path, rows: Iterable[Mapping[str, float]], motion: MotionConfig,
+                  swept: Sequence[str] = ()) -> None:
+    """Write the rows atomically: SETTING_COLUMNS, then every axis limit that is `swept` or
+    differs from `motion` in some row (swept before), then METRIC_COLUMNS; rows sorted by
+    setting."""
     rows = sorted(rows, key=lambda r: setting_key(r))
-    extra = [n for n in AXIS_LIMITS
-             if any(round(r[n], 12) != round(getattr(motion, n), 12) for r in rows)]
+    extra = [n for n in AXIS_LIMITS if n in swept
+             or any(round(r[n], 12) != round(getattr(motion, n), 12) for r in rows)]
     columns = list(SETTING_COLUMNS) + extra + list(METRIC_COLUMNS)
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
@@ -606,7 +608,7 @@ def sweep(base, grid: Grid, out_dir: str | Path, *, trays: int = 1, seed: int = 
             (out_dir / PROFILES).mkdir(exist_ok=True)
             with atomic_path(out_dir / PROFILES / f"{_key_id(key)}.npz") as tmp:
                 np.savez(tmp, **result["profile"])
-        write_results(out_dir / RESULTS, rows.values(), motion)
+        write_results(out_dir / RESULTS, rows.values(), motion, tuple(grid.axes))
         bar.update(1)
     bar.close()
     return SweepResult(rows, ran, refused, default_key, tuple(grid.axes))
