@@ -147,3 +147,26 @@ def test_command_line_bad_scenario(tmp_path, capsys, text, field):
     assert main(["simulate", "--scenario", str(path), "--no-progress"]) == 2
     err = capsys.readouterr().err.strip()
     assert field in err and len(err.splitlines()) == 1
+
+
+def test_lrgn_candidates_are_executed_only_when_verified(tmp_path):
+    """lrgn wiring with a real (untrained, fp32) LRGN checkpoint: the camera image is cut into
+    crops, the detector's grasps become tray grasps, and only verified ones are executed."""
+    torch = pytest.importorskip("torch")
+    from transplanter.perception.detector import CHECKPOINT_FORMAT
+    from transplanter.perception.lrgn import LRGN, LRGNConfig
+
+    torch.manual_seed(0)
+    model = LRGN(LRGNConfig())
+    weights = tmp_path / "untrained.pt"
+    torch.save({"format": CHECKPOINT_FORMAT, "config": model.config.to_dict(),
+                "input_size": 96, "empty_threshold": 0.0, "model": model.state_dict()}, weights)
+    data = to_dict(scenario(32, "lrgn", "truth", seed=0, max_cells=2))
+    data["perception"].update(weights=str(weights), precision="fp32")
+    run = simulate(scenario_from_dict(data), progress=False)
+    assert set(run.perception.candidates) == {(0, 0), (0, 1)}
+    assert run.damage == {}
+    for r in run.records:
+        assert r.outcome in ("picked", "skipped", "empty")
+        if r.t_start is not None:
+            assert r.clearance is not None and min(r.clearance.values()) > 0
