@@ -24,8 +24,8 @@ hardly larger than the blade's sweep). Only blocks whose bounds overlap a part's
 FCL box-mesh collide (a few microseconds), and only the samples of a colliding block are checked
 one by one. The first pass is conservative (its boxes contain the samples' boxes), so which
 seedlings are damaged is exactly what checking every sample gives; the depth (a clipping of the
-part's triangles to the blade, costly) is taken at up to DEPTH_SAMPLES colliding samples of each
-block, so a reported depth may be slightly below the deepest one.
+part's triangles to the blade, costly) is taken at up to DEPTH_SAMPLES of the colliding samples
+of each part and element, so a reported depth may be slightly below the deepest one.
 """
 
 from __future__ import annotations
@@ -142,19 +142,22 @@ class DamageAudit:
                 p_lo, p_hi = v.min(axis=0), v.max(axis=0)
                 # Blocks of samples first (a box around each element's boxes over the block),
                 # then the samples of the blocks that collide.
+                hits: dict[int, list[int]] = {}
                 for b, e in blocks.overlapping(p_lo, p_hi, b0, b1):
                     if not blocks.collides(b, e, part, X_MW):
                         continue
                     s0, s1 = max(b * BLOCK, i0), min((b + 1) * BLOCK, i1)
-                    hits = [i for i in samples.overlapping_samples(p_lo, p_hi, s0, s1, e)
-                            if samples.collides(i, e, part, X_MW)]
-                    if not hits:
+                    hits.setdefault(e, []).extend(
+                        i for i in samples.overlapping_samples(p_lo, p_hi, s0, s1, e)
+                        if samples.collides(i, e, part, X_MW))
+                for e, idx in hits.items():
+                    if not idx:
                         continue
-                    # The depth computation is costly (triangle clipping): take it at up to
-                    # DEPTH_SAMPLES colliding samples of the block, spread evenly.
-                    pick = np.unique(np.linspace(0, len(hits) - 1, min(len(hits), DEPTH_SAMPLES))
+                    # The depth (a clipping of triangles, costly) at up to DEPTH_SAMPLES of the
+                    # colliding samples, spread evenly over them.
+                    pick = np.unique(np.linspace(0, len(idx) - 1, min(len(idx), DEPTH_SAMPLES))
                                      .round().astype(int))
-                    for i in (hits[j] for j in pick):
+                    for i in (idx[j] for j in pick):
                         depth = samples.depth(i, e, part, X_MW)
                         old = worst.get(pres.cell)
                         if old is None or depth > old.depth:
@@ -168,8 +171,9 @@ class DamageAudit:
 BLOCK = 25
 """Samples per block of the audit's first pass (50 ms at the default 2 ms audit period)."""
 
-DEPTH_SAMPLES = 3
-"""Colliding samples per block whose penetration depth is computed (the first, middle, last)."""
+DEPTH_SAMPLES = 9
+"""Colliding samples of one part and element whose penetration depth is computed (spread
+evenly from the first to the last)."""
 
 _REQUEST = fcl.CollisionRequest()
 
