@@ -18,10 +18,13 @@
 `run_system(system)` runs the whole tray in ONE Simulator.AdvanceTo (the planner ends it when the
 last pick is done), audits the executed states (transplanter.damage) and returns a TrayRun.
 
-The camera images the tray once, at t = 0 (the perception system's initialization event). After
-that the renderer is removed from the simulation's Context: SceneGraph would otherwise push every
-moving seedling's pose into the VTK renderer at every 1 ms plant step (measured: 2.7 ms a step,
-thirty times the plant's own cost), for images nobody takes.
+The camera images the tray once, at t = 0 (the perception system's initialization event, run by
+Simulator.Initialize), and only when a mode needs an image (lrgn perception, depth
+verification). Right after, the renderer is removed from the simulation's Context: otherwise
+SceneGraph pushes the poses of all moving perception geometry into VTK at every plant step
+(measured 2.7 ms a step with the seedlings on moving frames, against about 0.1 ms for the plant's
+own step), for images nobody takes. The seedlings the camera sees are the carrier's anchored
+copy (transplanter.carry).
 """
 
 from __future__ import annotations
