@@ -400,3 +400,34 @@ def test_empty_threshold_calibration():
     assert 0.1 < t < 0.3
     assert [d.empty for d in with_empty_threshold(dets, t)] == empties
     assert calibrate_empty_threshold(dets, [False] * 6) == 0.5
+
+
+def test_model_card_from_a_run(dataset, tmp_path, tiny_variant):
+    from transplanter.perception.model_card import write_model_card
+
+    train(dataset, tmp_path / "run", _tiny_cfg(epochs=1), progress=False)
+    card = write_model_card(tmp_path / "run", dataset, tmp_path / "ship", speed_repeats=0)
+    text = card.read_text()
+    assert "| 1 |" in text and "Jaccard threshold" in text
+    assert (tmp_path / "ship" / "weights.pt").is_file()
+    result = json.loads((tmp_path / "ship" / "evaluation.json").read_text())
+    assert set(result) >= {"accuracy", "edge_accuracy", "empty_precision", "empty_recall",
+                           "params", "flops", "images_per_s"}
+
+
+def test_train_and_evaluate_commands(dataset, tmp_path, capsys):
+    from transplanter.cli import main as cli_main
+
+    run = tmp_path / "run"
+    argv = ["train", "--data", str(dataset), "--out", str(run), "--preset", "paper",
+            "--input-size", "48", "--batch-size", "4", "--epochs", "1", "--no-progress"]
+    assert cli_main(argv) == 0
+    assert cli_main(argv) == 2  # refuses to overwrite the run
+    assert "--resume" in capsys.readouterr().err
+    assert cli_main(["evaluate", "--data", str(dataset), "--weights", str(run / "weights.pt"),
+                     "--json", "--speed-repeats", "0"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert set(result["accuracy"]) == {"0.25", "0.30", "0.35", "0.40"}
+    assert result["params"] == count_parameters(LRGN()) and result["flops"] > 2e10
+    assert cli_main(["evaluate", "--data", str(dataset), "--weights",
+                     str(tmp_path / "none.pt")]) == 2

@@ -14,11 +14,13 @@ Presets:
   paper  Adam lr 1e-3, batch 16, 200 epochs, lr halved every 50 epochs, 350 px input, fp32
          (the paper's recipe, for a GPU).
   cpu    the same optimiser at 192 px input (the 350 px crops resized by 0.55), batch 8,
-         bfloat16 autocast + channels_last and a compiled loss, 24 epochs with the lr halved
-         every 8. Why: a bf16 training step of the full LRGN costs about 0.11 s per 192 px
-         crop on two AMX cores (0.15 s at 224 px, 0.4 s at 350 px; fp32 is 5-8x slower), so
-         ~850 crops x 24 epochs fit in about 40 minutes; 192 px still puts ~1.8 crop px in one
-         input px, well inside the rectangle metric's tolerance.
+         bfloat16 autocast + channels_last and a compiled loss, 16 epochs with the lr halved
+         every 6. Why: on two otherwise idle AMX cores a bf16 training step of the full LRGN
+         costs about 0.15 s per crop at 224 px (fp32: 8x more, 350 px: ~2.5x more), about
+         0.11 s at 192 px, so 16 epochs of the ~1,500 training crops of 12 trays take about
+         45 minutes (852 crops: about 25). 192 px keeps ~1.8 crop px per input px, well inside
+         the rectangle metric's tolerance (a 45 px grasp with a 22 px jaw stays above Jaccard
+         0.25 up to ~13 px off across the jaw).
 """
 
 from __future__ import annotations
@@ -98,7 +100,7 @@ class TrainConfig:
 
 PRESETS = {
     "paper": TrainConfig(),
-    "cpu": TrainConfig(epochs=24, batch_size=8, lr_step_epochs=8, input_size=192,
+    "cpu": TrainConfig(epochs=16, batch_size=8, lr_step_epochs=6, input_size=192,
                        precision="bf16", compile_loss=True, val_every=4),
 }
 
@@ -190,6 +192,7 @@ def train(data_dir, run_dir, cfg: TrainConfig, resume: bool = False, force: bool
     if max_batches is not None:
         steps = min(steps, max_batches)
     loss_fn = torch.compile(grasp_loss) if cfg.compile_loss else grasp_loss
+    data_path = str(Path(data_dir).resolve())
     run_dir.mkdir(parents=True, exist_ok=True)
     write_text_atomic(run_dir / "train_config.json", json.dumps(cfg.to_dict(), indent=2))
 
@@ -236,11 +239,13 @@ def train(data_dir, run_dir, cfg: TrainConfig, resume: bool = False, force: bool
             if score >= best:
                 best = score
                 save_atomic(weights_dict(model, cfg, {"val": val, "epoch": epoch + 1,
-                                                      "empty_threshold": threshold}),
+                                                      "empty_threshold": threshold,
+                                                      "data_dir": data_path}),
                             run_dir / "weights.pt")
             model.train()
         elif not has_val and last:
-            save_atomic(weights_dict(model, cfg, {"epoch": epoch + 1}), run_dir / "weights.pt")
+            save_atomic(weights_dict(model, cfg, {"epoch": epoch + 1, "data_dir": data_path}),
+                        run_dir / "weights.pt")
         history.append(entry)
         save_atomic(
             {
