@@ -50,7 +50,7 @@ from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.framework import EventStatus, LeafSystem
 
 from planning.world_model import MeshPart, WorldModel
-from sim.scene import _geometry_instance
+from sim.scene import geometry_instance
 
 SEEDLING_KINDS = ("plug", "stem", "leaf")
 """The part kinds that travel with a plug (walls and substrate surfaces stay in the tray)."""
@@ -153,7 +153,7 @@ class SeedlingCarrier(LeafSystem):
             if not (camera or illustrate):
                 continue
             for _, part in parts:
-                full = _geometry_instance(part, X_WT_rt, label, False)
+                full = geometry_instance(part, X_WT_rt, label, False)
                 if camera:  # the camera's copy: anchored at the tray pose
                     camera_copy = GeometryInstance(X_WT_rt, full.shape(), full.name())
                     camera_copy.set_perception_properties(full.perception_properties())
