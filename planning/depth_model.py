@@ -23,6 +23,10 @@ a WorldModel that planning.verifier checks exactly like the ground truth:
   tilted stem hidden in a shadow is then missed; measured, it accepted grasps the truth rejects.
   The substrate itself is no obstacle (the fingers go into it), nor are the walls' own surfaces
   (they are the known walls).
+* a cell whose column above the opening (up to `max_plant_height`) leaves the image cannot be
+  verified from it: it gets a solid box "depth/unseen/r<row>c<col>" over its opening, so every
+  grasp there is rejected (at the default camera this is the tray's outer columns, where leaves
+  rise out of the field of view).
 
 Conservative on purpose: each block takes the nearest depth of its pixels, and obstacle blocks
 are grown by `dilate` blocks in the image (a min filter of their depth), so the model's
@@ -51,6 +55,7 @@ class DepthModelConfig:
     substrate_percentile: float = 2.0  # percentile of the heights in a cell taken as its soil
     substrate_inset: float = 0.001  # soil is measured this far inside the cell's cross-section
     occlusion_reach: float = math.inf  # unseen space behind an edge taken as solid (m)
+    max_plant_height: float = 0.08  # no plant reaches higher above the rim (m): the view check
 
     def __post_init__(self) -> None:
         if self.block < 1 or self.dilate < 0:
@@ -128,6 +133,33 @@ def _clamp_bridges(p: np.ndarray, obstacle: np.ndarray, reach: float) -> np.ndar
     return out
 
 
+def _box_mesh(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The closed box between the corners lo and hi: 8 vertices, 12 outward triangles."""
+    v = np.array([[x, y, z] for z in (lo[2], hi[2]) for y in (lo[1], hi[1])
+                  for x in (lo[0], hi[0])])
+    f = np.array([[0, 2, 1], [1, 2, 3], [4, 5, 6], [5, 7, 6], [0, 1, 4], [1, 5, 4],
+                  [2, 6, 3], [3, 6, 7], [0, 4, 2], [2, 4, 6], [1, 3, 5], [3, 7, 5]], np.int32)
+    return v, f
+
+
+def _unseen_cells(camera: CameraModel, tray: WorldModel, substrate: np.ndarray,
+                  cfg: DepthModelConfig) -> list[int]:
+    """Indices of the cells whose column above the opening, from the soil up to
+    max_plant_height, leaves the image somewhere: what stands there may be out of view."""
+    out = []
+    for k, cell in enumerate(tray.cells):
+        half = 0.5 * np.asarray(cell.opening) + 0.001
+        corners = np.array([[cell.centre[0] + sx * half[0], cell.centre[1] + sy * half[1], z]
+                            for sx in (-1, 1) for sy in (-1, 1)
+                            for z in (substrate[k], cfg.max_plant_height)])
+        uv = camera.project(corners)
+        inside = ((uv[:, 0] >= -0.5) & (uv[:, 0] <= camera.width - 0.5)
+                  & (uv[:, 1] >= -0.5) & (uv[:, 1] <= camera.height - 0.5))
+        if not inside.all():
+            out.append(k)
+    return out
+
+
 def depth_world_model(
     depth: np.ndarray,
     camera: CameraModel,
@@ -187,6 +219,7 @@ def depth_world_model(
         obstacle = obstacle | nearer
 
     p = _clamp_bridges(p, obstacle, cfg.occlusion_reach)
+    unseen = _unseen_cells(camera, tray, substrate, cfg)
 
     # Grid quads with an obstacle corner, two triangles each, grouped by the cell of corner 0.
     hb, wb = pooled.shape
@@ -199,6 +232,14 @@ def depth_world_model(
     verts_all = p.reshape(-1, 3)
     parts = list(tray.parts_of("wall"))
     top = np.full(n_cells, -math.inf)
+    for k in unseen:
+        cell = tray.cells[k]
+        half = 0.5 * np.asarray(cell.opening)
+        lo = np.array([*(cell.centre[:2] - half), substrate[k] + cfg.surface_tolerance])
+        hi = np.array([*(cell.centre[:2] + half), cfg.max_plant_height])
+        top[k] = cfg.max_plant_height
+        parts.append(MeshPart("leaf", f"depth/unseen/r{cell.row}c{cell.col}", (cell.row, cell.col),
+                              *_box_mesh(lo, hi), (1.0, 0.0, 0.0, 1.0)))
     for k in np.unique(owner):
         sel = owner == k
         quads = np.stack([a[sel], b[sel], c[sel], e[sel]], axis=1)

@@ -1,0 +1,144 @@
+"""The depth world model: obstacles from a depth image, verified like the truth, never accepting a
+grasp the truth rejects."""
+
+import math
+
+import numpy as np
+import pytest
+
+from planning.depth_model import DepthModelConfig, depth_world_model
+from planning.frames import CameraModel
+from planning.grasp import TrayGrasp
+from planning.verifier import GraspVerifier
+from planning.world_model import CellGeometry, WorldModel
+
+PITCH, OPENING, BOTTOM, DEPTH, SUBSTRATE_Z = 0.034, 0.030, 0.016, 0.045, -0.005
+LEAF_Z = 0.045
+
+
+def _centre(r, c):
+    return np.array([(c - 1) * PITCH, (r - 1) * PITCH, 0.0])
+
+
+def _tray():
+    cells = tuple(
+        CellGeometry(row=r, col=c, centre=_centre(r, c), opening=np.array([OPENING] * 2),
+                     bottom=np.array([BOTTOM] * 2), depth=DEPTH, substrate_z=SUBSTRATE_Z)
+        for r in range(3) for c in range(3))
+    return WorldModel(tray_type=9, rows=3, cols=3, pitch=np.array([PITCH, PITCH]), cells=cells)
+
+
+def _leaf_rect():
+    """The one 'leaf' of the scene: a 6 x 36 mm plate along y over cell (1, 1), at LEAF_Z."""
+    return np.array([-0.003, -0.018]), np.array([0.003, 0.018])
+
+
+def _render(camera: CameraModel) -> np.ndarray:
+    """Depth (along the optical axis) of a scene of horizontal rectangles: each cell's substrate
+    inside its opening, the rim plane z = 0 elsewhere on the tray, the leaf plate on top."""
+    v, u = np.mgrid[0:camera.height, 0:camera.width].astype(float)
+    ray_C = np.stack([(u - camera.cx) / camera.fx, (v - camera.cy) / camera.fy,
+                      np.ones_like(u)], axis=-1)
+    ray_T = ray_C @ camera.R_TC.T
+
+    def hit(z):  # tray point where each ray meets the plane z, and the depth there
+        s = (z - camera.p_TC[2]) / ray_T[..., 2]
+        return camera.p_TC[:2] + s[..., None] * ray_T[..., :2], s  # depth = s (ray_C z = 1)
+
+    depth = np.full(u.shape, np.inf)
+    xy, s = hit(0.0)
+    on_tray = np.all(np.abs(xy) <= 1.5 * PITCH, axis=-1)
+    depth[on_tray] = s[on_tray]
+    xy, s = hit(SUBSTRATE_Z)
+    for r in range(3):
+        for c in range(3):
+            inside = np.all(np.abs(xy - _centre(r, c)[:2]) <= 0.5 * OPENING - 0.001, axis=-1)
+            depth[inside] = s[inside]
+    lo, hi = _leaf_rect()
+    xy, s = hit(LEAF_Z)
+    plate = np.all((xy >= lo) & (xy <= hi), axis=-1)
+    depth[plate] = np.minimum(depth[plate], s[plate])
+    return depth.astype(np.float32)
+
+
+@pytest.fixture(scope="module")
+def synthetic():
+    camera = CameraModel.looking_down(480, 480, math.radians(20.0), 0.5)
+    tray = _tray()
+    return camera, tray, depth_world_model(_render(camera), camera, tray,
+                                           DepthModelConfig(block=1))
+
+
+def test_substrate_is_measured_and_is_no_obstacle(synthetic):
+    _, _, world = synthetic
+    assert all(c.substrate_z == pytest.approx(SUBSTRATE_Z, abs=1e-6) for c in world.cells)
+    # Only the leaf is an obstacle: no tile of a cell far from it, and the canopy top is the
+    # leaf's height around it.
+    names = {p.name for p in world.parts if p.kind == "leaf"}
+    assert "depth/r1c1" in names and not any("unseen" in n for n in names)
+    assert world.cell(1, 1).canopy_top_z == pytest.approx(LEAF_Z, abs=1e-4)
+    assert world.cell(0, 0).canopy_top_z is not None  # a neighbour of the leaf's tile
+    leaf = [p for p in world.parts if p.name == "depth/r1c1"][0]
+    assert leaf.vertices[:, 2].max() == pytest.approx(LEAF_Z, abs=1e-4)
+
+
+def test_grasps_on_the_depth_model(synthetic):
+    _, _, world = synthetic
+    ver = GraspVerifier(world)
+    # Across the leaf (blades along x, 4 mm from the plate's edges): accepted.
+    ok = ver.verify(TrayGrasp(0.0, 0.0, 0.0, 0.014), (1, 1))
+    assert ok.ok, ok.reasons
+    assert 0.002 < ok.clearance["leaf"] < 0.0037  # inflated by about a pixel, never larger
+    # Along the leaf: the fingers come down through it.
+    bad = ver.verify(TrayGrasp(0.0, 0.0, math.pi / 2, 0.014), (1, 1))
+    assert not bad.ok
+    assert any(r.startswith("approach: left finger hits leaf depth/r1c1") for r in bad.reasons)
+    # An empty cell: nothing to hit.
+    assert ver.verify(TrayGrasp(*_centre(0, 2)[:2], 0.0, 0.014), (0, 2)).ok
+
+
+def test_cells_out_of_view_are_never_verified():
+    camera = CameraModel.looking_down(480, 480, math.radians(20.0), 0.5)
+    narrow = CameraModel(camera.width, camera.height, camera.fx * 1.6, camera.fy * 1.6,
+                         camera.cx, camera.cy, camera.R_TC, camera.p_TC)
+    world = depth_world_model(_render(narrow), narrow, _tray(), DepthModelConfig(block=1))
+    unseen = {p.cell for p in world.parts if p.name.startswith("depth/unseen/")}
+    assert (0, 0) in unseen and (1, 1) not in unseen
+    v = GraspVerifier(world).verify(TrayGrasp(*_centre(0, 0)[:2], 0.0, 0.014), (0, 0))
+    assert not v.ok and any("depth/unseen/r0c0" in r for r in v.reasons)
+
+
+def test_bad_input():
+    camera = CameraModel.looking_down(48, 48, math.radians(20.0), 0.5)
+    with pytest.raises(ValueError, match="does not match the camera"):
+        depth_world_model(np.zeros((10, 10), np.float32), camera, _tray())
+    with pytest.raises(ValueError, match="block"):
+        DepthModelConfig(block=0)
+
+
+def test_depth_never_accepts_what_truth_rejects_on_a_grown_tray():
+    from sim.scene import TrayRenderer
+    from sim.world import grow_tray
+
+    tray = grow_tray(seed=3)
+    truth = tray.world_model()
+    image = TrayRenderer(tray).render(depth=True, label=False)
+    depth = depth_world_model(image.depth, image.camera, truth)
+    for got, want in zip(depth.cells, truth.cells, strict=True):
+        assert got.substrate_z == pytest.approx(want.substrate_z, abs=5e-4)
+    vt, vd = GraspVerifier(truth), GraspVerifier(depth)
+    rng = np.random.default_rng(0)
+    counts = {"truth_ok": 0, "truth_reject": 0}
+    for cell in truth.cells:
+        if cell.empty:
+            continue
+        rc = (cell.row, cell.col)
+        grasps = tray.oracle_candidates(*rc)[:1]
+        for _ in range(2):
+            x, y = cell.stem_base[:2] + rng.normal(0.0, 0.002, 2)
+            grasps.append((x, y, rng.uniform(0.0, math.pi), rng.uniform(0.004, 0.02)))
+        for g in grasps:
+            t, d = vt.verify(g, rc), vd.verify(g, rc)
+            counts["truth_ok" if t.ok else "truth_reject"] += 1
+            assert t.ok or not d.ok, (rc, g, t.reasons)
+    assert counts["truth_reject"] > 30 and counts["truth_ok"] > 30
