@@ -39,6 +39,17 @@ Wiring (the paper's Figure 5 is not in our copy, so this is our choice, argued f
 Decoding at 1/8 instead of AFFGA-Net's 1/4 keeps the FLOPs near the paper's figure; the
 transposed convolution and the bilinear upsampling restore full resolution.
 
+Size (LRGNConfig defaults, `count_parameters` / `count_flops`): 14.31 M parameters (paper:
+12.67 M): backbone 1.81, DRM 7.67, reductions 0.53, DGFM 1.74, MAM 0.12, heads 2.43; and
+25.49 GFLOPs for one 350 x 350 crop as FlopCounterMode counts them (2 per multiply-add), i.e.
+12.75 G multiply-adds (7.59 GFLOPs at the cpu preset's 192 px). The paper's "16,758 M FLOPs"
+is most likely a multiply-add count (what thop / ptflops report and most grasp papers quote);
+against that our network has 24% fewer operations and 13% more parameters. The gap is the
+unknown Figure 5: the DRM dominates both counts (a 3x3 convolution to 1024 channels on 320 is
+2.95 M parameters on its own), so the paper's branch widths, the stride at which it decodes (1/4
+would roughly double our decoder's share of the operations) and its head widths, none of which
+the text fixes, move the figures by this much.
+
 Ablations (`LRGNConfig.named`): "baseline" = MobileNetV2 + heads (deep map 1x1 to 256 channels,
 concatenated with the 1/8 map), then cumulatively "+drm", "+pag", "+dgfm", "+mam" (= "lrgn", the
 full network). "ema", "cbam", "eca" replace MAM by those attention modules (paper Table 6).
