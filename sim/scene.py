@@ -207,7 +207,6 @@ def geometry_instance(part: MeshPart, X_BG, label: int, double_sided: bool = Fal
     return instance
 
 
-_geometry_instance = geometry_instance  # the name transplanter.carry imports
 
 
 def _box_instance(name: str, X_PG, size, rgba, label: int | None):
