@@ -207,8 +207,6 @@ def geometry_instance(part: MeshPart, X_BG, label: int, double_sided: bool = Fal
     return instance
 
 
-
-
 def _box_instance(name: str, X_PG, size, rgba, label: int | None):
     from pydrake.geometry import (
         Box,
