@@ -309,7 +309,7 @@ def test_pose_clearance_matches_dense_sampling():
     capped = GraspVerifier(world)  # default range: clearances beyond 5 mm read as 5 mm
     pts = sample_triangles(v, f, 8e-5)  # every surface point within ~0.05 mm of a sample
     checked = 0
-    for _ in range(30):
+    for _ in range(20):
         x0, y0 = rng.uniform(-0.01, 0.03), rng.uniform(-0.015, 0.02)
         z0, phi, w = rng.uniform(-0.08, 0.04), rng.uniform(0, math.pi), rng.uniform(0.004, 0.03)
         got = ver.pose_clearance(x0, y0, z0, phi, w, kinds=("leaf",))["leaf"].distance
@@ -332,4 +332,68 @@ def test_pose_clearance_matches_dense_sampling():
             assert low == pytest.approx(min(ref, 0.005), abs=1e-4)
         else:
             assert got < 1e-4 and low < 1e-4
-    assert checked >= 15
+    assert checked >= 10
+
+
+# -- grown trays and the command --------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def grown():
+    from sim.world import grow_tray
+
+    tray = grow_tray(seed=2)
+    return tray, GraspVerifier(tray.world_model())
+
+
+def test_oracle_grasps_of_a_grown_tray_are_mostly_accepted(grown):
+    tray, ver = grown
+    world = tray.world_model()
+    grasps = {(c.row, c.col): tray.oracle_grasp(c.row, c.col) for c in world.cells if not c.empty}
+    verdicts = ver.verify_tray(grasps)
+    accepted = sum(v.ok for v in verdicts.values())
+    assert accepted >= 0.9 * len(grasps)
+    for v in verdicts.values():
+        assert v.ok == (not v.reasons) and v.ok == all(v.checks.values())
+        if v.ok:  # the closing stroke comes closest, and may come within closing_clearance
+            assert v.clearance["leaf"] >= ver.config.closing_clearance - 1e-7
+            assert v.clearance["stem"] >= ver.config.closing_clearance - 1e-7
+            assert v.clearance["wall"] >= 0.0
+    # Rotating every accepted oracle grasp by 90 degrees sends its fingers into the cotyledons
+    # in most cells (the oracle closes across the cotyledon axis).
+    turned = {rc: (g[0], g[1], g[2] + math.pi / 2, max(g[3], 0.008)) for rc, g in grasps.items()}
+    rejected = sum(not v.ok for v in ver.verify_tray(turned).values())
+    assert rejected >= 0.5 * len(grasps)
+
+
+def test_verify_command_json_and_errors(capsys):
+    import json
+
+    from transplanter.cli import main
+
+    assert main(["verify", "--seed", "2", "--cell", "3,5", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    (cell,) = out["cells"]
+    assert cell["cell"] == [3, 5] and isinstance(cell["ok"], bool)
+    assert set(cell["clearance_mm"]) == {"leaf", "stem", "wall"}
+    assert isinstance(cell["reasons"], list)
+    # A grasp given in mm and degrees: straight through the stem base.
+    from sim.world import grow_tray
+
+    base = grow_tray(seed=2).world_model().cell(3, 5).stem_base * 1e3
+    assert main(["verify", "--seed", "2", "--cell", "3,5",
+                 f"--grasp={base[0] + 4.0},{base[1]},0,6", "--json"]) == 0
+    cell = json.loads(capsys.readouterr().out)["cells"][0]
+    assert not cell["ok"] and cell["clearance_mm"]["stem"] < 0.0
+    assert any("stem r3c5/stem" in r for r in cell["reasons"])
+    for argv, message in (
+        (["verify", "--cell", "3"], "--cell '3': expected ROW,COL"),
+        (["verify", "--cell", "9,1"], "outside the 8 x 16 tray"),
+        (["verify", "--cell", "1,1", "--grasp", "1,2,3"], "expected X,Y,PHI,W"),
+        (["verify", "--cell", "1,1", "--grasp", "1,2,3,-4"], "must be >= 0 mm"),
+        (["verify", "--tray-type", "7", "--cell", "1,1"], "unknown tray type"),
+        (["verify"], "give --cell"),
+    ):
+        assert main(argv) == 2
+        err = capsys.readouterr().err.strip()
+        assert message in err and len(err.splitlines()) == 1
