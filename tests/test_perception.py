@@ -321,14 +321,16 @@ def test_train_resume_exact_and_refuses_overwrite(dataset, tmp_path, tiny_varian
         train(dataset, tmp_path / "full", cfg, progress=False)
     # One epoch, then resume to two: the same weights as the uninterrupted run.
     train(dataset, tmp_path / "split", replace(cfg, epochs=1), progress=False)
-    train(dataset, tmp_path / "split", cfg, resume=True, progress=False)
+    with pytest.raises(ValueError, match="only --epochs"):
+        train(dataset, tmp_path / "split", cfg, resume=True, progress=False)
+    train(dataset, tmp_path / "split", resume=True, epochs=2, progress=False)
     a = torch.load(tmp_path / "full" / "checkpoint.pt", weights_only=True)
     b = torch.load(tmp_path / "split" / "checkpoint.pt", weights_only=True)
     assert a["epoch"] == b["epoch"] == 2
     for k, v in a["model"].items():
         assert torch.equal(v, b["model"][k]), k
     with pytest.raises(ValueError, match="cannot resume"):
-        train(dataset, tmp_path / "nothing", cfg, resume=True, progress=False)
+        train(dataset, tmp_path / "nothing", resume=True, progress=False)
 
 
 def test_detector_and_checkpoint_errors(dataset, tmp_path, tiny_variant):
@@ -428,6 +430,10 @@ def test_train_and_evaluate_commands(dataset, tmp_path, capsys):
                      "--json", "--speed-repeats", "0"]) == 0
     result = json.loads(capsys.readouterr().out)
     assert set(result["accuracy"]) == {"0.25", "0.30", "0.35", "0.40"}
-    assert result["params"] == count_parameters(LRGN()) and result["flops"] > 2e10
+    from transplanter.perception.detector import build_model, load_checkpoint
+
+    model = build_model(load_checkpoint(run / "weights.pt"))
+    assert result["params"] == count_parameters(model)
+    assert result["flops"] == count_flops(model, 350)
     assert cli_main(["evaluate", "--data", str(dataset), "--weights",
                      str(tmp_path / "none.pt")]) == 2

@@ -15,7 +15,7 @@ def register(subparsers) -> None:
     )
     p.add_argument("--data", required=True, help="dataset folder written by `transplanter dataset`")
     p.add_argument("--out", required=True, help="run folder (must be new unless --resume/--force)")
-    p.add_argument("--preset", choices=("paper", "cpu"), default="cpu",
+    p.add_argument("--preset", choices=("paper", "cpu"), default=None,
                    help="paper: Adam 1e-3, batch 16, 200 epochs, lr halved every 50, 350 px, "
                    "fp32; cpu: 192 px, batch 8, bf16, 16 epochs, lr halved every 6 (default: cpu)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out exactly")
@@ -33,20 +33,27 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
+    from transplanter.cli import UsageError
     from transplanter.perception.train import PRESETS, train
 
-    cfg = PRESETS[args.preset]
     overrides = {
-        "epochs": args.epochs,
         "seed": args.seed,
         "variant": args.variant,
         "batch_size": args.batch_size,
         "input_size": args.input_size,
         "imagenet": args.imagenet,
     }
-    cfg = replace(cfg, **{k: v for k, v in overrides.items() if v is not None})
+    overrides = {k: v for k, v in overrides.items() if v is not None}
+    if args.resume:
+        if overrides or args.preset is not None:
+            raise UsageError("--resume continues the saved recipe: only --epochs may be given "
+                             f"with it, not {', '.join(overrides) or '--preset'}")
+        cfg = None
+    else:
+        cfg = replace(PRESETS[args.preset or "cpu"], **overrides)
     entry = train(args.data, args.out, cfg, resume=args.resume, force=args.force,
-                  progress=not args.no_progress, max_batches=args.max_batches)
+                  progress=not args.no_progress, max_batches=args.max_batches,
+                  epochs=args.epochs)
     val = entry.get("val")
     msg = f"trained {entry.get('epoch', 0)} epochs into {args.out}"
     if val:

@@ -139,15 +139,20 @@ def collate(items: list[dict]) -> dict:
                                                               "width")}
 
 
-def train(data_dir, run_dir, cfg: TrainConfig, resume: bool = False, force: bool = False,
-          progress: bool = True, max_batches: int | None = None) -> dict:
-    """Train (or resume) a run; returns the final history entry. max_batches limits the
-    batches per epoch (for timing and tests)."""
+def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = False,
+          force: bool = False, progress: bool = True, max_batches: int | None = None,
+          epochs: int | None = None) -> dict:
+    """Train a new run with `cfg` (default: the cpu preset), or resume one with its saved
+    recipe (`cfg` must then be None); `epochs` overrides the length in both cases.
+    max_batches limits the batches per epoch (for timing and tests). Returns the last
+    history entry."""
     run_dir = Path(run_dir)
     ckpt_path = run_dir / "checkpoint.pt"
     if resume and force:
         raise ValueError("--resume and --force exclude each other")
     if resume:
+        if cfg is not None:
+            raise ValueError("a resumed run keeps its saved recipe: only --epochs may change")
         if not ckpt_path.is_file():
             raise ValueError(f"cannot resume: {ckpt_path} not found")
     elif run_dir.exists() and any(run_dir.iterdir()) and not force:
@@ -158,9 +163,10 @@ def train(data_dir, run_dir, cfg: TrainConfig, resume: bool = False, force: bool
         state = torch.load(ckpt_path, map_location="cpu", weights_only=True)
         if state.get("format") != CHECKPOINT_FORMAT or "optimizer" not in state:
             raise ValueError(f"{ckpt_path} is not a training checkpoint of `transplanter train`")
-        saved = TrainConfig.from_dict(state["train_config"])
-        # Only the length of the run may change on resume; the recipe is the saved one.
-        cfg = replace(saved, epochs=cfg.epochs)
+        cfg = TrainConfig.from_dict(state["train_config"])
+    cfg = cfg or PRESETS["cpu"]
+    if epochs is not None:
+        cfg = replace(cfg, epochs=epochs)
 
     torch.manual_seed(cfg.seed)
     model = make_model(cfg).to(memory_format=torch.channels_last)
