@@ -437,3 +437,17 @@ def test_train_and_evaluate_commands(dataset, tmp_path, capsys):
     assert result["flops"] == count_flops(model, 350)
     assert cli_main(["evaluate", "--data", str(dataset), "--weights",
                      str(tmp_path / "none.pt")]) == 2
+
+
+def test_accuracy_thresholds_just_below_and_above():
+    from transplanter.perception.detector import Candidate, Detection
+
+    # Same angle and size, shifted across the jaw (jaw = w / 2 = 20 px): IoU = (20 - d) / (20 + d).
+    truth = (100.0, 100.0, 0.0, 40.0)
+    labels = [{"grasp": np.array(truth), "wall_distance_mm": np.nan}]
+    for iou, expected in ((0.32, [1.0, 1.0, 0.0, 0.0]), (0.24, [0.0, 0.0, 0.0, 0.0]),
+                          (0.26, [1.0, 0.0, 0.0, 0.0])):
+        d = 20.0 * (1 - iou) / (1 + iou)
+        det = Detection((Candidate(100.0, 100.0 + d, 0.0, 40.0, 0.9),), 0.1, False)
+        r = score_detections([det], labels, [False])
+        assert [r["accuracy"][k] for k in ("0.25", "0.30", "0.35", "0.40")] == expected, iou
