@@ -33,7 +33,8 @@ least"). When a box and a mesh intersect, python-fcl 0.7 returns -1 for a BVHMod
 signed distance, and its contact penetration depths are GJK/EPA depths of single triangles in
 the tall box (tens of mm for a leaf inside a sweep): instead the penetration is the depth of the
 deepest point of the part inside the box (largest distance to the box's faces over the vertices
-and centroids of the part's triangles clipped to the box), reported negated. The verdict's
+and centroids of the part's triangles clipped to the box; for a dense mesh such as a depth
+height field, over its vertices inside the box), reported negated. The verdict's
 clearances are the smallest over all sweeps of one grasp, per kind.
 """
 
@@ -127,6 +128,9 @@ class Verdict:
 _TOL = 1e-7
 """Tolerance (m) of the clearance comparisons: a grasp placed exactly at a margin passes."""
 
+_DENSE = 64
+"""Above this many triangles near a box, a penetration is measured at the mesh's vertices."""
+
 _ONE_CONTACT = fcl.CollisionRequest(num_max_contacts=1, enable_contact=False)
 
 
@@ -167,31 +171,45 @@ class _Sweep:
 def _clip_depth(tris: np.ndarray, half: np.ndarray) -> float:
     """Deepest point (m) inside the box |q_i| <= half_i of the triangles (k, 3, 3) given in the
     box frame: the largest min_i(half_i - |q_i|) over the vertices and centroids of the triangles
-    clipped to the box (Sutherland-Hodgman), 0 when nothing lies inside."""
+    clipped to the box (Sutherland-Hodgman, all triangles at once), 0 when nothing lies inside."""
     lo, hi = tris.min(axis=1), tris.max(axis=1)
     tris = tris[np.all((hi >= -half) & (lo <= half), axis=1)]
-    best = 0.0
-    for tri in tris:
-        poly = list(tri)
-        for axis in range(3):
-            for sign in (1.0, -1.0):
-                out = []
-                for k, a in enumerate(poly):
-                    b = poly[(k + 1) % len(poly)]
-                    da, db = half[axis] - sign * a[axis], half[axis] - sign * b[axis]
-                    if da >= 0.0:
-                        out.append(a)
-                    if (da >= 0.0) != (db >= 0.0):
-                        out.append(a + (b - a) * (da / (da - db)))
-                poly = out
-                if not poly:
-                    break
-            if not poly:
-                break
-        if poly:
-            pts = np.vstack([np.array(poly), np.mean(poly, axis=0)])
-            best = max(best, float(np.max(np.min(half - np.abs(pts), axis=1))))
-    return best
+    k = len(tris)
+    if k == 0:
+        return 0.0
+    if k > _DENSE:
+        # A dense mesh (a depth height field): its vertices sample the intersection finely
+        # enough, and clipping hundreds of triangles would cost milliseconds.
+        deepest = float(np.max(np.min(half - np.abs(tris.reshape(-1, 3)), axis=1)))
+        if deepest > 0.0:
+            return deepest
+    size = 9  # a triangle clipped by the 6 faces of a box has at most 9 corners
+    poly = np.zeros((k, size, 3))
+    poly[:, :3] = tris
+    n = np.full(k, 3)
+    rows = np.arange(k)[:, None]
+    slots = np.arange(size)[None, :]
+    for axis in range(3):
+        for sign in (1.0, -1.0):
+            valid = slots < n[:, None]
+            nxt = poly[rows, (slots + 1) % np.maximum(n, 1)[:, None]]
+            da = half[axis] - sign * poly[..., axis]
+            db = half[axis] - sign * nxt[..., axis]
+            keep = valid & (da >= 0.0)
+            cross = valid & ((da >= 0.0) != (db >= 0.0))
+            t = da / np.where(cross, da - db, 1.0)
+            inter = poly + (nxt - poly) * t[..., None]
+            cand = np.stack([poly, inter], axis=2).reshape(k, 2 * size, 3)
+            mask = np.stack([keep, cross], axis=2).reshape(k, 2 * size)
+            order = np.argsort(~mask, axis=1, kind="stable")[:, :size]
+            poly = np.take_along_axis(cand, order[..., None], axis=1)
+            n = np.minimum(mask.sum(axis=1), size)
+    valid = slots < n[:, None]
+    centroid = (poly * valid[..., None]).sum(axis=1) / np.maximum(n, 1)[:, None]
+    pts = np.concatenate([poly[valid], centroid[n > 0]])
+    if len(pts) == 0:
+        return 0.0
+    return max(0.0, float(np.max(np.min(half - np.abs(pts), axis=1))))
 
 
 class GraspVerifier:
@@ -227,6 +245,7 @@ class GraspVerifier:
         self._manager.registerObjects(self._objects)
         self._manager.setup()
         self._kinds = {p.kind for p in self._parts}
+        self._triangles: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
 
     # -- geometry of one pick -------------------------------------------------------------
 
@@ -323,12 +342,24 @@ class GraspVerifier:
             if d >= reach:
                 continue
             if d <= 0.0:  # python-fcl returns -1 for a BVHModel in collision
-                tris = (np.asarray(part.vertices)[np.asarray(part.faces)] - p) @ R
-                d = -_clip_depth(tris, half)
+                d = -_clip_depth((self._triangles_near(i, p, np.abs(R) @ half) - p) @ R, half)
             out[part.kind].append((float(d), part.name))
         for hits in out.values():
             hits.sort()
         return out
+
+    def _triangles_near(self, i: int, centre: np.ndarray, extent: np.ndarray) -> np.ndarray:
+        """The triangles (k, 3, 3) of part i whose tray-frame bounding boxes meet the box
+        centre +- extent (m)."""
+        cached = self._triangles.get(i)
+        if cached is None:
+            part = self._parts[i]
+            tris = np.asarray(part.vertices, dtype=float)[np.asarray(part.faces)]
+            cached = (tris, tris.min(axis=1), tris.max(axis=1))
+            self._triangles[i] = cached
+        tris, lo, hi = cached
+        meets = np.all((hi >= centre - extent) & (lo <= centre + extent), axis=1)
+        return tris[meets]
 
     # -- the checks ---------------------------------------------------------------------
 
