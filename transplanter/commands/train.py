@@ -28,6 +28,7 @@ def register(subparsers) -> None:
     p.add_argument("--input-size", type=int, help="override the preset's input size (px)")
     p.add_argument("--imagenet", help="local torchvision MobileNetV2 ImageNet weights (.pth)")
     p.add_argument("--max-batches", type=int, help=argparse.SUPPRESS)
+    p.add_argument("--device", default="cpu", help="torch device, e.g. cpu or cuda (default cpu)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
@@ -53,7 +54,7 @@ def run(args) -> int:
         cfg = replace(PRESETS[args.preset or "cpu"], **overrides)
     entry = train(args.data, args.out, cfg, resume=args.resume, force=args.force,
                   progress=not args.no_progress, max_batches=args.max_batches,
-                  epochs=args.epochs)
+                  epochs=args.epochs, device=args.device)
     val = entry.get("val")
     msg = f"trained {entry.get('epoch', 0)} epochs into {args.out}"
     if val:

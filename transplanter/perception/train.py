@@ -63,7 +63,7 @@ class TrainConfig:
     lr_gamma: float = 0.5  # lr factor per step
     weight_decay: float = 0.0  # Adam L2 weight decay
     input_size: int = 350  # network input (crops are resized to input_size x input_size)
-    precision: str = "fp32"  # "fp32" or "bf16" (CPU autocast)
+    precision: str = "fp32"  # "fp32" or "bf16" (autocast)
     compile_loss: bool = False  # torch.compile the loss (a fused kernel; ~6x faster on CPU)
     val_every: int = 5  # validate with the rectangle metric every this many epochs (and last)
     seed: int = 0  # seeds weights, sample order, augmentation and dropout
@@ -141,11 +141,11 @@ def collate(items: list[dict]) -> dict:
 
 def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = False,
           force: bool = False, progress: bool = True, max_batches: int | None = None,
-          epochs: int | None = None) -> dict:
+          epochs: int | None = None, device: str = "cpu") -> dict:
     """Train a new run with `cfg` (default: the cpu preset), or resume one with its saved
     recipe (`cfg` must then be None); `epochs` overrides the length in both cases.
-    max_batches limits the batches per epoch (for timing and tests). Returns the last
-    history entry."""
+    max_batches limits the batches per epoch (for timing and tests); device: a torch device
+    string ("cpu", "cuda"). Returns the last history entry."""
     run_dir = Path(run_dir)
     ckpt_path = run_dir / "checkpoint.pt"
     if resume and force:
@@ -168,8 +168,9 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
     if epochs is not None:
         cfg = replace(cfg, epochs=epochs)
 
+    dev = torch.device(device)
     torch.manual_seed(cfg.seed)
-    model = make_model(cfg).to(memory_format=torch.channels_last)
+    model = make_model(cfg).to(dev).to(memory_format=torch.channels_last)
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     scheduler = torch.optim.lr_scheduler.StepLR(optimizer, cfg.lr_step_epochs, cfg.lr_gamma)
     history: list[dict] = []
@@ -180,6 +181,8 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
         optimizer.load_state_dict(state["optimizer"])
         scheduler.load_state_dict(state["scheduler"])
         torch.set_rng_state(state["torch_rng"])
+        if dev.type == "cuda" and "cuda_rng" in state:
+            torch.cuda.set_rng_state(state["cuda_rng"], dev)
         history = list(state["history"])
         best = float(state["best"])
         start_epoch = int(state["epoch"])
@@ -215,8 +218,10 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
         for step in range(steps):
             idx = order[step * cfg.batch_size:(step + 1) * cfg.batch_size]
             batch = collate([train_set[int(i)] for i in idx])
+            batch = {k: v.to(dev, non_blocking=True) for k, v in batch.items()}
             x = normalise(batch["image"])
-            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.precision == "bf16"):
+            with torch.autocast(dev.type, dtype=torch.bfloat16,
+                                enabled=cfg.precision == "bf16"):
                 out = model(x)
             terms = loss_fn(out, batch["region"], batch["angle_bin"], batch["width"], cfg.loss)
             optimizer.zero_grad(set_to_none=True)
@@ -232,7 +237,8 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
                  **{f"train_{k}": v / steps for k, v in sums.items()}}
         last = epoch + 1 == cfg.epochs
         if has_val and ((epoch + 1) % cfg.val_every == 0 or last):
-            detector = GraspDetector.from_model(model, cfg.input_size, precision=cfg.precision)
+            detector = GraspDetector.from_model(model, cfg.input_size, device=device,
+                                                precision=cfg.precision)
             dets, labels, empties = detect_split(detector, data_dir, "val", progress=False)
             threshold = calibrate_empty_threshold(dets, empties)
             val = score_detections(with_empty_threshold(dets, threshold), labels, empties)
@@ -259,6 +265,7 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
                 "optimizer": optimizer.state_dict(),
                 "scheduler": scheduler.state_dict(),
                 "torch_rng": torch.get_rng_state(),
+                **({"cuda_rng": torch.cuda.get_rng_state(dev)} if dev.type == "cuda" else {}),
                 "epoch": epoch + 1,
                 "history": history,
                 "best": best,
