@@ -750,9 +750,13 @@ def plot_pareto(rows: Sequence[Mapping[str, float]], path: str | Path,
         if r is not None:
             ax.scatter([r["min_clearance_mm"]], [r["seedlings_per_hour"]], marker=style, s=220,
                        facecolors="none", edgecolors="k", label=name, zorder=4)
-    for r, (x, y) in zip(rows, pts, strict=True):
-        ax.annotate(_short(r, names), (x, y), fontsize=6, xytext=(4, 3),
-                    textcoords="offset points")
+    # Settings often share a clearance (the grasps set it): alternate the labels' sides up
+    # the plot so that neighbours do not print over each other.
+    for n, i in enumerate(np.argsort(pts[:, 1], kind="stable")):
+        side = 1 if n % 2 == 0 else -1
+        ax.annotate(_short(rows[i], names), pts[i], fontsize=6, xytext=(6 * side, 0),
+                    textcoords="offset points", ha="left" if side > 0 else "right",
+                    va="center")
     ax.axhline(3600.0 / COMMERCIAL_PICK_TIME_S, c="grey", ls=":",
                label=f"{COMMERCIAL_PICK_TIME_S:g} s per pick (commercial)")
     if rec is not None:
