@@ -36,12 +36,16 @@ obstacles reach at least as far as the truth's. Tray frame T, metres (planning.f
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy import ndimage
 
 from planning.frames import CameraModel
+from planning.grasp import TrayGrasp
+from planning.gripper import GripperGeometry, gripper_geometry
+from planning.verifier import GraspVerifier, Verdict, VerifierConfig
 from planning.world_model import CellGeometry, MeshPart, WorldModel
 
 
@@ -160,18 +164,22 @@ def _unseen_cells(camera: CameraModel, tray: WorldModel, substrate: np.ndarray,
     return out
 
 
-def depth_world_model(
-    depth: np.ndarray,
-    camera: CameraModel,
-    tray: WorldModel,
-    config: DepthModelConfig | None = None,
-) -> WorldModel:
-    """The obstacle world seen in `depth` ((H, W) metres along the optical axis of `camera`; 0,
-    NaN or inf where nothing was seen), on the known `tray` (its cells and wall parts; its
-    seedling parts and per-cell seedling fields are not used, its substrate_z only where a cell
-    shows no soil). Returns a WorldModel in the tray frame whose parts are the walls of `tray`
-    and one "leaf" height-field mesh "depth/r<row>c<col>" per cell tile."""
-    cfg = DepthModelConfig() if config is None else config
+@dataclass(frozen=True)
+class _HeightField:
+    """One depth image as a grid of tray-frame points: p (hb, wb, 3) after the conservative
+    growth and the bridge rule; obstacle (hb, wb): the points above a known surface; flat
+    (hb, wb): the cell index under each point; pooled (hb, wb): the grid's depths (m);
+    substrate (n_cells,): each cell's measured soil height (the tray's where none was seen)."""
+
+    p: np.ndarray
+    obstacle: np.ndarray
+    flat: np.ndarray
+    pooled: np.ndarray
+    substrate: np.ndarray
+
+
+def _height_field(depth: np.ndarray, camera: CameraModel, tray: WorldModel,
+                  cfg: DepthModelConfig) -> _HeightField:
     depth = np.asarray(depth)
     if depth.ndim != 2 or depth.shape != (camera.height, camera.width):
         raise ValueError(f"depth image of shape {depth.shape} does not match the camera's "
@@ -219,17 +227,48 @@ def depth_world_model(
         obstacle = obstacle | nearer
 
     p = _clamp_bridges(p, obstacle, cfg.occlusion_reach)
+    return _HeightField(p, obstacle, flat, pooled, substrate)
+
+
+def _obstacle_quads(hf: _HeightField) -> np.ndarray:
+    """(n, 4) grid indices (row-major into hf.p) of the quads with an obstacle corner."""
+    hb, wb = hf.obstacle.shape
+    idx = np.arange(hb * wb).reshape(hb, wb)
+    quads = np.stack([idx[:-1, :-1], idx[:-1, 1:], idx[1:, 1:], idx[1:, :-1]], axis=-1)
+    quads = quads.reshape(-1, 4)
+    ob = hf.obstacle.ravel()
+    return quads[ob[quads].any(axis=1)]
+
+
+def _quad_mesh(points: np.ndarray, quads: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(vertices, faces) of the grid quads (n, 4), two triangles each, unused points dropped."""
+    used, inverse = np.unique(quads, return_inverse=True)
+    q = inverse.reshape(-1, 4).astype(np.int32)
+    return points[used], np.concatenate([q[:, [0, 1, 2]], q[:, [0, 2, 3]]])
+
+
+def depth_world_model(
+    depth: np.ndarray,
+    camera: CameraModel,
+    tray: WorldModel,
+    config: DepthModelConfig | None = None,
+) -> WorldModel:
+    """The obstacle world seen in `depth` ((H, W) metres along the optical axis of `camera`; 0,
+    NaN or inf where nothing was seen), on the known `tray` (its cells and wall parts; its
+    seedling parts and per-cell seedling fields are not used, its substrate_z only where a cell
+    shows no soil). Returns a WorldModel in the tray frame whose parts are the walls of `tray`
+    and one "leaf" height-field mesh "depth/r<row>c<col>" per cell tile."""
+    cfg = DepthModelConfig() if config is None else config
+    hf = _height_field(depth, camera, tray, cfg)
+    substrate = hf.substrate
+    n_cells = tray.rows * tray.cols
     unseen = _unseen_cells(camera, tray, substrate, cfg)
 
     # Grid quads with an obstacle corner, two triangles each, grouped by the cell of corner 0.
-    hb, wb = pooled.shape
-    idx = np.arange(hb * wb).reshape(hb, wb)
-    a, b, c, e = idx[:-1, :-1], idx[:-1, 1:], idx[1:, 1:], idx[1:, :-1]
-    ob = obstacle.ravel()
-    keep = ob[a] | ob[b] | ob[c] | ob[e]
-    a, b, c, e = a[keep], b[keep], c[keep], e[keep]
-    owner = flat.ravel()[a]
-    verts_all = p.reshape(-1, 3)
+    quads = _obstacle_quads(hf)
+    owner = hf.flat.ravel()[quads[:, 0]]
+    verts_all = hf.p.reshape(-1, 3)
+    ob = hf.obstacle.ravel()
     parts = list(tray.parts_of("wall"))
     top = np.full(n_cells, -math.inf)
     for k in unseen:
@@ -241,14 +280,10 @@ def depth_world_model(
         parts.append(MeshPart("leaf", f"depth/unseen/r{cell.row}c{cell.col}", (cell.row, cell.col),
                               *_box_mesh(lo, hi), (1.0, 0.0, 0.0, 1.0)))
     for k in np.unique(owner):
-        sel = owner == k
-        quads = np.stack([a[sel], b[sel], c[sel], e[sel]], axis=1)
-        used, inverse = np.unique(quads, return_inverse=True)
-        q = inverse.reshape(-1, 4).astype(np.int32)
-        faces = np.concatenate([q[:, [0, 1, 2]], q[:, [0, 2, 3]]])
-        verts = verts_all[used]
+        sel = quads[owner == k]
+        verts, faces = _quad_mesh(verts_all, sel)
         r, cc = divmod(int(k), tray.cols)
-        top[k] = float(np.max(verts[ob[used], 2]))
+        top[k] = float(np.max(verts_all[np.unique(sel)][ob[np.unique(sel)], 2]))
         parts.append(MeshPart("leaf", f"depth/r{r}c{cc}", (r, cc), verts, faces,
                               (0.2, 0.7, 0.2, 1.0)))
 
@@ -266,3 +301,208 @@ def depth_world_model(
     cells = tuple(cells)
     return WorldModel(tray_type=tray.tray_type, rows=tray.rows, cols=tray.cols,
                       pitch=np.asarray(tray.pitch), cells=cells, parts=tuple(parts))
+
+
+def finger_view_points(grasp: Sequence[float], gripper: GripperGeometry | None = None
+                       ) -> np.ndarray:
+    """(2, 2) tray-frame points (x, y) m over which the head camera is centred for a grasp
+    (x, y m, phi rad, w m): the centres of the left (+ closing direction, as in
+    planning.verifier) and the right finger blade's footprint at the opening w."""
+    g = gripper_geometry() if gripper is None else gripper
+    x, y, phi, w = (float(v) for v in grasp)
+    off = 0.5 * w + 0.5 * g.finger_thickness
+    d = np.array([math.cos(phi), math.sin(phi)]) * off
+    return np.array([[x, y] + d, [x, y] - d])
+
+
+FINGER_SIDES = (("left", 1.0), ("right", -1.0))
+"""The fingers in the order of finger_view_points and of a grasp model's captures: name and the
+side of the closing axis (+1: along +phi) they sit on."""
+
+
+def grasp_depth_model(
+    grasp: Sequence[float],
+    cell: tuple[int, int],
+    captures: Sequence[tuple[np.ndarray, CameraModel]],
+    tray: WorldModel,
+    config: DepthModelConfig | None = None,
+    verifier_config: VerifierConfig | None = None,
+    gripper: GripperGeometry | None = None,
+) -> WorldModel:
+    """The obstacle world of one grasp (x, y m, phi rad, w m) in `cell` (row, col), from two
+    head-camera captures [(depth (H, W) m, camera), ...] whose optical axes stand over the left
+    and the right finger (finger_view_points), on the known `tray` (its cells and walls).
+
+    Each capture becomes a height field as in depth_world_model (pooling, growth, surfaces,
+    bridges), and keeps the quads (with an obstacle corner) whose bounding box meets its own
+    finger's region: the blade's footprint grown by `reach` (the verifier_config's
+    clearance_range, so that clearances are measured as far as the verifier reports them), cut at
+    the grasp's centre line on that finger's side (grasp frame: closing axis u, blade length v).
+    Why this is sound (never accepts what the truth rejects):
+
+    * The camera's optical axis A lies inside the finger's convex grown footprint K. Whatever
+      hides behind a surface lies on the camera's ray through it, beyond it: from a point
+      outside K's column such a ray only moves away from A, so it never enters K's column (if it
+      did, the point, between A and the ray's continuation, would lie in the convex K). Every
+      occlusion shadow falls away from the finger, and a hidden obstacle inside K's column lies
+      under a seen surface inside that column.
+    * A vertical sweep of K's column from the soil up to the travel height (safe_height, or
+      max_plant_height if higher: in view, checked, else the grown footprint is a solid
+      "depth/head/unseen/..." box) that contains a hidden obstacle therefore crosses the sheet
+      of seen surfaces and bridges inside that column, which this capture's mesh holds; so a
+      sweep that keeps `reach` from the mesh keeps it from the truth. Nothing stands above the
+      travel height (the gantry would hit it between cells).
+    * The other finger's capture adds obstacles only on its own side: more obstacles never
+      accept more. Its shadows, which may fall toward this finger, are cut at the centre line
+      (a blade with its margins stays on its side while w / 2 exceeds the margins).
+
+    The palm is checked against these meshes and the canopy top; what lies beside the fingers'
+    regions under the palm is not seen, so the palm's lowest point over the descent, less
+    palm_clearance, must lie above max_plant_height (no plant reaches it: the tallest of 719
+    grown plants measured 82.6 mm above the rim, the palm's lower face stays above 89 mm at the
+    default insertion), else the palm's grown footprint is a solid
+    "depth/head/unseen/.../palm" box. The target cell's substrate is the lower of the two
+    captures' soil levels, its canopy top the highest obstacle either capture sees over the cell
+    and its 8 neighbours; parts: the walls of those 9 cells and one "leaf" mesh
+    "depth/head/r<row>c<col>/<finger>" per capture.
+    """
+    cfg = DepthModelConfig() if config is None else config
+    vcfg = VerifierConfig() if verifier_config is None else verifier_config
+    g = gripper_geometry() if gripper is None else gripper
+    if len(captures) != len(FINGER_SIDES):
+        raise ValueError(f"grasp_depth_model needs {len(FINGER_SIDES)} captures (left, right "
+                         f"finger), got {len(captures)}")
+    reach = vcfg.clearance_range
+    view_top = max(cfg.max_plant_height, vcfg.safe_height)
+    x, y, phi, w = (float(v) for v in grasp)
+    r0, c0 = int(cell[0]), int(cell[1])
+    tray.cell(r0, c0)  # a cell outside the tray is an error here
+    k0 = r0 * tray.cols + c0
+    near = {(r, c) for r in range(r0 - 1, r0 + 2) for c in range(c0 - 1, c0 + 2)}
+    near_flat = np.array([r * tray.cols + c for r, c in near
+                          if 0 <= r < tray.rows and 0 <= c < tray.cols])
+    axis = np.array([math.cos(phi), math.sin(phi)])
+    normal = np.array([-axis[1], axis[0]])
+    t, hw = g.finger_thickness, 0.5 * g.finger_width
+    u_lo, u_hi, v_hi = max(0.0, 0.5 * w - reach), 0.5 * w + t + reach, hw + reach
+    parts = [p for p in tray.parts_of("wall") if p.cell is None or tuple(p.cell) in near]
+    substrate = []
+    top = -math.inf
+    fields = []
+    for (depth, camera), (name, side) in zip(captures, FINGER_SIDES, strict=True):
+        hf = _height_field(depth, camera, tray, cfg)
+        fields.append(hf)
+        substrate.append(float(hf.substrate[k0]))
+        seen_near = hf.obstacle & np.isin(hf.flat, near_flat)
+        if seen_near.any():
+            top = max(top, float(np.max(hf.p[..., 2][seen_near])))
+        quads = _obstacle_quads(hf)
+        pts = hf.p.reshape(-1, 3)
+        rel = pts[:, :2] - np.array([x, y])
+        su, sv = side * (rel @ axis), rel @ normal
+        qu, qv = su[quads], sv[quads]
+        meets = ((qu.max(axis=1) >= u_lo) & (qu.min(axis=1) <= u_hi)
+                 & (qv.max(axis=1) >= -v_hi) & (qv.min(axis=1) <= v_hi))
+        if meets.any():
+            verts, faces = _quad_mesh(pts, quads[meets])
+            parts.append(MeshPart("leaf", f"depth/head/r{r0}c{c0}/{name}", (r0, c0), verts, faces,
+                                  (0.2, 0.7, 0.2, 1.0)))
+    z_soil = min(substrate)
+    for (_, camera), (name, side) in zip(captures, FINGER_SIDES, strict=True):
+        # The finger's grown footprint (a rectangle in the grasp frame) from the soil up to the
+        # tallest plant must be in view, or nothing can be said about it.
+        corners = np.array([[x, y] + side * su_ * axis + sv_ * normal
+                            for su_ in (u_lo, u_hi) for sv_ in (-v_hi, v_hi)])
+        column = np.array([[*xy, z] for xy in corners for z in (z_soil, view_top)])
+        uv = camera.project(column)
+        inside = ((uv[:, 0] >= -0.5) & (uv[:, 0] <= camera.width - 0.5)
+                  & (uv[:, 1] >= -0.5) & (uv[:, 1] <= camera.height - 0.5))
+        if not inside.all():
+            lo = np.array([*corners.min(axis=0), z_soil + cfg.surface_tolerance])
+            hi = np.array([*corners.max(axis=0), view_top])
+            top = max(top, cfg.max_plant_height)
+            parts.append(MeshPart("leaf", f"depth/head/unseen/r{r0}c{c0}/{name}", (r0, c0),
+                                  *_box_mesh(lo, hi), (1.0, 0.0, 0.0, 1.0)))
+    palm_low = z_soil - vcfg.insertion_depth + g.palm_bottom
+    if palm_low - vcfg.palm_clearance <= cfg.max_plant_height:
+        px, py = 0.5 * g.palm_size[0] + reach, 0.5 * g.palm_size[1] + reach
+        corners = np.array([[x, y] + a * axis + b * normal for a in (-px, px) for b in (-py, py)])
+        lo = np.array([*corners.min(axis=0), palm_low - vcfg.palm_clearance])
+        hi = np.array([*corners.max(axis=0), cfg.max_plant_height])
+        parts.append(MeshPart("leaf", f"depth/head/unseen/r{r0}c{c0}/palm", (r0, c0),
+                              *_box_mesh(lo, hi), (1.0, 0.0, 0.0, 1.0)))
+    cells = []
+    for k, c in enumerate(tray.cells):
+        cells.append(CellGeometry(
+            row=c.row, col=c.col, centre=np.asarray(c.centre), opening=c.opening,
+            bottom=c.bottom, depth=c.depth,
+            substrate_z=z_soil if k == k0 else float(fields[0].substrate[k]),
+            canopy_top_z=(top if math.isfinite(top) else None) if k == k0 else None,
+        ))
+    return WorldModel(tray_type=tray.tray_type, rows=tray.rows, cols=tray.cols,
+                      pitch=np.asarray(tray.pitch), cells=tuple(cells), parts=tuple(parts))
+
+
+class HeadDepthVerifier:
+    """Grasp verification on head-camera depth images, without ground truth.
+
+    For each grasp it asks `capture` for two depth images from the gantry-head camera, centred
+    over the left and the right finger (`camera_at(x, y)` gives the CameraModel there, e.g.
+    sim.camera.head_camera_model), builds grasp_depth_model from them, and checks the grasp
+    with a planning.verifier.GraspVerifier on that model. On a machine this is two short stops of
+    the head over the landing points before the descent; the captures may come from any moment
+    before the pick (an earlier image holds at least the obstacles of a later one: picking only
+    removes plants). The models of the grasps verified are kept (`model`), so the motion is
+    planned on the heights that were checked.
+
+    tray: the known tray geometry (cells, walls); capture: CameraModel -> depth image (H, W) m
+    along the optical axis; camera_at: (x, y) tray point (m) -> CameraModel; config, verifier
+    config and gripper: as for depth_world_model and GraspVerifier."""
+
+    def __init__(
+        self,
+        tray: WorldModel,
+        capture: Callable[[CameraModel], np.ndarray],
+        camera_at: Callable[[float, float], CameraModel],
+        config: DepthModelConfig | None = None,
+        verifier_config: VerifierConfig | None = None,
+        gripper: GripperGeometry | None = None,
+    ) -> None:
+        self.world = tray
+        self.capture = capture
+        self.camera_at = camera_at
+        self.depth_config = DepthModelConfig() if config is None else config
+        self.config = VerifierConfig() if verifier_config is None else verifier_config
+        self.gripper = gripper_geometry() if gripper is None else gripper
+        self.captures = 0  # depth images taken so far
+        self._models: dict[tuple, WorldModel] = {}
+
+    def model(self, grasp: Sequence[float], cell: tuple[int, int]) -> WorldModel:
+        """The grasp's obstacle world (grasp_depth_model of its two captures), made once."""
+        key = ((int(cell[0]), int(cell[1])), tuple(float(v) for v in grasp))
+        world = self._models.get(key)
+        if world is None:
+            captures = []
+            for x, y in finger_view_points(key[1], self.gripper):
+                camera = self.camera_at(float(x), float(y))
+                captures.append((self.capture(camera), camera))
+                self.captures += 1
+            world = grasp_depth_model(key[1], key[0], captures, self.world, self.depth_config,
+                                      self.config, self.gripper)
+            self._models[key] = world
+        return world
+
+    def verify(self, grasp: Sequence[float], cell: tuple[int, int] | None = None) -> Verdict:
+        """The Verdict of one tray-frame grasp (x, y m, phi rad, w m) for cell (row, col)
+        (default: the cell under the grasp point) on its head-capture model."""
+        grasp = TrayGrasp(*(float(v) for v in grasp))
+        if not all(math.isfinite(v) for v in grasp):
+            raise ValueError(f"grasp {tuple(grasp)} has a non-finite value")
+        if cell is None:
+            cell = GraspVerifier(replace(self.world, parts=())).cell_at(grasp.x, grasp.y)
+        world = self.model(grasp, cell)
+        return GraspVerifier(world, self.gripper, self.config).verify(grasp, cell)
+
+    def verify_tray(self, grasps: dict[tuple[int, int], Sequence[float]]) -> dict:
+        """{(row, col): grasp} -> {(row, col): Verdict}."""
+        return {rc: self.verify(g, rc) for rc, g in grasps.items()}

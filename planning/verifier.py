@@ -168,7 +168,7 @@ class _Sweep:
     kinds: tuple[str, ...]
 
 
-def _clip_depth(tris: np.ndarray, half: np.ndarray) -> float:
+def clip_depth(tris: np.ndarray, half: np.ndarray) -> float:
     """Deepest point (m) inside the box |q_i| <= half_i of the triangles (k, 3, 3) given in the
     box frame: the largest min_i(half_i - |q_i|) over the vertices and centroids of the triangles
     clipped to the box (Sutherland-Hodgman, all triangles at once), 0 when nothing lies inside."""
@@ -342,7 +342,7 @@ class GraspVerifier:
             if d >= reach:
                 continue
             if d <= 0.0:  # python-fcl returns -1 for a BVHModel in collision
-                d = -_clip_depth((self._triangles_near(i, p, np.abs(R) @ half) - p) @ R, half)
+                d = -clip_depth((self._triangles_near(i, p, np.abs(R) @ half) - p) @ R, half)
             out[part.kind].append((float(d), part.name))
         for hits in out.values():
             hits.sort()

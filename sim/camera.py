@@ -63,7 +63,7 @@ def X_TC_matrix(model: CameraModel) -> np.ndarray:
     return X
 
 
-def render_cameras(model: CameraModel, config: CameraConfig | None = None):
+def render_cameras(model: CameraModel, config: CameraConfig | HeadCameraConfig | None = None):
     """(ColorRenderCamera, DepthRenderCamera) of Drake with the intrinsics of `model`; the sensor
     body frame is the camera frame itself (X_BS = identity), so X_WB = X_WT X_TC."""
     config = config or CameraConfig()
@@ -99,3 +99,50 @@ def render_cameras(model: CameraModel, config: CameraConfig | None = None):
         ColorRenderCamera(core, show_window=False),
         DepthRenderCamera(core, DepthRange(config.depth_min, config.depth_max)),
     )
+
+
+@dataclass(frozen=True)
+class HeadCameraConfig:
+    """The gantry-head depth camera (eye-in-hand): it rides on the gantry carriage and images
+    each cell from straight above just before the pick, when the gantry arrives over the cell at
+    the travel height. From there a stem is seen nearly end-on and a leaf edge next to the finger
+    landing zone lies a few millimetres off the optical axis, so the occlusion shadows that hide
+    the soil beside a stem shrink from about 20 mm (the tray camera, up to 0.27 m off axis) to a
+    fraction of a millimetre. Lengths in metres, angles in degrees."""
+
+    width: int = 512  # image width in pixels (a small global-shutter depth sensor)
+    height: int = 512  # image height in pixels
+    height_above_tray: float = 0.25  # optical centre above the rim plane z_T = 0 (m): above the
+    # travel height of the finger tips (0.10 m) and the blades (0.12 m) that hang below it
+    fov_y_deg: float = 36.0  # square field of view: at 0.08 m above the rim (the tallest plant)
+    # it spans 110 mm, a 128-cell tray's cell and its 8 neighbours; 0.16 mm per pixel on the rim
+    near: float = 0.02  # render clipping: nearest distance drawn (m)
+    far: float = 1.0  # render clipping: farthest distance drawn (m)
+    depth_min: float = 0.02  # depth image: nearer than this reads 0 (m)
+    depth_max: float = 1.0  # depth image: farther than this reads +inf (m)
+    renderer_name: str = "vtk"  # name of the SceneGraph renderer the camera uses
+
+    def __post_init__(self) -> None:
+        if self.width <= 0 or self.height <= 0:
+            raise ValueError(f"head camera size {self.width} x {self.height}: both must be > 0 px")
+        if not 0.0 < self.fov_y_deg < 180.0:
+            raise ValueError(f"head camera fov_y_deg {self.fov_y_deg}: must lie in (0, 180) "
+                             "degrees")
+        if self.height_above_tray <= 0.0:
+            raise ValueError(f"head camera height_above_tray {self.height_above_tray}: must be "
+                             "> 0 m")
+        if not 0.0 < self.near < self.far or not 0.0 < self.depth_min < self.depth_max:
+            raise ValueError("head camera clipping/depth ranges: need 0 < near < far, "
+                             "0 < min < max")
+
+
+def head_camera_model(config: HeadCameraConfig | None, x_T: float, y_T: float) -> CameraModel:
+    """The pinhole model of the head camera centred over the tray point (x_T, y_T) (m, tray
+    frame), `height_above_tray` above the rim, looking straight down with the conventions of
+    planning.frames (x_C = +x_T, y_C = -y_T; principal point at the image centre)."""
+    config = config or HeadCameraConfig()
+    model = CameraModel.looking_down(
+        config.width, config.height, math.radians(config.fov_y_deg), config.height_above_tray
+    )
+    return CameraModel(model.width, model.height, model.fx, model.fy, model.cx, model.cy,
+                       model.R_TC, np.array([float(x_T), float(y_T), config.height_above_tray]))

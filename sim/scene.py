@@ -44,7 +44,13 @@ import numpy as np
 from planning.frames import CameraModel
 from planning.gripper import JOINT_NAMES, URDF_PATH
 from planning.world_model import MeshPart, WorldModel
-from sim.camera import CameraConfig, camera_model, render_cameras
+from sim.camera import (
+    CameraConfig,
+    HeadCameraConfig,
+    X_TC_matrix,
+    camera_model,
+    render_cameras,
+)
 from sim.obj import mesh_to_obj
 
 PART_LABEL_OFFSET = 100
@@ -555,6 +561,26 @@ class TrayRenderer:
         if label:
             lab = np.array(sensor.label_image_output_port().Eval(ctx).data[:, :, 0], np.int32)
         return RenderedTray(rgb, d, lab, self.camera, dict(self.part_labels))
+
+    def render_depth(self, camera: CameraModel, config: HeadCameraConfig | None = None
+                     ) -> np.ndarray:
+        """The depth image (H, W) float32, metres along the optical axis (+inf beyond
+        depth_max, 0 nearer than depth_min) of the current tray seen by a camera with the
+        intrinsics and pose X_TC of `camera` (tray frame), e.g. sim.camera.head_camera_model;
+        clipping and depth range from `config` (default HeadCameraConfig()). Depth only, with
+        this renderer's engine: no colour or label pass, no sensor system; the gantry is not
+        in this scene (as if parked out of view)."""
+        config = config or HeadCameraConfig()
+        if not self._scene_graph.HasRenderer(config.renderer_name):
+            raise ValueError(f"render_depth: no renderer {config.renderer_name!r} (this "
+                             f"renderer has {self.camera_config.renderer_name!r})")
+        from pydrake.math import RigidTransform
+
+        _, depth_camera = render_cameras(camera, config)
+        query = self._scene_graph.get_query_output_port().Eval(self._sg_context)
+        X_WC = RigidTransform(self.X_WT @ X_TC_matrix(camera))
+        image = query.RenderDepthImage(depth_camera, self._scene_graph.world_frame_id(), X_WC)
+        return np.array(image.data[:, :, 0])
 
 
 def render_scene(scene: TrayScene, context) -> RenderedTray:

@@ -38,7 +38,7 @@ import fcl
 import numpy as np
 
 from planning.gripper import GripperGeometry, gripper_geometry
-from planning.verifier import _clip_depth
+from planning.verifier import clip_depth
 from planning.world_model import MeshPart, WorldModel
 
 DAMAGE_KINDS = ("leaf", "stem")
@@ -244,7 +244,7 @@ class _Boxes:
     def depth(self, i: int, e: int, part: _Part, X_MW: np.ndarray) -> float:
         """Penetration (m) of the part into box (i, e) (planning.verifier's definition)."""
         R_MB, p_MB = self._in_mesh_frame(i, e, X_MW)
-        return _clip_depth((part.triangles - p_MB) @ R_MB, self.half[i, e])
+        return clip_depth((part.triangles - p_MB) @ R_MB, self.half[i, e])
 
 
 def _rot_z(phi: float) -> np.ndarray:
