@@ -154,7 +154,11 @@ def test_every_variant_runs(variant):
 
 
 def test_mam_alpha_and_bad_names():
-    assert float(LRGN(LRGNConfig(**TINY)).att_s.alpha.detach()) == 1.0
+    model = LRGN(LRGNConfig(**TINY))
+    assert float(model.att_s.alpha.detach()) == 1.0
+    # Heads start at the prior probability 0.01 (bias = logit(0.01)).
+    bias = model.angle_head.body[-1].bias.detach()
+    assert torch.allclose(torch.sigmoid(bias), torch.full_like(bias, 0.01))
     with pytest.raises(ValueError, match="unknown LRGN variant"):
         LRGNConfig.named("resnet")
     with pytest.raises(ValueError, match="attention"):

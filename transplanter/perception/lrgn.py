@@ -90,6 +90,7 @@ class LRGNConfig:
     fuse_channels: int = 256  # DGFM 3x3 output channels (per input)
     head_channels: int = 128  # channels inside each head
     dropout: float = 0.1  # dropout inside the heads (AFFGA-Net uses dropout in its heads)
+    prior: float = 0.01  # initial sigmoid output of every head (bias initialisation)
 
     def __post_init__(self):
         if self.attention not in ATTENTIONS:
@@ -340,8 +341,13 @@ class Head(nn.Module):
     """AFFGA-Net head (2.4.5): 3x3 conv, 3x3 conv, 2x2 transposed conv (x2), 1x1 conv to
     `cout` logits, bilinear upsampling to `size`."""
 
-    def __init__(self, cin: int, cout: int, channels: int = 128, dropout: float = 0.1):
+    def __init__(self, cin: int, cout: int, channels: int = 128, dropout: float = 0.1,
+                 prior: float = 0.01):
         super().__init__()
+        out = nn.Conv2d(channels, cout, 1)
+        # Start every sigmoid at `prior` (the prior-probability bias of Lin et al. 2017): the
+        # targets are almost all zero, and from 0.5 the first epochs only learn that.
+        nn.init.constant_(out.bias, math.log(prior / (1.0 - prior)))
         self.body = nn.Sequential(
             conv_bn_relu(cin, channels, 3),
             nn.Dropout2d(dropout),
@@ -349,7 +355,7 @@ class Head(nn.Module):
             nn.ConvTranspose2d(channels, channels, 2, stride=2, bias=False),
             nn.BatchNorm2d(channels),
             nn.ReLU(inplace=True),
-            nn.Conv2d(channels, cout, 1),
+            out,
         )
 
     def forward(self, x: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
@@ -390,10 +396,10 @@ class LRGN(nn.Module):
             fused = sc + bc
         self.att_s = make_attention(config.attention, fused)
         self.att_l = make_attention(config.attention, fused)
-        hc, p = config.head_channels, config.dropout
-        self.region_head = Head(fused, 1, hc, p)
-        self.angle_head = Head(fused, config.angle_classes, hc, p)
-        self.width_head = Head(fused, 1, hc, p)
+        hc, p, q = config.head_channels, config.dropout, config.prior
+        self.region_head = Head(fused, 1, hc, p, q)
+        self.angle_head = Head(fused, config.angle_classes, hc, p, q)
+        self.width_head = Head(fused, 1, hc, p, q)
 
     def _fuse(self, module: DGFM | None, shallow: torch.Tensor, deep: torch.Tensor):
         if module is not None:
