@@ -2,8 +2,9 @@
 
 As in the paper (Section 2.5): the region map is smoothed lightly (Gaussian, sigma 2 input px)
 and its peaks are the grasp centres; at each centre the angle is the best of the K/2 two-finger
-angle classes (the probabilities of bins k and k + K/2 are added, since both encode one grasp)
-and the width is the width map times omega. The top few peaks (non-maximum suppression over a
+angle classes (the probabilities of bins k and k + K/2 are added, since both encode one grasp,
+and summed over a small window around the peak) and the width is the width map times omega
+where that class is most confident. The top few peaks (non-maximum suppression over a
 window) are returned best first for the verifier to choose from. A cell is called empty when its
 highest smoothed region probability is below the checkpoint's `empty_threshold`.
 
@@ -200,8 +201,7 @@ class GraspDetector:
                 if j > 0 and score <= 0.0:
                     break
                 v, u = divmod(flat, size)
-                kb = int(torch.argmax(angle_pair[b, :, v, u]))
-                w = float(maps["width"][b, 0, v, u]) * encoding.WIDTH_SCALE
+                kb, w = self._angle_width(angle_pair[b], maps["width"][b, 0], v, u, r // 2)
                 cands.append(Candidate(
                     u=(u + 0.5) * s - 0.5,
                     v=(v + 0.5) * s - 0.5,
@@ -211,6 +211,21 @@ class GraspDetector:
                 ))
             out.append(Detection(tuple(cands), 1.0 - peak, peak < self.empty_threshold))
         return out
+
+    @staticmethod
+    def _angle_width(angle_pair: torch.Tensor, width: torch.Tensor, v: int, u: int,
+                     r: int) -> tuple[int, float]:
+        """Best two-finger angle class and width (input px) for a peak at (u, v): the angle
+        probabilities are summed over a (2r+1)^2 window (the angle head's region may sit a pixel
+        or two beside the smoothed region peak), the width is read where, in that window, the
+        best class is most confident."""
+        h, w = width.shape
+        v0, v1, u0, u1 = max(v - r, 0), min(v + r + 1, h), max(u - r, 0), min(u + r + 1, w)
+        win = angle_pair[:, v0:v1, u0:u1]
+        kb = int(torch.argmax(win.sum(dim=(1, 2))))
+        flat = int(torch.argmax(win[kb]))
+        dv, du = divmod(flat, u1 - u0)
+        return kb, float(width[v0 + dv, u0 + du]) * encoding.WIDTH_SCALE
 
     @staticmethod
     def _check(crops: np.ndarray) -> np.ndarray:
