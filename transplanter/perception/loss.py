@@ -1,9 +1,14 @@
 """The LRGN loss (paper Section 2.5): sigmoid + binary cross-entropy on each head, weighted
 1 L_region + 10 L_angle + 5 L_width (AFFGA-Net's public code uses 1 / 10 / 1).
 
-Every term is the mean over all pixels (and, for the angle, all K channels), as in AFFGA-Net:
-the angle and width targets are zero outside the grasp region, so the heads also learn to stay
-silent there. The logits may be bfloat16 (autocast); the loss is computed in float32.
+With `mask="all"` every term is the mean over all pixels (and, for the angle, all K channels),
+as in AFFGA-Net: the angle and width targets are zero outside the grasp region, so the heads
+also learn to stay silent there. With `mask="region"` the angle and width terms are the mean
+over the labelled region pixels only. Why: a seedling's region is ~0.2% of a crop, so in the
+all-pixel mean the two positive angle bins of a region pixel weigh ~1e-5 of the term and the
+heads first learn only to stay silent; inference reads the angle and width at the region peak
+only, so the region mean trains exactly what is used, in far fewer steps (the CPU preset).
+The logits may be bfloat16 (autocast); the loss is computed in float32.
 
 Targets come in the compact form of data.py: region (B, H, W) 0/1, angle_bin (B, H, W) the bin
 of the grasp angle (-1 outside the region), width (B, H, W) = width_px / omega. The angle term
@@ -18,6 +23,8 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as F
 
+LOSS_MASKS = ("all", "region")
+
 
 @dataclass(frozen=True)
 class LossWeights:
@@ -26,6 +33,11 @@ class LossWeights:
     region: float = 1.0  # L_reg
     angle: float = 10.0  # L_ang
     width: float = 5.0  # L_wid (AFFGA-Net's code: 1.0)
+    mask: str = "all"  # pixels of the angle and width terms: "all" (AFFGA-Net) or "region"
+
+    def __post_init__(self):
+        if self.mask not in LOSS_MASKS:
+            raise ValueError(f"loss mask must be one of {LOSS_MASKS}, got {self.mask!r}")
 
 
 def bce_with_logits(logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
@@ -47,16 +59,44 @@ def angle_bce(logits: torch.Tensor, angle_bin: torch.Tensor) -> torch.Tensor:
     return F.softplus(x).mean() - (picked[:, 0] * inside).sum() / x.numel()
 
 
+def region_bce(logits: torch.Tensor, target: torch.Tensor, inside: torch.Tensor) -> torch.Tensor:
+    """Mean BCE of logits (B, H, W) against target over the pixels where inside (B, H, W) is 1
+    (0 when no pixel is inside)."""
+    x = logits.float()
+    per_pixel = F.softplus(x) - target * x
+    return (per_pixel * inside).sum() / inside.sum().clamp_min(1.0)
+
+
+def region_angle_bce(logits: torch.Tensor, angle_bin: torch.Tensor) -> torch.Tensor:
+    """Mean over region pixels (angle_bin >= 0) of the K-channel BCE against the two-hot
+    encoding of angle_bin (0 when no pixel is inside)."""
+    x = logits.float()
+    k = x.shape[1]
+    inside = (angle_bin >= 0).float()
+    k1 = angle_bin.clamp_min(0)
+    k2 = (k1 + k // 2) % k
+    picked = x.gather(1, k1[:, None]) + x.gather(1, k2[:, None])
+    per_pixel = (F.softplus(x).sum(1) - picked[:, 0]) / k
+    return (per_pixel * inside).sum() / inside.sum().clamp_min(1.0)
+
+
 def grasp_loss(outputs: dict[str, torch.Tensor], region: torch.Tensor, angle_bin: torch.Tensor,
                width: torch.Tensor, weights: LossWeights = LossWeights()
                ) -> dict[str, torch.Tensor]:
     """outputs: logits {"region" (B,1,H,W), "angle" (B,K,H,W), "width" (B,1,H,W)}; compact
     targets as in the module docstring. Returns {"loss": the weighted total, "region", "angle",
     "width": the unweighted terms}."""
+    if weights.mask == "region":
+        inside = (angle_bin >= 0).float()
+        angle = region_angle_bce(outputs["angle"], angle_bin)
+        width_term = region_bce(outputs["width"][:, 0], width, inside)
+    else:
+        angle = angle_bce(outputs["angle"], angle_bin)
+        width_term = bce_with_logits(outputs["width"][:, 0], width)
     terms = {
         "region": bce_with_logits(outputs["region"][:, 0], region),
-        "angle": angle_bce(outputs["angle"], angle_bin),
-        "width": bce_with_logits(outputs["width"][:, 0], width),
+        "angle": angle,
+        "width": width_term,
     }
     total = (weights.region * terms["region"] + weights.angle * terms["angle"]
              + weights.width * terms["width"])

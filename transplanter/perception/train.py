@@ -14,13 +14,13 @@ Presets:
   paper  Adam lr 1e-3, batch 16, 200 epochs, lr halved every 50 epochs, 350 px input, fp32
          (the paper's recipe, for a GPU).
   cpu    the same optimiser at 192 px input (the 350 px crops resized by 0.55), batch 8,
-         bfloat16 autocast + channels_last and a compiled loss, 16 epochs with the lr halved
-         every 6. Why: on two otherwise idle AMX cores a bf16 training step of the full LRGN
-         costs about 0.15 s per crop at 224 px (fp32: 8x more, 350 px: ~2.5x more), about
-         0.11 s at 192 px, so 16 epochs of the ~1,500 training crops of 12 trays take about
-         45 minutes (852 crops: about 25). 192 px keeps ~1.8 crop px per input px, well inside
-         the rectangle metric's tolerance (a 45 px grasp with a 22 px jaw stays above Jaccard
-         0.25 up to ~13 px off across the jaw).
+         bfloat16 autocast + channels_last and a compiled loss, 12 epochs with the lr halved
+         every 5, angle and width losses over the region pixels (loss.py says why). Why: on
+         two otherwise idle AMX cores a bf16 training step of the full LRGN costs about 0.15 s
+         per crop at 224 px (fp32: 8x more, 350 px: ~2.5x more), about 0.11 s at 192 px, so
+         12 epochs of the ~1,500 training crops of 12 trays take about 35 minutes. 192 px
+         keeps ~1.8 crop px per input px, well inside the rectangle metric's tolerance (a
+         45 px grasp with a 22 px jaw stays above Jaccard 0.25 up to ~13 px off across the jaw).
 """
 
 from __future__ import annotations
@@ -100,8 +100,9 @@ class TrainConfig:
 
 PRESETS = {
     "paper": TrainConfig(),
-    "cpu": TrainConfig(epochs=16, batch_size=8, lr_step_epochs=6, input_size=192,
-                       precision="bf16", compile_loss=True, val_every=4),
+    "cpu": TrainConfig(epochs=12, batch_size=8, lr_step_epochs=5, input_size=192,
+                       precision="bf16", compile_loss=True, val_every=3,
+                       loss=LossWeights(mask="region")),
 }
 
 
