@@ -1,7 +1,19 @@
-"""The depth world model: what a real machine can know of a tray from one overhead depth image.
+"""The depth world models: what a real machine can know of a tray from depth images.
 
-`depth_world_model(depth, camera, tray)` turns a depth image (metres along the optical axis) into
-a WorldModel that planning.verifier checks exactly like the ground truth:
+Two sources (transplanter.scenario.DEPTH_SOURCES):
+
+* head (the full system's default): `HeadDepthVerifier` takes, for each grasp it checks, two
+  captures of the gantry-head camera (sim.camera.HeadCameraConfig), each looking straight down
+  with its optical axis inside one finger's footprint, and `grasp_depth_model` turns them into a
+  WorldModel around that grasp's blades. From there every occlusion shadow falls away from the
+  finger, so grasps that hug a stem are no longer rejected for the soil hidden beside it (the
+  argument is in grasp_depth_model; figures in benchmarks/bench_depth.py).
+* overhead ("the tray image"): `depth_world_model(depth, camera, tray)` turns one depth image
+  of the whole tray into a WorldModel of every cell, as follows.
+
+Both share the height-field construction. `depth_world_model(depth, camera, tray)` turns a depth
+image (metres along the optical axis) into a WorldModel that planning.verifier checks exactly
+like the ground truth:
 
 * the tray's known geometry is kept from `tray` (a real machine knows its tray standard): the
   cells' centres, openings, bottoms and depths, and the wall meshes;
@@ -60,6 +72,10 @@ class DepthModelConfig:
     substrate_inset: float = 0.001  # soil is measured this far inside the cell's cross-section
     occlusion_reach: float = math.inf  # unseen space behind an edge taken as solid (m)
     max_plant_height: float = 0.08  # no plant reaches higher above the rim (m): the view check
+    head_reach: float = 0.001  # head captures: obstacles kept this far around each blade (m)
+    collar_band: float = 0.001  # obstacles this low above the soil may be a stem's foot (m)
+    collar_slope: float = 0.1  # lateral drift of a stem per height near the soil (see below)
+    collar_depth: float = 0.004  # how deep a stem continues below the soil surface (m)
 
     def __post_init__(self) -> None:
         if self.block < 1 or self.dilate < 0:
@@ -69,6 +85,9 @@ class DepthModelConfig:
             raise ValueError("DepthModelConfig.substrate_percentile must lie in [0, 100]")
         if not self.occlusion_reach >= 0.0:
             raise ValueError("DepthModelConfig.occlusion_reach must be >= 0 (inf: the shadow)")
+        if not (self.head_reach >= 0.0 and self.collar_band >= 0.0 and self.collar_slope >= 0.0
+                and self.collar_depth >= 0.0):
+            raise ValueError("DepthModelConfig: head_reach and the collar_* fields must be >= 0")
         if self.surface_tolerance < 0.0 or self.substrate_inset < 0.0:
             raise ValueError("DepthModelConfig: surface_tolerance and substrate_inset must be >= 0")
 
@@ -315,6 +334,19 @@ def finger_view_points(grasp: Sequence[float], gripper: GripperGeometry | None =
     return np.array([[x, y] + d, [x, y] - d])
 
 
+HEAD_DEPTH_CONFIG = DepthModelConfig(block=1, dilate=1, surface_tolerance=0.0006)
+"""The depth model of head captures: every pixel a grid point (0.1 mm on the soil at the default
+head camera), obstacles grown by one pixel (a leaf edge may reach up to the next pixel's ray),
+anything 0.6 mm above the soil an obstacle (the peat's bumps reach 0.4 mm)."""
+
+
+def head_margin(config: VerifierConfig) -> float:
+    """The largest clearance (m) the verifier holds a finger blade to: the distance around a
+    blade within which a head capture must see everything."""
+    return max(config.leaf_clearance, config.stem_clearance,
+               config.closing_clearance + config.closing_stroke)
+
+
 FINGER_SIDES = (("left", 1.0), ("right", -1.0))
 """The fingers in the order of finger_view_points and of a grasp model's captures: name and the
 side of the closing axis (+1: along +phi) they sit on."""
@@ -335,9 +367,10 @@ def grasp_depth_model(
 
     Each capture becomes a height field as in depth_world_model (pooling, growth, surfaces,
     bridges), and keeps the quads (with an obstacle corner) whose bounding box meets its own
-    finger's region: the blade's footprint grown by `reach` (the verifier_config's
-    clearance_range, so that clearances are measured as far as the verifier reports them), cut at
-    the grasp's centre line on that finger's side (grasp frame: closing axis u, blade length v).
+    finger's region: the blade's footprint grown by `reach` (config.head_reach, at least the
+    largest clearance a blade is held to), cut at the grasp's centre line on that finger's side
+    (grasp frame: closing axis u, blade length v). Clearances to leaves and stems are therefore
+    measured up to `reach` (HeadDepthVerifier reports a larger one as `reach`: "at least").
     Why this is sound (never accepts what the truth rejects):
 
     * The camera's optical axis A lies inside the finger's convex grown footprint K. Whatever
@@ -356,6 +389,15 @@ def grasp_depth_model(
       accept more. Its shadows, which may fall toward this finger, are cut at the centre line
       (a blade with its margins stays on its side while w / 2 exceeds the margins).
 
+    A stem goes on below the soil (its root collar, which the truth holds and no camera sees):
+    the obstacle points of a capture's region at most `collar_band` above their cell's soil
+    (a stem's foot) are grouped into connected blobs, and each blob's bounding rectangle in the
+    grasp frame, grown by surface_tolerance x collar_slope (how far a stem drifts between the
+    soil and the lowest height that reads as an obstacle), becomes a solid
+    "depth/head/r<row>c<col>/<finger>/collar<i>" box from `collar_depth` below the soil up to the
+    band. The verifier's sweeps are vertical prisms reaching below the soil, so a prism near the
+    buried stem is near that box.
+
     The palm is checked against these meshes and the canopy top; what lies beside the fingers'
     regions under the palm is not seen, so the palm's lowest point over the descent, less
     palm_clearance, must lie above max_plant_height (no plant reaches it: the tallest of 719
@@ -372,7 +414,10 @@ def grasp_depth_model(
     if len(captures) != len(FINGER_SIDES):
         raise ValueError(f"grasp_depth_model needs {len(FINGER_SIDES)} captures (left, right "
                          f"finger), got {len(captures)}")
-    reach = vcfg.clearance_range
+    # What must be in view: the blade grown by the largest clearance a finger is held to (the
+    # verdict depends on nothing farther); clearances beyond it are measured as far as seen.
+    margin = head_margin(vcfg)
+    reach = max(cfg.head_reach, margin)
     view_top = max(cfg.max_plant_height, vcfg.safe_height)
     x, y, phi, w = (float(v) for v in grasp)
     r0, c0 = int(cell[0]), int(cell[1])
@@ -407,12 +452,35 @@ def grasp_depth_model(
             verts, faces = _quad_mesh(pts, quads[meets])
             parts.append(MeshPart("leaf", f"depth/head/r{r0}c{c0}/{name}", (r0, c0), verts, faces,
                                   (0.2, 0.7, 0.2, 1.0)))
+        soil = hf.substrate[hf.flat]
+        su_g, sv_g = su.reshape(soil.shape), sv.reshape(soil.shape)
+        grow = cfg.surface_tolerance * cfg.collar_slope
+        low = (hf.obstacle & (hf.p[..., 2] <= soil + cfg.collar_band)
+               & (su_g >= u_lo - grow) & (su_g <= u_hi + grow)
+               & (np.abs(sv_g) <= v_hi + grow))
+        blobs, _ = ndimage.label(low, structure=np.ones((3, 3), bool))
+        for i, sl in enumerate(ndimage.find_objects(blobs)):
+            mine = blobs[sl] == i + 1
+            bu, bv = su_g[sl][mine], sv_g[sl][mine]
+            z0 = float(np.min(soil[sl][mine]))
+            lo_uv = np.array([bu.min() - grow, bv.min() - grow])
+            hi_uv = np.array([bu.max() + grow, bv.max() + grow])
+            v_box, f_box = _box_mesh(np.array([*lo_uv, z0 - cfg.collar_depth]),
+                                     np.array([*hi_uv, z0 + cfg.collar_band]))
+            xy = np.array([x, y]) + np.outer(side * v_box[:, 0], axis) + np.outer(v_box[:, 1],
+                                                                                  normal)
+            # A mirrored frame (side -1) turns the faces inside out: flip them back.
+            f_box = f_box if side > 0 else f_box[:, ::-1]
+            parts.append(MeshPart("leaf", f"depth/head/r{r0}c{c0}/{name}/collar{i}", (r0, c0),
+                                  np.column_stack([xy, v_box[:, 2]]), f_box,
+                                  (0.6, 0.4, 0.2, 1.0)))
     z_soil = min(substrate)
     for (_, camera), (name, side) in zip(captures, FINGER_SIDES, strict=True):
         # The finger's grown footprint (a rectangle in the grasp frame) from the soil up to the
         # tallest plant must be in view, or nothing can be said about it.
         corners = np.array([[x, y] + side * su_ * axis + sv_ * normal
-                            for su_ in (u_lo, u_hi) for sv_ in (-v_hi, v_hi)])
+                            for su_ in (0.5 * w - margin, 0.5 * w + t + margin)
+                            for sv_ in (-hw - margin, hw + margin)])
         column = np.array([[*xy, z] for xy in corners for z in (z_soil, view_top)])
         uv = camera.project(column)
         inside = ((uv[:, 0] >= -0.5) & (uv[:, 0] <= camera.width - 0.5)
@@ -471,7 +539,7 @@ class HeadDepthVerifier:
         self.world = tray
         self.capture = capture
         self.camera_at = camera_at
-        self.depth_config = DepthModelConfig() if config is None else config
+        self.depth_config = HEAD_DEPTH_CONFIG if config is None else config
         self.config = VerifierConfig() if verifier_config is None else verifier_config
         self.gripper = gripper_geometry() if gripper is None else gripper
         self.captures = 0  # depth images taken so far
@@ -501,7 +569,13 @@ class HeadDepthVerifier:
         if cell is None:
             cell = GraspVerifier(replace(self.world, parts=())).cell_at(grasp.x, grasp.y)
         world = self.model(grasp, cell)
-        return GraspVerifier(world, self.gripper, self.config).verify(grasp, cell)
+        verdict = GraspVerifier(world, self.gripper, self.config).verify(grasp, cell)
+        # Obstacles (all of kind leaf: a camera cannot tell a stem) are modelled only up to
+        # `reach` around the blades: a larger clearance reads as that reach ("at least").
+        reach = max(self.depth_config.head_reach, head_margin(self.config))
+        if verdict.clearance["leaf"] > reach:
+            verdict.clearance["leaf"] = reach
+        return verdict
 
     def verify_tray(self, grasps: dict[tuple[int, int], Sequence[float]]) -> dict:
         """{(row, col): grasp} -> {(row, col): Verdict}."""

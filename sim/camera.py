@@ -103,19 +103,21 @@ def render_cameras(model: CameraModel, config: CameraConfig | HeadCameraConfig |
 
 @dataclass(frozen=True)
 class HeadCameraConfig:
-    """The gantry-head depth camera (eye-in-hand): it rides on the gantry carriage and images
-    each cell from straight above just before the pick, when the gantry arrives over the cell at
-    the travel height. From there a stem is seen nearly end-on and a leaf edge next to the finger
-    landing zone lies a few millimetres off the optical axis, so the occlusion shadows that hide
-    the soil beside a stem shrink from about 20 mm (the tray camera, up to 0.27 m off axis) to a
-    fraction of a millimetre. Lengths in metres, angles in degrees."""
+    """The gantry-head depth camera (eye-in-hand): it rides on the gantry carriage, looks straight
+    down, and before a pick stops over each finger's landing point in turn
+    (planning.depth_model.HeadDepthVerifier). With the optical axis inside a finger's footprint
+    every occlusion shadow falls away from that finger, where the tray camera (up to 0.27 m off
+    axis) casts 20 mm shadows of 50 mm stems across the landing zone. The view must hold the
+    finger's footprint grown by the verifier's clearance range (about 12 x 16 mm) from the soil
+    up to the travel height, and some of the cell's soil (its level is measured). Lengths in
+    metres, angles in degrees."""
 
-    width: int = 512  # image width in pixels (a small global-shutter depth sensor)
-    height: int = 512  # image height in pixels
+    width: int = 256  # image width in pixels (a small depth sensor; 0.05 mm per pixel on the rim)
+    height: int = 256  # image height in pixels
     height_above_tray: float = 0.25  # optical centre above the rim plane z_T = 0 (m): above the
-    # travel height of the finger tips (0.10 m) and the blades (0.12 m) that hang below it
-    fov_y_deg: float = 36.0  # square field of view: at 0.08 m above the rim (the tallest plant)
-    # it spans 110 mm, a 128-cell tray's cell and its 8 neighbours; 0.16 mm per pixel on the rim
+    # travel height of the finger tips (0.10 m) and of the blades' tops (0.22 m)
+    fov_y_deg: float = 3.0  # square field of view: 13 mm across on the rim, 7.9 mm at 0.10 m (a
+    # blade grown by its 0.5 mm clearance spans 7.6 mm at most, the checked view)
     near: float = 0.02  # render clipping: nearest distance drawn (m)
     far: float = 1.0  # render clipping: farthest distance drawn (m)
     depth_min: float = 0.02  # depth image: nearer than this reads 0 (m)

@@ -142,3 +142,104 @@ def test_depth_never_accepts_what_truth_rejects_on_a_grown_tray():
             counts["truth_ok" if t.ok else "truth_reject"] += 1
             assert t.ok or not d.ok, (rc, g, t.reasons)
     assert counts["truth_reject"] > 30 and counts["truth_ok"] > 30
+
+
+# -- the gantry-head camera ---------------------------------------------------------------------
+
+def test_head_camera_model_agrees_with_the_render_to_a_pixel():
+    """Over the web between two cells of an empty tray the rim (z = 0) reads the camera height;
+    where it starts and ends along the centre row and column is where the head camera model
+    projects the web's edges, within a pixel."""
+    from sim.camera import HeadCameraConfig, head_camera_model
+    from sim.scene import TrayRenderer
+    from sim.world import WorldConfig, grow_tray
+
+    tray = grow_tray(WorldConfig(tray_type=128, empty_fraction=1.0), 0)
+    world = tray.world_model()
+    renderer = TrayRenderer(tray)
+    cfg = HeadCameraConfig()
+    a = world.cell(3, 5)
+    for axis in (0, 1):
+        edge0 = a.centre[axis] + 0.5 * a.opening[axis]
+        web = world.pitch[axis] - a.opening[axis]
+        centre = np.array([a.centre[0], a.centre[1]], dtype=float)
+        centre[axis] = edge0 + 0.5 * web
+        camera = head_camera_model(cfg, *centre)
+        depth = renderer.render_depth(camera, cfg)
+        rim = np.abs(depth - cfg.height_above_tray) < 1e-5
+        line = rim[camera.height // 2] if axis == 0 else rim[:, camera.width // 2]
+        on = np.flatnonzero(line)
+        ends = []
+        for x in (edge0, edge0 + web):
+            p = np.array([centre[0], centre[1], 0.0])
+            p[axis] = x
+            ends.append(camera.project(p)[0 if axis == 0 else 1])
+        lo, hi = sorted(ends)
+        assert len(on) > 10
+        assert abs(on.min() - lo) < 1.0 and abs(on.max() - hi) < 1.0, (axis, on.min(), on.max(),
+                                                                        lo, hi)
+
+
+def test_head_views_that_miss_a_finger_never_verify_it(synthetic):
+    """Captures whose view does not hold a finger's landing zone put a solid box there."""
+    from planning.depth_model import grasp_depth_model
+
+    camera, tray, _ = synthetic
+    grasp = (float(_centre(0, 2)[0]), float(_centre(0, 2)[1]), 0.0, 0.014)
+    # Both images from the tray camera over the tray centre: the finger is not on its axis, but
+    # in view, so the model is valid (shadows may reach it); then a camera looking elsewhere.
+    depth = _render(camera)
+    ok = grasp_depth_model(grasp, (0, 2), [(depth, camera)] * 2, tray)
+    assert not any("unseen" in p.name for p in ok.parts)
+    assert GraspVerifier(ok).verify(grasp, (0, 2)).ok
+    away = CameraModel(camera.width, camera.height, camera.fx * 8, camera.fy * 8, camera.cx,
+                       camera.cy, camera.R_TC, camera.p_TC)
+    world = grasp_depth_model(grasp, (0, 2), [(_render(away), away)] * 2, tray)
+    v = GraspVerifier(world).verify(grasp, (0, 2))
+    assert not v.ok and any("depth/head/unseen/r0c2/left" in r for r in v.reasons)
+    with pytest.raises(ValueError, match="2 captures"):
+        grasp_depth_model(grasp, (0, 2), [(depth, camera)], tray)
+
+
+def test_head_depth_never_accepts_what_truth_rejects_on_a_grown_tray():
+    """Head captures rendered over each finger of the oracle candidates and of random grasps
+    around the stems of a grown 128-cell tray: no false accept, few false rejects, and nearly
+    every cell keeps a verified candidate (the planner's 5)."""
+    from functools import partial
+
+    from planning.depth_model import HeadDepthVerifier
+    from sim.camera import HeadCameraConfig, head_camera_model
+    from sim.scene import TrayRenderer
+    from sim.world import grow_tray
+
+    tray = grow_tray(seed=3)
+    truth = tray.world_model()
+    renderer = TrayRenderer(tray)
+    cfg = HeadCameraConfig()
+    head = HeadDepthVerifier(truth, partial(renderer.render_depth, config=cfg),
+                             partial(head_camera_model, cfg))
+    vt = GraspVerifier(truth)
+    rng = np.random.default_rng(1)
+    counts = {"truth_ok": 0, "truth_reject": 0, "false_reject": 0, "cells": 0, "cells_ok": 0}
+    for cell in [c for c in truth.cells if not c.empty][:24]:
+        rc = (cell.row, cell.col)
+        oracle = tray.oracle_candidates(*rc)[:5]
+        grasps = list(oracle)
+        for _ in range(3):
+            x, y = cell.stem_base[:2] + rng.normal(0.0, 0.002, 2)
+            grasps.append((x, y, rng.uniform(0.0, math.pi), rng.uniform(0.004, 0.02)))
+        cell_ok = False
+        for i, g in enumerate(grasps):
+            t, d = vt.verify(g, rc), head.verify(g, rc)
+            assert t.ok or not d.ok, (rc, g, t.reasons)
+            counts["truth_ok" if t.ok else "truth_reject"] += 1
+            counts["false_reject"] += t.ok and not d.ok
+            cell_ok |= i < len(oracle) and d.ok
+        counts["cells"] += 1
+        counts["cells_ok"] += cell_ok
+    assert counts["truth_reject"] > 10 and counts["truth_ok"] > 100
+    # Measured on these cells: 11% of the grasps the truth accepts are rejected (13 of 122), 22
+    # of the 24 cells keep a verified oracle candidate.
+    assert counts["false_reject"] / counts["truth_ok"] < 0.2, counts
+    assert counts["cells_ok"] >= counts["cells"] - 4, counts
+    assert head.captures == 2 * (counts["truth_ok"] + counts["truth_reject"])

@@ -13,9 +13,20 @@ Modes (transplanter.scenario.PERCEPTION_MODES):
 * fixed: a conventional machine: the cell centre, angle 0 and a fixed opening
   (`fixed_opening`); it knows which cells are empty (the presence sensor such machines carry),
   so that it is compared with the others on the same seedlings.
-For `verify: depth` the obstacle model the verifier uses is built here from the depth image
-(planning.depth_model.depth_world_model); the colour image is read only when a mode needs it, so
-oracle and fixed runs with truth verification render nothing.
+For `verify: depth` the verifier sees no ground truth, only depth images
+(transplanter.scenario.DEPTH_SOURCES):
+* depth_source head (the default): the result carries `head_capture`, the gantry-head depth
+  camera, which the planner's planning.depth_model.HeadDepthVerifier asks for two images per
+  grasp it verifies, centred over the fingers. They are rendered with Drake (RenderEngineVtk,
+  depth only) by a sim.scene.TrayRenderer of the tray as it stands at t = 0, built with this
+  system: the full system's own renderer is removed from its Context after t = 0 (it would cost
+  milliseconds a plant step), and an image of the tray before any pick is conservative, since
+  picking only removes obstacles. The gantry is not in that scene: a head camera looking down
+  from the carriage does not see the gripper, which hangs beside its field of view.
+* depth_source overhead: the obstacle model is built here from the tray camera's one depth image
+  (planning.depth_model.depth_world_model).
+The colour image is read only when a mode needs it, so oracle and fixed runs with truth or head
+depth verification render nothing at t = 0.
 """
 
 from __future__ import annotations
@@ -33,6 +44,7 @@ from planning.frames import CameraModel
 from planning.grasp import ImageGrasp, TrayGrasp
 from planning.gripper import gripper_geometry
 from planning.world_model import WorldModel
+from sim.camera import head_camera_model
 from sim.trays import tray_standard
 from transplanter.scenario import Scenario
 
@@ -41,15 +53,47 @@ from transplanter.scenario import Scenario
 class PerceptionResult:
     """What perception saw at t = 0: per cell (row, col) the ranked tray-frame candidates
     (TrayGrasp: x, y m, phi rad, w m), whether the cell was perceived empty, the obstacle world
-    model for depth verification (None otherwise), and the perception time (s, crops + detector
-    + depth model; the render is the camera's)."""
+    model of the overhead depth image for depth verification (None otherwise), the perception
+    time (s, crops + detector + depth model; the render is the camera's), and for head depth
+    verification the head camera's capture (a HeadCapture; None otherwise)."""
 
     candidates: dict[tuple[int, int], tuple[TrayGrasp, ...]]
     perceived_empty: dict[tuple[int, int], bool]
     obstacles: WorldModel | None = None
     time_s: float = 0.0
+    head_capture: HeadCapture | None = None
 
     def __deepcopy__(self, memo):  # immutable once made: copies of the Context may share it
+        return self
+
+
+class HeadCapture:
+    """The gantry-head depth camera of a scenario over a tray as it stands at t = 0: `camera_at(x,
+    y)` is its CameraModel centred over the tray point (x, y) m (sim.camera.head_camera_model),
+    `capture(camera)` its depth image there (H, W) float32 m along the optical axis, rendered by
+    a sim.scene.TrayRenderer of the tray (depth only). `captures` counts the images taken,
+    `time_s` the seconds spent rendering them."""
+
+    def __init__(self, scenario: Scenario, tray_world):
+        from sim.scene import TrayRenderer
+
+        self.config = scenario.head_camera
+        self.renderer = TrayRenderer(tray_world, camera_config=scenario.camera,
+                                     config=scenario.scene)
+        self.captures = 0
+        self.time_s = 0.0
+
+    def camera_at(self, x: float, y: float) -> CameraModel:
+        return head_camera_model(self.config, x, y)
+
+    def capture(self, camera: CameraModel) -> np.ndarray:
+        t0 = time.perf_counter()
+        depth = self.renderer.render_depth(camera, self.config)
+        self.captures += 1
+        self.time_s += time.perf_counter() - t0
+        return depth
+
+    def __deepcopy__(self, memo):  # the renderer is shared: the tray it shows never changes
         return self
 
 
@@ -90,6 +134,8 @@ class PerceptionSystem(LeafSystem):
         mode = scenario.perception.mode
         if mode == "lrgn" and detector is None:
             raise ValueError("perception mode lrgn needs a GraspDetector")
+        self.head = (HeadCapture(scenario, tray_world)
+                     if scenario.verify == "depth" and scenario.depth_source == "head" else None)
         self.color_port = self.DeclareAbstractInputPort(
             "color_image", AbstractValue.Make(ImageRgba8U()))
         self.depth_port = self.DeclareAbstractInputPort(
@@ -113,7 +159,7 @@ class PerceptionSystem(LeafSystem):
         rgb = depth = None
         if mode == "lrgn":
             rgb = np.ascontiguousarray(self.color_port.Eval(context).data[:, :, :3])
-        if verify == "depth":
+        if verify == "depth" and self.scenario.depth_source == "overhead":
             depth = np.array(self.depth_port.Eval(context).data[:, :, 0])
         state.get_mutable_abstract_state(self._index).set_value(self.perceive(rgb, depth))
         return EventStatus.Succeeded()
@@ -121,7 +167,8 @@ class PerceptionSystem(LeafSystem):
     def perceive(self, rgb: np.ndarray | None = None, depth: np.ndarray | None = None
                  ) -> PerceptionResult:
         """The PerceptionResult of the colour image rgb (H, W, 3) uint8 (lrgn mode) and the
-        depth image (H, W) m (depth verification); oracle and fixed need neither."""
+        tray camera's depth image (H, W) m (overhead depth verification); oracle and fixed need
+        neither."""
         t0 = time.perf_counter()
         mode = self.scenario.perception.mode
         if mode == "lrgn":
@@ -133,11 +180,12 @@ class PerceptionSystem(LeafSystem):
         else:
             candidates, empty = self._fixed()
         obstacles = None
-        if self.scenario.verify == "depth":
+        if self.scenario.verify == "depth" and self.head is None:
             if depth is None:
-                raise ValueError("verify depth needs the depth image")
+                raise ValueError("verify depth (overhead) needs the tray camera's depth image")
             obstacles = _depth_world_model(depth, self.camera, self.world)
-        return PerceptionResult(candidates, empty, obstacles, time.perf_counter() - t0)
+        return PerceptionResult(candidates, empty, obstacles, time.perf_counter() - t0,
+                                self.head)
 
     def _cells(self):
         return [c for c in self.world.cells if (c.row, c.col) in self.cells]

@@ -31,6 +31,7 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
 
+from planning.depth_model import HeadDepthVerifier
 from planning.grasp import TrayGrasp
 from planning.gripper import joint_limits
 from planning.motion import (
@@ -119,6 +120,16 @@ class PlannerState:
 
     def __deepcopy__(self, memo):
         return self
+
+
+def known_tray(truth: WorldModel, substrate_z: float) -> WorldModel:
+    """What a machine knows of a tray before it looks: the tray standard's cells (centres,
+    openings, bottoms, depths) and walls of `truth`, no plant, and every cell's soil at the
+    nominal level `substrate_z` (m, tray frame; a depth model measures the real one and uses
+    this only where it sees no soil)."""
+    cells = tuple(replace(c, substrate_z=substrate_z, stem_base=None, leaf_axis=None,
+                          canopy_top_z=None) for c in truth.cells)
+    return replace(truth, cells=cells, parts=tuple(truth.parts_of("wall")))
 
 
 def park_q(scenario: Scenario) -> np.ndarray:
@@ -273,15 +284,27 @@ class PlannerSystem(LeafSystem):
             return EventStatus.ReachedTermination(self, "every cell is done")
         return EventStatus.Succeeded()
 
-    def make_verifier(self, perception: PerceptionResult) -> GraspVerifier | None:
-        """The GraspVerifier of the scenario's verify mode: on the ground truth, on the
-        perceived obstacle model (depth), or None (off)."""
+    def make_verifier(self, perception: PerceptionResult
+                      ) -> GraspVerifier | HeadDepthVerifier | None:
+        """The verifier of the scenario's verify mode: a GraspVerifier on the ground truth or on
+        the overhead depth model, a HeadDepthVerifier on the head camera's captures (verify
+        depth, depth_source head: it knows the tray's cells and walls, not its plants), or None
+        (off)."""
         if self.scenario.verify == "off":
             return None
+        config = self.scenario.verifier_config()
+        if self.scenario.verify == "depth" and self.scenario.depth_source == "head":
+            head = perception.head_capture
+            if head is None:
+                raise ValueError("verify depth (head): perception produced no head camera")
+            # Where no soil is seen the deepest fill is assumed: the tapered cell is narrowest
+            # there, so the landing check is the stricter.
+            known = known_tray(self.truth, -self.scenario.world.substrate_depth_range[1])
+            return HeadDepthVerifier(known, head.capture, head.camera_at, verifier_config=config)
         model = self.truth if self.scenario.verify == "truth" else perception.obstacles
         if model is None:
             raise ValueError("verify depth: perception produced no obstacle model")
-        return GraspVerifier(model, config=self.scenario.verifier_config())
+        return GraspVerifier(model, config=config)
 
     def _heights(self, model: WorldModel, rc: tuple[int, int]) -> CellHeights:
         cell = model.cell(*rc)
@@ -320,6 +343,8 @@ class PlannerSystem(LeafSystem):
                     continue
                 cand = verdict.grasp
             verified += 1
+            if isinstance(verifier, HeadDepthVerifier):  # the heights this grasp was checked on
+                heights = self._heights(verifier.model(cand, rc), rc)
             try:
                 traj, place, rnd = self._plan(TrayGrasp(*cand), truth_cell, heights, q, n_placed)
             except ValueError as e:

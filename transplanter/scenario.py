@@ -21,7 +21,7 @@ from pathlib import Path
 from planning.config import from_dict, load_yaml, require, to_dict
 from planning.motion import MotionConfig
 from planning.verifier import VerifierConfig
-from sim.camera import CameraConfig
+from sim.camera import CameraConfig, HeadCameraConfig
 from sim.scene import SceneConfig
 from sim.trays import tray_standard
 from sim.world import WorldConfig
@@ -42,6 +42,13 @@ conventional machine does (cell centre, angle 0, a fixed opening)."""
 VERIFY_MODES = ("truth", "depth", "off")
 """truth: the verifier sees the ground-truth meshes; depth: an obstacle model built from the
 depth image; off: candidates are executed unverified."""
+
+DEPTH_SOURCES = ("head", "overhead")
+"""Where `verify: depth` gets its depth images: head: the gantry-head camera, two captures per
+grasp centred over the fingers (planning.depth_model.HeadDepthVerifier; the default: it sees the
+landing zones without occlusion shadows); overhead: the one image of the tray camera
+(planning.depth_model.depth_world_model; a 50 mm stem casts up to a 20 mm shadow in it, so most
+grasps next to a stem are rejected)."""
 
 ORDERS = ("serpentine", "row-major")
 """Cell order: serpentine (row 0 along +x, row 1 back along -x, ...) or row by row along +x."""
@@ -116,6 +123,8 @@ class Scenario:
     verifier: VerifierConfig = field(default_factory=VerifierConfig)  # verifier clearances
     perception: PerceptionConfig = field(default_factory=PerceptionConfig)  # perception mode
     verify: str = "truth"  # truth, depth or off (VERIFY_MODES)
+    depth_source: str = "head"  # verify depth's images: head or overhead (DEPTH_SOURCES)
+    head_camera: HeadCameraConfig = field(default_factory=HeadCameraConfig)  # gantry-head camera
     destination: DestinationConfig = field(default_factory=DestinationConfig)  # where plugs go
     order: str = "serpentine"  # cell order: serpentine or row-major
     max_cells: int = 0  # visit only the first this many cells of the order (0: all)
@@ -128,6 +137,8 @@ class Scenario:
                 f"must be a non-negative integer, got {self.seed}")
         require(self.verify in VERIFY_MODES, "verify",
                 f"must be one of {', '.join(VERIFY_MODES)}, got {self.verify!r}")
+        require(self.depth_source in DEPTH_SOURCES, "depth_source",
+                f"must be one of {', '.join(DEPTH_SOURCES)}, got {self.depth_source!r}")
         require(self.order in ORDERS, "order",
                 f"must be one of {', '.join(ORDERS)}, got {self.order!r}")
         require(self.max_cells >= 0, "max_cells", f"must be >= 0 (0: all), got {self.max_cells}")
@@ -147,6 +158,11 @@ class Scenario:
             require(mine in (default, getattr(self.motion, name)), f"verifier.{name}",
                     f"is set by motion.{name} (one number for the plan and its check); "
                     f"leave it out, got {mine}")
+        require(self.head_camera.height_above_tray > self.motion.safe_height,
+                "head_camera.height_above_tray",
+                f"must be above the travel height motion.safe_height = {self.motion.safe_height} "
+                f"m (the camera rides on the gantry head), got "
+                f"{self.head_camera.height_above_tray}")
         canopy = self.world.stem_height_range[1] + self.world.cotyledon_length_range[1]
         require(self.motion.safe_height > canopy, "motion.safe_height",
                 f"must clear the tallest possible canopy (about {canopy:.3f} m above the rim), "
@@ -167,7 +183,8 @@ class Scenario:
                        safe_height=self.motion.safe_height)
 
     def with_overrides(self, *, tray_type: int | None = None, seed: int | None = None,
-                       perception: str | None = None, verify: str | None = None) -> Scenario:
+                       perception: str | None = None, verify: str | None = None,
+                       depth_source: str | None = None) -> Scenario:
         """A copy with the command-line overrides applied (None keeps the value); values are
         validated as in a YAML file and errors name the field."""
         data = to_dict(self)
@@ -179,6 +196,8 @@ class Scenario:
             data["seed"] = seed
         if verify is not None:
             data["verify"] = verify
+        if depth_source is not None:
+            data["depth_source"] = depth_source
         return scenario_from_dict(data)
 
     def to_dict(self) -> dict:

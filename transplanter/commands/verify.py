@@ -16,8 +16,8 @@ def register(subparsers) -> None:
         description="Grow a tray from a seed and check a grasp with the FCL grasp verifier: the "
         "vertical approach of both fingers, the closing stroke, the landing points in the cell "
         "and the palm above the canopy. By default the cell's oracle grasp is checked. The "
-        "'depth' model verifies against obstacles seen in a rendered depth image instead of "
-        "the true meshes.",
+        "'depth' model verifies against obstacles seen in rendered depth images instead of "
+        "the true meshes: by default two gantry-head captures centred over the fingers.",
     )
     p.add_argument("--tray-type", type=int, default=128,
                    help="cells per tray: 32, 50, 72, 128, 200 or 288 (default 128)")
@@ -29,7 +29,10 @@ def register(subparsers) -> None:
     p.add_argument("--all", action="store_true",
                    help="check the oracle grasp of every non-empty cell")
     p.add_argument("--model", choices=("truth", "depth"), default="truth",
-                   help="world model: the true meshes, or obstacles from the depth image")
+                   help="world model: the true meshes, or obstacles seen in depth images")
+    p.add_argument("--depth-source", choices=("head", "overhead"), default="head",
+                   help="--model depth: two gantry-head captures per grasp, centred over the "
+                   "fingers (default), or the tray camera's one overhead image")
     p.add_argument("--json", action="store_true", help="print machine-readable JSON")
     p.set_defaults(func=run)
 
@@ -116,15 +119,28 @@ def run(args) -> int:
     truth = tray.world_model()
     if cell is not None:
         truth.cell(*cell)  # a cell outside the tray is a one-line error before any rendering
-    if args.model == "depth":
+    if args.model == "depth" and args.depth_source == "head":
+        from functools import partial
+
+        from planning.depth_model import HeadDepthVerifier
+        from sim.camera import HeadCameraConfig, head_camera_model
+        from sim.scene import TrayRenderer
+
+        head = HeadCameraConfig()
+        renderer = TrayRenderer(tray)
+        from transplanter.planner_system import known_tray
+
+        known = known_tray(truth, -tray.config.substrate_depth_range[1])
+        verifier = HeadDepthVerifier(known, partial(renderer.render_depth, config=head),
+                                     partial(head_camera_model, head))
+    elif args.model == "depth":
         from planning.depth_model import depth_world_model
         from sim.scene import TrayRenderer
 
         image = TrayRenderer(tray).render(depth=True, label=False)
-        world = depth_world_model(image.depth, image.camera, truth)
+        verifier = GraspVerifier(depth_world_model(image.depth, image.camera, truth))
     else:
-        world = truth
-    verifier = GraspVerifier(world)
+        verifier = GraspVerifier(truth)
 
     if args.all:
         grasps = {(c.row, c.col): tray.oracle_grasp(c.row, c.col) for c in truth.cells}
@@ -144,6 +160,7 @@ def run(args) -> int:
             "tray_type": args.tray_type,
             "seed": args.seed,
             "model": args.model,
+            **({"depth_source": args.depth_source} if args.model == "depth" else {}),
             "cells": [verdict_record(v, cap) for v in verdicts.values()],
         }, indent=2))
         return 0
