@@ -7,7 +7,10 @@ and, unless the cell was perceived empty, verifies them in rank order with plann
 GraspVerifier (on the ground-truth or the depth-perceived world model, or not at all with
 `verify: off`) and plans the first verified one with planning.motion.plan_pick_and_place; a cell
 without a verified, reachable candidate is skipped and its reason recorded (nothing unverified is
-executed unless verification is off). The trajectory starts at the update's time.
+executed unless verification is off). The trajectory starts at the update's time. With `verify:
+depth` and the head camera (depth_source head) each candidate is verified on its own two head
+captures (planning.depth_model.HeadDepthVerifier), and its motion is planned on the soil level
+and canopy top measured in them.
 
 The fingers close by the verifier's `closing_stroke` per blade (to `closed_width(w)`, the width
 the verifier checked) and reopen to w at the place pose, so the release and the rise retrace the
