@@ -223,7 +223,7 @@ class PerceptionSystem(LeafSystem):
             empty[rc] = bool(det.empty)
             grasps = []
             if not det.empty:
-                for cand in det.candidates[:p.candidates]:
+                for cand in det.candidates:  # p.candidates peaks x p.angles_per_peak angles
                     g = ImageGrasp(cand.u, cand.v, cand.phi, cand.w).to_tray(crop.frame)
                     if all(math.isfinite(v) for v in g):
                         grasps.append(g)
@@ -232,10 +232,8 @@ class PerceptionSystem(LeafSystem):
 
 
 def _depth_world_model(depth: np.ndarray, camera: CameraModel, world: WorldModel) -> WorldModel:
-    try:
-        from planning.depth_model import depth_world_model
-    except ModuleNotFoundError as e:
-        raise ValueError("verify depth needs planning.depth_model, which is not installed") from e
+    from planning.depth_model import depth_world_model
+
     return depth_world_model(depth, camera, world)
 
 
@@ -250,4 +248,5 @@ def make_detector(scenario: Scenario):
     from transplanter.perception.detector import GraspDetector
 
     return GraspDetector(path, precision=scenario.perception.precision,
-                         candidates=scenario.perception.candidates)
+                         candidates=scenario.perception.candidates,
+                         angles_per_peak=scenario.perception.angles_per_peak)

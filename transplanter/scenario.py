@@ -61,7 +61,8 @@ class PerceptionConfig:
     mode: str = "lrgn"  # lrgn, oracle or fixed
     weights: str = DEFAULT_WEIGHTS  # LRGN checkpoint (relative: from the repository root)
     precision: str = "bf16"  # LRGN inference precision: bf16 (fast on AMX CPUs) or fp32
-    candidates: int = 5  # ranked candidates per cell handed to the verifier
+    candidates: int = 5  # ranked candidates per cell handed to the verifier (LRGN: region peaks)
+    angles_per_peak: int = 3  # LRGN: best angle classes tried at each region peak, best first
     crop_size: int = 350  # cell crop side (px), the paper's
     crop_margin: float = 1.5  # crop side / cell pitch (shows the neighbours' overhanging leaves)
     fixed_opening_fraction: float = 0.6  # fixed mode: opening = this x the cell's top opening
@@ -72,6 +73,8 @@ class PerceptionConfig:
         require(self.precision in ("bf16", "fp32"), "precision",
                 f"must be bf16 or fp32, got {self.precision!r}")
         require(self.candidates >= 1, "candidates", f"must be >= 1, got {self.candidates}")
+        require(self.angles_per_peak >= 1, "angles_per_peak",
+                f"must be >= 1, got {self.angles_per_peak}")
         require(self.crop_size > 0, "crop_size", f"must be > 0 px, got {self.crop_size}")
         require(self.crop_margin > 0, "crop_margin", f"must be > 0, got {self.crop_margin}")
         require(0.0 < self.fixed_opening_fraction <= 1.0, "fixed_opening_fraction",

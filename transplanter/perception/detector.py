@@ -120,16 +120,19 @@ class GraspDetector:
 
     def __init__(self, weights_path: str | Path, device: str = "cpu", precision: str = "bf16",
                  candidates: int = 5, nms_px: float = 10.0, sigma_px: float = 2.0,
-                 empty_threshold: float | None = None, batch_size: int = 16):
+                 empty_threshold: float | None = None, batch_size: int = 16,
+                 angles_per_peak: int = 1):
         if precision not in PRECISIONS:
             raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
-        if candidates < 1:
-            raise ValueError(f"candidates must be >= 1, got {candidates}")
+        if candidates < 1 or angles_per_peak < 1:
+            raise ValueError(f"candidates and angles_per_peak must be >= 1, got {candidates} "
+                             f"and {angles_per_peak}")
         ckpt = load_checkpoint(weights_path)
         self._setup(build_model(ckpt, weights_path), int(ckpt.get("input_size", 350)), device,
                     precision, candidates, nms_px, sigma_px,
                     float(ckpt.get("empty_threshold", 0.5) if empty_threshold is None
                           else empty_threshold), batch_size)
+        self.angles_per_peak = angles_per_peak
 
     @classmethod
     def from_model(cls, model: LRGN, input_size: int, device: str = "cpu",
@@ -156,6 +159,7 @@ class GraspDetector:
         self.nms_px = nms_px
         self.sigma_px = sigma_px
         self.batch_size = batch_size
+        self.angles_per_peak = 1
         self.config = self.model.config
 
     @torch.no_grad()
@@ -201,31 +205,34 @@ class GraspDetector:
                 if j > 0 and score <= 0.0:
                     break
                 v, u = divmod(flat, size)
-                kb, w = self._angle_width(angle_pair[b], maps["width"][b, 0], v, u, r // 2)
-                cands.append(Candidate(
-                    u=(u + 0.5) * s - 0.5,
-                    v=(v + 0.5) * s - 0.5,
-                    phi=float(encoding.bin_angle(kb, k)),
-                    w=w * s,
-                    score=float(score) if score > 0 else peak,
-                ))
+                for kb, w in self._angle_width(angle_pair[b], maps["width"][b, 0], v, u, r // 2,
+                                               self.angles_per_peak):
+                    cands.append(Candidate(
+                        u=(u + 0.5) * s - 0.5,
+                        v=(v + 0.5) * s - 0.5,
+                        phi=float(encoding.bin_angle(kb, k)),
+                        w=w * s,
+                        score=float(score) if score > 0 else peak,
+                    ))
             out.append(Detection(tuple(cands), 1.0 - peak, peak < self.empty_threshold))
         return out
 
     @staticmethod
     def _angle_width(angle_pair: torch.Tensor, width: torch.Tensor, v: int, u: int,
-                     r: int) -> tuple[int, float]:
-        """Best two-finger angle class and width (input px) for a peak at (u, v): the angle
-        probabilities are summed over a (2r+1)^2 window (the angle head's region may sit a pixel
-        or two beside the smoothed region peak), the width is read where, in that window, the
-        best class is most confident."""
+                     r: int, n: int = 1) -> list[tuple[int, float]]:
+        """The n best two-finger angle classes, best first, each with its width (input px),
+        for a peak at (u, v): the angle probabilities are summed over a (2r+1)^2 window (the
+        angle head's region may sit a pixel or two beside the smoothed region peak), a width is
+        read where, in that window, its class is most confident. More than one class hands the
+        verifier the network's next-best angles at the same point when the best one collides."""
         h, w = width.shape
         v0, v1, u0, u1 = max(v - r, 0), min(v + r + 1, h), max(u - r, 0), min(u + r + 1, w)
         win = angle_pair[:, v0:v1, u0:u1]
-        kb = int(torch.argmax(win.sum(dim=(1, 2))))
-        flat = int(torch.argmax(win[kb]))
-        dv, du = divmod(flat, u1 - u0)
-        return kb, float(width[v0 + dv, u0 + du]) * encoding.WIDTH_SCALE
+        out = []
+        for kb in torch.topk(win.sum(dim=(1, 2)), min(n, win.shape[0])).indices.tolist():
+            dv, du = divmod(int(torch.argmax(win[kb])), u1 - u0)
+            out.append((kb, float(width[v0 + dv, u0 + du]) * encoding.WIDTH_SCALE))
+        return out
 
     @staticmethod
     def _check(crops: np.ndarray) -> np.ndarray:
