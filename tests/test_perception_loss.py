@@ -48,3 +48,22 @@ def test_region_mask_rewards_the_labelled_bins():
 def test_unknown_mask_is_refused():
     with pytest.raises(ValueError, match="loss mask must be one of"):
         LossWeights(mask="edges")
+
+
+def test_compact_weights_halve_the_file_and_load_into_fp32(tmp_path):
+    from transplanter.perception.detector import GraspDetector
+    from transplanter.perception.lrgn import LRGN, LRGNConfig
+    from transplanter.perception.model_card import compact_weights
+    from transplanter.perception.train import PRESETS, weights_dict
+
+    torch.manual_seed(0)
+    model = LRGN(LRGNConfig.named("baseline"))
+    full = weights_dict(model, PRESETS["cpu"])
+    torch.save(full, tmp_path / "full.pt")
+    torch.save(compact_weights(full), tmp_path / "half.pt")
+    assert (tmp_path / "half.pt").stat().st_size < 0.6 * (tmp_path / "full.pt").stat().st_size
+    det = GraspDetector(tmp_path / "half.pt", precision="fp32")
+    for k, v in det.model.state_dict().items():
+        if v.dtype.is_floating_point:
+            assert v.dtype == torch.float32
+            assert torch.allclose(v, full["model"][k], rtol=1e-2, atol=1e-6), k

@@ -12,8 +12,9 @@ from __future__ import annotations
 
 import argparse
 import json
-import shutil
 from pathlib import Path
+
+import torch
 
 from transplanter.io import atomic_path, write_text_atomic
 from transplanter.perception.detector import load_checkpoint
@@ -26,6 +27,15 @@ def _dataset_facts(data_dir: Path) -> dict:
     rows = (data_dir / "manifest.csv").read_text().splitlines()[1:]
     return {"dir": str(data_dir), "seed": meta.get("seed"), "tray_type": meta.get("tray_type"),
             "cells": len(rows), "trays": len({r.split(",")[1] for r in rows})}
+
+
+def compact_weights(ckpt: dict) -> dict:
+    """The checkpoint with its float32 parameters stored as bfloat16 (half the file: the
+    shipped file stays under 50 MB). Inference already runs in bfloat16 on the CPU; the fp32 path
+    loads them back into float32 (load_state_dict casts). Batch-norm statistics stay float32."""
+    model = {k: v.to(torch.bfloat16) if v.dtype == torch.float32 and "running_" not in k else v
+             for k, v in ckpt["model"].items()}
+    return {**ckpt, "model": model, "stored_dtype": "bfloat16"}
 
 
 def write_model_card(run: Path, test_dir: Path, out: Path, speed_repeats: int = 3) -> Path:
@@ -43,7 +53,7 @@ def write_model_card(run: Path, test_dir: Path, out: Path, speed_repeats: int = 
         raise ValueError(f"test dataset {test_dir} has the training seed {test_facts['seed']}")
     out.mkdir(parents=True, exist_ok=True)
     with atomic_path(out / "weights.pt") as tmp:
-        shutil.copyfile(weights, tmp)
+        torch.save(compact_weights(ckpt), tmp)
     result = evaluate(out / "weights.pt", test_dir, "all", speed_repeats, progress=True)
     write_text_atomic(out / "evaluation.json", json.dumps(result, indent=2) + "\n")
     minutes = sum(h["seconds"] for h in history) / 60.0
