@@ -47,16 +47,23 @@ def bce_with_logits(logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     return F.softplus(x).mean() - (target * x).mean()
 
 
-def angle_bce(logits: torch.Tensor, angle_bin: torch.Tensor) -> torch.Tensor:
-    """Mean BCE of angle logits (B, K, H, W) against the two-hot encoding of angle_bin
-    (B, H, W), int64, -1 outside the region."""
-    x = logits.float()
+def _labelled_logits(x: torch.Tensor, angle_bin: torch.Tensor):
+    """(sum of the two labelled logits (B, H, W), region mask (B, H, W) float) of angle logits x
+    (B, K, H, W) for angle_bin (B, H, W), int64, -1 outside the region: a two-finger grasp
+    labels the bins of phi and phi + pi."""
     k = x.shape[1]
-    inside = (angle_bin >= 0).float()
     k1 = angle_bin.clamp_min(0)
     k2 = (k1 + k // 2) % k
     picked = x.gather(1, k1[:, None]) + x.gather(1, k2[:, None])
-    return F.softplus(x).mean() - (picked[:, 0] * inside).sum() / x.numel()
+    return picked[:, 0], (angle_bin >= 0).float()
+
+
+def angle_bce(logits: torch.Tensor, angle_bin: torch.Tensor) -> torch.Tensor:
+    """Mean BCE of angle logits (B, K, H, W) against the two-hot encoding of angle_bin over all
+    pixels and channels."""
+    x = logits.float()
+    picked, inside = _labelled_logits(x, angle_bin)
+    return F.softplus(x).mean() - (picked * inside).sum() / x.numel()
 
 
 def region_bce(logits: torch.Tensor, target: torch.Tensor, inside: torch.Tensor) -> torch.Tensor:
@@ -71,12 +78,8 @@ def region_angle_bce(logits: torch.Tensor, angle_bin: torch.Tensor) -> torch.Ten
     """Mean over region pixels (angle_bin >= 0) of the K-channel BCE against the two-hot
     encoding of angle_bin (0 when no pixel is inside)."""
     x = logits.float()
-    k = x.shape[1]
-    inside = (angle_bin >= 0).float()
-    k1 = angle_bin.clamp_min(0)
-    k2 = (k1 + k // 2) % k
-    picked = x.gather(1, k1[:, None]) + x.gather(1, k2[:, None])
-    per_pixel = (F.softplus(x).sum(1) - picked[:, 0]) / k
+    picked, inside = _labelled_logits(x, angle_bin)
+    per_pixel = (F.softplus(x).sum(1) - picked) / x.shape[1]
     return (per_pixel * inside).sum() / inside.sum().clamp_min(1.0)
 
 
