@@ -35,14 +35,19 @@ class CameraConfig:
     renderer_name: str = "vtk"  # name of the SceneGraph renderer the camera uses
 
     def __post_init__(self) -> None:
-        if self.width <= 0 or self.height <= 0:
-            raise ValueError(f"camera size {self.width} x {self.height}: both must be > 0 px")
-        if not 0.0 < self.fov_y_deg < 180.0:
-            raise ValueError(f"camera fov_y_deg {self.fov_y_deg}: must lie in (0, 180) degrees")
-        if self.height_above_tray <= 0.0:
-            raise ValueError(f"camera height_above_tray {self.height_above_tray}: must be > 0 m")
-        if not 0.0 < self.near < self.far or not 0.0 < self.depth_min < self.depth_max:
-            raise ValueError("camera clipping/depth ranges: need 0 < near < far, 0 < min < max")
+        _check_camera(self, "camera")
+
+
+def _check_camera(c, what: str) -> None:
+    """The checks every camera config shares; `what` names the camera in the message."""
+    if c.width <= 0 or c.height <= 0:
+        raise ValueError(f"{what} size {c.width} x {c.height}: both must be > 0 px")
+    if not 0.0 < c.fov_y_deg < 180.0:
+        raise ValueError(f"{what} fov_y_deg {c.fov_y_deg}: must lie in (0, 180) degrees")
+    if c.height_above_tray <= 0.0:
+        raise ValueError(f"{what} height_above_tray {c.height_above_tray}: must be > 0 m")
+    if not 0.0 < c.near < c.far or not 0.0 < c.depth_min < c.depth_max:
+        raise ValueError(f"{what} clipping/depth ranges: need 0 < near < far, 0 < min < max")
 
 
 def camera_model(config: CameraConfig | None = None) -> CameraModel:
@@ -125,17 +130,7 @@ class HeadCameraConfig:
     renderer_name: str = "vtk"  # name of the SceneGraph renderer the camera uses
 
     def __post_init__(self) -> None:
-        if self.width <= 0 or self.height <= 0:
-            raise ValueError(f"head camera size {self.width} x {self.height}: both must be > 0 px")
-        if not 0.0 < self.fov_y_deg < 180.0:
-            raise ValueError(f"head camera fov_y_deg {self.fov_y_deg}: must lie in (0, 180) "
-                             "degrees")
-        if self.height_above_tray <= 0.0:
-            raise ValueError(f"head camera height_above_tray {self.height_above_tray}: must be "
-                             "> 0 m")
-        if not 0.0 < self.near < self.far or not 0.0 < self.depth_min < self.depth_max:
-            raise ValueError("head camera clipping/depth ranges: need 0 < near < far, "
-                             "0 < min < max")
+        _check_camera(self, "head camera")
 
 
 def head_camera_model(config: HeadCameraConfig | None, x_T: float, y_T: float) -> CameraModel:
