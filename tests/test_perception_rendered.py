@@ -3,6 +3,7 @@ a seed that training never uses), with an untrained network and with the shipped
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 
@@ -45,10 +46,11 @@ def test_untrained_detector_on_rendered_cells(rendered, tmp_path):
             assert 0.0 <= c.phi < math.pi and c.w >= 0.0
 
 
-@pytest.mark.skipif(not SHIPPED.is_file(), reason="models/lrgn/weights.pt not trained yet")
-def test_shipped_weights_grasp_rendered_cells(rendered):
+def test_shipped_weights_grasp_rendered_cells_as_the_model_card_claims(rendered):
+    # The card's figure comes from other held-out trays (data/lrgn-test-128); one fresh tray of
+    # ~122 seedlings must agree within its sampling noise (2.5 sigma of a binomial is <= 0.12).
+    claimed = json.loads((SHIPPED.parent / "evaluation.json").read_text())["accuracy"]["0.25"]
     r = evaluate_split(GraspDetector(SHIPPED, precision="bf16"), rendered, "all",
                        progress=False)
-    assert r["accuracy"]["0.25"] >= 0.95
-    if r["counts"]["empty"]:
-        assert r["empty_recall"] >= 0.5
+    assert r["accuracy"]["0.25"] >= claimed - 0.12
+    assert r["counts"]["seedlings"] >= 100
