@@ -18,6 +18,28 @@ CHROMIUM = shutil.which("chromium")
 
 @pytest.mark.skipif(CHROMIUM is None, reason="chromium is not installed (make test installs "
                                               "Debian's chromium package)")
+def _screenshot(html, shot, attempts: int = 3, timeout: float = 60.0):
+    """Chromium's headless screenshot of `html`. Headless Chromium now and then hangs after it
+    has drawn (seen once in CI after many passing runs), so a hung browser is killed and tried
+    again with a fresh profile; a screenshot it wrote before hanging is used."""
+    for _ in range(attempts):
+        with tempfile.TemporaryDirectory() as profile:
+            try:
+                subprocess.run(
+                    [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
+                     "--no-first-run", "--disable-background-networking",
+                     "--disable-component-update", "--disable-sync",
+                     f"--user-data-dir={profile}", "--use-angle=swiftshader",
+                     "--enable-unsafe-swiftshader", "--virtual-time-budget=15000",
+                     f"--screenshot={shot}", "--window-size=800,600", html.as_uri()],
+                    check=True, capture_output=True, timeout=timeout)
+            except subprocess.TimeoutExpired:
+                pass
+        if shot.is_file():
+            return cv2.imread(str(shot))
+    return None
+
+
 def test_recording_draws_the_scene(tmp_path):
     scenario = tmp_path / "one.yaml"
     scenario.write_text("world: {tray_type: 32}\nperception: {mode: oracle}\nmax_cells: 1\n")
@@ -28,15 +50,7 @@ def test_recording_draws_the_scene(tmp_path):
     assert "<html" in text.lower() and len(text) > 100_000  # self-contained: meshes inline
 
     shot = tmp_path / "shot.png"
-    with tempfile.TemporaryDirectory() as profile:
-        subprocess.run(
-            [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
-             "--no-first-run", "--disable-background-networking", "--disable-component-update",
-             "--disable-sync", f"--user-data-dir={profile}", "--use-angle=swiftshader",
-             "--enable-unsafe-swiftshader", "--virtual-time-budget=15000",
-             f"--screenshot={shot}", "--window-size=800,600", html.as_uri()],
-            check=True, capture_output=True, timeout=180)
-    image = cv2.imread(str(shot))
+    image = _screenshot(html, shot)
     assert image is not None and image.shape[:2] == (600, 800)
     b, g, r = (image[..., k].astype(int) for k in range(3))
     # The black trays and the green seedlings: neither is in Meshcat's grey background, so a
