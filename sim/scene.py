@@ -37,6 +37,7 @@ side lights for the stems' sides and a light neutral background, no shadows.
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -486,7 +487,14 @@ class TrayRenderer:
     It draws exactly what `add_tray_scene`'s camera sees with the gantry parked (the table, the
     tray and its seedlings, the same properties, lights and camera), but keeps one render
     engine for every tray: `set_world` swaps the tray's geometry in the Context instead of
-    building a new diagram (which costs a new render context each time)."""
+    building a new diagram (which costs a new render context each time).
+
+    Two things keep `set_world` cheap (a 128-cell tray has ~860 meshes): the walls, plugs and
+    substrates, which share one colour per kind, are drawn as one merged mesh per kind and
+    colour (RenderLabel of the group's first part; `part_labels` names it "<kind>s"), and a
+    mesh that is exactly the one already shown (same vertices, faces, colour, label and pose:
+    the walls of every tray of one type) is kept instead of being registered again. Leaves and
+    stems keep one mesh and one label each (PART_LABEL_OFFSET + index, as in add_tray_scene)."""
 
     def __init__(
         self,
@@ -521,7 +529,7 @@ class TrayRenderer:
         self._context = self._diagram.CreateDefaultContext()
         self._sg_context = self._scene_graph.GetMyMutableContextFromRoot(self._context)
         self._sensor_context = self._sensor.GetMyMutableContextFromRoot(self._context)
-        self._ids: list = []
+        self._shown: dict[bytes, object] = {}  # _mesh_key -> GeometryId of what is shown
         self.part_labels: dict[int, str] = {}
         self.X_WT = np.eye(4)
         if world is not None:
@@ -534,17 +542,21 @@ class TrayRenderer:
         world_model, p_WT = _as_world_model(world)
         self.X_WT = _default_X_WT(p_WT) if X_WT is None else _as_matrix(X_WT)
         sg, ctx = self._scene_graph, self._sg_context
-        for gid in self._ids:
-            sg.RemoveGeometry(ctx, self._source, gid)
         X_WG = RigidTransform(self.X_WT)
         double_sided = set(self.config.double_sided_kinds)
-        self._ids = []
+        pose = self.X_WT.tobytes()
+        drawn = [(_mesh_key(part, label, pose, part.kind in double_sided), label, name, part)
+                 for label, name, part in merged_parts(world_model)]
+        wanted = {key for key, *_ in drawn}
+        for key in [k for k in self._shown if k not in wanted]:  # first: names must be unique
+            sg.RemoveGeometry(ctx, self._source, self._shown.pop(key))
         self.part_labels = {}
-        for k, part in enumerate(world_model.parts):
-            label = PART_LABEL_OFFSET + k
-            instance = geometry_instance(part, X_WG, label, part.kind in double_sided)
-            self._ids.append(sg.RegisterGeometry(ctx, self._source, sg.world_frame_id(), instance))
-            self.part_labels[label] = part.name
+        for key, label, name, part in drawn:
+            if key not in self._shown:
+                instance = geometry_instance(part, X_WG, label, part.kind in double_sided)
+                self._shown[key] = sg.RegisterGeometry(ctx, self._source, sg.world_frame_id(),
+                                                       instance)
+            self.part_labels[label] = name
         X_TC = np.eye(4)
         X_TC[:3, :3] = self.camera.R_TC
         X_TC[:3, 3] = self.camera.p_TC
@@ -581,6 +593,50 @@ class TrayRenderer:
         X_WC = RigidTransform(self.X_WT @ X_TC_matrix(camera))
         image = query.RenderDepthImage(depth_camera, self._scene_graph.world_frame_id(), X_WC)
         return np.array(image.data[:, :, 0])
+
+
+MERGED_KINDS = ("wall", "plug", "substrate")
+"""Part kinds that TrayRenderer draws as one mesh per kind and colour."""
+
+
+def merged_parts(world_model: WorldModel) -> list[tuple[int, str, MeshPart]]:
+    """(render label, part_labels name, mesh) of what TrayRenderer draws: one mesh per kind
+    and colour for MERGED_KINDS (label of the group's first part, name "<kind>s"), first; then
+    every other part as it is (label PART_LABEL_OFFSET + its index)."""
+    groups: dict[tuple, list[int]] = {}
+    single = []
+    for k, part in enumerate(world_model.parts):
+        if part.kind in MERGED_KINDS:
+            groups.setdefault((part.kind, tuple(part.rgba)), []).append(k)
+        else:
+            single.append(k)
+    out = []
+    for (kind, rgba), members in groups.items():
+        parts = [world_model.parts[k] for k in members]
+        offsets = np.cumsum([0] + [len(p.vertices) for p in parts[:-1]])
+        merged = MeshPart(
+            kind=kind, name=f"{kind}s", cell=None,
+            vertices=np.concatenate([p.vertices for p in parts]),
+            faces=np.concatenate([p.faces + o for p, o in zip(parts, offsets, strict=True)]),
+            rgba=rgba,
+        )
+        out.append((PART_LABEL_OFFSET + members[0], merged.name, merged))
+    for k in single:
+        part = world_model.parts[k]
+        out.append((PART_LABEL_OFFSET + k, part.name, part))
+    return out
+
+
+def _mesh_key(part: MeshPart, label: int, pose: bytes, double_sided: bool) -> bytes:
+    """What makes two drawn meshes the same geometry: vertices, faces, colour, label, pose."""
+    h = hashlib.blake2b(digest_size=20)
+    for chunk in (np.ascontiguousarray(part.vertices, np.float64).tobytes(),
+                  np.ascontiguousarray(part.faces, np.int64).tobytes(),
+                  np.asarray(part.rgba, np.float64).tobytes(), pose,
+                  f"{label}/{part.name}/{double_sided}".encode()):
+        h.update(len(chunk).to_bytes(8, "little"))
+        h.update(chunk)
+    return h.digest()
 
 
 def render_scene(scene: TrayScene, context) -> RenderedTray:

@@ -6,6 +6,8 @@ per module; the real grown trays are exercised in tests/test_crops.py and tests/
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -13,6 +15,7 @@ from planning.world_model import CellGeometry, MeshPart, WorldModel
 from sim.camera import CameraConfig, camera_model
 from sim.obj import corner_normals, mesh_to_obj
 from sim.scene import (
+    MERGED_KINDS,
     PART_LABEL_OFFSET,
     SceneConfig,
     TrayRenderer,
@@ -237,7 +240,19 @@ def test_plant_scene_camera_sees_what_the_renderer_draws(rendered):
     scene = add_tray_scene(builder, world, X_WT=X_WT)
     diagram = builder.Build()
     images = render_scene(scene, diagram.CreateDefaultContext())
-    assert np.array_equal(images.label, out.label)
+    # The renderer draws the walls, plugs and substrates merged per kind and colour, under the
+    # label of each group's first part; every other part keeps its own label.
+    group_label = {}
+    for k, part in enumerate(world.parts):
+        if part.kind in MERGED_KINDS:
+            first = next(j for j, p in enumerate(world.parts)
+                         if p.kind == part.kind and p.rgba == part.rgba)
+            group_label[PART_LABEL_OFFSET + k] = PART_LABEL_OFFSET + first
+    assert group_label and len(set(group_label.values())) < len(group_label)
+    expected = images.label.copy()
+    for label, merged in group_label.items():
+        expected[images.label == label] = merged
+    assert np.array_equal(expected, out.label)
     assert np.abs(images.rgb.astype(int) - out.rgb).max() <= 1
     assert np.allclose(images.depth, out.depth, atol=1e-5)
 
@@ -250,6 +265,18 @@ def test_renderer_swaps_trays_deterministically(rendered):
     assert not np.array_equal(swapped, out.rgb)
     renderer.set_world(world, X_WT)
     assert np.array_equal(renderer.render(depth=False, label=False).rgb, out.rgb)
+    # Showing the same tray again keeps every mesh: nothing is registered anew.
+    shown = dict(renderer._shown)
+    renderer.set_world(world, X_WT)
+    assert renderer._shown == shown
+    # A tray that differs in one plug keeps the other meshes and redraws only that group.
+    parts = list(world.parts)
+    k = next(j for j, p in enumerate(parts) if p.kind == "plug")
+    parts[k] = dataclasses.replace(parts[k], vertices=parts[k].vertices + [0.0, 0.0, -0.002])
+    renderer.set_world(dataclasses.replace(world, parts=tuple(parts)), X_WT)
+    assert len(set(renderer._shown.values()) - set(shown.values())) == 1
+    assert len(set(renderer._shown.values()) & set(shown.values())) == len(shown) - 1
+    renderer.set_world(world, X_WT)
 
 
 def test_camera_model_matches_config():
