@@ -5,6 +5,9 @@ loading its geometry into the reusable TrayRenderer (sim.scene), rendering the 3
 image, cutting the 350 x 350 crops (sim.crops) and computing every cell's dense labels
 (sim.labels). The baseline, measured in the same run, builds a fresh Drake diagram per tray
 (add_tray_scene: plant + SceneGraph + RgbdSensor) and renders it, as a one-off render would.
+"pipelined" is how `transplanter dataset` runs a tray: the labels (and their npz encoding) in a
+second process (sim.dataset.LabelWorker) while this one grows, loads, renders and crops; the
+"serial" total is the sum of the stages in one process, the baseline it is compared with.
 Target: a whole 128-cell tray in under 2 s.
 
     .venv/bin/python benchmarks/bench_render.py [--repeats 3] [--trays 32 128]
@@ -17,6 +20,7 @@ import statistics
 import time
 
 from sim.crops import cut_crops
+from sim.dataset import DatasetSpec, LabelWorker, tray_seed
 from sim.labels import dense_labels
 from sim.scene import TrayRenderer, add_tray_scene, render_scene
 from sim.world import WorldConfig, grow_tray
@@ -39,6 +43,22 @@ def time_reusable(renderer: TrayRenderer, tray_type: int, seed: int) -> dict[str
         dense_labels(world, c.row, c.col, c.frame)
     t.append(time.perf_counter())
     return {name: t[k + 1] - t[k] for k, name in enumerate(STAGES)}
+
+
+def time_pipelined(renderer: TrayRenderer, worker: LabelWorker, tray: int) -> float:
+    """Wall seconds for tray `tray` of the worker's spec: labels in the worker process, grow +
+    load + render + crop here, until both halves are done."""
+    t0 = time.perf_counter()
+    worker.submit(tray)
+    world = grow_tray(worker.spec.world, tray_seed(worker.spec.seed, tray))
+    model = world.world_model()
+    renderer.set_world(world)
+    rgb = renderer.render(depth=False, label=False).rgb
+    crops = cut_crops(rgb, renderer.camera, model)
+    files = worker.result(tray)
+    if len(files) != len(crops):
+        raise RuntimeError(f"{len(crops)} crops but {len(files)} label files")
+    return time.perf_counter() - t0
 
 
 def time_fresh_diagram(tray_type: int, seed: int) -> float:
@@ -64,8 +84,8 @@ def main() -> None:
     renderer.set_world(grow_tray(WorldConfig(tray_type=32), 999))
     renderer.render(depth=False, label=False)  # the first render sets up the GL context
     header = (f"{'tray':>5} {'cells':>5} " + " ".join(f"{s + ' s':>8}" for s in STAGES)
-              + f" {'total s':>8} {'cells/s':>8} {'render-only s':>13} {'fresh s':>8}"
-              f" {'fresh/reuse':>11}")
+              + f" {'serial s':>8} {'pipelined s':>11} {'cells/s':>8} {'serial/pipe':>11}"
+              f" {'render-only s':>13} {'fresh s':>8} {'fresh/reuse':>11}")
     print(header)
     print("-" * len(header))
     for tray_type in args.trays:
@@ -73,12 +93,18 @@ def main() -> None:
         med = {s: statistics.median(r[s] for r in runs) for s in STAGES}
         total = statistics.median(sum(r.values()) for r in runs)
         scene_s = statistics.median(r["grow"] + r["load"] + r["render"] for r in runs)
+        spec = DatasetSpec(seed=0, world=WorldConfig(tray_type=tray_type))
+        with LabelWorker(spec, renderer.camera) as worker:
+            time_pipelined(renderer, worker, args.repeats)  # starts the worker process
+            pipe = statistics.median(time_pipelined(renderer, worker, k)
+                                     for k in range(args.repeats))
         fresh = statistics.median(time_fresh_diagram(tray_type, seed)
                                   for seed in range(args.repeats))
         print(f"{tray_type:>5} {tray_type:>5} " + " ".join(f"{med[s]:>8.2f}" for s in STAGES)
-              + f" {total:>8.2f} {tray_type / total:>8.1f} {scene_s:>13.2f} {fresh:>8.2f}"
-              f" {fresh / scene_s:>11.2f}")
-    print(f"(median of {args.repeats} trays per type; render-only = grow + load + render with "
+              + f" {total:>8.2f} {pipe:>11.2f} {tray_type / pipe:>8.1f} {total / pipe:>11.2f}"
+              f" {scene_s:>13.2f} {fresh:>8.2f} {fresh / scene_s:>11.2f}")
+    print(f"(median of {args.repeats} trays per type; cells/s from the pipelined time; "
+          "render-only = grow + load + render with "
           "the reusable TrayRenderer; fresh = grow + new add_tray_scene diagram + render)")
 
 

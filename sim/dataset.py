@@ -11,8 +11,9 @@ Layout of a dataset directory DIR (every file written atomically):
     DIR/labels/<id>.npz       region (bool), angle (float32 rad, NaN outside the region), width
                               (float32 crop px), stem_xy_mm, leaf_axis_deg, wall_distance_mm
                               (NaN for an empty cell), grasp (u, v, phi, w in crop px / rad),
-                              empty, row, col and crop_frame (the CropFrame as JSON text, so a
-                              grasp maps back to the tray frame: CropFrame.from_dict)
+                              empty, row, col, crop_frame (the CropFrame as JSON text, so a
+                              grasp maps back to the tray frame: CropFrame.from_dict) and
+                              support (bool, the seedling's skeleton: sim.labels)
     DIR/manifest.csv          one row per sample of the complete trays (MANIFEST_COLUMNS)
     DIR/preview.png           with preview=True: crops with their labels drawn
 
@@ -29,10 +30,12 @@ import hashlib
 import io
 import json
 import math
+import multiprocessing
 import os
 import tempfile
 import zipfile
 from collections.abc import Callable
+from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -42,7 +45,7 @@ import numpy as np
 from planning import config as config_io
 from planning.frames import CropFrame, image_direction
 from sim.camera import CameraConfig
-from sim.crops import cut_crops
+from sim.crops import crop_frames, cut_crops
 from sim.labels import dense_labels
 from sim.scene import SceneConfig, TrayRenderer
 from sim.world import WorldConfig, X_WT_of, grow_tray
@@ -54,7 +57,7 @@ MANIFEST_COLUMNS = (
 )
 LABEL_KEYS = (
     "region", "angle", "width", "stem_xy_mm", "leaf_axis_deg", "wall_distance_mm", "grasp",
-    "empty", "row", "col", "crop_frame",
+    "empty", "row", "col", "crop_frame", "support",
 )
 VAL_EVERY = 5  # tray i is in the validation split when i % VAL_EVERY == VAL_EVERY - 1
 
@@ -287,6 +290,7 @@ def build_dataset(
     cells = spec.world.tray_type
     summary = DatasetSummary(out, trays, 0, 0, 0, 0, 0)
     bar = tqdm(total=trays * cells, unit="cell", desc="dataset", disable=not progress)
+    todo: list[tuple[int, set[str] | None]] = []
     for tray in range(trays):
         record = _tray_record(out, tray)
         redo: set[str] | None = None
@@ -299,11 +303,18 @@ def build_dataset(
             summary.repaired += 1
         else:
             summary.rendered += 1
+        todo.append((tray, redo))
+    if todo:
         if renderer is None:
             renderer = TrayRenderer(camera_config=spec.camera, config=spec.scene)
-        _render_tray(out, tray, spec, renderer, redo, bar)
-        if on_tray is not None:
-            on_tray(tray)
+        with LabelWorker(spec, renderer.camera) as worker:
+            worker.submit(todo[0][0])
+            for k, (tray, redo) in enumerate(todo):
+                if k + 1 < len(todo):  # the worker labels the next tray while this one renders
+                    worker.submit(todo[k + 1][0])
+                _render_tray(out, tray, spec, renderer, redo, bar, worker.result(tray))
+                if on_tray is not None:
+                    on_tray(tray)
     bar.close()
     rows = write_manifest(out)
     summary.samples = len(rows)
@@ -313,8 +324,67 @@ def build_dataset(
     return summary
 
 
+LabelFile = tuple[int, int, bytes, dict]
+"""One cell's labels as written: (row, col, npz bytes, manifest row without the SHA-1s)."""
+
+
+def label_tray(spec: DatasetSpec, tray: int, camera) -> list[LabelFile]:
+    """The label half of tray `tray` of `spec` seen by `camera` (a CameraModel): grow it, cut
+    the same CropFrames as the image half (sim.crops.crop_frames), compute every cell's dense
+    labels and encode them, row-major. Pure numpy: it runs in LabelWorker's process."""
+    seed = tray_seed(spec.seed, tray)
+    world = grow_tray(spec.world, seed)
+    model = world.world_model()
+    files = []
+    for row, col, frame in crop_frames(camera, model, spec.crop_size, spec.crop_margin):
+        empty = model.cell(row, col).empty
+        labels = dense_labels(world, row, col, frame)
+        data = npz_bytes(_label_arrays(labels, frame, row, col, empty))
+        files.append((row, col, data, _manifest_row(tray, seed, row, col, empty, labels)))
+    return files
+
+
+class LabelWorker:
+    """A second process that labels trays (`label_tray`) while this one renders them: the
+    labels (~0.8 s of numpy for a 128-cell tray) and the render (~1.5 s of Drake and VTK, which
+    hold the GIL) overlap on a two-core machine. `submit(tray)` starts a tray, `result(tray)`
+    waits for it. With parallel=False the labels are computed in this process on `result`
+    (no process is started). A context manager: leaving it stops the process."""
+
+    def __init__(self, spec: DatasetSpec, camera, parallel: bool = True) -> None:
+        self.spec = spec
+        self.camera = camera
+        self._pool = (ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"))
+                      if parallel else None)
+        self._pending: dict[int, Future] = {}
+
+    def submit(self, tray: int) -> None:
+        if self._pool is not None and tray not in self._pending:
+            self._pending[tray] = self._pool.submit(label_tray, self.spec, tray, self.camera)
+
+    def result(self, tray: int) -> list[LabelFile]:
+        future = self._pending.pop(tray, None)
+        if future is None:
+            return label_tray(self.spec, tray, self.camera)
+        return future.result()
+
+    def close(self) -> None:
+        if self._pool is not None:
+            for future in self._pending.values():
+                future.cancel()
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+
+    def __enter__(self) -> LabelWorker:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
 def _render_tray(out: Path, tray: int, spec: DatasetSpec, renderer: TrayRenderer,
-                 redo: set[str] | None, bar) -> None:
+                 redo: set[str] | None, bar, label_files: list[LabelFile]) -> None:
+    """The image half of tray `tray` (grow, render, crop, encode), written with its labels."""
     seed = tray_seed(spec.seed, tray)
     world = grow_tray(spec.world, seed)
     model = world.world_model()
@@ -322,19 +392,19 @@ def _render_tray(out: Path, tray: int, spec: DatasetSpec, renderer: TrayRenderer
     rgb = renderer.render(depth=False, label=False).rgb
     crops = cut_crops(rgb, renderer.camera, model, spec.crop_size, spec.crop_margin)
     samples = []
-    for crop in crops:
-        sid = sample_id(tray, crop.row, crop.col)
-        empty = model.cell(crop.row, crop.col).empty
-        labels = dense_labels(world, crop.row, crop.col, crop.frame)
+    for crop, (row, col, label, manifest_row) in zip(crops, label_files, strict=True):
+        if (crop.row, crop.col) != (row, col):
+            raise RuntimeError(f"tray {tray}: crop r{crop.row}c{crop.col} met the labels of "
+                               f"r{row}c{col}")
+        sid = sample_id(tray, row, col)
         image = png_bytes(crop.image)
-        label = npz_bytes(_label_arrays(labels, crop.frame, crop.row, crop.col, empty))
         if redo is None or sid in redo:
             _atomic_bytes(out / "images" / f"{sid}.png", image)
             _atomic_bytes(out / "labels" / f"{sid}.npz", label)
-        row = _manifest_row(tray, seed, crop.row, crop.col, empty, labels)
-        row["image_sha1"] = _sha1(image)
-        row["label_sha1"] = _sha1(label)
-        samples.append(row)
+        entry = dict(manifest_row)
+        entry["image_sha1"] = _sha1(image)
+        entry["label_sha1"] = _sha1(label)
+        samples.append(entry)
         bar.update(1)
     record = {
         "tray": tray,
