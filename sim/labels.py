@@ -28,6 +28,7 @@ import weakref
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
+import cv2
 import numpy as np
 
 from planning.frames import CropFrame
@@ -440,7 +441,9 @@ def dense_labels(world: TrayWorld, row: int, col: int, crop: CropFrame) -> dict:
     opening in crop pixels, 0 outside the region. Metadata: stem_xy_mm (2,) stem base in the
     tray frame; leaf_axis_deg, the cotyledon line's direction in the tray frame, [0, 180);
     wall_distance_mm, stem base to the nearest wall at the substrate; grasp (4,) the oracle
-    grasp (u, v, phi, w) in crop pixels / radians. Empty cell: no region, NaN metadata."""
+    grasp (u, v, phi, w) in crop pixels / radians; support: (size, size) bool, the seedling's
+    skeleton in the image (see `seedling_support`). Empty cell: no region, no support, NaN
+    metadata."""
     size = crop.size
     region = np.zeros((size, size), bool)
     angle = np.full((size, size), np.nan, np.float32)
@@ -451,7 +454,7 @@ def dense_labels(world: TrayWorld, row: int, col: int, crop: CropFrame) -> dict:
         nan2 = np.full(2, np.nan)
         return {"region": region, "angle": angle, "width": width, "stem_xy_mm": nan2,
                 "leaf_axis_deg": np.float64(np.nan), "wall_distance_mm": np.float64(np.nan),
-                "grasp": np.full(4, np.nan)}
+                "grasp": np.full(4, np.nan), "support": np.zeros((size, size), bool)}
     x, y, phi, w = grasp
     u, v, phi_px, w_px = crop.grasp_to_crop(x, y, phi, w)
     radius = world.config.label_region_radius
@@ -478,4 +481,33 @@ def dense_labels(world: TrayWorld, row: int, col: int, crop: CropFrame) -> dict:
         "leaf_axis_deg": np.float64(math.degrees(seedling.leaf_axis)),
         "wall_distance_mm": np.float64(1e3 * wall_distance(world, row, col)),
         "grasp": np.array([u, v, phi_px, w_px]),
+        "support": seedling_support(seedling, crop, (u, v)),
     }
+
+
+SUPPORT_RADIUS = 0.002
+"""Half-width (m) of the band around a seedling's skeleton that `seedling_support` marks."""
+
+
+def seedling_support(seedling, crop: CropFrame, grasp_ab, radius: float = SUPPORT_RADIUS
+                     ) -> np.ndarray:
+    """(size, size) bool: the crop pixels within ~`radius` of the seedling's skeleton as the
+    camera sees it: grasp point (crop pixels `grasp_ab`) -> stem base, the stem (stem base ->
+    crown) and the cotyledon axis (crown -> each cotyledon tip), projected from 3-D. Why: the
+    grasp angle is set by the cotyledons, which the camera's oblique view of a tray's outer
+    cells shows up to ~30 mm from the stem base; angle and width targets along this band
+    (loss.py, mask "support") let a network learn the angle where it is visible and carry it
+    down the stem to the grasp point, instead of from the few region pixels alone."""
+    size = crop.size
+    points = np.vstack([seedling.stem_base, seedling.crown, seedling.cotyledon_tips])
+    ab = np.vstack([np.asarray(grasp_ab, float)[None], crop.image_to_crop(
+        crop.camera.project(points))])
+    thickness = max(int(round(2.0 * radius / crop.metres_per_pixel())), 1)
+    canvas = np.zeros((size, size), np.uint8)
+    if not np.isfinite(ab).all():
+        return canvas.astype(bool)
+    pts = np.rint(ab).astype(np.int32)
+    for a, b in ((0, 1), (1, 2), (2, 3), (2, 4)):
+        cv2.line(canvas, tuple(int(c) for c in pts[a]), tuple(int(c) for c in pts[b]), 1,
+                 thickness, lineType=cv2.LINE_8)
+    return canvas.astype(bool)

@@ -10,7 +10,7 @@ import pytest
 from planning.frames import CameraModel, CropFrame
 from planning.grasp import angle_distance
 from planning.gripper import gripper_geometry
-from sim.labels import dense_labels, grasp_clear
+from sim.labels import SUPPORT_RADIUS, dense_labels, grasp_clear
 from sim.world import WorldConfig, grow_tray
 
 GRIPPER = gripper_geometry()
@@ -236,10 +236,44 @@ def test_dense_labels_of_a_cell(trays):
         assert grasp_clear(world, cell.row, cell.col, (gx, gy, phi, w))
 
 
+def _segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    d = b - a
+    t = np.clip(((p - a) @ d) / max(float(d @ d), 1e-12), 0.0, 1.0)
+    return np.linalg.norm(p - (a + t[:, None] * d), axis=1)
+
+
+def test_support_is_the_seedling_skeleton_as_the_camera_sees_it(trays):
+    world = trays[0]
+    checked = 0
+    for cell in [c for c in world.cells if c.seedling is not None][:12]:
+        crop = crop_of(world, cell.row, cell.col)
+        lab = dense_labels(world, cell.row, cell.col, crop)
+        support = lab["support"]
+        assert support.shape == (350, 350) and support.dtype == bool
+        s = cell.seedling
+        u, v = lab["grasp"][:2]
+        pts = np.vstack([[u, v], crop.image_to_crop(crop.camera.project(
+            np.vstack([s.stem_base, s.crown, s.cotyledon_tips])))])
+        # It holds the grasp point and the projected crown (where inside the crop) ...
+        for a, b in pts[[0, 2]]:
+            if 0 <= a < 350 and 0 <= b < 350:
+                assert support[int(round(b)), int(round(a))]
+        # ... and nothing farther than the band's half-width from the skeleton's segments.
+        bb, aa = np.nonzero(support)
+        ab = np.stack([aa, bb], axis=-1).astype(float)
+        dist = np.min([_segment_distance(ab, pts[i], pts[j])
+                       for i, j in ((0, 1), (1, 2), (2, 3), (2, 4))], axis=0)
+        assert dist.max() <= SUPPORT_RADIUS / crop.metres_per_pixel() + 2.5  # + rasterising
+        assert support.sum() > 10 * max(lab["region"].sum(), 1)
+        checked += 1
+    assert checked == 12
+
+
 def test_dense_labels_of_an_empty_cell(trays):
     world = trays[0]
     cell = next(c for c in world.cells if c.seedling is None)
     lab = dense_labels(world, cell.row, cell.col, crop_of(world, cell.row, cell.col))
     assert not lab["region"].any() and np.isnan(lab["angle"]).all()
+    assert not lab["support"].any()
     assert np.isnan(lab["stem_xy_mm"]).all() and np.isnan(lab["leaf_axis_deg"])
     assert np.isnan(lab["wall_distance_mm"]) and np.isnan(lab["grasp"]).all()

@@ -46,7 +46,7 @@ def draw_cell(size: int, rng: np.random.Generator, empty: bool):
     angle = np.full((size, size), np.nan, np.float32)
     width = np.full((size, size), np.nan, np.float32)
     if empty:
-        return img, region, angle, width, (math.nan,) * 4
+        return img, region, angle, width, (math.nan,) * 4, region.copy()
     c = rng.uniform(0.3, 0.7, 2) * size
     axis = rng.uniform(0, math.pi)
     d = np.array([math.cos(axis), -math.sin(axis)])
@@ -54,6 +54,8 @@ def draw_cell(size: int, rng: np.random.Generator, empty: bool):
     p0, p1 = (c - half * d).astype(int), (c + half * d).astype(int)
     cv2.line(img, tuple(int(t) for t in p0), tuple(int(t) for t in p1), (40, 170, 40),
              max(2, size // 12))
+    support = np.zeros((size, size), np.uint8)  # the skeleton: the leaf line
+    cv2.line(support, tuple(int(t) for t in p0), tuple(int(t) for t in p1), 1, max(2, size // 12))
     cv2.circle(img, tuple(int(t) for t in c), max(2, size // 20), (230, 230, 120), -1)
     yy, xx = np.mgrid[:size, :size]
     region = (xx - c[0]) ** 2 + (yy - c[1]) ** 2 <= (size / 16) ** 2
@@ -61,7 +63,7 @@ def draw_cell(size: int, rng: np.random.Generator, empty: bool):
     w = 0.25 * size
     angle[region] = phi
     width[region] = w
-    return img, region, angle, width, (float(c[0]), float(c[1]), float(phi), w)
+    return img, region, angle, width, (float(c[0]), float(c[1]), float(phi), w), support > 0
 
 
 def write_dataset(root, n_train=8, n_val=4, size=64, seed=0, empty_every=4):
@@ -73,7 +75,7 @@ def write_dataset(root, n_train=8, n_val=4, size=64, seed=0, empty_every=4):
     for i in range(n_train + n_val):
         sid = f"s{i:04d}"
         empty = i % empty_every == empty_every - 1
-        img, region, angle, width, grasp = draw_cell(size, rng, empty)
+        img, region, angle, width, grasp, support = draw_cell(size, rng, empty)
         cv2.imwrite(str(root / "images" / f"{sid}.png"), cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
         frame = CropFrame(camera, 100.0, 100.0, 2.0 * size, size, 0.0)
         np.savez(
@@ -81,6 +83,7 @@ def write_dataset(root, n_train=8, n_val=4, size=64, seed=0, empty_every=4):
             stem_xy_mm=np.array([0.0, 0.0]), leaf_axis_deg=np.float32(0.0),
             wall_distance_mm=np.float32(np.nan if empty else (1.0 if i % 2 else 10.0)),
             grasp=np.array(grasp, np.float64), crop_frame=json.dumps(frame.to_dict()),
+            support=support,
         )
         rows.append(dict(sample_id=sid, tray=i // 4, row=i % 4, col=0, empty=int(empty),
                          split="train" if i < n_train else "val", image=f"images/{sid}.png",
@@ -250,6 +253,30 @@ def test_dataset_items_and_augmentation_reproducible(dataset):
     assert not torch.equal(ds[0]["image"], a["image"])
     with pytest.raises(ValueError, match="split"):
         read_manifest(dataset, "test")
+
+
+def test_support_targets_carry_the_augmented_reference_grasp(dataset):
+    ds = GraspDataset(dataset, "train", 48, encoding.AugmentConfig(), seed=3)
+    seen = 0
+    for epoch in range(4):
+        ds.set_epoch(epoch)
+        for i in range(len(ds)):
+            item = ds[i]
+            bins, widths = item["support_bin"], item["support_width"]
+            on = bins >= 0
+            if item["empty"]:
+                assert not on.any() and (widths == 0).all()
+                continue
+            assert on.sum() > 10 and (widths[~on] == 0).all() and (bins[~on] == -1).all()
+            # One grasp: a single bin and width along the skeleton, and where the skeleton
+            # meets the region its bin is the region's (the same augmented angle).
+            assert len(torch.unique(bins[on])) == 1 and len(torch.unique(widths[on])) == 1
+            both = on & (item["region"] > 0)
+            if both.any():
+                assert torch.equal(bins[both], item["angle_bin"][both])
+                seen += 1
+            assert widths[on][0] > 0
+    assert seen > 10
 
 
 # --- loss and training -----------------------------------------------------------------------

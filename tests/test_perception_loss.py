@@ -45,6 +45,28 @@ def test_region_mask_rewards_the_labelled_bins():
     assert grasp_loss(wrong, region, angle_bin, width, masked)["angle"] > base
 
 
+def test_support_mask_adds_the_skeleton_term():
+    outputs, region, angle_bin, width = _batch()
+    support_bin = torch.full_like(angle_bin, -1)
+    support_bin[0, 0:3, 5] = 2  # a skeleton away from the region, same grasp
+    support_width = (support_bin >= 0).float() * 0.1
+    masked, support = LossWeights(mask="region"), LossWeights(mask="support")
+    base = grasp_loss(outputs, region, angle_bin, width, masked)
+    with_support = grasp_loss(outputs, region, angle_bin, width, support, support_bin,
+                              support_width)
+    assert with_support["angle"] > base["angle"] and with_support["width"] > base["width"]
+    # Raising the labelled bins on the skeleton lowers only the support loss.
+    right = {k: v.clone() for k, v in outputs.items()}
+    right["angle"][0, 2, 0:3, 5] += 4.0
+    right["angle"][0, 8, 0:3, 5] += 4.0
+    assert torch.allclose(grasp_loss(right, region, angle_bin, width, masked)["angle"],
+                          base["angle"])
+    assert grasp_loss(right, region, angle_bin, width, support, support_bin,
+                      support_width)["angle"] < with_support["angle"]
+    with pytest.raises(ValueError, match="support_bin"):
+        grasp_loss(outputs, region, angle_bin, width, support)
+
+
 def test_unknown_mask_is_refused():
     with pytest.raises(ValueError, match="loss mask must be one of"):
         LossWeights(mask="edges")

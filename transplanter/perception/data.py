@@ -9,7 +9,10 @@ reference grasp `grasp` = (u, v, phi, w) in crop pixels (NaN for an empty cell),
 planning.frames.CropFrame).
 
 Each item is a dict: "image" uint8 (S, S, 3) at the network input size S; compact targets at
-that size (loss.py): "region" float (S, S), "angle_bin" int64 (S, S), "width" float (S, S);
+that size (loss.py): "region" float (S, S), "angle_bin" int64 (S, S), "width" float (S, S),
+and along the seedling's skeleton (the label's optional `support` mask, sim.labels; loss mask
+"support") "support_bin" int64 (S, S), the bin of the reference grasp there and -1 elsewhere,
+and "support_width" float (S, S), its width / omega there and 0 elsewhere;
 and, in crop pixels of the original image, "grasp" float64 (4,), "empty" bool, "edge" bool (the
 stem is within EDGE_PX crop pixels of the cell wall), "index" int. Training items are augmented
 (encoding.AugmentConfig) with randomness drawn from (seed, epoch, index), so a run is
@@ -166,6 +169,7 @@ class GraspDataset(Dataset):
         angle_bin = np.where(region, encoding.angle_bin(np.nan_to_num(angle),
                                                         self.angle_classes), -1)
         grasp = np.asarray(label.get("grasp", [np.nan] * 4), dtype=np.float64).reshape(4)
+        support_bin, support_width = self._support(label, grasp, A, size)
         return {
             "image": torch.from_numpy(np.ascontiguousarray(image)),
             "region": torch.from_numpy(region.astype(np.float32)),
@@ -173,8 +177,26 @@ class GraspDataset(Dataset):
             "width": torch.from_numpy(
                 np.where(region, width / encoding.WIDTH_SCALE, 0.0).astype(np.float32)
             ),
+            "support_bin": torch.from_numpy(support_bin),
+            "support_width": torch.from_numpy(support_width),
             "grasp": torch.from_numpy(grasp),
             "empty": bool(s.empty),
             "edge": bool(wall_distance_px(label) < EDGE_PX),
             "index": index,
         }
+
+    def _support(self, label: dict, grasp: np.ndarray, A: np.ndarray, size: int):
+        """(support_bin int64, support_width float32), each (size, size): the reference grasp's
+        angle bin and width / omega (through the map A) on the warped support mask."""
+        support = label.get("support")
+        bins = np.full((size, size), -1, np.int64)
+        widths = np.zeros((size, size), np.float32)
+        if support is None or not np.isfinite(grasp).all() or not support.any():
+            return bins, widths
+        inside = cv2.warpAffine(np.asarray(support, np.uint8), A, (size, size),
+                                flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT,
+                                borderValue=0).astype(bool)
+        _, _, phi, w = encoding.transform_grasp(grasp, A)
+        bins[inside] = int(encoding.angle_bin(phi, self.angle_classes))
+        widths[inside] = w / encoding.WIDTH_SCALE
+        return bins, widths

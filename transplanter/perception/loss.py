@@ -7,7 +7,14 @@ also learn to stay silent there. With `mask="region"` the angle and width terms 
 over the labelled region pixels only. Why: a seedling's region is ~0.2% of a crop, so in the
 all-pixel mean the two positive angle bins of a region pixel weigh ~1e-5 of the term and the
 heads first learn only to stay silent; inference reads the angle and width at the region peak
-only, so the region mean trains exactly what is used, in far fewer steps (the CPU preset).
+only, so the region mean trains exactly what is used, in far fewer steps.
+With `mask="support"` each of the two terms is the region mean PLUS the same mean over the
+seedling's skeleton (stem and cotyledon axis as the camera sees them, sim.labels.
+seedling_support), where the targets are the reference grasp's angle and width. Why: the angle
+is set by the cotyledons, which a tilted view shows up to ~30 mm from the grasp point; from the
+region pixels alone a network trained from scratch stays at the prior for many epochs (measured:
+the angle term sat at its prior, 0.0847, through 8 epochs), while along the skeleton the angle is
+visible where it is labelled and is carried down the stem to the grasp point (the CPU preset).
 The logits may be bfloat16 (autocast); the loss is computed in float32.
 
 Targets come in the compact form of data.py: region (B, H, W) 0/1, angle_bin (B, H, W) the bin
@@ -23,7 +30,7 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as F
 
-LOSS_MASKS = ("all", "region")
+LOSS_MASKS = ("all", "region", "support")
 
 
 @dataclass(frozen=True)
@@ -33,7 +40,7 @@ class LossWeights:
     region: float = 1.0  # L_reg
     angle: float = 10.0  # L_ang
     width: float = 5.0  # L_wid (AFFGA-Net's code: 1.0)
-    mask: str = "all"  # pixels of the angle and width terms: "all" (AFFGA-Net) or "region"
+    mask: str = "all"  # angle and width terms: "all" (AFFGA-Net), "region" or "support"
 
     def __post_init__(self):
         if self.mask not in LOSS_MASKS:
@@ -84,15 +91,23 @@ def region_angle_bce(logits: torch.Tensor, angle_bin: torch.Tensor) -> torch.Ten
 
 
 def grasp_loss(outputs: dict[str, torch.Tensor], region: torch.Tensor, angle_bin: torch.Tensor,
-               width: torch.Tensor, weights: LossWeights = LossWeights()
-               ) -> dict[str, torch.Tensor]:
+               width: torch.Tensor, weights: LossWeights = LossWeights(),
+               support_bin: torch.Tensor | None = None,
+               support_width: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
     """outputs: logits {"region" (B,1,H,W), "angle" (B,K,H,W), "width" (B,1,H,W)}; compact
-    targets as in the module docstring. Returns {"loss": the weighted total, "region", "angle",
-    "width": the unweighted terms}."""
-    if weights.mask == "region":
+    targets as in the module docstring; support_bin / support_width (B, H, W): the targets on
+    the skeleton (data.py), needed by mask "support". Returns {"loss": the weighted total,
+    "region", "angle", "width": the unweighted terms}."""
+    if weights.mask in ("region", "support"):
         inside = (angle_bin >= 0).float()
         angle = region_angle_bce(outputs["angle"], angle_bin)
         width_term = region_bce(outputs["width"][:, 0], width, inside)
+        if weights.mask == "support":
+            if support_bin is None or support_width is None:
+                raise ValueError('loss mask "support" needs support_bin and support_width')
+            angle = angle + region_angle_bce(outputs["angle"], support_bin)
+            width_term = width_term + region_bce(outputs["width"][:, 0], support_width,
+                                                 (support_bin >= 0).float())
     else:
         angle = angle_bce(outputs["angle"], angle_bin)
         width_term = bce_with_logits(outputs["width"][:, 0], width)

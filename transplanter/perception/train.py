@@ -13,14 +13,15 @@ RNG state), so `resume` continues an interrupted run exactly as if it had not st
 Presets:
   paper  Adam lr 1e-3, batch 16, 200 epochs, lr halved every 50 epochs, 350 px input, fp32
          (the paper's recipe, for a GPU).
-  cpu    the same optimiser at 192 px input (the 350 px crops resized by 0.55), batch 8,
-         bfloat16 autocast + channels_last and a compiled loss, 12 epochs with the lr halved
-         every 5, angle and width losses over the region pixels (loss.py says why). Why: on
-         two otherwise idle AMX cores a bf16 training step of the full LRGN costs about 0.15 s
-         per crop at 224 px (fp32: 8x more, 350 px: ~2.5x more), about 0.11 s at 192 px, so
-         12 epochs of the ~1,500 training crops of 12 trays take about 35 minutes. 192 px
-         keeps ~1.8 crop px per input px, well inside the rectangle metric's tolerance (a
-         45 px grasp with a 22 px jaw stays above Jaccard 0.25 up to ~13 px off across the jaw).
+  cpu    the same optimiser at 128 px input (the 350 px crops resized by 0.37), batch 16,
+         bfloat16 autocast + channels_last and a compiled loss, 20 epochs with the lr halved
+         every 8, and angle / width targets along the seedling's skeleton as well as on the
+         grasp region (LossWeights.mask = "support": loss.py says why). Why 128 px: on two
+         otherwise idle AMX cores a bf16 training step of the full LRGN costs ~0.08 s per crop
+         at 128 px (~0.11 s at 192 px, fp32 ~8x more), so 20 epochs of the ~1,500 training
+         crops of 12 trays take ~40 minutes; 128 px keeps a 45 px grasp's 22 px jaw at ~8 input
+         px, and the grasp point's displacement from the cotyledons (up to ~30 mm, ~75 input
+         px) inside the reach of the dilated module at 1/16.
 """
 
 from __future__ import annotations
@@ -100,9 +101,9 @@ class TrainConfig:
 
 PRESETS = {
     "paper": TrainConfig(),
-    "cpu": TrainConfig(epochs=12, batch_size=8, lr_step_epochs=5, input_size=192,
-                       precision="bf16", compile_loss=True, val_every=3,
-                       loss=LossWeights(mask="region")),
+    "cpu": TrainConfig(epochs=20, batch_size=16, lr_step_epochs=8, input_size=128,
+                       precision="bf16", compile_loss=True, val_every=4,
+                       loss=LossWeights(mask="support")),
 }
 
 
@@ -136,8 +137,11 @@ def epoch_order(seed: int, epoch: int, n: int) -> np.ndarray:
 
 
 def collate(items: list[dict]) -> dict:
-    return {k: torch.stack([it[k] for it in items]) for k in ("image", "region", "angle_bin",
-                                                              "width")}
+    return {k: torch.stack([it[k] for it in items]) for k in TARGET_KEYS}
+
+
+TARGET_KEYS = ("image", "region", "angle_bin", "width", "support_bin", "support_width")
+"""The tensors of a GraspDataset item that a training step uses."""
 
 
 def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = False,
@@ -224,7 +228,8 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
             with torch.autocast(dev.type, dtype=torch.bfloat16,
                                 enabled=cfg.precision == "bf16"):
                 out = model(x)
-            terms = loss_fn(out, batch["region"], batch["angle_bin"], batch["width"], cfg.loss)
+            terms = loss_fn(out, batch["region"], batch["angle_bin"], batch["width"], cfg.loss,
+                            batch["support_bin"], batch["support_width"])
             optimizer.zero_grad(set_to_none=True)
             terms["loss"].backward()
             optimizer.step()
