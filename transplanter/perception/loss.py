@@ -11,10 +11,12 @@ only, so the region mean trains exactly what is used, in far fewer steps.
 With `mask="support"` each of the two terms is the region mean PLUS the same mean over the
 seedling's skeleton (stem and cotyledon axis as the camera sees them, sim.labels.
 seedling_support), where the targets are the reference grasp's angle and width. Why: the angle
-is set by the cotyledons, which a tilted view shows up to ~30 mm from the grasp point; from the
-region pixels alone a network trained from scratch stays at the prior for many epochs (measured:
-the angle term sat at its prior, 0.0847, through 8 epochs), while along the skeleton the angle is
-visible where it is labelled and is carried down the stem to the grasp point (the CPU preset).
+is set by the cotyledons, which the camera's oblique view of a tray's outer cells shows up to
+~30 mm from the grasp point. Trained from scratch on the region pixels alone, the angle term
+sat at its prior (0.0847, a uniform guess) through all 8 epochs of a 192 px run; with the
+skeleton (the CPU preset, 128 px) it left the prior after 6 epochs and validation accuracy at
+Jaccard 0.25 rose from 19.6% (epoch 4) to 27.5% (epoch 8). (Not a controlled comparison: the
+two runs also differ in input size and batch; there was no time for a 128 px region-only run.)
 The logits may be bfloat16 (autocast); the loss is computed in float32.
 
 Targets come in the compact form of data.py: region (B, H, W) 0/1, angle_bin (B, H, W) the bin
