@@ -20,7 +20,7 @@ from transplanter.perception import encoding
 from transplanter.perception.data import GraspDataset, read_manifest
 from transplanter.perception.detector import GraspDetector
 from transplanter.perception.evaluate import score_detections
-from transplanter.perception.loss import angle_bce, bce_with_logits, grasp_loss
+from transplanter.perception.loss import LossWeights, angle_bce, bce_with_logits, grasp_loss
 from transplanter.perception.lrgn import (
     LRGN,
     LRGNConfig,
@@ -66,7 +66,7 @@ def draw_cell(size: int, rng: np.random.Generator, empty: bool):
     return img, region, angle, width, (float(c[0]), float(c[1]), float(phi), w), support > 0
 
 
-def write_dataset(root, n_train=8, n_val=4, size=64, seed=0, empty_every=4):
+def write_dataset(root, n_train=8, n_val=4, size=64, seed=0, empty_every=4, with_support=True):
     rng = np.random.default_rng(seed)
     (root / "images").mkdir(parents=True)
     (root / "labels").mkdir()
@@ -83,7 +83,7 @@ def write_dataset(root, n_train=8, n_val=4, size=64, seed=0, empty_every=4):
             stem_xy_mm=np.array([0.0, 0.0]), leaf_axis_deg=np.float32(0.0),
             wall_distance_mm=np.float32(np.nan if empty else (1.0 if i % 2 else 10.0)),
             grasp=np.array(grasp, np.float64), crop_frame=json.dumps(frame.to_dict()),
-            support=support,
+            **({"support": support} if with_support else {}),
         )
         rows.append(dict(sample_id=sid, tray=i // 4, row=i % 4, col=0, empty=int(empty),
                          split="train" if i < n_train else "val", image=f"images/{sid}.png",
@@ -341,6 +341,14 @@ def monkeypatch_module():
     mp = pytest.MonkeyPatch()
     yield mp
     mp.undo()
+
+
+def test_support_recipe_refuses_labels_without_support(tmp_path, tiny_variant):
+    old = write_dataset(tmp_path / "old", with_support=False)
+    with pytest.raises(ValueError, match="no 'support' mask"):
+        train(old, tmp_path / "run", _tiny_cfg(loss=LossWeights(mask="support")),
+              progress=False)
+    assert not (tmp_path / "run" / "checkpoint.pt").exists()
 
 
 def test_train_resume_exact_and_refuses_overwrite(dataset, tmp_path, tiny_variant):

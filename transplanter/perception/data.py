@@ -185,6 +185,12 @@ class GraspDataset(Dataset):
             "index": index,
         }
 
+    def has_support(self) -> bool:
+        """Whether the labels carry the `support` mask (datasets rendered before it, and
+        Cornell conversions, do not); read from the first seedling's label."""
+        first = next((s for s in self.samples if not s.empty), None)
+        return first is not None and "support" in load_label(first.label)
+
     def _support(self, label: dict, grasp: np.ndarray, A: np.ndarray, size: int):
         """(support_bin int64, support_width float32), each (size, size): the reference grasp's
         angle bin and width / omega (through the map A) on the warped support mask."""

@@ -194,6 +194,10 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
 
     train_set = GraspDataset(data_dir, "train", cfg.input_size, cfg.augment, cfg.seed,
                              model.config.angle_classes)
+    if cfg.loss.mask == "support" and not train_set.has_support():
+        raise ValueError(f"{data_dir}: its labels have no 'support' mask, which the loss mask "
+                         "'support' (the cpu preset) trains on: render the dataset again with "
+                         "`transplanter dataset`, or choose a recipe with mask 'region' or 'all'")
     try:
         GraspDataset(data_dir, "val", cfg.input_size)
         has_val = True
