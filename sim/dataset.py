@@ -348,14 +348,14 @@ class LabelWorker:
     """A second process that labels trays (`label_tray`) while this one renders them: the
     labels (~0.8 s of numpy for a 128-cell tray) and the render (~1.5 s of Drake and VTK, which
     hold the GIL) overlap on a two-core machine. `submit(tray)` starts a tray, `result(tray)`
-    waits for it. With parallel=False the labels are computed in this process on `result`
-    (no process is started). A context manager: leaving it stops the process."""
+    waits for it (a tray never submitted is labelled here). A context manager: leaving it stops
+    the process."""
 
-    def __init__(self, spec: DatasetSpec, camera, parallel: bool = True) -> None:
+    def __init__(self, spec: DatasetSpec, camera) -> None:
         self.spec = spec
         self.camera = camera
-        self._pool = (ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"))
-                      if parallel else None)
+        self._pool: ProcessPoolExecutor | None = ProcessPoolExecutor(
+            1, mp_context=multiprocessing.get_context("spawn"))
         self._pending: dict[int, Future] = {}
 
     def submit(self, tray: int) -> None:
