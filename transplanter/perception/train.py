@@ -19,9 +19,11 @@ Presets:
          grasp region (LossWeights.mask = "support": loss.py says why). Why 128 px: on two
          otherwise idle AMX cores a bf16 training step of the full LRGN costs ~0.08 s per crop
          at 128 px (~0.11 s at 192 px, fp32 ~8x more), so 20 epochs of the ~1,500 training
-         crops of 12 trays take ~40 minutes; 128 px keeps a 45 px grasp's 22 px jaw at ~8 input
-         px, and the grasp point's displacement from the cotyledons (up to ~30 mm, ~75 input
-         px) inside the reach of the dilated module at 1/16.
+         crops of 12 trays took 46 minutes (validation accuracy 53.1% at Jaccard 0.25; the
+         shipped weights continue that run to 40 epochs: models/lrgn/MODEL_CARD.md). 128 px
+         keeps a 45 px grasp's 22 px jaw at ~8 input px, and the grasp point's displacement
+         from the cotyledons (up to ~30 mm, ~75 input px) inside the reach of the dilated
+         module at 1/16.
 """
 
 from __future__ import annotations
