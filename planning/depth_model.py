@@ -259,11 +259,13 @@ def _obstacle_quads(hf: _HeightField) -> np.ndarray:
     return quads[ob[quads].any(axis=1)]
 
 
-def _quad_mesh(points: np.ndarray, quads: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(vertices, faces) of the grid quads (n, 4), two triangles each, unused points dropped."""
+def _quad_mesh(points: np.ndarray, quads: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(vertices, faces, used) of the grid quads (n, 4), two triangles each, unused points
+    dropped; used: the indices into `points` of the vertices."""
     used, inverse = np.unique(quads, return_inverse=True)
     q = inverse.reshape(-1, 4).astype(np.int32)
-    return points[used], np.concatenate([q[:, [0, 1, 2]], q[:, [0, 2, 3]]])
+    return points[used], np.concatenate([q[:, [0, 1, 2]], q[:, [0, 2, 3]]]), used
 
 
 def depth_world_model(
@@ -299,10 +301,9 @@ def depth_world_model(
         parts.append(MeshPart("leaf", f"depth/unseen/r{cell.row}c{cell.col}", (cell.row, cell.col),
                               *_box_mesh(lo, hi), (1.0, 0.0, 0.0, 1.0)))
     for k in np.unique(owner):
-        sel = quads[owner == k]
-        verts, faces = _quad_mesh(verts_all, sel)
+        verts, faces, used = _quad_mesh(verts_all, quads[owner == k])
         r, cc = divmod(int(k), tray.cols)
-        top[k] = float(np.max(verts_all[np.unique(sel)][ob[np.unique(sel)], 2]))
+        top[k] = float(np.max(verts[ob[used], 2]))
         parts.append(MeshPart("leaf", f"depth/r{r}c{cc}", (r, cc), verts, faces,
                               (0.2, 0.7, 0.2, 1.0)))
 
@@ -455,7 +456,7 @@ def grasp_depth_model(
         meets = ((qu.max(axis=1) >= u_lo) & (qu.min(axis=1) <= u_hi)
                  & (qv.max(axis=1) >= -v_hi) & (qv.min(axis=1) <= v_hi))
         if meets.any():
-            verts, faces = _quad_mesh(pts, quads[meets])
+            verts, faces, _ = _quad_mesh(pts, quads[meets])
             parts.append(MeshPart("leaf", f"depth/head/r{r0}c{c0}/{name}", (r0, c0), verts, faces,
                                   (0.2, 0.7, 0.2, 1.0)))
         soil = hf.substrate[hf.flat]

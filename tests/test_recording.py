@@ -16,8 +16,6 @@ from transplanter.cli import main
 CHROMIUM = shutil.which("chromium")
 
 
-@pytest.mark.skipif(CHROMIUM is None, reason="chromium is not installed (make test installs "
-                                              "Debian's chromium package)")
 def _screenshot(html, shot, attempts: int = 3, timeout: float = 60.0):
     """Chromium's headless screenshot of `html`. Headless Chromium now and then hangs after it
     has drawn (seen once in CI after many passing runs), so a hung browser is killed and tried
@@ -40,6 +38,8 @@ def _screenshot(html, shot, attempts: int = 3, timeout: float = 60.0):
     return None
 
 
+@pytest.mark.skipif(CHROMIUM is None, reason="chromium is not installed (make test installs "
+                                              "Debian's chromium package)")
 def test_recording_draws_the_scene(tmp_path):
     scenario = tmp_path / "one.yaml"
     scenario.write_text("world: {tray_type: 32}\nperception: {mode: oracle}\nmax_cells: 1\n")

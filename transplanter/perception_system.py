@@ -40,6 +40,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import EventStatus, LeafSystem
 from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
 
+from planning.depth_model import depth_world_model
 from planning.frames import CameraModel
 from planning.grasp import ImageGrasp, TrayGrasp
 from planning.gripper import gripper_geometry
@@ -183,7 +184,7 @@ class PerceptionSystem(LeafSystem):
         if self.scenario.verify == "depth" and self.head is None:
             if depth is None:
                 raise ValueError("verify depth (overhead) needs the tray camera's depth image")
-            obstacles = _depth_world_model(depth, self.camera, self.world)
+            obstacles = depth_world_model(depth, self.camera, self.world)
         return PerceptionResult(candidates, empty, obstacles, time.perf_counter() - t0,
                                 self.head)
 
@@ -229,12 +230,6 @@ class PerceptionSystem(LeafSystem):
                         grasps.append(g)
             candidates[rc] = tuple(grasps)
         return candidates, empty
-
-
-def _depth_world_model(depth: np.ndarray, camera: CameraModel, world: WorldModel) -> WorldModel:
-    from planning.depth_model import depth_world_model
-
-    return depth_world_model(depth, camera, world)
 
 
 def make_detector(scenario: Scenario):

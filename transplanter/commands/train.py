@@ -17,8 +17,8 @@ def register(subparsers) -> None:
     p.add_argument("--out", required=True, help="run folder (must be new unless --resume/--force)")
     p.add_argument("--preset", choices=("paper", "cpu"), default=None,
                    help="paper: Adam 1e-3, batch 16, 200 epochs, lr halved every 50, 350 px, "
-                   "fp32; cpu: 192 px, batch 8, bf16, 12 epochs, lr halved every 5, region-masked "
-                   "angle and width losses (default: cpu)")
+                   "fp32; cpu: 128 px, batch 16, bf16, 20 epochs, lr halved every 8, angle and "
+                   "width losses on the grasp region and the seedling's skeleton (default: cpu)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out exactly")
     p.add_argument("--force", action="store_true", help="start again in an existing --out")
     p.add_argument("--epochs", type=int, help="override the preset's number of epochs")

@@ -125,11 +125,10 @@ def run(args) -> int:
         from planning.depth_model import HeadDepthVerifier
         from sim.camera import HeadCameraConfig, head_camera_model
         from sim.scene import TrayRenderer
+        from transplanter.planner_system import known_tray
 
         head = HeadCameraConfig()
         renderer = TrayRenderer(tray)
-        from transplanter.planner_system import known_tray
-
         known = known_tray(truth, -tray.config.substrate_depth_range[1])
         verifier = HeadDepthVerifier(known, partial(renderer.render_depth, config=head),
                                      partial(head_camera_model, head))
