@@ -52,9 +52,10 @@ def plan_tray(scenario: Scenario, rgb: np.ndarray | None) -> tuple[float, int, i
     t0 = time.perf_counter()
     result = perception.perceive(rgb)
     verifier = planner.make_verifier(result)
+    refiner = planner.make_refiner(verifier)
     q, t, placed = park_q(scenario), 0.0, 0
     for rc in planner.order:
-        record, traj = planner.plan_cell(rc, result, verifier, q, t, placed)
+        record, traj = planner.plan_cell(rc, result, verifier, q, t, placed, refiner)
         if traj is not None:
             q, t, placed = traj.end_q, t + traj.duration, placed + 1
     return time.perf_counter() - t0, len(planner.order), placed

@@ -341,13 +341,6 @@ head camera), obstacles grown by one pixel (a leaf edge may reach up to the next
 anything 0.6 mm above the soil an obstacle (the peat's bumps reach 0.4 mm)."""
 
 
-def head_margin(config: VerifierConfig) -> float:
-    """The largest clearance (m) the verifier holds a finger blade to: the distance around a
-    blade within which a head capture must see everything."""
-    return max(config.leaf_clearance, config.stem_clearance,
-               config.closing_clearance + config.closing_stroke)
-
-
 FINGER_SIDES = (("left", 1.0), ("right", -1.0))
 """The fingers in the order of finger_view_points and of a grasp model's captures: name and the
 side of the closing axis (+1: along +phi) they sit on."""
@@ -423,7 +416,7 @@ def grasp_depth_model(
                          f"finger), got {len(captures)}")
     # What must be in view: the blade grown by the largest clearance a finger is held to (the
     # verdict depends on nothing farther); clearances beyond it are measured as far as seen.
-    margin = head_margin(vcfg)
+    margin = vcfg.blade_clearance()
     reach = max(cfg.head_reach, margin)
     view_top = max(cfg.max_plant_height, vcfg.safe_height)
     x, y, phi, w = (float(v) for v in grasp)
@@ -579,7 +572,7 @@ class HeadDepthVerifier:
         verdict = GraspVerifier(world, self.gripper, self.config).verify(grasp, cell)
         # Obstacles (all of kind leaf: a camera cannot tell a stem) are modelled only up to
         # `reach` around the blades: a larger clearance reads as that reach ("at least").
-        reach = max(self.depth_config.head_reach, head_margin(self.config))
+        reach = max(self.depth_config.head_reach, self.config.blade_clearance())
         if verdict.clearance["leaf"] > reach:
             verdict.clearance["leaf"] = reach
         return verdict

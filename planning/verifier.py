@@ -94,6 +94,12 @@ class VerifierConfig:
         if not math.isfinite(self.safe_height):
             raise ValueError(f"VerifierConfig.safe_height must be finite, got {self.safe_height}")
 
+    def blade_clearance(self) -> float:
+        """The largest clearance (m) a finger blade is held to: to a leaf, to a stem, or over
+        its closing stroke."""
+        return max(self.leaf_clearance, self.stem_clearance,
+                   self.closing_clearance + self.closing_stroke)
+
     def closed_width(self, w: float) -> float:
         """Opening (m) between the blade inner faces after closing from the opening w."""
         return max(w - 2.0 * self.closing_stroke, 0.0)

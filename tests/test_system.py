@@ -170,3 +170,21 @@ def test_lrgn_candidates_are_executed_only_when_verified(tmp_path):
         assert r.outcome in ("picked", "skipped", "empty")
         if r.t_start is not None:
             assert r.clearance is not None and min(r.clearance.values()) > 0
+
+
+def test_refined_grasps_are_verified_and_pick_more():
+    """The shipped LRGN on the default tray's first 16 cells: refining the candidates the truth
+    verifier rejects (planning.placement) picks more seedlings, each refined grasp executed
+    only after it passed the verifier, and damages none."""
+    base = to_dict(scenario(128, "lrgn", "truth", seed=0, max_cells=16))
+    runs = {}
+    for enabled in (False, True):
+        data = {**base, "refine": {"enabled": enabled}}
+        runs[enabled] = simulate(scenario_from_dict(data), progress=False)
+    picked = {k: sum(r.outcome == "picked" for r in run.records) for k, run in runs.items()}
+    assert picked[True] > picked[False]
+    refined = [r for r in runs[True].records if r.refined]
+    assert refined and not any(r.refined for r in runs[False].records)
+    for r in refined:
+        assert r.outcome == "picked" and min(r.clearance.values()) > 0
+    assert runs[True].damage == {} and runs[False].damage == {}

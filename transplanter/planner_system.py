@@ -43,6 +43,7 @@ from planning.motion import (
     nearest_symmetric_angle,
     plan_pick_and_place,
 )
+from planning.placement import GraspRefiner
 from planning.verifier import GraspVerifier
 from planning.world_model import WorldModel
 from sim.trays import tray_standard
@@ -91,6 +92,7 @@ class CellRecord:
     grasp: TrayGrasp | None = None
     clearance: dict[str, float] | None = None
     tried: int = 0
+    refined: bool = False
     t_start: float | None = None
     t_lift: float | None = None
     t_release: float | None = None
@@ -117,7 +119,8 @@ class PlannerState:
     records: tuple[CellRecord, ...] = ()
     n_placed: int = 0
     round: int = 0
-    verifier: GraspVerifier | None = None
+    verifier: GraspVerifier | HeadDepthVerifier | None = None
+    refiner: GraspRefiner | None = None  # make_refiner(verifier)
     planning_time_s: float = 0.0
     done: bool = False
 
@@ -254,16 +257,17 @@ class PlannerSystem(LeafSystem):
             return EventStatus.ReachedTermination(self, "every cell is done")
         perception: PerceptionResult = self.candidates_port.Eval(context)
         t0 = time.perf_counter()
-        verifier = s.verifier
+        verifier, refiner = s.verifier, s.refiner
         if verifier is None and self.scenario.verify != "off":
             verifier = self.make_verifier(perception)
+            refiner = self.make_refiner(verifier)
         q = np.array(s.traj.end_q if s.traj is not None else s.q_rest)
         records = list(s.records)
         k, traj, rec = s.next_index, None, None
         while k < len(self.order) and traj is None:
             rc = self.order[k]
             k += 1
-            rec, traj = self.plan_cell(rc, perception, verifier, q, t, s.n_placed)
+            rec, traj = self.plan_cell(rc, perception, verifier, q, t, s.n_placed, refiner)
             records.append(rec)
         done = traj is None
         new = PlannerState(
@@ -279,6 +283,7 @@ class PlannerSystem(LeafSystem):
             n_placed=s.n_placed + (traj is not None),
             round=rec.round if traj is not None else s.round,
             verifier=verifier,
+            refiner=refiner,
             planning_time_s=s.planning_time_s + time.perf_counter() - t0,
             done=done,
         )
@@ -318,11 +323,13 @@ class PlannerSystem(LeafSystem):
         return CellHeights(float(cell.substrate_z), m.safe_height - m.e_height - 1e-3)
 
     def plan_cell(self, rc: tuple[int, int], perception: PerceptionResult,
-                  verifier: GraspVerifier | None, q: np.ndarray, t: float, n_placed: int
+                  verifier: GraspVerifier | HeadDepthVerifier | None, q: np.ndarray, t: float,
+                  n_placed: int, refiner: GraspRefiner | None = None
                   ) -> tuple[CellRecord, PickPlaceTrajectory | None]:
         """(CellRecord, trajectory or None) of cell rc: its candidates verified in rank order
-        and the first verified, reachable one planned from the rest state q (6,), starting at
-        time t (s), released at the n_placed-th place pose."""
+        (each rejected one followed by its refinements: `refiner`, make_refiner's for a
+        GraspVerifier) and the first verified, reachable one planned from the rest state q (6,),
+        starting at time t (s), released at the n_placed-th place pose."""
         truth_cell = self.truth.cell(*rc)
         base = CellRecord(rc[0], rc[1], truth_cell.empty,
                           "empty" if truth_cell.empty else "skipped")
@@ -336,11 +343,10 @@ class PlannerSystem(LeafSystem):
             return replace(base, reason="no candidate", skip="no candidate"), None
         model = verifier.world if verifier is not None else self.truth
         heights = self._heights(model, rc)
-        first_reason, verified = None, 0
-        for n, cand in enumerate(candidates, start=1):
-            verdict = None
-            if verifier is not None:
-                verdict = verifier.verify(cand, rc)
+        first_reason, verified, n = None, 0, 0
+        for cand, verdict, refined in self._checked(candidates, verifier, refiner, rc):
+            n += 1
+            if verdict is not None:
                 if not verdict.ok:
                     first_reason = first_reason or verdict.reasons[0]
                     continue
@@ -359,6 +365,7 @@ class PlannerSystem(LeafSystem):
                 grasp=TrayGrasp(*cand),
                 clearance=None if verdict is None else dict(verdict.clearance),
                 tried=n,
+                refined=refined,
                 t_start=t,
                 t_lift=t + traj.phase("lift").t_start,
                 t_release=t + traj.phase("open").t_end,
@@ -370,9 +377,49 @@ class PlannerSystem(LeafSystem):
         what = "verified, reachable" if verifier is not None else "reachable"
         reason = f"no {what} candidate of {len(candidates)}: {first_reason}"
         if truth_cell.empty:  # nothing was there to leave behind
-            return replace(base, reason=reason, tried=len(candidates)), None
+            return replace(base, reason=reason, tried=n), None
         return replace(base, reason=reason, skip="unreachable" if verified else "not verified",
-                       tried=len(candidates)), None
+                       tried=n), None
+
+    def _checked(self, candidates, verifier, refiner, rc: tuple[int, int]):
+        """(grasp, Verdict or None, refined) in the order tried: each candidate in rank order
+        (no verdict with verification off) and, right after one the verifier rejects, up to
+        refine.count refinements of it (planning.placement.GraspRefiner), each verified like
+        any candidate. A GraspVerifier's refiner (`refiner`) knows its whole world model; with
+        a HeadDepthVerifier each rejected candidate starts a refiner on its own head captures,
+        which also sees the captures of every refinement it rejects in turn."""
+        refine = self.scenario.refine
+        for cand in candidates:
+            if verifier is None:
+                yield cand, None, False
+                continue
+            verdict = verifier.verify(cand, rc)
+            yield cand, verdict, False
+            if verdict.ok or not refine.enabled:
+                continue
+            head = isinstance(verifier, HeadDepthVerifier)
+            if head:
+                refiner = GraspRefiner.for_verifier(verifier.model(cand, rc),
+                                                    self.scenario.verifier_config(), refine)
+            tried: list[TrayGrasp] = []
+            for _ in range(refine.count):
+                found = refiner.refine(cand, rc, exclude=tried)
+                if not found:
+                    break
+                tried.append(found[0])
+                yield found[0], verifier.verify(found[0], rc), True
+                if head:
+                    refiner.see(verifier.model(found[0], rc))
+
+    def make_refiner(self, verifier: GraspVerifier | HeadDepthVerifier | None
+                     ) -> GraspRefiner | None:
+        """The GraspRefiner of a GraspVerifier's world model (its triangles gathered once), or
+        None: no verification, refinement off, or a HeadDepthVerifier (whose model is made per
+        candidate, and so is its refiner)."""
+        if not isinstance(verifier, GraspVerifier) or not self.scenario.refine.enabled:
+            return None
+        return GraspRefiner.for_verifier(verifier.world, self.scenario.verifier_config(),
+                                         self.scenario.refine)
 
     def _plan(self, grasp: TrayGrasp, cell, heights: CellHeights, q: np.ndarray,
               n_placed: int):

@@ -4,7 +4,8 @@ JSON schema (millimetres and degrees here only; the code is SI):
 
     {"summary": {"cells", "empty", "picked", "skipped", "damaged", "damage_rate", "success_rate",
                  "cycle_time_s", "seedlings_per_hour", "planning_cells_per_s"},
-     "cells": [{"row", "col", "empty", "outcome", "grasp", "clearance_mm", "damage", "time_s"}],
+     "cells": [{"row", "col", "empty", "outcome", "grasp", "clearance_mm", "damage", "time_s",
+                "refined", "tried"}],
      "skipped_by_reason": {kind: count}, "skip_reasons": [{"row", "col", "reason"}],
      "timing": {...}, "run": {...}, "scenario": {...}}
 
@@ -19,7 +20,9 @@ JSON schema (millimetres and degrees here only; the code is SI):
   {x_mm, y_mm, phi_deg, w_mm} in the tray frame or null; clearance_mm: the verifier's signed
   clearances {leaf, stem, wall} of that grasp (null with verification off); damage: null or
   {kind, part, depth_mm, element, time_s, during: [row, col] of the pick that caused it};
-  time_s: the pick's cycle time (s), null when nothing ran.
+  time_s: the pick's cycle time (s), null when nothing ran; refined: the executed grasp is a
+  refinement of a rejected candidate (planning.placement); tried: grasps verified in the cell.
+  The summary table also counts the picks made with a refined grasp.
 """
 
 from __future__ import annotations
@@ -33,7 +36,8 @@ from transplanter.io import write_text_atomic
 
 SUMMARY_KEYS = ("cells", "empty", "picked", "skipped", "damaged", "damage_rate", "success_rate",
                 "cycle_time_s", "seedlings_per_hour", "planning_cells_per_s")
-CELL_KEYS = ("row", "col", "empty", "outcome", "grasp", "clearance_mm", "damage", "time_s")
+CELL_KEYS = ("row", "col", "empty", "outcome", "grasp", "clearance_mm", "damage", "time_s",
+             "refined", "tried")
 
 
 def _mm(x: float) -> float:
@@ -88,6 +92,7 @@ def build_report(run) -> dict:
             "grasp": _grasp(r.grasp), "clearance_mm": clearance,
             "damage": _damage(run.damage.get((r.row, r.col))),
             "time_s": None if r.cycle_time is None else round(r.cycle_time, 4),
+            "refined": bool(r.refined), "tried": int(r.tried),
         })
     s = run.scenario
     return {
@@ -112,13 +117,15 @@ def summary_table(report: dict) -> str:
     """The summary as a few aligned lines of text."""
     s, run, timing = report["summary"], report["run"], report["timing"]
     reasons = ", ".join(f"{k} {v}" for k, v in sorted(report["skipped_by_reason"].items()))
+    refined = sum(c["refined"] and c["outcome"] == "picked" for c in report["cells"])
     cycle = "-" if s["cycle_time_s"] is None else f"{s['cycle_time_s']:.2f} s"
     planning = ("-" if s["planning_cells_per_s"] is None
                 else f"{s['planning_cells_per_s']:.1f} cells/s")
     rows = [
         ("cells", f"{s['cells']}"),
         ("empty", f"{s['empty']}"),
-        ("picked", f"{s['picked']}  (success rate {100 * s['success_rate']:.1f} %)"),
+        ("picked", f"{s['picked']}  (success rate {100 * s['success_rate']:.1f} %; "
+                   f"{refined} with a refined grasp)"),
         ("skipped", f"{s['skipped']}" + (f"  ({reasons})" if reasons else "")),
         ("damaged", f"{s['damaged']}  (damage rate {100 * s['damage_rate']:.2f} %)"),
         ("mean pick cycle", cycle),

@@ -20,6 +20,7 @@ from pathlib import Path
 
 from planning.config import from_dict, load_yaml, require, to_dict
 from planning.motion import MotionConfig
+from planning.placement import RefineConfig
 from planning.verifier import VerifierConfig
 from sim.camera import CameraConfig, HeadCameraConfig
 from sim.scene import SceneConfig
@@ -124,6 +125,7 @@ class Scenario:
     scene: SceneConfig = field(default_factory=lambda: SceneConfig(time_step=DEFAULT_TIME_STEP))
     motion: MotionConfig = field(default_factory=MotionConfig)  # Ruckig limits and set points
     verifier: VerifierConfig = field(default_factory=VerifierConfig)  # verifier clearances
+    refine: RefineConfig = field(default_factory=RefineConfig)  # refining rejected candidates
     perception: PerceptionConfig = field(default_factory=PerceptionConfig)  # perception mode
     verify: str = "truth"  # truth, depth or off (VERIFY_MODES)
     depth_source: str = "head"  # verify depth's images: head or overhead (DEPTH_SOURCES)

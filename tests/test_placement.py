@@ -1,0 +1,138 @@
+"""Finger placement (planning.placement): the raster of small obstacle triangles, non-square
+cell sections, and grasp refinement on a world model, checked against the verifier."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from planning.placement import (
+    REFINE_SHIFTS,
+    GraspRefiner,
+    RefineConfig,
+    raster,
+    wall_clearance,
+)
+from planning.verifier import GraspVerifier, VerifierConfig
+from planning.world_model import MeshPart
+from sim.labels import grasp_clear
+from sim.world import WorldConfig, grow_tray
+
+
+def _inside(points: np.ndarray, tri: np.ndarray) -> np.ndarray:
+    """(k,) bool: which xy points lie in the triangle (3, 2) (either orientation)."""
+    def cross(a, b, p):
+        return (b[0] - a[0]) * (p[:, 1] - a[1]) - (b[1] - a[1]) * (p[:, 0] - a[0])
+
+    d = np.stack([cross(tri[i], tri[(i + 1) % 3], points) for i in range(3)])
+    return (d >= -1e-15).all(axis=0) | (d <= 1e-15).all(axis=0)
+
+
+def test_raster_covers_every_small_triangle_and_keeps_large_ones():
+    rng = np.random.default_rng(0)
+    cell = 0.0002
+    # A height field's triangles: two per 0.05 mm grid quad over 2 x 2 mm, jittered.
+    g = np.arange(40) * 5e-5
+    p0 = np.stack(np.meshgrid(g, g), axis=-1).reshape(-1, 1, 2)
+    quad = np.array([[0, 0], [5e-5, 0], [5e-5, 5e-5], [0, 5e-5]])
+    small = np.concatenate([p0 + quad[[0, 1, 2]], p0 + quad[[0, 2, 3]]])
+    small = small + rng.uniform(-1e-5, 1e-5, small.shape)  # extent < cell
+    large = np.array([[[0.0, 0.0], [0.004, 0.0], [0.0, 0.004]]])
+    out = raster(np.concatenate([small, large]), cell)
+    assert len(out) < len(small) / 10  # a dense field's squares are far fewer than its triangles
+    assert any(np.allclose(t, large[0]) for t in out)
+    # Points sampled in each small triangle lie in some output triangle.
+    w = rng.dirichlet(np.ones(3), size=(len(small), 5))
+    pts = np.einsum("nkj,njd->nkd", w, small).reshape(-1, 2)
+    covered = np.zeros(len(pts), bool)
+    for t in out:
+        covered |= _inside(pts, t)
+    assert covered.all()
+    # No square lies farther than one grid cell from the triangles it stands for.
+    squares = out[~np.array([np.allclose(t, large[0]) for t in out])]
+    lo, hi = squares.min(axis=1), squares.max(axis=1)
+    assert (lo > small.min(axis=(0, 1)) - cell - 1e-12).all()
+    assert (hi < small.max(axis=(0, 1)) + cell + 1e-12).all()
+    assert raster(small, 0.0) is small
+
+
+def test_wall_clearance_of_a_non_square_section():
+    """A blade at the centre, closing along x: limited by the short side along y."""
+    centre = np.zeros(2)
+    u0, u1 = np.array([0.002]), np.array([0.003])
+    square = wall_clearance(np.zeros((1, 2)), centre, 0.0, u0, u1, 0.0015, 0.010)
+    assert square[0, 0] == pytest.approx(0.010 - 0.003)
+    rect = wall_clearance(np.zeros((1, 2)), centre, 0.0, u0, u1, 0.0015, np.array([0.010, 0.002]))
+    assert rect[0, 0] == pytest.approx(0.002 - 0.0015)
+    both = wall_clearance(np.zeros((1, 2)), centre, 0.0, u0, u1, 0.0015, np.array([0.01, 0.01]))
+    assert both[0, 0] == square[0, 0]
+
+
+@pytest.fixture(scope="module")
+def tray():
+    world = grow_tray(WorldConfig(tray_type=128), 0)
+    return world, world.world_model()
+
+
+def _perturbed(world, rng):
+    """(cell, grasp) pairs: each non-empty cell's oracle grasp moved 1.5-3 mm along its closing
+    direction, turned 8 degrees and opened 40% wider or narrower, the errors a detector makes."""
+    out = []
+    for r in range(world.tray.rows):
+        for c in range(world.tray.cols):
+            g = world.oracle_grasp(r, c)
+            if g is None:
+                continue
+            x, y, phi, w = g
+            d = rng.choice([-1.0, 1.0]) * rng.uniform(0.0015, 0.003)
+            out.append(((r, c), (x + d * math.cos(phi), y + d * math.sin(phi),
+                                 phi + math.radians(8.0), w * rng.choice([0.6, 1.4]))))
+    return out
+
+
+def test_refinement_finds_verified_grasps_near_a_rejected_candidate(tray):
+    world, truth = tray
+    config = VerifierConfig()
+    verifier = GraspVerifier(truth, config=config)
+    refine = RefineConfig()
+    refiner = GraspRefiner.for_verifier(truth, config, refine)
+    rejected = saved = 0
+    for rc, g in _perturbed(world, np.random.default_rng(1)):
+        if verifier.verify(g, rc).ok:
+            continue
+        rejected += 1
+        found = refiner.refine(g, rc)
+        assert len(found) <= refine.count
+        for f in found:
+            # Near the candidate, distinct from it, and clear by the oracle's own exact test.
+            assert math.hypot(f.x - g[0], f.y - g[1]) <= math.hypot(refine.reach,
+                                                                    REFINE_SHIFTS.max()) + 1e-9
+            assert abs(f.x - g[0]) + abs(f.y - g[1]) + abs(f.w - g[3]) > 1e-6
+            assert grasp_clear(world, *rc, tuple(f))
+        saved += bool(found) and verifier.verify(found[0], rc).ok
+    assert rejected >= 40
+    assert saved >= 0.8 * rejected
+
+
+def test_refinement_excludes_what_was_tried_and_gives_up_when_blocked(tray):
+    world, truth = tray
+    config = VerifierConfig()
+    refiner = GraspRefiner.for_verifier(truth, config)
+    rc, g = _perturbed(world, np.random.default_rng(2))[0]
+    first = refiner.refine(g, rc)
+    assert first
+    again = refiner.refine(g, rc, exclude=first[:1])
+    assert all(abs(a.x - first[0].x) + abs(a.y - first[0].y) + abs(a.w - first[0].w) > 1e-4
+               or abs(a.phi - first[0].phi) > 1e-3 for a in again)
+    # A model that has seen a slab over the whole cell has no placement left.
+    cell = truth.cell(*rc)
+    x0, y0 = cell.centre[:2] - 0.02
+    x1, y1 = cell.centre[:2] + 0.02
+    corners = np.array([[x0, y0, 0.01], [x1, y0, 0.01], [x1, y1, 0.01], [x0, y1, 0.01]])
+    faces = np.array([[0, 1, 2], [0, 2, 3]], dtype=np.int32)
+    slab = MeshPart("leaf", "slab", rc, corners, faces)
+    refiner.see(type(truth)(truth.tray_type, truth.rows, truth.cols, truth.pitch, truth.cells,
+                            (slab,)))
+    assert refiner.refine(g, rc) == []
