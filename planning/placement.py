@@ -319,28 +319,39 @@ def distinct(a: Grasp, b: Grasp) -> bool:
 
 # -- refinement on a world model ------------------------------------------------------------
 
-REFINE_ANGLES = np.radians([0.0, 5.0, -5.0, 10.0, -10.0, 15.0, -15.0, 20.0, -20.0])
-"""Angle offsets (rad) refinement may take from a candidate: up to 20 degrees (the rectangle
-metric accepts 30), since past that the detector's angle is no longer what is refined."""
+REFINE_ANGLE_STEP = math.radians(5.0)
+"""Spacing (rad) of the angle offsets refinement tries."""
 
-REFINE_SHIFTS = 1e-3 * 0.5 * np.arange(-6, 7)
-"""Shifts (m) across the closing direction that refinement may take: up to 3 mm, in 0.5 mm."""
-
-REFINE_COMBOS = combos(REFINE_ANGLES, REFINE_SHIFTS)
+REFINE_SHIFT_STEP = 0.0005
+"""Spacing (m) of the shifts across the closing direction refinement tries."""
 
 
 @dataclass(frozen=True)
 class RefineConfig:
-    """Whether and how far the planner refines a candidate the verifier rejected. Metres."""
+    """Whether and how far the planner refines a candidate the verifier rejected. Metres,
+    radians. The defaults keep a refined grasp within the rectangle metric's 30 degrees of the
+    candidate and within a fifth of a 128-cell opening of its point."""
 
     enabled: bool = True  # refine rejected candidates (planning.placement.GraspRefiner)
-    reach: float = 0.004  # the grasp centre moves at most this far along the closing direction
+    reach: float = 0.006  # the grasp centre moves at most this far along the closing direction
+    max_shift: float = 0.005  # ... and at most this far across it
+    max_angle: float = math.radians(30.0)  # the closing direction turns at most this far
     min_opening: float = 0.004  # smallest opening between the finger inner faces
     count: int = 3  # refined grasps tried per rejected candidate, best first
     raster_cell: float = 0.0002  # smaller obstacle triangles count as grid squares this size (m)
 
+    def shifts(self) -> np.ndarray:
+        """The shifts (m) across the closing direction, REFINE_SHIFT_STEP apart."""
+        n = int(math.floor(self.max_shift / REFINE_SHIFT_STEP + 1e-9))
+        return REFINE_SHIFT_STEP * np.arange(-n, n + 1)
+
+    def combos(self) -> list[tuple[float, float]]:
+        """The (angle offset, shift) combinations, in order of their fixed cost."""
+        n = int(math.floor(self.max_angle / REFINE_ANGLE_STEP + 1e-9))
+        return combos(REFINE_ANGLE_STEP * np.arange(-n, n + 1), self.shifts())
+
     def __post_init__(self) -> None:
-        for name in ("reach", "min_opening", "raster_cell"):
+        for name in ("reach", "max_shift", "max_angle", "min_opening", "raster_cell"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"RefineConfig.{name} must be a finite value >= 0, got {value}")
@@ -401,6 +412,7 @@ class GraspRefiner:
         self.margin = float(margin)
         self.insertion_depth = float(insertion_depth)
         self.triangles = np.zeros((0, 3, 2))
+        self._combos = self.config.combos()
         self.see(world)
 
     @classmethod
@@ -439,12 +451,12 @@ class GraspRefiner:
         # A blade that fits the cell lies within this of the anchor along the closing direction.
         reach = float(np.hypot(*limit)) + math.hypot(x - centre[0], y - centre[1])
         search = PlacementSearch(self.triangles[near], np.array([x, y]), phi, blades, reach,
-                                 REFINE_SHIFTS)
+                                 cfg.shifts())
         seen = [(x, y, phi, w), *(tuple(float(v) for v in e) for e in exclude)]
         out: list[TrayGrasp] = []
-        for s in feasible_ranked(search, cfg.count + len(exclude), REFINE_COMBOS):
+        for s in feasible_ranked(search, cfg.count + len(exclude), self._combos):
             c = s.grasp
-            if math.hypot(c[0] - x, c[1] - y) > math.hypot(cfg.reach, REFINE_SHIFTS.max()) + 1e-9:
+            if math.hypot(c[0] - x, c[1] - y) > math.hypot(cfg.reach, cfg.max_shift) + 1e-9:
                 continue
             if all(distinct(c, o) for o in seen):
                 out.append(TrayGrasp(*c))

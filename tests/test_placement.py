@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
+from planning.grasp import angle_distance
 from planning.placement import (
-    REFINE_SHIFTS,
     GraspRefiner,
     RefineConfig,
     raster,
@@ -108,7 +108,8 @@ def test_refinement_finds_verified_grasps_near_a_rejected_candidate(tray):
         for f in found:
             # Near the candidate, distinct from it, and clear by the oracle's own exact test.
             assert math.hypot(f.x - g[0], f.y - g[1]) <= math.hypot(refine.reach,
-                                                                    REFINE_SHIFTS.max()) + 1e-9
+                                                                    refine.max_shift) + 1e-9
+            assert math.degrees(angle_distance(f.phi, g[2])) <= 30.0 + 1e-6
             assert abs(f.x - g[0]) + abs(f.y - g[1]) + abs(f.w - g[3]) > 1e-6
             assert grasp_clear(world, *rc, tuple(f))
         saved += bool(found) and verifier.verify(found[0], rc).ok
