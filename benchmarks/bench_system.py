@@ -1,11 +1,13 @@
 """Planning throughput of the full system: perception + verification + motion, cells per second.
 
 Runs exactly the code the diagram runs at each cell (PerceptionSystem.perceive, then
-PlannerSystem.plan_cell: the verifier on the ranked candidates, planning.motion for the first
-verified one) over a whole tray without simulating it, for several perception / verify modes,
-and prints the median of the repeats and the ratio against the baseline measured in the same
-run: fixed perception without verification (motion planning alone). The target: at least 10
-cells per second (the fastest commercial lines place about 10 plants per second).
+PlannerSystem.plan_cell: the verifier on the ranked candidates and the refinements of those it
+rejects, planning.motion for the first verified one; with verify depth the head camera's two
+captures per grasp are rendered and counted) over a whole tray without simulating it, for
+several perception / verify modes, and prints the median of the repeats, the seedlings planned
+and the ratio against the baseline measured in the same run: fixed perception without
+verification (motion planning alone). The target: at least 10 cells per second (the fastest
+commercial lines place about 10 plants per second).
 
     .venv/bin/python benchmarks/bench_system.py [--tray-type 128] [--seed 0] [--repeats 3]
 
@@ -26,8 +28,8 @@ from sim.world import grow_tray
 from transplanter.planner_system import PlannerSystem, park_q
 from transplanter.scenario import Scenario, scenario_from_dict
 
-MODES = (("fixed", "off"), ("fixed", "truth"), ("oracle", "truth"), ("lrgn", "off"),
-         ("lrgn", "truth"))
+MODES = (("fixed", "off"), ("fixed", "truth"), ("oracle", "truth"), ("oracle", "depth"),
+         ("lrgn", "off"), ("lrgn", "truth"), ("lrgn", "depth"))
 
 
 def scenario_of(tray_type: int, seed: int, perception: str, verify: str) -> Scenario:

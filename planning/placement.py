@@ -188,11 +188,14 @@ class PlacementSearch:
     """The search around one anchor: point `base` (2,) and closing direction `phi0` (rad), on
     obstacle triangles (n, 3, 2) projected to xy (tray frame), for the blades and cell of
     `blades`; finger positions within `reach` (m) of the anchor along the closing direction;
-    `shifts` (m): the shifts across it that combinations may take."""
+    `shifts` (m): the shifts across it that combinations may take; `max_offset` (m): how far
+    along the closing direction the grasp centre may lie from the (shifted) anchor."""
 
     def __init__(self, triangles: np.ndarray, base: np.ndarray, phi0: float, blades: Blades,
-                 reach: float, shifts: np.ndarray = V_SHIFTS) -> None:
+                 reach: float, shifts: np.ndarray = V_SHIFTS,
+                 max_offset: float = math.inf) -> None:
         self.b = blades
+        self.max_offset = float(max_offset)
         self.shifts = np.asarray(shifts, dtype=float)
         self.base = np.asarray(base, dtype=float)[:2].copy()
         self.phi0 = float(phi0)
@@ -252,7 +255,8 @@ class PlacementSearch:
                              LEAF_GAIN_CAP)) / GAIN_SCALE
         cost = (c**2 / SIGMA_POSITION**2 + prior(d_phi, shift) - gain + PENALTY * bad
                 + STRADDLE_PENALTY * ((P <= 0.0) | (M >= 0.0)))
-        cost = np.where((w >= bl.w_min) & (w <= bl.w_max), cost, np.inf)
+        ok = (w >= bl.w_min) & (w <= bl.w_max) & (np.abs(c) <= self.max_offset + 1e-12)
+        cost = np.where(ok, cost, np.inf)
         best = int(np.argmin(cost))
         if not np.isfinite(cost.flat[best]):
             return None
@@ -451,13 +455,11 @@ class GraspRefiner:
         # A blade that fits the cell lies within this of the anchor along the closing direction.
         reach = float(np.hypot(*limit)) + math.hypot(x - centre[0], y - centre[1])
         search = PlacementSearch(self.triangles[near], np.array([x, y]), phi, blades, reach,
-                                 cfg.shifts())
+                                 cfg.shifts(), cfg.reach)
         seen = [(x, y, phi, w), *(tuple(float(v) for v in e) for e in exclude)]
         out: list[TrayGrasp] = []
         for s in feasible_ranked(search, cfg.count + len(exclude), self._combos):
             c = s.grasp
-            if math.hypot(c[0] - x, c[1] - y) > math.hypot(cfg.reach, cfg.max_shift) + 1e-9:
-                continue
             if all(distinct(c, o) for o in seen):
                 out.append(TrayGrasp(*c))
                 seen.append(c)

@@ -107,8 +107,11 @@ def test_refinement_finds_verified_grasps_near_a_rejected_candidate(tray):
         assert len(found) <= refine.count
         for f in found:
             # Near the candidate, distinct from it, and clear by the oracle's own exact test.
-            assert math.hypot(f.x - g[0], f.y - g[1]) <= math.hypot(refine.reach,
-                                                                    refine.max_shift) + 1e-9
+            # In the refined grasp's frame: its centre along, its shift across the closing line.
+            dx, dy = f.x - g[0], f.y - g[1]
+            along = dx * math.cos(f.phi) + dy * math.sin(f.phi)
+            across = -dx * math.sin(f.phi) + dy * math.cos(f.phi)
+            assert abs(along) <= refine.reach + 1e-9 and abs(across) <= refine.max_shift + 1e-9
             assert math.degrees(angle_distance(f.phi, g[2])) <= 30.0 + 1e-6
             assert abs(f.x - g[0]) + abs(f.y - g[1]) + abs(f.w - g[3]) > 1e-6
             assert grasp_clear(world, *rc, tuple(f))

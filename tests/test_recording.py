@@ -17,8 +17,10 @@ CHROMIUM = shutil.which("chromium")
 
 
 def _screenshot(html, shot, attempts: int = 3, timeout: float = 60.0):
-    """Chromium's headless screenshot of `html`. Headless Chromium now and then hangs after it
-    has drawn (seen once in CI after many passing runs), so a hung browser is killed and tried
+    """Chromium's headless screenshot of `html`, taken once the page has loaded (`--timeout`
+    caps the wait). With `--virtual-time-budget` instead, Chromium 156 hung on this page in 8 of
+    14 runs here (the recording's animation loop never lets virtual time run out); with
+    `--timeout` it drew the scene in about 2 s, 5 of 5. A hung browser is still killed and tried
     again with a fresh profile; a screenshot it wrote before hanging is used."""
     for _ in range(attempts):
         with tempfile.TemporaryDirectory() as profile:
@@ -28,7 +30,7 @@ def _screenshot(html, shot, attempts: int = 3, timeout: float = 60.0):
                      "--no-first-run", "--disable-background-networking",
                      "--disable-component-update", "--disable-sync",
                      f"--user-data-dir={profile}", "--use-angle=swiftshader",
-                     "--enable-unsafe-swiftshader", "--virtual-time-budget=15000",
+                     "--enable-unsafe-swiftshader", "--timeout=20000",
                      f"--screenshot={shot}", "--window-size=800,600", html.as_uri()],
                     check=True, capture_output=True, timeout=timeout)
             except subprocess.TimeoutExpired:

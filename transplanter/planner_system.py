@@ -5,12 +5,16 @@ is at rest at the end of the previous pick (a periodic unrestricted update every
 `control_period` checks), it takes the next cell's ranked candidates from the perception output
 and, unless the cell was perceived empty, verifies them in rank order with planning.verifier's
 GraspVerifier (on the ground-truth or the depth-perceived world model, or not at all with
-`verify: off`) and plans the first verified one with planning.motion.plan_pick_and_place; a cell
-without a verified, reachable candidate is skipped and its reason recorded (nothing unverified is
-executed unless verification is off). The trajectory starts at the update's time. With `verify:
-depth` and the head camera (depth_source head) each candidate is verified on its own two head
-captures (planning.depth_model.HeadDepthVerifier), and its motion is planned on the soil level
-and canopy top measured in them.
+`verify: off`) and plans the first verified one with planning.motion.plan_pick_and_place. Right
+after the verifier rejects a candidate, its refinements are verified (scenario `refine`,
+planning.placement.GraspRefiner: the nearest finger placements, within a few mm and 30 degrees,
+whose blades miss every leaf and stem of the verifier's own model: the truth, the overhead depth
+model, or that candidate's head captures); a detector that found the seedling but not quite the
+grasp still gets it picked. A cell without a verified, reachable grasp is skipped and its reason
+recorded (nothing unverified is executed unless verification is off). The trajectory starts at
+the update's time. With `verify: depth` and the head camera (depth_source head) each candidate
+is verified on its own two head captures (planning.depth_model.HeadDepthVerifier), and its
+motion is planned on the soil level and canopy top measured in them.
 
 The fingers close by the verifier's `closing_stroke` per blade (to `closed_width(w)`, the width
 the verifier checked) and reopen to w at the place pose, so the release and the rise retrace the
@@ -78,10 +82,11 @@ def cell_order(rows: int, cols: int, order: str, max_cells: int = 0) -> tuple[tu
 class CellRecord:
     """The outcome of one cell (see OUTCOMES). grasp: the executed tray-frame grasp (None when
     nothing ran); clearance: the verifier's signed clearances (m) of that grasp {leaf, stem, wall}
-    (None with verification off); tried: candidates verified; times in s of simulated time:
-    t_start, t_lift (lift begins: the seedling leaves the tray), t_release (the fingers have
-    opened at the place pose), t_end; cycle_time: the pick's cycle time; place: the release pose
-    (x, y, z m, phi rad, world) and the destination round."""
+    (None with verification off); tried: grasps verified (candidates and refinements);
+    refined: the executed grasp is a refinement of a rejected candidate; times in s of simulated
+    time: t_start, t_lift (lift begins: the seedling leaves the tray), t_release (the fingers
+    have opened at the place pose), t_end; cycle_time: the pick's cycle time; place: the release
+    pose (x, y, z m, phi rad, world) and the destination round."""
 
     row: int
     col: int
@@ -386,9 +391,16 @@ class PlannerSystem(LeafSystem):
         (no verdict with verification off) and, right after one the verifier rejects, up to
         refine.count refinements of it (planning.placement.GraspRefiner), each verified like
         any candidate. A GraspVerifier's refiner (`refiner`) knows its whole world model; with
-        a HeadDepthVerifier each rejected candidate starts a refiner on its own head captures,
-        which also sees the captures of every refinement it rejects in turn."""
+        a HeadDepthVerifier the cell's refiner starts on the first rejected candidate's head
+        captures and sees those of every grasp verified in the cell after it. No refinement is
+        verified twice in a cell."""
         refine = self.scenario.refine
+        head = isinstance(verifier, HeadDepthVerifier)
+        if head:
+            refiner = None
+        elif verifier is not None and refiner is None and refine.enabled:
+            refiner = self.make_refiner(verifier)
+        tried: list[TrayGrasp] = []  # refinements verified in this cell
         for cand in candidates:
             if verifier is None:
                 yield cand, None, False
@@ -397,11 +409,13 @@ class PlannerSystem(LeafSystem):
             yield cand, verdict, False
             if verdict.ok or not refine.enabled:
                 continue
-            head = isinstance(verifier, HeadDepthVerifier)
             if head:
-                refiner = GraspRefiner.for_verifier(verifier.model(cand, rc),
-                                                    self.scenario.verifier_config(), refine)
-            tried: list[TrayGrasp] = []
+                model = verifier.model(cand, rc)
+                if refiner is None:
+                    refiner = GraspRefiner.for_verifier(model, self.scenario.verifier_config(),
+                                                        refine)
+                else:
+                    refiner.see(model)
             for _ in range(refine.count):
                 found = refiner.refine(cand, rc, exclude=tried)
                 if not found:
