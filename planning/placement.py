@@ -34,6 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from planning.config import require
 from planning.grasp import TrayGrasp, wrap_grasp_angle
 from planning.gripper import GripperGeometry, gripper_geometry
 from planning.verifier import VerifierConfig
@@ -357,10 +358,9 @@ class RefineConfig:
     def __post_init__(self) -> None:
         for name in ("reach", "max_shift", "max_angle", "min_opening", "raster_cell"):
             value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0.0):
-                raise ValueError(f"RefineConfig.{name} must be a finite value >= 0, got {value}")
-        if self.count < 1:
-            raise ValueError(f"RefineConfig.count must be >= 1, got {self.count}")
+            require(math.isfinite(value) and value >= 0.0, name,
+                    f"must be a finite value >= 0, got {value}")
+        require(self.count >= 1, "count", f"must be >= 1, got {self.count}")
 
 
 def tip_half_sides(cell: CellGeometry, insertion_depth: float) -> np.ndarray:

@@ -140,6 +140,8 @@ def test_command_line_report_and_no_overwrite(tmp_path, capsys):
     ("perception: {mode: magic}\n", "perception.mode"),
     ("wrold: {}\n", "wrold"),
     ("seed: one\n", "seed"),
+    ("refine: {count: 0}\n", "refine.count"),
+    ("refine: {reach: -0.001}\n", "refine.reach"),
 ])
 def test_command_line_bad_scenario(tmp_path, capsys, text, field):
     path = tmp_path / "bad.yaml"

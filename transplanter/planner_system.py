@@ -391,14 +391,14 @@ class PlannerSystem(LeafSystem):
         (no verdict with verification off) and, right after one the verifier rejects, up to
         refine.count refinements of it (planning.placement.GraspRefiner), each verified like
         any candidate. A GraspVerifier's refiner (`refiner`) knows its whole world model; with
-        a HeadDepthVerifier the cell's refiner starts on the first rejected candidate's head
-        captures and sees those of every grasp verified in the cell after it. No refinement is
-        verified twice in a cell."""
+        a HeadDepthVerifier each rejected candidate starts a refiner on its own head captures,
+        which also sees those of the refinements it proposes in turn (not those of the other
+        candidates: each model is conservative about what its own views hide, and another
+        view's hidden regions would block what this one sees). No refinement is verified twice
+        in a cell."""
         refine = self.scenario.refine
         head = isinstance(verifier, HeadDepthVerifier)
-        if head:
-            refiner = None
-        elif verifier is not None and refiner is None and refine.enabled:
+        if not head and verifier is not None and refiner is None and refine.enabled:
             refiner = self.make_refiner(verifier)
         tried: list[TrayGrasp] = []  # refinements verified in this cell
         for cand in candidates:
@@ -410,12 +410,8 @@ class PlannerSystem(LeafSystem):
             if verdict.ok or not refine.enabled:
                 continue
             if head:
-                model = verifier.model(cand, rc)
-                if refiner is None:
-                    refiner = GraspRefiner.for_verifier(model, self.scenario.verifier_config(),
-                                                        refine)
-                else:
-                    refiner.see(model)
+                refiner = GraspRefiner.for_verifier(verifier.model(cand, rc),
+                                                    self.scenario.verifier_config(), refine)
             for _ in range(refine.count):
                 found = refiner.refine(cand, rc, exclude=tried)
                 if not found:
