@@ -101,14 +101,22 @@ def test_report_schema(oracle_run, tmp_path):
 
 def test_verification_removes_the_fixed_baselines_damage():
     """The conventional machine (cell centre, angle 0, a fixed opening) damages seedlings; the
-    same candidates through the truth verifier damage none (the skipped ones are left)."""
+    same candidates through the truth verifier damage none: without refinement the rejected
+    ones are left, with it they are picked with refined grasps."""
     unverified = simulate(scenario(128, "fixed", "off", seed=0, max_cells=5), progress=False)
     assert len(unverified.damage) > 0
     d = next(iter(unverified.damage.values()))
     assert d.kind in ("leaf", "stem") and d.depth > 0
-    verified = simulate(scenario(128, "fixed", "truth", seed=0, max_cells=5), progress=False)
-    assert verified.damage == {}
-    assert any(r.outcome == "skipped" and r.skip == "not verified" for r in verified.records)
+    data = to_dict(scenario(128, "fixed", "truth", seed=0, max_cells=5))
+    plain = simulate(scenario_from_dict({**data, "refine": {"enabled": False}}), progress=False)
+    assert plain.damage == {}
+    skipped = {(r.row, r.col) for r in plain.records
+               if r.outcome == "skipped" and r.skip == "not verified"}
+    assert skipped
+    refined = simulate(scenario_from_dict(data), progress=False)
+    assert refined.damage == {}
+    assert all(r.outcome == "picked" and r.refined for r in refined.records
+               if (r.row, r.col) in skipped)
 
 
 @pytest.mark.parametrize("seed", [1, 2])
