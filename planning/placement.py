@@ -19,11 +19,13 @@ finds the best combinations by branch and bound on the fixed part of the cost. T
 
 * the oracle (sim.labels): anchored at the true stem base, perpendicular to the cotyledon axis,
   on the ground-truth triangles: the paper's labelling principles, made geometric;
-* grasp refinement (`refine_grasp`): anchored at a detector's candidate, on the verifier's own
-  world model (the ground truth, or what a depth camera saw). A detector that found the stem
-  and the cotyledon axis but is a few mm or a few degrees off, or opens too wide or too narrow,
-  has its grasp moved to the nearest placement whose blades miss what the model holds. The
-  refined grasp is verified (planning.verifier) like any other before it is executed.
+* grasp refinement (`GraspRefiner`): anchored at a detector's candidate, on the verifier's own
+  world model (the ground truth, or what a depth camera saw), within RefineConfig's bounds
+  (6 mm along the closing direction, 5 mm across it, 30 degrees). A detector that found the
+  stem and the cotyledon axis but is a few mm or degrees off, or opens too wide or too narrow,
+  has its grasp moved to the nearest placement whose blades miss what the model holds (the
+  palm is not searched: the verifier checks it against the canopy top). The refined grasp is
+  verified (planning.verifier) like any other before it is executed.
 """
 
 from __future__ import annotations

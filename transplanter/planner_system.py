@@ -7,7 +7,7 @@ and, unless the cell was perceived empty, verifies them in rank order with plann
 GraspVerifier (on the ground-truth or the depth-perceived world model, or not at all with
 `verify: off`) and plans the first verified one with planning.motion.plan_pick_and_place. Right
 after the verifier rejects a candidate, its refinements are verified (scenario `refine`,
-planning.placement.GraspRefiner: the nearest finger placements, within a few mm and 30 degrees,
+planning.placement.GraspRefiner: the nearest finger placements, within 6 mm and 30 degrees,
 whose blades miss every leaf and stem of the verifier's own model: the truth, the overhead depth
 model, or that candidate's head captures); a detector that found the seedling but not quite the
 grasp still gets it picked. A cell without a verified, reachable grasp is skipped and its reason
