@@ -85,8 +85,6 @@ def wall_clearance(origins: np.ndarray, centre: np.ndarray, phi: float, u0: np.n
     x = np.maximum(np.abs(dx + u0 * c), np.abs(dx + u1 * c)) + half_v * abs(s)
     y = np.maximum(np.abs(dy + u0 * s), np.abs(dy + u1 * s)) + half_v * abs(c)
     lx, ly = np.broadcast_to(np.asarray(limit, dtype=float), (2,))
-    if lx == ly:
-        return lx - np.maximum(x, y)
     return np.minimum(lx - x, ly - y)
 
 
@@ -305,7 +303,7 @@ def feasible_ranked(search: PlacementSearch, count: int,
 
 def ranked(search: PlacementSearch, count: int) -> list[Scored]:
     """`feasible_ranked`; when no combination has a collision-free grasp, the grasps that fit
-    the cell ranked with penalties for touching leaves (perpendicular ones if any fits), and
+    the cell ranked with penalties for touching leaves (at the anchor's angle if any fits), and
     when none fits, all grasps (the last resort)."""
     scored = feasible_ranked(search, count)
     # Last resorts keep the anchor's angle when any such grasp fits the cell.
