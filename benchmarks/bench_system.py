@@ -12,7 +12,8 @@ commercial lines place about 10 plants per second).
     .venv/bin/python benchmarks/bench_system.py [--tray-type 128] [--seed 0] [--repeats 3]
 
 lrgn rows run only when the shipped weights exist (their time includes the detector on every
-crop; the render is the camera's and is not counted).
+crop; the renders of the tray camera are the camera's and are not counted, the head captures
+are).
 """
 
 from __future__ import annotations
@@ -40,8 +41,10 @@ def scenario_of(tray_type: int, seed: int, perception: str, verify: str) -> Scen
     return scenario_from_dict(data)
 
 
-def plan_tray(scenario: Scenario, rgb: np.ndarray | None) -> tuple[float, int, int]:
-    """(seconds, cells, planned) of perceiving and planning every cell of the tray."""
+def plan_tray(scenario: Scenario, rgb: np.ndarray | None, depth: np.ndarray | None = None
+              ) -> tuple[float, int, int]:
+    """(seconds, cells, planned) of perceiving and planning every cell of the tray from the
+    tray camera's colour image rgb and depth image (verify depth: the refiner's survey)."""
     from sim.camera import camera_model
     from transplanter.perception_system import PerceptionSystem, make_detector
 
@@ -52,7 +55,7 @@ def plan_tray(scenario: Scenario, rgb: np.ndarray | None) -> tuple[float, int, i
     perception = PerceptionSystem(scenario, tray_world, camera_model(scenario.camera), detector,
                                   cells=planner.order)
     t0 = time.perf_counter()
-    result = perception.perceive(rgb)
+    result = perception.perceive(rgb, depth if scenario.verify == "depth" else None)
     verifier = planner.make_verifier(result)
     refiner = planner.make_refiner(verifier)
     q, t, placed = park_q(scenario), 0.0, 0
@@ -71,20 +74,18 @@ def main() -> None:
     args = ap.parse_args()
     base = scenario_of(args.tray_type, args.seed, "fixed", "off")
     have_weights = base.perception.weights_path().is_file()
-    rgb = None
-    if have_weights:
-        from sim.scene import TrayRenderer
+    from sim.scene import TrayRenderer
 
-        tray_world = grow_tray(base.world, args.seed)
-        rgb = TrayRenderer(tray_world, camera_config=base.camera).render(
-            depth=False, label=False).rgb
+    image = TrayRenderer(grow_tray(base.world, args.seed), camera_config=base.camera).render(
+        depth=True, label=False)
+    rgb = image.rgb if have_weights else None
     rows = []
     for perception, verify in MODES:
         if perception == "lrgn" and not have_weights:
             rows.append((perception, verify, None, 0, 0))
             continue
         s = scenario_of(args.tray_type, args.seed, perception, verify)
-        runs = [plan_tray(s, rgb) for _ in range(args.repeats)]
+        runs = [plan_tray(s, rgb, image.depth) for _ in range(args.repeats)]
         secs = statistics.median(r[0] for r in runs)
         rows.append((perception, verify, secs, runs[0][1], runs[0][2]))
     baseline = rows[0][3] / rows[0][2]

@@ -323,6 +323,52 @@ def depth_world_model(
                       pitch=np.asarray(tray.pitch), cells=cells, parts=tuple(parts))
 
 
+SURVEY_DEPTH_CONFIG = DepthModelConfig(block=2, dilate=0)
+"""The survey's depth model (survey_model): 2 x 2 pixels a grid point (about 0.36 mm on the
+tray at the default camera), nothing grown: a map of the surfaces seen, not a bound on them."""
+
+
+def survey_model(
+    depth: np.ndarray,
+    camera: CameraModel,
+    tray: WorldModel,
+    config: DepthModelConfig | None = None,
+) -> WorldModel:
+    """The surfaces that `depth` ((H, W) metres along the optical axis of `camera`, the tray
+    camera's one image) shows standing above the known surfaces of `tray` (its cells and walls,
+    as for depth_world_model): per cell one "leaf" part "survey/r<row>c<col>" of flat squares,
+    one per grid point above a known surface, at the height seen, each the footprint of its
+    block of pixels (block x depth / fx across). Soil levels are measured as in
+    depth_world_model; the parts are the walls of `tray` and these.
+
+    A map, not a verification model: no bridges close the shadows (what hides behind a stem is
+    absent) and nothing is grown, so it may miss an obstacle and may place an edge up to a grid
+    step outward. With head-camera verification the planner's refiner proposes placements on it
+    (planning.placement.GraspRefiner; the head captures show only the blades' surroundings of
+    the grasps tried), and every proposal is verified on its own head captures."""
+    cfg = SURVEY_DEPTH_CONFIG if config is None else config
+    hf = _height_field(depth, camera, tray, cfg)
+    seen = hf.obstacle
+    points, owner = hf.p[seen], hf.flat[seen]
+    half = 0.5 * cfg.block * hf.pooled[seen] / camera.fx
+    unit = np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]])
+    corners = points[:, None, :2] + half[:, None, None] * unit[None]
+    verts = np.concatenate([corners, np.repeat(points[:, None, 2:], 4, axis=1)], axis=2)
+    parts = list(tray.parts_of("wall"))
+    order = np.argsort(owner, kind="stable")
+    cells_seen, starts = np.unique(owner[order], return_index=True)
+    for k, chunk in zip(cells_seen, np.split(order, starts[1:]), strict=True):
+        r, c = divmod(int(k), tray.cols)
+        quad = 4 * np.arange(len(chunk), dtype=np.int32)[:, None]
+        faces = np.concatenate([quad + [0, 1, 2], quad + [0, 2, 3]]).astype(np.int32)
+        parts.append(MeshPart("leaf", f"survey/r{r}c{c}", (r, c), verts[chunk].reshape(-1, 3),
+                              faces, (0.2, 0.7, 0.2, 1.0)))
+    cells = tuple(replace(cell, substrate_z=float(hf.substrate[k]), stem_base=None,
+                          leaf_axis=None, canopy_top_z=None)
+                  for k, cell in enumerate(tray.cells))
+    return replace(tray, cells=cells, parts=tuple(parts))
+
+
 def finger_view_points(grasp: Sequence[float], gripper: GripperGeometry | None = None
                        ) -> np.ndarray:
     """(2, 2) tray-frame points (x, y) m over which the head camera is centred for a grasp
@@ -335,10 +381,13 @@ def finger_view_points(grasp: Sequence[float], gripper: GripperGeometry | None =
     return np.array([[x, y] + d, [x, y] - d])
 
 
-HEAD_DEPTH_CONFIG = DepthModelConfig(block=1, dilate=1, surface_tolerance=0.0006)
-"""The depth model of head captures: every pixel a grid point (0.1 mm on the soil at the default
-head camera), obstacles grown by one pixel (a leaf edge may reach up to the next pixel's ray),
-anything 0.6 mm above the soil an obstacle (the peat's bumps reach 0.4 mm)."""
+HEAD_DEPTH_CONFIG = DepthModelConfig(block=2, dilate=1, surface_tolerance=0.0006)
+"""The depth model of head captures: 2 x 2 pixels a grid point (0.1 mm at the default head
+camera), obstacles grown by one grid step (a leaf edge may reach up to the next point's ray),
+anything 0.6 mm above the soil an obstacle (the peat's bumps reach 0.4 mm). Every pixel a grid
+point (block 1) rejects fewer of the oracle's grasps (7.3 % of those the truth accepts, against
+20.2 %, benchmarks/bench_depth.py on 2 trays) but costs twice the time per grasp, and with the
+planner's refinement both pick the same seedlings of 4 trays (97.5-100 %)."""
 
 
 FINGER_SIDES = (("left", 1.0), ("right", -1.0))
@@ -525,7 +574,10 @@ class HeadDepthVerifier:
 
     tray: the known tray geometry (cells, walls); capture: CameraModel -> depth image (H, W) m
     along the optical axis; camera_at: (x, y) tray point (m) -> CameraModel; config, verifier
-    config and gripper: as for depth_world_model and GraspVerifier."""
+    config and gripper: as for depth_world_model and GraspVerifier; highest_soil: the highest
+    soil level (m, tray z) a cell can have, if known: a grasp wider than the gripper opens, or
+    whose blades leave the cell's tapered section even there (where it is widest), fails at any
+    measured level, and is rejected before any capture is taken."""
 
     def __init__(
         self,
@@ -535,6 +587,7 @@ class HeadDepthVerifier:
         config: DepthModelConfig | None = None,
         verifier_config: VerifierConfig | None = None,
         gripper: GripperGeometry | None = None,
+        highest_soil: float | None = None,
     ) -> None:
         self.world = tray
         self.capture = capture
@@ -543,7 +596,14 @@ class HeadDepthVerifier:
         self.config = VerifierConfig() if verifier_config is None else verifier_config
         self.gripper = gripper_geometry() if gripper is None else gripper
         self.captures = 0  # depth images taken so far
+        self.rejected_unseen = 0  # grasps the pre-check rejected, without a capture
         self._models: dict[tuple, WorldModel] = {}
+        # The cells alone (no part), their soil at the highest level: the landing pre-check.
+        soil = tray.cells if highest_soil is None else tuple(
+            replace(c, substrate_z=float(highest_soil)) for c in tray.cells)
+        self._cells_only = GraspVerifier(replace(tray, cells=soil, parts=()), self.gripper,
+                                         self.config)
+        self._precheck = highest_soil is not None
 
     def model(self, grasp: Sequence[float], cell: tuple[int, int]) -> WorldModel:
         """The grasp's obstacle world (grasp_depth_model of its two captures), made once."""
@@ -567,7 +627,12 @@ class HeadDepthVerifier:
         if not all(math.isfinite(v) for v in grasp):
             raise ValueError(f"grasp {tuple(grasp)} has a non-finite value")
         if cell is None:
-            cell = GraspVerifier(replace(self.world, parts=())).cell_at(grasp.x, grasp.y)
+            cell = self._cells_only.cell_at(grasp.x, grasp.y)
+        if self._precheck:  # no part: only the opening and the landing can fail here
+            geometric = self._cells_only.verify(grasp, cell)
+            if not geometric.ok:
+                self.rejected_unseen += 1
+                return geometric
         world = self.model(grasp, cell)
         verdict = GraspVerifier(world, self.gripper, self.config).verify(grasp, cell)
         # Obstacles (all of kind leaf: a camera cannot tell a stem) are modelled only up to

@@ -335,7 +335,11 @@ REFINE_SHIFT_STEP = 0.0005
 class RefineConfig:
     """Whether and how far the planner refines a candidate the verifier rejected. Metres,
     radians. The defaults keep a refined grasp within the rectangle metric's 30 degrees of the
-    candidate and within a fifth of a 128-cell opening of its point."""
+    candidate and within a fifth of a 128-cell opening of its point. With head-camera
+    verification the refiner proposes on the tray camera's survey (planning.depth_model.
+    survey_model), which may place a leaf edge a grid step (0.36 mm) outward, so it asks the
+    blades `survey_slack` less clearance than the verifier: the head captures of each proposal
+    still decide."""
 
     enabled: bool = True  # refine rejected candidates (planning.placement.GraspRefiner)
     reach: float = 0.006  # the grasp centre moves at most this far along the closing direction
@@ -344,6 +348,7 @@ class RefineConfig:
     min_opening: float = 0.004  # smallest opening between the finger inner faces
     count: int = 3  # refined grasps tried per rejected candidate, best first
     raster_cell: float = 0.0002  # smaller obstacle triangles count as grid squares this size (m)
+    survey_slack: float = 0.0001  # with head captures: clearance asked less this (m) (see above)
 
     def shifts(self) -> np.ndarray:
         """The shifts (m) across the closing direction, REFINE_SHIFT_STEP apart."""
@@ -356,7 +361,8 @@ class RefineConfig:
         return combos(REFINE_ANGLE_STEP * np.arange(-n, n + 1), self.shifts())
 
     def __post_init__(self) -> None:
-        for name in ("reach", "max_shift", "max_angle", "min_opening", "raster_cell"):
+        for name in ("reach", "max_shift", "max_angle", "min_opening", "raster_cell",
+                     "survey_slack"):
             value = getattr(self, name)
             require(math.isfinite(value) and value >= 0.0, name,
                     f"must be a finite value >= 0, got {value}")
@@ -422,10 +428,12 @@ class GraspRefiner:
     @classmethod
     def for_verifier(cls, world: WorldModel, verifier: VerifierConfig,
                      config: RefineConfig | None = None,
-                     gripper: GripperGeometry | None = None) -> GraspRefiner:
-        """A refiner that holds the blades to what the verifier checks: its blade clearance,
-        wall margin and insertion depth."""
-        return cls(world, verifier.blade_clearance(), verifier.wall_margin,
+                     gripper: GripperGeometry | None = None,
+                     slack: float = 0.0) -> GraspRefiner:
+        """A refiner that holds the blades to what the verifier checks: its blade clearance
+        (less `slack`, m: for a map that may place obstacles farther out than they are), wall
+        margin and insertion depth."""
+        return cls(world, max(verifier.blade_clearance() - slack, 0.0), verifier.wall_margin,
                    verifier.insertion_depth, config, gripper)
 
     def see(self, world: WorldModel) -> None:

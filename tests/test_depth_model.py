@@ -238,8 +238,79 @@ def test_head_depth_never_accepts_what_truth_rejects_on_a_grown_tray():
         counts["cells"] += 1
         counts["cells_ok"] += cell_ok
     assert counts["truth_reject"] > 10 and counts["truth_ok"] > 100
-    # Measured on these cells: 11% of the grasps the truth accepts are rejected (13 of 122), 22
-    # of the 24 cells keep a verified oracle candidate.
+    # Measured on these cells: 15% of the grasps the truth accepts are rejected (18 of 122; 13
+    # with a grid point every pixel), 22 of the 24 cells keep a verified oracle candidate.
     assert counts["false_reject"] / counts["truth_ok"] < 0.2, counts
     assert counts["cells_ok"] >= counts["cells"] - 4, counts
     assert head.captures == 2 * (counts["truth_ok"] + counts["truth_reject"])
+
+
+def test_survey_maps_the_surfaces_seen_without_growing_them(synthetic):
+    """The tray camera's survey (the refiner's map with head captures): the leaf plate's top as
+    seen, flat squares at its height within a grid block of its edges, in the cells under it and
+    nowhere else; the soil is no obstacle and is measured."""
+    from planning.depth_model import SURVEY_DEPTH_CONFIG, survey_model
+
+    camera, tray, _ = synthetic
+    survey = survey_model(_render(camera), camera, tray)
+    parts = [p for p in survey.parts if p.kind == "leaf"]
+    assert all(p.name == f"survey/r{p.cell[0]}c{p.cell[1]}" for p in parts)
+    tris = {p.cell: p.vertices[p.faces] for p in parts}
+    # Above the rim: the plate (36 mm along y over column 1: rows 0-2 at a 34 mm pitch). The
+    # synthetic scene's 1 mm rim ring inside each opening stands at z = 0.
+    plate = {rc: t[t[:, :, 2].min(axis=1) > 0.5 * LEAF_Z] for rc, t in tris.items()}
+    plate = {rc: t for rc, t in plate.items() if len(t)}
+    assert set(plate) == {(0, 1), (1, 1), (2, 1)}
+    for t in tris.values():
+        assert np.all(np.isclose(t[..., 2], LEAF_Z, atol=1e-4) | np.isclose(t[..., 2], 0.0,
+                                                                          atol=1e-4))
+    xy = np.concatenate(list(plate.values()))[:, :, :2]
+    block = SURVEY_DEPTH_CONFIG.block * (camera.p_TC[2] - LEAF_Z) / camera.fx
+    lo, hi = _leaf_rect()
+    corners_lo, corners_hi = xy.reshape(-1, 2).min(axis=0), xy.reshape(-1, 2).max(axis=0)
+    assert np.all(corners_lo > lo - 1.01 * block) and np.all(corners_hi < hi + 1.01 * block)
+    assert np.all(corners_lo < lo + block) and np.all(corners_hi > hi - block)
+    # The squares tile the plate: their area is the plate's, to a grid block around its edge.
+    e1, e2 = xy[:, 1] - xy[:, 0], xy[:, 2] - xy[:, 0]
+    area = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]).sum()
+    rim = 2.0 * float(np.sum(hi - lo)) * block
+    assert abs(area - float(np.prod(hi - lo))) < rim
+    assert all(c.substrate_z == pytest.approx(SUBSTRATE_Z, abs=1e-6) for c in survey.cells)
+
+
+def test_head_verifier_rejects_blades_outside_the_cell_before_any_capture(synthetic):
+    """With the highest soil level known, a grasp whose blades leave the cell's section is
+    rejected without a capture, and the pre-check rejects only what the full check rejects."""
+    from planning.depth_model import HeadDepthVerifier
+
+    camera, tray, _ = synthetic
+    taken = []
+
+    def capture(cam):
+        taken.append(cam)
+        return _render(cam)
+
+    def camera_at(x, y):
+        return CameraModel(camera.width, camera.height, camera.fx, camera.fy, camera.cx,
+                           camera.cy, camera.R_TC, np.array([x, y, camera.p_TC[2]]))
+
+    head = HeadDepthVerifier(tray, capture, camera_at, highest_soil=SUBSTRATE_Z)
+    full = HeadDepthVerifier(tray, capture, camera_at)
+    c = _centre(0, 2)
+    outside = (c[0] + 0.012, c[1], 0.0, 0.010)  # the right blade reaches 19 mm off centre
+    v = head.verify(outside, (0, 2))
+    assert not v.ok and not v.checks["landing"] and not taken and head.rejected_unseen == 1
+    assert head.verify((c[0], c[1], 0.0, 0.014), (0, 2)).ok and len(taken) == 2
+    rng = np.random.default_rng(0)
+    rejected = 0
+    for _ in range(16):
+        g = (c[0] + rng.uniform(-0.005, 0.005), c[1] + rng.uniform(-0.005, 0.005),
+             rng.uniform(0.0, math.pi), rng.uniform(0.004, 0.016))
+        before = head.rejected_unseen
+        ok = head.verify(g, (0, 2)).ok
+        if head.rejected_unseen > before:
+            rejected += 1
+            assert not ok and not full.verify(g, (0, 2)).ok, g
+        else:
+            assert ok == full.verify(g, (0, 2)).ok, g
+    assert 3 <= rejected <= 13, rejected  # both paths are taken (8 of the 16 pre-rejected)

@@ -22,11 +22,14 @@ For `verify: depth` the verifier sees no ground truth, only depth images
   system: the full system's own renderer is removed from its Context after t = 0 (it would cost
   milliseconds a plant step), and an image of the tray before any pick is conservative, since
   picking only removes obstacles. The gantry is not in that scene: a head camera looking down
-  from the carriage does not see the gripper, which hangs beside its field of view.
+  from the carriage does not see the gripper, which hangs beside its field of view. With
+  refinement on, the result also carries `survey` (planning.depth_model.survey_model of the tray
+  camera's depth image): the surfaces seen from above, where the planner's refiner looks for
+  placements around a rejected candidate beyond its two small head views.
 * depth_source overhead: the obstacle model is built here from the tray camera's one depth image
   (planning.depth_model.depth_world_model).
-The colour image is read only when a mode needs it, so oracle and fixed runs with truth or head
-depth verification render nothing at t = 0.
+The colour image is read only when a mode needs it, so oracle and fixed runs with truth
+verification render nothing at t = 0.
 """
 
 from __future__ import annotations
@@ -40,7 +43,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import EventStatus, LeafSystem
 from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
 
-from planning.depth_model import depth_world_model
+from planning.depth_model import depth_world_model, survey_model
 from planning.frames import CameraModel
 from planning.grasp import ImageGrasp, TrayGrasp
 from planning.gripper import gripper_geometry
@@ -56,13 +59,16 @@ class PerceptionResult:
     (TrayGrasp: x, y m, phi rad, w m), whether the cell was perceived empty, the obstacle world
     model of the overhead depth image for depth verification (None otherwise), the perception
     time (s, crops + detector + depth model; the render is the camera's), and for head depth
-    verification the head camera's capture (a HeadCapture; None otherwise)."""
+    verification the head camera's capture (a HeadCapture) and the tray camera's survey of the
+    surfaces it sees (planning.depth_model.survey_model: where the refiner looks for placements;
+    None without refinement), both None otherwise."""
 
     candidates: dict[tuple[int, int], tuple[TrayGrasp, ...]]
     perceived_empty: dict[tuple[int, int], bool]
     obstacles: WorldModel | None = None
     time_s: float = 0.0
     head_capture: HeadCapture | None = None
+    survey: WorldModel | None = None
 
     def __deepcopy__(self, memo):  # immutable once made: copies of the Context may share it
         return self
@@ -160,7 +166,8 @@ class PerceptionSystem(LeafSystem):
         rgb = depth = None
         if mode == "lrgn":
             rgb = np.ascontiguousarray(self.color_port.Eval(context).data[:, :, :3])
-        if verify == "depth" and self.scenario.depth_source == "overhead":
+        if verify == "depth" and (self.scenario.depth_source == "overhead"
+                                  or self.scenario.refine.enabled):
             depth = np.array(self.depth_port.Eval(context).data[:, :, 0])
         state.get_mutable_abstract_state(self._index).set_value(self.perceive(rgb, depth))
         return EventStatus.Succeeded()
@@ -168,8 +175,8 @@ class PerceptionSystem(LeafSystem):
     def perceive(self, rgb: np.ndarray | None = None, depth: np.ndarray | None = None
                  ) -> PerceptionResult:
         """The PerceptionResult of the colour image rgb (H, W, 3) uint8 (lrgn mode) and the
-        tray camera's depth image (H, W) m (overhead depth verification); oracle and fixed need
-        neither."""
+        tray camera's depth image (H, W) m (depth verification: the overhead model, or the
+        refiner's survey with head captures); oracle and fixed need no colour image."""
         t0 = time.perf_counter()
         mode = self.scenario.perception.mode
         if mode == "lrgn":
@@ -180,13 +187,18 @@ class PerceptionSystem(LeafSystem):
             candidates, empty = self._oracle()
         else:
             candidates, empty = self._fixed()
-        obstacles = None
+        obstacles = survey = None
         if self.scenario.verify == "depth" and self.head is None:
             if depth is None:
                 raise ValueError("verify depth (overhead) needs the tray camera's depth image")
             obstacles = depth_world_model(depth, self.camera, self.world)
+        elif self.head is not None and self.scenario.refine.enabled:
+            if depth is None:
+                raise ValueError("verify depth (head) with refinement needs the tray camera's "
+                                 "depth image (the refiner's survey)")
+            survey = survey_model(depth, self.camera, self.world)
         return PerceptionResult(candidates, empty, obstacles, time.perf_counter() - t0,
-                                self.head)
+                                self.head, survey)
 
     def _cells(self):
         return [c for c in self.world.cells if (c.row, c.col) in self.cells]

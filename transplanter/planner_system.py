@@ -9,9 +9,10 @@ GraspVerifier (on the ground-truth or the depth-perceived world model, or not at
 after the verifier rejects a candidate, its refinements are verified (scenario `refine`,
 planning.placement.GraspRefiner: the nearest finger placements, within 6 mm and 30 degrees,
 whose blades miss every leaf and stem of the verifier's own model: the truth, the overhead depth
-model, or that candidate's head captures); a detector that found the seedling but not quite the
-grasp still gets it picked. A cell without a verified, reachable grasp is skipped and its reason
-recorded (nothing unverified is executed unless verification is off). The trajectory starts at
+model, or that candidate's head captures with the tray camera's survey around them); a detector
+that found the seedling but not quite the grasp still gets it picked. A cell without a
+verified, reachable grasp is skipped and its reason recorded (nothing unverified is executed
+unless verification is off). The trajectory starts at
 the update's time. With `verify: depth` and the head camera (depth_source head) each candidate
 is verified on its own two head captures (planning.depth_model.HeadDepthVerifier), and its
 motion is planned on the soil level and canopy top measured in them.
@@ -312,8 +313,10 @@ class PlannerSystem(LeafSystem):
                 raise ValueError("verify depth (head): perception produced no head camera")
             # Where no soil is seen the deepest fill is assumed: the tapered cell is narrowest
             # there, so the landing check is the stricter.
-            known = known_tray(self.truth, -self.scenario.world.substrate_depth_range[1])
-            return HeadDepthVerifier(known, head.capture, head.camera_at, verifier_config=config)
+            fill = self.scenario.world.substrate_depth_range
+            known = known_tray(self.truth, -fill[1])
+            return HeadDepthVerifier(known, head.capture, head.camera_at, verifier_config=config,
+                                     highest_soil=-fill[0])
         model = self.truth if self.scenario.verify == "truth" else perception.obstacles
         if model is None:
             raise ValueError("verify depth: perception produced no obstacle model")
@@ -349,7 +352,8 @@ class PlannerSystem(LeafSystem):
         model = verifier.world if verifier is not None else self.truth
         heights = self._heights(model, rc)
         first_reason, verified, n = None, 0, 0
-        for cand, verdict, refined in self._checked(candidates, verifier, refiner, rc):
+        for cand, verdict, refined in self._checked(candidates, verifier, refiner, rc,
+                                                    perception.survey):
             n += 1
             if verdict is not None:
                 if not verdict.ok:
@@ -386,18 +390,26 @@ class PlannerSystem(LeafSystem):
         return replace(base, reason=reason, skip="unreachable" if verified else "not verified",
                        tried=n), None
 
-    def _checked(self, candidates, verifier, refiner, rc: tuple[int, int]):
+    def _checked(self, candidates, verifier, refiner, rc: tuple[int, int],
+                 survey: WorldModel | None = None):
         """(grasp, Verdict or None, refined) in the order tried: each candidate in rank order
         (no verdict with verification off) and, right after one the verifier rejects, up to
         refine.count refinements of it (planning.placement.GraspRefiner), each verified like
         any candidate. A GraspVerifier's refiner (`refiner`) knows its whole world model; with
-        a HeadDepthVerifier each rejected candidate starts a refiner on its own head captures,
-        which also sees those of the refinements it proposes in turn (not those of the other
-        candidates: each model is conservative about what its own views hide, and another
-        view's hidden regions would block what this one sees). No refinement is verified twice
-        in a cell."""
+        a HeadDepthVerifier each rejected candidate starts a refiner on its own head captures
+        and the tray camera's `survey` of the cell and its neighbours (the head views show only
+        the blades' surroundings; refine.survey_slack less clearance, as the survey may place
+        an edge a grid step outward), which also sees the captures of the refinements it
+        proposes in turn (not those of the other candidates: each model is conservative about
+        what its own views hide, and another view's hidden regions would block what this one
+        sees). No refinement is verified twice in a cell."""
         refine = self.scenario.refine
         head = isinstance(verifier, HeadDepthVerifier)
+        around = None
+        if head and survey is not None:
+            around = replace(survey, parts=tuple(
+                p for p in survey.parts if p.cell is not None
+                and abs(p.cell[0] - rc[0]) <= 1 and abs(p.cell[1] - rc[1]) <= 1))
         if not head and verifier is not None and refiner is None and refine.enabled:
             refiner = self.make_refiner(verifier)
         tried: list[TrayGrasp] = []  # refinements verified in this cell
@@ -410,8 +422,11 @@ class PlannerSystem(LeafSystem):
             if verdict.ok or not refine.enabled:
                 continue
             if head:
-                refiner = GraspRefiner.for_verifier(verifier.model(cand, rc),
-                                                    self.scenario.verifier_config(), refine)
+                refiner = GraspRefiner.for_verifier(
+                    verifier.model(cand, rc), self.scenario.verifier_config(), refine,
+                    slack=0.0 if around is None else refine.survey_slack)
+                if around is not None:
+                    refiner.see(around)
             for _ in range(refine.count):
                 found = refiner.refine(cand, rc, exclude=tried)
                 if not found:
