@@ -446,6 +446,18 @@ class GraspRefiner:
         self.lo = self.triangles.min(axis=1)
         self.hi = self.triangles.max(axis=1)
 
+    def clear(self, grasp: Sequence[float]) -> bool:
+        """Whether both blades of the tray grasp (x, y, phi, w) keep the refiner's clearance
+        from every leaf and stem triangle it knows (xy projections, as the search)."""
+        x, y, phi, w = (float(v) for v in grasp)
+        g = self.gripper
+        t, band = g.finger_thickness, 0.5 * g.finger_width + self.clearance
+        tri_uv = to_grasp_frame(self.triangles, np.array([x, y]), phi)
+        lo, hi = band_intervals_many(tri_uv, np.array([-band]), np.array([band]))
+        gaps = blade_gaps(lo, hi, np.array([0.5 * w, -0.5 * w - t]),
+                          np.array([0.5 * w + t, -0.5 * w]), self.clearance)
+        return bool(gaps.min() >= self.clearance - 1e-12)
+
     def refine(self, grasp: Sequence[float], cell: tuple[int, int],
                exclude: Sequence[Sequence[float]] = ()) -> list[TrayGrasp]:
         """Up to config.count collision-free grasps near the tray grasp (x, y, phi, w) in cell

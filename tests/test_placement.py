@@ -140,3 +140,27 @@ def test_refinement_excludes_what_was_tried_and_gives_up_when_blocked(tray):
     refiner.see(type(truth)(truth.tray_type, truth.rows, truth.cols, truth.pitch, truth.cells,
                             (slab,)))
     assert refiner.refine(g, rc) == []
+
+
+def test_clear_agrees_with_the_verifiers_finger_checks(tray):
+    """GraspRefiner.clear (the survey's screen of candidates with head captures) on the truth:
+    a grasp it calls clear passes the verifier's approach and closing checks, and it calls
+    nearly every grasp that passes them clear (the raster makes it a little stricter)."""
+    world, truth = tray
+    config = VerifierConfig()
+    verifier = GraspVerifier(truth, config=config)
+    refiner = GraspRefiner.for_verifier(truth, config)
+    pairs = _perturbed(world, np.random.default_rng(3))
+    grasps = pairs + [(rc, world.oracle_grasp(*rc)) for rc, _ in pairs]
+    passed = clear = agree = 0
+    for rc, g in grasps:
+        v = verifier.verify(g, rc)
+        fingers = v.checks["approach"] and v.checks["closing"]
+        c = refiner.clear(g)
+        assert fingers or not c, (rc, g, v.reasons)
+        passed += fingers
+        clear += c
+        agree += c == fingers
+    # Measured: 243 of the 244 agree (160 clear; the one other lies 0.503 mm from a leaf).
+    assert passed > 100 and len(grasps) - passed > 50
+    assert agree >= 0.97 * len(grasps)

@@ -10,7 +10,9 @@ after the verifier rejects a candidate, its refinements are verified (scenario `
 planning.placement.GraspRefiner: the nearest finger placements, within 6 mm and 30 degrees,
 whose blades miss every leaf and stem of the verifier's own model: the truth, the overhead depth
 model, or that candidate's head captures with the tray camera's survey around them); a detector
-that found the seedling but not quite the grasp still gets it picked. A cell without a
+that found the seedling but not quite the grasp still gets it picked. With head captures the
+survey also screens the candidates: one whose blades meet a leaf seen from above is refined
+without being captured. A cell without a
 verified, reachable grasp is skipped and its reason recorded (nothing unverified is executed
 unless verification is off). The trajectory starts at
 the update's time. With `verify: depth` and the head camera (depth_source head) each candidate
@@ -32,6 +34,7 @@ returns ReachedTermination, which ends the one Simulator.AdvanceTo of the tray.
 
 from __future__ import annotations
 
+import copy
 import time
 from dataclasses import dataclass, replace
 
@@ -49,7 +52,7 @@ from planning.motion import (
     plan_pick_and_place,
 )
 from planning.placement import GraspRefiner
-from planning.verifier import GraspVerifier
+from planning.verifier import GraspVerifier, Verdict
 from planning.world_model import WorldModel
 from sim.trays import tray_standard
 from transplanter.carry import GripCommand
@@ -132,6 +135,13 @@ class PlannerState:
 
     def __deepcopy__(self, memo):
         return self
+
+
+def screened(grasp: TrayGrasp, cell: tuple[int, int]) -> Verdict:
+    """The rejection of a candidate that the tray camera's survey shows meeting a leaf or stem
+    (not verified: no capture was taken for it)."""
+    return Verdict(False, ["screen: a blade meets a surface the tray camera's survey shows"],
+                   {}, {}, TrayGrasp(*grasp), cell)
 
 
 def known_tray(truth: WorldModel, substrate_z: float) -> WorldModel:
@@ -395,14 +405,19 @@ class PlannerSystem(LeafSystem):
         """(grasp, Verdict or None, refined) in the order tried: each candidate in rank order
         (no verdict with verification off) and, right after one the verifier rejects, up to
         refine.count refinements of it (planning.placement.GraspRefiner), each verified like
-        any candidate. A GraspVerifier's refiner (`refiner`) knows its whole world model; with
-        a HeadDepthVerifier each rejected candidate starts a refiner on its own head captures
-        and the tray camera's `survey` of the cell and its neighbours (the head views show only
-        the blades' surroundings; refine.survey_slack less clearance, as the survey may place
-        an edge a grid step outward), which also sees the captures of the refinements it
+        any candidate. A GraspVerifier's refiner (`refiner`) knows its whole world model.
+
+        With a HeadDepthVerifier the tray camera's `survey` of the cell and its neighbours
+        (planning.depth_model.survey_model; the head views show only the blades' surroundings)
+        first screens each candidate: one whose blades meet a surface the survey shows, held to
+        refine.survey_slack less clearance than the verifier (the survey may place an edge a
+        grid step outward), is rejected without a capture ("screen: ...") and refined on the
+        survey alone; another is verified on its head captures and, if rejected, refined on the
+        survey and those captures. Each refiner also sees the captures of the refinements it
         proposes in turn (not those of the other candidates: each model is conservative about
         what its own views hide, and another view's hidden regions would block what this one
-        sees). No refinement is verified twice in a cell."""
+        sees). Without a survey (refinement off) each candidate is verified. No refinement is
+        verified twice in a cell."""
         refine = self.scenario.refine
         head = isinstance(verifier, HeadDepthVerifier)
         around = None
@@ -412,21 +427,29 @@ class PlannerSystem(LeafSystem):
                 and abs(p.cell[0] - rc[0]) <= 1 and abs(p.cell[1] - rc[1]) <= 1))
         if not head and verifier is not None and refiner is None and refine.enabled:
             refiner = self.make_refiner(verifier)
+        screen = None if around is None else GraspRefiner.for_verifier(
+            around, self.scenario.verifier_config(), refine, slack=refine.survey_slack)
         tried: list[TrayGrasp] = []  # refinements verified in this cell
         for cand in candidates:
             if verifier is None:
                 yield cand, None, False
                 continue
-            verdict = verifier.verify(cand, rc)
-            yield cand, verdict, False
-            if verdict.ok or not refine.enabled:
-                continue
-            if head:
-                refiner = GraspRefiner.for_verifier(
-                    verifier.model(cand, rc), self.scenario.verifier_config(), refine,
-                    slack=0.0 if around is None else refine.survey_slack)
-                if around is not None:
-                    refiner.see(around)
+            if screen is not None and not screen.clear(cand):
+                # The survey shows a leaf where a blade would go: no capture for it, and its
+                # refinements are sought on the survey alone.
+                yield cand, screened(cand, rc), False
+                refiner = copy.copy(screen)  # see() rebinds its arrays: the screen keeps its own
+            else:
+                verdict = verifier.verify(cand, rc)
+                yield cand, verdict, False
+                if verdict.ok or not refine.enabled:
+                    continue
+                if screen is not None:
+                    refiner = copy.copy(screen)
+                    refiner.see(verifier.model(cand, rc))
+                elif head:
+                    refiner = GraspRefiner.for_verifier(verifier.model(cand, rc),
+                                                        self.scenario.verifier_config(), refine)
             for _ in range(refine.count):
                 found = refiner.refine(cand, rc, exclude=tried)
                 if not found:
