@@ -96,9 +96,17 @@ def _pool_min(depth: np.ndarray, block: int) -> tuple[np.ndarray, np.ndarray, np
     """Nearest depth of each block x block tile and the tile centres (u, v) in pixels."""
     h, w = depth.shape
     hb, wb = -(-h // block), -(-w // block)
-    padded = np.full((hb * block, wb * block), np.inf, dtype=np.float64)
-    padded[:h, :w] = depth
-    pooled = padded.reshape(hb, block, wb, block).min(axis=(1, 3))
+    padded = depth
+    if (hb * block, wb * block) != (h, w):
+        padded = np.full((hb * block, wb * block), np.inf, dtype=np.float64)
+        padded[:h, :w] = depth
+    # The minimum over the block's strided views (a reduction over the reshaped block axes
+    # costs ten times as much).
+    pooled = padded[::block, ::block].copy()
+    for i in range(block):
+        for j in range(block):
+            if i or j:
+                np.minimum(pooled, padded[i::block, j::block], out=pooled)
     # Centre of the pixels of each tile that lie inside the image.
     u = np.minimum(np.arange(wb) * block + 0.5 * (block - 1), w - 1)
     v = np.minimum(np.arange(hb) * block + 0.5 * (block - 1), h - 1)
@@ -117,13 +125,6 @@ def _cell_index(tray: WorldModel, xy: np.ndarray) -> tuple[np.ndarray, np.ndarra
     col = np.clip(np.floor(xy[..., 0] / tray.pitch[0] + 0.5 * tray.cols), 0, tray.cols - 1)
     row = np.clip(np.floor(xy[..., 1] / tray.pitch[1] + 0.5 * tray.rows), 0, tray.rows - 1)
     return row.astype(int), col.astype(int)
-
-
-def _half_section(cell: CellGeometry, z: float) -> np.ndarray:
-    """(2,) half side lengths of the cell's tapered cross-section at height z."""
-    frac = min(max(-z / cell.depth, 0.0), 1.0) if cell.depth > 0 else 0.0
-    return 0.5 * (np.asarray(cell.opening) + (np.asarray(cell.bottom)
-                                              - np.asarray(cell.opening)) * frac)
 
 
 def _clamp_bridges(p: np.ndarray, obstacle: np.ndarray, reach: float) -> np.ndarray:
@@ -183,6 +184,17 @@ def _unseen_cells(camera: CameraModel, tray: WorldModel, substrate: np.ndarray,
     return out
 
 
+def _cell_arrays(tray: WorldModel) -> tuple[np.ndarray, ...]:
+    """Per cell of `tray`: centres (n, 2), openings (n, 2), bottoms (n, 2), depths (n,) and
+    soil levels (n,), m."""
+    cells = tray.cells
+    return (np.array([c.centre[:2] for c in cells], dtype=float),
+            np.array([c.opening for c in cells], dtype=float),
+            np.array([c.bottom for c in cells], dtype=float),
+            np.array([c.depth for c in cells], dtype=float),
+            np.array([c.substrate_z for c in cells], dtype=float))
+
+
 @dataclass(frozen=True)
 class _HeightField:
     """One depth image as a grid of tray-frame points: p (hb, wb, 3) after the conservative
@@ -214,22 +226,23 @@ def _height_field(depth: np.ndarray, camera: CameraModel, tray: WorldModel,
     # Per cell: the soil level, a low percentile of the heights seen over the cell's bottom
     # cross-section (always soil, whatever the fill level), and its cross-section there.
     n_cells = tray.rows * tray.cols
-    centre = np.array([c.centre[:2] for c in tray.cells])
+    centre, opening, bottom, cell_depth, nominal = _cell_arrays(tray)
     flat = rows * tray.cols + cols
-    half_bottom = np.array([0.5 * np.asarray(c.bottom) for c in tray.cells])
-    inside = np.all(np.abs(p[..., :2] - centre[flat]) <= half_bottom[flat] - cfg.substrate_inset,
-                    axis=-1)
+    inside = np.all(np.abs(p[..., :2] - centre[flat])
+                    <= 0.5 * bottom[flat] - cfg.substrate_inset, axis=-1)
     f, z = flat[inside], p[..., 2][inside]
     order = np.lexsort((z, f))
     f, z = f[order], z[order]
     start = np.searchsorted(f, np.arange(n_cells), side="left")
     count = np.searchsorted(f, np.arange(n_cells), side="right") - start
     pick = start + np.floor(cfg.substrate_percentile / 100.0 * np.maximum(count - 1, 0)).astype(int)
-    substrate = np.array([
-        float(z[pick[k]]) if count[k] else cell.substrate_z for k, cell in enumerate(tray.cells)
-    ])
-    half_sub = np.array([_half_section(c, substrate[k]) for k, c in enumerate(tray.cells)])
-    rim_z = max((float(np.max(q.vertices[:, 2])) for q in tray.parts_of("wall")), default=0.0)
+    substrate = np.where(count > 0, z[np.minimum(pick, len(z) - 1)] if len(z) else 0.0, nominal)
+    # Each cell's tapered cross-section at its soil.
+    frac = np.where(cell_depth > 0, np.clip(-substrate / np.where(cell_depth > 0, cell_depth, 1.0),
+                                            0.0, 1.0), 0.0)
+    half_sub = 0.5 * (opening + (bottom - opening) * frac[:, None])
+    walls = tray.parts_of("wall")
+    rim_z = float(np.max(np.concatenate([q.vertices[:, 2] for q in walls]))) if walls else 0.0
 
     def obstacle_mask(points: np.ndarray) -> np.ndarray:
         in_cell = np.all(np.abs(points[..., :2] - centre[flat]) <= half_sub[flat], axis=-1)
@@ -441,11 +454,11 @@ def grasp_depth_model(
     band. The verifier's sweeps are vertical prisms reaching below the soil, so a prism near the
     buried stem is near that box. The stem's drift over the 0.6 mm under the obstacle threshold
     is bounded by the crop: at most 10 degrees of tilt plus the bow of a short stem, a slope of
-    0.3; the default collar_slope 0.1 covers the stems as grown (on 609 grasps of a 128-cell
-    tray that the truth accepted, no head clearance exceeded the truth's by more than 0.004 mm,
-    and none that the truth rejected was accepted), where 0.3 rejects 2% more cells (measured:
-    95.1% of seed 0's cells keep a verified oracle candidate, against 97.5%). Set 0.3 for the
-    crop's worst case.
+    0.3; the default collar_slope 0.1 covers the stems as grown (measured with a grid point
+    every pixel: on 609 grasps of a 128-cell tray that the truth accepted, no head clearance
+    exceeded the truth's by more than 0.004 mm, and none that the truth rejected was accepted),
+    where 0.3 rejects 2% more cells (95.1% of seed 0's cells keep a verified oracle candidate,
+    against 97.5%). Set 0.3 for the crop's worst case.
 
     The palm is checked against these meshes and the canopy top; what lies beside the fingers'
     regions under the palm is not seen, so the palm's lowest point over the descent, less

@@ -12,9 +12,8 @@ whose blades miss every leaf and stem of the verifier's own model: the truth, th
 model, or that candidate's head captures with the tray camera's survey around them); a detector
 that found the seedling but not quite the grasp still gets it picked. With head captures the
 survey also screens the candidates: one whose blades meet a leaf seen from above is refined
-without being captured. A cell without a
-verified, reachable grasp is skipped and its reason recorded (nothing unverified is executed
-unless verification is off). The trajectory starts at
+without being captured. A cell without a verified, reachable grasp is skipped and its reason
+recorded (nothing unverified is executed unless verification is off). The trajectory starts at
 the update's time. With `verify: depth` and the head camera (depth_source head) each candidate
 is verified on its own two head captures (planning.depth_model.HeadDepthVerifier), and its
 motion is planned on the soil level and canopy top measured in them.
@@ -407,7 +406,7 @@ class PlannerSystem(LeafSystem):
         refine.count refinements of it (planning.placement.GraspRefiner), each verified like
         any candidate. A GraspVerifier's refiner (`refiner`) knows its whole world model.
 
-        With a HeadDepthVerifier the tray camera's `survey` of the cell and its neighbours
+        With a HeadDepthVerifier the tray camera's `survey` of the cell
         (planning.depth_model.survey_model; the head views show only the blades' surroundings)
         first screens each candidate: one whose blades meet a surface the survey shows, held to
         refine.survey_slack less clearance than the verifier (the survey may place an edge a
@@ -422,9 +421,9 @@ class PlannerSystem(LeafSystem):
         head = isinstance(verifier, HeadDepthVerifier)
         around = None
         if head and survey is not None:
-            around = replace(survey, parts=tuple(
-                p for p in survey.parts if p.cell is not None
-                and abs(p.cell[0] - rc[0]) <= 1 and abs(p.cell[1] - rc[1]) <= 1))
+            # A blade that fits the cell lies over the cell's own section, so the refiner needs
+            # only the surfaces seen over the cell (survey parts go by the cell under them).
+            around = replace(survey, parts=tuple(p for p in survey.parts if p.cell == rc))
         if not head and verifier is not None and refiner is None and refine.enabled:
             refiner = self.make_refiner(verifier)
         screen = None if around is None else GraspRefiner.for_verifier(
