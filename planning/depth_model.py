@@ -394,13 +394,13 @@ def finger_view_points(grasp: Sequence[float], gripper: GripperGeometry | None =
     return np.array([[x, y] + d, [x, y] - d])
 
 
-HEAD_DEPTH_CONFIG = DepthModelConfig(block=2, dilate=1, surface_tolerance=0.0006)
-"""The depth model of head captures: 2 x 2 pixels a grid point (0.1 mm at the default head
-camera), obstacles grown by one grid step (a leaf edge may reach up to the next point's ray),
-anything 0.6 mm above the soil an obstacle (the peat's bumps reach 0.4 mm). Every pixel a grid
-point (block 1) rejects fewer of the oracle's grasps (7.3 % of those the truth accepts, against
-20.2 %, benchmarks/bench_depth.py on 2 trays) but costs twice the time per grasp, and with the
-planner's refinement both pick the same seedlings of 4 trays (97.5-100 %)."""
+HEAD_DEPTH_CONFIG = DepthModelConfig(block=1, dilate=1, surface_tolerance=0.0006)
+"""The depth model of head captures: every pixel a grid point (0.1 mm at the default 128 x 128
+head camera), obstacles grown by one pixel (a leaf edge may reach up to the next pixel's ray),
+anything 0.6 mm above the soil an obstacle (the peat's bumps reach 0.4 mm). A 256 x 256 camera
+at every pixel rejects fewer of the oracle's grasps (7.3 % of those the truth accepts, against
+16.2 %; benchmarks/bench_depth.py on 2 trays, no false accept in either) at twice the cost per
+grasp; with the planner's refinement and survey this one picks 97.5-100 % of seeds 0-3."""
 
 
 FINGER_SIDES = (("left", 1.0), ("right", -1.0))

@@ -117,8 +117,8 @@ class HeadCameraConfig:
     up to the travel height, and some of the cell's soil (its level is measured). Lengths in
     metres, angles in degrees."""
 
-    width: int = 256  # image width in pixels (a small depth sensor; 0.05 mm per pixel on the rim)
-    height: int = 256  # image height in pixels
+    width: int = 128  # image width in pixels (a small depth sensor; 0.1 mm per pixel on the rim)
+    height: int = 128  # image height in pixels
     height_above_tray: float = 0.25  # optical centre above the rim plane z_T = 0 (m): above the
     # travel height of the finger tips (0.10 m) and of the blades' tops (0.22 m)
     fov_y_deg: float = 3.0  # square field of view: 13 mm across on the rim, 7.9 mm at 0.10 m (a
