@@ -57,6 +57,7 @@ from scipy import ndimage
 from planning.frames import CameraModel
 from planning.grasp import TrayGrasp
 from planning.gripper import GripperGeometry, gripper_geometry
+from planning.placement import grid_runs
 from planning.verifier import GraspVerifier, Verdict, VerifierConfig
 from planning.world_model import CellGeometry, MeshPart, WorldModel
 
@@ -349,10 +350,12 @@ def survey_model(
 ) -> WorldModel:
     """The surfaces that `depth` ((H, W) metres along the optical axis of `camera`, the tray
     camera's one image) shows standing above the known surfaces of `tray` (its cells and walls,
-    as for depth_world_model): per cell one "leaf" part "survey/r<row>c<col>" of flat squares,
-    one per grid point above a known surface, at the height seen, each the footprint of its
-    block of pixels (block x depth / fx across). Soil levels are measured as in
-    depth_world_model; the parts are the walls of `tray` and these.
+    as for depth_world_model): each grid point above a known surface stands for the footprint
+    of its block of pixels (a square block x depth / fx across), and their union, on a tray
+    grid of half the smallest square, is one "leaf" part "survey/r<row>c<col>" per cell of
+    flat rectangles (planning.placement.grid_runs: each run along x of grid squares whose
+    centres lie in a footprint, at the highest height seen there). Soil levels are measured as
+    in depth_world_model; the parts are the walls of `tray` and these.
 
     A map, not a verification model: no bridges close the shadows (what hides behind a stem is
     absent) and nothing is grown, so it may miss an obstacle and may place an edge up to a grid
@@ -364,22 +367,36 @@ def survey_model(
     seen = hf.obstacle
     points, owner = hf.p[seen], hf.flat[seen]
     half = 0.5 * cfg.block * hf.pooled[seen] / camera.fx
-    unit = np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]])
-    corners = points[:, None, :2] + half[:, None, None] * unit[None]
-    verts = np.concatenate([corners, np.repeat(points[:, None, 2:], 4, axis=1)], axis=2)
     parts = list(tray.parts_of("wall"))
-    order = np.argsort(owner, kind="stable")
-    cells_seen, starts = np.unique(owner[order], return_index=True)
+    if len(points) == 0:
+        return replace(tray, cells=_soil_cells(tray, hf.substrate), parts=tuple(parts))
+    # The squares' union on a grid of half the smallest square: a grid square belongs to it
+    # when its centre lies in a square, and each run of them along x in a cell is one rectangle.
+    step = float(np.min(half))
+    reach = int(np.ceil(2.0 * float(np.max(half)) / step)) + 1
+    i0 = np.ceil((points[:, :2] - half[:, None]) / step - 0.5).astype(np.int64)
+    offsets = np.stack(np.meshgrid(np.arange(reach), np.arange(reach)), -1).reshape(-1, 2)
+    keys = i0[:, None, :] + offsets[None]
+    inside = np.all(np.abs((keys + 0.5) * step - points[:, None, :2])
+                    <= half[:, None, None] + 1e-12, axis=-1)
+    rows = np.nonzero(inside)[0]
+    tri, top, cell = grid_runs(keys[inside], step, points[rows, 2], owner[rows])
+    verts = np.concatenate([tri, np.repeat(top[:, None, None], 3, axis=1)], axis=2)
+    order = np.argsort(cell, kind="stable")
+    cells_seen, starts = np.unique(cell[order], return_index=True)
     for k, chunk in zip(cells_seen, np.split(order, starts[1:]), strict=True):
         r, c = divmod(int(k), tray.cols)
-        quad = 4 * np.arange(len(chunk), dtype=np.int32)[:, None]
-        faces = np.concatenate([quad + [0, 1, 2], quad + [0, 2, 3]]).astype(np.int32)
+        faces = np.arange(3 * len(chunk), dtype=np.int32).reshape(-1, 3)
         parts.append(MeshPart("leaf", f"survey/r{r}c{c}", (r, c), verts[chunk].reshape(-1, 3),
                               faces, (0.2, 0.7, 0.2, 1.0)))
-    cells = tuple(replace(cell, substrate_z=float(hf.substrate[k]), stem_base=None,
-                          leaf_axis=None, canopy_top_z=None)
-                  for k, cell in enumerate(tray.cells))
-    return replace(tray, cells=cells, parts=tuple(parts))
+    return replace(tray, cells=_soil_cells(tray, hf.substrate), parts=tuple(parts))
+
+
+def _soil_cells(tray: WorldModel, substrate: np.ndarray) -> tuple[CellGeometry, ...]:
+    """The cells of `tray` with the measured soil levels `substrate` (n,) m and nothing known
+    of their plants."""
+    return tuple(replace(cell, substrate_z=float(substrate[k]), stem_base=None, leaf_axis=None,
+                         canopy_top_z=None) for k, cell in enumerate(tray.cells))
 
 
 def finger_view_points(grasp: Sequence[float], gripper: GripperGeometry | None = None

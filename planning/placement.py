@@ -377,11 +377,41 @@ def tip_half_sides(cell: CellGeometry, insertion_depth: float) -> np.ndarray:
     return 0.5 * (opening + (np.asarray(cell.bottom, dtype=float) - opening) * frac)
 
 
+def grid_runs(keys: np.ndarray, cell: float, heights: np.ndarray | None = None,
+              groups: np.ndarray | None = None
+              ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """The union of the grid squares `keys` ((n, 2) integer indices along x and y, repeats
+    allowed) of a grid of `cell` (m) as rectangles, two triangles each ((2 m, 3, 2), xy m):
+    each run of squares side by side along x in one row of the grid (and of one of `groups`
+    (n,), if given) is one rectangle. Also, per triangle (2 m,): the highest of its run's
+    `heights` (n,) and its run's group (None where not given)."""
+    g = np.zeros(len(keys), np.int64) if groups is None else np.asarray(groups)
+    order = np.lexsort((keys[:, 0], keys[:, 1], g))
+    keys, g = keys[order], g[order]
+    new_run = np.ones(len(keys), bool)
+    new_run[1:] = ((g[1:] != g[:-1]) | (keys[1:, 1] != keys[:-1, 1])
+                   | (keys[1:, 0] > keys[:-1, 0] + 1))
+    first = np.flatnonzero(new_run)
+    last = np.append(first[1:] - 1, len(keys) - 1)
+    x0, x1 = keys[first, 0] * cell, (keys[last, 0] + 1) * cell
+    y0, y1 = keys[first, 1] * cell, (keys[first, 1] + 1) * cell
+    corners = np.stack([np.stack([x0, y0], 1), np.stack([x1, y0], 1), np.stack([x1, y1], 1),
+                        np.stack([x0, y1], 1)], axis=1)
+    triangles = np.concatenate([corners[:, [0, 1, 2]], corners[:, [0, 2, 3]]])
+    top = None
+    if heights is not None:
+        top = np.maximum.reduceat(np.asarray(heights)[order], first)
+        top = np.concatenate([top, top])
+    group = None if groups is None else np.concatenate([g[first], g[first]])
+    return triangles, top, group
+
+
 def raster(triangles: np.ndarray, cell: float) -> np.ndarray:
     """Triangles (n, 3, 2) with those whose extent is below `cell` along both axes replaced by
-    the squares (as two triangles each) of the grid of that size that their bounding boxes meet:
-    a superset of their area, one square for the many triangles a depth height field has in
-    each (a head capture: one every 0.05 mm). cell 0 keeps every triangle."""
+    the squares of the grid of that size that their bounding boxes meet, merged into rectangles
+    along the grid's rows (grid_runs): a superset of their area, one rectangle for the many
+    triangles a depth height field has along a row of squares (a head capture: one every
+    0.1 mm). cell 0 keeps every triangle."""
     if cell <= 0.0 or len(triangles) == 0:
         return triangles
     lo, hi = triangles.min(axis=1), triangles.max(axis=1)
@@ -395,12 +425,8 @@ def raster(triangles: np.ndarray, cell: float) -> np.ndarray:
     span = int(i1[:, 1].max() - base[1]) + 1
     flat = np.unique(np.concatenate([(a - base[0]) * span + (b - base[1])
                                      for a in (i0[:, 0], i1[:, 0]) for b in (i0[:, 1], i1[:, 1])]))
-    keys = np.stack([flat // span + base[0], flat % span + base[1]], axis=1).astype(float)
-    c0, c1 = keys * cell, (keys + 1.0) * cell
-    corners = np.stack([c0, np.stack([c1[:, 0], c0[:, 1]], 1), c1,
-                        np.stack([c0[:, 0], c1[:, 1]], 1)], axis=1)
-    squares = np.concatenate([corners[:, [0, 1, 2]], corners[:, [0, 2, 3]]])
-    return np.concatenate([triangles[~small], squares])
+    keys = np.stack([flat // span + base[0], flat % span + base[1]], axis=1)
+    return np.concatenate([triangles[~small], grid_runs(keys, cell)[0]])
 
 
 class GraspRefiner:

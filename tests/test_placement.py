@@ -164,3 +164,34 @@ def test_clear_agrees_with_the_verifiers_finger_checks(tray):
     # Measured: 243 of the 244 agree (160 clear; the one other lies 0.503 mm from a leaf).
     assert passed > 100 and len(grasps) - passed > 50
     assert agree >= 0.97 * len(grasps)
+
+
+def test_grid_runs_are_the_exact_union_of_their_squares():
+    """grid_runs (the raster's and the survey's rectangles): each run of squares along x in a
+    row (and a group) is one rectangle, whose area is its squares' and which hold every point
+    of them; repeated squares merge; heights are the run's highest; groups never merge."""
+    from planning.placement import grid_runs
+
+    rng = np.random.default_rng(0)
+    cell = 0.0002
+    keys = rng.integers(0, 12, size=(150, 2))
+    heights = rng.uniform(0.0, 0.05, len(keys))
+    groups = rng.integers(0, 2, len(keys))
+    tri, top, group = grid_runs(keys, cell, heights, groups)
+    unique = {(int(g), int(x), int(y)) for g, (x, y) in zip(groups, keys, strict=True)}
+    area = 0.5 * np.abs((tri[:, 1, 0] - tri[:, 0, 0]) * (tri[:, 2, 1] - tri[:, 0, 1])
+                        - (tri[:, 1, 1] - tri[:, 0, 1]) * (tri[:, 2, 0] - tri[:, 0, 0]))
+    assert area.sum() == pytest.approx(len(unique) * cell**2)  # no overlap, nothing missing
+    assert len(tri) // 2 < len(unique)  # runs merge squares
+    for (g, x, y) in unique:  # the square's centre is in a rectangle of its group
+        centre = (np.array([[x, y]]) + 0.5) * cell
+        hit = [k for k in range(len(tri)) if group[k] == g and _inside(centre, tri[k])[0]]
+        assert hit
+        same = [h for h, gg, kk in zip(heights, groups, keys, strict=True)
+                if gg == g and kk[1] == y]
+        assert max(top[k] for k in hit) <= max(same) + 1e-12
+    lone = np.array([[0, 0], [1, 0], [3, 0], [3, 0]])
+    tri, top, group = grid_runs(lone, cell, np.array([1.0, 2.0, 3.0, 4.0]))
+    assert len(tri) == 4 and group is None  # [0, 1] and [3] (twice) are two runs
+    assert top.tolist() == [2.0, 4.0, 2.0, 4.0]
+    assert tri[:, :, 0].max() == pytest.approx(4 * cell)
