@@ -27,3 +27,40 @@ def test_head_depth_verification_picks_without_damage():
     for r in run.records:
         if r.outcome == "picked":
             assert set(r.clearance) == {"leaf", "stem", "wall"}
+
+
+def test_survey_screens_candidates_and_a_bolder_retry_saves_a_cell():
+    """The shipped LRGN on cell (4, 3) of seed 4, head verification: the survey screens out
+    every candidate and finds no refinement at survey_slack, so without the bolder retry the
+    cell is left; the retry (retry_slack) proposes on the survey again and its grasp passes the
+    head captures and the truth."""
+    from dataclasses import replace
+
+    from planning.verifier import GraspVerifier
+    from sim.camera import camera_model
+    from sim.scene import TrayRenderer
+    from sim.world import grow_tray
+    from transplanter.perception_system import PerceptionSystem, make_detector
+    from transplanter.planner_system import PlannerSystem, park_q
+
+    rc = (4, 3)
+    base = default_scenario(tray_type=128, seed=4, perception="lrgn", verify="depth")
+    tray = grow_tray(base.world, base.seed)
+    truth = tray.world_model()
+    image = TrayRenderer(tray, camera_config=base.camera).render(depth=True, label=False)
+    records = {}
+    for name, retry in (("plain", base.refine.survey_slack), ("retry", base.refine.retry_slack)):
+        scenario = replace(base, refine=replace(base.refine, retry_slack=retry))
+        planner = PlannerSystem(scenario, truth, tray.X_WT[:3, 3])
+        perception = PerceptionSystem(scenario, tray, camera_model(scenario.camera),
+                                      make_detector(scenario), cells=(rc,))
+        result = perception.perceive(image.rgb, image.depth)
+        verifier = planner.make_verifier(result)
+        checked = list(planner._checked(result.candidates[rc], verifier, None, rc,
+                                        result.survey))
+        assert any(v.reasons[0].startswith("screen:") for _, v, _ in checked if not v.ok)
+        records[name] = planner.plan_cell(rc, result, verifier, park_q(scenario), 0.0, 0)[0]
+    assert records["plain"].skip == "not verified"
+    picked = records["retry"]
+    assert picked.outcome == "picked" and picked.refined and min(picked.clearance.values()) > 0
+    assert GraspVerifier(truth, config=base.verifier_config()).verify(picked.grasp, rc).ok

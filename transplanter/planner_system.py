@@ -12,11 +12,13 @@ whose blades miss every leaf and stem of the verifier's own model: the truth, th
 model, or that candidate's head captures with the tray camera's survey around them); a detector
 that found the seedling but not quite the grasp still gets it picked. With head captures the
 survey also screens the candidates: one whose blades meet a leaf seen from above is refined
-without being captured. A cell without a verified, reachable grasp is skipped and its reason
-recorded (nothing unverified is executed unless verification is off). The trajectory starts at
-the update's time. With `verify: depth` and the head camera (depth_source head) each candidate
-is verified on its own two head captures (planning.depth_model.HeadDepthVerifier), and its
-motion is planned on the soil level and canopy top measured in them.
+without being captured; a cell left without a verified grasp is refined once more, the survey
+taken more boldly (refine.retry_slack). A cell without a verified, reachable grasp is skipped
+and its reason recorded (nothing unverified is executed unless verification is off). The
+trajectory starts at the update's time. With `verify: depth` and the head camera
+(depth_source head) each candidate is verified on its own two head captures
+(planning.depth_model.HeadDepthVerifier), and its motion is planned on the soil level and
+canopy top measured in them.
 
 The fingers close by the verifier's `closing_stroke` per blade (to `closed_width(w)`, the width
 the verifier checked) and reopen to w at the place pose, so the release and the rise retrace the
@@ -415,8 +417,10 @@ class PlannerSystem(LeafSystem):
         survey and those captures. Each refiner also sees the captures of the refinements it
         proposes in turn (not those of the other candidates: each model is conservative about
         what its own views hide, and another view's hidden regions would block what this one
-        sees). Without a survey (refinement off) each candidate is verified. No refinement is
-        verified twice in a cell."""
+        sees). When all that verified nothing, the survey alone proposes once more, asking
+        refine.retry_slack less clearance (a screened candidate clear at that slack first), for
+        at most refine.count more grasps. Without a survey (refinement off) each candidate is
+        verified. No refinement is verified twice in a cell."""
         refine = self.scenario.refine
         head = isinstance(verifier, HeadDepthVerifier)
         around = None
@@ -449,14 +453,38 @@ class PlannerSystem(LeafSystem):
                 elif head:
                     refiner = GraspRefiner.for_verifier(verifier.model(cand, rc),
                                                         self.scenario.verifier_config(), refine)
-            for _ in range(refine.count):
-                found = refiner.refine(cand, rc, exclude=tried)
-                if not found:
-                    break
-                tried.append(found[0])
-                yield found[0], verifier.verify(found[0], rc), True
-                if head:
-                    refiner.see(verifier.model(found[0], rc))
+            yield from self._refinements(refiner, cand, rc, verifier, tried, refine.count)
+        if screen is None:
+            return
+        # Nothing verified so far: the survey taken more boldly (retry_slack), for at most
+        # refine.count more grasps in the cell; a screened candidate clear now comes first.
+        bold = GraspRefiner.for_verifier(around, self.scenario.verifier_config(), refine,
+                                         slack=refine.retry_slack)
+        budget = refine.count
+        for cand in candidates:
+            if budget <= 0:
+                break
+            if not screen.clear(cand) and bold.clear(cand):
+                budget -= 1
+                yield cand, verifier.verify(cand, rc), False
+            for found in self._refinements(copy.copy(bold), cand, rc, verifier, tried, budget):
+                budget -= 1
+                yield found
+
+    @staticmethod
+    def _refinements(refiner: GraspRefiner, cand, rc: tuple[int, int], verifier, tried: list,
+                     count: int):
+        """(grasp, Verdict, True) for up to `count` refinements of `cand` by `refiner`, each
+        distinct from those in `tried` (which it extends) and verified; with head captures the
+        refiner sees each one's captures before it proposes the next."""
+        for _ in range(count):
+            found = refiner.refine(cand, rc, exclude=tried)
+            if not found:
+                break
+            tried.append(found[0])
+            yield found[0], verifier.verify(found[0], rc), True
+            if isinstance(verifier, HeadDepthVerifier):
+                refiner.see(verifier.model(found[0], rc))
 
     def make_refiner(self, verifier: GraspVerifier | HeadDepthVerifier | None
                      ) -> GraspRefiner | None:
