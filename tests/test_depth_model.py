@@ -314,3 +314,18 @@ def test_head_verifier_rejects_blades_outside_the_cell_before_any_capture(synthe
         else:
             assert ok == full.verify(g, (0, 2)).ok, g
     assert 3 <= rejected <= 13, rejected  # both paths are taken (8 of the 16 pre-rejected)
+
+
+def test_central_surface_sees_what_stands_over_a_cells_centre(synthetic):
+    """perception_system.central_surface on the synthetic survey: the leaf plate stands over the
+    centre of cell (1, 1); it reaches 16 mm from the centre of (0, 1), and (1, 0) holds only the
+    scene's rim ring, 14 mm out."""
+    from planning.depth_model import survey_model
+    from transplanter.perception_system import central_surface
+
+    camera, tray, _ = synthetic
+    survey = survey_model(_render(camera), camera, tray)
+    assert central_surface(survey, (1, 1), 0.3)
+    assert not central_surface(survey, (0, 1), 0.3) and not central_surface(survey, (1, 0), 0.3)
+    assert central_surface(survey, (0, 1), 0.5)  # 15 mm: the rim ring is within it
+    assert not central_surface(survey, (1, 1), 0.0)

@@ -58,6 +58,8 @@ def test_overrides_are_validated():
     ({"max_cells": -1}, "max_cells"),
     ({"order": "random"}, "order"),
     ({"perception": {"fixed_opening_fraction": 0.0}}, "perception.fixed_opening_fraction"),
+    ({"perception": {"central_fraction": 0.8}}, "perception.central_fraction"),
+    ({"refine": {"retry_slack": -0.001}}, "refine.retry_slack"),
     ({"sede": 3}, "sede"),
 ])
 def test_bad_scenarios_name_the_field(data, field):

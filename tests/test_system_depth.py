@@ -64,3 +64,38 @@ def test_survey_screens_candidates_and_a_bolder_retry_saves_a_cell():
     picked = records["retry"]
     assert picked.outcome == "picked" and picked.refined and min(picked.clearance.values()) > 0
     assert GraspVerifier(truth, config=base.verifier_config()).verify(picked.grasp, rc).ok
+
+
+def test_the_survey_overrules_an_empty_call_over_a_standing_seedling():
+    """Seed 2, cells (1, 11) and (6, 7): the shipped LRGN calls them empty, but each holds a
+    seedling whose heart the tray camera's survey sees near the cell's centre; with the survey
+    (central_fraction) their candidates are tried and a verified grasp picks each."""
+    from dataclasses import replace
+
+    from sim.camera import camera_model
+    from sim.scene import TrayRenderer
+    from sim.world import grow_tray
+    from transplanter.perception_system import PerceptionSystem, make_detector
+    from transplanter.planner_system import PlannerSystem, park_q
+
+    cells = ((1, 11), (6, 7))
+    base = default_scenario(tray_type=128, seed=2, perception="lrgn", verify="depth")
+    tray = grow_tray(base.world, base.seed)
+    truth = tray.world_model()
+    assert not any(truth.cell(*rc).empty for rc in cells)
+    image = TrayRenderer(tray, camera_config=base.camera).render(depth=True, label=False)
+    detector = make_detector(base)
+    results = {}
+    for fraction in (0.0, base.perception.central_fraction):
+        scenario = replace(base, perception=replace(base.perception, central_fraction=fraction))
+        perception = PerceptionSystem(scenario, tray, camera_model(scenario.camera), detector,
+                                      cells=cells)
+        results[fraction] = (scenario, perception.perceive(image.rgb, image.depth))
+    assert all(results[0.0][1].perceived_empty[rc] for rc in cells)
+    scenario, result = results[base.perception.central_fraction]
+    planner = PlannerSystem(scenario, truth, tray.X_WT[:3, 3])
+    verifier = planner.make_verifier(result)
+    for rc in cells:
+        assert not result.perceived_empty[rc] and result.candidates[rc]
+        record, _ = planner.plan_cell(rc, result, verifier, park_q(scenario), 0.0, 0)
+        assert record.outcome == "picked" and min(record.clearance.values()) > 0

@@ -8,7 +8,9 @@ crops (sim.crops, the paper's Figure 2), runs the mode's perception and stores a
 Modes (transplanter.scenario.PERCEPTION_MODES):
 * lrgn: transplanter.perception.detector.GraspDetector on the 350 x 350 crops; each candidate's
   crop-pixel grasp becomes a tray-frame grasp through the crop's CropFrame (paper Eq. 2/4). A
-  cell the detector calls empty gets no candidates.
+  cell the detector calls empty gets no candidates, unless the tray camera's survey (below)
+  shows a surface standing near its centre (`central_surface`): its candidates are then tried
+  like any others, and verification decides.
 * oracle: the ground-truth ranked grasps of sim.labels (perfect perception); empty cells known.
 * fixed: a conventional machine: the cell centre, angle 0 and a fixed opening
   (`fixed_opening`); it knows which cells are empty (the presence sensor such machines carry),
@@ -116,6 +118,27 @@ def fixed_opening(scenario: Scenario) -> float:
     return min(scenario.perception.fixed_opening_fraction * tray.top_opening, fit)
 
 
+def central_surface(survey: WorldModel, cell: tuple[int, int], fraction: float) -> bool:
+    """Whether the survey (planning.depth_model.survey_model) shows a surface of `cell` (row,
+    col) within `fraction` x its opening (the smaller side) of its centre, horizontally: a
+    seedling's heart stands over its stem, while the leaves neighbours lay over a cell stay
+    nearer its sides. Of the cells the shipped LRGN called empty on seeds 0-9, none of the 48
+    truly empty ones had a surface within 0.3 of the opening (9 mm in a 128-cell tray), and 3 of
+    the 4 that held a seedling had."""
+    geo = survey.cell(*cell)
+    radius = fraction * float(np.min(geo.opening))
+    centre = np.asarray(geo.centre, dtype=float)[:2]
+    for part in survey.parts:
+        if part.kind != "leaf" or part.cell is None or tuple(part.cell) != tuple(cell):
+            continue
+        tri = np.asarray(part.vertices)[np.asarray(part.faces)][:, :, :2]
+        # Distance from the centre to each triangle's bounding box (a rectangle's own).
+        gap = np.maximum(np.maximum(tri.min(axis=1) - centre, centre - tri.max(axis=1)), 0.0)
+        if np.any(np.hypot(gap[:, 0], gap[:, 1]) < radius):
+            return True
+    return False
+
+
 def _empty_result(world: WorldModel) -> dict:
     return {(c.row, c.col): () for c in world.cells}
 
@@ -179,14 +202,6 @@ class PerceptionSystem(LeafSystem):
         refiner's survey with head captures); oracle and fixed need no colour image."""
         t0 = time.perf_counter()
         mode = self.scenario.perception.mode
-        if mode == "lrgn":
-            if rgb is None:
-                raise ValueError("perception lrgn needs the colour image")
-            candidates, empty = self._lrgn(rgb)
-        elif mode == "oracle":
-            candidates, empty = self._oracle()
-        else:
-            candidates, empty = self._fixed()
         obstacles = survey = None
         if self.scenario.verify == "depth" and self.head is None:
             if depth is None:
@@ -197,6 +212,14 @@ class PerceptionSystem(LeafSystem):
                 raise ValueError("verify depth (head) with refinement needs the tray camera's "
                                  "depth image (the refiner's survey)")
             survey = survey_model(depth, self.camera, self.world)
+        if mode == "lrgn":
+            if rgb is None:
+                raise ValueError("perception lrgn needs the colour image")
+            candidates, empty = self._lrgn(rgb, survey)
+        elif mode == "oracle":
+            candidates, empty = self._oracle()
+        else:
+            candidates, empty = self._fixed()
         return PerceptionResult(candidates, empty, obstacles, time.perf_counter() - t0,
                                 self.head, survey)
 
@@ -223,7 +246,7 @@ class PerceptionSystem(LeafSystem):
                 TrayGrasp(float(cell.centre[0]), float(cell.centre[1]), 0.0, w),)
         return candidates, empty
 
-    def _lrgn(self, rgb: np.ndarray):
+    def _lrgn(self, rgb: np.ndarray, survey: WorldModel | None = None):
         from sim.crops import cut_crops
 
         p = self.scenario.perception
@@ -233,9 +256,11 @@ class PerceptionSystem(LeafSystem):
         candidates, empty = {}, {}
         for crop, det in zip(crops, detections, strict=True):
             rc = (crop.row, crop.col)
-            empty[rc] = bool(det.empty)
+            empty[rc] = bool(det.empty) and not (
+                survey is not None and p.central_fraction > 0
+                and central_surface(survey, rc, p.central_fraction))
             grasps = []
-            if not det.empty:
+            if not empty[rc]:
                 for cand in det.candidates:  # p.candidates peaks x p.angles_per_peak angles
                     g = ImageGrasp(cand.u, cand.v, cand.phi, cand.w).to_tray(crop.frame)
                     if all(math.isfinite(v) for v in g):

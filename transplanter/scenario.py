@@ -57,7 +57,10 @@ ORDERS = ("serpentine", "row-major")
 
 @dataclass(frozen=True)
 class PerceptionConfig:
-    """How cells are perceived (see PERCEPTION_MODES)."""
+    """How cells are perceived (see PERCEPTION_MODES). With head depth verification a cell the
+    detector calls empty is still tried when the tray camera's survey shows a surface within
+    `central_fraction` x its opening of its centre (transplanter.perception_system.
+    central_surface; 0 turns this off)."""
 
     mode: str = "lrgn"  # lrgn, oracle or fixed
     weights: str = DEFAULT_WEIGHTS  # LRGN checkpoint (relative: from the repository root)
@@ -67,6 +70,7 @@ class PerceptionConfig:
     crop_size: int = 350  # cell crop side (px), the paper's
     crop_margin: float = 1.5  # crop side / cell pitch (shows the neighbours' overhanging leaves)
     fixed_opening_fraction: float = 0.6  # fixed mode: opening = this x the cell's top opening
+    central_fraction: float = 0.3  # head depth: a surface seen this x opening from the centre
 
     def __post_init__(self) -> None:
         require(self.mode in PERCEPTION_MODES, "mode",
@@ -80,6 +84,8 @@ class PerceptionConfig:
         require(self.crop_margin > 0, "crop_margin", f"must be > 0, got {self.crop_margin}")
         require(0.0 < self.fixed_opening_fraction <= 1.0, "fixed_opening_fraction",
                 f"must lie in (0, 1], got {self.fixed_opening_fraction}")
+        require(0.0 <= self.central_fraction <= 0.5, "central_fraction",
+                f"must lie in [0, 0.5], got {self.central_fraction}")
 
     def weights_path(self) -> Path:
         """The weights file as an absolute path (relative ones from the repository root)."""
