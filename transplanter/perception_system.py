@@ -122,9 +122,9 @@ def central_surface(survey: WorldModel, cell: tuple[int, int], fraction: float) 
     """Whether the survey (planning.depth_model.survey_model) shows a surface of `cell` (row,
     col) within `fraction` x its opening (the smaller side) of its centre, horizontally: a
     seedling's heart stands over its stem, while the leaves neighbours lay over a cell stay
-    nearer its sides. Of the cells the shipped LRGN called empty on seeds 0-9, none of the 48
+    nearer its sides. Of the cells the shipped LRGN called empty on seeds 0-9, 1 of the 48
     truly empty ones had a surface within 0.3 of the opening (9 mm in a 128-cell tray), and 3 of
-    the 4 that held a seedling had."""
+    the 4 that held a seedling had (an empty cell overruled costs an air pick, not a seedling)."""
     geo = survey.cell(*cell)
     radius = fraction * float(np.min(geo.opening))
     centre = np.asarray(geo.centre, dtype=float)[:2]
