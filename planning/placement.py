@@ -30,6 +30,7 @@ finds the best combinations by branch and bound on the fixed part of the cost. T
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -340,8 +341,11 @@ class RefineConfig:
     survey_model), which may place a leaf edge a grid step (0.36 mm) outward, so it asks the
     blades `survey_slack` less clearance than the verifier, and in a cell still without a
     verified grasp once more `retry_slack` less (for at most `count` grasps there): the head
-    captures of each proposal still decide. Measured with the shipped LRGN on seeds 0-9 (plan
-    only): 97.5-100 % picked; without the retry seeds 4 and 9 fall to 96.6 and 96.7 %."""
+    captures of each proposal still decide. That retry (in every verify mode) also lets the
+    grasp centre shift up to `retry_shift` across the closing direction. Measured with the
+    shipped LRGN on seeds 0-9: without the retry seeds 4 and 9 picked 96.6 and 96.7 % with head
+    verification; without its wider shift seed 9 picked 96.7 % in the full system with either
+    verifier (one cell whose only placements lie 6 mm across the candidates' line)."""
 
     enabled: bool = True  # refine rejected candidates (planning.placement.GraspRefiner)
     reach: float = 0.006  # the grasp centre moves at most this far along the closing direction
@@ -352,6 +356,7 @@ class RefineConfig:
     raster_cell: float = 0.0002  # smaller obstacle triangles count as grid squares this size (m)
     survey_slack: float = 0.0001  # with head captures: clearance asked less this (m) (see above)
     retry_slack: float = 0.0003  # ... and, in a cell left without a verified grasp, this (m)
+    retry_shift: float = 0.007  # a cell left without a verified grasp: max_shift once more (m)
 
     def shifts(self) -> np.ndarray:
         """The shifts (m) across the closing direction, REFINE_SHIFT_STEP apart."""
@@ -365,7 +370,7 @@ class RefineConfig:
 
     def __post_init__(self) -> None:
         for name in ("reach", "max_shift", "max_angle", "min_opening", "raster_cell",
-                     "survey_slack", "retry_slack"):
+                     "survey_slack", "retry_slack", "retry_shift"):
             value = getattr(self, name)
             require(math.isfinite(value) and value >= 0.0, name,
                     f"must be a finite value >= 0, got {value}")
@@ -464,6 +469,13 @@ class GraspRefiner:
         margin and insertion depth."""
         return cls(world, max(verifier.blade_clearance() - slack, 0.0), verifier.wall_margin,
                    verifier.insertion_depth, config, gripper)
+
+    def with_config(self, config: RefineConfig) -> GraspRefiner:
+        """A refiner that knows the same triangles and searches with `config`."""
+        other = copy.copy(self)
+        other.config = config
+        other._combos = config.combos()
+        return other
 
     def see(self, world: WorldModel) -> None:
         """Add the leaf and stem triangles of another model of the tray (those smaller than

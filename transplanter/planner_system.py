@@ -12,8 +12,9 @@ whose blades miss every leaf and stem of the verifier's own model: the truth, th
 model, or that candidate's head captures with the tray camera's survey around them); a detector
 that found the seedling but not quite the grasp still gets it picked. With head captures the
 survey also screens the candidates: one whose blades meet a leaf seen from above is refined
-without being captured; a cell left without a verified grasp is refined once more, the survey
-taken more boldly (refine.retry_slack). A cell without a verified, reachable grasp is skipped
+without being captured. A cell left without a verified grasp is refined once more, a little
+wider (refine.retry_shift) and with head captures the survey taken more boldly
+(refine.retry_slack). A cell without a verified, reachable grasp is skipped
 and its reason recorded (nothing unverified is executed unless verification is off). The
 trajectory starts at the update's time. With `verify: depth` and the head camera
 (depth_source head) each candidate is verified on its own two head captures
@@ -417,10 +418,13 @@ class PlannerSystem(LeafSystem):
         survey and those captures. Each refiner also sees the captures of the refinements it
         proposes in turn (not those of the other candidates: each model is conservative about
         what its own views hide, and another view's hidden regions would block what this one
-        sees). When all that verified nothing, the survey alone proposes once more, asking
-        refine.retry_slack less clearance (a screened candidate clear at that slack first), for
-        at most refine.count more grasps. Without a survey (refinement off) each candidate is
-        verified. No refinement is verified twice in a cell."""
+        sees). Without a survey (refinement off) each candidate is verified.
+
+        When all that verified nothing, the refiner proposes once more, for at most
+        refine.count more grasps, with shifts up to refine.retry_shift across the closing
+        direction; with head captures on the survey alone, asking refine.retry_slack less
+        clearance (a screened candidate clear at that slack first). No refinement is verified
+        twice in a cell."""
         refine = self.scenario.refine
         head = isinstance(verifier, HeadDepthVerifier)
         around = None
@@ -454,20 +458,22 @@ class PlannerSystem(LeafSystem):
                     refiner = GraspRefiner.for_verifier(verifier.model(cand, rc),
                                                         self.scenario.verifier_config(), refine)
             yield from self._refinements(refiner, cand, rc, verifier, tried, refine.count)
-        if screen is None:
+        if verifier is None or not refine.enabled or (head and screen is None):
             return
-        # Nothing verified so far: the survey taken more boldly (retry_slack), for at most
-        # refine.count more grasps in the cell; a screened candidate clear now comes first.
-        bold = GraspRefiner.for_verifier(around, self.scenario.verifier_config(), refine,
-                                         slack=refine.retry_slack)
+        # Nothing verified so far: once more, for at most refine.count grasps, with shifts up to
+        # retry_shift across the closing direction, and with head captures the survey taken more
+        # boldly (retry_slack; a screened candidate clear now comes first).
+        wide = replace(refine, max_shift=refine.retry_shift)
+        retry = (refiner.with_config(wide) if screen is None else GraspRefiner.for_verifier(
+            around, self.scenario.verifier_config(), wide, slack=refine.retry_slack))
         budget = refine.count
         for cand in candidates:
             if budget <= 0:
                 break
-            if not screen.clear(cand) and bold.clear(cand):
+            if screen is not None and not screen.clear(cand) and retry.clear(cand):
                 budget -= 1
                 yield cand, verifier.verify(cand, rc), False
-            for found in self._refinements(copy.copy(bold), cand, rc, verifier, tried, budget):
+            for found in self._refinements(copy.copy(retry), cand, rc, verifier, tried, budget):
                 budget -= 1
                 yield found
 
