@@ -195,3 +195,31 @@ def test_grid_runs_are_the_exact_union_of_their_squares():
     assert len(tri) == 4 and group is None  # [0, 1] and [3] (twice) are two runs
     assert top.tolist() == [2.0, 4.0, 2.0, 4.0]
     assert tri[:, :, 0].max() == pytest.approx(4 * cell)
+
+
+def test_a_wider_refiner_searches_farther_across_on_the_same_triangles(tray):
+    """GraspRefiner.with_config (the planner's last-resort retry): the same triangles, the new
+    bounds: its grasps stay within the wider shift and are clear by the oracle's exact test, and
+    it saves every rejected grasp the narrow one saves and more."""
+    world, truth = tray
+    config = VerifierConfig()
+    verifier = GraspVerifier(truth, config=config)
+    narrow = GraspRefiner.for_verifier(truth, config, RefineConfig(max_shift=0.002))
+    wide = narrow.with_config(RefineConfig(max_shift=0.005))
+    assert wide.triangles is narrow.triangles and narrow.config.max_shift == 0.002
+    saved = {"narrow": 0, "wide": 0}
+    rng = np.random.default_rng(4)
+    for rc, (x, y, phi, w) in _perturbed(world, rng):
+        # Also moved 2.5-4 mm across the closing direction: beyond the narrow search.
+        d = rng.choice([-1.0, 1.0]) * rng.uniform(0.0025, 0.004)
+        g = (x - d * math.sin(phi), y + d * math.cos(phi), phi, w)
+        if verifier.verify(g, rc).ok:
+            continue
+        for name, refiner in (("narrow", narrow), ("wide", wide)):
+            found = refiner.refine(g, rc)
+            for f in found:
+                across = -(f.x - g[0]) * math.sin(f.phi) + (f.y - g[1]) * math.cos(f.phi)
+                assert abs(across) <= refiner.config.max_shift + 1e-9
+                assert grasp_clear(world, *rc, tuple(f))
+            saved[name] += bool(found)
+    assert saved["wide"] > saved["narrow"] > 0, saved  # measured: 116 against 110 of 116
