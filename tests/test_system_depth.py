@@ -32,8 +32,8 @@ def test_head_depth_verification_picks_without_damage():
 def test_survey_screens_candidates_and_a_bolder_retry_saves_a_cell():
     """The shipped LRGN on cell (4, 3) of seed 4, head verification: the survey screens out
     every candidate and finds no refinement at survey_slack, so without the bolder retry the
-    cell is left; the retry (retry_slack) proposes on the survey again and its grasp passes the
-    head captures and the truth."""
+    cell is left; the retry (retry_slack, retry_shift) proposes on the survey again and its
+    grasp passes the head captures and the truth."""
     from dataclasses import replace
 
     from planning.verifier import GraspVerifier
@@ -49,8 +49,10 @@ def test_survey_screens_candidates_and_a_bolder_retry_saves_a_cell():
     truth = tray.world_model()
     image = TrayRenderer(tray, camera_config=base.camera).render(depth=True, label=False)
     records = {}
-    for name, retry in (("plain", base.refine.survey_slack), ("retry", base.refine.retry_slack)):
-        scenario = replace(base, refine=replace(base.refine, retry_slack=retry))
+    plain = replace(base.refine, retry_slack=base.refine.survey_slack,
+                    retry_shift=base.refine.max_shift)  # the retry repeats the first search
+    for name, refine in (("plain", plain), ("retry", base.refine)):
+        scenario = replace(base, refine=refine)
         planner = PlannerSystem(scenario, truth, tray.X_WT[:3, 3])
         perception = PerceptionSystem(scenario, tray, camera_model(scenario.camera),
                                       make_detector(scenario), cells=(rc,))
