@@ -88,7 +88,8 @@ def cell_order(rows: int, cols: int, order: str, max_cells: int = 0) -> tuple[tu
 class CellRecord:
     """The outcome of one cell (see OUTCOMES). grasp: the executed tray-frame grasp (None when
     nothing ran); clearance: the verifier's signed clearances (m) of that grasp {leaf, stem, wall}
-    (None with verification off); tried: grasps verified (candidates and refinements);
+    (None with verification off); tried: grasps checked (candidates and refinements: verified,
+    or with head captures screened out by the survey);
     refined: the executed grasp is a refinement of a rejected candidate; times in s of simulated
     time: t_start, t_lift (lift begins: the seedling leaves the tray), t_release (the fingers
     have opened at the place pose), t_end; cycle_time: the pick's cycle time; place: the release

@@ -21,7 +21,8 @@ JSON schema (millimetres and degrees here only; the code is SI):
   clearances {leaf, stem, wall} of that grasp (null with verification off); damage: null or
   {kind, part, depth_mm, element, time_s, during: [row, col] of the pick that caused it};
   time_s: the pick's cycle time (s), null when nothing ran; refined: the executed grasp is a
-  refinement of a rejected candidate (planning.placement); tried: grasps verified in the cell.
+  refinement of a rejected candidate (planning.placement); tried: grasps checked in the cell
+  (verified, or screened out by the survey).
   The summary table also counts the picks made with a refined grasp.
 """
 
