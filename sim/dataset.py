@@ -31,7 +31,6 @@ import io
 import json
 import math
 import multiprocessing
-import os
 import tempfile
 import zipfile
 from collections.abc import Callable
@@ -43,6 +42,7 @@ import cv2
 import numpy as np
 
 from planning import config as config_io
+from planning.atomic import write_bytes_atomic, write_text_atomic
 from planning.frames import CropFrame, image_direction
 from sim.camera import CameraConfig
 from sim.crops import crop_frames, cut_crops
@@ -158,24 +158,6 @@ def _file_ok(path: Path, sha1: str) -> bool:
         return False
 
 
-def _atomic_bytes(path: Path, data: bytes) -> None:
-    """Write `data` to `path` atomically: a temporary file beside it, then a rename. (The same
-    as transplanter.io.write_bytes_atomic, which sim may not import: imports run downward.)"""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def _atomic_text(path: Path, text: str) -> None:
-    _atomic_bytes(path, text.encode())
-
-
 def _label_arrays(labels: dict, frame: CropFrame, row: int, col: int, empty: bool) -> dict:
     arrays = {k: labels[k] for k in LABEL_KEYS if k in labels}
     arrays["empty"] = np.bool_(empty)
@@ -233,7 +215,7 @@ def _check_spec(out: Path, spec: DatasetSpec) -> None:
                 + "); use the same settings to resume or choose another --out"
             )
         return
-    _atomic_text(path, json.dumps(wanted, indent=1, sort_keys=True) + "\n")
+    write_text_atomic(path, json.dumps(wanted, indent=1, sort_keys=True) + "\n")
 
 
 def check_writable(out: Path) -> None:
@@ -399,8 +381,8 @@ def _render_tray(out: Path, tray: int, spec: DatasetSpec, renderer: TrayRenderer
         sid = sample_id(tray, row, col)
         image = png_bytes(crop.image)
         if redo is None or sid in redo:
-            _atomic_bytes(out / "images" / f"{sid}.png", image)
-            _atomic_bytes(out / "labels" / f"{sid}.npz", label)
+            write_bytes_atomic(out / "images" / f"{sid}.png", image)
+            write_bytes_atomic(out / "labels" / f"{sid}.npz", label)
         entry = dict(manifest_row)
         entry["image_sha1"] = _sha1(image)
         entry["label_sha1"] = _sha1(label)
@@ -418,7 +400,7 @@ def _render_tray(out: Path, tray: int, spec: DatasetSpec, renderer: TrayRenderer
         "samples": samples,
     }
     # The record goes last: its presence marks the tray complete.
-    _atomic_text(out / "trays" / f"t{tray:04d}.json", json.dumps(record, indent=1) + "\n")
+    write_text_atomic(out / "trays" / f"t{tray:04d}.json", json.dumps(record, indent=1) + "\n")
 
 
 def write_manifest(out: Path) -> list[dict]:
@@ -431,7 +413,7 @@ def write_manifest(out: Path) -> list[dict]:
     writer = csv.DictWriter(buf, fieldnames=MANIFEST_COLUMNS, lineterminator="\n")
     writer.writeheader()
     writer.writerows(rows)
-    _atomic_text(out / "manifest.csv", buf.getvalue())
+    write_text_atomic(out / "manifest.csv", buf.getvalue())
     return rows
 
 
@@ -492,4 +474,4 @@ def write_preview(out: Path, path: Path, count: int = 32, cols: int = 8) -> None
     for row in read_manifest(out)[:count]:
         image = read_image(out / row["image"])
         tiles.append(draw_labels(image, read_label(out / row["label"])))
-    _atomic_bytes(path, png_bytes(crop_grid(tiles, cols)))
+    write_bytes_atomic(path, png_bytes(crop_grid(tiles, cols)))

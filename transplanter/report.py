@@ -33,7 +33,7 @@ import math
 from collections import Counter
 from pathlib import Path
 
-from transplanter.io import write_text_atomic
+from planning.atomic import write_text_atomic
 
 SUMMARY_KEYS = ("cells", "empty", "picked", "skipped", "damaged", "damage_rate", "success_rate",
                 "cycle_time_s", "seedlings_per_hour", "planning_cells_per_s")

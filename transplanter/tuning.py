@@ -49,8 +49,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from planning.atomic import atomic_path, write_text_atomic
 from planning.motion import MotionConfig
-from transplanter.io import atomic_path, write_text_atomic
 
 SETTING_COLUMNS = ("v1", "v2", "e_height")
 """The approach settings every results row names (m/s, m/s, m)."""

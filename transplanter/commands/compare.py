@@ -80,7 +80,7 @@ def run(args) -> int:
         raise UsageError(f"--trays {args.trays}: must be >= 1")
     args.perception = args.verify = None
     base = load(args)
-    from transplanter.io import write_text_atomic
+    from planning.atomic import write_text_atomic
     from transplanter.report import build_report
     from transplanter.system import simulate
 

@@ -53,12 +53,12 @@ def run(args) -> int:
 
     import time
 
+    from planning.atomic import write_bytes_atomic
     from sim.crops import cut_crops
     from sim.dataset import check_writable, crop_grid, draw_labels, png_bytes
     from sim.labels import dense_labels
     from sim.scene import TrayRenderer
     from sim.world import grow_tray
-    from transplanter.io import write_bytes_atomic
 
     check_writable(out)
     t0 = time.perf_counter()

@@ -67,7 +67,7 @@ def run(args) -> int:
         raise UsageError(f"--record {args.record}: the recording is HTML; name it *.html")
     scenario = load(args)
 
-    from transplanter.io import write_text_atomic
+    from planning.atomic import write_text_atomic
     from transplanter.report import build_report, summary_table, write_report
     from transplanter.system import build_system, make_meshcat, run_system
 

@@ -29,7 +29,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from transplanter.io import atomic_path
+from planning.atomic import atomic_path
 from transplanter.perception.data import load_image
 
 SPLITS = ("image", "object")

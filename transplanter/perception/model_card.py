@@ -16,7 +16,7 @@ from pathlib import Path
 
 import torch
 
-from transplanter.io import atomic_path, write_text_atomic
+from planning.atomic import atomic_path, write_text_atomic
 from transplanter.perception.detector import load_checkpoint
 from transplanter.perception.evaluate import evaluate, format_report
 

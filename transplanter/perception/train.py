@@ -38,7 +38,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from transplanter.io import atomic_path, write_text_atomic
+from planning.atomic import atomic_path, write_text_atomic
 from transplanter.perception.data import GraspDataset
 from transplanter.perception.detector import CHECKPOINT_FORMAT, GraspDetector
 from transplanter.perception.encoding import AugmentConfig

@@ -1,11 +1,11 @@
-"""Atomic writes: all or nothing, with ordinary file permissions."""
+"""Atomic writes (planning.atomic): all or nothing, with ordinary file permissions."""
 
 import os
 import stat
 
 import pytest
 
-from transplanter.io import atomic_path, write_text_atomic
+from planning.atomic import atomic_path, write_text_atomic
 
 
 def test_write_replaces_atomically_with_umask_permissions(tmp_path):

@@ -1,4 +1,10 @@
-"""Writing files safely: atomically (temporary file in the same folder, then rename)."""
+"""Writing files atomically: a temporary file in the same folder, then a rename.
+
+A reader sees the old file or the new one, never half of one, and an interrupted run leaves no
+temporary behind. It lives in planning, the lowest layer, because sim (datasets) and
+transplanter (reports, checkpoints, tuning results) both write, and perception must not
+import the simulator.
+"""
 
 from __future__ import annotations
 
@@ -35,10 +41,12 @@ def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[
 
 
 def write_text_atomic(path: str | os.PathLike, text: str) -> None:
+    """Write `text` to `path` atomically."""
     with atomic_path(path) as tmp:
         tmp.write_text(text)
 
 
 def write_bytes_atomic(path: str | os.PathLike, data: bytes) -> None:
+    """Write `data` to `path` atomically."""
     with atomic_path(path) as tmp:
         tmp.write_bytes(data)
