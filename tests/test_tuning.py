@@ -13,6 +13,7 @@ from planning.motion import MotionConfig
 from transplanter import tuning
 from transplanter.cli import main
 from transplanter.scenario import default_scenario, scenario_from_dict
+from transplanter.tuning import metrics
 
 # -- the grid -------------------------------------------------------------------------------
 
@@ -181,10 +182,10 @@ def _tiny(cells: int, **motion) -> object:
 def test_entry_speed_and_first_run_helpers():
     z = np.array([0.05, 0.04, 0.03, 0.02, 0.03])
     vz = np.array([-0.1, -0.1, -0.3, -0.5, 0.2])
-    assert tuning._entry_speed(z, vz, 0.025) == pytest.approx(0.4)
-    assert math.isnan(tuning._entry_speed(z, vz, 0.01))
-    assert tuning._first_run(np.array([0, 1, 1, 0, 1], bool)) == slice(1, 3)
-    assert tuning._first_run(np.zeros(3, bool)) == slice(0, 0)
+    assert metrics._entry_speed(z, vz, 0.025) == pytest.approx(0.4)
+    assert math.isnan(metrics._entry_speed(z, vz, 0.01))
+    assert metrics._first_run(np.array([0, 1, 1, 0, 1], bool)) == slice(1, 3)
+    assert metrics._first_run(np.zeros(3, bool)) == slice(0, 0)
 
 
 @pytest.fixture(scope="module")
