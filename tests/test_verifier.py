@@ -386,6 +386,11 @@ def test_verify_command_json_and_errors(capsys):
     cell = json.loads(capsys.readouterr().out)["cells"][0]
     assert not cell["ok"] and cell["clearance_mm"]["stem"] < 0.0
     assert any("stem r3c5/stem" in r for r in cell["reasons"])
+    # The same grasp as a separate argument: its negative X is a value, not an option.
+    assert base[0] + 4.0 < 0.0
+    assert main(["verify", "--seed", "2", "--cell", "3,5",
+                 "--grasp", f"{base[0] + 4.0},{base[1]},0,6", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["cells"][0] == cell
     for argv, message in (
         (["verify", "--cell", "3"], "--cell '3': expected ROW,COL"),
         (["verify", "--cell", "9,1"], "outside the 8 x 16 tray"),

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import re
 import sys
 
 COMMANDS = ("demo", "dataset", "verify", "train", "evaluate", "simulate", "compare", "tune")
@@ -37,9 +38,26 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+_NUMBER_LIST = re.compile(r"-[0-9.][^,]*(,[^,]*)+")
+"""A comma-separated list of numbers whose first is negative (e.g. -105,-34,159,18)."""
+
+
+def attach_values(argv: list[str]) -> list[str]:
+    """argv with each `--option VALUE` whose VALUE is a number list starting with a minus sign
+    written as `--option=VALUE`: argparse would read that VALUE as an unknown option."""
+    out: list[str] = []
+    for token in argv:
+        prev = out[-1] if out else ""
+        if _NUMBER_LIST.fullmatch(token) and prev.startswith("--") and "=" not in prev:
+            out[-1] = f"{prev}={token}"
+        else:
+            out.append(token)
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(attach_values(sys.argv[1:] if argv is None else list(argv)))
     if not getattr(args, "func", None):
         parser.print_help()
         return 2

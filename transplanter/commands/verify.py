@@ -25,7 +25,7 @@ def register(subparsers) -> None:
     p.add_argument("--cell", default=None, help="the cell as ROW,COL (0-based), e.g. 3,5")
     p.add_argument("--grasp", default=None,
                    help="tray-frame grasp X,Y,PHI,W in mm, mm, degrees, mm (default: the cell's "
-                   "oracle grasp); write --grasp=X,... when X is negative")
+                   "oracle grasp), e.g. --grasp -105,-34,159,18")
     p.add_argument("--all", action="store_true",
                    help="check the oracle grasp of every non-empty cell")
     p.add_argument("--model", choices=("truth", "depth"), default="truth",
