@@ -1,7 +1,7 @@
 """Render + crop + label throughput of whole trays (cells per second), 32- and 128-cell trays.
 
 For each tray type and repeat (a new seed each time) it times: growing the tray (sim.world),
-loading its geometry into the reusable TrayRenderer (sim.scene), rendering the 3072 x 2048 colour
+loading its geometry into the reusable TrayRenderer (sim.renderer), rendering the 3072 x 2048 colour
 image, cutting the 350 x 350 crops (sim.crops) and computing every cell's dense labels
 (sim.labels). The baseline, measured in the same run, builds a fresh Drake diagram per tray
 (add_tray_scene: plant + SceneGraph + RgbdSensor) and renders it, as a one-off render would.
@@ -22,7 +22,8 @@ import time
 from sim.crops import cut_crops
 from sim.dataset import DatasetSpec, LabelWorker, tray_seed
 from sim.labels import dense_labels
-from sim.scene import TrayRenderer, add_tray_scene, render_scene
+from sim.renderer import TrayRenderer
+from sim.scene import add_tray_scene, render_scene
 from sim.world import WorldConfig, grow_tray
 
 STAGES = ("grow", "load", "render", "crop", "label")

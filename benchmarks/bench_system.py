@@ -74,7 +74,7 @@ def main() -> None:
     args = ap.parse_args()
     base = scenario_of(args.tray_type, args.seed, "fixed", "off")
     have_weights = base.perception.weights_path().is_file()
-    from sim.scene import TrayRenderer
+    from sim.renderer import TrayRenderer
 
     image = TrayRenderer(grow_tray(base.world, args.seed), camera_config=base.camera).render(
         depth=True, label=False)

@@ -25,7 +25,7 @@ from tqdm import tqdm
 
 from planning.depth_model import DepthModelConfig, depth_world_model
 from planning.verifier import GraspVerifier
-from sim.scene import TrayRenderer
+from sim.renderer import TrayRenderer
 from sim.world import WorldConfig, grow_tray
 
 

@@ -47,7 +47,8 @@ from planning.frames import CropFrame, image_direction
 from sim.camera import CameraConfig
 from sim.crops import crop_frames, cut_crops
 from sim.labels import dense_labels
-from sim.scene import SceneConfig, TrayRenderer
+from sim.renderer import TrayRenderer
+from sim.scene import SceneConfig
 from sim.world import WorldConfig, X_WT_of, grow_tray
 
 FORMAT_VERSION = 1

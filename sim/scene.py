@@ -9,8 +9,8 @@ Factories in Drake's AddToBuilder style, reusable by the full-system diagram:
   the handles. Pass `finalize=False` to add more (a destination tray, controllers) before
   calling `plant.Finalize()` yourself.
 * `render_scene(scene, context)` reads that camera's colour, depth and label images.
-* `TrayRenderer` renders the same view of many trays quickly (one render engine, geometry
-  swapped per tray), for datasets and benchmarks.
+
+sim.renderer.TrayRenderer draws the same view of many trays with one render engine.
 
 Seedlings: each cell's plug with its seedling (stem and leaves; an empty cell's body holds just
 the plug) is ONE rigid body named "seedling_r{r}c{c}" in the model instance "seedlings", with
@@ -37,7 +37,6 @@ side lights for the stems' sides and a light neutral background, no shadows.
 
 from __future__ import annotations
 
-import hashlib
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -47,8 +46,6 @@ from planning.gripper import JOINT_NAMES, URDF_PATH
 from planning.world_model import MeshPart, WorldModel
 from sim.camera import (
     CameraConfig,
-    HeadCameraConfig,
-    X_TC_matrix,
     camera_model,
     render_cameras,
 )
@@ -108,7 +105,7 @@ class TrayScene:
     world_model: WorldModel = field(repr=False, default=None)
 
 
-def _as_world_model(world) -> tuple[WorldModel, np.ndarray | None]:
+def as_world_model(world) -> tuple[WorldModel, np.ndarray | None]:
     """A WorldModel and, for a TrayWorld, its configured tray position p_WT (else None)."""
     if isinstance(world, WorldModel):
         return world, None
@@ -116,17 +113,17 @@ def _as_world_model(world) -> tuple[WorldModel, np.ndarray | None]:
     return world.world_model(), None if p_WT is None else np.asarray(p_WT, dtype=float)
 
 
-def _default_X_WT(p_WT: np.ndarray | None) -> np.ndarray:
+def default_X_WT(p_WT: np.ndarray | None) -> np.ndarray:
     if p_WT is None:
         from sim.world import X_WT_DEFAULT
 
-        return _as_matrix(X_WT_DEFAULT)
+        return as_matrix(X_WT_DEFAULT)
     X = np.eye(4)
     X[:3, 3] = p_WT
     return X
 
 
-def _as_matrix(X) -> np.ndarray:
+def as_matrix(X) -> np.ndarray:
     """4x4 matrix of a RigidTransform, a 4x4 array or a translation (3,)."""
     if hasattr(X, "GetAsMatrix4"):
         return np.asarray(X.GetAsMatrix4())
@@ -214,7 +211,7 @@ def geometry_instance(part: MeshPart, X_BG, label: int, double_sided: bool = Fal
     return instance
 
 
-def _box_instance(name: str, X_PG, size, rgba, label: int | None):
+def box_instance(name: str, X_PG, size, rgba, label: int | None):
     from pydrake.geometry import (
         Box,
         GeometryInstance,
@@ -308,7 +305,7 @@ def add_tray(
     from pydrake.math import RigidTransform
     from pydrake.multibody.tree import SpatialInertia
 
-    X_WT = _as_matrix(X_WT)
+    X_WT = as_matrix(X_WT)
     RX_WT = RigidTransform(X_WT)
     world_body = plant.world_body()
     seedlings = plant.AddModelInstance(f"{prefix}seedlings")
@@ -386,7 +383,7 @@ def add_table(plant, config: SceneConfig | None = None) -> None:
     X_WG = RigidTransform(TABLE_CENTRE_W - [0.0, 0.0, 0.5 * config.table_size[2]])
     plant.RegisterVisualGeometry(
         plant.world_body(),
-        _box_instance("table_visual", X_WG, config.table_size, config.table_rgba, TABLE_LABEL),
+        box_instance("table_visual", X_WG, config.table_size, config.table_rgba, TABLE_LABEL),
     )
     plant.RegisterCollisionGeometry(
         plant.world_body(), X_WG, _box_shape(config.table_size), "table_collision", _proximity()
@@ -414,7 +411,7 @@ def add_camera(
     sensor = builder.AddNamedSystem(
         name,
         RgbdSensor(
-            scene_graph.world_frame_id(), RigidTransform(_as_matrix(X_WT) @ X_TC), color, depth
+            scene_graph.world_frame_id(), RigidTransform(as_matrix(X_WT) @ X_TC), color, depth
         ),
     )
     builder.Connect(scene_graph.get_query_output_port(), sensor.query_object_input_port())
@@ -438,8 +435,8 @@ def add_tray_scene(
     config = config or SceneConfig()
     from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
 
-    world_model, p_WT = _as_world_model(world)
-    X_WT = _default_X_WT(p_WT) if X_WT is None else _as_matrix(X_WT)
+    world_model, p_WT = as_world_model(world)
+    X_WT = default_X_WT(p_WT) if X_WT is None else as_matrix(X_WT)
     plant, scene_graph = AddMultibodyPlant(
         MultibodyPlantConfig(
             time_step=config.time_step,
@@ -479,164 +476,6 @@ class RenderedTray:
     label: np.ndarray | None
     camera: CameraModel
     part_labels: dict[int, str]
-
-
-class TrayRenderer:
-    """A fast overhead renderer for many trays: SceneGraph + RgbdSensor only, built once.
-
-    It draws exactly what `add_tray_scene`'s camera sees with the gantry parked (the table, the
-    tray and its seedlings, the same properties, lights and camera), but keeps one render
-    engine for every tray: `set_world` swaps the tray's geometry in the Context instead of
-    building a new diagram (which costs a new render context each time).
-
-    Two things keep `set_world` cheap (a 128-cell tray has ~860 meshes): the walls, plugs and
-    substrates, which share one colour per kind, are drawn as one merged mesh per kind and
-    colour (RenderLabel of the group's first part; `part_labels` names it "<kind>s"), and a
-    mesh that is exactly the one already shown (same vertices, faces, colour, label and pose:
-    the walls of every tray of one type) is kept instead of being registered again. Leaves and
-    stems keep one mesh and one label each (PART_LABEL_OFFSET + index, as in add_tray_scene)."""
-
-    def __init__(
-        self,
-        world=None,
-        X_WT=None,
-        camera_config: CameraConfig | None = None,
-        config: SceneConfig | None = None,
-    ) -> None:
-        from pydrake.geometry import SceneGraph
-        from pydrake.math import RigidTransform
-        from pydrake.systems.framework import DiagramBuilder
-
-        self.camera_config = camera_config or CameraConfig()
-        self.config = config or SceneConfig()
-        self.camera = camera_model(self.camera_config)
-        builder = DiagramBuilder()
-        self._scene_graph = builder.AddSystem(SceneGraph())
-        self._source = self._scene_graph.RegisterSource("tray_renderer")
-        size = self.config.table_size
-        self._scene_graph.RegisterAnchoredGeometry(
-            self._source,
-            _box_instance(
-                "table_visual", RigidTransform(TABLE_CENTRE_W - [0, 0, 0.5 * size[2]]), size,
-                self.config.table_rgba, TABLE_LABEL,
-            ),
-        )
-        add_renderer(self._scene_graph, self.camera_config, self.config)
-        self._sensor = add_camera(
-            builder, self._scene_graph, self.camera, np.eye(4), self.camera_config
-        )
-        self._diagram = builder.Build()
-        self._context = self._diagram.CreateDefaultContext()
-        self._sg_context = self._scene_graph.GetMyMutableContextFromRoot(self._context)
-        self._sensor_context = self._sensor.GetMyMutableContextFromRoot(self._context)
-        self._shown: dict[bytes, object] = {}  # _mesh_key -> GeometryId of what is shown
-        self.part_labels: dict[int, str] = {}
-        self.X_WT = np.eye(4)
-        if world is not None:
-            self.set_world(world, X_WT)
-
-    def set_world(self, world, X_WT=None) -> None:
-        """Show `world` (a TrayWorld or WorldModel) at X_WT (default as in add_tray_scene)."""
-        from pydrake.math import RigidTransform
-
-        world_model, p_WT = _as_world_model(world)
-        self.X_WT = _default_X_WT(p_WT) if X_WT is None else _as_matrix(X_WT)
-        sg, ctx = self._scene_graph, self._sg_context
-        X_WG = RigidTransform(self.X_WT)
-        double_sided = set(self.config.double_sided_kinds)
-        pose = self.X_WT.tobytes()
-        drawn = [(_mesh_key(part, label, pose, part.kind in double_sided), label, name, part)
-                 for label, name, part in merged_parts(world_model)]
-        wanted = {key for key, *_ in drawn}
-        for key in [k for k in self._shown if k not in wanted]:  # first: names must be unique
-            sg.RemoveGeometry(ctx, self._source, self._shown.pop(key))
-        self.part_labels = {}
-        for key, label, name, part in drawn:
-            if key not in self._shown:
-                instance = geometry_instance(part, X_WG, label, part.kind in double_sided)
-                self._shown[key] = sg.RegisterGeometry(ctx, self._source, sg.world_frame_id(),
-                                                       instance)
-            self.part_labels[label] = name
-        X_TC = np.eye(4)
-        X_TC[:3, :3] = self.camera.R_TC
-        X_TC[:3, 3] = self.camera.p_TC
-        self._sensor.SetX_PB(self._sensor_context, RigidTransform(self.X_WT @ X_TC))
-
-    def render(self, depth: bool = True, label: bool = True) -> RenderedTray:
-        """Colour (and, when asked, depth and label) images of the current tray."""
-        sensor, ctx = self._sensor, self._sensor_context
-        rgba = sensor.color_image_output_port().Eval(ctx).data
-        rgb = np.ascontiguousarray(rgba[:, :, :3])
-        d = lab = None
-        if depth:
-            d = np.array(sensor.depth_image_32F_output_port().Eval(ctx).data[:, :, 0])
-        if label:
-            lab = np.array(sensor.label_image_output_port().Eval(ctx).data[:, :, 0], np.int32)
-        return RenderedTray(rgb, d, lab, self.camera, dict(self.part_labels))
-
-    def render_depth(self, camera: CameraModel, config: HeadCameraConfig | None = None
-                     ) -> np.ndarray:
-        """The depth image (H, W) float32, metres along the optical axis (+inf beyond
-        depth_max, 0 nearer than depth_min) of the current tray seen by a camera with the
-        intrinsics and pose X_TC of `camera` (tray frame), e.g. sim.camera.head_camera_model;
-        clipping and depth range from `config` (default HeadCameraConfig()). Depth only, with
-        this renderer's engine: no colour or label pass, no sensor system; the gantry is not
-        in this scene (as if parked out of view)."""
-        config = config or HeadCameraConfig()
-        if not self._scene_graph.HasRenderer(config.renderer_name):
-            raise ValueError(f"render_depth: no renderer {config.renderer_name!r} (this "
-                             f"renderer has {self.camera_config.renderer_name!r})")
-        from pydrake.math import RigidTransform
-
-        _, depth_camera = render_cameras(camera, config)
-        query = self._scene_graph.get_query_output_port().Eval(self._sg_context)
-        X_WC = RigidTransform(self.X_WT @ X_TC_matrix(camera))
-        image = query.RenderDepthImage(depth_camera, self._scene_graph.world_frame_id(), X_WC)
-        return np.array(image.data[:, :, 0])
-
-
-MERGED_KINDS = ("wall", "plug", "substrate")
-"""Part kinds that TrayRenderer draws as one mesh per kind and colour."""
-
-
-def merged_parts(world_model: WorldModel) -> list[tuple[int, str, MeshPart]]:
-    """(render label, part_labels name, mesh) of what TrayRenderer draws: one mesh per kind
-    and colour for MERGED_KINDS (label of the group's first part, name "<kind>s"), first; then
-    every other part as it is (label PART_LABEL_OFFSET + its index)."""
-    groups: dict[tuple, list[int]] = {}
-    single = []
-    for k, part in enumerate(world_model.parts):
-        if part.kind in MERGED_KINDS:
-            groups.setdefault((part.kind, tuple(part.rgba)), []).append(k)
-        else:
-            single.append(k)
-    out = []
-    for (kind, rgba), members in groups.items():
-        parts = [world_model.parts[k] for k in members]
-        offsets = np.cumsum([0] + [len(p.vertices) for p in parts[:-1]])
-        merged = MeshPart(
-            kind=kind, name=f"{kind}s", cell=None,
-            vertices=np.concatenate([p.vertices for p in parts]),
-            faces=np.concatenate([p.faces + o for p, o in zip(parts, offsets, strict=True)]),
-            rgba=rgba,
-        )
-        out.append((PART_LABEL_OFFSET + members[0], merged.name, merged))
-    for k in single:
-        part = world_model.parts[k]
-        out.append((PART_LABEL_OFFSET + k, part.name, part))
-    return out
-
-
-def _mesh_key(part: MeshPart, label: int, pose: bytes, double_sided: bool) -> bytes:
-    """What makes two drawn meshes the same geometry: vertices, faces, colour, label, pose."""
-    h = hashlib.blake2b(digest_size=20)
-    for chunk in (np.ascontiguousarray(part.vertices, np.float64).tobytes(),
-                  np.ascontiguousarray(part.faces, np.int64).tobytes(),
-                  np.asarray(part.rgba, np.float64).tobytes(), pose,
-                  f"{label}/{part.name}/{double_sided}".encode()):
-        h.update(len(chunk).to_bytes(8, "little"))
-        h.update(chunk)
-    return h.digest()
 
 
 def render_scene(scene: TrayScene, context) -> RenderedTray:

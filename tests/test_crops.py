@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from sim.crops import crop_frames, cut_crops
-from sim.scene import PART_LABEL_OFFSET, TrayRenderer
+from sim.renderer import TrayRenderer
+from sim.scene import PART_LABEL_OFFSET
 from sim.trays import tray_standard
 from sim.world import WorldConfig, grow_tray
 

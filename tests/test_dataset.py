@@ -25,7 +25,7 @@ from sim.dataset import (
     split_of,
     tray_seed,
 )
-from sim.scene import TrayRenderer
+from sim.renderer import TrayRenderer
 from sim.world import WorldConfig, grow_tray
 from transplanter.cli import main
 

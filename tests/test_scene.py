@@ -14,14 +14,8 @@ import pytest
 from planning.world_model import CellGeometry, MeshPart, WorldModel
 from sim.camera import CameraConfig, camera_model
 from sim.obj import corner_normals, mesh_to_obj
-from sim.scene import (
-    MERGED_KINDS,
-    PART_LABEL_OFFSET,
-    SceneConfig,
-    TrayRenderer,
-    add_tray_scene,
-    render_scene,
-)
+from sim.renderer import MERGED_KINDS, TrayRenderer
+from sim.scene import PART_LABEL_OFFSET, SceneConfig, add_tray_scene, render_scene
 
 X_WT = np.array([0.0, 0.0, 0.05])
 

@@ -38,7 +38,7 @@ def test_survey_screens_candidates_and_a_bolder_retry_saves_a_cell():
 
     from planning.verifier import GraspVerifier
     from sim.camera import camera_model
-    from sim.scene import TrayRenderer
+    from sim.renderer import TrayRenderer
     from sim.world import grow_tray
     from transplanter.perception_system import PerceptionSystem, make_detector
     from transplanter.planner_system import PlannerSystem, park_q
@@ -75,7 +75,7 @@ def test_the_survey_overrules_an_empty_call_over_a_standing_seedling():
     from dataclasses import replace
 
     from sim.camera import camera_model
-    from sim.scene import TrayRenderer
+    from sim.renderer import TrayRenderer
     from sim.world import grow_tray
     from transplanter.perception_system import PerceptionSystem, make_detector
     from transplanter.planner_system import PlannerSystem, park_q

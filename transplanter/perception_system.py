@@ -18,9 +18,9 @@ Modes (transplanter.scenario.PERCEPTION_MODES):
 For `verify: depth` the verifier sees no ground truth, only depth images
 (transplanter.scenario.DEPTH_SOURCES):
 * depth_source head (the default): the result carries `head_capture`, the gantry-head depth
-  camera, which the planner's planning.depth_model.HeadDepthVerifier asks for two images per
+  camera, which the planner's planning.head_depth.HeadDepthVerifier asks for two images per
   grasp it verifies, centred over the fingers. They are rendered with Drake (RenderEngineVtk,
-  depth only) by a sim.scene.TrayRenderer of the tray as it stands at t = 0, built with this
+  depth only) by a sim.renderer.TrayRenderer of the tray as it stands at t = 0, built with this
   system: the full system's own renderer is removed from its Context after t = 0 (it would cost
   milliseconds a plant step), and an image of the tray before any pick is conservative, since
   picking only removes obstacles. The gantry is not in that scene: a head camera looking down
@@ -80,11 +80,11 @@ class HeadCapture:
     """The gantry-head depth camera of a scenario over a tray as it stands at t = 0: `camera_at(x,
     y)` is its CameraModel centred over the tray point (x, y) m (sim.camera.head_camera_model),
     `capture(camera)` its depth image there (H, W) float32 m along the optical axis, rendered by
-    a sim.scene.TrayRenderer of the tray (depth only). `captures` counts the images taken,
+    a sim.renderer.TrayRenderer of the tray (depth only). `captures` counts the images taken,
     `time_s` the seconds spent rendering them."""
 
     def __init__(self, scenario: Scenario, tray_world):
-        from sim.scene import TrayRenderer
+        from sim.renderer import TrayRenderer
 
         self.config = scenario.head_camera
         self.renderer = TrayRenderer(tray_world, camera_config=scenario.camera,

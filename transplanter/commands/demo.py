@@ -57,7 +57,7 @@ def run(args) -> int:
     from sim.crops import cut_crops
     from sim.dataset import check_writable, crop_grid, draw_labels, png_bytes
     from sim.labels import dense_labels
-    from sim.scene import TrayRenderer
+    from sim.renderer import TrayRenderer
     from sim.world import grow_tray
 
     check_writable(out)

@@ -122,9 +122,9 @@ def run(args) -> int:
     if args.model == "depth" and args.depth_source == "head":
         from functools import partial
 
-        from planning.depth_model import HeadDepthVerifier
+        from planning.head_depth import HeadDepthVerifier
         from sim.camera import HeadCameraConfig, head_camera_model
-        from sim.scene import TrayRenderer
+        from sim.renderer import TrayRenderer
         from transplanter.planner_system import known_tray
 
         head = HeadCameraConfig()
@@ -134,7 +134,7 @@ def run(args) -> int:
                                      partial(head_camera_model, head))
     elif args.model == "depth":
         from planning.depth_model import depth_world_model
-        from sim.scene import TrayRenderer
+        from sim.renderer import TrayRenderer
 
         image = TrayRenderer(tray).render(depth=True, label=False)
         verifier = GraspVerifier(depth_world_model(image.depth, image.camera, truth))
