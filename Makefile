@@ -13,7 +13,7 @@ $(STAMP): pyproject.toml constraints.txt
 
 demo: $(STAMP)
 	$(BIN)/transplanter demo --out out/demo --force
-	$(BIN)/transplanter simulate --report out/demo/report.json --force
+	$(BIN)/transplanter simulate --verify depth --report out/demo/report.json --force
 
 test: $(STAMP) browser
 	$(BIN)/ruff check .
