@@ -41,7 +41,7 @@ from planning.config import require
 from planning.grasp import TrayGrasp, wrap_grasp_angle
 from planning.gripper import GripperGeometry, gripper_geometry
 from planning.verifier import VerifierConfig
-from planning.world_model import CellGeometry, WorldModel
+from planning.world_model import WorldModel
 
 Grasp = tuple[float, float, float, float]
 
@@ -377,14 +377,6 @@ class RefineConfig:
         require(self.count >= 1, "count", f"must be >= 1, got {self.count}")
 
 
-def tip_half_sides(cell: CellGeometry, insertion_depth: float) -> np.ndarray:
-    """(2,) inner half-sides (m) along x and y of the tapered cell at the inserted tips."""
-    z = cell.substrate_z - insertion_depth
-    frac = min(max(-z / cell.depth, 0.0), 1.0) if cell.depth > 0 else 0.0
-    opening = np.asarray(cell.opening, dtype=float)
-    return 0.5 * (opening + (np.asarray(cell.bottom, dtype=float) - opening) * frac)
-
-
 def grid_runs(keys: np.ndarray, cell: float, heights: np.ndarray | None = None,
               groups: np.ndarray | None = None
               ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
@@ -507,7 +499,7 @@ class GraspRefiner:
         x, y, phi, w = (float(v) for v in grasp)
         geo = self.world.cell(*cell)
         cfg, g = self.config, self.gripper
-        limit = tip_half_sides(geo, self.insertion_depth)
+        limit = geo.half_sides(geo.substrate_z - self.insertion_depth)  # at the tips
         centre = np.asarray(geo.centre, dtype=float)[:2]
         # Only triangles over the cell's tip section can meet a blade that fits the cell.
         near = ((self.lo < centre + limit + 1e-4) & (self.hi > centre - limit - 1e-4)).all(axis=1)

@@ -372,8 +372,7 @@ class GraspVerifier:
     def cell_at(self, x: float, y: float) -> tuple[int, int]:
         """The (row, col) of the cell whose pitch rectangle holds the tray point (x, y) m."""
         w = self.world
-        col = math.floor(x / w.pitch[0] + 0.5 * w.cols)
-        row = math.floor(y / w.pitch[1] + 0.5 * w.rows)
+        row, col = (int(i) for i in w.cell_under(np.array([x, y])))
         if not (0 <= row < w.rows and 0 <= col < w.cols):
             raise ValueError(
                 f"grasp point ({_mm(x)}, {_mm(y)}) is outside the {w.rows} x {w.cols} tray"
@@ -475,9 +474,7 @@ class GraspVerifier:
             corners = np.array([[a, -hw], [a, hw], [b, -hw], [b, hw]]) @ R.T
             corners += np.array([grasp.x, grasp.y]) - geo.centre[:2]
             for z, where in ((geo.substrate_z, "substrate"), (z_ins, "tip depth")):
-                frac = min(max(-z / geo.depth, 0.0), 1.0) if geo.depth > 0 else 0.0
-                half = 0.5 * (np.asarray(geo.opening) + (np.asarray(geo.bottom)
-                                                         - np.asarray(geo.opening)) * frac)
+                half = geo.half_sides(z)
                 inside = float(np.min(half[None, :] - np.abs(corners)))
                 worst = min(worst, inside)
                 if inside < cfg.wall_margin - _TOL:

@@ -39,6 +39,18 @@ class MeshPart:
             raise ValueError(f"part kind {self.kind!r} is not one of {', '.join(PART_KINDS)}")
 
 
+def section_half_sides(opening, bottom, depth, z):
+    """Inner half-sides (m) of a tapered cell's section at height z (m, tray frame: 0 at the rim,
+    -depth at the bottom, clamped to that range), from its inner sides at the rim (`opening`)
+    and at the bottom (`bottom`); scalars, or arrays that broadcast ((n, 2) sides with (n, 1)
+    depths and heights for n cells)."""
+    depth = np.asarray(depth, dtype=float)
+    safe = np.where(depth > 0, depth, 1.0)
+    frac = np.where(depth > 0, np.clip(-np.asarray(z, dtype=float) / safe, 0.0, 1.0), 0.0)
+    opening = np.asarray(opening, dtype=float)
+    return 0.5 * (opening + (np.asarray(bottom, dtype=float) - opening) * frac)
+
+
 @dataclass(frozen=True)
 class CellGeometry:
     """One cell of the tray and what grows in it, tray frame, metres.
@@ -66,6 +78,11 @@ class CellGeometry:
     def empty(self) -> bool:
         return self.stem_base is None
 
+    def half_sides(self, z: float) -> np.ndarray:
+        """(2,) inner half-sides (m) along x and y of this cell's section at height z (m, tray
+        frame; section_half_sides)."""
+        return section_half_sides(self.opening, self.bottom, self.depth, z)
+
 
 @dataclass(frozen=True)
 class WorldModel:
@@ -92,3 +109,11 @@ class WorldModel:
 
     def parts_of(self, kind: str) -> list[MeshPart]:
         return [p for p in self.parts if p.kind == kind]
+
+    def cell_under(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(rows, cols) integer arrays of the cells whose pitch rectangles hold the tray points
+        xy (..., 2) m; points beyond the tray get indices outside 0..rows-1, 0..cols-1."""
+        xy = np.asarray(xy, dtype=float)
+        col = np.floor(xy[..., 0] / self.pitch[0] + 0.5 * self.cols)
+        row = np.floor(xy[..., 1] / self.pitch[1] + 0.5 * self.rows)
+        return row.astype(int), col.astype(int)

@@ -18,6 +18,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from planning.world_model import section_half_sides
+
 TRAY_TYPES = (32, 50, 72, 128, 200, 288)
 """The supported tray types (number of cells)."""
 
@@ -65,8 +67,9 @@ class TrayStandard:
         )
 
     def inner_half_side(self, z: float) -> float:
-        """Half the inner side of a cell at height z (m, tray frame; z <= 0 inside the cell)."""
-        return 0.5 * self.top_opening + min(z, 0.0) * math.tan(self.taper)
+        """Half the inner side of a cell at height z (m, tray frame; 0 at the rim, -depth at
+        the bottom, clamped to that range; planning.world_model.section_half_sides)."""
+        return float(section_half_sides(self.top_opening, self.bottom, self.depth, z))
 
 
 def _standard(cells: int, rows: int, cols: int, top_mm: float, depth_mm: float,
