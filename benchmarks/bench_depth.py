@@ -3,7 +3,7 @@
 For every non-empty cell of N grown trays it verifies the cell's ranked oracle candidates (the
 planner's 5) with the ground-truth verifier and with two depth verifiers that never see the
 plants' meshes:
-* head: planning.depth_model.HeadDepthVerifier, two gantry-head captures per grasp centred over
+* head: planning.head_depth.HeadDepthVerifier, two gantry-head captures per grasp centred over
   the fingers (sim.camera.HeadCameraConfig), rendered with Drake (RenderEngineVtk, depth only);
 * overhead: planning.depth_model.depth_world_model of the tray camera's one 3072 x 2048 image.
 
@@ -25,7 +25,8 @@ from functools import partial
 
 from tqdm import tqdm
 
-from planning.depth_model import HeadDepthVerifier, depth_world_model
+from planning.depth_model import depth_world_model
+from planning.head_depth import HeadDepthVerifier
 from planning.verifier import GraspVerifier
 from sim.camera import HeadCameraConfig, head_camera_model
 from sim.renderer import TrayRenderer

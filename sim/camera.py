@@ -110,7 +110,7 @@ def render_cameras(model: CameraModel, config: CameraConfig | HeadCameraConfig |
 class HeadCameraConfig:
     """The gantry-head depth camera (eye-in-hand): it rides on the gantry carriage, looks straight
     down, and before a pick stops over each finger's landing point in turn
-    (planning.depth_model.HeadDepthVerifier). With the optical axis inside a finger's footprint
+    (planning.head_depth.HeadDepthVerifier). With the optical axis inside a finger's footprint
     every occlusion shadow falls away from that finger, where the tray camera (up to 0.27 m off
     axis) casts 20 mm shadows of 50 mm stems across the landing zone. The view must hold the
     finger's footprint grown by the verifier's clearance range (about 12 x 16 mm) from the soil

@@ -182,7 +182,7 @@ def test_head_camera_model_agrees_with_the_render_to_a_pixel():
 
 def test_head_views_that_miss_a_finger_never_verify_it(synthetic):
     """Captures whose view does not hold a finger's landing zone put a solid box there."""
-    from planning.depth_model import grasp_depth_model
+    from planning.head_depth import grasp_depth_model
 
     camera, tray, _ = synthetic
     grasp = (float(_centre(0, 2)[0]), float(_centre(0, 2)[1]), 0.0, 0.014)
@@ -207,7 +207,7 @@ def test_head_depth_never_accepts_what_truth_rejects_on_a_grown_tray():
     every cell keeps a verified candidate (the planner's 5)."""
     from functools import partial
 
-    from planning.depth_model import HeadDepthVerifier
+    from planning.head_depth import HeadDepthVerifier
     from sim.camera import HeadCameraConfig, head_camera_model
     from sim.renderer import TrayRenderer
     from sim.world import grow_tray
@@ -281,7 +281,7 @@ def test_survey_maps_the_surfaces_seen_without_growing_them(synthetic):
 def test_head_verifier_rejects_blades_outside_the_cell_before_any_capture(synthetic):
     """With the highest soil level known, a grasp whose blades leave the cell's section is
     rejected without a capture, and the pre-check rejects only what the full check rejects."""
-    from planning.depth_model import HeadDepthVerifier
+    from planning.head_depth import HeadDepthVerifier
 
     camera, tray, _ = synthetic
     taken = []

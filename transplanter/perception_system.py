@@ -18,7 +18,7 @@ Modes (transplanter.scenario.PERCEPTION_MODES):
 For `verify: depth` the verifier sees no ground truth, only depth images
 (transplanter.scenario.DEPTH_SOURCES):
 * depth_source head (the default): the result carries `head_capture`, the gantry-head depth
-  camera, which the planner's planning.depth_model.HeadDepthVerifier asks for two images per
+  camera, which the planner's planning.head_depth.HeadDepthVerifier asks for two images per
   grasp it verifies, centred over the fingers. They are rendered with Drake (RenderEngineVtk,
   depth only) by a sim.renderer.TrayRenderer of the tray as it stands at t = 0, built with this
   system: the full system's own renderer is removed from its Context after t = 0 (it would cost

@@ -18,7 +18,7 @@ wider (refine.retry_shift) and with head captures the survey taken more boldly
 and its reason recorded (nothing unverified is executed unless verification is off). The
 trajectory starts at the update's time. With `verify: depth` and the head camera
 (depth_source head) each candidate is verified on its own two head captures
-(planning.depth_model.HeadDepthVerifier), and its motion is planned on the soil level and
+(planning.head_depth.HeadDepthVerifier), and its motion is planned on the soil level and
 canopy top measured in them.
 
 The fingers close by the verifier's `closing_stroke` per blade (to `closed_width(w)`, the width
@@ -44,9 +44,9 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
 
-from planning.depth_model import HeadDepthVerifier
 from planning.grasp import TrayGrasp
 from planning.gripper import joint_limits
+from planning.head_depth import HeadDepthVerifier
 from planning.motion import (
     CellHeights,
     PickPlaceTrajectory,

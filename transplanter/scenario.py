@@ -46,7 +46,7 @@ depth image; off: candidates are executed unverified."""
 
 DEPTH_SOURCES = ("head", "overhead")
 """Where `verify: depth` gets its depth images: head: the gantry-head camera, two captures per
-grasp centred over the fingers (planning.depth_model.HeadDepthVerifier; the default: it sees the
+grasp centred over the fingers (planning.head_depth.HeadDepthVerifier; the default: it sees the
 landing zones without occlusion shadows); overhead: the one image of the tray camera
 (planning.depth_model.depth_world_model; a 50 mm stem casts up to a 20 mm shadow in it, so most
 grasps next to a stem are rejected)."""

@@ -122,7 +122,7 @@ def run(args) -> int:
     if args.model == "depth" and args.depth_source == "head":
         from functools import partial
 
-        from planning.depth_model import HeadDepthVerifier
+        from planning.head_depth import HeadDepthVerifier
         from sim.camera import HeadCameraConfig, head_camera_model
         from sim.renderer import TrayRenderer
         from transplanter.planner_system import known_tray
