@@ -14,6 +14,9 @@ the grasps: render, depth model + FCL build, verify) against the truth verifier'
 time per grasp measured in the same run (the baseline).
 
 Usage: .venv/bin/python benchmarks/bench_depth.py [--trays 3] [--tray-type 128] [--seed 0]
+    [--results docs/results.md]
+
+`--results PAGE` also rewrites the page's "depth" section with this run's tables.
 """
 
 from __future__ import annotations
@@ -22,7 +25,9 @@ import argparse
 import statistics
 import time
 from functools import partial
+from pathlib import Path
 
+from results_page import provenance, table, write_section
 from tqdm import tqdm
 
 from planning.depth_model import depth_world_model
@@ -55,6 +60,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0, help="first tray seed")
     ap.add_argument("--candidates", type=int, default=5, help="oracle candidates per cell")
     ap.add_argument("--no-overhead", action="store_true", help="skip the overhead model")
+    ap.add_argument("--results", type=Path, help="rewrite the 'depth' section of this page")
     args = ap.parse_args()
 
     config = WorldConfig(tray_type=args.tray_type)
@@ -135,6 +141,31 @@ def main() -> None:
         rows.append(("overhead: image + model, per tray", statistics.median(t_overhead_build)))
     for label, t in rows:
         print(f"{label:34} {t * 1e3:8.2f} {t / base:11.1f}")
+    if args.results is not None:
+        write_section(args.results, "depth", results_section(args, names, stats, rows, base))
+        print(f"results: {args.results} (section depth)")
+
+
+def results_section(args, names, stats, rows, base: float) -> str:
+    """The results page's section: provenance, the verdicts and the cost per grasp."""
+    command = ["python", "benchmarks/bench_depth.py", "--trays", str(args.trays),
+               "--tray-type", str(args.tray_type), "--seed", str(args.seed),
+               "--candidates", str(args.candidates)] + (["--no-overhead"] * args.no_overhead)
+    verdicts = []
+    for name in names:
+        st = stats[name]
+        verdicts.append((name, st["grasps"], st["truth_ok"], st["fa"],
+                         f"{st['fr'] / max(st['truth_ok'], 1):.1%}",
+                         f"{st['cells_ok'] / max(st['cells'], 1):.1%}"))
+    cost = [(label, f"{t * 1e3:.2f}", f"{t / base:.1f}") for label, t in rows]
+    return (f"{provenance(command)} Trays of seeds {args.seed}..{args.seed + args.trays - 1}, "
+            f"the first {args.candidates} oracle candidates of each non-empty cell; a false "
+            f"accept is a grasp truth rejects and depth accepts (must be 0).\n\n"
+            + table(("model", "grasps", "truth ok", "false accepts", "false rejects",
+                     "cells ok"), verdicts)
+            + f"\n\nCost per grasp, median (baseline: the truth verifier's verify, "
+              f"{base * 1e3:.2f} ms):\n\n"
+            + table(("step", "ms", "x baseline"), cost))
 
 
 if __name__ == "__main__":

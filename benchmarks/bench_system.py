@@ -10,6 +10,9 @@ verification (motion planning alone). The target: at least 10 cells per second (
 commercial lines place about 10 plants per second).
 
     .venv/bin/python benchmarks/bench_system.py [--tray-type 128] [--seed 0] [--repeats 3]
+        [--results docs/results.md]
+
+`--results PAGE` also rewrites the page's "system" section with this run's table.
 
 lrgn rows run only when the shipped weights exist (their time includes the detector on every
 crop; the renders of the tray camera are the camera's and are not counted, the head captures
@@ -21,8 +24,10 @@ from __future__ import annotations
 import argparse
 import statistics
 import time
+from pathlib import Path
 
 import numpy as np
+from results_page import provenance, table, write_section
 
 from planning.config import to_dict
 from sim.world import grow_tray
@@ -71,6 +76,7 @@ def main() -> None:
     ap.add_argument("--tray-type", type=int, default=128)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--results", type=Path, help="rewrite the 'system' section of this page")
     args = ap.parse_args()
     base = scenario_of(args.tray_type, args.seed, "fixed", "off")
     have_weights = base.perception.weights_path().is_file()
@@ -100,6 +106,28 @@ def main() -> None:
         rate = cells / secs
         print(f"{perception:<11}{verify:<8}{cells:>6}{planned:>9}{secs:>9.3f}{rate:>9.1f}"
               f"{rate / baseline:>13.2f}x")
+    if args.results is not None:
+        write_section(args.results, "system", results_section(args, rows, baseline))
+        print(f"results: {args.results} (section system)")
+
+
+def results_section(args, rows, baseline: float) -> str:
+    """The results page's section: provenance and the cells/s table of the rows."""
+    command = ["python", "benchmarks/bench_system.py", "--tray-type", str(args.tray_type),
+               "--seed", str(args.seed), "--repeats", str(args.repeats)]
+    lines = []
+    for perception, verify, secs, cells, planned in rows:
+        if secs is None:
+            lines.append((perception, verify, "(no LRGN weights)", "", ""))
+            continue
+        rate = cells / secs
+        lines.append((perception, verify, f"{planned} / {cells}",
+                      f"{rate:.0f}" if rate >= 100 else f"{rate:.1f}",
+                      f"{rate / baseline:.3g}x"))
+    return (f"{provenance(command)} Median of {args.repeats}; vs fixed / off: against motion "
+            f"planning alone, measured in the same run.\n\n"
+            + table(("perception", "verify", "planned / cells", "cells/s", "vs fixed / off"),
+                    lines))
 
 
 if __name__ == "__main__":
