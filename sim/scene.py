@@ -12,26 +12,19 @@ Factories in Drake's AddToBuilder style, reusable by the full-system diagram:
 
 sim.renderer.TrayRenderer draws the same view of many trays with one render engine.
 
-Seedlings: each cell's plug with its seedling (stem and leaves; an empty cell's body holds just
-the plug) is ONE rigid body named "seedling_r{r}c{c}" in the model instance "seedlings", with
-its body frame B at the cell centre on the substrate surface (p_TB = (x_cell, y_cell,
-substrate_z)); its meshes keep their tray-frame vertices and are posed at X_BG = X_BT. By
-default (`SceneConfig.free_seedlings = False`) every seedling body is welded to the world at
-X_WB = X_WT X_TB. With `free_seedlings=True` the bodies are free (floating) bodies placed at the
-same default poses, with gravity disabled for the "seedlings" instance, so a full-system
-diagram can move a picked plug with the gripper by setting that body's pose (kinematic
-attachment) in the Context. The plug carries its mass (substrate density) and no collision
-geometry, so the fingers can enter it; the walls collide as thin boxes.
+Seedlings: each cell's plug with its seedling (an empty cell's body holds just the plug) is ONE
+rigid body "seedling_r{r}c{c}" of the model instance "seedlings", body frame B at the cell centre
+on the substrate surface (p_TB = (x_cell, y_cell, substrate_z)); its meshes keep their
+tray-frame vertices, posed at X_BG = X_BT. Welded at X_WB = X_WT X_TB by default; with
+`SceneConfig.free_seedlings` floating bodies at the same poses, gravity off. The plug carries
+its mass and no collision geometry (the fingers enter it); the walls collide as thin boxes.
 
-Render labels: the k-th MeshPart of the world model gets RenderLabel(PART_LABEL_OFFSET + k); the
-returned `part_labels` maps label -> part name. Other labels (the gantry's, the table's) are
-below PART_LABEL_OFFSET; the background reads RenderLabel.kEmpty.
+Render labels: the k-th MeshPart of the world model gets RenderLabel(PART_LABEL_OFFSET + k)
+(`part_labels` maps label -> part name); the gantry's and the table's are below
+PART_LABEL_OFFSET; the background reads RenderLabel.kEmpty. VTK lights both sides of a leaf
+sheet, so no face is duplicated (`SceneConfig.double_sided_kinds` can still ask for it).
 
-Thin leaves: RenderEngineVtk neither culls back faces nor shades them dark (two-sided lighting),
-so an open leaf sheet looks the same from both sides without duplicated faces (tested);
-`SceneConfig.double_sided_kinds` can still write chosen kinds double-sided (sim.obj).
-
-Lighting imitates the paper's light box: a bright head light along the optical axis, two low
+Lighting imitates the paper's light box: a head light along the optical axis, two low
 side lights for the stems' sides and a light neutral background, no shadows.
 """
 

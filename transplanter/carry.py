@@ -1,10 +1,9 @@
 """The plug attachment: the seedlings as a SceneGraph geometry source, carried kinematically.
 
-Every seedling (its plug, stem and leaves: the WorldModel parts of its cell other than the wall
-and the substrate surface) is registered by `SeedlingCarrier` on one SceneGraph frame of its own
-(visual geometry: illustration for Meshcat, perception with render labels for the camera). The
-carrier's pose output (a FramePoseVector) puts each seedling's mesh frame M (the source tray frame
-T at the seedling's initial pose: the meshes keep their tray-frame vertices) at
+`SeedlingCarrier` registers every seedling (its plug, stem and leaves: the WorldModel parts of
+its cell other than the wall and the substrate surface) on one SceneGraph frame of its own. Its
+pose output (a FramePoseVector) puts each seedling's mesh frame M (the source tray frame T at
+the seedling's initial pose: the meshes keep their tray-frame vertices) at
 
 * X_WM = X_WT while it stands in the source tray;
 * X_WM = X_WG(q) X_GM while it is held, where G is the wrist (TCP) frame of the executed gantry
@@ -13,30 +12,13 @@ T at the seedling's initial pose: the meshes keep their tray-frame vertices) at
 * X_WM = X_WG X_GM latched when the fingers open at the place pose; it stays there (and moves by
   the destination's conveyor step when its tray is full and conveyed away).
 
-The camera images the tray once, at t = 0 (transplanter.perception_system), and the full system
-removes the renderer from the Context right after (transplanter.system), so the copy of the
-seedlings the camera renders (perception role: colours and render labels) is registered as
-anchored geometry at the tray pose, and the moving frames carry the illustration copy only,
-registered when a visualizer is attached (`illustrate`); the camera's copy is registered only
-when an image is taken (`camera`: lrgn perception or depth verification). Measured, a 128-cell
-tray's 640 meshes on moving frames cost SceneGraph 0.2 ms a plant step even without a renderer
-(the whole plant step costs about 0.1 ms), and 2.7 ms with the VTK renderer; frames no one draws
-are not worth that. The latched state (which seedling is held, X_GM, the release poses) is the
-same either way, and the damage audit reads it.
-
-Why kinematic, through SceneGraph and not the plant: it is exact (the plug moves rigidly with the
-fingers, as a plug squeezed by two blades does, with no contact parameters to tune and nothing to
-slip), and it is cheap: the plant keeps only the gantry's 6 degrees of freedom (the tray's walls
-and substrate are welded geometry), where 128 floating seedling bodies would add 768 and contact
-between fingers and leaves would need a stiff, finely stepped contact model. Damage is not
-measured through contact forces at all: transplanter.damage checks the executed finger states
-against the true meshes with FCL.
-
-Which seedling is held comes from the planner's `grip` output (GripCommand) and is latched in
-this system's abstract state by a periodic unrestricted update; the planner holds the wrist still
-(grip dwell, release) across both transitions, so the latching period does not move the plug.
-The poses of the seedlings that are not held live in the Context as a FramePoseVector, so the
-output is a copy of it plus at most one pose computed from q at every evaluation.
+Which seedling is held comes from the planner's `grip` output (GripCommand), latched in this
+system's abstract state by a periodic unrestricted update; the planner holds the wrist still
+across both transitions, so the latching period does not move the plug. The camera's copy of
+the seedlings (perception role) is anchored at the tray pose and registered only when an image
+is taken (`camera`); the moving frames carry the illustration copy only, registered when a
+visualizer is attached (`illustrate`): moving geometry costs SceneGraph time at every plant step
+(docs/results.md). Why kinematic and not floating bodies: docs/DESIGN.md.
 """
 
 from __future__ import annotations

@@ -18,16 +18,13 @@ Modes (transplanter.scenario.PERCEPTION_MODES):
 For `verify: depth` the verifier sees no ground truth, only depth images
 (transplanter.scenario.DEPTH_SOURCES):
 * depth_source head (the default): the result carries `head_capture`, the gantry-head depth
-  camera, which the planner's planning.head_depth.HeadDepthVerifier asks for two images per
-  grasp it verifies, centred over the fingers. They are rendered with Drake (RenderEngineVtk,
-  depth only) by a sim.renderer.TrayRenderer of the tray as it stands at t = 0, built with this
-  system: the full system's own renderer is removed from its Context after t = 0 (it would cost
-  milliseconds a plant step), and an image of the tray before any pick is conservative, since
-  picking only removes obstacles. The gantry is not in that scene: a head camera looking down
-  from the carriage does not see the gripper, which hangs beside its field of view. With
-  refinement on, the result also carries `survey` (planning.depth_model.survey_model of the tray
-  camera's depth image): the surfaces seen from above, where the planner's refiner looks for
-  placements around a rejected candidate beyond its two small head views.
+  camera that planning.head_depth.HeadDepthVerifier asks for two images per grasp, centred over
+  the fingers, rendered (depth only) by a sim.renderer.TrayRenderer of the tray as it stands at
+  t = 0: conservative, since picking only removes obstacles, and it lets the full system drop
+  its own renderer after t = 0. The gantry is not in that scene (a head camera on the carriage
+  does not see the gripper hanging beside its view). With refinement on, the result also
+  carries `survey` (planning.depth_model.survey_model of the tray camera's depth image: the
+  surfaces seen from above, where the refiner looks for placements).
 * depth_source overhead: the obstacle model is built here from the tray camera's one depth image
   (planning.depth_model.depth_world_model).
 The colour image is read only when a mode needs it, so oracle and fixed runs with truth
@@ -122,9 +119,8 @@ def central_surface(survey: WorldModel, cell: tuple[int, int], fraction: float) 
     """Whether the survey (planning.depth_model.survey_model) shows a surface of `cell` (row,
     col) within `fraction` x its opening (the smaller side) of its centre, horizontally: a
     seedling's heart stands over its stem, while the leaves neighbours lay over a cell stay
-    nearer its sides. Of the cells the shipped LRGN called empty on seeds 0-9, 1 of the 48
-    truly empty ones had a surface within 0.3 of the opening (9 mm in a 128-cell tray), and 3 of
-    the 4 that held a seedling had (an empty cell overruled costs an air pick, not a seedling)."""
+    nearer its sides (an empty cell overruled costs an air pick, not a seedling; how often
+    either happens: docs/results.md)."""
     geo = survey.cell(*cell)
     radius = fraction * float(np.min(geo.opening))
     centre = np.asarray(geo.centre, dtype=float)[:2]

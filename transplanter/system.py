@@ -21,10 +21,9 @@ last pick is done), audits the executed states (transplanter.damage) and returns
 The camera images the tray once, at t = 0 (the perception system's initialization event, run by
 Simulator.Initialize), and only when a mode needs an image (lrgn perception, depth
 verification). Right after, the renderer is removed from the simulation's Context: otherwise
-SceneGraph pushes the poses of all moving perception geometry into VTK at every plant step
-(measured 2.7 ms a step with the seedlings on moving frames, against about 0.1 ms for the plant's
-own step), for images nobody takes. The seedlings the camera sees are the carrier's anchored
-copy (transplanter.carry).
+SceneGraph pushes the poses of all moving perception geometry into VTK at every plant step (many
+times the plant's own step, docs/results.md), for images nobody takes. The seedlings the camera
+sees are the carrier's anchored copy (transplanter.carry).
 """
 
 from __future__ import annotations
