@@ -490,3 +490,68 @@ def test_accuracy_thresholds_just_below_and_above():
         det = Detection((Candidate(100.0, 100.0 + d, 0.0, 40.0, 0.9),), 0.1, False)
         r = score_detections([det], labels, [False])
         assert [r["accuracy"][k] for k in ("0.25", "0.30", "0.35", "0.40")] == expected, iou
+
+
+def test_region_protocol_counts_any_grasp_of_the_region():
+    """A prediction on a region pixel far from the reference misses the reference protocol and
+    hits the region protocol; one off every region pixel misses both."""
+    from transplanter.perception.detector import Candidate, Detection
+
+    region = np.zeros((100, 100), bool)
+    region[50, 20:81] = True  # a strip of clear grasp centres along u
+    label = {"grasp": np.array([20.0, 50.0, 0.0, 16.0]), "region": region,
+             "angle": np.where(region, 0.0, np.nan).astype(np.float32),
+             "width": np.where(region, 16.0, 0.0).astype(np.float32),
+             "wall_distance_mm": np.nan}
+    on_strip = Detection((Candidate(70.0, 50.0, 0.0, 16.0, 0.9),), 0.1, False)
+    off_strip = Detection((Candidate(70.0, 62.0, 0.0, 16.0, 0.9),), 0.1, False)
+    r = score_detections([on_strip, off_strip], [label, label], [False, False])
+    assert r["accuracy"]["0.25"] == 0.0
+    assert r["accuracy_region"]["0.25"] == 0.5
+    assert r["accuracy_region"]["0.40"] == 0.5  # the same rectangle as a region grasp: IoU 1
+
+
+def test_precision_follows_the_cpu(monkeypatch):
+    from transplanter.perception import precision
+
+    monkeypatch.setattr(precision, "cpu_bf16_units", lambda: [])
+    assert precision.resolve_precision("auto") == "fp32"
+    monkeypatch.setattr(precision, "cpu_bf16_units", lambda: ["amx_bf16"])
+    assert precision.resolve_precision("auto") == "bf16"
+    assert precision.resolve_precision("fp32") == "fp32"
+    with pytest.raises(ValueError, match="auto, fp32, bf16"):
+        precision.resolve_precision("fp16")
+
+
+def test_warm_start_begins_from_the_given_weights(dataset, tmp_path, tiny_variant):
+    """--init: a run with lr 0 ends with exactly the weights it started from."""
+    train(dataset, tmp_path / "first", _tiny_cfg(epochs=1), progress=False)
+    init = tmp_path / "first" / "weights.pt"
+    train(dataset, tmp_path / "warm", _tiny_cfg(epochs=1, lr=0.0, init=str(init)),
+          progress=False)
+    a = torch.load(init, weights_only=True)["model"]
+    b = torch.load(tmp_path / "warm" / "checkpoint.pt", weights_only=True)["model"]
+    for k, v in a.items():
+        if "running" not in k and "num_batches" not in k:  # BatchNorm statistics move
+            assert torch.equal(v, b[k]), k
+    with pytest.raises(ValueError, match="not found"):
+        train(dataset, tmp_path / "bad", _tiny_cfg(init=str(tmp_path / "none.pt")),
+              progress=False)
+
+
+def test_training_on_several_folders_and_evaluating_a_held_out_set(tmp_path, tiny_variant,
+                                                                   capsys):
+    from transplanter.cli import main as cli_main
+
+    a = write_dataset(tmp_path / "a", n_train=4, n_val=2, seed=1)
+    b = write_dataset(tmp_path / "b", n_train=4, n_val=2, seed=2)
+    assert len(GraspDataset([a, b], "train", 48)) == 8
+    train([a, b], tmp_path / "run", _tiny_cfg(epochs=1), progress=False)
+    record = torch.load(tmp_path / "run" / "weights.pt", weights_only=True)
+    assert len(record["data_dir"]) == 2
+    assert not any(p.startswith("/") for p in record["data_dir"])  # no machine path
+    held_out = write_dataset(tmp_path / "held", n_train=6, n_val=0, seed=3)
+    assert cli_main(["evaluate", "--data", str(held_out), "--weights",
+                     str(tmp_path / "run" / "weights.pt"), "--speed-repeats", "0"]) == 0
+    out = capsys.readouterr().out
+    assert "no val split: scoring all" in out and "split all" in out

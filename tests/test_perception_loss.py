@@ -89,3 +89,32 @@ def test_compact_weights_halve_the_file_and_load_into_fp32(tmp_path):
         if v.dtype.is_floating_point:
             assert v.dtype == torch.float32
             assert torch.allclose(v, full["model"][k], rtol=1e-2, atol=1e-6), k
+
+
+@pytest.mark.parametrize("mask", ["region", "support"])
+def test_low_resolution_angle_logits_give_the_full_size_loss(mask):
+    """The angle logits at the heads' 1/4 resolution, sampled at the labelled pixels, give the
+    loss of their full-size bilinear upsampling, edges and corners included."""
+    import torch.nn.functional as F
+
+    torch.manual_seed(1)
+    low = torch.randn(2, 12, 5, 5)
+    full = F.interpolate(low, size=(20, 20), mode="bilinear", align_corners=False)
+    angle_bin = torch.full((2, 20, 20), -1, dtype=torch.int64)
+    angle_bin[0, 0:3, 0:4] = 3
+    angle_bin[1, 17:20, 15:20] = 11
+    support_bin = torch.full((2, 20, 20), -1, dtype=torch.int64)
+    support_bin[0, 8:12, 2:18] = 7
+    region = (angle_bin >= 0).float()
+    width = 0.2 * region
+    support_width = 0.3 * (support_bin >= 0).float()
+    rest = {"region": torch.randn(2, 1, 20, 20), "width": torch.randn(2, 1, 20, 20)}
+    weights = LossWeights(mask=mask)
+    dense = grasp_loss({**rest, "angle": full}, region, angle_bin, width, weights, support_bin,
+                       support_width)
+    sparse = grasp_loss({**rest, "angle": low}, region, angle_bin, width, weights, support_bin,
+                        support_width)
+    for k in dense:
+        assert torch.allclose(dense[k], sparse[k], atol=1e-5), k
+    with pytest.raises(ValueError, match="full size"):
+        grasp_loss({**rest, "angle": low}, region, angle_bin, width, LossWeights(mask="all"))

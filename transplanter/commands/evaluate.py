@@ -8,12 +8,18 @@ def register(subparsers) -> None:
         "evaluate",
         help="evaluate LRGN weights on a dataset split (paper Table 4 metrics)",
         description="Accuracy at Jaccard 0.25/0.30/0.35/0.40, edge-cell accuracy, empty-cell "
-        "precision/recall, parameters, FLOPs and images/s (batch 1 and 16, fp32 and bf16).",
+        "precision/recall, parameters, FLOPs and images/s (batch 1 and 16, fp32 and bf16). "
+        "Accuracy under two protocols: against the label's one reference grasp, and against "
+        "any grasp of the label's region (the paper's pixel-level reading).",
     )
     p.add_argument("--data", required=True, help="dataset folder written by `transplanter dataset`")
     p.add_argument("--weights", required=True, help="weights.pt of `transplanter train`")
-    p.add_argument("--split", choices=("train", "val", "all"), default="val",
-                   help="which manifest split to score (default: val)")
+    p.add_argument("--split", choices=("train", "val", "all"), default=None,
+                   help="which manifest split to score (default: val when the folder has one, "
+                   "else all: a held-out set is scored whole)")
+    p.add_argument("--precision", choices=("auto", "fp32", "bf16"), default="auto",
+                   help="inference precision for the accuracy figures (default auto: bf16 "
+                   "where the CPU has AMX or AVX512-BF16)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--speed-repeats", type=int, default=3,
                    help="timed repeats per speed figure (0 skips timing; default 3)")
@@ -26,9 +32,11 @@ def run(args) -> int:
     from transplanter.perception.evaluate import evaluate, format_report
 
     result = evaluate(args.weights, args.data, args.split, args.speed_repeats,
-                      progress=not args.json)
+                      progress=not args.json, precision=args.precision)
     if args.json:
         print(json.dumps(result, allow_nan=False, default=float))
     else:
+        if args.split is None and result["split"] == "all":
+            print(f"{args.data} has no val split: scoring all of its cells")
         print(format_report(result))
     return 0

@@ -13,7 +13,9 @@ def register(subparsers) -> None:
         description="Train LRGN (Yuan et al. 2025) on DIR/manifest.csv. The run folder gets "
         "checkpoint.pt (exact resume), weights.pt (best validation epoch) and history.json.",
     )
-    p.add_argument("--data", required=True, help="dataset folder written by `transplanter dataset`")
+    p.add_argument("--data", required=True, nargs="+",
+                   help="dataset folder(s) written by `transplanter dataset` (several: their "
+                   "train and val splits are joined, e.g. trays of several standards)")
     p.add_argument("--out", required=True, help="run folder (must be new unless --resume/--force)")
     p.add_argument("--preset", choices=("paper", "cpu"), default=None,
                    help="paper: Adam 1e-3, batch 16, 200 epochs, lr halved every 50, 350 px, "
@@ -28,6 +30,16 @@ def register(subparsers) -> None:
     p.add_argument("--batch-size", type=int, help="override the preset's batch size")
     p.add_argument("--input-size", type=int, help="override the preset's input size (px)")
     p.add_argument("--imagenet", help="local torchvision MobileNetV2 ImageNet weights (.pth)")
+    p.add_argument("--init", help="warm start: weights.pt of an earlier run (e.g. "
+                   "models/lrgn/weights.pt) whose network this run starts from")
+    p.add_argument("--lr", type=float, help="override the preset's learning rate")
+    p.add_argument("--schedule", choices=("step", "cosine"),
+                   help="learning-rate schedule: step (the presets') or cosine (to lr_min)")
+    p.add_argument("--precision", choices=("auto", "fp32", "bf16"),
+                   help="auto (bf16 where the CPU or GPU runs it fast; the cpu preset), fp32 or "
+                   "bf16")
+    p.add_argument("--compile-model", action="store_true",
+                   help="torch.compile the network for the training steps")
     p.add_argument("--max-batches", type=int, help=argparse.SUPPRESS)
     p.add_argument("--device", default="cpu", help="torch device, e.g. cpu or cuda (default cpu)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -44,6 +56,11 @@ def run(args) -> int:
         "batch_size": args.batch_size,
         "input_size": args.input_size,
         "imagenet": args.imagenet,
+        "init": args.init,
+        "lr": args.lr,
+        "schedule": args.schedule,
+        "precision": args.precision,
+        "compile_model": args.compile_model or None,
     }
     overrides = {k: v for k, v in overrides.items() if v is not None}
     if args.resume:

@@ -127,19 +127,24 @@ def wall_distance_px(label: dict) -> float:
 
 
 class GraspDataset(Dataset):
-    """Crops and targets of one split of a dataset folder (see the module docstring)."""
+    """Crops and targets of one split of one or more dataset folders (see the module
+    docstring). Each crop is decoded and resized to the input size once; with cache=True the
+    result is kept in memory (about 0.2 MB a crop at 128 px), so later epochs only augment."""
 
-    def __init__(self, data_dir: str | Path, split: str = "train", input_size: int = 350,
+    def __init__(self, data_dirs: str | Path | list, split: str = "train", input_size: int = 350,
                  augment: AugmentConfig | None = None, seed: int = 0,
-                 angle_classes: int = encoding.ANGLE_CLASSES):
-        self.samples = read_manifest(data_dir, split)
+                 angle_classes: int = encoding.ANGLE_CLASSES, cache: bool = False):
+        dirs = [data_dirs] if isinstance(data_dirs, (str, Path)) else list(data_dirs)
+        self.samples = [s for d in dirs for s in read_manifest(d, split)]
         if not self.samples:
-            raise ValueError(f"{data_dir}: no samples in split {split!r}")
+            where = ", ".join(str(d) for d in dirs)
+            raise ValueError(f"{where}: no samples in split {split!r}")
         self.input_size = input_size
         self.augment = augment
         self.seed = seed
         self.epoch = 0
         self.angle_classes = angle_classes
+        self._cache: dict[int, dict] | None = {} if cache else None
 
     def set_epoch(self, epoch: int) -> None:
         """Select the augmentation randomness of this epoch."""
@@ -148,7 +153,13 @@ class GraspDataset(Dataset):
     def __len__(self) -> int:
         return len(self.samples)
 
-    def __getitem__(self, index: int) -> dict:
+    def decoded(self, index: int) -> dict:
+        """Sample `index` at the input size S, not augmented: "image" uint8 (S, S, 3),
+        "region" bool, "angle" float32 rad (NaN outside), "width" float32 input px, "support"
+        bool (or None), each (S, S); "grasp_in" the reference grasp in input px (NaN when
+        empty); "grasp" (4,) in crop px; "empty", "edge"."""
+        if self._cache is not None and index in self._cache:
+            return self._cache[index]
         s = self.samples[index]
         image = load_image(s.image)
         label = load_label(s.label)
@@ -156,20 +167,45 @@ class GraspDataset(Dataset):
         if image.shape[:2] != (src, src) or label["region"].shape != (src, src):
             raise ValueError(f"{s.sample_id}: image and label maps must be square and equal size")
         size = self.input_size
-        image = encoding.resize_image(image, size)
         A = encoding.resize_affine(src, size)
-        if self.augment is not None:
-            rng = np.random.default_rng([self.seed, self.epoch, index])
-            A_aug = encoding.random_affine(rng, size, self.augment)
-            image = encoding.jitter_colour(encoding.warp_image(image, A_aug, size), rng,
-                                           self.augment)
-            A = encoding.affine_compose(A, A_aug)
         region, angle, width = encoding.warp_labels(label["region"], label["angle"],
                                                     label["width"], A, size)
+        grasp = np.asarray(label.get("grasp", [np.nan] * 4), dtype=np.float64).reshape(4)
+        support = label.get("support")
+        out = {
+            "image": encoding.resize_image(image, size),
+            "region": region,
+            "angle": angle,
+            "width": width,
+            "support": None if support is None else _warp_mask(support, A, size),
+            "grasp_in": (np.asarray(encoding.transform_grasp(grasp, A))
+                         if np.isfinite(grasp).all() else np.full(4, np.nan)),
+            "grasp": grasp,
+            "empty": bool(s.empty),
+            "edge": bool(wall_distance_px(label) < EDGE_PX),
+        }
+        if self._cache is not None:
+            self._cache[index] = out
+        return out
+
+    def __getitem__(self, index: int) -> dict:
+        d = self.decoded(index)
+        size = self.input_size
+        image, region, angle, width = d["image"], d["region"], d["angle"], d["width"]
+        support, grasp_in = d["support"], d["grasp_in"]
+        if self.augment is not None:
+            rng = np.random.default_rng([self.seed, self.epoch, index])
+            A = encoding.random_affine(rng, size, self.augment)
+            image = encoding.jitter_colour(encoding.warp_image(image, A, size), rng,
+                                           self.augment)
+            region, angle, width = encoding.warp_labels(region, angle, width, A, size)
+            if support is not None:
+                support = _warp_mask(support, A, size)
+            if np.isfinite(grasp_in).all():
+                grasp_in = np.asarray(encoding.transform_grasp(grasp_in, A))
         angle_bin = np.where(region, encoding.angle_bin(np.nan_to_num(angle),
                                                         self.angle_classes), -1)
-        grasp = np.asarray(label.get("grasp", [np.nan] * 4), dtype=np.float64).reshape(4)
-        support_bin, support_width = self._support(label, grasp, A, size)
+        support_bin, support_width = self._support(support, grasp_in, size)
         return {
             "image": torch.from_numpy(np.ascontiguousarray(image)),
             "region": torch.from_numpy(region.astype(np.float32)),
@@ -179,9 +215,9 @@ class GraspDataset(Dataset):
             ),
             "support_bin": torch.from_numpy(support_bin),
             "support_width": torch.from_numpy(support_width),
-            "grasp": torch.from_numpy(grasp),
-            "empty": bool(s.empty),
-            "edge": bool(wall_distance_px(label) < EDGE_PX),
+            "grasp": torch.from_numpy(d["grasp"]),
+            "empty": d["empty"],
+            "edge": d["edge"],
             "index": index,
         }
 
@@ -191,18 +227,21 @@ class GraspDataset(Dataset):
         first = next((s for s in self.samples if not s.empty), None)
         return first is not None and "support" in load_label(first.label)
 
-    def _support(self, label: dict, grasp: np.ndarray, A: np.ndarray, size: int):
+    def _support(self, support: np.ndarray | None, grasp_in: np.ndarray, size: int):
         """(support_bin int64, support_width float32), each (size, size): the reference grasp's
-        angle bin and width / omega (through the map A) on the warped support mask."""
-        support = label.get("support")
+        angle bin and width / omega (grasp_in: input px) on the support mask."""
         bins = np.full((size, size), -1, np.int64)
         widths = np.zeros((size, size), np.float32)
-        if support is None or not np.isfinite(grasp).all() or not support.any():
+        if support is None or not np.isfinite(grasp_in).all() or not support.any():
             return bins, widths
-        inside = cv2.warpAffine(np.asarray(support, np.uint8), A, (size, size),
-                                flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT,
-                                borderValue=0).astype(bool)
-        _, _, phi, w = encoding.transform_grasp(grasp, A)
-        bins[inside] = int(encoding.angle_bin(phi, self.angle_classes))
-        widths[inside] = w / encoding.WIDTH_SCALE
+        _, _, phi, w = grasp_in
+        bins[support] = int(encoding.angle_bin(phi, self.angle_classes))
+        widths[support] = w / encoding.WIDTH_SCALE
         return bins, widths
+
+
+def _warp_mask(mask: np.ndarray, A: np.ndarray, size: int) -> np.ndarray:
+    """A bool mask through the 2x3 map A onto a size x size grid (nearest neighbour)."""
+    return cv2.warpAffine(np.asarray(mask, np.float32), A, (size, size),
+                          flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT,
+                          borderValue=0) > 0.5

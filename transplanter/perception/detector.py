@@ -25,9 +25,9 @@ import torch.nn.functional as F
 
 from transplanter.perception import encoding
 from transplanter.perception.lrgn import LRGN, LRGNConfig, normalise
+from transplanter.perception.precision import resolve_precision
 
 CHECKPOINT_FORMAT = "transplanter-lrgn-1"
-PRECISIONS = ("fp32", "bf16")
 
 
 @dataclass(frozen=True)
@@ -113,17 +113,16 @@ class GraspDetector:
     """LRGN inference on square RGB crops.
 
     weights_path: a checkpoint of `transplanter train`; device: torch device string;
-    precision: "fp32" or "bf16" (bfloat16 autocast, several times faster on AMX CPUs);
+    precision: "auto" (bf16 where the device runs it fast, else fp32: precision.py), "fp32" or
+    "bf16" (bfloat16 autocast);
     candidates: how many peaks to return; nms_px: half-size of the suppression window (crop px);
     sigma_px: smoothing of the region map (crop px); empty_threshold: overrides the checkpoint's.
     """
 
-    def __init__(self, weights_path: str | Path, device: str = "cpu", precision: str = "bf16",
+    def __init__(self, weights_path: str | Path, device: str = "cpu", precision: str = "auto",
                  candidates: int = 5, nms_px: float = 10.0, sigma_px: float = 2.0,
                  empty_threshold: float | None = None, batch_size: int = 16,
                  angles_per_peak: int = 1):
-        if precision not in PRECISIONS:
-            raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
         if candidates < 1 or angles_per_peak < 1:
             raise ValueError(f"candidates and angles_per_peak must be >= 1, got {candidates} "
                              f"and {angles_per_peak}")
@@ -136,13 +135,11 @@ class GraspDetector:
 
     @classmethod
     def from_model(cls, model: LRGN, input_size: int, device: str = "cpu",
-                   precision: str = "bf16", candidates: int = 5, nms_px: float = 10.0,
+                   precision: str = "auto", candidates: int = 5, nms_px: float = 10.0,
                    sigma_px: float = 2.0, empty_threshold: float = 0.5,
                    batch_size: int = 16) -> GraspDetector:
         """A detector around a model in memory (used for validation during training); the
         model is put in eval mode."""
-        if precision not in PRECISIONS:
-            raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
         det = cls.__new__(cls)
         det._setup(model, input_size, device, precision, candidates, nms_px, sigma_px,
                    empty_threshold, batch_size)
@@ -154,7 +151,7 @@ class GraspDetector:
         self.input_size = input_size
         self.empty_threshold = empty_threshold
         self.device = torch.device(device)
-        self.precision = precision
+        self.precision = resolve_precision(precision, device)
         self.candidates = candidates
         self.nms_px = nms_px
         self.sigma_px = sigma_px

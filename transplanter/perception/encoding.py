@@ -157,7 +157,10 @@ def warp_labels(region, angle, width, A: np.ndarray, size: int):
     a = np.where(inside, angle, 0.0).astype(np.float32)
     w = np.where(inside, width, 0.0).astype(np.float32)
     kw = dict(flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-    r2 = cv2.warpAffine(inside.astype(np.uint8), A, (size, size), **kw).astype(bool)
+    # The region is warped as float32 like the values: cv2 rounds nearest-neighbour source
+    # coordinates differently for uint8 images, which would pair region pixels with values
+    # from outside it.
+    r2 = cv2.warpAffine(inside.astype(np.float32), A, (size, size), **kw) > 0.5
     a2 = cv2.warpAffine(a, A, (size, size), **kw)
     w2 = cv2.warpAffine(w, A, (size, size), **kw)
     a2, w2 = transform_angles(a2, w2, A)

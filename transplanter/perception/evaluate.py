@@ -1,13 +1,17 @@
 """Evaluation of a GraspDetector on a dataset split: the paper's Table 4 metrics and more.
 
-* accuracy[t]: the fraction of non-empty cells whose best candidate is correct by the rectangle
-  metric of planning.rectangle (angle within 30 degrees modulo pi, Jaccard index strictly above
-  t), for t in 0.25 / 0.30 / 0.35 / 0.40. The truth of a cell is its label's reference grasp
-  (u, v, phi, w) in crop pixels (one truth per cell: stricter than the paper's several
-  annotated rectangles), or all of `grasps` (N, 4) where a label has them (Cornell). A
-  non-empty cell that the detector calls empty counts as a failure.
-* edge_accuracy: the same at 0.25 on cells whose stem is within data.EDGE_PX (15) crop pixels
-  of the cell wall.
+* Two protocols, both at t = 0.25 / 0.30 / 0.35 / 0.40, by the rectangle metric of
+  planning.rectangle (angle within 30 degrees modulo pi, Jaccard index strictly above t):
+  - accuracy[t] ("reference", strict): the fraction of non-empty cells whose best candidate
+    matches the label's one reference grasp (u, v, phi, w) in crop pixels (the oracle's grasp),
+    or one of `grasps` (N, 4) where a label has them (Cornell);
+  - accuracy_region[t] ("region", the paper's pixel-level reading): the best candidate matches
+    ANY grasp the label holds: the reference or the grasp of any pixel of its region (that
+    pixel as centre, with the region's angle and width there; sim.labels makes every such grasp
+    collision-free).
+  A non-empty cell that the detector calls empty counts as a failure in both.
+* edge_accuracy (edge_accuracy_region): the same at 0.25 on cells whose stem is within
+  data.EDGE_PX (15) crop pixels of the cell wall.
 * empty_precision / empty_recall: of the cells called empty, the fraction that are; of the
   empty cells, the fraction called empty (None when there is nothing to divide by). A cell is
   called empty when its peak region probability is below the weights' empty_threshold, which
@@ -26,7 +30,8 @@ from dataclasses import replace
 import numpy as np
 from tqdm import tqdm
 
-from planning.rectangle import PAPER_THRESHOLDS, max_jaccard
+from planning.grasp import angle_distance
+from planning.rectangle import ANGLE_THRESHOLD, PAPER_THRESHOLDS, max_jaccard
 from transplanter.perception.data import (
     EDGE_PX,
     load_image,
@@ -36,18 +41,55 @@ from transplanter.perception.data import (
 )
 from transplanter.perception.detector import Detection, GraspDetector
 from transplanter.perception.lrgn import count_flops, count_parameters
+from transplanter.perception.precision import describe_cpu
 
 
 def _ratio(num: int, den: int) -> float | None:
     return num / den if den else None
 
 
+PROTOCOLS = ("reference", "region")
+"""The two accuracy protocols (module docstring): key suffixes "" and "_region"."""
+
+
+def reference_truths(label: dict) -> np.ndarray:
+    """(N, 4) the label's reference grasps (u, v, phi, w) in crop px (Cornell: all of them)."""
+    truths = np.asarray(label["grasps"] if "grasps" in label else label["grasp"],
+                        dtype=float).reshape(-1, 4)
+    return truths[np.isfinite(truths).all(axis=1)]
+
+
+def region_truths(label: dict) -> np.ndarray:
+    """(N, 4) every grasp the label holds: the reference grasps and, for each region pixel
+    (u, v), the grasp (u, v, angle, width) read there (a label without a region: the
+    reference grasps)."""
+    if "region" not in label:
+        return reference_truths(label)
+    v, u = np.nonzero(np.asarray(label["region"], dtype=bool))
+    dense = np.stack([u, v, label["angle"][v, u], label["width"][v, u]], axis=1).astype(float)
+    return np.concatenate([reference_truths(label), dense[np.isfinite(dense).all(axis=1)]])
+
+
+def best_jaccard(pred, truths: np.ndarray) -> float:
+    """max_jaccard of pred over the truths (N, 4), skipping those whose rectangles cannot
+    meet (centres farther apart than the two half-diagonals, at jaw = w / 2) or whose angle is
+    off by 30 degrees or more."""
+    if len(truths) == 0:
+        return 0.0
+    reach = 0.5 * np.hypot(1.0, 0.5) * (abs(pred[3]) + np.abs(truths[:, 3]))
+    near = np.hypot(truths[:, 0] - pred[0], truths[:, 1] - pred[1]) < reach
+    near &= np.array([angle_distance(pred[2], a) for a in truths[:, 2]]) < ANGLE_THRESHOLD
+    return max_jaccard(pred, [tuple(t) for t in truths[near]])
+
+
 def score_detections(detections, labels: Iterable[dict], empties: Iterable[bool],
                      thresholds=PAPER_THRESHOLDS) -> dict:
-    """Accuracy, edge accuracy and empty precision/recall of detections against labels
-    (load_label dicts) and the manifest's empty flags; see the module docstring."""
-    correct = {t: 0 for t in thresholds}
-    n_full = n_edge = edge_ok = 0
+    """Accuracy under both protocols, edge accuracy and empty precision/recall of detections
+    against labels (load_label dicts) and the manifest's empty flags; see the module
+    docstring."""
+    correct = {p: {t: 0 for t in thresholds} for p in PROTOCOLS}
+    edge_ok = {p: 0 for p in PROTOCOLS}
+    n_full = n_edge = 0
     tp = called_empty = n_empty = 0
     for det, label, empty in zip(detections, labels, empties, strict=True):
         called_empty += det.empty
@@ -56,20 +98,20 @@ def score_detections(detections, labels: Iterable[dict], empties: Iterable[bool]
             tp += det.empty
             continue
         n_full += 1
-        truths = np.asarray(label["grasps"] if "grasps" in label else label["grasp"],
-                            dtype=float).reshape(-1, 4)
-        truths = [tuple(t) for t in truths if np.all(np.isfinite(t))]
-        mj = 0.0
-        if not det.empty and det.best is not None and truths:
-            mj = max_jaccard(det.best.grasp, truths)
-        for t in thresholds:
-            correct[t] += mj > t
-        if wall_distance_px(label) < EDGE_PX:
-            n_edge += 1
-            edge_ok += mj > thresholds[0]
+        edge = bool(wall_distance_px(label) < EDGE_PX)
+        n_edge += edge
+        found = not det.empty and det.best is not None
+        for p, truths in (("reference", reference_truths), ("region", region_truths)):
+            mj = best_jaccard(det.best.grasp, truths(label)) if found else 0.0
+            for t in thresholds:
+                correct[p][t] += bool(mj > t)
+            edge_ok[p] += bool(edge and mj > thresholds[0])
     return {
-        "accuracy": {f"{t:.2f}": _ratio(correct[t], n_full) for t in thresholds},
-        "edge_accuracy": _ratio(edge_ok, n_edge),
+        "accuracy": {f"{t:.2f}": _ratio(correct["reference"][t], n_full) for t in thresholds},
+        "accuracy_region": {f"{t:.2f}": _ratio(correct["region"][t], n_full)
+                            for t in thresholds},
+        "edge_accuracy": _ratio(edge_ok["reference"], n_edge),
+        "edge_accuracy_region": _ratio(edge_ok["region"], n_edge),
         "empty_precision": _ratio(tp, called_empty),
         "empty_recall": _ratio(tp, n_empty),
         "counts": {"cells": n_full + n_empty, "seedlings": n_full, "edge": n_edge,
@@ -136,19 +178,26 @@ def images_per_second(detector: GraspDetector, batch: int, repeats: int = 3,
     return batch / statistics.median(times)
 
 
-def evaluate(weights, data_dir, split: str = "val", speed_repeats: int = 3,
-             progress: bool = True) -> dict:
-    """Every figure of `transplanter evaluate` as one JSON-ready dict."""
-    detector = GraspDetector(weights, precision="bf16")
+def evaluate(weights, data_dir, split: str | None = None, speed_repeats: int = 3,
+             progress: bool = True, precision: str = "auto") -> dict:
+    """Every figure of `transplanter evaluate` as one JSON-ready dict. split None scores the
+    validation split when the folder has one, else every cell (a held-out set); the split
+    scored is in result["split"]."""
+    if split is None:
+        split = "val" if read_manifest(data_dir, "val") else "all"
+    detector = GraspDetector(weights, precision=precision)
     result = evaluate_split(detector, data_dir, split, progress=progress)
+    result["split"] = split
+    result["precision"] = detector.precision
+    result["cpu"] = describe_cpu()
     result["params"] = count_parameters(detector.model)
     result["flops"] = count_flops(detector.model, 350)
     result["flops_at_input_size"] = count_flops(detector.model, detector.input_size)
     result["input_size"] = detector.input_size
     speeds: dict[str, dict[str, float | None]] = {}
-    for precision in ("fp32", "bf16"):
-        detector.precision = precision
-        speeds[precision] = {
+    for p in ("fp32", "bf16"):
+        detector.precision = p
+        speeds[p] = {
             str(b): images_per_second(detector, b, speed_repeats) if speed_repeats > 0 else None
             for b in (1, 16)
         }
@@ -163,18 +212,22 @@ def format_report(r: dict) -> str:
 
     c = r["counts"]
     lines = [
-        f"cells {c['cells']} (seedlings {c['seedlings']}, empty {c['empty']}, "
-        f"edge {c['edge']})",
-        "Jaccard threshold  accuracy",
+        f"split {r.get('split', '?')}: cells {c['cells']} (seedlings {c['seedlings']}, empty "
+        f"{c['empty']}, edge {c['edge']})",
+        "Jaccard threshold  reference  region",
     ]
-    lines += [f"  {t:>8}          {pct(a)}" for t, a in r["accuracy"].items()]
+    lines += [f"  {t:>8}          {pct(a):>9}  {pct(r['accuracy_region'][t]):>6}"
+              for t, a in r["accuracy"].items()]
     lines += [
+        "  (reference: the label's one reference grasp; region: any grasp of the label's "
+        "region, the paper's pixel-level reading)",
         f"edge accuracy (stem within {EDGE_PX:.0f} px of the wall, J 0.25): "
-        f"{pct(r['edge_accuracy'])}",
+        f"{pct(r['edge_accuracy'])} reference, {pct(r['edge_accuracy_region'])} region",
         f"empty cells: precision {pct(r['empty_precision'])}, recall {pct(r['empty_recall'])}",
         f"parameters {r['params'] / 1e6:.2f} M; FLOPs at 350 x 350 {r['flops'] / 1e9:.2f} G "
         f"(network input {r['input_size']} px: {r['flops_at_input_size'] / 1e9:.2f} G)",
-        "images/s        batch 1   batch 16",
+        f"images/s ({r.get('cpu', 'cpu?')}; detection ran in {r.get('precision', '?')})"
+        "   batch 1   batch 16",
     ]
     for p, s in r["images_per_s"].items():
         lines.append(f"  {p:<12} " + "  ".join(

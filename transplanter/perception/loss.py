@@ -17,7 +17,10 @@ sat at its prior (0.0847, a uniform guess) through all 8 epochs of a 192 px run;
 skeleton (the CPU preset, 128 px) it left the prior after 6 epochs and validation accuracy at
 Jaccard 0.25 rose from 19.6% (epoch 4) to 27.5% (epoch 8). (Not a controlled comparison: the
 two runs also differ in input size and batch; there was no time for a 128 px region-only run.)
-The logits may be bfloat16 (autocast); the loss is computed in float32.
+The logits may be bfloat16 (autocast); the loss is computed in float32. With masks "region"
+and "support" the angle logits may come at the heads' own resolution (LRGN dense_angle=False):
+they are then upsampled only at the labelled pixels (`upsampled_at`, the same bilinear
+values as F.interpolate), which gives the same loss without the (B, K, H, W) map.
 
 Targets come in the compact form of data.py: region (B, H, W) 0/1, angle_bin (B, H, W) the bin
 of the grasp angle (-1 outside the region), width (B, H, W) = width_px / omega. The angle term
@@ -92,6 +95,40 @@ def region_angle_bce(logits: torch.Tensor, angle_bin: torch.Tensor) -> torch.Ten
     return (per_pixel * inside).sum() / inside.sum().clamp_min(1.0)
 
 
+def upsampled_at(logits: torch.Tensor, size: tuple[int, int], b: torch.Tensor, v: torch.Tensor,
+                 u: torch.Tensor) -> torch.Tensor:
+    """(N, K) float32: the values that F.interpolate(logits (B, K, h, w), size, "bilinear",
+    align_corners=False) takes at the N pixels (b, v, u) of the (H, W) = size grid."""
+    x = logits.float().permute(0, 2, 3, 1)  # (B, h, w, K)
+    h, w = x.shape[1], x.shape[2]
+
+    def corners(i: torch.Tensor, n_in: int, n_out: int):
+        src = ((i.float() + 0.5) * (n_in / n_out) - 0.5).clamp_min(0.0)
+        i0 = src.floor().long().clamp_max(n_in - 1)
+        i1 = (i0 + 1).clamp_max(n_in - 1)
+        return i0, i1, (src - i0.float())[:, None]
+
+    y0, y1, fy = corners(v, h, size[0])
+    x0, x1, fx = corners(u, w, size[1])
+    top = x[b, y0, x0] * (1 - fx) + x[b, y0, x1] * fx
+    bottom = x[b, y1, x0] * (1 - fx) + x[b, y1, x1] * fx
+    return top * (1 - fy) + bottom * fy
+
+
+def sparse_angle_bce(logits: torch.Tensor, angle_bin: torch.Tensor) -> torch.Tensor:
+    """region_angle_bce of the full-size upsampling of low-resolution angle logits (B, K, h, w)
+    against angle_bin (B, H, W), computed at the labelled pixels only."""
+    b, v, u = torch.nonzero(angle_bin >= 0, as_tuple=True)
+    if b.numel() == 0:
+        return logits.float().sum() * 0.0
+    x = upsampled_at(logits, angle_bin.shape[-2:], b, v, u)
+    k = x.shape[1]
+    k1 = angle_bin[b, v, u]
+    k2 = (k1 + k // 2) % k
+    picked = x.gather(1, k1[:, None])[:, 0] + x.gather(1, k2[:, None])[:, 0]
+    return ((F.softplus(x).sum(1) - picked) / k).mean()
+
+
 def grasp_loss(outputs: dict[str, torch.Tensor], region: torch.Tensor, angle_bin: torch.Tensor,
                width: torch.Tensor, weights: LossWeights = LossWeights(),
                support_bin: torch.Tensor | None = None,
@@ -100,14 +137,18 @@ def grasp_loss(outputs: dict[str, torch.Tensor], region: torch.Tensor, angle_bin
     targets as in the module docstring; support_bin / support_width (B, H, W): the targets on
     the skeleton (data.py), needed by mask "support". Returns {"loss": the weighted total,
     "region", "angle", "width": the unweighted terms}."""
+    sparse = outputs["angle"].shape[-2:] != region.shape[-2:]
+    if sparse and weights.mask == "all":
+        raise ValueError('loss mask "all" needs the angle logits at full size (dense_angle)')
+    angle_term = sparse_angle_bce if sparse else region_angle_bce
     if weights.mask in ("region", "support"):
         inside = (angle_bin >= 0).float()
-        angle = region_angle_bce(outputs["angle"], angle_bin)
+        angle = angle_term(outputs["angle"], angle_bin)
         width_term = region_bce(outputs["width"][:, 0], width, inside)
         if weights.mask == "support":
             if support_bin is None or support_width is None:
                 raise ValueError('loss mask "support" needs support_bin and support_width')
-            angle = angle + region_angle_bce(outputs["angle"], support_bin)
+            angle = angle + angle_term(outputs["angle"], support_bin)
             width_term = width_term + region_bce(outputs["width"][:, 0], support_width,
                                                  (support_bin >= 0).float())
     else:

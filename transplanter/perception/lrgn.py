@@ -358,15 +358,22 @@ class Head(nn.Module):
             out,
         )
 
-    def forward(self, x: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
-        return F.interpolate(self.body(x), size=size, mode="bilinear", align_corners=False)
+    def forward(self, x: torch.Tensor, size: tuple[int, int] | None) -> torch.Tensor:
+        """Logits upsampled to `size`, or at the body's own resolution (1/4) when size is
+        None (the loss then samples them where it has labels: loss.upsampled_at)."""
+        y = self.body(x)
+        return y if size is None else F.interpolate(y, size=size, mode="bilinear",
+                                                    align_corners=False)
 
 
 class LRGN(nn.Module):
     """The grasp network (see the module docstring for the wiring).
 
     forward(x: (B, 3, H, W) float, normalised by `normalise`) -> dict of logits
-    {"region": (B, 1, H, W), "angle": (B, K, H, W), "width": (B, 1, H, W)}.
+    {"region": (B, 1, H, W), "angle": (B, K, H, W), "width": (B, 1, H, W)}; with
+    dense_angle=False the angle logits stay at the heads' 1/4 resolution (B, K, H/4, W/4):
+    training with a masked loss needs them only at labelled pixels, and upsampling all K
+    channels is about a fifth of a training step.
     """
 
     def __init__(self, config: LRGNConfig | None = None):
@@ -406,7 +413,7 @@ class LRGN(nn.Module):
             return module(shallow, deep)
         return torch.cat([shallow, upsample_to(deep, shallow)], dim=1)
 
-    def forward(self, x: torch.Tensor) -> dict[str, torch.Tensor]:
+    def forward(self, x: torch.Tensor, dense_angle: bool = True) -> dict[str, torch.Tensor]:
         size = (x.shape[-2], x.shape[-1])
         feats = self.backbone(x)
         shallow = self.proj_l(feats["s8"])
@@ -421,7 +428,7 @@ class LRGN(nn.Module):
         yl = self.att_l(self._fuse(self.fuse_l, shallow, fl))
         return {
             "region": self.region_head(ys, size),
-            "angle": self.angle_head(yl, size),
+            "angle": self.angle_head(yl, size if dense_angle else None),
             "width": self.width_head(yl, size),
         }
 

@@ -19,6 +19,7 @@ import torch
 from planning.atomic import atomic_path, write_text_atomic
 from transplanter.perception.detector import load_checkpoint
 from transplanter.perception.evaluate import evaluate, format_report
+from transplanter.perception.precision import describe_cpu
 
 
 def _dataset_facts(data_dir: Path) -> dict:
@@ -38,29 +39,58 @@ def compact_weights(ckpt: dict) -> dict:
     return {**ckpt, "model": model, "stored_dtype": "bfloat16"}
 
 
-def write_model_card(run: Path, test_dir: Path, out: Path, speed_repeats: int = 3) -> Path:
+def _data_dirs(ckpt: dict) -> list[Path]:
+    """The training folders a checkpoint records (one string in older checkpoints)."""
+    dirs = ckpt.get("data_dir") or []
+    return [Path(d) for d in ([dirs] if isinstance(dirs, str) else dirs)]
+
+
+def _recipe(cfg: dict) -> str:
+    if cfg.get("schedule", "step") == "cosine":
+        schedule = f"cosine lr {cfg['lr']} to {cfg.get('lr_min')}"
+    else:
+        schedule = f"lr {cfg['lr']} x{cfg['lr_gamma']} every {cfg['lr_step_epochs']} epochs"
+    warm = f", warm start from `{cfg['init']}`" if cfg.get("init") else ""
+    return (f"variant {cfg['variant']}, input {cfg['input_size']} px, batch "
+            f"{cfg['batch_size']}, Adam, {schedule}, {cfg['epochs']} epochs, precision "
+            f"{cfg['precision']}, loss weights {cfg['loss']}, seed {cfg['seed']}{warm}")
+
+
+def write_model_card(run: Path, test_dir: Path, out: Path, speed_repeats: int = 3,
+                     prior_minutes: float | None = None) -> Path:
     """Copy RUN/weights.pt to OUT/weights.pt, evaluate it on TEST_DIR, write OUT/MODEL_CARD.md
-    and OUT/evaluation.json; returns the card's path."""
+    and OUT/evaluation.json; returns the card's path. prior_minutes: the training time of the
+    weights a warm-started run began from (0 for a run from scratch)."""
     weights = run / "weights.pt"
     ckpt = load_checkpoint(weights)
     cfg = json.loads((run / "train_config.json").read_text())
     history = json.loads((run / "history.json").read_text())
-    data_dir = Path(ckpt.get("data_dir", "")) if ckpt.get("data_dir") else None
-    train_facts = _dataset_facts(data_dir) if data_dir and data_dir.is_dir() else None
+    train_facts = [_dataset_facts(d) for d in _data_dirs(ckpt) if d.is_dir()]
     test_facts = _dataset_facts(test_dir)
-    if train_facts and train_facts["seed"] is not None and \
-            train_facts["seed"] == test_facts["seed"]:
-        raise ValueError(f"test dataset {test_dir} has the training seed {test_facts['seed']}")
+    for f in train_facts:
+        if f["seed"] is not None and (f["seed"], f["tray_type"]) == (test_facts["seed"],
+                                                                      test_facts["tray_type"]):
+            raise ValueError(f"test dataset {test_dir} has the training seed {f['seed']}")
     out.mkdir(parents=True, exist_ok=True)
     with atomic_path(out / "weights.pt") as tmp:
         torch.save(compact_weights(ckpt), tmp)
     result = evaluate(out / "weights.pt", test_dir, "all", speed_repeats, progress=True)
     write_text_atomic(out / "evaluation.json", json.dumps(result, indent=2) + "\n")
     minutes = sum(h["seconds"] for h in history) / 60.0
+    if prior_minutes is None and not cfg.get("init"):
+        prior_minutes = 0.0
+    total = ("unknown (the warm start's own time is in its card)" if prior_minutes is None
+             else f"{minutes + prior_minutes:.1f} min")
+    precisions = sorted({h.get("precision", cfg["precision"]) for h in history})
     val_rows = [
-        f"| {h['epoch']} | {h['train_loss']:.4f} | {100 * h['val']['accuracy']['0.25']:.2f}% |"
+        f"| {h['epoch']} | {h['train_loss']:.4f} | {100 * h['val']['accuracy']['0.25']:.2f}% "
+        f"| {100 * (h['val'].get('accuracy_region', {}).get('0.25') or 0):.2f}% |"
         for h in history if h.get("val") and h["val"]["accuracy"]["0.25"] is not None
     ]
+    train_lines = [
+        f"- Training: `{f['dir']}`, {f['trays']} trays of {f['tray_type']} cells, dataset seed "
+        f"{f['seed']}, {f['cells']} cells (train/val split by tray, 8:2)." for f in train_facts
+    ] or ["- Training: (dataset folders not found)"]
     lines = [
         "# LRGN weights (transplanter)",
         "",
@@ -69,26 +99,22 @@ def write_model_card(run: Path, test_dir: Path, out: Path, speed_repeats: int = 
         "",
         "## Data",
         "",
-        f"- Training: `{train_facts['dir']}`, {train_facts['trays']} trays of "
-        f"{train_facts['tray_type']} cells, dataset seed {train_facts['seed']}, "
-        f"{train_facts['cells']} cells (train/val split by tray, 8:2)."
-        if train_facts else "- Training: (dataset folder not recorded in the checkpoint)",
+        *train_lines,
         f"- Held-out test: `{test_facts['dir']}`, {test_facts['trays']} trays of "
         f"{test_facts['tray_type']} cells, dataset seed {test_facts['seed']} (never used for "
         f"training), {test_facts['cells']} cells, all scored.",
         "",
         "## Recipe",
         "",
-        f"`transplanter train` with: variant {cfg['variant']}, input {cfg['input_size']} px, "
-        f"batch {cfg['batch_size']}, Adam lr {cfg['lr']}, lr x{cfg['lr_gamma']} every "
-        f"{cfg['lr_step_epochs']} epochs, {cfg['epochs']} epochs, precision {cfg['precision']}, "
-        f"loss weights {cfg['loss']}, seed {cfg['seed']}. Best validation epoch: "
+        f"`transplanter train` with: {_recipe(cfg)}. Best validation epoch: "
         f"{ckpt.get('epoch')}; empty threshold {ckpt.get('empty_threshold'):.3f} (calibrated "
         "on validation).",
-        f"Training time: {minutes:.1f} min over {len(history)} epochs on this machine's CPU.",
+        f"Training time: {minutes:.1f} min over {len(history)} epochs of this run "
+        f"(ran in {', '.join(precisions)} on a CPU with {describe_cpu()}); in all, from "
+        f"scratch: {total}.",
         "",
-        "| epoch | train loss | val accuracy@0.25 |",
-        "|---|---|---|",
+        "| epoch | train loss | val accuracy@0.25 (reference) | (region) |",
+        "|---|---|---|---|",
         *val_rows,
         "",
         "## Evaluation on the held-out test trays",
@@ -101,7 +127,9 @@ def write_model_card(run: Path, test_dir: Path, out: Path, speed_repeats: int = 
         "",
         "Accuracy: the rectangle metric of planning/rectangle.py (angle < 30 deg modulo pi, "
         "Jaccard > threshold, jaw = w/2) of the best candidate against the label's reference "
-        "grasp; a seedling called empty counts as a miss. The paper's headline: 98.83% at 0.25.",
+        "grasp (reference), or against any grasp of the label's region (region, the paper's "
+        "pixel-level reading); a seedling called empty counts as a miss. The paper's "
+        "headline: 98.83% at 0.25.",
         "",
     ]
     card = out / "MODEL_CARD.md"
@@ -115,8 +143,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--test", required=True, type=Path, help="held-out dataset folder")
     ap.add_argument("--out", type=Path, default=Path("models/lrgn"))
     ap.add_argument("--speed-repeats", type=int, default=3)
+    ap.add_argument("--prior-minutes", type=float, default=None,
+                    help="training time (min) of the weights a warm-started run began from")
     args = ap.parse_args(argv)
-    print(write_model_card(args.run, args.test, args.out, args.speed_repeats))
+    print(write_model_card(args.run, args.test, args.out, args.speed_repeats,
+                           args.prior_minutes))
     return 0
 
 

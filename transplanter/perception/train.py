@@ -39,8 +39,13 @@ import torch
 from tqdm import tqdm
 
 from planning.atomic import atomic_path, write_text_atomic
-from transplanter.perception.data import GraspDataset
-from transplanter.perception.detector import CHECKPOINT_FORMAT, GraspDetector
+from transplanter.perception.data import GraspDataset, read_manifest
+from transplanter.perception.detector import (
+    CHECKPOINT_FORMAT,
+    GraspDetector,
+    build_model,
+    load_checkpoint,
+)
 from transplanter.perception.encoding import AugmentConfig
 from transplanter.perception.evaluate import (
     calibrate_empty_threshold,
@@ -50,8 +55,9 @@ from transplanter.perception.evaluate import (
 )
 from transplanter.perception.loss import LossWeights, grasp_loss
 from transplanter.perception.lrgn import LRGN, LRGNConfig, normalise
+from transplanter.perception.precision import PRECISIONS, resolve_precision
 
-PRECISIONS = ("fp32", "bf16")
+SCHEDULES = ("step", "cosine")
 
 
 @dataclass(frozen=True)
@@ -62,12 +68,16 @@ class TrainConfig:
     epochs: int = 200  # passes over the training split
     batch_size: int = 16  # crops per optimiser step
     lr: float = 1e-3  # Adam learning rate
-    lr_step_epochs: int = 50  # the lr is multiplied by lr_gamma every this many epochs
-    lr_gamma: float = 0.5  # lr factor per step
+    schedule: str = "step"  # "step" (x lr_gamma every lr_step_epochs) or "cosine" (to lr_min)
+    lr_step_epochs: int = 50  # step schedule: the lr is multiplied by lr_gamma this often
+    lr_gamma: float = 0.5  # step schedule: lr factor per step
+    lr_min: float = 1e-5  # cosine schedule: the lr of the last epoch
     weight_decay: float = 0.0  # Adam L2 weight decay
     input_size: int = 350  # network input (crops are resized to input_size x input_size)
-    precision: str = "fp32"  # "fp32" or "bf16" (autocast)
+    precision: str = "fp32"  # "auto" (bf16 where the device runs it fast), "fp32" or "bf16"
     compile_loss: bool = False  # torch.compile the loss (a fused kernel; ~6x faster on CPU)
+    compile_model: bool = False  # torch.compile the network for training steps
+    init: str = ""  # warm start: a weights.pt of `transplanter train` whose model starts the run
     val_every: int = 5  # validate with the rectangle metric every this many epochs (and last)
     seed: int = 0  # seeds weights, sample order, augmentation and dropout
     imagenet: str = ""  # optional local torchvision MobileNetV2 ImageNet weights file
@@ -77,6 +87,8 @@ class TrainConfig:
     def __post_init__(self):
         if self.precision not in PRECISIONS:
             raise ValueError(f"precision must be one of {PRECISIONS}, got {self.precision!r}")
+        if self.schedule not in SCHEDULES:
+            raise ValueError(f"schedule must be one of {SCHEDULES}, got {self.schedule!r}")
         for name in ("epochs", "batch_size", "lr_step_epochs", "input_size", "val_every"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
@@ -104,7 +116,7 @@ class TrainConfig:
 PRESETS = {
     "paper": TrainConfig(),
     "cpu": TrainConfig(epochs=20, batch_size=16, lr_step_epochs=8, input_size=128,
-                       precision="bf16", compile_loss=True, val_every=4,
+                       precision="auto", compile_loss=True, val_every=4,
                        loss=LossWeights(mask="support")),
 }
 
@@ -114,6 +126,42 @@ def make_model(cfg: TrainConfig) -> LRGN:
     if cfg.imagenet:
         model.backbone.load_imagenet(cfg.imagenet)
     return model
+
+
+def warm_start(model: LRGN, path: str) -> None:
+    """Load the network of a weights file of `transplanter train` into model (the warm start
+    of TrainConfig.init); a file of another architecture is a one-line ValueError."""
+    trained = build_model(load_checkpoint(path), path)
+    if trained.config != model.config:
+        raise ValueError(f"--init {path}: its network ({trained.config.to_dict()}) is not the "
+                         "one this run trains")
+    model.load_state_dict(trained.state_dict())
+
+
+def make_scheduler(optimizer, cfg: TrainConfig):
+    if cfg.schedule == "cosine":
+        return torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, max(cfg.epochs - 1, 1),
+                                                          eta_min=cfg.lr_min)
+    return torch.optim.lr_scheduler.StepLR(optimizer, cfg.lr_step_epochs, cfg.lr_gamma)
+
+
+def train_step(model, optimizer, loss_fn, batch: dict, cfg: TrainConfig, precision: str,
+               dev: torch.device, dense_angle: bool | None = None) -> dict:
+    """One optimiser step on a collated batch; returns the detached loss terms. The angle
+    logits stay at the heads' resolution (dense_angle False, the default unless the loss mask
+    is "all") and the loss samples them at the labelled pixels."""
+    batch = {k: v.to(dev, non_blocking=True) for k, v in batch.items()}
+    x = normalise(batch["image"])
+    if dense_angle is None:
+        dense_angle = cfg.loss.mask == "all"
+    with torch.autocast(dev.type, dtype=torch.bfloat16, enabled=precision == "bf16"):
+        out = model(x, dense_angle=dense_angle)
+    terms = loss_fn(out, batch["region"], batch["angle_bin"], batch["width"], cfg.loss,
+                    batch["support_bin"], batch["support_width"])
+    optimizer.zero_grad(set_to_none=True)
+    terms["loss"].backward()
+    optimizer.step()
+    return {k: v.detach() for k, v in terms.items()}
 
 
 def weights_dict(model: LRGN, cfg: TrainConfig, extra: dict | None = None) -> dict:
@@ -133,6 +181,16 @@ def save_atomic(obj: dict, path: Path) -> None:
         torch.save(obj, tmp)
 
 
+def portable_path(path) -> str:
+    """A path as a record may keep it: relative to the working directory when it lies inside
+    it, else its last component (no machine path goes into weights or model cards)."""
+    p = Path(path).resolve()
+    try:
+        return p.relative_to(Path.cwd().resolve()).as_posix()
+    except ValueError:
+        return p.name
+
+
 def epoch_order(seed: int, epoch: int, n: int) -> np.ndarray:
     """The sample order of one epoch (a permutation drawn from (seed, epoch))."""
     return np.random.default_rng([seed, epoch, 7919]).permutation(n)
@@ -149,7 +207,8 @@ TARGET_KEYS = ("image", "region", "angle_bin", "width", "support_bin", "support_
 def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = False,
           force: bool = False, progress: bool = True, max_batches: int | None = None,
           epochs: int | None = None, device: str = "cpu") -> dict:
-    """Train a new run with `cfg` (default: the cpu preset), or resume one with its saved
+    """Train on one dataset folder or a list of them (their splits are joined) a new run with
+    `cfg` (default: the cpu preset), or resume one with its saved
     recipe (`cfg` must then be None); `epochs` overrides the length in both cases.
     max_batches limits the batches per epoch (for timing and tests); device: a torch device
     string ("cpu", "cuda"). Returns the last history entry."""
@@ -177,9 +236,10 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
 
     dev = torch.device(device)
     torch.manual_seed(cfg.seed)
+    precision = resolve_precision(cfg.precision, dev)
     model = make_model(cfg).to(dev).to(memory_format=torch.channels_last)
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    scheduler = torch.optim.lr_scheduler.StepLR(optimizer, cfg.lr_step_epochs, cfg.lr_gamma)
+    scheduler = make_scheduler(optimizer, cfg)
     history: list[dict] = []
     best = -1.0
     start_epoch = 0
@@ -193,18 +253,19 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
         history = list(state["history"])
         best = float(state["best"])
         start_epoch = int(state["epoch"])
+    elif cfg.init:
+        warm_start(model, cfg.init)
 
-    train_set = GraspDataset(data_dir, "train", cfg.input_size, cfg.augment, cfg.seed,
-                             model.config.angle_classes)
+    data_dirs = [data_dir] if isinstance(data_dir, (str, Path)) else list(data_dir)
+    train_set = GraspDataset(data_dirs, "train", cfg.input_size, cfg.augment, cfg.seed,
+                             model.config.angle_classes, cache=True)
     if cfg.loss.mask == "support" and not train_set.has_support():
-        raise ValueError(f"{data_dir}: its labels have no 'support' mask, which the loss mask "
+        raise ValueError(f"{', '.join(map(str, data_dirs))}: its labels have no 'support' "
+                         "mask, which the loss mask "
                          "'support' (the cpu preset) trains on: render the dataset again with "
                          "`transplanter dataset`, or choose a recipe with mask 'region' or 'all'")
-    try:
-        GraspDataset(data_dir, "val", cfg.input_size)
-        has_val = True
-    except ValueError:
-        has_val = False
+    val_dirs = [d for d in data_dirs if read_manifest(d, "val")]
+    has_val = bool(val_dirs)
     steps = len(train_set) // cfg.batch_size
     if steps == 0:
         raise ValueError(f"{len(train_set)} training samples are fewer than one batch of "
@@ -212,7 +273,8 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
     if max_batches is not None:
         steps = min(steps, max_batches)
     loss_fn = torch.compile(grasp_loss) if cfg.compile_loss else grasp_loss
-    data_path = str(Path(data_dir).resolve())
+    step_model = torch.compile(model) if cfg.compile_model else model
+    data_path = [portable_path(d) for d in data_dirs]
     run_dir.mkdir(parents=True, exist_ok=True)
     write_text_atomic(run_dir / "train_config.json", json.dumps(cfg.to_dict(), indent=2))
 
@@ -229,16 +291,7 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
         for step in range(steps):
             idx = order[step * cfg.batch_size:(step + 1) * cfg.batch_size]
             batch = collate([train_set[int(i)] for i in idx])
-            batch = {k: v.to(dev, non_blocking=True) for k, v in batch.items()}
-            x = normalise(batch["image"])
-            with torch.autocast(dev.type, dtype=torch.bfloat16,
-                                enabled=cfg.precision == "bf16"):
-                out = model(x)
-            terms = loss_fn(out, batch["region"], batch["angle_bin"], batch["width"], cfg.loss,
-                            batch["support_bin"], batch["support_width"])
-            optimizer.zero_grad(set_to_none=True)
-            terms["loss"].backward()
-            optimizer.step()
+            terms = train_step(step_model, optimizer, loss_fn, batch, cfg, precision, dev)
             for k in sums:
                 sums[k] += float(terms[k].detach())
             bar.update(1)
@@ -246,12 +299,16 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
                             lr=f"{lr:.2e}")
         scheduler.step()
         entry = {"epoch": epoch + 1, "lr": lr, "seconds": time.perf_counter() - t0,
+                 "images": steps * cfg.batch_size, "precision": precision,
                  **{f"train_{k}": v / steps for k, v in sums.items()}}
         last = epoch + 1 == cfg.epochs
         if has_val and ((epoch + 1) % cfg.val_every == 0 or last):
             detector = GraspDetector.from_model(model, cfg.input_size, device=device,
-                                                precision=cfg.precision)
-            dets, labels, empties = detect_split(detector, data_dir, "val", progress=False)
+                                                precision=precision)
+            dets, labels, empties = [], [], []
+            for d in val_dirs:
+                part = detect_split(detector, d, "val", progress=False)
+                dets, labels, empties = dets + part[0], labels + part[1], empties + part[2]
             threshold = calibrate_empty_threshold(dets, empties)
             val = score_detections(with_empty_threshold(dets, threshold), labels, empties)
             val["empty_threshold"] = threshold

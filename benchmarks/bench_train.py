@@ -1,0 +1,101 @@
+"""Training throughput of LRGN on this machine: images/s of full training steps (data, forward,
+loss, backward, Adam) for the steps that make training cheaper, each against the recipe as it
+was (every crop decoded and warped from its 350 px files each step, angle logits upsampled to
+full size, eager network), measured in the same run.
+
+    .venv/bin/python benchmarks/bench_train.py --data data/train-128-r15
+
+Rows: median images/s over --steps timed steps after --warmup steps (a torch.compile'd network
+compiles during its warm-up). The CPU's bf16 units are printed with the table: bf16 autocast is
+fast only with AMX or AVX512-BF16 (transplanter.perception.precision).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import sys
+import time
+from dataclasses import replace
+
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+import torch  # noqa: E402
+
+from transplanter.perception.data import GraspDataset  # noqa: E402
+from transplanter.perception.loss import grasp_loss  # noqa: E402
+from transplanter.perception.precision import describe_cpu, resolve_precision  # noqa: E402
+from transplanter.perception.train import (  # noqa: E402
+    PRESETS,
+    collate,
+    epoch_order,
+    make_model,
+    train_step,
+)
+
+ROWS = (
+    # name, cached data, dense angle logits, compiled network, batch, precision
+    ("as before: decoded every step, dense angle, eager", False, True, False, 16, "bf16"),
+    ("data decoded once (cache)", True, True, False, 16, "bf16"),
+    ("+ angle loss at labelled pixels only", True, False, False, 16, "bf16"),
+    ("+ torch.compile network", True, False, True, 16, "bf16"),
+    ("+ batch 32", True, False, True, 32, "bf16"),
+    ("same, fp32", True, False, True, 32, "fp32"),
+)
+
+
+def measure(data, cached, dense, compiled, batch, precision, steps, warmup, size) -> float:
+    cfg = replace(PRESETS["cpu"], batch_size=batch, input_size=size, precision=precision,
+                  compile_model=compiled)
+    torch.manual_seed(0)
+    model = make_model(cfg).to(memory_format=torch.channels_last)
+    model.train()
+    step_model = torch.compile(model) if compiled else model
+    optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr)
+    loss_fn = torch.compile(grasp_loss)
+    ds = GraspDataset(data, "train", size, cfg.augment, 0, model.config.angle_classes,
+                      cache=cached)
+    order = epoch_order(0, 0, len(ds))
+    n = steps + warmup
+    if cached:  # the cache is filled once per run, in the first epoch; time the later ones
+        for i in order[: n * batch]:
+            ds.decoded(int(i))
+    dev = torch.device("cpu")
+    times = []
+    for k in range(n):
+        idx = order[(k * batch) % len(ds):][:batch]
+        t0 = time.perf_counter()
+        train_step(step_model, optimizer, loss_fn, collate([ds[int(i)] for i in idx]), cfg,
+                   resolve_precision(precision), dev, dense_angle=dense)
+        if k >= warmup:
+            times.append(time.perf_counter() - t0)
+    return batch / statistics.median(times)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", default="data/train-128-r15",
+                    help="a dataset folder of `transplanter dataset` (default data/train-128-r15)")
+    ap.add_argument("--steps", type=int, default=6, help="timed steps per row (default 6)")
+    ap.add_argument("--warmup", type=int, default=3, help="untimed steps per row (default 3)")
+    ap.add_argument("--input-size", type=int, default=128, help="network input px (default 128)")
+    args = ap.parse_args(argv)
+    if not os.path.isfile(os.path.join(args.data, "manifest.csv")):
+        print(f"bench_train: {args.data} is not a dataset folder; make one with `transplanter "
+              f"dataset --out {args.data} --trays 15 --tray-type 128 --seed 1000`",
+              file=sys.stderr)
+        return 2
+    print(f"CPU: {os.cpu_count()} cores, {describe_cpu()}; torch {torch.__version__}, "
+          f"{torch.get_num_threads()} threads; input {args.input_size} px")
+    print(f"{'training step':<52} {'img/s':>7} {'x base':>7}")
+    base = None
+    for name, *row in ROWS:
+        ips = measure(args.data, *row, args.steps, args.warmup, args.input_size)
+        base = base or ips
+        print(f"{name:<52} {ips:7.2f} {ips / base:7.2f}", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
