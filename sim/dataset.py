@@ -12,8 +12,9 @@ Layout of a dataset directory DIR (every file written atomically):
                               (float32 crop px), stem_xy_mm, leaf_axis_deg, wall_distance_mm
                               (NaN for an empty cell), grasp (u, v, phi, w in crop px / rad),
                               empty, row, col, crop_frame (the CropFrame as JSON text, so a
-                              grasp maps back to the tray frame: CropFrame.from_dict) and
-                              support (bool, the seedling's skeleton: sim.labels)
+                              grasp maps back to the tray frame: CropFrame.from_dict),
+                              support (bool, the seedling's skeleton: sim.labels) and
+                              region_clear (bool: every grasp of the region is collision-free)
     DIR/manifest.csv          one row per sample of the complete trays (MANIFEST_COLUMNS)
     DIR/preview.png           with preview=True: crops with their labels drawn
 
@@ -58,7 +59,7 @@ MANIFEST_COLUMNS = (
 )
 LABEL_KEYS = (
     "region", "angle", "width", "stem_xy_mm", "leaf_axis_deg", "wall_distance_mm", "grasp",
-    "empty", "row", "col", "crop_frame", "support",
+    "empty", "row", "col", "crop_frame", "support", "region_clear",
 )
 VAL_EVERY = 5  # tray i is in the validation split when i % VAL_EVERY == VAL_EVERY - 1
 

@@ -31,11 +31,9 @@ from planning.placement import (
     COMBOS,
     Blades,
     PlacementSearch,
-    band_intervals_many,
-    blade_gaps,
+    blades_gap,
     distinct,
     ranked,
-    to_grasp_frame,
     wall_clearance,
 )
 
@@ -147,31 +145,18 @@ def grasp_clear(world: TrayWorld, row: int, col: int, grasp: Grasp) -> bool:
 def shifted_grasps_clear(world: TrayWorld, row: int, col: int, grasp: Grasp, xy: np.ndarray,
                          v_step: float = 1e-4) -> np.ndarray:
     """`grasp_clear` of the grasp moved to each tray point xy (k, 2) with the same phi and w
-    -> (k,) bool. The points' offsets across the closing direction are grouped in steps of
-    `v_step` m (0: exact, one group per point) and each group is tested with the blade band
-    widened by half a step, so the answer errs only toward "not clear"."""
+    -> (k,) bool (planning.placement.blades_gap, grouped in steps of `v_step` m across the
+    closing direction, erring only toward "not clear"; 0: exact)."""
     cfg = world.config
     gripper = gripper_geometry()
     t, half_v = gripper.finger_thickness, 0.5 * gripper.finger_width
     centre = world.tray.cell_centre(row, col)
     limit = tip_half_side(world, row, col)
     x, y, phi, w = grasp
-    origin = np.array([x, y])
-    tri_uv = to_grasp_frame(cell_obstacles(world, row, col).triangles, origin, phi)
     moved = np.asarray(xy, dtype=float).reshape(-1, 2)
-    uv = to_grasp_frame(moved, origin, phi)
-    if v_step > 0:
-        keys, group = np.unique(np.round(uv[:, 1] / v_step).astype(int), return_inverse=True)
-        v = keys * v_step
-    else:
-        v, group = uv[:, 1], np.arange(len(uv))
-    band = half_v + cfg.grasp_leaf_clearance + 0.5 * v_step
-    lo, hi = band_intervals_many(tri_uv, v - band, v + band)
-    du = uv[:, 0]
     cl = cfg.grasp_leaf_clearance
-    gap_p = blade_gaps(lo, hi, du + 0.5 * w, du + 0.5 * w + t, cl, group)
-    gap_m = blade_gaps(lo, hi, du - 0.5 * w - t, du - 0.5 * w, cl, group)
-    ok = (gap_p >= cl) & (gap_m >= cl)
+    ok = blades_gap(cell_obstacles(world, row, col).triangles, grasp, cl, gripper, moved,
+                    v_step) >= cl
     for inner0, inner1 in ((0.5 * w, 0.5 * w + t), (-0.5 * w - t, -0.5 * w)):
         clear = wall_clearance(moved, centre, phi, np.array([inner0]), np.array([inner1]),
                                half_v, limit)[:, 0]
@@ -203,8 +188,9 @@ def dense_labels(world: TrayWorld, row: int, col: int, crop: CropFrame) -> dict:
     tray frame; leaf_axis_deg, the cotyledon line's direction in the tray frame, [0, 180);
     wall_distance_mm, stem base to the nearest wall at the substrate; grasp (4,) the oracle
     grasp (u, v, phi, w) in crop pixels / radians; support: (size, size) bool, the seedling's
-    skeleton in the image (see `seedling_support`). Empty cell: no region, no support, NaN
-    metadata."""
+    skeleton in the image (see `seedling_support`); region_clear: whether every grasp of the
+    region is collision-free (False when even the oracle is a last resort). Empty cell: no
+    region, no support, NaN metadata."""
     size = crop.size
     region = np.zeros((size, size), bool)
     angle = np.full((size, size), np.nan, np.float32)
@@ -215,9 +201,11 @@ def dense_labels(world: TrayWorld, row: int, col: int, crop: CropFrame) -> dict:
         nan2 = np.full(2, np.nan)
         return {"region": region, "angle": angle, "width": width, "stem_xy_mm": nan2,
                 "leaf_axis_deg": np.float64(np.nan), "wall_distance_mm": np.float64(np.nan),
-                "grasp": np.full(4, np.nan), "support": np.zeros((size, size), bool)}
+                "grasp": np.full(4, np.nan), "support": np.zeros((size, size), bool),
+                "region_clear": np.bool_(False)}
     x, y, phi, w = grasp
     u, v, phi_px, w_px = crop.grasp_to_crop(x, y, phi, w)
+    region_clear = grasp_clear(world, row, col, grasp)
     radius = world.config.label_region_radius
     # Only pixels near the grasp point can be in the region: map a window around it.
     r_px = radius / crop.metres_per_pixel(np.array([u, v])) + 2.0
@@ -228,7 +216,7 @@ def dense_labels(world: TrayWorld, row: int, col: int, crop: CropFrame) -> dict:
         xy = crop.to_tray(np.stack([aa, bb], axis=-1).astype(float))
         disc = np.hypot(xy[..., 0] - x, xy[..., 1] - y) <= radius
         inside = disc.copy()
-        if disc.any() and grasp_clear(world, row, col, grasp):
+        if disc.any() and region_clear:
             pts = xy[disc]
             inside[disc] = shifted_grasps_clear(world, row, col, grasp, pts)
         region[b0:b1, a0:a1] = inside
@@ -243,6 +231,7 @@ def dense_labels(world: TrayWorld, row: int, col: int, crop: CropFrame) -> dict:
         "wall_distance_mm": np.float64(1e3 * wall_distance(world, row, col)),
         "grasp": np.array([u, v, phi_px, w_px]),
         "support": seedling_support(seedling, crop, (u, v)),
+        "region_clear": np.bool_(region_clear),
     }
 
 

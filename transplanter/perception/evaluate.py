@@ -7,8 +7,8 @@
     or one of `grasps` (N, 4) where a label has them (Cornell);
   - accuracy_region[t] ("region", the paper's pixel-level reading): the best candidate matches
     ANY grasp the label holds: the reference or the grasp of any pixel of its region (that
-    pixel as centre, with the region's angle and width there; sim.labels makes every such grasp
-    collision-free).
+    pixel as centre, with the region's angle and width there), where the label's region is
+    collision-free (region_clear; sim.labels); elsewhere the reference alone.
   A non-empty cell that the detector calls empty counts as a failure in both.
 * edge_accuracy (edge_accuracy_region): the same at 0.25 on cells whose stem is within
   data.EDGE_PX (15) crop pixels of the cell wall.
@@ -61,9 +61,9 @@ def reference_truths(label: dict) -> np.ndarray:
 
 def region_truths(label: dict) -> np.ndarray:
     """(N, 4) every grasp the label holds: the reference grasps and, for each region pixel
-    (u, v), the grasp (u, v, angle, width) read there (a label without a region: the
-    reference grasps)."""
-    if "region" not in label:
+    (u, v), the grasp (u, v, angle, width) read there (a label without a region, or whose
+    region is not collision-free, region_clear False: the reference grasps)."""
+    if "region" not in label or not bool(label.get("region_clear", True)):
         return reference_truths(label)
     v, u = np.nonzero(np.asarray(label["region"], dtype=bool))
     dense = np.stack([u, v, label["angle"][v, u], label["width"][v, u]], axis=1).astype(float)
