@@ -148,6 +148,35 @@ def blade_gaps(lo: np.ndarray, hi: np.ndarray, a: np.ndarray, b: np.ndarray,
     return np.minimum(a - left, right - b)
 
 
+def blades_gap(triangles: np.ndarray, grasp: Sequence[float], clearance: float,
+               gripper: GripperGeometry, xy: np.ndarray | None = None, v_step: float = 0.0
+               ) -> np.ndarray:
+    """The blades-clear test: the least gap (m) between either blade of the tray grasp (x, y m,
+    phi rad, w m), moved to each tray point xy (k, 2) with the same phi and w (default: where it
+    is), and the triangles (n, 3, 2) (xy projections of leaves and stems, tray frame) -> (k,);
+    exact whenever it is >= clearance (the blades are clear), below clearance otherwise. The
+    points' offsets across the closing direction are grouped in steps of `v_step` m (0: exact,
+    one group per point) and each group is tested with the blade band widened by half a step,
+    so the answer errs only toward "not clear"."""
+    x, y, phi, w = (float(v) for v in grasp)
+    t, half_v = gripper.finger_thickness, 0.5 * gripper.finger_width
+    origin = np.array([x, y])
+    tri_uv = to_grasp_frame(triangles, origin, phi)
+    moved = origin[None] if xy is None else np.asarray(xy, dtype=float).reshape(-1, 2)
+    uv = to_grasp_frame(moved, origin, phi)
+    if v_step > 0:
+        keys, group = np.unique(np.round(uv[:, 1] / v_step).astype(int), return_inverse=True)
+        v = keys * v_step
+    else:
+        v, group = uv[:, 1], np.arange(len(uv))
+    band = half_v + clearance + 0.5 * v_step
+    lo, hi = band_intervals_many(tri_uv, v - band, v + band)
+    du = uv[:, 0]
+    gap_p = blade_gaps(lo, hi, du + 0.5 * w, du + 0.5 * w + t, clearance, group)
+    gap_m = blade_gaps(lo, hi, du - 0.5 * w - t, du - 0.5 * w, clearance, group)
+    return np.minimum(gap_p, gap_m)
+
+
 @dataclass(frozen=True)
 class Blades:
     """What a search needs of the gripper and the cell: blade thickness t and half-width half_v,
@@ -482,14 +511,8 @@ class GraspRefiner:
     def clear(self, grasp: Sequence[float]) -> bool:
         """Whether both blades of the tray grasp (x, y, phi, w) keep the refiner's clearance
         from every leaf and stem triangle it knows (xy projections, as the search)."""
-        x, y, phi, w = (float(v) for v in grasp)
-        g = self.gripper
-        t, band = g.finger_thickness, 0.5 * g.finger_width + self.clearance
-        tri_uv = to_grasp_frame(self.triangles, np.array([x, y]), phi)
-        lo, hi = band_intervals_many(tri_uv, np.array([-band]), np.array([band]))
-        gaps = blade_gaps(lo, hi, np.array([0.5 * w, -0.5 * w - t]),
-                          np.array([0.5 * w + t, -0.5 * w]), self.clearance)
-        return bool(gaps.min() >= self.clearance - 1e-12)
+        gap = blades_gap(self.triangles, grasp, self.clearance, self.gripper)
+        return bool(gap[0] >= self.clearance - 1e-12)
 
     def refine(self, grasp: Sequence[float], cell: tuple[int, int],
                exclude: Sequence[Sequence[float]] = ()) -> list[TrayGrasp]:
