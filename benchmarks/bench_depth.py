@@ -31,12 +31,12 @@ from results_page import provenance, table, write_section
 from tqdm import tqdm
 
 from planning.depth_model import depth_world_model
-from planning.head_depth import HeadDepthVerifier
-from planning.verifier import GraspVerifier
+from planning.verification import make_verifier
+from planning.verifier import VerifierConfig
+from planning.world_model import known_tray
 from sim.camera import HeadCameraConfig, head_camera_model
 from sim.renderer import TrayRenderer
 from sim.world import WorldConfig, grow_tray
-from transplanter.planner_system import known_tray
 
 
 class _TimedCapture:
@@ -79,15 +79,19 @@ def main() -> None:
             capture = _TimedCapture(renderer, head_cfg)
         else:
             renderer.set_world(tray)
-        known = known_tray(truth, -config.substrate_depth_range[1])
-        vt = GraspVerifier(truth)
-        verifiers = {"head": HeadDepthVerifier(known, capture,
-                                               partial(head_camera_model, head_cfg))}
+        vcfg = VerifierConfig()
+        vt = make_verifier("truth", truth, vcfg)
+        verifiers = {"head": make_verifier(
+            "depth", truth, vcfg, depth_source="head", capture=capture,
+            camera_at=partial(head_camera_model, head_cfg),
+            soil_range=config.substrate_depth_range)}
         if not args.no_overhead:
             t = time.perf_counter()
             image = renderer.render(depth=True, label=False)
-            verifiers["overhead"] = GraspVerifier(depth_world_model(image.depth, image.camera,
-                                                                    known))
+            known = known_tray(truth, -config.substrate_depth_range[1])
+            verifiers["overhead"] = make_verifier(
+                "depth", truth, vcfg, depth_source="overhead",
+                obstacles=depth_world_model(image.depth, image.camera, known))
             t_overhead_build.append(time.perf_counter() - t)
         cells = [c for c in truth.cells if not c.empty]
         for cell in tqdm(cells, desc=f"seed {seed}", leave=False):
@@ -100,7 +104,7 @@ def main() -> None:
                 for name, ver in verifiers.items():
                     t = time.perf_counter()
                     if name == "head":
-                        ver.model(g, rc)
+                        ver.grasp_model(g, rc)
                         t_head_model.append(time.perf_counter() - t)
                         t = time.perf_counter()
                     ok = ver.verify(g, rc).ok

@@ -1,13 +1,13 @@
 """Planning throughput of the full system: perception + verification + motion, cells per second.
 
 Runs exactly the code the diagram runs at each cell (PerceptionSystem.perceive, then
-PlannerSystem.plan_cell: the verifier on the ranked candidates and the refinements of those it
-rejects, planning.motion for the first verified one; with verify depth the head camera's two
-captures per grasp are rendered and counted) over a whole tray without simulating it, for
-several perception / verify modes, and prints the median of the repeats, the seedlings planned
-and the ratio against the baseline measured in the same run: fixed perception without
-verification (motion planning alone). The target: at least 10 cells per second (the fastest
-commercial lines place about 10 plants per second).
+PlannerSystem.plan_cell: planning.selection's GraspSelector, the verifier on the ranked
+candidates and the refinements of those it rejects, planning.motion for the first verified one;
+with verify depth the head camera's two captures per grasp are rendered and counted) over a
+whole tray without simulating it, for several perception / verify modes, and prints the median
+of the repeats, the seedlings planned and the ratio against the baseline measured in the same
+run: fixed perception without verification (motion planning alone). The target: at least 10
+cells per second (the fastest commercial lines place about 10 plants per second).
 
     .venv/bin/python benchmarks/bench_system.py [--tray-type 128] [--seed 0] [--repeats 3]
         [--results docs/results.md]
@@ -61,11 +61,10 @@ def plan_tray(scenario: Scenario, rgb: np.ndarray | None, depth: np.ndarray | No
                                   cells=planner.order)
     t0 = time.perf_counter()
     result = perception.perceive(rgb, depth if scenario.verify == "depth" else None)
-    verifier = planner.make_verifier(result)
-    refiner = planner.make_refiner(verifier)
+    selector = planner.make_selector(result)
     q, t, placed = park_q(scenario), 0.0, 0
     for rc in planner.order:
-        record, traj = planner.plan_cell(rc, result, verifier, q, t, placed, refiner)
+        record, traj = planner.plan_cell(rc, result, selector, q, t, placed)
         if traj is not None:
             q, t, placed = traj.end_q, t + traj.duration, placed + 1
     return time.perf_counter() - t0, len(planner.order), placed

@@ -232,8 +232,8 @@ class HeadDepthVerifier:
     with a planning.verifier.GraspVerifier on that model. On a machine this is two short stops of
     the head over the landing points before the descent; the captures may come from any moment
     before the pick (an earlier image holds at least the obstacles of a later one: picking only
-    removes plants). The models of the grasps verified are kept (`model`), so the motion is
-    planned on the heights that were checked.
+    removes plants). The models of the grasps verified are kept (`grasp_model`), so the motion
+    is planned on the heights that were checked.
 
     tray: the known tray geometry (cells, walls); capture: CameraModel -> depth image (H, W) m
     along the optical axis; camera_at: (x, y) tray point (m) -> CameraModel; config, verifier
@@ -268,7 +268,7 @@ class HeadDepthVerifier:
                                          self.config)
         self._precheck = highest_soil is not None
 
-    def model(self, grasp: Sequence[float], cell: tuple[int, int]) -> WorldModel:
+    def grasp_model(self, grasp: Sequence[float], cell: tuple[int, int]) -> WorldModel:
         """The grasp's obstacle world (grasp_depth_model of its two captures), made once."""
         key = ((int(cell[0]), int(cell[1])), tuple(float(v) for v in grasp))
         world = self._models.get(key)
@@ -296,7 +296,7 @@ class HeadDepthVerifier:
             if not geometric.ok:
                 self.rejected_unseen += 1
                 return geometric
-        world = self.model(grasp, cell)
+        world = self.grasp_model(grasp, cell)
         verdict = GraspVerifier(world, self.gripper, self.config).verify(grasp, cell)
         # Obstacles (all of kind leaf: a camera cannot tell a stem) are modelled only up to
         # `reach` around the blades: a larger clearance reads as that reach ("at least").

@@ -146,6 +146,15 @@ class CellHeights(NamedTuple):
             raise ValueError(f"cell ({cell.row}, {cell.col}) is empty: it has no canopy to pick")
         return CellHeights(float(cell.substrate_z), float(cell.canopy_top_z))
 
+    @staticmethod
+    def approach(cell: CellGeometry, config: MotionConfig) -> CellHeights:
+        """The heights a pick in `cell` is planned on: its canopy top, or where none is known (a
+        cell that looks empty) the highest from which point E (e_height above it) stays below
+        config.safe_height, so that the slow approach starts as high as allowed."""
+        if cell.canopy_top_z is not None:
+            return CellHeights.from_cell(cell)
+        return CellHeights(float(cell.substrate_z), config.safe_height - config.e_height - 1e-3)
+
 
 @dataclass(frozen=True)
 class Segment:

@@ -483,6 +483,10 @@ class GraspVerifier:
                                     f"at the {where} (needs {_mm(cfg.wall_margin)} inside)")
         return worst
 
+    def grasp_model(self, grasp: Sequence[float], cell: tuple[int, int]) -> None:
+        """None: every grasp is checked on `world` (planning.verification.Verifier)."""
+        return None
+
     def verify_tray(self, grasps: dict[tuple[int, int], Sequence[float]]) -> dict:
         """Verdicts for a whole tray: {(row, col): TrayGrasp} -> {(row, col): Verdict}, all
         through the same broadphase manager built once for the tray."""

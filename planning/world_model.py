@@ -7,7 +7,7 @@ image (planning.verifier builds that one); the verifier treats both alike.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -117,3 +117,13 @@ class WorldModel:
         col = np.floor(xy[..., 0] / self.pitch[0] + 0.5 * self.cols)
         row = np.floor(xy[..., 1] / self.pitch[1] + 0.5 * self.rows)
         return row.astype(int), col.astype(int)
+
+
+def known_tray(truth: WorldModel, substrate_z: float) -> WorldModel:
+    """What a machine knows of a tray before it looks: the cells (centres, openings, bottoms,
+    depths) and walls of `truth`, no plant, and every cell's soil at the nominal level
+    `substrate_z` (m, tray frame; a depth model measures the real one and uses this only where
+    it sees no soil)."""
+    cells = tuple(replace(c, substrate_z=substrate_z, stem_base=None, leaf_axis=None,
+                          canopy_top_z=None) for c in truth.cells)
+    return replace(truth, cells=cells, parts=tuple(truth.parts_of("wall")))

@@ -21,7 +21,7 @@ def test_head_depth_verification_picks_without_damage():
     head = run.perception.head_capture
     tried = sum(r.tried for r in run.records)
     assert run.perception.obstacles is None and run.perception.survey is not None
-    unseen = run.planner.verifier.rejected_unseen
+    unseen = run.planner.selector.verifier.rejected_unseen
     assert head is not None and head.captures % 2 == 0
     assert 0 < head.captures <= 2 * (tried - unseen)
     for r in run.records:
@@ -57,11 +57,10 @@ def test_survey_screens_candidates_and_a_bolder_retry_saves_a_cell():
         perception = PerceptionSystem(scenario, tray, camera_model(scenario.camera),
                                       make_detector(scenario), cells=(rc,))
         result = perception.perceive(image.rgb, image.depth)
-        verifier = planner.make_verifier(result)
-        checked = list(planner._checked(result.candidates[rc], verifier, None, rc,
-                                        result.survey))
-        assert any(v.reasons[0].startswith("screen:") for _, v, _ in checked if not v.ok)
-        records[name] = planner.plan_cell(rc, result, verifier, park_q(scenario), 0.0, 0)[0]
+        selector = planner.make_selector(result)
+        attempts = list(selector.attempts(rc, result.candidates[rc]))
+        assert any(v.reasons[0].startswith("screen:") for _, v, _ in attempts if not v.ok)
+        records[name] = planner.plan_cell(rc, result, selector, park_q(scenario), 0.0, 0)[0]
     assert records["plain"].skip == "not verified"
     picked = records["retry"]
     assert picked.outcome == "picked" and picked.refined and min(picked.clearance.values()) > 0
@@ -96,8 +95,8 @@ def test_the_survey_overrules_an_empty_call_over_a_standing_seedling():
     assert all(results[0.0][1].perceived_empty[rc] for rc in cells)
     scenario, result = results[base.perception.central_fraction]
     planner = PlannerSystem(scenario, truth, tray.X_WT[:3, 3])
-    verifier = planner.make_verifier(result)
+    selector = planner.make_selector(result)
     for rc in cells:
         assert not result.perceived_empty[rc] and result.candidates[rc]
-        record, _ = planner.plan_cell(rc, result, verifier, park_q(scenario), 0.0, 0)
+        record, _ = planner.plan_cell(rc, result, selector, park_q(scenario), 0.0, 0)
         assert record.outcome == "picked" and min(record.clearance.values()) > 0

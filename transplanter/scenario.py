@@ -21,6 +21,7 @@ from pathlib import Path
 from planning.config import from_dict, load_yaml, require, to_dict
 from planning.motion import MotionConfig
 from planning.placement import RefineConfig
+from planning.verification import DEPTH_SOURCES, VERIFY_MODES
 from planning.verifier import VerifierConfig
 from sim.camera import CameraConfig, HeadCameraConfig
 from sim.scene import SceneConfig
@@ -39,17 +40,6 @@ DEFAULT_TIME_STEP = 0.002
 PERCEPTION_MODES = ("lrgn", "oracle", "fixed")
 """lrgn: the shipped network; oracle: the ground-truth labels (perfect perception); fixed: what a
 conventional machine does (cell centre, angle 0, a fixed opening)."""
-
-VERIFY_MODES = ("truth", "depth", "off")
-"""truth: the verifier sees the ground-truth meshes; depth: an obstacle model built from the
-depth image; off: candidates are executed unverified."""
-
-DEPTH_SOURCES = ("head", "overhead")
-"""Where `verify: depth` gets its depth images: head: the gantry-head camera, two captures per
-grasp centred over the fingers (planning.head_depth.HeadDepthVerifier; the default: it sees the
-landing zones without occlusion shadows); overhead: the one image of the tray camera
-(planning.depth_model.depth_world_model; a 50 mm stem casts up to a 20 mm shadow in it, so most
-grasps next to a stem are rejected)."""
 
 ORDERS = ("serpentine", "row-major")
 """Cell order: serpentine (row 0 along +x, row 1 back along -x, ...) or row by row along +x."""
@@ -133,7 +123,7 @@ class Scenario:
     verifier: VerifierConfig = field(default_factory=VerifierConfig)  # verifier clearances
     refine: RefineConfig = field(default_factory=RefineConfig)  # refining rejected candidates
     perception: PerceptionConfig = field(default_factory=PerceptionConfig)  # perception mode
-    verify: str = "truth"  # truth, depth or off (VERIFY_MODES)
+    verify: str = "truth"  # truth, depth or off (planning.verification.VERIFY_MODES)
     depth_source: str = "head"  # verify depth's images: head or overhead (DEPTH_SOURCES)
     head_camera: HeadCameraConfig = field(default_factory=HeadCameraConfig)  # gantry-head camera
     destination: DestinationConfig = field(default_factory=DestinationConfig)  # where plugs go

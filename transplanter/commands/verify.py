@@ -108,7 +108,8 @@ def run(args) -> int:
 
     import json
 
-    from planning.verifier import GraspVerifier
+    from planning.verification import make_verifier
+    from planning.verifier import VerifierConfig
     from sim.trays import TRAY_TYPES
     from sim.world import WorldConfig, grow_tray
 
@@ -119,27 +120,27 @@ def run(args) -> int:
     truth = tray.world_model()
     if cell is not None:
         truth.cell(*cell)  # a cell outside the tray is a one-line error before any rendering
-    if args.model == "depth" and args.depth_source == "head":
-        from functools import partial
-
-        from planning.head_depth import HeadDepthVerifier
-        from sim.camera import HeadCameraConfig, head_camera_model
+    obstacles = capture = camera_at = None
+    if args.model == "depth":
         from sim.renderer import TrayRenderer
-        from transplanter.planner_system import known_tray
 
-        head = HeadCameraConfig()
         renderer = TrayRenderer(tray)
-        known = known_tray(truth, -tray.config.substrate_depth_range[1])
-        verifier = HeadDepthVerifier(known, partial(renderer.render_depth, config=head),
-                                     partial(head_camera_model, head))
-    elif args.model == "depth":
-        from planning.depth_model import depth_world_model
-        from sim.renderer import TrayRenderer
+        if args.depth_source == "head":
+            from functools import partial
 
-        image = TrayRenderer(tray).render(depth=True, label=False)
-        verifier = GraspVerifier(depth_world_model(image.depth, image.camera, truth))
-    else:
-        verifier = GraspVerifier(truth)
+            from sim.camera import HeadCameraConfig, head_camera_model
+
+            head = HeadCameraConfig()
+            capture = partial(renderer.render_depth, config=head)
+            camera_at = partial(head_camera_model, head)
+        else:
+            from planning.depth_model import depth_world_model
+
+            image = renderer.render(depth=True, label=False)
+            obstacles = depth_world_model(image.depth, image.camera, truth)
+    verifier = make_verifier(args.model, truth, VerifierConfig(), depth_source=args.depth_source,
+                             obstacles=obstacles, capture=capture, camera_at=camera_at,
+                             soil_range=tray.config.substrate_depth_range)
 
     if args.all:
         grasps = {(c.row, c.col): tray.oracle_grasp(c.row, c.col) for c in truth.cells}
@@ -151,7 +152,7 @@ def run(args) -> int:
                 raise UsageError(f"cell {cell[0]},{cell[1]} is empty: it has no oracle grasp; "
                                  "give one with --grasp X,Y,PHI,W")
         grasps = {cell: grasp}
-    verdicts = verifier.verify_tray(grasps)
+    verdicts = {rc: verifier.verify(g, rc) for rc, g in grasps.items()}
     cap = verifier.config.clearance_range
 
     if args.json:
