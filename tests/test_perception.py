@@ -555,3 +555,17 @@ def test_training_on_several_folders_and_evaluating_a_held_out_set(tmp_path, tin
                      str(tmp_path / "run" / "weights.pt"), "--speed-repeats", "0"]) == 0
     out = capsys.readouterr().out
     assert "no val split: scoring all" in out and "split all" in out
+
+
+def test_learning_rate_schedules():
+    from transplanter.perception.train import lr_at
+
+    step = TrainConfig(lr=1e-3, lr_step_epochs=8, lr_gamma=0.5, epochs=40)
+    assert [lr_at(step, e) for e in (0, 7, 8, 16)] == [1e-3, 1e-3, 5e-4, 2.5e-4]
+    cos = TrainConfig(lr=1e-3, lr_min=1e-5, schedule="cosine", epochs=11)
+    assert lr_at(cos, 0) == pytest.approx(1e-3) and lr_at(cos, 10) == pytest.approx(1e-5)
+    assert lr_at(cos, 5) == pytest.approx(0.5 * (1e-3 + 1e-5))
+    longer = replace(cos, epochs=21)  # resumed with more epochs: the same curve, stretched
+    assert lr_at(longer, 10) == pytest.approx(lr_at(cos, 5))
+    with pytest.raises(ValueError, match="schedule"):
+        TrainConfig(schedule="linear")

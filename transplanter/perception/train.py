@@ -1,7 +1,7 @@
 """Training LRGN on a dataset folder, with exact resume and reproducible runs.
 
 A run folder RUN holds:
-  checkpoint.pt  the full state after the last finished epoch (model, optimiser, scheduler,
+  checkpoint.pt  the full state after the last finished epoch (model, optimiser,
                  torch RNG state, epoch, history, best score), written atomically
   weights.pt     the model of the best validation epoch (what GraspDetector loads), with the
                  empty-cell threshold calibrated on the validation split
@@ -138,11 +138,13 @@ def warm_start(model: LRGN, path: str) -> None:
     model.load_state_dict(trained.state_dict())
 
 
-def make_scheduler(optimizer, cfg: TrainConfig):
+def lr_at(cfg: TrainConfig, epoch: int) -> float:
+    """The learning rate of epoch `epoch` (from 0), in closed form, so a resumed run with more
+    epochs stretches a cosine schedule instead of restarting it."""
     if cfg.schedule == "cosine":
-        return torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, max(cfg.epochs - 1, 1),
-                                                          eta_min=cfg.lr_min)
-    return torch.optim.lr_scheduler.StepLR(optimizer, cfg.lr_step_epochs, cfg.lr_gamma)
+        t = min(epoch / max(cfg.epochs - 1, 1), 1.0)
+        return cfg.lr_min + (cfg.lr - cfg.lr_min) * 0.5 * (1.0 + math.cos(math.pi * t))
+    return cfg.lr * cfg.lr_gamma ** (epoch // cfg.lr_step_epochs)
 
 
 def train_step(model, optimizer, loss_fn, batch: dict, cfg: TrainConfig, precision: str,
@@ -239,14 +241,12 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
     precision = resolve_precision(cfg.precision, dev)
     model = make_model(cfg).to(dev).to(memory_format=torch.channels_last)
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    scheduler = make_scheduler(optimizer, cfg)
     history: list[dict] = []
     best = -1.0
     start_epoch = 0
     if state is not None:
         model.load_state_dict(state["model"])
         optimizer.load_state_dict(state["optimizer"])
-        scheduler.load_state_dict(state["scheduler"])
         torch.set_rng_state(state["torch_rng"])
         if dev.type == "cuda" and "cuda_rng" in state:
             torch.cuda.set_rng_state(state["cuda_rng"], dev)
@@ -287,7 +287,9 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
         order = epoch_order(cfg.seed, epoch, len(train_set))
         sums = {"loss": 0.0, "region": 0.0, "angle": 0.0, "width": 0.0}
         t0 = time.perf_counter()
-        lr = optimizer.param_groups[0]["lr"]
+        lr = lr_at(cfg, epoch)
+        for group in optimizer.param_groups:
+            group["lr"] = lr
         for step in range(steps):
             idx = order[step * cfg.batch_size:(step + 1) * cfg.batch_size]
             batch = collate([train_set[int(i)] for i in idx])
@@ -297,7 +299,6 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
             bar.update(1)
             bar.set_postfix(epoch=epoch + 1, loss=f"{sums['loss'] / (step + 1):.4f}",
                             lr=f"{lr:.2e}")
-        scheduler.step()
         entry = {"epoch": epoch + 1, "lr": lr, "seconds": time.perf_counter() - t0,
                  "images": steps * cfg.batch_size, "precision": precision,
                  **{f"train_{k}": v / steps for k, v in sums.items()}}
@@ -332,7 +333,6 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
             {
                 **weights_dict(model, cfg),
                 "optimizer": optimizer.state_dict(),
-                "scheduler": scheduler.state_dict(),
                 "torch_rng": torch.get_rng_state(),
                 **({"cuda_rng": torch.cuda.get_rng_state(dev)} if dev.type == "cuda" else {}),
                 "epoch": epoch + 1,
