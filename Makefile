@@ -4,7 +4,10 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint browser clean
+.PHONY: demo test lint browser clean gpu-pack data
+
+# The training set the GPU job packs (transplanter dataset folders; models/lrgn/MODEL_CARD.md).
+GPU_DATA ?= data/train-128 data/train-72 data/train-50 data/train-32
 
 $(STAMP): pyproject.toml constraints.txt
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV) || python3 -m venv $(VENV)
@@ -24,6 +27,28 @@ browser:
 	@command -v chromium >/dev/null 2>&1 || { \
 	  command -v apt-get >/dev/null 2>&1 || { echo "make: chromium is missing and apt-get is not available"; exit 1; }; \
 	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; }
+
+# The datasets of the shipped weights' recipe (models/lrgn/MODEL_CARD.md): training trays of
+# dataset seed 1000 and held-out trays of seed 2000, four tray standards. Resumable.
+data: $(STAMP)
+	$(BIN)/transplanter dataset --out data/train-128 --trays 15 --tray-type 128 --seed 1000
+	$(BIN)/transplanter dataset --out data/train-72 --trays 6 --tray-type 72 --seed 1000
+	$(BIN)/transplanter dataset --out data/train-50 --trays 8 --tray-type 50 --seed 1000
+	$(BIN)/transplanter dataset --out data/train-32 --trays 10 --tray-type 32 --seed 1000
+	$(BIN)/transplanter dataset --out data/test-128 --trays 3 --tray-type 128 --seed 2000
+	$(BIN)/transplanter dataset --out data/test-72 --trays 2 --tray-type 72 --seed 2000
+	$(BIN)/transplanter dataset --out data/test-50 --trays 2 --tray-type 50 --seed 2000
+	$(BIN)/transplanter dataset --out data/test-32 --trays 3 --tray-type 32 --seed 2000
+
+# The GPU training job's luggage: the packed training set (.pack/train, at most 60 MiB) and the
+# wheels the device lacks (.whl: shapely for the metric). tools/device_train.sh runs it there.
+gpu-pack: $(STAMP)
+	rm -rf .pack/train
+	$(BIN)/python -m transplanter.perception.pack --data $(GPU_DATA) --out .pack/train \
+	  --input-size 350
+	$(BIN)/python -m pip download -q --no-deps --only-binary=:all: --python-version 3.12 \
+	  --implementation cp --platform manylinux_2_28_x86_64 --platform manylinux_2_17_x86_64 \
+	  -d .whl shapely==2.2.0
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

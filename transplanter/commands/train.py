@@ -38,6 +38,8 @@ def register(subparsers) -> None:
     p.add_argument("--precision", choices=("auto", "fp32", "bf16"),
                    help="auto (bf16 where the CPU or GPU runs it fast; the cpu preset), fp32 or "
                    "bf16")
+    p.add_argument("--val-every", type=int,
+                   help="validate every this many epochs (and after the last)")
     p.add_argument("--compile-model", action="store_true",
                    help="torch.compile the network for the training steps")
     p.add_argument("--max-batches", type=int, help=argparse.SUPPRESS)
@@ -61,6 +63,7 @@ def run(args) -> int:
         "schedule": args.schedule,
         "precision": args.precision,
         "compile_model": args.compile_model or None,
+        "val_every": args.val_every,
     }
     overrides = {k: v for k, v in overrides.items() if v is not None}
     if args.resume:

@@ -26,6 +26,7 @@ import torch.nn.functional as F
 from transplanter.perception import encoding
 from transplanter.perception.lrgn import LRGN, LRGNConfig, normalise
 from transplanter.perception.precision import resolve_precision
+from transplanter.perception.shards import join_shards
 
 CHECKPOINT_FORMAT = "transplanter-lrgn-1"
 
@@ -62,9 +63,14 @@ class Detection:
 
 
 def load_checkpoint(path: str | Path) -> dict:
-    """A checkpoint dict (see the module docstring); a missing, corrupt or foreign file raises
-    a one-line ValueError."""
+    """A checkpoint dict (see the module docstring) from a file, or from a folder of its
+    shards (shards.py); a missing, corrupt or foreign file raises a one-line ValueError."""
     path = Path(path)
+    if path.is_dir():
+        ckpt = join_shards(path)
+        if ckpt.get("format") != CHECKPOINT_FORMAT:
+            raise ValueError(f"{path}: its shards do not hold an LRGN checkpoint")
+        return ckpt
     if not path.is_file():
         raise ValueError(f"weights file {path} not found")
     try:

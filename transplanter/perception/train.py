@@ -198,6 +198,16 @@ def epoch_order(seed: int, epoch: int, n: int) -> np.ndarray:
     return np.random.default_rng([seed, epoch, 7919]).permutation(n)
 
 
+def batches(dataset, order: np.ndarray, steps: int, batch_size: int, workers: int = 0):
+    """The collated batches of one epoch: `steps` slices of `order`, in this process or in
+    `workers` DataLoader processes (the items do not depend on which)."""
+    index = [[int(i) for i in order[k * batch_size:(k + 1) * batch_size]] for k in range(steps)]
+    if workers == 0:
+        return (collate([dataset[i] for i in idx]) for idx in index)
+    return torch.utils.data.DataLoader(dataset, batch_sampler=index, num_workers=workers,
+                                       collate_fn=collate, pin_memory=torch.cuda.is_available())
+
+
 def collate(items: list[dict]) -> dict:
     return {k: torch.stack([it[k] for it in items]) for k in TARGET_KEYS}
 
@@ -208,12 +218,16 @@ TARGET_KEYS = ("image", "region", "angle_bin", "width", "support_bin", "support_
 
 def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = False,
           force: bool = False, progress: bool = True, max_batches: int | None = None,
-          epochs: int | None = None, device: str = "cpu") -> dict:
+          epochs: int | None = None, device: str = "cpu",
+          time_budget_s: float | None = None, workers: int = 0) -> dict:
     """Train on one dataset folder or a list of them (their splits are joined) a new run with
     `cfg` (default: the cpu preset), or resume one with its saved
     recipe (`cfg` must then be None); `epochs` overrides the length in both cases.
     max_batches limits the batches per epoch (for timing and tests); device: a torch device
-    string ("cpu", "cuda"). Returns the last history entry."""
+    string ("cpu", "cuda"); time_budget_s: stop after the epoch that passes this much training
+    time (validating it as the last; `resume` continues from there); workers: processes that
+    decode and augment batches (0: in this process, with the decoded crops cached; more, on a
+    machine with cores to spare: the same batches). Returns the last history entry."""
     run_dir = Path(run_dir)
     ckpt_path = run_dir / "checkpoint.pt"
     if resume and force:
@@ -258,7 +272,7 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
 
     data_dirs = [data_dir] if isinstance(data_dir, (str, Path)) else list(data_dir)
     train_set = GraspDataset(data_dirs, "train", cfg.input_size, cfg.augment, cfg.seed,
-                             model.config.angle_classes, cache=True)
+                             model.config.angle_classes, cache=workers == 0)
     if cfg.loss.mask == "support" and not train_set.has_support():
         raise ValueError(f"{', '.join(map(str, data_dirs))}: its labels have no 'support' "
                          "mask, which the loss mask "
@@ -281,6 +295,7 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
     bar = tqdm(total=cfg.epochs * steps, initial=start_epoch * steps, desc="train",
                unit="batch", disable=not progress, dynamic_ncols=True)
     entry: dict = history[-1] if history else {}
+    started = time.perf_counter()
     for epoch in range(start_epoch, cfg.epochs):
         model.train()
         train_set.set_epoch(epoch)
@@ -290,9 +305,7 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
         lr = lr_at(cfg, epoch)
         for group in optimizer.param_groups:
             group["lr"] = lr
-        for step in range(steps):
-            idx = order[step * cfg.batch_size:(step + 1) * cfg.batch_size]
-            batch = collate([train_set[int(i)] for i in idx])
+        for step, batch in enumerate(batches(train_set, order, steps, cfg.batch_size, workers)):
             terms = train_step(step_model, optimizer, loss_fn, batch, cfg, precision, dev)
             for k in sums:
                 sums[k] += float(terms[k].detach())
@@ -302,7 +315,9 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
         entry = {"epoch": epoch + 1, "lr": lr, "seconds": time.perf_counter() - t0,
                  "images": steps * cfg.batch_size, "precision": precision,
                  **{f"train_{k}": v / steps for k, v in sums.items()}}
-        last = epoch + 1 == cfg.epochs
+        out_of_time = (time_budget_s is not None
+                       and time.perf_counter() - started > time_budget_s)
+        last = epoch + 1 == cfg.epochs or out_of_time
         if has_val and ((epoch + 1) % cfg.val_every == 0 or last):
             detector = GraspDetector.from_model(model, cfg.input_size, device=device,
                                                 precision=precision)
@@ -343,6 +358,8 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
             ckpt_path,
         )
         write_text_atomic(run_dir / "history.json", json.dumps(history, indent=2))
+        if out_of_time:
+            break
     bar.close()
     if not math.isfinite(entry.get("train_loss", 0.0)):
         raise ValueError("training diverged (non-finite loss)")

@@ -1,0 +1,76 @@
+"""The GPU training path, dry-run on the CPU: pack a dataset, run the device script with a tiny
+budget, and load the weight shards it writes."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from tests.test_perception import write_dataset
+from transplanter.perception.detector import GraspDetector, load_checkpoint
+from transplanter.perception.pack import pack
+from transplanter.perception.shards import join_shards, write_shards
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def test_pack_is_a_dataset_at_the_input_size(tmp_path):
+    src = write_dataset(tmp_path / "src", n_train=8, n_val=4, size=64)
+    record = pack([src], tmp_path / "pack", input_size=48)
+    assert record["samples"] == 12 and record["train"] == 8 and record["val"] == 4
+    from transplanter.perception.data import GraspDataset
+
+    a = GraspDataset(src, "val", 48)
+    b = GraspDataset(tmp_path / "pack", "val", 48)
+    for i in range(len(a)):
+        x, y = a[i], b[i]
+        assert torch.equal(x["region"], y["region"]) and x["empty"] == y["empty"]
+        assert torch.equal(x["angle_bin"], y["angle_bin"])
+        assert (x["image"].float() - y["image"].float()).abs().mean() < 4.0  # JPEG
+    with pytest.raises(ValueError, match="not empty"):
+        pack([src], tmp_path / "pack", input_size=48)
+    with pytest.raises(ValueError, match="max-mib"):
+        pack([src], tmp_path / "small", input_size=48, max_mib=0.001)
+
+
+def test_shards_round_trip_and_refuse_foreign_files(tmp_path):
+    ckpt = {"format": "x", "epoch": 3,
+            "model": {f"w{i}": torch.full((1000,), float(i)) for i in range(5)}}
+    paths = write_shards(ckpt, tmp_path / "w", max_mib=0.005)  # 4000 bytes a tensor: one each
+    assert len(paths) == 5 and all(p.stat().st_size < 16 * 2**20 for p in paths)
+    back = join_shards(tmp_path / "w")
+    assert back["epoch"] == 3 and all(torch.equal(back["model"][k], v)
+                                      for k, v in ckpt["model"].items())
+    paths[1].unlink()
+    with pytest.raises(ValueError, match="shard"):
+        join_shards(tmp_path / "w")
+
+
+def test_device_script_dry_run_on_the_cpu(tmp_path):
+    src = write_dataset(tmp_path / "src", n_train=16, n_val=4, size=64)
+    pack([src], tmp_path / "pack", input_size=48)
+    out = tmp_path / "out"
+    out.mkdir()
+    env = {**os.environ, "OUT": str(out), "PACK": str(tmp_path / "pack"), "MINUTES": "0.02",
+           "DEVICE": "cpu", "WORKERS": "0", "PYTHON": sys.executable,
+           "OMP_WAIT_POLICY": "PASSIVE"}
+    run = subprocess.run(["bash", str(ROOT / "tools" / "device_train.sh")], cwd=ROOT, env=env,
+                         capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert "epochs in" in run.stdout
+    shards = sorted((out / "weights").glob("weights-*.pt"))
+    assert shards and all(p.stat().st_size <= 16 * 2**20 for p in shards)
+    assert len(shards) >= 2  # the full LRGN in bf16 is about 29 MB
+    history = json.loads((out / "history.json").read_text())
+    assert history and history[-1]["epoch"] >= 1
+    ckpt = load_checkpoint(out / "weights")
+    assert ckpt["input_size"] == 48 and ckpt["stored_dtype"] == "bfloat16"
+    det = GraspDetector(out / "weights", precision="fp32")
+    crops = torch.randint(0, 255, (2, 64, 64, 3), dtype=torch.uint8).numpy()
+    assert len(det.detect(crops)) == 2
