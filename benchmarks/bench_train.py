@@ -3,7 +3,7 @@ loss, backward, Adam) for the steps that make training cheaper, each against the
 was (every crop decoded and warped from its 350 px files each step, angle logits upsampled to
 full size, eager network), measured in the same run.
 
-    .venv/bin/python benchmarks/bench_train.py --data data/train-128-r15
+    .venv/bin/python benchmarks/bench_train.py --data data/train-128 [--results docs/results.md]
 
 Rows: median images/s over --steps timed steps after --warmup steps (a torch.compile'd network
 compiles during its warm-up). The CPU's bf16 units are printed with the table: bf16 autocast is
@@ -22,6 +22,7 @@ from dataclasses import replace
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import torch  # noqa: E402
+from results_page import provenance, table, write_section  # noqa: E402
 
 from transplanter.perception.data import GraspDataset  # noqa: E402
 from transplanter.perception.loss import grasp_loss  # noqa: E402
@@ -75,25 +76,35 @@ def measure(data, cached, dense, compiled, batch, precision, steps, warmup, size
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--data", default="data/train-128-r15",
-                    help="a dataset folder of `transplanter dataset` (default data/train-128-r15)")
+    ap.add_argument("--data", default="data/train-128",
+                    help="a dataset folder of `transplanter dataset` (default data/train-128)")
     ap.add_argument("--steps", type=int, default=6, help="timed steps per row (default 6)")
     ap.add_argument("--warmup", type=int, default=3, help="untimed steps per row (default 3)")
     ap.add_argument("--input-size", type=int, default=128, help="network input px (default 128)")
+    ap.add_argument("--results", help="rewrite the 'train' section of this results page")
     args = ap.parse_args(argv)
     if not os.path.isfile(os.path.join(args.data, "manifest.csv")):
         print(f"bench_train: {args.data} is not a dataset folder; make one with `transplanter "
               f"dataset --out {args.data} --trays 15 --tray-type 128 --seed 1000`",
               file=sys.stderr)
         return 2
-    print(f"CPU: {os.cpu_count()} cores, {describe_cpu()}; torch {torch.__version__}, "
-          f"{torch.get_num_threads()} threads; input {args.input_size} px")
+    cpu = (f"{os.cpu_count()} cores, {describe_cpu()}; torch {torch.__version__}, "
+           f"{torch.get_num_threads()} threads; input {args.input_size} px")
+    print(f"CPU: {cpu}")
     print(f"{'training step':<52} {'img/s':>7} {'x base':>7}")
     base = None
+    rows = []
     for name, *row in ROWS:
         ips = measure(args.data, *row, args.steps, args.warmup, args.input_size)
         base = base or ips
+        rows.append((name, f"{ips:.2f}", f"{ips / base:.2f}"))
         print(f"{name:<52} {ips:7.2f} {ips / base:7.2f}", flush=True)
+    if args.results:
+        write_section(args.results, "train", "\n\n".join([
+            provenance(["python", "benchmarks/bench_train.py", "--data", args.data]),
+            f"CPU: {cpu}; median of {args.steps} steps after {args.warmup}.",
+            table(("training step", "images/s", "x as before"), rows)]))
+        print(f"results: {args.results} (section train)")
     return 0
 
 
