@@ -203,7 +203,7 @@ def grasp_depth_model(
             top = max(top, cfg.max_plant_height)
             parts.append(MeshPart("leaf", f"depth/head/unseen/r{r0}c{c0}/{name}", (r0, c0),
                                   *box_mesh(lo, hi), (1.0, 0.0, 0.0, 1.0)))
-    palm_low = z_soil - vcfg.insertion_depth + g.palm_bottom
+    palm_low = z_soil - vcfg.pick.insertion_depth + g.palm_bottom
     if palm_low - vcfg.palm_clearance <= cfg.max_plant_height:
         px, py = 0.5 * g.palm_size[0] + reach, 0.5 * g.palm_size[1] + reach
         corners = np.array([[x, y] + a * axis + b * normal for a in (-px, px) for b in (-py, py)])

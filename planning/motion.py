@@ -33,6 +33,7 @@ import ruckig
 from planning.config import check_positive, from_dict, require
 from planning.config import to_dict as _config_to_dict
 from planning.gripper import JOINT_NAMES, JointLimit, joint_limits
+from planning.pick import PickContract
 from planning.world_model import CellGeometry
 
 X, Y, Z, PHI, FL, FR = range(6)
@@ -82,7 +83,7 @@ class MotionConfig:
     v1: float = 0.3  # fast descent speed V1 down to point E (m/s)
     v2: float = 0.05  # slow approach speed V2 from E to the insertion depth (m/s)
     e_height: float = 0.01  # point E: where V1 hands over to V2, this far above the canopy top
-    insertion_depth: float = 0.025  # finger tips this far below the substrate surface at the grip
+    pick: PickContract = field(default_factory=PickContract)  # insertion depth of the grip
     closed_opening: float = 0.010  # opening between the fingers' inner faces when gripping
     lift_height: float = 0.12  # TCP height while carrying: the hanging plug clears every canopy
     lift_speed: float = 0.2  # maximum z speed pulling the plug out of the cell (m/s)
@@ -96,7 +97,7 @@ class MotionConfig:
                                       for k in ("velocity", "acceleration", "jerk")))
         check_positive(
             self,
-            "safe_height v1 v2 e_height insertion_depth closed_opening lift_height lift_speed "
+            "safe_height v1 v2 e_height closed_opening lift_height lift_speed "
             "release_opening",
         )
         require(self.v2 <= self.v1, "v2", f"must not exceed v1 = {self.v1}, got {self.v2}")
@@ -491,7 +492,7 @@ def plan_pick_and_place(
     z_safe = z_off + config.safe_height
     z_carry = z_off + config.lift_height
     z_e = z_off + canopy_top_z + config.e_height
-    z_insert = z_off + substrate_z - config.insertion_depth
+    z_insert = z_off + substrate_z - config.pick.insertion_depth
     x_W, y_W = p_WT[0] + x_T, p_WT[1] + y_T
     if place_pose[2] > z_carry:
         raise ValueError(f"place pose z = {place_pose[2]:.4f} m lies above the carry height "

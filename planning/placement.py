@@ -40,6 +40,7 @@ import numpy as np
 from planning.config import require
 from planning.grasp import TrayGrasp, wrap_grasp_angle
 from planning.gripper import GripperGeometry, gripper_geometry
+from planning.pick import PickContract
 from planning.verifier import VerifierConfig
 from planning.world_model import WorldModel
 
@@ -380,7 +381,6 @@ class RefineConfig:
     reach: float = 0.006  # the grasp centre moves at most this far along the closing direction
     max_shift: float = 0.005  # ... and at most this far across it
     max_angle: float = math.radians(30.0)  # the closing direction turns at most this far
-    min_opening: float = 0.004  # smallest opening between the finger inner faces
     count: int = 3  # refined grasps tried per rejected candidate, best first
     raster_cell: float = 0.0002  # smaller obstacle triangles count as grid squares this size (m)
     survey_slack: float = 0.0001  # with head captures: clearance asked less this (m) (see above)
@@ -398,7 +398,7 @@ class RefineConfig:
         return combos(REFINE_ANGLE_STEP * np.arange(-n, n + 1), self.shifts())
 
     def __post_init__(self) -> None:
-        for name in ("reach", "max_shift", "max_angle", "min_opening", "raster_cell",
+        for name in ("reach", "max_shift", "max_angle", "raster_cell",
                      "survey_slack", "retry_slack", "retry_shift"):
             value = getattr(self, name)
             require(math.isfinite(value) and value >= 0.0, name,
@@ -463,19 +463,18 @@ class GraspRefiner:
     projections of its leaf and stem triangles are gathered once; `see` adds those of another
     model of the same tray (a head capture's, which shows only the blades' surroundings).
 
-    clearance: the blades' least distance to a leaf or stem; margin: to the walls; insertion
-    depth: the tips' depth below the substrate (for_verifier takes them from a VerifierConfig).
-    The cells' geometry is the first model's."""
+    clearance: the blades' least distance to a leaf or stem; pick: the wall margin, the tips'
+    depth below the substrate and the smallest opening (for_verifier takes both from a
+    VerifierConfig). The cells' geometry is the first model's."""
 
-    def __init__(self, world: WorldModel, clearance: float, margin: float,
-                 insertion_depth: float, config: RefineConfig | None = None,
+    def __init__(self, world: WorldModel, clearance: float, pick: PickContract,
+                 config: RefineConfig | None = None,
                  gripper: GripperGeometry | None = None) -> None:
         self.world = world
         self.config = config or RefineConfig()
         self.gripper = gripper or gripper_geometry()
         self.clearance = float(clearance)
-        self.margin = float(margin)
-        self.insertion_depth = float(insertion_depth)
+        self.pick = pick
         self.triangles = np.zeros((0, 3, 2))
         self._combos = self.config.combos()
         self.see(world)
@@ -488,8 +487,8 @@ class GraspRefiner:
         """A refiner that holds the blades to what the verifier checks: its blade clearance
         (less `slack`, m: for a map that may place obstacles farther out than they are), wall
         margin and insertion depth."""
-        return cls(world, max(verifier.blade_clearance() - slack, 0.0), verifier.wall_margin,
-                   verifier.insertion_depth, config, gripper)
+        return cls(world, max(verifier.blade_clearance() - slack, 0.0), verifier.pick, config,
+                   gripper)
 
     def with_config(self, config: RefineConfig) -> GraspRefiner:
         """A refiner that knows the same triangles and searches with `config`."""
@@ -522,12 +521,12 @@ class GraspRefiner:
         x, y, phi, w = (float(v) for v in grasp)
         geo = self.world.cell(*cell)
         cfg, g = self.config, self.gripper
-        limit = geo.half_sides(geo.substrate_z - self.insertion_depth)  # at the tips
+        limit = geo.half_sides(geo.substrate_z - self.pick.insertion_depth)  # at the tips
         centre = np.asarray(geo.centre, dtype=float)[:2]
         # Only triangles over the cell's tip section can meet a blade that fits the cell.
         near = ((self.lo < centre + limit + 1e-4) & (self.hi > centre - limit - 1e-4)).all(axis=1)
-        blades = Blades(g.finger_thickness, 0.5 * g.finger_width, cfg.min_opening,
-                        g.max_opening, self.clearance, self.margin, centre, limit)
+        blades = Blades(g.finger_thickness, 0.5 * g.finger_width, self.pick.min_opening,
+                        g.max_opening, self.clearance, self.pick.wall_margin, centre, limit)
         # A blade that fits the cell lies within this of the anchor along the closing direction.
         reach = float(np.hypot(*limit)) + math.hypot(x - centre[0], y - centre[1])
         search = PlacementSearch(self.triangles[near], np.array([x, y]), phi, blades, reach,

@@ -5,7 +5,8 @@ leaf, stem, plug and wall of the whole tray (tray frame T, metres), one broadpha
 (DynamicAABBTree) per part kind. A grasp g = [x, y, phi, w] (planning.grasp.TrayGrasp, on the
 substrate surface of its cell) is executed as the motion of issue 3: travel with the tool point
 (TCP, at the finger tips) at `safe_height`, descend vertically with constant x, y, phi, w to
-`insertion_depth` below the substrate, close, lift. The verifier checks, and reports separately:
+`pick.insertion_depth` (planning.pick) below the substrate, close, lift. The verifier checks,
+and reports separately:
 
 1. approach: each finger blade's swept volume from the safe height down to the insertion depth.
    A vertical translation of a box sweeps exactly a taller box (python-fcl's continuousCollide
@@ -19,8 +20,8 @@ substrate surface of its cell) is executed as the motion of issue 3: travel with
    approach sweep). It must keep `closing_clearance` from every stem (no pinch) and leaf (a
    leaning stem's bud, a drooping cotyledon, a neighbour's leaf over the gap).
 3. landing: the blade sections at the substrate surface and at the tip depth lie inside the cell's
-   (tapered) cross-section at least `wall_margin` from its sides, from the cell geometry; the
-   blade sweeps are also tested against the wall meshes with FCL, at least `wall_margin` apart.
+   (tapered) cross-section at least `pick.wall_margin` from its sides, from the cell geometry; the
+   blade sweeps are also tested against the wall meshes with FCL, at least that margin apart.
    The tips must stay above the cell bottom.
 4. palm: the palm's swept volume over the descent keeps `palm_clearance` from every leaf and stem,
    and the palm's lower face at insertion depth is `palm_clearance` above the cell's canopy top.
@@ -49,6 +50,7 @@ import numpy as np
 
 from planning.grasp import TrayGrasp
 from planning.gripper import GripperGeometry, gripper_geometry
+from planning.pick import PickContract
 from planning.world_model import CellGeometry, MeshPart, WorldModel
 
 CHECKS = ("approach", "closing", "landing", "palm")
@@ -62,31 +64,26 @@ CLEARANCE_KINDS = ("leaf", "stem", "wall")
 class VerifierConfig:
     """How a pick is executed and how much room it needs. Metres, tray frame."""
 
-    insertion_depth: float = 0.025  # tips below the substrate surface when closing
+    pick: PickContract = field(default_factory=PickContract)  # insertion, leaf and wall room
     safe_height: float = 0.10  # tip height (tray z) of the travel between cells, above any canopy
     closing_stroke: float = 0.0003  # how far each blade slides inward to squeeze the plug
     closing_clearance: float = 0.0001  # least distance of the closing stroke to a stem or leaf
-    leaf_clearance: float = 0.0005  # least distance from a finger sweep to any leaf (sim's oracle)
     stem_clearance: float = 0.0005  # least distance from a finger sweep to any stem (no pinch)
-    wall_margin: float = 0.001  # least distance from a blade to a cell wall (sim's oracle)
     palm_clearance: float = 0.005  # least distance from the palm to leaves, stems, canopy top
     clearance_range: float = 0.005  # clearances are exact up to here, reported as this beyond
 
     def __post_init__(self) -> None:
         for name in (
-            "insertion_depth",
             "closing_stroke",
             "closing_clearance",
-            "leaf_clearance",
             "stem_clearance",
-            "wall_margin",
             "palm_clearance",
             "clearance_range",
         ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"VerifierConfig.{name} must be a finite value >= 0, got {value}")
-        largest = max(self.leaf_clearance, self.stem_clearance, self.wall_margin,
+        largest = max(self.pick.leaf_clearance, self.stem_clearance, self.pick.wall_margin,
                       self.palm_clearance, self.closing_clearance)
         if self.clearance_range < largest:
             raise ValueError(f"VerifierConfig.clearance_range ({self.clearance_range}) must be at "
@@ -97,7 +94,7 @@ class VerifierConfig:
     def blade_clearance(self) -> float:
         """The largest clearance (m) a finger blade is held to: to a leaf, to a stem, or over
         its closing stroke."""
-        return max(self.leaf_clearance, self.stem_clearance,
+        return max(self.pick.leaf_clearance, self.stem_clearance,
                    self.closing_clearance + self.closing_stroke)
 
     def closed_width(self, w: float) -> float:
@@ -258,7 +255,7 @@ class GraspVerifier:
     def _sweeps(self, grasp: TrayGrasp, cell: CellGeometry) -> list[_Sweep]:
         g, cfg = self.gripper, self.config
         t, fw, length = g.finger_thickness, g.finger_width, g.finger_length
-        z_ins = cell.substrate_z - cfg.insertion_depth
+        z_ins = cell.substrate_z - cfg.pick.insertion_depth
         z_top = max(cfg.safe_height, z_ins) + length
         wc = cfg.closed_width(grasp.w)
         sweeps = []
@@ -396,7 +393,8 @@ class GraspVerifier:
         nearest = {
             k: Clearance(reach if k in self._kinds else math.inf) for k in CLEARANCE_KINDS
         }
-        limits = {"leaf": cfg.leaf_clearance, "stem": cfg.stem_clearance, "wall": cfg.wall_margin}
+        limits = {"leaf": cfg.pick.leaf_clearance, "stem": cfg.stem_clearance,
+                  "wall": cfg.pick.wall_margin}
         # wall_margin is horizontal (as the landing check's); FCL measures normal to the wall,
         # which is tilted by the taper.
         slope = 0.5 * float(np.max(np.asarray(geo.opening) - np.asarray(geo.bottom))) / geo.depth
@@ -443,7 +441,7 @@ class GraspVerifier:
             nearest["wall"] = Clearance(wall_geo, f"r{rc[0]}c{rc[1]}/opening", "finger")
 
         if geo.canopy_top_z is not None:
-            palm_z = geo.substrate_z - cfg.insertion_depth + g.palm_bottom
+            palm_z = geo.substrate_z - cfg.pick.insertion_depth + g.palm_bottom
             gap = palm_z - geo.canopy_top_z
             if gap < cfg.palm_clearance - _TOL:
                 fail("palm", f"palm bottom {_mm(gap)} above the canopy top of "
@@ -462,10 +460,10 @@ class GraspVerifier:
         """Check the blade sections against the cell's tapered cross-section at the substrate and
         at the tips; return the smallest signed distance (m) of a blade corner to a side."""
         g, cfg = self.gripper, self.config
-        z_ins = geo.substrate_z - cfg.insertion_depth
+        z_ins = geo.substrate_z - cfg.pick.insertion_depth
         if z_ins < -geo.depth:
             fail("landing", f"tips {_mm(-geo.depth - z_ins)} below the cell bottom "
-                            f"(insertion depth {_mm(cfg.insertion_depth)})")
+                            f"(insertion depth {_mm(cfg.pick.insertion_depth)})")
         R = _rot_z(grasp.phi)[:2, :2]
         t, hw = g.finger_thickness, 0.5 * g.finger_width
         worst = math.inf
@@ -477,10 +475,10 @@ class GraspVerifier:
                 half = geo.half_sides(z)
                 inside = float(np.min(half[None, :] - np.abs(corners)))
                 worst = min(worst, inside)
-                if inside < cfg.wall_margin - _TOL:
+                if inside < cfg.pick.wall_margin - _TOL:
                     state = "outside" if inside < 0 else "within the wall margin of"
                     fail("landing", f"{element} {_mm(abs(inside))} {state} the cell opening "
-                                    f"at the {where} (needs {_mm(cfg.wall_margin)} inside)")
+                                    f"at the {where} (needs {_mm(cfg.pick.wall_margin)} inside)")
         return worst
 
     def grasp_model(self, grasp: Sequence[float], cell: tuple[int, int]) -> None:
@@ -518,20 +516,3 @@ class GraspVerifier:
                 if hits and hits[0][0] < out[kind].distance:
                     out[kind] = Clearance(hits[0][0], hits[0][1], element)
         return out
-
-
-def choose_grasp(
-    candidates: Sequence[Sequence[float]],
-    verifier: GraspVerifier,
-    cell: tuple[int, int] | None = None,
-) -> tuple[TrayGrasp | None, list[Verdict]]:
-    """The first of the ranked tray-frame candidates that the verifier accepts, with the verdicts
-    of every candidate tried (in order); (None, verdicts) when none passes: the cell is skipped
-    and flagged. Nothing unverified is ever returned."""
-    verdicts = []
-    for cand in candidates:
-        v = verifier.verify(cand, cell)
-        verdicts.append(v)
-        if v.ok:
-            return v.grasp, verdicts
-    return None, verdicts

@@ -55,7 +55,7 @@ class CellObstacles:
 
 def tip_half_side(world: TrayWorld, row: int, col: int) -> float:
     """Inner half-side (m) of the cell at the depth of the inserted finger tips."""
-    z_tip = world.contents(row, col).substrate_z - world.config.grasp_insertion_depth
+    z_tip = world.contents(row, col).substrate_z - world.config.pick.insertion_depth
     return world.tray.inner_half_side(z_tip)
 
 
@@ -93,8 +93,8 @@ def _cell_search(world: TrayWorld, row: int, col: int) -> PlacementSearch:
     assert seedling is not None
     gripper = gripper_geometry()
     tray = world.tray
-    blades = Blades(gripper.finger_thickness, 0.5 * gripper.finger_width, cfg.grasp_min_opening,
-                    gripper.max_opening, cfg.grasp_leaf_clearance, cfg.grasp_wall_margin,
+    blades = Blades(gripper.finger_thickness, 0.5 * gripper.finger_width, cfg.pick.min_opening,
+                    gripper.max_opening, cfg.pick.leaf_clearance, cfg.pick.wall_margin,
                     tray.cell_centre(row, col), tip_half_side(world, row, col))
     return PlacementSearch(cell_obstacles(world, row, col).triangles, seedling.stem_base[:2],
                            seedling.leaf_axis + 0.5 * math.pi, blades, 0.5 * tray.top_opening)
@@ -136,8 +136,8 @@ def oracle_candidates(world: TrayWorld, row: int, col: int) -> list[Grasp]:
 
 def grasp_clear(world: TrayWorld, row: int, col: int, grasp: Grasp) -> bool:
     """Whether a tray grasp's blades miss every leaf and stem around the cell (by at least
-    `grasp_leaf_clearance`) and fit inside the tapered cell at the tips with
-    `grasp_wall_margin`: the oracle's own exact test."""
+    `pick.leaf_clearance`) and fit inside the tapered cell at the tips with
+    `pick.wall_margin`: the oracle's own exact test."""
     x, y, phi, w = grasp
     return bool(shifted_grasps_clear(world, row, col, grasp, np.array([[x, y]]), 0.0)[0])
 
@@ -154,13 +154,13 @@ def shifted_grasps_clear(world: TrayWorld, row: int, col: int, grasp: Grasp, xy:
     limit = tip_half_side(world, row, col)
     x, y, phi, w = grasp
     moved = np.asarray(xy, dtype=float).reshape(-1, 2)
-    cl = cfg.grasp_leaf_clearance
+    cl = cfg.pick.leaf_clearance
     ok = blades_gap(cell_obstacles(world, row, col).triangles, grasp, cl, gripper, moved,
                     v_step) >= cl
     for inner0, inner1 in ((0.5 * w, 0.5 * w + t), (-0.5 * w - t, -0.5 * w)):
         clear = wall_clearance(moved, centre, phi, np.array([inner0]), np.array([inner1]),
                                half_v, limit)[:, 0]
-        ok &= clear >= cfg.grasp_wall_margin
+        ok &= clear >= cfg.pick.wall_margin
     return ok
 
 

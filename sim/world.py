@@ -10,12 +10,13 @@ radians; the tray sits in the world at X_WT (translation `p_WT`, no rotation).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from planning import config as config_io
 from planning.config import require
+from planning.pick import PickContract
 from planning.world_model import CellGeometry, MeshPart, WorldModel
 from sim import meshes
 from sim.seedling import Seedling, grow_seedling
@@ -72,10 +73,7 @@ class WorldConfig:
     bud_rgba: RGBA = (0.34, 0.60, 0.20, 1.0)  # mean heart bud colour
     substrate_rgba: RGBA = (0.30, 0.22, 0.15, 1.0)  # peat substrate colour
     tray_rgba: RGBA = (0.07, 0.07, 0.08, 1.0)  # black tray plastic
-    grasp_insertion_depth: float = 0.025  # oracle: finger tips this far below the substrate (m)
-    grasp_wall_margin: float = 0.001  # oracle: blade to tapered wall clearance at the tips (m)
-    grasp_leaf_clearance: float = 0.0005  # oracle: blade to leaf / stem clearance (m)
-    grasp_min_opening: float = 0.004  # oracle: smallest opening between the fingers (m)
+    pick: PickContract = field(default_factory=PickContract)  # the oracle's grasps keep to it
     label_region_radius: float = 0.0015  # labels: graspable region around the oracle point (m)
 
     def __post_init__(self) -> None:
@@ -91,12 +89,10 @@ class WorldConfig:
             value = getattr(self, name)
             require(0.0 <= value <= 1.0, name, f"must be a probability in [0, 1], got {value}")
         for name in ("stem_tilt_max", "stem_bow_max", "stem_offset_sigma",
-                     "cotyledon_opposite_jitter", "colour_variation", "grasp_wall_margin",
-                     "grasp_leaf_clearance"):
+                     "cotyledon_opposite_jitter", "colour_variation"):
             value = getattr(self, name)
             require(math.isfinite(value) and value >= 0.0, name, f"must be >= 0, got {value}")
-        for name in ("stem_tilt_exponent", "leaf_thickness", "grasp_insertion_depth",
-                     "grasp_min_opening", "label_region_radius"):
+        for name in ("stem_tilt_exponent", "leaf_thickness", "label_region_radius"):
             value = getattr(self, name)
             require(math.isfinite(value) and value > 0.0, name, f"must be > 0, got {value}")
         require(self.stem_tilt_max < math.radians(45.0), "stem_tilt_max",

@@ -65,7 +65,7 @@ def blade_boxes_hit(world, row, col, grasp, points):
     d = points[:, :2] - [x, y]
     u = d[:, 0] * math.cos(phi) + d[:, 1] * math.sin(phi)
     v = -d[:, 0] * math.sin(phi) + d[:, 1] * math.cos(phi)
-    z_tip = world.contents(row, col).substrate_z - world.config.grasp_insertion_depth
+    z_tip = world.contents(row, col).substrate_z - world.config.pick.insertion_depth
     common = (points[:, 2] >= z_tip) & (np.abs(v) <= half)
     plus = common & (u >= 0.5 * w) & (u <= 0.5 * w + t)
     minus = common & (u <= -0.5 * w) & (u >= -0.5 * w - t)
@@ -135,16 +135,16 @@ def test_oracle_follows_the_labelling_principles(trays):
             s = cell.seedling
             x, y, phi, w = grasp
             assert 0.0 <= phi < math.pi
-            assert cfg.grasp_min_opening <= w <= GRIPPER.max_opening
+            assert cfg.pick.min_opening <= w <= GRIPPER.max_opening
             perpendicular += angle_distance(phi, s.leaf_axis + 0.5 * math.pi) < math.radians(1.5)
             centre = tray.cell_centre(cell.row, cell.col)
             # Landing points (both blade sections at the substrate) inside the opening, and
             # the whole blade inside the tapered cell at its tip with the margin.
             half_s = tray.inner_half_side(cell.substrate_z)
-            half_tip = tray.inner_half_side(cell.substrate_z - cfg.grasp_insertion_depth)
+            half_tip = tray.inner_half_side(cell.substrate_z - cfg.pick.insertion_depth)
             off = np.abs(blade_corners(grasp) - centre).max()
             if grasp_clear(world, cell.row, cell.col, grasp):
-                assert off <= half_tip - cfg.grasp_wall_margin + 1e-9
+                assert off <= half_tip - cfg.pick.wall_margin + 1e-9
             assert off < half_s
             # The grasp point stays near the stem base (the seedling centre).
             assert math.hypot(x - s.stem_base[0], y - s.stem_base[1]) < 0.5 * tray.top_opening
@@ -161,7 +161,7 @@ def test_oracle_is_centred_on_an_upright_centred_seedling():
         assert math.hypot(x - s.stem_base[0], y - s.stem_base[1]) < 4e-4
         assert angle_distance(phi, s.leaf_axis + 0.5 * math.pi) < 1e-9
         # Both blades clear the stem: the stem lies between the inner faces.
-        assert 0.5 * w > s.stem_radius + cfg.grasp_leaf_clearance
+        assert 0.5 * w > s.stem_radius + cfg.pick.leaf_clearance
 
 
 def test_candidates_start_with_the_oracle_and_are_distinct(trays):

@@ -154,7 +154,7 @@ def test_two_speed_approach(v1):
     assert traj.sample(t_e)[0][2] == pytest.approx(z_e, abs=1e-9)
     # Before the grip the fingers are at the insertion depth.
     q_grip = traj.sample(traj.phase("close").t_start)[0]
-    assert q_grip[2] == pytest.approx(P_WT[2] + CELL.substrate_z - config.insertion_depth)
+    assert q_grip[2] == pytest.approx(P_WT[2] + CELL.substrate_z - config.pick.insertion_depth)
 
 
 def test_phases_and_cycle_time_chain():

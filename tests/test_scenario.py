@@ -22,8 +22,18 @@ def test_default_is_a_128_cell_lrgn_tray():
     assert s.perception.mode == "lrgn" and s.verify == "truth"
     assert s.destination_tray_type() == 50
     v = s.verifier_config()
-    assert v.insertion_depth == s.motion.insertion_depth
+    assert v.pick == s.motion.pick == s.world.pick == s.pick
     assert v.safe_height == s.motion.safe_height
+
+
+def test_one_pick_contract_for_world_verifier_and_motion():
+    s = scenario_from_dict({"pick": {"insertion_depth": 0.02, "leaf_clearance": 0.0007}})
+    assert s.world.pick == s.verifier_config().pick == s.motion.pick == s.pick
+    assert s.pick.insertion_depth == 0.02 and s.pick.leaf_clearance == 0.0007
+    assert scenario_from_dict(s.to_dict()) == s
+    for section in ("world", "verifier", "motion"):
+        with pytest.raises(ValueError, match=f"^{section}.pick: is set by pick"):
+            scenario_from_dict({section: {"pick": {"wall_margin": 0.002}}})
 
 
 def test_yaml_round_trip(tmp_path):
@@ -44,7 +54,8 @@ def test_overrides_are_validated():
 
 
 @pytest.mark.parametrize("data, field", [
-    ({"motion": {"insertion_depth": 0.045}}, "motion.insertion_depth"),  # deeper than the cell
+    ({"pick": {"insertion_depth": 0.045}}, "pick.insertion_depth"),  # deeper than the cell
+    ({"pick": {"min_opening": 0.0}}, "pick.min_opening"),
     ({"motion": {"x_velocity": 0.0}}, "motion.x_velocity"),
     ({"motion": {"finger_jerk": -5.0}}, "motion.finger_jerk"),
     ({"motion": {"safe_height": 0.05, "lift_height": 0.2}}, "motion.safe_height"),
@@ -99,6 +110,6 @@ def test_fixed_opening_fits_the_cell(tray_type):
     s = default_scenario(tray_type=tray_type)
     w = fixed_opening(s)
     tray = tray_standard(tray_type)
-    z_tip = -s.world.substrate_depth_range[1] - s.motion.insertion_depth
+    z_tip = -s.world.substrate_depth_range[1] - s.pick.insertion_depth
     assert 0 < w <= s.perception.fixed_opening_fraction * tray.top_opening
     assert w + 2 * gripper_geometry().finger_thickness < 2 * tray.inner_half_side(z_tip)

@@ -143,7 +143,7 @@ def test_command_line_report_and_no_overwrite(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("text, field", [
-    ("motion: {insertion_depth: 0.05}\n", "motion.insertion_depth"),
+    ("pick: {insertion_depth: 0.05}\n", "pick.insertion_depth"),
     ("motion: {z_velocity: 0}\n", "motion.z_velocity"),
     ("perception: {mode: magic}\n", "perception.mode"),
     ("wrold: {}\n", "wrold"),

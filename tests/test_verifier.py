@@ -8,7 +8,10 @@ import pytest
 
 from planning.grasp import TrayGrasp
 from planning.gripper import gripper_geometry
-from planning.verifier import GraspVerifier, VerifierConfig, choose_grasp
+from planning.pick import PickContract
+from planning.placement import RefineConfig
+from planning.selection import GraspSelector
+from planning.verifier import GraspVerifier, VerifierConfig
 from planning.world_model import CellGeometry, MeshPart, WorldModel
 
 PITCH = 0.034
@@ -146,7 +149,8 @@ def test_leaf_closer_than_the_clearance_is_rejected(clean_world):
     assert any(r.startswith("closing: left finger 3.7 mm from leaf r1c1/cotyledon")
                and "needs 3.8 mm" in r for r in v.reasons)
     # 4.5 mm of the approach rejects it on both.
-    v = GraspVerifier(clean_world, config=VerifierConfig(leaf_clearance=0.0045)).verify(
+    pick = PickContract(leaf_clearance=0.0045)
+    v = GraspVerifier(clean_world, config=VerifierConfig(pick=pick)).verify(
         centre_grasp((1, 1)), (1, 1))
     assert not v.checks["approach"]
     assert any(r.startswith("approach: left finger 4.0 mm from leaf") for r in v.reasons)
@@ -234,7 +238,7 @@ def test_opening_beyond_the_gripper_and_bad_input(clean_world):
     with pytest.raises(ValueError, match="outside the 3 x 3 tray"):
         ver.verify(centre_grasp((1, 1)), (5, 1))
     with pytest.raises(ValueError, match="insertion_depth"):
-        VerifierConfig(insertion_depth=-0.01)
+        VerifierConfig(pick=PickContract(insertion_depth=-0.01))
 
 
 def test_cell_inferred_from_the_grasp_point(clean_world):
@@ -242,15 +246,14 @@ def test_cell_inferred_from_the_grasp_point(clean_world):
     assert v.cell == (2, 0) and v.ok
 
 
-def test_choose_grasp_returns_first_verified_or_none(clean_world):
-    ver = GraspVerifier(clean_world)
+def test_selection_without_refinement_takes_the_first_verified_or_none(clean_world):
+    selector = GraspSelector(GraspVerifier(clean_world), RefineConfig(enabled=False))
     bad = centre_grasp((1, 1), phi=math.pi / 2)
     good = centre_grasp((1, 1), phi=0.1)
-    g, verdicts = choose_grasp([bad, good, bad], ver, (1, 1))
-    assert g == good and [v.ok for v in verdicts] == [False, True]
-    g, verdicts = choose_grasp([bad, bad], ver, (1, 1))
-    assert g is None and len(verdicts) == 2 and not any(v.ok for v in verdicts)
-    assert choose_grasp([], ver, (1, 1)) == (None, [])
+    s = selector.select((1, 1), [bad, good, bad], lambda g, cell: g)
+    assert s.grasp == good and s.plan == good and s.verdict.ok and s.tried == 2
+    s = selector.select((1, 1), [bad, bad], lambda g, cell: g)
+    assert s.grasp is None and s.tried == 2 and s.skip == "not verified"
 
 
 def test_verify_tray_matches_single_verifies(clean_world):

@@ -170,7 +170,7 @@ class PlaceSchedule:
         x, y = self.xy(i)
         x, y = x + offset[0], y + offset[1]  # no rotation in the carry: the offset is kept
         m = self.scenario.motion
-        plug_below_tcp = source_depth + substrate_z - m.insertion_depth
+        plug_below_tcp = source_depth + substrate_z - m.pick.insertion_depth
         z = (self.p_WD[2] - self.tray.depth + self.scenario.destination.place_clearance
              + plug_below_tcp)
         return (x, y, float(z), float(phi)), rnd

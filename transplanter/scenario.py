@@ -2,12 +2,12 @@
 
 A scenario names everything `transplanter simulate` needs: how the tray is grown (sim.world), the
 camera and the Drake scene (sim.camera, sim.scene), the pick-and-place motion (planning.motion),
-the verifier's clearances (planning.verifier; its insertion depth and safe height are the
-motion's), the perception and verification modes, the
-destination of the plugs, the cell order and the damage audit. Every field has a default (the
-built-in default scenario is a 128-cell pepper tray); `load_scenario(path)` reads a YAML file
-with planning.config, so an unknown key, a wrong type or an impossible value is a one-line
-ValueError naming the field (e.g. `motion.insertion_depth: ...`).
+the verifier's clearances (planning.verifier; its safe height is the motion's), the pick contract
+(planning.pick: one for the oracle's labels, the verifier, refinement and the motion), the
+perception and verification modes, the destination of the plugs, the cell order and the damage
+audit. Every field has a default (the built-in default scenario is a 128-cell pepper tray);
+`load_scenario(path)` reads a YAML file with planning.config, so an unknown key, a wrong type or
+an impossible value is a one-line ValueError naming the field (e.g. `pick.insertion_depth: ...`).
 
 SI units throughout (m, rad, s); the YAML is the same numbers a person can edit.
 """
@@ -20,6 +20,7 @@ from pathlib import Path
 
 from planning.config import from_dict, load_yaml, require, to_dict
 from planning.motion import MotionConfig
+from planning.pick import PickContract
 from planning.placement import RefineConfig
 from planning.verification import DEPTH_SOURCES, VERIFY_MODES
 from planning.verifier import VerifierConfig
@@ -116,6 +117,7 @@ class Scenario:
     """One full-system run (see the module docstring)."""
 
     seed: int = 0  # the tray's seed (sim.world.grow_tray)
+    pick: PickContract = field(default_factory=PickContract)  # world, verifier, motion keep to it
     world: WorldConfig = field(default_factory=WorldConfig)  # the source tray and its seedlings
     camera: CameraConfig = field(default_factory=CameraConfig)  # the overhead camera
     scene: SceneConfig = field(default_factory=lambda: SceneConfig(time_step=DEFAULT_TIME_STEP))
@@ -148,17 +150,22 @@ class Scenario:
             require(math.isfinite(value) and value > 0.0, name, f"must be > 0 s, got {value}")
         require(self.control_period >= self.scene.time_step, "control_period",
                 f"must be >= scene.time_step = {self.scene.time_step}, got {self.control_period}")
+        for name in ("world", "verifier", "motion"):
+            section = getattr(self, name)
+            require(section.pick in (PickContract(), self.pick), f"{name}.pick",
+                    f"is set by pick (one contract for the oracle, the verifier and the motion); "
+                    f"leave it out, got {section.pick}")
+            object.__setattr__(self, name, replace(section, pick=self.pick))
         tray = tray_standard(self.world.tray_type)
-        deepest = self.world.substrate_depth_range[1] + self.motion.insertion_depth
-        require(deepest < tray.depth, "motion.insertion_depth",
-                f"{self.motion.insertion_depth} m below a substrate up to "
+        deepest = self.world.substrate_depth_range[1] + self.pick.insertion_depth
+        require(deepest < tray.depth, "pick.insertion_depth",
+                f"{self.pick.insertion_depth} m below a substrate up to "
                 f"{self.world.substrate_depth_range[1]} m deep reaches {deepest:.4f} m, deeper "
                 f"than the {self.world.tray_type}-cell tray's {tray.depth:.4f} m cells")
-        for name in ("insertion_depth", "safe_height"):
-            mine, default = getattr(self.verifier, name), getattr(VerifierConfig(), name)
-            require(mine in (default, getattr(self.motion, name)), f"verifier.{name}",
-                    f"is set by motion.{name} (one number for the plan and its check); "
-                    f"leave it out, got {mine}")
+        mine, default = self.verifier.safe_height, VerifierConfig().safe_height
+        require(mine in (default, self.motion.safe_height), "verifier.safe_height",
+                f"is set by motion.safe_height (one number for the plan and its check); "
+                f"leave it out, got {mine}")
         require(self.head_camera.height_above_tray > self.motion.safe_height,
                 "head_camera.height_above_tray",
                 f"must be above the travel height motion.safe_height = {self.motion.safe_height} "
@@ -178,10 +185,9 @@ class Scenario:
         return 50 if source.top_opening <= tray_standard(50).top_opening else source.cells
 
     def verifier_config(self) -> VerifierConfig:
-        """The verifier's config: this scenario's `verifier` section with the motion's insertion
-        depth and safe height (the fingers close by its `closing_stroke`, planner_system)."""
-        return replace(self.verifier, insertion_depth=self.motion.insertion_depth,
-                       safe_height=self.motion.safe_height)
+        """The verifier's config: this scenario's `verifier` section with the motion's safe
+        height (the fingers close by its `closing_stroke`, planner_system)."""
+        return replace(self.verifier, safe_height=self.motion.safe_height)
 
     def with_overrides(self, *, tray_type: int | None = None, seed: int | None = None,
                        perception: str | None = None, verify: str | None = None,
