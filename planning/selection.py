@@ -10,9 +10,8 @@ no verifier at all (verification off: the candidates in rank order). Tray frame 
 radians.
 
 Given the tray camera's survey (planning.depth_model.survey_model: the surfaces seen from
-above), a verifier that checks each grasp on views taken for it (the head camera) is spared
-the grasps the survey already rules out, and its refiners see beyond those views: see
-GraspSelector.
+above), the candidates it already rules out are not verified (a head-camera verifier takes no
+views for them), and refiners see beyond the verifier's views: see GraspSelector.
 """
 
 from __future__ import annotations
