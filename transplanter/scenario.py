@@ -55,7 +55,7 @@ class PerceptionConfig:
 
     mode: str = "lrgn"  # lrgn, oracle or fixed
     weights: str = DEFAULT_WEIGHTS  # LRGN checkpoint (relative: from the repository root)
-    precision: str = "bf16"  # LRGN inference precision: bf16 (fast on AMX CPUs) or fp32
+    precision: str = "auto"  # LRGN inference: auto (bf16 only with AMX / AVX512-BF16), bf16, fp32
     candidates: int = 5  # ranked candidates per cell handed to the verifier (LRGN: region peaks)
     angles_per_peak: int = 3  # LRGN: best angle classes tried at each region peak, best first
     crop_size: int = 350  # cell crop side (px), the paper's
@@ -66,8 +66,8 @@ class PerceptionConfig:
     def __post_init__(self) -> None:
         require(self.mode in PERCEPTION_MODES, "mode",
                 f"must be one of {', '.join(PERCEPTION_MODES)}, got {self.mode!r}")
-        require(self.precision in ("bf16", "fp32"), "precision",
-                f"must be bf16 or fp32, got {self.precision!r}")
+        require(self.precision in ("auto", "bf16", "fp32"), "precision",
+                f"must be auto, bf16 or fp32, got {self.precision!r}")
         require(self.candidates >= 1, "candidates", f"must be >= 1, got {self.candidates}")
         require(self.angles_per_peak >= 1, "angles_per_peak",
                 f"must be >= 1, got {self.angles_per_peak}")
