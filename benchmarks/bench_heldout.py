@@ -1,0 +1,68 @@
+"""LRGN's accuracy on held-out dataset folders, under both protocols, for one or more weights.
+
+    .venv/bin/python benchmarks/bench_heldout.py --weights models/lrgn/weights.pt [OTHER ...]
+        --data data/test-128 data/test-72 data/test-50 data/test-32 [--results docs/results.md]
+
+One row per weights and folder: the tray type, seedlings, accuracy at Jaccard 0.25 and 0.40
+against the label's reference grasp and against any grasp of its region (the paper's
+pixel-level reading; perception/evaluate.py), edge-cell accuracy and the empty-cell precision
+and recall. Every cell of each folder is scored (held-out folders are grown from seeds no
+training used).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+from results_page import provenance, table, write_section  # noqa: E402
+
+from transplanter.perception.detector import GraspDetector  # noqa: E402
+from transplanter.perception.evaluate import evaluate_split  # noqa: E402
+
+HEADER = ("weights", "tray", "seedlings", "ref 0.25", "ref 0.40", "region 0.25", "region 0.40",
+          "edge (ref)", "empty P", "empty R")
+
+
+def pct(x) -> str:
+    return "n/a" if x is None else f"{100 * x:.1f} %"
+
+
+def row(weights: str, data: Path, r: dict) -> tuple:
+    meta = data / "dataset.json"
+    tray = json.loads(meta.read_text()).get("tray_type", "?") if meta.is_file() else "?"
+    a, g = r["accuracy"], r["accuracy_region"]
+    return (weights, tray, r["counts"]["seedlings"], pct(a["0.25"]), pct(a["0.40"]),
+            pct(g["0.25"]), pct(g["0.40"]), pct(r["edge_accuracy"]), pct(r["empty_precision"]),
+            pct(r["empty_recall"]))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--weights", nargs="+", required=True, help="weights files or shard folders")
+    ap.add_argument("--data", nargs="+", required=True, type=Path, help="held-out folders")
+    ap.add_argument("--results", help="rewrite the 'heldout' section of this results page")
+    args = ap.parse_args(argv)
+    rows = []
+    for w in args.weights:
+        detector = GraspDetector(w)
+        for d in args.data:
+            rows.append(row(w, d, evaluate_split(detector, d, "all", progress=False)))
+            print(" | ".join(str(c) for c in rows[-1]), flush=True)
+    text = table(HEADER, rows)
+    print(text)
+    if args.results:
+        write_section(args.results, "heldout", "\n\n".join([
+            provenance(["python", "benchmarks/bench_heldout.py", "--weights", *args.weights,
+                        "--data", *map(str, args.data)]), text]))
+        print(f"results: {args.results} (section heldout)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
