@@ -1,6 +1,7 @@
 """Ship a trained run: copy its weights into models/lrgn/ and write the model card from facts.
 
-    .venv/bin/python -m transplanter.perception.model_card --run RUN --test DIR [--out models/lrgn]
+    .venv/bin/python -m transplanter.perception.model_card --run RUN --test DIR [DIR ...]
+        [--out models/lrgn] [--prior-minutes M]
 
 The card is assembled only from files: the training dataset's dataset.json (tray type, seed,
 trays), RUN/train_config.json (the recipe), RUN/history.json (epochs, time, validation) and a
@@ -17,17 +18,19 @@ from pathlib import Path
 import torch
 
 from planning.atomic import atomic_path, write_text_atomic
-from transplanter.perception.detector import load_checkpoint
-from transplanter.perception.evaluate import evaluate, format_report
+from transplanter.perception.detector import GraspDetector, load_checkpoint
+from transplanter.perception.evaluate import evaluate, evaluate_split, format_report
 from transplanter.perception.precision import describe_cpu
+from transplanter.perception.train import portable_path
 
 
 def _dataset_facts(data_dir: Path) -> dict:
     meta_path = data_dir / "dataset.json"
     meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
     rows = (data_dir / "manifest.csv").read_text().splitlines()[1:]
-    return {"dir": str(data_dir), "seed": meta.get("seed"), "tray_type": meta.get("tray_type"),
-            "cells": len(rows), "trays": len({r.split(",")[1] for r in rows})}
+    return {"dir": portable_path(data_dir), "seed": meta.get("seed"),
+            "tray_type": meta.get("tray_type"), "cells": len(rows),
+            "trays": len({r.split(",")[1] for r in rows})}
 
 
 def compact_weights(ckpt: dict) -> dict:
@@ -56,25 +59,49 @@ def _recipe(cfg: dict) -> str:
             f"{cfg['precision']}, loss weights {cfg['loss']}, seed {cfg['seed']}{warm}")
 
 
-def write_model_card(run: Path, test_dir: Path, out: Path, speed_repeats: int = 3,
+def _heldout_row(facts: dict, r: dict) -> str:
+    a, g = r["accuracy"], r["accuracy_region"]
+
+    def pct(x):
+        return "n/a" if x is None else f"{100 * x:.2f}%"
+
+    return (f"| `{facts['dir']}` | {facts['tray_type']} | {r['counts']['seedlings']} | "
+            f"{pct(a['0.25'])} | {pct(g['0.25'])} | {pct(a['0.40'])} | {pct(g['0.40'])} | "
+            f"{pct(r['empty_precision'])} | {pct(r['empty_recall'])} |")
+
+
+def write_model_card(run: Path, test_dirs: list[Path], out: Path, speed_repeats: int = 3,
                      prior_minutes: float | None = None) -> Path:
-    """Copy RUN/weights.pt to OUT/weights.pt, evaluate it on TEST_DIR, write OUT/MODEL_CARD.md
-    and OUT/evaluation.json; returns the card's path. prior_minutes: the training time of the
-    weights a warm-started run began from (0 for a run from scratch)."""
+    """Copy RUN/weights.pt to OUT/weights.pt, evaluate it on every held-out folder (the first
+    in full, with speed), write OUT/MODEL_CARD.md and OUT/evaluation.json (the first folder's
+    figures, and "held_out": every folder's); returns the card's path. prior_minutes: the
+    training time of the weights a warm-started run began from (0 for a run from scratch)."""
+    test_dirs = [Path(d) for d in ([test_dirs] if isinstance(test_dirs, (str, Path))
+                                   else test_dirs)]
+    test_dir = test_dirs[0]
     weights = run / "weights.pt"
     ckpt = load_checkpoint(weights)
     cfg = json.loads((run / "train_config.json").read_text())
     history = json.loads((run / "history.json").read_text())
     train_facts = [_dataset_facts(d) for d in _data_dirs(ckpt) if d.is_dir()]
-    test_facts = _dataset_facts(test_dir)
+    all_test = [_dataset_facts(d) for d in test_dirs]
+    test_facts = all_test[0]
     for f in train_facts:
-        if f["seed"] is not None and (f["seed"], f["tray_type"]) == (test_facts["seed"],
-                                                                      test_facts["tray_type"]):
-            raise ValueError(f"test dataset {test_dir} has the training seed {f['seed']}")
+        for t in all_test:
+            if f["seed"] is not None and (f["seed"], f["tray_type"]) == (t["seed"],
+                                                                          t["tray_type"]):
+                raise ValueError(f"test dataset {t['dir']} has the training seed {f['seed']}")
     out.mkdir(parents=True, exist_ok=True)
     with atomic_path(out / "weights.pt") as tmp:
         torch.save(compact_weights(ckpt), tmp)
     result = evaluate(out / "weights.pt", test_dir, "all", speed_repeats, progress=True)
+    detector = GraspDetector(out / "weights.pt")
+    held = {test_facts["dir"]: result, **{
+        f["dir"]: evaluate_split(detector, d, "all", progress=True)
+        for f, d in zip(all_test[1:], test_dirs[1:], strict=True)}}
+    result["held_out"] = {k: {key: v[key] for key in ("accuracy", "accuracy_region", "counts",
+                                                       "empty_precision", "empty_recall")}
+                          for k, v in held.items()}
     write_text_atomic(out / "evaluation.json", json.dumps(result, indent=2) + "\n")
     minutes = sum(h["seconds"] for h in history) / 60.0
     if prior_minutes is None and not cfg.get("init"):
@@ -100,9 +127,9 @@ def write_model_card(run: Path, test_dir: Path, out: Path, speed_repeats: int = 
         "## Data",
         "",
         *train_lines,
-        f"- Held-out test: `{test_facts['dir']}`, {test_facts['trays']} trays of "
-        f"{test_facts['tray_type']} cells, dataset seed {test_facts['seed']} (never used for "
-        f"training), {test_facts['cells']} cells, all scored.",
+        *[f"- Held-out test: `{t['dir']}`, {t['trays']} trays of {t['tray_type']} cells, "
+          f"dataset seed {t['seed']} (never used for training), {t['cells']} cells, all scored."
+          for t in all_test],
         "",
         "## Recipe",
         "",
@@ -119,7 +146,13 @@ def write_model_card(run: Path, test_dir: Path, out: Path, speed_repeats: int = 
         "",
         "## Evaluation on the held-out test trays",
         "",
-        f"`transplanter evaluate --data {test_dir} --weights {out / 'weights.pt'} --split all`:",
+        "| held-out folder | tray | seedlings | reference 0.25 | region 0.25 | reference 0.40 "
+        "| region 0.40 | empty precision | empty recall |",
+        "|---|---|---|---|---|---|---|---|---|",
+        *[_heldout_row(t, held[t["dir"]]) for t in all_test],
+        "",
+        f"`transplanter evaluate --data {test_facts['dir']} --weights "
+        f"{portable_path(out / 'weights.pt')}` (the folder is scored whole):",
         "",
         "```",
         format_report(result),
@@ -140,7 +173,8 @@ def write_model_card(run: Path, test_dir: Path, out: Path, speed_repeats: int = 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--run", required=True, type=Path, help="run folder of `transplanter train`")
-    ap.add_argument("--test", required=True, type=Path, help="held-out dataset folder")
+    ap.add_argument("--test", required=True, type=Path, nargs="+",
+                    help="held-out dataset folders (the first is reported in full)")
     ap.add_argument("--out", type=Path, default=Path("models/lrgn"))
     ap.add_argument("--speed-repeats", type=int, default=3)
     ap.add_argument("--prior-minutes", type=float, default=None,
