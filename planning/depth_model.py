@@ -1,40 +1,25 @@
 """Depth world models of the whole tray: what a real machine can know of it from the tray
-camera's depth image.
+camera's depth image (metres along the optical axis). Tray frame T, metres (planning.frames).
 
-`depth_world_model(depth, camera, tray)` (depth_source overhead) turns a depth image
-(metres along the optical axis) into a WorldModel of every cell that planning.verifier checks
-exactly like the ground truth; `survey_model` makes a map of the surfaces seen from it, where the
-refiner looks for placements with head-camera verification (planning.head_depth, which builds
-its own models on the height fields made here). `depth_world_model`:
+`depth_world_model(depth, camera, tray)` (depth_source overhead) returns a WorldModel of every
+cell that planning.verifier checks exactly like the ground truth; `survey_model` maps the
+surfaces seen, where the refiner looks for placements with head-camera verification
+(planning.head_depth builds its own models on the height fields made here). The model:
 
-* the tray's known geometry is kept from `tray` (a real machine knows its tray standard): the
-  cells' centres, openings, bottoms and depths, and the wall meshes;
-* each cell's substrate level is measured: a low percentile of the heights seen over the cell's
-  bottom cross-section (the lowest visible surface there is the soil);
-* everything standing above the known surfaces (the substrate inside a cell, the rim and deck
-  elsewhere) is an obstacle of kind "leaf": a camera cannot tell a leaf from a stem, so both get
-  the tighter of the two treatments;
-* obstacles are height-field triangle meshes, one per cell tile, made from the image grid
-  (pooled to `block` pixels). Every grid quad with an obstacle corner is kept, so the quads that
-  join a leaf's edge to the soil behind it ("bridging" triangles at depth discontinuities) close
-  volume the camera cannot see: whatever hides under or behind a leaf, a bud or a stem lies
-  inside that sheet, and a vertical finger sweep that reaches it must cross the sheet.
-  Seen obliquely, a 50 mm stem 0.2 m off the optical axis casts a 20 mm shadow on the soil, all
-  of it solid here, so grasps that hug a stem are often rejected: that is the price of never
-  accepting what the truth rejects (the false-reject rate is measured in
-  benchmarks/bench_verify.py). `occlusion_reach` pulls each bridge in to that distance behind
-  its occluding edge instead (a shadow's far end taken as empty): fewer false rejects, but a
-  tilted stem hidden in a shadow is then missed; measured, it accepted grasps the truth rejects.
-  The substrate itself is no obstacle (the fingers go into it), nor are the walls' own surfaces
-  (they are the known walls).
-* a cell whose column above the opening (up to `max_plant_height`) leaves the image cannot be
-  verified from it: it gets a solid box "depth/unseen/r<row>c<col>" over its opening, so every
-  grasp there is rejected (at the default camera this is the tray's outer columns, where leaves
-  rise out of the field of view).
+* keeps the tray's known geometry from `tray` (cells, openings, bottoms, depths, wall meshes);
+* measures each cell's substrate level as a low percentile of the heights over its bottom
+  cross-section; the substrate and the walls' own surfaces are no obstacle;
+* makes everything above the known surfaces an obstacle of kind "leaf" (a camera cannot tell a
+  leaf from a stem, so both get the tighter treatment): height-field meshes per cell tile, on
+  the image grid pooled to `block` pixels, keeping every quad with an obstacle corner, so the
+  "bridging" quads at depth discontinuities close the volume the camera cannot see
+  (`occlusion_reach` shortens them; see docs/DESIGN.md);
+* puts a solid box "depth/unseen/r<row>c<col>" over a cell whose column up to
+  `max_plant_height` leaves the image, so every grasp there is rejected.
 
-Conservative on purpose: each block takes the nearest depth of its pixels, and obstacle blocks
-are grown by `dilate` blocks in the image (a min filter of their depth), so the model's
-obstacles reach at least as far as the truth's. Tray frame T, metres (planning.frames).
+Conservative on purpose (never accept what the truth rejects): each block takes the nearest
+depth of its pixels and obstacle blocks grow by `dilate` blocks, so the model's obstacles reach
+at least as far as the truth's.
 """
 
 from __future__ import annotations

@@ -47,10 +47,9 @@ def finger_view_points(grasp: Sequence[float], gripper: GripperGeometry | None =
 HEAD_DEPTH_CONFIG = DepthModelConfig(block=1, dilate=1, surface_tolerance=0.0006)
 """The depth model of head captures: every pixel a grid point (0.1 mm at the default 128 x 128
 head camera), obstacles grown by one pixel (a leaf edge may reach up to the next pixel's ray),
-anything 0.6 mm above the soil an obstacle (the peat's bumps reach 0.4 mm). A 256 x 256 camera
-at every pixel rejects fewer of the oracle's grasps (7.3 % of those the truth accepts, against
-16.2 %; benchmarks/bench_depth.py on 2 trays, no false accept in either) at twice the cost per
-grasp; with the planner's refinement and survey this one picks 97.5-100 % of seeds 0-3."""
+anything 0.6 mm above the soil an obstacle (the peat's bumps reach 0.4 mm). A finer head camera
+rejects fewer of the oracle's grasps at a higher cost per grasp (figures in docs/results.md,
+"Depth verification against the truth")."""
 
 
 FINGER_SIDES = (("left", 1.0), ("right", -1.0))
@@ -104,18 +103,15 @@ def grasp_depth_model(
     band. The verifier's sweeps are vertical prisms reaching below the soil, so a prism near the
     buried stem is near that box. The stem's drift over the 0.6 mm under the obstacle threshold
     is bounded by the crop: at most 10 degrees of tilt plus the bow of a short stem, a slope of
-    0.3; the default collar_slope 0.1 covers the stems as grown (measured with a grid point
-    every pixel: on 609 grasps of a 128-cell tray that the truth accepted, no head clearance
-    exceeded the truth's by more than 0.004 mm, and none that the truth rejected was accepted),
-    where 0.3 rejects 2% more cells (95.1% of seed 0's cells keep a verified oracle candidate,
-    against 97.5%). Set 0.3 for the crop's worst case.
+    0.3; the default collar_slope 0.1 covers the stems as grown and rejects fewer cells than 0.3
+    (the check is in docs/results.md, "Depth verification against the truth"). Set 0.3 for the
+    crop's worst case.
 
     The palm is checked against these meshes and the canopy top; what lies beside the fingers'
     regions under the palm is not seen, so the palm's lowest point over the descent, less
-    palm_clearance, must lie above max_plant_height (no plant reaches it: the tallest of 719
-    grown plants measured 82.6 mm above the rim, the palm's lower face stays above 89 mm at the
-    default insertion), else the palm's grown footprint is a solid
-    "depth/head/unseen/.../palm" box. The target cell's substrate is the lower of the two
+    palm_clearance, must lie above max_plant_height (no grown plant reaches the palm at the
+    default insertion; docs/results.md gives the heights), else the palm's grown footprint is a
+    solid "depth/head/unseen/.../palm" box. The target cell's substrate is the lower of the two
     captures' soil levels, its canopy top the highest obstacle either capture sees over the cell
     and its 8 neighbours; parts: the walls of those 9 cells and one "leaf" mesh
     "depth/head/r<row>c<col>/<finger>" per capture.

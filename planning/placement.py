@@ -372,10 +372,9 @@ class RefineConfig:
     blades `survey_slack` less clearance than the verifier, and in a cell still without a
     verified grasp once more `retry_slack` less (for at most `count` grasps there): the head
     captures of each proposal still decide. That retry (in every verify mode) also lets the
-    grasp centre shift up to `retry_shift` across the closing direction. Measured with the
-    shipped LRGN on seeds 0-9: without the retry seeds 4 and 9 picked 96.6 and 96.7 % with head
-    verification; without its wider shift seed 9 picked 96.7 % in the full system with either
-    verifier (one cell whose only placements lie 6 mm across the candidates' line)."""
+    grasp centre shift up to `retry_shift` across the closing direction: a wider retry saves
+    cells the first search leaves, such as one whose only placements lie far across the
+    candidates' line (docs/results.md, "Ten trays in the full system")."""
 
     enabled: bool = True  # refine rejected candidates (planning.placement.GraspRefiner)
     reach: float = 0.006  # the grasp centre moves at most this far along the closing direction

@@ -1,42 +1,35 @@
 """The grasp verifier: FCL models of a tray and the swept volumes of a pick, checked in advance.
 
-`GraspVerifier(world)` builds python-fcl models once: a BVHModel of the true triangles of every
-leaf, stem, plug and wall of the whole tray (tray frame T, metres), one broadphase manager
-(DynamicAABBTree) per part kind. A grasp g = [x, y, phi, w] (planning.grasp.TrayGrasp, on the
-substrate surface of its cell) is executed as the motion of issue 3: travel with the tool point
-(TCP, at the finger tips) at `safe_height`, descend vertically with constant x, y, phi, w to
+`GraspVerifier(world)` builds python-fcl models once: a BVHModel of the triangles of every leaf,
+stem, plug and wall of the world model (tray frame T, metres), all in one broadphase manager
+(DynamicAABBTree). A grasp g = [x, y, phi, w] (planning.grasp.TrayGrasp, on the substrate
+surface of its cell) is executed as planning.motion plans it: travel with the tool point (TCP,
+at the finger tips) at `safe_height`, descend vertically with constant x, y, phi, w to
 `pick.insertion_depth` (planning.pick) below the substrate, close, lift. The verifier checks,
 and reports separately:
 
-1. approach: each finger blade's swept volume from the safe height down to the insertion depth.
-   A vertical translation of a box sweeps exactly a taller box (python-fcl's continuousCollide
-   crashes on a BVHModel, and is not needed). Checked against the leaves and stems of every cell
-   (the broadphase keeps the query local: this cell and its neighbours in practice).
-2. closing: at insertion depth both blades slide inward by `closing_stroke`, squeezing the plug,
-   from the opening w to `closed_width(w) = max(w - 2 closing_stroke, 0)` (planning.motion should
-   close to the same width), then lift the plug vertically. The swept volume of one blade over
-   the stroke and the lift is one box per finger: across from the closed to the open inner face,
-   up from the tips at insertion depth to the blade's top at the safe height (it contains the
-   approach sweep). It must keep `closing_clearance` from every stem (no pinch) and leaf (a
-   leaning stem's bud, a drooping cotyledon, a neighbour's leaf over the gap).
-3. landing: the blade sections at the substrate surface and at the tip depth lie inside the cell's
-   (tapered) cross-section at least `pick.wall_margin` from its sides, from the cell geometry; the
-   blade sweeps are also tested against the wall meshes with FCL, at least that margin apart.
-   The tips must stay above the cell bottom.
-4. palm: the palm's swept volume over the descent keeps `palm_clearance` from every leaf and stem,
-   and the palm's lower face at insertion depth is `palm_clearance` above the cell's canopy top.
+1. approach: each finger blade's swept volume from the safe height down to the insertion depth
+   (a vertical translation of a box sweeps exactly a taller box), against the leaves and stems.
+2. closing: at insertion depth both blades slide inward by `closing_stroke`, from the opening w
+   to `closed_width(w) = max(w - 2 closing_stroke, 0)` (planning.motion closes to the same
+   width), then lift the plug. One box per finger (across from the closed to the open inner
+   face, up from the tips at insertion depth to the blade's top at the safe height) must keep
+   `closing_clearance` from every stem (no pinch) and leaf (a leaning stem's bud, a drooping
+   cotyledon, a neighbour's leaf over the gap).
+3. landing: the blade sections at the substrate surface and at the tip depth lie inside the
+   cell's tapered cross-section at least `pick.wall_margin` from its sides, and the blade sweeps
+   keep that margin from the wall meshes; the tips stay above the cell bottom.
+4. palm: the palm's swept volume over the descent keeps `palm_clearance` from every leaf and
+   stem, and the palm's lower face at insertion depth is `palm_clearance` above the canopy top.
 
-Queries: one broadphase manager (DynamicAABBTree) holds every part; a sweep grown by
-`clearance_range` collects the parts near it, and FCL's box-mesh distance is taken to each.
-Signed clearances: that distance is exact when apart (cross-checked against dense point sampling
-in the tests) and reported up to `clearance_range` (a larger clearance reads as that value, "at
-least"). When a box and a mesh intersect, python-fcl 0.7 returns -1 for a BVHModel instead of a
-signed distance, and its contact penetration depths are GJK/EPA depths of single triangles in
-the tall box (tens of mm for a leaf inside a sweep): instead the penetration is the depth of the
-deepest point of the part inside the box (largest distance to the box's faces over the vertices
-and centroids of the part's triangles clipped to the box; for a dense mesh such as a depth
-height field, over its vertices inside the box), reported negated. The verdict's
-clearances are the smallest over all sweeps of one grasp, per kind.
+Signed clearances (m), the smallest over all sweeps of one grasp, per kind: a sweep grown by
+`clearance_range` collects the parts near it and FCL's box-mesh distance is taken to each,
+exact when apart (the tests cross-check it by dense point sampling) and reported up to
+`clearance_range` ("at least"). When a box and a mesh intersect, the penetration is the depth
+of the deepest point of the part inside the box (over the vertices and centroids of its
+triangles clipped to the box; for a dense mesh such as a depth height field, over its vertices
+inside the box), reported negated; FCL's own penetration depths are unusable here
+(docs/DESIGN.md, library facts).
 """
 
 from __future__ import annotations
