@@ -83,8 +83,8 @@ def render_cameras(model: CameraModel, config: CameraConfig | HeadCameraConfig |
     from pydrake.systems.sensors import CameraInfo
 
     # RenderEngineVtk draws pixel (i, j) at the continuous image point (i + 0.5, j + 0.5) of
-    # CameraInfo's principal-point convention (measured: a projected edge lands half a pixel
-    # early), while CameraModel puts pixel centres at integers; shifting the principal point by
+    # CameraInfo's principal-point convention (a projected edge lands half a pixel early),
+    # while CameraModel puts pixel centres at integers; shifting the principal point by
     # half a pixel makes the rendered image agree with CameraModel.project (tests/test_scene.py).
     intrinsics = CameraInfo(
         width=model.width,

@@ -35,8 +35,8 @@ DEFAULT_WEIGHTS = "models/lrgn/weights.pt"
 """The shipped LRGN weights (relative paths are taken from the repository root)."""
 
 DEFAULT_TIME_STEP = 0.002
-"""The plant's step (s) in a scenario: the PD-tracked gantry follows the plan within 0.01 mm at
-1 and at 2 ms (measured), and 2 ms halves the simulation's cost."""
+"""The plant's step (s) in a scenario: the PD-tracked gantry follows the plan as closely as at
+1 ms, at half the simulation's cost (docs/results.md, "The full system's simulation cost")."""
 
 PERCEPTION_MODES = ("lrgn", "oracle", "fixed")
 """lrgn: the shipped network; oracle: the ground-truth labels (perfect perception); fixed: what a

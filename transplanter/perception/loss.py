@@ -12,11 +12,8 @@ With `mask="support"` each of the two terms is the region mean PLUS the same mea
 seedling's skeleton (stem and cotyledon axis as the camera sees them, sim.labels.
 seedling_support), where the targets are the reference grasp's angle and width. Why: the angle
 is set by the cotyledons, which the camera's oblique view of a tray's outer cells shows up to
-~30 mm from the grasp point. Trained from scratch on the region pixels alone, the angle term
-sat at its prior (0.0847, a uniform guess) through all 8 epochs of a 192 px run; with the
-skeleton (the CPU preset, 128 px) it left the prior after 6 epochs and validation accuracy at
-Jaccard 0.25 rose from 19.6% (epoch 4) to 27.5% (epoch 8). (Not a controlled comparison: the
-two runs also differ in input size and batch; there was no time for a 128 px region-only run.)
+~30 mm from the grasp point, and trained from scratch on the region pixels alone the angle
+term can stay at its uniform prior (docs/results.md, "Training the angle head").
 The logits may be bfloat16 (autocast); the loss is computed in float32. With masks "region"
 and "support" the angle logits may come at the heads' own resolution (LRGN dense_angle=False):
 they are then upsampled only at the labelled pixels (`upsampled_at`, the same bilinear

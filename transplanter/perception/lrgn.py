@@ -6,7 +6,8 @@ region (B, 1, H, W), angle (B, K, H, W) with K = 120 classes of 3 degrees over 3
 width (B, 1, H, W) scaled by 1/200 (see encoding.py). Sigmoids are applied by the loss and by the
 detector, not here.
 
-Wiring (the paper's Figure 5 is not in our copy, so this is our choice, argued from the text):
+Wiring (our reading of the text; the reasons are in docs/DESIGN.md, the sizes in
+docs/results.md):
 
     crop -> MobileNetV2 (output stride 16, mobilenet.py)
               s8  (1/8, 32 ch)  --1x1-> v_l --+
@@ -16,39 +17,19 @@ Wiring (the paper's Figure 5 is not in our copy, so this is our choice, argued f
     region branch: DGFM(S, Fs) -> MAM -> region head
     angle/width:   DGFM(S, Fl) -> MAM -> angle head, width head
 
-* DRM (2.4.1) sits on the deepest stage, where AFFGA-Net put its hybrid ASPP: a 3x3 convolution
-  to 1024 channels gives F, split into four groups F1..F4 of 256. Branch m convolves the
-  element-wise SUM of its neighbouring groups (F1+F2, F1+F2+F3, F2+F3+F4, F3+F4) with a 3x3
-  convolution of dilation {1, 3, 5, 8} to 512 channels. We read "+" as a sum, not a
-  concatenation, because the grouping is there to make the module cheap (each branch sees 256
-  channels) and because it keeps the parameter count near the paper's 12.67 M. cat(B1, B2) + F
-  is Fs (small receptive field, for the region); cat(B3, B4) + F is Fl (large, for angle/width).
-* PAG (2.4.2) is PIDNet's pixel-attention-guided fusion. It is used where a detail map meets a
-  semantic one inside the backbone: the 1/8 map (v_l, edges of stems and leaves) is blended with
-  the 1/16 map (v_h, which part of the plant this is) pixel by pixel, giving the shallow map that
-  both branches share.
-* DGFM (2.4.3, Eq. 8-10) fuses that shallow map with each branch's deep map at 1/8: upsample the
-  deep map, 3x3 convolutions to 256 channels on both, concatenate, GAP + GMP, 1x1 convolution,
-  sigmoid, multiply into the shallow map, add it back (residual), concatenate shallow and deep.
-* MAM (2.4.4, Eq. 11) refines each fused 512-channel map before its heads:
-  F_M = F_I x CAM(F_I) x CA(F_I x CAM(F_I)) + alpha F_I, CAM the channel attention of CBAM, CA
-  the coordinate attention of Hou et al. (2021), alpha a learnable scalar initialised to 1.0.
+* DRM (2.4.1): a 3x3 convolution to 1024 channels gives F, split into groups F1..F4 of 256;
+  branch m convolves the SUM of its neighbouring groups (F1+F2, F1+F2+F3, F2+F3+F4, F3+F4) with
+  a 3x3 convolution of dilation {1, 3, 5, 8} to 512 channels; cat(B1, B2) + F is Fs (small
+  receptive field, for the region), cat(B3, B4) + F is Fl (large, for angle/width).
+* PAG (2.4.2): PIDNet's pixel-attention-guided fusion of the 1/8 detail map v_l with the 1/16
+  semantic map v_h, giving the shallow map both branches share.
+* DGFM (2.4.3, Eq. 8-10): upsample the deep map, 3x3 convolutions to 256 channels on both,
+  concatenate, GAP + GMP, 1x1 convolution, sigmoid, multiply into the shallow map, add it back
+  (residual), concatenate shallow and deep (at 1/8).
+* MAM (2.4.4, Eq. 11): F_M = F_I x CAM(F_I) x CA(F_I x CAM(F_I)) + alpha F_I, CAM the channel
+  attention of CBAM, CA the coordinate attention of Hou et al. (2021), alpha learnable (1.0).
 * Heads (2.4.5, after AFFGA-Net): two 3x3 convolutions, a 2x2 transposed convolution (1/8 ->
   1/4), a 1x1 convolution to the output channels, bilinear upsampling to the input size.
-
-Decoding at 1/8 instead of AFFGA-Net's 1/4 keeps the FLOPs near the paper's figure; the
-transposed convolution and the bilinear upsampling restore full resolution.
-
-Size (LRGNConfig defaults, `count_parameters` / `count_flops`): 14.31 M parameters (paper:
-12.67 M): backbone 1.81, DRM 7.67, reductions 0.53, DGFM 1.74, MAM 0.12, heads 2.43; and
-25.49 GFLOPs for one 350 x 350 crop as FlopCounterMode counts them (2 per multiply-add), i.e.
-12.75 G multiply-adds (7.59 GFLOPs at the cpu preset's 192 px). The paper's "16,758 M FLOPs"
-is most likely a multiply-add count (what thop / ptflops report and most grasp papers quote);
-against that our network has 24% fewer operations and 13% more parameters. The gap is the
-unknown Figure 5: the DRM dominates both counts (a 3x3 convolution to 1024 channels on 320 is
-2.95 M parameters on its own), so the paper's branch widths, the stride at which it decodes (1/4
-would roughly double our decoder's share of the operations) and its head widths, none of which
-the text fixes, move the figures by this much.
 
 Ablations (`LRGNConfig.named`): "baseline" = MobileNetV2 + heads (deep map 1x1 to 256 channels,
 concatenated with the 1/8 map), then cumulatively "+drm", "+pag", "+dgfm", "+mam" (= "lrgn", the

@@ -16,14 +16,11 @@ Presets:
   cpu    the same optimiser at 128 px input (the 350 px crops resized by 0.37), batch 16,
          bfloat16 autocast + channels_last and a compiled loss, 20 epochs with the lr halved
          every 8, and angle / width targets along the seedling's skeleton as well as on the
-         grasp region (LossWeights.mask = "support": loss.py says why). Why 128 px: on two
-         otherwise idle AMX cores a bf16 training step of the full LRGN costs ~0.08 s per crop
-         at 128 px (~0.11 s at 192 px, fp32 ~8x more), so 20 epochs of the ~1,500 training
-         crops of 12 trays took 46 minutes (validation accuracy 53.1% at Jaccard 0.25; the
-         shipped weights continue that run to 40 epochs: models/lrgn/MODEL_CARD.md). 128 px
-         keeps a 45 px grasp's 22 px jaw at ~8 input px, and the grasp point's displacement
-         from the cotyledons (up to ~30 mm, ~75 input px) inside the reach of the dilated
-         module at 1/16.
+         grasp region (LossWeights.mask = "support": loss.py says why). Why 128 px: it makes
+         a CPU run of 20 epochs take under an hour on two AMX cores (the costs and that run
+         are in docs/results.md, "Training on the CPU"), while keeping a 45 px grasp's 22 px
+         jaw at ~8 input px and the grasp point's displacement from the cotyledons (up to
+         ~30 mm, ~75 input px) inside the reach of the dilated module at 1/16.
 """
 
 from __future__ import annotations
@@ -75,7 +72,7 @@ class TrainConfig:
     weight_decay: float = 0.0  # Adam L2 weight decay
     input_size: int = 350  # network input (crops are resized to input_size x input_size)
     precision: str = "fp32"  # "auto" (bf16 where the device runs it fast), "fp32" or "bf16"
-    compile_loss: bool = False  # torch.compile the loss (a fused kernel; ~6x faster on CPU)
+    compile_loss: bool = False  # torch.compile the loss (a fused kernel, faster on CPU)
     compile_model: bool = False  # torch.compile the network for training steps
     init: str = ""  # warm start: a weights.pt of `transplanter train` whose model starts the run
     val_every: int = 5  # validate with the rectangle metric every this many epochs (and last)
