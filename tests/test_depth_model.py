@@ -238,8 +238,7 @@ def test_head_depth_never_accepts_what_truth_rejects_on_a_grown_tray():
         counts["cells"] += 1
         counts["cells_ok"] += cell_ok
     assert counts["truth_reject"] > 10 and counts["truth_ok"] > 100
-    # Measured on these cells: 12% of the grasps the truth accepts are rejected (15 of 122; 13
-    # with a 256 x 256 camera), 22 of the 24 cells keep a verified oracle candidate.
+    # Bounds with room above what these cells give (docs/results.md, "Counts the tests check").
     assert counts["false_reject"] / counts["truth_ok"] < 0.2, counts
     assert counts["cells_ok"] >= counts["cells"] - 4, counts
     assert head.captures == 2 * (counts["truth_ok"] + counts["truth_reject"])

@@ -161,7 +161,8 @@ def test_clear_agrees_with_the_verifiers_finger_checks(tray):
         passed += fingers
         clear += c
         agree += c == fingers
-    # Measured: 243 of the 244 agree (160 clear; the one other lies 0.503 mm from a leaf).
+    # A few may disagree: a blade just over the verifier's clearance from a leaf (the counts
+    # are in docs/results.md, "Counts the tests check").
     assert passed > 100 and len(grasps) - passed > 50
     assert agree >= 0.97 * len(grasps)
 
@@ -222,4 +223,4 @@ def test_a_wider_refiner_searches_farther_across_on_the_same_triangles(tray):
                 assert abs(across) <= refiner.config.max_shift + 1e-9
                 assert grasp_clear(world, *rc, tuple(f))
             saved[name] += bool(found)
-    assert saved["wide"] > saved["narrow"] > 0, saved  # measured: 116 against 110 of 116
+    assert saved["wide"] > saved["narrow"] > 0, saved  # counts: docs/results.md

@@ -18,10 +18,10 @@ CHROMIUM = shutil.which("chromium")
 
 def _screenshot(html, shot, attempts: int = 3, timeout: float = 60.0):
     """Chromium's headless screenshot of `html`, taken once the page has loaded (`--timeout`
-    caps the wait). With `--virtual-time-budget` instead, Chromium 156 hung on this page in 8 of
-    14 runs here (the recording's animation loop never lets virtual time run out); with
-    `--timeout` it drew the scene in about 2 s, 5 of 5. A hung browser is still killed and tried
-    again with a fresh profile; a screenshot it wrote before hanging is used."""
+    caps the wait), not `--virtual-time-budget`: the recording's animation loop never lets
+    virtual time run out, so Chromium can hang on this page (docs/results.md, "Counts the tests
+    check"). A hung browser is still killed and tried again with a fresh profile; a screenshot it
+    wrote before hanging is used."""
     for _ in range(attempts):
         with tempfile.TemporaryDirectory() as profile:
             try:
