@@ -7,7 +7,8 @@ STAMP := $(VENV)/.installed
 .PHONY: demo test lint browser clean gpu-pack data
 
 # The training set the GPU job packs (transplanter dataset folders; models/lrgn/MODEL_CARD.md).
-GPU_DATA ?= data/train-128 data/train-72 data/train-50 data/train-32
+GPU_DATA ?= data/train-128-r40 data/train-72-r40 data/train-50-r40 data/train-32-r40
+DATA_SCENARIO := models/lrgn/dataset.yaml
 
 $(STAMP): pyproject.toml constraints.txt
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV) || python3 -m venv $(VENV)
@@ -29,16 +30,17 @@ browser:
 	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; }
 
 # The datasets of the shipped weights' recipe (models/lrgn/MODEL_CARD.md): training trays of
-# dataset seed 1000 and held-out trays of seed 2000, four tray standards. Resumable.
+# dataset seed 1000 and held-out trays of seed 2000, four tray standards, 4 mm label regions
+# (DATA_SCENARIO). Resumable.
 data: $(STAMP)
-	$(BIN)/transplanter dataset --out data/train-128 --trays 15 --tray-type 128 --seed 1000
-	$(BIN)/transplanter dataset --out data/train-72 --trays 6 --tray-type 72 --seed 1000
-	$(BIN)/transplanter dataset --out data/train-50 --trays 8 --tray-type 50 --seed 1000
-	$(BIN)/transplanter dataset --out data/train-32 --trays 10 --tray-type 32 --seed 1000
-	$(BIN)/transplanter dataset --out data/test-128 --trays 3 --tray-type 128 --seed 2000
-	$(BIN)/transplanter dataset --out data/test-72 --trays 2 --tray-type 72 --seed 2000
-	$(BIN)/transplanter dataset --out data/test-50 --trays 2 --tray-type 50 --seed 2000
-	$(BIN)/transplanter dataset --out data/test-32 --trays 3 --tray-type 32 --seed 2000
+	$(BIN)/transplanter dataset --out data/train-128-r40 --trays 15 --tray-type 128 --seed 1000 --scenario $(DATA_SCENARIO)
+	$(BIN)/transplanter dataset --out data/train-72-r40 --trays 6 --tray-type 72 --seed 1000 --scenario $(DATA_SCENARIO)
+	$(BIN)/transplanter dataset --out data/train-50-r40 --trays 8 --tray-type 50 --seed 1000 --scenario $(DATA_SCENARIO)
+	$(BIN)/transplanter dataset --out data/train-32-r40 --trays 10 --tray-type 32 --seed 1000 --scenario $(DATA_SCENARIO)
+	$(BIN)/transplanter dataset --out data/test-128-r40 --trays 3 --tray-type 128 --seed 2000 --scenario $(DATA_SCENARIO)
+	$(BIN)/transplanter dataset --out data/test-72-r40 --trays 2 --tray-type 72 --seed 2000 --scenario $(DATA_SCENARIO)
+	$(BIN)/transplanter dataset --out data/test-50-r40 --trays 2 --tray-type 50 --seed 2000 --scenario $(DATA_SCENARIO)
+	$(BIN)/transplanter dataset --out data/test-32-r40 --trays 3 --tray-type 32 --seed 2000 --scenario $(DATA_SCENARIO)
 
 # The GPU training job's luggage: the packed training set (.pack/train, at most 60 MiB) and the
 # wheels the device lacks (.whl: shapely for the metric). tools/device_train.sh runs it there.

@@ -3,7 +3,7 @@ loss, backward, Adam) for the steps that make training cheaper, each against the
 was (every crop decoded and warped from its 350 px files each step, angle logits upsampled to
 full size, eager network), measured in the same run.
 
-    .venv/bin/python benchmarks/bench_train.py --data data/train-128 [--results docs/results.md]
+    .venv/bin/python benchmarks/bench_train.py --data data/train-128-r40 [--results docs/results.md]
 
 Rows: median images/s over --steps timed steps after --warmup steps (a torch.compile'd network
 compiles during its warm-up). The CPU's bf16 units are printed with the table: bf16 autocast is
@@ -76,8 +76,8 @@ def measure(data, cached, dense, compiled, batch, precision, steps, warmup, size
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--data", default="data/train-128",
-                    help="a dataset folder of `transplanter dataset` (default data/train-128)")
+    ap.add_argument("--data", default="data/train-128-r40",
+                    help="a dataset folder of `transplanter dataset` (default data/train-128-r40)")
     ap.add_argument("--steps", type=int, default=6, help="timed steps per row (default 6)")
     ap.add_argument("--warmup", type=int, default=3, help="untimed steps per row (default 3)")
     ap.add_argument("--input-size", type=int, default=128, help="network input px (default 128)")

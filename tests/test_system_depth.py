@@ -68,9 +68,11 @@ def test_survey_screens_candidates_and_a_bolder_retry_saves_a_cell():
 
 
 def test_the_survey_overrules_an_empty_call_over_a_standing_seedling():
-    """Seed 2, cells (1, 11) and (6, 7): the shipped LRGN calls them empty, but each holds a
-    seedling whose heart the tray camera's survey sees near the cell's centre; with the survey
-    (central_fraction) their candidates are tried and a verified grasp picks each."""
+    """Seed 2, cells (1, 11) and (6, 7), each holding a seedling whose heart the tray camera's
+    survey sees near the cell's centre: with the detector made to call every cell empty (an
+    empty threshold above any peak, so the test does not hang on one network's mistakes), the
+    survey (central_fraction) overrules the call, their candidates are tried and a verified
+    grasp picks each; without it they stay empty."""
     from dataclasses import replace
 
     from sim.camera import camera_model
@@ -86,6 +88,7 @@ def test_the_survey_overrules_an_empty_call_over_a_standing_seedling():
     assert not any(truth.cell(*rc).empty for rc in cells)
     image = TrayRenderer(tray, camera_config=base.camera).render(depth=True, label=False)
     detector = make_detector(base)
+    detector.empty_threshold = 1.1  # every cell is called empty by the network
     results = {}
     for fraction in (0.0, base.perception.central_fraction):
         scenario = replace(base, perception=replace(base.perception, central_fraction=fraction))
