@@ -33,7 +33,6 @@ import json
 import math
 import multiprocessing
 import tempfile
-import zipfile
 from collections.abc import Callable
 from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import dataclass
@@ -45,6 +44,7 @@ import numpy as np
 from planning import config as config_io
 from planning.atomic import write_bytes_atomic, write_text_atomic
 from planning.frames import CropFrame, image_direction
+from planning.label_file import label_bytes, read_label
 from sim.camera import CameraConfig
 from sim.crops import crop_frames, cut_crops
 from sim.labels import dense_labels
@@ -114,18 +114,6 @@ def split_of(tray: int) -> str:
     return "val" if tray % VAL_EVERY == VAL_EVERY - 1 else "train"
 
 
-def npz_bytes(arrays: dict) -> bytes:
-    """A compressed .npz archive of `arrays` with fixed timestamps (byte-reproducible)."""
-    buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as archive:
-        for key, value in arrays.items():
-            info = zipfile.ZipInfo(f"{key}.npy", date_time=(1980, 1, 1, 0, 0, 0))
-            info.compress_type = zipfile.ZIP_DEFLATED
-            with archive.open(info, "w", force_zip64=True) as f:
-                np.lib.format.write_array(f, np.asanyarray(value), allow_pickle=False)
-    return buf.getvalue()
-
-
 def png_bytes(rgb: np.ndarray) -> bytes:
     ok, data = cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
     if not ok:
@@ -139,14 +127,6 @@ def read_image(path: str | Path) -> np.ndarray:
     if bgr is None:
         raise ValueError(f"{path}: missing or not a readable PNG")
     return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
-
-
-def read_label(path: str | Path) -> dict:
-    """A sample's labels (LABEL_KEYS) as numpy values; crop_frame as a CropFrame."""
-    with np.load(path, allow_pickle=False) as z:
-        out = {k: z[k] for k in z.files}
-    out["crop_frame"] = CropFrame.from_dict(json.loads(str(out["crop_frame"])))
-    return out
 
 
 def _sha1(data: bytes) -> str:
@@ -165,7 +145,7 @@ def _label_arrays(labels: dict, frame: CropFrame, row: int, col: int, empty: boo
     arrays["empty"] = np.bool_(empty)
     arrays["row"] = np.int32(row)
     arrays["col"] = np.int32(col)
-    arrays["crop_frame"] = np.str_(json.dumps(frame.to_dict()))
+    arrays["crop_frame"] = frame
     return arrays
 
 
@@ -323,7 +303,7 @@ def label_tray(spec: DatasetSpec, tray: int, camera) -> list[LabelFile]:
     for row, col, frame in crop_frames(camera, model, spec.crop_size, spec.crop_margin):
         empty = model.cell(row, col).empty
         labels = dense_labels(world, row, col, frame)
-        data = npz_bytes(_label_arrays(labels, frame, row, col, empty))
+        data = label_bytes(_label_arrays(labels, frame, row, col, empty))
         files.append((row, col, data, _manifest_row(tray, seed, row, col, empty, labels)))
     return files
 

@@ -188,3 +188,26 @@ def test_cli_unwritable_directory_is_one_line(tmp_path, capsys):
     rc = main(["dataset", "--out", str(blocker / "sub"), "--trays", "1", "--tray-type", "32"])
     err = capsys.readouterr().err
     assert rc == 2 and "cannot write" in err and len(err.strip().splitlines()) == 1
+
+
+def test_one_label_format_for_writer_and_readers(tmp_path):
+    """planning.label_file writes the label file; sim.dataset and perception.data read it
+    back the same way (crop_frame a CropFrame, arrays unchanged)."""
+    from planning.frames import CameraModel, CropFrame
+    from planning.label_file import label_bytes
+    from planning.label_file import read_label as read
+    from transplanter.perception.data import load_label
+
+    frame = CropFrame(CameraModel.looking_down(640, 480, 1.0, 0.5), 10.0, 20.0, 100.0, 50, 0.01)
+    arrays = {"region": np.eye(4, dtype=bool), "grasp": np.array([1.0, 2.0, 0.5, 9.0]),
+              "crop_frame": frame}
+    path = tmp_path / "x.npz"
+    path.write_bytes(label_bytes(arrays))
+    assert label_bytes(arrays) == path.read_bytes()  # byte-reproducible
+    for got in (read(path), read_label(path), load_label(path)):
+        assert got["crop_frame"].to_dict() == frame.to_dict()
+        assert np.array_equal(got["region"], arrays["region"])
+        assert np.array_equal(got["grasp"], arrays["grasp"])
+    path.write_bytes(b"not a label")
+    with pytest.raises(ValueError, match="cannot read label"):
+        load_label(path)

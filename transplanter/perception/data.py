@@ -22,7 +22,6 @@ reproducible and a resumed run sees the same samples as an uninterrupted one.
 from __future__ import annotations
 
 import csv
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -32,7 +31,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from planning.frames import CropFrame
+from planning.label_file import read_label
 from transplanter.perception import encoding
 from transplanter.perception.encoding import AugmentConfig
 
@@ -106,15 +105,9 @@ def load_image(path: Path) -> np.ndarray:
 
 
 def load_label(path: Path) -> dict:
-    """The label npz as a dict of arrays (crop_frame decoded to a dict)."""
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            d = {k: z[k] for k in z.files}
-    except (OSError, ValueError) as e:
-        raise ValueError(f"cannot read label {path}: {e}") from e
-    if "crop_frame" in d:
-        d["crop_frame"] = json.loads(str(d["crop_frame"]))
-    return d
+    """The label file's arrays, crop_frame as a CropFrame (planning.label_file, the format's
+    one reader)."""
+    return read_label(path)
 
 
 def wall_distance_px(label: dict) -> float:
@@ -122,7 +115,7 @@ def wall_distance_px(label: dict) -> float:
     mm = float(np.asarray(label.get("wall_distance_mm", np.nan)))
     if not math.isfinite(mm) or "crop_frame" not in label:
         return math.nan
-    frame = CropFrame.from_dict(label["crop_frame"])
+    frame = label["crop_frame"]
     return mm * 1e-3 / frame.metres_per_pixel()
 
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import io
 import json
 import sys
@@ -26,13 +27,13 @@ import numpy as np
 from tqdm import tqdm
 
 from planning.atomic import write_bytes_atomic, write_text_atomic
+from planning.label_file import label_bytes
 from transplanter.perception.data import GraspDataset, load_label, read_manifest
 
 
 def _label_bytes(d: dict, label: dict, size: int) -> bytes:
-    frame = dict(label["crop_frame"]) if "crop_frame" in label else None
-    if frame is not None:
-        frame["size"] = size
+    frame = (dataclasses.replace(label["crop_frame"], size=size) if "crop_frame" in label
+             else None)
     arrays = {
         "region": d["region"],
         "angle": d["angle"].astype(np.float32),
@@ -45,10 +46,8 @@ def _label_bytes(d: dict, label: dict, size: int) -> bytes:
     if d["support"] is not None:
         arrays["support"] = d["support"]
     if frame is not None:
-        arrays["crop_frame"] = np.array(json.dumps(frame))
-    buf = io.BytesIO()
-    np.savez_compressed(buf, **arrays)
-    return buf.getvalue()
+        arrays["crop_frame"] = frame
+    return label_bytes(arrays)
 
 
 def pack(data_dirs: list, out: Path, input_size: int, quality: int = 92,
