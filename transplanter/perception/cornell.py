@@ -29,7 +29,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from planning.atomic import atomic_path
+from planning.atomic import atomic_path, write_bytes_atomic
+from planning.label_file import label_bytes
 from transplanter.perception.data import load_image
 
 SPLITS = ("image", "object")
@@ -190,9 +191,9 @@ def convert(root: str | Path, out: str | Path, split: str = "image", crop: int =
             cv2.imwrite(str(tmp), cv2.cvtColor(rgb[v0:v0 + crop, u0:u0 + crop],
                                                cv2.COLOR_RGB2BGR))
         grasps = np.array([r.grasp for r in rects], np.float64).reshape(-1, 4)
-        with atomic_path(out / "labels" / f"{sid}.npz") as tmp:
-            np.savez(tmp, region=region, angle=angle, width=width, grasps=grasps,
-                     grasp=grasps[0] if len(grasps) else np.full(4, np.nan))
+        write_bytes_atomic(out / "labels" / f"{sid}.npz", label_bytes({
+            "region": region, "angle": angle, "width": width, "grasps": grasps,
+            "grasp": grasps[0] if len(grasps) else np.full(4, np.nan)}))
         rows.append({"sample_id": sid, "tray": 0, "row": 0, "col": 0, "empty": 0,
                      "split": splits[im.number], "image": f"images/{sid}.png",
                      "label": f"labels/{sid}.npz"})

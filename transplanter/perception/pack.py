@@ -28,7 +28,7 @@ from tqdm import tqdm
 
 from planning.atomic import write_bytes_atomic, write_text_atomic
 from planning.label_file import label_bytes
-from transplanter.perception.data import GraspDataset, load_label, read_manifest
+from transplanter.perception.data import GraspDataset, load_label
 
 
 def _label_bytes(d: dict, label: dict, size: int) -> bytes:
@@ -63,8 +63,8 @@ def pack(data_dirs: list, out: Path, input_size: int, quality: int = 92,
     rows = []
     total = 0
     for k, d in enumerate(map(Path, data_dirs)):
-        samples = read_manifest(d, "all")
         ds = GraspDataset(d, "all", input_size)
+        samples = ds.samples
         for i in tqdm(range(len(ds)), desc=f"pack {d.name}", unit="crop", disable=not progress,
                       leave=False):
             s = samples[i]
