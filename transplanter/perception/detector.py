@@ -9,8 +9,9 @@ window) are returned best first for the verifier to choose from. A cell is calle
 highest smoothed region probability is below the checkpoint's `empty_threshold`.
 
 Checkpoints (written by train.py) are dicts loaded with torch.load(weights_only=True):
-{"format": CHECKPOINT_FORMAT, "config": LRGNConfig.to_dict(), "input_size": int,
- "empty_threshold": float, "model": state_dict, ...training state...}.
+{"format": CHECKPOINT_FORMAT, "arch": "lrgn" (absent in older files) or "grconvnet",
+ "config": the network config's to_dict(), "input_size": int, "empty_threshold": float,
+ "model": state_dict, ...training state...}.
 """
 
 from __future__ import annotations
@@ -22,8 +23,11 @@ from pathlib import Path
 import numpy as np
 import torch
 import torch.nn.functional as F
+from torch import nn
 
 from transplanter.perception import encoding
+from transplanter.perception.grconvnet import ARCHITECTURE as ARCHITECTURE_GRCONVNET
+from transplanter.perception.grconvnet import GRConvNet, GRConvNetConfig
 from transplanter.perception.lrgn import LRGN, LRGNConfig, normalise
 from transplanter.perception.precision import resolve_precision
 from transplanter.perception.shards import join_shards
@@ -84,18 +88,29 @@ def load_checkpoint(path: str | Path) -> dict:
     return ckpt
 
 
-def build_model(ckpt: dict, path: str | Path = "checkpoint") -> LRGN:
-    """The LRGN of a checkpoint, its weights loaded; a mismatch raises a one-line ValueError."""
+def network(arch: str, config: dict) -> nn.Module:
+    """An untrained network of a checkpoint's `arch` ("lrgn", the shipped network, or
+    "grconvnet", the perception study's control) with its config dict."""
+    if arch == "lrgn":
+        return LRGN(LRGNConfig.from_dict(config))
+    if arch == ARCHITECTURE_GRCONVNET:
+        return GRConvNet(GRConvNetConfig.from_dict(config))
+    raise ValueError(f"unknown network architecture {arch!r}; known: lrgn, "
+                     f"{ARCHITECTURE_GRCONVNET}")
+
+
+def build_model(ckpt: dict, path: str | Path = "checkpoint") -> nn.Module:
+    """The network of a checkpoint, its weights loaded; a mismatch raises a one-line ValueError."""
     try:
-        config = LRGNConfig.from_dict(ckpt["config"])
+        model = network(ckpt.get("arch", "lrgn"), ckpt["config"])
     except (KeyError, TypeError, ValueError) as e:
-        raise ValueError(f"{path}: bad LRGN config in checkpoint: {e}") from e
-    model = LRGN(config)
+        raise ValueError(f"{path}: bad network config in checkpoint: {e}") from e
     try:
         model.load_state_dict(ckpt["model"], strict=True)
     except (KeyError, RuntimeError) as e:
         msg = str(e).strip().splitlines()[0] if str(e).strip() else "no model weights"
-        raise ValueError(f"{path}: weights do not match the LRGN architecture ({msg[:160]})") from e
+        raise ValueError(f"{path}: weights do not match the {ckpt.get('arch', 'lrgn')} "
+                         f"architecture ({msg[:160]})") from e
     return model
 
 

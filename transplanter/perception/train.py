@@ -33,6 +33,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from torch import nn
 from tqdm import tqdm
 
 from planning.atomic import atomic_path, write_text_atomic
@@ -50,6 +51,8 @@ from transplanter.perception.evaluate import (
     score_detections,
     with_empty_threshold,
 )
+from transplanter.perception.grconvnet import ARCHITECTURE as ARCHITECTURE_GRCONVNET
+from transplanter.perception.grconvnet import GRConvNet, GRConvNetConfig
 from transplanter.perception.loss import LossWeights, grasp_loss
 from transplanter.perception.lrgn import LRGN, LRGNConfig, normalise
 from transplanter.perception.precision import PRECISIONS, resolve_precision
@@ -61,7 +64,8 @@ SCHEDULES = ("step", "cosine")
 class TrainConfig:
     """One training recipe (plain data, stored in the checkpoint)."""
 
-    variant: str = "lrgn"  # LRGNConfig.named variant (ablations: baseline, +drm, ...)
+    variant: str = "lrgn"  # LRGNConfig.named variant (ablations: baseline, +drm, ...) or
+    #                        "grconvnet" (the perception study's control network)
     epochs: int = 200  # passes over the training split
     batch_size: int = 16  # crops per optimiser step
     lr: float = 1e-3  # Adam learning rate
@@ -89,7 +93,10 @@ class TrainConfig:
         for name in ("epochs", "batch_size", "lr_step_epochs", "input_size", "val_every"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
-        LRGNConfig.named(self.variant)
+        if self.variant != ARCHITECTURE_GRCONVNET:
+            LRGNConfig.named(self.variant)
+        elif self.imagenet:
+            raise ValueError("--imagenet loads MobileNetV2 weights, which GR-ConvNet has none of")
 
     def to_dict(self) -> dict:
         return json.loads(json.dumps(asdict(self)))
@@ -118,14 +125,16 @@ PRESETS = {
 }
 
 
-def make_model(cfg: TrainConfig) -> LRGN:
+def make_model(cfg: TrainConfig) -> nn.Module:
+    if cfg.variant == ARCHITECTURE_GRCONVNET:
+        return GRConvNet(GRConvNetConfig())
     model = LRGN(LRGNConfig.named(cfg.variant))
     if cfg.imagenet:
         model.backbone.load_imagenet(cfg.imagenet)
     return model
 
 
-def warm_start(model: LRGN, path: str) -> None:
+def warm_start(model: nn.Module, path: str) -> None:
     """Load the network of a weights file of `transplanter train` into model (the warm start
     of TrainConfig.init); a file of another architecture is a one-line ValueError."""
     trained = build_model(load_checkpoint(path), path)
@@ -163,10 +172,11 @@ def train_step(model, optimizer, loss_fn, batch: dict, cfg: TrainConfig, precisi
     return {k: v.detach() for k, v in terms.items()}
 
 
-def weights_dict(model: LRGN, cfg: TrainConfig, extra: dict | None = None) -> dict:
+def weights_dict(model: nn.Module, cfg: TrainConfig, extra: dict | None = None) -> dict:
     """The part of a checkpoint GraspDetector needs."""
     return {
         "format": CHECKPOINT_FORMAT,
+        "arch": ARCHITECTURE_GRCONVNET if isinstance(model, GRConvNet) else "lrgn",
         "config": model.config.to_dict(),
         "input_size": cfg.input_size,
         "empty_threshold": 0.5,
