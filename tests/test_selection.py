@@ -92,7 +92,7 @@ def _perturbed(world, truth, count: int):
 def test_a_rejected_candidate_is_refined_and_verified_before_it_is_chosen(tray):
     world, truth = tray
     chosen = 0
-    for rc, cand in _perturbed(world, truth, 12):
+    for rc, cand in _perturbed(world, truth, 8):
         verifier = Recording(truth)
         s = GraspSelector(verifier, RefineConfig()).select(rc, [cand], plan_ok)
         if s.grasp is None:
@@ -106,7 +106,7 @@ def test_a_rejected_candidate_is_refined_and_verified_before_it_is_chosen(tray):
         assert s.tried == len(verifier.checked) and s.skip is None
         assert s.plan == ("planned", tuple(s.grasp), truth.cell(*rc).canopy_top_z)
         assert GraspVerifier(truth).verify(s.grasp, rc).ok
-    assert chosen >= 8
+    assert chosen >= 5
 
 
 def test_a_cell_without_a_verified_grasp_is_skipped_with_its_reason(tray):

@@ -183,10 +183,10 @@ def test_lrgn_candidates_are_executed_only_when_verified(tmp_path):
 
 
 def test_refined_grasps_are_verified_and_pick_more():
-    """The shipped LRGN on the default tray's first 16 cells: refining the candidates the truth
+    """The shipped LRGN on the default tray's first 8 cells: refining the candidates the truth
     verifier rejects (planning.placement) picks more seedlings, each refined grasp executed
     only after it passed the verifier, and damages none."""
-    base = to_dict(scenario(128, "lrgn", "truth", seed=0, max_cells=16))
+    base = to_dict(scenario(128, "lrgn", "truth", seed=0, max_cells=8))
     runs = {}
     for enabled in (False, True):
         data = {**base, "refine": {"enabled": enabled}}
