@@ -65,8 +65,9 @@ def plan_tray(scenario: Scenario, rgb: np.ndarray | None, depth: np.ndarray | No
     q, t, placed = park_q(scenario), 0.0, 0
     for rc in planner.order:
         record, traj = planner.plan_cell(rc, result, selector, q, t, placed)
-        if traj is not None:
-            q, t, placed = traj.end_q, t + traj.duration, placed + 1
+        if traj is not None:  # a pick, or a skipped cell's head-camera stops
+            q, t = traj.end_q, t + traj.duration
+            placed += record.t_start is not None
     return time.perf_counter() - t0, len(planner.order), placed
 
 

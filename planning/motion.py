@@ -8,11 +8,16 @@ X_WT = translation p_WT (no rotation), so a tray point p_T is the TCP position p
 One pick and place is a chain of state-to-state Ruckig segments (the community edition plans no
 intermediate waypoints offline; a segment may end at a non-zero velocity):
 
-  rise (only when the start is below the safe height) -> travel (at the safe height to above the
+  rise (only when the start is below the safe height) -> [capture_travel -> capture]* (stops
+  at the safe height where the head camera takes its views, when the verifier needs them) ->
+  travel (at the safe height to above the
   cell, rotating to phi and opening to w on the way) -> fast_descent (up to V1, arriving at E =
   canopy top + e_height with z velocity -V2, no stop) -> slow_descent (up to V2 down to the
   insertion depth) -> close -> grip_dwell -> lift (vertical to the carry height) -> carry (to
   above the place pose) -> place_descent -> open -> release_dwell -> place_rise.
+
+`breakdown(traj)` sums the phases into the cycle's parts (BREAKDOWN: captures, travel, v1, v2,
+grip, lift, carry, place, rise), which add up to the trajectory's duration.
 
 Below the source cell's canopy top x, y and phi never move and w moves only while z stands still
 (the grip): by segment design, and checked on the result (`check_vertical_approach`). Ruckig
@@ -287,6 +292,33 @@ def concatenate(trajectories: Sequence[JointTrajectory]) -> JointTrajectory:
     return JointTrajectory(segments)
 
 
+BREAKDOWN = {
+    "captures": ("capture_travel", "capture"),  # head-camera stops before the pick
+    "travel": ("rise", "travel"),  # from the previous release to above the cell (the return leg)
+    "v1": ("fast_descent",),  # down to point E at up to V1
+    "v2": ("slow_descent",),  # from E to the insertion depth at up to V2
+    "grip": ("close", "grip_dwell"),
+    "lift": ("lift",),
+    "carry": ("carry",),
+    "place": ("place_descent", "open", "release_dwell"),
+    "rise": ("place_rise",),  # after the release, back to the carry height
+}
+"""The parts of a pick cycle and the trajectory phases each is made of."""
+
+_PART_OF = {phase: part for part, phases in BREAKDOWN.items() for phase in phases}
+
+
+def breakdown(traj: JointTrajectory) -> dict[str, float]:
+    """Seconds of `traj` spent in each part of BREAKDOWN (every key, 0 when absent); they add
+    up to traj.duration. A phase no part names is a ValueError."""
+    out = dict.fromkeys(BREAKDOWN, 0.0)
+    for seg in traj.segments:
+        if seg.name not in _PART_OF:
+            raise ValueError(f"phase {seg.name!r} belongs to no part of the cycle breakdown")
+        out[_PART_OF[seg.name]] += seg.duration
+    return out
+
+
 @dataclass(frozen=True)
 class PickInfo:
     """What a pick-and-place plan aimed at (world frame W, m and rad).
@@ -445,6 +477,8 @@ def plan_pick_and_place(
     *,
     p_WT: Sequence[float],
     limits: Sequence[JointLimit] | None = None,
+    captures: Sequence[Sequence[float]] = (),
+    capture_dwell: float = 0.0,
 ) -> PickPlaceTrajectory:
     """Plan one pick and place of a seedling (phases in the module docstring).
 
@@ -454,8 +488,10 @@ def plan_pick_and_place(
     place: an index into config.place_poses_W, an explicit world pose (x, y, z, phi), or a (6,)
     joint vector whose x, y, z, phi are taken (its fingers are not: release_opening applies);
     p_WT: (3,) position of the tray frame in the world (m); limits: the joint limits (default:
-    the URDF's). Raises ValueError naming the axis, value and limit for an out-of-reach target
-    and naming the quantity for an inconsistent cell or grasp.
+    the URDF's); captures: world (x, y) TCP positions (m) where the gantry stops at the safe
+    height for capture_dwell s each (head-camera views) before the travel. Raises ValueError
+    naming the axis, value and limit for an out-of-reach target and naming the quantity for an
+    inconsistent cell or grasp.
     """
     config = MotionConfig() if config is None else config
     limits = joint_limits() if limits is None else tuple(limits)
@@ -500,8 +536,7 @@ def plan_pick_and_place(
 
     p = _Planner(q0, config, limits)
     phi = nearest_symmetric_angle(phi_g, q0[PHI], limits[PHI])
-    if q0[Z] < z_safe - _TOL:
-        p.move("rise", p.with_(z=z_safe))
+    _capture_stops(p, captures, z_safe, capture_dwell)
     p.move("travel", p.with_(x=x_W, y=y_W, z=z_safe, phi=phi, w=w))
     down_v2 = np.zeros(6)
     down_v2[Z] = -config.v2
@@ -555,6 +590,34 @@ def check_vertical_approach(traj: JointTrajectory, canopy_top_z_W: float,
                 f"{seg.name}: {', '.join(moves_xyphi)} move below the safe travel height "
                 f"(z down to {lo[Z]:.4f} m < {safe_z_W:.4f} m)"
             )
+
+
+def _capture_stops(p: _Planner, captures: Sequence[Sequence[float]], z_safe: float,
+                   dwell: float) -> None:
+    """Rise to z_safe if below it, then stop at each capture point (x, y world) for `dwell` s."""
+    if dwell < 0 or not math.isfinite(dwell):
+        raise ValueError(f"capture_dwell must be a finite value >= 0 s, got {dwell}")
+    if p.q[Z] < z_safe - _TOL:
+        p.move("rise", p.with_(z=z_safe))
+    for x, y in captures:
+        p.move("capture_travel", p.with_(x=float(x), y=float(y), z=z_safe))
+        p.dwell("capture", dwell)
+
+
+def plan_captures(start_q: Sequence[float], captures: Sequence[Sequence[float]],
+                  capture_dwell: float, config: MotionConfig | None = None, *,
+                  p_WT: Sequence[float], limits: Sequence[JointLimit] | None = None
+                  ) -> JointTrajectory:
+    """The head-camera stops of a cell that gets no pick (its views were taken, no grasp
+    passed): from rest at start_q, as plan_pick_and_place makes them before a pick."""
+    config = MotionConfig() if config is None else config
+    limits = joint_limits() if limits is None else tuple(limits)
+    if not len(captures):
+        raise ValueError("plan_captures needs at least one capture point")
+    p = _Planner(_check_start(start_q, limits), config, limits)
+    _capture_stops(p, captures, float(np.asarray(p_WT, dtype=float).reshape(3)[2])
+                   + config.safe_height, capture_dwell)
+    return JointTrajectory(p.segments)
 
 
 def plan_move(q_from: Sequence[float], q_to: Sequence[float], config: MotionConfig | None = None,

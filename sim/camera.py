@@ -128,9 +128,19 @@ class HeadCameraConfig:
     depth_min: float = 0.02  # depth image: nearer than this reads 0 (m)
     depth_max: float = 1.0  # depth image: farther than this reads +inf (m)
     renderer_name: str = "vtk"  # name of the SceneGraph renderer the camera uses
+    mount_offset: tuple[float, float] = (-0.04, 0.0)  # optical axis minus the wrist axis,
+    # horizontal (m): the camera rides on the carriage 40 mm beside the wrist, so the gantry
+    # stands at view point - mount_offset for a view (the wrist's rotation does not move it)
+    capture_dwell: float = 0.05  # standstill per view (s): settling and one frame of a 30 fps
+    # depth sensor (33 ms)
 
     def __post_init__(self) -> None:
         _check_camera(self, "head camera")
+        if len(self.mount_offset) != 2 or not all(math.isfinite(v) for v in self.mount_offset):
+            raise ValueError(f"head camera mount_offset {self.mount_offset}: must be 2 finite "
+                             "numbers (x, y) m")
+        if not (math.isfinite(self.capture_dwell) and self.capture_dwell >= 0.0):
+            raise ValueError(f"head camera capture_dwell {self.capture_dwell}: must be >= 0 s")
 
 
 def head_camera_model(config: HeadCameraConfig | None, x_T: float, y_T: float) -> CameraModel:

@@ -7,13 +7,16 @@ import pytest
 
 from planning.gripper import JOINT_NAMES, joint_limits
 from planning.motion import (
+    BREAKDOWN,
     CellHeights,
     JointTrajectory,
     MotionConfig,
+    breakdown,
     check_vertical_approach,
     concatenate,
     motion_config_from_dict,
     nearest_symmetric_angle,
+    plan_captures,
     plan_move,
     plan_pick_and_place,
 )
@@ -317,3 +320,39 @@ def test_concatenate_runs_back_to_back():
     assert run.end_q == pytest.approx(home)
     with pytest.raises(ValueError, match="trajectory 1 starts at"):
         concatenate([to_start, plan_move(home, START)])
+
+
+def test_the_breakdown_sums_to_the_cycle_and_the_camera_stops_are_where_asked():
+    """Head-camera stops before the pick: the gantry rests at each point at the safe height for
+    the dwell, the pick follows unchanged, and the parts of the cycle add up to its time."""
+    stops = [(0.02, -0.05), (0.07, -0.01)]
+    plain = _plan()
+    traj = plan_pick_and_place((0.05, -0.03, 0.4, 0.024), CELL, START, 0, MotionConfig(),
+                               p_WT=P_WT, captures=stops, capture_dwell=0.04)
+    parts = breakdown(traj)
+    assert set(parts) == set(BREAKDOWN)
+    assert math.isclose(sum(parts.values()), traj.duration, abs_tol=1e-9)
+    assert math.isclose(traj.pick_cycle_time, traj.duration, abs_tol=1e-9)
+    names = [n for n, _, _ in traj.phases]
+    assert names[:4] == ["capture_travel", "capture", "capture_travel", "capture"]
+    z_safe = P_WT[2] + MotionConfig().safe_height
+    for (x, y), seg in zip(stops, [s for s in traj.segments if s.name == "capture"], strict=True):
+        assert seg.duration == 0.04
+        assert np.allclose(seg.q_end[:3], (x, y, z_safe), atol=1e-9)
+    assert parts["captures"] > 2 * 0.04
+    # Without stops the captures part is 0 and the rest of the pick is the plain plan's.
+    plain_parts = breakdown(plain)
+    assert plain_parts["captures"] == 0.0
+    for k in ("v1", "v2", "grip", "lift", "carry", "place", "rise"):
+        assert math.isclose(parts[k], plain_parts[k], rel_tol=1e-6, abs_tol=1e-9), k
+    alone = plan_captures(START, stops, 0.04, p_WT=P_WT)
+    assert math.isclose(breakdown(alone)["captures"], alone.duration, abs_tol=1e-9)
+    assert np.allclose(alone.end_q[:3], (*stops[-1], z_safe), atol=1e-9)
+    with pytest.raises(ValueError, match="gantry_y"):
+        plan_captures(START, [(0.0, 0.5)], 0.04, p_WT=P_WT)
+    with pytest.raises(ValueError, match="capture_dwell"):
+        plan_captures(START, stops, -1.0, p_WT=P_WT)
+    odd = JointTrajectory([plain.segments[0].__class__(
+        "wiggle", 0.0, 1.0, START, np.zeros(6), START, np.zeros(6), np.ones(6))])
+    with pytest.raises(ValueError, match="wiggle"):
+        breakdown(odd)

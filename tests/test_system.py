@@ -47,6 +47,15 @@ def test_oracle_tray_end_to_end(oracle_run):
         assert b.t_start >= a.t_end - 1e-9
     assert oracle_run.sim_time_s >= executed[-1].t_end
     assert s["cycle_time_s"] > 0 and s["seedlings_per_hour"] > 0
+    # Truth verification takes no views: no camera stops; the parts add up to each cycle, and
+    # the report holds the heights the motion used (an audit can replay it).
+    assert s["breakdown_s"]["captures"] == 0.0
+    by_cell = {(c["row"], c["col"]): c for c in report["cells"]}
+    for r in executed:
+        assert abs(sum(r.breakdown.values()) - r.cycle_time) < 1e-9
+        cell = by_cell[(r.row, r.col)]
+        assert cell["soil_z_mm"] == round(1e3 * r.soil_z, 3)
+        assert cell["insertion_z_mm"] < cell["soil_z_mm"] < cell["canopy_top_z_mm"]
 
 
 def test_empty_cells_are_skipped(oracle_run):

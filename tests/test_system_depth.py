@@ -27,6 +27,19 @@ def test_head_depth_verification_picks_without_damage():
     for r in run.records:
         if r.outcome == "picked":
             assert set(r.clearance) == {"leaf", "stem", "wall"}
+    # Every view is a stop of the gantry, in the cycle: each executed pick's breakdown holds
+    # its views' dwell and adds up to its cycle time; the summary's parts total the cells'.
+    dwell = scenario.head_camera.capture_dwell
+    executed = [r for r in run.records if r.t_start is not None]
+    assert sum(r.breakdown["captures"] for r in run.records if r.breakdown) >= head.captures * dwell
+    for r in executed:
+        assert abs(sum(r.breakdown.values()) - r.cycle_time) < 1e-9
+        assert r.breakdown["captures"] >= 2 * dwell
+        assert abs(r.insertion_z - (r.soil_z - scenario.pick.insertion_depth)) < 1e-9
+    totals = s["breakdown_s"]
+    for part, total in totals.items():
+        assert abs(total - sum(r.breakdown[part] for r in run.records if r.breakdown)) < 1e-3
+    assert s["real_time_factor"] > 0
 
 
 def test_survey_screens_candidates_and_a_bolder_retry_saves_a_cell():

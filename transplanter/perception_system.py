@@ -78,7 +78,8 @@ class HeadCapture:
     y)` is its CameraModel centred over the tray point (x, y) m (sim.camera.head_camera_model),
     `capture(camera)` its depth image there (H, W) float32 m along the optical axis, rendered by
     a sim.renderer.TrayRenderer of the tray (depth only). `captures` counts the images taken,
-    `time_s` the seconds spent rendering them."""
+    `views` holds the tray point (x, y) m of each, in order (the gantry stops for each:
+    planning.motion's capture phases), `time_s` the seconds spent rendering them."""
 
     def __init__(self, scenario: Scenario, tray_world):
         from sim.renderer import TrayRenderer
@@ -87,6 +88,7 @@ class HeadCapture:
         self.renderer = TrayRenderer(tray_world, camera_config=scenario.camera,
                                      config=scenario.scene)
         self.captures = 0
+        self.views: list[tuple[float, float]] = []
         self.time_s = 0.0
 
     def camera_at(self, x: float, y: float) -> CameraModel:
@@ -96,6 +98,7 @@ class HeadCapture:
         t0 = time.perf_counter()
         depth = self.renderer.render_depth(camera, self.config)
         self.captures += 1
+        self.views.append((float(camera.p_TC[0]), float(camera.p_TC[1])))
         self.time_s += time.perf_counter() - t0
         return depth
 

@@ -35,8 +35,11 @@ from planning.grasp import TrayGrasp
 from planning.gripper import joint_limits
 from planning.motion import (
     CellHeights,
+    JointTrajectory,
     PickPlaceTrajectory,
+    breakdown,
     nearest_symmetric_angle,
+    plan_captures,
     plan_pick_and_place,
 )
 from planning.selection import GraspSelector
@@ -75,7 +78,11 @@ class CellRecord:
     refined: the executed grasp is a refinement of a rejected candidate; times in s of simulated
     time: t_start, t_lift (lift begins: the seedling leaves the tray), t_release (the fingers
     have opened at the place pose), t_end; cycle_time: the pick's cycle time; place: the release
-    pose (x, y, z m, phi rad, world) and the destination round."""
+    pose (x, y, z m, phi rad, world) and the destination round; breakdown: seconds of what ran
+    for this cell by part of the cycle (planning.motion.BREAKDOWN; a skipped cell's head-camera
+    stops only), None when nothing ran; insertion_z, soil_z, canopy_top_z: the tray-frame
+    heights (m) the executed motion used: the tips at the grip, the substrate surface and the
+    canopy top of the model the grasp was checked on."""
 
     row: int
     col: int
@@ -94,6 +101,10 @@ class CellRecord:
     cycle_time: float | None = None
     place: tuple[float, float, float, float] | None = None
     round: int = 0
+    breakdown: dict[str, float] | None = None
+    insertion_z: float | None = None
+    soil_z: float | None = None
+    canopy_top_z: float | None = None
 
     def __deepcopy__(self, memo):
         return self
@@ -104,7 +115,7 @@ class PlannerState:
     """The planner's state (see the module docstring). Immutable: updates make a new one."""
 
     next_index: int = 0
-    traj: PickPlaceTrajectory | None = None
+    traj: JointTrajectory | None = None  # a pick and place, or a skipped cell's camera stops
     t_start: float = 0.0
     cell: tuple[int, int] | None = None
     hold: tuple[float, float] = (0.0, 0.0)  # (close end, open start) of traj, local time (s)
@@ -250,18 +261,18 @@ class PlannerSystem(LeafSystem):
             rec, traj = self.plan_cell(rc, perception, selector, q, t, s.n_placed)
             records.append(rec)
         done = traj is None
+        pick = isinstance(traj, PickPlaceTrajectory)
         new = PlannerState(
             next_index=k,
             traj=traj,
             t_start=t,
-            cell=None if traj is None else (rec.row, rec.col),
-            hold=(0.0, 0.0) if traj is None else (traj.phase("close").t_end,
-                                                   traj.phase("open").t_start),
-            carrying=traj is not None and not rec.empty,
+            cell=(rec.row, rec.col) if pick else None,
+            hold=(traj.phase("close").t_end, traj.phase("open").t_start) if pick else (0.0, 0.0),
+            carrying=pick and not rec.empty,
             q_rest=tuple(q),
             records=tuple(records),
-            n_placed=s.n_placed + (traj is not None),
-            round=rec.round if traj is not None else s.round,
+            n_placed=s.n_placed + pick,
+            round=rec.round if pick else s.round,
             selector=selector,
             planning_time_s=s.planning_time_s + time.perf_counter() - t0,
             done=done,
@@ -290,25 +301,42 @@ class PlannerSystem(LeafSystem):
                   ) -> tuple[CellRecord, PickPlaceTrajectory | None]:
         """(CellRecord, trajectory or None) of cell rc: the selector's grasp from its
         candidates, planned from the rest state q (6,), starting at time t (s), released at
-        the n_placed-th place pose."""
+        the n_placed-th place pose, after the stops for the head-camera views its selection
+        took. A cell without a grasp whose selection took views gets those stops alone."""
         truth_cell = self.truth.cell(*rc)
         base = CellRecord(rc[0], rc[1], truth_cell.empty,
                           "empty" if truth_cell.empty else "skipped")
+        head = perception.head_capture
+        first_view = 0 if head is None else len(head.views)
+
+        def stops() -> list[tuple[float, float]]:
+            """The gantry's (x, y) world for the views taken in this cell so far."""
+            if head is None:
+                return []
+            off = np.asarray(self.scenario.head_camera.mount_offset)
+            return [(self.p_WT[0] + x - off[0], self.p_WT[1] + y - off[1])
+                    for x, y in head.views[first_view:]]
 
         def plan(grasp: TrayGrasp, cell: CellGeometry):
             heights = CellHeights.approach(cell, self.scenario.motion)
-            return self._plan(grasp, truth_cell, heights, q, n_placed)
+            return self._plan(grasp, truth_cell, heights, q, n_placed, stops()), heights
 
         choice = selector.select(rc, perception.candidates.get(rc, ()), plan,
                                  perception.perceived_empty.get(rc, False))
         if choice.grasp is None:
             if not truth_cell.empty:  # a seedling left in the tray
-                return replace(base, reason=choice.reason, skip=choice.skip,
-                               tried=choice.tried), None
-            if choice.skip in ("perceived empty", "no candidate"):
+                base = replace(base, reason=choice.reason, skip=choice.skip, tried=choice.tried)
+            elif choice.skip not in ("perceived empty", "no candidate"):
+                base = replace(base, reason=choice.reason, tried=choice.tried)
+            if not stops():
                 return base, None
-            return replace(base, reason=choice.reason, tried=choice.tried), None
-        traj, place, rnd = choice.plan
+            try:
+                views = plan_captures(q, stops(), self.scenario.head_camera.capture_dwell,
+                                      self.scenario.motion, p_WT=self.p_WT)
+            except ValueError:  # no stop is reachable: the views could not have been taken
+                return base, None
+            return replace(base, breakdown=breakdown(views)), views
+        (traj, place, rnd), heights = choice.plan
         return replace(
             base,
             outcome="empty" if truth_cell.empty else "picked",
@@ -323,10 +351,14 @@ class PlannerSystem(LeafSystem):
             cycle_time=traj.pick_cycle_time,
             place=place,
             round=rnd,
+            breakdown=breakdown(traj),
+            insertion_z=traj.info.z_insert - self.p_WT[2],
+            soil_z=heights.substrate_z,
+            canopy_top_z=heights.canopy_top_z,
         ), traj
 
     def _plan(self, grasp: TrayGrasp, cell, heights: CellHeights, q: np.ndarray,
-              n_placed: int):
+              n_placed: int, stops: list[tuple[float, float]]):
         m = self.scenario.motion
         closed = self.scenario.verifier_config().closed_width(grasp.w)
         config = replace(m, closed_opening=closed, release_opening=grasp.w)
@@ -335,5 +367,7 @@ class PlannerSystem(LeafSystem):
         centre = cell.centre
         place, rnd = self.places.pose(n_placed, phi, self.source_depth, heights.substrate_z,
                                       (grasp.x - centre[0], grasp.y - centre[1]))
-        traj = plan_pick_and_place(grasp, heights, q, place, config, p_WT=self.p_WT)
+        traj = plan_pick_and_place(grasp, heights, q, place, config, p_WT=self.p_WT,
+                                   captures=stops,
+                                   capture_dwell=self.scenario.head_camera.capture_dwell)
         return traj, place, rnd

@@ -3,9 +3,11 @@
 JSON schema (millimetres and degrees here only; the code is SI):
 
     {"summary": {"cells", "empty", "picked", "skipped", "damaged", "damage_rate", "success_rate",
-                 "cycle_time_s", "seedlings_per_hour", "planning_cells_per_s"},
+                 "cycle_time_s", "seedlings_per_hour", "planning_cells_per_s", "breakdown_s",
+                 "real_time_factor"},
      "cells": [{"row", "col", "empty", "outcome", "grasp", "clearance_mm", "damage", "time_s",
-                "refined", "tried"}],
+                "refined", "tried", "breakdown_s", "insertion_z_mm", "soil_z_mm",
+                "canopy_top_z_mm"}],
      "skipped_by_reason": {kind: count}, "skip_reasons": [{"row", "col", "reason"}],
      "timing": {...}, "run": {...}, "scenario": {...}}
 
@@ -15,14 +17,21 @@ JSON schema (millimetres and degrees here only; the code is SI):
   (transplanter.damage); damage_rate = damaged / non-empty; success_rate = picked / non-empty;
   cycle_time_s: mean pick cycle time of the executed picks (s); seedlings_per_hour: picked per
   hour of simulated time from the first pick's start to the last pick's end, for one gripper
-  head; planning_cells_per_s: visited cells / (perception + verification + motion planning time).
+  head; planning_cells_per_s: visited cells / (perception + verification + motion planning time);
+  breakdown_s: the simulated seconds of every cell's motion by part of the cycle
+  (planning.motion.BREAKDOWN: captures, travel, v1, v2, grip, lift, carry, place, rise; the
+  head-camera stops of skipped cells included); real_time_factor: simulated s / the wall s of
+  the simulation (Simulator.AdvanceTo).
 * a cell: outcome picked, skipped or empty (planner_system.OUTCOMES); grasp: the executed grasp
   {x_mm, y_mm, phi_deg, w_mm} in the tray frame or null; clearance_mm: the verifier's signed
   clearances {leaf, stem, wall} of that grasp (null with verification off); damage: null or
   {kind, part, depth_mm, element, time_s, during: [row, col] of the pick that caused it};
   time_s: the pick's cycle time (s), null when nothing ran; refined: the executed grasp is a
   refinement of a rejected candidate (planning.placement); tried: grasps checked in the cell
-  (verified, or screened out by the survey).
+  (verified, or screened out by the survey); breakdown_s: that cell's motion by part of the
+  cycle (its parts add up to time_s for a pick), null when nothing ran; insertion_z_mm,
+  soil_z_mm, canopy_top_z_mm: the tray-frame heights the executed motion used (the tips at the
+  grip, the substrate surface, the canopy top of the model the grasp was checked on).
   The summary table also counts the picks made with a refined grasp.
 """
 
@@ -34,15 +43,22 @@ from collections import Counter
 from pathlib import Path
 
 from planning.atomic import write_text_atomic
+from planning.motion import BREAKDOWN
 
 SUMMARY_KEYS = ("cells", "empty", "picked", "skipped", "damaged", "damage_rate", "success_rate",
-                "cycle_time_s", "seedlings_per_hour", "planning_cells_per_s")
+                "cycle_time_s", "seedlings_per_hour", "planning_cells_per_s", "breakdown_s",
+                "real_time_factor")
 CELL_KEYS = ("row", "col", "empty", "outcome", "grasp", "clearance_mm", "damage", "time_s",
-             "refined", "tried")
+             "refined", "tried", "breakdown_s", "insertion_z_mm", "soil_z_mm",
+             "canopy_top_z_mm")
 
 
-def _mm(x: float) -> float:
-    return round(1e3 * float(x), 3) if math.isfinite(x) else None
+def _mm(x: float | None) -> float | None:
+    return round(1e3 * float(x), 3) if x is not None and math.isfinite(x) else None
+
+
+def _seconds(parts: dict[str, float] | None) -> dict[str, float] | None:
+    return None if parts is None else {k: round(v, 4) for k, v in parts.items()}
 
 
 def _grasp(g) -> dict | None:
@@ -84,6 +100,9 @@ def build_report(run) -> dict:
         "cycle_time_s": cycle,
         "seedlings_per_hour": 3600.0 * picked / span if span > 0 else 0.0,
         "planning_cells_per_s": n / planning_s if planning_s > 0 else None,
+        "breakdown_s": {k: round(sum((r.breakdown or {}).get(k, 0.0) for r in records), 4)
+                        for k in BREAKDOWN},
+        "real_time_factor": run.sim_time_s / run.sim_wall_s if run.sim_wall_s > 0 else None,
     }
     cells = []
     for r in records:
@@ -94,6 +113,8 @@ def build_report(run) -> dict:
             "damage": _damage(run.damage.get((r.row, r.col))),
             "time_s": None if r.cycle_time is None else round(r.cycle_time, 4),
             "refined": bool(r.refined), "tried": int(r.tried),
+            "breakdown_s": _seconds(r.breakdown), "insertion_z_mm": _mm(r.insertion_z),
+            "soil_z_mm": _mm(r.soil_z), "canopy_top_z_mm": _mm(r.canopy_top_z),
         })
     s = run.scenario
     return {
@@ -129,15 +150,27 @@ def summary_table(report: dict) -> str:
                    f"{refined} with a refined grasp)"),
         ("skipped", f"{s['skipped']}" + (f"  ({reasons})" if reasons else "")),
         ("damaged", f"{s['damaged']}  (damage rate {100 * s['damage_rate']:.2f} %)"),
-        ("mean pick cycle", cycle),
+        ("mean pick cycle", cycle + _parts(s["breakdown_s"], s["picked"])),
         ("seedlings per hour", f"{s['seedlings_per_hour']:.0f}  (one gripper head)"),
         ("planning throughput", f"{planning}  (perception + verification + motion)"),
-        ("wall time", f"{timing['wall_s']:.1f} s  (simulated {timing['simulated_s']:.1f} s)"),
+        ("wall time", f"{timing['wall_s']:.1f} s  (simulated {timing['simulated_s']:.1f} s; "
+                      f"real-time factor {_factor(s['real_time_factor'])})"),
     ]
     head = (f"{run['tray_type']}-cell tray, seed {run['seed']}, perception {run['perception']}, "
             f"verify {run['verify']}")
     width = max(len(k) for k, _ in rows)
     return "\n".join([head] + [f"  {k:<{width}}  {v}" for k, v in rows])
+
+
+def _parts(totals: dict[str, float], picks: int) -> str:
+    """'  (captures 0.41, travel 1.02, ...)': the mean seconds per pick of each part."""
+    if not picks:
+        return ""
+    return "  (" + ", ".join(f"{k} {v / picks:.2f}" for k, v in totals.items() if v > 0) + ")"
+
+
+def _factor(x: float | None) -> str:
+    return "-" if x is None else f"{x:.1f}"
 
 
 def write_report(report: dict, path: str | Path) -> None:

@@ -27,6 +27,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from planning.motion import BREAKDOWN
+
 METRIC_COLUMNS = ("cycle_time_s", "seedlings_per_hour", "max_lateral_mm", "entry_speed_m_s",
                   "min_clearance_mm", "damage_rate", "success_rate")
 """The measured columns of a results row (see the module docstring)."""
@@ -212,7 +214,8 @@ def aggregate(trays: Sequence[TrayMetrics]) -> dict[str, float]:
 def pick_profile(run, record) -> dict[str, np.ndarray | float]:
     """The executed TCP height and vertical speed over one pick, for profile.png: t (s from the
     pick's start), z (m, world), vz (m/s), and the marks (world heights m, speeds m/s): z_e (point
-    E), canopy_top, substrate, v1, v2."""
+    E), canopy_top, substrate, v1, v2; part_names and part_s, the seconds of each part of the
+    cycle (planning.motion.BREAKDOWN, in the order they run)."""
     p_WT = np.asarray(run.scenario.world.p_WT, dtype=float)
     cell = run.world.cell(record.row, record.col)
     m = (run.times >= record.t_start) & (run.times <= record.t_end)
@@ -220,4 +223,6 @@ def pick_profile(run, record) -> dict[str, np.ndarray | float]:
     canopy = p_WT[2] + float(cell.canopy_top_z)
     return {"t": run.times[m] - record.t_start, "z": run.states[m, 2], "vz": run.states[m, 8],
             "z_e": canopy + motion.e_height, "canopy_top": canopy,
-            "substrate": p_WT[2] + float(cell.substrate_z), "v1": motion.v1, "v2": motion.v2}
+            "substrate": p_WT[2] + float(cell.substrate_z), "v1": motion.v1, "v2": motion.v2,
+            "part_names": np.array(list(BREAKDOWN)),
+            "part_s": np.array([(record.breakdown or {}).get(k, 0.0) for k in BREAKDOWN])}

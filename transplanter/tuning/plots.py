@@ -80,9 +80,26 @@ def plot_pareto(rows: Sequence[Mapping[str, float]], path: str | Path,
     plt.close(fig)
 
 
+def _shade_parts(profile: Mapping, axes) -> None:
+    """Shade the parts of the cycle (part_names, part_s: in the order they run) on both axes
+    and name each with its seconds at the foot of the top one."""
+    if "part_s" not in profile:
+        return
+    t0 = 0.0
+    for k, (name, dt) in enumerate(zip(profile["part_names"], profile["part_s"], strict=True)):
+        if dt <= 0:
+            continue
+        for ax in axes:
+            ax.axvspan(t0, t0 + dt, color=f"C{k}", alpha=0.12, lw=0)
+        axes[0].annotate(f"{name}\n{dt:.2f} s", (t0 + 0.5 * dt, 0.02), fontsize=7,
+                         xycoords=("data", "axes fraction"), ha="center", va="bottom")
+        t0 += dt
+
+
 def plot_profile(profile: Mapping, path: str | Path, title: str = "") -> None:
     """profile.png: executed TCP height (mm, world) and downward speed (m/s) over one pick, with
-    point E, the canopy top and the substrate surface, and V1 and V2, marked; atomically."""
+    point E, the canopy top and the substrate surface, and V1 and V2, marked, and the parts of
+    the cycle shaded and timed (its breakdown); atomically."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -104,6 +121,7 @@ def plot_profile(profile: Mapping, path: str | Path, title: str = "") -> None:
     for key, label in (("v1", "V1"), ("v2", "V2")):
         av.axhline(profile[key], ls="--", c="tab:red", lw=1)
         av.annotate(label, (t[-1], profile[key]), fontsize=8, ha="right", va="bottom")
+    _shade_parts(profile, (az, av))
     av.set_xlabel("time from the pick's start (s)")
     av.set_ylabel("-vz (m/s)")
     av.grid(alpha=0.3)
