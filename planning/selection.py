@@ -25,7 +25,7 @@ from planning.grasp import TrayGrasp
 from planning.placement import GraspRefiner, RefineConfig
 from planning.verification import Verifier
 from planning.verifier import Verdict
-from planning.world_model import CellGeometry, WorldModel
+from planning.world_model import CellGeometry, MeshPart, WorldModel
 
 SKIP_KINDS = ("perceived empty", "no candidate", "not verified", "unreachable")
 """Why a cell gets no grasp: perception called it empty; it gave no candidate; no candidate
@@ -134,6 +134,20 @@ class GraspSelector:
             return self.world.cell(*cell)
         model = self.verifier.grasp_model(grasp, cell)
         return (self.verifier.world if model is None else model).cell(*cell)
+
+    def plant_parts(self, grasp: Sequence[float], cell: tuple[int, int]) -> list[MeshPart]:
+        """The leaf and stem parts of cell (row, col) as the machine knows them when `grasp` is
+        chosen (what a place check keeps clear of once the plant is released): the survey's
+        surfaces over the cell where there is a survey, else those of the model the grasp was
+        checked on (the world without a verifier)."""
+        if self.survey is not None:
+            model = self.survey
+        elif self.verifier is None:
+            model = self.world
+        else:
+            model = self.verifier.grasp_model(grasp, cell) or self.verifier.world
+        return [p for p in model.parts if p.kind in ("leaf", "stem") and p.cell is not None
+                and tuple(p.cell) == tuple(cell)]
 
     def whole_refiner(self) -> GraspRefiner:
         """The refiner of the verifier's `world`, made once."""

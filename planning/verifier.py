@@ -245,10 +245,29 @@ class GraspVerifier:
 
     # -- geometry of one pick -------------------------------------------------------------
 
-    def _sweeps(self, grasp: TrayGrasp, cell: CellGeometry) -> list[_Sweep]:
+    def add_parts(self, parts: Iterable[MeshPart]) -> None:
+        """Add parts to the model (e.g. the plants placed in a destination tray, one by one): the
+        broadphase manager is updated, not rebuilt."""
+        new = []
+        for part in parts:
+            if part.kind == "substrate" or len(part.faces) == 0:
+                continue
+            geom = _bvh(part)
+            self._index[id(geom)] = len(self._parts)
+            self._parts.append(part)
+            self._geoms.append(geom)
+            obj = fcl.CollisionObject(geom, fcl.Transform())
+            self._objects.append(obj)
+            new.append(obj)
+            self._kinds.add(part.kind)
+        if new:
+            self._manager.registerObjects(new)
+            self._manager.update()
+
+    def _sweeps(self, grasp: TrayGrasp, z_ins: float) -> list[_Sweep]:
+        """The finger and palm sweeps of a grasp whose tips go down to z_ins (tray frame, m)."""
         g, cfg = self.gripper, self.config
         t, fw, length = g.finger_thickness, g.finger_width, g.finger_length
-        z_ins = cell.substrate_z - cfg.pick.insertion_depth
         z_top = max(cfg.safe_height, z_ins) + length
         wc = cfg.closed_width(grasp.w)
         sweeps = []
@@ -344,6 +363,14 @@ class GraspVerifier:
             hits.sort()
         return out
 
+    def box_clearance(self, size: tuple[float, float, float], R: np.ndarray, p: np.ndarray,
+                      kinds: Iterable[str]) -> dict[str, list[tuple[float, str]]]:
+        """Parts of `kinds` within clearance_range of a box (size m, rotation R, centre p, tray
+        frame): kind -> [(signed distance m, part name)], nearest first (negative: the depth of
+        the deepest point inside the box)."""
+        return self._box_query(tuple(size), np.asarray(R, dtype=float), np.asarray(p, float),
+                               kinds)
+
     def _triangles_near(self, i: int, centre: np.ndarray, extent: np.ndarray) -> np.ndarray:
         """The triangles (k, 3, 3) of part i whose tray-frame bounding boxes meet the box
         centre +- extent (m)."""
@@ -369,17 +396,25 @@ class GraspVerifier:
             )
         return row, col
 
-    def verify(self, grasp: Sequence[float], cell: tuple[int, int] | None = None) -> Verdict:
+    def verify(self, grasp: Sequence[float], cell: tuple[int, int] | None = None,
+               tip_z: float | None = None) -> Verdict:
         """Check one tray-frame grasp (x, y m, phi rad, w m) for the cell (row, col) (default:
-        the cell under the grasp point) and return its Verdict."""
+        the cell under the grasp point) and return its Verdict. tip_z: the tips' lowest height
+        (tray frame, m; default: the cell's substrate less pick.insertion_depth), e.g. a place's
+        release height (planning.place_check). A world without cells (places at explicit poses:
+        plants, no tray) has no landing check and its cell is (-1, -1)."""
         grasp = TrayGrasp(*(float(v) for v in grasp))
         if not all(math.isfinite(v) for v in grasp):
             raise ValueError(f"grasp {tuple(grasp)} has a non-finite value")
         if grasp.w < 0.0:
             raise ValueError(f"grasp opening w must be >= 0 m, got {grasp.w}")
-        rc = self.cell_at(grasp.x, grasp.y) if cell is None else (int(cell[0]), int(cell[1]))
-        geo = self.world.cell(*rc)
         cfg, g = self.config, self.gripper
+        if not self.world.cells:
+            rc, geo = (-1, -1), None
+        else:
+            rc = self.cell_at(grasp.x, grasp.y) if cell is None else (int(cell[0]), int(cell[1]))
+            geo = self.world.cell(*rc)
+        z_ins = (geo.substrate_z - cfg.pick.insertion_depth) if tip_z is None else float(tip_z)
         reasons: list[str] = []
         checks = dict.fromkeys(CHECKS, True)
         reach = cfg.clearance_range
@@ -390,8 +425,11 @@ class GraspVerifier:
                   "wall": cfg.pick.wall_margin}
         # wall_margin is horizontal (as the landing check's); FCL measures normal to the wall,
         # which is tilted by the taper.
-        slope = 0.5 * float(np.max(np.asarray(geo.opening) - np.asarray(geo.bottom))) / geo.depth
-        cos_taper = math.cos(math.atan(slope))
+        cos_taper = 1.0
+        if geo is not None:
+            taper = float(np.max(np.asarray(geo.opening) - np.asarray(geo.bottom)))
+            slope = 0.5 * taper / geo.depth
+            cos_taper = math.cos(math.atan(slope))
 
         def fail(check: str, text: str) -> None:
             checks[check] = False
@@ -403,7 +441,7 @@ class GraspVerifier:
         R = _rot_z(grasp.phi)
         p0 = np.array([grasp.x, grasp.y, 0.0])
         near_of: dict[str, set[int]] = {}
-        for sw in self._sweeps(grasp, geo):
+        for sw in self._sweeps(grasp, z_ins):
             p = p0 + R @ np.array(sw.centre)
             if sw.check == "closing":
                 near_of[sw.element] = self._near(sw.size, R, p)
@@ -429,13 +467,13 @@ class GraspVerifier:
                     fail(check, f"{sw.element} {_mm(d)} from {kind} {name} "
                                 f"({sw.check} sweep, needs {_mm(need)})")
 
-        wall_geo = self._landing(grasp, geo, fail)
-        if wall_geo < nearest["wall"].distance:
-            nearest["wall"] = Clearance(wall_geo, f"r{rc[0]}c{rc[1]}/opening", "finger")
+        if geo is not None:
+            wall_geo = self._landing(grasp, geo, z_ins, fail)
+            if wall_geo < nearest["wall"].distance:
+                nearest["wall"] = Clearance(wall_geo, f"r{rc[0]}c{rc[1]}/opening", "finger")
 
-        if geo.canopy_top_z is not None:
-            palm_z = geo.substrate_z - cfg.pick.insertion_depth + g.palm_bottom
-            gap = palm_z - geo.canopy_top_z
+        if geo is not None and geo.canopy_top_z is not None:
+            gap = z_ins + g.palm_bottom - geo.canopy_top_z
             if gap < cfg.palm_clearance - _TOL:
                 fail("palm", f"palm bottom {_mm(gap)} above the canopy top of "
                              f"r{rc[0]}c{rc[1]} (needs {_mm(cfg.palm_clearance)})")
@@ -449,11 +487,11 @@ class GraspVerifier:
             nearest=nearest,
         )
 
-    def _landing(self, grasp: TrayGrasp, geo: CellGeometry, fail) -> float:
+    def _landing(self, grasp: TrayGrasp, geo: CellGeometry, z_ins: float, fail) -> float:
         """Check the blade sections against the cell's tapered cross-section at the substrate and
-        at the tips; return the smallest signed distance (m) of a blade corner to a side."""
+        at the tips (z_ins); return the smallest signed distance (m) of a blade corner to a
+        side."""
         g, cfg = self.gripper, self.config
-        z_ins = geo.substrate_z - cfg.pick.insertion_depth
         if z_ins < -geo.depth:
             fail("landing", f"tips {_mm(-geo.depth - z_ins)} below the cell bottom "
                             f"(insertion depth {_mm(cfg.pick.insertion_depth)})")

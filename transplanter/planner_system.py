@@ -10,9 +10,13 @@ why the cell is skipped. The trajectory starts at the update's time; the motion 
 the soil level and canopy top of the model the grasp was checked on.
 
 The fingers close by the verifier's `closing_stroke` per blade (to `closed_width(w)`, the width
-the verifier checked) and reopen to w at the place pose, so the release and the rise retrace the
-verified approach. The release pose puts the plug bottom `place_clearance` above the destination
-cell's bottom, with the wrist angle of the grip (the square plug stays aligned with the cells).
+the verifier checked) and reopen to w at the place pose. The release pose puts the plug bottom
+`place_clearance` above the destination cell's bottom, with the wrist angle of the grip (the
+square plug stays aligned with the cells). With verification on, the place is checked before it
+is planned (planning.place_check: the fingers' and the plug's columns against the destination's
+walls and the plants released in it so far, as the verifier's model showed each); a rejected
+place moves on to the next destination cell (left empty), and a grasp with no acceptable place
+within one tray's worth of cells is not chosen.
 
 Outputs: `desired_state` (12,) = (q, qd) of the trajectory at the context time, for the plant's
 desired-state input (PD tracking); `grip` (carry.GripCommand): the seedling between the closed
@@ -25,6 +29,7 @@ update returns ReachedTermination, which ends the one Simulator.AdvanceTo of the
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -42,10 +47,13 @@ from planning.motion import (
     plan_captures,
     plan_pick_and_place,
 )
+from planning.place_check import HeldPlug, PlaceChecker, moved_plant
 from planning.selection import GraspSelector
 from planning.verification import make_verifier
+from planning.verifier import Verdict
 from planning.world_model import CellGeometry, WorldModel
 from sim.trays import tray_standard
+from sim.world import WorldConfig, grow_tray
 from transplanter.carry import GripCommand
 from transplanter.perception_system import PerceptionResult
 from transplanter.scenario import Scenario
@@ -78,7 +86,9 @@ class CellRecord:
     refined: the executed grasp is a refinement of a rejected candidate; times in s of simulated
     time: t_start, t_lift (lift begins: the seedling leaves the tray), t_release (the fingers
     have opened at the place pose), t_end; cycle_time: the pick's cycle time; place: the release
-    pose (x, y, z m, phi rad, world) and the destination round; breakdown: seconds of what ran
+    pose (x, y, z m, phi rad, world), the destination round and the place's index in the
+    destination's order; place_clearance: the place check's signed clearances (m) {leaf, stem,
+    wall} (None with verification off); breakdown: seconds of what ran
     for this cell by part of the cycle (planning.motion.BREAKDOWN; a skipped cell's head-camera
     stops only), None when nothing ran; insertion_z, soil_z, canopy_top_z: the tray-frame
     heights (m) the executed motion used: the tips at the grip, the substrate surface and the
@@ -101,6 +111,8 @@ class CellRecord:
     cycle_time: float | None = None
     place: tuple[float, float, float, float] | None = None
     round: int = 0
+    place_index: int | None = None
+    place_clearance: dict[str, float] | None = None
     breakdown: dict[str, float] | None = None
     insertion_z: float | None = None
     soil_z: float | None = None
@@ -122,7 +134,7 @@ class PlannerState:
     carrying: bool = False  # the current trajectory carries a seedling
     q_rest: tuple[float, ...] = ()
     records: tuple[CellRecord, ...] = ()
-    n_placed: int = 0
+    n_placed: int = 0  # the index of the next place in the destination's order
     round: int = 0
     selector: GraspSelector | None = None  # the tray's selection policy (make_selector)
     planning_time_s: float = 0.0
@@ -139,12 +151,25 @@ def park_q(scenario: Scenario) -> np.ndarray:
     return np.array([*scenario.scene.park_tcp_W, 0.0, lim[4].upper, lim[5].upper])
 
 
+def destination_world(scenario: Scenario) -> WorldModel:
+    """The destination tray in its frame D: the walls of an empty tray of destination.tray_type
+    cells, their part names prefixed "destination/" (SceneGraph names must differ from the
+    source tray's)."""
+    config = WorldConfig(tray_type=scenario.destination_tray_type(), empty_fraction=1.0)
+    dest = grow_tray(config, 0).world_model()
+    walls = tuple(replace(p, name=f"destination/{p.name}") for p in dest.parts if p.kind == "wall")
+    return replace(dest, parts=walls)
+
+
 class PlaceSchedule:
     """The release poses of successive picks (world frame): the destination tray's cells in
     row-major order, or the scenario's explicit list, used in turn; `round` counts how often the
-    list has been used up (a full destination tray is conveyed away)."""
+    list has been used up (a full destination tray is conveyed away). With `check`, every place
+    is checked first (planning.place_check) against the destination (frame D: the world less
+    p_WD; at explicit poses, the plants released there and no walls) and what was released in
+    its current round."""
 
-    def __init__(self, scenario: Scenario):
+    def __init__(self, scenario: Scenario, check: bool = False):
         self.scenario = scenario
         dest = scenario.destination
         self.explicit = tuple(dest.place_poses_W)
@@ -159,6 +184,35 @@ class PlaceSchedule:
                     raise ValueError(
                         f"destination: place {i} at {axis} = {v:.3f} m is outside the gantry's "
                         f"{axis} travel [{jl.lower}, {jl.upper}] m")
+        self.checker = self.fresh = None
+        if check:
+            world = (destination_world(scenario) if not self.explicit else
+                     WorldModel(0, 0, 0, np.ones(2), ()))
+            lift_D = float(scenario.world.p_WT[2]) + scenario.motion.lift_height - self.p_WD[2]
+            cfg = scenario.verifier_config()
+            self.checker = PlaceChecker(world, cfg, lift_D)  # the current round's plants
+            self.fresh = PlaceChecker(world, cfg, lift_D)  # an empty destination
+        self.round = 0
+
+    def cell(self, i: int) -> tuple[int, int] | None:
+        """The destination cell (row, col) of the i-th place, None at explicit poses."""
+        return None if self.explicit else divmod(i % self.count, self.tray.cols)
+
+    def check(self, i: int, place: Sequence[float], w: float, plug: HeldPlug) -> Verdict:
+        """The place check of releasing at the i-th place pose `place` (x, y, z, phi world),
+        opening to w, holding `plug` (a later round than the current one: an empty tray)."""
+        checker = self.checker if i // self.count <= self.round else self.fresh
+        x, y, z = (float(place[k]) - self.p_WD[k] for k in range(3))
+        return checker.verify((x, y, float(place[3]), w), z, plug, self.cell(i))
+
+    def placed(self, i: int, parts) -> None:
+        """The i-th place was made with a plant of these parts (frame D)."""
+        if self.checker is None:
+            return
+        if i // self.count > self.round:  # the full tray has been conveyed away
+            self.round = i // self.count
+            self.checker.clear()
+        self.checker.placed(parts)
 
     def xy(self, i: int) -> tuple[float, float]:
         j = i % self.count
@@ -197,7 +251,7 @@ class PlannerSystem(LeafSystem):
         self.truth = truth
         self.p_WT = np.asarray(p_WT, dtype=float)
         self.order = cell_order(truth.rows, truth.cols, scenario.order, scenario.max_cells)
-        self.places = PlaceSchedule(scenario)
+        self.places = PlaceSchedule(scenario, check=scenario.verify != "off")
         self.source_depth = tray_standard(truth.tray_type).depth
         self.candidates_port = self.DeclareAbstractInputPort(
             "candidates", AbstractValue.Make(PerceptionResult({}, {})))
@@ -271,7 +325,7 @@ class PlannerSystem(LeafSystem):
             carrying=pick and not rec.empty,
             q_rest=tuple(q),
             records=tuple(records),
-            n_placed=s.n_placed + pick,
+            n_placed=rec.place_index + 1 if pick else s.n_placed,
             round=rec.round if pick else s.round,
             selector=selector,
             planning_time_s=s.planning_time_s + time.perf_counter() - t0,
@@ -319,7 +373,7 @@ class PlannerSystem(LeafSystem):
 
         def plan(grasp: TrayGrasp, cell: CellGeometry):
             heights = CellHeights.approach(cell, self.scenario.motion)
-            return self._plan(grasp, truth_cell, heights, q, n_placed, stops()), heights
+            return self._plan(grasp, cell, heights, q, n_placed, stops()), heights
 
         choice = selector.select(rc, perception.candidates.get(rc, ()), plan,
                                  perception.perceived_empty.get(rc, False))
@@ -336,7 +390,13 @@ class PlannerSystem(LeafSystem):
             except ValueError:  # no stop is reachable: the views could not have been taken
                 return base, None
             return replace(base, breakdown=breakdown(views)), views
-        (traj, place, rnd), heights = choice.plan
+        (traj, place, index, verdict), heights = choice.plan
+        rnd = index // self.places.count
+        if verdict is not None:  # the plant, as the machine knows it, is in the destination
+            shift = (np.asarray(place[:3]) - self.places.p_WD
+                     - (choice.grasp.x, choice.grasp.y, traj.info.z_insert - self.p_WT[2]))
+            self.places.placed(index, moved_plant(selector.plant_parts(choice.grasp, rc), shift,
+                                                  f"placed_r{rc[0]}c{rc[1]}"))
         return replace(
             base,
             outcome="empty" if truth_cell.empty else "picked",
@@ -351,23 +411,43 @@ class PlannerSystem(LeafSystem):
             cycle_time=traj.pick_cycle_time,
             place=place,
             round=rnd,
+            place_index=index,
+            place_clearance=None if verdict is None else dict(verdict.clearance),
             breakdown=breakdown(traj),
             insertion_z=traj.info.z_insert - self.p_WT[2],
             soil_z=heights.substrate_z,
             canopy_top_z=heights.canopy_top_z,
         ), traj
 
-    def _plan(self, grasp: TrayGrasp, cell, heights: CellHeights, q: np.ndarray,
+    def _plan(self, grasp: TrayGrasp, cell: CellGeometry, heights: CellHeights, q: np.ndarray,
               n_placed: int, stops: list[tuple[float, float]]):
+        """(trajectory, release pose, place index, place Verdict or None) of a grasp checked on
+        `cell`, from the rest state q, after the camera stops: the first place from the
+        n_placed-th on (at most one destination's worth) that passes the place check; a
+        ValueError when none does or the motion is out of reach."""
         m = self.scenario.motion
         closed = self.scenario.verifier_config().closed_width(grasp.w)
         config = replace(m, closed_opening=closed, release_opening=grasp.w)
         # The wrist angle the plan will use at the grip (phi or phi + pi, nearer the start).
         phi = nearest_symmetric_angle(grasp.phi, float(q[3]), joint_limits()[3])
         centre = cell.centre
-        place, rnd = self.places.pose(n_placed, phi, self.source_depth, heights.substrate_z,
-                                      (grasp.x - centre[0], grasp.y - centre[1]))
+        offset = (grasp.x - centre[0], grasp.y - centre[1])
+        plug = HeldPlug.of_cell(cell, grasp, heights.substrate_z, m.pick.insertion_depth)
+        first = None
+        for index in range(n_placed, n_placed + self.places.count):
+            place, _ = self.places.pose(index, phi, self.source_depth, heights.substrate_z,
+                                        offset)
+            if self.places.checker is None:
+                verdict = None
+                break
+            verdict = self.places.check(index, place, grasp.w, plug)
+            if verdict.ok:
+                break
+            first = first or verdict.reasons[0]
+        else:
+            raise ValueError(f"place: no destination cell of {self.places.count} passes the "
+                             f"place check ({first})")
         traj = plan_pick_and_place(grasp, heights, q, place, config, p_WT=self.p_WT,
                                    captures=stops,
                                    capture_dwell=self.scenario.head_camera.capture_dwell)
-        return traj, place, rnd
+        return traj, place, index, verdict

@@ -7,7 +7,7 @@ JSON schema (millimetres and degrees here only; the code is SI):
                  "real_time_factor"},
      "cells": [{"row", "col", "empty", "outcome", "grasp", "clearance_mm", "damage", "time_s",
                 "refined", "tried", "breakdown_s", "insertion_z_mm", "soil_z_mm",
-                "canopy_top_z_mm"}],
+                "canopy_top_z_mm", "place_index", "place_clearance_mm"}],
      "skipped_by_reason": {kind: count}, "skip_reasons": [{"row", "col", "reason"}],
      "timing": {...}, "run": {...}, "scenario": {...}}
 
@@ -31,7 +31,10 @@ JSON schema (millimetres and degrees here only; the code is SI):
   (verified, or screened out by the survey); breakdown_s: that cell's motion by part of the
   cycle (its parts add up to time_s for a pick), null when nothing ran; insertion_z_mm,
   soil_z_mm, canopy_top_z_mm: the tray-frame heights the executed motion used (the tips at the
-  grip, the substrate surface, the canopy top of the model the grasp was checked on).
+  grip, the substrate surface, the canopy top of the model the grasp was checked on);
+  place_index: the release's index in the destination's order (cells a rejected place skipped
+  stay empty), place_clearance_mm: the place check's signed clearances {leaf, stem, wall} to the
+  destination's walls and the plants released before (null with verification off).
   The summary table also counts the picks made with a refined grasp.
 """
 
@@ -50,11 +53,15 @@ SUMMARY_KEYS = ("cells", "empty", "picked", "skipped", "damaged", "damage_rate",
                 "real_time_factor")
 CELL_KEYS = ("row", "col", "empty", "outcome", "grasp", "clearance_mm", "damage", "time_s",
              "refined", "tried", "breakdown_s", "insertion_z_mm", "soil_z_mm",
-             "canopy_top_z_mm")
+             "canopy_top_z_mm", "place_index", "place_clearance_mm")
 
 
 def _mm(x: float | None) -> float | None:
     return round(1e3 * float(x), 3) if x is not None and math.isfinite(x) else None
+
+
+def _mm_map(d: dict[str, float] | None) -> dict[str, float | None] | None:
+    return None if d is None else {k: _mm(v) for k, v in d.items()}
 
 
 def _seconds(parts: dict[str, float] | None) -> dict[str, float] | None:
@@ -106,7 +113,7 @@ def build_report(run) -> dict:
     }
     cells = []
     for r in records:
-        clearance = None if r.clearance is None else {k: _mm(v) for k, v in r.clearance.items()}
+        clearance = _mm_map(r.clearance)
         cells.append({
             "row": r.row, "col": r.col, "empty": bool(r.empty), "outcome": r.outcome,
             "grasp": _grasp(r.grasp), "clearance_mm": clearance,
@@ -115,6 +122,7 @@ def build_report(run) -> dict:
             "refined": bool(r.refined), "tried": int(r.tried),
             "breakdown_s": _seconds(r.breakdown), "insertion_z_mm": _mm(r.insertion_z),
             "soil_z_mm": _mm(r.soil_z), "canopy_top_z_mm": _mm(r.canopy_top_z),
+            "place_index": r.place_index, "place_clearance_mm": _mm_map(r.place_clearance),
         })
     s = run.scenario
     return {

@@ -29,7 +29,7 @@ sees are the carrier's anchored copy (transplanter.carry).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.geometry import Meshcat, MeshcatVisualizer, MeshcatVisualizerParams, Role
@@ -39,11 +39,16 @@ from pydrake.systems.primitives import LogVectorOutput
 
 from planning.world_model import WorldModel
 from sim.scene import PART_LABEL_OFFSET, add_tray, add_tray_scene
-from sim.world import WorldConfig, grow_tray
+from sim.world import grow_tray
 from transplanter.carry import CarrierState, SeedlingCarrier, tray_wide
 from transplanter.damage import Damage, DamageAudit, Presence
 from transplanter.perception_system import PerceptionResult, PerceptionSystem, make_detector
-from transplanter.planner_system import CellRecord, PlannerState, PlannerSystem
+from transplanter.planner_system import (
+    CellRecord,
+    PlannerState,
+    PlannerSystem,
+    destination_world,
+)
 from transplanter.scenario import Scenario
 
 MAX_PICK_TIME = 20.0
@@ -90,15 +95,6 @@ class TrayRun:
     sim_wall_s: float
     audit_wall_s: float
     build_wall_s: float
-
-
-def destination_world(scenario: Scenario) -> WorldModel:
-    """The destination tray: the walls of an empty tray of destination.tray_type cells, their
-    part names prefixed "destination/" (SceneGraph names must differ from the source tray's)."""
-    config = WorldConfig(tray_type=scenario.destination_tray_type(), empty_fraction=1.0)
-    dest = grow_tray(config, 0).world_model()
-    walls = tuple(replace(p, name=f"destination/{p.name}") for p in dest.parts if p.kind == "wall")
-    return replace(dest, parts=walls)
 
 
 def build_system(scenario: Scenario, meshcat: Meshcat | None = None) -> TransplanterSystem:
