@@ -10,8 +10,9 @@ opening and the open rise. `PlaceChecker` checks those sweeps with the verifier'
 against the destination: its cell walls (the landing check: the blades inside the cell's
 tapered section with the wall margin, tips above its bottom) and the plants already placed in
 it, as the machine knows them. The held plug adds one more check: its column from the release
-up to the carry height must keep the leaf clearance from every placed plant, and its sides fit
-the destination cell with the wall margin where they are inside it.
+up to the carry height must keep the leaf clearance from every placed plant, and its sides must
+lie within the destination cell's where they are inside it (a plug drops into a cell of its own
+standard, which is its shape: no margin beyond that).
 
 Frames: the destination tray frame D (origin at the rim plane's centre, axes as the source tray's
 T: the carry does not rotate), metres and radians. A place is the grasp (x, y, phi, w) of the
@@ -29,6 +30,9 @@ import numpy as np
 from planning.grasp import TrayGrasp
 from planning.verifier import GraspVerifier, Verdict, VerifierConfig
 from planning.world_model import CellGeometry, MeshPart, WorldModel
+
+_FIT_TOL = 1e-6
+"""How far (m) a plug's side may reach past the destination cell's (rounding)."""
 
 PLANT_KINDS = ("leaf", "stem")
 """The parts of a placed plant a place must keep clear of."""
@@ -122,12 +126,10 @@ class PlaceChecker:
         if self.destination.cells:
             geo = self.destination.cell(*verdict.cell)
             fit = self._plug_fit(geo, centre, plug, bottom)
-            verdict.clearance["wall"] = min(verdict.clearance["wall"], fit)
-            if fit < self.config.pick.wall_margin:
+            if fit < -_FIT_TOL:
                 verdict.ok = False
-                verdict.reasons.append(f"plug: its side comes {1e3 * fit:.1f} mm from the wall "
-                                       f"of destination cell r{geo.row}c{geo.col} (needs "
-                                       f"{1e3 * self.config.pick.wall_margin:.1f} mm)")
+                verdict.reasons.append(f"plug: its side lies {1e3 * -fit:.1f} mm outside the wall "
+                                       f"of destination cell r{geo.row}c{geo.col}")
         return verdict
 
     @staticmethod

@@ -80,7 +80,11 @@ def test_blades_in_the_wall_and_a_plug_too_big_fail(source, destination):
     big = replace(plug, top_half=(0.03, 0.03), bottom_half=(0.028, 0.028))
     fat = checker.verify(place, tip_z, big, (2, 3))
     assert not fat.ok and any(r.startswith("plug: its side") for r in fat.reasons)
-    assert fat.clearance["wall"] < 0
+    # A plug of the destination's own standard fits its cell, with no room to spare.
+    own = destination.cell(2, 3)
+    snug = HeldPlug.of_cell(own, (own.centre[0], own.centre[1], 0.0, 0.02), -0.004, 0.025)
+    z = -own.depth + 0.002 + snug.below_tips
+    assert checker.verify((own.centre[0], own.centre[1], 0.0, 0.02), z, snug, (2, 3)).ok
 
 
 def test_explicit_poses_check_the_plants_released_there(source):

@@ -86,11 +86,14 @@ def test_plugs_are_released_into_destination_cells(oracle_run):
     releases = [e for e in oracle_run.carrier.events if e.kind == "release"]
     picked = [r for r in oracle_run.records if r.outcome == "picked"]
     assert [e.cell for e in releases] == [(r.row, r.col) for r in picked]
-    for k, e in enumerate(releases):
+    # Places go in the destination's order; a cell whose place check failed is left empty.
+    indices = [r.place_index for r in picked]
+    assert indices == sorted(set(indices)) and indices[0] == 0
+    for e, rec in zip(releases, picked, strict=True):
         cell = oracle_run.world.cell(*e.cell)
         plug_bottom_M = np.array([cell.centre[0], cell.centre[1], -cell.depth, 1.0])
         p = (e.X @ plug_bottom_M)[:3] - p_WD
-        r, c = divmod(k % dest.cells, dest.cols)
+        r, c = divmod(rec.place_index % dest.cells, dest.cols)
         assert np.allclose(p[:2], dest.cell_centre(r, c), atol=1e-3)
         assert -dest.depth < p[2] < -dest.depth + 0.005
 
