@@ -19,9 +19,13 @@ demo: $(STAMP)
 	$(BIN)/transplanter demo --out out/demo --force
 	$(BIN)/transplanter simulate --verify depth --report out/demo/report.json --force
 
+# The suite runs on TEST_WORKERS processes (pytest-xdist), one test file each at a time, so that
+# module fixtures are built once; OpenMP threads wait passively (no spinning between workers).
+TEST_WORKERS ?= 2
+
 test: $(STAMP) browser
 	$(BIN)/ruff check .
-	$(BIN)/python -m pytest -q
+	OMP_WAIT_POLICY=PASSIVE $(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
 # Headless Chromium (Debian's package) opens the Meshcat recording in the tests.
 browser:
