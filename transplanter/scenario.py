@@ -34,9 +34,10 @@ REPO_ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_WEIGHTS = "models/lrgn/weights.pt"
 """The shipped LRGN weights (relative paths are taken from the repository root)."""
 
-DEFAULT_TIME_STEP = 0.002
-"""The plant's step (s) in a scenario: the PD-tracked gantry follows the plan as closely as at
-1 ms, at half the simulation's cost (docs/results.md, "The full system's simulation cost")."""
+DEFAULT_TIME_STEP = 0.005
+"""The plant's step (s) in a scenario, one planner update: the damage audit (sampling every
+audit_period) finds exactly the damage it finds at 2 ms on seeds 0-2 at 0.4-0.6 of the
+simulation's cost (docs/results.md, "The full system's simulation cost")."""
 
 PERCEPTION_MODES = ("lrgn", "oracle", "fixed")
 """lrgn: the shipped network; oracle: the ground-truth labels (perfect perception); fixed: what a
