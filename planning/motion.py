@@ -13,7 +13,8 @@ intermediate waypoints offline; a segment may end at a non-zero velocity):
   travel (at the safe height to above the
   cell, rotating to phi and opening to w on the way) -> fast_descent (up to V1, arriving at E =
   canopy top + e_height with z velocity -V2, no stop) -> slow_descent (up to V2 down to the
-  insertion depth) -> close -> grip_dwell -> lift (vertical to the carry height) -> carry (to
+  insertion depth) -> close -> grip_dwell -> lift (vertical, at lift_speed until the plug has
+  left the cell, then lift_free at full speed to the carry height) -> carry (to
   above the place pose) -> place_descent -> open -> release_dwell -> place_rise.
 
 `breakdown(traj)` sums the phases into the cycle's parts (BREAKDOWN: captures, travel, v1, v2,
@@ -65,19 +66,23 @@ _AXES = ("x", "y", "z", "phi", "finger")
 class MotionConfig:
     """Limits and set points of the pick-and-place motion (SI units; heights are TCP, tray frame).
 
-    Defaults suit a fast transplanter gantry over a 40-70 mm pepper canopy: fingers 120 mm long,
-    so at the safe height the palm is far above every leaf and the tips clear the tallest canopy.
+    The axis limits are those of a belt-driven transplanter gantry carrying a light gripper head:
+    toothed-belt linear axes are rated for up to 5 m/s and 50 m/s^2 (e.g. Festo's EGC-TB-KF
+    data sheet); the gantry's own URDF caps x and y at 1.5 m/s and z at 1.0 m/s, and 15 m/s^2
+    (1.5 g, with jerk 300 m/s^3) keeps a plug held by two blades' friction well within its grip.
+    Fingers 120 mm long, so at the safe height the palm is far above every leaf and the tips
+    clear the tallest canopy.
     """
 
-    x_velocity: float = 1.0  # gantry x maximum speed (m/s)
-    x_acceleration: float = 10.0  # gantry x maximum acceleration (m/s^2)
-    x_jerk: float = 200.0  # gantry x maximum jerk (m/s^3)
-    y_velocity: float = 1.0  # gantry y maximum speed (m/s)
-    y_acceleration: float = 10.0  # gantry y maximum acceleration (m/s^2)
-    y_jerk: float = 200.0  # gantry y maximum jerk (m/s^3)
-    z_velocity: float = 0.8  # gantry z (vertical) maximum speed (m/s)
-    z_acceleration: float = 10.0  # gantry z maximum acceleration (m/s^2)
-    z_jerk: float = 200.0  # gantry z maximum jerk (m/s^3)
+    x_velocity: float = 1.5  # gantry x maximum speed (m/s)
+    x_acceleration: float = 15.0  # gantry x maximum acceleration (m/s^2)
+    x_jerk: float = 300.0  # gantry x maximum jerk (m/s^3)
+    y_velocity: float = 1.5  # gantry y maximum speed (m/s)
+    y_acceleration: float = 15.0  # gantry y maximum acceleration (m/s^2)
+    y_jerk: float = 300.0  # gantry y maximum jerk (m/s^3)
+    z_velocity: float = 1.0  # gantry z (vertical) maximum speed (m/s)
+    z_acceleration: float = 15.0  # gantry z maximum acceleration (m/s^2)
+    z_jerk: float = 300.0  # gantry z maximum jerk (m/s^3)
     phi_velocity: float = 10.0  # wrist rotation maximum speed (rad/s)
     phi_acceleration: float = 100.0  # wrist rotation maximum acceleration (rad/s^2)
     phi_jerk: float = 2000.0  # wrist rotation maximum jerk (rad/s^3)
@@ -88,10 +93,15 @@ class MotionConfig:
     v1: float = 0.3  # fast descent speed V1 down to point E (m/s)
     v2: float = 0.05  # slow approach speed V2 from E to the insertion depth (m/s)
     e_height: float = 0.01  # point E: where V1 hands over to V2, this far above the canopy top
+    fast_clearance: float = 0.0  # a grasp whose verified finger sweeps keep at least this far
+    # (m) from every leaf and stem descends at V1 through the canopy: its point E is e_height
+    # above the substrate instead (the tips still enter the substrate at V2); 0: never
     pick: PickContract = field(default_factory=PickContract)  # insertion depth of the grip
     closed_opening: float = 0.010  # opening between the fingers' inner faces when gripping
     lift_height: float = 0.12  # TCP height while carrying: the hanging plug clears every canopy
     lift_speed: float = 0.2  # maximum z speed pulling the plug out of the cell (m/s)
+    lift_clear_margin: float = 0.005  # once the plug's bottom is this far above the rim (m), the
+    # lift goes on at z_velocity (lift_free; the whole lift is slow when the depth is unknown)
     place_poses_W: tuple[PlacePose, ...] = ((0.60, 0.0, 0.08, 0.0),)  # release poses, world
     release_opening: float = 0.025  # opening the fingers open to at the place pose
     grip_dwell: float = 0.10  # standstill after closing, before the lift (s, may be 0)
@@ -106,10 +116,14 @@ class MotionConfig:
             "release_opening",
         )
         require(self.v2 <= self.v1, "v2", f"must not exceed v1 = {self.v1}, got {self.v2}")
+        require(math.isfinite(self.fast_clearance) and self.fast_clearance >= 0.0,
+                "fast_clearance", f"must be >= 0 m (0: never), got {self.fast_clearance}")
         require(self.v1 <= self.z_velocity, "v1",
                 f"must not exceed z_velocity = {self.z_velocity}, got {self.v1}")
         require(self.lift_speed <= self.z_velocity, "lift_speed",
                 f"must not exceed z_velocity = {self.z_velocity}, got {self.lift_speed}")
+        require(math.isfinite(self.lift_clear_margin) and self.lift_clear_margin >= 0.0,
+                "lift_clear_margin", f"must be >= 0 m, got {self.lift_clear_margin}")
         require(self.lift_height >= self.safe_height, "lift_height",
                 f"must be at least safe_height = {self.safe_height}, got {self.lift_height}")
         require(self.grip_dwell >= 0, "grip_dwell", f"must be >= 0, got {self.grip_dwell}")
@@ -140,17 +154,19 @@ def motion_config_from_dict(d: dict | None) -> MotionConfig:
 
 class CellHeights(NamedTuple):
     """The heights of one cell the motion needs: tray frame z (m) of the substrate surface and of
-    the highest point of the seedling (the canopy top)."""
+    the highest point of the seedling (the canopy top), and the cell's depth (m; None: unknown),
+    which ends the slow part of the lift once the plug has left the cell."""
 
     substrate_z: float
     canopy_top_z: float
+    depth: float | None = None
 
     @staticmethod
     def from_cell(cell: CellGeometry) -> CellHeights:
         """The heights of a non-empty CellGeometry."""
         if cell.canopy_top_z is None:
             raise ValueError(f"cell ({cell.row}, {cell.col}) is empty: it has no canopy to pick")
-        return CellHeights(float(cell.substrate_z), float(cell.canopy_top_z))
+        return CellHeights(float(cell.substrate_z), float(cell.canopy_top_z), float(cell.depth))
 
     @staticmethod
     def approach(cell: CellGeometry, config: MotionConfig) -> CellHeights:
@@ -159,7 +175,8 @@ class CellHeights(NamedTuple):
         config.safe_height, so that the slow approach starts as high as allowed."""
         if cell.canopy_top_z is not None:
             return CellHeights.from_cell(cell)
-        return CellHeights(float(cell.substrate_z), config.safe_height - config.e_height - 1e-3)
+        return CellHeights(float(cell.substrate_z), config.safe_height - config.e_height - 1e-3,
+                           float(cell.depth))
 
 
 @dataclass(frozen=True)
@@ -298,7 +315,7 @@ BREAKDOWN = {
     "v1": ("fast_descent",),  # down to point E at up to V1
     "v2": ("slow_descent",),  # from E to the insertion depth at up to V2
     "grip": ("close", "grip_dwell"),
-    "lift": ("lift",),
+    "lift": ("lift", "lift_free"),
     "carry": ("carry",),
     "place": ("place_descent", "open", "release_dwell"),
     "rise": ("place_rise",),  # after the release, back to the carry height
@@ -479,6 +496,7 @@ def plan_pick_and_place(
     limits: Sequence[JointLimit] | None = None,
     captures: Sequence[Sequence[float]] = (),
     capture_dwell: float = 0.0,
+    clearance: float | None = None,
 ) -> PickPlaceTrajectory:
     """Plan one pick and place of a seedling (phases in the module docstring).
 
@@ -489,7 +507,10 @@ def plan_pick_and_place(
     joint vector whose x, y, z, phi are taken (its fingers are not: release_opening applies);
     p_WT: (3,) position of the tray frame in the world (m); limits: the joint limits (default:
     the URDF's); captures: world (x, y) TCP positions (m) where the gantry stops at the safe
-    height for capture_dwell s each (head-camera views) before the travel. Raises ValueError
+    height for capture_dwell s each (head-camera views) before the travel; clearance: the
+    verified distance (m) of the grasp's finger sweeps to the nearest leaf or stem (None:
+    unknown), which moves point E down to the substrate when it is at least
+    config.fast_clearance (MotionConfig). Raises ValueError
     naming the axis, value and limit for an out-of-reach target and naming the quantity for an
     inconsistent cell or grasp.
     """
@@ -498,7 +519,9 @@ def plan_pick_and_place(
     _check_config_against_urdf(config, limits)
     q0 = _check_start(start_q, limits)
     x_T, y_T, phi_g, w = (float(v) for v in grasp)
-    substrate_z, canopy_top_z = (float(v) for v in cell)
+    heights = CellHeights(*cell)
+    substrate_z, canopy_top_z = float(heights.substrate_z), float(heights.canopy_top_z)
+    depth = None if heights.depth is None else float(heights.depth)
     p_WT = np.asarray(p_WT, dtype=float).reshape(3)
     if isinstance(place, int | np.integer):
         if not 0 <= place < len(config.place_poses_W):
@@ -527,7 +550,9 @@ def plan_pick_and_place(
     z_off = p_WT[2]
     z_safe = z_off + config.safe_height
     z_carry = z_off + config.lift_height
-    z_e = z_off + canopy_top_z + config.e_height
+    fast = (config.fast_clearance > 0.0 and clearance is not None
+            and clearance >= config.fast_clearance)
+    z_e = z_off + (substrate_z if fast else canopy_top_z) + config.e_height
     z_insert = z_off + substrate_z - config.pick.insertion_depth
     x_W, y_W = p_WT[0] + x_T, p_WT[1] + y_T
     if place_pose[2] > z_carry:
@@ -544,7 +569,15 @@ def plan_pick_and_place(
     p.move("slow_descent", p.with_(z=z_insert), z_speed=config.v2)
     p.move("close", p.with_(w=config.closed_opening))
     p.dwell("grip_dwell", config.grip_dwell)
-    p.move("lift", p.with_(z=z_carry), z_speed=config.lift_speed)
+    # The plug's bottom (the cell's, at the grip) leaves the rim lift_clear_margin below z_clear.
+    z_clear = None if depth is None else z_insert + depth + config.lift_clear_margin
+    if z_clear is not None and z_clear < z_carry - _TOL:
+        up = np.zeros(6)
+        up[Z] = config.lift_speed
+        p.move("lift", p.with_(z=z_clear), target_qd=up, z_speed=config.lift_speed)
+        p.move("lift_free", p.with_(z=z_carry))
+    else:
+        p.move("lift", p.with_(z=z_carry), z_speed=config.lift_speed)
     place_phi = nearest_symmetric_angle(place_pose[3], phi, limits[PHI])
     p.move("carry", p.with_(x=place_pose[0], y=place_pose[1], phi=place_phi))
     p.move("place_descent", p.with_(z=place_pose[2]), z_speed=config.v1)

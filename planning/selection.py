@@ -95,12 +95,13 @@ class GraspSelector:
         self._whole: GraspRefiner | None = None
 
     def select(self, cell: tuple[int, int], candidates: Sequence[Sequence[float]],
-               plan: Callable[[TrayGrasp, CellGeometry], P], perceived_empty: bool = False
-               ) -> Selection[P]:
+               plan: Callable[[TrayGrasp, CellGeometry, Verdict | None], P],
+               perceived_empty: bool = False) -> Selection[P]:
         """The Selection of cell (row, col) from its ranked tray-frame candidates (x, y m, phi
         rad, w m): the first grasp tried (see the class docstring) that the verifier accepts
-        and for which plan(grasp, cell geometry) returns without a ValueError (the geometry
-        the grasp was checked on: soil level and canopy top as the verifier knows them).
+        and for which plan(grasp, cell geometry, verdict) returns without a ValueError (the
+        geometry the grasp was checked on: soil level and canopy top as the verifier knows
+        them; the verdict None without a verifier).
         A cell perceived empty gets none."""
         if perceived_empty:
             return Selection(reason="perceived empty", skip="perceived empty")
@@ -117,7 +118,7 @@ class GraspSelector:
             verified += 1
             grasp = TrayGrasp(*cand)
             try:
-                planned = plan(grasp, self.checked_cell(grasp, cell))
+                planned = plan(grasp, self.checked_cell(grasp, cell), verdict)
             except ValueError as e:
                 first_reason = first_reason or f"motion: {e}"
                 continue

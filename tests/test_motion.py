@@ -1,6 +1,7 @@
 """The Ruckig pick-and-place motion: limits, continuity, the vertical two-speed approach, errors."""
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -251,7 +252,8 @@ def test_out_of_reach_targets_are_clear_errors():
     "d,field",
     [({"x_velocity": 0.0}, "x_velocity"), ({"finger_jerk": -1.0}, "finger_jerk"),
      ({"v2": 0.0}, "v2"), ({"v1": "fast"}, "v1"), ({"bogus": 1.0}, "bogus"),
-     ({"v1": 0.1, "v2": 0.2}, "v2"), ({"v1": 0.9}, "v1"), ({"lift_height": 0.05}, "lift_height"),
+     ({"v1": 0.1, "v2": 0.2}, "v2"), ({"v1": 1.1}, "v1"), ({"lift_height": 0.05}, "lift_height"),
+     ({"lift_clear_margin": -0.001}, "lift_clear_margin"),
      ({"place_poses_W": []}, "place_poses_W"), ({"place_poses_W": [[1, 2, 3]]}, "place_poses_W"),
      ({"grip_dwell": -0.1}, "grip_dwell"), ({"safe_height": True}, "safe_height")],
 )
@@ -301,7 +303,7 @@ def test_cell_heights_from_cell():
               bottom=np.full(2, 0.015), depth=0.045, substrate_z=-0.004)
     full = CellGeometry(**kw, stem_base=np.array([0.0, 0.0, -0.004]), leaf_axis=0.3,
                         canopy_top_z=0.06)
-    assert CellHeights.from_cell(full) == (-0.004, 0.06)
+    assert CellHeights.from_cell(full) == (-0.004, 0.06, 0.045)
     with pytest.raises(ValueError, match=r"cell \(1, 2\) is empty"):
         CellHeights.from_cell(CellGeometry(**kw))
 
@@ -356,3 +358,48 @@ def test_the_breakdown_sums_to_the_cycle_and_the_camera_stops_are_where_asked():
         "wiggle", 0.0, 1.0, START, np.zeros(6), START, np.zeros(6), np.ones(6))])
     with pytest.raises(ValueError, match="wiggle"):
         breakdown(odd)
+
+
+@pytest.mark.parametrize("clearance", [None, 0.001, 0.004])
+def test_a_per_cell_approach_enters_the_substrate_at_v2(clearance):
+    """fast_clearance 3 mm: a grasp verified 4 mm from every leaf descends at V1 through the
+    canopy to e_height above the substrate; one verified 1 mm away, or of unknown clearance,
+    switches above the canopy as before. Either way the tips never move faster than V2 below E,
+    and so enter the substrate at V2 at most."""
+    config = MotionConfig(v1=0.8, v2=0.1, e_height=0.005, fast_clearance=0.003)
+    traj = plan_pick_and_place((0.05, -0.03, 0.4, 0.024), CELL, START, 0, config, p_WT=P_WT,
+                               clearance=clearance)
+    fast = clearance is not None and clearance >= 0.003
+    top = CELL.substrate_z if fast else CELL.canopy_top_z
+    assert traj.info.z_e == pytest.approx(P_WT[2] + top + 0.005)
+    ts, q, qd, _ = _samples(traj)
+    descent = ts < traj.phase("close").t_start
+    below_e = descent & (q[:, 2] < traj.info.z_e - 1e-9)
+    assert below_e.any()
+    assert np.abs(qd[below_e, 2]).max() <= config.v2 * (1 + 1e-6) + 1e-9
+    soil = P_WT[2] + CELL.substrate_z
+    cross = np.flatnonzero(descent & (q[:, 2] <= soil))[0]
+    assert abs(qd[cross, 2]) <= config.v2 + 1e-9
+    slow = plan_pick_and_place((0.05, -0.03, 0.4, 0.024), CELL, START, 0,
+                               replace(config, fast_clearance=0.0), p_WT=P_WT, clearance=0.004)
+    assert (breakdown(traj)["v2"] < breakdown(slow)["v2"]) == fast
+    with pytest.raises(ValueError, match="fast_clearance"):
+        motion_config_from_dict({"fast_clearance": -0.001})
+
+
+def test_the_lift_is_slow_only_until_the_plug_has_left_the_cell():
+    """With the cell's depth known the lift runs at lift_speed until the plug's bottom is
+    lift_clear_margin above the rim, then at full speed; without it, at lift_speed all the way."""
+    config = MotionConfig()
+    deep = CellHeights(CELL.substrate_z, CELL.canopy_top_z, 0.045)
+    traj = _plan(cell=deep, config=config)
+    ts, q, qd, _ = _samples(traj)
+    lift = traj.phase("lift")
+    z_ins = traj.info.z_insert
+    assert lift.q_end[2] == pytest.approx(z_ins + 0.045 + config.lift_clear_margin)
+    in_cell = (ts >= lift.t_start) & (ts <= lift.t_end)
+    assert qd[in_cell, 2].max() <= config.lift_speed * (1 + 1e-6)
+    free = traj.phase("lift_free")
+    assert qd[(ts > free.t_start) & (ts < free.t_end), 2].max() > 2 * config.lift_speed
+    assert breakdown(traj)["lift"] < breakdown(_plan(config=config))["lift"]
+    assert "lift_free" not in [n for n, _, _ in _plan(config=config).phases]

@@ -43,11 +43,11 @@ class Recording:
         return self.truth if self.own_models else None
 
 
-def plan_ok(grasp, cell):
+def plan_ok(grasp, cell, verdict=None):
     return ("planned", tuple(grasp), cell.canopy_top_z)
 
 
-def unreachable(grasp, cell):
+def unreachable(grasp, cell, verdict=None):
     raise ValueError("x = 2.000 m is outside the gantry's travel")
 
 
@@ -55,7 +55,7 @@ def unreachable_first():
     """A plan that fails for the first grasp it is given and plans the others."""
     failed: list = []
 
-    def plan(grasp, cell):
+    def plan(grasp, cell, verdict=None):
         if not failed:
             failed.append(grasp)
             unreachable(grasp, cell)
@@ -115,7 +115,7 @@ def test_a_cell_without_a_verified_grasp_is_skipped_with_its_reason(tray):
     verifier = Recording(truth)
     planned = []
     s = GraspSelector(verifier, RefineConfig(enabled=False)).select(
-        rc, [cand], lambda g, c: planned.append(g))
+        rc, [cand], lambda g, c, v: planned.append(g))
     first = GraspVerifier(truth).verify(cand, rc).reasons[0]
     assert s.grasp is None and s.verdict is None and s.plan is None and not planned
     assert s.skip == "not verified" and s.tried == 1 == len(verifier.checked)

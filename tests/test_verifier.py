@@ -250,9 +250,9 @@ def test_selection_without_refinement_takes_the_first_verified_or_none(clean_wor
     selector = GraspSelector(GraspVerifier(clean_world), RefineConfig(enabled=False))
     bad = centre_grasp((1, 1), phi=math.pi / 2)
     good = centre_grasp((1, 1), phi=0.1)
-    s = selector.select((1, 1), [bad, good, bad], lambda g, cell: g)
+    s = selector.select((1, 1), [bad, good, bad], lambda g, cell, verdict: g)
     assert s.grasp == good and s.plan == good and s.verdict.ok and s.tried == 2
-    s = selector.select((1, 1), [bad, bad], lambda g, cell: g)
+    s = selector.select((1, 1), [bad, bad], lambda g, cell, verdict: g)
     assert s.grasp is None and s.tried == 2 and s.skip == "not verified"
 
 

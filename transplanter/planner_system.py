@@ -90,9 +90,9 @@ class CellRecord:
     destination's order; place_clearance: the place check's signed clearances (m) {leaf, stem,
     wall} (None with verification off); breakdown: seconds of what ran
     for this cell by part of the cycle (planning.motion.BREAKDOWN; a skipped cell's head-camera
-    stops only), None when nothing ran; insertion_z, soil_z, canopy_top_z: the tray-frame
-    heights (m) the executed motion used: the tips at the grip, the substrate surface and the
-    canopy top of the model the grasp was checked on."""
+    stops only), None when nothing ran; insertion_z, e_z, soil_z, canopy_top_z: the tray-frame
+    heights (m) the executed motion used: the tips at the grip, point E (V1 -> V2), the
+    substrate surface and the canopy top of the model the grasp was checked on."""
 
     row: int
     col: int
@@ -115,6 +115,7 @@ class CellRecord:
     place_clearance: dict[str, float] | None = None
     breakdown: dict[str, float] | None = None
     insertion_z: float | None = None
+    e_z: float | None = None
     soil_z: float | None = None
     canopy_top_z: float | None = None
 
@@ -371,9 +372,11 @@ class PlannerSystem(LeafSystem):
             return [(self.p_WT[0] + x - off[0], self.p_WT[1] + y - off[1])
                     for x, y in head.views[first_view:]]
 
-        def plan(grasp: TrayGrasp, cell: CellGeometry):
+        def plan(grasp: TrayGrasp, cell: CellGeometry, verdict: Verdict | None):
             heights = CellHeights.approach(cell, self.scenario.motion)
-            return self._plan(grasp, cell, heights, q, n_placed, stops()), heights
+            clear = None if verdict is None else min(verdict.clearance["leaf"],
+                                                     verdict.clearance["stem"])
+            return self._plan(grasp, cell, heights, q, n_placed, stops(), clear), heights
 
         choice = selector.select(rc, perception.candidates.get(rc, ()), plan,
                                  perception.perceived_empty.get(rc, False))
@@ -417,12 +420,14 @@ class PlannerSystem(LeafSystem):
             insertion_z=traj.info.z_insert - self.p_WT[2],
             soil_z=heights.substrate_z,
             canopy_top_z=heights.canopy_top_z,
+            e_z=traj.info.z_e - self.p_WT[2],
         ), traj
 
     def _plan(self, grasp: TrayGrasp, cell: CellGeometry, heights: CellHeights, q: np.ndarray,
-              n_placed: int, stops: list[tuple[float, float]]):
+              n_placed: int, stops: list[tuple[float, float]], clearance: float | None):
         """(trajectory, release pose, place index, place Verdict or None) of a grasp checked on
-        `cell`, from the rest state q, after the camera stops: the first place from the
+        `cell` (its verified leaf and stem clearance, m, or None: MotionConfig.fast_clearance),
+        from the rest state q, after the camera stops: the first place from the
         n_placed-th on (at most one destination's worth) that passes the place check; a
         ValueError when none does or the motion is out of reach."""
         m = self.scenario.motion
@@ -449,5 +454,6 @@ class PlannerSystem(LeafSystem):
                              f"place check ({first})")
         traj = plan_pick_and_place(grasp, heights, q, place, config, p_WT=self.p_WT,
                                    captures=stops,
-                                   capture_dwell=self.scenario.head_camera.capture_dwell)
+                                   capture_dwell=self.scenario.head_camera.capture_dwell,
+                                   clearance=clearance)
         return traj, place, index, verdict

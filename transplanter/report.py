@@ -6,7 +6,7 @@ JSON schema (millimetres and degrees here only; the code is SI):
                  "cycle_time_s", "seedlings_per_hour", "planning_cells_per_s", "breakdown_s",
                  "real_time_factor"},
      "cells": [{"row", "col", "empty", "outcome", "grasp", "clearance_mm", "damage", "time_s",
-                "refined", "tried", "breakdown_s", "insertion_z_mm", "soil_z_mm",
+                "refined", "tried", "breakdown_s", "insertion_z_mm", "e_z_mm", "soil_z_mm",
                 "canopy_top_z_mm", "place_index", "place_clearance_mm"}],
      "skipped_by_reason": {kind: count}, "skip_reasons": [{"row", "col", "reason"}],
      "timing": {...}, "run": {...}, "scenario": {...}}
@@ -30,8 +30,9 @@ JSON schema (millimetres and degrees here only; the code is SI):
   refinement of a rejected candidate (planning.placement); tried: grasps checked in the cell
   (verified, or screened out by the survey); breakdown_s: that cell's motion by part of the
   cycle (its parts add up to time_s for a pick), null when nothing ran; insertion_z_mm,
-  soil_z_mm, canopy_top_z_mm: the tray-frame heights the executed motion used (the tips at the
-  grip, the substrate surface, the canopy top of the model the grasp was checked on);
+  e_z_mm, soil_z_mm, canopy_top_z_mm: the tray-frame heights the executed motion used (the tips
+  at the grip, point E where V1 hands over to V2, the substrate surface, the canopy top of the
+  model the grasp was checked on);
   place_index: the release's index in the destination's order (cells a rejected place skipped
   stay empty), place_clearance_mm: the place check's signed clearances {leaf, stem, wall} to the
   destination's walls and the plants released before (null with verification off).
@@ -52,7 +53,7 @@ SUMMARY_KEYS = ("cells", "empty", "picked", "skipped", "damaged", "damage_rate",
                 "cycle_time_s", "seedlings_per_hour", "planning_cells_per_s", "breakdown_s",
                 "real_time_factor")
 CELL_KEYS = ("row", "col", "empty", "outcome", "grasp", "clearance_mm", "damage", "time_s",
-             "refined", "tried", "breakdown_s", "insertion_z_mm", "soil_z_mm",
+             "refined", "tried", "breakdown_s", "insertion_z_mm", "e_z_mm", "soil_z_mm",
              "canopy_top_z_mm", "place_index", "place_clearance_mm")
 
 
@@ -121,6 +122,7 @@ def build_report(run) -> dict:
             "time_s": None if r.cycle_time is None else round(r.cycle_time, 4),
             "refined": bool(r.refined), "tried": int(r.tried),
             "breakdown_s": _seconds(r.breakdown), "insertion_z_mm": _mm(r.insertion_z),
+            "e_z_mm": _mm(r.e_z),
             "soil_z_mm": _mm(r.soil_z), "canopy_top_z_mm": _mm(r.canopy_top_z),
             "place_index": r.place_index, "place_clearance_mm": _mm_map(r.place_clearance),
         })

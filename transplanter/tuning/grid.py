@@ -1,9 +1,11 @@
 """The tuning grid: which approach settings a sweep runs, and a setting's identity.
 
 A grid (YAML: a setting name -> a list of values, SI units) names values of the fast descent
-speed `v1`, the slow speed `v2`, the switch height `e_height` of point E above the canopy top,
-and any axis limit of planning.motion.MotionConfig by its field name (`z_acceleration`,
-`z_jerk`, ...; TUNABLE lists them). The sweep is the product of the lists, plus the base
+speed `v1`, the slow speed `v2`, the switch height `e_height` of point E above the canopy top, the
+per-cell approach `fast_clearance` (a grasp verified at least this far from every leaf and stem
+descends at V1 down to e_height above the substrate; 0: never), and any axis limit of
+planning.motion.MotionConfig by its field name (`z_acceleration`, `z_jerk`, ...; TUNABLE lists
+them). The sweep is the product of the lists, plus the base
 scenario's own setting (the defaults). A setting is a {name: value} mapping applied to a
 scenario's MotionConfig; its key (setting_key) is its full TUNABLE tuple.
 """
@@ -27,8 +29,11 @@ AXIS_LIMITS = tuple(f"{axis}_{kind}" for axis in ("x", "y", "z", "phi", "finger"
                     for kind in ("velocity", "acceleration", "jerk"))
 """MotionConfig's per-axis limit fields (SI: m/s, m/s^2, m/s^3; rad/s... for phi)."""
 
-TUNABLE = SETTING_COLUMNS + AXIS_LIMITS
+TUNABLE = SETTING_COLUMNS + ("fast_clearance",) + AXIS_LIMITS
 """Every setting name a grid may sweep."""
+
+ZERO_ALLOWED = ("fast_clearance",)
+"""The settings for which 0 is a value (it switches the per-cell approach off)."""
 
 
 @dataclass(frozen=True)
@@ -69,8 +74,9 @@ def parse_grid(data: object, where: str = "grid") -> Grid:
         for v in values:
             if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
                 raise ValueError(f"{where}: {name}: {v!r} is not a finite number (SI units)")
-            if v <= 0:
-                raise ValueError(f"{where}: {name}: {v!r} must be > 0 (SI units)")
+            if v < 0 or (v == 0 and name not in ZERO_ALLOWED):
+                raise ValueError(f"{where}: {name}: {v!r} must be > 0 (SI units"
+                                 + ("; 0 is allowed for " + ", ".join(ZERO_ALLOWED) + ")"))
             if float(v) not in out:  # a repeated value is the same setting
                 out.append(float(v))
         axes[name] = tuple(out)
