@@ -90,7 +90,7 @@ def _row(motion: MotionConfig, **values) -> dict:
 
 def test_results_round_trip_with_a_swept_axis_limit(tmp_path):
     motion = MotionConfig()
-    rows = [_row(motion, v2=0.1, z_jerk=300.0), _row(motion, v2=0.2, seedlings_per_hour=800.0)]
+    rows = [_row(motion, v2=0.1, z_jerk=400.0), _row(motion, v2=0.2, seedlings_per_hour=800.0)]
     path = tmp_path / "results.csv"
     tuning.write_results(path, rows, motion)
     with path.open() as f:
@@ -108,6 +108,12 @@ def test_results_round_trip_with_a_swept_axis_limit(tmp_path):
     tuning.write_results(path, rows[1:], motion, swept=("v2", "x_jerk"))
     with path.open() as f:
         assert next(csv.reader(f)) == ["v1", "v2", "e_height", "x_jerk", *tuning.METRIC_COLUMNS]
+    # The per-cell approach is a setting like the axis limits: its rows stay apart.
+    per_cell = [_row(motion, fast_clearance=0.0), _row(motion, fast_clearance=0.002)]
+    tuning.write_results(path, per_cell, motion, swept=("fast_clearance",))
+    with path.open() as f:
+        assert next(csv.reader(f))[3] == "fast_clearance"
+    assert set(tuning.read_results(path, motion)) == {tuning.setting_key(r) for r in per_cell}
 
 
 def test_folder_of_another_sweep_is_refused(tmp_path):

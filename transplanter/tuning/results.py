@@ -22,7 +22,6 @@ import numpy as np
 from planning.atomic import write_text_atomic
 from planning.motion import MotionConfig
 from transplanter.tuning.grid import (
-    AXIS_LIMITS,
     SETTING_COLUMNS,
     TUNABLE,
     full_setting,
@@ -63,12 +62,12 @@ def read_results(path: Path, motion: MotionConfig) -> dict[tuple[float, ...], di
 
 def write_results(path: Path, rows: Iterable[Mapping[str, float]], motion: MotionConfig,
                   swept: Sequence[str] = ()) -> None:
-    """Write the rows atomically: SETTING_COLUMNS, then every axis limit that is `swept` or
-    differs from `motion` in some row (swept before), then METRIC_COLUMNS; rows sorted by
-    setting."""
+    """Write the rows atomically: SETTING_COLUMNS, then every other TUNABLE setting (the
+    per-cell approach, axis limits) that is `swept` or differs from `motion` in some row (swept
+    before), then METRIC_COLUMNS; rows sorted by setting."""
     rows = sorted(rows, key=lambda r: setting_key(r))
-    extra = [n for n in AXIS_LIMITS if n in swept
-             or any(round(r[n], 12) != round(getattr(motion, n), 12) for r in rows)]
+    extra = [n for n in TUNABLE if n not in SETTING_COLUMNS and (
+        n in swept or any(round(r[n], 12) != round(getattr(motion, n), 12) for r in rows))]
     columns = list(SETTING_COLUMNS) + extra + list(METRIC_COLUMNS)
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
