@@ -61,13 +61,14 @@ def plan_tray(scenario: Scenario, rgb: np.ndarray | None, depth: np.ndarray | No
                                   cells=planner.order)
     t0 = time.perf_counter()
     result = perception.perceive(rgb, depth if scenario.verify == "depth" else None)
-    selector = planner.make_selector(result)
+    selector, checks = planner.make_selector(result), planner.make_place_checks()
     q, t, placed = park_q(scenario), 0.0, 0
     for rc in planner.order:
-        record, traj = planner.plan_cell(rc, result, selector, q, t, placed)
+        record, traj = planner.plan_cell(rc, result, selector, q, t, placed, checks)
         if traj is not None:  # a pick, or a skipped cell's head-camera stops
             q, t = traj.end_q, t + traj.duration
-            placed += record.t_start is not None
+            if record.t_start is not None:
+                placed = record.place_index + 1
     return time.perf_counter() - t0, len(planner.order), placed
 
 

@@ -138,6 +138,7 @@ class PlannerState:
     n_placed: int = 0  # the index of the next place in the destination's order
     round: int = 0
     selector: GraspSelector | None = None  # the tray's selection policy (make_selector)
+    place_checks: PlaceChecks | None = None  # the tray's place checks (make_place_checks)
     planning_time_s: float = 0.0
     done: bool = False
 
@@ -165,12 +166,9 @@ def destination_world(scenario: Scenario) -> WorldModel:
 class PlaceSchedule:
     """The release poses of successive picks (world frame): the destination tray's cells in
     row-major order, or the scenario's explicit list, used in turn; `round` counts how often the
-    list has been used up (a full destination tray is conveyed away). With `check`, every place
-    is checked first (planning.place_check) against the destination (frame D: the world less
-    p_WD; at explicit poses, the plants released there and no walls) and what was released in
-    its current round."""
+    list has been used up (a full destination tray is conveyed away)."""
 
-    def __init__(self, scenario: Scenario, check: bool = False):
+    def __init__(self, scenario: Scenario):
         self.scenario = scenario
         dest = scenario.destination
         self.explicit = tuple(dest.place_poses_W)
@@ -185,35 +183,10 @@ class PlaceSchedule:
                     raise ValueError(
                         f"destination: place {i} at {axis} = {v:.3f} m is outside the gantry's "
                         f"{axis} travel [{jl.lower}, {jl.upper}] m")
-        self.checker = self.fresh = None
-        if check:
-            world = (destination_world(scenario) if not self.explicit else
-                     WorldModel(0, 0, 0, np.ones(2), ()))
-            lift_D = float(scenario.world.p_WT[2]) + scenario.motion.lift_height - self.p_WD[2]
-            cfg = scenario.verifier_config()
-            self.checker = PlaceChecker(world, cfg, lift_D)  # the current round's plants
-            self.fresh = PlaceChecker(world, cfg, lift_D)  # an empty destination
-        self.round = 0
 
     def cell(self, i: int) -> tuple[int, int] | None:
         """The destination cell (row, col) of the i-th place, None at explicit poses."""
         return None if self.explicit else divmod(i % self.count, self.tray.cols)
-
-    def check(self, i: int, place: Sequence[float], w: float, plug: HeldPlug) -> Verdict:
-        """The place check of releasing at the i-th place pose `place` (x, y, z, phi world),
-        opening to w, holding `plug` (a later round than the current one: an empty tray)."""
-        checker = self.checker if i // self.count <= self.round else self.fresh
-        x, y, z = (float(place[k]) - self.p_WD[k] for k in range(3))
-        return checker.verify((x, y, float(place[3]), w), z, plug, self.cell(i))
-
-    def placed(self, i: int, parts) -> None:
-        """The i-th place was made with a plant of these parts (frame D)."""
-        if self.checker is None:
-            return
-        if i // self.count > self.round:  # the full tray has been conveyed away
-            self.round = i // self.count
-            self.checker.clear()
-        self.checker.placed(parts)
 
     def xy(self, i: int) -> tuple[float, float]:
         j = i % self.count
@@ -242,6 +215,41 @@ class PlaceSchedule:
         return (x, y, float(z), float(phi)), rnd
 
 
+class PlaceChecks:
+    """The place checks of one tray's run (planning.place_check), made at the first update and
+    kept in the PlannerState: every release of `schedule` is checked against the destination
+    (frame D: the world less p_WD; at explicit poses the plants released there and no walls)
+    and the plants released in its current round."""
+
+    def __init__(self, scenario: Scenario, schedule: PlaceSchedule):
+        self.schedule = schedule
+        world = (destination_world(scenario) if not schedule.explicit else
+                 WorldModel(0, 0, 0, np.ones(2), ()))
+        lift_D = float(scenario.world.p_WT[2]) + scenario.motion.lift_height - schedule.p_WD[2]
+        cfg = scenario.verifier_config()
+        self.current = PlaceChecker(world, cfg, lift_D)  # the current round's plants
+        self.empty = PlaceChecker(world, cfg, lift_D)  # a destination just brought in
+        self.round = 0
+
+    def check(self, i: int, place: Sequence[float], w: float, plug: HeldPlug) -> Verdict:
+        """The check of releasing at the i-th place pose `place` (x, y, z, phi world), opening
+        to w, holding `plug` (in a later round than the current one: into an empty tray)."""
+        sch = self.schedule
+        checker = self.current if i // sch.count <= self.round else self.empty
+        x, y, z = (float(place[k]) - sch.p_WD[k] for k in range(3))
+        return checker.verify((x, y, float(place[3]), w), z, plug, sch.cell(i))
+
+    def placed(self, i: int, parts) -> None:
+        """The i-th place was made with a plant of these parts (frame D)."""
+        if i // self.schedule.count > self.round:  # the full tray has been conveyed away
+            self.round = i // self.schedule.count
+            self.current.clear()
+        self.current.placed(parts)
+
+    def __deepcopy__(self, memo):  # grows in place along the run, as the selector's caches
+        return self
+
+
 class PlannerSystem(LeafSystem):
     """See the module docstring. Input `candidates` (PerceptionResult). Outputs `desired_state`
     (12,) and `grip` (GripCommand). `truth`: the ground-truth WorldModel of the source tray."""
@@ -252,7 +260,7 @@ class PlannerSystem(LeafSystem):
         self.truth = truth
         self.p_WT = np.asarray(p_WT, dtype=float)
         self.order = cell_order(truth.rows, truth.cols, scenario.order, scenario.max_cells)
-        self.places = PlaceSchedule(scenario, check=scenario.verify != "off")
+        self.places = PlaceSchedule(scenario)
         self.source_depth = tray_standard(truth.tray_type).depth
         self.candidates_port = self.DeclareAbstractInputPort(
             "candidates", AbstractValue.Make(PerceptionResult({}, {})))
@@ -307,13 +315,14 @@ class PlannerSystem(LeafSystem):
         perception: PerceptionResult = self.candidates_port.Eval(context)
         t0 = time.perf_counter()
         selector = s.selector if s.selector is not None else self.make_selector(perception)
+        checks = s.place_checks if s.place_checks is not None else self.make_place_checks()
         q = np.array(s.traj.end_q if s.traj is not None else s.q_rest)
         records = list(s.records)
         k, traj, rec = s.next_index, None, None
         while k < len(self.order) and traj is None:
             rc = self.order[k]
             k += 1
-            rec, traj = self.plan_cell(rc, perception, selector, q, t, s.n_placed)
+            rec, traj = self.plan_cell(rc, perception, selector, q, t, s.n_placed, checks)
             records.append(rec)
         done = traj is None
         pick = isinstance(traj, PickPlaceTrajectory)
@@ -329,6 +338,7 @@ class PlannerSystem(LeafSystem):
             n_placed=rec.place_index + 1 if pick else s.n_placed,
             round=rec.round if pick else s.round,
             selector=selector,
+            place_checks=checks,
             planning_time_s=s.planning_time_s + time.perf_counter() - t0,
             done=done,
         )
@@ -351,13 +361,19 @@ class PlannerSystem(LeafSystem):
             soil_range=sc.world.substrate_depth_range)
         return GraspSelector(verifier, sc.refine, survey=perception.survey, world=self.truth)
 
+    def make_place_checks(self) -> PlaceChecks | None:
+        """The tray's place checks, None with verification off (nothing is checked then)."""
+        return None if self.scenario.verify == "off" else PlaceChecks(self.scenario, self.places)
+
     def plan_cell(self, rc: tuple[int, int], perception: PerceptionResult,
-                  selector: GraspSelector, q: np.ndarray, t: float, n_placed: int
-                  ) -> tuple[CellRecord, PickPlaceTrajectory | None]:
+                  selector: GraspSelector, q: np.ndarray, t: float, n_placed: int,
+                  checks: PlaceChecks | None = None
+                  ) -> tuple[CellRecord, JointTrajectory | None]:
         """(CellRecord, trajectory or None) of cell rc: the selector's grasp from its
         candidates, planned from the rest state q (6,), starting at time t (s), released at
-        the n_placed-th place pose, after the stops for the head-camera views its selection
-        took. A cell without a grasp whose selection took views gets those stops alone."""
+        the n_placed-th place pose or a later one that passes `checks` (None: no place check),
+        after the stops for the head-camera views its selection took. A cell without a grasp
+        whose selection took views gets those stops alone."""
         truth_cell = self.truth.cell(*rc)
         base = CellRecord(rc[0], rc[1], truth_cell.empty,
                           "empty" if truth_cell.empty else "skipped")
@@ -376,7 +392,7 @@ class PlannerSystem(LeafSystem):
             heights = CellHeights.approach(cell, self.scenario.motion)
             clear = None if verdict is None else min(verdict.clearance["leaf"],
                                                      verdict.clearance["stem"])
-            return self._plan(grasp, cell, heights, q, n_placed, stops(), clear), heights
+            return self._plan(grasp, cell, heights, q, n_placed, stops(), clear, checks), heights
 
         choice = selector.select(rc, perception.candidates.get(rc, ()), plan,
                                  perception.perceived_empty.get(rc, False))
@@ -398,7 +414,7 @@ class PlannerSystem(LeafSystem):
         if verdict is not None:  # the plant, as the machine knows it, is in the destination
             shift = (np.asarray(place[:3]) - self.places.p_WD
                      - (choice.grasp.x, choice.grasp.y, traj.info.z_insert - self.p_WT[2]))
-            self.places.placed(index, moved_plant(selector.plant_parts(choice.grasp, rc), shift,
+            checks.placed(index, moved_plant(selector.plant_parts(choice.grasp, rc), shift,
                                                   f"placed_r{rc[0]}c{rc[1]}"))
         return replace(
             base,
@@ -424,7 +440,8 @@ class PlannerSystem(LeafSystem):
         ), traj
 
     def _plan(self, grasp: TrayGrasp, cell: CellGeometry, heights: CellHeights, q: np.ndarray,
-              n_placed: int, stops: list[tuple[float, float]], clearance: float | None):
+              n_placed: int, stops: list[tuple[float, float]], clearance: float | None,
+              checks: PlaceChecks | None):
         """(trajectory, release pose, place index, place Verdict or None) of a grasp checked on
         `cell` (its verified leaf and stem clearance, m, or None: MotionConfig.fast_clearance),
         from the rest state q, after the camera stops: the first place from the
@@ -442,10 +459,10 @@ class PlannerSystem(LeafSystem):
         for index in range(n_placed, n_placed + self.places.count):
             place, _ = self.places.pose(index, phi, self.source_depth, heights.substrate_z,
                                         offset)
-            if self.places.checker is None:
+            if checks is None:
                 verdict = None
                 break
-            verdict = self.places.check(index, place, grasp.w, plug)
+            verdict = checks.check(index, place, grasp.w, plug)
             if verdict.ok:
                 break
             first = first or verdict.reasons[0]
