@@ -71,9 +71,9 @@ def test_cli_bad_grid_is_one_line(tmp_path, capsys):
 
 def test_apply_setting_names_the_refused_field():
     base = default_scenario(tray_type=32)
-    assert tuning.apply_setting(base, {"v2": 0.1}).motion.v2 == 0.1
+    assert tuning.apply_setting(base, {"v2": 0.05}).motion.v2 == 0.05
     with pytest.raises(ValueError, match=r"motion\.v2: must not exceed v1"):
-        tuning.apply_setting(base, {"v2": 0.5})
+        tuning.apply_setting(base, {"v2": 1.5})
 
 
 # -- results, keys and folders --------------------------------------------------------------
@@ -128,7 +128,7 @@ def test_folder_of_another_sweep_is_refused(tmp_path):
         tuning.check_meta(tmp_path, tuning.sweep_meta(base, trays=2, seed=0))
     with pytest.raises(ValueError, match="tray_type = 32, not 128"):
         tuning.check_meta(tmp_path, tuning.sweep_meta(default_scenario(), trays=1, seed=0))
-    other = tuning.apply_setting(base, {"v2": 0.1})
+    other = tuning.apply_setting(base, {"v2": 0.05})
     with pytest.raises(ValueError, match=r"scenario\.motion\.v2 differs"):
         tuning.check_meta(tmp_path, tuning.sweep_meta(other, trays=1, seed=0))
 
@@ -151,7 +151,7 @@ def test_recommend_fastest_admissible():
     assert rec.best["v2"] == 0.1 and rec.best["seedlings_per_hour"] == 750.0
     assert rec.default is not None and rec.default["seedlings_per_hour"] == 600.0
     assert rec.rejected == {"damage": 1, "entry speed above 0.1 m/s": 1,
-                            "leaf clearance below 0.4 mm": 1,
+                            "leaf clearance below 0.5 mm": 1,
                             "lower success rate than the default": 1}
     text = tuning.recommendation_text(rec)
     assert "+25 %" in text and "1440 seedlings/h" in text and "0.52 x" in text
@@ -263,14 +263,14 @@ def test_sweep_cli_files_and_resume(tmp_path, capsys):
     scenario = tmp_path / "sc.yaml"
     scenario.write_text("max_cells: 1\n")
     grid = tmp_path / "grid.yaml"
-    grid.write_text("v2: [0.1]\n")
+    grid.write_text("v2: [0.05]\n")  # the default is 0.1
     out = tmp_path / "out"
     argv = ["tune", "--tray-type", "32", "--scenario", str(scenario), "--grid", str(grid),
             "--out", str(out), "--no-progress"]
     assert main(argv) == 0
     printed = capsys.readouterr().out
     assert "2 settings: 0 finished before, 2 to run" in printed
-    assert "recommended  v1 0.3, v2 0.1" in printed and "default      v1 0.3, v2 0.05" in printed
+    assert "recommended  v1 1, v2 0.1" in printed and "default      v1 1, v2 0.1" in printed
     assert "2.5 s per pick" in printed
     for name in ("results.csv", "pareto.png", "profile.png", "sweep.json"):
         assert (out / name).stat().st_size > 0
@@ -287,9 +287,9 @@ def test_sweep_cli_files_and_resume(tmp_path, capsys):
     # A rerun with two more values runs only those (on a pool of two local processes) and
     # keeps the others' rows.
     base = _tiny(1)
-    grown = tuning.parse_grid({"v2": [0.1, 0.15, 0.2]})
+    grown = tuning.parse_grid({"v2": [0.05, 0.07, 0.09]})
     result = tuning.sweep(base, grown, out, workers=2, progress=False)
-    assert sorted(result.rows[k]["v2"] for k in result.ran) == [0.15, 0.2]
+    assert sorted(result.rows[k]["v2"] for k in result.ran) == [0.07, 0.09]
     assert len(result.rows) == 4
     assert len(tuning.read_results(out / "results.csv", base.motion)) == 4
     # A rerun of another seed into the same folder is refused.
@@ -302,11 +302,11 @@ def test_ray_executor_runs_the_sweep(tmp_path):
     ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False)
     try:
         base = _tiny(1)
-        result = tuning.sweep(base, tuning.parse_grid({"v2": [0.05]}), tmp_path,
+        result = tuning.sweep(base, tuning.parse_grid({"v2": [0.1]}), tmp_path,
                               executor="ray", progress=False)
     finally:
         ray.shutdown()
     assert len(result.ran) == 1 and result.ran[0] == result.default_key
     row = result.rows[result.default_key]
-    assert row["success_rate"] == 1.0 and row["entry_speed_m_s"] == pytest.approx(0.05, rel=0.01)
+    assert row["success_rate"] == 1.0 and row["entry_speed_m_s"] == pytest.approx(0.1, rel=0.01)
     assert tuning.load_profile(tmp_path, result.default_key) is not None

@@ -54,9 +54,10 @@ def register(subparsers) -> None:
     p.add_argument("--max-entry-speed", type=float, default=DEFAULT_MAX_ENTRY_SPEED,
                    help=f"largest finger speed into the substrate of a recommended setting "
                    f"(m/s, default {DEFAULT_MAX_ENTRY_SPEED:g}: twice the default V2)")
-    p.add_argument("--min-clearance-margin", type=float, default=DEFAULT_MIN_CLEARANCE_MARGIN,
-                   help="least executed leaf clearance of a recommended setting (m, default "
-                   f"{DEFAULT_MIN_CLEARANCE_MARGIN:g}: the verifier's 0.5 mm less 0.1 mm)")
+    p.add_argument("--min-clearance-margin", type=float,
+                   help="least executed leaf clearance of a recommended setting (m, default: "
+                   "the base scenario's pick.leaf_clearance, the clearance every approach is "
+                   f"verified with; {DEFAULT_MIN_CLEARANCE_MARGIN:g} in the built-in one)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
@@ -72,7 +73,7 @@ def run(args) -> int:
         raise UsageError("--address is for --executor ray")
     if not args.max_entry_speed > 0:
         raise UsageError(f"--max-entry-speed must be > 0 m/s, got {args.max_entry_speed}")
-    if not args.min_clearance_margin >= 0:
+    if args.min_clearance_margin is not None and not args.min_clearance_margin >= 0:
         raise UsageError(f"--min-clearance-margin must be >= 0 m, got "
                          f"{args.min_clearance_margin}")
     if args.out.exists() and not args.out.is_dir():
@@ -91,8 +92,10 @@ def run(args) -> int:
     for label, error in result.refused.items():
         print(f"left out ({label}): {error}")
     rows = list(result.rows.values())
+    margin = (base.pick.leaf_clearance if args.min_clearance_margin is None
+              else args.min_clearance_margin)
     rec = tuning.recommend(rows, max_entry_speed=args.max_entry_speed,
-                           min_clearance_margin=args.min_clearance_margin,
+                           min_clearance_margin=margin,
                            default_key=result.default_key)
     names = list(tuning.SETTING_COLUMNS) + [n for n in result.swept
                                             if n not in tuning.SETTING_COLUMNS]

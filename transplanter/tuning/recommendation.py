@@ -9,6 +9,7 @@ from __future__ import annotations
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
+from planning.pick import PickContract
 from transplanter.tuning.grid import SETTING_COLUMNS, setting_key, setting_label
 
 COMMERCIAL_PICK_TIME_S = 2.5
@@ -16,17 +17,18 @@ COMMERCIAL_PICK_TIME_S = 2.5
 plants/h with 24 grippers)."""
 
 DEFAULT_MAX_ENTRY_SPEED = 0.1
-"""Default limit (m/s) of the finger speed entering the substrate: twice the default slow speed
-V2 = 0.05 m/s. The slow approach exists so the blades part the loose peat of the plug rather
-than ram it (a fast blade compacts and cracks the plug and jolts the root ball); the limit is an
-engineering guard against the gantry still moving at its fast speed at the surface, configurable
-(--max-entry-speed), not a measured property of the substrate."""
+"""Default limit (m/s) of the finger speed entering the substrate: the default slow speed V2
+(twice the 0.05 m/s of the first defaults). The slow approach exists so the blades part the
+loose peat of the plug rather than ram it (a fast blade compacts and cracks the plug and jolts
+the root ball); the limit is an engineering guard against the gantry still moving at its fast
+speed at the surface, configurable (--max-entry-speed), not a measured property of the
+substrate."""
 
-DEFAULT_MIN_CLEARANCE_MARGIN = 0.0004
-"""Default least executed leaf clearance (m) of a recommended setting. The verifier plans every
-approach at least 0.5 mm from any leaf (planning.verifier.VerifierConfig.leaf_clearance), so
-every pick's clearance is set by its grasp far more than by the speed; a recommended setting may
-lose at most 0.1 mm of those 0.5 mm to the executed motion's tracking error."""
+DEFAULT_MIN_CLEARANCE_MARGIN = PickContract().leaf_clearance
+"""Default least executed leaf clearance (m) of a recommended setting: the verifier's own
+(planning.pick.PickContract.leaf_clearance, 0.5 mm), so that a setting buys no speed with the
+tracking error of a faster motion eating into the clearance every approach was verified with
+(`transplanter tune` takes the base scenario's)."""
 
 SPEED_TOL = 1e-6
 """m/s: an entry speed this close above the limit meets it (a V2 equal to the limit is executed
