@@ -218,9 +218,13 @@ def test_metrics_of_a_real_run(tiny_run):
     assert 3600.0 / row["seedlings_per_hour"] >= row["cycle_time_s"] * 0.99
     prof = tuning.pick_profile(tiny_run, tiny_run.records[1])
     assert prof["t"][0] == pytest.approx(0.0, abs=0.003) and prof["z"].shape == prof["vz"].shape
-    assert prof["substrate"] < prof["canopy_top"] < prof["z_e"] < prof["z"].max()
+    assert prof["substrate"] < prof["z_e"] < prof["z"].max() and prof["substrate"] < prof[
+        "canopy_top"]
+    rec = tiny_run.records[1]
+    assert prof["z_e"] == pytest.approx(tiny_run.scenario.world.p_WT[2] + rec.e_z)
+    assert abs(sum(prof["part_s"]) - rec.cycle_time) < 1e-9
     # The executed descent passes V2 downward between E and the substrate.
-    through = (prof["z"] < prof["canopy_top"]) & (prof["z"] > prof["substrate"])
+    through = (prof["z"] < min(prof["canopy_top"], prof["z_e"])) & (prof["z"] > prof["substrate"])
     assert np.allclose(-prof["vz"][through][:50], 0.08, rtol=0.02)
 
 

@@ -108,8 +108,7 @@ def run(args) -> int:
         if profile is None:
             print("profile: the recommended setting's pick profile is missing (no pick ran)")
         else:
-            title = "recommended: " + tuning.setting_label(
-                {n: rec.best[n] for n in tuning.SETTING_COLUMNS})
+            title = "recommended: " + tuning.setting_label({n: rec.best[n] for n in names})
             tuning.plot_profile(profile, args.out / "profile.png", title)
             print(f"profile: {args.out / 'profile.png'}")
     return 0

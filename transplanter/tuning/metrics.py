@@ -214,15 +214,17 @@ def aggregate(trays: Sequence[TrayMetrics]) -> dict[str, float]:
 def pick_profile(run, record) -> dict[str, np.ndarray | float]:
     """The executed TCP height and vertical speed over one pick, for profile.png: t (s from the
     pick's start), z (m, world), vz (m/s), and the marks (world heights m, speeds m/s): z_e (point
-    E), canopy_top, substrate, v1, v2; part_names and part_s, the seconds of each part of the
-    cycle (planning.motion.BREAKDOWN, in the order they run)."""
+    E, where this pick's V1 handed over to V2), canopy_top, substrate, v1, v2; part_names and
+    part_s, the seconds of each part of the cycle (planning.motion.BREAKDOWN, in the order they
+    run)."""
     p_WT = np.asarray(run.scenario.world.p_WT, dtype=float)
     cell = run.world.cell(record.row, record.col)
     m = (run.times >= record.t_start) & (run.times <= record.t_end)
     motion = run.scenario.motion
     canopy = p_WT[2] + float(cell.canopy_top_z)
     return {"t": run.times[m] - record.t_start, "z": run.states[m, 2], "vz": run.states[m, 8],
-            "z_e": canopy + motion.e_height, "canopy_top": canopy,
+            "z_e": (canopy + motion.e_height if record.e_z is None
+                    else p_WT[2] + float(record.e_z)), "canopy_top": canopy,
             "substrate": p_WT[2] + float(cell.substrate_z), "v1": motion.v1, "v2": motion.v2,
             "part_names": np.array(list(BREAKDOWN)),
             "part_s": np.array([(record.breakdown or {}).get(k, 0.0) for k in BREAKDOWN])}
