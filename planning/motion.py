@@ -8,8 +8,9 @@ X_WT = translation p_WT (no rotation), so a tray point p_T is the TCP position p
 One pick and place is a chain of state-to-state Ruckig segments (the community edition plans no
 intermediate waypoints offline; a segment may end at a non-zero velocity):
 
-  rise (only when the start is below the safe height) -> [capture_travel -> capture]* (stops
-  at the safe height where the head camera takes its views, when the verifier needs them) ->
+  rise (only when the start is below the safe height) -> [travel_to_view -> capture ->
+  (capture_travel -> capture)*] (stops at the safe height where the head camera takes its
+  views, when the verifier needs them) ->
   travel (at the safe height to above the
   cell, rotating to phi and opening to w on the way) -> fast_descent (up to V1, arriving at E =
   canopy top + e_height with z velocity -V2, no stop) -> slow_descent (up to V2 down to the
@@ -311,7 +312,8 @@ def concatenate(trajectories: Sequence[JointTrajectory]) -> JointTrajectory:
 
 BREAKDOWN = {
     "captures": ("capture_travel", "capture"),  # head-camera stops before the pick
-    "travel": ("rise", "travel"),  # from the previous release to above the cell (the return leg)
+    "travel": ("rise", "travel_to_view", "travel"),  # from the previous release to above the
+    #                                                  cell (the return leg, by a first view)
     "v1": ("fast_descent",),  # down to point E at up to V1
     "v2": ("slow_descent",),  # from E to the insertion depth at up to V2
     "grip": ("close", "grip_dwell"),
@@ -632,8 +634,10 @@ def _capture_stops(p: _Planner, captures: Sequence[Sequence[float]], z_safe: flo
         raise ValueError(f"capture_dwell must be a finite value >= 0 s, got {dwell}")
     if p.q[Z] < z_safe - _TOL:
         p.move("rise", p.with_(z=z_safe))
-    for x, y in captures:
-        p.move("capture_travel", p.with_(x=float(x), y=float(y), z=z_safe))
+    for k, (x, y) in enumerate(captures):
+        # The first leg is the return from the last release, to the first view.
+        p.move("capture_travel" if k else "travel_to_view",
+               p.with_(x=float(x), y=float(y), z=z_safe))
         p.dwell("capture", dwell)
 
 

@@ -10,9 +10,10 @@ opening and the open rise. `PlaceChecker` checks those sweeps with the verifier'
 against the destination: its cell walls (the landing check: the blades inside the cell's
 tapered section with the wall margin, tips above its bottom) and the plants already placed in
 it, as the machine knows them. The held plug adds one more check: its column from the release
-up to the carry height must keep the leaf clearance from every placed plant, and its sides must
-lie within the destination cell's where they are inside it (a plug drops into a cell of its own
-standard, which is its shape: no margin beyond that).
+up to the carry height must keep the leaf and stem clearances from every placed plant, and its
+sides must lie within the destination cell's where they are inside it (no margin beyond that: a
+cell of the plug's own standard is its shape, and a default destination's cells are larger).
+The verdict's checks gain "plug".
 
 Frames: the destination tray frame D (origin at the rim plane's centre, axes as the source tray's
 T: the carry does not rotate), metres and radians. A place is the grasp (x, y, phi, w) of the
@@ -113,21 +114,23 @@ class PlaceChecker:
         half = np.maximum(plug.top_half, plug.bottom_half)
         size = (2.0 * half[0], 2.0 * half[1], top - bottom)
         p = np.array([centre[0], centre[1], 0.5 * (top + bottom)])
-        need = self.config.pick.leaf_clearance
+        verdict.checks["plug"] = True
+        needs = {"leaf": self.config.pick.leaf_clearance, "stem": self.config.stem_clearance}
         for kind, hits in v.box_clearance(size, np.eye(3), p, PLANT_KINDS).items():
             if not hits:
                 continue
             d, name = hits[0]
             verdict.clearance[kind] = min(verdict.clearance.get(kind, math.inf), d)
-            if d < need:
-                verdict.ok = False
+            if d < needs[kind]:
+                verdict.ok = verdict.checks["plug"] = False
                 verdict.reasons.append(f"plug: the held plug's column comes {1e3 * d:.1f} mm "
-                                       f"from placed {kind} {name} (needs {1e3 * need:.1f} mm)")
+                                       f"from placed {kind} {name} (needs "
+                                       f"{1e3 * needs[kind]:.1f} mm)")
         if self.destination.cells:
             geo = self.destination.cell(*verdict.cell)
             fit = self._plug_fit(geo, centre, plug, bottom)
             if fit < -_FIT_TOL:
-                verdict.ok = False
+                verdict.ok = verdict.checks["plug"] = False
                 verdict.reasons.append(f"plug: its side lies {1e3 * -fit:.1f} mm outside the wall "
                                        f"of destination cell r{geo.row}c{geo.col}")
         return verdict

@@ -21,6 +21,8 @@ from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, replace
 from typing import Generic, TypeVar
 
+import numpy as np
+
 from planning.grasp import TrayGrasp
 from planning.placement import GraspRefiner, RefineConfig
 from planning.verification import Verifier
@@ -32,6 +34,10 @@ SKIP_KINDS = ("perceived empty", "no candidate", "not verified", "unreachable")
 passed the verifier; every verified candidate was out of the gantry's reach (`plan` failed)."""
 
 P = TypeVar("P")
+
+PLANT_REACH = 0.04
+"""How far (m) from its grasp point a seedling's leaves may reach, horizontally: the longest
+cotyledon (25 mm) from a crown that a 10-degree lean moves up to 12 mm off the stem base."""
 
 
 @dataclass(frozen=True)
@@ -137,18 +143,27 @@ class GraspSelector:
         return (self.verifier.world if model is None else model).cell(*cell)
 
     def plant_parts(self, grasp: Sequence[float], cell: tuple[int, int]) -> list[MeshPart]:
-        """The leaf and stem parts of cell (row, col) as the machine knows them when `grasp` is
-        chosen (what a place check keeps clear of once the plant is released): the survey's
-        surfaces over the cell where there is a survey, else those of the model the grasp was
-        checked on (the world without a verifier)."""
+        """The leaf and stem surfaces of the seedling of cell (row, col) as the machine knows them
+        when `grasp` is chosen (what a place check keeps clear of once it is released): those
+        within PLANT_REACH of the grasp point, horizontally, of the tray camera's survey where
+        there is one, else of the model the grasp was checked on (the world without a verifier);
+        a head-depth model's stand-ins for what its views did not see are left out. Conservative
+        where a neighbour's leaf reaches over the plant (it is kept)."""
         if self.survey is not None:
             model = self.survey
         elif self.verifier is None:
             model = self.world
         else:
             model = self.verifier.grasp_model(grasp, cell) or self.verifier.world
-        return [p for p in model.parts if p.kind in ("leaf", "stem") and p.cell is not None
-                and tuple(p.cell) == tuple(cell)]
+        xy = np.array([float(grasp[0]), float(grasp[1])])
+        out = []
+        for p in model.parts:
+            if p.kind not in ("leaf", "stem") or "/unseen/" in p.name or "collar" in p.name:
+                continue
+            v = np.asarray(p.vertices, dtype=float)
+            if len(v) and np.min(np.hypot(v[:, 0] - xy[0], v[:, 1] - xy[1])) <= PLANT_REACH:
+                out.append(p)
+        return out
 
     def whole_refiner(self) -> GraspRefiner:
         """The refiner of the verifier's `world`, made once."""

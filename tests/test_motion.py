@@ -336,7 +336,7 @@ def test_the_breakdown_sums_to_the_cycle_and_the_camera_stops_are_where_asked():
     assert math.isclose(sum(parts.values()), traj.duration, abs_tol=1e-9)
     assert math.isclose(traj.pick_cycle_time, traj.duration, abs_tol=1e-9)
     names = [n for n, _, _ in traj.phases]
-    assert names[:4] == ["capture_travel", "capture", "capture_travel", "capture"]
+    assert names[:4] == ["travel_to_view", "capture", "capture_travel", "capture"]
     z_safe = P_WT[2] + MotionConfig().safe_height
     for (x, y), seg in zip(stops, [s for s in traj.segments if s.name == "capture"], strict=True):
         assert seg.duration == 0.04
@@ -348,7 +348,11 @@ def test_the_breakdown_sums_to_the_cycle_and_the_camera_stops_are_where_asked():
     for k in ("v1", "v2", "grip", "lift", "carry", "place", "rise"):
         assert math.isclose(parts[k], plain_parts[k], rel_tol=1e-6, abs_tol=1e-9), k
     alone = plan_captures(START, stops, 0.04, p_WT=P_WT)
-    assert math.isclose(breakdown(alone)["captures"], alone.duration, abs_tol=1e-9)
+    # Alone, the first leg is the return (travel); the rest is the camera's.
+    alone_parts = breakdown(alone)
+    assert math.isclose(alone_parts["captures"] + alone_parts["travel"], alone.duration,
+                        abs_tol=1e-9)
+    assert alone_parts["captures"] > 2 * 0.04 and alone_parts["travel"] > 0
     assert np.allclose(alone.end_q[:3], (*stops[-1], z_safe), atol=1e-9)
     with pytest.raises(ValueError, match="gantry_y"):
         plan_captures(START, [(0.0, 0.5)], 0.04, p_WT=P_WT)

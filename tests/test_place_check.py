@@ -118,3 +118,41 @@ def test_a_release_onto_a_placed_plant_is_never_executed():
     assert [r.round for r in picks] == [0, 1, 2]
     for r in picks:
         assert r.place_clearance is not None and min(r.place_clearance.values()) > 0
+
+
+def test_the_planners_checks_skip_an_occupied_cell_and_start_over_with_each_tray(source):
+    """PlaceChecks over the default 50-cell destination: a plant released at place 0 blocks
+    place 0 (and is seen, at a finite clearance, from place 1); place 50, in the next tray,
+    is free until a plant is released there, which empties the first tray's record."""
+    from transplanter.planner_system import PlaceChecks, PlaceSchedule
+
+    world, truth, rc = source
+    grasp = world.oracle_grasp(*rc)
+    sc = scenario_from_dict(to_dict(Scenario()))
+    schedule = PlaceSchedule(sc)
+    checks = PlaceChecks(sc, schedule)
+    cell = truth.cell(*rc)
+    plug = HeldPlug.of_cell(cell, grasp, cell.substrate_z, sc.pick.insertion_depth)
+    z_ins = cell.substrate_z - sc.pick.insertion_depth
+
+    def release(i):
+        place, _ = schedule.pose(i, grasp[2], plug)
+        shift = np.asarray(place[:3]) - schedule.p_WD - (grasp[0], grasp[1], z_ins)
+        return place, moved_plant([p for p in truth.parts if p.cell == rc], shift, f"p{i}")
+
+    def ok(i):
+        place, _ = release(i)
+        return checks.check(i, place, grasp[3], plug)
+
+    assert ok(0).ok
+    checks.placed(0, release(0)[1])
+    assert not ok(0).ok
+    beside = ok(1)
+    assert beside.ok and beside.clearance["leaf"] == sc.verifier_config().clearance_range
+    assert ok(schedule.count).ok  # the next tray is empty
+    checks.placed(schedule.count, release(schedule.count)[1])
+    assert checks.round == 1
+    assert not ok(schedule.count).ok
+    assert ok(schedule.count + 1).ok and ok(0 + 2 * schedule.count).ok
+    # The plant of place 0 went with the first tray: place 51's record holds only place 50's.
+    assert checks.current.count == 1

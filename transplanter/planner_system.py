@@ -196,22 +196,19 @@ class PlaceSchedule:
         centre = self.tray.cell_centre(r, c)
         return float(self.p_WD[0] + centre[0]), float(self.p_WD[1] + centre[1])
 
-    def pose(self, i: int, phi: float, source_depth: float, substrate_z: float,
-             offset: tuple[float, float] = (0.0, 0.0)
+    def pose(self, i: int, phi: float, plug: HeldPlug
              ) -> tuple[tuple[float, float, float, float], int]:
         """(release pose (x, y, z, phi) world, round) of the i-th pick gripped at wrist angle
-        phi, `offset` (m) from its plug's centre (grasp point minus cell centre, tray frame),
-        from a cell of depth source_depth with its substrate at substrate_z (tray frame): the
-        TCP keeps its offset so that the plug lands centred in the destination cell."""
+        phi holding `plug` (its offset from the TCP and its bottom's depth below the tips, the
+        numbers the place check uses): the TCP keeps its offset from the plug's centre (no
+        rotation in the carry), so that the plug lands centred in the destination cell."""
         j, rnd = i % self.count, i // self.count
         if self.explicit:
             return tuple(float(v) for v in self.explicit[j]), rnd
         x, y = self.xy(i)
-        x, y = x + offset[0], y + offset[1]  # no rotation in the carry: the offset is kept
-        m = self.scenario.motion
-        plug_below_tcp = source_depth + substrate_z - m.pick.insertion_depth
+        x, y = x - plug.offset[0], y - plug.offset[1]
         z = (self.p_WD[2] - self.tray.depth + self.scenario.destination.place_clearance
-             + plug_below_tcp)
+             + plug.below_tips)
         return (x, y, float(z), float(phi)), rnd
 
 
@@ -246,7 +243,9 @@ class PlaceChecks:
             self.current.clear()
         self.current.placed(parts)
 
-    def __deepcopy__(self, memo):  # grows in place along the run, as the selector's caches
+    def __deepcopy__(self, memo):
+        # Grows in place along the run, as the selector's caches do: a Context cloned in the
+        # middle of a run would share the plants released so far (the system never clones).
         return self
 
 
@@ -452,13 +451,10 @@ class PlannerSystem(LeafSystem):
         config = replace(m, closed_opening=closed, release_opening=grasp.w)
         # The wrist angle the plan will use at the grip (phi or phi + pi, nearer the start).
         phi = nearest_symmetric_angle(grasp.phi, float(q[3]), joint_limits()[3])
-        centre = cell.centre
-        offset = (grasp.x - centre[0], grasp.y - centre[1])
         plug = HeldPlug.of_cell(cell, grasp, heights.substrate_z, m.pick.insertion_depth)
         first = None
         for index in range(n_placed, n_placed + self.places.count):
-            place, _ = self.places.pose(index, phi, self.source_depth, heights.substrate_z,
-                                        offset)
+            place, _ = self.places.pose(index, phi, plug)
             if checks is None:
                 verdict = None
                 break

@@ -160,7 +160,7 @@ def summary_table(report: dict) -> str:
                    f"{refined} with a refined grasp)"),
         ("skipped", f"{s['skipped']}" + (f"  ({reasons})" if reasons else "")),
         ("damaged", f"{s['damaged']}  (damage rate {100 * s['damage_rate']:.2f} %)"),
-        ("mean pick cycle", cycle + _parts(s["breakdown_s"], s["picked"])),
+        ("mean pick cycle", cycle + _parts(report["cells"])),
         ("seedlings per hour", f"{s['seedlings_per_hour']:.0f}  (one gripper head)"),
         ("planning throughput", f"{planning}  (perception + verification + motion)"),
         ("wall time", f"{timing['wall_s']:.1f} s  (simulated {timing['simulated_s']:.1f} s; "
@@ -172,11 +172,19 @@ def summary_table(report: dict) -> str:
     return "\n".join([head] + [f"  {k:<{width}}  {v}" for k, v in rows])
 
 
-def _parts(totals: dict[str, float], picks: int) -> str:
-    """'  (captures 0.41, travel 1.02, ...)': the mean seconds per pick of each part."""
+def _parts(cells: list[dict]) -> str:
+    """'  (captures 0.41, travel 1.02, ...)': the mean seconds of each part over the executed
+    picks (so they add up to the mean cycle), and the camera stops of cells left without a pick
+    apart."""
+    picks = [c["breakdown_s"] for c in cells if c["time_s"] is not None]
     if not picks:
         return ""
-    return "  (" + ", ".join(f"{k} {v / picks:.2f}" for k, v in totals.items() if v > 0) + ")"
+    means = {k: sum(b[k] for b in picks) / len(picks) for k in picks[0]}
+    text = ", ".join(f"{k} {v:.2f}" for k, v in means.items() if v > 0)
+    stops = sum(c["breakdown_s"]["captures"] for c in cells
+                if c["time_s"] is None and c["breakdown_s"] is not None)
+    return f"  ({text}" + (f"; and {stops:.1f} s of camera stops in cells not picked)" if stops
+                           else ")")
 
 
 def _factor(x: float | None) -> str:

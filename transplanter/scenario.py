@@ -176,6 +176,13 @@ class Scenario:
         require(self.motion.safe_height > canopy, "motion.safe_height",
                 f"must clear the tallest possible canopy (about {canopy:.3f} m above the rim), "
                 f"got {self.motion.safe_height}")
+        source, dest = (tray_standard(n) for n in (self.world.tray_type,
+                                                   self.destination_tray_type()))
+        require(dest.top_opening >= source.top_opening and dest.bottom >= source.bottom,
+                "destination.tray_type",
+                f"its {1e3 * dest.top_opening:.0f} mm cells are smaller than the source's "
+                f"{1e3 * source.top_opening:.0f} mm plugs (a {self.world.tray_type}-cell tray's); "
+                f"choose a standard of {self.world.tray_type} cells or fewer")
 
     def destination_tray_type(self) -> int:
         """The destination tray's cell count: destination.tray_type, or by default 50, unless the

@@ -75,8 +75,8 @@ def parse_grid(data: object, where: str = "grid") -> Grid:
             if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
                 raise ValueError(f"{where}: {name}: {v!r} is not a finite number (SI units)")
             if v < 0 or (v == 0 and name not in ZERO_ALLOWED):
-                raise ValueError(f"{where}: {name}: {v!r} must be > 0 (SI units"
-                                 + ("; 0 is allowed for " + ", ".join(ZERO_ALLOWED) + ")"))
+                bound = ">= 0 (0: off)" if name in ZERO_ALLOWED else "> 0"
+                raise ValueError(f"{where}: {name}: {v!r} must be {bound} (SI units)")
             if float(v) not in out:  # a repeated value is the same setting
                 out.append(float(v))
         axes[name] = tuple(out)
