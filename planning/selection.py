@@ -21,8 +21,6 @@ from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, replace
 from typing import Generic, TypeVar
 
-import numpy as np
-
 from planning.grasp import TrayGrasp
 from planning.placement import GraspRefiner, RefineConfig
 from planning.verification import Verifier
@@ -34,10 +32,6 @@ SKIP_KINDS = ("perceived empty", "no candidate", "not verified", "unreachable")
 passed the verifier; every verified candidate was out of the gantry's reach (`plan` failed)."""
 
 P = TypeVar("P")
-
-PLANT_REACH = 0.04
-"""How far (m) from its grasp point a seedling's leaves may reach, horizontally: the longest
-cotyledon (25 mm) from a crown that a 10-degree lean moves up to 12 mm off the stem base."""
 
 
 @dataclass(frozen=True)
@@ -144,26 +138,23 @@ class GraspSelector:
 
     def plant_parts(self, grasp: Sequence[float], cell: tuple[int, int]) -> list[MeshPart]:
         """The leaf and stem surfaces of the seedling of cell (row, col) as the machine knows them
-        when `grasp` is chosen (what a place check keeps clear of once it is released): those
-        within PLANT_REACH of the grasp point, horizontally, of the tray camera's survey where
-        there is one, else of the model the grasp was checked on (the world without a verifier);
-        a head-depth model's stand-ins for what its views did not see are left out. Conservative
-        where a neighbour's leaf reaches over the plant (it is kept)."""
+        when `grasp` is chosen (what a place check keeps clear of once it is released): those of
+        the cell in the tray camera's survey where there is one, else in the model the grasp was
+        checked on (the world without a verifier); a head-depth model's stand-ins for what its
+        views did not see are left out. Exact for the truth; a survey files each surface under
+        the cell below it, so it misses the plant's leaves beyond its cell and keeps a
+        neighbour's over it (a wider net took neighbours' leaves along into the destination and
+        left most of its cells empty)."""
         if self.survey is not None:
             model = self.survey
         elif self.verifier is None:
             model = self.world
         else:
             model = self.verifier.grasp_model(grasp, cell) or self.verifier.world
-        xy = np.array([float(grasp[0]), float(grasp[1])])
-        out = []
-        for p in model.parts:
-            if p.kind not in ("leaf", "stem") or "/unseen/" in p.name or "collar" in p.name:
-                continue
-            v = np.asarray(p.vertices, dtype=float)
-            if len(v) and np.min(np.hypot(v[:, 0] - xy[0], v[:, 1] - xy[1])) <= PLANT_REACH:
-                out.append(p)
-        return out
+        return [p for p in model.parts
+                if p.kind in ("leaf", "stem") and p.cell is not None
+                and tuple(p.cell) == tuple(cell) and "/unseen/" not in p.name
+                and "collar" not in p.name]
 
     def whole_refiner(self) -> GraspRefiner:
         """The refiner of the verifier's `world`, made once."""
