@@ -40,6 +40,9 @@ def test_head_depth_verification_picks_without_damage():
     for part, total in totals.items():
         assert abs(total - sum(r.breakdown[part] for r in run.records if r.breakdown)) < 1e-3
     assert s["real_time_factor"] > 0
+    # The place check keeps the destination filled: at most two of its cells left empty.
+    indices = [r.place_index for r in executed]
+    assert indices == sorted(set(indices)) and indices[-1] + 1 - len(indices) <= 2
 
 
 def test_survey_screens_candidates_and_a_bolder_retry_saves_a_cell():
