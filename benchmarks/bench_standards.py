@@ -18,22 +18,14 @@ import time
 
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
+from bench_system import scenario_of as scenario  # noqa: E402
 from results_page import provenance, table, write_section  # noqa: E402
 
-from planning.config import to_dict  # noqa: E402
 from planning.verifier import GraspVerifier  # noqa: E402
 from sim.world import grow_tray  # noqa: E402
 from transplanter.report import build_report  # noqa: E402
-from transplanter.scenario import Scenario, scenario_from_dict  # noqa: E402
+from transplanter.scenario import Scenario  # noqa: E402
 from transplanter.system import simulate  # noqa: E402
-
-
-def scenario(tray_type: int, seed: int, perception: str, verify: str) -> Scenario:
-    data = to_dict(Scenario())
-    data["world"]["tray_type"] = tray_type
-    data["perception"]["mode"] = perception
-    data.update(seed=seed, verify=verify)
-    return scenario_from_dict(data)
 
 
 def oracle_acceptance(sc: Scenario) -> tuple[int, int]:
