@@ -649,6 +649,7 @@ def plan_captures(start_q: Sequence[float], captures: Sequence[Sequence[float]],
     passed): from rest at start_q, as plan_pick_and_place makes them before a pick."""
     config = MotionConfig() if config is None else config
     limits = joint_limits() if limits is None else tuple(limits)
+    _check_config_against_urdf(config, limits)
     if not len(captures):
         raise ValueError("plan_captures needs at least one capture point")
     p = _Planner(_check_start(start_q, limits), config, limits)

@@ -229,25 +229,18 @@ class GraspVerifier:
         # Keep the geometries alive: the manager holds raw pointers to them.
         self._geoms: list[fcl.BVHModel] = []
         self._index: dict[int, int] = {}
-        for part in world.parts:
-            if part.kind == "substrate" or len(part.faces) == 0:
-                continue  # the fingers are meant to enter the substrate
-            geom = _bvh(part)
-            self._index[id(geom)] = len(self._parts)
-            self._parts.append(part)
-            self._geoms.append(geom)
-            self._objects.append(fcl.CollisionObject(geom, fcl.Transform()))
-        self._manager = fcl.DynamicAABBTreeCollisionManager()
-        self._manager.registerObjects(self._objects)
-        self._manager.setup()
-        self._kinds = {p.kind for p in self._parts}
+        self._kinds: set[str] = set()
         self._triangles: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._manager = fcl.DynamicAABBTreeCollisionManager()
+        self.add_parts(world.parts)
+        self._manager.setup()
 
     # -- geometry of one pick -------------------------------------------------------------
 
     def add_parts(self, parts: Iterable[MeshPart]) -> None:
-        """Add parts to the model (e.g. the plants placed in a destination tray, one by one): the
-        broadphase manager is updated, not rebuilt."""
+        """Add parts to the model (the world's, then e.g. the plants placed in a destination tray,
+        one by one): the broadphase manager is updated, not rebuilt. Substrate surfaces are left
+        out: the fingers are meant to enter the substrate."""
         new = []
         for part in parts:
             if part.kind == "substrate" or len(part.faces) == 0:
