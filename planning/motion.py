@@ -94,7 +94,7 @@ class MotionConfig:
     v1: float = 1.0  # fast descent speed V1 down to point E (m/s; docs/results.md, the sweep)
     v2: float = 0.1  # slow approach speed V2 from E to the insertion depth (m/s)
     e_height: float = 0.005  # point E: where V1 hands over to V2, this far above the canopy top
-    fast_clearance: float = 0.001  # a grasp whose verified finger sweeps keep at least this far
+    fast_clearance: float = 0.0005  # a grasp whose verified finger sweeps keep at least this far
     # (m) from every leaf and stem descends at V1 through the canopy: its point E is e_height
     # above the substrate instead (the tips still enter the substrate at V2); 0: never
     pick: PickContract = field(default_factory=PickContract)  # insertion depth of the grip

@@ -131,6 +131,25 @@ def test_verification_removes_the_fixed_baselines_damage():
                if (r.row, r.col) in skipped)
 
 
+def test_default_step_audit_sees_the_damage_of_2_ms():
+    """The default plant step (planner, carrier and audit on it) finds the damaged seedlings
+    that 2 ms steps find on the unverified fixed baseline, at nearly the same depths."""
+    from dataclasses import replace
+
+    from transplanter.scenario import DEFAULT_TIME_STEP
+
+    base = scenario(128, "fixed", "off", seed=1, max_cells=8)
+    assert base.scene.time_step == base.control_period == base.audit_period == DEFAULT_TIME_STEP
+    fine = replace(base, scene=replace(base.scene, time_step=0.002), control_period=0.002,
+                   audit_period=0.002)
+    coarse_damage = simulate(base, progress=False).damage
+    fine_damage = simulate(fine, progress=False).damage
+    assert len(fine_damage) >= 3
+    assert set(coarse_damage) == set(fine_damage)
+    for cell, d in fine_damage.items():
+        assert abs(coarse_damage[cell].depth - d.depth) < 0.15 * d.depth + 5e-5
+
+
 @pytest.mark.parametrize("seed", [1, 2])
 def test_zero_damage_with_verification(seed):
     run = simulate(scenario(128, "oracle", "truth", seed=seed, max_cells=3), progress=False)

@@ -34,10 +34,12 @@ REPO_ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_WEIGHTS = "models/lrgn/weights.pt"
 """The shipped LRGN weights (relative paths are taken from the repository root)."""
 
-DEFAULT_TIME_STEP = 0.005
-"""The plant's step (s) in a scenario, one planner update: the damage audit (sampling every
-audit_period) finds exactly the damage it finds at 2 ms on seeds 0-2 at 0.4-0.6 of the
-simulation's cost (docs/results.md, "The full system's simulation cost")."""
+DEFAULT_TIME_STEP = 0.01
+"""The plant's step (s) in a scenario, one planner and plug-carrier update and one damage-audit
+sample (the discrete plant's state does not change between steps): on the fixed-pose baseline
+of seeds 0-2 the audit finds the same damaged seedlings as at 2 ms, and the default system runs
+at about twice the real-time factor of 5 ms (docs/results.md, "The full system's simulation
+cost")."""
 
 PERCEPTION_MODES = ("lrgn", "oracle", "fixed")
 """lrgn: the shipped network; oracle: the ground-truth labels (perfect perception); fixed: what a
@@ -132,8 +134,8 @@ class Scenario:
     destination: DestinationConfig = field(default_factory=DestinationConfig)  # where plugs go
     order: str = "serpentine"  # cell order: serpentine or row-major
     max_cells: int = 0  # visit only the first this many cells of the order (0: all)
-    control_period: float = 0.005  # planner and plug-carrier update period (s)
-    audit_period: float = 0.002  # executed-state sampling period of the damage audit (s)
+    control_period: float = DEFAULT_TIME_STEP  # planner and plug-carrier update period (s)
+    audit_period: float = DEFAULT_TIME_STEP  # damage audit's executed-state sampling period (s)
     meshcat_period: float = 0.04  # Meshcat publish period when it is asked for (s)
 
     def __post_init__(self) -> None:
