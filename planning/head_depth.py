@@ -118,6 +118,7 @@ def grasp_depth_model(
     """
     cfg = DepthModelConfig() if config is None else config
     vcfg = VerifierConfig() if verifier_config is None else verifier_config
+    vcfg = replace(vcfg, pick=vcfg.pick.for_tray(tray.tray_type))
     g = gripper_geometry() if gripper is None else gripper
     if len(captures) != len(FINGER_SIDES):
         raise ValueError(f"grasp_depth_model needs {len(FINGER_SIDES)} captures (left, right "
@@ -252,7 +253,8 @@ class HeadDepthVerifier:
         self.capture = capture
         self.camera_at = camera_at
         self.depth_config = HEAD_DEPTH_CONFIG if config is None else config
-        self.config = VerifierConfig() if verifier_config is None else verifier_config
+        config_v = VerifierConfig() if verifier_config is None else verifier_config
+        self.config = replace(config_v, pick=config_v.pick.for_tray(tray.tray_type))
         self.gripper = gripper_geometry() if gripper is None else gripper
         self.captures = 0  # depth images taken so far
         self.rejected_unseen = 0  # grasps the pre-check rejected, without a capture

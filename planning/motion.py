@@ -97,7 +97,9 @@ class MotionConfig:
     fast_clearance: float = 0.0005  # a grasp whose verified finger sweeps keep at least this far
     # (m) from every leaf and stem descends at V1 through the canopy: its point E is e_height
     # above the substrate instead (the tips still enter the substrate at V2); 0: never
-    pick: PickContract = field(default_factory=PickContract)  # insertion depth of the grip
+    # The insertion depth of the grip: by default the 128-cell standard's (a scenario gives the
+    # motion its source tray's contract, transplanter.scenario.Scenario.contract).
+    pick: PickContract = field(default_factory=lambda: PickContract().for_tray(128))
     closed_opening: float = 0.010  # opening between the fingers' inner faces when gripping
     lift_height: float = 0.12  # TCP height while carrying: the hanging plug clears every canopy
     lift_speed: float = 0.2  # maximum z speed pulling the plug out of the cell (m/s)
@@ -549,6 +551,9 @@ def plan_pick_and_place(
     if not config.closed_opening < w:
         raise ValueError(f"grasp opening w = {w:.4f} m must exceed closed_opening "
                          f"{config.closed_opening:.4f} m")
+    if config.pick.insertion_depth is None:
+        raise ValueError("motion.pick.insertion_depth is left to the tray standard: plan with "
+                         "the contract for the tray (PickContract.for_tray, Scenario.contract)")
     z_off = p_WT[2]
     z_safe = z_off + config.safe_height
     z_carry = z_off + config.lift_height

@@ -473,7 +473,7 @@ class GraspRefiner:
         self.config = config or RefineConfig()
         self.gripper = gripper or gripper_geometry()
         self.clearance = float(clearance)
-        self.pick = pick
+        self.pick = pick.for_tray(world.tray_type)
         self.triangles = np.zeros((0, 3, 2))
         self._combos = self.config.combos()
         self.see(world)

@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import fcl
 import numpy as np
@@ -223,7 +223,9 @@ class GraspVerifier:
     ) -> None:
         self.world = world
         self.gripper = gripper_geometry() if gripper is None else gripper
-        self.config = VerifierConfig() if config is None else config
+        config = VerifierConfig() if config is None else config
+        # An insertion depth left to the standard is the world's tray standard's.
+        self.config = replace(config, pick=config.pick.for_tray(world.tray_type))
         self._parts: list[MeshPart] = []
         self._objects: list[fcl.CollisionObject] = []
         # Keep the geometries alive: the manager holds raw pointers to them.

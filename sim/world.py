@@ -10,7 +10,7 @@ radians; the tray sits in the world at X_WT (translation `p_WT`, no rotation).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -20,6 +20,7 @@ from planning.pick import PickContract
 from planning.world_model import CellGeometry, MeshPart, WorldModel
 from sim import meshes
 from sim.seedling import Seedling, grow_seedling
+from sim.stock import STOCK_FIELDS, stock_of
 from sim.trays import TRAY_TYPES, TrayStandard, tray_standard
 
 P_WT_DEFAULT = (0.0, 0.0, 0.05)
@@ -46,24 +47,25 @@ class WorldConfig:
     p_WT: tuple[float, float, float] = P_WT_DEFAULT  # tray frame origin in the world (m)
     empty_fraction: float = 0.05  # probability that a cell has no seedling (germination 95%)
     substrate_depth_range: Range = (0.003, 0.006)  # substrate surface below the rim (m)
-    stem_height_range: Range = (0.040, 0.070)  # crown height above the substrate (m)
-    stem_diameter_range: Range = (0.0015, 0.0025)  # hypocotyl diameter (m)
-    stem_tilt_max: float = math.radians(10.0)  # largest stem tilt from the vertical (rad)
+    # The stock (sim.stock): None is the tray standard's (sim.stock.STOCKS).
+    stem_height_range: Range | None = None  # crown height above the substrate (m)
+    stem_diameter_range: Range | None = None  # hypocotyl diameter (m)
+    stem_tilt_max: float | None = None  # largest stem tilt from the vertical (rad)
     stem_tilt_exponent: float = 1.5  # tilt = max * U^exponent: >1 makes small tilts commoner
     stem_bow_max: float = 0.0015  # largest sideways bow of the stem at mid-height (m)
     stem_offset_sigma: float = 0.002  # std of the stem base offset from the centre, per axis (m)
     edge_seedling_fraction: float = 0.08  # fraction of seedlings placed close to a wall
     edge_wall_distance_range: Range = (0.002, 0.004)  # their stem base to wall at the substrate (m)
-    cotyledon_length_range: Range = (0.015, 0.025)  # cotyledon length incl. petiole (m)
-    cotyledon_width_range: Range = (0.005, 0.008)  # cotyledon width at its widest (m)
+    cotyledon_length_range: Range | None = None  # cotyledon length incl. petiole (m)
+    cotyledon_width_range: Range | None = None  # cotyledon width at its widest (m)
     cotyledon_opposite_jitter: float = math.radians(6.0)  # std of each cotyledon's yaw (rad)
     cotyledon_elevation_range: Range = (0.15, 0.6)  # midrib angle above horizontal at base (rad)
     cotyledon_droop_range: Range = (0.3, 1.0)  # fall of the midrib angle from base to tip (rad)
     cotyledon_curl_range: Range = (-0.2, 0.5)  # edge rise / half-width (negative: edges down)
     cotyledon_petiole_range: Range = (0.18, 0.28)  # fraction of the length that is petiole
-    bud_diameter_range: Range = (0.002, 0.004)  # heart bud diameter (m)
-    true_leaf_probability: float = 0.05  # probability of 1-2 true leaves (older stock)
-    true_leaf_length_range: Range = (0.015, 0.030)  # true leaf length (m)
+    bud_diameter_range: Range | None = None  # heart bud diameter (m)
+    true_leaf_probability: float | None = None  # probability of 1-2 true leaves (older stock)
+    true_leaf_length_range: Range | None = None  # true leaf length (m)
     true_leaf_width_ratio_range: Range = (0.4, 0.55)  # true leaf width / length
     true_leaf_elevation_range: Range = (0.5, 0.9)  # true leaves stand more upright (rad)
     leaf_thickness: float = 0.0003  # leaf blade thickness (m)
@@ -74,6 +76,7 @@ class WorldConfig:
     substrate_rgba: RGBA = (0.30, 0.22, 0.15, 1.0)  # peat substrate colour
     tray_rgba: RGBA = (0.07, 0.07, 0.08, 1.0)  # black tray plastic
     pick: PickContract = field(default_factory=PickContract)  # the oracle's grasps keep to it
+    # (insertion_depth None: the standard's, planning.pick.INSERTION_DEPTHS)
     label_region_radius: float = 0.0015  # labels: graspable region around the oracle point (m)
 
     def __post_init__(self) -> None:
@@ -81,6 +84,9 @@ class WorldConfig:
             self.tray_type in TRAY_TYPES, "tray_type",
             f"must be one of {', '.join(map(str, TRAY_TYPES))}, got {self.tray_type}",
         )
+        if not self.is_resolved():
+            self.resolved()  # validates the values the tray will be grown with
+            return
         require(
             len(self.p_WT) == 3 and all(math.isfinite(float(v)) for v in self.p_WT),
             "p_WT", f"must be 3 finite numbers, got {self.p_WT}",
@@ -131,6 +137,22 @@ class WorldConfig:
                 f"must lie between the largest stem radius ({0.5 * self.stem_diameter_range[1]} m)"
                 f" and half the cell's half-side ({0.5 * half:.4f} m for a {self.tray_type}-cell"
                 f" tray), got {self.edge_wall_distance_range}")
+
+    def is_resolved(self) -> bool:
+        """Whether every stock field and the pick's insertion depth are set."""
+        return (all(getattr(self, f) is not None for f in STOCK_FIELDS)
+                and self.pick.insertion_depth is not None)
+
+    def resolved(self) -> WorldConfig:
+        """This config with the stock fields left None and the pick's insertion depth set to
+        the tray standard's (sim.stock, planning.pick); itself when nothing is left."""
+        if self.is_resolved():
+            return self
+        stock = stock_of(self.tray_type)
+        given = {f: getattr(self, f) for f in STOCK_FIELDS}
+        return replace(self, **{f: getattr(stock, f) if v is None else v
+                                for f, v in given.items()},
+                       pick=self.pick.for_tray(self.tray_type))
 
     def to_dict(self) -> dict:
         """Plain YAML/JSON-ready dict (tuples become lists); world_config_from_dict inverts it."""
@@ -257,6 +279,7 @@ class TrayWorld:
     def __init__(self, config: WorldConfig, seed: int) -> None:
         if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
             raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+        config = config.resolved()  # the stock and the pick of its standard where left open
         self.config = config
         self.seed = int(seed)
         self.tray = tray_standard(config.tray_type)

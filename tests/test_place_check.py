@@ -37,13 +37,13 @@ def _release(truth, rc, grasp, dest, dest_rc):
     """(place (x, y, phi, w) in D, tip z in D, plug, shift T -> D of the plant) for releasing
     the plant of source cell rc gripped at `grasp` centred in destination cell dest_rc, its
     plug bottom 2 mm above the cell bottom (as PlannerSystem places it)."""
-    cfg = VerifierConfig()
+    depth = VerifierConfig().pick.for_tray(truth.tray_type).insertion_depth
     cell = truth.cell(*rc)
-    plug = HeldPlug.of_cell(cell, grasp, cell.substrate_z, cfg.pick.insertion_depth)
+    plug = HeldPlug.of_cell(cell, grasp, cell.substrate_z, depth)
     target = dest.cell(*dest_rc)
     x, y = target.centre[0] - plug.offset[0], target.centre[1] - plug.offset[1]
     tip_z = -target.depth + 0.002 + plug.below_tips
-    z_ins = cell.substrate_z - cfg.pick.insertion_depth
+    z_ins = cell.substrate_z - depth
     shift = np.array([x - grasp[0], y - grasp[1], tip_z - z_ins])
     return (x, y, grasp[2], grasp[3]), tip_z, plug, shift
 
@@ -132,8 +132,8 @@ def test_the_planners_checks_skip_an_occupied_cell_and_start_over_with_each_tray
     schedule = PlaceSchedule(sc)
     checks = PlaceChecks(sc, schedule)
     cell = truth.cell(*rc)
-    plug = HeldPlug.of_cell(cell, grasp, cell.substrate_z, sc.pick.insertion_depth)
-    z_ins = cell.substrate_z - sc.pick.insertion_depth
+    plug = HeldPlug.of_cell(cell, grasp, cell.substrate_z, sc.contract.insertion_depth)
+    z_ins = cell.substrate_z - sc.contract.insertion_depth
 
     def release(i):
         place, _ = schedule.pose(i, grasp[2], plug)

@@ -22,7 +22,8 @@ def test_default_is_a_128_cell_lrgn_tray():
     assert s.perception.mode == "lrgn" and s.verify == "truth"
     assert s.destination_tray_type() == 50
     v = s.verifier_config()
-    assert v.pick == s.motion.pick == s.world.pick == s.pick
+    assert v.pick == s.motion.pick == s.world.pick == s.contract
+    assert s.pick.insertion_depth is None and s.contract.insertion_depth == 0.025
     assert v.safe_height == s.motion.safe_height
 
 
@@ -110,6 +111,6 @@ def test_fixed_opening_fits_the_cell(tray_type):
     s = default_scenario(tray_type=tray_type)
     w = fixed_opening(s)
     tray = tray_standard(tray_type)
-    z_tip = -s.world.substrate_depth_range[1] - s.pick.insertion_depth
+    z_tip = -s.world.substrate_depth_range[1] - s.contract.insertion_depth
     assert 0 < w <= s.perception.fixed_opening_fraction * tray.top_opening
     assert w + 2 * gripper_geometry().finger_thickness < 2 * tray.inner_half_side(z_tip)

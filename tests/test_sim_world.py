@@ -188,7 +188,8 @@ def test_every_stem_base_is_inside_its_cell_opening(cells):
         assert cell.stem_base[2] == pytest.approx(cell.substrate_z)
         assert -0.5 * t.depth < cell.substrate_z < 0.0
         assert 0.0 <= cell.leaf_axis < math.pi
-        assert cell.canopy_top_z > cell.substrate_z + 0.035
+        # the crown stands at least 7/8 of the standard's shortest stem above the soil
+        assert cell.canopy_top_z > cell.substrate_z + 0.875 * world.config.stem_height_range[0]
     assert n > 0.8 * cells
 
 

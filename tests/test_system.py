@@ -131,6 +131,18 @@ def test_verification_removes_the_fixed_baselines_damage():
                if (r.row, r.col) in skipped)
 
 
+def test_dense_tray_with_its_own_stock_and_contract():
+    """A 288-cell tray in the full system: its younger stock, the fingers 8 mm into the soil
+    (the standard's contract, in the executed motion), every seedling picked, zero damage."""
+    run = simulate(scenario(288, "oracle", "truth", seed=5, max_cells=10), progress=False)
+    assert run.world.tray_type == 288 and run.damage == {}
+    picks = [r for r in run.records if not r.empty]
+    assert len(picks) >= 8 and all(r.outcome == "picked" for r in picks)
+    for r in picks:
+        assert r.insertion_z == pytest.approx(r.soil_z - 0.008, abs=1e-9)
+        assert r.canopy_top_z - r.soil_z < 0.045  # the 288-cell stock: crowns up to 42 mm
+
+
 def test_default_step_audit_sees_the_damage_of_2_ms():
     """The default plant step (planner, carrier and audit on it) finds the damaged seedlings
     that 2 ms steps find on the unverified fixed baseline, at nearly the same depths."""

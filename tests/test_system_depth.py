@@ -35,7 +35,7 @@ def test_head_depth_verification_picks_without_damage():
     for r in executed:
         assert abs(sum(r.breakdown.values()) - r.cycle_time) < 1e-9
         assert r.breakdown["captures"] >= 2 * dwell
-        assert abs(r.insertion_z - (r.soil_z - scenario.pick.insertion_depth)) < 1e-9
+        assert abs(r.insertion_z - (r.soil_z - scenario.contract.insertion_depth)) < 1e-9
     totals = s["breakdown_s"]
     for part, total in totals.items():
         assert abs(total - sum(r.breakdown[part] for r in run.records if r.breakdown)) < 1e-3

@@ -112,9 +112,9 @@ def fixed_opening(scenario: Scenario) -> float:
     (the deepest substrate plus the insertion depth)."""
     tray = tray_standard(scenario.world.tray_type)
     g = gripper_geometry()
-    z_tip = -scenario.world.substrate_depth_range[1] - scenario.pick.insertion_depth
+    z_tip = -scenario.world.substrate_depth_range[1] - scenario.contract.insertion_depth
     fit = 2.0 * tray.inner_half_side(z_tip) - 2.0 * g.finger_thickness \
-        - 2.0 * scenario.pick.wall_margin
+        - 2.0 * scenario.contract.wall_margin
     return min(scenario.perception.fixed_opening_fraction * tray.top_opening, fit)
 
 

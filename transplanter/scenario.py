@@ -153,16 +153,21 @@ class Scenario:
             require(math.isfinite(value) and value > 0.0, name, f"must be > 0 s, got {value}")
         require(self.control_period >= self.scene.time_step, "control_period",
                 f"must be >= scene.time_step = {self.scene.time_step}, got {self.control_period}")
+        contract = self.contract
         for name in ("world", "verifier", "motion"):
             section = getattr(self, name)
-            require(section.pick in (PickContract(), self.pick), f"{name}.pick",
+            mine = section.pick
+            if self.pick.insertion_depth is None:  # the sections hold the standard's: derived
+                mine = replace(mine, insertion_depth=None)
+            unset = (PickContract(), type(section)().pick)
+            require(mine in (*unset, self.pick) or section.pick in unset, f"{name}.pick",
                     f"is set by pick (one contract for the oracle, the verifier and the motion); "
                     f"leave it out, got {section.pick}")
-            object.__setattr__(self, name, replace(section, pick=self.pick))
+            object.__setattr__(self, name, replace(section, pick=contract))
         tray = tray_standard(self.world.tray_type)
-        deepest = self.world.substrate_depth_range[1] + self.pick.insertion_depth
+        deepest = self.world.substrate_depth_range[1] + contract.insertion_depth
         require(deepest < tray.depth, "pick.insertion_depth",
-                f"{self.pick.insertion_depth} m below a substrate up to "
+                f"{contract.insertion_depth} m below a substrate up to "
                 f"{self.world.substrate_depth_range[1]} m deep reaches {deepest:.4f} m, deeper "
                 f"than the {self.world.tray_type}-cell tray's {tray.depth:.4f} m cells")
         mine, default = self.verifier.safe_height, VerifierConfig().safe_height
@@ -174,7 +179,8 @@ class Scenario:
                 f"must be above the travel height motion.safe_height = {self.motion.safe_height} "
                 f"m (the camera rides on the gantry head), got "
                 f"{self.head_camera.height_above_tray}")
-        canopy = self.world.stem_height_range[1] + self.world.cotyledon_length_range[1]
+        grown = self.world.resolved()
+        canopy = grown.stem_height_range[1] + grown.cotyledon_length_range[1]
         require(self.motion.safe_height > canopy, "motion.safe_height",
                 f"must clear the tallest possible canopy (about {canopy:.3f} m above the rim), "
                 f"got {self.motion.safe_height}")
@@ -185,6 +191,12 @@ class Scenario:
                 f"its {1e3 * dest.top_opening:.0f} mm cells are smaller than the source's "
                 f"{1e3 * source.top_opening:.0f} mm plugs (a {self.world.tray_type}-cell tray's); "
                 f"choose a standard of {self.world.tray_type} cells or fewer")
+
+    @property
+    def contract(self) -> PickContract:
+        """The pick contract in force: `pick` with the source tray standard's insertion depth
+        where it leaves it open (planning.pick.INSERTION_DEPTHS); the sections hold it."""
+        return self.pick.for_tray(self.world.tray_type)
 
     def destination_tray_type(self) -> int:
         """The destination tray's cell count: destination.tray_type, or by default 50, unless the

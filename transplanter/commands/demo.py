@@ -58,6 +58,7 @@ def run(args) -> int:
     from sim.dataset import check_writable, crop_grid, draw_labels, png_bytes
     from sim.labels import dense_labels
     from sim.renderer import TrayRenderer
+    from sim.stock import describe, stock_warnings
     from sim.world import grow_tray
 
     check_writable(out)
@@ -90,6 +91,9 @@ def run(args) -> int:
           f"seed {scenario.seed}")
     print(f"  cells           {len(model.cells)} ({empty} empty, {len(model.cells) - empty} "
           "seedlings)")
+    print(f"  {describe(world.config)}")
+    for line in stock_warnings(world.config):
+        print(f"  warning: {line}")
     print(f"  image           {cam.width} x {cam.height} px, "
           f"{cam.pixels_per_metre(0.0) / 1e3:.2f} px/mm at the rim, "
           f"{cam.pixels_per_metre(plane) / 1e3:.2f} px/mm on the substrate")

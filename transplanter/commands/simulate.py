@@ -9,6 +9,7 @@ self-contained HTML recording. Existing output files are kept unless --force.
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from transplanter.cli import UsageError
@@ -68,9 +69,14 @@ def run(args) -> int:
     scenario = load(args)
 
     from planning.atomic import write_text_atomic
+    from sim.stock import describe, stock_warnings
     from transplanter.report import build_report, summary_table, write_report
     from transplanter.system import build_system, make_meshcat, run_system
 
+    grown = scenario.world.resolved()
+    print(f"{grown.tray_type}-cell tray, {describe(grown)}", flush=True)
+    for line in stock_warnings(grown):
+        print(f"warning: {line}", file=sys.stderr, flush=True)
     meshcat = make_meshcat() if (args.meshcat or args.record) else None
     if meshcat is not None and args.meshcat:
         print(f"Meshcat: {meshcat.web_url()}", flush=True)
