@@ -3,6 +3,8 @@ verifier, zero executed damage, and nearly every seedling picked."""
 
 from __future__ import annotations
 
+import pytest
+
 from transplanter.report import build_report
 from transplanter.scenario import default_scenario
 from transplanter.system import simulate
@@ -83,11 +85,13 @@ def test_survey_screens_candidates_and_a_bolder_retry_saves_a_cell():
     assert GraspVerifier(truth, config=base.verifier_config()).verify(picked.grasp, rc).ok
 
 
-def test_the_survey_overrules_an_empty_call_over_a_standing_seedling():
+@pytest.mark.parametrize("verify", ["depth", "truth"])
+def test_the_survey_overrules_an_empty_call_over_a_standing_seedling(verify):
     """Seed 2, cells (1, 11) and (6, 7), each holding a seedling whose heart the tray camera's
     survey sees near the cell's centre: with the detector made to call every cell empty (an
     empty threshold above any peak, so the test does not hang on one network's mistakes), the
-    survey (central_fraction) overrules the call, their candidates are tried and a verified
+    survey (central_fraction) overrules the call in either verify mode (with truth
+    verification the survey only decides presence), their candidates are tried and a verified
     grasp picks each; without it they stay empty."""
     from dataclasses import replace
 
@@ -98,7 +102,7 @@ def test_the_survey_overrules_an_empty_call_over_a_standing_seedling():
     from transplanter.planner_system import PlannerSystem, park_q
 
     cells = ((1, 11), (6, 7))
-    base = default_scenario(tray_type=128, seed=2, perception="lrgn", verify="depth")
+    base = default_scenario(tray_type=128, seed=2, perception="lrgn", verify=verify)
     tray = grow_tray(base.world, base.seed)
     truth = tray.world_model()
     assert not any(truth.cell(*rc).empty for rc in cells)
@@ -113,9 +117,40 @@ def test_the_survey_overrules_an_empty_call_over_a_standing_seedling():
         results[fraction] = (scenario, perception.perceive(image.rgb, image.depth))
     assert all(results[0.0][1].perceived_empty[rc] for rc in cells)
     scenario, result = results[base.perception.central_fraction]
+    assert (result.survey is None) == (verify == "truth")  # the refiner's survey: depth only
     planner = PlannerSystem(scenario, truth, tray.X_WT[:3, 3])
     selector = planner.make_selector(result)
     for rc in cells:
         assert not result.perceived_empty[rc] and result.candidates[rc]
         record, _ = planner.plan_cell(rc, result, selector, park_q(scenario), 0.0, 0)
         assert record.outcome == "picked" and min(record.clearance.values()) > 0
+
+
+def test_presence_survey_of_a_few_cells_decides_as_the_whole_image_survey():
+    """The survey of only the image region over one cell (presence_survey) finds a central
+    surface exactly where the whole image's survey does, on every cell of a 32-cell tray with
+    empty cells."""
+    from planning.depth_model import survey_model
+    from sim.camera import camera_model
+    from sim.renderer import TrayRenderer
+    from sim.world import grow_tray
+    from transplanter.perception_system import central_surface, presence_survey
+    from transplanter.scenario import scenario_from_dict
+
+    data = default_scenario(tray_type=32, seed=4).to_dict()
+    data["world"]["empty_fraction"] = 0.3
+    sc = scenario_from_dict(data)
+    tray = grow_tray(sc.world, sc.seed)
+    truth = tray.world_model()
+    depth = TrayRenderer(tray, camera_config=sc.camera).render(depth=True, label=False).depth
+    camera = camera_model(sc.camera)
+    whole = survey_model(depth, camera, truth)
+    fraction = sc.perception.central_fraction
+    decisions = {}
+    for cell in truth.cells:
+        rc = (cell.row, cell.col)
+        decisions[rc] = central_surface(whole, rc, fraction)
+        assert central_surface(presence_survey(depth, camera, truth, [rc]), rc, fraction) \
+            == decisions[rc]
+    assert any(decisions.values()) and not all(decisions.values())
+    assert all(decisions[(c.row, c.col)] for c in truth.cells if not c.empty)

@@ -8,9 +8,10 @@ crops (sim.crops, the paper's Figure 2), runs the mode's perception and stores a
 Modes (transplanter.scenario.PERCEPTION_MODES):
 * lrgn: transplanter.perception.detector.GraspDetector on the 350 x 350 crops; each candidate's
   crop-pixel grasp becomes a tray-frame grasp through the crop's CropFrame (paper Eq. 2/4). A
-  cell the detector calls empty gets no candidates, unless the tray camera's survey (below)
-  shows a surface standing near its centre (`central_surface`): its candidates are then tried
-  like any others, and verification decides.
+  cell the detector calls empty gets no candidates, unless the tray camera's survey of its
+  depth image (planning.depth_model.survey_model, in every verify mode; with head depth
+  verification the refiner's own, below) shows a surface standing near its centre
+  (`central_surface`): its candidates are then tried like any others, and verification decides.
 * oracle: the ground-truth ranked grasps of sim.labels (perfect perception); empty cells known.
 * fixed: a conventional machine: the cell centre, angle 0 and a fixed opening
   (`fixed_opening`); it knows which cells are empty (the presence sensor such machines carry),
@@ -33,9 +34,11 @@ verification render nothing at t = 0.
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
-from dataclasses import dataclass
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -118,6 +121,32 @@ def fixed_opening(scenario: Scenario) -> float:
     return min(scenario.perception.fixed_opening_fraction * tray.top_opening, fit)
 
 
+def presence_survey(depth: np.ndarray, camera: CameraModel, world: WorldModel,
+                    cells: Sequence[tuple[int, int]]) -> WorldModel:
+    """The tray camera's survey (planning.depth_model.survey_model) of only the part of its
+    depth image over `cells` (row, col) and half an opening around each: the image cropped to
+    their bounding box (at the survey's pooling blocks) with the camera moved to match, so that
+    checking a few cells costs a few cells' pixels, not the whole image's."""
+    from planning.depth_model import SURVEY_DEPTH_CONFIG
+
+    block = SURVEY_DEPTH_CONFIG.block
+    corners = []
+    for rc in cells:
+        geo = world.cell(*rc)
+        x, y = geo.centre[0], geo.centre[1]
+        ox, oy = geo.opening[0], geo.opening[1]
+        for sx, sy, z in itertools.product((-1.0, 1.0), (-1.0, 1.0), (0.0, -float(geo.depth))):
+            corners.append([x + sx * ox, y + sy * oy, z])
+    uv = camera.project(np.array(corners))
+    u0 = max(int(np.floor(uv[:, 0].min())) // block * block, 0)
+    v0 = max(int(np.floor(uv[:, 1].min())) // block * block, 0)
+    u1 = min(int(np.ceil(uv[:, 0].max())) + 1, camera.width)
+    v1 = min(int(np.ceil(uv[:, 1].max())) + 1, camera.height)
+    cropped = replace(camera, width=u1 - u0, height=v1 - v0, cx=camera.cx - u0,
+                      cy=camera.cy - v0)
+    return survey_model(np.ascontiguousarray(depth[v0:v1, u0:u1]), cropped, world)
+
+
 def central_surface(survey: WorldModel, cell: tuple[int, int], fraction: float) -> bool:
     """Whether the survey (planning.depth_model.survey_model) shows a surface of `cell` (row,
     col) within `fraction` x its opening (the smaller side) of its centre, horizontally: a
@@ -188,8 +217,9 @@ class PerceptionSystem(LeafSystem):
         rgb = depth = None
         if mode == "lrgn":
             rgb = np.ascontiguousarray(self.color_port.Eval(context).data[:, :, :3])
-        if verify == "depth" and (self.scenario.depth_source == "overhead"
-                                  or self.scenario.refine.enabled):
+        if (verify == "depth" and (self.scenario.depth_source == "overhead"
+                                   or self.scenario.refine.enabled)) or (
+                mode == "lrgn" and self.scenario.perception.central_fraction > 0):
             depth = np.array(self.depth_port.Eval(context).data[:, :, 0])
         state.get_mutable_abstract_state(self._index).set_value(self.perceive(rgb, depth))
         return EventStatus.Succeeded()
@@ -214,7 +244,11 @@ class PerceptionSystem(LeafSystem):
         if mode == "lrgn":
             if rgb is None:
                 raise ValueError("perception lrgn needs the colour image")
-            candidates, empty = self._lrgn(rgb, survey)
+            presence = survey  # what overrules the detector's "empty" (central_surface)
+            if presence is None and depth is not None:
+                def presence(cells):
+                    return presence_survey(depth, self.camera, self.world, cells)
+            candidates, empty = self._lrgn(rgb, presence)
         elif mode == "oracle":
             candidates, empty = self._oracle()
         else:
@@ -245,13 +279,18 @@ class PerceptionSystem(LeafSystem):
                 TrayGrasp(float(cell.centre[0]), float(cell.centre[1]), 0.0, w),)
         return candidates, empty
 
-    def _lrgn(self, rgb: np.ndarray, survey: WorldModel | None = None):
+    def _lrgn(self, rgb: np.ndarray, survey=None):
+        """Candidates and empty calls; `survey`: a WorldModel, or a callable(cells) giving the
+        survey of the cells the detector called empty (presence_survey), or None."""
         from sim.crops import cut_crops
 
         p = self.scenario.perception
         crops = [c for c in cut_crops(rgb, self.camera, self.world, p.crop_size, p.crop_margin)
                  if (c.row, c.col) in self.cells]
         detections = self.detector.detect(np.stack([c.image for c in crops]))
+        if callable(survey):  # a survey of just the cells called empty (presence_survey)
+            called = [(c.row, c.col) for c, d in zip(crops, detections, strict=True) if d.empty]
+            survey = survey(called) if called and p.central_fraction > 0 else None
         candidates, empty = {}, {}
         for crop, det in zip(crops, detections, strict=True):
             rc = (crop.row, crop.col)

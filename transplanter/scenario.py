@@ -51,8 +51,8 @@ ORDERS = ("serpentine", "row-major")
 
 @dataclass(frozen=True)
 class PerceptionConfig:
-    """How cells are perceived (see PERCEPTION_MODES). With head depth verification a cell the
-    detector calls empty is still tried when the tray camera's survey shows a surface within
+    """How cells are perceived (see PERCEPTION_MODES). A cell the detector calls empty is
+    still tried when the tray camera's survey of its depth image shows a surface within
     `central_fraction` x its opening of its centre (transplanter.perception_system.
     central_surface; 0 turns this off)."""
 
@@ -64,7 +64,7 @@ class PerceptionConfig:
     crop_size: int = 350  # cell crop side (px), the paper's
     crop_margin: float = 1.5  # crop side / cell pitch (shows the neighbours' overhanging leaves)
     fixed_opening_fraction: float = 0.6  # fixed mode: opening = this x the cell's top opening
-    central_fraction: float = 0.3  # head depth: a surface seen this x opening from the centre
+    central_fraction: float = 0.3  # LRGN: a surface seen this x opening from the centre
 
     def __post_init__(self) -> None:
         require(self.mode in PERCEPTION_MODES, "mode",
