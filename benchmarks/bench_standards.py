@@ -7,8 +7,9 @@ One row per standard (seed SEED, a seed no development used): the seedlings, how
 grasps the truth verifier accepts (`transplanter verify --all`'s check), and for each verify
 mode a whole-tray `simulate` with the perception given: seedlings picked, damaged, planning
 throughput (cells/s: perception + verification + motion planning) and the run's wall time.
-Two cells of the first standard are simulated in each mode before the table, so that the
-process's one-time costs (imports, the first network inference) fall on no standard's figures.
+A tray of the first standard (seed SEED + 1) is simulated in each mode before the table, so
+that the process's one-time costs (imports, the first network inference and depth survey) fall
+on no standard's figures.
 """
 
 from __future__ import annotations
@@ -17,7 +18,6 @@ import argparse
 import os
 import sys
 import time
-from dataclasses import replace
 
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
@@ -58,11 +58,12 @@ def main(argv=None) -> int:
     for mode in args.verify:
         header += [f"picked ({mode})", f"damaged ({mode})", f"cells/s ({mode})",
                    f"wall s ({mode})"]
-    # One short run per mode first: the process's one-time costs (imports, the first network
-    # inference, kernel set-up) are not a tray's, and would fall on whichever standard ran first.
+    # One warm-up tray per mode first (the first standard, another seed): the process's
+    # one-time costs (imports, the first network inference and depth survey, kernel set-up)
+    # are not a tray's, and would fall on whichever standard ran first.
     for mode in args.verify:
-        simulate(replace(scenario(args.standards[0], args.seed, args.perception, mode),
-                         max_cells=2), progress=False)
+        simulate(scenario(args.standards[0], args.seed + 1, args.perception, mode),
+                 progress=False)
     rows = []
     for tray_type in args.standards:
         base = scenario(tray_type, args.seed, args.perception, args.verify[0])
