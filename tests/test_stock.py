@@ -70,6 +70,11 @@ def test_stock_defaults_follow_the_tray_type_through_a_dict():
     assert sc.contract.insertion_depth == INSERTION_DEPTHS[288] < INSERTION_DEPTHS[128]
     assert sc.world.pick == sc.motion.pick == sc.verifier_config().pick == sc.contract
     assert scenario_from_dict(to_dict(sc)) == sc
+    data = to_dict(Scenario())  # its sections hold the 128-cell contract of then
+    data["pick"]["insertion_depth"] = 0.015
+    changed = scenario_from_dict(data)
+    assert changed.contract.insertion_depth == 0.015 == changed.world.pick.insertion_depth
+    assert changed.motion.pick == changed.verifier_config().pick == changed.contract
     own = scenario_from_dict({"world": {"tray_type": 288, "true_leaf_probability": 0.5},
                               "pick": {"insertion_depth": 0.01}})
     assert own.world.resolved().true_leaf_probability == 0.5

@@ -20,7 +20,7 @@ from pathlib import Path
 
 from planning.config import from_dict, load_yaml, require, to_dict
 from planning.motion import MotionConfig
-from planning.pick import PickContract
+from planning.pick import INSERTION_DEPTHS, PickContract
 from planning.placement import RefineConfig
 from planning.verification import DEPTH_SOURCES, VERIFY_MODES
 from planning.verifier import VerifierConfig
@@ -156,9 +156,11 @@ class Scenario:
         contract = self.contract
         for name in ("world", "verifier", "motion"):
             section = getattr(self, name)
+            # A section's pick is derived from `pick`: as written by to_dict it holds the
+            # contract of then, whose insertion depth may be a tray standard's.
             mine = section.pick
-            if self.pick.insertion_depth is None:  # the sections hold the standard's: derived
-                mine = replace(mine, insertion_depth=None)
+            if mine.insertion_depth in INSERTION_DEPTHS.values():
+                mine = replace(mine, insertion_depth=self.pick.insertion_depth)
             unset = (PickContract(), type(section)().pick)
             require(mine in (*unset, self.pick) or section.pick in unset, f"{name}.pick",
                     f"is set by pick (one contract for the oracle, the verifier and the motion); "
