@@ -115,7 +115,7 @@ def stock_warnings(config) -> list[str]:
     from planning.gripper import gripper_geometry
 
     g = gripper_geometry()
-    pick = config.pick.for_tray(config.tray_type)
+    pick = config.pick
     z_tip = -config.substrate_depth_range[1] - pick.insertion_depth
     room = 2.0 * tray.inner_half_side(z_tip) - 2.0 * (g.finger_thickness + pick.wall_margin)
     stem = config.stem_diameter_range[1]
@@ -135,7 +135,7 @@ def describe(config) -> str:
 
     default = all(getattr(config, f) == getattr(stock_of(config.tray_type), f)
                   for f in STOCK_FIELDS)
-    depth = config.pick.for_tray(config.tray_type).insertion_depth
+    depth = config.pick.insertion_depth
     return (f"stock ({'the ' + str(config.tray_type) + '-cell standard' if default else 'custom'})"
             f": crown {r(config.stem_height_range)} mm, stem {r(config.stem_diameter_range)} mm, "
             f"cotyledons {r(config.cotyledon_length_range)} x {r(config.cotyledon_width_range)} "

@@ -217,21 +217,28 @@ class PerceptionSystem(LeafSystem):
         rgb = depth = None
         if mode == "lrgn":
             rgb = np.ascontiguousarray(self.color_port.Eval(context).data[:, :, :3])
-        if (verify == "depth" and (self.scenario.depth_source == "overhead"
-                                   or self.scenario.refine.enabled)) or (
-                mode == "lrgn" and self.scenario.perception.central_fraction > 0):
-            depth = np.array(self.depth_port.Eval(context).data[:, :, 0])
-        state.get_mutable_abstract_state(self._index).set_value(self.perceive(rgb, depth))
+        def read_depth():
+            return np.array(self.depth_port.Eval(context).data[:, :, 0])
+
+        if verify == "depth" and (self.scenario.depth_source == "overhead"
+                                  or self.scenario.refine.enabled):
+            depth = read_depth()
+        # Otherwise the depth image is rendered only when the detector calls a cell empty.
+        result = self.perceive(rgb, depth, depth_later=read_depth)
+        state.get_mutable_abstract_state(self._index).set_value(result)
         return EventStatus.Succeeded()
 
-    def perceive(self, rgb: np.ndarray | None = None, depth: np.ndarray | None = None
-                 ) -> PerceptionResult:
+    def perceive(self, rgb: np.ndarray | None = None, depth: np.ndarray | None = None,
+                 depth_later=None) -> PerceptionResult:
         """The PerceptionResult of the colour image rgb (H, W, 3) uint8 (lrgn mode) and the
         tray camera's depth image (H, W) m (depth verification: the overhead model, or the
-        refiner's survey with head captures); oracle and fixed need no colour image."""
+        refiner's survey with head captures); oracle and fixed need no colour image.
+        `depth_later`: a callable giving the depth image, called only where LRGN calls a cell
+        empty and `depth` is None (the survey's overrule)."""
         t0 = time.perf_counter()
         mode = self.scenario.perception.mode
         obstacles = survey = None
+        rendering: list[float] = []  # seconds of depth rendering asked for here (not counted)
         if self.scenario.verify == "depth" and self.head is None:
             if depth is None:
                 raise ValueError("verify depth (overhead) needs the tray camera's depth image")
@@ -244,17 +251,23 @@ class PerceptionSystem(LeafSystem):
         if mode == "lrgn":
             if rgb is None:
                 raise ValueError("perception lrgn needs the colour image")
-            presence = survey  # what overrules the detector's "empty" (central_surface)
-            if presence is None and depth is not None:
-                def presence(cells):
-                    return presence_survey(depth, self.camera, self.world, cells)
+            def presence(cells):  # the survey that may overrule the detector's "empty"
+                if survey is not None:
+                    return survey
+                image = depth
+                if image is None and depth_later is not None:
+                    t_render = time.perf_counter()  # the camera's time, not perception's
+                    image = depth_later()
+                    rendering.append(time.perf_counter() - t_render)
+                return None if image is None else presence_survey(image, self.camera,
+                                                                  self.world, cells)
             candidates, empty = self._lrgn(rgb, presence)
         elif mode == "oracle":
             candidates, empty = self._oracle()
         else:
             candidates, empty = self._fixed()
-        return PerceptionResult(candidates, empty, obstacles, time.perf_counter() - t0,
-                                self.head, survey)
+        return PerceptionResult(candidates, empty, obstacles,
+                                time.perf_counter() - t0 - sum(rendering), self.head, survey)
 
     def _cells(self):
         return [c for c in self.world.cells if (c.row, c.col) in self.cells]
@@ -279,24 +292,22 @@ class PerceptionSystem(LeafSystem):
                 TrayGrasp(float(cell.centre[0]), float(cell.centre[1]), 0.0, w),)
         return candidates, empty
 
-    def _lrgn(self, rgb: np.ndarray, survey=None):
-        """Candidates and empty calls; `survey`: a WorldModel, or a callable(cells) giving the
-        survey of the cells the detector called empty (presence_survey), or None."""
+    def _lrgn(self, rgb: np.ndarray, presence=None):
+        """Candidates and empty calls; `presence`: a callable(cells) giving a survey of (at
+        least) the cells the detector called empty, or None (no overrule)."""
         from sim.crops import cut_crops
 
         p = self.scenario.perception
         crops = [c for c in cut_crops(rgb, self.camera, self.world, p.crop_size, p.crop_margin)
                  if (c.row, c.col) in self.cells]
         detections = self.detector.detect(np.stack([c.image for c in crops]))
-        if callable(survey):  # a survey of just the cells called empty (presence_survey)
-            called = [(c.row, c.col) for c, d in zip(crops, detections, strict=True) if d.empty]
-            survey = survey(called) if called and p.central_fraction > 0 else None
+        called = [(c.row, c.col) for c, d in zip(crops, detections, strict=True) if d.empty]
+        survey = presence(called) if presence and called and p.central_fraction > 0 else None
         candidates, empty = {}, {}
         for crop, det in zip(crops, detections, strict=True):
             rc = (crop.row, crop.col)
             empty[rc] = bool(det.empty) and not (
-                survey is not None and p.central_fraction > 0
-                and central_surface(survey, rc, p.central_fraction))
+                survey is not None and central_surface(survey, rc, p.central_fraction))
             grasps = []
             if not empty[rc]:
                 for cand in det.candidates:  # p.candidates peaks x p.angles_per_peak angles
