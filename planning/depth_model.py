@@ -88,7 +88,30 @@ def _pool_min(depth: np.ndarray, block: int) -> tuple[np.ndarray, np.ndarray, np
     return pooled, uu, vv
 
 
-def _points(camera: CameraModel, uu: np.ndarray, vv: np.ndarray, d: np.ndarray) -> np.ndarray:
+DROPOUT_PASSES = 3
+"""How far (pixels) fill_dropouts reaches for a reading to fill a pixel with no return."""
+
+
+def fill_dropouts(depth: np.ndarray, passes: int = DROPOUT_PASSES) -> np.ndarray:
+    """The depth image (H, W) m as float64 with every pixel that has no return (0, or NaN:
+    what a real sensor gives where it has no reading) given the NEAREST reading of its 3 x 3
+    neighbours, repeated `passes` times: a hole in a leaf is filled by the leaf, not read as the
+    far background (which is never an obstacle), so dropout cannot open a path through a leaf.
+    Holes wider than that read +inf (nothing seen), as readings beyond the range do."""
+    d = np.asarray(depth, dtype=np.float64)
+    missing = ~(np.isfinite(d) | np.isposinf(d)) | (d <= 0.0)
+    d = np.where(missing, np.inf, d)
+    for _ in range(passes):
+        if not missing.any():
+            break
+        nearest = ndimage.minimum_filter(d, size=3, mode="nearest")
+        d = np.where(missing, nearest, d)
+        missing &= ~np.isfinite(d)
+    return d
+
+
+def pixel_points(camera: CameraModel, uu: np.ndarray, vv: np.ndarray, d: np.ndarray
+                 ) -> np.ndarray:
     """Tray-frame points (..., 3) of the pixels (uu, vv) at depth d along the optical axis."""
     ray_C = np.stack([(uu - camera.cx) / camera.fx, (vv - camera.cy) / camera.fy,
                       np.ones_like(uu)], axis=-1)
@@ -183,12 +206,12 @@ def height_field(depth: np.ndarray, camera: CameraModel, tray: WorldModel,
     if depth.ndim != 2 or depth.shape != (camera.height, camera.width):
         raise ValueError(f"depth image of shape {depth.shape} does not match the camera's "
                          f"{camera.height} x {camera.width}")
-    d = np.where(np.isfinite(depth) & (depth > 0.0), depth, np.inf).astype(np.float64)
+    d = fill_dropouts(depth)
     pooled, uu, vv = _pool_min(d, cfg.block)
     # Nothing seen: a ray to far below the tray (the table or beyond), never an obstacle.
     far = float(np.nanmax(np.where(np.isfinite(pooled), pooled, np.nan), initial=1.0)) + 1.0
     pooled = np.where(np.isfinite(pooled), pooled, far)
-    p = _points(camera, uu, vv, pooled)
+    p = pixel_points(camera, uu, vv, pooled)
     rows, cols = tray.cell_under(p[..., :2])  # points beyond the tray: its edge cells
     rows, cols = np.clip(rows, 0, tray.rows - 1), np.clip(cols, 0, tray.cols - 1)
 
@@ -222,7 +245,7 @@ def height_field(depth: np.ndarray, camera: CameraModel, tray: WorldModel,
                                      size=(2 * cfg.dilate + 1,) * 2, mode="nearest")
         nearer = grown < pooled
         pooled = np.where(nearer, grown, pooled)
-        p = _points(camera, uu, vv, pooled)
+        p = pixel_points(camera, uu, vv, pooled)
         obstacle = obstacle | nearer
 
     p = _clamp_bridges(p, obstacle, cfg.occlusion_reach)

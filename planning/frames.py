@@ -23,7 +23,7 @@ model, so it also holds for tilted cameras, where it is a homography.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -126,6 +126,16 @@ class CameraModel:
             R_TC=np.asarray(d["R_TC"], dtype=float),
             p_TC=np.asarray(d["p_TC"], dtype=float),
         )
+
+
+def moved_camera(camera: CameraModel, X: np.ndarray) -> CameraModel:
+    """`camera` posed in another frame: X (4, 4) is the pose of the camera's frame of reference
+    in the new one (R_TC -> R_X R_TC, p_TC -> R_X p_TC + p_X); the intrinsics stay."""
+    X = np.asarray(X, dtype=float)
+    if np.allclose(X, np.eye(4)):
+        return camera
+    return replace(camera, R_TC=X[:3, :3] @ np.asarray(camera.R_TC),
+                   p_TC=X[:3, :3] @ np.asarray(camera.p_TC) + X[:3, 3])
 
 
 def image_angle(du: float, dv: float) -> float:

@@ -90,6 +90,15 @@ class TrayGrasp(NamedTuple):
         du, dv = uv[2] - uv[1]
         return ImageGrasp(float(uv[0, 0]), float(uv[0, 1]), image_angle(du, dv), math.hypot(du, dv))
 
+    def moved(self, X: np.ndarray) -> TrayGrasp:
+        """This grasp in another frame: X (4, 4) is the pose of T in it, a turn about z and a
+        shift (the point moves, phi turns by the yaw, w stays)."""
+        X = np.asarray(X, dtype=float)
+        if np.allclose(X, np.eye(4)):
+            return self
+        x, y = X[:2, :2] @ [self.x, self.y] + X[:2, 3]
+        return TrayGrasp(float(x), float(y), self.phi + math.atan2(X[1, 0], X[0, 0]), self.w)
+
     @property
     def finger_points(self) -> np.ndarray:
         """(2, 2) tray-frame (x, y) of the two points at +-w/2 along phi (the inner faces)."""

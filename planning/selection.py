@@ -27,9 +27,10 @@ from planning.verification import Verifier
 from planning.verifier import Verdict
 from planning.world_model import CellGeometry, MeshPart, WorldModel
 
-SKIP_KINDS = ("perceived empty", "no candidate", "not verified", "unreachable")
+SKIP_KINDS = ("perceived empty", "no candidate", "not verified", "unreachable", "tray stopped")
 """Why a cell gets no grasp: perception called it empty; it gave no candidate; no candidate
-passed the verifier; every verified candidate was out of the gantry's reach (`plan` failed)."""
+passed the verifier; every verified candidate was out of the gantry's reach (`plan` failed);
+registration stopped the tray before its first pick (transplanter.planner_system)."""
 
 P = TypeVar("P")
 

@@ -127,3 +127,29 @@ def known_tray(truth: WorldModel, substrate_z: float) -> WorldModel:
     cells = tuple(replace(c, substrate_z=substrate_z, stem_base=None, leaf_axis=None,
                           canopy_top_z=None) for c in truth.cells)
     return replace(truth, cells=cells, parts=tuple(truth.parts_of("wall")))
+
+
+def moved(world: WorldModel, X: np.ndarray) -> WorldModel:
+    """`world` expressed in another frame: X (4, 4) is the pose of the world's frame in the new
+    one, a turn about z and a shift (a tray's motion on its table). Every part's vertices,
+    cell centres and stem bases move with it and leaf axes turn; the cells' openings stay
+    axis-aligned (their sides turn by the yaw, a fraction of a millimetre over a cell for a
+    degree: the walls themselves are parts and move exactly)."""
+    X = np.asarray(X, dtype=float)
+    if np.allclose(X, np.eye(4)):
+        return world
+    R, t = X[:3, :3], X[:3, 3]
+    yaw = float(np.arctan2(R[1, 0], R[0, 0]))
+
+    def point(p: np.ndarray) -> np.ndarray:
+        p = np.asarray(p, dtype=float)
+        q = R @ np.pad(p, (0, 3 - len(p))) + t
+        return q[:len(p)] if len(p) < 3 else q
+
+    cells = tuple(replace(
+        c, centre=point(c.centre),
+        stem_base=None if c.stem_base is None else point(c.stem_base),
+        leaf_axis=None if c.leaf_axis is None else float((c.leaf_axis + yaw) % np.pi))
+        for c in world.cells)
+    parts = tuple(replace(p, vertices=np.asarray(p.vertices) @ R.T + t) for p in world.parts)
+    return replace(world, cells=cells, parts=parts)

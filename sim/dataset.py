@@ -50,7 +50,7 @@ from sim.crops import crop_frames, cut_crops
 from sim.labels import dense_labels
 from sim.renderer import TrayRenderer
 from sim.scene import SceneConfig
-from sim.world import WorldConfig, X_WT_of, grow_tray
+from sim.world import WorldConfig, X_WT_of, grow_tray, world_config_from_dict
 
 FORMAT_VERSION = 1
 MANIFEST_COLUMNS = (
@@ -174,6 +174,22 @@ def _num(x) -> str:
     return "nan" if math.isnan(x) else f"{x:.4f}"
 
 
+def _normalised(have: dict) -> dict:
+    """A stored spec dict with its configs read back through their dataclasses, so that a field
+    added since (with its default) or a default written out differently is no difference."""
+    out = dict(have)
+    readers = {"world": lambda d: world_config_from_dict(d).to_dict(),
+               "camera": lambda d: config_io.to_dict(config_io.from_dict(CameraConfig, d)),
+               "scene": lambda d: config_io.to_dict(config_io.from_dict(SceneConfig, d))}
+    for key, read in readers.items():
+        if isinstance(out.get(key), dict):
+            try:
+                out[key] = read(out[key])
+            except ValueError:
+                pass  # an unreadable section stays as it is: it differs, and is named
+    return out
+
+
 def _check_spec(out: Path, spec: DatasetSpec) -> None:
     """Write DIR/dataset.json, or refuse when it holds another spec (naming what differs)."""
     path = out / "dataset.json"
@@ -183,6 +199,7 @@ def _check_spec(out: Path, spec: DatasetSpec) -> None:
             have = json.loads(path.read_text())
         except (OSError, ValueError):
             raise ValueError(f"{path}: unreadable; remove it or choose another --out") from None
+        have = _normalised(have)
         diff = [k for k in wanted if have.get(k) != wanted[k]]
         if diff:
             detail = ", ".join(

@@ -151,7 +151,8 @@ MERGED_KINDS = ("wall", "plug", "substrate")
 
 def merged_parts(world_model: WorldModel) -> list[tuple[int, str, MeshPart]]:
     """(render label, part_labels name, mesh) of what TrayRenderer draws: one mesh per kind
-    and colour for MERGED_KINDS (label of the group's first part, name "<kind>s"), first; then
+    and colour for MERGED_KINDS (label of the group's first part, name "<kind>s", or
+    "<kind>s_<first part's index>" for a kind's further colours), first; then
     every other part as it is (label PART_LABEL_OFFSET + its index)."""
     groups: dict[tuple, list[int]] = {}
     single = []
@@ -161,11 +162,14 @@ def merged_parts(world_model: WorldModel) -> list[tuple[int, str, MeshPart]]:
         else:
             single.append(k)
     out = []
+    names: set[str] = set()
     for (kind, rgba), members in groups.items():
         parts = [world_model.parts[k] for k in members]
         offsets = np.cumsum([0] + [len(p.vertices) for p in parts[:-1]])
+        name = f"{kind}s" if f"{kind}s" not in names else f"{kind}s_{members[0]}"
+        names.add(name)
         merged = MeshPart(
-            kind=kind, name=f"{kind}s", cell=None,
+            kind=kind, name=name, cell=None,
             vertices=np.concatenate([p.vertices for p in parts]),
             faces=np.concatenate([p.faces + o for p, o in zip(parts, offsets, strict=True)]),
             rgba=rgba,

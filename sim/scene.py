@@ -70,11 +70,14 @@ class SceneConfig:
     head_light: float = 1.0  # intensity of the light along the optical axis
     fill_light: float = 0.5  # intensity of each of the two low side lights (0: none)
     fill_elevation_deg: float = 15.0  # side lights' elevation: low, to light the stems' sides
+    light_rgb: tuple[float, float, float] = (1.0, 1.0, 1.0)  # every light's colour (linear)
     double_sided_kinds: tuple[str, ...] = ()  # kinds written twice (VTK already lights both sides)
 
     def __post_init__(self) -> None:
         if self.time_step <= 0.0:
             raise ValueError(f"scene time_step {self.time_step}: must be > 0 s (discrete plant)")
+        if len(self.light_rgb) != 3 or not all(0.0 <= v <= 1.0 for v in self.light_rgb):
+            raise ValueError(f"scene light_rgb {self.light_rgb}: must be 3 numbers in [0, 1]")
         if self.contact_approximation not in ("sap", "similar", "lagged"):
             raise ValueError(
                 f"scene contact_approximation {self.contact_approximation!r}: "
@@ -139,7 +142,7 @@ def _make_lights(config: SceneConfig):
             frame="camera",
             direction=[0.0, 0.0, 1.0],
             intensity=config.head_light,
-            color=Rgba(1, 1, 1),
+            color=Rgba(*config.light_rgb),
         )
     ]
     c = np.cos(np.radians(config.fill_elevation_deg))
@@ -155,7 +158,7 @@ def _make_lights(config: SceneConfig):
                 frame="world",
                 direction=[ax * c, ay * c, -s],
                 intensity=config.fill_light,
-                color=Rgba(1, 1, 1),
+                color=Rgba(*config.light_rgb),
             )
         )
     return lights
@@ -418,12 +421,15 @@ def add_tray_scene(
     camera_config: CameraConfig | None = None,
     config: SceneConfig | None = None,
     finalize: bool = True,
+    sensor_camera: CameraModel | None = None,
 ) -> TrayScene:
     """Add the whole scene of one tray to `builder` (see the module docstring).
 
     world: a sim.world.TrayWorld or a planning.world_model.WorldModel; X_WT: the tray pose in
     the world (4x4, a RigidTransform or a translation); default: the TrayWorld's configured
-    p_WT, else sim.world.X_WT_DEFAULT."""
+    p_WT, else sim.world.X_WT_DEFAULT. sensor_camera: where the camera really stands (tray
+    frame; sim.faults.true_camera), default where its config puts it; the scene's `camera` is
+    always the config's (what the machine believes)."""
     camera_config = camera_config or CameraConfig()
     config = config or SceneConfig()
     from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
@@ -442,7 +448,7 @@ def add_tray_scene(
     seedlings, bodies, part_labels = add_tray(plant, world_model, X_WT, config)
     add_renderer(scene_graph, camera_config, config)
     camera = camera_model(camera_config)
-    sensor = add_camera(builder, scene_graph, camera, X_WT, camera_config)
+    sensor = add_camera(builder, scene_graph, sensor_camera or camera, X_WT, camera_config)
     if finalize:
         plant.Finalize()
     return TrayScene(

@@ -117,7 +117,7 @@ class SeedlingCarrier(LeafSystem):
 
     def __init__(self, scene_graph, world: WorldModel, X_WT: np.ndarray, label_offset: int,
                  period: float, conveyor_step_W=(0.0, 0.0, 0.0), illustrate: bool = True,
-                 camera: bool = True):
+                 camera: bool = True, photographed: WorldModel | None = None):
         super().__init__()
         self.source_id = scene_graph.RegisterSource("seedling_carrier")
         self.X_WT = np.asarray(X_WT, dtype=float)
@@ -126,6 +126,7 @@ class SeedlingCarrier(LeafSystem):
         self.part_labels: dict[int, str] = {}
         X_WT_rt = RigidTransform(self.X_WT)
         label = label_offset
+        seen = seedling_parts(world if photographed is None else photographed)
         for cell, parts in sorted(seedling_parts(world).items()):
             frame = None
             if illustrate:
@@ -134,11 +135,13 @@ class SeedlingCarrier(LeafSystem):
                 self.frames[cell] = frame
             if not (camera or illustrate):
                 continue
-            for _, part in parts:
+            for (_, part), (_, as_seen) in zip(parts, seen[cell], strict=True):
                 full = geometry_instance(part, X_WT_rt, label, False)
-                if camera:  # the camera's copy: anchored at the tray pose
-                    camera_copy = GeometryInstance(X_WT_rt, full.shape(), full.name())
-                    camera_copy.set_perception_properties(full.perception_properties())
+                if camera:  # the camera's copy: anchored at the tray pose, as photographed
+                    shown = full if as_seen is part else geometry_instance(
+                        as_seen, X_WT_rt, label, False)
+                    camera_copy = GeometryInstance(X_WT_rt, shown.shape(), shown.name())
+                    camera_copy.set_perception_properties(shown.perception_properties())
                     scene_graph.RegisterAnchoredGeometry(self.source_id, camera_copy)
                     self.part_labels[label] = part.name
                 label += 1

@@ -13,7 +13,8 @@ import importlib
 import re
 import sys
 
-COMMANDS = ("demo", "dataset", "verify", "train", "evaluate", "simulate", "compare", "tune")
+COMMANDS = ("demo", "dataset", "verify", "train", "evaluate", "simulate", "compare", "tune",
+            "faults")
 
 
 class UsageError(Exception):

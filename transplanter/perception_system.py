@@ -46,9 +46,18 @@ from pydrake.systems.framework import EventStatus, LeafSystem
 from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
 
 from planning.depth_model import depth_world_model, survey_model
-from planning.frames import CameraModel
+from planning.frames import CameraModel, moved_camera
 from planning.grasp import ImageGrasp, TrayGrasp
 from planning.gripper import gripper_geometry
+from planning.registration import (
+    Registration,
+    RegistrationConfig,
+    cross_pattern,
+    depth_points,
+    ground_sample,
+    locate,
+    register,
+)
 from planning.world_model import WorldModel
 from sim.camera import head_camera_model
 from sim.trays import tray_standard
@@ -63,7 +72,11 @@ class PerceptionResult:
     time (s, crops + detector + depth model; the render is the camera's), and for head depth
     verification the head camera's capture (a HeadCapture) and the tray camera's survey of the
     surfaces it sees (planning.depth_model.survey_model: where the refiner looks for placements;
-    None without refinement), both None otherwise."""
+    None without refinement), both None otherwise. With registration on
+    (planning.registration): `overhead`, the tray camera's registration on its photograph (the
+    crops and depth models use the camera it corrects), `registration`, the head camera's of
+    the tray before the first pick (None without a head camera), and `stopped`, the one-line
+    reason the tray may not be picked (None: go on)."""
 
     candidates: dict[tuple[int, int], tuple[TrayGrasp, ...]]
     perceived_empty: dict[tuple[int, int], bool]
@@ -71,42 +84,164 @@ class PerceptionResult:
     time_s: float = 0.0
     head_capture: HeadCapture | None = None
     survey: WorldModel | None = None
+    overhead: Registration | None = None
+    registration: Registration | None = None
+    stopped: str | None = None
 
     def __deepcopy__(self, memo):  # immutable once made: copies of the Context may share it
         return self
 
 
 class HeadCapture:
-    """The gantry-head depth camera of a scenario over a tray as it stands at t = 0: `camera_at(x,
-    y)` is its CameraModel centred over the tray point (x, y) m (sim.camera.head_camera_model),
-    `capture(camera)` its depth image there (H, W) float32 m along the optical axis, rendered by
-    a sim.renderer.TrayRenderer of the tray (depth only). `captures` counts the images taken,
-    `views` holds the tray point (x, y) m of each, in order (the gantry stops for each:
-    planning.motion's capture phases), `time_s` the seconds spent rendering them."""
+    """The gantry-head depth camera of a scenario over a tray as it stands after the photograph
+    (the world the fingers meet): `camera_at(x, y)` is its CameraModel centred over the tray
+    point (x, y) m of the machine's tray frame (sim.camera.head_camera_model), `capture(camera)`
+    its depth image there (H, W) float32 m along the optical axis, rendered by a
+    sim.renderer.TrayRenderer of that tray and the table's calibration target (depth only),
+    with the scenario's depth faults. Where the camera really stands: the machine moves it over
+    the point as it believes the tray lies (`X_NB`, the believed tray in the nominal frame N:
+    the identity until registration) and the camera stands beside the wrist where its
+    calibration puts it, off by the scenario's head-camera error less the measured `correction`
+    (register_head). `captures` counts the verification images, `registration_captures` the
+    registration's; `stops_W` holds the gantry's world (x, y) m of every view, in order (the
+    gantry stops for each: planning.motion's capture phases), `time_s` the seconds spent
+    rendering."""
 
-    def __init__(self, scenario: Scenario, tray_world):
+    def __init__(self, scenario: Scenario, world: WorldModel, X_WN: np.ndarray,
+                 X_NT: np.ndarray | None = None, sampler=None):
+        from planning.registration import target_parts
+        from sim.faults import FaultSampler
         from sim.renderer import TrayRenderer
 
         self.config = scenario.head_camera
-        self.renderer = TrayRenderer(tray_world, camera_config=scenario.camera,
-                                     config=scenario.scene)
+        self.faults = scenario.faults
+        self.sampler = sampler or FaultSampler(scenario.faults)
+        self.X_WN = np.asarray(X_WN, dtype=float)
+        self.X_NT = np.eye(4) if X_NT is None else np.asarray(X_NT, dtype=float)
+        X_WT = self.X_WN @ self.X_NT
+        X_TW = np.linalg.inv(X_WT)
+        target = tuple(replace(p, vertices=p.vertices @ X_TW[:3, :3].T + X_TW[:3, 3])
+                       for p in target_parts(scenario.registration))
+        self.renderer = TrayRenderer(replace(world, parts=world.parts + target), X_WT,
+                                     camera_config=scenario.camera, config=scenario.scene)
+        self.X_NB = np.eye(4)
+        self.correction = np.zeros(2)
         self.captures = 0
-        self.views: list[tuple[float, float]] = []
+        self.registration_captures = 0
+        self.stops_W: list[tuple[float, float]] = []
         self.time_s = 0.0
 
     def camera_at(self, x: float, y: float) -> CameraModel:
         return head_camera_model(self.config, x, y)
 
-    def capture(self, camera: CameraModel) -> np.ndarray:
+    def capture(self, camera: CameraModel, registration: bool = False) -> np.ndarray:
+        from planning.frames import moved_camera
+        from sim.faults import true_camera
+
         t0 = time.perf_counter()
-        depth = self.renderer.render_depth(camera, self.config)
-        self.captures += 1
-        self.views.append((float(camera.p_TC[0]), float(camera.p_TC[1])))
+        believed_N = moved_camera(camera, self.X_NB)
+        error = np.asarray(self.faults.head_camera_translation, float)
+        error[:2] -= self.correction
+        real_N = true_camera(believed_N, error, self.faults.head_camera_rotation_deg)
+        real_T = moved_camera(real_N, np.linalg.inv(self.X_NT))
+        depth = self.sampler.depth(self.renderer.render_depth(real_T, self.config))
+        if registration:
+            self.registration_captures += 1
+        else:
+            self.captures += 1
+        p_W = self.X_WN @ np.append(believed_N.p_TC, 1.0)
+        mount = np.asarray(self.config.mount_offset) + self.correction
+        self.stops_W.append((float(p_W[0] - mount[0]), float(p_W[1] - mount[1])))
         self.time_s += time.perf_counter() - t0
         return depth
 
     def __deepcopy__(self, memo):  # the renderer is shared: the tray it shows never changes
         return self
+
+
+def register_overhead(depth: np.ndarray, camera: CameraModel, world: WorldModel,
+                      config: RegistrationConfig) -> Registration:
+    """The tray as the tray camera photographed it, registered (planning.registration) in its
+    depth image: the four corner deck crossings, each in the sub-image of the crossing grown
+    by overhead_search and 8 mm, at its pixels' size; X is the photographed tray in the frame the
+    camera's calibration shows it in (corrected_camera turns it into the camera's pose)."""
+    margin = config.overhead_search + 0.008
+    resolution = ground_sample(camera)
+
+    def view(xy: np.ndarray) -> np.ndarray | None:
+        corners = np.array([[xy[0] + sx * margin, xy[1] + sy * margin, 0.0]
+                            for sx in (-1.0, 1.0) for sy in (-1.0, 1.0)])
+        uv = camera.project(corners)
+        u0, v0 = np.maximum(np.floor(uv.min(axis=0)).astype(int), 0)
+        u1 = min(int(np.ceil(uv[:, 0].max())) + 1, camera.width)
+        v1 = min(int(np.ceil(uv[:, 1].max())) + 1, camera.height)
+        if u1 <= u0 or v1 <= v0:
+            return None
+        return depth_points(depth, camera, (u0, v0, u1, v1))
+
+    return register(view, world, config, search=config.overhead_search, resolution=resolution,
+                    max_offset=config.overhead_max_offset,
+                    max_residual=config.overhead_max_residual, what="tray camera",
+                    plane_search=config.overhead_plane_search)
+
+
+def corrected_camera(camera: CameraModel, registration: Registration,
+                     deadband: float = 0.0) -> CameraModel:
+    """The tray camera's pose as its registration measured it: the model under which the
+    photographed deck lies where the tray's geometry puts it (X_TC' = X^-1 X_TC); `camera`
+    itself when the registration moved nothing by more than `deadband` m."""
+    if registration.stopped is not None or registration.offset <= deadband:
+        return camera
+    return moved_camera(camera, np.linalg.inv(registration.X))
+
+
+def check_head_camera(head: HeadCapture, config: RegistrationConfig) -> str | None:
+    """The head camera's calibration checked on the table's calibration target (the one
+    feature not on the tray): one view centred where the calibration puts the target's cross;
+    the shift it shows is the camera's error, corrected (head.correction) when it exceeds the
+    deadband. The one-line reason to stop the tray, or None."""
+    X_NW = np.linalg.inv(head.X_WN)
+    x, y, z = X_NW[:3, :3] @ np.asarray(config.target_W) + X_NW[:3, 3]
+    camera = head.camera_at(x, y)
+    points = depth_points(head.capture(camera, registration=True), camera)
+    found = locate(points, cross_pattern((x, y), config.target_arm), z, (x, y),
+                   config.head_search, 1.5 * ground_sample(camera, z), config.tolerance)
+    if found is None or found.score < config.min_score:
+        return (f"head camera check: the calibration target was not found where the camera's "
+                f"calibration puts it (world {1e3 * config.target_W[0]:.0f}, "
+                f"{1e3 * config.target_W[1]:.0f} mm): the camera is more than about "
+                f"{1e3 * config.head_search:.0f} mm off or the target is hidden; recalibrate "
+                f"the head camera; the tray is stopped")
+    error = -found.shift  # the target seen moved opposite to the camera
+    size = float(np.linalg.norm(error))
+    if size > config.max_calibration_error:
+        return (f"head camera check: the calibration target appears {1e3 * size:.2f} mm from "
+                f"where the camera's calibration puts it (at most "
+                f"{1e3 * config.max_calibration_error:.1f} mm is corrected): recalibrate the "
+                f"head camera; the tray is stopped")
+    if size > config.deadband:
+        head.correction = error
+    return None
+
+
+def register_head(head: HeadCapture, world: WorldModel, config: RegistrationConfig
+                  ) -> Registration:
+    """The tray as it stands now, registered from head-camera views of its four corner deck
+    crossings (taken before the first pick); when found within the limits and moved by more
+    than the deadband, it becomes the machine's belief of the tray (head.X_NB), which every
+    later capture and the plan use."""
+
+    def view(xy: np.ndarray) -> np.ndarray:
+        camera = head.camera_at(*xy)
+        return depth_points(head.capture(camera, registration=True), camera)
+
+    camera = head.camera_at(0.0, 0.0)
+    reg = register(view, world, config, search=config.head_search,
+                   resolution=1.5 * ground_sample(camera), max_offset=config.max_offset,
+                   max_residual=config.max_residual, what="head camera")
+    if reg.stopped is None and reg.offset > config.deadband:
+        head.X_NB = head.X_NB @ reg.X
+    return reg
 
 
 def fixed_opening(scenario: Scenario) -> float:
@@ -180,19 +315,24 @@ class PerceptionSystem(LeafSystem):
     the (row, col) to perceive (default all; the planner's visiting order)."""
 
     def __init__(self, scenario: Scenario, tray_world, camera: CameraModel, detector=None,
-                 cells: tuple[tuple[int, int], ...] | None = None):
+                 cells: tuple[tuple[int, int], ...] | None = None,
+                 truth: WorldModel | None = None, X_NT: np.ndarray | None = None):
+        from sim.faults import FaultSampler
+
         super().__init__()
         self.scenario = scenario
         self.tray_world = tray_world
         self.world = tray_world.world_model()
         self.camera = camera
         self.detector = detector
+        self.sampler = FaultSampler(scenario.faults)
         every = tuple((c.row, c.col) for c in self.world.cells)
         self.cells = set(every if cells is None else cells)
         mode = scenario.perception.mode
         if mode == "lrgn" and detector is None:
             raise ValueError("perception mode lrgn needs a GraspDetector")
-        self.head = (HeadCapture(scenario, tray_world)
+        self.head = (HeadCapture(scenario, self.world if truth is None else truth,
+                                 tray_world.X_WT, X_NT, self.sampler)
                      if scenario.verify == "depth" and scenario.depth_source == "head" else None)
         self.color_port = self.DeclareAbstractInputPort(
             "color_image", AbstractValue.Make(ImageRgba8U()))
@@ -216,9 +356,10 @@ class PerceptionSystem(LeafSystem):
         mode, verify = self.scenario.perception.mode, self.scenario.verify
         rgb = depth = None
         if mode == "lrgn":
-            rgb = np.ascontiguousarray(self.color_port.Eval(context).data[:, :, :3])
+            rgb = self.sampler.color(
+                np.ascontiguousarray(self.color_port.Eval(context).data[:, :, :3]))
         def read_depth():
-            return np.array(self.depth_port.Eval(context).data[:, :, 0])
+            return self.sampler.depth(np.array(self.depth_port.Eval(context).data[:, :, 0]))
 
         if verify == "depth" and (self.scenario.depth_source == "overhead"
                                   or self.scenario.refine.enabled):
@@ -236,18 +377,39 @@ class PerceptionSystem(LeafSystem):
         `depth_later`: a callable giving the depth image, called only where LRGN calls a cell
         empty and `depth` is None (the survey's overrule)."""
         t0 = time.perf_counter()
-        mode = self.scenario.perception.mode
-        obstacles = survey = None
+        sc = self.scenario
+        mode = sc.perception.mode
+        obstacles = survey = overhead = registration = stopped = None
         rendering: list[float] = []  # seconds of depth rendering asked for here (not counted)
-        if self.scenario.verify == "depth" and self.head is None:
+        camera = self.camera
+        if sc.registration.enabled and (mode == "lrgn" or sc.verify == "depth"):
+            if depth is None and depth_later is not None:
+                t_render = time.perf_counter()  # the camera's time, not perception's
+                depth = depth_later()
+                rendering.append(time.perf_counter() - t_render)
+            if depth is None:
+                raise ValueError("registration needs the tray camera's depth image")
+            overhead = register_overhead(depth, camera, self.world, sc.registration)
+            stopped = overhead.stopped
+            camera = corrected_camera(camera, overhead, sc.registration.overhead_deadband)
+        if self.head is not None and sc.registration.enabled and stopped is None:
+            stopped = check_head_camera(self.head, sc.registration)
+            if stopped is None:
+                registration = register_head(self.head, self.world, sc.registration)
+                stopped = registration.stopped
+        if stopped is not None:
+            return PerceptionResult(_empty_result(self.world), {}, None,
+                                    time.perf_counter() - t0 - sum(rendering), self.head, None,
+                                    overhead, registration, stopped)
+        if sc.verify == "depth" and self.head is None:
             if depth is None:
                 raise ValueError("verify depth (overhead) needs the tray camera's depth image")
-            obstacles = depth_world_model(depth, self.camera, self.world)
-        elif self.head is not None and self.scenario.refine.enabled:
+            obstacles = depth_world_model(depth, camera, self.world)
+        elif self.head is not None and sc.refine.enabled:
             if depth is None:
                 raise ValueError("verify depth (head) with refinement needs the tray camera's "
                                  "depth image (the refiner's survey)")
-            survey = survey_model(depth, self.camera, self.world)
+            survey = survey_model(depth, camera, self.world)
         if mode == "lrgn":
             if rgb is None:
                 raise ValueError("perception lrgn needs the colour image")
@@ -259,15 +421,16 @@ class PerceptionSystem(LeafSystem):
                     t_render = time.perf_counter()  # the camera's time, not perception's
                     image = depth_later()
                     rendering.append(time.perf_counter() - t_render)
-                return None if image is None else presence_survey(image, self.camera,
+                return None if image is None else presence_survey(image, camera,
                                                                   self.world, cells)
-            candidates, empty = self._lrgn(rgb, presence)
+            candidates, empty = self._lrgn(rgb, presence, camera)
         elif mode == "oracle":
             candidates, empty = self._oracle()
         else:
             candidates, empty = self._fixed()
         return PerceptionResult(candidates, empty, obstacles,
-                                time.perf_counter() - t0 - sum(rendering), self.head, survey)
+                                time.perf_counter() - t0 - sum(rendering), self.head, survey,
+                                overhead, registration)
 
     def _cells(self):
         return [c for c in self.world.cells if (c.row, c.col) in self.cells]
@@ -292,13 +455,15 @@ class PerceptionSystem(LeafSystem):
                 TrayGrasp(float(cell.centre[0]), float(cell.centre[1]), 0.0, w),)
         return candidates, empty
 
-    def _lrgn(self, rgb: np.ndarray, presence=None):
+    def _lrgn(self, rgb: np.ndarray, presence=None, camera: CameraModel | None = None):
         """Candidates and empty calls; `presence`: a callable(cells) giving a survey of (at
-        least) the cells the detector called empty, or None (no overrule)."""
+        least) the cells the detector called empty, or None (no overrule); `camera`: the tray
+        camera as registered (default: as calibrated)."""
         from sim.crops import cut_crops
 
         p = self.scenario.perception
-        crops = [c for c in cut_crops(rgb, self.camera, self.world, p.crop_size, p.crop_margin)
+        camera = camera or self.camera
+        crops = [c for c in cut_crops(rgb, camera, self.world, p.crop_size, p.crop_margin)
                  if (c.row, c.col) in self.cells]
         detections = self.detector.detect(np.stack([c.image for c in crops]))
         called = [(c.row, c.col) for c, d in zip(crops, detections, strict=True) if d.empty]

@@ -51,7 +51,7 @@ from planning.place_check import HeldPlug, PlaceChecker, moved_plant
 from planning.selection import GraspSelector
 from planning.verification import make_verifier
 from planning.verifier import Verdict
-from planning.world_model import CellGeometry, WorldModel
+from planning.world_model import CellGeometry, WorldModel, moved
 from sim.trays import tray_standard
 from sim.world import WorldConfig, grow_tray
 from transplanter.carry import GripCommand
@@ -253,11 +253,12 @@ class PlannerSystem(LeafSystem):
     """See the module docstring. Input `candidates` (PerceptionResult). Outputs `desired_state`
     (12,) and `grip` (GripCommand). `truth`: the ground-truth WorldModel of the source tray."""
 
-    def __init__(self, scenario: Scenario, truth: WorldModel, p_WT):
+    def __init__(self, scenario: Scenario, truth: WorldModel, p_WT, X_NT=None):
         super().__init__()
         self.scenario = scenario
         self.truth = truth
         self.p_WT = np.asarray(p_WT, dtype=float)
+        self.X_NT = np.eye(4) if X_NT is None else np.asarray(X_NT, dtype=float)
         self.order = cell_order(truth.rows, truth.cols, scenario.order, scenario.max_cells)
         self.places = PlaceSchedule(scenario)
         self.source_depth = tray_standard(truth.tray_type).depth
@@ -312,6 +313,8 @@ class PlannerSystem(LeafSystem):
         if s.done:
             return EventStatus.ReachedTermination(self, "every cell is done")
         perception: PerceptionResult = self.candidates_port.Eval(context)
+        if perception.stopped is not None and s.next_index == 0:
+            return self._stop(s, perception, state, t)
         t0 = time.perf_counter()
         selector = s.selector if s.selector is not None else self.make_selector(perception)
         checks = s.place_checks if s.place_checks is not None else self.make_place_checks()
@@ -321,7 +324,8 @@ class PlannerSystem(LeafSystem):
         while k < len(self.order) and traj is None:
             rc = self.order[k]
             k += 1
-            rec, traj = self.plan_cell(rc, perception, selector, q, t, s.n_placed, checks)
+            rec, traj = self.plan_cell(rc, perception, selector, q, t, s.n_placed, checks,
+                                       first=not records)
             records.append(rec)
         done = traj is None
         pick = isinstance(traj, PickPlaceTrajectory)
@@ -346,6 +350,34 @@ class PlannerSystem(LeafSystem):
             return EventStatus.ReachedTermination(self, "every cell is done")
         return EventStatus.Succeeded()
 
+    def _stop(self, s: PlannerState, perception: PerceptionResult, state, t: float):
+        """The tray stopped before its first pick (perception.stopped: registration refused
+        it): every cell recorded with the reason, no grasp tried; the gantry makes the views
+        registration took, then parks."""
+        head = perception.head_capture
+        records, traj = [], None
+        for rc in self.order:
+            empty = self.truth.cell(*rc).empty
+            records.append(CellRecord(rc[0], rc[1], empty, "empty" if empty else "skipped",
+                                      reason=perception.stopped, skip="tray stopped"))
+        q = np.array(s.q_rest)
+        if head is not None and head.stops_W:
+            traj = plan_captures(q, list(head.stops_W), self.scenario.head_camera.capture_dwell,
+                                 self.scenario.motion, p_WT=self.p_WT)
+            records[0] = replace(records[0], breakdown=breakdown(traj))
+        state.get_mutable_abstract_state(self._index).set_value(replace(
+            s, next_index=len(self.order), traj=traj, t_start=t, records=tuple(records),
+            done=traj is None))
+        if traj is None:
+            return EventStatus.ReachedTermination(self, "the tray was stopped")
+        return EventStatus.Succeeded()
+
+    def belief(self, perception: PerceptionResult) -> np.ndarray:
+        """(4, 4) X_NB: where the machine believes the tray stands in its nominal frame N (the
+        head camera's registration; the identity without one)."""
+        head = perception.head_capture
+        return np.eye(4) if head is None else head.X_NB
+
     def make_selector(self, perception: PerceptionResult) -> GraspSelector:
         """The tray's GraspSelector: the verifier of the scenario's verify mode (a head depth
         verifier knows the tray's cells and walls, not its plants, and asks perception's head
@@ -353,8 +385,13 @@ class PlannerSystem(LeafSystem):
         are planned on the truth."""
         sc = self.scenario
         head = perception.head_capture
+        # The truth verifier sees the tray as it stands, in the frame the machine believes it
+        # in; the others know the tray's cells and walls as the machine believes them.
+        world = self.truth
+        if sc.verify == "truth":
+            world = moved(self.truth, np.linalg.inv(self.belief(perception)) @ self.X_NT)
         verifier = make_verifier(
-            sc.verify, self.truth, sc.verifier_config(), depth_source=sc.depth_source,
+            sc.verify, world, sc.verifier_config(), depth_source=sc.depth_source,
             obstacles=perception.obstacles, capture=None if head is None else head.capture,
             camera_at=None if head is None else head.camera_at,
             soil_range=sc.world.substrate_depth_range)
@@ -366,32 +403,32 @@ class PlannerSystem(LeafSystem):
 
     def plan_cell(self, rc: tuple[int, int], perception: PerceptionResult,
                   selector: GraspSelector, q: np.ndarray, t: float, n_placed: int,
-                  checks: PlaceChecks | None = None
+                  checks: PlaceChecks | None = None, first: bool = False
                   ) -> tuple[CellRecord, JointTrajectory | None]:
         """(CellRecord, trajectory or None) of cell rc: the selector's grasp from its
         candidates, planned from the rest state q (6,), starting at time t (s), released at
         the n_placed-th place pose or a later one that passes `checks` (None: no place check),
-        after the stops for the head-camera views its selection took. A cell without a grasp
-        whose selection took views gets those stops alone."""
+        after the stops for the head-camera views its selection took (the `first` cell's also
+        those registration took). A cell without a grasp whose selection took views gets those
+        stops alone. Grasps are chosen in the frame the machine believes the tray in and moved
+        into the nominal one (belief) for the motion."""
         truth_cell = self.truth.cell(*rc)
         base = CellRecord(rc[0], rc[1], truth_cell.empty,
                           "empty" if truth_cell.empty else "skipped")
         head = perception.head_capture
-        first_view = 0 if head is None else len(head.views)
+        first_view = 0 if head is None or first else len(head.stops_W)
+        X_NB = self.belief(perception)
 
         def stops() -> list[tuple[float, float]]:
             """The gantry's (x, y) world for the views taken in this cell so far."""
-            if head is None:
-                return []
-            off = np.asarray(self.scenario.head_camera.mount_offset)
-            return [(self.p_WT[0] + x - off[0], self.p_WT[1] + y - off[1])
-                    for x, y in head.views[first_view:]]
+            return [] if head is None else list(head.stops_W[first_view:])
 
         def plan(grasp: TrayGrasp, cell: CellGeometry, verdict: Verdict | None):
             heights = CellHeights.approach(cell, self.scenario.motion)
             clear = None if verdict is None else min(verdict.clearance["leaf"],
                                                      verdict.clearance["stem"])
-            return self._plan(grasp, cell, heights, q, n_placed, stops(), clear, checks), heights
+            return self._plan(grasp, cell, heights, q, n_placed, stops(), clear, checks,
+                              X_NB), heights
 
         choice = selector.select(rc, perception.candidates.get(rc, ()), plan,
                                  perception.perceived_empty.get(rc, False))
@@ -411,10 +448,12 @@ class PlannerSystem(LeafSystem):
         (traj, place, index, verdict), heights = choice.plan
         rnd = index // self.places.count
         if verdict is not None:  # the plant, as the machine knows it, is in the destination
+            g = choice.grasp.moved(X_NB)
             shift = (np.asarray(place[:3]) - self.places.p_WD
-                     - (choice.grasp.x, choice.grasp.y, traj.info.z_insert - self.p_WT[2]))
-            checks.placed(index, moved_plant(selector.plant_parts(choice.grasp, rc), shift,
-                                                  f"placed_r{rc[0]}c{rc[1]}"))
+                     - (g.x, g.y, traj.info.z_insert - self.p_WT[2]))
+            plant = [replace(p, vertices=np.asarray(p.vertices) @ X_NB[:3, :3].T + X_NB[:3, 3])
+                     for p in selector.plant_parts(choice.grasp, rc)]
+            checks.placed(index, moved_plant(plant, shift, f"placed_r{rc[0]}c{rc[1]}"))
         return replace(
             base,
             outcome="empty" if truth_cell.empty else "picked",
@@ -440,18 +479,20 @@ class PlannerSystem(LeafSystem):
 
     def _plan(self, grasp: TrayGrasp, cell: CellGeometry, heights: CellHeights, q: np.ndarray,
               n_placed: int, stops: list[tuple[float, float]], clearance: float | None,
-              checks: PlaceChecks | None):
+              checks: PlaceChecks | None, X_NB: np.ndarray | None = None):
         """(trajectory, release pose, place index, place Verdict or None) of a grasp checked on
         `cell` (its verified leaf and stem clearance, m, or None: MotionConfig.fast_clearance),
         from the rest state q, after the camera stops: the first place from the
         n_placed-th on (at most one destination's worth) that passes the place check; a
-        ValueError when none does or the motion is out of reach."""
+        ValueError when none does or the motion is out of reach. X_NB: the believed tray in the
+        nominal frame (the grasp is moved by it for the motion; default: the identity)."""
         m = self.scenario.motion
+        plug = HeldPlug.of_cell(cell, grasp, heights.substrate_z, m.pick.insertion_depth)
+        grasp = grasp.moved(np.eye(4) if X_NB is None else X_NB)
         closed = self.scenario.verifier_config().closed_width(grasp.w)
         config = replace(m, closed_opening=closed, release_opening=grasp.w)
         # The wrist angle the plan will use at the grip (phi or phi + pi, nearer the start).
         phi = nearest_symmetric_angle(grasp.phi, float(q[3]), joint_limits()[3])
-        plug = HeldPlug.of_cell(cell, grasp, heights.substrate_z, m.pick.insertion_depth)
         first = None
         for index in range(n_placed, n_placed + self.places.count):
             place, _ = self.places.pose(index, phi, plug)

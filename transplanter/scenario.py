@@ -4,10 +4,12 @@ A scenario names everything `transplanter simulate` needs: how the tray is grown
 camera and the Drake scene (sim.camera, sim.scene), the pick-and-place motion (planning.motion),
 the verifier's clearances (planning.verifier; its safe height is the motion's), the pick contract
 (planning.pick: one for the oracle's labels, the verifier, refinement and the motion), the
-perception and verification modes, the destination of the plugs, the cell order and the damage
-audit. Every field has a default (the built-in default scenario is a 128-cell pepper tray);
-`load_scenario(path)` reads a YAML file with planning.config, so an unknown key, a wrong type or
-an impossible value is a one-line ValueError naming the field (e.g. `pick.insertion_depth: ...`).
+perception and verification modes, the destination of the plugs, the cell order, the damage
+audit, the faults of the machine (sim.faults: what it sees and believes wrong, never the truth
+the audit measures) and the registration that notices them (planning.registration). Every
+field has a default (the built-in default scenario is a 128-cell pepper tray); `load_scenario
+(path)` reads a YAML file with planning.config, so an unknown key, a wrong type or an impossible
+value is a one-line ValueError naming the field (e.g. `pick.insertion_depth: ...`).
 
 SI units throughout (m, rad, s); the YAML is the same numbers a person can edit.
 """
@@ -22,9 +24,11 @@ from planning.config import from_dict, load_yaml, require, to_dict
 from planning.motion import MotionConfig
 from planning.pick import INSERTION_DEPTHS, PickContract
 from planning.placement import RefineConfig
+from planning.registration import RegistrationConfig
 from planning.verification import DEPTH_SOURCES, VERIFY_MODES
 from planning.verifier import VerifierConfig
 from sim.camera import CameraConfig, HeadCameraConfig
+from sim.faults import FaultConfig
 from sim.scene import SceneConfig
 from sim.trays import tray_standard
 from sim.world import WorldConfig
@@ -137,6 +141,10 @@ class Scenario:
     control_period: float = DEFAULT_TIME_STEP  # planner and plug-carrier update period (s)
     audit_period: float = DEFAULT_TIME_STEP  # damage audit's executed-state sampling period (s)
     meshcat_period: float = 0.04  # Meshcat publish period when it is asked for (s)
+    faults: FaultConfig = field(default_factory=FaultConfig)  # what the machine sees and
+    # believes wrong: calibration, noise, lights, a tray or seedlings moved (sim.faults)
+    registration: RegistrationConfig = field(default_factory=RegistrationConfig)  # the tray
+    # and the head camera registered before planning (planning.registration)
 
     def __post_init__(self) -> None:
         require(not isinstance(self.seed, bool) and self.seed >= 0, "seed",

@@ -38,6 +38,8 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput
 
 from planning.world_model import WorldModel
+from sim.camera import camera_model
+from sim.faults import FaultSampler, lit_scene, tray_displacement, true_camera
 from sim.scene import PART_LABEL_OFFSET, add_tray, add_tray_scene
 from sim.world import grow_tray
 from transplanter.carry import CarrierState, SeedlingCarrier, tray_wide
@@ -72,6 +74,8 @@ class TransplanterSystem:
     visualizer: object | None = None
     part_labels: dict[int, str] = field(default_factory=dict)
     build_time_s: float = 0.0
+    truth: WorldModel | None = None  # the tray as it stands (after the scenario's faults)
+    X_WT: np.ndarray | None = None  # where it stands (4, 4)
 
 
 @dataclass
@@ -103,12 +107,19 @@ def build_system(scenario: Scenario, meshcat: Meshcat | None = None) -> Transpla
     t0 = time.perf_counter()
     detector = make_detector(scenario) if scenario.perception.mode == "lrgn" else None
     tray_world = grow_tray(scenario.world, scenario.seed)
-    truth = tray_world.world_model()
-    X_WT = tray_world.X_WT
+    faults = scenario.faults
+    photographed = tray_world.world_model()  # the tray as the camera saw it
+    truth = FaultSampler(faults).lean(photographed)  # ... as the fingers meet it
+    X_NT = tray_displacement(faults.tray_offset, faults.tray_yaw_deg)  # moved since the photo
+    X_WT = tray_world.X_WT @ X_NT  # the truth: where the tray stands
     builder = DiagramBuilder()
     plant_world = tray_wide(truth)
-    scene = add_tray_scene(builder, plant_world, X_WT, scenario.camera, scenario.scene,
-                           finalize=False)
+    # The photograph was taken before the tray moved: a camera moved with the tray sees it so.
+    camera = camera_model(scenario.camera)
+    scene = add_tray_scene(builder, plant_world, X_WT, scenario.camera,
+                           lit_scene(scenario.scene, faults), finalize=False,
+                           sensor_camera=true_camera(camera, faults.camera_translation,
+                                                     faults.camera_rotation_deg))
     plant, scene_graph = scene.plant, scene.scene_graph
     part_labels = dict(scene.part_labels)
 
@@ -124,7 +135,8 @@ def build_system(scenario: Scenario, meshcat: Meshcat | None = None) -> Transpla
     carrier = builder.AddNamedSystem("seedling_carrier", SeedlingCarrier(
         scene_graph, truth, X_WT, dest_offset + 10000, scenario.control_period,
         scenario.destination.conveyor_step_W, illustrate=meshcat is not None,
-        camera=scenario.perception.mode == "lrgn" or scenario.verify == "depth"))
+        camera=scenario.perception.mode == "lrgn" or scenario.verify == "depth",
+        photographed=photographed))
     part_labels.update(carrier.part_labels)
     if carrier.frames:
         builder.Connect(carrier.get_output_port(),
@@ -132,10 +144,10 @@ def build_system(scenario: Scenario, meshcat: Meshcat | None = None) -> Transpla
     gantry_state = plant.get_state_output_port(scene.gantry)
     builder.Connect(gantry_state, carrier.gantry_state_port)
 
-    planner = PlannerSystem(scenario, truth, X_WT[:3, 3])
+    planner = PlannerSystem(scenario, truth, tray_world.X_WT[:3, 3], X_NT=X_NT)
     perception = builder.AddNamedSystem(
         "perception", PerceptionSystem(scenario, tray_world, scene.camera, detector,
-                                       cells=planner.order))
+                                       cells=planner.order, truth=truth, X_NT=X_NT))
     builder.Connect(scene.sensor.color_image_output_port(), perception.color_port)
     builder.Connect(scene.sensor.depth_image_32F_output_port(), perception.depth_port)
 
@@ -159,7 +171,7 @@ def build_system(scenario: Scenario, meshcat: Meshcat | None = None) -> Transpla
     diagram.set_name("transplanter")
     return TransplanterSystem(scenario, tray_world, diagram, scene, perception, planner, carrier,
                               logger, meshcat, visualizer, part_labels,
-                              time.perf_counter() - t0)
+                              time.perf_counter() - t0, truth, X_WT)
 
 
 def presences(records, carrier: CarrierState, X_WT: np.ndarray, t_end: float) -> list[Presence]:
@@ -224,12 +236,12 @@ def run_system(system: TransplanterSystem, progress: bool = True,
     times, states = np.array(log.sample_times()), np.array(log.data()).T
     records = planner_state.records
     t_audit = time.perf_counter()
-    truth = system.tray_world.world_model()
+    truth = system.truth
     audit = DamageAudit(truth)
     during = [(r.t_start, r.t_end, (r.row, r.col)) for r in records if r.t_start is not None]
     damage = audit.audit(times, states[:, :6],
-                         presences(records, carrier_state, system.tray_world.X_WT,
-                                   context.get_time()), during)
+                         presences(records, carrier_state, system.X_WT, context.get_time()),
+                         during)
     audit_wall = time.perf_counter() - t_audit
     return TrayRun(
         scenario=scenario, world=truth, records=records, damage=damage, perception=perception,

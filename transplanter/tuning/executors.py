@@ -66,9 +66,10 @@ class SweepResult:
     swept: tuple[str, ...] = field(default=())
 
 
-def _executor_map(tasks: list[dict], executor: str, workers: int, address: str | None
-                  ) -> Iterable[dict]:
-    """Yield run_setting's result of every task as each finishes."""
+def executor_map(tasks: list[dict], executor: str, workers: int, address: str | None,
+                 run: Callable[[Mapping], dict] = run_setting) -> Iterable[dict]:
+    """Yield run(task) of every task as each finishes (run: a top-level function, so a process
+    pool or Ray can ship it; run_setting by default)."""
     if executor == "ray":
         try:
             import ray
@@ -80,21 +81,21 @@ def _executor_map(tasks: list[dict], executor: str, workers: int, address: str |
                 ray.init(num_cpus=workers, include_dashboard=False)
             else:
                 ray.init(address=address)
-        remote = ray.remote(num_cpus=1)(run_setting)
+        remote = ray.remote(num_cpus=1)(run)
         pending = [remote.remote(t) for t in tasks]
         while pending:
             done, pending = ray.wait(pending, num_returns=1)
             yield ray.get(done[0])
     elif workers <= 1:
         for t in tasks:
-            yield run_setting(t)
+            yield run(t)
     else:
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor, as_completed
 
         # spawn, not fork: Drake and VTK hold threads and GL state a fork would copy broken.
         with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as ex:
-            for fut in as_completed([ex.submit(run_setting, t) for t in tasks]):
+            for fut in as_completed([ex.submit(run, t) for t in tasks]):
                 yield fut.result()
 
 
@@ -146,7 +147,7 @@ def sweep(base, grid: Grid, out_dir: str | Path, *, trays: int = 1, seed: int = 
     ran = []
     bar = tqdm(total=total, initial=total - len(todo), unit="setting", desc="tuning",
                disable=not progress)
-    for result in _executor_map(tasks, executor, workers, address):
+    for result in executor_map(tasks, executor, workers, address):
         full = full_setting(motion, result["setting"])
         key = setting_key(full)
         rows[key] = full | result["metrics"]

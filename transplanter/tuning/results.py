@@ -96,12 +96,13 @@ def _first_difference(a: object, b: object, where: str = "") -> str | None:
     return None if a == b else where or "value"
 
 
-def check_meta(out_dir: Path, meta: dict) -> None:
-    """ValueError when out_dir already holds a sweep of other trays or another scenario."""
+def check_meta(out_dir: Path, meta: dict, results: str = RESULTS) -> None:
+    """ValueError when out_dir already holds a sweep of other trays or another scenario (or a
+    `results` file without the sweep's META)."""
     path = out_dir / META
     if not path.is_file():
-        if (out_dir / RESULTS).exists():
-            raise ValueError(f"{out_dir} holds a {RESULTS} without its {META}; use another --out")
+        if (out_dir / results).exists():
+            raise ValueError(f"{out_dir} holds a {results} without its {META}; use another --out")
         return
     try:
         old = json.loads(path.read_text())
