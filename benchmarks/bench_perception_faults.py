@@ -116,11 +116,18 @@ def render_groups(faults: Iterable[FaultConfig]) -> dict[FaultConfig, list[Fault
 
 
 def fault_crops(rgb: np.ndarray, camera, tray, fault: FaultConfig, seed: int,
-                size: int = 350, margin: float = 1.5) -> list[Crop]:
+                size: int = 350, margin: float = 1.5, correct=None) -> list[Crop]:
     """The cell crops (sim.crops.cut_crops, row-major) of a tray image `rgb` rendered under
     `fault`'s lighting, after its image noise and blur are applied to the whole image
-    (FaultSampler.color with the noise drawn from `seed`)."""
+    (FaultSampler.color with the noise drawn from `seed`) and, when `correct` is a scenario's
+    PerceptionConfig, the full system's exposure correction
+    (transplanter.perception.exposure.correct_exposure with its deck_rgb and denoise_above)."""
     image = FaultSampler(replace(fault, seed=seed)).color(rgb)
+    if correct is not None:
+        from transplanter.perception.exposure import correct_exposure
+
+        image, _ = correct_exposure(image, camera, tray, correct.deck_rgb,
+                                    denoise_above=correct.denoise_above)
     return cut_crops(image, camera, tray, size, margin)
 
 
@@ -139,7 +146,7 @@ def figures(r: dict) -> dict:
 
 
 def measure(spec: DatasetSpec, detector, faults: Sequence[FaultConfig], trays: int,
-            progress: bool = True) -> tuple[dict[FaultConfig, dict], dict]:
+            progress: bool = True, correct=None) -> tuple[dict[FaultConfig, dict], dict]:
     """({fault: score_detections result with "mean_grey" (of the crops the network saw) and
     "seedlings_called_empty"} over trays 0..trays-1 of `spec`, counts of the trays); renders
     each tray once per lighting of `faults`."""
@@ -175,7 +182,7 @@ def measure(spec: DatasetSpec, detector, faults: Sequence[FaultConfig], trays: i
                     bar.set_description(_name(f))
                     crops = fault_crops(rgb, renderer.camera, models[i], f,
                                         tray_seed(spec.seed, i), spec.crop_size,
-                                        spec.crop_margin)
+                                        spec.crop_margin, correct)
                     if [(c.row, c.col) for c in crops] != labels[i][2]:
                         raise RuntimeError(f"tray {i}: the crops and labels differ in order")
                     images = np.stack([c.image for c in crops])
@@ -299,6 +306,9 @@ def main(argv=None) -> int:
                     help="levels of a fault instead of its defaults")
     ap.add_argument("--precision", choices=("auto", "fp32", "bf16"), default="auto")
     ap.add_argument("--out", type=Path, help="write perception_faults.png and .json here")
+    ap.add_argument("--correct", action="store_true",
+                    help="apply the full system's exposure correction (the scenario's "
+                    "perception.deck_rgb, denoise_above) before the crops are cut")
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
     if args.trays < 1:
@@ -322,7 +332,8 @@ def main(argv=None) -> int:
     flags = cpu_flags()
     t0 = time.perf_counter()
     results, counts = measure(spec, detector, conditions(levels), args.trays,
-                              progress=not args.no_progress)
+                              progress=not args.no_progress,
+                              correct=sc.perception if args.correct else None)
     wall = time.perf_counter() - t0
     command = ["python", "benchmarks/bench_perception_faults.py", *(argv if argv is not None
                                                                     else sys.argv[1:])]
@@ -332,14 +343,15 @@ def main(argv=None) -> int:
           f"(dataset seed {spec.seed}, tray seeds {', '.join(map(str, seeds))}): "
           f"{counts['seedlings']} seedlings, {counts['empty']} empty")
     print(f"CPU flags: {' '.join(flags) if flags else 'no amx_bf16 / avx512_bf16'} "
-          f"(/proc/cpuinfo); detection in {detector.precision}; wall {wall:.0f} s")
+          f"(/proc/cpuinfo); detection in {detector.precision}; wall {wall:.0f} s; exposure "
+          f"correction {'on' if args.correct else 'off'}")
     print(table(HEADER, rows_of(levels, results)))
     if args.out:
         plot(levels, results, args.out / "perception_faults.png")
         doc = {"command": command, "weights": args.weights, "scenario": args.scenario,
                "tray_type": spec.world.tray_type, "seed": spec.seed, "trays": args.trays,
                "tray_seeds": seeds, "cpu_flags": flags, "precision": detector.precision,
-               "wall_s": wall, "counts": counts,
+               "wall_s": wall, "counts": counts, "exposure_correction": args.correct,
                "faults": {name: [{"level": v, **figures(results[condition(name, v)]),
                                   "mean_grey": results[condition(name, v)]["mean_grey"],
                                   "score": results[condition(name, v)]}

@@ -50,8 +50,14 @@ class DepthModelConfig:
     collar_band: float = 0.001  # obstacles this low above the soil may be a stem's foot (m)
     collar_slope: float = 0.1  # lateral drift of a stem per height near the soil (see below)
     collar_depth: float = 0.004  # how deep a stem continues below the soil surface (m)
+    denoise_above: float = 5e-5  # depth noise (sigma, m; depth_noise) above which the image is
+    # median-filtered before it is modelled (0: never); clean renders read ~0
+    denoise_size: int = 5  # the median filter's side (pixels, odd)
 
     def __post_init__(self) -> None:
+        if self.denoise_above < 0.0 or self.denoise_size < 1 or self.denoise_size % 2 == 0:
+            raise ValueError(f"DepthModelConfig: denoise_above must be >= 0 and denoise_size an "
+                             f"odd number >= 1, got {self.denoise_above} and {self.denoise_size}")
         if self.block < 1 or self.dilate < 0:
             raise ValueError(f"DepthModelConfig: block must be >= 1 and dilate >= 0, got "
                              f"{self.block} and {self.dilate}")
@@ -108,6 +114,28 @@ def fill_dropouts(depth: np.ndarray, passes: int = DROPOUT_PASSES) -> np.ndarray
         d = np.where(missing, nearest, d)
         missing &= ~np.isfinite(d)
     return d
+
+
+def depth_noise(depth: np.ndarray) -> float:
+    """The noise (sigma, m) of a depth image (H, W): the median absolute second difference
+    along rows, as Gaussian noise gives it (1.4826 MAD / sqrt(6)); a plane, sloped or not, and a
+    clean render read about 0 (second differences vanish on planes), edges are outliers."""
+    d = np.asarray(depth, dtype=np.float64)
+    second = d[:, 2:] - 2.0 * d[:, 1:-1] + d[:, :-2]
+    second = second[np.isfinite(second)]
+    if len(second) == 0:
+        return 0.0
+    return float(1.4826 * np.median(np.abs(second)) / math.sqrt(6.0))
+
+
+def denoised(depth: np.ndarray, cfg: DepthModelConfig) -> np.ndarray:
+    """The depth image median-filtered (cfg.denoise_size) when its noise (depth_noise) exceeds
+    cfg.denoise_above, else as it is. A median keeps edges where they are (a leaf's edge moves
+    by at most half the filter's side, within the obstacles' growth and the verifier's
+    clearance) and keeps the nearest of equal readings no nearer than they were."""
+    if cfg.denoise_above <= 0.0 or depth_noise(depth) <= cfg.denoise_above:
+        return depth
+    return ndimage.median_filter(depth, size=cfg.denoise_size, mode="nearest")
 
 
 def pixel_points(camera: CameraModel, uu: np.ndarray, vv: np.ndarray, d: np.ndarray
@@ -206,7 +234,7 @@ def height_field(depth: np.ndarray, camera: CameraModel, tray: WorldModel,
     if depth.ndim != 2 or depth.shape != (camera.height, camera.width):
         raise ValueError(f"depth image of shape {depth.shape} does not match the camera's "
                          f"{camera.height} x {camera.width}")
-    d = fill_dropouts(depth)
+    d = denoised(fill_dropouts(depth), cfg)
     pooled, uu, vv = _pool_min(d, cfg.block)
     # Nothing seen: a ray to far below the tray (the table or beyond), never an obstacle.
     far = float(np.nanmax(np.where(np.isfinite(pooled), pooled, np.nan), initial=1.0)) + 1.0

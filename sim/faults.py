@@ -33,6 +33,9 @@ from sim.scene import SceneConfig
 LEAN_KINDS = ("leaf", "stem")
 """The part kinds a leaning seedling tilts (its plug stays in the soil)."""
 
+LUMINANCE = (0.2126, 0.7152, 0.0722)
+"""Rec. 709 luminance of linear (r, g, b)."""
+
 WHITE_K = 6500.0
 """The light box's colour temperature (K): lights of this temperature are white (1, 1, 1)."""
 
@@ -153,13 +156,15 @@ def light_rgb(kelvin: float) -> tuple[float, float, float]:
 
 
 def lit_scene(scene: SceneConfig, config: FaultConfig) -> SceneConfig:
-    """`scene` with the lights of `config`: every intensity times light_intensity, the colour
-    of light_temperature (light_rgb)."""
+    """`scene` with the lights of `config`: the colour of light_temperature (light_rgb), every
+    intensity times light_intensity and divided by that colour's luminance (Rec. 709 weights),
+    so that a colour temperature changes the hue of the light, not its brightness."""
     if config.light_intensity == 1.0 and config.light_temperature == WHITE_K:
         return scene
-    return replace(scene, head_light=scene.head_light * config.light_intensity,
-                   fill_light=scene.fill_light * config.light_intensity,
-                   light_rgb=light_rgb(config.light_temperature))
+    rgb = light_rgb(config.light_temperature)
+    gain = config.light_intensity / float(np.dot(LUMINANCE, rgb))
+    return replace(scene, head_light=scene.head_light * gain,
+                   fill_light=scene.fill_light * gain, light_rgb=rgb)
 
 
 def degrade_depth(depth: np.ndarray, sigma: float, dropout: float,

@@ -76,7 +76,8 @@ class PerceptionResult:
     (planning.registration): `overhead`, the tray camera's registration on its photograph (the
     crops and depth models use the camera it corrects), `registration`, the head camera's of
     the tray before the first pick (None without a head camera), and `stopped`, the one-line
-    reason the tray may not be picked (None: go on)."""
+    reason the tray may not be picked (None: go on); for lrgn, `exposure`, what the exposure
+    correction measured on the tray's deck (None when it is off)."""
 
     candidates: dict[tuple[int, int], tuple[TrayGrasp, ...]]
     perceived_empty: dict[tuple[int, int], bool]
@@ -87,6 +88,7 @@ class PerceptionResult:
     overhead: Registration | None = None
     registration: Registration | None = None
     stopped: str | None = None
+    exposure: object | None = None  # transplanter.perception.exposure.Exposure (lrgn)
 
     def __deepcopy__(self, memo):  # immutable once made: copies of the Context may share it
         return self
@@ -410,9 +412,20 @@ class PerceptionSystem(LeafSystem):
                 raise ValueError("verify depth (head) with refinement needs the tray camera's "
                                  "depth image (the refiner's survey)")
             survey = survey_model(depth, camera, self.world)
+        exposure = None
         if mode == "lrgn":
             if rgb is None:
                 raise ValueError("perception lrgn needs the colour image")
+            if sc.perception.exposure:
+                from transplanter.perception.exposure import correct_exposure
+
+                rgb, exposure = correct_exposure(rgb, camera, self.world, sc.perception.deck_rgb,
+                                                 denoise_above=sc.perception.denoise_above)
+                if exposure.stopped is not None:
+                    return PerceptionResult(_empty_result(self.world), {}, None,
+                                            time.perf_counter() - t0 - sum(rendering),
+                                            self.head, None, overhead, registration,
+                                            exposure.stopped, exposure)
             def presence(cells):  # the survey that may overrule the detector's "empty"
                 if survey is not None:
                     return survey
@@ -430,7 +443,7 @@ class PerceptionSystem(LeafSystem):
             candidates, empty = self._fixed()
         return PerceptionResult(candidates, empty, obstacles,
                                 time.perf_counter() - t0 - sum(rendering), self.head, survey,
-                                overhead, registration)
+                                overhead, registration, None, exposure)
 
     def _cells(self):
         return [c for c in self.world.cells if (c.row, c.col) in self.cells]

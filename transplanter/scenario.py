@@ -58,7 +58,8 @@ class PerceptionConfig:
     """How cells are perceived (see PERCEPTION_MODES). A cell the detector calls empty is
     still tried when the tray camera's survey of its depth image shows a surface within
     `central_fraction` x its opening of its centre (transplanter.perception_system.
-    central_surface; 0 turns this off)."""
+    central_surface; 0 turns this off). With `exposure`, LRGN sees the image corrected to the
+    light box's light on the tray's deck (transplanter.perception.exposure)."""
 
     mode: str = "lrgn"  # lrgn, oracle or fixed
     weights: str = DEFAULT_WEIGHTS  # LRGN checkpoint (relative: from the repository root)
@@ -69,6 +70,11 @@ class PerceptionConfig:
     crop_margin: float = 1.5  # crop side / cell pitch (shows the neighbours' overhanging leaves)
     fixed_opening_fraction: float = 0.6  # fixed mode: opening = this x the cell's top opening
     central_fraction: float = 0.3  # LRGN: a surface seen this x opening from the centre
+    exposure: bool = True  # LRGN: correct exposure and white balance on the tray's deck
+    deck_rgb: tuple[float, float, float] = (22.0, 22.0, 25.0)  # the deck's colour (median,
+    # grey levels) in the tray camera's image under the light box (measured, seeds 3 and 4)
+    denoise_above: float = 10.0  # LRGN: smooth the image when the deck's noise exceeds this
+    # (grey levels, sigma; 0: never)
 
     def __post_init__(self) -> None:
         require(self.mode in PERCEPTION_MODES, "mode",
@@ -84,6 +90,10 @@ class PerceptionConfig:
                 f"must lie in (0, 1], got {self.fixed_opening_fraction}")
         require(0.0 <= self.central_fraction <= 0.5, "central_fraction",
                 f"must lie in [0, 0.5], got {self.central_fraction}")
+        require(len(self.deck_rgb) == 3 and all(2.0 <= v <= 255.0 for v in self.deck_rgb),
+                "deck_rgb", f"must be 3 grey levels in [2, 255], got {self.deck_rgb}")
+        require(self.denoise_above >= 0.0, "denoise_above",
+                f"must be >= 0 grey levels (0: never), got {self.denoise_above}")
 
     def weights_path(self) -> Path:
         """The weights file as an absolute path (relative ones from the repository root)."""
