@@ -128,14 +128,24 @@ def depth_noise(depth: np.ndarray) -> float:
     return float(1.4826 * np.median(np.abs(second)) / math.sqrt(6.0))
 
 
-def denoised(depth: np.ndarray, cfg: DepthModelConfig) -> np.ndarray:
-    """The depth image median-filtered (cfg.denoise_size) when its noise (depth_noise) exceeds
-    cfg.denoise_above, else as it is. A median keeps edges where they are (a leaf's edge moves
-    by at most half the filter's side, within the obstacles' growth and the verifier's
-    clearance) and keeps the nearest of equal readings no nearer than they were."""
-    if cfg.denoise_above <= 0.0 or depth_noise(depth) <= cfg.denoise_above:
-        return depth
-    return ndimage.median_filter(depth, size=cfg.denoise_size, mode="nearest")
+def denoised(depth: np.ndarray, cfg: DepthModelConfig) -> tuple[np.ndarray, float]:
+    """(image, sigma m): the depth image median-filtered (cfg.denoise_size) when its noise
+    (depth_noise) exceeds cfg.denoise_above, else as it is, and the noise left in it (a
+    median of n x n Gaussian readings keeps sqrt(pi / 2) / n of their sigma). A median keeps
+    edges where they are (a leaf's edge moves by at most half the filter's side, within the
+    obstacles' growth and the verifier's clearance)."""
+    sigma = depth_noise(depth) if cfg.denoise_above > 0.0 else 0.0
+    if sigma <= cfg.denoise_above:
+        return depth, sigma
+    filtered = ndimage.median_filter(depth, size=cfg.denoise_size, mode="nearest")
+    return filtered, sigma * math.sqrt(0.5 * math.pi) / cfg.denoise_size
+
+
+def _normal_quantile(percent: float) -> float:
+    """The standard normal's quantile at `percent` (the soil percentile's noise bias)."""
+    from scipy.stats import norm
+
+    return float(norm.ppf(min(max(percent, 1e-6), 100.0 - 1e-6) / 100.0))
 
 
 def pixel_points(camera: CameraModel, uu: np.ndarray, vv: np.ndarray, d: np.ndarray
@@ -219,13 +229,16 @@ class HeightField:
     """One depth image as a grid of tray-frame points: p (hb, wb, 3) after the conservative
     growth and the bridge rule; obstacle (hb, wb): the points above a known surface; flat
     (hb, wb): the cell index under each point; pooled (hb, wb): the grid's depths (m);
-    substrate (n_cells,): each cell's measured soil height (the tray's where none was seen)."""
+    substrate (n_cells,): each cell's measured soil height (the tray's where none was seen);
+    tolerance: the height above a surface up to which a point is that surface (m): the config's
+    surface_tolerance and 3 sigma of the noise left in the image."""
 
     p: np.ndarray
     obstacle: np.ndarray
     flat: np.ndarray
     pooled: np.ndarray
     substrate: np.ndarray
+    tolerance: float = 0.0
 
 
 def height_field(depth: np.ndarray, camera: CameraModel, tray: WorldModel,
@@ -234,7 +247,10 @@ def height_field(depth: np.ndarray, camera: CameraModel, tray: WorldModel,
     if depth.ndim != 2 or depth.shape != (camera.height, camera.width):
         raise ValueError(f"depth image of shape {depth.shape} does not match the camera's "
                          f"{camera.height} x {camera.width}")
-    d = denoised(fill_dropouts(depth), cfg)
+    d, noise = denoised(fill_dropouts(depth), cfg)
+    # Noise left in the image: the soil's low percentile reads that much too low, and a surface
+    # reads up to 3 sigma above itself.
+    tolerance = cfg.surface_tolerance + 3.0 * noise
     pooled, uu, vv = _pool_min(d, cfg.block)
     # Nothing seen: a ray to far below the tray (the table or beyond), never an obstacle.
     far = float(np.nanmax(np.where(np.isfinite(pooled), pooled, np.nan), initial=1.0)) + 1.0
@@ -257,6 +273,9 @@ def height_field(depth: np.ndarray, camera: CameraModel, tray: WorldModel,
     count = np.searchsorted(f, np.arange(n_cells), side="right") - start
     pick = start + np.floor(cfg.substrate_percentile / 100.0 * np.maximum(count - 1, 0)).astype(int)
     substrate = np.where(count > 0, z[np.minimum(pick, len(z) - 1)] if len(z) else 0.0, nominal)
+    if noise > 0.0:
+        substrate = np.where(count > 0, substrate - _normal_quantile(cfg.substrate_percentile)
+                             * noise, substrate)
     # Each cell's tapered cross-section at its soil.
     half_sub = section_half_sides(opening, bottom, cell_depth[:, None], substrate[:, None])
     walls = tray.parts_of("wall")
@@ -265,7 +284,7 @@ def height_field(depth: np.ndarray, camera: CameraModel, tray: WorldModel,
     def obstacle_mask(points: np.ndarray) -> np.ndarray:
         in_cell = np.all(np.abs(points[..., :2] - centre[flat]) <= half_sub[flat], axis=-1)
         surface = np.where(in_cell, substrate[flat], rim_z)
-        return points[..., 2] > surface + cfg.surface_tolerance
+        return points[..., 2] > surface + tolerance
 
     obstacle = obstacle_mask(p)
     if cfg.dilate > 0:
@@ -277,7 +296,7 @@ def height_field(depth: np.ndarray, camera: CameraModel, tray: WorldModel,
         obstacle = obstacle | nearer
 
     p = _clamp_bridges(p, obstacle, cfg.occlusion_reach)
-    return HeightField(p, obstacle, flat, pooled, substrate)
+    return HeightField(p, obstacle, flat, pooled, substrate, tolerance)
 
 
 def obstacle_quads(hf: HeightField) -> np.ndarray:

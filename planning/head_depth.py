@@ -163,8 +163,10 @@ def grasp_depth_model(
                                   (0.2, 0.7, 0.2, 1.0)))
         soil = hf.substrate[hf.flat]
         su_g, sv_g = su.reshape(soil.shape), sv.reshape(soil.shape)
-        grow = cfg.surface_tolerance * cfg.collar_slope
-        low = (hf.obstacle & (hf.p[..., 2] <= soil + cfg.collar_band)
+        # A noisy image sees the stem only from hf.tolerance up: its foot's band grows as much.
+        grow = hf.tolerance * cfg.collar_slope
+        band = cfg.collar_band + hf.tolerance - cfg.surface_tolerance
+        low = (hf.obstacle & (hf.p[..., 2] <= soil + band)
                & (su_g >= u_lo - grow) & (su_g <= u_hi + grow)
                & (np.abs(sv_g) <= v_hi + grow))
         blobs, _ = ndimage.label(low, structure=np.ones((3, 3), bool))
@@ -175,7 +177,7 @@ def grasp_depth_model(
             lo_uv = np.array([bu.min() - grow, bv.min() - grow])
             hi_uv = np.array([bu.max() + grow, bv.max() + grow])
             v_box, f_box = box_mesh(np.array([*lo_uv, z0 - cfg.collar_depth]),
-                                     np.array([*hi_uv, z0 + cfg.collar_band]))
+                                     np.array([*hi_uv, z0 + band]))
             xy = np.array([x, y]) + np.outer(side * v_box[:, 0], axis) + np.outer(v_box[:, 1],
                                                                                   normal)
             # A mirrored frame (side -1) turns the faces inside out: flip them back.

@@ -147,7 +147,10 @@ def test_depth_noise_is_measured_and_filtered_only_when_present():
     plane = 0.25 + 0.0005 * xx + 0.0002 * yy  # a sloped, clean surface
     assert depth_noise(plane) < 1e-9
     cfg = DepthModelConfig()
-    assert denoised(plane, cfg) is plane
+    same, left = denoised(plane, cfg)
+    assert same is plane and left < 1e-9
     noisy = plane + rng.normal(0.0, 0.0005, plane.shape)
     assert math.isclose(depth_noise(noisy), 0.0005, rel_tol=0.15)
-    assert np.std(denoised(noisy, cfg) - plane) < 0.4 * np.std(noisy - plane)
+    filtered, left = denoised(noisy, cfg)
+    assert np.std(filtered[4:-4, 4:-4] - plane[4:-4, 4:-4]) < 0.4 * np.std(noisy - plane)
+    assert math.isclose(left, 0.0005 * math.sqrt(math.pi / 2) / 5, rel_tol=0.2)
