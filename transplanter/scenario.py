@@ -71,8 +71,9 @@ class PerceptionConfig:
     fixed_opening_fraction: float = 0.6  # fixed mode: opening = this x the cell's top opening
     central_fraction: float = 0.3  # LRGN: a surface seen this x opening from the centre
     exposure: bool = True  # LRGN: correct exposure and white balance on the tray's deck
-    deck_rgb: tuple[float, float, float] = (22.0, 22.0, 25.0)  # the deck's colour (median,
-    # grey levels) in the tray camera's image under the light box (measured, seeds 3 and 4)
+    deck_rgb: tuple[float, float, float] = (22.0, 22.0, 25.5)  # the deck's colour (median,
+    # grey levels) in the tray camera's image under the light box (measured, seeds 3 and 4:
+    # blue reads 25 or 26)
     denoise_above: float = 10.0  # LRGN: smooth the image when the deck's noise exceeds this
     # (grey levels, sigma; 0: never)
 

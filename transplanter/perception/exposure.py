@@ -58,12 +58,13 @@ def deck_pixels(camera: CameraModel, world: WorldModel, step: int = 4
 
 
 def correct_exposure(rgb: np.ndarray, camera: CameraModel, world: WorldModel,
-                     reference: tuple[float, float, float], *, tolerance: float = 0.03,
+                     reference: tuple[float, float, float], *, tolerance: float = 0.06,
                      denoise_above: float = 6.0, blur: float = 1.5
                      ) -> tuple[np.ndarray, Exposure]:
     """The colour image (H, W, 3) uint8 corrected to the light box's light, and what was done:
     per-channel gains reference / deck colour (applied only when one differs from 1 by more
-    than `tolerance`; the image is left as it is otherwise), then a Gaussian blur of `blur` px
+    than `tolerance`, more than a grey level of the dark deck; the image is left as it is
+    otherwise), then a Gaussian blur of `blur` px
     when the deck's noise exceeds `denoise_above` grey levels (0: never). A deck too dark to
     read (a channel under 2 grey levels), too few deck pixels in view or a gain above MAX_GAIN:
     the image as it is and a `stopped` reason."""
