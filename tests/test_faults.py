@@ -183,7 +183,7 @@ def test_a_tray_moved_inside_the_envelope_is_registered_and_picked_without_damag
     X_NB = run.perception.head_capture.X_NB
     assert np.allclose(X_NB[:2, 3], (0.003, -0.002), atol=3e-4)
     out = tray_outcome(run)
-    assert out["damaged"] == 0 and out["false_accepts"] == 0
+    assert out["damaged"] == 0 and out["false_accepts"] == 0 and out["closest_mm"] > 0.0
     assert out["picked"] == out["seedlings"] > 0
     # The registration's views are stops of the first cell's motion.
     first = run.records[0]
@@ -240,7 +240,8 @@ def test_envelope_is_the_largest_level_before_damage():
     env = envelope(rows, grid)
     assert env["tray_offset"]["safe"] == 0.01 and env["tray_offset"]["beyond"].startswith(
         "stopped")
-    assert env["lean_deg"]["safe"] is None and env["lean_deg"]["beyond"].startswith("damaged 1")
+    assert env["tray_offset"]["picked"] == 0.0
+    assert env["lean_deg"]["safe"] is None and env["lean_deg"]["beyond"] == "damaged 1 of 10"
 
 
 def test_exposure_correction_restores_a_dimmed_image_and_refuses_a_dark_one():

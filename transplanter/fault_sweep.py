@@ -14,11 +14,12 @@ Each level runs the whole system (transplanter.system) with that one fault set, 
 trays (seeds seed, seed + 1, ...), and so does the perfect machine (the baseline row). Per level
 the sweep counts, over its trays: seedlings, picked, skipped, damaged (the damage audit of the
 executed states against the true, moved and leaning, tray), false accepts (picks whose executed
-grasp the truth verifier rejects: the grasp moved from the frame the machine believed the tray
-in to the frame it truly stood in), and trays stopped (registration refused them, with the
-reason). DIR/faults.csv is rewritten after each level (a rerun skips the finished ones) and
+grasp the truth verifier rejects, its margins included: the grasp moved from the frame the
+machine believed the tray in to the frame it truly stood in), the closest any executed grasp
+came to a leaf or stem, and trays stopped (registration refused them, with the reason).
+DIR/faults.csv is rewritten after each level (a rerun skips the finished ones) and
 DIR/faults.png plots damage and picks against each fault's level. `envelope` reads the rows:
-per fault the largest level up to which nothing was damaged.
+per fault the largest level up to which no executed grasp damaged a seedling.
 """
 
 from __future__ import annotations
@@ -38,10 +39,12 @@ from sim.faults import FaultConfig
 
 RESULTS = "faults.csv"
 COLUMNS = ("fault", "level", "trays", "seedlings", "picked", "skipped", "damaged",
-           "false_accepts", "stopped", "registered_mm", "reason")
+           "false_accepts", "stopped", "closest_mm", "registered_mm", "reason")
 """A row of faults.csv: the fault and its level (as written in the grid; "none" for the perfect
-machine), the counts over its trays, the largest tray shift registration measured (mm) and the
-first stop's reason (empty when none stopped)."""
+machine), the counts over its trays, the closest an executed grasp came to a leaf or stem by
+the truth verifier (mm; its margin is the pick contract's leaf clearance, 0 or less is
+contact), the largest tray shift registration measured (mm) and the first stop's reason (empty
+when none stopped)."""
 
 BASELINE = ("none", "0")
 """The (fault, level) of the perfect machine's row."""
@@ -180,14 +183,17 @@ def tray_outcome(run) -> dict[str, float | str]:
     from planning.verification import make_verifier
 
     truth = make_verifier("truth", run.world, run.scenario.verifier_config())
-    executed = executed_grasps(run)
-    false = sum(not truth.verify(g, cell).ok for cell, g in executed.items())
+    verdicts = [truth.verify(g, cell) for cell, g in executed_grasps(run).items()]
+    false = sum(not v.ok for v in verdicts)
+    closest = min((min(v.clearance["leaf"], v.clearance["stem"]) for v in verdicts),
+                  default=math.inf)
     seedlings = sum(not r.empty for r in run.records)
     picked = sum(r.outcome == "picked" for r in run.records)
     reg = run.perception.registration
     return {"seedlings": seedlings, "picked": picked, "skipped": seedlings - picked,
             "damaged": len(run.damage), "false_accepts": false,
             "stopped": int(run.perception.stopped is not None),
+            "closest_mm": 1e3 * closest,
             "registered_mm": 0.0 if reg is None or not math.isfinite(reg.offset)
             else 1e3 * reg.offset, "reason": run.perception.stopped or ""}
 
@@ -202,8 +208,8 @@ def run_fault(task: Mapping) -> dict:
     base = scenario_from_dict(task["scenario"])
     level = task["level"]
     level = tuple(level) if isinstance(level, list) else level
-    totals: dict[str, float | str] = {c: 0 for c in COLUMNS[3:-2]}
-    registered, reason = 0.0, ""
+    totals: dict[str, float | str] = {c: 0 for c in COLUMNS[3:-3]}
+    registered, reason, closest = 0.0, "", math.inf
     for seed in task["seeds"]:
         run = simulate(with_fault(base.with_overrides(seed=int(seed)), task["fault"], level),
                        progress=False)
@@ -211,11 +217,13 @@ def run_fault(task: Mapping) -> dict:
         for c in totals:
             totals[c] += out[c]
         registered = max(registered, float(out["registered_mm"]))
+        closest = min(closest, float(out["closest_mm"]))
         reason = reason or str(out["reason"])
     fault, label = (BASELINE if task["fault"] is None
                     else (task["fault"], level_label(level)))
     return {"fault": fault, "level": label, "trays": len(task["seeds"]), **totals,
-            "registered_mm": round(registered, 3), "reason": reason}
+            "closest_mm": round(closest, 3), "registered_mm": round(registered, 3),
+            "reason": reason}
 
 
 def read_rows(path: Path) -> dict[tuple[str, str], dict]:
@@ -287,7 +295,8 @@ def sweep_faults(base, grid: FaultGrid, out_dir: str | Path, *, trays: int = 1, 
 def envelope(rows: Sequence[Mapping], grid: FaultGrid) -> dict[str, dict]:
     """Per fault of the grid: `safe`, the largest level (as one number, level_size) up to which
     every level damaged nothing (None: not even the smallest); `picked` the pick rate there;
-    `beyond`, what the next level did ("damaged N", "stopped", or "skipped N" of M) or None."""
+    `beyond`, what the next level did ("damaged N of M"), or "stopped at the largest level"
+    when the machine noticed, or None."""
     by_key = {(r["fault"], r["level"]): r for r in rows}
     out = {}
     for fault, levels in grid.levels.items():
@@ -297,8 +306,8 @@ def envelope(rows: Sequence[Mapping], grid: FaultGrid) -> dict[str, dict]:
             r = by_key.get((fault, level_label(level)))
             if r is None:
                 break
-            if r["damaged"] > 0 or r["false_accepts"] > 0:
-                beyond = f"damaged {int(r['damaged'])}, false accepts {int(r['false_accepts'])}"
+            if r["damaged"] > 0:
+                beyond = f"damaged {int(r['damaged'])} of {int(r['seedlings'])}"
                 break
             safe = level_size(fault, level)
             picked = r["picked"] / max(r["seedlings"], 1)
@@ -314,13 +323,14 @@ def envelope(rows: Sequence[Mapping], grid: FaultGrid) -> dict[str, dict]:
 def format_rows(rows: Sequence[Mapping]) -> str:
     """The sweep as a text table (percentages of the seedlings)."""
     head = (f"{'fault':26s} {'level':>16s} {'picked':>8s} {'skipped':>8s} {'damaged':>8s} "
-            f"{'false acc.':>10s} {'stopped':>8s} {'reg. mm':>8s}")
+            f"{'false acc.':>10s} {'closest mm':>10s} {'stopped':>8s} {'reg. mm':>8s}")
     lines = [head, "-" * len(head)]
     for r in rows:
         n = max(r["seedlings"], 1)
         lines.append(f"{r['fault']:26s} {r['level']:>16s} {100 * r['picked'] / n:7.1f}% "
                      f"{100 * r['skipped'] / n:7.1f}% {int(r['damaged']):8d} "
-                     f"{int(r['false_accepts']):10d} {int(r['stopped']):4d}/{int(r['trays']):<3d} "
+                     f"{int(r['false_accepts']):10d} {r['closest_mm']:10.2f} "
+                     f"{int(r['stopped']):4d}/{int(r['trays']):<3d} "
                      f"{r['registered_mm']:8.2f}")
     reasons = {r["reason"] for r in rows if r["reason"]}
     lines += [f"stopped: {why}" for why in sorted(reasons)]

@@ -13,8 +13,9 @@ the levels to run, in its units (m, deg, K, grey levels, px):
 Every level runs the whole system with that one fault (and the perfect machine once), on the
 same trays (seeds SEED, SEED + 1, ...); DIR/faults.csv gets one row per level: picked,
 skipped, damaged (the damage audit of the executed states against the true tray), false
-accepts (executed grasps the truth verifier rejects) and trays stopped by registration, with
-the reason; DIR/faults.png plots damage and picks against each fault's level. A rerun skips the
+accepts (executed grasps the truth verifier rejects, margins included), the closest an
+executed grasp came to a leaf or stem (truth, mm) and trays stopped by registration, with the
+reason; DIR/faults.png plots damage and picks against each fault's level. A rerun skips the
 finished levels. The printed envelope is, per fault, the largest level with no damage.
 """
 
@@ -86,7 +87,7 @@ def run(args) -> int:
                                     address=args.address, progress=not args.no_progress,
                                     log=print)
     print(fault_sweep.format_rows(rows))
-    print("envelope (zero damage and zero false accepts up to):")
+    print("envelope (no executed grasp damaged a seedling up to):")
     for fault, e in fault_sweep.envelope(rows, grid).items():
         safe = "not even the smallest level" if e["safe"] is None else (
             f"{e['safe']:g} ({100 * e['picked']:.0f} % picked)")
