@@ -9,7 +9,8 @@ JSON schema (millimetres and degrees here only; the code is SI):
                 "refined", "tried", "breakdown_s", "insertion_z_mm", "e_z_mm", "soil_z_mm",
                 "canopy_top_z_mm", "place_index", "place_clearance_mm"}],
      "skipped_by_reason": {kind: count}, "skip_reasons": [{"row", "col", "reason"}],
-     "timing": {...}, "run": {...}, "scenario": {...}}
+     "timing": {...}, "run": {...}, "faults": {key: level}, "registration": {"stopped",
+     "tray_camera", "head_camera", "head_camera_correction_mm", "exposure"}, "scenario": {...}}
 
 * cells: the visited cells; empty: those that hold no seedling (ground truth); picked: seedlings
   taken to the destination; skipped: seedlings left in the tray (kinds in skipped_by_reason);
@@ -37,6 +38,11 @@ JSON schema (millimetres and degrees here only; the code is SI):
   stay empty), place_clearance_mm: the place check's signed clearances {leaf, stem, wall} to the
   destination's walls and the plants released before (null with verification off).
   The summary table also counts the picks made with a refined grasp.
+* faults: the scenario's faults that differ from a perfect machine (sim.faults); registration:
+  what the registrations measured (offset_mm, yaw_deg, residual_mm, stopped) by the tray camera
+  on its photograph and by the head camera before the first pick, the head camera's corrected
+  calibration error [x, y] mm, the exposure correction (gains, noise in grey levels, smoothed)
+  and `stopped`, the one-line reason the tray was stopped before any pick (null: it was not).
 """
 
 from __future__ import annotations
@@ -45,6 +51,8 @@ import json
 import math
 from collections import Counter
 from pathlib import Path
+
+import numpy as np
 
 from planning.atomic import write_text_atomic
 from planning.motion import BREAKDOWN
@@ -141,8 +149,33 @@ def build_report(run) -> dict:
                    "planning_s": run.planner.planning_time_s},
         "run": {"tray_type": s.world.tray_type, "seed": s.seed, "perception": s.perception.mode,
                 "verify": s.verify},
+        "faults": {k: list(v) if isinstance(v, tuple) else v
+                   for k, v in s.faults.active().items()},
+        "registration": _registration(run.perception),
         "scenario": s.to_dict(),
     }
+
+
+def _registration(p) -> dict:
+    """What registration and the exposure correction measured (mm, deg), and the stop."""
+
+    def one(reg):
+        if reg is None:
+            return None
+        finite = np.isfinite(reg.offset)
+        return {"offset_mm": _mm(reg.offset) if finite else None,
+                "yaw_deg": round(float(reg.yaw_deg), 4),
+                "residual_mm": _mm(reg.residual) if np.isfinite(reg.residual) else None,
+                "stopped": reg.stopped}
+
+    head = p.head_capture
+    e = p.exposure
+    return {"stopped": p.stopped, "tray_camera": one(p.overhead), "head_camera": one(
+        p.registration), "head_camera_correction_mm": None if head is None else [
+        round(1e3 * float(v), 3) for v in head.correction],
+        "exposure": None if e is None else {"gains": [round(float(v), 3) for v in e.gains],
+                                            "noise": round(float(e.noise), 2),
+                                            "smoothed": e.smoothed}}
 
 
 def summary_table(report: dict) -> str:
@@ -166,6 +199,15 @@ def summary_table(report: dict) -> str:
         ("wall time", f"{timing['wall_s']:.1f} s  (simulated {timing['simulated_s']:.1f} s; "
                       f"real-time factor {_factor(s['real_time_factor'])})"),
     ]
+    reg = report["registration"]
+    if reg["head_camera"] is not None and reg["head_camera"]["offset_mm"] is not None:
+        h = reg["head_camera"]
+        rows.append(("tray registered", f"{h['offset_mm']:.2f} mm, {h['yaw_deg']:.2f} deg from "
+                     f"its place (head camera)"))
+    if report["faults"]:
+        rows.append(("faults", ", ".join(f"{k} {v}" for k, v in report["faults"].items())))
+    if reg["stopped"]:
+        rows.append(("TRAY STOPPED", reg["stopped"]))
     head = (f"{run['tray_type']}-cell tray, seed {run['seed']}, perception {run['perception']}, "
             f"verify {run['verify']}")
     width = max(len(k) for k, _ in rows)
