@@ -16,7 +16,8 @@ Which seedling is held comes from the planner's `grip` output (GripCommand), lat
 system's abstract state by a periodic unrestricted update; the planner holds the wrist still
 across both transitions, so the latching period does not move the plug. The camera's copy of
 the seedlings (perception role) is anchored at the tray pose and registered only when an image
-is taken (`camera`); the moving frames carry the illustration copy only, registered when a
+is taken (`camera`), as they were photographed (`photographed`: before any seedling leaned,
+sim.faults); the moving frames carry the illustration copy only, registered when a
 visualizer is attached (`illustrate`): moving geometry costs SceneGraph time at every plant step
 (docs/results.md). Why kinematic and not floating bodies: docs/DESIGN.md.
 """

@@ -57,9 +57,11 @@ from planning.registration import (
     ground_sample,
     locate,
     register,
+    target_parts,
 )
 from planning.world_model import WorldModel
 from sim.camera import head_camera_model
+from sim.faults import FaultSampler, true_camera
 from sim.trays import tray_standard
 from transplanter.scenario import Scenario
 
@@ -111,8 +113,6 @@ class HeadCapture:
 
     def __init__(self, scenario: Scenario, world: WorldModel, X_WN: np.ndarray,
                  X_NT: np.ndarray | None = None, sampler=None):
-        from planning.registration import target_parts
-        from sim.faults import FaultSampler
         from sim.renderer import TrayRenderer
 
         self.config = scenario.head_camera
@@ -137,9 +137,6 @@ class HeadCapture:
         return head_camera_model(self.config, x, y)
 
     def capture(self, camera: CameraModel, registration: bool = False) -> np.ndarray:
-        from planning.frames import moved_camera
-        from sim.faults import true_camera
-
         t0 = time.perf_counter()
         believed_N = moved_camera(camera, self.X_NB)
         error = np.asarray(self.faults.head_camera_translation, float)
@@ -312,15 +309,16 @@ class PerceptionSystem(LeafSystem):
     """See the module docstring. Inputs `color_image` (ImageRgba8U) and `depth_image`
     (ImageDepth32F) from the RgbdSensor; output `candidates` (PerceptionResult).
 
-    tray_world: the sim.world.TrayWorld (for the oracle and the cell grid); camera: the sensor's
-    CameraModel (tray frame); detector: a GraspDetector for lrgn mode (None otherwise); cells:
-    the (row, col) to perceive (default all; the planner's visiting order)."""
+    tray_world: the sim.world.TrayWorld (for the oracle and the cell grid: the tray as it was
+    photographed); camera: the sensor's CameraModel as calibrated (tray frame); detector: a
+    GraspDetector for lrgn mode (None otherwise); cells: the (row, col) to perceive (default
+    all; the planner's visiting order); truth: the tray as it stands after the photograph (the
+    head camera's world; default the photographed one) and X_NT (4, 4) where it stands in its
+    nominal frame (default the identity): sim.faults' tray and leaning faults."""
 
     def __init__(self, scenario: Scenario, tray_world, camera: CameraModel, detector=None,
                  cells: tuple[tuple[int, int], ...] | None = None,
                  truth: WorldModel | None = None, X_NT: np.ndarray | None = None):
-        from sim.faults import FaultSampler
-
         super().__init__()
         self.scenario = scenario
         self.tray_world = tray_world

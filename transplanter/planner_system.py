@@ -251,7 +251,10 @@ class PlaceChecks:
 
 class PlannerSystem(LeafSystem):
     """See the module docstring. Input `candidates` (PerceptionResult). Outputs `desired_state`
-    (12,) and `grip` (GripCommand). `truth`: the ground-truth WorldModel of the source tray."""
+    (12,) and `grip` (GripCommand). `truth`: the ground-truth WorldModel of the source tray (as
+    it stands, tray frame); p_WT: where the machine believes the tray's origin (its nominal
+    pose); X_NT: where the tray truly stands in that nominal frame (sim.faults' tray fault; for
+    the truth verifier only, default the identity)."""
 
     def __init__(self, scenario: Scenario, truth: WorldModel, p_WT, X_NT=None):
         super().__init__()
