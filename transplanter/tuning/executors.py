@@ -69,7 +69,8 @@ class SweepResult:
 def executor_map(tasks: list[dict], executor: str, workers: int, address: str | None,
                  run: Callable[[Mapping], dict] = run_setting) -> Iterable[dict]:
     """Yield run(task) of every task as each finishes (run: a top-level function, so a process
-    pool or Ray can ship it; run_setting by default)."""
+    pool or Ray can ship it; run_setting by default): on Ray, or on `workers` local processes,
+    a fresh one per task (a single task runs here)."""
     if executor == "ray":
         try:
             import ray
@@ -86,7 +87,7 @@ def executor_map(tasks: list[dict], executor: str, workers: int, address: str | 
         while pending:
             done, pending = ray.wait(pending, num_returns=1)
             yield ray.get(done[0])
-    elif workers <= 1:
+    elif len(tasks) <= 1:
         for t in tasks:
             yield run(t)
     else:
@@ -94,7 +95,11 @@ def executor_map(tasks: list[dict], executor: str, workers: int, address: str | 
         from concurrent.futures import ProcessPoolExecutor, as_completed
 
         # spawn, not fork: Drake and VTK hold threads and GL state a fork would copy broken.
-        with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as ex:
+        # One task per process: a full-system run leaves ~0.6 GB behind in its process (render
+        # engines), which a long sweep would pile up until the machine runs out of memory.
+        with ProcessPoolExecutor(min(workers, len(tasks)),
+                                 mp_context=multiprocessing.get_context("spawn"),
+                                 max_tasks_per_child=1) as ex:
             for fut in as_completed([ex.submit(run, t) for t in tasks]):
                 yield fut.result()
 
