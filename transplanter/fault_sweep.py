@@ -141,17 +141,9 @@ def parse_fault_grid(data: object, where: str = "grid") -> FaultGrid:
 
 def load_fault_grid(path: str | Path) -> FaultGrid:
     """Load a FaultGrid from a YAML file (errors as parse_fault_grid, naming the file)."""
-    import yaml
+    from transplanter.tuning.grid import read_grid_yaml
 
-    path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"grid file {path} not found")
-    try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as e:
-        raise ValueError(f"{path}: not valid YAML ({e.__class__.__name__}); expected a mapping "
-                         f"of fault -> list of levels") from None
-    return parse_fault_grid(data, str(path))
+    return parse_fault_grid(read_grid_yaml(path, "fault -> list of levels"), str(path))
 
 
 def with_fault(base, fault: str | None, level: Level | None):
@@ -258,13 +250,10 @@ def sweep_faults(base, grid: FaultGrid, out_dir: str | Path, *, trays: int = 1, 
     a folder of another sweep (transplanter.tuning.results.check_meta)."""
     from tqdm import tqdm
 
-    from transplanter.tuning.executors import EXECUTORS, executor_map
+    from transplanter.tuning.executors import check_sweep, executor_map
     from transplanter.tuning.results import META, check_meta, sweep_meta
 
-    if executor not in EXECUTORS:
-        raise ValueError(f"executor {executor!r}: allowed {', '.join(EXECUTORS)}")
-    if trays < 1 or workers < 1:
-        raise ValueError(f"trays and workers must be >= 1, got {trays} and {workers}")
+    check_sweep(executor, trays, workers)
     out_dir = Path(out_dir)
     meta = sweep_meta(base, trays, seed)
     check_meta(out_dir, meta, RESULTS)

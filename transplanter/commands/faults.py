@@ -22,9 +22,9 @@ finished levels. The printed envelope is, per fault, the largest level with no d
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
 from transplanter.cli import UsageError
+from transplanter.commands.tune import add_sweep_arguments, check_sweep_arguments
 
 
 def register(subparsers) -> None:
@@ -32,13 +32,7 @@ def register(subparsers) -> None:
         "faults", help="sweep faults (calibration, noise, lights, a moved tray) and measure "
         "damage and picks against the truth", description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--grid", type=Path, required=True, help="the fault grid YAML (see above)")
-    p.add_argument("--out", type=Path, required=True, help="the results folder DIR")
-    p.add_argument("--scenario", type=Path, help="base scenario YAML (default: the built-in one)")
-    p.add_argument("--tray-type", type=int, help="cells of the source tray (default: the "
-                   "scenario's, 128 in the built-in one)")
-    p.add_argument("--trays", type=int, default=1, help="trays per level (default 1)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the first tray (default 0)")
+    add_sweep_arguments(p, "level")
     p.add_argument("--max-cells", type=int, help="visit only the first N cells of each tray "
                    "(default: the scenario's, all)")
     p.add_argument("--perception", choices=("lrgn", "oracle", "fixed"), default="lrgn",
@@ -47,27 +41,13 @@ def register(subparsers) -> None:
                    help="verification mode (default depth: the head camera)")
     p.add_argument("--no-registration", action="store_true",
                    help="run without registration (to see what it prevents)")
-    p.add_argument("--workers", type=int, default=1, help="local worker processes (default 1)")
-    p.add_argument("--executor", choices=("local", "ray"), default="local",
-                   help="local process pool (default) or a Ray cluster")
-    p.add_argument("--address", help="Ray cluster address (with --executor ray)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
-    if args.trays < 1:
-        raise UsageError(f"--trays must be >= 1, got {args.trays}")
-    if args.seed < 0:
-        raise UsageError(f"--seed must be >= 0, got {args.seed}")
-    if args.workers < 1:
-        raise UsageError(f"--workers must be >= 1, got {args.workers}")
+    check_sweep_arguments(args)
     if args.max_cells is not None and args.max_cells < 1:
         raise UsageError(f"--max-cells must be >= 1, got {args.max_cells}")
-    if args.address is not None and args.executor != "ray":
-        raise UsageError("--address is for --executor ray")
-    if args.out.exists() and not args.out.is_dir():
-        raise UsageError(f"--out {args.out} is a file; give a folder")
 
     from dataclasses import replace
 

@@ -34,23 +34,11 @@ def register(subparsers) -> None:
         "tune", help="sweep approach speeds (V1, V2, E, axis limits) and recommend the fastest "
         "undamaging one", description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--grid", type=Path, required=True, help="the grid YAML (see above)")
-    p.add_argument("--out", type=Path, required=True, help="the results folder DIR")
-    p.add_argument("--scenario", type=Path, help="base scenario YAML (default: the built-in one)")
-    p.add_argument("--tray-type", type=int, help="cells of the source tray (default: the "
-                   "scenario's, 128 in the built-in one)")
-    p.add_argument("--trays", type=int, default=1, help="trays per setting (default 1)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the first tray (default 0)")
+    add_sweep_arguments(p, "setting")
     p.add_argument("--perception", choices=PERCEPTION, default="oracle",
                    help="perception mode (default oracle: the sweep isolates the motion)")
     p.add_argument("--verify", choices=VERIFY, default="truth",
                    help="verification mode (default truth)")
-    p.add_argument("--workers", type=int, default=1,
-                   help="local worker processes (default 1)")
-    p.add_argument("--executor", choices=("local", "ray"), default="local",
-                   help="local process pool (default) or a Ray cluster")
-    p.add_argument("--address", help="Ray cluster address (with --executor ray; default: "
-                   "start a local Ray with --workers CPUs)")
     p.add_argument("--max-entry-speed", type=float, default=DEFAULT_MAX_ENTRY_SPEED,
                    help=f"largest finger speed into the substrate of a recommended setting "
                    f"(m/s, default {DEFAULT_MAX_ENTRY_SPEED:g}: twice the default V2)")
@@ -58,11 +46,30 @@ def register(subparsers) -> None:
                    help="least executed leaf clearance of a recommended setting (m, default: "
                    "the base scenario's pick.leaf_clearance, the clearance every approach is "
                    f"verified with; {DEFAULT_MIN_CLEARANCE_MARGIN:g} in the built-in one)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
 
-def run(args) -> int:
+def add_sweep_arguments(p, per: str) -> None:
+    """The arguments every sweep command takes (tune, faults): grid, out, scenario, tray type,
+    trays (per `per`), seed and the executor's."""
+    p.add_argument("--grid", type=Path, required=True, help="the grid YAML (see above)")
+    p.add_argument("--out", type=Path, required=True, help="the results folder DIR")
+    p.add_argument("--scenario", type=Path, help="base scenario YAML (default: the built-in one)")
+    p.add_argument("--tray-type", type=int, help="cells of the source tray (default: the "
+                   "scenario's, 128 in the built-in one)")
+    p.add_argument("--trays", type=int, default=1, help=f"trays per {per} (default 1)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the first tray (default 0)")
+    p.add_argument("--workers", type=int, default=1,
+                   help="local worker processes (default 1)")
+    p.add_argument("--executor", choices=("local", "ray"), default="local",
+                   help="local process pool (default) or a Ray cluster")
+    p.add_argument("--address", help="Ray cluster address (with --executor ray; default: "
+                   "start a local Ray with --workers CPUs)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def check_sweep_arguments(args) -> None:
+    """UsageError, one line, for a sweep's impossible trays, seed, workers, address or out."""
     if args.trays < 1:
         raise UsageError(f"--trays must be >= 1, got {args.trays}")
     if args.seed < 0:
@@ -71,13 +78,17 @@ def run(args) -> int:
         raise UsageError(f"--workers must be >= 1, got {args.workers}")
     if args.address is not None and args.executor != "ray":
         raise UsageError("--address is for --executor ray")
+    if args.out.exists() and not args.out.is_dir():
+        raise UsageError(f"--out {args.out} is a file; give a folder")
+
+
+def run(args) -> int:
+    check_sweep_arguments(args)
     if not args.max_entry_speed > 0:
         raise UsageError(f"--max-entry-speed must be > 0 m/s, got {args.max_entry_speed}")
     if args.min_clearance_margin is not None and not args.min_clearance_margin >= 0:
         raise UsageError(f"--min-clearance-margin must be >= 0 m, got "
                          f"{args.min_clearance_margin}")
-    if args.out.exists() and not args.out.is_dir():
-        raise UsageError(f"--out {args.out} is a file; give a folder")
 
     from transplanter import tuning
     from transplanter.scenario import Scenario, load_scenario

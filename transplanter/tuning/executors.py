@@ -53,6 +53,14 @@ def run_setting(task: Mapping) -> dict:
 EXECUTORS = ("local", "ray")
 
 
+def check_sweep(executor: str, trays: int, workers: int) -> None:
+    """ValueError for an unknown executor or fewer than one tray or worker."""
+    if executor not in EXECUTORS:
+        raise ValueError(f"executor {executor!r}: allowed {', '.join(EXECUTORS)}")
+    if trays < 1 or workers < 1:
+        raise ValueError(f"trays and workers must be >= 1, got {trays} and {workers}")
+
+
 @dataclass
 class SweepResult:
     """The finished sweep: every row (TUNABLE + METRIC columns) of the folder keyed by
@@ -113,10 +121,7 @@ def sweep(base, grid: Grid, out_dir: str | Path, *, trays: int = 1, seed: int = 
     ValueError for a folder of another sweep, an unknown executor, or no runnable setting."""
     from tqdm import tqdm
 
-    if executor not in EXECUTORS:
-        raise ValueError(f"executor {executor!r}: allowed {', '.join(EXECUTORS)}")
-    if trays < 1 or workers < 1:
-        raise ValueError(f"trays and workers must be >= 1, got {trays} and {workers}")
+    check_sweep(executor, trays, workers)
     out_dir = Path(out_dir)
     meta = sweep_meta(base, trays, seed)
     check_meta(out_dir, meta)

@@ -83,17 +83,22 @@ def parse_grid(data: object, where: str = "grid") -> Grid:
     return Grid(axes)
 
 
-def load_grid(path: str | Path) -> Grid:
-    """Load a Grid from a YAML file (errors as parse_grid, naming the file)."""
+def read_grid_yaml(path: str | Path, expected: str) -> object:
+    """The parsed YAML of a sweep's grid file (yaml.safe_load); ValueError naming the file for
+    a missing file or invalid YAML, saying that a mapping of `expected` was wanted."""
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"grid file {path} not found")
     try:
-        data = yaml.safe_load(path.read_text())
+        return yaml.safe_load(path.read_text())
     except yaml.YAMLError as e:
         raise ValueError(f"{path}: not valid YAML ({e.__class__.__name__}); expected a mapping "
-                         f"of setting name -> list of values; allowed names: {_allowed()}"
-                         ) from None
+                         f"of {expected}") from None
+
+
+def load_grid(path: str | Path) -> Grid:
+    """Load a Grid from a YAML file (errors as parse_grid, naming the file)."""
+    data = read_grid_yaml(path, f"setting name -> list of values; allowed names: {_allowed()}")
     return parse_grid(data, str(path))
 
 
