@@ -298,13 +298,14 @@ def register(view: Callable[[np.ndarray], np.ndarray | None], tray: WorldModel,
         found = None if points is None else locate(points, pattern, 0.0, xy, search, resolution,
                                                    config.tolerance, plane_search)
         if found is None or found.score < config.min_score:
-            seen = ("no deck in view" if found is None else "only beyond the search"
-                    if found.score == -1.0 else f"correlation {found.score:.2f}")
+            seen = ("no deck in view" if found is None else "its best match lies at the edge "
+                    "of the search" if found.score == -1.0 else
+                    f"correlation {found.score:.2f}, at least {config.min_score:.2f} needed")
             return Registration(np.eye(4), math.inf, 0.0, math.inf,
                                 tuple(map(tuple, expected)), stopped=(
                 f"tray registration ({what}): the deck crossing near corner {k + 1} of 4, at "
-                f"({1e3 * xy[0]:.1f}, {1e3 * xy[1]:.1f}) mm, was not found ({seen}, at least "
-                f"{config.min_score:.2f} needed): the tray is more than about "
+                f"({1e3 * xy[0]:.1f}, {1e3 * xy[1]:.1f}) mm, was not found ({seen}): the tray "
+                f"is more than about "
                 f"{1e3 * search:.0f} mm from its place or its deck is hidden; the tray is "
                 f"stopped"))
         measured.append(np.asarray(xy) + found.shift)

@@ -197,8 +197,9 @@ def degrade_color(rgb: np.ndarray, noise: float, blur: float,
 def lean_world(world: WorldModel, lean_deg: float, fraction: float,
                rng: np.random.Generator) -> WorldModel:
     """`world` with a `fraction` of its seedlings leaning `lean_deg` further, each about a
-    horizontal axis of random direction through its stem base at the soil (tray frame); the
-    plugs, walls and soil stay, each leaning cell's canopy_top_z follows its leaves."""
+    horizontal axis of random direction through its stem base at the soil (tray frame): what
+    stands above the soil turns, the stem in the soil, the plugs, walls and soil stay; each
+    leaning cell's canopy_top_z follows its leaves."""
     if lean_deg == 0.0 or fraction == 0.0:
         return world
     from scipy.spatial.transform import Rotation
@@ -218,7 +219,11 @@ def lean_world(world: WorldModel, lean_deg: float, fraction: float,
         turn = turns.get(None if part.cell is None else tuple(part.cell))
         if turn is not None and part.kind in LEAN_KINDS:
             R, base = turn
-            part = replace(part, vertices=(part.vertices - base) @ R.T + base)
+            v = np.asarray(part.vertices, dtype=float)
+            above = v[:, 2] > base[2]  # the stem bends at the soil; what is in it stays
+            v = v.copy()
+            v[above] = (v[above] - base) @ R.T + base
+            part = replace(part, vertices=v)
             key = tuple(part.cell)
             tops[key] = max(tops.get(key, -np.inf), float(part.vertices[:, 2].max()))
         parts.append(part)

@@ -116,6 +116,9 @@ def test_leaning_moves_only_the_chosen_seedlings_leaves_and_stems():
         if not np.array_equal(a.vertices, b.vertices):
             assert a.kind in ("leaf", "stem")
             moved_cells.add(a.cell)
+            soil = world.cell(*a.cell).substrate_z
+            buried = a.vertices[:, 2] <= soil  # the stem bends at the soil; in it, it stays
+            assert np.array_equal(a.vertices[buried], b.vertices[buried])
     planted = [c for c in world.cells if not c.empty]
     assert 0.3 * len(planted) < len(moved_cells) < 0.7 * len(planted)
     for c in world.cells:
