@@ -343,7 +343,8 @@ def plot_faults(rows: Sequence[Mapping], path: Path, grid: FaultGrid) -> None:
     nrows = -(-len(names) // cols)
     fig, axes = plt.subplots(nrows, cols, figsize=(4.2 * cols, 3.2 * nrows), squeeze=False)
     for ax, fault in zip(axes.flat, names, strict=False):
-        pts = [(0.0, base)] if base is not None else []
+        perfect = getattr(FaultConfig(), fault)  # the perfect machine's level of this fault
+        pts = [(level_size(fault, perfect), base)] if base is not None else []
         pts += [(level_size(fault, v), by_key.get((fault, level_label(v))))
                 for v in grid.levels[fault]]
         pts = sorted((x, r) for x, r in pts if r is not None)
