@@ -319,3 +319,22 @@ def test_ray_executor_runs_the_sweep(tmp_path):
     row = result.rows[result.default_key]
     assert row["success_rate"] == 1.0 and row["entry_speed_m_s"] == pytest.approx(0.1, rel=0.02)
     assert tuning.load_profile(tmp_path, result.default_key) is not None
+
+
+def test_a_sweep_folder_written_before_a_section_existed_still_resumes(tmp_path):
+    """A stored sweep.json without a section added since (here faults and registration, at
+    their defaults) is the same sweep; a changed field is still refused, named."""
+    import json
+
+    from transplanter.scenario import Scenario
+    from transplanter.tuning.results import META, check_meta, sweep_meta
+
+    meta = sweep_meta(Scenario(), 1, 0)
+    old = json.loads(json.dumps(meta))
+    del old["scenario"]["faults"], old["scenario"]["registration"]
+    (tmp_path / META).write_text(json.dumps(old))
+    check_meta(tmp_path, meta)
+    old["scenario"]["motion"]["v1"] = 0.5
+    (tmp_path / META).write_text(json.dumps(old))
+    with pytest.raises(ValueError, match="scenario.motion.v1 differs"):
+        check_meta(tmp_path, meta)

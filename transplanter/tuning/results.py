@@ -96,6 +96,21 @@ def _first_difference(a: object, b: object, where: str = "") -> str | None:
     return None if a == b else where or "value"
 
 
+def _normalised(scenario: object) -> object:
+    """A stored sweep's scenario read back through Scenario (seed left out, as sweep_meta
+    writes it), so that a section or field added since, at its default, is no difference."""
+    from transplanter.scenario import scenario_from_dict
+
+    if not isinstance(scenario, dict):
+        return scenario
+    try:
+        out = scenario_from_dict(scenario).to_dict()
+    except ValueError:
+        return scenario  # differs, and check_meta names where
+    out.pop("seed")
+    return out
+
+
 def check_meta(out_dir: Path, meta: dict, results: str = RESULTS) -> None:
     """ValueError when out_dir already holds a sweep of other trays or another scenario (or a
     `results` file without the sweep's META)."""
@@ -112,7 +127,7 @@ def check_meta(out_dir: Path, meta: dict, results: str = RESULTS) -> None:
         if old.get(key) != meta[key]:
             raise ValueError(f"{out_dir} holds a sweep with {key} = {old.get(key)}, not "
                              f"{meta[key]}; use another --out (or the same {key})")
-    diff = _first_difference(json.loads(json.dumps(old.get("scenario"))),
+    diff = _first_difference(json.loads(json.dumps(_normalised(old.get("scenario")))),
                              json.loads(json.dumps(meta["scenario"])))
     if diff:
         raise ValueError(f"{out_dir} holds a sweep of another scenario (scenario.{diff} "
