@@ -121,7 +121,8 @@ def depth_noise(depth: np.ndarray) -> float:
     along rows, as Gaussian noise gives it (1.4826 MAD / sqrt(6)); a plane, sloped or not, and a
     clean render read about 0 (second differences vanish on planes), edges are outliers."""
     d = np.asarray(depth, dtype=np.float64)
-    second = d[:, 2:] - 2.0 * d[:, 1:-1] + d[:, :-2]
+    with np.errstate(invalid="ignore"):  # +inf (nothing in range) next to +inf: not a reading
+        second = d[:, 2:] - 2.0 * d[:, 1:-1] + d[:, :-2]
     second = second[np.isfinite(second)]
     if len(second) == 0:
         return 0.0
