@@ -151,5 +151,12 @@ def moved(world: WorldModel, X: np.ndarray) -> WorldModel:
         stem_base=None if c.stem_base is None else point(c.stem_base),
         leaf_axis=None if c.leaf_axis is None else float((c.leaf_axis + yaw) % np.pi))
         for c in world.cells)
-    parts = tuple(replace(p, vertices=np.asarray(p.vertices) @ R.T + t) for p in world.parts)
-    return replace(world, cells=cells, parts=parts)
+    return replace(world, cells=cells, parts=moved_parts(world.parts, X))
+
+
+def moved_parts(parts, X: np.ndarray) -> tuple[MeshPart, ...]:
+    """The mesh parts with their vertices in another frame: X (4, 4) the pose of theirs in
+    it."""
+    X = np.asarray(X, dtype=float)
+    return tuple(replace(p, vertices=np.asarray(p.vertices, dtype=float) @ X[:3, :3].T
+                         + X[:3, 3]) for p in parts)

@@ -59,7 +59,7 @@ from planning.registration import (
     register,
     target_parts,
 )
-from planning.world_model import WorldModel
+from planning.world_model import WorldModel, moved_parts
 from sim.camera import head_camera_model
 from sim.faults import FaultSampler, true_camera
 from sim.trays import tray_standard
@@ -121,9 +121,7 @@ class HeadCapture:
         self.X_WN = np.asarray(X_WN, dtype=float)
         self.X_NT = np.eye(4) if X_NT is None else np.asarray(X_NT, dtype=float)
         X_WT = self.X_WN @ self.X_NT
-        X_TW = np.linalg.inv(X_WT)
-        target = tuple(replace(p, vertices=p.vertices @ X_TW[:3, :3].T + X_TW[:3, 3])
-                       for p in target_parts(scenario.registration))
+        target = moved_parts(target_parts(scenario.registration), np.linalg.inv(X_WT))
         self.renderer = TrayRenderer(replace(world, parts=world.parts + target), X_WT,
                                      camera_config=scenario.camera, config=scenario.scene)
         self.X_NB = np.eye(4)

@@ -51,7 +51,7 @@ from planning.place_check import HeldPlug, PlaceChecker, moved_plant
 from planning.selection import GraspSelector
 from planning.verification import make_verifier
 from planning.verifier import Verdict
-from planning.world_model import CellGeometry, WorldModel, moved
+from planning.world_model import CellGeometry, WorldModel, moved, moved_parts
 from sim.trays import tray_standard
 from sim.world import WorldConfig, grow_tray
 from transplanter.carry import GripCommand
@@ -454,8 +454,7 @@ class PlannerSystem(LeafSystem):
             g = choice.grasp.moved(X_NB)
             shift = (np.asarray(place[:3]) - self.places.p_WD
                      - (g.x, g.y, traj.info.z_insert - self.p_WT[2]))
-            plant = [replace(p, vertices=np.asarray(p.vertices) @ X_NB[:3, :3].T + X_NB[:3, 3])
-                     for p in selector.plant_parts(choice.grasp, rc)]
+            plant = moved_parts(selector.plant_parts(choice.grasp, rc), X_NB)
             checks.placed(index, moved_plant(plant, shift, f"placed_r{rc[0]}c{rc[1]}"))
         return replace(
             base,
