@@ -103,10 +103,6 @@ class FaultConfig:
         return {f.name: getattr(self, f.name) for f in fields(self)
                 if f.name != "seed" and getattr(self, f.name) != getattr(perfect, f.name)}
 
-    @property
-    def moves_tray(self) -> bool:
-        return tuple(self.tray_offset) != (0.0, 0.0) or self.tray_yaw_deg != 0.0
-
 
 def pose_error(translation, rotation_deg) -> np.ndarray:
     """(4, 4) the error E of a pose, applied on the left at the pose's own origin: the true pose
