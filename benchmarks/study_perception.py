@@ -31,6 +31,7 @@ from results_page import provenance, table, write_section  # noqa: E402
 from planning.atomic import write_text_atomic  # noqa: E402
 from transplanter.perception.detector import GraspDetector  # noqa: E402
 from transplanter.perception.evaluate import evaluate_split  # noqa: E402
+from transplanter.perception.loss import LossWeights  # noqa: E402
 from transplanter.perception.train import PRESETS, train  # noqa: E402
 
 EPOCHS, BATCHES = 8, 96  # the budget: EPOCHS x BATCHES batches of the preset's 16 crops
@@ -46,6 +47,10 @@ ARMS = {
     "r40": ("4 mm grasp discs", "base", R40, dict(init=SHIPPED, lr=5e-4)),
     "r40-160px": ("input 160 px", "r40", R40, dict(init=SHIPPED, lr=5e-4, input_size=160)),
     "r40-mixed": ("four tray standards", "r40", MIXED, dict(init=SHIPPED, lr=5e-4)),
+    "base-positive": ("region loss weighted to its labelled pixels (region_positive 0.05)",
+                      "base", ["data/train-128-r15"],
+                      dict(init=SHIPPED, lr=5e-4,
+                           loss=LossWeights(mask="support", region_positive=0.05))),
     "scratch-lrgn": ("from scratch", "r40", R40, dict(lr=1e-3)),
     "scratch-grconvnet": ("GR-ConvNet instead of LRGN", "scratch-lrgn", R40,
                           dict(lr=1e-3, variant="grconvnet")),

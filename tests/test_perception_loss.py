@@ -118,3 +118,25 @@ def test_low_resolution_angle_logits_give_the_full_size_loss(mask):
         assert torch.allclose(dense[k], sparse[k], atol=1e-5), k
     with pytest.raises(ValueError, match="full size"):
         grasp_loss({**rest, "angle": low}, region, angle_bin, width, LossWeights(mask="all"))
+
+
+def test_region_positive_adds_the_mean_over_the_labelled_pixels():
+    outputs, region, angle_bin, width = _batch()
+    plain = grasp_loss(outputs, region, angle_bin, width, LossWeights(mask="region"))
+    weighted = grasp_loss(outputs, region, angle_bin, width,
+                          LossWeights(mask="region", region_positive=0.5))
+    logits = outputs["region"][:, 0][region > 0]  # the 4 labelled pixels of the first crop
+    by_hand = torch.nn.functional.binary_cross_entropy_with_logits(logits, torch.ones(4))
+    assert torch.allclose(weighted["loss"] - plain["loss"], 0.5 * by_hand, atol=1e-6)
+    assert torch.allclose(weighted["region"], plain["region"])  # the reported term is unchanged
+    # Raising the labelled pixels' logits lowers the added term.
+    raised = {k: v.clone() for k, v in outputs.items()}
+    raised["region"][0, 0, 3:5, 3:5] += 3.0
+    w = LossWeights(mask="region", region_positive=0.5)
+    gain = (grasp_loss(outputs, region, angle_bin, width, w)["loss"]
+            - grasp_loss(raised, region, angle_bin, width, w)["loss"])
+    plain_gain = (plain["loss"] - grasp_loss(raised, region, angle_bin, width,
+                                             LossWeights(mask="region"))["loss"])
+    assert gain > plain_gain > 0
+    with pytest.raises(ValueError, match="region_positive"):
+        LossWeights(region_positive=-1.0)

@@ -41,6 +41,9 @@ def register(subparsers) -> None:
                    "bf16")
     p.add_argument("--val-every", type=int,
                    help="validate every this many epochs (and after the last)")
+    p.add_argument("--region-positive", type=float,
+                   help="add this weight x the region loss's mean over the labelled pixels "
+                   "(perception/loss.py; default 0)")
     p.add_argument("--compile-model", action="store_true",
                    help="torch.compile the network for the training steps")
     p.add_argument("--max-batches", type=int, help=argparse.SUPPRESS)
@@ -68,12 +71,18 @@ def run(args) -> int:
     }
     overrides = {k: v for k, v in overrides.items() if v is not None}
     if args.resume:
+        if args.region_positive is not None:
+            overrides["region_positive"] = args.region_positive
         if overrides or args.preset is not None:
             raise UsageError("--resume continues the saved recipe: only --epochs may be given "
                              f"with it, not {', '.join(overrides) or '--preset'}")
         cfg = None
     else:
         cfg = replace(PRESETS[args.preset or "cpu"], **overrides)
+        if args.region_positive is not None:
+            if not args.region_positive >= 0.0:
+                raise UsageError(f"--region-positive must be >= 0, got {args.region_positive}")
+            cfg = replace(cfg, loss=replace(cfg.loss, region_positive=args.region_positive))
     entry = train(args.data, args.out, cfg, resume=args.resume, force=args.force,
                   progress=not args.no_progress, max_batches=args.max_batches,
                   epochs=args.epochs, device=args.device)

@@ -14,6 +14,11 @@ seedling_support), where the targets are the reference grasp's angle and width. 
 is set by the cotyledons, which the camera's oblique view of a tray's outer cells shows up to
 ~30 mm from the grasp point, and trained from scratch on the region pixels alone the angle
 term can stay at its uniform prior (docs/results.md, "Training the angle head").
+With `region_positive` > 0 the region term gains that weight times its mean over the labelled
+pixels alone. Why: the grasp region is ~0.2 % of a crop (about 30 of 16,384 pixels at 128 px
+with 1.5 mm discs), so in the all-pixel mean its pixels weigh little against the silent
+background, and the peak probability stays low (median 0.35 on held-out trays); 0.05 weighs each
+labelled pixel about 27 times more, at batch 16, without moving the background's term.
 The logits may be bfloat16 (autocast); the loss is computed in float32. With masks "region"
 and "support" the angle logits may come at the heads' own resolution (LRGN dense_angle=False):
 they are then upsampled only at the labelled pixels (`upsampled_at`, the same bilinear
@@ -43,10 +48,13 @@ class LossWeights:
     angle: float = 10.0  # L_ang
     width: float = 5.0  # L_wid (AFFGA-Net's code: 1.0)
     mask: str = "all"  # angle and width terms: "all" (AFFGA-Net), "region" or "support"
+    region_positive: float = 0.0  # + this x the region BCE's mean over the labelled pixels
 
     def __post_init__(self):
         if self.mask not in LOSS_MASKS:
             raise ValueError(f"loss mask must be one of {LOSS_MASKS}, got {self.mask!r}")
+        if not self.region_positive >= 0.0:
+            raise ValueError(f"region_positive must be >= 0, got {self.region_positive}")
 
 
 def bce_with_logits(logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
@@ -158,4 +166,7 @@ def grasp_loss(outputs: dict[str, torch.Tensor], region: torch.Tensor, angle_bin
     }
     total = (weights.region * terms["region"] + weights.angle * terms["angle"]
              + weights.width * terms["width"])
+    if weights.region_positive > 0.0:
+        total = total + weights.region_positive * region_bce(outputs["region"][:, 0], region,
+                                                             region)
     return {"loss": total, **terms}
