@@ -26,9 +26,11 @@ from results_page import provenance, table, write_section  # noqa: E402
 
 from transplanter.perception.data import GraspDataset  # noqa: E402
 from transplanter.perception.loss import grasp_loss  # noqa: E402
+from transplanter.perception.mobilenet import DepthwiseConv2d  # noqa: E402
 from transplanter.perception.precision import describe_cpu, resolve_precision  # noqa: E402
 from transplanter.perception.train import (  # noqa: E402
     PRESETS,
+    adam,
     collate,
     epoch_order,
     make_model,
@@ -36,24 +38,35 @@ from transplanter.perception.train import (  # noqa: E402
 )
 
 ROWS = (
-    # name, cached data, dense angle logits, compiled network, batch, precision
-    ("as before: decoded every step, dense angle, eager", False, True, False, 16, "bf16"),
-    ("data decoded once (cache)", True, True, False, 16, "bf16"),
-    ("+ angle loss at labelled pixels only", True, False, False, 16, "bf16"),
-    ("+ torch.compile network", True, False, True, 16, "bf16"),
-    ("+ batch 32", True, False, True, 32, "bf16"),
-    ("same, fp32", True, False, True, 32, "fp32"),
+    # name, cached data, dense angle logits, compiled network, batch, precision,
+    # depthwise convolutions in fp32 (mobilenet.DepthwiseConv2d), fused Adam
+    ("as before: decoded every step, dense angle, eager", False, True, False, 16, "bf16", False,
+     False),
+    ("data decoded once (cache)", True, True, False, 16, "bf16", False, False),
+    ("+ angle loss at labelled pixels only", True, False, False, 16, "bf16", False, False),
+    ("+ torch.compile network", True, False, True, 16, "bf16", False, False),
+    ("+ batch 32", True, False, True, 32, "bf16", False, False),
+    ("eager, batch 32", True, False, False, 32, "bf16", False, False),
+    ("+ depthwise convolutions in fp32", True, False, False, 32, "bf16", True, False),
+    ("+ fused Adam (the training default)", True, False, False, 32, "bf16", True, True),
+    ("same, batch 16 (the cpu preset)", True, False, False, 16, "bf16", True, True),
+    ("same, fp32 throughout", True, False, False, 32, "fp32", True, True),
 )
 
 
-def measure(data, cached, dense, compiled, batch, precision, steps, warmup, size) -> float:
+def measure(data, cached, dense, compiled, batch, precision, depthwise_fp32, fused, steps,
+            warmup, size) -> float:
     cfg = replace(PRESETS["cpu"], batch_size=batch, input_size=size, precision=precision,
                   compile_model=compiled)
     torch.manual_seed(0)
     model = make_model(cfg).to(memory_format=torch.channels_last)
+    if not depthwise_fp32:  # the recipe as it was: depthwise layers in autocast's bf16 too
+        for m in model.modules():
+            if isinstance(m, DepthwiseConv2d):
+                m.__class__ = torch.nn.Conv2d
     model.train()
     step_model = torch.compile(model) if compiled else model
-    optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr)
+    optimizer = adam(model, cfg, torch.device("cpu"), fused)
     loss_fn = torch.compile(grasp_loss)
     ds = GraspDataset(data, "train", size, cfg.augment, 0, model.config.angle_classes,
                       cache=cached)

@@ -28,7 +28,7 @@ from transplanter.perception.lrgn import (
     count_parameters,
     normalise,
 )
-from transplanter.perception.mobilenet import MobileNetV2Features
+from transplanter.perception.mobilenet import DepthwiseConv2d, MobileNetV2Features
 from transplanter.perception.train import TrainConfig, train
 
 TINY = dict(drm_channels=64, branch_channels=32, shallow_channels=16, fuse_channels=32,
@@ -116,6 +116,25 @@ def test_mobilenet_names_and_size_match_torchvision():
     assert {k: tuple(v.shape[1:]) for k, v in out.items()} == {
         "s2": (16, 32, 32), "s4": (24, 16, 16), "s8": (32, 8, 8), "s16": (96, 4, 4),
         "s32": (320, 4, 4)}
+
+
+def test_depthwise_layers_run_in_fp32_inside_cpu_autocast():
+    m = MobileNetV2Features().eval()
+    depthwise = [x for x in m.modules() if isinstance(x, DepthwiseConv2d)]
+    # One depthwise layer per inverted residual block (17), none elsewhere.
+    assert len(depthwise) == 17 and all(d.groups == d.in_channels > 1 for d in depthwise)
+    d = depthwise[3]
+    plain = torch.nn.Conv2d(d.in_channels, d.out_channels, 3, d.stride, d.padding,
+                            d.dilation, d.groups, bias=False)
+    plain.load_state_dict(d.state_dict())
+    x = torch.randn(2, d.in_channels, 9, 9)
+    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):
+        fast, slow = d(x.bfloat16()), plain(x)
+    assert fast.dtype == torch.float32 and slow.dtype == torch.bfloat16
+    with torch.no_grad():
+        exact = plain(x.bfloat16().float())
+    assert torch.allclose(fast, exact, atol=1e-5)
+    assert not torch.allclose(slow.float(), exact, atol=1e-5)  # bf16 rounds the output
 
 
 def test_imagenet_loading(tmp_path):

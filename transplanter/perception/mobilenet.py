@@ -36,6 +36,22 @@ STAGE_CHANNELS = {"s2": 16, "s4": 24, "s8": 32, "s16": 96, "s32": 320}
 """Output channels of each stage."""
 
 
+class DepthwiseConv2d(nn.Conv2d):
+    """A depthwise Conv2d (groups == channels) that runs in float32 inside CPU autocast.
+
+    Why: oneDNN's bfloat16 depthwise kernels are slower than its float32 ones on the CPU, even
+    with AMX, backward most of all (2 AMX cores, batch 32, channels_last: a dilated 960-channel
+    layer at 8 x 8 takes 80 ms in bf16 and 29 ms in fp32, a strided 96-channel one at 64 x 64
+    100 and 45 ms), and a depthwise layer has too few multiply-adds for bf16 to pay. The
+    parameters are a plain Conv2d's, so checkpoints load either way."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if x.device.type == "cpu" and torch.is_autocast_enabled("cpu"):
+            with torch.autocast("cpu", enabled=False):
+                return super().forward(x.float())
+        return super().forward(x)
+
+
 class ConvBNReLU(nn.Sequential):
     """Conv2d (no bias) + BatchNorm2d + ReLU6, named 0/1/2 like torchvision's
     Conv2dNormActivation."""
@@ -43,9 +59,10 @@ class ConvBNReLU(nn.Sequential):
     def __init__(self, cin: int, cout: int, kernel: int = 3, stride: int = 1, groups: int = 1,
                  dilation: int = 1):
         padding = (kernel - 1) // 2 * dilation
+        conv = DepthwiseConv2d if groups > 1 and groups == cin == cout else nn.Conv2d
         super().__init__(
-            nn.Conv2d(cin, cout, kernel, stride, padding, dilation=dilation, groups=groups,
-                      bias=False),
+            conv(cin, cout, kernel, stride, padding, dilation=dilation, groups=groups,
+                 bias=False),
             nn.BatchNorm2d(cout),
             nn.ReLU6(inplace=True),
         )

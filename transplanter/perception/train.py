@@ -125,6 +125,15 @@ PRESETS = {
 }
 
 
+def adam(model: nn.Module, cfg: TrainConfig, dev: torch.device,
+         fused: bool = True) -> torch.optim.Adam:
+    """The run's Adam; fused (one kernel over all parameters instead of a dozen small ops per
+    tensor) on the CPU and CUDA, which torch supports there. Its state dict is the unfused
+    one's, so checkpoints resume either way."""
+    return torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay,
+                            fused=True if fused and dev.type in ("cpu", "cuda") else None)
+
+
 def make_model(cfg: TrainConfig) -> nn.Module:
     if cfg.variant == ARCHITECTURE_GRCONVNET:
         return GRConvNet(GRConvNetConfig())
@@ -261,7 +270,7 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
     torch.manual_seed(cfg.seed)
     precision = resolve_precision(cfg.precision, dev)
     model = make_model(cfg).to(dev).to(memory_format=torch.channels_last)
-    optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    optimizer = adam(model, cfg, dev)
     history: list[dict] = []
     best = -1.0
     start_epoch = 0
