@@ -6,7 +6,8 @@ full size, eager network), measured in the same run.
     .venv/bin/python benchmarks/bench_train.py --data data/train-128-r40 [--results docs/results.md]
 
 Rows: median images/s over --steps timed steps after --warmup steps (a torch.compile'd network
-compiles during its warm-up). The CPU's bf16 units are printed with the table: bf16 autocast is
+compiles during its warm-up), the rows' steps taken in turn so that a shared machine's drift
+weighs on every row alike. The CPU's bf16 units are printed with the table: bf16 autocast is
 fast only with AMX or AVX512-BF16 (transplanter.perception.precision).
 """
 
@@ -54,8 +55,9 @@ ROWS = (
 )
 
 
-def measure(data, cached, dense, compiled, batch, precision, depthwise_fp32, fused, steps,
-            warmup, size) -> float:
+def setup(data, cached, dense, compiled, batch, precision, depthwise_fp32, fused, size,
+          n_batches):
+    """One row's training step as a closure over its own model, optimiser and batches."""
     cfg = replace(PRESETS["cpu"], batch_size=batch, input_size=size, precision=precision,
                   compile_model=compiled)
     torch.manual_seed(0)
@@ -71,20 +73,33 @@ def measure(data, cached, dense, compiled, batch, precision, depthwise_fp32, fus
     ds = GraspDataset(data, "train", size, cfg.augment, 0, model.config.angle_classes,
                       cache=cached)
     order = epoch_order(0, 0, len(ds))
-    n = steps + warmup
     if cached:  # the cache is filled once per run, in the first epoch; time the later ones
-        for i in order[: n * batch]:
+        for i in order[: n_batches * batch]:
             ds.decoded(int(i))
     dev = torch.device("cpu")
-    times = []
-    for k in range(n):
-        idx = order[(k * batch) % len(ds):][:batch]
+    k = iter(range(10**9))
+
+    def step() -> float:
+        idx = order[(next(k) * batch) % len(ds):][:batch]
         t0 = time.perf_counter()
         train_step(step_model, optimizer, loss_fn, collate([ds[int(i)] for i in idx]), cfg,
                    resolve_precision(precision), dev, dense_angle=dense)
-        if k >= warmup:
-            times.append(time.perf_counter() - t0)
-    return batch / statistics.median(times)
+        return batch / (time.perf_counter() - t0)
+
+    return step
+
+
+def measure(rows, data, steps, warmup, size) -> list[float]:
+    """Median images/s of each row's steps, taken in turn (one step of every row, then the
+    next), so that a machine that slows down or speeds up meanwhile weighs on all rows alike."""
+    fns = [setup(data, *row, size, steps + warmup) for row in rows]
+    rates: list[list[float]] = [[] for _ in rows]
+    for k in range(steps + warmup):
+        for fn, r in zip(fns, rates, strict=True):
+            ips = fn()
+            if k >= warmup:
+                r.append(ips)
+    return [statistics.median(r) for r in rates]
 
 
 def main(argv=None) -> int:
@@ -105,13 +120,12 @@ def main(argv=None) -> int:
            f"{torch.get_num_threads()} threads; input {args.input_size} px")
     print(f"CPU: {cpu}")
     print(f"{'training step':<52} {'img/s':>7} {'x base':>7}")
-    base = None
+    rates = measure([row for _, *row in ROWS], args.data, args.steps, args.warmup,
+                    args.input_size)
     rows = []
-    for name, *row in ROWS:
-        ips = measure(args.data, *row, args.steps, args.warmup, args.input_size)
-        base = base or ips
-        rows.append((name, f"{ips:.2f}", f"{ips / base:.2f}"))
-        print(f"{name:<52} {ips:7.2f} {ips / base:7.2f}", flush=True)
+    for (name, *_), ips in zip(ROWS, rates, strict=True):
+        rows.append((name, f"{ips:.2f}", f"{ips / rates[0]:.2f}"))
+        print(f"{name:<52} {ips:7.2f} {ips / rates[0]:7.2f}", flush=True)
     if args.results:
         write_section(args.results, "train", "\n\n".join([
             provenance(["python", "benchmarks/bench_train.py", "--data", args.data]),
