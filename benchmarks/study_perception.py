@@ -122,16 +122,18 @@ def main(argv=None) -> int:
         print(f"study: dataset folders missing: {', '.join(sorted(set(missing)))} "
               "(render them with `make data`)", file=sys.stderr)
         return 2
-    rows = []
     for name in args.arms:
-        rows.append(row(run_arm(name, args.out, not args.no_progress)))
-        print(" | ".join(str(c) for c in rows[-1]), flush=True)
-    text = table(HEADER, rows)
+        print(" | ".join(str(c) for c in row(run_arm(name, args.out, not args.no_progress))),
+              flush=True)
+    # The table holds every finished arm of the study folder, run now or in an earlier session.
+    done = [name for name in ARMS if (args.out / name / "study.json").is_file()]
+    text = table(HEADER, [row(json.loads((args.out / name / "study.json").read_text()))
+                          for name in done])
     print(text)
     if args.card:
         write_section(args.card, "study", "\n\n".join([
             provenance(["python", "benchmarks/study_perception.py", "--out", str(args.out),
-                        "--arms", *args.arms]), text]))
+                        "--arms", *done]), text]))
         print(f"study: {args.card} (section study)")
     return 0
 
