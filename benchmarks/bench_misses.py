@@ -1,0 +1,138 @@
+"""Where LRGN's misses come from, on a held-out dataset folder: shifted labels, and each part of
+the grasp in turn replaced by the label's.
+
+    .venv/bin/python benchmarks/bench_misses.py --weights models/lrgn/weights.pt
+        --data data/test-128-r40 [--png runs/misses.png]
+
+The oracle (sim.labels) anchors its grasp at the stem base, and moves it along the cotyledon
+axis when the fingers there would touch a leaf or a stem; the label's reference grasp then lies
+a few millimetres from the stem. Table 1 scores the best candidate (Jaccard 0.25, both protocols
+of perception/evaluate.py) on the seedlings whose reference grasp lies within SHIFT_MM of the
+stem base and on the others. Table 2 replaces the candidate's point, angle or width by the
+label's (or the width by a constant) and scores again: how much each part costs. --png draws
+the shifted labels the network missed: the label's grasp rectangle green, the network's red,
+the stem base a blue dot, the label's region tinted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+from results_page import table  # noqa: E402
+
+from planning.atomic import write_bytes_atomic  # noqa: E402
+from planning.rectangle import grasp_rectangle  # noqa: E402
+from sim.dataset import crop_grid, png_bytes  # noqa: E402
+from transplanter.perception.data import load_image, read_manifest  # noqa: E402
+from transplanter.perception.detector import GraspDetector  # noqa: E402
+from transplanter.perception.evaluate import (  # noqa: E402
+    best_jaccard,
+    detect_split,
+    reference_truths,
+    region_truths,
+)
+
+SHIFT_MM = 1.0
+"""A reference grasp farther than this from the stem base (tray frame) counts as shifted."""
+
+
+def shift_mm(label: dict) -> float:
+    """Distance (mm, tray frame) from the stem base to the label's reference grasp point."""
+    u, v, phi, w = label["grasp"]
+    x, y, _, _ = label["crop_frame"].grasp_to_tray(u, v, phi, w)
+    return float(np.hypot(1e3 * x - label["stem_xy_mm"][0], 1e3 * y - label["stem_xy_mm"][1]))
+
+
+def hit(grasp, label: dict) -> tuple[bool, bool]:
+    """(reference, region) hits of one grasp at Jaccard 0.25."""
+    return (best_jaccard(grasp, reference_truths(label)) > 0.25,
+            best_jaccard(grasp, region_truths(label)) > 0.25)
+
+
+def pct(hits: list[bool]) -> str:
+    return f"{100 * np.mean(hits):.1f} %" if hits else "n/a"
+
+
+def substituted(cand, label: dict, part: str, width: float) -> tuple:
+    """The candidate's grasp with the label's point, angle or width (or a constant width)."""
+    u, v, phi, w = cand.grasp
+    gu, gv, gphi, gw = label["grasp"]
+    return {"none": (u, v, phi, w), "point": (gu, gv, phi, w), "angle": (u, v, gphi, w),
+            "width": (u, v, phi, gw), "point + width": (gu, gv, phi, gw),
+            "angle + width": (u, v, gphi, gw), "constant width": (u, v, phi, width)}[part]
+
+
+def draw(image: np.ndarray, label: dict, cand) -> np.ndarray:
+    out = image.copy()
+    region = np.asarray(label["region"], bool)
+    out[region] = (0.6 * out[region] + 0.4 * np.array([60, 200, 60])).astype(np.uint8)
+    for grasp, colour in ((label["grasp"], (0, 200, 0)), (cand.grasp, (230, 30, 30))):
+        pts = np.rint(grasp_rectangle(*grasp)).astype(np.int32)
+        cv2.polylines(out, [pts], True, colour, 2, cv2.LINE_AA)
+    stem = np.rint(label["crop_frame"].to_crop(np.asarray(label["stem_xy_mm"]) / 1e3))
+    cv2.circle(out, (int(stem.ravel()[0]), int(stem.ravel()[1])), 5, (40, 60, 255), -1)
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--weights", default="models/lrgn/weights.pt")
+    ap.add_argument("--data", type=Path, required=True, help="a held-out dataset folder")
+    ap.add_argument("--png", type=Path, help="write the missed shifted labels here (PNG)")
+    ap.add_argument("--tiles", type=int, default=12, help="crops in the PNG (default 12)")
+    args = ap.parse_args(argv)
+    if not (args.data / "manifest.csv").is_file():
+        print(f"bench_misses: {args.data} is not a dataset folder (make data)", file=sys.stderr)
+        return 2
+    if args.png is not None and args.png.suffix.lower() != ".png":
+        print(f"bench_misses: --png must name a .png file, got {args.png}", file=sys.stderr)
+        return 2
+    detections, labels, empties = detect_split(GraspDetector(args.weights), args.data, "all",
+                                               progress=True)
+    samples = read_manifest(args.data, "all")
+    seedlings = [(d, lab, s) for d, lab, s, e in zip(detections, labels, samples, empties,
+                                                     strict=True) if not e]
+    shifts = np.array([shift_mm(lab) for _, lab, _ in seedlings])
+    found = [not d.empty and d.best is not None for d, _, _ in seedlings]
+    scored = [hit(d.best.grasp, lab) if ok else (False, False)
+              for (d, lab, _), ok in zip(seedlings, found, strict=True)]
+    groups = (("all", np.ones(len(seedlings), bool)),
+              (f"reference within {SHIFT_MM:g} mm of the stem base", shifts < SHIFT_MM),
+              ("shifted by the oracle", shifts >= SHIFT_MM))
+    rows1 = [(name, int(sel.sum()), f"{np.median(shifts[sel]):.1f}" if sel.any() else "n/a",
+              pct([scored[i][0] for i in np.flatnonzero(sel)]),
+              pct([scored[i][1] for i in np.flatnonzero(sel)])) for name, sel in groups]
+    print(f"{args.weights} on {args.data} ({len(seedlings)} seedlings, "
+          f"{len(seedlings) - sum(found)} called empty):")
+    print(table(("seedlings", "count", "median shift (mm)", "reference 0.25", "region 0.25"),
+                rows1))
+    width = float(np.median([lab["grasp"][3] for _, lab, _ in seedlings]))
+    rows2 = []
+    for part in ("none", "point", "angle", "width", "point + width", "angle + width",
+                 "constant width"):
+        hits = [hit(substituted(d.best, lab, part, width), lab) if ok else (False, False)
+                for (d, lab, _), ok in zip(seedlings, found, strict=True)]
+        name = (f"constant width {width:.0f} px (the labels' median)" if part == "constant width"
+                else f"label's {part}" if part != "none" else "as predicted")
+        rows2.append((name, pct([h[0] for h in hits]), pct([h[1] for h in hits])))
+    print(table(("best candidate", "reference 0.25", "region 0.25"), rows2))
+    if args.png is not None:
+        misses = [draw(load_image(s.image), lab, d.best)
+                  for (d, lab, s), ok, sh, sc in zip(seedlings, found, shifts, scored,
+                                                      strict=True)
+                  if ok and sh >= SHIFT_MM and not sc[0]][: args.tiles]
+        if misses:
+            write_bytes_atomic(args.png, png_bytes(crop_grid(misses, 4, tile=350)))
+            print(f"bench_misses: {len(misses)} missed shifted labels drawn in {args.png}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
