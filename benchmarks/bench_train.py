@@ -3,7 +3,8 @@ loss, backward, Adam) for the steps that make training cheaper, each against the
 was (every crop decoded and warped from its 350 px files each step, angle logits upsampled to
 full size, eager network), measured in the same run.
 
-    .venv/bin/python benchmarks/bench_train.py --data data/train-128-r40 [--results docs/results.md]
+    .venv/bin/python benchmarks/bench_train.py --data data/train-128-r40
+        [--results docs/results.md models/lrgn/MODEL_CARD.md]
 
 Rows: median images/s over --steps timed steps after --warmup steps (a torch.compile'd network
 compiles during its warm-up), the rows' steps taken in turn so that a shared machine's drift
@@ -109,7 +110,9 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=6, help="timed steps per row (default 6)")
     ap.add_argument("--warmup", type=int, default=3, help="untimed steps per row (default 3)")
     ap.add_argument("--input-size", type=int, default=128, help="network input px (default 128)")
-    ap.add_argument("--results", help="rewrite the 'train' section of this results page")
+    ap.add_argument("--results", nargs="+", default=[],
+                    help="rewrite the 'train' section of these pages (e.g. docs/results.md "
+                    "models/lrgn/MODEL_CARD.md)")
     args = ap.parse_args(argv)
     if not os.path.isfile(os.path.join(args.data, "manifest.csv")):
         print(f"bench_train: {args.data} is not a dataset folder; make one with `transplanter "
@@ -126,12 +129,13 @@ def main(argv=None) -> int:
     for (name, *_), ips in zip(ROWS, rates, strict=True):
         rows.append((name, f"{ips:.2f}", f"{ips / rates[0]:.2f}"))
         print(f"{name:<52} {ips:7.2f} {ips / rates[0]:7.2f}", flush=True)
-    if args.results:
-        write_section(args.results, "train", "\n\n".join([
-            provenance(["python", "benchmarks/bench_train.py", "--data", args.data]),
-            f"CPU: {cpu}; median of {args.steps} steps after {args.warmup}.",
-            table(("training step", "images/s", "x as before"), rows)]))
-        print(f"results: {args.results} (section train)")
+    text = "\n\n".join([
+        provenance(["python", "benchmarks/bench_train.py", "--data", args.data]),
+        f"CPU: {cpu}; median of {args.steps} steps after {args.warmup}.",
+        table(("training step", "images/s", "x as before"), rows)])
+    for page in args.results:
+        write_section(page, "train", text)
+        print(f"results: {page} (section train)")
     return 0
 
 
