@@ -79,9 +79,7 @@ def run(args) -> int:
         cfg = None
     else:
         cfg = replace(PRESETS[args.preset or "cpu"], **overrides)
-        if args.region_positive is not None:
-            if not args.region_positive >= 0.0:
-                raise UsageError(f"--region-positive must be >= 0, got {args.region_positive}")
+        if args.region_positive is not None:  # LossWeights refuses a negative weight
             cfg = replace(cfg, loss=replace(cfg.loss, region_positive=args.region_positive))
     entry = train(args.data, args.out, cfg, resume=args.resume, force=args.force,
                   progress=not args.no_progress, max_batches=args.max_batches,
