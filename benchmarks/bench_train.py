@@ -15,6 +15,7 @@ fast only with AMX or AVX512-BF16 (transplanter.perception.precision).
 from __future__ import annotations
 
 import argparse
+import itertools
 import os
 import statistics
 import sys
@@ -78,7 +79,7 @@ def setup(data, cached, dense, compiled, batch, precision, depthwise_fp32, fused
         for i in order[: n_batches * batch]:
             ds.decoded(int(i))
     dev = torch.device("cpu")
-    k = iter(range(10**9))
+    k = itertools.count()
 
     def step() -> float:
         idx = order[(next(k) * batch) % len(ds):][:batch]
