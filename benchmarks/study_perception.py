@@ -38,6 +38,7 @@ EPOCHS, BATCHES = 8, 96  # the budget: EPOCHS x BATCHES batches of the preset's 
 SHIPPED = "models/lrgn/weights.pt"
 R40 = ["data/train-128-r40"]
 MIXED = ["data/train-128-r40", "data/train-72-r40", "data/train-50-r40", "data/train-32-r40"]
+S3000 = ["data/train-128-r15-s3000"]  # relabelled: `transplanter dataset --out D --relabel`
 TEST = ["data/test-128-r40", "data/test-72-r40", "data/test-50-r40", "data/test-32-r40"]
 
 # name: (lever against the reference arm, reference arm, data, TrainConfig overrides)
@@ -51,6 +52,10 @@ ARMS = {
                       "base", ["data/train-128-r15"],
                       dict(init=SHIPPED, lr=5e-4,
                            loss=LossWeights(mask="support", region_positive=0.05))),
+    "s3000": ("60 new trays, warm from the long run's weights", "base", S3000,
+              dict(init=SHIPPED, lr=5e-4)),
+    "s3000-quality": ("graded quality target", "s3000", S3000,
+                      dict(init=SHIPPED, lr=5e-4, target="quality")),
     "scratch-lrgn": ("from scratch", "r40", R40, dict(lr=1e-3)),
     "scratch-grconvnet": ("GR-ConvNet instead of LRGN", "scratch-lrgn", R40,
                           dict(lr=1e-3, variant="grconvnet")),

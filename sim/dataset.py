@@ -4,9 +4,10 @@ Layout of a dataset directory DIR (every file written atomically):
 
     DIR/dataset.json          what the directory holds (tray type, seed, world, camera and
                               scene configs, crop size and margin); other settings are refused
-    DIR/trays/t0003.json      tray 3: its seed, world config, X_WT, camera model, crop plane and
-                              its samples with the SHA-1 of each file; written LAST, so a tray
-                              is complete exactly when this file exists and its files match
+    DIR/trays/t0003.json      tray 3: its seed, world config, X_WT, camera model, crop plane,
+                              its samples with the SHA-1 of each file and the label keys it was
+                              labelled with; written LAST, so a tray is complete exactly when
+                              this file exists and its files match
     DIR/images/<id>.png       the 350 x 350 RGB crop of sample <id> = t0003_r02c05
     DIR/labels/<id>.npz       region (bool), angle (float32 rad, NaN outside the region), width
                               (float32 crop px), stem_xy_mm, leaf_axis_deg, wall_distance_mm
@@ -15,6 +16,8 @@ Layout of a dataset directory DIR (every file written atomically):
                               grasp maps back to the tray frame: CropFrame.from_dict),
                               support (bool, the seedling's skeleton: sim.labels) and
                               region_clear (bool: every grasp of the region is collision-free)
+                              and quality (float16, the graded target of sim.labels.quality_map;
+                              datasets labelled before it have none: `relabel_dataset`)
     DIR/manifest.csv          one row per sample of the complete trays (MANIFEST_COLUMNS)
     DIR/preview.png           with preview=True: crops with their labels drawn
 
@@ -43,7 +46,7 @@ import numpy as np
 
 from planning import config as config_io
 from planning.atomic import write_bytes_atomic, write_text_atomic
-from planning.frames import CropFrame, image_direction
+from planning.frames import CameraModel, CropFrame, image_direction
 from planning.label_file import label_bytes, read_label
 from sim.camera import CameraConfig
 from sim.crops import crop_frames, cut_crops
@@ -58,8 +61,8 @@ MANIFEST_COLUMNS = (
     "tray_seed", "stem_x_mm", "stem_y_mm", "leaf_axis_deg", "wall_distance_mm",
 )
 LABEL_KEYS = (
-    "region", "angle", "width", "stem_xy_mm", "leaf_axis_deg", "wall_distance_mm", "grasp",
-    "empty", "row", "col", "crop_frame", "support", "region_clear",
+    "region", "quality", "angle", "width", "stem_xy_mm", "leaf_axis_deg", "wall_distance_mm",
+    "grasp", "empty", "row", "col", "crop_frame", "support", "region_clear",
 )
 VAL_EVERY = 5  # tray i is in the validation split when i % VAL_EVERY == VAL_EVERY - 1
 
@@ -397,8 +400,64 @@ def _render_tray(out: Path, tray: int, spec: DatasetSpec, renderer: TrayRenderer
         "crop": {"size": spec.crop_size, "margin": spec.crop_margin,
                  "plane_z": crops[0].frame.plane_z},
         "samples": samples,
+        "label_keys": list(LABEL_KEYS),
     }
     # The record goes last: its presence marks the tray complete.
+    write_text_atomic(out / "trays" / f"t{tray:04d}.json", json.dumps(record, indent=1) + "\n")
+
+
+def relabel_dataset(out: str | Path, progress: bool = True, workers: int = 2) -> tuple[int, int]:
+    """Label every complete tray of the dataset in `out` again with this code (sim.labels),
+    keeping its images: each tray is grown from its recorded seed, its labels are computed and
+    written, and its record (with the new SHA-1s, written last) marks it relabelled with
+    LABEL_KEYS, so an interrupted run resumes and a finished tray is skipped. Labels change only
+    by what this code adds (e.g. `quality`): a tray whose regrown stems differ from its labels'
+    (a dataset of an older world model) is refused with a one-line ValueError before anything of
+    it is written. Returns (trays relabelled now, trays skipped as done)."""
+    from tqdm import tqdm
+
+    out = Path(out)
+    try:
+        have = json.loads((out / "dataset.json").read_text())
+        world = world_config_from_dict(have["world"])
+    except (OSError, ValueError, KeyError) as e:
+        raise ValueError(f"{out}: not a dataset this code can label again ({e})") from None
+    spec = DatasetSpec(seed=int(have["seed"]), world=world, crop_size=int(have["crop_size"]),
+                       crop_margin=float(have["crop_margin"]))
+    records = [r for p in sorted((out / "trays").glob("t*.json"))
+               if (r := _tray_record(out, int(p.stem[1:]))) is not None]
+    todo = [r for r in records if r.get("label_keys") != list(LABEL_KEYS)]
+    bar = tqdm(total=len(todo), unit="tray", desc="relabel", disable=not progress)
+    with ProcessPoolExecutor(max(workers, 1),
+                             mp_context=multiprocessing.get_context("spawn")) as pool:
+        futures = [pool.submit(label_tray, spec, r["tray"], CameraModel.from_dict(r["camera"]))
+                   for r in todo]
+        for record, future in zip(todo, futures, strict=True):
+            _write_relabelled(out, record, future.result())
+            bar.update(1)
+    bar.close()
+    write_manifest(out)
+    return len(todo), len(records) - len(todo)
+
+
+def _write_relabelled(out: Path, record: dict, files: list[LabelFile]) -> None:
+    by_id = {s["sample_id"]: s for s in record["samples"]}
+    tray = record["tray"]
+    written = []
+    for row, col, data, manifest_row in files:
+        sid = sample_id(tray, row, col)
+        was = by_id[sid]
+        stem, now = (was["stem_x_mm"], was["stem_y_mm"]), (manifest_row["stem_x_mm"],
+                                                           manifest_row["stem_y_mm"])
+        if stem != now:
+            raise ValueError(f"{out}: tray {tray} grows differently with this code (the stem of "
+                             f"{sid} was at {stem} mm, now {now}); its labels cannot be made "
+                             "again: render a new dataset")
+        written.append((sid, data))
+    for sid, data in written:
+        write_bytes_atomic(out / "labels" / f"{sid}.npz", data)
+        by_id[sid]["label_sha1"] = _sha1(data)
+    record["label_keys"] = list(LABEL_KEYS)
     write_text_atomic(out / "trays" / f"t{tray:04d}.json", json.dumps(record, indent=1) + "\n")
 
 

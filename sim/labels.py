@@ -179,6 +179,8 @@ def wall_distance(world: TrayWorld, row: int, col: int) -> float:
 def dense_labels(world: TrayWorld, row: int, col: int, crop: CropFrame) -> dict:
     """AFFGA-style dense labels of one cell crop, from the oracle grasp.
 
+    quality: (size, size) float16, the graded target of `quality_map` (the region itself when
+    even the oracle is a last resort);
     region: (size, size) bool, the crop pixels whose tray point (on the crop's plane) is within
     `label_region_radius` of the oracle grasp point and from which the oracle grasp (same phi,
     w) is still collision-free (the whole disc when even the oracle is a last resort); angle:
@@ -199,7 +201,8 @@ def dense_labels(world: TrayWorld, row: int, col: int, crop: CropFrame) -> dict:
     grasp = world.oracle_grasp(row, col)
     if seedling is None or grasp is None:
         nan2 = np.full(2, np.nan)
-        return {"region": region, "angle": angle, "width": width, "stem_xy_mm": nan2,
+        return {"region": region, "quality": np.zeros((size, size), np.float16),
+                "angle": angle, "width": width, "stem_xy_mm": nan2,
                 "leaf_axis_deg": np.float64(np.nan), "wall_distance_mm": np.float64(np.nan),
                 "grasp": np.full(4, np.nan), "support": np.zeros((size, size), bool),
                 "region_clear": np.bool_(False)}
@@ -224,6 +227,8 @@ def dense_labels(world: TrayWorld, row: int, col: int, crop: CropFrame) -> dict:
     width[region] = w_px
     return {
         "region": region,
+        "quality": (quality_map(world, row, col, crop, grasp) if region_clear
+                    else region.astype(np.float16)),
         "angle": angle,
         "width": width,
         "stem_xy_mm": 1e3 * seedling.stem_base[:2].astype(float),
@@ -233,6 +238,55 @@ def dense_labels(world: TrayWorld, row: int, col: int, crop: CropFrame) -> dict:
         "support": seedling_support(seedling, crop, (u, v)),
         "region_clear": np.bool_(region_clear),
     }
+
+
+QUALITY_RADIUS = 0.009
+"""Reach (m) of `quality_map` around the stem base: the oracle's largest shift along the
+cotyledon axis (8 mm, planning.placement.V_SHIFTS) and a little more."""
+
+QUALITY_SIGMA = 0.003
+"""Fall-off (m) of `quality_map` with the distance from the stem base."""
+
+QUALITY_STEP = 2
+"""Crop pixels between the points `quality_map` tests (each takes the value of its block)."""
+
+
+def quality_map(world: TrayWorld, row: int, col: int, crop: CropFrame, grasp: Grasp
+                ) -> np.ndarray:
+    """(size, size) float16: a graded grasp target (GG-CNN's quality map, made from the oracle).
+    At each crop pixel within QUALITY_RADIUS of the stem base from which the oracle grasp (same
+    phi and w) is collision-free (`shifted_grasps_clear`, on a QUALITY_STEP grid),
+    exp(-d^2 / (2 QUALITY_SIGMA^2)) with d its distance to the stem base; 0 elsewhere.
+
+    Why: the oracle moves 4 in 10 grasps along the cotyledon axis, off the stem base, where the
+    fingers there would touch a leaning stem or a leaf. A binary disc around that one point asks
+    the network for a decision it does not learn (it keeps the fingers at the stem base, see
+    models/lrgn/MODEL_CARD.md). This target is local instead: "is a grasp from here clear, and
+    how near the stem base is it", both of which the crop shows; its peak is the clear
+    placement nearest the stem base, which is where the oracle's grasp lies (median 0.2 mm)."""
+    size = crop.size
+    out = np.zeros((size, size), np.float16)
+    seedling = world.seedling(row, col)
+    stem = seedling.stem_base[:2]
+    su, sv = crop.to_crop(stem[None].astype(float))[0]
+    r_px = QUALITY_RADIUS / crop.metres_per_pixel(np.array([su, sv])) + 2.0
+    a0, a1 = max(int(math.floor(su - r_px)), 0), min(int(math.ceil(su + r_px)) + 1, size)
+    b0, b1 = max(int(math.floor(sv - r_px)), 0), min(int(math.ceil(sv + r_px)) + 1, size)
+    if a0 >= a1 or b0 >= b1:
+        return out
+    step = QUALITY_STEP
+    aa, bb = np.meshgrid(np.arange(a0, a1, step) + 0.5 * (step - 1),
+                         np.arange(b0, b1, step) + 0.5 * (step - 1))
+    xy = crop.to_tray(np.stack([aa, bb], axis=-1))
+    d = np.hypot(xy[..., 0] - stem[0], xy[..., 1] - stem[1])
+    near = d <= QUALITY_RADIUS
+    q = np.zeros(d.shape)
+    if near.any():
+        clear = shifted_grasps_clear(world, row, col, grasp, xy[near])
+        q[near] = np.where(clear, np.exp(-0.5 * (d[near] / QUALITY_SIGMA) ** 2), 0.0)
+    block = np.repeat(np.repeat(q, step, axis=0), step, axis=1)
+    out[b0:b1, a0:a1] = block[: b1 - b0, : a1 - a0]
+    return out
 
 
 SUPPORT_RADIUS = 0.002

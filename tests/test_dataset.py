@@ -8,11 +8,13 @@ from __future__ import annotations
 
 import csv
 import hashlib
+import json
 import shutil
 
 import numpy as np
 import pytest
 
+from planning.label_file import label_bytes
 from sim.dataset import (
     LABEL_KEYS,
     MANIFEST_COLUMNS,
@@ -21,6 +23,7 @@ from sim.dataset import (
     read_image,
     read_label,
     read_manifest,
+    relabel_dataset,
     sample_id,
     split_of,
     tray_seed,
@@ -211,3 +214,57 @@ def test_one_label_format_for_writer_and_readers(tmp_path):
     path.write_bytes(b"not a label")
     with pytest.raises(ValueError, match="cannot read label"):
         load_label(path)
+
+
+def _as_labelled_before_quality(out, tray: int) -> None:
+    """Make tray `tray` of `out` look like a dataset labelled before the `quality` map: its
+    label files without it, its record (with their SHA-1s) without label_keys."""
+    path = out / "trays" / f"t{tray:04d}.json"
+    record = json.loads(path.read_text())
+    for s in record["samples"]:
+        npz = out / "labels" / f"{s['sample_id']}.npz"
+        arrays = read_label(npz)
+        del arrays["quality"]
+        data = label_bytes(arrays)
+        npz.write_bytes(data)
+        s["label_sha1"] = hashlib.sha1(data).hexdigest()
+    del record["label_keys"]
+    path.write_text(json.dumps(record, indent=1) + "\n")
+
+
+def test_relabel_adds_the_new_labels_and_keeps_the_images(built, tmp_path):
+    out, renderer, _, _ = built
+    old = tmp_path / "old"
+    shutil.copytree(out, old)
+    _as_labelled_before_quality(old, 1)
+    images = {p.name: _digest(p) for p in (old / "images").glob("*.png")}
+    assert relabel_dataset(old, progress=False, workers=1) == (1, 1)
+    # The labels this code writes, byte for byte, and records a build takes as complete.
+    for p in (out / "labels").glob("*.npz"):
+        assert _digest(old / "labels" / p.name) == _digest(p), p.name
+    assert {p.name: _digest(p) for p in (old / "images").glob("*.png")} == images
+    summary = build_dataset(old, 2, SPEC, progress=False, renderer=renderer)
+    assert (summary.rendered, summary.repaired, summary.skipped) == (0, 0, 2)
+    assert relabel_dataset(old, progress=False, workers=1) == (0, 2)
+
+
+def test_relabel_refuses_a_tray_that_grows_differently(built, tmp_path):
+    out, _, _, _ = built
+    old = tmp_path / "old"
+    shutil.copytree(out, old)
+    _as_labelled_before_quality(old, 1)
+    path = old / "trays" / "t0001.json"
+    record = json.loads(path.read_text())
+    seedling = next(s for s in record["samples"] if s["stem_x_mm"] != "nan")
+    seedling["stem_x_mm"] = "0.1234"  # the stem the image shows, not the one this code grows
+    path.write_text(json.dumps(record))
+    labels = {p.name: _digest(p) for p in (old / "labels").glob("*.npz")}
+    with pytest.raises(ValueError, match="grows differently"):
+        relabel_dataset(old, progress=False, workers=1)
+    assert {p.name: _digest(p) for p in (old / "labels").glob("*.npz")} == labels
+
+
+def test_cli_relabel_needs_a_dataset_folder(tmp_path, capsys):
+    assert main(["dataset", "--out", str(tmp_path), "--relabel"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "dataset.json" in err

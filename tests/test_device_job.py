@@ -33,6 +33,14 @@ def test_pack_is_a_dataset_at_the_input_size(tmp_path):
         assert torch.equal(x["region"], y["region"]) and x["empty"] == y["empty"]
         assert torch.equal(x["angle_bin"], y["angle_bin"])
         assert (x["image"].float() - y["image"].float()).abs().mean() < 4.0  # JPEG
+    # The graded quality map travels too (float16, resized once).
+    a = GraspDataset(src, "val", 48, target="quality")
+    b = GraspDataset(tmp_path / "pack", "val", 48, target="quality")
+    for i in range(len(a)):
+        x, y = a[i], b[i]
+        assert torch.allclose(x["region"], y["region"], atol=2e-3)
+        assert torch.equal(x["angle_bin"], y["angle_bin"])
+        assert x["empty"] or x["region"].max() > 0.5
     with pytest.raises(ValueError, match="not empty"):
         pack([src], tmp_path / "pack", input_size=48)
     with pytest.raises(ValueError, match="max-mib"):

@@ -17,7 +17,7 @@ import torch.nn.functional as F
 from planning.frames import CameraModel, CropFrame, image_angle
 from planning.grasp import angle_distance
 from transplanter.perception import encoding
-from transplanter.perception.data import GraspDataset, read_manifest
+from transplanter.perception.data import QUALITY_FLOOR, GraspDataset, read_manifest
 from transplanter.perception.detector import GraspDetector
 from transplanter.perception.evaluate import score_detections
 from transplanter.perception.loss import LossWeights, angle_bce, bce_with_logits, grasp_loss
@@ -66,7 +66,20 @@ def draw_cell(size: int, rng: np.random.Generator, empty: bool):
     return img, region, angle, width, (float(c[0]), float(c[1]), float(phi), w), support > 0
 
 
-def write_dataset(root, n_train=8, n_val=4, size=64, seed=0, empty_every=4, with_support=True):
+def quality_of(region: np.ndarray, grasp) -> np.ndarray:
+    """A graded target like sim.labels.quality_map: 1 at the grasp point, falling off over twice
+    the region's radius."""
+    size = region.shape[0]
+    if not region.any():
+        return np.zeros(region.shape, np.float16)
+    yy, xx = np.mgrid[:size, :size]
+    r2 = (xx - grasp[0]) ** 2 + (yy - grasp[1]) ** 2
+    q = np.exp(-0.5 * r2 / (size / 16) ** 2) * (r2 <= (size / 8) ** 2)
+    return q.astype(np.float16)
+
+
+def write_dataset(root, n_train=8, n_val=4, size=64, seed=0, empty_every=4, with_support=True,
+                  with_quality=True):
     rng = np.random.default_rng(seed)
     (root / "images").mkdir(parents=True)
     (root / "labels").mkdir()
@@ -84,6 +97,7 @@ def write_dataset(root, n_train=8, n_val=4, size=64, seed=0, empty_every=4, with
             wall_distance_mm=np.float32(np.nan if empty else (1.0 if i % 2 else 10.0)),
             grasp=np.array(grasp, np.float64), crop_frame=json.dumps(frame.to_dict()),
             **({"support": support} if with_support else {}),
+            **({"quality": quality_of(region, grasp)} if with_quality else {}),
         )
         rows.append(dict(sample_id=sid, tray=i // 4, row=i % 4, col=0, empty=int(empty),
                          split="train" if i < n_train else "val", image=f"images/{sid}.png",
@@ -298,6 +312,38 @@ def test_support_targets_carry_the_augmented_reference_grasp(dataset):
     assert seen > 10
 
 
+def test_quality_target_is_graded_and_carries_the_reference_grasp(dataset):
+    ds = GraspDataset(dataset, "train", 48, encoding.AugmentConfig(), seed=3, target="quality")
+    graded = 0
+    for epoch in range(3):
+        ds.set_epoch(epoch)
+        for i in range(len(ds)):
+            item = ds[i]
+            q, bins = item["region"], item["angle_bin"]
+            if item["empty"]:
+                assert (q == 0).all() and (bins == -1).all()
+                continue
+            assert q.max() <= 1.0 and q.min() >= 0.0
+            graded += bool(((q > 0.1) & (q < 0.9)).any())
+            on = q > QUALITY_FLOOR
+            # The reference grasp's one bin and width where the map is above its floor (the
+            # support band carries the same augmented grasp), nothing elsewhere.
+            assert on.any() and torch.equal(bins >= 0, on)
+            assert len(torch.unique(bins[on])) == 1 and len(torch.unique(item["width"][on])) == 1
+            assert (item["width"][~on] == 0).all()
+            assert int(bins[on][0]) == int(item["support_bin"][item["support_bin"] >= 0][0])
+    assert graded >= 10
+    with pytest.raises(ValueError, match="target"):
+        GraspDataset(dataset, "train", 48, target="disc")
+
+
+def test_quality_target_refuses_labels_without_it(tmp_path):
+    old = write_dataset(tmp_path / "old", with_quality=False)
+    ds = GraspDataset(old, "train", 48, target="quality")
+    with pytest.raises(ValueError, match="--relabel"):
+        ds[0]
+
+
 # --- loss and training -----------------------------------------------------------------------
 
 def test_loss_matches_dense_bce():
@@ -321,9 +367,10 @@ def test_loss_matches_dense_bce():
     assert torch.allclose(terms["loss"], expected)
 
 
-def test_a_few_steps_drive_the_loss_down(dataset):
+@pytest.mark.parametrize("target", ["region", "quality"])
+def test_a_few_steps_drive_the_loss_down(dataset, target):
     torch.manual_seed(0)
-    ds = GraspDataset(dataset, "train", 48)
+    ds = GraspDataset(dataset, "train", 48, target=target)
     batch = [ds[i] for i in range(4)]
     x = normalise(torch.stack([b["image"] for b in batch]))
     targets = [torch.stack([b[k] for b in batch]) for k in ("region", "angle_bin", "width")]
@@ -367,6 +414,17 @@ def test_support_recipe_refuses_labels_without_support(tmp_path, tiny_variant):
     with pytest.raises(ValueError, match="no 'support' mask"):
         train(old, tmp_path / "run", _tiny_cfg(loss=LossWeights(mask="support")),
               progress=False)
+    assert not (tmp_path / "run" / "checkpoint.pt").exists()
+
+
+def test_quality_recipe_refuses_labels_without_it(tmp_path, tiny_variant, capsys):
+    from transplanter.cli import main
+
+    old = write_dataset(tmp_path / "old", with_quality=False)
+    rc = main(["train", "--data", str(old), "--out", str(tmp_path / "run"), "--target",
+               "quality", "--no-progress"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1 and "--relabel" in err
     assert not (tmp_path / "run" / "checkpoint.pt").exists()
 
 

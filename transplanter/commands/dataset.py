@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
@@ -25,16 +27,20 @@ def register(subparsers) -> None:
                    "are used")
     p.add_argument("--preview", action="store_true",
                    help="also write preview.png: crops with their labels drawn")
+    p.add_argument("--relabel", action="store_true",
+                   help="label the trays already in --out again with this code, keeping their "
+                   "images (e.g. to add the graded `quality` target to an older dataset); "
+                   "resumable; only --out is used")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
-    from pathlib import Path
-
     from sim.trays import TRAY_TYPES
     from transplanter.cli import UsageError
     from transplanter.scenario import default_scenario, load_scenario
 
+    if args.relabel:
+        return relabel(Path(args.out))
     if args.trays < 1:
         raise UsageError(f"--trays {args.trays}: must be >= 1")
     if args.seed is not None and args.seed < 0:
@@ -71,4 +77,19 @@ def run(args) -> int:
     print(f"  manifest: {summary.out / 'manifest.csv'}")
     if args.preview:
         print(f"  preview:  {summary.out / 'preview.png'}")
+    return 0
+
+
+def relabel(out) -> int:
+    import time
+
+    from sim.dataset import relabel_dataset
+    from transplanter.cli import UsageError
+
+    if not (out / "dataset.json").is_file():
+        raise UsageError(f"--out {out}: no dataset.json there; --relabel needs a dataset folder")
+    t0 = time.perf_counter()
+    done, skipped = relabel_dataset(out)
+    print(f"{out}: relabelled {done} trays, skipped {skipped} (done before) in "
+          f"{time.perf_counter() - t0:.1f} s")
     return 0

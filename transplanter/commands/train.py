@@ -44,6 +44,10 @@ def register(subparsers) -> None:
     p.add_argument("--region-positive", type=float,
                    help="add this weight x the region loss's mean over the labelled pixels "
                    "(perception/loss.py; default 0)")
+    p.add_argument("--target", choices=("region", "quality"),
+                   help="what the region head learns: region, the label's binary grasp region "
+                   "(default), or quality, its graded map (the clear placements near the stem "
+                   "base; older datasets need `transplanter dataset --out DIR --relabel`)")
     p.add_argument("--compile-model", action="store_true",
                    help="torch.compile the network for the training steps")
     p.add_argument("--max-batches", type=int, help=argparse.SUPPRESS)
@@ -68,6 +72,7 @@ def run(args) -> int:
         "precision": args.precision,
         "compile_model": args.compile_model or None,
         "val_every": args.val_every,
+        "target": args.target,
     }
     overrides = {k: v for k, v in overrides.items() if v is not None}
     if args.resume:

@@ -9,7 +9,8 @@ reference grasp `grasp` = (u, v, phi, w) in crop pixels (NaN for an empty cell),
 planning.frames.CropFrame).
 
 Each item is a dict: "image" uint8 (S, S, 3) at the network input size S; compact targets at
-that size (loss.py): "region" float (S, S), "angle_bin" int64 (S, S), "width" float (S, S),
+that size (loss.py): "region" float (S, S) (the binary region, or the graded map with
+target "quality": TARGETS), "angle_bin" int64 (S, S), "width" float (S, S),
 and along the seedling's skeleton (the label's optional `support` mask, sim.labels; loss mask
 "support") "support_bin" int64 (S, S), the bin of the reference grasp there and -1 elsewhere,
 and "support_width" float (S, S), its width / omega there and 0 elsewhere;
@@ -36,6 +37,11 @@ from transplanter.perception import encoding
 from transplanter.perception.encoding import AugmentConfig
 
 SPLITS = ("train", "val", "all")
+TARGETS = ("region", "quality")
+"""What the region head is trained toward: "region", the label's binary grasp region (AFFGA-Net);
+"quality", the label's graded `quality` map (sim.labels.quality_map, GG-CNN style), with the
+angle and width targets (the reference grasp's) wherever it exceeds QUALITY_FLOOR."""
+QUALITY_FLOOR = 0.05
 EDGE_PX = 15.0
 """A seedling whose stem lies within this many crop pixels of the cell wall counts as 'edge'
 (the paper reports a 3.2% accuracy drop there)."""
@@ -126,7 +132,10 @@ class GraspDataset(Dataset):
 
     def __init__(self, data_dirs: str | Path | list, split: str = "train", input_size: int = 350,
                  augment: AugmentConfig | None = None, seed: int = 0,
-                 angle_classes: int = encoding.ANGLE_CLASSES, cache: bool = False):
+                 angle_classes: int = encoding.ANGLE_CLASSES, cache: bool = False,
+                 target: str = "region"):
+        if target not in TARGETS:
+            raise ValueError(f"target must be one of {TARGETS}, got {target!r}")
         dirs = [data_dirs] if isinstance(data_dirs, (str, Path)) else list(data_dirs)
         self.samples = [s for d in dirs for s in read_manifest(d, split)]
         if not self.samples:
@@ -137,6 +146,7 @@ class GraspDataset(Dataset):
         self.seed = seed
         self.epoch = 0
         self.angle_classes = angle_classes
+        self.target = target
         self._cache: dict[int, dict] | None = {} if cache else None
 
     def set_epoch(self, epoch: int) -> None:
@@ -149,8 +159,9 @@ class GraspDataset(Dataset):
     def decoded(self, index: int) -> dict:
         """Sample `index` at the input size S, not augmented: "image" uint8 (S, S, 3),
         "region" bool, "angle" float32 rad (NaN outside), "width" float32 input px, "support"
-        bool (or None), each (S, S); "grasp_in" the reference grasp in input px (NaN when
-        empty); "grasp" (4,) in crop px; "empty", "edge"."""
+        bool (or None), "quality" float32 (None unless target "quality"), each (S, S);
+        "grasp_in" the reference grasp in input px (NaN when empty); "grasp" (4,) in crop px;
+        "empty", "edge"."""
         if self._cache is not None and index in self._cache:
             return self._cache[index]
         s = self.samples[index]
@@ -165,12 +176,19 @@ class GraspDataset(Dataset):
                                                     label["width"], A, size)
         grasp = np.asarray(label.get("grasp", [np.nan] * 4), dtype=np.float64).reshape(4)
         support = label.get("support")
+        quality = None
+        if self.target == "quality":
+            if "quality" not in label:
+                raise ValueError(f"{s.label}: no 'quality' map, which target 'quality' trains "
+                                 "on: add it with `transplanter dataset --out DIR --relabel`")
+            quality = _warp_soft(label["quality"], A, size)
         out = {
             "image": encoding.resize_image(image, size),
             "region": region,
             "angle": angle,
             "width": width,
             "support": None if support is None else _warp_mask(support, A, size),
+            "quality": quality,
             "grasp_in": (np.asarray(encoding.transform_grasp(grasp, A))
                          if np.isfinite(grasp).all() else np.full(4, np.nan)),
             "grasp": grasp,
@@ -185,7 +203,7 @@ class GraspDataset(Dataset):
         d = self.decoded(index)
         size = self.input_size
         image, region, angle, width = d["image"], d["region"], d["angle"], d["width"]
-        support, grasp_in = d["support"], d["grasp_in"]
+        support, grasp_in, quality = d["support"], d["grasp_in"], d["quality"]
         if self.augment is not None:
             rng = np.random.default_rng([self.seed, self.epoch, index])
             A = encoding.random_affine(rng, size, self.augment)
@@ -194,18 +212,24 @@ class GraspDataset(Dataset):
             region, angle, width = encoding.warp_labels(region, angle, width, A, size)
             if support is not None:
                 support = _warp_mask(support, A, size)
+            if quality is not None:
+                quality = _warp_soft(quality, A, size)
             if np.isfinite(grasp_in).all():
                 grasp_in = np.asarray(encoding.transform_grasp(grasp_in, A))
-        angle_bin = np.where(region, encoding.angle_bin(np.nan_to_num(angle),
-                                                        self.angle_classes), -1)
+        if quality is None:
+            angle_bin = np.where(region, encoding.angle_bin(np.nan_to_num(angle),
+                                                            self.angle_classes), -1)
+            width = np.where(region, width / encoding.WIDTH_SCALE, 0.0)
+            target = region.astype(np.float32)
+        else:  # the graded map, with the reference grasp wherever it is above the floor
+            angle_bin, width = self._support(quality > QUALITY_FLOOR, grasp_in, size)
+            target = quality
         support_bin, support_width = self._support(support, grasp_in, size)
         return {
             "image": torch.from_numpy(np.ascontiguousarray(image)),
-            "region": torch.from_numpy(region.astype(np.float32)),
+            "region": torch.from_numpy(target.astype(np.float32)),
             "angle_bin": torch.from_numpy(angle_bin.astype(np.int64)),
-            "width": torch.from_numpy(
-                np.where(region, width / encoding.WIDTH_SCALE, 0.0).astype(np.float32)
-            ),
+            "width": torch.from_numpy(width.astype(np.float32)),
             "support_bin": torch.from_numpy(support_bin),
             "support_width": torch.from_numpy(support_width),
             "grasp": torch.from_numpy(d["grasp"]),
@@ -214,11 +238,12 @@ class GraspDataset(Dataset):
             "index": index,
         }
 
-    def has_support(self) -> bool:
-        """Whether the labels carry the `support` mask (datasets rendered before it, and
-        Cornell conversions, do not); read from the first seedling's label."""
+    def labels_have(self, key: str) -> bool:
+        """Whether the labels carry `key`, e.g. the `support` mask or the `quality` map
+        (datasets rendered before them, and Cornell conversions, do not); read from the first
+        seedling's label."""
         first = next((s for s in self.samples if not s.empty), None)
-        return first is not None and "support" in load_label(first.label)
+        return first is not None and key in load_label(first.label)
 
     def _support(self, support: np.ndarray | None, grasp_in: np.ndarray, size: int):
         """(support_bin int64, support_width float32), each (size, size): the reference grasp's
@@ -231,6 +256,12 @@ class GraspDataset(Dataset):
         bins[support] = int(encoding.angle_bin(phi, self.angle_classes))
         widths[support] = w / encoding.WIDTH_SCALE
         return bins, widths
+
+
+def _warp_soft(values: np.ndarray, A: np.ndarray, size: int) -> np.ndarray:
+    """A float map through the 2x3 map A onto a size x size grid (bilinear, 0 outside)."""
+    return cv2.warpAffine(np.asarray(values, np.float32), A, (size, size),
+                          flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
 
 
 def _warp_mask(mask: np.ndarray, A: np.ndarray, size: int) -> np.ndarray:

@@ -5,7 +5,8 @@
 
 The copy is itself a dataset folder (perception.data reads it as it reads `transplanter
 dataset` output): manifest.csv with the sources' splits, images/<id>.jpg (the crop resized to
-the input size, JPEG), labels/<id>.npz (the dense labels resized with it, nearest neighbour;
+the input size, JPEG), labels/<id>.npz (the dense labels resized with it, nearest neighbour,
+and the graded `quality` map where the source has one, bilinear;
 the reference grasp in its pixels; crop_frame with size = the input size, so pixels still map
 to the tray) and pack.json (sources, input size, counts). Sample ids are prefixed with their
 source folder's index. A copy larger than --max-mib is refused with the size it would have.
@@ -45,6 +46,8 @@ def _label_bytes(d: dict, label: dict, size: int) -> bytes:
     }
     if d["support"] is not None:
         arrays["support"] = d["support"]
+    if d["quality"] is not None:
+        arrays["quality"] = d["quality"].astype(np.float16)
     if frame is not None:
         arrays["crop_frame"] = frame
     return label_bytes(arrays)
@@ -64,6 +67,8 @@ def pack(data_dirs: list, out: Path, input_size: int, quality: int = 92,
     total = 0
     for k, d in enumerate(map(Path, data_dirs)):
         ds = GraspDataset(d, "all", input_size)
+        if ds.labels_have("quality"):  # carried along, for target "quality"
+            ds = GraspDataset(d, "all", input_size, target="quality")
         samples = ds.samples
         for i in tqdm(range(len(ds)), desc=f"pack {d.name}", unit="crop", disable=not progress,
                       leave=False):

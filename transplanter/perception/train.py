@@ -37,7 +37,7 @@ from torch import nn
 from tqdm import tqdm
 
 from planning.atomic import atomic_path, write_text_atomic
-from transplanter.perception.data import GraspDataset, read_manifest
+from transplanter.perception.data import TARGETS, GraspDataset, read_manifest
 from transplanter.perception.detector import (
     CHECKPOINT_FORMAT,
     GraspDetector,
@@ -82,12 +82,15 @@ class TrainConfig:
     val_every: int = 5  # validate with the rectangle metric every this many epochs (and last)
     seed: int = 0  # seeds weights, sample order, augmentation and dropout
     imagenet: str = ""  # optional local torchvision MobileNetV2 ImageNet weights file
+    target: str = "region"  # region head's target: "region" (binary) or "quality" (data.TARGETS)
     loss: LossWeights = field(default_factory=LossWeights)  # weights of the three BCE terms
     augment: AugmentConfig = field(default_factory=AugmentConfig)  # training augmentation
 
     def __post_init__(self):
         if self.precision not in PRECISIONS:
             raise ValueError(f"precision must be one of {PRECISIONS}, got {self.precision!r}")
+        if self.target not in TARGETS:
+            raise ValueError(f"target must be one of {TARGETS}, got {self.target!r}")
         if self.schedule not in SCHEDULES:
             raise ValueError(f"schedule must be one of {SCHEDULES}, got {self.schedule!r}")
         for name in ("epochs", "batch_size", "lr_step_epochs", "input_size", "val_every"):
@@ -288,8 +291,12 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
 
     data_dirs = [data_dir] if isinstance(data_dir, (str, Path)) else list(data_dir)
     train_set = GraspDataset(data_dirs, "train", cfg.input_size, cfg.augment, cfg.seed,
-                             model.config.angle_classes, cache=workers == 0)
-    if cfg.loss.mask == "support" and not train_set.has_support():
+                             model.config.angle_classes, cache=workers == 0, target=cfg.target)
+    if cfg.target == "quality" and not train_set.labels_have("quality"):
+        raise ValueError(f"{', '.join(map(str, data_dirs))}: its labels have no 'quality' map, "
+                         "which target 'quality' trains on: add it with `transplanter dataset "
+                         "--out DIR --relabel`")
+    if cfg.loss.mask == "support" and not train_set.labels_have("support"):
         raise ValueError(f"{', '.join(map(str, data_dirs))}: its labels have no 'support' "
                          "mask, which the loss mask "
                          "'support' (the cpu preset) trains on: render the dataset again with "
