@@ -1,0 +1,163 @@
+"""Empty cells: LRGN's "empty" alone, and with the full system's surface check beside it.
+
+    .venv/bin/python benchmarks/bench_empty.py [--standards 128 72 50 32] [--trays 3 2 2 3]
+        [--seed 2000] [--weights models/lrgn/weights.pt] [--results FILE ...]
+
+For each tray standard, trays 0..N-1 of dataset seed SEED (with the defaults, the held-out trays
+of `make data`: the same seeds, scenario models/lrgn/dataset.yaml) are rendered as the dataset
+renders them, colour and depth. LRGN calls each cell crop empty or not (`transplanter evaluate`'s
+detector: GraspDetector, precision auto). The full system does not skip a cell on that call
+alone: the tray camera's depth survey of the cells LRGN called empty
+(transplanter.perception_system.presence_survey) overrules it where a surface stands near the
+cell's centre (central_surface, the scenario's perception.central_fraction), and such a cell is
+tried like any other. A cell counts as empty for the system only when both say so.
+
+Per standard: seedlings, empty cells, seedlings called empty, empty cells found, and the
+precision / recall of "empty" (precision: of the cells called empty, the share that are; recall:
+of the empty cells, the share called empty; n/a with nothing to count), for the network alone and
+with the check. The issue's target is 99 % for both (a seedling called empty is a lost pick; an
+empty cell tried costs an air pick).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+import numpy as np  # noqa: E402
+from results_page import provenance, table, write_section  # noqa: E402
+
+from sim.dataset import tray_seed  # noqa: E402
+
+DEFAULT_SCENARIO = "models/lrgn/dataset.yaml"
+DEFAULT_TRAYS = {128: 3, 72: 2, 50: 2, 32: 3}
+"""Trays per standard of `make data`'s held-out folders."""
+
+
+def ratio(num: int, den: int) -> float | None:
+    return num / den if den else None
+
+
+def pct(x: float | None) -> str:
+    return "n/a" if x is None else f"{100 * x:.1f} %"
+
+
+def calls(truth: list[bool], called: list[bool]) -> dict:
+    """Counts and precision / recall of the empty calls `called` against `truth` (per cell)."""
+    t, c = np.asarray(truth, bool), np.asarray(called, bool)
+    hits = int((t & c).sum())
+    return {"seedlings_called_empty": int((~t & c).sum()), "empty_found": hits,
+            "precision": ratio(hits, int(c.sum())), "recall": ratio(hits, int(t.sum()))}
+
+
+def measure(scenario, detector, trays: int, progress: bool = True) -> dict:
+    """{"seedlings", "empty", "network": calls, "with_check": calls} over trays 0..trays-1."""
+    from tqdm import tqdm
+
+    from sim.crops import cut_crops
+    from sim.renderer import TrayRenderer
+    from sim.world import grow_tray
+    from transplanter.perception_system import central_surface, presence_survey
+
+    p = scenario.perception
+    renderer = TrayRenderer(camera_config=scenario.camera, config=scenario.scene)
+    truth, network, system = [], [], []
+    bar = tqdm(total=trays * scenario.world.tray_type, unit="cell",
+               desc=f"{scenario.world.tray_type} cells", disable=not progress)
+    for i in range(trays):
+        world = grow_tray(scenario.world, tray_seed(scenario.seed, i))
+        model = world.world_model()
+        renderer.set_world(world)
+        shot = renderer.render(depth=True, label=False)
+        crops = cut_crops(shot.rgb, renderer.camera, model, p.crop_size, p.crop_margin)
+        detections = detector.detect(np.stack([c.image for c in crops]))
+        called = [(c.row, c.col) for c, d in zip(crops, detections, strict=True) if d.empty]
+        survey = (presence_survey(shot.depth, renderer.camera, model, called)
+                  if called and p.central_fraction > 0 else None)
+        for crop, det in zip(crops, detections, strict=True):
+            rc = (crop.row, crop.col)
+            truth.append(world.seedling(*rc) is None)
+            network.append(bool(det.empty))
+            system.append(bool(det.empty) and not (
+                survey is not None and central_surface(survey, rc, p.central_fraction)))
+        bar.update(len(crops))
+    bar.close()
+    return {"seedlings": truth.count(False), "empty": truth.count(True),
+            "network": calls(truth, network), "with_check": calls(truth, system)}
+
+
+HEADER = ("tray", "trays", "seedlings", "empty cells", "LRGN: seedlings called empty",
+          "LRGN: empty found", "LRGN: precision / recall", "with check: seedlings called empty",
+          "with check: empty found", "with check: precision / recall")
+
+
+def row(standard: int, trays: int, r: dict) -> tuple:
+    n, s = r["network"], r["with_check"]
+    return (standard, trays, r["seedlings"], r["empty"], n["seedlings_called_empty"],
+            n["empty_found"], f"{pct(n['precision'])} / {pct(n['recall'])}",
+            s["seedlings_called_empty"], s["empty_found"],
+            f"{pct(s['precision'])} / {pct(s['recall'])}")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--weights", default="models/lrgn/weights.pt")
+    ap.add_argument("--standards", type=int, nargs="+", default=list(DEFAULT_TRAYS))
+    ap.add_argument("--trays", type=int, nargs="+",
+                    help="trays per standard (one number for all, or one each; default "
+                    "make data's held-out counts: 3, 2, 2, 3)")
+    ap.add_argument("--seed", type=int, default=2000,
+                    help="dataset seed (default 2000, the held-out folders')")
+    ap.add_argument("--scenario", default=DEFAULT_SCENARIO)
+    ap.add_argument("--results", nargs="+", default=[],
+                    help="rewrite the 'empty' section of these Markdown files with the table")
+    ap.add_argument("--no-progress", action="store_true")
+    args = ap.parse_args(argv)
+
+    from sim.trays import TRAY_TYPES
+
+    bad = [s for s in args.standards if s not in TRAY_TYPES]
+    if bad:
+        ap.error(f"--standards {bad[0]}: unknown; use {', '.join(map(str, TRAY_TYPES))}")
+    trays = args.trays or [DEFAULT_TRAYS.get(s, 2) for s in args.standards]
+    if len(trays) == 1:
+        trays = trays * len(args.standards)
+    if len(trays) != len(args.standards) or min(trays) < 1:
+        ap.error("--trays: one whole number >= 1, or one per standard")
+    if args.seed < 0:
+        ap.error(f"--seed {args.seed}: must be >= 0")
+
+    from transplanter.perception.detector import GraspDetector
+    from transplanter.scenario import load_scenario
+
+    try:
+        detector = GraspDetector(args.weights)
+        base = load_scenario(args.scenario)
+    except (OSError, ValueError) as e:
+        print(f"bench_empty: {e}", file=sys.stderr)
+        return 2
+    rows = []
+    t0 = time.perf_counter()
+    for standard, n in zip(args.standards, trays, strict=True):
+        sc = base.with_overrides(tray_type=standard, seed=args.seed)
+        rows.append(row(standard, n, measure(sc, detector, n, not args.no_progress)))
+    command = ["python", "benchmarks/bench_empty.py", *(argv if argv is not None
+                                                         else sys.argv[1:])]
+    body = "\n".join([provenance(command), "",
+                      f"Weights `{args.weights}`, dataset seed {args.seed}, scenario "
+                      f"`{args.scenario}`, central_fraction "
+                      f"{base.perception.central_fraction}; {time.perf_counter() - t0:.0f} s.",
+                      "", table(HEADER, rows)])
+    print(body)
+    for path in args.results:
+        write_section(Path(path), "empty", body)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

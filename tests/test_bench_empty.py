@@ -1,0 +1,50 @@
+"""benchmarks/bench_empty.py: the counts of "empty" calls, and a tray where the full system's
+surface check can only take calls away from the network's."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
+
+
+@pytest.fixture
+def bench(monkeypatch):
+    monkeypatch.syspath_prepend(str(BENCHMARKS))
+    import bench_empty
+
+    return bench_empty
+
+
+def test_calls_count_precision_and_recall(bench):
+    truth = [True, True, False, False, False, True]
+    called = [True, False, True, False, False, True]
+    r = bench.calls(truth, called)
+    assert r == {"seedlings_called_empty": 1, "empty_found": 2, "precision": 2 / 3,
+                 "recall": 2 / 3}
+    none = bench.calls([False, False], [False, False])
+    assert none["precision"] is None and none["recall"] is None
+    assert bench.pct(None) == "n/a" and bench.pct(0.5) == "50.0 %"
+
+
+def test_the_surface_check_only_overrules_empty_calls(bench, tmp_path, capsys):
+    page = tmp_path / "results.md"
+    assert bench.main(["--standards", "32", "--trays", "1", "--no-progress",
+                       "--results", str(page)]) == 0
+    rows = [line for line in page.read_text().splitlines() if line.startswith("| 32 |")]
+    assert len(rows) == 1
+    cells = [c.strip() for c in rows[0].strip("|").split("|")]
+    seedlings, empty = int(cells[2]), int(cells[3])
+    assert seedlings + empty == 32 and empty >= 1
+    net_wrong, net_found, check_wrong, check_found = map(int, (cells[4], cells[5], cells[7],
+                                                               cells[8]))
+    assert check_wrong <= net_wrong and check_found <= net_found <= empty
+
+
+def test_bad_arguments_are_refused(bench):
+    with pytest.raises(SystemExit):
+        bench.main(["--standards", "33"])
+    with pytest.raises(SystemExit):
+        bench.main(["--standards", "32", "50", "--trays", "1", "2", "3"])
