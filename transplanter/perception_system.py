@@ -504,4 +504,5 @@ def make_detector(scenario: Scenario):
 
     return GraspDetector(path, precision=scenario.perception.precision,
                          candidates=scenario.perception.candidates,
-                         angles_per_peak=scenario.perception.angles_per_peak)
+                         angles_per_peak=scenario.perception.angles_per_peak,
+                         flips=scenario.perception.flips)

@@ -20,6 +20,9 @@ def register(subparsers) -> None:
     p.add_argument("--precision", choices=("auto", "fp32", "bf16"), default="auto",
                    help="inference precision for the accuracy figures (default auto: bf16 "
                    "where the CPU has AMX or AVX512-BF16)")
+    p.add_argument("--flips", action="store_true",
+                   help="average LRGN's maps over each crop's horizontal, vertical and double "
+                   "flips (test-time augmentation: 4 passes a crop, which the images/s count)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--speed-repeats", type=int, default=3,
                    help="timed repeats per speed figure (0 skips timing; default 3)")
@@ -32,7 +35,7 @@ def run(args) -> int:
     from transplanter.perception.evaluate import evaluate, format_report
 
     result = evaluate(args.weights, args.data, args.split, args.speed_repeats,
-                      progress=not args.json, precision=args.precision)
+                      progress=not args.json, precision=args.precision, flips=args.flips)
     if args.json:
         print(json.dumps(result, allow_nan=False, default=float))
     else:

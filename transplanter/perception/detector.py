@@ -8,6 +8,11 @@ where that class is most confident. The top few peaks (non-maximum suppression o
 window) are returned best first for the verifier to choose from. A cell is called empty when its
 highest smoothed region probability is below the checkpoint's `empty_threshold`.
 
+With `flips=True` (test-time augmentation, a decoding choice) the maps are the mean of the
+network's maps of the crop and of its horizontal, vertical and double flips, each flipped back;
+the angle classes move with the flip (phi -> pi - phi, -phi, phi + pi: `flip_classes`). Four
+forward passes per crop instead of one.
+
 Checkpoints (written by train.py) are dicts loaded with torch.load(weights_only=True):
 {"format": CHECKPOINT_FORMAT, "arch": "lrgn" (absent in older files) or "grconvnet",
  "config": the network config's to_dict(), "input_size": int, "empty_threshold": float,
@@ -33,6 +38,18 @@ from transplanter.perception.precision import resolve_precision
 from transplanter.perception.shards import join_shards
 
 CHECKPOINT_FORMAT = "transplanter-lrgn-1"
+
+
+def flip_classes(k: int, dims: tuple[int, ...]) -> torch.Tensor:
+    """Index (k,): the angle class of a flipped crop that holds class i of the crop itself
+    (class i at angle 2 pi i / k; image angles, planning/frames.py): flipping u (dim -1) maps
+    phi -> pi - phi, flipping v (dim -2) phi -> -phi, both phi -> phi + pi."""
+    i = torch.arange(k)
+    if -1 in dims:
+        i = (k // 2 - i) % k
+    if -2 in dims:
+        i = (-i) % k
+    return i
 
 
 @dataclass(frozen=True)
@@ -137,13 +154,14 @@ class GraspDetector:
     precision: "auto" (bf16 where the device runs it fast, else fp32: precision.py), "fp32" or
     "bf16" (bfloat16 autocast);
     candidates: how many peaks to return; nms_px: half-size of the suppression window (crop px);
-    sigma_px: smoothing of the region map (crop px); empty_threshold: overrides the checkpoint's.
+    sigma_px: smoothing of the region map (crop px); empty_threshold: overrides the checkpoint's;
+    flips: average the maps over the crop's flips (the module docstring).
     """
 
     def __init__(self, weights_path: str | Path, device: str = "cpu", precision: str = "auto",
                  candidates: int = 5, nms_px: float = 10.0, sigma_px: float = 2.0,
                  empty_threshold: float | None = None, batch_size: int = 16,
-                 angles_per_peak: int = 1):
+                 angles_per_peak: int = 1, flips: bool = False):
         if candidates < 1 or angles_per_peak < 1:
             raise ValueError(f"candidates and angles_per_peak must be >= 1, got {candidates} "
                              f"and {angles_per_peak}")
@@ -153,6 +171,7 @@ class GraspDetector:
                     float(ckpt.get("empty_threshold", 0.5) if empty_threshold is None
                           else empty_threshold), batch_size)
         self.angles_per_peak = angles_per_peak
+        self.flips = flips
 
     @classmethod
     def from_model(cls, model: LRGN, input_size: int, device: str = "cpu",
@@ -178,6 +197,7 @@ class GraspDetector:
         self.sigma_px = sigma_px
         self.batch_size = batch_size
         self.angles_per_peak = 1
+        self.flips = False
         self.config = self.model.config
 
     @torch.no_grad()
@@ -187,6 +207,21 @@ class GraspDetector:
         crops = self._check(crops)
         resized = np.stack([encoding.resize_image(c, self.input_size) for c in crops])
         x = normalise(torch.from_numpy(resized)).to(self.device)
+        if not self.flips:
+            return self._maps(x)
+        k = self.config.angle_classes
+        total: dict[str, torch.Tensor] = {}
+        for dims in ((), (-1,), (-2,), (-2, -1)):
+            maps = self._maps(x.flip(dims) if dims else x)
+            for name, m in maps.items():
+                m = m.flip(dims) if dims else m
+                if name == "angle":
+                    m = m[:, flip_classes(k, dims)]
+                total[name] = total[name] + m if name in total else m
+        return {name: m / 4.0 for name, m in total.items()}
+
+    def _maps(self, x: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Sigmoid maps of a normalised input batch x (B, 3, S, S), in batches."""
         outs = []
         for i in range(0, x.shape[0], self.batch_size):
             with torch.autocast(self.device.type, dtype=torch.bfloat16,

@@ -179,15 +179,16 @@ def images_per_second(detector: GraspDetector, batch: int, repeats: int = 3,
 
 
 def evaluate(weights, data_dir, split: str | None = None, speed_repeats: int = 3,
-             progress: bool = True, precision: str = "auto") -> dict:
+             progress: bool = True, precision: str = "auto", flips: bool = False) -> dict:
     """Every figure of `transplanter evaluate` as one JSON-ready dict. split None scores the
     validation split when the folder has one, else every cell (a held-out set); the split
     scored is in result["split"]."""
     if split is None:
         split = "val" if read_manifest(data_dir, "val") else "all"
-    detector = GraspDetector(weights, precision=precision)
+    detector = GraspDetector(weights, precision=precision, flips=flips)
     result = evaluate_split(detector, data_dir, split, progress=progress)
     result["split"] = split
+    result["flips"] = flips
     result["precision"] = detector.precision
     result["cpu"] = describe_cpu()
     result["params"] = count_parameters(detector.model)
@@ -213,7 +214,8 @@ def format_report(r: dict) -> str:
     c = r["counts"]
     lines = [
         f"split {r.get('split', '?')}: cells {c['cells']} (seedlings {c['seedlings']}, empty "
-        f"{c['empty']}, edge {c['edge']})",
+        f"{c['empty']}, edge {c['edge']})"
+        + ("; maps averaged over 4 flips of each crop" if r.get("flips") else ""),
         "Jaccard threshold  reference  region",
     ]
     lines += [f"  {t:>8}          {pct(a):>9}  {pct(r['accuracy_region'][t]):>6}"
