@@ -4,14 +4,17 @@ the grasp in turn replaced by the label's.
     .venv/bin/python benchmarks/bench_misses.py --weights models/lrgn/weights.pt
         --data data/test-128-r40 [--png runs/misses.png]
 
-The oracle (sim.labels) anchors its grasp at the stem base, and moves it along the cotyledon
-axis when the fingers there would touch a leaf or a stem; the label's reference grasp then lies
-a few millimetres from the stem. Table 1 scores the best candidate (Jaccard 0.25, both protocols
-of perception/evaluate.py) on the seedlings whose reference grasp lies within SHIFT_MM of the
-stem base and on the others. Table 2 replaces the candidate's point, angle or width by the
-label's (or the width by a constant) and scores again: how much each part costs. --png draws
-the shifted labels the network missed: the label's grasp rectangle green, the network's red,
-the stem base a blue dot, the label's region tinted.
+The oracle (sim.labels) anchors its grasp at the stem base, and moves it (along the closing
+direction, or along the cotyledon axis) when the fingers there would touch a leaf or a stem or
+not fit the cell; the label's reference grasp then lies a few millimetres from the stem. Table 1
+scores the best candidate (Jaccard 0.25, both protocols of perception/evaluate.py) on the
+seedlings whose reference grasp lies within SHIFT_MM of the stem base and on the others; a line
+splits the shifted references' offsets into their parts along the closing direction and along
+the cotyledon axis; Table 2 scores both groups by the cell's distance from the camera's axis
+(where the leaves' parallax in the image is least and most). Table 3 replaces the candidate's
+point, angle or width by the label's (or the width by a constant) and scores again: how much
+each part costs. --png draws the shifted labels the network missed: the label's grasp rectangle
+green, the network's red, the stem base a blue dot, the label's region tinted.
 """
 
 from __future__ import annotations
@@ -48,6 +51,25 @@ def shift_mm(label: dict) -> float:
     u, v, phi, w = label["grasp"]
     x, y, _, _ = label["crop_frame"].grasp_to_tray(u, v, phi, w)
     return float(np.hypot(1e3 * x - label["stem_xy_mm"][0], 1e3 * y - label["stem_xy_mm"][1]))
+
+
+def offset_parts(label: dict) -> tuple[float, float, float]:
+    """(|offset| along the closing direction, |offset| along the cotyledon axis, opening w),
+    mm, tray frame: the reference grasp point against the stem base."""
+    u, v, phi, w = label["grasp"]
+    x, y, phi_t, w_t = label["crop_frame"].grasp_to_tray(u, v, phi, w)
+    d = np.array([1e3 * x, 1e3 * y]) - label["stem_xy_mm"]
+    along = abs(float(d @ [np.cos(phi_t), np.sin(phi_t)]))
+    across = abs(float(d @ [-np.sin(phi_t), np.cos(phi_t)]))
+    return along, across, 1e3 * w_t
+
+
+def axis_distance_px(label: dict) -> float:
+    """Distance (full-image px) of the crop's centre from the tray camera's principal point: how
+    far from straight below the camera the cell lies (its leaves' parallax grows with it)."""
+    f = label["crop_frame"]
+    c = f.crop_to_image(np.array([0.5 * f.size, 0.5 * f.size]))
+    return float(np.hypot(c[0] - f.camera.cx, c[1] - f.camera.cy))
 
 
 def hit(grasp, label: dict) -> tuple[bool, bool]:
@@ -113,6 +135,25 @@ def main(argv=None) -> int:
           f"{len(seedlings) - sum(found)} called empty):")
     print(table(("seedlings", "count", "median shift (mm)", "reference 0.25", "region 0.25"),
                 rows1))
+    parts = np.array([offset_parts(lab) for _, lab, _ in seedlings])[shifts >= SHIFT_MM]
+    if len(parts):
+        along, across, opening = parts.T
+        print(f"shifted references: offset along the closing direction {np.median(along):.1f} "
+              f"mm, along the cotyledon axis {np.median(across):.1f} mm (medians); mostly along "
+              f"the closing direction {100 * np.mean(along > across):.0f} %; opening "
+              f"{np.median(opening):.1f} mm; the stem outside the fingers "
+              f"{100 * np.mean(along > 0.5 * opening):.0f} %")
+    axis = np.array([axis_distance_px(lab) for _, lab, _ in seedlings])
+    edges = np.quantile(axis, [0.0, 0.25, 0.5, 0.75, 1.0])
+    rows3 = []
+    for lo, hi in zip(edges[:-1], edges[1:], strict=True):
+        sel = (axis >= lo) & (axis <= hi)
+        rows3.append((f"{lo:.0f}-{hi:.0f}", int((sel & (shifts < SHIFT_MM)).sum()),
+                      pct([scored[i][0] for i in np.flatnonzero(sel & (shifts < SHIFT_MM))]),
+                      int((sel & (shifts >= SHIFT_MM)).sum()),
+                      pct([scored[i][0] for i in np.flatnonzero(sel & (shifts >= SHIFT_MM))])))
+    print(table(("cell's distance from the camera axis (px)", "at the stem base", "reference 0.25",
+                 "shifted", "reference 0.25"), rows3))
     width = float(np.median([lab["grasp"][3] for _, lab, _ in seedlings]))
     rows2 = []
     for part in ("none", "point", "angle", "width", "point + width", "angle + width",

@@ -1,0 +1,50 @@
+"""benchmarks/bench_misses.py: a shifted reference grasp's offset split along the closing
+direction and the cotyledon axis, and a cell's distance from the camera's axis."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from planning.frames import CameraModel, CropFrame
+
+BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
+
+
+@pytest.fixture
+def bench(monkeypatch):
+    monkeypatch.syspath_prepend(str(BENCHMARKS))
+    import bench_misses
+
+    return bench_misses
+
+
+def _label(phi_deg: float, along_mm: float, across_mm: float):
+    camera = CameraModel.looking_down(640, 480, math.radians(60), 0.5)
+    frame = CropFrame(camera, 100.0, 60.0, 128.0, 128, 0.0)
+    grasp = np.array([70.0, 50.0, math.radians(phi_deg), 30.0])
+    x, y, phi, w = frame.grasp_to_tray(*grasp)
+    d = along_mm * np.array([math.cos(phi), math.sin(phi)]) + across_mm * np.array(
+        [-math.sin(phi), math.cos(phi)])
+    stem = 1e3 * np.array([x, y]) - d
+    return {"grasp": grasp, "crop_frame": frame, "stem_xy_mm": stem}, 1e3 * w, frame
+
+
+@pytest.mark.parametrize("phi_deg", [0.0, 30.0, 120.0])
+def test_offset_parts_split_the_offset(bench, phi_deg):
+    label, w_mm, _ = _label(phi_deg, 2.0, -1.0)
+    along, across, opening = bench.offset_parts(label)
+    assert along == pytest.approx(2.0, abs=1e-6) and across == pytest.approx(1.0, abs=1e-6)
+    assert opening == pytest.approx(w_mm) and bench.shift_mm(label) == pytest.approx(5 ** 0.5)
+
+
+def test_axis_distance_is_from_the_principal_point(bench):
+    camera = CameraModel.looking_down(640, 480, math.radians(60), 0.5)
+    for du, dv, expected in ((0.0, 0.0, 0.0), (30.0, -40.0, 50.0)):
+        # A 128 px crop at full resolution whose centre pixel lies (du, dv) from (cx, cy).
+        frame = CropFrame(camera, camera.cx - 64.0 + du, camera.cy - 64.0 + dv, 128.0, 128, 0.0)
+        label = {"crop_frame": frame}
+        assert bench.axis_distance_px(label) == pytest.approx(expected, abs=1e-9)
