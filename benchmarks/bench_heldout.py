@@ -1,13 +1,14 @@
 """LRGN's accuracy on held-out dataset folders, under both protocols, for one or more weights.
 
     .venv/bin/python benchmarks/bench_heldout.py --weights models/lrgn/weights.pt [OTHER ...]
-        --data data/test-128-r40 data/test-72-r40 data/test-50-r40 data/test-32-r40
+        --data data/test-128-r40 data/test-72-r40 data/test-50-r40 data/test-32-r40 [--flips]
 
 One row per weights and folder: the tray type, seedlings, accuracy at Jaccard 0.25 and 0.40
 against the label's reference grasp and against any grasp of its region (the paper's
 pixel-level reading; perception/evaluate.py), edge-cell accuracy and the empty-cell precision
 and recall. Every cell of each folder is scored (held-out folders are grown from seeds no
-training used).
+training used). With --flips each weights file is scored a second time with its maps averaged
+over each crop's four flips (GraspDetector flips; the rows marked "flips").
 """
 
 from __future__ import annotations
@@ -46,20 +47,25 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--weights", nargs="+", required=True, help="weights files or shard folders")
     ap.add_argument("--data", nargs="+", required=True, type=Path, help="held-out folders")
+    ap.add_argument("--flips", action="store_true",
+                    help="also score each weights file with flip averaging")
     ap.add_argument("--results", help="rewrite the 'heldout' section of this results page")
     args = ap.parse_args(argv)
     rows = []
     for w in args.weights:
-        detector = GraspDetector(w)
-        for d in args.data:
-            rows.append(row(w, d, evaluate_split(detector, d, "all", progress=False)))
-            print(" | ".join(str(c) for c in rows[-1]), flush=True)
+        for flips in (False, True) if args.flips else (False,):
+            detector = GraspDetector(w, flips=flips)
+            name = f"{w} (flips)" if flips else w
+            for d in args.data:
+                rows.append(row(name, d, evaluate_split(detector, d, "all", progress=False)))
+                print(" | ".join(str(c) for c in rows[-1]), flush=True)
     text = table(HEADER, rows)
     print(text)
     if args.results:
         write_section(args.results, "heldout", "\n\n".join([
             provenance(["python", "benchmarks/bench_heldout.py", "--weights", *args.weights,
-                        "--data", *map(str, args.data)]), text]))
+                        "--data", *map(str, args.data), *(["--flips"] if args.flips else [])]),
+            text]))
         print(f"results: {args.results} (section heldout)")
     return 0
 
