@@ -3,19 +3,12 @@ surface check can only take calls away from the network's."""
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import pytest
-
-BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
 
 
 @pytest.fixture
-def bench(monkeypatch):
-    monkeypatch.syspath_prepend(str(BENCHMARKS))
-    import bench_empty
-
-    return bench_empty
+def bench(benchmark_module):
+    return benchmark_module("bench_empty")
 
 
 def test_calls_count_precision_and_recall(bench):

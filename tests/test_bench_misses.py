@@ -4,22 +4,16 @@ direction and the cotyledon axis, and a cell's distance from the camera's axis."
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from planning.frames import CameraModel, CropFrame
 
-BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
-
 
 @pytest.fixture
-def bench(monkeypatch):
-    monkeypatch.syspath_prepend(str(BENCHMARKS))
-    import bench_misses
-
-    return bench_misses
+def bench(benchmark_module):
+    return benchmark_module("bench_misses")
 
 
 def _label(phi_deg: float, along_mm: float, across_mm: float):

@@ -4,8 +4,6 @@ does to a rendered tray, and the CPU flags line. Small images only (no 3072 px r
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import cv2
 import numpy as np
 import pytest
@@ -15,16 +13,12 @@ from sim.faults import FaultConfig, lit_scene
 from sim.scene import SceneConfig
 from sim.trays import tray_standard
 
-BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
 SMALL = CameraConfig(width=768, height=512)  # the default camera's view, a quarter the pixels
 
 
 @pytest.fixture
-def bench(monkeypatch):
-    monkeypatch.syspath_prepend(str(BENCHMARKS))
-    import bench_perception_faults
-
-    return bench_perception_faults
+def bench(benchmark_module):
+    return benchmark_module("bench_perception_faults")
 
 
 def test_every_default_level_is_one_measurement_and_noise_and_blur_share_one_render(bench):

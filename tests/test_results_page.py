@@ -8,15 +8,12 @@ from pathlib import Path
 
 import pytest
 
-BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
+ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture
-def page(monkeypatch):
-    monkeypatch.syspath_prepend(str(BENCHMARKS))
-    import results_page
-
-    return results_page
+def page(benchmark_module):
+    return benchmark_module("results_page")
 
 
 def test_a_section_is_replaced_between_its_markers_and_the_rest_kept(page):
@@ -69,6 +66,6 @@ def test_the_benchmarks_sections_are_tables_with_their_command(page):
 
 
 def test_the_projects_page_has_both_sections_once(page):
-    text = (BENCHMARKS.parent / "docs" / "results.md").read_text()
+    text = (ROOT / "docs" / "results.md").read_text()
     for name in ("system", "depth"):
         assert page.replace_section(text, name, "x").count(page.markers(name)[0]) == 1
