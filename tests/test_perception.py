@@ -288,50 +288,52 @@ def test_dataset_items_and_augmentation_reproducible(dataset):
         read_manifest(dataset, "test")
 
 
+def augmented_items(ds: GraspDataset, epochs: int):
+    """Every item of `ds` in each of its first `epochs` epochs (a fresh augmentation each)."""
+    for epoch in range(epochs):
+        ds.set_epoch(epoch)
+        for i in range(len(ds)):
+            yield ds[i]
+
+
 def test_support_targets_carry_the_augmented_reference_grasp(dataset):
     ds = GraspDataset(dataset, "train", 48, encoding.AugmentConfig(), seed=3)
     seen = 0
-    for epoch in range(4):
-        ds.set_epoch(epoch)
-        for i in range(len(ds)):
-            item = ds[i]
-            bins, widths = item["support_bin"], item["support_width"]
-            on = bins >= 0
-            if item["empty"]:
-                assert not on.any() and (widths == 0).all()
-                continue
-            assert on.sum() > 10 and (widths[~on] == 0).all() and (bins[~on] == -1).all()
-            # One grasp: a single bin and width along the skeleton, and where the skeleton
-            # meets the region its bin is the region's (the same augmented angle).
-            assert len(torch.unique(bins[on])) == 1 and len(torch.unique(widths[on])) == 1
-            both = on & (item["region"] > 0)
-            if both.any():
-                assert torch.equal(bins[both], item["angle_bin"][both])
-                seen += 1
-            assert widths[on][0] > 0
+    for item in augmented_items(ds, 4):
+        bins, widths = item["support_bin"], item["support_width"]
+        on = bins >= 0
+        if item["empty"]:
+            assert not on.any() and (widths == 0).all()
+            continue
+        assert on.sum() > 10 and (widths[~on] == 0).all() and (bins[~on] == -1).all()
+        # One grasp: a single bin and width along the skeleton, and where the skeleton
+        # meets the region its bin is the region's (the same augmented angle).
+        assert len(torch.unique(bins[on])) == 1 and len(torch.unique(widths[on])) == 1
+        both = on & (item["region"] > 0)
+        if both.any():
+            assert torch.equal(bins[both], item["angle_bin"][both])
+            seen += 1
+        assert widths[on][0] > 0
     assert seen > 10
 
 
 def test_quality_target_is_graded_and_carries_the_reference_grasp(dataset):
     ds = GraspDataset(dataset, "train", 48, encoding.AugmentConfig(), seed=3, target="quality")
     graded = 0
-    for epoch in range(3):
-        ds.set_epoch(epoch)
-        for i in range(len(ds)):
-            item = ds[i]
-            q, bins = item["region"], item["angle_bin"]
-            if item["empty"]:
-                assert (q == 0).all() and (bins == -1).all()
-                continue
-            assert q.max() <= 1.0 and q.min() >= 0.0
-            graded += bool(((q > 0.1) & (q < 0.9)).any())
-            on = q > QUALITY_FLOOR
-            # The reference grasp's one bin and width where the map is above its floor (the
-            # support band carries the same augmented grasp), nothing elsewhere.
-            assert on.any() and torch.equal(bins >= 0, on)
-            assert len(torch.unique(bins[on])) == 1 and len(torch.unique(item["width"][on])) == 1
-            assert (item["width"][~on] == 0).all()
-            assert int(bins[on][0]) == int(item["support_bin"][item["support_bin"] >= 0][0])
+    for item in augmented_items(ds, 3):
+        q, bins = item["region"], item["angle_bin"]
+        if item["empty"]:
+            assert (q == 0).all() and (bins == -1).all()
+            continue
+        assert q.max() <= 1.0 and q.min() >= 0.0
+        graded += bool(((q > 0.1) & (q < 0.9)).any())
+        on = q > QUALITY_FLOOR
+        # The reference grasp's one bin and width where the map is above its floor (the
+        # support band carries the same augmented grasp), nothing elsewhere.
+        assert on.any() and torch.equal(bins >= 0, on)
+        assert len(torch.unique(bins[on])) == 1 and len(torch.unique(item["width"][on])) == 1
+        assert (item["width"][~on] == 0).all()
+        assert int(bins[on][0]) == int(item["support_bin"][item["support_bin"] >= 0][0])
     assert graded >= 10
     with pytest.raises(ValueError, match="target"):
         GraspDataset(dataset, "train", 48, target="disc")
