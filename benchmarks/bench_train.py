@@ -37,28 +37,32 @@ from transplanter.perception.train import (  # noqa: E402
     collate,
     epoch_order,
     make_model,
+    train_mode,
     train_step,
 )
 
 ROWS = (
     # name, cached data, dense angle logits, compiled network, batch, precision,
-    # depthwise convolutions in fp32 (mobilenet.DepthwiseConv2d), fused Adam
+    # depthwise convolutions in fp32 (mobilenet.DepthwiseConv2d), fused Adam, frozen stage
     ("as before: decoded every step, dense angle, eager", False, True, False, 16, "bf16", False,
-     False),
-    ("data decoded once (cache)", True, True, False, 16, "bf16", False, False),
-    ("+ angle loss at labelled pixels only", True, False, False, 16, "bf16", False, False),
-    ("+ torch.compile network", True, False, True, 16, "bf16", False, False),
-    ("+ batch 32", True, False, True, 32, "bf16", False, False),
-    ("eager, batch 32", True, False, False, 32, "bf16", False, False),
-    ("+ depthwise convolutions in fp32", True, False, False, 32, "bf16", True, False),
-    ("+ fused Adam (the training default)", True, False, False, 32, "bf16", True, True),
-    ("same, batch 16 (the cpu preset)", True, False, False, 16, "bf16", True, True),
-    ("same, fp32 throughout", True, False, False, 32, "fp32", True, True),
+     False, ""),
+    ("data decoded once (cache)", True, True, False, 16, "bf16", False, False, ""),
+    ("+ angle loss at labelled pixels only", True, False, False, 16, "bf16", False, False, ""),
+    ("+ torch.compile network", True, False, True, 16, "bf16", False, False, ""),
+    ("+ batch 32", True, False, True, 32, "bf16", False, False, ""),
+    ("eager, batch 32", True, False, False, 32, "bf16", False, False, ""),
+    ("+ depthwise convolutions in fp32", True, False, False, 32, "bf16", True, False, ""),
+    ("+ fused Adam (the training default)", True, False, False, 32, "bf16", True, True, ""),
+    ("same, batch 16 (the cpu preset)", True, False, False, 16, "bf16", True, True, ""),
+    ("same, fp32 throughout", True, False, False, 32, "fp32", True, True, ""),
+    ("+ backbone fixed to stride 8 (warm starts: --freeze s8)", True, False, False, 32, "bf16",
+     True, True, "s8"),
+    ("same, batch 64", True, False, False, 64, "bf16", True, True, "s8"),
 )
 
 
-def setup(data, cached, dense, compiled, batch, precision, depthwise_fp32, fused, size,
-          n_batches):
+def setup(data, cached, dense, compiled, batch, precision, depthwise_fp32, fused, freeze,
+          size, n_batches):
     """One row's training step as a closure over its own model, optimiser and batches."""
     cfg = replace(PRESETS["cpu"], batch_size=batch, input_size=size, precision=precision,
                   compile_model=compiled)
@@ -68,7 +72,8 @@ def setup(data, cached, dense, compiled, batch, precision, depthwise_fp32, fused
         for m in model.modules():
             if isinstance(m, DepthwiseConv2d):
                 m.__class__ = torch.nn.Conv2d
-    model.train()
+    # A frozen run's blocks cost the same whatever their (here random) weights.
+    train_mode(model, model.backbone.freeze(freeze) if freeze else [])
     step_model = torch.compile(model) if compiled else model
     optimizer = adam(model, cfg, torch.device("cpu"), fused)
     loss_fn = torch.compile(grasp_loss)

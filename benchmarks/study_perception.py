@@ -56,6 +56,8 @@ ARMS = {
               dict(init=SHIPPED, lr=5e-4)),
     "s3000-quality": ("graded quality target", "s3000", S3000,
                       dict(init=SHIPPED, lr=5e-4, target="quality")),
+    "s3000-freeze-s8": ("backbone fixed up to stride 8 (1.2x faster steps)", "s3000", S3000,
+                        dict(init=SHIPPED, lr=5e-4, freeze="s8")),
     "scratch-lrgn": ("from scratch", "r40", R40, dict(lr=1e-3)),
     "scratch-grconvnet": ("GR-ConvNet instead of LRGN", "scratch-lrgn", R40,
                           dict(lr=1e-3, variant="grconvnet")),

@@ -618,6 +618,30 @@ def test_warm_start_begins_from_the_given_weights(dataset, tmp_path, tiny_varian
               progress=False)
 
 
+def test_frozen_warm_start_keeps_the_early_backbone_and_trains_the_rest(dataset, tmp_path,
+                                                                        tiny_variant):
+    """--freeze s8: the blocks up to stride 8 end exactly as the init had them, batch norm
+    statistics included; every later block and the heads move."""
+    from transplanter.perception.mobilenet import STAGE_ENDS
+
+    train(dataset, tmp_path / "first", _tiny_cfg(epochs=1), progress=False)
+    init = tmp_path / "first" / "weights.pt"
+    train(dataset, tmp_path / "frozen", _tiny_cfg(epochs=1, init=str(init), freeze="s8"),
+          progress=False)
+    a = torch.load(init, weights_only=True)["model"]
+    b = torch.load(tmp_path / "frozen" / "checkpoint.pt", weights_only=True)["model"]
+    fixed = {f"backbone.features.{i}." for i in range(STAGE_ENDS["s8"] + 1)}
+    frozen = [k for k in a if any(k.startswith(p) for p in fixed)]
+    assert frozen and all(torch.equal(a[k], b[k]) for k in frozen)
+    later = [k for k in a if k.endswith("weight") and k not in frozen]
+    moved = [k for k in later if not torch.equal(a[k], b[k])]
+    assert len(moved) > 0.9 * len(later)
+    with pytest.raises(ValueError, match="warm start"):
+        _tiny_cfg(freeze="s8")
+    with pytest.raises(ValueError, match="s2"):
+        _tiny_cfg(init=str(init), freeze="s64")
+
+
 def test_training_on_several_folders_and_evaluating_a_held_out_set(tmp_path, tiny_variant,
                                                                    capsys):
     from transplanter.cli import main as cli_main

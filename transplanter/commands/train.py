@@ -48,6 +48,10 @@ def register(subparsers) -> None:
                    help="what the region head learns: region, the label's binary grasp region "
                    "(default), or quality, its graded map (the clear placements near the stem "
                    "base; older datasets need `transplanter dataset --out DIR --relabel`)")
+    p.add_argument("--freeze", choices=("s2", "s4", "s8", "s16"),
+                   help="warm starts: keep the backbone's blocks up to this stage (by stride) "
+                   "fixed, batch norm statistics included; s8 trains about 1.2x faster "
+                   "(benchmarks/bench_train.py)")
     p.add_argument("--compile-model", action="store_true",
                    help="torch.compile the network for the training steps")
     p.add_argument("--max-batches", type=int, help=argparse.SUPPRESS)
@@ -73,6 +77,7 @@ def run(args) -> int:
         "compile_model": args.compile_model or None,
         "val_every": args.val_every,
         "target": args.target,
+        "freeze": args.freeze,
     }
     overrides = {k: v for k, v in overrides.items() if v is not None}
     if args.resume:

@@ -126,6 +126,19 @@ class MobileNetV2Features(nn.Module):
                 out[ends[i]] = x
         return out
 
+    def freeze(self, stage: str) -> list[nn.Module]:
+        """Fix the blocks up to and including `stage` (a STAGE_ENDS name): their parameters
+        get no gradients; returns them, for the caller to keep in eval mode (their batch norm
+        statistics fixed too) while the rest trains. Why: on a warm start the early, high-
+        resolution blocks hold generic edge and texture filters, and their backward pass is the
+        costliest of the network's (train.TrainConfig.freeze)."""
+        if stage not in STAGE_ENDS:
+            raise ValueError(f"freeze stage must be one of {sorted(STAGE_ENDS)}, got {stage!r}")
+        blocks = list(self.features)[: STAGE_ENDS[stage] + 1]
+        for block in blocks:
+            block.requires_grad_(False)
+        return blocks
+
     def load_imagenet(self, path: str | Path) -> None:
         """Load torchvision's ImageNet MobileNetV2 weights from a local file (a state dict,
         optionally wrapped under "state_dict"/"model"). Keys outside features.0-17 are ignored;

@@ -37,7 +37,7 @@ from torch import nn
 from tqdm import tqdm
 
 from planning.atomic import atomic_path, write_text_atomic
-from transplanter.perception.data import TARGETS, GraspDataset, read_manifest
+from transplanter.perception.data import TARGETS, GraspDataset, dataset_view, read_manifest
 from transplanter.perception.detector import (
     CHECKPOINT_FORMAT,
     GraspDetector,
@@ -58,6 +58,8 @@ from transplanter.perception.lrgn import LRGN, LRGNConfig, normalise
 from transplanter.perception.precision import PRECISIONS, resolve_precision
 
 SCHEDULES = ("step", "cosine")
+FREEZE_STAGES = ("s2", "s4", "s8", "s16")
+"""Backbone stages a warm-started run may keep fixed (TrainConfig.freeze)."""
 
 
 @dataclass(frozen=True)
@@ -83,6 +85,8 @@ class TrainConfig:
     seed: int = 0  # seeds weights, sample order, augmentation and dropout
     imagenet: str = ""  # optional local torchvision MobileNetV2 ImageNet weights file
     target: str = "region"  # region head's target: "region" (binary) or "quality" (data.TARGETS)
+    freeze: str = ""  # warm starts: backbone blocks up to this stage ("s2", "s4", "s8", "s16")
+    #                   stay fixed, batch norm statistics included (MobileNetV2Features.freeze)
     loss: LossWeights = field(default_factory=LossWeights)  # weights of the three BCE terms
     augment: AugmentConfig = field(default_factory=AugmentConfig)  # training augmentation
 
@@ -96,10 +100,18 @@ class TrainConfig:
         for name in ("epochs", "batch_size", "lr_step_epochs", "input_size", "val_every"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.freeze and self.freeze not in FREEZE_STAGES:
+            raise ValueError(f"freeze must be one of {FREEZE_STAGES} (or empty), got "
+                             f"{self.freeze!r}")
         if self.variant != ARCHITECTURE_GRCONVNET:
             LRGNConfig.named(self.variant)
         elif self.imagenet:
             raise ValueError("--imagenet loads MobileNetV2 weights, which GR-ConvNet has none of")
+        elif self.freeze:
+            raise ValueError("--freeze fixes MobileNetV2 blocks, which GR-ConvNet has none of")
+        if self.freeze and not (self.init or self.imagenet):
+            raise ValueError(f"freeze {self.freeze!r} keeps trained blocks fixed: it needs a warm "
+                             "start (--init WEIGHTS or --imagenet FILE)")
 
     def to_dict(self) -> dict:
         return json.loads(json.dumps(asdict(self)))
@@ -154,6 +166,14 @@ def warm_start(model: nn.Module, path: str) -> None:
         raise ValueError(f"--init {path}: its network ({trained.config.to_dict()}) is not the "
                          "one this run trains")
     model.load_state_dict(trained.state_dict())
+
+
+def train_mode(model: nn.Module, frozen: list[nn.Module]) -> None:
+    """The network in training mode, but for its frozen blocks (TrainConfig.freeze), whose
+    batch norm keeps its running statistics."""
+    model.train()
+    for block in frozen:
+        block.eval()
 
 
 def lr_at(cfg: TrainConfig, epoch: int) -> float:
@@ -288,8 +308,10 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
         start_epoch = int(state["epoch"])
     elif cfg.init:
         warm_start(model, cfg.init)
+    frozen = model.backbone.freeze(cfg.freeze) if cfg.freeze else []
 
     data_dirs = [data_dir] if isinstance(data_dir, (str, Path)) else list(data_dir)
+    view = dataset_view(data_dirs)
     train_set = GraspDataset(data_dirs, "train", cfg.input_size, cfg.augment, cfg.seed,
                              model.config.angle_classes, cache=workers == 0, target=cfg.target)
     if cfg.target == "quality" and not train_set.labels_have("quality"):
@@ -320,7 +342,7 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
     entry: dict = history[-1] if history else {}
     started = time.perf_counter()
     for epoch in range(start_epoch, cfg.epochs):
-        model.train()
+        train_mode(model, frozen)
         train_set.set_epoch(epoch)
         order = epoch_order(cfg.seed, epoch, len(train_set))
         sums = {"loss": 0.0, "region": 0.0, "angle": 0.0, "width": 0.0}
@@ -344,6 +366,7 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
         if has_val and ((epoch + 1) % cfg.val_every == 0 or last):
             detector = GraspDetector.from_model(model, cfg.input_size, device=device,
                                                 precision=precision)
+            detector.view = view
             dets, labels, empties = [], [], []
             for d in val_dirs:
                 part = detect_split(detector, d, "val", progress=False)
@@ -360,16 +383,17 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
                 best = score
                 save_atomic(weights_dict(model, cfg, {"val": val, "epoch": epoch + 1,
                                                       "empty_threshold": threshold,
-                                                      "data_dir": data_path}),
+                                                      "data_dir": data_path, "view": view}),
                             run_dir / "weights.pt")
-            model.train()
+            train_mode(model, frozen)
         elif not has_val and last:
-            save_atomic(weights_dict(model, cfg, {"epoch": epoch + 1, "data_dir": data_path}),
+            save_atomic(weights_dict(model, cfg, {"epoch": epoch + 1, "data_dir": data_path,
+                                                  "view": view}),
                         run_dir / "weights.pt")
         history.append(entry)
         save_atomic(
             {
-                **weights_dict(model, cfg),
+                **weights_dict(model, cfg, {"view": view}),
                 "optimizer": optimizer.state_dict(),
                 "torch_rng": torch.get_rng_state(),
                 **({"cuda_rng": torch.cuda.get_rng_state(dev)} if dev.type == "cuda" else {}),
