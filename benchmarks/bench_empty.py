@@ -59,7 +59,7 @@ def measure(scenario, detector, trays: int, progress: bool = True) -> dict:
     """{"seedlings", "empty", "network": calls, "with_check": calls} over trays 0..trays-1."""
     from tqdm import tqdm
 
-    from sim.crops import cut_crops
+    from sim.crops import cut_view_crops
     from sim.renderer import TrayRenderer
     from sim.world import grow_tray
     from transplanter.perception_system import central_surface, presence_survey
@@ -74,7 +74,8 @@ def measure(scenario, detector, trays: int, progress: bool = True) -> dict:
         model = world.world_model()
         renderer.set_world(world)
         shot = renderer.render(depth=True, label=False)
-        crops = cut_crops(shot.rgb, renderer.camera, model, p.crop_size, p.crop_margin)
+        crops = cut_view_crops(detector.view, shot.rgb, shot.depth, renderer.camera, model,
+                               p.crop_size, p.crop_margin)
         detections = detector.detect(np.stack([c.image for c in crops]))
         called = [(c.row, c.col) for c, d in zip(crops, detections, strict=True) if d.empty]
         survey = (presence_survey(shot.depth, renderer.camera, model, called)

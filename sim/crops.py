@@ -16,7 +16,19 @@ import cv2
 import numpy as np
 
 from planning.frames import CameraModel, CropFrame
+from planning.ortho import cut_top, frames_bounds, top_view
 from planning.world_model import WorldModel
+
+VIEWS = ("camera", "top")
+"""What a crop shows: the tray camera's image as it is ("camera"), or its colour and depth
+re-projected straight down ("top", planning.ortho), each on the same CropFrame."""
+
+TOP_VIEW_PAD = 0.01
+"""Margin (m) of the top view around the tray points the crops show."""
+
+TOP_VIEW_DENSITY = 0.9
+"""Top-view bins per camera pixel at the substrate: a little coarser than the camera, so that
+nearly every bin of the ground gets a point."""
 
 
 @dataclass(frozen=True)
@@ -122,3 +134,23 @@ def cut_crops(
             out = cv2.resize(window, (size, size), interpolation=interpolation)
         crops.append(Crop(row, col, out, frame))
     return crops
+
+
+def cut_view_crops(view: str, rgb: np.ndarray, depth: np.ndarray | None, camera: CameraModel,
+                   tray, size: int = 350, margin: float = 1.5) -> list[Crop]:
+    """Every cell's crop as `view` (VIEWS) shows it, row-major, on cut_crops' CropFrames:
+    "camera" cuts the image itself (depth unused), "top" the top view of its colour and depth
+    (planning.ortho.top_view), whose crop pixel (a, b) shows the column above
+    frame.to_tray((a, b))."""
+    if view not in VIEWS:
+        raise ValueError(f"crop view {view!r}: must be one of {', '.join(VIEWS)}")
+    if view == "camera":
+        return cut_crops(rgb, camera, tray, size, margin)
+    if depth is None:
+        raise ValueError("crop view 'top' needs the camera's depth image")
+    frames = crop_frames(camera, tray, size, margin)
+    ppm = TOP_VIEW_DENSITY * camera.pixels_per_metre(float(np.median(
+        [f.plane_z for _, _, f in frames])))
+    seen = top_view(rgb, depth, camera, frames_bounds([f for _, _, f in frames], TOP_VIEW_PAD),
+                    ppm)
+    return [Crop(row, col, cut_top(seen, frame), frame) for row, col, frame in frames]

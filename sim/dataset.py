@@ -3,12 +3,15 @@
 Layout of a dataset directory DIR (every file written atomically):
 
     DIR/dataset.json          what the directory holds (tray type, seed, world, camera and
-                              scene configs, crop size and margin); other settings are refused
+                              scene configs, crop size, margin and view); other settings are
+                              refused
     DIR/trays/t0003.json      tray 3: its seed, world config, X_WT, camera model, crop plane,
                               its samples with the SHA-1 of each file and the label keys it was
                               labelled with; written LAST, so a tray is complete exactly when
                               this file exists and its files match
-    DIR/images/<id>.png       the 350 x 350 RGB crop of sample <id> = t0003_r02c05
+    DIR/images/<id>.png       the 350 x 350 RGB crop of sample <id> = t0003_r02c05, as the
+                              tray camera sees it or, with view "top", its top view (colour and
+                              depth re-projected straight down: planning.ortho)
     DIR/labels/<id>.npz       region (bool), angle (float32 rad, NaN outside the region), width
                               (float32 crop px), stem_xy_mm, leaf_axis_deg, wall_distance_mm
                               (NaN for an empty cell), grasp (u, v, phi, w in crop px / rad),
@@ -49,7 +52,7 @@ from planning.atomic import write_bytes_atomic, write_text_atomic
 from planning.frames import CameraModel, CropFrame, image_direction
 from planning.label_file import label_bytes, read_label
 from sim.camera import CameraConfig
-from sim.crops import crop_frames, cut_crops
+from sim.crops import VIEWS, crop_frames, cut_view_crops
 from sim.labels import dense_labels
 from sim.renderer import TrayRenderer
 from sim.scene import SceneConfig
@@ -77,6 +80,12 @@ class DatasetSpec:
     scene: SceneConfig = dataclasses.field(default_factory=SceneConfig)
     crop_size: int = 350
     crop_margin: float = 1.5
+    view: str = "camera"  # what the crops show (sim.crops.VIEWS): the camera's image or the
+    #                       top view of its colour and depth (planning.ortho)
+
+    def __post_init__(self) -> None:
+        if self.view not in VIEWS:
+            raise ValueError(f"--view {self.view!r}: must be one of {', '.join(VIEWS)}")
 
     def to_dict(self) -> dict:
         return {
@@ -85,6 +94,7 @@ class DatasetSpec:
             "tray_type": self.world.tray_type,
             "crop_size": self.crop_size,
             "crop_margin": self.crop_margin,
+            "view": self.view,
             "world": self.world.to_dict(),
             "camera": config_io.to_dict(self.camera),
             "scene": config_io.to_dict(self.scene),
@@ -181,6 +191,7 @@ def _normalised(have: dict) -> dict:
     """A stored spec dict with its configs read back through their dataclasses, so that a field
     added since (with its default) or a default written out differently is no difference."""
     out = dict(have)
+    out.setdefault("view", "camera")  # datasets written before views were camera crops
     readers = {"world": lambda d: world_config_from_dict(d).to_dict(),
                "camera": lambda d: config_io.to_dict(config_io.from_dict(CameraConfig, d)),
                "scene": lambda d: config_io.to_dict(config_io.from_dict(SceneConfig, d))}
@@ -322,7 +333,7 @@ def label_tray(spec: DatasetSpec, tray: int, camera) -> list[LabelFile]:
     files = []
     for row, col, frame in crop_frames(camera, model, spec.crop_size, spec.crop_margin):
         empty = model.cell(row, col).empty
-        labels = dense_labels(world, row, col, frame)
+        labels = dense_labels(world, row, col, frame, spec.view)
         data = label_bytes(_label_arrays(labels, frame, row, col, empty))
         files.append((row, col, data, _manifest_row(tray, seed, row, col, empty, labels)))
     return files
@@ -373,8 +384,9 @@ def _render_tray(out: Path, tray: int, spec: DatasetSpec, renderer: TrayRenderer
     world = grow_tray(spec.world, seed)
     model = world.world_model()
     renderer.set_world(world)
-    rgb = renderer.render(depth=False, label=False).rgb
-    crops = cut_crops(rgb, renderer.camera, model, spec.crop_size, spec.crop_margin)
+    shot = renderer.render(depth=spec.view == "top", label=False)
+    crops = cut_view_crops(spec.view, shot.rgb, shot.depth, renderer.camera, model,
+                           spec.crop_size, spec.crop_margin)
     samples = []
     for crop, (row, col, label, manifest_row) in zip(crops, label_files, strict=True):
         if (crop.row, crop.col) != (row, col):
@@ -423,7 +435,7 @@ def relabel_dataset(out: str | Path, progress: bool = True, workers: int = 2) ->
     except (OSError, ValueError, KeyError) as e:
         raise ValueError(f"{out}: not a dataset this code can label again ({e})") from None
     spec = DatasetSpec(seed=int(have["seed"]), world=world, crop_size=int(have["crop_size"]),
-                       crop_margin=float(have["crop_margin"]))
+                       crop_margin=float(have["crop_margin"]), view=have.get("view", "camera"))
     records = [r for p in sorted((out / "trays").glob("t*.json"))
                if (r := _tray_record(out, int(p.stem[1:]))) is not None]
     todo = [r for r in records if r.get("label_keys") != list(LABEL_KEYS)]

@@ -176,8 +176,10 @@ def wall_distance(world: TrayWorld, row: int, col: int) -> float:
     return float(half - offset.max())
 
 
-def dense_labels(world: TrayWorld, row: int, col: int, crop: CropFrame) -> dict:
-    """AFFGA-style dense labels of one cell crop, from the oracle grasp.
+def dense_labels(world: TrayWorld, row: int, col: int, crop: CropFrame,
+                 view: str = "camera") -> dict:
+    """AFFGA-style dense labels of one cell crop, from the oracle grasp; `view`: what the crop
+    shows (sim.crops.VIEWS), which sets where the seedling's skeleton is drawn (support).
 
     quality: (size, size) float16, the graded target of `quality_map` (the region itself when
     even the oracle is a last resort);
@@ -235,7 +237,7 @@ def dense_labels(world: TrayWorld, row: int, col: int, crop: CropFrame) -> dict:
         "leaf_axis_deg": np.float64(math.degrees(seedling.leaf_axis)),
         "wall_distance_mm": np.float64(1e3 * wall_distance(world, row, col)),
         "grasp": np.array([u, v, phi_px, w_px]),
-        "support": seedling_support(seedling, crop, (u, v)),
+        "support": seedling_support(seedling, crop, (u, v), top=view == "top"),
         "region_clear": np.bool_(region_clear),
     }
 
@@ -294,19 +296,21 @@ SUPPORT_RADIUS = 0.002
 """Half-width (m) of the band around a seedling's skeleton that `seedling_support` marks."""
 
 
-def seedling_support(seedling, crop: CropFrame, grasp_ab, radius: float = SUPPORT_RADIUS
-                     ) -> np.ndarray:
+def seedling_support(seedling, crop: CropFrame, grasp_ab, radius: float = SUPPORT_RADIUS,
+                     top: bool = False) -> np.ndarray:
     """(size, size) bool: the crop pixels within ~`radius` of the seedling's skeleton as the
-    camera sees it: grasp point (crop pixels `grasp_ab`) -> stem base, the stem (stem base ->
-    crown) and the cotyledon axis (crown -> each cotyledon tip), projected from 3-D. Why: the
+    crop shows it: grasp point (crop pixels `grasp_ab`) -> stem base, the stem (stem base ->
+    crown) and the cotyledon axis (crown -> each cotyledon tip), projected from 3-D by the
+    camera, or straight down for a top-view crop (`top`, planning.ortho). Why: the
     grasp angle is set by the cotyledons, which the camera's oblique view of a tray's outer
     cells shows up to ~30 mm from the stem base; angle and width targets along this band
     (loss.py, mask "support") let a network learn the angle where it is visible and carry it
     down the stem to the grasp point, instead of from the few region pixels alone."""
     size = crop.size
     points = np.vstack([seedling.stem_base, seedling.crown, seedling.cotyledon_tips])
-    ab = np.vstack([np.asarray(grasp_ab, float)[None], crop.image_to_crop(
-        crop.camera.project(points))])
+    drawn = (crop.to_crop(points[:, :2]) if top
+             else crop.image_to_crop(crop.camera.project(points)))
+    ab = np.vstack([np.asarray(grasp_ab, float)[None], drawn])
     thickness = max(int(round(2.0 * radius / crop.metres_per_pixel())), 1)
     canvas = np.zeros((size, size), np.uint8)
     if not np.isfinite(ab).all():

@@ -7,6 +7,7 @@ resumed, so the resume path is exercised without extra rendering.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import hashlib
 import json
 import shutil
@@ -158,6 +159,37 @@ def test_refuses_other_settings_in_the_same_directory(built):
     with pytest.raises(ValueError, match="tray_type"):
         build_dataset(out, 2, DatasetSpec(seed=7, world=WorldConfig(tray_type=50)),
                       progress=False)
+
+
+def test_a_top_view_dataset_draws_the_leaves_over_where_they_stand(built, tmp_path):
+    """view "top": the same trays, labels on the same CropFrames, the crops re-projected
+    straight down: in them the plant lies along the seedling's skeleton drawn straight down
+    (support), far more than along the skeleton as the camera sees it. The folder refuses the
+    camera view on resume."""
+    out, renderer, _, _ = built
+    spec = dataclasses.replace(SPEC, view="top")
+    top = tmp_path / "top"
+    build_dataset(top, 1, spec, progress=False, renderer=renderer)
+    assert json.loads((top / "dataset.json").read_text())["view"] == "top"
+    assert json.loads((out / "dataset.json").read_text())["view"] == "camera"
+    rows = [r for r in read_manifest(top) if not int(r["empty"])]
+    on_plant = {"camera": [], "top": []}
+    for r in rows[:10]:
+        lab_top = read_label(top / r["label"])
+        lab_cam = read_label(out / r["label"])
+        assert np.array_equal(lab_top["grasp"], lab_cam["grasp"], equal_nan=True)
+        assert np.array_equal(lab_top["region"], lab_cam["region"])
+        rgb = read_image(top / r["image"])
+        green = (rgb[..., 1] > rgb[..., 0] + 20) & (rgb[..., 1] > rgb[..., 2] + 20)
+        for view, lab in (("top", lab_top), ("camera", lab_cam)):
+            on_plant[view].append(green[lab["support"]].mean())
+    # In the top-view crops the plant lies along the skeleton drawn straight down, not along
+    # the one the camera would see.
+    assert np.mean(on_plant["top"]) > np.mean(on_plant["camera"]) + 0.1
+    with pytest.raises(ValueError, match="view"):
+        build_dataset(top, 1, SPEC, progress=False, renderer=renderer)
+    with pytest.raises(ValueError, match="--view 'side'"):
+        dataclasses.replace(SPEC, view="side")
 
 
 def test_bad_counts_and_unwritable_directory(tmp_path):

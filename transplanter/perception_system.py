@@ -432,7 +432,11 @@ class PerceptionSystem(LeafSystem):
                     rendering.append(time.perf_counter() - t_render)
                 return None if image is None else presence_survey(image, camera,
                                                                   self.world, cells)
-            candidates, empty = self._lrgn(rgb, presence, camera)
+            if self.detector.view == "top" and depth is None and depth_later is not None:
+                t_render = time.perf_counter()  # the camera's time, not perception's
+                depth = depth_later()
+                rendering.append(time.perf_counter() - t_render)
+            candidates, empty = self._lrgn(rgb, presence, camera, depth)
         elif mode == "oracle":
             candidates, empty = self._oracle()
         else:
@@ -464,15 +468,18 @@ class PerceptionSystem(LeafSystem):
                 TrayGrasp(float(cell.centre[0]), float(cell.centre[1]), 0.0, w),)
         return candidates, empty
 
-    def _lrgn(self, rgb: np.ndarray, presence=None, camera: CameraModel | None = None):
+    def _lrgn(self, rgb: np.ndarray, presence=None, camera: CameraModel | None = None,
+              depth: np.ndarray | None = None):
         """Candidates and empty calls; `presence`: a callable(cells) giving a survey of (at
         least) the cells the detector called empty, or None (no overrule); `camera`: the tray
-        camera as registered (default: as calibrated)."""
-        from sim.crops import cut_crops
+        camera as registered (default: as calibrated); `depth`: its depth image, which weights
+        trained on top-view crops need (sim.crops.cut_view_crops)."""
+        from sim.crops import cut_view_crops
 
         p = self.scenario.perception
         camera = camera or self.camera
-        crops = [c for c in cut_crops(rgb, camera, self.world, p.crop_size, p.crop_margin)
+        crops = [c for c in cut_view_crops(self.detector.view, rgb, depth, camera, self.world,
+                                           p.crop_size, p.crop_margin)
                  if (c.row, c.col) in self.cells]
         detections = self.detector.detect(np.stack([c.image for c in crops]))
         called = [(c.row, c.col) for c, d in zip(crops, detections, strict=True) if d.empty]

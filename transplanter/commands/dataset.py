@@ -25,6 +25,10 @@ def register(subparsers) -> None:
     p.add_argument("--scenario", default=None,
                    help="scenario YAML: its world, camera, scene and perception crop settings "
                    "are used")
+    p.add_argument("--view", choices=("camera", "top"), default="camera",
+                   help="what the crops show: camera, the tray camera's image (default), or "
+                   "top, its colour and depth re-projected straight down (planning/ortho.py), "
+                   "where a leaf is drawn over the point it stands above")
     p.add_argument("--preview", action="store_true",
                    help="also write preview.png: crops with their labels drawn")
     p.add_argument("--relabel", action="store_true",
@@ -64,13 +68,15 @@ def run(args) -> int:
         scene=scenario.scene,
         crop_size=scenario.perception.crop_size,
         crop_margin=scenario.perception.crop_margin,
+        view=args.view,
     )
     t0 = time.perf_counter()
     summary = build_dataset(Path(args.out), args.trays, spec, preview=args.preview)
     wall = time.perf_counter() - t0
     print(
         f"{summary.out}: {summary.samples} samples ({summary.empty} empty) from "
-        f"{summary.trays} trays of {spec.world.tray_type} cells, seed {spec.seed}; "
+        f"{summary.trays} trays of {spec.world.tray_type} cells, seed {spec.seed}, "
+        f"{spec.view} view; "
         f"rendered {summary.rendered}, repaired {summary.repaired}, skipped {summary.skipped} "
         f"(complete) in {wall:.1f} s"
     )

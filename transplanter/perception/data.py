@@ -23,6 +23,7 @@ reproducible and a resumed run sees the same samples as an uninterrupted one.
 from __future__ import annotations
 
 import csv
+import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -100,6 +101,32 @@ def read_manifest(data_dir: str | Path, split: str = "all") -> list[Sample]:
             for r in reader
         ]
     return [s for s in rows if split == "all" or s.split == split]
+
+
+VIEWS = ("camera", "top")
+"""What a dataset's crops show (sim.crops.VIEWS, which torch-free code keeps): the tray camera's
+image, or its top view (colour and depth re-projected straight down, planning.ortho)."""
+
+
+def dataset_view(data_dirs) -> str:
+    """The view (VIEWS) of the crops of a dataset folder, or of several that must share one:
+    dataset.json's (or a pack's pack.json's) "view", "camera" for folders written before views.
+    Mixed views are a one-line ValueError."""
+    dirs = [data_dirs] if isinstance(data_dirs, (str, Path)) else list(data_dirs)
+    views = {}
+    for d in map(Path, dirs):
+        view = "camera"
+        for name in ("dataset.json", "pack.json"):
+            try:
+                view = json.loads((d / name).read_text()).get("view", "camera")
+                break
+            except (OSError, ValueError):
+                continue
+        views[str(d)] = view
+    if len(set(views.values())) > 1:
+        raise ValueError("datasets of different views cannot be joined: " + ", ".join(
+            f"{d} ({v})" for d, v in views.items()))
+    return next(iter(views.values()), "camera")
 
 
 def load_image(path: Path) -> np.ndarray:

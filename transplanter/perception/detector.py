@@ -172,6 +172,7 @@ class GraspDetector:
                           else empty_threshold), batch_size)
         self.angles_per_peak = angles_per_peak
         self.flips = flips
+        self.view = str(ckpt.get("view", "camera"))
 
     @classmethod
     def from_model(cls, model: LRGN, input_size: int, device: str = "cpu",
@@ -198,6 +199,7 @@ class GraspDetector:
         self.batch_size = batch_size
         self.angles_per_peak = 1
         self.flips = False
+        self.view = "camera"  # what the crops show (data.VIEWS): the weights' training view
         self.config = self.model.config
 
     @torch.no_grad()

@@ -34,6 +34,7 @@ from planning.grasp import angle_distance
 from planning.rectangle import ANGLE_THRESHOLD, PAPER_THRESHOLDS, max_jaccard
 from transplanter.perception.data import (
     EDGE_PX,
+    dataset_view,
     load_image,
     load_label,
     read_manifest,
@@ -125,6 +126,11 @@ def detect_split(detector: GraspDetector, data_dir, split: str = "val",
     samples = read_manifest(data_dir, split)
     if not samples:
         raise ValueError(f"{data_dir}: no samples in split {split!r}")
+    view = dataset_view(data_dir)
+    if view != detector.view:
+        raise ValueError(f"{data_dir} holds {view}-view crops but the weights were trained on "
+                         f"{detector.view}-view crops: render it with `transplanter dataset "
+                         f"--view {detector.view}`")
     detections, labels = [], []
     bar = tqdm(total=len(samples), desc=f"evaluate {split}", unit="img", disable=not progress,
                leave=False)
@@ -189,6 +195,7 @@ def evaluate(weights, data_dir, split: str | None = None, speed_repeats: int = 3
     result = evaluate_split(detector, data_dir, split, progress=progress)
     result["split"] = split
     result["flips"] = flips
+    result["view"] = detector.view
     result["precision"] = detector.precision
     result["cpu"] = describe_cpu()
     result["params"] = count_parameters(detector.model)
@@ -214,7 +221,7 @@ def format_report(r: dict) -> str:
     c = r["counts"]
     lines = [
         f"split {r.get('split', '?')}: cells {c['cells']} (seedlings {c['seedlings']}, empty "
-        f"{c['empty']}, edge {c['edge']})"
+        f"{c['empty']}, edge {c['edge']}); {r.get('view', 'camera')}-view crops"
         + ("; maps averaged over 4 flips of each crop" if r.get("flips") else ""),
         "Jaccard threshold  reference  region",
     ]

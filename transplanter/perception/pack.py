@@ -29,7 +29,7 @@ from tqdm import tqdm
 
 from planning.atomic import write_bytes_atomic, write_text_atomic
 from planning.label_file import label_bytes
-from transplanter.perception.data import GraspDataset, load_label
+from transplanter.perception.data import GraspDataset, dataset_view, load_label
 
 
 def _label_bytes(d: dict, label: dict, size: int) -> bytes:
@@ -62,6 +62,7 @@ def pack(data_dirs: list, out: Path, input_size: int, quality: int = 92,
         raise ValueError(f"{out} exists and is not empty: choose a new --out")
     if not 1 <= quality <= 100:
         raise ValueError(f"--quality {quality}: must be 1-100")
+    view = dataset_view(data_dirs)
     blobs: list[tuple[str, bytes, bytes]] = []
     rows = []
     total = 0
@@ -99,7 +100,8 @@ def pack(data_dirs: list, out: Path, input_size: int, quality: int = 92,
     writer.writeheader()
     writer.writerows(rows)
     write_text_atomic(out / "manifest.csv", text.getvalue())
-    record = {"sources": [Path(d).name for d in data_dirs], "input_size": input_size,
+    record = {"sources": [Path(d).name for d in data_dirs], "view": view,
+              "input_size": input_size,
               "quality": quality, "samples": len(rows), "mib": round(mib, 2),
               "train": sum(r["split"] == "train" for r in rows),
               "val": sum(r["split"] == "val" for r in rows)}
