@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint browser clean gpu-pack data
+.PHONY: demo test lint browser clean gpu-pack data data-top
 
 # The training set the GPU job packs (transplanter dataset folders; models/lrgn/MODEL_CARD.md).
 GPU_DATA ?= data/train-128-r40 data/train-72-r40 data/train-50-r40 data/train-32-r40
@@ -45,6 +45,16 @@ data: $(STAMP)
 	$(BIN)/transplanter dataset --out data/test-72-r40 --trays 2 --tray-type 72 --seed 2000 --scenario $(DATA_SCENARIO)
 	$(BIN)/transplanter dataset --out data/test-50-r40 --trays 2 --tray-type 50 --seed 2000 --scenario $(DATA_SCENARIO)
 	$(BIN)/transplanter dataset --out data/test-32-r40 --trays 3 --tray-type 32 --seed 2000 --scenario $(DATA_SCENARIO)
+
+# The same held-out trays as top-view crops (`transplanter dataset --view top`: the camera's
+# colour and depth re-projected straight down, planning/ortho.py), and the 60 training trays of
+# dataset seed 3000 that the study's `s3000-top` arm trains on. Resumable.
+data-top: $(STAMP)
+	$(BIN)/transplanter dataset --out data/train-128-s3000-top --trays 60 --tray-type 128 --seed 3000 --view top
+	$(BIN)/transplanter dataset --out data/test-128-top-r40 --trays 3 --tray-type 128 --seed 2000 --scenario $(DATA_SCENARIO) --view top
+	$(BIN)/transplanter dataset --out data/test-72-top-r40 --trays 2 --tray-type 72 --seed 2000 --scenario $(DATA_SCENARIO) --view top
+	$(BIN)/transplanter dataset --out data/test-50-top-r40 --trays 2 --tray-type 50 --seed 2000 --scenario $(DATA_SCENARIO) --view top
+	$(BIN)/transplanter dataset --out data/test-32-top-r40 --trays 3 --tray-type 32 --seed 2000 --scenario $(DATA_SCENARIO) --view top
 
 # The GPU training job's luggage: the packed training set (.pack/train, at most 60 MiB) and the
 # wheels the device lacks (.whl: shapely for the metric). tools/device_train.sh runs it there.

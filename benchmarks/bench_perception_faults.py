@@ -7,9 +7,10 @@
 Held-out trays (tray i of dataset seed SEED grows from sim.dataset.tray_seed(SEED, i), as a
 `transplanter dataset --seed SEED` folder's would; the shipped weights trained on seed 1000,
 which is refused) are rendered by the dataset's path (sim.renderer.TrayRenderer with the
-scenario's camera and scene, sim.crops.cut_crops, labels by sim.dataset.label_tray, the
-scenario being models/lrgn/dataset.yaml's, the held-out folders' 4 mm label regions) with one
-fault of sim.faults at a time, the others at a perfect machine's defaults:
+scenario's camera and scene, sim.crops.cut_view_crops in the weights' view, labels by
+sim.dataset.label_tray, the scenario being models/lrgn/dataset.yaml's, the held-out folders'
+4 mm label regions) with one fault of sim.faults at a time, the others at a perfect machine's
+defaults:
 
 * light_intensity (every light's intensity times this) and light_temperature (K): the scene
   the camera renders with (sim.faults.lit_scene; one TrayRenderer per lighting, since a
@@ -50,7 +51,7 @@ from results_page import provenance, table  # noqa: E402
 
 from planning.atomic import atomic_path, write_text_atomic  # noqa: E402
 from planning.label_file import read_label  # noqa: E402
-from sim.crops import Crop, cut_crops  # noqa: E402
+from sim.crops import Crop, cut_view_crops  # noqa: E402
 from sim.dataset import DatasetSpec, LabelWorker, tray_seed  # noqa: E402
 from sim.faults import FaultConfig, FaultSampler, lit_scene  # noqa: E402
 
@@ -116,8 +117,10 @@ def render_groups(faults: Iterable[FaultConfig]) -> dict[FaultConfig, list[Fault
 
 
 def fault_crops(rgb: np.ndarray, camera, tray, fault: FaultConfig, seed: int,
-                size: int = 350, margin: float = 1.5, correct=None) -> list[Crop]:
-    """The cell crops (sim.crops.cut_crops, row-major) of a tray image `rgb` rendered under
+                size: int = 350, margin: float = 1.5, correct=None, view: str = "camera",
+                depth: np.ndarray | None = None) -> list[Crop]:
+    """The cell crops (sim.crops.cut_view_crops of `view`, row-major; "top" re-projects with
+    the camera's `depth`) of a tray image `rgb` rendered under
     `fault`'s lighting, after its image noise and blur are applied to the whole image
     (FaultSampler.color with the noise drawn from `seed`) and, when `correct` is a scenario's
     PerceptionConfig, the full system's exposure correction
@@ -128,7 +131,7 @@ def fault_crops(rgb: np.ndarray, camera, tray, fault: FaultConfig, seed: int,
 
         image, _ = correct_exposure(image, camera, tray, correct.deck_rgb,
                                     denoise_above=correct.denoise_above)
-    return cut_crops(image, camera, tray, size, margin)
+    return cut_view_crops(view, image, depth, camera, tray, size, margin)
 
 
 def tray_labels(label_files) -> tuple[list[dict], list[bool], list[tuple[int, int]]]:
@@ -175,14 +178,14 @@ def measure(spec: DatasetSpec, detector, faults: Sequence[FaultConfig], trays: i
                                                                                  light))
             for i in range(trays):
                 renderer.set_world(worlds[i])
-                rgb = renderer.render(depth=False, label=False).rgb
+                shot = renderer.render(depth=detector.view == "top", label=False)
                 if i not in labels:
                     labels[i] = tray_labels(worker.result(i))
                 for f in members:
                     bar.set_description(_name(f))
-                    crops = fault_crops(rgb, renderer.camera, models[i], f,
+                    crops = fault_crops(shot.rgb, renderer.camera, models[i], f,
                                         tray_seed(spec.seed, i), spec.crop_size,
-                                        spec.crop_margin, correct)
+                                        spec.crop_margin, correct, detector.view, shot.depth)
                     if [(c.row, c.col) for c in crops] != labels[i][2]:
                         raise RuntimeError(f"tray {i}: the crops and labels differ in order")
                     images = np.stack([c.image for c in crops])

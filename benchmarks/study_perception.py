@@ -40,6 +40,8 @@ R40 = ["data/train-128-r40"]
 MIXED = ["data/train-128-r40", "data/train-72-r40", "data/train-50-r40", "data/train-32-r40"]
 S3000 = ["data/train-128-r15-s3000"]  # relabelled: `transplanter dataset --out D --relabel`
 TEST = ["data/test-128-r40", "data/test-72-r40", "data/test-50-r40", "data/test-32-r40"]
+TOP = ["data/train-128-s3000-top"]  # `transplanter dataset ... --seed 3000 --view top`
+TEST_TOP = [f"data/test-{n}-top-r40" for n in (128, 72, 50, 32)]  # `make data-top`
 
 # name: (lever against the reference arm, reference arm, data, TrainConfig overrides)
 ARMS = {
@@ -58,10 +60,17 @@ ARMS = {
                       dict(init=SHIPPED, lr=5e-4, target="quality")),
     "s3000-freeze-s8": ("backbone fixed up to stride 8 (1.2x faster steps)", "s3000", S3000,
                         dict(init=SHIPPED, lr=5e-4, freeze="s8")),
+    "s3000-top": ("top-view crops (the camera's colour and depth re-projected straight down; "
+                  "scored on top-view test trays)", "s3000", TOP, dict(init=SHIPPED, lr=5e-4)),
     "scratch-lrgn": ("from scratch", "r40", R40, dict(lr=1e-3)),
     "scratch-grconvnet": ("GR-ConvNet instead of LRGN", "scratch-lrgn", R40,
                           dict(lr=1e-3, variant="grconvnet")),
 }
+
+
+def tests_of(name: str) -> list[str]:
+    """The held-out folders (128, 72, 50, 32 cells) of an arm: those of its crops' view."""
+    return TEST_TOP if ARMS[name][2] == TOP else TEST
 
 
 def run_arm(name: str, out: Path, progress: bool) -> dict:
@@ -79,7 +88,7 @@ def run_arm(name: str, out: Path, progress: bool) -> dict:
     history = json.loads((run / "history.json").read_text())
     detector = GraspDetector(run / "weights.pt")
     tests = {}
-    for d in TEST:
+    for d in tests_of(name):
         r = evaluate_split(detector, d, "all", progress=False)
         tests[Path(d).name] = {k: r[k] for k in ("accuracy", "accuracy_region", "counts",
                                                  "empty_precision", "empty_recall")}
@@ -103,16 +112,15 @@ HEADER = ("arm", "lever (against)", "images", "train min", "val ref", "128 ref /
 
 
 def row(r: dict) -> tuple:
-    t = r["test"]
+    t128, t72, t50, t32 = r["test"].values()  # in tests_of's order
 
-    def region(name):
-        return pct(t[name]["accuracy_region"]["0.25"])
+    def region(t):
+        return pct(t["accuracy_region"]["0.25"])
 
-    t128 = t["test-128-r40"]
     return (r["arm"], f"{r['lever']} ({r['reference']})", r["images"],
             f"{r['train_minutes']:.1f} ({r['precision']})", pct(r["val_reference"]),
-            f"{pct(t128['accuracy']['0.25'])} / {region('test-128-r40')}",
-            region("test-72-r40"), region("test-50-r40"), region("test-32-r40"),
+            f"{pct(t128['accuracy']['0.25'])} / {region(t128)}",
+            region(t72), region(t50), region(t32),
             f"{pct(t128['empty_precision'])} / {pct(t128['empty_recall'])}")
 
 
@@ -124,10 +132,11 @@ def main(argv=None) -> int:
                     "(e.g. models/lrgn/MODEL_CARD.md) with the finished arms")
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
-    missing = [d for name in args.arms for d in ARMS[name][2] + TEST if not Path(d).is_dir()]
+    missing = [d for name in args.arms for d in ARMS[name][2] + tests_of(name)
+               if not Path(d).is_dir()]
     if missing:
         print(f"study: dataset folders missing: {', '.join(sorted(set(missing)))} "
-              "(render them with `make data`)", file=sys.stderr)
+              "(render them with `make data` / `make data-top`)", file=sys.stderr)
         return 2
     for name in args.arms:
         print(" | ".join(str(c) for c in row(run_arm(name, args.out, not args.no_progress))),

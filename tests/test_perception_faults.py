@@ -53,7 +53,8 @@ def test_blur_and_noise_change_the_crops_but_not_their_frames(bench, tray_image)
     camera, tray = camera_model(SMALL), tray_standard(32)
     size = 96
     clean = bench.fault_crops(tray_image, camera, tray, FaultConfig(), 7, size)
-    raw = [c.image for c in bench.cut_crops(tray_image, camera, tray, size)]
+    raw = [c.image for c in bench.cut_view_crops("camera", tray_image, None, camera, tray,
+                                                 size)]
     assert all(np.array_equal(c.image, r) for c, r in zip(clean, raw, strict=True))
     blurred = bench.fault_crops(tray_image, camera, tray, bench.condition("image_blur", 2), 7,
                                 size)

@@ -154,3 +154,47 @@ def test_presence_survey_of_a_few_cells_decides_as_the_whole_image_survey():
             == decisions[rc]
     assert any(decisions.values()) and not all(decisions.values())
     assert all(decisions[(c.row, c.col)] for c in truth.cells if not c.empty)
+
+
+def test_top_view_weights_see_the_top_view_of_the_tray_camera():
+    """Weights trained on top-view crops (their view "top") get the top view of the tray
+    camera's colour and depth (sim.crops.cut_view_crops), the depth rendered for them when the
+    verifier did not need it; camera-view weights get the camera's crops."""
+    import numpy as np
+
+    from sim.camera import camera_model
+    from sim.crops import cut_view_crops
+    from sim.renderer import TrayRenderer
+    from sim.world import grow_tray
+    from transplanter.perception_system import PerceptionSystem, make_detector
+
+    cells = ((2, 3), (5, 9))
+    from dataclasses import replace
+
+    scenario = default_scenario(tray_type=128, seed=3, perception="lrgn", verify="truth")
+    # Without registration (which reads the depth image itself) and truth verification, only
+    # the top view asks for the depth image.
+    scenario = replace(scenario, registration=replace(scenario.registration, enabled=False))
+    tray = grow_tray(scenario.world, scenario.seed)
+    image = TrayRenderer(tray, camera_config=scenario.camera).render(depth=True, label=False)
+    camera = camera_model(scenario.camera)
+    detector = make_detector(scenario)
+    seen = []
+    detect = detector.detect
+    detector.detect = lambda crops: seen.append(crops) or detect(crops)
+    asked = []
+
+    def depth_later():
+        asked.append(True)
+        return image.depth
+
+    for view in ("top", "camera"):
+        detector.view = view
+        PerceptionSystem(scenario, tray, camera, detector, cells=cells).perceive(
+            image.rgb, None, depth_later=depth_later)
+        want = {(c.row, c.col): c.image for c in cut_view_crops(
+            view, image.rgb, image.depth, camera, tray.world_model(), 350, 1.5)}
+        assert all(np.array_equal(got, want[rc]) for got, rc in zip(seen[-1], cells,
+                                                                     strict=True))
+    assert asked == [True]  # only the top view needed the depth image
+    assert not np.array_equal(seen[0][0], seen[1][0])
