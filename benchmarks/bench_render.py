@@ -5,6 +5,8 @@ loading its geometry into the reusable TrayRenderer (sim.renderer), rendering th
 image, cutting the 350 x 350 crops (sim.crops) and computing every cell's dense labels
 (sim.labels). The baseline, measured in the same run, builds a fresh Drake diagram per tray
 (add_tray_scene: plant + SceneGraph + RgbdSensor) and renders it, as a one-off render would.
+Two more columns say what top-view crops (`transplanter dataset --view top`, planning.ortho)
+add to a tray: the depth image, and the top view's crops over the camera's.
 "pipelined" is how `transplanter dataset` runs a tray: the labels (and their npz encoding) in a
 second process (sim.dataset.LabelWorker) while this one grows, loads, renders and crops; the
 "serial" total is the sum of the stages in one process, the baseline it is compared with.
@@ -19,7 +21,7 @@ import argparse
 import statistics
 import time
 
-from sim.crops import cut_crops
+from sim.crops import cut_crops, cut_view_crops
 from sim.dataset import DatasetSpec, LabelWorker, tray_seed
 from sim.labels import dense_labels
 from sim.renderer import TrayRenderer
@@ -27,6 +29,9 @@ from sim.scene import add_tray_scene, render_scene
 from sim.world import WorldConfig, grow_tray
 
 STAGES = ("grow", "load", "render", "crop", "label")
+TOP = ("depth", "top crop")
+"""What top-view crops add (not in the serial total): rendering the depth image as well, and
+sim.crops.cut_view_crops "top" (planning.ortho) instead of the camera's crops."""
 
 
 def time_reusable(renderer: TrayRenderer, tray_type: int, seed: int) -> dict[str, float]:
@@ -43,7 +48,14 @@ def time_reusable(renderer: TrayRenderer, tray_type: int, seed: int) -> dict[str
     for c in crops:
         dense_labels(world, c.row, c.col, c.frame)
     t.append(time.perf_counter())
-    return {name: t[k + 1] - t[k] for k, name in enumerate(STAGES)}
+    out = {name: t[k + 1] - t[k] for k, name in enumerate(STAGES)}
+    t0 = time.perf_counter()
+    shot = renderer.render(depth=True, label=False)
+    t1 = time.perf_counter()
+    cut_view_crops("top", shot.rgb, shot.depth, renderer.camera, model)
+    out["depth"] = t1 - t0 - out["render"]
+    out["top crop"] = time.perf_counter() - t1 - out["crop"]
+    return out
 
 
 def time_pipelined(renderer: TrayRenderer, worker: LabelWorker, tray: int) -> float:
@@ -86,13 +98,14 @@ def main() -> None:
     renderer.render(depth=False, label=False)  # the first render sets up the GL context
     header = (f"{'tray':>5} {'cells':>5} " + " ".join(f"{s + ' s':>8}" for s in STAGES)
               + f" {'serial s':>8} {'pipelined s':>11} {'cells/s':>8} {'serial/pipe':>11}"
-              f" {'render-only s':>13} {'fresh s':>8} {'fresh/reuse':>11}")
+              f" {'render-only s':>13} {'fresh s':>8} {'fresh/reuse':>11}"
+              + "".join(f" {'+' + s + ' s':>11}" for s in TOP))
     print(header)
     print("-" * len(header))
     for tray_type in args.trays:
         runs = [time_reusable(renderer, tray_type, seed) for seed in range(args.repeats)]
-        med = {s: statistics.median(r[s] for r in runs) for s in STAGES}
-        total = statistics.median(sum(r.values()) for r in runs)
+        med = {s: statistics.median(r[s] for r in runs) for s in STAGES + TOP}
+        total = statistics.median(sum(r[s] for s in STAGES) for r in runs)
         scene_s = statistics.median(r["grow"] + r["load"] + r["render"] for r in runs)
         spec = DatasetSpec(seed=0, world=WorldConfig(tray_type=tray_type))
         with LabelWorker(spec, renderer.camera) as worker:
@@ -103,10 +116,12 @@ def main() -> None:
                                   for seed in range(args.repeats))
         print(f"{tray_type:>5} {tray_type:>5} " + " ".join(f"{med[s]:>8.2f}" for s in STAGES)
               + f" {total:>8.2f} {pipe:>11.2f} {tray_type / pipe:>8.1f} {total / pipe:>11.2f}"
-              f" {scene_s:>13.2f} {fresh:>8.2f} {fresh / scene_s:>11.2f}")
+              f" {scene_s:>13.2f} {fresh:>8.2f} {fresh / scene_s:>11.2f}"
+              + "".join(f" {med[s]:>11.2f}" for s in TOP))
     print(f"(median of {args.repeats} trays per type; cells/s from the pipelined time; "
           "render-only = grow + load + render with "
-          "the reusable TrayRenderer; fresh = grow + new add_tray_scene diagram + render)")
+          "the reusable TrayRenderer; fresh = grow + new add_tray_scene diagram + render; "
+          "+depth, +top crop: what top-view crops cost over the camera's, not in the totals)")
 
 
 if __name__ == "__main__":

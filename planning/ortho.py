@@ -12,7 +12,8 @@ point of the tray it stands above, which is what the labels say.
 How: every pixel of the depth image is lifted to its 3-D point in the tray frame; the points are
 binned on a metric grid of the tray plane, and each bin keeps the colour of its highest point
 (the surface a descending finger meets first). Bins no point reached (the ground a leaf hides
-from the camera, at the leaf's far side) take the colour of the nearest bin one did. A crop
+from the camera, at the leaf's far side) take the colour of the nearest seen bin no higher than
+GROUND_Z (substrate, rim or table: what lies hidden under a leaf), not the leaf's own. A crop
 of the top view is cut with the camera crop's own CropFrame: crop pixel (a, b) shows the
 column above the tray point frame.to_tray((a, b)), so every label, grasp and metric that maps
 crop pixels to the tray through the frame holds unchanged.
@@ -26,6 +27,10 @@ import cv2
 import numpy as np
 
 from planning.frames import CameraModel, CropFrame
+
+GROUND_Z = 0.005
+"""Height (m, tray frame: the rim at 0) up to which a seen bin counts as ground (substrate, rim,
+table) for filling the bins the camera did not see."""
 
 
 @dataclass(frozen=True)
@@ -96,21 +101,24 @@ def top_view(rgb: np.ndarray, depth: np.ndarray, camera: CameraModel,
     seen = ~np.isnan(height)
     image = image.reshape(rows, cols, -1)
     seen = seen.reshape(rows, cols)
-    if not seen.all() and seen.any():
-        image = fill_nearest(image, seen)
+    low = seen & (height.reshape(rows, cols) <= GROUND_Z)
+    if not seen.all() and low.any():
+        image = fill_nearest(image, ~seen, low)
     return TopView(image=image.reshape(rows, cols, -1), height=height.reshape(rows, cols),
                    seen=seen, x0=float(x_min), y1=float(y_max), ppm=float(ppm))
 
 
-def fill_nearest(image: np.ndarray, seen: np.ndarray) -> np.ndarray:
-    """image with every pixel where `seen` is False given the colour of the nearest seen one
+def fill_nearest(image: np.ndarray, holes: np.ndarray, source: np.ndarray) -> np.ndarray:
+    """image with every `holes` pixel given the colour of the nearest `source` pixel
     (cv2.distanceTransformWithLabels: a few ms where cv2.inpaint takes seconds)."""
-    _, labels = cv2.distanceTransformWithLabels((~seen).astype(np.uint8), cv2.DIST_L2, 3,
+    _, labels = cv2.distanceTransformWithLabels((~source).astype(np.uint8), cv2.DIST_L2, 3,
                                                 labelType=cv2.DIST_LABEL_PIXEL)
-    # Label k (from 1) is the k-th seen pixel in row-major order.
-    source = np.flatnonzero(seen.ravel())
-    flat = image.reshape(-1, image.shape[-1])
-    return flat[source[labels.ravel() - 1]].reshape(image.shape)
+    # Label k (from 1) is the k-th source pixel in row-major order.
+    index = np.flatnonzero(source.ravel())
+    flat = image.reshape(-1, image.shape[-1]).copy()
+    h = holes.ravel()
+    flat[h] = flat[index[labels.ravel()[h] - 1]]
+    return flat.reshape(image.shape)
 
 
 def frames_bounds(frames: list[CropFrame], pad: float = 0.0) -> tuple[float, float, float,

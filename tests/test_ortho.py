@@ -61,6 +61,7 @@ def test_a_raised_leaf_is_drawn_over_where_it_stands_not_where_the_camera_sees_i
     # Where the camera draws the leaf's outer edge (x 0.11 at 5 cm: ~0.122 on the ground).
     seen_x = 0.11 * H / (H - h)
     assert colour_at(seen_x - 0.0015, 0.0, crop) == GROUND
+    assert colour_at(0.112, 0.0, crop) == GROUND  # hidden ground next to the leaf: not leaf
     camera_crop = rgb[int(frame.v0):int(frame.v0 + side), int(frame.u0):int(frame.u0 + side)]
     assert colour_at(seen_x - 0.0015, 0.0, camera_crop) == LEAF
     # Heights: the patch's bins hold 5 cm, the ground's 0.
@@ -68,15 +69,19 @@ def test_a_raised_leaf_is_drawn_over_where_it_stands_not_where_the_camera_sees_i
     assert view.height[j, i] == pytest.approx(h, abs=1e-4)
 
 
-def test_unseen_bins_take_the_nearest_seen_colour():
+def test_unseen_bins_take_the_nearest_source_colour():
     image = np.zeros((5, 5, 3), np.uint8)
     image[0, 0] = (10, 20, 30)
     image[4, 4] = (200, 100, 50)
-    seen = np.zeros((5, 5), bool)
-    seen[0, 0] = seen[4, 4] = True
-    out = fill_nearest(image, seen)
+    image[2, 2] = (1, 2, 3)  # seen, but not a source (a leaf): kept, never copied
+    source = np.zeros((5, 5), bool)
+    source[0, 0] = source[4, 4] = True
+    holes = ~source
+    holes[2, 2] = False
+    out = fill_nearest(image, holes, source)
     assert tuple(out[1, 1]) == (10, 20, 30) and tuple(out[3, 4]) == (200, 100, 50)
-    assert tuple(out[0, 0]) == (10, 20, 30)
+    assert tuple(out[0, 0]) == (10, 20, 30) and tuple(out[2, 2]) == (1, 2, 3)
+    assert tuple(out[2, 3]) in ((10, 20, 30), (200, 100, 50))
 
 
 def test_top_view_refuses_mismatched_images_and_empty_bounds():
