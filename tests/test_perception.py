@@ -19,7 +19,7 @@ from planning.grasp import angle_distance
 from transplanter.perception import encoding
 from transplanter.perception.data import QUALITY_FLOOR, GraspDataset, read_manifest
 from transplanter.perception.detector import GraspDetector
-from transplanter.perception.evaluate import score_detections
+from transplanter.perception.evaluate import evaluate_split, score_detections
 from transplanter.perception.loss import LossWeights, angle_bce, bce_with_logits, grasp_loss
 from transplanter.perception.lrgn import (
     LRGN,
@@ -640,6 +640,31 @@ def test_frozen_warm_start_keeps_the_early_backbone_and_trains_the_rest(dataset,
         _tiny_cfg(freeze="s8")
     with pytest.raises(ValueError, match="s2"):
         _tiny_cfg(init=str(init), freeze="s64")
+
+
+def test_weights_record_their_view_and_evaluate_refuses_another(tmp_path, tiny_variant):
+    """A run on top-view folders (dataset.json "view": "top") writes weights that say so, the
+    detector follows them, and a camera-view folder is refused by evaluation, as is a join of
+    folders of two views."""
+    import json
+
+    from transplanter.perception.data import dataset_view
+
+    top = write_dataset(tmp_path / "top", n_train=4, n_val=2, seed=1)
+    (top / "dataset.json").write_text(json.dumps({"view": "top"}))
+    camera = write_dataset(tmp_path / "camera", n_train=4, n_val=0, seed=2)
+    assert dataset_view(top) == "top" and dataset_view(camera) == "camera"
+    with pytest.raises(ValueError, match="different views"):
+        dataset_view([top, camera])
+    train(top, tmp_path / "run", _tiny_cfg(epochs=1), progress=False)
+    weights = tmp_path / "run" / "weights.pt"
+    assert torch.load(weights, weights_only=True)["view"] == "top"
+    detector = GraspDetector(weights)
+    assert detector.view == "top"
+    assert evaluate_split(detector, top, "val", progress=False)["counts"]["cells"] == 2
+    with pytest.raises(ValueError, match="camera-view crops but the weights were trained on "
+                       "top-view"):
+        evaluate_split(detector, camera, "all", progress=False)
 
 
 def test_training_on_several_folders_and_evaluating_a_held_out_set(tmp_path, tiny_variant,
