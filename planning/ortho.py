@@ -55,9 +55,9 @@ class TopView:
                          (self.y1 - xy[..., 1]) * self.ppm - 0.5], axis=-1)
 
 
-def lift(depth: np.ndarray, camera: CameraModel) -> np.ndarray:
-    """(3, H, W) float32 tray-frame x, y, z of each pixel of a depth image (metres along the
-    optical axis; not finite or <= 0 where the camera saw nothing: NaN)."""
+def lift(depth: np.ndarray, camera: CameraModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(x, y, z), each (H, W) float32: the tray-frame point of each pixel of a depth image
+    (metres along the optical axis; not finite or <= 0 where the camera saw nothing: NaN)."""
     h, w = depth.shape
     if (h, w) != (camera.height, camera.width):
         raise ValueError(f"depth image is {w} x {h} px but the camera's is "
@@ -67,7 +67,8 @@ def lift(depth: np.ndarray, camera: CameraModel) -> np.ndarray:
     ray_v = ((np.arange(h, dtype=np.float32) - camera.cy) / camera.fy)[:, None]
     xc, yc = ray_u * d, ray_v * d
     R, t = np.asarray(camera.R_TC, np.float32), np.asarray(camera.p_TC, np.float32)
-    return np.stack([R[k, 0] * xc + R[k, 1] * yc + R[k, 2] * d + t[k] for k in range(3)])
+    x, y, z = (R[k, 0] * xc + R[k, 1] * yc + R[k, 2] * d + t[k] for k in range(3))
+    return x, y, z
 
 
 def top_view(rgb: np.ndarray, depth: np.ndarray, camera: CameraModel,
@@ -83,22 +84,21 @@ def top_view(rgb: np.ndarray, depth: np.ndarray, camera: CameraModel,
                          "y_max > y_min and ppm > 0")
     cols = int(np.ceil((x_max - x_min) * ppm))
     rows = int(np.ceil((y_max - y_min) * ppm))
-    x, y, z = lift(depth, camera).reshape(3, -1)
+    x, y, z = (a.ravel() for a in lift(depth, camera))
     colour = rgb.reshape(-1, rgb.shape[-1])
     i = np.floor((x - x_min) * ppm)
     j = np.floor((y_max - y) * ppm)
     ok = np.isfinite(z) & (i >= 0) & (i < cols) & (j >= 0) & (j < rows)
     flat = j[ok].astype(np.int64) * cols + i[ok].astype(np.int64)
     z, colour = z[ok], colour[ok]
-    # Per bin, the highest point: sort by (bin, z) and keep each bin's last.
-    order = np.lexsort((z, flat))
-    flat, z, colour = flat[order], z[order], colour[order]
-    last = np.r_[flat[1:] != flat[:-1], True]
+    # Per bin, the highest point (ties: any of them).
+    height = np.full(rows * cols, -np.inf, np.float32)
+    np.maximum.at(height, flat, z)
+    top = z >= height[flat]
     image = np.zeros((rows * cols, rgb.shape[-1]), np.uint8)
-    height = np.full(rows * cols, np.nan, np.float32)
-    image[flat[last]] = colour[last]
-    height[flat[last]] = z[last]
-    seen = ~np.isnan(height)
+    image[flat[top]] = colour[top]
+    seen = np.isfinite(height)
+    height[~seen] = np.nan
     image = image.reshape(rows, cols, -1)
     seen = seen.reshape(rows, cols)
     low = seen & (height.reshape(rows, cols) <= GROUND_Z)
@@ -135,8 +135,13 @@ def frames_bounds(frames: list[CropFrame], pad: float = 0.0) -> tuple[float, flo
 
 def cut_top(view: TopView, frame: CropFrame) -> np.ndarray:
     """The crop of the top view that `frame` describes: crop pixel (a, b) shows the column above
-    frame.to_tray((a, b)) (bilinear; outside the view, the nearest edge)."""
-    a, b = np.meshgrid(np.arange(frame.size, dtype=float), np.arange(frame.size, dtype=float))
-    g = view.grid(frame.to_tray(np.stack([a, b], axis=-1))).astype(np.float32)
-    return cv2.remap(view.image, g[..., 0], g[..., 1], cv2.INTER_LINEAR,
-                     borderMode=cv2.BORDER_REPLICATE)
+    frame.to_tray((a, b)) (bilinear; outside the view, the nearest edge). Crop pixels map to
+    the tray plane through the pinhole camera by a homography, and the tray plane to the view's
+    grid by a scale, so one cv2.warpPerspective on four corners is exact."""
+    e = float(frame.size - 1)
+    corners = np.array([[0.0, 0.0], [e, 0.0], [e, e], [0.0, e]])
+    H = cv2.getPerspectiveTransform(corners.astype(np.float32),
+                                    view.grid(frame.to_tray(corners)).astype(np.float32))
+    return cv2.warpPerspective(view.image, H, (frame.size, frame.size),
+                               flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                               borderMode=cv2.BORDER_REPLICATE)
