@@ -30,10 +30,10 @@ def scene(patch, h):
 
 def test_lift_returns_the_points_the_depth_image_holds():
     cam, _, depth = scene((0.05, 0.02, 0.07, 0.04), 0.05)
-    p = lift(depth, cam)
+    x, y, z = lift(depth, cam)
     u, v = 50, 200
     expect = cam.backproject(np.array([[u, v]], float), H - depth[v, u])[0]
-    assert p[:, v, u] == pytest.approx(expect, abs=1e-6)
+    assert (x[v, u], y[v, u], z[v, u]) == pytest.approx(tuple(expect), abs=1e-6)
     with pytest.raises(ValueError, match="camera's is 400 x 300"):
         lift(depth[:10], cam)
 
