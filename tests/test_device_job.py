@@ -41,6 +41,13 @@ def test_pack_is_a_dataset_at_the_input_size(tmp_path):
         assert torch.allclose(x["region"], y["region"], atol=2e-3)
         assert torch.equal(x["angle_bin"], y["angle_bin"])
         assert x["empty"] or x["region"].max() > 0.5
+    # The crops' view travels: the weights trained on a pack say what they saw.
+    from transplanter.perception.data import dataset_view
+
+    assert record["view"] == "camera" == dataset_view(tmp_path / "pack")
+    (src / "dataset.json").write_text(json.dumps({"view": "top"}))
+    assert pack([src], tmp_path / "top", input_size=48)["view"] == "top"
+    assert dataset_view(tmp_path / "top") == "top"
     with pytest.raises(ValueError, match="not empty"):
         pack([src], tmp_path / "pack", input_size=48)
     with pytest.raises(ValueError, match="max-mib"):

@@ -30,6 +30,7 @@ def _dataset_facts(data_dir: Path) -> dict:
     rows = (data_dir / "manifest.csv").read_text().splitlines()[1:]
     return {"dir": portable_path(data_dir), "seed": meta.get("seed"),
             "tray_type": meta.get("tray_type"), "cells": len(rows),
+            "view": meta.get("view", "camera"),
             "trays": len({r.split(",")[1] for r in rows})}
 
 
@@ -116,7 +117,8 @@ def write_model_card(run: Path, test_dirs: list[Path], out: Path, speed_repeats:
     ]
     train_lines = [
         f"- Training: `{f['dir']}`, {f['trays']} trays of {f['tray_type']} cells, dataset seed "
-        f"{f['seed']}, {f['cells']} cells (train/val split by tray, 8:2)." for f in train_facts
+        f"{f['seed']}, {f['cells']} cells, {f['view']}-view crops (train/val split by tray, "
+        "8:2)." for f in train_facts
     ] or ["- Training: (dataset folders not found)"]
     lines = [
         "# LRGN weights (transplanter)",
@@ -128,8 +130,8 @@ def write_model_card(run: Path, test_dirs: list[Path], out: Path, speed_repeats:
         "",
         *train_lines,
         *[f"- Held-out test: `{t['dir']}`, {t['trays']} trays of {t['tray_type']} cells, "
-          f"dataset seed {t['seed']} (never used for training), {t['cells']} cells, all scored."
-          for t in all_test],
+          f"dataset seed {t['seed']} (never used for training), {t['cells']} cells, "
+          f"{t['view']}-view crops, all scored." for t in all_test],
         "",
         "## Recipe",
         "",
