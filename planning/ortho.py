@@ -28,6 +28,10 @@ import numpy as np
 
 from planning.frames import CameraModel, CropFrame
 
+VIEWS = ("camera", "top")
+"""What a per-cell crop shows: the tray camera's image as it is ("camera"), or its top view
+("top"), each on the same CropFrame."""
+
 GROUND_Z = 0.005
 """Height (m, tray frame: the rim at 0) up to which a seen bin counts as ground (substrate, rim,
 table) for filling the bins the camera did not see."""

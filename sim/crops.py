@@ -16,12 +16,8 @@ import cv2
 import numpy as np
 
 from planning.frames import CameraModel, CropFrame
-from planning.ortho import cut_top, frames_bounds, top_view
+from planning.ortho import VIEWS, cut_top, frames_bounds, top_view
 from planning.world_model import WorldModel
-
-VIEWS = ("camera", "top")
-"""What a crop shows: the tray camera's image as it is ("camera"), or its colour and depth
-re-projected straight down ("top", planning.ortho), each on the same CropFrame."""
 
 TOP_VIEW_PAD = 0.01
 """Margin (m) of the top view around the tray points the crops show."""

@@ -80,8 +80,8 @@ class DatasetSpec:
     scene: SceneConfig = dataclasses.field(default_factory=SceneConfig)
     crop_size: int = 350
     crop_margin: float = 1.5
-    view: str = "camera"  # what the crops show (sim.crops.VIEWS): the camera's image or the
-    #                       top view of its colour and depth (planning.ortho)
+    view: str = "camera"  # what the crops show (planning.ortho.VIEWS): the camera's image or
+    #                       the top view of its colour and depth
 
     def __post_init__(self) -> None:
         if self.view not in VIEWS:

@@ -179,7 +179,7 @@ def wall_distance(world: TrayWorld, row: int, col: int) -> float:
 def dense_labels(world: TrayWorld, row: int, col: int, crop: CropFrame,
                  view: str = "camera") -> dict:
     """AFFGA-style dense labels of one cell crop, from the oracle grasp; `view`: what the crop
-    shows (sim.crops.VIEWS), which sets where the seedling's skeleton is drawn (support).
+    shows (planning.ortho.VIEWS), which sets where the seedling's skeleton is drawn (support).
 
     quality: (size, size) float16, the graded target of `quality_map` (the region itself when
     even the oracle is a last resort);

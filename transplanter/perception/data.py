@@ -103,15 +103,10 @@ def read_manifest(data_dir: str | Path, split: str = "all") -> list[Sample]:
     return [s for s in rows if split == "all" or s.split == split]
 
 
-VIEWS = ("camera", "top")
-"""What a dataset's crops show (sim.crops.VIEWS, which torch-free code keeps): the tray camera's
-image, or its top view (colour and depth re-projected straight down, planning.ortho)."""
-
-
 def dataset_view(data_dirs) -> str:
-    """The view (VIEWS) of the crops of a dataset folder, or of several that must share one:
-    dataset.json's (or a pack's pack.json's) "view", "camera" for folders written before views.
-    Mixed views are a one-line ValueError."""
+    """The view (planning.ortho.VIEWS) of the crops of a dataset folder, or of several that
+    must share one: dataset.json's (or a pack's pack.json's) "view", "camera" for folders
+    written before views. Mixed views are a one-line ValueError."""
     dirs = [data_dirs] if isinstance(data_dirs, (str, Path)) else list(data_dirs)
     views = {}
     for d in map(Path, dirs):

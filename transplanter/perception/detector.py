@@ -199,7 +199,7 @@ class GraspDetector:
         self.batch_size = batch_size
         self.angles_per_peak = 1
         self.flips = False
-        self.view = "camera"  # what the crops show (data.VIEWS): the weights' training view
+        self.view = "camera"  # the crops it was trained on (planning.ortho.VIEWS)
         self.config = self.model.config
 
     @torch.no_grad()
