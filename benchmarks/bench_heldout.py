@@ -8,7 +8,9 @@ against the label's reference grasp and against any grasp of its region (the pap
 pixel-level reading; perception/evaluate.py), edge-cell accuracy and the empty-cell precision
 and recall. Every cell of each folder is scored (held-out folders are grown from seeds no
 training used). With --flips each weights file is scored a second time with its maps averaged
-over each crop's four flips (GraspDetector flips; the rows marked "flips").
+over each crop's four flips (GraspDetector flips; the rows marked "flips"). Each weights file
+is scored on the folders of the view it was trained on (camera or top-view crops:
+`transplanter dataset --view`), so one run compares weights of both views on the same trays.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 from results_page import provenance, table, write_section  # noqa: E402
 
+from transplanter.perception.data import dataset_view  # noqa: E402
 from transplanter.perception.detector import GraspDetector  # noqa: E402
 from transplanter.perception.evaluate import evaluate_split  # noqa: E402
 
@@ -37,6 +40,7 @@ def pct(x) -> str:
 def row(weights: str, data: Path, r: dict) -> tuple:
     meta = data / "dataset.json"
     tray = json.loads(meta.read_text()).get("tray_type", "?") if meta.is_file() else "?"
+    tray = f"{tray} ({dataset_view(data)} view)"
     a, g = r["accuracy"], r["accuracy_region"]
     return (weights, tray, r["counts"]["seedlings"], pct(a["0.25"]), pct(a["0.40"]),
             pct(g["0.25"]), pct(g["0.40"]), pct(r["edge_accuracy"]), pct(r["empty_precision"]),
@@ -56,7 +60,12 @@ def main(argv=None) -> int:
         for flips in (False, True) if args.flips else (False,):
             detector = GraspDetector(w, flips=flips)
             name = f"{w} (flips)" if flips else w
-            for d in args.data:
+            mine = [d for d in args.data if dataset_view(d) == detector.view]
+            if not mine:
+                print(f"bench_heldout: {w} was trained on {detector.view}-view crops and no "
+                      "--data folder holds them", file=sys.stderr)
+                return 2
+            for d in mine:
                 rows.append(row(name, d, evaluate_split(detector, d, "all", progress=False)))
                 print(" | ".join(str(c) for c in rows[-1]), flush=True)
     text = table(HEADER, rows)
