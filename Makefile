@@ -47,10 +47,12 @@ data: $(STAMP)
 	$(BIN)/transplanter dataset --out data/test-32-r40 --trays 3 --tray-type 32 --seed 2000 --scenario $(DATA_SCENARIO)
 
 # The same held-out trays as top-view crops (`transplanter dataset --view top`: the camera's
-# colour and depth re-projected straight down, planning/ortho.py), and the 60 training trays of
-# dataset seed 3000 that the study's `s3000-top` arm trains on. Resumable.
+# colour and depth re-projected straight down, planning/ortho.py), and the training trays of the
+# top-view weights (models/lrgn/MODEL_CARD.md): 60 of dataset seed 3000 (the study's `s3000-top`
+# arm) and 60 of seed 4000. Resumable.
 data-top: $(STAMP)
 	$(BIN)/transplanter dataset --out data/train-128-s3000-top --trays 60 --tray-type 128 --seed 3000 --view top
+	$(BIN)/transplanter dataset --out data/train-128-s4000-top --trays 60 --tray-type 128 --seed 4000 --view top
 	$(BIN)/transplanter dataset --out data/test-128-top-r40 --trays 3 --tray-type 128 --seed 2000 --scenario $(DATA_SCENARIO) --view top
 	$(BIN)/transplanter dataset --out data/test-72-top-r40 --trays 2 --tray-type 72 --seed 2000 --scenario $(DATA_SCENARIO) --view top
 	$(BIN)/transplanter dataset --out data/test-50-top-r40 --trays 2 --tray-type 50 --seed 2000 --scenario $(DATA_SCENARIO) --view top
