@@ -24,9 +24,11 @@ TEST_SEED = 90210  # not a seed of the training data (models/lrgn/MODEL_CARD.md)
 
 @pytest.fixture(scope="module")
 def rendered(tmp_path_factory):
+    """One fresh tray, its crops in the view the shipped weights were trained on."""
     out = tmp_path_factory.mktemp("rendered") / "ds"
+    view = GraspDetector(SHIPPED).view
     assert cli_main(["dataset", "--out", str(out), "--trays", "1", "--tray-type", "128",
-                     "--seed", str(TEST_SEED)]) == 0
+                     "--seed", str(TEST_SEED), "--view", view]) == 0
     return out
 
 

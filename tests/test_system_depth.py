@@ -48,21 +48,22 @@ def test_head_depth_verification_picks_without_damage():
 
 
 def test_survey_screens_candidates_and_a_bolder_retry_saves_a_cell():
-    """The shipped LRGN on cell (4, 3) of seed 4, head verification: the survey screens out
-    every candidate and finds no refinement at survey_slack, so without the bolder retry the
-    cell is left; the retry (retry_slack, retry_shift) proposes on the survey again and its
-    grasp passes the head captures and the truth."""
+    """The fixed-pose candidate (cell centre, angle 0) of cell (3, 1) of seed 4, head
+    verification: the survey screens it out and finds no refinement at survey_slack, so without
+    the bolder retry the cell is left; the retry (retry_slack, retry_shift) proposes on the
+    survey again and its grasp passes the head captures and the truth. (A fixed candidate keeps
+    the test off the shipped weights, which change.)"""
     from dataclasses import replace
 
     from planning.verifier import GraspVerifier
     from sim.camera import camera_model
     from sim.renderer import TrayRenderer
     from sim.world import grow_tray
-    from transplanter.perception_system import PerceptionSystem, make_detector
+    from transplanter.perception_system import PerceptionSystem
     from transplanter.planner_system import PlannerSystem, park_q
 
-    rc = (4, 3)
-    base = default_scenario(tray_type=128, seed=4, perception="lrgn", verify="depth")
+    rc = (3, 1)
+    base = default_scenario(tray_type=128, seed=4, perception="fixed", verify="depth")
     tray = grow_tray(base.world, base.seed)
     truth = tray.world_model()
     image = TrayRenderer(tray, camera_config=base.camera).render(depth=True, label=False)
@@ -73,7 +74,7 @@ def test_survey_screens_candidates_and_a_bolder_retry_saves_a_cell():
         scenario = replace(base, refine=refine)
         planner = PlannerSystem(scenario, truth, tray.X_WT[:3, 3])
         perception = PerceptionSystem(scenario, tray, camera_model(scenario.camera),
-                                      make_detector(scenario), cells=(rc,))
+                                      cells=(rc,))
         result = perception.perceive(image.rgb, image.depth)
         selector = planner.make_selector(result)
         attempts = list(selector.attempts(rc, result.candidates[rc]))
