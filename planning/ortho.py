@@ -101,15 +101,14 @@ def top_view(rgb: np.ndarray, depth: np.ndarray, camera: CameraModel,
     top = z >= height[flat]
     image = np.zeros((rows * cols, rgb.shape[-1]), np.uint8)
     image[flat[top]] = colour[top]
+    image, height = image.reshape(rows, cols, -1), height.reshape(rows, cols)
     seen = np.isfinite(height)
     height[~seen] = np.nan
-    image = image.reshape(rows, cols, -1)
-    seen = seen.reshape(rows, cols)
-    low = seen & (height.reshape(rows, cols) <= GROUND_Z)
+    low = seen & (height <= GROUND_Z)
     if not seen.all() and low.any():
         image = fill_nearest(image, ~seen, low)
-    return TopView(image=image.reshape(rows, cols, -1), height=height.reshape(rows, cols),
-                   seen=seen, x0=float(x_min), y1=float(y_max), ppm=float(ppm))
+    return TopView(image=image, height=height, seen=seen, x0=float(x_min), y1=float(y_max),
+                   ppm=float(ppm))
 
 
 def fill_nearest(image: np.ndarray, holes: np.ndarray, source: np.ndarray) -> np.ndarray:
