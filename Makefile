@@ -7,7 +7,7 @@ STAMP := $(VENV)/.installed
 .PHONY: demo test lint browser clean gpu-pack data data-top
 
 # The training set the GPU job packs (transplanter dataset folders; models/lrgn/MODEL_CARD.md).
-GPU_DATA ?= data/train-128-r40 data/train-72-r40 data/train-50-r40 data/train-32-r40
+GPU_DATA ?= data/train-128-top data/train-72-top data/train-50-top data/train-32-top
 DATA_SCENARIO := models/lrgn/dataset.yaml
 
 $(STAMP): pyproject.toml constraints.txt
@@ -47,16 +47,24 @@ data: $(STAMP)
 	$(BIN)/transplanter dataset --out data/test-32-r40 --trays 3 --tray-type 32 --seed 2000 --scenario $(DATA_SCENARIO)
 
 # The same held-out trays as top-view crops (`transplanter dataset --view top`: the camera's
-# colour and depth re-projected straight down, planning/ortho.py), and the training trays of the
+# colour and depth re-projected straight down, planning/ortho.py) and two of 200 cells, the
+# training trays of the
 # top-view weights (models/lrgn/MODEL_CARD.md): 60 of dataset seed 3000 (the study's `s3000-top`
-# arm) and 60 of seed 4000. Resumable.
+# arm) and 60 of seed 4000; and the trays of `make data`'s training folders (dataset seed 1000,
+# four standards, the default 1.5 mm label regions) in top view, for the small standards and
+# the GPU job's pack. Resumable.
 data-top: $(STAMP)
 	$(BIN)/transplanter dataset --out data/train-128-s3000-top --trays 60 --tray-type 128 --seed 3000 --view top
 	$(BIN)/transplanter dataset --out data/train-128-s4000-top --trays 60 --tray-type 128 --seed 4000 --view top
+	$(BIN)/transplanter dataset --out data/train-72-top --trays 6 --tray-type 72 --seed 1000 --view top
+	$(BIN)/transplanter dataset --out data/train-50-top --trays 8 --tray-type 50 --seed 1000 --view top
+	$(BIN)/transplanter dataset --out data/train-32-top --trays 10 --tray-type 32 --seed 1000 --view top
+	$(BIN)/transplanter dataset --out data/train-128-top --trays 15 --tray-type 128 --seed 1000 --view top
 	$(BIN)/transplanter dataset --out data/test-128-top-r40 --trays 3 --tray-type 128 --seed 2000 --scenario $(DATA_SCENARIO) --view top
 	$(BIN)/transplanter dataset --out data/test-72-top-r40 --trays 2 --tray-type 72 --seed 2000 --scenario $(DATA_SCENARIO) --view top
 	$(BIN)/transplanter dataset --out data/test-50-top-r40 --trays 2 --tray-type 50 --seed 2000 --scenario $(DATA_SCENARIO) --view top
 	$(BIN)/transplanter dataset --out data/test-32-top-r40 --trays 3 --tray-type 32 --seed 2000 --scenario $(DATA_SCENARIO) --view top
+	$(BIN)/transplanter dataset --out data/test-200-top-r40 --trays 2 --tray-type 200 --seed 2000 --scenario $(DATA_SCENARIO) --view top
 
 # The GPU training job's luggage: the packed training set (.pack/train, at most 60 MiB) and the
 # wheels the device lacks (.whl: shapely for the metric). tools/device_train.sh runs it there.

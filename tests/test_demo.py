@@ -6,6 +6,8 @@ from __future__ import annotations
 import shlex
 from pathlib import Path
 
+import numpy as np
+
 from transplanter.cli import attach_values, build_parser
 from transplanter.commands import simulate
 
@@ -32,3 +34,25 @@ def test_demo_simulates_with_depth_verification_from_the_head_camera():
     assert scenario.verify == "depth"
     assert scenario.depth_source == "head"
     assert scenario.perception.mode == "lrgn"
+
+
+def test_demo_crops_show_the_view_the_shipped_weights_see(tmp_path, capsys):
+    """crops.png holds the crops LRGN would see: by default in the view of the scenario's
+    weights (the shipped ones), and --view camera cuts the photograph itself instead."""
+    import cv2
+
+    from transplanter.cli import main
+    from transplanter.perception.detector import weights_view
+    from transplanter.scenario import default_scenario
+
+    shipped = weights_view(default_scenario().perception.weights_path())
+    other = "camera" if shipped == "top" else "top"
+    pictures = {}
+    for view, extra in ((shipped, []), (other, ["--view", other])):
+        out = tmp_path / view
+        assert main(["demo", "--out", str(out), "--tray-type", "32", *extra]) == 0
+        assert f"{view} view" in capsys.readouterr().out
+        pictures[view] = cv2.imread(str(out / "crops.png"))
+    a, b = pictures[shipped], pictures[other]
+    assert a.shape == b.shape
+    assert float(np.mean(np.abs(a.astype(float) - b.astype(float)))) > 2.0

@@ -642,6 +642,18 @@ def test_frozen_warm_start_keeps_the_early_backbone_and_trains_the_rest(dataset,
         _tiny_cfg(init=str(init), freeze="s64")
 
 
+def test_train_cli_offers_the_freeze_stages_training_takes():
+    """`transplanter train --freeze` lists its choices without importing torch; they must be
+    the stages perception.train accepts."""
+    from transplanter.cli import build_parser
+    from transplanter.perception.train import FREEZE_STAGES
+
+    parser = build_parser()
+    train_parser = parser._subparsers._group_actions[0].choices["train"]
+    freeze = next(a for a in train_parser._actions if a.dest == "freeze")
+    assert tuple(freeze.choices) == FREEZE_STAGES
+
+
 def test_weights_record_their_view_and_evaluate_refuses_another(tmp_path, tiny_variant):
     """A run on top-view folders (dataset.json "view": "top") writes weights that say so, the
     detector follows them, and a camera-view folder is refused by evaluation, as is a join of

@@ -23,6 +23,10 @@ def register(subparsers) -> None:
                    help="cells per tray: 32, 50, 72, 128, 200 or 288 (default 128)")
     p.add_argument("--seed", type=int, default=None, help="tray seed (default 0)")
     p.add_argument("--scenario", default=None, help="scenario YAML (world, camera, scene)")
+    p.add_argument("--view", choices=("camera", "top"), default=None,
+                   help="the crops of crops.png: camera (cut from the photograph) or top (its "
+                   "colour and depth re-projected straight down); default: the view of the "
+                   "scenario's LRGN weights, what the network sees")
     p.add_argument("--force", action="store_true", help="overwrite an earlier demo's files")
     p.set_defaults(func=run)
 
@@ -54,7 +58,7 @@ def run(args) -> int:
     import time
 
     from planning.atomic import write_bytes_atomic
-    from sim.crops import cut_crops
+    from sim.crops import cut_view_crops
     from sim.dataset import check_writable, crop_grid, draw_labels, png_bytes
     from sim.labels import dense_labels
     from sim.renderer import TrayRenderer
@@ -62,19 +66,25 @@ def run(args) -> int:
     from sim.world import grow_tray
 
     check_writable(out)
+    view = args.view
+    if view is None:
+        from transplanter.perception.detector import weights_view
+
+        view = weights_view(scenario.perception.weights_path())
     t0 = time.perf_counter()
     world = grow_tray(scenario.world, scenario.seed)
     model = world.world_model()
     t1 = time.perf_counter()
     renderer = TrayRenderer(world, camera_config=scenario.camera, config=scenario.scene)
     t2 = time.perf_counter()
-    image = renderer.render(depth=False, label=False).rgb
+    frame = renderer.render(depth=view == "top", label=False)
+    image = frame.rgb
     t3 = time.perf_counter()
-    crops = cut_crops(image, renderer.camera, model, scenario.perception.crop_size,
-                      scenario.perception.crop_margin)
+    crops = cut_view_crops(view, image, frame.depth, renderer.camera, model,
+                           scenario.perception.crop_size, scenario.perception.crop_margin)
     t4 = time.perf_counter()
     labelled = {
-        (c.row, c.col): draw_labels(c.image, dense_labels(world, c.row, c.col, c.frame))
+        (c.row, c.col): draw_labels(c.image, dense_labels(world, c.row, c.col, c.frame, view))
         for c in crops
     }
     t5 = time.perf_counter()
@@ -98,9 +108,11 @@ def run(args) -> int:
           f"{cam.pixels_per_metre(0.0) / 1e3:.2f} px/mm at the rim, "
           f"{cam.pixels_per_metre(plane) / 1e3:.2f} px/mm on the substrate")
     print(f"  crops           {len(crops)} x {crops[0].image.shape[0]} px, side "
-          f"{crops[0].frame.side_px:.0f} px = {scenario.perception.crop_margin:g} x pitch")
+          f"{crops[0].frame.side_px:.0f} px = {scenario.perception.crop_margin:g} x pitch, "
+          f"{view} view")
     print(f"  grow            {t1 - t0:6.2f} s")
-    print(f"  scene + render  {t2 - t1:6.2f} s + {t3 - t2:.2f} s (RenderEngineVtk, headless)")
+    print(f"  scene + render  {t2 - t1:6.2f} s + {t3 - t2:.2f} s (RenderEngineVtk, headless"
+          f"{', colour and depth' if view == 'top' else ''})")
     print(f"  crop + label    {t4 - t3:6.2f} s + {t5 - t4:.2f} s")
     for name, what in zip(OUTPUTS, ("overhead image of the tray",
                                     "every cell's crop, grasp label in green, region in blue"),

@@ -48,6 +48,8 @@ def register(subparsers) -> None:
                    help="what the region head learns: region, the label's binary grasp region "
                    "(default), or quality, its graded map (the clear placements near the stem "
                    "base; older datasets need `transplanter dataset --out DIR --relabel`)")
+    # perception.train.FREEZE_STAGES, not imported here: torch loads only when a command runs
+    # (a test in tests/test_perception.py holds the two equal).
     p.add_argument("--freeze", choices=("s2", "s4", "s8", "s16"),
                    help="warm starts: keep the backbone's blocks up to this stage (by stride) "
                    "fixed, batch norm statistics included; s8 trains about 1.2x faster "

@@ -83,6 +83,12 @@ class Detection:
         return self.candidates[0] if self.candidates else None
 
 
+def weights_view(path: str | Path) -> str:
+    """The view (planning.ortho.VIEWS) of the crops a weights file (or shard folder) was
+    trained on: "camera" for weights written before views."""
+    return str(load_checkpoint(path).get("view", "camera"))
+
+
 def load_checkpoint(path: str | Path) -> dict:
     """A checkpoint dict (see the module docstring) from a file, or from a folder of its
     shards (shards.py); a missing, corrupt or foreign file raises a one-line ValueError."""
@@ -172,7 +178,7 @@ class GraspDetector:
                           else empty_threshold), batch_size)
         self.angles_per_peak = angles_per_peak
         self.flips = flips
-        self.view = str(ckpt.get("view", "camera"))
+        self.view = str(ckpt.get("view", "camera"))  # as weights_view reads it
 
     @classmethod
     def from_model(cls, model: LRGN, input_size: int, device: str = "cpu",
