@@ -36,6 +36,8 @@ from transplanter.perception.train import PRESETS, train  # noqa: E402
 
 EPOCHS, BATCHES = 8, 96  # the budget: EPOCHS x BATCHES batches of the preset's 16 crops
 SHIPPED = "models/lrgn/weights.pt"
+CAMERA = "runs/long-1/weights.pt"  # the camera-view weights the top-view arms start from (shipped
+# until 2026-12-17; the model card's recipe, step 1)
 R40 = ["data/train-128-r40"]
 MIXED = ["data/train-128-r40", "data/train-72-r40", "data/train-50-r40", "data/train-32-r40"]
 S3000 = ["data/train-128-r15-s3000"]  # relabelled: `transplanter dataset --out D --relabel`
@@ -61,7 +63,9 @@ ARMS = {
     "s3000-freeze-s8": ("backbone fixed up to stride 8 (1.2x faster steps)", "s3000", S3000,
                         dict(init=SHIPPED, lr=5e-4, freeze="s8")),
     "s3000-top": ("top-view crops (the camera's colour and depth re-projected straight down; "
-                  "scored on top-view test trays)", "s3000", TOP, dict(init=SHIPPED, lr=5e-4)),
+                  "scored on top-view test trays)", "s3000", TOP, dict(init=CAMERA, lr=5e-4)),
+    "s3000-top-quality": ("graded quality target", "s3000-top", TOP,
+                          dict(init=CAMERA, lr=5e-4, target="quality")),
     "scratch-lrgn": ("from scratch", "r40", R40, dict(lr=1e-3)),
     "scratch-grconvnet": ("GR-ConvNet instead of LRGN", "scratch-lrgn", R40,
                           dict(lr=1e-3, variant="grconvnet")),
@@ -70,7 +74,7 @@ ARMS = {
 
 def tests_of(name: str) -> list[str]:
     """The held-out folders (128, 72, 50, 32 cells) of an arm: those of its crops' view."""
-    return TEST_TOP if ARMS[name][2] == TOP else TEST
+    return TEST_TOP if ARMS[name][2] is TOP else TEST
 
 
 def run_arm(name: str, out: Path, progress: bool) -> dict:
