@@ -380,12 +380,18 @@ class PerceptionSystem(LeafSystem):
         obstacles = survey = overhead = registration = stopped = None
         rendering: list[float] = []  # seconds of depth rendering asked for here (not counted)
         camera = self.camera
-        if sc.registration.enabled and (mode == "lrgn" or sc.verify == "depth"):
+
+        def fetch_depth():
+            """The depth image: as given, else rendered now (once) by depth_later, else None."""
+            nonlocal depth
             if depth is None and depth_later is not None:
                 t_render = time.perf_counter()  # the camera's time, not perception's
                 depth = depth_later()
                 rendering.append(time.perf_counter() - t_render)
-            if depth is None:
+            return depth
+
+        if sc.registration.enabled and (mode == "lrgn" or sc.verify == "depth"):
+            if fetch_depth() is None:
                 raise ValueError("registration needs the tray camera's depth image")
             overhead = register_overhead(depth, camera, self.world, sc.registration)
             stopped = overhead.stopped
@@ -425,17 +431,11 @@ class PerceptionSystem(LeafSystem):
             def presence(cells):  # the survey that may overrule the detector's "empty"
                 if survey is not None:
                     return survey
-                image = depth
-                if image is None and depth_later is not None:
-                    t_render = time.perf_counter()  # the camera's time, not perception's
-                    image = depth_later()
-                    rendering.append(time.perf_counter() - t_render)
+                image = fetch_depth()
                 return None if image is None else presence_survey(image, camera,
                                                                   self.world, cells)
-            if self.detector.view == "top" and depth is None and depth_later is not None:
-                t_render = time.perf_counter()  # the camera's time, not perception's
-                depth = depth_later()
-                rendering.append(time.perf_counter() - t_render)
+            if self.detector.view == "top":
+                fetch_depth()
             candidates, empty = self._lrgn(rgb, presence, camera, depth)
         elif mode == "oracle":
             candidates, empty = self._oracle()
