@@ -1,8 +1,9 @@
 """`transplanter demo`: render the default tray, cut and label its cells, write two pictures.
 
-What `make demo` runs until the full transplanting system exists: the overhead image of the
-built-in default tray (tray.png), every cell's crop with its ground-truth grasp label drawn
-(crops.png, laid out like the tray: row 0 at the bottom), and a one-screen summary.
+The first half of `make demo` (the second is `transplanter simulate`): the overhead image of
+the built-in default tray (tray.png), every cell's crop with its ground-truth grasp label drawn
+(crops.png, laid out like the tray: row 0 at the bottom; by default in the view the scenario's
+LRGN weights were trained on, planning.ortho.VIEWS), and a one-screen summary.
 """
 
 from __future__ import annotations
