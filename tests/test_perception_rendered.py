@@ -13,7 +13,7 @@ import torch
 
 from transplanter.cli import main as cli_main
 from transplanter.perception.data import load_image, read_manifest
-from transplanter.perception.detector import GraspDetector
+from transplanter.perception.detector import GraspDetector, weights_view
 from transplanter.perception.evaluate import evaluate_split
 from transplanter.perception.lrgn import LRGN, LRGNConfig
 from transplanter.perception.train import PRESETS, weights_dict
@@ -26,7 +26,7 @@ TEST_SEED = 90210  # not a seed of the training data (models/lrgn/MODEL_CARD.md)
 def rendered(tmp_path_factory):
     """One fresh tray, its crops in the view the shipped weights were trained on."""
     out = tmp_path_factory.mktemp("rendered") / "ds"
-    view = GraspDetector(SHIPPED).view
+    view = weights_view(SHIPPED)
     assert cli_main(["dataset", "--out", str(out), "--trays", "1", "--tray-type", "128",
                      "--seed", str(TEST_SEED), "--view", view]) == 0
     return out

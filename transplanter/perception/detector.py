@@ -83,10 +83,15 @@ class Detection:
         return self.candidates[0] if self.candidates else None
 
 
+def checkpoint_view(ckpt: dict) -> str:
+    """The view (planning.ortho.VIEWS) of the crops a checkpoint's network was trained on:
+    "camera" for checkpoints written before views."""
+    return str(ckpt.get("view", "camera"))
+
+
 def weights_view(path: str | Path) -> str:
-    """The view (planning.ortho.VIEWS) of the crops a weights file (or shard folder) was
-    trained on: "camera" for weights written before views."""
-    return str(load_checkpoint(path).get("view", "camera"))
+    """checkpoint_view of a weights file (or shard folder)."""
+    return checkpoint_view(load_checkpoint(path))
 
 
 def load_checkpoint(path: str | Path) -> dict:
@@ -178,7 +183,7 @@ class GraspDetector:
                           else empty_threshold), batch_size)
         self.angles_per_peak = angles_per_peak
         self.flips = flips
-        self.view = str(ckpt.get("view", "camera"))  # as weights_view reads it
+        self.view = checkpoint_view(ckpt)
 
     @classmethod
     def from_model(cls, model: LRGN, input_size: int, device: str = "cpu",
