@@ -33,7 +33,12 @@ from results_page import table  # noqa: E402
 from planning.atomic import write_bytes_atomic  # noqa: E402
 from planning.rectangle import grasp_rectangle  # noqa: E402
 from sim.dataset import crop_grid, png_bytes  # noqa: E402
-from transplanter.perception.data import load_image, read_manifest  # noqa: E402
+from transplanter.perception.data import (  # noqa: E402
+    SHIFT_MM,
+    load_image,
+    read_manifest,
+    shift_mm,
+)
 from transplanter.perception.detector import GraspDetector  # noqa: E402
 from transplanter.perception.evaluate import (  # noqa: E402
     best_jaccard,
@@ -41,16 +46,6 @@ from transplanter.perception.evaluate import (  # noqa: E402
     reference_truths,
     region_truths,
 )
-
-SHIFT_MM = 1.0
-"""A reference grasp farther than this from the stem base (tray frame) counts as shifted."""
-
-
-def shift_mm(label: dict) -> float:
-    """Distance (mm, tray frame) from the stem base to the label's reference grasp point."""
-    u, v, phi, w = label["grasp"]
-    x, y, _, _ = label["crop_frame"].grasp_to_tray(u, v, phi, w)
-    return float(np.hypot(1e3 * x - label["stem_xy_mm"][0], 1e3 * y - label["stem_xy_mm"][1]))
 
 
 def offset_parts(label: dict) -> tuple[float, float, float]:

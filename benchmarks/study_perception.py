@@ -66,6 +66,9 @@ ARMS = {
                   "scored on top-view test trays)", "s3000", TOP, dict(init=CAMERA, lr=5e-4)),
     "s3000-top-quality": ("graded quality target", "s3000-top", TOP,
                           dict(init=CAMERA, lr=5e-4, target="quality")),
+    "s3000-top-shifted3": ("shifted labels 3 times an epoch (`--shifted-repeat 3`: the crops "
+                           "whose reference grasp the oracle moved off the stem base)",
+                           "s3000-top", TOP, dict(init=CAMERA, lr=5e-4, shifted_repeat=3)),
     "scratch-lrgn": ("from scratch", "r40", R40, dict(lr=1e-3)),
     "scratch-grconvnet": ("GR-ConvNet instead of LRGN", "scratch-lrgn", R40,
                           dict(lr=1e-3, variant="grconvnet")),

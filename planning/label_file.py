@@ -33,12 +33,13 @@ def label_bytes(arrays: dict) -> bytes:
     return buf.getvalue()
 
 
-def read_label(path: str | Path) -> dict:
-    """The arrays of a label file, crop_frame (where present) as a CropFrame; a missing or
+def read_label(path: str | Path, keys=None) -> dict:
+    """The arrays of a label file (only those named in `keys` that it holds, when given: the
+    others are not decompressed), crop_frame (where present) as a CropFrame; a missing or
     corrupt file is a one-line ValueError."""
     try:
         with np.load(path, allow_pickle=False) as z:
-            out = {k: z[k] for k in z.files}
+            out = {k: z[k] for k in z.files if keys is None or k in keys}
         if "crop_frame" in out:
             out["crop_frame"] = CropFrame.from_dict(json.loads(str(out["crop_frame"])))
     except (OSError, ValueError, KeyError) as e:

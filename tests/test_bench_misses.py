@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from planning.frames import CameraModel, CropFrame
+from transplanter.perception.data import shift_mm
 
 
 @pytest.fixture
@@ -32,7 +33,7 @@ def test_offset_parts_split_the_offset(bench, phi_deg):
     label, w_mm, _ = _label(phi_deg, 2.0, -1.0)
     along, across, opening = bench.offset_parts(label)
     assert along == pytest.approx(2.0, abs=1e-6) and across == pytest.approx(1.0, abs=1e-6)
-    assert opening == pytest.approx(w_mm) and bench.shift_mm(label) == pytest.approx(5 ** 0.5)
+    assert opening == pytest.approx(w_mm) and shift_mm(label) == pytest.approx(5 ** 0.5)
 
 
 def test_axis_distance_is_from_the_principal_point(bench):

@@ -17,7 +17,13 @@ import torch.nn.functional as F
 from planning.frames import CameraModel, CropFrame, image_angle
 from planning.grasp import angle_distance
 from transplanter.perception import encoding
-from transplanter.perception.data import QUALITY_FLOOR, GraspDataset, read_manifest
+from transplanter.perception.data import (
+    QUALITY_FLOOR,
+    SHIFT_MM,
+    GraspDataset,
+    read_manifest,
+    shift_mm,
+)
 from transplanter.perception.detector import GraspDetector
 from transplanter.perception.evaluate import evaluate_split, score_detections
 from transplanter.perception.loss import LossWeights, angle_bce, bce_with_logits, grasp_loss
@@ -640,6 +646,45 @@ def test_frozen_warm_start_keeps_the_early_backbone_and_trains_the_rest(dataset,
         _tiny_cfg(freeze="s8")
     with pytest.raises(ValueError, match="s2"):
         _tiny_cfg(init=str(init), freeze="s64")
+
+
+def _with_shifts(root, offsets_mm: dict[int, float]):
+    """Move the stem base of each labelled sample i of a write_dataset folder offsets_mm[i] mm
+    (along x) from its reference grasp point (0 mm for the others): the oracle's shift."""
+    for s in read_manifest(root, "all"):
+        if s.empty:
+            continue
+        with np.load(s.label) as z:
+            arrays = dict(z)
+        frame = CropFrame.from_dict(json.loads(str(arrays["crop_frame"])))
+        x, y, _, _ = frame.grasp_to_tray(*arrays["grasp"])
+        i = int(s.sample_id[1:])
+        arrays["stem_xy_mm"] = 1e3 * np.array([x, y]) - [offsets_mm.get(i, 0.0), 0.0]
+        np.savez(s.label, **arrays)
+    return root
+
+
+def test_shifted_repeat_draws_the_shifted_crops_more_often(tmp_path, tiny_variant):
+    """--shifted-repeat K: a crop whose reference grasp lies SHIFT_MM or more from the stem
+    base comes K times an epoch (each copy augmented its own way), every other crop once."""
+    root = _with_shifts(write_dataset(tmp_path / "ds"), {0: 5.0, 1: 0.5 * SHIFT_MM, 2: 2.0})
+    ds = GraspDataset(root, "train", 48, encoding.AugmentConfig(), seed=0)
+    shifts = ds.shifts_mm()
+    assert shifts[0] == pytest.approx(5.0, abs=1e-6) and shifts[2] == pytest.approx(2.0, abs=1e-6)
+    assert shifts[1] == pytest.approx(0.5 * SHIFT_MM, abs=1e-6) and np.isnan(shifts[3])  # empty
+    assert math.isnan(shift_mm({"grasp": np.full(4, np.nan)}))
+    n = len(ds)
+    assert np.array_equal(ds.epoch_pool(1), np.arange(n))
+    pool = ds.epoch_pool(3)
+    counts = np.bincount(pool % n, minlength=n)
+    assert counts.tolist() == [3, 1, 3] + [1] * (n - 3)
+    copy = int(pool[pool % n == 0].max())
+    a, b = ds[0], ds[copy]
+    assert a["index"] == b["index"] == 0 and not torch.equal(a["image"], b["image"])
+    entry = train(root, tmp_path / "run", _tiny_cfg(epochs=1, shifted_repeat=3), progress=False)
+    assert entry["images"] == (n + 4) // 4 * 4  # 8 crops and two shifted ones twice more
+    with pytest.raises(ValueError, match="shifted_repeat must be >= 1"):
+        _tiny_cfg(shifted_repeat=0)
 
 
 def test_train_cli_offers_the_freeze_stages_training_takes():

@@ -54,6 +54,10 @@ def register(subparsers) -> None:
                    help="warm starts: keep the backbone's blocks up to this stage (by stride) "
                    "fixed, batch norm statistics included; s8 trains about 1.2x faster "
                    "(benchmarks/bench_train.py)")
+    p.add_argument("--shifted-repeat", type=int, metavar="K",
+                   help="each training crop whose reference grasp the oracle moved off the stem "
+                   "base (more than 1 mm) comes K times an epoch, each copy augmented its own "
+                   "way (default 1)")
     p.add_argument("--compile-model", action="store_true",
                    help="torch.compile the network for the training steps")
     p.add_argument("--max-batches", type=int, help=argparse.SUPPRESS)
@@ -80,6 +84,7 @@ def run(args) -> int:
         "val_every": args.val_every,
         "target": args.target,
         "freeze": args.freeze,
+        "shifted_repeat": args.shifted_repeat,
     }
     overrides = {k: v for k, v in overrides.items() if v is not None}
     if args.resume:

@@ -132,10 +132,27 @@ def load_image(path: Path) -> np.ndarray:
     return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
 
 
-def load_label(path: Path) -> dict:
-    """The label file's arrays, crop_frame as a CropFrame (planning.label_file, the format's
-    one reader)."""
-    return read_label(path)
+def load_label(path: Path, keys=None) -> dict:
+    """The label file's arrays (only `keys`, when given), crop_frame as a CropFrame
+    (planning.label_file, the format's one reader)."""
+    return read_label(path, keys)
+
+
+SHIFT_MM = 1.0
+"""A reference grasp farther than this from the stem base (tray frame) counts as shifted: the
+oracle moved it off the stem base, where the fingers would touch a leaning stem or a leaf or not
+fit the cell (sim.labels)."""
+
+
+def shift_mm(label: dict) -> float:
+    """Distance (mm, tray frame) from the stem base to the label's reference grasp point; NaN
+    for an empty cell (or a label without the stem's position, e.g. a Cornell conversion)."""
+    grasp = np.asarray(label.get("grasp", [np.nan] * 4), dtype=float).reshape(4)
+    if "stem_xy_mm" not in label or "crop_frame" not in label or not np.isfinite(grasp).all():
+        return math.nan
+    u, v, phi, w = grasp
+    x, y, _, _ = label["crop_frame"].grasp_to_tray(u, v, phi, w)
+    return float(np.hypot(1e3 * x - label["stem_xy_mm"][0], 1e3 * y - label["stem_xy_mm"][1]))
 
 
 def wall_distance_px(label: dict) -> float:
@@ -177,6 +194,25 @@ class GraspDataset(Dataset):
 
     def __len__(self) -> int:
         return len(self.samples)
+
+    def shifts_mm(self) -> np.ndarray:
+        """(len,) `shift_mm` of every sample's label (NaN for empty cells), read from the label
+        files' grasp, stem position and crop frame only."""
+        keys = ("grasp", "stem_xy_mm", "crop_frame")
+        return np.array([math.nan if s.empty else shift_mm(load_label(s.label, keys))
+                         for s in self.samples])
+
+    def epoch_pool(self, shifted_repeat: int) -> np.ndarray:
+        """The item indices one epoch draws from: every sample once, and each one whose
+        reference grasp is shifted (`shift_mm` >= SHIFT_MM) shifted_repeat - 1 times more, as
+        index + k len (k = 1, 2, ...), so that each copy gets its own augmentation
+        (__getitem__ takes index modulo len). shifted_repeat 1: arange(len)."""
+        n = len(self.samples)
+        if shifted_repeat <= 1:
+            return np.arange(n)
+        shifted = np.flatnonzero(self.shifts_mm() >= SHIFT_MM)
+        return np.concatenate([np.arange(n)] + [shifted + k * n
+                                                for k in range(1, shifted_repeat)])
 
     def decoded(self, index: int) -> dict:
         """Sample `index` at the input size S, not augmented: "image" uint8 (S, S, 3),
@@ -221,13 +257,15 @@ class GraspDataset(Dataset):
             self._cache[index] = out
         return out
 
-    def __getitem__(self, index: int) -> dict:
+    def __getitem__(self, item: int) -> dict:
+        # item >= len: a repeated copy of sample item % len (epoch_pool), augmented its own way
+        index = item % len(self.samples)
         d = self.decoded(index)
         size = self.input_size
         image, region, angle, width = d["image"], d["region"], d["angle"], d["width"]
         support, grasp_in, quality = d["support"], d["grasp_in"], d["quality"]
         if self.augment is not None:
-            rng = np.random.default_rng([self.seed, self.epoch, index])
+            rng = np.random.default_rng([self.seed, self.epoch, item])
             A = encoding.random_affine(rng, size, self.augment)
             image = encoding.jitter_colour(encoding.warp_image(image, A, size), rng,
                                            self.augment)

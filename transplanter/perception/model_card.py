@@ -55,6 +55,10 @@ def _recipe(cfg: dict) -> str:
     else:
         schedule = f"lr {cfg['lr']} x{cfg['lr_gamma']} every {cfg['lr_step_epochs']} epochs"
     warm = f", warm start from `{cfg['init']}`" if cfg.get("init") else ""
+    if cfg.get("freeze"):
+        warm += f", backbone fixed up to {cfg['freeze']}"
+    if cfg.get("shifted_repeat", 1) > 1:
+        warm += f", shifted labels {cfg['shifted_repeat']} times an epoch"
     return (f"variant {cfg['variant']}, input {cfg['input_size']} px, batch "
             f"{cfg['batch_size']}, Adam, {schedule}, {cfg['epochs']} epochs, precision "
             f"{cfg['precision']}, loss weights {cfg['loss']}, seed {cfg['seed']}{warm}")

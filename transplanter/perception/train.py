@@ -87,6 +87,9 @@ class TrainConfig:
     target: str = "region"  # region head's target: "region" (binary) or "quality" (data.TARGETS)
     freeze: str = ""  # warm starts: backbone blocks up to this stage ("s2", "s4", "s8", "s16")
     #                   stay fixed, batch norm statistics included (MobileNetV2Features.freeze)
+    shifted_repeat: int = 1  # each training crop whose reference grasp the oracle moved off the
+    #                          stem base (data.SHIFT_MM) comes this many times an epoch, each
+    #                          copy augmented its own way (GraspDataset.epoch_pool)
     loss: LossWeights = field(default_factory=LossWeights)  # weights of the three BCE terms
     augment: AugmentConfig = field(default_factory=AugmentConfig)  # training augmentation
 
@@ -97,7 +100,8 @@ class TrainConfig:
             raise ValueError(f"target must be one of {TARGETS}, got {self.target!r}")
         if self.schedule not in SCHEDULES:
             raise ValueError(f"schedule must be one of {SCHEDULES}, got {self.schedule!r}")
-        for name in ("epochs", "batch_size", "lr_step_epochs", "input_size", "val_every"):
+        for name in ("epochs", "batch_size", "lr_step_epochs", "input_size", "val_every",
+                     "shifted_repeat"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.freeze and self.freeze not in FREEZE_STAGES:
@@ -325,9 +329,10 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
                          "`transplanter dataset`, or choose a recipe with mask 'region' or 'all'")
     val_dirs = [d for d in data_dirs if read_manifest(d, "val")]
     has_val = bool(val_dirs)
-    steps = len(train_set) // cfg.batch_size
+    pool = train_set.epoch_pool(cfg.shifted_repeat)
+    steps = len(pool) // cfg.batch_size
     if steps == 0:
-        raise ValueError(f"{len(train_set)} training samples are fewer than one batch of "
+        raise ValueError(f"{len(pool)} training samples are fewer than one batch of "
                          f"{cfg.batch_size}")
     if max_batches is not None:
         steps = min(steps, max_batches)
@@ -344,7 +349,7 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
     for epoch in range(start_epoch, cfg.epochs):
         train_mode(model, frozen)
         train_set.set_epoch(epoch)
-        order = epoch_order(cfg.seed, epoch, len(train_set))
+        order = pool[epoch_order(cfg.seed, epoch, len(pool))]
         sums = {"loss": 0.0, "region": 0.0, "angle": 0.0, "width": 0.0}
         t0 = time.perf_counter()
         lr = lr_at(cfg, epoch)
