@@ -687,6 +687,29 @@ def test_shifted_repeat_draws_the_shifted_crops_more_often(tmp_path, tiny_varian
         _tiny_cfg(shifted_repeat=0)
 
 
+def test_folder_repeat_weighs_a_training_folder_up(tmp_path, tiny_variant):
+    """--folder-repeat: each folder's crops come its count times an epoch, times
+    --shifted-repeat for a shifted one; one count per folder, whole and >= 1."""
+    a = _with_shifts(write_dataset(tmp_path / "a"), {})
+    b = _with_shifts(write_dataset(tmp_path / "b", n_train=4, seed=1), {0: 3.0})
+    ds = GraspDataset([a, b], "train", 48)
+    n = len(ds)
+    assert n == 12 and ds.folder.tolist() == [0] * 8 + [1] * 4
+    counts = np.bincount(ds.epoch_pool(2, (1, 3)) % n, minlength=n)
+    assert counts.tolist() == [1] * 8 + [6, 3, 3, 3]
+    with pytest.raises(ValueError, match="2 dataset folders"):
+        ds.epoch_pool(1, (1, 2, 3))
+    entry = train([a, b], tmp_path / "run", _tiny_cfg(epochs=1, folder_repeat=(1, 2)),
+                  progress=False)
+    assert entry["images"] == 16  # 8 + 2 x 4 crops
+    ckpt = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=True)
+    assert TrainConfig.from_dict(ckpt["train_config"]).folder_repeat == (1, 2)
+    with pytest.raises(ValueError, match="one per folder"):
+        train([a, b], tmp_path / "bad", _tiny_cfg(epochs=1, folder_repeat=(2,)), progress=False)
+    with pytest.raises(ValueError, match="whole numbers >= 1"):
+        _tiny_cfg(folder_repeat=(1, 0))
+
+
 def test_train_cli_offers_the_freeze_stages_training_takes():
     """`transplanter train --freeze` lists its choices without importing torch; they must be
     the stages perception.train accepts."""

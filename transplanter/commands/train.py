@@ -58,6 +58,9 @@ def register(subparsers) -> None:
                    help="each training crop whose reference grasp the oracle moved off the stem "
                    "base (more than 1 mm) comes K times an epoch, each copy augmented its own "
                    "way (default 1)")
+    p.add_argument("--folder-repeat", type=int, nargs="+", metavar="R",
+                   help="one count per --data folder, in the same order: its crops come that "
+                   "many times an epoch (e.g. to weigh the small tray standards up; default 1)")
     p.add_argument("--compile-model", action="store_true",
                    help="torch.compile the network for the training steps")
     p.add_argument("--max-batches", type=int, help=argparse.SUPPRESS)
@@ -85,6 +88,7 @@ def run(args) -> int:
         "target": args.target,
         "freeze": args.freeze,
         "shifted_repeat": args.shifted_repeat,
+        "folder_repeat": tuple(args.folder_repeat) if args.folder_repeat else None,
     }
     overrides = {k: v for k, v in overrides.items() if v is not None}
     if args.resume:

@@ -176,7 +176,11 @@ class GraspDataset(Dataset):
         if target not in TARGETS:
             raise ValueError(f"target must be one of {TARGETS}, got {target!r}")
         dirs = [data_dirs] if isinstance(data_dirs, (str, Path)) else list(data_dirs)
-        self.samples = [s for d in dirs for s in read_manifest(d, split)]
+        per_dir = [read_manifest(d, split) for d in dirs]
+        self.samples = [s for rows in per_dir for s in rows]
+        self.folders = len(dirs)
+        self.folder = np.repeat(np.arange(len(dirs)), [len(rows) for rows in per_dir])
+        """(len,) the index in data_dirs of each sample's folder."""
         if not self.samples:
             where = ", ".join(str(d) for d in dirs)
             raise ValueError(f"{where}: no samples in split {split!r}")
@@ -202,17 +206,23 @@ class GraspDataset(Dataset):
         return np.array([math.nan if s.empty else shift_mm(load_label(s.label, keys))
                          for s in self.samples])
 
-    def epoch_pool(self, shifted_repeat: int) -> np.ndarray:
-        """The item indices one epoch draws from: every sample once, and each one whose
-        reference grasp is shifted (`shift_mm` >= SHIFT_MM) shifted_repeat - 1 times more, as
-        index + k len (k = 1, 2, ...), so that each copy gets its own augmentation
-        (__getitem__ takes index modulo len). shifted_repeat 1: arange(len)."""
+    def epoch_pool(self, shifted_repeat: int = 1, folder_repeat=()) -> np.ndarray:
+        """The item indices one epoch draws from: each sample c times, with c its folder's
+        entry of folder_repeat (1 when empty), times shifted_repeat when its reference grasp
+        is shifted (`shift_mm` >= SHIFT_MM). Copy k of sample i is the item i + k len, so that
+        each copy gets its own augmentation (__getitem__ takes the item modulo len). No
+        repeats: arange(len)."""
         n = len(self.samples)
-        if shifted_repeat <= 1:
-            return np.arange(n)
-        shifted = np.flatnonzero(self.shifts_mm() >= SHIFT_MM)
-        return np.concatenate([np.arange(n)] + [shifted + k * n
-                                                for k in range(1, shifted_repeat)])
+        copies = np.ones(n, np.int64)
+        if len(folder_repeat):
+            if len(folder_repeat) != self.folders:
+                raise ValueError(f"{len(folder_repeat)} folder repeats for {self.folders} "
+                                 "dataset folders: give one per folder")
+            copies *= np.asarray(folder_repeat, np.int64)[self.folder]
+        if shifted_repeat > 1:
+            copies[self.shifts_mm() >= SHIFT_MM] *= shifted_repeat
+        return np.concatenate([np.flatnonzero(copies > k) + k * n
+                               for k in range(int(copies.max()))])
 
     def decoded(self, index: int) -> dict:
         """Sample `index` at the input size S, not augmented: "image" uint8 (S, S, 3),

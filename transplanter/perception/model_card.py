@@ -59,6 +59,8 @@ def _recipe(cfg: dict) -> str:
         warm += f", backbone fixed up to {cfg['freeze']}"
     if cfg.get("shifted_repeat", 1) > 1:
         warm += f", shifted labels {cfg['shifted_repeat']} times an epoch"
+    if cfg.get("folder_repeat"):
+        warm += f", folder repeats {list(cfg['folder_repeat'])} (in the order of Data)"
     return (f"variant {cfg['variant']}, input {cfg['input_size']} px, batch "
             f"{cfg['batch_size']}, Adam, {schedule}, {cfg['epochs']} epochs, precision "
             f"{cfg['precision']}, loss weights {cfg['loss']}, seed {cfg['seed']}{warm}")

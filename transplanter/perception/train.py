@@ -90,6 +90,9 @@ class TrainConfig:
     shifted_repeat: int = 1  # each training crop whose reference grasp the oracle moved off the
     #                          stem base (data.SHIFT_MM) comes this many times an epoch, each
     #                          copy augmented its own way (GraspDataset.epoch_pool)
+    folder_repeat: tuple = ()  # one count per training folder, in the order given: its crops
+    #                            come that many times an epoch (e.g. to weigh a small tray
+    #                            standard up); empty: once each
     loss: LossWeights = field(default_factory=LossWeights)  # weights of the three BCE terms
     augment: AugmentConfig = field(default_factory=AugmentConfig)  # training augmentation
 
@@ -104,6 +107,9 @@ class TrainConfig:
                      "shifted_repeat"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if any(int(r) != r or r < 1 for r in self.folder_repeat):
+            raise ValueError(f"folder_repeat must be whole numbers >= 1, got "
+                             f"{list(self.folder_repeat)}")
         if self.freeze and self.freeze not in FREEZE_STAGES:
             raise ValueError(f"freeze must be one of {FREEZE_STAGES} (or empty), got "
                              f"{self.freeze!r}")
@@ -129,6 +135,8 @@ class TrainConfig:
             raise ValueError(f"unknown TrainConfig fields {unknown}")
         if "loss" in d:
             d["loss"] = LossWeights(**d["loss"])
+        if "folder_repeat" in d:
+            d["folder_repeat"] = tuple(d["folder_repeat"])
         if "augment" in d:
             a = dict(d["augment"])
             a["scale"] = tuple(a.get("scale", AugmentConfig().scale))
@@ -329,7 +337,7 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
                          "`transplanter dataset`, or choose a recipe with mask 'region' or 'all'")
     val_dirs = [d for d in data_dirs if read_manifest(d, "val")]
     has_val = bool(val_dirs)
-    pool = train_set.epoch_pool(cfg.shifted_repeat)
+    pool = train_set.epoch_pool(cfg.shifted_repeat, cfg.folder_repeat)
     steps = len(pool) // cfg.batch_size
     if steps == 0:
         raise ValueError(f"{len(pool)} training samples are fewer than one batch of "
