@@ -9,6 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
@@ -41,6 +42,10 @@ def test_pack_is_a_dataset_at_the_input_size(tmp_path):
         assert torch.allclose(x["region"], y["region"], atol=2e-3)
         assert torch.equal(x["angle_bin"], y["angle_bin"])
         assert x["empty"] or x["region"].max() > 0.5
+    # The stem base travels, so --shifted-repeat finds the same shifted crops in a pack.
+    a, b = GraspDataset(src, "all", 48), GraspDataset(tmp_path / "pack", "all", 48)
+    assert np.allclose(a.shifts_mm(), b.shifts_mm(), atol=1e-6, equal_nan=True)
+    assert np.isfinite(a.shifts_mm()).sum() == 9  # the 3 empty cells have none
     # The crops' view travels: the weights trained on a pack say what they saw.
     from transplanter.perception.data import dataset_view
 
@@ -74,7 +79,7 @@ def test_device_script_dry_run_on_the_cpu(tmp_path):
     out.mkdir()
     env = {**os.environ, "OUT": str(out), "PACK": str(tmp_path / "pack"), "MINUTES": "0.02",
            "DEVICE": "cpu", "WORKERS": "0", "PYTHON": sys.executable,
-           "OMP_WAIT_POLICY": "PASSIVE"}
+           "OMP_WAIT_POLICY": "PASSIVE", "SHIFTED_REPEAT": "2"}
     run = subprocess.run(["bash", str(ROOT / "tools" / "device_train.sh")], cwd=ROOT, env=env,
                          capture_output=True, text=True, timeout=600)
     assert run.returncode == 0, run.stderr[-2000:]
@@ -84,6 +89,7 @@ def test_device_script_dry_run_on_the_cpu(tmp_path):
     assert len(shards) >= 2  # the full LRGN in bf16 is about 29 MB
     history = json.loads((out / "history.json").read_text())
     assert history and history[-1]["epoch"] >= 1
+    assert json.loads((out / "train_config.json").read_text())["shifted_repeat"] == 2
     ckpt = load_checkpoint(out / "weights")
     assert ckpt["input_size"] == 48 and ckpt["stored_dtype"] == "bfloat16"
     det = GraspDetector(out / "weights", precision="fp32")

@@ -3,6 +3,7 @@ budget and write the weights as shards of bounded size (shards.py), with the run
 
     python3 -m transplanter.perception.device_job --pack .pack/train --out "$OUT"
         [--minutes 7] [--device cuda] [--preset paper] [--init models/lrgn/weights.pt]
+        [--shifted-repeat 1]
 
 tools/device_train.sh runs it on the device (after installing the carried wheels). The number
 of epochs is chosen from a timed probe of training steps so that the preset's schedule, made
@@ -47,7 +48,7 @@ def seconds_per_epoch(cfg, pack: Path, device: str, workers: int, probe_steps: i
     dev = torch.device(device)
     model = make_model(cfg).to(dev).to(memory_format=torch.channels_last)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
-    steps = len(ds) // cfg.batch_size
+    steps = len(ds.epoch_pool(cfg.shifted_repeat, cfg.folder_repeat)) // cfg.batch_size
     n = min(probe_steps + 1, steps)
     warm = 1 if n > 1 else 0
     precision = resolve_precision(cfg.precision, dev)
@@ -98,12 +99,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--preset", choices=sorted(PRESETS), default="paper")
     ap.add_argument("--init", default="", help="warm start from these weights")
     ap.add_argument("--workers", type=int, default=8, help="data loader processes")
+    ap.add_argument("--shifted-repeat", type=int, default=1,
+                    help="each crop whose reference grasp the oracle moved off the stem base "
+                    "this many times an epoch (train --shifted-repeat; default 1)")
     args = ap.parse_args(argv)
     if args.device.startswith("cuda") and not torch.cuda.is_available():
         print("device_job: error: --device cuda but no CUDA device is visible", file=sys.stderr)
         return 2
     entry = run_job(args.pack, args.out, args.minutes, args.device, args.preset, args.init,
-                    args.workers)
+                    args.workers, cfg_overrides={"shifted_repeat": args.shifted_repeat})
     print(json.dumps({k: v for k, v in entry.items() if k != "val"}))
     if entry.get("val"):
         print(f"device_job: val accuracy@0.25 {entry['val']['accuracy']['0.25']}")

@@ -41,6 +41,7 @@ def _label_bytes(d: dict, label: dict, size: int) -> bytes:
         "width": np.where(d["region"], d["width"], 0.0).astype(np.float32),
         "grasp": d["grasp_in"],
         "wall_distance_mm": np.float64(label.get("wall_distance_mm", np.nan)),
+        "stem_xy_mm": np.asarray(label.get("stem_xy_mm", [np.nan, np.nan]), np.float64),
         "empty": np.bool_(d["empty"]),
         "region_clear": np.bool_(label.get("region_clear", True)),
     }
