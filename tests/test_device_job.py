@@ -73,7 +73,10 @@ def test_shards_round_trip_and_refuse_foreign_files(tmp_path):
 
 
 def test_device_script_dry_run_on_the_cpu(tmp_path):
-    src = write_dataset(tmp_path / "src", n_train=16, n_val=4, size=64)
+    # 24 training crops, 18 of them seedlings whose grasp lies off the stem base (write_dataset
+    # puts every stem at the tray origin): with SHIFTED_REPEAT 2 an epoch holds 42 items, two
+    # batches of the paper preset's 16 instead of one.
+    src = write_dataset(tmp_path / "src", n_train=24, n_val=4, size=64)
     pack([src], tmp_path / "pack", input_size=48)
     out = tmp_path / "out"
     out.mkdir()
@@ -90,6 +93,7 @@ def test_device_script_dry_run_on_the_cpu(tmp_path):
     history = json.loads((out / "history.json").read_text())
     assert history and history[-1]["epoch"] >= 1
     assert json.loads((out / "train_config.json").read_text())["shifted_repeat"] == 2
+    assert history[0]["images"] == 32
     ckpt = load_checkpoint(out / "weights")
     assert ckpt["input_size"] == 48 and ckpt["stored_dtype"] == "bfloat16"
     det = GraspDetector(out / "weights", precision="fp32")

@@ -7,6 +7,7 @@ import csv
 import json
 import math
 from dataclasses import replace
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -436,8 +437,9 @@ def test_quality_recipe_refuses_labels_without_it(tmp_path, tiny_variant, capsys
     assert not (tmp_path / "run" / "checkpoint.pt").exists()
 
 
-def test_train_resume_exact_and_refuses_overwrite(dataset, tmp_path, tiny_variant):
-    cfg = _tiny_cfg()
+@pytest.mark.parametrize("repeat", [1, 2])
+def test_train_resume_exact_and_refuses_overwrite(dataset, tmp_path, tiny_variant, repeat):
+    cfg = _tiny_cfg(shifted_repeat=repeat)  # 2: the copies' augmentation resumes exactly too
     full = train(dataset, tmp_path / "full", cfg, progress=False)
     assert (tmp_path / "full" / "weights.pt").is_file()
     assert "val" in full and "0.25" in full["val"]["accuracy"]
@@ -685,9 +687,18 @@ def test_shifted_repeat_draws_the_shifted_crops_more_often(tmp_path, tiny_varian
     assert entry["images"] == (n + 4) // 4 * 4  # 8 crops and two shifted ones twice more
     with pytest.raises(ValueError, match="shifted_repeat must be >= 1"):
         _tiny_cfg(shifted_repeat=0)
+    with pytest.raises(ValueError, match="whole number"):
+        _tiny_cfg(shifted_repeat=1.5)
+    # Labels without the stem base (e.g. a Cornell conversion) cannot say which are shifted.
+    for s in read_manifest(root, "train"):
+        with np.load(s.label) as z:
+            arrays = {k: z[k] for k in z.files if k != "stem_xy_mm"}
+        np.savez(s.label, **arrays)
+    with pytest.raises(ValueError, match="stem base"):
+        GraspDataset(root, "train", 48).epoch_pool(2)
 
 
-def test_folder_repeat_weighs_a_training_folder_up(tmp_path, tiny_variant):
+def test_folder_repeat_weighs_a_training_folder_up(tmp_path, tiny_variant, capsys):
     """--folder-repeat: each folder's crops come its count times an epoch, times
     --shifted-repeat for a shifted one; one count per folder, whole and >= 1."""
     a = _with_shifts(write_dataset(tmp_path / "a"), {})
@@ -706,8 +717,20 @@ def test_folder_repeat_weighs_a_training_folder_up(tmp_path, tiny_variant):
     assert TrainConfig.from_dict(ckpt["train_config"]).folder_repeat == (1, 2)
     with pytest.raises(ValueError, match="one per folder"):
         train([a, b], tmp_path / "bad", _tiny_cfg(epochs=1, folder_repeat=(2,)), progress=False)
-    with pytest.raises(ValueError, match="whole numbers >= 1"):
-        _tiny_cfg(folder_repeat=(1, 0))
+    for bad in ((1, 0), 2, (1.5,)):
+        with pytest.raises(ValueError, match="whole numbers >= 1"):
+            _tiny_cfg(folder_repeat=bad)
+    assert _tiny_cfg(folder_repeat=[1, 2]).folder_repeat == (1, 2)
+    from transplanter.cli import main
+    from transplanter.perception.model_card import _recipe
+
+    rc = main(["train", "--data", str(a), str(b), "--out", str(tmp_path / "cli"),
+               "--folder-repeat", "2", "--no-progress"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1 and "one per folder" in err
+    assert not (tmp_path / "cli").exists()
+    text = _recipe(ckpt["train_config"], [Path("data/a"), Path("data/b")])
+    assert "`data/a` x1, `data/b` x2" in text
 
 
 def test_train_cli_offers_the_freeze_stages_training_takes():

@@ -56,7 +56,7 @@ def register(subparsers) -> None:
                    "(benchmarks/bench_train.py)")
     p.add_argument("--shifted-repeat", type=int, metavar="K",
                    help="each training crop whose reference grasp the oracle moved off the stem "
-                   "base (more than 1 mm) comes K times an epoch, each copy augmented its own "
+                   "base (by 1 mm or more) comes K times an epoch, each copy augmented its own "
                    "way (default 1)")
     p.add_argument("--folder-repeat", type=int, nargs="+", metavar="R",
                    help="one count per --data folder, in the same order: its crops come that "
@@ -91,6 +91,9 @@ def run(args) -> int:
         "folder_repeat": tuple(args.folder_repeat) if args.folder_repeat else None,
     }
     overrides = {k: v for k, v in overrides.items() if v is not None}
+    if args.folder_repeat and len(args.folder_repeat) != len(args.data):
+        raise UsageError(f"--folder-repeat gives {len(args.folder_repeat)} counts for "
+                         f"{len(args.data)} --data folders: give one per folder, in their order")
     if args.resume:
         if args.region_positive is not None:
             overrides["region_positive"] = args.region_positive

@@ -139,7 +139,7 @@ def load_label(path: Path, keys=None) -> dict:
 
 
 SHIFT_MM = 1.0
-"""A reference grasp farther than this from the stem base (tray frame) counts as shifted: the
+"""A reference grasp this far from the stem base (tray frame) or farther counts as shifted: the
 oracle moved it off the stem base, where the fingers would touch a leaning stem or a leaf or not
 fit the cell (sim.labels)."""
 
@@ -220,7 +220,12 @@ class GraspDataset(Dataset):
                                  "dataset folders: give one per folder")
             copies *= np.asarray(folder_repeat, np.int64)[self.folder]
         if shifted_repeat > 1:
-            copies[self.shifts_mm() >= SHIFT_MM] *= shifted_repeat
+            shifts = self.shifts_mm()
+            if not np.isfinite(shifts).any():
+                raise ValueError("shifted_repeat needs the labels' stem base (stem_xy_mm), "
+                                 "which these have none of: render the dataset again, or pack "
+                                 "it again with `make gpu-pack`")
+            copies[shifts >= SHIFT_MM] *= shifted_repeat
         return np.concatenate([np.flatnonzero(copies > k) + k * n
                                for k in range(int(copies.max()))])
 
@@ -267,8 +272,13 @@ class GraspDataset(Dataset):
             self._cache[index] = out
         return out
 
+    def __iter__(self):
+        return (self[i] for i in range(len(self)))
+
     def __getitem__(self, item: int) -> dict:
         # item >= len: a repeated copy of sample item % len (epoch_pool), augmented its own way
+        if item < 0:
+            raise IndexError(f"item {item}: must be >= 0")
         index = item % len(self.samples)
         d = self.decoded(index)
         size = self.input_size

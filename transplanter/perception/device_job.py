@@ -34,7 +34,7 @@ from transplanter.perception.shards import write_shards
 from transplanter.perception.train import (
     PRESETS,
     batches,
-    epoch_order,
+    epoch_items,
     make_model,
     train,
     train_step,
@@ -48,12 +48,13 @@ def seconds_per_epoch(cfg, pack: Path, device: str, workers: int, probe_steps: i
     dev = torch.device(device)
     model = make_model(cfg).to(dev).to(memory_format=torch.channels_last)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
-    steps = len(ds.epoch_pool(cfg.shifted_repeat, cfg.folder_repeat)) // cfg.batch_size
+    pool = ds.epoch_pool(cfg.shifted_repeat, cfg.folder_repeat)
+    steps = len(pool) // cfg.batch_size
     n = min(probe_steps + 1, steps)
     warm = 1 if n > 1 else 0
     precision = resolve_precision(cfg.precision, dev)
     t0 = time.perf_counter()
-    for k, batch in enumerate(batches(ds, epoch_order(cfg.seed, 0, len(ds)), n,
+    for k, batch in enumerate(batches(ds, epoch_items(pool, cfg.seed, 0), n,
                                       cfg.batch_size, workers)):
         if k == warm:
             if dev.type == "cuda":

@@ -49,21 +49,25 @@ def _data_dirs(ckpt: dict) -> list[Path]:
     return [Path(d) for d in ([dirs] if isinstance(dirs, str) else dirs)]
 
 
-def _recipe(cfg: dict) -> str:
+def _recipe(cfg: dict, data_dirs: list[Path]) -> str:
+    """The recipe line of a run's train_config (data_dirs: the folders it trained on, in the
+    order given, which folder_repeat follows)."""
     if cfg.get("schedule", "step") == "cosine":
         schedule = f"cosine lr {cfg['lr']} to {cfg.get('lr_min')}"
     else:
         schedule = f"lr {cfg['lr']} x{cfg['lr_gamma']} every {cfg['lr_step_epochs']} epochs"
-    warm = f", warm start from `{cfg['init']}`" if cfg.get("init") else ""
+    extras = f", warm start from `{cfg['init']}`" if cfg.get("init") else ""
     if cfg.get("freeze"):
-        warm += f", backbone fixed up to {cfg['freeze']}"
+        extras += f", backbone fixed up to {cfg['freeze']}"
     if cfg.get("shifted_repeat", 1) > 1:
-        warm += f", shifted labels {cfg['shifted_repeat']} times an epoch"
+        extras += (f", each crop with a shifted reference grasp {cfg['shifted_repeat']} times "
+                   "an epoch")
     if cfg.get("folder_repeat"):
-        warm += f", folder repeats {list(cfg['folder_repeat'])} (in the order of Data)"
+        extras += ", crops per epoch " + ", ".join(
+            f"`{d.as_posix()}` x{r}" for d, r in zip(data_dirs, cfg["folder_repeat"], strict=True))
     return (f"variant {cfg['variant']}, input {cfg['input_size']} px, batch "
             f"{cfg['batch_size']}, Adam, {schedule}, {cfg['epochs']} epochs, precision "
-            f"{cfg['precision']}, loss weights {cfg['loss']}, seed {cfg['seed']}{warm}")
+            f"{cfg['precision']}, loss weights {cfg['loss']}, seed {cfg['seed']}{extras}")
 
 
 def _heldout_row(facts: dict, r: dict) -> str:
@@ -141,7 +145,7 @@ def write_model_card(run: Path, test_dirs: list[Path], out: Path, speed_repeats:
         "",
         "## Recipe",
         "",
-        f"`transplanter train` with: {_recipe(cfg)}. Best validation epoch: "
+        f"`transplanter train` with: {_recipe(cfg, _data_dirs(ckpt))}. Best validation epoch: "
         f"{ckpt.get('epoch')}; empty threshold {ckpt.get('empty_threshold'):.3f} (calibrated "
         "on validation).",
         f"Training time: {minutes:.1f} min over {len(history)} epochs of this run "

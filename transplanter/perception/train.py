@@ -68,7 +68,7 @@ class TrainConfig:
 
     variant: str = "lrgn"  # LRGNConfig.named variant (ablations: baseline, +drm, ...) or
     #                        "grconvnet" (the perception study's control network)
-    epochs: int = 200  # passes over the training split
+    epochs: int = 200  # passes over the training split (with repeats: over the epoch's pool)
     batch_size: int = 16  # crops per optimiser step
     lr: float = 1e-3  # Adam learning rate
     schedule: str = "step"  # "step" (x lr_gamma every lr_step_epochs) or "cosine" (to lr_min)
@@ -107,9 +107,14 @@ class TrainConfig:
                      "shifted_repeat"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
-        if any(int(r) != r or r < 1 for r in self.folder_repeat):
-            raise ValueError(f"folder_repeat must be whole numbers >= 1, got "
-                             f"{list(self.folder_repeat)}")
+        if not isinstance(self.shifted_repeat, int):
+            raise ValueError(f"shifted_repeat must be a whole number >= 1, got "
+                             f"{self.shifted_repeat!r}")
+        if (not isinstance(self.folder_repeat, (tuple, list))
+                or not all(isinstance(r, int) and r >= 1 for r in self.folder_repeat)):
+            raise ValueError(f"folder_repeat must be whole numbers >= 1, one per training "
+                             f"folder, got {self.folder_repeat!r}")
+        object.__setattr__(self, "folder_repeat", tuple(self.folder_repeat))
         if self.freeze and self.freeze not in FREEZE_STAGES:
             raise ValueError(f"freeze must be one of {FREEZE_STAGES} (or empty), got "
                              f"{self.freeze!r}")
@@ -135,8 +140,6 @@ class TrainConfig:
             raise ValueError(f"unknown TrainConfig fields {unknown}")
         if "loss" in d:
             d["loss"] = LossWeights(**d["loss"])
-        if "folder_repeat" in d:
-            d["folder_repeat"] = tuple(d["folder_repeat"])
         if "augment" in d:
             a = dict(d["augment"])
             a["scale"] = tuple(a.get("scale", AugmentConfig().scale))
@@ -249,6 +252,12 @@ def epoch_order(seed: int, epoch: int, n: int) -> np.ndarray:
     return np.random.default_rng([seed, epoch, 7919]).permutation(n)
 
 
+def epoch_items(pool: np.ndarray, seed: int, epoch: int) -> np.ndarray:
+    """The items of one epoch, in order: the pool (GraspDataset.epoch_pool) permuted by
+    epoch_order (without repeats the pool is arange(n), and this is epoch_order itself)."""
+    return pool[epoch_order(seed, epoch, len(pool))]
+
+
 def batches(dataset, order: np.ndarray, steps: int, batch_size: int, workers: int = 0):
     """The collated batches of one epoch: `steps` slices of `order`, in this process or in
     `workers` DataLoader processes (the items do not depend on which)."""
@@ -357,7 +366,7 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
     for epoch in range(start_epoch, cfg.epochs):
         train_mode(model, frozen)
         train_set.set_epoch(epoch)
-        order = pool[epoch_order(cfg.seed, epoch, len(pool))]
+        order = epoch_items(pool, cfg.seed, epoch)
         sums = {"loss": 0.0, "region": 0.0, "angle": 0.0, "width": 0.0}
         t0 = time.perf_counter()
         lr = lr_at(cfg, epoch)
