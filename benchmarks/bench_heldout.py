@@ -53,13 +53,22 @@ def main(argv=None) -> int:
     ap.add_argument("--data", nargs="+", required=True, type=Path, help="held-out folders")
     ap.add_argument("--flips", action="store_true",
                     help="also score each weights file with flip averaging")
+    ap.add_argument("--input-size", type=int,
+                    help="resize the crops to this many px instead of the size the weights were "
+                    "trained at (the network is fully convolutional)")
     ap.add_argument("--results", help="rewrite the 'heldout' section of this results page")
     args = ap.parse_args(argv)
     rows = []
     for w in args.weights:
         for flips in (False, True) if args.flips else (False,):
-            detector = GraspDetector(w, flips=flips)
+            try:
+                detector = GraspDetector(w, flips=flips, input_size=args.input_size)
+            except ValueError as e:
+                print(f"bench_heldout: {e}", file=sys.stderr)
+                return 2
             name = f"{w} (flips)" if flips else w
+            if args.input_size is not None:
+                name += f" (input {args.input_size} px)"
             mine = [d for d in args.data if dataset_view(d) == detector.view]
             if not mine:
                 print(f"bench_heldout: {w} was trained on {detector.view}-view crops and no "
@@ -73,7 +82,8 @@ def main(argv=None) -> int:
     if args.results:
         write_section(args.results, "heldout", "\n\n".join([
             provenance(["python", "benchmarks/bench_heldout.py", "--weights", *args.weights,
-                        "--data", *map(str, args.data), *(["--flips"] if args.flips else [])]),
+                        "--data", *map(str, args.data), *(["--flips"] if args.flips else []),
+                        *(["--input-size", str(args.input_size)] if args.input_size else [])]),
             text]))
         print(f"results: {args.results} (section heldout)")
     return 0

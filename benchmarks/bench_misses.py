@@ -59,6 +59,12 @@ def offset_parts(label: dict) -> tuple[float, float, float]:
     return along, across, 1e3 * w_t
 
 
+def label_opening_mm(label: dict) -> float:
+    """The reference grasp's opening w in mm (tray frame)."""
+    u, v, phi, w = label["grasp"]
+    return 1e3 * label["crop_frame"].grasp_to_tray(u, v, phi, w)[3]
+
+
 def axis_distance_px(label: dict) -> float:
     """Distance (full-image px) of the crop's centre from the tray camera's principal point: how
     far from straight below the camera the cell lies (its leaves' parallax grows with it)."""
@@ -138,6 +144,15 @@ def main(argv=None) -> int:
               f"the closing direction {100 * np.mean(along > across):.0f} %; opening "
               f"{np.median(opening):.1f} mm; the stem outside the fingers "
               f"{100 * np.mean(along > 0.5 * opening):.0f} %")
+    ratios = [d.best.grasp[3] / lab["grasp"][3]
+              for (d, lab, _), ok in zip(seedlings, found, strict=True) if ok]
+    if ratios:
+        lo, mid, hi = np.percentile(ratios, [10, 50, 90])
+        print(f"opening, predicted / label (the best candidate): {lo:.2f} / {mid:.2f} / "
+              f"{hi:.2f} (10th / 50th / 90th percentile); label opening "
+              f"{np.median([label_opening_mm(lab) for _, lab, _ in seedlings]):.1f} mm, crop "
+              f"pixel {1e3 * seedlings[0][1]['crop_frame'].metres_per_pixel():.3f} mm (median, "
+              "first crop)")
     axis = np.array([axis_distance_px(lab) for _, lab, _ in seedlings])
     edges = np.quantile(axis, [0.0, 0.25, 0.5, 0.75, 1.0])
     rows3 = []

@@ -476,6 +476,14 @@ def test_detector_and_checkpoint_errors(dataset, tmp_path, tiny_variant):
     assert det.detect(crops[:1].copy())[0].best is not None
     bf = GraspDetector(weights, precision="bf16").detect(crops[:2])
     assert len(bf) == 2
+    # Another input size than the training's (48 px): the network runs at it, and the grasps
+    # still come in crop pixels.
+    big = GraspDetector(weights, precision="fp32", input_size=96)
+    assert big.input_size == 96 and det.input_size == 48
+    for d in big.detect(crops):
+        assert all(-1 <= c.u <= 64 and -1 <= c.v <= 64 for c in d.candidates)
+    with pytest.raises(ValueError, match="input_size must be >= 32"):
+        GraspDetector(weights, input_size=16)
     # Errors: corrupt file, foreign file, wrong architecture, bad input.
     (tmp_path / "corrupt.pt").write_bytes(b"not a checkpoint")
     with pytest.raises(ValueError, match="not a readable"):

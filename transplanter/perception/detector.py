@@ -166,18 +166,23 @@ class GraspDetector:
     "bf16" (bfloat16 autocast);
     candidates: how many peaks to return; nms_px: half-size of the suppression window (crop px);
     sigma_px: smoothing of the region map (crop px); empty_threshold: overrides the checkpoint's;
-    flips: average the maps over the crop's flips (the module docstring).
+    flips: average the maps over the crop's flips (the module docstring); input_size: resize
+    crops to this many px instead of the size the weights were trained at (the network is fully
+    convolutional; for experiments).
     """
 
     def __init__(self, weights_path: str | Path, device: str = "cpu", precision: str = "auto",
                  candidates: int = 5, nms_px: float = 10.0, sigma_px: float = 2.0,
                  empty_threshold: float | None = None, batch_size: int = 16,
-                 angles_per_peak: int = 1, flips: bool = False):
+                 angles_per_peak: int = 1, flips: bool = False, input_size: int | None = None):
         if candidates < 1 or angles_per_peak < 1:
             raise ValueError(f"candidates and angles_per_peak must be >= 1, got {candidates} "
                              f"and {angles_per_peak}")
+        if input_size is not None and input_size < 32:
+            raise ValueError(f"input_size must be >= 32 px, got {input_size}")
         ckpt = load_checkpoint(weights_path)
-        self._setup(build_model(ckpt, weights_path), int(ckpt.get("input_size", 350)), device,
+        size = int(ckpt.get("input_size", 350)) if input_size is None else input_size
+        self._setup(build_model(ckpt, weights_path), size, device,
                     precision, candidates, nms_px, sigma_px,
                     float(ckpt.get("empty_threshold", 0.5) if empty_threshold is None
                           else empty_threshold), batch_size)
