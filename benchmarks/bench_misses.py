@@ -59,12 +59,6 @@ def offset_parts(label: dict) -> tuple[float, float, float]:
     return along, across, 1e3 * w_t
 
 
-def label_opening_mm(label: dict) -> float:
-    """The reference grasp's opening w in mm (tray frame)."""
-    u, v, phi, w = label["grasp"]
-    return 1e3 * label["crop_frame"].grasp_to_tray(u, v, phi, w)[3]
-
-
 def axis_distance_px(label: dict) -> float:
     """Distance (full-image px) of the crop's centre from the tray camera's principal point: how
     far from straight below the camera the cell lies (its leaves' parallax grows with it)."""
@@ -150,7 +144,7 @@ def main(argv=None) -> int:
         lo, mid, hi = np.percentile(ratios, [10, 50, 90])
         print(f"opening, predicted / label (the best candidate): {lo:.2f} / {mid:.2f} / "
               f"{hi:.2f} (10th / 50th / 90th percentile); label opening "
-              f"{np.median([label_opening_mm(lab) for _, lab, _ in seedlings]):.1f} mm, crop "
+              f"{np.median([offset_parts(lab)[2] for _, lab, _ in seedlings]):.1f} mm, crop "
               f"pixel {1e3 * seedlings[0][1]['crop_frame'].metres_per_pixel():.3f} mm (median, "
               "first crop)")
     axis = np.array([axis_distance_px(lab) for _, lab, _ in seedlings])

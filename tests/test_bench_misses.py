@@ -34,7 +34,6 @@ def test_offset_parts_split_the_offset(bench, phi_deg):
     along, across, opening = bench.offset_parts(label)
     assert along == pytest.approx(2.0, abs=1e-6) and across == pytest.approx(1.0, abs=1e-6)
     assert opening == pytest.approx(w_mm) and shift_mm(label) == pytest.approx(5 ** 0.5)
-    assert bench.label_opening_mm(label) == pytest.approx(w_mm)
 
 
 def test_axis_distance_is_from_the_principal_point(bench):
