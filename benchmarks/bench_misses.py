@@ -144,9 +144,9 @@ def main(argv=None) -> int:
         lo, mid, hi = np.percentile(ratios, [10, 50, 90])
         print(f"opening, predicted / label (the best candidate): {lo:.2f} / {mid:.2f} / "
               f"{hi:.2f} (10th / 50th / 90th percentile); label opening "
-              f"{np.median([offset_parts(lab)[2] for _, lab, _ in seedlings]):.1f} mm, crop "
-              f"pixel {1e3 * seedlings[0][1]['crop_frame'].metres_per_pixel():.3f} mm (median, "
-              "first crop)")
+              f"{np.median([offset_parts(lab)[2] for _, lab, _ in seedlings]):.1f} mm (median); "
+              f"a crop pixel {1e3 * seedlings[0][1]['crop_frame'].metres_per_pixel():.3f} mm "
+              "(the first crop)")
     axis = np.array([axis_distance_px(lab) for _, lab, _ in seedlings])
     edges = np.quantile(axis, [0.0, 0.25, 0.5, 0.75, 1.0])
     rows3 = []
