@@ -76,7 +76,7 @@ def measure(scenario, detector, trays: int, progress: bool = True) -> dict:
         shot = renderer.render(depth=True, label=False)
         crops = cut_view_crops(detector.view, shot.rgb, shot.depth, renderer.camera, model,
                                p.crop_size, p.crop_margin)
-        detections = detector.detect(np.stack([c.image for c in crops]))
+        detections = detector.detect_cells(crops)
         called = [(c.row, c.col) for c, d in zip(crops, detections, strict=True) if d.empty]
         survey = (presence_survey(shot.depth, renderer.camera, model, called)
                   if called and p.central_fraction > 0 else None)

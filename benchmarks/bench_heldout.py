@@ -2,13 +2,15 @@
 
     .venv/bin/python benchmarks/bench_heldout.py --weights models/lrgn/weights.pt [OTHER ...]
         --data data/test-128-r40 data/test-72-r40 data/test-50-r40 data/test-32-r40 [--flips]
+        [--raw-width]
 
 One row per weights and folder: the tray type, seedlings, accuracy at Jaccard 0.25 and 0.40
 against the label's reference grasp and against any grasp of its region (the paper's
 pixel-level reading; perception/evaluate.py), edge-cell accuracy and the empty-cell precision
 and recall. Every cell of each folder is scored (held-out folders are grown from seeds no
 training used). With --flips each weights file is scored a second time with its maps averaged
-over each crop's four flips (GraspDetector flips; the rows marked "flips"). Each weights file
+over each crop's four flips (GraspDetector flips; the rows marked "flips"); with --raw-width
+once more without the weights' width calibration (the rows marked "raw width"). Each weights file
 is scored on the folders of the view it was trained on (camera or top-view crops:
 `transplanter dataset --view`), so one run compares weights of both views on the same trays.
 """
@@ -53,6 +55,9 @@ def main(argv=None) -> int:
     ap.add_argument("--data", nargs="+", required=True, type=Path, help="held-out folders")
     ap.add_argument("--flips", action="store_true",
                     help="also score each weights file with flip averaging")
+    ap.add_argument("--raw-width", action="store_true",
+                    help="also score each weights file without its width calibration (the "
+                    "network's own openings; rows marked \"raw width\")")
     ap.add_argument("--input-size", type=int,
                     help="resize the crops to this many px instead of the size the weights were "
                     "trained at (the network is fully convolutional)")
@@ -60,13 +65,15 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     rows = []
     for w in args.weights:
-        for flips in (False, True) if args.flips else (False,):
+        for flips, raw in [(f, r) for f in ((False, True) if args.flips else (False,))
+                           for r in ((False, True) if args.raw_width else (False,))]:
             try:
-                detector = GraspDetector(w, flips=flips, input_size=args.input_size)
+                detector = GraspDetector(w, flips=flips, input_size=args.input_size,
+                                         width_calibration=not raw)
             except ValueError as e:
                 print(f"bench_heldout: {e}", file=sys.stderr)
                 return 2
-            name = f"{w} (flips)" if flips else w
+            name = w + (" (flips)" if flips else "") + (" (raw width)" if raw else "")
             if args.input_size is not None:
                 name += f" (input {args.input_size} px)"
             mine = [d for d in args.data if dataset_view(d) == detector.view]
@@ -83,6 +90,7 @@ def main(argv=None) -> int:
         write_section(args.results, "heldout", "\n\n".join([
             provenance(["python", "benchmarks/bench_heldout.py", "--weights", *args.weights,
                         "--data", *map(str, args.data), *(["--flips"] if args.flips else []),
+                        *(["--raw-width"] if args.raw_width else []),
                         *(["--input-size", str(args.input_size)] if args.input_size else [])]),
             text]))
         print(f"results: {args.results} (section heldout)")

@@ -189,7 +189,7 @@ def measure(spec: DatasetSpec, detector, faults: Sequence[FaultConfig], trays: i
                     if [(c.row, c.col) for c in crops] != labels[i][2]:
                         raise RuntimeError(f"tray {i}: the crops and labels differ in order")
                     images = np.stack([c.image for c in crops])
-                    detections[f] += detector.detect(images)
+                    detections[f] += detector.detect_cells(crops)
                     grey[f].append(float(images.mean()))
                     bar.update(len(crops))
             del renderer

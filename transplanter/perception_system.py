@@ -481,7 +481,7 @@ class PerceptionSystem(LeafSystem):
         crops = [c for c in cut_view_crops(self.detector.view, rgb, depth, camera, self.world,
                                            p.crop_size, p.crop_margin)
                  if (c.row, c.col) in self.cells]
-        detections = self.detector.detect(np.stack([c.image for c in crops]))
+        detections = self.detector.detect_cells(crops)
         called = [(c.row, c.col) for c, d in zip(crops, detections, strict=True) if d.empty]
         survey = presence(called) if presence and called and p.central_fraction > 0 else None
         candidates, empty = {}, {}

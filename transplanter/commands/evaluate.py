@@ -23,6 +23,8 @@ def register(subparsers) -> None:
     p.add_argument("--flips", action="store_true",
                    help="average LRGN's maps over each crop's horizontal, vertical and double "
                    "flips (test-time augmentation: 4 passes a crop, which the images/s count)")
+    p.add_argument("--raw-width", action="store_true",
+                   help="ignore the weights' width calibration (the network's own openings)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--speed-repeats", type=int, default=3,
                    help="timed repeats per speed figure (0 skips timing; default 3)")
@@ -35,7 +37,8 @@ def run(args) -> int:
     from transplanter.perception.evaluate import evaluate, format_report
 
     result = evaluate(args.weights, args.data, args.split, args.speed_repeats,
-                      progress=not args.json, precision=args.precision, flips=args.flips)
+                      progress=not args.json, precision=args.precision, flips=args.flips,
+                      width_calibration=not args.raw_width)
     if args.json:
         print(json.dumps(result, allow_nan=False, default=float))
     else:

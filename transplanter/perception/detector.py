@@ -8,6 +8,15 @@ where that class is most confident. The top few peaks (non-maximum suppression o
 window) are returned best first for the verifier to choose from. A cell is called empty when its
 highest smoothed region probability is below the checkpoint's `empty_threshold`.
 
+Width calibration (a decoding step, like the empty threshold): the network reads an opening in
+crop pixels, but a crop is 1.5 cell pitches wide, so a pixel is twice as many millimetres on a
+32-cell tray as on a 128-cell one and the head, which cannot see the scale, opens too wide on
+the large cells (models/lrgn/MODEL_CARD.md). Weights may carry a `WidthCalibration`, the median
+label / predicted opening on their validation crops for each crop side (mm); `detect` multiplies
+each opening by it at the crop's side (`crop_side_mm` of its CropFrame), interpolated between
+the calibrated sides and constant beyond them. Crops passed without their sides keep the raw
+openings.
+
 With `flips=True` (test-time augmentation, a decoding choice) the maps are the mean of the
 network's maps of the crop and of its horizontal, vertical and double flips, each flipped back;
 the angle classes move with the flip (phi -> pi - phi, -phi, phi + pi: `flip_classes`). Four
@@ -16,7 +25,8 @@ forward passes per crop instead of one.
 Checkpoints (written by train.py) are dicts loaded with torch.load(weights_only=True):
 {"format": CHECKPOINT_FORMAT, "arch": "lrgn" (absent in older files) or "grconvnet",
  "config": the network config's to_dict(), "input_size": int, "empty_threshold": float,
- "model": state_dict, ...training state...}.
+ "width_calibration": WidthCalibration.to_dict() (absent: none), "model": state_dict,
+ ...training state...}.
 """
 
 from __future__ import annotations
@@ -50,6 +60,57 @@ def flip_classes(k: int, dims: tuple[int, ...]) -> torch.Tensor:
     if -2 in dims:
         i = (-i) % k
     return i
+
+
+def crop_side_mm(frame) -> float:
+    """A crop's side on its plane (mm): its CropFrame's scale at the centre times its size."""
+    return 1e3 * frame.metres_per_pixel() * frame.size
+
+
+@dataclass(frozen=True)
+class WidthCalibration:
+    """Opening factors by crop side (module docstring): `factor[i]` (label / predicted opening,
+    median over `seedlings[i]` validation seedlings) at crop side `side_mm[i]` (increasing)."""
+
+    side_mm: tuple[float, ...]
+    factor: tuple[float, ...]
+    seedlings: tuple[int, ...]
+
+    def __post_init__(self):
+        n = len(self.side_mm)
+        if n == 0 or len(self.factor) != n or len(self.seedlings) != n:
+            raise ValueError(f"a width calibration needs as many factors and counts as sides "
+                             f"(at least one), got {len(self.side_mm)} / {len(self.factor)} / "
+                             f"{len(self.seedlings)}")
+        if any(b <= a for a, b in zip(self.side_mm, self.side_mm[1:], strict=False)):
+            raise ValueError(f"width calibration sides must increase, got {self.side_mm}")
+        if not all(0.0 < f < 10.0 for f in self.factor):
+            raise ValueError(f"width calibration factors must lie in (0, 10), got {self.factor}")
+
+    def factor_at(self, side_mm) -> np.ndarray:
+        """The factor at crop side(s) side_mm: linear between the calibrated sides, the end
+        factors beyond them."""
+        return np.interp(side_mm, self.side_mm, self.factor)
+
+    def to_dict(self) -> dict:
+        return {"side_mm": list(map(float, self.side_mm)), "factor": list(map(float, self.factor)),
+                "seedlings": list(map(int, self.seedlings))}
+
+    @staticmethod
+    def from_dict(d: dict | None) -> WidthCalibration | None:
+        """The calibration of a checkpoint's "width_calibration" entry (None: none)."""
+        if d is None:
+            return None
+        try:
+            return WidthCalibration(tuple(map(float, d["side_mm"])), tuple(map(float, d["factor"])),
+                                    tuple(map(int, d["seedlings"])))
+        except (KeyError, TypeError) as e:
+            raise ValueError(f"bad width_calibration entry in checkpoint: {e}") from e
+
+    def describe(self) -> str:
+        """One line: each side with its factor and count."""
+        return ", ".join(f"x{f:.3f} at {s:.1f} mm ({n} seedlings)"
+                         for s, f, n in zip(self.side_mm, self.factor, self.seedlings, strict=True))
 
 
 @dataclass(frozen=True)
@@ -168,13 +229,15 @@ class GraspDetector:
     sigma_px: smoothing of the region map (crop px); empty_threshold: overrides the checkpoint's;
     flips: average the maps over the crop's flips (the module docstring); input_size: resize
     crops to this many px instead of the size the weights were trained at (the network is fully
-    convolutional; for experiments).
+    convolutional; for experiments); width_calibration: False ignores the weights' width
+    calibration (raw openings, e.g. to calibrate or to compare).
     """
 
     def __init__(self, weights_path: str | Path, device: str = "cpu", precision: str = "auto",
                  candidates: int = 5, nms_px: float = 10.0, sigma_px: float = 2.0,
                  empty_threshold: float | None = None, batch_size: int = 16,
-                 angles_per_peak: int = 1, flips: bool = False, input_size: int | None = None):
+                 angles_per_peak: int = 1, flips: bool = False, input_size: int | None = None,
+                 width_calibration: bool = True):
         if candidates < 1 or angles_per_peak < 1:
             raise ValueError(f"candidates and angles_per_peak must be >= 1, got {candidates} "
                              f"and {angles_per_peak}")
@@ -189,6 +252,11 @@ class GraspDetector:
         self.angles_per_peak = angles_per_peak
         self.flips = flips
         self.view = checkpoint_view(ckpt)
+        try:
+            calibration = WidthCalibration.from_dict(ckpt.get("width_calibration"))
+        except ValueError as e:
+            raise ValueError(f"{weights_path}: {e}") from e
+        self.width_calibration = calibration if width_calibration else None
 
     @classmethod
     def from_model(cls, model: LRGN, input_size: int, device: str = "cpu",
@@ -216,6 +284,7 @@ class GraspDetector:
         self.angles_per_peak = 1
         self.flips = False
         self.view = "camera"  # the crops it was trained on (planning.ortho.VIEWS)
+        self.width_calibration: WidthCalibration | None = None
         self.config = self.model.config
 
     @torch.no_grad()
@@ -248,15 +317,35 @@ class GraspDetector:
             outs.append({k: torch.sigmoid(v.float()) for k, v in o.items()})
         return {k: torch.cat([o[k] for o in outs]) for k in outs[0]}
 
-    def detect(self, crops: np.ndarray) -> list[Detection]:
+    def detect(self, crops: np.ndarray, sides_mm=None) -> list[Detection]:
         """Ranked candidates (crop pixels) and the empty decision for each crop of a uint8
-        batch (B, H, W, 3), H == W (e.g. the 350 x 350 cell crops)."""
+        batch (B, H, W, 3), H == W (e.g. the 350 x 350 cell crops); sides_mm: each crop's side
+        (`crop_side_mm` of its frame), for the width calibration (None: raw openings)."""
         crops = self._check(crops)
         maps = self.predict_maps(crops)
-        return self.decode(maps, crops.shape[1])
+        return self.decode(maps, crops.shape[1], sides_mm)
 
-    def decode(self, maps: dict[str, torch.Tensor], crop_size: int) -> list[Detection]:
-        """Detections from sigmoid maps at the input size (see predict_maps)."""
+    def detect_cells(self, crops) -> list[Detection]:
+        """detect of cell crops that carry their frames (sim.crops: `.image`, `.frame`), each
+        at its own side."""
+        return self.detect(np.stack([c.image for c in crops]),
+                           [crop_side_mm(c.frame) for c in crops])
+
+    def width_factors(self, n: int, sides_mm=None) -> np.ndarray:
+        """(n,) the opening factor of each of n crops with sides sides_mm (module docstring)."""
+        if sides_mm is None or self.width_calibration is None:
+            return np.ones(n)
+        sides = np.asarray(sides_mm, dtype=float).reshape(-1)
+        if sides.shape != (n,) or not np.isfinite(sides).all():
+            raise ValueError(f"sides_mm must hold one finite crop side per crop ({n}), got "
+                             f"{sides.tolist()}")
+        return self.width_calibration.factor_at(sides)
+
+    def decode(self, maps: dict[str, torch.Tensor], crop_size: int,
+               sides_mm=None) -> list[Detection]:
+        """Detections from sigmoid maps at the input size (see predict_maps); sides_mm as in
+        detect."""
+        factors = self.width_factors(maps["region"].shape[0], sides_mm)
         s = crop_size / self.input_size  # crop px per input px
         region = smooth(maps["region"], max(self.sigma_px / s, 0.5))
         r = max(1, int(round(self.nms_px / s)))
@@ -282,7 +371,7 @@ class GraspDetector:
                         u=(u + 0.5) * s - 0.5,
                         v=(v + 0.5) * s - 0.5,
                         phi=float(encoding.bin_angle(kb, k)),
-                        w=w * s,
+                        w=w * s * float(factors[b]),
                         score=float(score) if score > 0 else peak,
                     ))
             out.append(Detection(tuple(cands), 1.0 - peak, peak < self.empty_threshold))

@@ -16,12 +16,15 @@
   empty cells, the fraction called empty (None when there is nothing to divide by). A cell is
   called empty when its peak region probability is below the weights' empty_threshold, which
   training calibrates on its validation split (calibrate_empty_threshold).
+* Openings: the weights' width calibration (detector.WidthCalibration) applies at each crop's
+  side, read from its label's crop_frame; calibrate_width makes one from a validation split.
 * params, flops (FlopCounterMode, one 350 x 350 crop; a multiply-add is 2 FLOPs) and
   images_per_s (full detect() calls at batch 1 and 16, fp32 and bf16, median of repeats).
 """
 
 from __future__ import annotations
 
+import math
 import statistics
 import time
 from collections.abc import Iterable
@@ -40,7 +43,12 @@ from transplanter.perception.data import (
     read_manifest,
     wall_distance_px,
 )
-from transplanter.perception.detector import Detection, GraspDetector
+from transplanter.perception.detector import (
+    Detection,
+    GraspDetector,
+    WidthCalibration,
+    crop_side_mm,
+)
 from transplanter.perception.lrgn import count_flops, count_parameters
 from transplanter.perception.precision import describe_cpu
 
@@ -137,11 +145,72 @@ def detect_split(detector: GraspDetector, data_dir, split: str = "val",
     for i in range(0, len(samples), batch_size):
         chunk = samples[i:i + batch_size]
         crops = np.stack([load_image(s.image) for s in chunk])
-        detections += detector.detect(crops)
-        labels += [load_label(s.label) for s in chunk]
+        part = [load_label(s.label) for s in chunk]
+        detections += detector.detect(crops, label_sides_mm(part))
+        labels += part
         bar.update(len(chunk))
     bar.close()
     return detections, labels, [s.empty for s in samples]
+
+
+def label_sides_mm(labels: list[dict]) -> list[float] | None:
+    """Each label's crop side (mm, from its crop_frame); None when a label has no frame
+    (Cornell)."""
+    if not all(label.get("crop_frame") is not None for label in labels):
+        return None
+    return [crop_side_mm(label["crop_frame"]) for label in labels]
+
+
+WIDTH_MIN_SEEDLINGS = 10
+"""Fewest matched seedlings a crop side needs for calibrate_width to give it a factor."""
+
+WIDTH_SIDE_GAP_MM = 2.0
+"""Crop sides closer than this (mm) are one tray standard to calibrate_width."""
+
+
+def calibrate_width(detections: list[Detection], labels: list[dict],
+                    sides_mm: list[float]) -> WidthCalibration | None:
+    """A WidthCalibration from raw detections (decoded without one) of a validation split: the
+    crops are grouped by side (sides within WIDTH_SIDE_GAP_MM of the next are one group, one
+    tray standard), and a group's factor is the median label / predicted opening over its
+    seedlings whose best candidate is where the reference grasp is (centre within half the
+    label's opening, angle within the metric's 30 degrees), so that the ratio compares the
+    openings of the same grasp. Groups with fewer than WIDTH_MIN_SEEDLINGS such seedlings get
+    none; None when no group has enough."""
+    rows = []
+    for det, label, side in zip(detections, labels, sides_mm, strict=True):
+        truth = reference_truths(label)
+        if det.empty or det.best is None or len(truth) == 0:
+            continue
+        u, v, phi, w = det.best.grasp
+        tu, tv, tphi, tw = truth[0]
+        if (w > 0 and tw > 0 and math.hypot(u - tu, v - tv) < 0.5 * tw
+                and angle_distance(phi, tphi) < ANGLE_THRESHOLD):
+            rows.append((float(side), tw / w))
+    rows.sort()
+    groups: list[list[tuple[float, float]]] = []
+    for row in rows:
+        if groups and row[0] - groups[-1][-1][0] < WIDTH_SIDE_GAP_MM:
+            groups[-1].append(row)
+        else:
+            groups.append([row])
+    kept = [g for g in groups if len(g) >= WIDTH_MIN_SEEDLINGS]
+    if not kept:
+        return None
+    return WidthCalibration(tuple(float(np.median([r[0] for r in g])) for g in kept),
+                            tuple(float(np.median([r[1] for r in g])) for g in kept),
+                            tuple(len(g) for g in kept))
+
+
+def with_width_calibration(detections: list[Detection], sides_mm,
+                           calibration: WidthCalibration | None) -> list[Detection]:
+    """Raw detections with `calibration` applied at the crop sides sides_mm, as a detector
+    holding it decodes them (unchanged when either is None)."""
+    if calibration is None or sides_mm is None:
+        return list(detections)
+    factors = calibration.factor_at(np.asarray(sides_mm, dtype=float))
+    return [replace(d, candidates=tuple(replace(c, w=c.w * float(f)) for c in d.candidates))
+            for d, f in zip(detections, factors, strict=True)]
 
 
 def evaluate_split(detector: GraspDetector, data_dir, split: str = "val",
@@ -170,6 +239,21 @@ def calibrate_empty_threshold(detections: list[Detection], empties: list[bool]) 
     return float(mids[best[np.argmax(gaps)]])
 
 
+def calibrated_validation(detections: list[Detection], labels: list[dict],
+                          empties: list[bool]) -> dict:
+    """The decoding constants calibrated on raw validation detections and the split scored
+    with them: score_detections' dict plus "empty_threshold" (calibrate_empty_threshold) and
+    "width_calibration" (calibrate_width's to_dict(), None without one)."""
+    threshold = calibrate_empty_threshold(detections, empties)
+    sides = label_sides_mm(labels)
+    width = calibrate_width(detections, labels, sides) if sides is not None else None
+    dets = with_width_calibration(with_empty_threshold(detections, threshold), sides, width)
+    val = score_detections(dets, labels, empties)
+    val["empty_threshold"] = threshold
+    val["width_calibration"] = width.to_dict() if width is not None else None
+    return val
+
+
 def images_per_second(detector: GraspDetector, batch: int, repeats: int = 3,
                       crop_size: int = 350) -> float:
     """Median throughput of detector.detect on random uint8 crops (one warm-up call)."""
@@ -185,16 +269,20 @@ def images_per_second(detector: GraspDetector, batch: int, repeats: int = 3,
 
 
 def evaluate(weights, data_dir, split: str | None = None, speed_repeats: int = 3,
-             progress: bool = True, precision: str = "auto", flips: bool = False) -> dict:
+             progress: bool = True, precision: str = "auto", flips: bool = False,
+             width_calibration: bool = True) -> dict:
     """Every figure of `transplanter evaluate` as one JSON-ready dict. split None scores the
     validation split when the folder has one, else every cell (a held-out set); the split
-    scored is in result["split"]."""
+    scored is in result["split"]; width_calibration False: the raw openings."""
     if split is None:
         split = "val" if read_manifest(data_dir, "val") else "all"
-    detector = GraspDetector(weights, precision=precision, flips=flips)
+    detector = GraspDetector(weights, precision=precision, flips=flips,
+                             width_calibration=width_calibration)
     result = evaluate_split(detector, data_dir, split, progress=progress)
     result["split"] = split
     result["flips"] = flips
+    result["width_calibration"] = (detector.width_calibration.to_dict()
+                                   if detector.width_calibration is not None else None)
     result["view"] = detector.view
     result["precision"] = detector.precision
     result["cpu"] = describe_cpu()
@@ -233,6 +321,8 @@ def format_report(r: dict) -> str:
         f"edge accuracy (stem within {EDGE_PX:.0f} px of the wall, J 0.25): "
         f"{pct(r['edge_accuracy'])} reference, {pct(r['edge_accuracy_region'])} region",
         f"empty cells: precision {pct(r['empty_precision'])}, recall {pct(r['empty_recall'])}",
+        "openings: " + (WidthCalibration.from_dict(r["width_calibration"]).describe()
+                        if r.get("width_calibration") else "raw (no width calibration)"),
         f"parameters {r['params'] / 1e6:.2f} M; FLOPs at 350 x 350 {r['flops'] / 1e9:.2f} G "
         f"(network input {r['input_size']} px: {r['flops_at_input_size'] / 1e9:.2f} G)",
         f"images/s ({r.get('cpu', 'cpu?')}; detection ran in {r.get('precision', '?')})"

@@ -18,7 +18,7 @@ from pathlib import Path
 import torch
 
 from planning.atomic import atomic_path, write_text_atomic
-from transplanter.perception.detector import GraspDetector, load_checkpoint
+from transplanter.perception.detector import GraspDetector, WidthCalibration, load_checkpoint
 from transplanter.perception.evaluate import evaluate, evaluate_split, format_report
 from transplanter.perception.precision import describe_cpu
 from transplanter.perception.train import portable_path
@@ -147,7 +147,7 @@ def write_model_card(run: Path, test_dirs: list[Path], out: Path, speed_repeats:
         "",
         f"`transplanter train` with: {_recipe(cfg, _data_dirs(ckpt))}. Best validation epoch: "
         f"{ckpt.get('epoch')}; empty threshold {ckpt.get('empty_threshold'):.3f} (calibrated "
-        "on validation).",
+        "on validation); openings " + _width_line(ckpt) + ".",
         f"Training time: {minutes:.1f} min over {len(history)} epochs of this run "
         f"(ran in {', '.join(precisions)} on a CPU with {describe_cpu()}); in all, from "
         f"scratch: {total}.",
@@ -180,6 +180,15 @@ def write_model_card(run: Path, test_dirs: list[Path], out: Path, speed_repeats:
     card = out / "MODEL_CARD.md"
     write_text_atomic(card, "\n".join(lines))
     return card
+
+
+def _width_line(ckpt: dict) -> str:
+    """The card's words for a checkpoint's width calibration."""
+    width = WidthCalibration.from_dict(ckpt.get("width_calibration"))
+    if width is None:
+        return "raw (no width calibration)"
+    return (f"calibrated on validation, by crop side ({width.describe()}; "
+            "perception/detector.py)")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -45,12 +45,7 @@ from transplanter.perception.detector import (
     load_checkpoint,
 )
 from transplanter.perception.encoding import AugmentConfig
-from transplanter.perception.evaluate import (
-    calibrate_empty_threshold,
-    detect_split,
-    score_detections,
-    with_empty_threshold,
-)
+from transplanter.perception.evaluate import calibrated_validation, detect_split
 from transplanter.perception.grconvnet import ARCHITECTURE as ARCHITECTURE_GRCONVNET
 from transplanter.perception.grconvnet import GRConvNet, GRConvNetConfig
 from transplanter.perception.loss import LossWeights, grasp_loss
@@ -393,9 +388,8 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
             for d in val_dirs:
                 part = detect_split(detector, d, "val", progress=False)
                 dets, labels, empties = dets + part[0], labels + part[1], empties + part[2]
-            threshold = calibrate_empty_threshold(dets, empties)
-            val = score_detections(with_empty_threshold(dets, threshold), labels, empties)
-            val["empty_threshold"] = threshold
+            val = calibrated_validation(dets, labels, empties)
+            threshold = val["empty_threshold"]
             entry["val"] = val
             score = val["accuracy"]["0.25"] or 0.0
             bar.write(f"epoch {epoch + 1}: val accuracy@0.25 {100 * score:.2f}%, empty "
@@ -405,6 +399,8 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
                 best = score
                 save_atomic(weights_dict(model, cfg, {"val": val, "epoch": epoch + 1,
                                                       "empty_threshold": threshold,
+                                                      "width_calibration":
+                                                          val["width_calibration"],
                                                       "data_dir": data_path, "view": view}),
                             run_dir / "weights.pt")
             train_mode(model, frozen)
@@ -433,3 +429,32 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
     if not math.isfinite(entry.get("train_loss", 0.0)):
         raise ValueError("training diverged (non-finite loss)")
     return entry
+
+
+def calibrate(weights, data_dirs, out, force: bool = False, precision: str = "auto",
+              progress: bool = True) -> dict:
+    """Calibrate the decoding constants of trained weights again on the validation splits of
+    data_dirs, as training does after each validated epoch (evaluate.calibrated_validation:
+    the empty threshold and the width calibration), and write the weights with them to `out`
+    (atomically; an existing file only with force, `out` may then be `weights` itself).
+    Returns the validation dict scored with the new constants; the checkpoint's "val" becomes
+    it and "calibrated_on" names the folders."""
+    out = Path(out)
+    if out.exists() and not force:
+        raise ValueError(f"{out} exists: pass --force to replace it")
+    ckpt = load_checkpoint(weights)
+    detector = GraspDetector(weights, precision=precision, width_calibration=False)
+    dets, labels, empties = [], [], []
+    for d in data_dirs:
+        if dataset_view(d) != detector.view:
+            raise ValueError(f"{d} holds {dataset_view(d)}-view crops but the weights were "
+                             f"trained on {detector.view}-view crops")
+        part = detect_split(detector, d, "val", progress=progress)
+        dets, labels, empties = dets + part[0], labels + part[1], empties + part[2]
+    val = calibrated_validation(dets, labels, empties)
+    ckpt.update({"empty_threshold": val["empty_threshold"],
+                 "width_calibration": val["width_calibration"], "val": val,
+                 "calibrated_on": [portable_path(d) for d in data_dirs]})
+    out.parent.mkdir(parents=True, exist_ok=True)
+    save_atomic(ckpt, out)
+    return val
