@@ -22,7 +22,7 @@ def _maps(size=32, k=120):
 
 def test_angles_per_peak_ranks_the_angle_classes():
     det = GraspDetector.from_model(LRGN(LRGNConfig.named("baseline")), input_size=32,
-                                   precision="fp32", candidates=1, sigma_px=0.5)
+                                   precision="fp32", candidates=1, sigma_input_px=0.5)
     det.angles_per_peak = 3
     (d,) = det.decode(_maps(), crop_size=32)
     phis = [c.phi for c in d.candidates]

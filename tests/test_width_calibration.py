@@ -12,6 +12,7 @@ from transplanter.cli import main as cli_main
 from transplanter.perception.detector import (
     Candidate,
     Detection,
+    SIGMA_INPUT_PX,
     GraspDetector,
     WidthCalibration,
     crop_side_mm,
@@ -83,14 +84,15 @@ def data(tmp_path_factory):
     return write_dataset(tmp_path_factory.mktemp("wc"), n_train=4, n_val=8)
 
 
-def _weights(path, calibration: dict | None):
+def _weights(path, calibration: dict | None, **extra):
     torch.manual_seed(0)
     model = LRGN(LRGNConfig(**TINY))
     with torch.no_grad():  # a fresh network's maps are flat: make them depend on the image
         for p in model.parameters():
             p.add_(0.2 * torch.randn_like(p))
     save_atomic(weights_dict(model, TrainConfig(input_size=48),
-                             {"width_calibration": calibration, "view": "camera"}), path)
+                             {"width_calibration": calibration, "view": "camera", **extra}),
+                path)
     return path
 
 
@@ -144,7 +146,17 @@ def test_calibrate_command_writes_new_weights_and_keeps_the_old(data, tmp_path, 
     assert ckpt["calibrated_on"] == [data.name]  # no machine path in weights
     assert set(ckpt["val"]["accuracy"]) == {"0.25", "0.30", "0.35", "0.40"}
     assert "width_calibration" in ckpt and src.read_bytes() == before
+    assert ckpt["sigma_input_px"] == SIGMA_INPUT_PX  # the smoothing its threshold is for
     assert cli_main(argv) == 2  # out exists
     assert "--force" in capsys.readouterr().err
     assert cli_main(argv[:5] + ["--out", str(src), "--force", "--no-progress"]) == 0
     assert load_checkpoint(src)["calibrated_on"] == [data.name]
+
+
+def test_smoothing_comes_from_the_checkpoint_unless_given(tmp_path):
+    assert GraspDetector(_weights(tmp_path / "a.pt", None)).sigma_input_px == SIGMA_INPUT_PX
+    w = _weights(tmp_path / "b.pt", None, sigma_input_px=3.0)
+    assert GraspDetector(w).sigma_input_px == 3.0
+    assert GraspDetector(w, sigma_input_px=1.0).sigma_input_px == 1.0
+    with pytest.raises(ValueError, match="sigma_input_px must be > 0"):
+        GraspDetector(w, sigma_input_px=0.0)

@@ -1,6 +1,7 @@
 """Inference: `GraspDetector` turns cell crops into ranked grasp candidates and an empty score.
 
-As in the paper (Section 2.5): the region map is smoothed lightly (Gaussian, sigma 2 input px)
+As in the paper (Section 2.5): the region map is smoothed lightly (Gaussian, sigma 2 network
+input px: SIGMA_INPUT_PX)
 and its peaks are the grasp centres; at each centre the angle is the best of the K/2 two-finger
 angle classes (the probabilities of bins k and k + K/2 are added, since both encode one grasp,
 and summed over a small window around the peak) and the width is the width map times omega
@@ -25,7 +26,8 @@ forward passes per crop instead of one.
 Checkpoints (written by train.py) are dicts loaded with torch.load(weights_only=True):
 {"format": CHECKPOINT_FORMAT, "arch": "lrgn" (absent in older files) or "grconvnet",
  "config": the network config's to_dict(), "input_size": int, "empty_threshold": float,
- "width_calibration": WidthCalibration.to_dict() (absent: none), "model": state_dict,
+ "width_calibration": WidthCalibration.to_dict() (absent: none), "sigma_input_px": float (the
+ smoothing the empty threshold was calibrated with; absent: SIGMA_INPUT_PX), "model": state_dict,
  ...training state...}.
 """
 
@@ -48,6 +50,13 @@ from transplanter.perception.precision import resolve_precision
 from transplanter.perception.shards import join_shards
 
 CHECKPOINT_FORMAT = "transplanter-lrgn-1"
+
+SIGMA_INPUT_PX = 2.0
+"""Smoothing (Gaussian sigma, network input px) of the region map before its peaks are taken:
+the paper's 2 px, at the network's resolution. On the validation crops of the top-view
+training folders it scored 2-8 points more against the reference grasp than 0.73 input px
+(2 px of the 350 px crops, what the detector used before): the peak then sits at the middle of
+the region blob rather than at its sharpest pixel (models/lrgn/MODEL_CARD.md)."""
 
 
 def flip_classes(k: int, dims: tuple[int, ...]) -> torch.Tensor:
@@ -226,7 +235,9 @@ class GraspDetector:
     precision: "auto" (bf16 where the device runs it fast, else fp32: precision.py), "fp32" or
     "bf16" (bfloat16 autocast);
     candidates: how many peaks to return; nms_px: half-size of the suppression window (crop px);
-    sigma_px: smoothing of the region map (crop px); empty_threshold: overrides the checkpoint's;
+    sigma_input_px: smoothing of the region map (network input px; None: the checkpoint's, which
+    its empty threshold was calibrated with, else SIGMA_INPUT_PX); empty_threshold: overrides
+    the checkpoint's;
     flips: average the maps over the crop's flips (the module docstring); input_size: resize
     crops to this many px instead of the size the weights were trained at (the network is fully
     convolutional; for experiments); width_calibration: False ignores the weights' width
@@ -234,7 +245,7 @@ class GraspDetector:
     """
 
     def __init__(self, weights_path: str | Path, device: str = "cpu", precision: str = "auto",
-                 candidates: int = 5, nms_px: float = 10.0, sigma_px: float = 2.0,
+                 candidates: int = 5, nms_px: float = 10.0, sigma_input_px: float | None = None,
                  empty_threshold: float | None = None, batch_size: int = 16,
                  angles_per_peak: int = 1, flips: bool = False, input_size: int | None = None,
                  width_calibration: bool = True):
@@ -246,7 +257,9 @@ class GraspDetector:
         ckpt = load_checkpoint(weights_path)
         size = int(ckpt.get("input_size", 350)) if input_size is None else input_size
         self._setup(build_model(ckpt, weights_path), size, device,
-                    precision, candidates, nms_px, sigma_px,
+                    precision, candidates, nms_px,
+                    float(ckpt.get("sigma_input_px", SIGMA_INPUT_PX) if sigma_input_px is None
+                          else sigma_input_px),
                     float(ckpt.get("empty_threshold", 0.5) if empty_threshold is None
                           else empty_threshold), batch_size)
         self.angles_per_peak = angles_per_peak
@@ -261,16 +274,16 @@ class GraspDetector:
     @classmethod
     def from_model(cls, model: LRGN, input_size: int, device: str = "cpu",
                    precision: str = "auto", candidates: int = 5, nms_px: float = 10.0,
-                   sigma_px: float = 2.0, empty_threshold: float = 0.5,
+                   sigma_input_px: float = SIGMA_INPUT_PX, empty_threshold: float = 0.5,
                    batch_size: int = 16) -> GraspDetector:
         """A detector around a model in memory (used for validation during training); the
         model is put in eval mode."""
         det = cls.__new__(cls)
-        det._setup(model, input_size, device, precision, candidates, nms_px, sigma_px,
+        det._setup(model, input_size, device, precision, candidates, nms_px, sigma_input_px,
                    empty_threshold, batch_size)
         return det
 
-    def _setup(self, model, input_size, device, precision, candidates, nms_px, sigma_px,
+    def _setup(self, model, input_size, device, precision, candidates, nms_px, sigma_input_px,
                empty_threshold, batch_size):
         self.model = model.eval().to(device).to(memory_format=torch.channels_last)
         self.input_size = input_size
@@ -279,7 +292,9 @@ class GraspDetector:
         self.precision = resolve_precision(precision, device)
         self.candidates = candidates
         self.nms_px = nms_px
-        self.sigma_px = sigma_px
+        if not sigma_input_px > 0:
+            raise ValueError(f"sigma_input_px must be > 0, got {sigma_input_px}")
+        self.sigma_input_px = sigma_input_px
         self.batch_size = batch_size
         self.angles_per_peak = 1
         self.flips = False
@@ -347,7 +362,7 @@ class GraspDetector:
         detect."""
         factors = self.width_factors(maps["region"].shape[0], sides_mm)
         s = crop_size / self.input_size  # crop px per input px
-        region = smooth(maps["region"], max(self.sigma_px / s, 0.5))
+        region = smooth(maps["region"], self.sigma_input_px)
         r = max(1, int(round(self.nms_px / s)))
         peaks = region == F.max_pool2d(region, 2 * r + 1, stride=1, padding=r)
         scores = torch.where(peaks, region, torch.zeros_like(region)).flatten(1)

@@ -40,6 +40,7 @@ from planning.atomic import atomic_path, write_text_atomic
 from transplanter.perception.data import TARGETS, GraspDataset, dataset_view, read_manifest
 from transplanter.perception.detector import (
     CHECKPOINT_FORMAT,
+    SIGMA_INPUT_PX,
     GraspDetector,
     build_model,
     load_checkpoint,
@@ -401,6 +402,8 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
                                                       "empty_threshold": threshold,
                                                       "width_calibration":
                                                           val["width_calibration"],
+                                                      "sigma_input_px":
+                                                          detector.sigma_input_px,
                                                       "data_dir": data_path, "view": view}),
                             run_dir / "weights.pt")
             train_mode(model, frozen)
@@ -436,14 +439,16 @@ def calibrate(weights, data_dirs, out, force: bool = False, precision: str = "au
     """Calibrate the decoding constants of trained weights again on the validation splits of
     data_dirs, as training does after each validated epoch (evaluate.calibrated_validation:
     the empty threshold and the width calibration), and write the weights with them to `out`
-    (atomically; an existing file only with force, `out` may then be `weights` itself).
+    (atomically; an existing file only with force, `out` may then be `weights` itself), with
+    the detector's present smoothing (detector.SIGMA_INPUT_PX), which the threshold depends on.
     Returns the validation dict scored with the new constants; the checkpoint's "val" becomes
     it and "calibrated_on" names the folders."""
     out = Path(out)
     if out.exists() and not force:
         raise ValueError(f"{out} exists: pass --force to replace it")
     ckpt = load_checkpoint(weights)
-    detector = GraspDetector(weights, precision=precision, width_calibration=False)
+    detector = GraspDetector(weights, precision=precision, width_calibration=False,
+                             sigma_input_px=SIGMA_INPUT_PX)
     dets, labels, empties = [], [], []
     for d in data_dirs:
         if dataset_view(d) != detector.view:
@@ -454,6 +459,7 @@ def calibrate(weights, data_dirs, out, force: bool = False, precision: str = "au
     val = calibrated_validation(dets, labels, empties)
     ckpt.update({"empty_threshold": val["empty_threshold"],
                  "width_calibration": val["width_calibration"], "val": val,
+                 "sigma_input_px": detector.sigma_input_px,
                  "calibrated_on": [portable_path(d) for d in data_dirs]})
     out.parent.mkdir(parents=True, exist_ok=True)
     save_atomic(ckpt, out)
