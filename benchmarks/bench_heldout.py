@@ -58,6 +58,10 @@ def main(argv=None) -> int:
     ap.add_argument("--raw-width", action="store_true",
                     help="also score each weights file without its width calibration (the "
                     "network's own openings; rows marked \"raw width\")")
+    ap.add_argument("--sigma-input-px", type=float,
+                    help="smooth the region map by this sigma (network input px) instead of the "
+                    "weights' (GraspDetector sigma_input_px; 0.73 is what the detector used "
+                    "before SIGMA_INPUT_PX)")
     ap.add_argument("--input-size", type=int,
                     help="resize the crops to this many px instead of the size the weights were "
                     "trained at (the network is fully convolutional)")
@@ -69,13 +73,16 @@ def main(argv=None) -> int:
                            for r in ((False, True) if args.raw_width else (False,))]:
             try:
                 detector = GraspDetector(w, flips=flips, input_size=args.input_size,
-                                         width_calibration=not raw)
+                                         width_calibration=not raw,
+                                         sigma_input_px=args.sigma_input_px)
             except ValueError as e:
                 print(f"bench_heldout: {e}", file=sys.stderr)
                 return 2
             name = w + (" (flips)" if flips else "") + (" (raw width)" if raw else "")
             if args.input_size is not None:
                 name += f" (input {args.input_size} px)"
+            if args.sigma_input_px is not None:
+                name += f" (sigma {args.sigma_input_px:g} px)"
             mine = [d for d in args.data if dataset_view(d) == detector.view]
             if not mine:
                 print(f"bench_heldout: {w} was trained on {detector.view}-view crops and no "
@@ -91,6 +98,8 @@ def main(argv=None) -> int:
             provenance(["python", "benchmarks/bench_heldout.py", "--weights", *args.weights,
                         "--data", *map(str, args.data), *(["--flips"] if args.flips else []),
                         *(["--raw-width"] if args.raw_width else []),
+                        *(["--sigma-input-px", str(args.sigma_input_px)]
+                          if args.sigma_input_px is not None else []),
                         *(["--input-size", str(args.input_size)] if args.input_size else [])]),
             text]))
         print(f"results: {args.results} (section heldout)")
