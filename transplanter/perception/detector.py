@@ -53,10 +53,11 @@ CHECKPOINT_FORMAT = "transplanter-lrgn-1"
 
 SIGMA_INPUT_PX = 2.0
 """Smoothing (Gaussian sigma, network input px) of the region map before its peaks are taken:
-the paper's 2 px, at the network's resolution. On the validation crops of the top-view
-training folders it scored 2-8 points more against the reference grasp than 0.73 input px
-(2 px of the 350 px crops, what the detector used before): the peak then sits at the middle of
-the region blob rather than at its sharpest pixel (models/lrgn/MODEL_CARD.md)."""
+the paper's 2 px, at the network's resolution. On the validation crops of the six top-view
+training folders the weights shipped on 2026-12-17 scored 66.7 / 79.6 % (reference / region)
+with it against 65.5 / 78.6 % with 0.73 input px (2 px of the 350 px crops, what the detector
+used before): the peak then sits in the middle of the region blob rather than at its sharpest
+pixel (models/lrgn/MODEL_CARD.md)."""
 
 
 def flip_classes(k: int, dims: tuple[int, ...]) -> torch.Tensor:
