@@ -10,9 +10,9 @@ from test_perception import TINY, write_dataset
 
 from transplanter.cli import main as cli_main
 from transplanter.perception.detector import (
+    SIGMA_INPUT_PX,
     Candidate,
     Detection,
-    SIGMA_INPUT_PX,
     GraspDetector,
     WidthCalibration,
     crop_side_mm,

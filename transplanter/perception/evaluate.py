@@ -153,6 +153,16 @@ def detect_split(detector: GraspDetector, data_dir, split: str = "val",
     return detections, labels, [s.empty for s in samples]
 
 
+def detect_splits(detector: GraspDetector, data_dirs, split: str = "val",
+                  progress: bool = True):
+    """detect_split over several folders, joined: detections, labels and empty flags."""
+    dets, labels, empties = [], [], []
+    for d in data_dirs:
+        part = detect_split(detector, d, split, progress=progress)
+        dets, labels, empties = dets + part[0], labels + part[1], empties + part[2]
+    return dets, labels, empties
+
+
 def label_sides_mm(labels: list[dict]) -> list[float] | None:
     """Each label's crop side (mm, from its crop_frame); None when a label has no frame
     (Cornell)."""

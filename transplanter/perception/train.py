@@ -46,7 +46,7 @@ from transplanter.perception.detector import (
     load_checkpoint,
 )
 from transplanter.perception.encoding import AugmentConfig
-from transplanter.perception.evaluate import calibrated_validation, detect_split
+from transplanter.perception.evaluate import calibrated_validation, detect_splits
 from transplanter.perception.grconvnet import ARCHITECTURE as ARCHITECTURE_GRCONVNET
 from transplanter.perception.grconvnet import GRConvNet, GRConvNetConfig
 from transplanter.perception.loss import LossWeights, grasp_loss
@@ -385,11 +385,7 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
             detector = GraspDetector.from_model(model, cfg.input_size, device=device,
                                                 precision=precision)
             detector.view = view
-            dets, labels, empties = [], [], []
-            for d in val_dirs:
-                part = detect_split(detector, d, "val", progress=False)
-                dets, labels, empties = dets + part[0], labels + part[1], empties + part[2]
-            val = calibrated_validation(dets, labels, empties)
+            val = calibrated_validation(*detect_splits(detector, val_dirs, "val", False))
             threshold = val["empty_threshold"]
             entry["val"] = val
             score = val["accuracy"]["0.25"] or 0.0
@@ -449,14 +445,7 @@ def calibrate(weights, data_dirs, out, force: bool = False, precision: str = "au
     ckpt = load_checkpoint(weights)
     detector = GraspDetector(weights, precision=precision, width_calibration=False,
                              sigma_input_px=SIGMA_INPUT_PX)
-    dets, labels, empties = [], [], []
-    for d in data_dirs:
-        if dataset_view(d) != detector.view:
-            raise ValueError(f"{d} holds {dataset_view(d)}-view crops but the weights were "
-                             f"trained on {detector.view}-view crops")
-        part = detect_split(detector, d, "val", progress=progress)
-        dets, labels, empties = dets + part[0], labels + part[1], empties + part[2]
-    val = calibrated_validation(dets, labels, empties)
+    val = calibrated_validation(*detect_splits(detector, data_dirs, "val", progress))
     ckpt.update({"empty_threshold": val["empty_threshold"],
                  "width_calibration": val["width_calibration"], "val": val,
                  "sigma_input_px": detector.sigma_input_px,
