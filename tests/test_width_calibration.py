@@ -160,3 +160,13 @@ def test_smoothing_comes_from_the_checkpoint_unless_given(tmp_path):
     assert GraspDetector(w, sigma_input_px=1.0).sigma_input_px == 1.0
     with pytest.raises(ValueError, match="sigma_input_px must be > 0"):
         GraspDetector(w, sigma_input_px=0.0)
+
+
+def test_evaluate_names_the_openings_it_scored_with(data, tmp_path, capsys):
+    cal = WidthCalibration((50.0, 100.0), (0.9, 0.5), (20, 20))
+    w = _weights(tmp_path / "cal.pt", cal.to_dict())
+    base = ["evaluate", "--data", str(data), "--weights", str(w), "--speed-repeats", "0"]
+    assert cli_main(base) == 0
+    assert f"openings: {cal.describe()}" in capsys.readouterr().out
+    assert cli_main(base + ["--raw-width"]) == 0
+    assert "openings: raw (no width calibration)" in capsys.readouterr().out
