@@ -2,7 +2,7 @@
 
     .venv/bin/python benchmarks/bench_heldout.py --weights models/lrgn/weights.pt [OTHER ...]
         --data data/test-128-r40 data/test-72-r40 data/test-50-r40 data/test-32-r40 [--flips]
-        [--raw-width]
+        [--raw-width] [--sigma-input-px S]
 
 One row per weights and folder: the tray type, seedlings, accuracy at Jaccard 0.25 and 0.40
 against the label's reference grasp and against any grasp of its region (the paper's

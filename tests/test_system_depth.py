@@ -182,7 +182,7 @@ def test_top_view_weights_see_the_top_view_of_the_tray_camera():
     detector = make_detector(scenario)
     seen = []
     detect = detector.detect
-    detector.detect = lambda crops: seen.append(crops) or detect(crops)
+    detector.detect = lambda crops, sides_mm=None: seen.append(crops) or detect(crops, sides_mm)
     asked = []
 
     def depth_later():

@@ -24,6 +24,8 @@ from transplanter.perception.evaluate import (
     calibrated_validation,
     detect_split,
     label_sides_mm,
+    score_detections,
+    with_empty_threshold,
     with_width_calibration,
 )
 from transplanter.perception.lrgn import LRGN, LRGNConfig
@@ -47,9 +49,9 @@ def test_calibrate_width_takes_the_median_ratio_of_matched_seedlings_per_side():
             labels.append(_label(w))
             dets.append(_detection(50.0 + rng.uniform(-2, 2), 0.3, w / factor))
             sides.append(side + rng.uniform(-0.5, 0.5))
-    # Candidates elsewhere (off centre, off angle) or empty calls must not count.
+    # Candidates elsewhere (off centre, off angle) or none must not count.
     for det in (_detection(90.0, 0.3, 500.0), _detection(50.0, 0.3 + math.radians(40), 500.0),
-                Detection((Candidate(50.0, 50.0, 0.3, 500.0, 0.9),), 0.9, True)):
+                Detection((), 0.9, True)):
         dets.append(det)
         labels.append(_label(30.0))
         sides.append(105.0)
@@ -118,11 +120,40 @@ def test_detector_scales_openings_at_each_crops_side(data, tmp_path):
         det.detect(crops, [50.0])
 
 
-def test_crop_side_is_the_frames_scale_times_its_size(data):
-    from transplanter.perception.data import load_label, read_manifest
+def test_crop_side_is_the_same_at_any_stored_size():
+    """The side is physical: a 350 px crop and its 128 px copy in a GPU pack (pack.py keeps the
+    window and changes the size) have one side, here 100 px of a camera at 0.5 m with a 60 deg
+    vertical field over 480 px (1.2 mm a camera px at the centre)."""
+    from dataclasses import replace
 
-    frame = load_label(read_manifest(data, "val")[0].label)["crop_frame"]
-    assert crop_side_mm(frame) == pytest.approx(1e3 * frame.metres_per_pixel() * 64)
+    from planning.frames import CameraModel, CropFrame
+
+    camera = CameraModel.looking_down(640, 480, math.radians(60), 0.5)
+    frame = CropFrame(camera, 270.0, 190.0, 100.0, 350, 0.0)
+    side = 100 * 2 * 0.5 * math.tan(math.radians(30)) / 480 * 1e3
+    assert crop_side_mm(frame) == pytest.approx(side, rel=1e-3)
+    assert crop_side_mm(replace(frame, size=128)) == pytest.approx(crop_side_mm(frame))
+
+
+def test_calibrated_validation_scores_with_the_openings_it_calibrated():
+    """Predicted openings twice the label's miss under the metric (Jaccard 0.25); the
+    calibration halves them and they hit, seedlings whose detections came marked empty (by a
+    default threshold) included."""
+    from planning.frames import CameraModel, CropFrame
+
+    frame = CropFrame(CameraModel.looking_down(640, 480, math.radians(60), 0.5), 270.0, 190.0,
+                      100.0, 100, 0.0)
+    dets = [Detection((Candidate(50.0, 50.0, 0.3, 60.0, 0.9),), 0.1 if i % 2 else 0.9, False)
+            for i in range(12)] + [Detection((), 0.99, True)]
+    labels = [dict(_label(30.0), crop_frame=frame) for _ in range(12)] + [{"grasp": np.full(
+        4, np.nan), "crop_frame": frame}]
+    empties = [False] * 12 + [True]
+    val = calibrated_validation(dets, labels, empties)
+    raw = score_detections(with_empty_threshold(dets, val["empty_threshold"]), labels, empties)
+    assert WidthCalibration.from_dict(val["width_calibration"]).factor == (0.5,)
+    assert val["width_calibration"]["seedlings"] == [12]
+    assert raw["accuracy"]["0.25"] == 0.0 and val["accuracy"]["0.40"] == 1.0
+    assert val["empty_recall"] == 1.0 and val["empty_precision"] == 1.0
 
 
 def test_calibrated_validation_reports_both_constants():
@@ -154,7 +185,8 @@ def test_calibrate_command_writes_new_weights_and_keeps_the_old(data, tmp_path, 
 
 
 def test_smoothing_comes_from_the_checkpoint_unless_given(tmp_path):
-    assert GraspDetector(_weights(tmp_path / "a.pt", None)).sigma_input_px == SIGMA_INPUT_PX
+    # Weights calibrated before sigma_input_px keep the smoothing of their threshold.
+    assert GraspDetector(_weights(tmp_path / "a.pt", None)).sigma_input_px is None
     w = _weights(tmp_path / "b.pt", None, sigma_input_px=3.0)
     assert GraspDetector(w).sigma_input_px == 3.0
     assert GraspDetector(w, sigma_input_px=1.0).sigma_input_px == 1.0

@@ -34,9 +34,10 @@ def run(args) -> int:
                     precision=args.precision, progress=not args.no_progress)
     width = WidthCalibration.from_dict(val["width_calibration"])
     print(f"empty threshold {val['empty_threshold']:.3f}; openings "
-          + (width.describe() if width is not None else "not calibrated (too few matched "
-             "seedlings)"))
-    print(f"validation with them: {val['counts']['seedlings']} seedlings, accuracy@0.25 "
+          + (width.describe() if width is not None else "not calibrated (too few seedlings "
+             "found where their reference grasp is, or crops without frames)"))
+    print(f"validation with them (in-sample: calibrated on these crops): "
+          f"{val['counts']['seedlings']} seedlings, accuracy@0.25 "
           f"{100 * (val['accuracy']['0.25'] or 0):.2f}% reference, "
           f"{100 * (val['accuracy_region']['0.25'] or 0):.2f}% region; wrote {args.out}")
     return 0

@@ -27,7 +27,8 @@ Checkpoints (written by train.py) are dicts loaded with torch.load(weights_only=
 {"format": CHECKPOINT_FORMAT, "arch": "lrgn" (absent in older files) or "grconvnet",
  "config": the network config's to_dict(), "input_size": int, "empty_threshold": float,
  "width_calibration": WidthCalibration.to_dict() (absent: none), "sigma_input_px": float (the
- smoothing the empty threshold was calibrated with; absent: SIGMA_INPUT_PX), "model": state_dict,
+ smoothing the empty threshold was calibrated with; absent: LEGACY_SIGMA_CROP_PX crop px),
+ "model": state_dict,
  ...training state...}.
 """
 
@@ -50,6 +51,11 @@ from transplanter.perception.precision import resolve_precision
 from transplanter.perception.shards import join_shards
 
 CHECKPOINT_FORMAT = "transplanter-lrgn-1"
+
+LEGACY_SIGMA_CROP_PX = 2.0
+"""The smoothing (Gaussian sigma, crop px) of checkpoints without "sigma_input_px", which
+their empty threshold was calibrated with (`transplanter calibrate` moves them to
+SIGMA_INPUT_PX)."""
 
 SIGMA_INPUT_PX = 2.0
 """Smoothing (Gaussian sigma, network input px) of the region map before its peaks are taken:
@@ -92,8 +98,10 @@ class WidthCalibration:
             raise ValueError(f"a width calibration needs as many factors and counts as sides "
                              f"(at least one), got {len(self.side_mm)} / {len(self.factor)} / "
                              f"{len(self.seedlings)}")
-        if any(b <= a for a, b in zip(self.side_mm, self.side_mm[1:], strict=False)):
-            raise ValueError(f"width calibration sides must increase, got {self.side_mm}")
+        if not np.isfinite(self.side_mm).all() or any(
+                b <= a for a, b in zip(self.side_mm, self.side_mm[1:], strict=False)):
+            raise ValueError(f"width calibration sides must be finite and increase, got "
+                             f"{self.side_mm}")
         if not all(0.0 < f < 10.0 for f in self.factor):
             raise ValueError(f"width calibration factors must lie in (0, 10), got {self.factor}")
 
@@ -114,7 +122,9 @@ class WidthCalibration:
         try:
             return WidthCalibration(tuple(map(float, d["side_mm"])), tuple(map(float, d["factor"])),
                                     tuple(map(int, d["seedlings"])))
-        except (KeyError, TypeError) as e:
+        except KeyError as e:
+            raise ValueError(f"bad width_calibration entry in checkpoint: missing key {e}") from e
+        except (TypeError, ValueError) as e:
             raise ValueError(f"bad width_calibration entry in checkpoint: {e}") from e
 
     def describe(self) -> str:
@@ -237,8 +247,8 @@ class GraspDetector:
     "bf16" (bfloat16 autocast);
     candidates: how many peaks to return; nms_px: half-size of the suppression window (crop px);
     sigma_input_px: smoothing of the region map (network input px; None: the checkpoint's, which
-    its empty threshold was calibrated with, else SIGMA_INPUT_PX); empty_threshold: overrides
-    the checkpoint's;
+    its empty threshold was calibrated with; a checkpoint without one keeps
+    LEGACY_SIGMA_CROP_PX crop px); empty_threshold: overrides the checkpoint's;
     flips: average the maps over the crop's flips (the module docstring); input_size: resize
     crops to this many px instead of the size the weights were trained at (the network is fully
     convolutional; for experiments); width_calibration: False ignores the weights' width
@@ -259,8 +269,7 @@ class GraspDetector:
         size = int(ckpt.get("input_size", 350)) if input_size is None else input_size
         self._setup(build_model(ckpt, weights_path), size, device,
                     precision, candidates, nms_px,
-                    float(ckpt.get("sigma_input_px", SIGMA_INPUT_PX) if sigma_input_px is None
-                          else sigma_input_px),
+                    ckpt.get("sigma_input_px") if sigma_input_px is None else sigma_input_px,
                     float(ckpt.get("empty_threshold", 0.5) if empty_threshold is None
                           else empty_threshold), batch_size)
         self.angles_per_peak = angles_per_peak
@@ -293,9 +302,9 @@ class GraspDetector:
         self.precision = resolve_precision(precision, device)
         self.candidates = candidates
         self.nms_px = nms_px
-        if not sigma_input_px > 0:
+        if sigma_input_px is not None and not float(sigma_input_px) > 0:
             raise ValueError(f"sigma_input_px must be > 0, got {sigma_input_px}")
-        self.sigma_input_px = sigma_input_px
+        self.sigma_input_px = None if sigma_input_px is None else float(sigma_input_px)
         self.batch_size = batch_size
         self.angles_per_peak = 1
         self.flips = False
@@ -353,8 +362,8 @@ class GraspDetector:
             return np.ones(n)
         sides = np.asarray(sides_mm, dtype=float).reshape(-1)
         if sides.shape != (n,) or not np.isfinite(sides).all():
-            raise ValueError(f"sides_mm must hold one finite crop side per crop ({n}), got "
-                             f"{sides.tolist()}")
+            raise ValueError(f"sides_mm must hold one finite crop side per crop ({n} crops), "
+                             f"got {sides.size} values, {int(np.isfinite(sides).sum())} finite")
         return self.width_calibration.factor_at(sides)
 
     def decode(self, maps: dict[str, torch.Tensor], crop_size: int,
@@ -363,7 +372,9 @@ class GraspDetector:
         detect."""
         factors = self.width_factors(maps["region"].shape[0], sides_mm)
         s = crop_size / self.input_size  # crop px per input px
-        region = smooth(maps["region"], self.sigma_input_px)
+        sigma = (max(LEGACY_SIGMA_CROP_PX / s, 0.5) if self.sigma_input_px is None
+                 else self.sigma_input_px)
+        region = smooth(maps["region"], sigma)
         r = max(1, int(round(self.nms_px / s)))
         peaks = region == F.max_pool2d(region, 2 * r + 1, stride=1, padding=r)
         scores = torch.where(peaks, region, torch.zeros_like(region)).flatten(1)

@@ -185,12 +185,13 @@ def calibrate_width(detections: list[Detection], labels: list[dict],
     tray standard), and a group's factor is the median label / predicted opening over its
     seedlings whose best candidate is where the reference grasp is (centre within half the
     label's opening, angle within the metric's 30 degrees), so that the ratio compares the
-    openings of the same grasp. Groups with fewer than WIDTH_MIN_SEEDLINGS such seedlings get
-    none; None when no group has enough."""
+    openings of the same grasp (whatever the empty threshold says: it is calibrated beside this).
+    Groups with fewer than WIDTH_MIN_SEEDLINGS such seedlings get no factor of their own (their
+    sides are then interpolated from their neighbours'); None when no group has enough."""
     rows = []
     for det, label, side in zip(detections, labels, sides_mm, strict=True):
         truth = reference_truths(label)
-        if det.empty or det.best is None or len(truth) == 0:
+        if det.best is None or len(truth) == 0:  # empty-called crops keep their candidates
             continue
         u, v, phi, w = det.best.grasp
         tu, tv, tphi, tw = truth[0]

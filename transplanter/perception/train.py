@@ -4,7 +4,9 @@ A run folder RUN holds:
   checkpoint.pt  the full state after the last finished epoch (model, optimiser,
                  torch RNG state, epoch, history, best score), written atomically
   weights.pt     the model of the best validation epoch (what GraspDetector loads), with the
-                 empty-cell threshold calibrated on the validation split
+                 decoding constants calibrated on the validation split: the empty-cell
+                 threshold and the width calibration (evaluate.calibrated_validation), and
+                 the smoothing they hold for (sigma_input_px)
   history.json   per-epoch losses, learning rate, time and validation figures
 A fixed seed fixes the initial weights, the sample order (a permutation drawn from
 (seed, epoch)), the augmentations (drawn from (seed, epoch, index)) and dropout (the saved torch
