@@ -74,15 +74,16 @@ def test_shards_round_trip_and_refuse_foreign_files(tmp_path):
 
 def test_device_script_dry_run_on_the_cpu(tmp_path):
     # 24 training crops, 18 of them seedlings whose grasp lies off the stem base (write_dataset
-    # puts every stem at the tray origin): with SHIFTED_REPEAT 2 an epoch holds 42 items, two
-    # batches of the paper preset's 16 instead of one.
+    # puts every stem at the tray origin): with SHIFTED_REPEAT 2 and the one packed folder
+    # twice (FOLDER_REPEAT 2) an epoch holds 18 x 4 + 6 x 2 = 84 items, five batches of the
+    # paper preset's 16 instead of one.
     src = write_dataset(tmp_path / "src", n_train=24, n_val=4, size=64)
     pack([src], tmp_path / "pack", input_size=48)
     out = tmp_path / "out"
     out.mkdir()
     env = {**os.environ, "OUT": str(out), "PACK": str(tmp_path / "pack"), "MINUTES": "0.02",
            "DEVICE": "cpu", "WORKERS": "0", "PYTHON": sys.executable,
-           "OMP_WAIT_POLICY": "PASSIVE", "SHIFTED_REPEAT": "2"}
+           "OMP_WAIT_POLICY": "PASSIVE", "SHIFTED_REPEAT": "2", "FOLDER_REPEAT": "2"}
     run = subprocess.run(["bash", str(ROOT / "tools" / "device_train.sh")], cwd=ROOT, env=env,
                          capture_output=True, text=True, timeout=600)
     assert run.returncode == 0, run.stderr[-2000:]
@@ -92,10 +93,31 @@ def test_device_script_dry_run_on_the_cpu(tmp_path):
     assert len(shards) >= 2  # the full LRGN in bf16 is about 29 MB
     history = json.loads((out / "history.json").read_text())
     assert history and history[-1]["epoch"] >= 1
-    assert json.loads((out / "train_config.json").read_text())["shifted_repeat"] == 2
-    assert history[0]["images"] == 32
+    recipe = json.loads((out / "train_config.json").read_text())
+    assert recipe["shifted_repeat"] == 2 and recipe["folder_repeat"] == [2]
+    assert history[0]["images"] == 80
     ckpt = load_checkpoint(out / "weights")
     assert ckpt["input_size"] == 48 and ckpt["stored_dtype"] == "bfloat16"
     det = GraspDetector(out / "weights", precision="fp32")
     crops = torch.randint(0, 255, (2, 64, 64, 3), dtype=torch.uint8).numpy()
     assert len(det.detect(crops)) == 2
+
+
+def test_a_pack_keeps_its_folders_for_folder_repeat(tmp_path, capsys):
+    from transplanter.cli import main as cli_main
+    from transplanter.perception.data import GraspDataset, source_folders
+
+    a = write_dataset(tmp_path / "a", n_train=8, n_val=4, size=64)
+    b = write_dataset(tmp_path / "b", n_train=4, n_val=4, size=64, seed=1)
+    pack([a, b], tmp_path / "pack", input_size=48)
+    names = source_folders(tmp_path / "pack")
+    assert [n.rsplit(":", 1)[1] for n in names] == ["a", "b"]
+    assert source_folders([a, tmp_path / "pack"])[1:] == names
+    ds = GraspDataset(tmp_path / "pack", "train", 48)
+    assert ds.folders == 2 and np.bincount(ds.folder).tolist() == [8, 4]
+    assert len(ds.epoch_pool(1, (1, 3))) == 8 + 3 * 4
+    both = GraspDataset([a, tmp_path / "pack"], "train", 48)
+    assert both.folders == 3 and np.bincount(both.folder).tolist() == [8, 8, 4]
+    assert cli_main(["train", "--data", str(tmp_path / "pack"), "--out", str(tmp_path / "run"),
+                     "--folder-repeat", "1", "2", "3"]) == 2
+    assert "3 counts for 2 dataset folders" in capsys.readouterr().err

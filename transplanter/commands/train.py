@@ -91,9 +91,14 @@ def run(args) -> int:
         "folder_repeat": tuple(args.folder_repeat) if args.folder_repeat else None,
     }
     overrides = {k: v for k, v in overrides.items() if v is not None}
-    if args.folder_repeat and len(args.folder_repeat) != len(args.data):
-        raise UsageError(f"--folder-repeat gives {len(args.folder_repeat)} counts for "
-                         f"{len(args.data)} --data folders: give one per folder, in their order")
+    if args.folder_repeat:
+        from transplanter.perception.data import source_folders
+
+        folders = source_folders(args.data)
+        if len(args.folder_repeat) != len(folders):
+            raise UsageError(f"--folder-repeat gives {len(args.folder_repeat)} counts for "
+                             f"{len(folders)} dataset folders ({', '.join(folders)}): give one "
+                             "per folder, in their order (a pack's packed folders one by one)")
     if args.resume:
         if args.region_positive is not None:
             overrides["region_positive"] = args.region_positive

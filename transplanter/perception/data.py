@@ -2,7 +2,8 @@
 torch Dataset.
 
 Layout of DIR: manifest.csv with columns sample_id, tray, row, col, empty, split, image, label
-(split "train" or "val"; image and label are paths relative to DIR), images/<id>.png (RGB crop,
+(split "train" or "val"; image and label are paths relative to DIR; a pack, pack.py, adds
+`source`, the index of the folder each crop was packed from), images/<id>.png (RGB crop,
 350 x 350), labels/<id>.npz with the dense labels region / angle / width (see encoding.py), the
 reference grasp `grasp` = (u, v, phi, w) in crop pixels (NaN for an empty cell),
 `wall_distance_mm` (stem to the nearest cell wall, NaN when empty) and `crop_frame` (JSON of
@@ -62,6 +63,7 @@ class Sample:
     split: str
     image: Path
     label: Path
+    source: int = 0  # a pack's: the index of the folder it was packed from (pack.py)
 
 
 def _as_bool(text: str) -> bool:
@@ -97,10 +99,24 @@ def read_manifest(data_dir: str | Path, split: str = "all") -> list[Sample]:
                 split=r["split"].strip(),
                 image=data_dir / r["image"],
                 label=data_dir / r["label"],
+                source=int(r.get("source") or 0),
             )
             for r in reader
         ]
     return [s for s in rows if split == "all" or s.split == split]
+
+
+def source_folders(data_dirs) -> list[str]:
+    """The dataset folders that data_dirs hold, in the order folder_repeat counts them: a
+    folder of `transplanter dataset` as itself, a pack (pack.py) as each folder it was packed
+    from ("PACK:SOURCE")."""
+    dirs = [data_dirs] if isinstance(data_dirs, (str, Path)) else list(data_dirs)
+    out = []
+    for d in map(Path, dirs):
+        meta = d / "pack.json"
+        sources = json.loads(meta.read_text()).get("sources", []) if meta.is_file() else []
+        out += [f"{d.as_posix()}:{name}" for name in sources] or [d.as_posix()]
+    return out
 
 
 def dataset_view(data_dirs) -> str:
@@ -178,9 +194,15 @@ class GraspDataset(Dataset):
         dirs = [data_dirs] if isinstance(data_dirs, (str, Path)) else list(data_dirs)
         per_dir = [read_manifest(d, split) for d in dirs]
         self.samples = [s for rows in per_dir for s in rows]
-        self.folders = len(dirs)
-        self.folder = np.repeat(np.arange(len(dirs)), [len(rows) for rows in per_dir])
-        """(len,) the index in data_dirs of each sample's folder."""
+        # A pack's crops keep the folder they were packed from (its pack.json "sources"), so
+        # that folder_repeat counts the packed folders as it counts folders given one by one.
+        sources = [len(source_folders([d])) for d in dirs]
+        first = np.cumsum([0] + sources[:-1])
+        self.folders = int(sum(sources))
+        self.folder = np.array([first[k] + s.source for k, rows in enumerate(per_dir)
+                                for s in rows], np.int64)
+        """(len,) each sample's folder: its index in data_dirs, a pack's sources counted one by
+        one."""
         if not self.samples:
             where = ", ".join(str(d) for d in dirs)
             raise ValueError(f"{where}: no samples in split {split!r}")

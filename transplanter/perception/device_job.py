@@ -3,7 +3,7 @@ budget and write the weights as shards of bounded size (shards.py), with the run
 
     python3 -m transplanter.perception.device_job --pack .pack/train --out "$OUT"
         [--minutes 7] [--device cuda] [--preset paper] [--init models/lrgn/weights.pt]
-        [--shifted-repeat 1]
+        [--shifted-repeat 1] [--folder-repeat R ...]
 
 tools/device_train.sh runs it on the device (after installing the carried wheels). The number
 of epochs is chosen from a timed probe of training steps so that the preset's schedule, made
@@ -25,7 +25,7 @@ from pathlib import Path
 
 import torch
 
-from transplanter.perception.data import GraspDataset
+from transplanter.perception.data import GraspDataset, source_folders
 from transplanter.perception.detector import load_checkpoint
 from transplanter.perception.loss import grasp_loss
 from transplanter.perception.model_card import compact_weights
@@ -103,12 +103,21 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--shifted-repeat", type=int, default=1,
                     help="each crop whose reference grasp the oracle moved off the stem base "
                     "this many times an epoch (train --shifted-repeat; default 1)")
+    ap.add_argument("--folder-repeat", type=int, nargs="+", default=(), metavar="R",
+                    help="one count per packed folder, in pack.json's \"sources\" order: its "
+                    "crops come that many times an epoch (train --folder-repeat; default 1)")
     args = ap.parse_args(argv)
     if args.device.startswith("cuda") and not torch.cuda.is_available():
         print("device_job: error: --device cuda but no CUDA device is visible", file=sys.stderr)
         return 2
+    folders = source_folders(args.pack)
+    if args.folder_repeat and len(args.folder_repeat) != len(folders):
+        print(f"device_job: error: --folder-repeat gives {len(args.folder_repeat)} counts for "
+              f"the {len(folders)} packed folders ({', '.join(folders)})", file=sys.stderr)
+        return 2
     entry = run_job(args.pack, args.out, args.minutes, args.device, args.preset, args.init,
-                    args.workers, cfg_overrides={"shifted_repeat": args.shifted_repeat})
+                    args.workers, cfg_overrides={"shifted_repeat": args.shifted_repeat,
+                                                 "folder_repeat": tuple(args.folder_repeat)})
     print(json.dumps({k: v for k, v in entry.items() if k != "val"}))
     if entry.get("val"):
         print(f"device_job: val accuracy@0.25 {entry['val']['accuracy']['0.25']}")

@@ -18,6 +18,7 @@ from pathlib import Path
 import torch
 
 from planning.atomic import atomic_path, write_text_atomic
+from transplanter.perception.data import source_folders
 from transplanter.perception.detector import GraspDetector, WidthCalibration, load_checkpoint
 from transplanter.perception.evaluate import evaluate, evaluate_split, format_report
 from transplanter.perception.precision import describe_cpu
@@ -64,7 +65,8 @@ def _recipe(cfg: dict, data_dirs: list[Path]) -> str:
                    "an epoch")
     if cfg.get("folder_repeat"):
         extras += ", crops per epoch " + ", ".join(
-            f"`{d.as_posix()}` x{r}" for d, r in zip(data_dirs, cfg["folder_repeat"], strict=True))
+            f"`{d}` x{r}" for d, r in zip(source_folders(data_dirs), cfg["folder_repeat"],
+                                          strict=True))
     return (f"variant {cfg['variant']}, input {cfg['input_size']} px, batch "
             f"{cfg['batch_size']}, Adam, {schedule}, {cfg['epochs']} epochs, precision "
             f"{cfg['precision']}, loss weights {cfg['loss']}, seed {cfg['seed']}{extras}")

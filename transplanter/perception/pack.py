@@ -9,7 +9,9 @@ the input size, JPEG), labels/<id>.npz (the dense labels resized with it, neares
 and the graded `quality` map where the source has one, bilinear;
 the reference grasp in its pixels; crop_frame with size = the input size, so pixels still map
 to the tray) and pack.json (sources, input size, counts). Sample ids are prefixed with their
-source folder's index. A copy larger than --max-mib is refused with the size it would have.
+source folder's index, which the manifest's `source` column holds too (`train --folder-repeat`
+and the device job's count the packed folders one by one, in pack.json's "sources" order). A
+copy larger than --max-mib is refused with the size it would have.
 It needs only numpy, opencv and torch to read, not Drake or the simulator.
 """
 
@@ -86,7 +88,8 @@ def pack(data_dirs: list, out: Path, input_size: int, quality: int = 92,
             total += len(blobs[-1][1]) + len(lab)
             rows.append({"sample_id": sid, "tray": 1000 * k + s.tray, "row": s.row,
                          "col": s.col, "empty": int(s.empty), "split": s.split,
-                         "image": f"images/{sid}.jpg", "label": f"labels/{sid}.npz"})
+                         "image": f"images/{sid}.jpg", "label": f"labels/{sid}.npz",
+                         "source": k})
     mib = total / 2**20
     if mib > max_mib:
         raise ValueError(f"the pack would hold {mib:.1f} MiB, over --max-mib {max_mib:g}: pack "
