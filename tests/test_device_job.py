@@ -121,3 +121,25 @@ def test_a_pack_keeps_its_folders_for_folder_repeat(tmp_path, capsys):
     assert cli_main(["train", "--data", str(tmp_path / "pack"), "--out", str(tmp_path / "run"),
                      "--folder-repeat", "1", "2", "3"]) == 2
     assert "3 counts for 2 dataset folders" in capsys.readouterr().err
+    # A pack written before the manifest's source column: the folders from the tray numbers.
+    manifest = tmp_path / "pack" / "manifest.csv"
+    rows = [r.split(",") for r in manifest.read_text().splitlines()]
+    col = rows[0].index("source")
+    manifest.write_text("\n".join(",".join(r[:col] + r[col + 1:]) for r in rows) + "\n")
+    assert np.bincount(GraspDataset(tmp_path / "pack", "train", 48).folder).tolist() == [8, 4]
+    (tmp_path / "pack" / "pack.json").write_text(json.dumps({"sources": ["a"]}))
+    with pytest.raises(ValueError, match="pack it again"):
+        GraspDataset(tmp_path / "pack", "train", 48)
+
+
+def test_recipe_line_names_packed_folders_or_numbers_them(tmp_path):
+    from transplanter.perception.model_card import _recipe
+    from transplanter.perception.train import TrainConfig
+
+    a = write_dataset(tmp_path / "a", n_train=4, n_val=2, size=64)
+    b = write_dataset(tmp_path / "b", n_train=4, n_val=2, size=64, seed=1)
+    pack([a, b], tmp_path / "pack", input_size=48)
+    cfg = {**TrainConfig(folder_repeat=(1, 3)).to_dict(), "loss": "-"}
+    assert f"`{(tmp_path / 'pack').as_posix()}:b` x3" in _recipe(cfg, [tmp_path / "pack"])
+    # The recorded pack is gone (another machine): the counts stay, numbered.
+    assert "crops per epoch folder 1 x1, folder 2 x3" in _recipe(cfg, [tmp_path / "gone"])

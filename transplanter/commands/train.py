@@ -59,8 +59,9 @@ def register(subparsers) -> None:
                    "base (by 1 mm or more) comes K times an epoch, each copy augmented its own "
                    "way (default 1)")
     p.add_argument("--folder-repeat", type=int, nargs="+", metavar="R",
-                   help="one count per --data folder, in the same order: its crops come that "
-                   "many times an epoch (e.g. to weigh the small tray standards up; default 1)")
+                   help="one count per --data folder, in the same order (a pack's packed "
+                   "folders one by one): its crops come that many times an epoch (e.g. to weigh "
+                   "the small tray standards up; default 1)")
     p.add_argument("--compile-model", action="store_true",
                    help="torch.compile the network for the training steps")
     p.add_argument("--max-batches", type=int, help=argparse.SUPPRESS)

@@ -66,6 +66,14 @@ class Sample:
     source: int = 0  # a pack's: the index of the folder it was packed from (pack.py)
 
 
+def _source(row: dict, pack: bool) -> int:
+    """A manifest row's packed folder: its `source` column; in a pack written before that
+    column, the thousands of its tray (pack.py numbers trays 1000 k + tray); else 0."""
+    if row.get("source") not in (None, ""):
+        return int(row["source"])
+    return int(row["tray"]) // 1000 if pack else 0
+
+
 def _as_bool(text: str) -> bool:
     t = text.strip().lower()
     if t in ("1", "true", "yes"):
@@ -84,6 +92,7 @@ def read_manifest(data_dir: str | Path, split: str = "all") -> list[Sample]:
     if not path.is_file():
         raise ValueError(f"{path} not found: --data must be a folder written by "
                          "`transplanter dataset`")
+    pack = (data_dir / "pack.json").is_file()
     with path.open(newline="") as f:
         reader = csv.DictReader(f)
         missing = [c for c in MANIFEST_COLUMNS if c not in (reader.fieldnames or ())]
@@ -99,7 +108,7 @@ def read_manifest(data_dir: str | Path, split: str = "all") -> list[Sample]:
                 split=r["split"].strip(),
                 image=data_dir / r["image"],
                 label=data_dir / r["label"],
-                source=int(r.get("source") or 0),
+                source=_source(r, pack),
             )
             for r in reader
         ]
@@ -199,6 +208,11 @@ class GraspDataset(Dataset):
         sources = [len(source_folders([d])) for d in dirs]
         first = np.cumsum([0] + sources[:-1])
         self.folders = int(sum(sources))
+        for d, n, rows in zip(dirs, sources, per_dir, strict=True):
+            bad = sorted({s.source for s in rows if not 0 <= s.source < n})
+            if bad:
+                raise ValueError(f"{d}: its manifest names packed folders {bad}, but the folder "
+                                 f"holds {n}: pack it again (`make gpu-pack`)")
         self.folder = np.array([first[k] + s.source for k, rows in enumerate(per_dir)
                                 for s in rows], np.int64)
         """(len,) each sample's folder: its index in data_dirs, a pack's sources counted one by

@@ -113,11 +113,16 @@ def main(argv: list[str] | None = None) -> int:
     folders = source_folders(args.pack)
     if args.folder_repeat and len(args.folder_repeat) != len(folders):
         print(f"device_job: error: --folder-repeat gives {len(args.folder_repeat)} counts for "
-              f"the {len(folders)} packed folders ({', '.join(folders)})", file=sys.stderr)
+              f"the {len(folders)} packed folders ({', '.join(folders)}): give one per packed "
+              "folder, in pack.json's order", file=sys.stderr)
         return 2
-    entry = run_job(args.pack, args.out, args.minutes, args.device, args.preset, args.init,
-                    args.workers, cfg_overrides={"shifted_repeat": args.shifted_repeat,
-                                                 "folder_repeat": tuple(args.folder_repeat)})
+    try:
+        entry = run_job(args.pack, args.out, args.minutes, args.device, args.preset, args.init,
+                        args.workers, cfg_overrides={"shifted_repeat": args.shifted_repeat,
+                                                     "folder_repeat": tuple(args.folder_repeat)})
+    except ValueError as e:
+        print(f"device_job: error: {e}", file=sys.stderr)
+        return 2
     print(json.dumps({k: v for k, v in entry.items() if k != "val"}))
     if entry.get("val"):
         print(f"device_job: val accuracy@0.25 {entry['val']['accuracy']['0.25']}")

@@ -64,9 +64,11 @@ def _recipe(cfg: dict, data_dirs: list[Path]) -> str:
         extras += (f", each crop with a shifted reference grasp {cfg['shifted_repeat']} times "
                    "an epoch")
     if cfg.get("folder_repeat"):
+        names = [f"`{d}`" for d in source_folders(data_dirs)]
+        if len(names) != len(cfg["folder_repeat"]):  # the recorded folders are not here
+            names = [f"folder {i + 1}" for i in range(len(cfg["folder_repeat"]))]
         extras += ", crops per epoch " + ", ".join(
-            f"`{d}` x{r}" for d, r in zip(source_folders(data_dirs), cfg["folder_repeat"],
-                                          strict=True))
+            f"{d} x{r}" for d, r in zip(names, cfg["folder_repeat"], strict=True))
     return (f"variant {cfg['variant']}, input {cfg['input_size']} px, batch "
             f"{cfg['batch_size']}, Adam, {schedule}, {cfg['epochs']} epochs, precision "
             f"{cfg['precision']}, loss weights {cfg['loss']}, seed {cfg['seed']}{extras}")

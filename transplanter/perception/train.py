@@ -88,7 +88,8 @@ class TrainConfig:
     shifted_repeat: int = 1  # each training crop whose reference grasp the oracle moved off the
     #                          stem base (data.SHIFT_MM) comes this many times an epoch, each
     #                          copy augmented its own way (GraspDataset.epoch_pool)
-    folder_repeat: tuple = ()  # one count per training folder, in the order given: its crops
+    folder_repeat: tuple = ()  # one count per training folder (data.source_folders: a pack's
+    #                            packed folders one by one), in the order given: its crops
     #                            come that many times an epoch (e.g. to weigh a small tray
     #                            standard up); empty: once each
     loss: LossWeights = field(default_factory=LossWeights)  # weights of the three BCE terms
@@ -111,7 +112,7 @@ class TrainConfig:
         if (not isinstance(self.folder_repeat, (tuple, list))
                 or not all(isinstance(r, int) and r >= 1 for r in self.folder_repeat)):
             raise ValueError(f"folder_repeat must be whole numbers >= 1, one per training "
-                             f"folder, got {self.folder_repeat!r}")
+                             f"folder (a pack's folders one by one), got {self.folder_repeat!r}")
         object.__setattr__(self, "folder_repeat", tuple(self.folder_repeat))
         if self.freeze and self.freeze not in FREEZE_STAGES:
             raise ValueError(f"freeze must be one of {FREEZE_STAGES} (or empty), got "
