@@ -745,12 +745,14 @@ def test_train_cli_offers_the_freeze_stages_training_takes():
     """`transplanter train --freeze` lists its choices without importing torch; they must be
     the stages perception.train accepts."""
     from transplanter.cli import build_parser
-    from transplanter.perception.train import FREEZE_STAGES
+    from transplanter.perception.train import FREEZE_STAGES, SCHEDULES
 
     parser = build_parser()
     train_parser = parser._subparsers._group_actions[0].choices["train"]
     freeze = next(a for a in train_parser._actions if a.dest == "freeze")
     assert tuple(freeze.choices) == FREEZE_STAGES
+    schedule = next(a for a in train_parser._actions if a.dest == "schedule")
+    assert tuple(schedule.choices) == SCHEDULES
 
 
 def test_weights_record_their_view_and_evaluate_refuses_another(tmp_path, tiny_variant):
@@ -806,5 +808,23 @@ def test_learning_rate_schedules():
     assert lr_at(cos, 5) == pytest.approx(0.5 * (1e-3 + 1e-5))
     longer = replace(cos, epochs=21)  # resumed with more epochs: the same curve, stretched
     assert lr_at(longer, 10) == pytest.approx(lr_at(cos, 5))
+    # cosine-batch: one epoch of 5 batches anneals from lr at the first to lr_min at the last.
+    batch = replace(cos, schedule="cosine-batch", epochs=1)
+    assert [lr_at(batch, 0, s, 5) for s in (0, 2, 4)] == pytest.approx(
+        [1e-3, 0.5 * (1e-3 + 1e-5), 1e-5])
+    two = replace(batch, epochs=2)  # two epochs: the middle of the curve at the epoch boundary
+    assert lr_at(two, 1, 0, 5) < lr_at(two, 0, 4, 5) < lr_at(two, 0, 0, 5)
+    assert lr_at(two, 1, 4, 5) == pytest.approx(1e-5) and lr_at(two, 0, 4, 5) > 4e-4
     with pytest.raises(ValueError, match="schedule"):
         TrainConfig(schedule="linear")
+
+
+def test_cosine_batch_anneals_inside_the_epoch(dataset, tmp_path, tiny_variant):
+    """One epoch of two batches: the first at lr, the last (which the history keeps) at
+    lr_min, as the optimiser's saved state says too."""
+    train(dataset, tmp_path / "run", _tiny_cfg(epochs=1, schedule="cosine-batch", lr=1e-3,
+                                                lr_min=1e-4), progress=False)
+    history = json.loads((tmp_path / "run" / "history.json").read_text())
+    assert history[0]["lr"] == pytest.approx(1e-4)
+    ckpt = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=True)
+    assert ckpt["optimizer"]["param_groups"][0]["lr"] == pytest.approx(1e-4)

@@ -34,8 +34,10 @@ def register(subparsers) -> None:
     p.add_argument("--init", help="warm start: weights.pt of an earlier run (e.g. "
                    "models/lrgn/weights.pt) whose network this run starts from")
     p.add_argument("--lr", type=float, help="override the preset's learning rate")
-    p.add_argument("--schedule", choices=("step", "cosine"),
-                   help="learning-rate schedule: step (the presets') or cosine (to lr_min)")
+    p.add_argument("--schedule", choices=("step", "cosine", "cosine-batch"),
+                   help="learning-rate schedule: step (the presets'), cosine (to lr_min, one lr "
+                   "an epoch) or cosine-batch (to lr_min, annealed across the batches: for short "
+                   "warm-started runs)")
     p.add_argument("--precision", choices=("auto", "fp32", "bf16"),
                    help="auto (bf16 where the CPU or GPU runs it fast; the cpu preset), fp32 or "
                    "bf16")

@@ -55,7 +55,7 @@ from transplanter.perception.loss import LossWeights, grasp_loss
 from transplanter.perception.lrgn import LRGN, LRGNConfig, normalise
 from transplanter.perception.precision import PRECISIONS, resolve_precision
 
-SCHEDULES = ("step", "cosine")
+SCHEDULES = ("step", "cosine", "cosine-batch")
 FREEZE_STAGES = ("s2", "s4", "s8", "s16")
 """Backbone stages a warm-started run may keep fixed (TrainConfig.freeze)."""
 
@@ -69,7 +69,8 @@ class TrainConfig:
     epochs: int = 200  # passes over the training split (with repeats: over the epoch's pool)
     batch_size: int = 16  # crops per optimiser step
     lr: float = 1e-3  # Adam learning rate
-    schedule: str = "step"  # "step" (x lr_gamma every lr_step_epochs) or "cosine" (to lr_min)
+    schedule: str = "step"  # "step" (x lr_gamma every lr_step_epochs), "cosine" (to lr_min, one
+    #                         lr an epoch) or "cosine-batch" (to lr_min, a new lr each batch)
     lr_step_epochs: int = 50  # step schedule: the lr is multiplied by lr_gamma this often
     lr_gamma: float = 0.5  # step schedule: lr factor per step
     lr_min: float = 1e-5  # cosine schedule: the lr of the last epoch
@@ -190,9 +191,15 @@ def train_mode(model: nn.Module, frozen: list[nn.Module]) -> None:
         block.eval()
 
 
-def lr_at(cfg: TrainConfig, epoch: int) -> float:
-    """The learning rate of epoch `epoch` (from 0), in closed form, so a resumed run with more
-    epochs stretches a cosine schedule instead of restarting it."""
+def lr_at(cfg: TrainConfig, epoch: int, step: int = 0, steps: int = 1) -> float:
+    """The learning rate of batch `step` of `steps` in epoch `epoch` (both from 0), in closed
+    form, so a resumed run with more epochs stretches a cosine schedule instead of restarting
+    it. "cosine" holds one lr an epoch (the last epoch at lr_min: with two epochs the second
+    runs at the floor); "cosine-batch" anneals across the batches, from lr at the first to
+    lr_min at the last, which suits short warm-started runs."""
+    if cfg.schedule == "cosine-batch":
+        t = min((epoch * steps + step) / max(cfg.epochs * steps - 1, 1), 1.0)
+        return cfg.lr_min + (cfg.lr - cfg.lr_min) * 0.5 * (1.0 + math.cos(math.pi * t))
     if cfg.schedule == "cosine":
         t = min(epoch / max(cfg.epochs - 1, 1), 1.0)
         return cfg.lr_min + (cfg.lr - cfg.lr_min) * 0.5 * (1.0 + math.cos(math.pi * t))
@@ -368,10 +375,10 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
         order = epoch_items(pool, cfg.seed, epoch)
         sums = {"loss": 0.0, "region": 0.0, "angle": 0.0, "width": 0.0}
         t0 = time.perf_counter()
-        lr = lr_at(cfg, epoch)
-        for group in optimizer.param_groups:
-            group["lr"] = lr
         for step, batch in enumerate(batches(train_set, order, steps, cfg.batch_size, workers)):
+            lr = lr_at(cfg, epoch, step, steps)  # the history keeps the epoch's last
+            for group in optimizer.param_groups:
+                group["lr"] = lr
             terms = train_step(step_model, optimizer, loss_fn, batch, cfg, precision, dev)
             for k in sums:
                 sums[k] += float(terms[k].detach())
