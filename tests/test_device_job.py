@@ -143,3 +143,5 @@ def test_recipe_line_names_packed_folders_or_numbers_them(tmp_path):
     assert f"`{(tmp_path / 'pack').as_posix()}:b` x3" in _recipe(cfg, [tmp_path / "pack"])
     # The recorded pack is gone (another machine): the counts stay, numbered.
     assert "crops per epoch folder 1 x1, folder 2 x3" in _recipe(cfg, [tmp_path / "gone"])
+    assert "cosine lr 0.001 to 1e-05 across the batches" in _recipe(
+        {**cfg, "schedule": "cosine-batch", "lr": 1e-3, "lr_min": 1e-5}, [tmp_path / "gone"])

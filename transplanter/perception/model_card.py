@@ -54,7 +54,9 @@ def _recipe(cfg: dict, data_dirs: list[Path]) -> str:
     """The recipe line of a run's train_config (data_dirs: the folders it trained on, in the
     order given, which folder_repeat follows)."""
     if cfg.get("schedule", "step") == "cosine":
-        schedule = f"cosine lr {cfg['lr']} to {cfg.get('lr_min')}"
+        schedule = f"cosine lr {cfg['lr']} to {cfg.get('lr_min')} (one lr an epoch)"
+    elif cfg.get("schedule") == "cosine-batch":
+        schedule = f"cosine lr {cfg['lr']} to {cfg.get('lr_min')} across the batches"
     else:
         schedule = f"lr {cfg['lr']} x{cfg['lr_gamma']} every {cfg['lr_step_epochs']} epochs"
     extras = f", warm start from `{cfg['init']}`" if cfg.get("init") else ""
