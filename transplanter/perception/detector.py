@@ -133,6 +133,18 @@ class WidthCalibration:
                          for s, f, n in zip(self.side_mm, self.factor, self.seedlings, strict=True))
 
 
+def width_factors(calibration: WidthCalibration | None, n: int, sides_mm=None) -> np.ndarray:
+    """(n,) the opening factor of each of n crops with sides sides_mm (module docstring): 1
+    without a calibration or without the sides."""
+    if sides_mm is None or calibration is None:
+        return np.ones(n)
+    sides = np.asarray(sides_mm, dtype=float).reshape(-1)
+    if sides.shape != (n,) or not np.isfinite(sides).all():
+        raise ValueError(f"sides_mm must hold one finite crop side per crop ({n} crops), "
+                         f"got {sides.size} values, {int(np.isfinite(sides).sum())} finite")
+    return calibration.factor_at(sides)
+
+
 @dataclass(frozen=True)
 class Candidate:
     """One grasp candidate in crop pixels: centre (u, v), angle phi (rad, image convention of
@@ -356,21 +368,11 @@ class GraspDetector:
         return self.detect(np.stack([c.image for c in crops]),
                            [crop_side_mm(c.frame) for c in crops])
 
-    def width_factors(self, n: int, sides_mm=None) -> np.ndarray:
-        """(n,) the opening factor of each of n crops with sides sides_mm (module docstring)."""
-        if sides_mm is None or self.width_calibration is None:
-            return np.ones(n)
-        sides = np.asarray(sides_mm, dtype=float).reshape(-1)
-        if sides.shape != (n,) or not np.isfinite(sides).all():
-            raise ValueError(f"sides_mm must hold one finite crop side per crop ({n} crops), "
-                             f"got {sides.size} values, {int(np.isfinite(sides).sum())} finite")
-        return self.width_calibration.factor_at(sides)
-
     def decode(self, maps: dict[str, torch.Tensor], crop_size: int,
                sides_mm=None) -> list[Detection]:
         """Detections from sigmoid maps at the input size (see predict_maps); sides_mm as in
         detect."""
-        factors = self.width_factors(maps["region"].shape[0], sides_mm)
+        factors = width_factors(self.width_calibration, maps["region"].shape[0], sides_mm)
         s = crop_size / self.input_size  # crop px per input px
         sigma = (max(LEGACY_SIGMA_CROP_PX / s, 0.5) if self.sigma_input_px is None
                  else self.sigma_input_px)

@@ -48,6 +48,7 @@ from transplanter.perception.detector import (
     GraspDetector,
     WidthCalibration,
     crop_side_mm,
+    width_factors,
 )
 from transplanter.perception.lrgn import count_flops, count_parameters
 from transplanter.perception.precision import describe_cpu
@@ -219,7 +220,7 @@ def with_width_calibration(detections: list[Detection], sides_mm,
     holding it decodes them (unchanged when either is None)."""
     if calibration is None or sides_mm is None:
         return list(detections)
-    factors = calibration.factor_at(np.asarray(sides_mm, dtype=float))
+    factors = width_factors(calibration, len(detections), sides_mm)
     return [replace(d, candidates=tuple(replace(c, w=c.w * float(f)) for c in d.candidates))
             for d, f in zip(detections, factors, strict=True)]
 
