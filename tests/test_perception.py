@@ -741,6 +741,31 @@ def test_folder_repeat_weighs_a_training_folder_up(tmp_path, tiny_variant, capsy
     assert "`data/a` x1, `data/b` x2" in text
 
 
+def test_empty_repeat_draws_the_empty_cells_more_often(tmp_path, tiny_variant):
+    """--empty-repeat K: each crop of an empty cell comes K times an epoch (each copy augmented
+    its own way), times its folder's count; the recipe says so; whole and >= 1."""
+    root = write_dataset(tmp_path / "ds")  # training crops 3 and 7 are empty
+    ds = GraspDataset(root, "train", 48, encoding.AugmentConfig(), seed=0)
+    n = len(ds)
+    assert [s.empty for s in ds.samples] == [i % 4 == 3 for i in range(n)]
+    counts = np.bincount(ds.epoch_pool(empty_repeat=3) % n, minlength=n)
+    assert counts.tolist() == [1, 1, 1, 3, 1, 1, 1, 3]
+    counts = np.bincount(ds.epoch_pool(1, (2,), empty_repeat=3) % n, minlength=n)
+    assert counts.tolist() == [2, 2, 2, 6, 2, 2, 2, 6]
+    pool = ds.epoch_pool(empty_repeat=3)
+    a, b = ds[3], ds[int(pool[pool % n == 3].max())]
+    assert a["index"] == b["index"] == 3 and not torch.equal(a["image"], b["image"])
+    entry = train(root, tmp_path / "run", _tiny_cfg(epochs=1, empty_repeat=3), progress=False)
+    assert entry["images"] == 12  # 8 crops and the two empty ones twice more
+    ckpt = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=True)
+    from transplanter.perception.model_card import _recipe
+
+    assert "each crop of an empty cell 3 times an epoch" in _recipe(ckpt["train_config"], [root])
+    for bad in (0, 2.5):
+        with pytest.raises(ValueError, match="empty_repeat must be"):
+            _tiny_cfg(empty_repeat=bad)
+
+
 def test_train_cli_offers_the_freeze_stages_training_takes():
     """`transplanter train --freeze` lists its choices without importing torch; they must be
     the stages perception.train accepts."""

@@ -19,8 +19,9 @@ def register(subparsers) -> None:
     p.add_argument("--out", required=True, help="run folder (must be new unless --resume/--force)")
     p.add_argument("--preset", choices=("paper", "cpu"), default=None,
                    help="paper: Adam 1e-3, batch 16, 200 epochs, lr halved every 50, 350 px, "
-                   "fp32; cpu: 128 px, batch 16, bf16, 20 epochs, lr halved every 8, angle and "
-                   "width losses on the grasp region and the seedling's skeleton (default: cpu)")
+                   "fp32; cpu: 128 px, batch 16, precision auto, 20 epochs, lr halved every 8, "
+                   "angle and width losses on the grasp region and the seedling's skeleton "
+                   "(default: cpu)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out exactly")
     p.add_argument("--force", action="store_true", help="start again in an existing --out")
     p.add_argument("--epochs", type=int, help="override the preset's number of epochs")
@@ -60,6 +61,9 @@ def register(subparsers) -> None:
                    help="each training crop whose reference grasp the oracle moved off the stem "
                    "base (by 1 mm or more) comes K times an epoch, each copy augmented its own "
                    "way (default 1)")
+    p.add_argument("--empty-repeat", type=int, metavar="K",
+                   help="each training crop of an empty cell comes K times an epoch, each copy "
+                   "augmented its own way: the empty call's negatives weighed up (default 1)")
     p.add_argument("--folder-repeat", type=int, nargs="+", metavar="R",
                    help="one count per --data folder, in the same order (a pack's packed "
                    "folders one by one): its crops come that many times an epoch (e.g. to weigh "
@@ -91,6 +95,7 @@ def run(args) -> int:
         "target": args.target,
         "freeze": args.freeze,
         "shifted_repeat": args.shifted_repeat,
+        "empty_repeat": args.empty_repeat,
         "folder_repeat": tuple(args.folder_repeat) if args.folder_repeat else None,
     }
     overrides = {k: v for k, v in overrides.items() if v is not None}

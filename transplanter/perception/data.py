@@ -242,12 +242,13 @@ class GraspDataset(Dataset):
         return np.array([math.nan if s.empty else shift_mm(load_label(s.label, keys))
                          for s in self.samples])
 
-    def epoch_pool(self, shifted_repeat: int = 1, folder_repeat=()) -> np.ndarray:
+    def epoch_pool(self, shifted_repeat: int = 1, folder_repeat=(),
+                   empty_repeat: int = 1) -> np.ndarray:
         """The item indices one epoch draws from: each sample c times, with c its folder's
         entry of folder_repeat (1 when empty), times shifted_repeat when its reference grasp
-        is shifted (`shift_mm` >= SHIFT_MM). Copy k of sample i is the item i + k len, so that
-        each copy gets its own augmentation (__getitem__ takes the item modulo len). No
-        repeats: arange(len)."""
+        is shifted (`shift_mm` >= SHIFT_MM), times empty_repeat when its cell is empty. Copy k
+        of sample i is the item i + k len, so that each copy gets its own augmentation
+        (__getitem__ takes the item modulo len). No repeats: arange(len)."""
         n = len(self.samples)
         copies = np.ones(n, np.int64)
         if len(folder_repeat):
@@ -262,6 +263,8 @@ class GraspDataset(Dataset):
                                  "which these have none of: render the dataset again, or pack "
                                  "it again with `make gpu-pack`")
             copies[shifts >= SHIFT_MM] *= shifted_repeat
+        if empty_repeat > 1:
+            copies[np.array([s.empty for s in self.samples], bool)] *= empty_repeat
         return np.concatenate([np.flatnonzero(copies > k) + k * n
                                for k in range(int(copies.max()))])
 

@@ -3,7 +3,7 @@ budget and write the weights as shards of bounded size (shards.py), with the run
 
     python3 -m transplanter.perception.device_job --pack .pack/train --out "$OUT"
         [--minutes 7] [--device cuda] [--preset paper] [--init models/lrgn/weights.pt]
-        [--shifted-repeat 1] [--folder-repeat R ...]
+        [--shifted-repeat 1] [--empty-repeat 1] [--folder-repeat R ...]
 
 tools/device_train.sh runs it on the device (after installing the carried wheels). The number
 of epochs is chosen from a timed probe of training steps so that the preset's schedule, made
@@ -48,7 +48,7 @@ def seconds_per_epoch(cfg, pack: Path, device: str, workers: int, probe_steps: i
     dev = torch.device(device)
     model = make_model(cfg).to(dev).to(memory_format=torch.channels_last)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
-    pool = ds.epoch_pool(cfg.shifted_repeat, cfg.folder_repeat)
+    pool = ds.epoch_pool(cfg.shifted_repeat, cfg.folder_repeat, cfg.empty_repeat)
     steps = len(pool) // cfg.batch_size
     n = min(probe_steps + 1, steps)
     warm = 1 if n > 1 else 0
@@ -103,6 +103,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--shifted-repeat", type=int, default=1,
                     help="each crop whose reference grasp the oracle moved off the stem base "
                     "this many times an epoch (train --shifted-repeat; default 1)")
+    ap.add_argument("--empty-repeat", type=int, default=1,
+                    help="each crop of an empty cell this many times an epoch (train "
+                    "--empty-repeat; default 1)")
     ap.add_argument("--folder-repeat", type=int, nargs="+", default=(), metavar="R",
                     help="one count per packed folder, in pack.json's \"sources\" order: its "
                     "crops come that many times an epoch (train --folder-repeat; default 1)")
@@ -119,6 +122,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         entry = run_job(args.pack, args.out, args.minutes, args.device, args.preset, args.init,
                         args.workers, cfg_overrides={"shifted_repeat": args.shifted_repeat,
+                                                     "empty_repeat": args.empty_repeat,
                                                      "folder_repeat": tuple(args.folder_repeat)})
     except ValueError as e:
         print(f"device_job: error: {e}", file=sys.stderr)

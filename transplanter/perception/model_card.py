@@ -65,6 +65,8 @@ def _recipe(cfg: dict, data_dirs: list[Path]) -> str:
     if cfg.get("shifted_repeat", 1) > 1:
         extras += (f", each crop with a shifted reference grasp {cfg['shifted_repeat']} times "
                    "an epoch")
+    if cfg.get("empty_repeat", 1) > 1:
+        extras += f", each crop of an empty cell {cfg['empty_repeat']} times an epoch"
     if cfg.get("folder_repeat"):
         names = [f"`{d}`" for d in source_folders(data_dirs)]
         if len(names) != len(cfg["folder_repeat"]):  # the recorded folders are not here

@@ -89,6 +89,8 @@ class TrainConfig:
     shifted_repeat: int = 1  # each training crop whose reference grasp the oracle moved off the
     #                          stem base (data.SHIFT_MM) comes this many times an epoch, each
     #                          copy augmented its own way (GraspDataset.epoch_pool)
+    empty_repeat: int = 1  # each training crop of an empty cell comes this many times an epoch
+    #                        (the empty call's negatives weighed up; GraspDataset.epoch_pool)
     folder_repeat: tuple = ()  # one count per training folder (data.source_folders: a pack's
     #                            packed folders one by one), in the order given: its crops
     #                            come that many times an epoch (e.g. to weigh a small tray
@@ -104,12 +106,13 @@ class TrainConfig:
         if self.schedule not in SCHEDULES:
             raise ValueError(f"schedule must be one of {SCHEDULES}, got {self.schedule!r}")
         for name in ("epochs", "batch_size", "lr_step_epochs", "input_size", "val_every",
-                     "shifted_repeat"):
+                     "shifted_repeat", "empty_repeat"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
-        if not isinstance(self.shifted_repeat, int):
-            raise ValueError(f"shifted_repeat must be a whole number >= 1, got "
-                             f"{self.shifted_repeat!r}")
+        for name in ("shifted_repeat", "empty_repeat"):
+            if not isinstance(getattr(self, name), int):
+                raise ValueError(f"{name} must be a whole number >= 1, got "
+                                 f"{getattr(self, name)!r}")
         if (not isinstance(self.folder_repeat, (tuple, list))
                 or not all(isinstance(r, int) and r >= 1 for r in self.folder_repeat)):
             raise ValueError(f"folder_repeat must be whole numbers >= 1, one per training "
@@ -352,7 +355,7 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
                          "`transplanter dataset`, or choose a recipe with mask 'region' or 'all'")
     val_dirs = [d for d in data_dirs if read_manifest(d, "val")]
     has_val = bool(val_dirs)
-    pool = train_set.epoch_pool(cfg.shifted_repeat, cfg.folder_repeat)
+    pool = train_set.epoch_pool(cfg.shifted_repeat, cfg.folder_repeat, cfg.empty_repeat)
     steps = len(pool) // cfg.batch_size
     if steps == 0:
         raise ValueError(f"{len(pool)} training samples are fewer than one batch of "
