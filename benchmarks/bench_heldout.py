@@ -7,12 +7,14 @@
 One row per weights and folder: the tray type, seedlings, accuracy at Jaccard 0.25 and 0.40
 against the label's reference grasp and against any grasp of its region (the paper's
 pixel-level reading; perception/evaluate.py), edge-cell accuracy and the empty-cell precision
-and recall. Every cell of each folder is scored (held-out folders are grown from seeds no
-training used). With --flips each weights file is scored a second time with its maps averaged
-over each crop's four flips (GraspDetector flips; the rows marked "flips"); with --raw-width
-once more without the weights' width calibration (the rows marked "raw width"). Each weights file
-is scored on the folders of the view it was trained on (camera or top-view crops:
-`transplanter dataset --view`), so one run compares weights of both views on the same trays.
+and recall, and with two or more folders a row "all" of their seedlings and cells together
+(accuracies weighted by seedlings, empty calls counted together). Every cell of each folder
+is scored (held-out folders are grown from seeds no training used). With --flips each weights
+file is scored a second time with its maps averaged over each crop's four flips
+(GraspDetector flips; the rows marked "flips"); with --raw-width once more without the
+weights' width calibration (the rows marked "raw width"). Each weights file is scored on the
+folders of the view it was trained on (camera or top-view crops: `transplanter dataset
+--view`), so one run compares weights of both views on the same trays.
 """
 
 from __future__ import annotations
@@ -47,6 +49,27 @@ def row(weights: str, data: Path, r: dict) -> tuple:
     return (weights, tray, r["counts"]["seedlings"], pct(a["0.25"]), pct(a["0.40"]),
             pct(g["0.25"]), pct(g["0.40"]), pct(r["edge_accuracy"]), pct(r["empty_precision"]),
             pct(r["empty_recall"]))
+
+
+def pooled(weights: str, results: list[dict]) -> tuple:
+    """The row of every seedling and cell of several folders' results (evaluate_split) at
+    once: accuracies weighted by their seedlings, the empty calls counted together."""
+    n = sum(r["counts"]["seedlings"] for r in results)
+    edge = sum(r["counts"]["edge"] for r in results)
+
+    def mean(key, t):
+        return sum(r[key][t] * r["counts"]["seedlings"] for r in results) / n if n else None
+
+    def count(key):
+        return sum(r["counts"][key] for r in results)
+
+    edge_ok = sum((r["edge_accuracy"] or 0.0) * r["counts"]["edge"] for r in results)
+    found = count("empty_found")
+    return (weights, "all", n, pct(mean("accuracy", "0.25")), pct(mean("accuracy", "0.40")),
+            pct(mean("accuracy_region", "0.25")), pct(mean("accuracy_region", "0.40")),
+            pct(edge_ok / edge if edge else None),
+            pct(found / count("called_empty") if count("called_empty") else None),
+            pct(found / count("empty") if count("empty") else None))
 
 
 def main(argv=None) -> int:
@@ -88,9 +111,13 @@ def main(argv=None) -> int:
                 print(f"bench_heldout: {w} was trained on {detector.view}-view crops and no "
                       "--data folder holds them", file=sys.stderr)
                 return 2
+            results = []
             for d in mine:
-                rows.append(row(name, d, evaluate_split(detector, d, "all", progress=False)))
+                results.append(evaluate_split(detector, d, "all", progress=False))
+                rows.append(row(name, d, results[-1]))
                 print(" | ".join(str(c) for c in rows[-1]), flush=True)
+            if len(results) > 1:
+                rows.append(pooled(name, results))
     text = table(HEADER, rows)
     print(text)
     if args.results:

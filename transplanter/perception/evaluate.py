@@ -125,7 +125,7 @@ def score_detections(detections, labels: Iterable[dict], empties: Iterable[bool]
         "empty_precision": _ratio(tp, called_empty),
         "empty_recall": _ratio(tp, n_empty),
         "counts": {"cells": n_full + n_empty, "seedlings": n_full, "edge": n_edge,
-                   "empty": n_empty},
+                   "empty": n_empty, "called_empty": called_empty, "empty_found": tp},
     }
 
 
