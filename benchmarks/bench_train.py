@@ -42,23 +42,28 @@ from transplanter.perception.train import (  # noqa: E402
 )
 
 ROWS = (
-    # name, cached data, dense angle logits, compiled network, batch, precision,
-    # depthwise convolutions in fp32 (mobilenet.DepthwiseConv2d), fused Adam, frozen stage
-    ("as before: decoded every step, dense angle, eager", False, True, False, 16, "bf16", False,
+    # name, cached data, dense angle logits, compiled network, batch, precision (auto: what
+    # this CPU runs fast, transplanter.perception.precision), depthwise convolutions in fp32
+    # inside bf16 autocast (mobilenet.DepthwiseConv2d), fused Adam, frozen stage
+    ("as before: decoded every step, dense angle, eager", False, True, False, 16, "auto", False,
      False, ""),
-    ("data decoded once (cache)", True, True, False, 16, "bf16", False, False, ""),
-    ("+ angle loss at labelled pixels only", True, False, False, 16, "bf16", False, False, ""),
-    ("+ torch.compile network", True, False, True, 16, "bf16", False, False, ""),
-    ("+ batch 32", True, False, True, 32, "bf16", False, False, ""),
-    ("eager, batch 32", True, False, False, 32, "bf16", False, False, ""),
-    ("+ depthwise convolutions in fp32", True, False, False, 32, "bf16", True, False, ""),
-    ("+ fused Adam (the training default)", True, False, False, 32, "bf16", True, True, ""),
-    ("same, batch 16 (the cpu preset)", True, False, False, 16, "bf16", True, True, ""),
+    ("data decoded once (cache)", True, True, False, 16, "auto", False, False, ""),
+    ("+ angle loss at labelled pixels only", True, False, False, 16, "auto", False, False, ""),
+    ("+ torch.compile network", True, False, True, 16, "auto", False, False, ""),
+    ("+ batch 32", True, False, True, 32, "auto", False, False, ""),
+    ("eager, batch 32", True, False, False, 32, "auto", False, False, ""),
+    ("+ depthwise convolutions in fp32", True, False, False, 32, "auto", True, False, ""),
+    ("+ fused Adam (the training default)", True, False, False, 32, "auto", True, True, ""),
+    ("same, batch 16 (the cpu preset)", True, False, False, 16, "auto", True, True, ""),
     ("same, fp32 throughout", True, False, False, 32, "fp32", True, True, ""),
-    ("+ backbone fixed to stride 8 (warm starts: --freeze s8)", True, False, False, 32, "bf16",
+    ("same, bf16 autocast", True, False, False, 32, "bf16", True, True, ""),
+    ("+ backbone fixed to stride 8 (warm starts: --freeze s8)", True, False, False, 32, "auto",
      True, True, "s8"),
-    ("same, batch 64", True, False, False, 64, "bf16", True, True, "s8"),
+    ("same, batch 64", True, False, False, 64, "auto", True, True, "s8"),
 )
+"""Every row but the explicit fp32 and bf16 ones trains at precision auto, as `train` does: bf16
+on a CPU with AMX or AVX512-BF16 (where the recipe's steps were first measured, all in bf16),
+fp32 elsewhere; so the ratios compare recipes at the precision this CPU would train in."""
 
 
 def setup(data, cached, dense, compiled, batch, precision, depthwise_fp32, fused, freeze,
@@ -117,8 +122,11 @@ def main(argv=None) -> int:
     ap.add_argument("--warmup", type=int, default=3, help="untimed steps per row (default 3)")
     ap.add_argument("--input-size", type=int, default=128, help="network input px (default 128)")
     ap.add_argument("--results", nargs="+", default=[],
-                    help="rewrite the 'train' section of these pages (e.g. docs/results.md "
+                    help="rewrite the --section section of these pages (e.g. docs/results.md "
                     "models/lrgn/MODEL_CARD.md)")
+    ap.add_argument("--section", default="train",
+                    help="the pages' section to rewrite (default train; e.g. train-no-bf16 for "
+                    "a CPU without bf16 units, beside the table of one with them)")
     args = ap.parse_args(argv)
     if not os.path.isfile(os.path.join(args.data, "manifest.csv")):
         print(f"bench_train: {args.data} is not a dataset folder; make one with `transplanter "
@@ -128,20 +136,22 @@ def main(argv=None) -> int:
     cpu = (f"{os.cpu_count()} cores, {describe_cpu()}; torch {torch.__version__}, "
            f"{torch.get_num_threads()} threads; input {args.input_size} px")
     print(f"CPU: {cpu}")
-    print(f"{'training step':<52} {'img/s':>7} {'x base':>7}")
+    print(f"{'training step':<58} {'precision':>9} {'img/s':>7} {'x base':>7}")
     rates = measure([row for _, *row in ROWS], args.data, args.steps, args.warmup,
                     args.input_size)
     rows = []
-    for (name, *_), ips in zip(ROWS, rates, strict=True):
-        rows.append((name, f"{ips:.2f}", f"{ips / rates[0]:.2f}"))
-        print(f"{name:<52} {ips:7.2f} {ips / rates[0]:7.2f}", flush=True)
+    for (name, *row), ips in zip(ROWS, rates, strict=True):
+        precision = resolve_precision(row[4])
+        rows.append((name, precision, f"{ips:.2f}", f"{ips / rates[0]:.2f}"))
+        print(f"{name:<58} {precision:>9} {ips:7.2f} {ips / rates[0]:7.2f}", flush=True)
     text = "\n\n".join([
-        provenance(["python", "benchmarks/bench_train.py", "--data", args.data]),
+        provenance(["python", "benchmarks/bench_train.py", "--data", args.data, "--steps",
+                    str(args.steps), "--warmup", str(args.warmup)]),
         f"CPU: {cpu}; median of {args.steps} steps after {args.warmup}.",
-        table(("training step", "images/s", "x as before"), rows)])
+        table(("training step", "precision", "images/s", "x as before"), rows)])
     for page in args.results:
-        write_section(page, "train", text)
-        print(f"results: {page} (section train)")
+        write_section(page, args.section, text)
+        print(f"results: {page} (section {args.section})")
     return 0
 
 
