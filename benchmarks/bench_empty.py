@@ -1,13 +1,13 @@
 """Empty cells: LRGN's "empty" alone, and with the full system's surface check beside it.
 
-    .venv/bin/python benchmarks/bench_empty.py [--standards 128 72 50 32] [--trays 3 2 2 3]
+    .venv/bin/python benchmarks/bench_empty.py [--standards 128 72 50 32 200] [--trays 3 2 2 3 2]
         [--seed 2000] [--weights models/lrgn/weights.pt] [--results FILE ...]
 
 For each tray standard, trays 0..N-1 of dataset seed SEED (with the defaults, the held-out trays
-of `make data`: the same seeds, scenario models/lrgn/dataset.yaml) are rendered as the dataset
-renders them, colour and depth. LRGN calls each cell crop empty or not (`transplanter evaluate`'s
-detector: GraspDetector, precision auto). The full system does not skip a cell on that call
-alone: the tray camera's depth survey of the cells LRGN called empty
+of `make data` and `make data-top`: the same seeds, scenario models/lrgn/dataset.yaml) are
+rendered as the dataset renders them, colour and depth. LRGN calls each cell crop empty or
+not (`transplanter evaluate`'s detector: GraspDetector, precision auto). The full system does
+not skip a cell on that call alone: the tray camera's depth survey of the cells LRGN called empty
 (transplanter.perception_system.presence_survey) overrules it where a surface stands near the
 cell's centre (central_surface, the scenario's perception.central_fraction), and such a cell is
 tried like any other. A cell counts as empty for the system only when both say so.
@@ -35,8 +35,8 @@ from results_page import provenance, table, write_section  # noqa: E402
 from sim.dataset import tray_seed  # noqa: E402
 
 DEFAULT_SCENARIO = "models/lrgn/dataset.yaml"
-DEFAULT_TRAYS = {128: 3, 72: 2, 50: 2, 32: 3}
-"""Trays per standard of `make data`'s held-out folders."""
+DEFAULT_TRAYS = {128: 3, 72: 2, 50: 2, 32: 3, 200: 2}
+"""Trays per standard of the held-out folders (`make data`; 200 cells: `make data-top`)."""
 
 
 def ratio(num: int, den: int) -> float | None:
@@ -111,7 +111,7 @@ def main(argv=None) -> int:
     ap.add_argument("--standards", type=int, nargs="+", default=list(DEFAULT_TRAYS))
     ap.add_argument("--trays", type=int, nargs="+",
                     help="trays per standard (one number for all, or one each; default "
-                    "make data's held-out counts: 3, 2, 2, 3)")
+                    "the held-out folders' counts: 3, 2, 2, 3, 2)")
     ap.add_argument("--seed", type=int, default=2000,
                     help="dataset seed (default 2000, the held-out folders')")
     ap.add_argument("--scenario", default=DEFAULT_SCENARIO)
