@@ -200,13 +200,13 @@ def lr_at(cfg: TrainConfig, epoch: int, step: int = 0, steps: int = 1) -> float:
     it. "cosine" holds one lr an epoch (the last epoch at lr_min: with two epochs the second
     runs at the floor); "cosine-batch" anneals across the batches, from lr at the first to
     lr_min at the last, which suits short warm-started runs."""
-    if cfg.schedule == "cosine-batch":
+    if cfg.schedule == "step":
+        return cfg.lr * cfg.lr_gamma ** (epoch // cfg.lr_step_epochs)
+    if cfg.schedule == "cosine-batch":  # the fraction of the run's batches done
         t = min((epoch * steps + step) / max(cfg.epochs * steps - 1, 1), 1.0)
-        return cfg.lr_min + (cfg.lr - cfg.lr_min) * 0.5 * (1.0 + math.cos(math.pi * t))
-    if cfg.schedule == "cosine":
+    else:  # of its epochs
         t = min(epoch / max(cfg.epochs - 1, 1), 1.0)
-        return cfg.lr_min + (cfg.lr - cfg.lr_min) * 0.5 * (1.0 + math.cos(math.pi * t))
-    return cfg.lr * cfg.lr_gamma ** (epoch // cfg.lr_step_epochs)
+    return cfg.lr_min + (cfg.lr - cfg.lr_min) * 0.5 * (1.0 + math.cos(math.pi * t))
 
 
 def train_step(model, optimizer, loss_fn, batch: dict, cfg: TrainConfig, precision: str,
