@@ -11,7 +11,8 @@ and recall, and with two or more folders a row "all" of their seedlings and cell
 (accuracies weighted by seedlings, empty calls counted together). Every cell of each folder
 is scored (held-out folders are grown from seeds no training used). With --flips each weights
 file is scored a second time with its maps averaged over each crop's four flips
-(GraspDetector flips; the rows marked "flips"); with --raw-width once more without the
+(GraspDetector flips; the rows marked "flips", or "flips, single-pass constants" for weights
+that carry no constants calibrated on flips: `transplanter calibrate --flips`); with --raw-width once more without the
 weights' width calibration (the rows marked "raw width"). Each weights file is scored on the
 folders of the view it was trained on (camera or top-view crops: `transplanter dataset
 --view`), so one run compares weights of both views on the same trays.
@@ -101,7 +102,9 @@ def main(argv=None) -> int:
             except ValueError as e:
                 print(f"bench_heldout: {e}", file=sys.stderr)
                 return 2
-            name = w + (" (flips)" if flips else "") + (" (raw width)" if raw else "")
+            name = w + ((" (flips)" if detector.decoding == "flips" else
+                         " (flips, single-pass constants)") if flips else "") + (
+                " (raw width)" if raw else "")
             if args.input_size is not None:
                 name += f" (input {args.input_size} px)"
             if args.sigma_input_px is not None:

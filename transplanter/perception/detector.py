@@ -21,14 +21,19 @@ openings.
 With `flips=True` (test-time augmentation, a decoding choice) the maps are the mean of the
 network's maps of the crop and of its horizontal, vertical and double flips, each flipped back;
 the angle classes move with the flip (phi -> pi - phi, -phi, phi + pi: `flip_classes`). Four
-forward passes per crop instead of one.
+forward passes per crop instead of one. The averaged maps peak lower and more evenly than one
+pass's, so the decoding constants of one pass do not fit them: weights calibrated with flips
+(`transplanter calibrate --flips`) carry a second set, "flips_decoding", which a detector with
+flips uses (`GraspDetector.decoding` says which set it decodes with).
 
 Checkpoints (written by train.py) are dicts loaded with torch.load(weights_only=True):
 {"format": CHECKPOINT_FORMAT, "arch": "lrgn" (absent in older files) or "grconvnet",
  "config": the network config's to_dict(), "input_size": int, "empty_threshold": float,
  "width_calibration": WidthCalibration.to_dict() (absent: none), "sigma_input_px": float (the
  smoothing the empty threshold was calibrated with; absent: LEGACY_SIGMA_CROP_PX crop px),
- "model": state_dict,
+ "flips_decoding": {"empty_threshold", "width_calibration", "sigma_input_px", "val",
+ "calibrated_on"} (the same constants calibrated on the flip-averaged maps; absent: a detector
+ with flips decodes with the single-pass ones), "model": state_dict,
  ...training state...}.
 """
 
@@ -261,7 +266,8 @@ class GraspDetector:
     sigma_input_px: smoothing of the region map (network input px; None: the checkpoint's, which
     its empty threshold was calibrated with; a checkpoint without one keeps
     LEGACY_SIGMA_CROP_PX crop px); empty_threshold: overrides the checkpoint's;
-    flips: average the maps over the crop's flips (the module docstring); input_size: resize
+    flips: average the maps over the crop's flips (the module docstring), decoded with the
+    checkpoint's "flips_decoding" constants where it has them; input_size: resize
     crops to this many px instead of the size the weights were trained at (the network is fully
     convolutional; for experiments); width_calibration: False ignores the weights' width
     calibration (raw openings, e.g. to calibrate or to compare).
@@ -279,16 +285,19 @@ class GraspDetector:
             raise ValueError(f"input_size must be >= 32 px, got {input_size}")
         ckpt = load_checkpoint(weights_path)
         size = int(ckpt.get("input_size", 350)) if input_size is None else input_size
+        decoding = "flips" if flips and ckpt.get("flips_decoding") else "single"
+        consts = ckpt["flips_decoding"] if decoding == "flips" else ckpt
         self._setup(build_model(ckpt, weights_path), size, device,
                     precision, candidates, nms_px,
-                    ckpt.get("sigma_input_px") if sigma_input_px is None else sigma_input_px,
-                    float(ckpt.get("empty_threshold", 0.5) if empty_threshold is None
+                    consts.get("sigma_input_px") if sigma_input_px is None else sigma_input_px,
+                    float(consts.get("empty_threshold", 0.5) if empty_threshold is None
                           else empty_threshold), batch_size)
         self.angles_per_peak = angles_per_peak
         self.flips = flips
+        self.decoding = decoding
         self.view = checkpoint_view(ckpt)
         try:
-            calibration = WidthCalibration.from_dict(ckpt.get("width_calibration"))
+            calibration = WidthCalibration.from_dict(consts.get("width_calibration"))
         except ValueError as e:
             raise ValueError(f"{weights_path}: {e}") from e
         self.width_calibration = calibration if width_calibration else None
@@ -320,6 +329,10 @@ class GraspDetector:
         self.batch_size = batch_size
         self.angles_per_peak = 1
         self.flips = False
+        self.decoding = "single"
+        """Which of the checkpoint's decoding constants (empty threshold, width calibration,
+        smoothing) it decodes with: "single" (one pass's) or "flips" (calibrated on
+        flip-averaged maps: flips on, and the checkpoint has them)."""
         self.view = "camera"  # the crops it was trained on (planning.ortho.VIEWS)
         self.width_calibration: WidthCalibration | None = None
         self.config = self.model.config

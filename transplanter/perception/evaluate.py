@@ -293,6 +293,8 @@ def evaluate(weights, data_dir, split: str | None = None, speed_repeats: int = 3
     result = evaluate_split(detector, data_dir, split, progress=progress)
     result["split"] = split
     result["flips"] = flips
+    result["decoding"] = detector.decoding
+    result["empty_threshold"] = detector.empty_threshold
     result["width_calibration"] = (detector.width_calibration.to_dict()
                                    if detector.width_calibration is not None else None)
     result["view"] = detector.view
@@ -322,7 +324,10 @@ def format_report(r: dict) -> str:
     lines = [
         f"split {r.get('split', '?')}: cells {c['cells']} (seedlings {c['seedlings']}, empty "
         f"{c['empty']}, edge {c['edge']}); {r.get('view', 'camera')}-view crops"
-        + ("; maps averaged over 4 flips of each crop" if r.get("flips") else ""),
+        + ("; maps averaged over 4 flips of each crop, " + (
+            "decoded with the constants calibrated on them" if r.get("decoding") == "flips"
+            else "decoded with the single-pass constants (`transplanter calibrate --flips` "
+            "calibrates the averaged maps)") if r.get("flips") else ""),
         "Jaccard threshold  reference  region",
     ]
     lines += [f"  {t:>8}          {pct(a):>9}  {pct(r['accuracy_region'][t]):>6}"
@@ -332,7 +337,8 @@ def format_report(r: dict) -> str:
         "region, the paper's pixel-level reading)",
         f"edge accuracy (stem within {EDGE_PX:.0f} px of the wall, J 0.25): "
         f"{pct(r['edge_accuracy'])} reference, {pct(r['edge_accuracy_region'])} region",
-        f"empty cells: precision {pct(r['empty_precision'])}, recall {pct(r['empty_recall'])}",
+        f"empty cells: precision {pct(r['empty_precision'])}, recall {pct(r['empty_recall'])}"
+        + (f" (threshold {r['empty_threshold']:.4f})" if "empty_threshold" in r else ""),
         "openings: " + (WidthCalibration.from_dict(r["width_calibration"]).describe()
                         if r.get("width_calibration") else "raw (no width calibration)"),
         f"parameters {r['params'] / 1e6:.2f} M; FLOPs at 350 x 350 {r['flops'] / 1e9:.2f} G "

@@ -444,25 +444,31 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
 
 
 def calibrate(weights, data_dirs, out, force: bool = False, precision: str = "auto",
-              progress: bool = True) -> dict:
+              progress: bool = True, flips: bool = False) -> dict:
     """Calibrate the decoding constants of trained weights again on the validation splits of
     data_dirs, as training does after each validated epoch (evaluate.calibrated_validation:
     the empty threshold and the width calibration), and write the weights with them to `out`
     (atomically; an existing file only with force, `out` may then be `weights` itself), with
     the detector's present smoothing (detector.SIGMA_INPUT_PX), which the threshold depends on.
     Returns the validation dict scored with the new constants; the checkpoint's "val" becomes
-    it and "calibrated_on" names the folders."""
+    it and "calibrated_on" names the folders. flips: calibrate on the maps averaged over each
+    crop's flips instead, into the checkpoint's "flips_decoding" (the same keys), which a
+    detector with flips decodes with; the single-pass constants stay as they are."""
     out = Path(out)
     if out.exists() and not force:
         raise ValueError(f"{out} exists: pass --force to replace it")
     ckpt = load_checkpoint(weights)
     detector = GraspDetector(weights, precision=precision, width_calibration=False,
-                             sigma_input_px=SIGMA_INPUT_PX)
+                             sigma_input_px=SIGMA_INPUT_PX, flips=flips)
     val = calibrated_validation(*detect_splits(detector, data_dirs, "val", progress))
-    ckpt.update({"empty_threshold": val["empty_threshold"],
-                 "width_calibration": val["width_calibration"], "val": val,
-                 "sigma_input_px": detector.sigma_input_px,
-                 "calibrated_on": [portable_path(d) for d in data_dirs]})
+    consts = {"empty_threshold": val["empty_threshold"],
+              "width_calibration": val["width_calibration"], "val": val,
+              "sigma_input_px": detector.sigma_input_px,
+              "calibrated_on": [portable_path(d) for d in data_dirs]}
+    if flips:
+        ckpt["flips_decoding"] = consts
+    else:
+        ckpt.update(consts)
     out.parent.mkdir(parents=True, exist_ok=True)
     save_atomic(ckpt, out)
     return val
