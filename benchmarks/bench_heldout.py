@@ -2,7 +2,7 @@
 
     .venv/bin/python benchmarks/bench_heldout.py --weights models/lrgn/weights.pt [OTHER ...]
         --data data/test-128-r40 data/test-72-r40 data/test-50-r40 data/test-32-r40 [--flips]
-        [--raw-width] [--sigma-input-px S]
+        [--flips-only] [--raw-width] [--sigma-input-px S]
 
 One row per weights and folder: the tray type, seedlings, accuracy at Jaccard 0.25 and 0.40
 against the label's reference grasp and against any grasp of its region (the paper's
@@ -12,7 +12,8 @@ and recall, and with two or more folders a row "all" of their seedlings and cell
 is scored (held-out folders are grown from seeds no training used). With --flips each weights
 file is scored a second time with its maps averaged over each crop's four flips
 (GraspDetector flips; the rows marked "flips", or "flips, single-pass constants" for weights
-that carry no constants calibrated on flips: `transplanter calibrate --flips`); with --raw-width once more without the
+that carry no constants calibrated on flips: `transplanter calibrate --flips`), with
+--flips-only with flip averaging only; with --raw-width once more without the
 weights' width calibration (the rows marked "raw width"). Each weights file is scored on the
 folders of the view it was trained on (camera or top-view crops: `transplanter dataset
 --view`), so one run compares weights of both views on the same trays.
@@ -79,6 +80,9 @@ def main(argv=None) -> int:
     ap.add_argument("--data", nargs="+", required=True, type=Path, help="held-out folders")
     ap.add_argument("--flips", action="store_true",
                     help="also score each weights file with flip averaging")
+    ap.add_argument("--flips-only", action="store_true",
+                    help="score each weights file with flip averaging only (the single-pass "
+                    "rows left out)")
     ap.add_argument("--raw-width", action="store_true",
                     help="also score each weights file without its width calibration (the "
                     "network's own openings; rows marked \"raw width\")")
@@ -93,7 +97,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     rows = []
     for w in args.weights:
-        for flips, raw in [(f, r) for f in ((False, True) if args.flips else (False,))
+        passes = (True,) if args.flips_only else (False, True) if args.flips else (False,)
+        for flips, raw in [(f, r) for f in passes
                            for r in ((False, True) if args.raw_width else (False,))]:
             try:
                 detector = GraspDetector(w, flips=flips, input_size=args.input_size,
@@ -127,6 +132,7 @@ def main(argv=None) -> int:
         write_section(args.results, "heldout", "\n\n".join([
             provenance(["python", "benchmarks/bench_heldout.py", "--weights", *args.weights,
                         "--data", *map(str, args.data), *(["--flips"] if args.flips else []),
+                        *(["--flips-only"] if args.flips_only else []),
                         *(["--raw-width"] if args.raw_width else []),
                         *(["--sigma-input-px", str(args.sigma_input_px)]
                           if args.sigma_input_px is not None else []),
