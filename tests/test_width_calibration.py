@@ -234,3 +234,20 @@ def test_calibrate_with_flips_adds_constants_that_only_a_flipping_detector_uses(
     # Weights never calibrated with flips decode flips with their one set of constants.
     old = GraspDetector(src, flips=True)
     assert (old.decoding, old.empty_threshold) == ("single", 0.777)
+
+
+def test_evaluate_with_flips_names_the_constants_it_decoded_with(data, tmp_path, capsys):
+    src = _weights(tmp_path / "w.pt", None, empty_threshold=0.777)
+    flips = ["--speed-repeats", "0", "--flips"]
+    assert cli_main(["evaluate", "--data", str(data), "--weights", str(src), *flips]) == 0
+    out = capsys.readouterr().out
+    assert "decoded with the single-pass constants" in out and "(threshold 0.7770)" in out
+    cal = tmp_path / "flips.pt"
+    assert cli_main(["calibrate", "--weights", str(src), "--data", str(data), "--out", str(cal),
+                     "--flips", "--no-progress"]) == 0
+    capsys.readouterr()
+    assert cli_main(["evaluate", "--data", str(data), "--weights", str(cal), *flips]) == 0
+    out = capsys.readouterr().out
+    threshold = load_checkpoint(cal)["flips_decoding"]["empty_threshold"]
+    assert "decoded with the constants calibrated on them" in out
+    assert f"(threshold {threshold:.4f})" in out and threshold != 0.777
