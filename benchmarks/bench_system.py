@@ -60,7 +60,10 @@ def plan_tray(scenario: Scenario, rgb: np.ndarray | None, depth: np.ndarray | No
     perception = PerceptionSystem(scenario, tray_world, camera_model(scenario.camera), detector,
                                   cells=planner.order)
     t0 = time.perf_counter()
-    result = perception.perceive(rgb, depth if scenario.verify == "depth" else None)
+    # As the diagram does: the depth image up front for depth verification, else only when
+    # perception asks for it (registration, the survey of cells LRGN calls empty).
+    result = perception.perceive(rgb, depth if scenario.verify == "depth" else None,
+                                 depth_later=lambda: depth)
     selector, checks = planner.make_selector(result), planner.make_place_checks()
     q, t, placed = park_q(scenario), 0.0, 0
     for rc in planner.order:
