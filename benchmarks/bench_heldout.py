@@ -8,7 +8,10 @@ One row per weights and folder: the tray type, seedlings, accuracy at Jaccard 0.
 against the label's reference grasp and against any grasp of its region (the paper's
 pixel-level reading; perception/evaluate.py), edge-cell accuracy and the empty-cell precision
 and recall, and with two or more folders a row "all" of their seedlings and cells together
-(accuracies weighted by seedlings, empty calls counted together). Every cell of each folder
+(accuracies weighted by seedlings, empty calls counted together); "clear": the seedlings whose
+best candidate is collision-free on the ground truth (each tray grown again from its seed and
+the grasp tested by the oracle's blade test, sim.truth), "region 0.25 + clear": a region hit
+that is also collision-free. Every cell of each folder
 is scored (held-out folders are grown from seeds no training used). With --flips each weights
 file is scored a second time with its maps averaged over each crop's four flips
 (GraspDetector flips; the rows marked "flips", or "flips, single-pass constants" for weights
@@ -31,12 +34,13 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 from results_page import provenance, table, write_section  # noqa: E402
 
+from sim.truth import best_grasps_clear  # noqa: E402
 from transplanter.perception.data import dataset_view  # noqa: E402
 from transplanter.perception.detector import GraspDetector  # noqa: E402
 from transplanter.perception.evaluate import evaluate_split  # noqa: E402
 
 HEADER = ("weights", "tray", "seedlings", "ref 0.25", "ref 0.40", "region 0.25", "region 0.40",
-          "edge (ref)", "empty P", "empty R")
+          "edge (ref)", "empty P", "empty R", "clear", "region 0.25 + clear")
 
 
 def pct(x) -> str:
@@ -50,7 +54,7 @@ def row(weights: str, data: Path, r: dict) -> tuple:
     a, g = r["accuracy"], r["accuracy_region"]
     return (weights, tray, r["counts"]["seedlings"], pct(a["0.25"]), pct(a["0.40"]),
             pct(g["0.25"]), pct(g["0.40"]), pct(r["edge_accuracy"]), pct(r["empty_precision"]),
-            pct(r["empty_recall"]))
+            pct(r["empty_recall"]), pct(r.get("truth_clear")), pct(r.get("truth_clear_region")))
 
 
 def pooled(weights: str, results: list[dict]) -> tuple:
@@ -59,8 +63,11 @@ def pooled(weights: str, results: list[dict]) -> tuple:
     n = sum(r["counts"]["seedlings"] for r in results)
     edge = sum(r["counts"]["edge"] for r in results)
 
-    def mean(key, t):
-        return sum(r[key][t] * r["counts"]["seedlings"] for r in results) / n if n else None
+    def mean(key, t=None):
+        if not n or any(r.get(key) is None for r in results):
+            return None
+        return sum((r[key] if t is None else r[key][t]) * r["counts"]["seedlings"]
+                   for r in results) / n
 
     def count(key):
         return sum(r["counts"][key] for r in results)
@@ -71,7 +78,8 @@ def pooled(weights: str, results: list[dict]) -> tuple:
             pct(mean("accuracy_region", "0.25")), pct(mean("accuracy_region", "0.40")),
             pct(edge_ok / edge if edge else None),
             pct(found / count("called_empty") if count("called_empty") else None),
-            pct(found / count("empty") if count("empty") else None))
+            pct(found / count("empty") if count("empty") else None),
+            pct(mean("truth_clear")), pct(mean("truth_clear_region")))
 
 
 def main(argv=None) -> int:
@@ -121,7 +129,10 @@ def main(argv=None) -> int:
                 return 2
             results = []
             for d in mine:
-                results.append(evaluate_split(detector, d, "all", progress=False))
+                results.append(evaluate_split(detector, d, "all", progress=False,
+                                              truth=best_grasps_clear))
+                if results[-1].get("truth_note"):
+                    print(f"bench_heldout: {results[-1]['truth_note']}", file=sys.stderr)
                 rows.append(row(name, d, results[-1]))
                 print(" | ".join(str(c) for c in rows[-1]), flush=True)
             if len(results) > 1:

@@ -522,6 +522,29 @@ def test_score_detections_counts():
     assert r["edge_accuracy"] is None
 
 
+def test_truth_figures_count_the_clear_best_grasps():
+    """truth_clear: best candidates collision-free on the ground truth, of all seedlings (one
+    called empty counts as not clear); truth_clear_region: those that are region hits too."""
+    from transplanter.perception.detector import Candidate, Detection
+    from transplanter.perception.evaluate import best_grasps
+
+    label = {"grasp": np.array([30.0, 30.0, 0.5, 20.0]), "wall_distance_mm": np.nan}
+    empty = {"grasp": np.full(4, np.nan), "wall_distance_mm": np.nan}
+    hit = Candidate(30.0, 30.0, 0.5, 20.0, 0.9)
+    miss = Candidate(80.0, 80.0, 0.5, 20.0, 0.9)
+    dets = [Detection((hit,), 0.1, False), Detection((hit,), 0.1, False),
+            Detection((miss,), 0.1, False), Detection((hit,), 0.9, True),
+            Detection((hit,), 0.9, True)]
+    labels, empties = [label] * 4 + [empty], [False] * 4 + [True]
+    assert best_grasps(dets) == [hit.grasp, hit.grasp, miss.grasp, None, None]
+    # Hit and clear, hit but a finger on a leaf, missed but clear, called empty, empty cell.
+    r = score_detections(dets, labels, empties, clear=[True, False, True, None, None])
+    assert r["accuracy"]["0.25"] == 0.5
+    assert r["truth_clear"] == 0.5 and r["truth_clear_region"] == 0.25
+    plain = score_detections(dets, labels, empties)
+    assert plain["truth_clear"] is None and plain["truth_clear_region"] is None
+
+
 def test_empty_threshold_calibration():
     from transplanter.perception.detector import Detection
     from transplanter.perception.evaluate import (
@@ -564,6 +587,8 @@ def test_train_and_evaluate_commands(dataset, tmp_path, capsys):
                      "--json", "--speed-repeats", "0"]) == 0
     result = json.loads(capsys.readouterr().out)
     assert set(result["accuracy"]) == {"0.25", "0.30", "0.35", "0.40"}
+    # A hand-written folder records no world: the truth check says so instead of failing.
+    assert result["truth_clear"] is None and "no world config" in result["truth_note"]
     from transplanter.perception.detector import build_model, load_checkpoint
 
     model = build_model(load_checkpoint(run / "weights.pt"))

@@ -10,7 +10,8 @@ def register(subparsers) -> None:
         description="Accuracy at Jaccard 0.25/0.30/0.35/0.40, edge-cell accuracy, empty-cell "
         "precision/recall, parameters, FLOPs and images/s (batch 1 and 16, fp32 and bf16). "
         "Accuracy under two protocols: against the label's one reference grasp, and against "
-        "any grasp of the label's region (the paper's pixel-level reading).",
+        "any grasp of the label's region (the paper's pixel-level reading); and whether each best "
+        "grasp is collision-free on the ground truth (the tray grown again).",
     )
     p.add_argument("--data", required=True, help="dataset folder written by `transplanter dataset`")
     p.add_argument("--weights", required=True, help="weights.pt of `transplanter train`")
@@ -25,6 +26,10 @@ def register(subparsers) -> None:
                    "flips (test-time augmentation: 4 passes a crop, which the images/s count)")
     p.add_argument("--raw-width", action="store_true",
                    help="ignore the weights' width calibration (the network's own openings)")
+    p.add_argument("--no-truth", action="store_true",
+                   help="skip the ground-truth check of the best grasps (by default each tray "
+                   "is grown again from its recorded seed and every best candidate tested by "
+                   "the oracle's blade test: sim.truth)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--speed-repeats", type=int, default=3,
                    help="timed repeats per speed figure (0 skips timing; default 3)")
@@ -34,11 +39,13 @@ def register(subparsers) -> None:
 def run(args) -> int:
     import json
 
+    from sim.truth import best_grasps_clear
     from transplanter.perception.evaluate import evaluate, format_report
 
     result = evaluate(args.weights, args.data, args.split, args.speed_repeats,
                       progress=not args.json, precision=args.precision, flips=args.flips,
-                      width_calibration=not args.raw_width)
+                      width_calibration=not args.raw_width,
+                      truth=None if args.no_truth else best_grasps_clear)
     if args.json:
         print(json.dumps(result, allow_nan=False, default=float))
     else:

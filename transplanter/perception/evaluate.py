@@ -16,6 +16,12 @@
   empty cells, the fraction called empty (None when there is nothing to divide by). A cell is
   called empty when its peak region probability is below the weights' empty_threshold, which
   training calibrates on its validation split (calibrate_empty_threshold).
+* truth_clear (with a truth check: sim.truth, handed in by the caller): the fraction of
+  non-empty cells whose best candidate is collision-free on the ground truth, the tray grown
+  again from its recorded seed and the grasp tested by the oracle's own blade test (leaf and
+  stem clearance, the cell's walls); truth_clear_region: both that and a region hit at 0.25.
+  The rectangle metric accepts a grasp that overlaps a labelled one enough, which may still put
+  a finger on a leaf; this is what the full system's verifier would find.
 * Openings: the weights' width calibration (detector.WidthCalibration) applies at each crop's
   side, read from its label's crop_frame; calibrate_width makes one from a validation split.
 * params, flops (FlopCounterMode, one 350 x 350 crop; a multiply-add is 2 FLOPs) and
@@ -27,7 +33,7 @@ from __future__ import annotations
 import math
 import statistics
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import replace
 
 import numpy as np
@@ -93,15 +99,22 @@ def best_jaccard(pred, truths: np.ndarray) -> float:
 
 
 def score_detections(detections, labels: Iterable[dict], empties: Iterable[bool],
-                     thresholds=PAPER_THRESHOLDS) -> dict:
+                     thresholds=PAPER_THRESHOLDS, clear: Iterable[bool | None] | None = None
+                     ) -> dict:
     """Accuracy under both protocols, edge accuracy and empty precision/recall of detections
-    against labels (load_label dicts) and the manifest's empty flags; see the module
-    docstring."""
+    against labels (load_label dicts) and the manifest's empty flags; with `clear` (one entry
+    a cell: whether its best candidate is collision-free on the ground truth, None where it
+    has none: `best_grasps`, sim.truth) also truth_clear and truth_clear_region; see the
+    module docstring."""
     correct = {p: {t: 0 for t in thresholds} for p in PROTOCOLS}
     edge_ok = {p: 0 for p in PROTOCOLS}
     n_full = n_edge = 0
     tp = called_empty = n_empty = 0
-    for det, label, empty in zip(detections, labels, empties, strict=True):
+    n_clear = n_clear_region = 0
+    detections = list(detections)
+    checked = clear is not None
+    clear = [None] * len(detections) if clear is None else list(clear)
+    for det, label, empty, ok in zip(detections, labels, empties, clear, strict=True):
         called_empty += det.empty
         if empty:
             n_empty += 1
@@ -111,11 +124,14 @@ def score_detections(detections, labels: Iterable[dict], empties: Iterable[bool]
         edge = bool(wall_distance_px(label) < EDGE_PX)
         n_edge += edge
         found = not det.empty and det.best is not None
+        mj = {}
         for p, truths in (("reference", reference_truths), ("region", region_truths)):
-            mj = best_jaccard(det.best.grasp, truths(label)) if found else 0.0
+            mj[p] = best_jaccard(det.best.grasp, truths(label)) if found else 0.0
             for t in thresholds:
-                correct[p][t] += bool(mj > t)
-            edge_ok[p] += bool(edge and mj > thresholds[0])
+                correct[p][t] += bool(mj[p] > t)
+            edge_ok[p] += bool(edge and mj[p] > thresholds[0])
+        n_clear += bool(found and ok)
+        n_clear_region += bool(found and ok and mj["region"] > thresholds[0])
     return {
         "accuracy": {f"{t:.2f}": _ratio(correct["reference"][t], n_full) for t in thresholds},
         "accuracy_region": {f"{t:.2f}": _ratio(correct["region"][t], n_full)
@@ -124,9 +140,17 @@ def score_detections(detections, labels: Iterable[dict], empties: Iterable[bool]
         "edge_accuracy_region": _ratio(edge_ok["region"], n_edge),
         "empty_precision": _ratio(tp, called_empty),
         "empty_recall": _ratio(tp, n_empty),
+        "truth_clear": _ratio(n_clear, n_full) if checked else None,
+        "truth_clear_region": _ratio(n_clear_region, n_full) if checked else None,
         "counts": {"cells": n_full + n_empty, "seedlings": n_full, "edge": n_edge,
                    "empty": n_empty, "called_empty": called_empty, "empty_found": tp},
     }
+
+
+def best_grasps(detections) -> list:
+    """Each detection's best candidate's grasp (u, v, phi, w), None where it calls the cell
+    empty or has no candidate: what a truth check (sim.truth.best_grasps_clear) tests."""
+    return [None if d.empty or d.best is None else d.best.grasp for d in detections]
 
 
 def detect_split(detector: GraspDetector, data_dir, split: str = "val",
@@ -225,10 +249,30 @@ def with_width_calibration(detections: list[Detection], sides_mm,
             for d, f in zip(detections, factors, strict=True)]
 
 
+TruthCheck = Callable[..., list]
+"""(data_dir, samples, labels, grasps) -> one bool or None a cell: whether each best grasp
+(`best_grasps`) is collision-free on the ground truth (sim.truth.best_grasps_clear; this
+package imports no simulator, so the caller hands it in). ValueError: it cannot be checked."""
+
+
 def evaluate_split(detector: GraspDetector, data_dir, split: str = "val",
-                   batch_size: int = 16, progress: bool = True) -> dict:
-    """score_detections over every cell of a split of a dataset folder."""
-    return score_detections(*detect_split(detector, data_dir, split, batch_size, progress))
+                   batch_size: int = 16, progress: bool = True,
+                   truth: TruthCheck | None = None) -> dict:
+    """score_detections over every cell of a split of a dataset folder; with `truth`, also
+    the ground-truth figures (truth_clear, truth_clear_region), or "truth_note" saying why
+    they could not be had."""
+    detections, labels, empties = detect_split(detector, data_dir, split, batch_size, progress)
+    clear, note = None, None
+    if truth is not None:
+        try:
+            clear = truth(data_dir, read_manifest(data_dir, split), labels,
+                          best_grasps(detections))
+        except ValueError as e:
+            note = str(e)
+    result = score_detections(detections, labels, empties, clear=clear)
+    if note is not None:
+        result["truth_note"] = note
+    return result
 
 
 def with_empty_threshold(detections: list[Detection], threshold: float) -> list[Detection]:
@@ -282,15 +326,16 @@ def images_per_second(detector: GraspDetector, batch: int, repeats: int = 3,
 
 def evaluate(weights, data_dir, split: str | None = None, speed_repeats: int = 3,
              progress: bool = True, precision: str = "auto", flips: bool = False,
-             width_calibration: bool = True) -> dict:
+             width_calibration: bool = True, truth: TruthCheck | None = None) -> dict:
     """Every figure of `transplanter evaluate` as one JSON-ready dict. split None scores the
     validation split when the folder has one, else every cell (a held-out set); the split
-    scored is in result["split"]; width_calibration False: the raw openings."""
+    scored is in result["split"]; width_calibration False: the raw openings; truth: the
+    ground-truth check of the best grasps (evaluate_split)."""
     if split is None:
         split = "val" if read_manifest(data_dir, "val") else "all"
     detector = GraspDetector(weights, precision=precision, flips=flips,
                              width_calibration=width_calibration)
-    result = evaluate_split(detector, data_dir, split, progress=progress)
+    result = evaluate_split(detector, data_dir, split, progress=progress, truth=truth)
     result["split"] = split
     result["flips"] = flips
     result["decoding"] = detector.decoding
@@ -313,6 +358,17 @@ def evaluate(weights, data_dir, split: str | None = None, speed_repeats: int = 3
         }
     result["images_per_s"] = speeds
     return result
+
+
+def truth_lines(r: dict) -> list[str]:
+    """format_report's lines on the ground-truth check (none when it was not asked for)."""
+    if r.get("truth_note"):
+        return [f"collision-free on the ground truth: not checked ({r['truth_note']})"]
+    if r.get("truth_clear") is None:
+        return []
+    return [f"collision-free on the ground truth (the oracle's blade test on the trays grown "
+            f"again): best candidate {100 * r['truth_clear']:.2f}% of seedlings; region hit "
+            f"at J 0.25 and collision-free {100 * r['truth_clear_region']:.2f}%"]
 
 
 def format_report(r: dict) -> str:
@@ -339,6 +395,7 @@ def format_report(r: dict) -> str:
         f"{pct(r['edge_accuracy'])} reference, {pct(r['edge_accuracy_region'])} region",
         f"empty cells: precision {pct(r['empty_precision'])}, recall {pct(r['empty_recall'])}"
         + (f" (threshold {r['empty_threshold']:.4f})" if "empty_threshold" in r else ""),
+        *truth_lines(r),
         "openings: " + (WidthCalibration.from_dict(r["width_calibration"]).describe()
                         if r.get("width_calibration") else "raw (no width calibration)"),
         f"parameters {r['params'] / 1e6:.2f} M; FLOPs at 350 x 350 {r['flops'] / 1e9:.2f} G "
