@@ -7,8 +7,9 @@ the grasp in turn replaced by the label's.
 The oracle (sim.labels) anchors its grasp at the stem base, and moves it (along the closing
 direction, or along the cotyledon axis) when the fingers there would touch a leaf or a stem or
 not fit the cell; the label's reference grasp then lies a few millimetres from the stem. Table 1
-scores the best candidate (Jaccard 0.25, both protocols of perception/evaluate.py) on the
-seedlings whose reference grasp lies within SHIFT_MM of the stem base and on the others; a line
+scores the best candidate (Jaccard 0.25, both protocols of perception/evaluate.py, and "clear":
+collision-free on the ground truth, sim.truth) on the seedlings whose reference grasp lies
+within SHIFT_MM of the stem base and on the others; a line
 splits the shifted references' offsets into their parts along the closing direction and along
 the cotyledon axis; Table 2 scores both groups by the cell's distance from the camera's axis
 (where the leaves' parallax in the image is least and most). Table 3 replaces the candidate's
@@ -33,6 +34,7 @@ from results_page import table  # noqa: E402
 from planning.atomic import write_bytes_atomic  # noqa: E402
 from planning.rectangle import grasp_rectangle  # noqa: E402
 from sim.dataset import crop_grid, png_bytes  # noqa: E402
+from sim.truth import best_grasps_clear  # noqa: E402
 from transplanter.perception.data import (  # noqa: E402
     SHIFT_MM,
     load_image,
@@ -41,6 +43,7 @@ from transplanter.perception.data import (  # noqa: E402
 )
 from transplanter.perception.detector import GraspDetector  # noqa: E402
 from transplanter.perception.evaluate import (  # noqa: E402
+    best_grasps,
     best_jaccard,
     detect_split,
     reference_truths,
@@ -114,6 +117,13 @@ def main(argv=None) -> int:
     detections, labels, empties = detect_split(GraspDetector(args.weights), args.data, "all",
                                                progress=True)
     samples = read_manifest(args.data, "all")
+    try:
+        clear_all = best_grasps_clear(args.data, samples, labels, best_grasps(detections))
+    except ValueError as e:
+        print(f"bench_misses: {e}", file=sys.stderr)
+        clear_all = [None] * len(samples)
+    clear = [bool(c) for c, e in zip(clear_all, empties, strict=True) if not e]
+    checked = any(c is not None for c in clear_all)
     seedlings = [(d, lab, s) for d, lab, s, e in zip(detections, labels, samples, empties,
                                                      strict=True) if not e]
     shifts = np.array([shift_mm(lab) for _, lab, _ in seedlings])
@@ -125,11 +135,13 @@ def main(argv=None) -> int:
               ("shifted by the oracle", shifts >= SHIFT_MM))
     rows1 = [(name, int(sel.sum()), f"{np.median(shifts[sel]):.1f}" if sel.any() else "n/a",
               pct([scored[i][0] for i in np.flatnonzero(sel)]),
-              pct([scored[i][1] for i in np.flatnonzero(sel)])) for name, sel in groups]
+              pct([scored[i][1] for i in np.flatnonzero(sel)]),
+              pct([clear[i] for i in np.flatnonzero(sel)]) if checked else "n/a")
+             for name, sel in groups]
     print(f"{args.weights} on {args.data} ({len(seedlings)} seedlings, "
           f"{len(seedlings) - sum(found)} called empty):")
-    print(table(("seedlings", "count", "median shift (mm)", "reference 0.25", "region 0.25"),
-                rows1))
+    print(table(("seedlings", "count", "median shift (mm)", "reference 0.25", "region 0.25",
+                 "clear"), rows1))
     parts = np.array([offset_parts(lab) for _, lab, _ in seedlings])[shifts >= SHIFT_MM]
     if len(parts):
         along, across, opening = parts.T
