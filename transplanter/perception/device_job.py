@@ -3,7 +3,7 @@ budget and write the weights as shards of bounded size (shards.py), with the run
 
     python3 -m transplanter.perception.device_job --pack .pack/train --out "$OUT"
         [--minutes 7] [--device cuda] [--preset paper] [--init models/lrgn/weights.pt]
-        [--shifted-repeat 1] [--empty-repeat 1] [--folder-repeat R ...]
+        [--shifted-repeat 1] [--empty-repeat 1] [--folder-repeat R ...] [--target region]
 
 tools/device_train.sh runs it on the device (after installing the carried wheels). The number
 of epochs is chosen from a timed probe of training steps so that the preset's schedule, made
@@ -25,7 +25,7 @@ from pathlib import Path
 
 import torch
 
-from transplanter.perception.data import GraspDataset, source_folders
+from transplanter.perception.data import TARGETS, GraspDataset, source_folders
 from transplanter.perception.detector import load_checkpoint
 from transplanter.perception.loss import grasp_loss
 from transplanter.perception.model_card import compact_weights
@@ -106,6 +106,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--empty-repeat", type=int, default=1,
                     help="each crop of an empty cell this many times an epoch (train "
                     "--empty-repeat; default 1)")
+    ap.add_argument("--target", choices=TARGETS, default="region",
+                    help="the region head's target: the binary disc or the graded quality map "
+                    "(train --target; default region)")
     ap.add_argument("--folder-repeat", type=int, nargs="+", default=(), metavar="R",
                     help="one count per packed folder, in pack.json's \"sources\" order: its "
                     "crops come that many times an epoch (train --folder-repeat; default 1)")
@@ -123,6 +126,7 @@ def main(argv: list[str] | None = None) -> int:
         entry = run_job(args.pack, args.out, args.minutes, args.device, args.preset, args.init,
                         args.workers, cfg_overrides={"shifted_repeat": args.shifted_repeat,
                                                      "empty_repeat": args.empty_repeat,
+                                                     "target": args.target,
                                                      "folder_repeat": tuple(args.folder_repeat)})
     except ValueError as e:
         print(f"device_job: error: {e}", file=sys.stderr)
