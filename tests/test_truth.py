@@ -42,7 +42,8 @@ def folder(tmp_path_factory):
 def test_the_oracle_grasps_pass_and_grasps_on_the_stem_fail(folder):
     out, world, samples, labels = folder
     # The label's own grasp, read back from crop px: as clear as the oracle finds it.
-    refs = [None if s.empty else tuple(lab["grasp"]) for s, lab in zip(samples, labels)]
+    refs = [None if s.empty else tuple(lab["grasp"]) for s, lab in
+            zip(samples, labels, strict=True)]
     got = best_grasps_clear(out, samples, labels, refs)
     want = [None if s.empty else grasp_clear(world, s.row, s.col,
                                              oracle_grasp(world, s.row, s.col))
@@ -52,7 +53,7 @@ def test_the_oracle_grasps_pass_and_grasps_on_the_stem_fail(folder):
     # Fingers closing along the cotyledons, centred on the stem at an opening of 1 mm: the
     # blades cut through both cotyledons (and the stem between them) of every seedling.
     through = []
-    for s, lab in zip(samples, labels):
+    for s, lab in zip(samples, labels, strict=True):
         if s.empty:
             through.append(None)
             continue
