@@ -60,6 +60,7 @@ data-top: $(STAMP)
 	$(BIN)/transplanter dataset --out data/train-50-top --trays 8 --tray-type 50 --seed 1000 --view top
 	$(BIN)/transplanter dataset --out data/train-32-top --trays 10 --tray-type 32 --seed 1000 --view top
 	$(BIN)/transplanter dataset --out data/train-128-top --trays 15 --tray-type 128 --seed 1000 --view top
+	$(BIN)/transplanter dataset --out data/train-200-top --trays 6 --tray-type 200 --seed 1000 --view top
 	$(BIN)/transplanter dataset --out data/test-128-top-r40 --trays 3 --tray-type 128 --seed 2000 --scenario $(DATA_SCENARIO) --view top
 	$(BIN)/transplanter dataset --out data/test-72-top-r40 --trays 2 --tray-type 72 --seed 2000 --scenario $(DATA_SCENARIO) --view top
 	$(BIN)/transplanter dataset --out data/test-50-top-r40 --trays 2 --tray-type 50 --seed 2000 --scenario $(DATA_SCENARIO) --view top
