@@ -54,13 +54,14 @@ class DatasetTruth:
         """Whether the tray-frame grasp (x, y, phi, w; m, rad) is collision-free in cell (row,
         col) of tray `tray`, whose label recorded its stem base at stem_xy_mm (tray frame, mm);
         ValueError when the regrown seedling is not that one."""
-        seedling = self.world(tray).seedling(row, col)
+        world = self.world(tray)
+        seedling = world.seedling(row, col)
         stem = None if seedling is None else 1e3 * seedling.stem_base[:2]
         if stem is None or np.hypot(*(stem - np.asarray(stem_xy_mm, float))) > STEM_TOLERANCE_MM:
             raise ValueError(f"{self.dir}: tray {tray} grows differently with this code (cell "
                              f"{row},{col}: its label's stem base is not the regrown one); "
                              "render a new dataset to check grasps on the ground truth")
-        return grasp_clear(self.worlds[tray], row, col, tuple(float(g) for g in grasp))
+        return grasp_clear(world, row, col, tuple(float(g) for g in grasp))
 
 
 def best_grasps_clear(data_dir, samples, labels: Sequence[dict],
