@@ -38,22 +38,30 @@ MODES = (("fixed", "off"), ("fixed", "truth"), ("oracle", "truth"), ("oracle", "
          ("lrgn", "off"), ("lrgn", "truth"), ("lrgn", "depth"))
 
 
-def scenario_of(tray_type: int, seed: int, perception: str, verify: str) -> Scenario:
+def scenario_of(tray_type: int, seed: int, perception: str, verify: str,
+                weights: str | None = None) -> Scenario:
+    """The default scenario on a tray_type tray grown from seed, with these perception and
+    verify modes (and LRGN weights file, when given)."""
     data = to_dict(Scenario())
     data["world"]["tray_type"] = tray_type
     data["perception"]["mode"] = perception
+    if weights is not None:
+        data["perception"]["weights"] = weights
     data.update(seed=seed, verify=verify)
     return scenario_from_dict(data)
 
 
-def plan_tray(scenario: Scenario, rgb: np.ndarray | None, depth: np.ndarray | None = None
-              ) -> tuple[float, int, int]:
-    """(seconds, cells, planned) of perceiving and planning every cell of the tray from the
-    tray camera's colour image rgb and depth image (verify depth: the refiner's survey)."""
+def plan_records(scenario: Scenario, rgb: np.ndarray | None, depth: np.ndarray | None = None,
+                 tray_world=None) -> tuple[float, list, int, np.ndarray]:
+    """(seconds, CellRecords in the planning order, plants placed, X_NB: where the machine
+    believes the tray) of perceiving and planning every cell of the tray (grown from the
+    scenario, or tray_world when given) from the tray camera's colour image rgb and depth image
+    (verify depth: the refiner's survey)."""
     from sim.camera import camera_model
     from transplanter.perception_system import PerceptionSystem, make_detector
 
-    tray_world = grow_tray(scenario.world, scenario.seed)
+    if tray_world is None:
+        tray_world = grow_tray(scenario.world, scenario.seed)
     truth = tray_world.world_model()
     detector = make_detector(scenario) if scenario.perception.mode == "lrgn" else None
     planner = PlannerSystem(scenario, truth, tray_world.X_WT[:3, 3])
@@ -65,14 +73,22 @@ def plan_tray(scenario: Scenario, rgb: np.ndarray | None, depth: np.ndarray | No
     result = perception.perceive(rgb, depth if scenario.verify == "depth" else None,
                                  depth_later=lambda: depth)
     selector, checks = planner.make_selector(result), planner.make_place_checks()
-    q, t, placed = park_q(scenario), 0.0, 0
+    q, t, placed, records = park_q(scenario), 0.0, 0, []
     for rc in planner.order:
         record, traj = planner.plan_cell(rc, result, selector, q, t, placed, checks)
+        records.append(record)
         if traj is not None:  # a pick, or a skipped cell's head-camera stops
             q, t = traj.end_q, t + traj.duration
             if record.t_start is not None:
                 placed = record.place_index + 1
-    return time.perf_counter() - t0, len(planner.order), placed
+    return time.perf_counter() - t0, records, placed, planner.belief(result)
+
+
+def plan_tray(scenario: Scenario, rgb: np.ndarray | None, depth: np.ndarray | None = None
+              ) -> tuple[float, int, int]:
+    """(seconds, cells, planned) of `plan_records`."""
+    secs, records, placed, _ = plan_records(scenario, rgb, depth)
+    return secs, len(records), placed
 
 
 def main() -> None:

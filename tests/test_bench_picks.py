@@ -1,0 +1,49 @@
+"""benchmarks/bench_picks.py counts where a tray's picks came from and checks them on the truth."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from planning.grasp import TrayGrasp
+from sim.world import WorldConfig, grow_tray
+from transplanter.planner_system import CellRecord
+
+
+def test_tray_counts_sorts_the_records_and_rejects_a_grasp_through_the_cotyledons(
+        benchmark_module):
+    bench = benchmark_module("bench_picks")
+    tray = grow_tray(WorldConfig(tray_type=72), 5)
+    cells = [(r, c) for r in range(tray.tray.rows) for c in range(tray.tray.cols)]
+    seeded = [rc for rc in cells if tray.seedling(*rc) is not None][:4]
+    empty = next(rc for rc in cells if tray.seedling(*rc) is None)
+    oracle = [TrayGrasp(*tray.oracle_grasp(*rc)) for rc in seeded]
+    s = tray.seedling(*seeded[3])
+    # Fingers closing along the cotyledons at 1 mm around the stem: through both leaves.
+    through = TrayGrasp(float(s.stem_base[0]), float(s.stem_base[1]), float(s.leaf_axis), 0.001)
+    records = [
+        CellRecord(*seeded[0], empty=False, outcome="picked", grasp=oracle[0], tried=1),
+        CellRecord(*seeded[1], empty=False, outcome="picked", grasp=oracle[1], tried=3),
+        CellRecord(*seeded[2], empty=False, outcome="picked", grasp=oracle[2], tried=4,
+                   refined=True),
+        CellRecord(*seeded[3], empty=False, outcome="picked", grasp=through, tried=1),
+        CellRecord(*seeded[3], empty=False, outcome="skipped", skip="not verified", tried=5),
+        CellRecord(*empty, empty=True, outcome="empty"),
+    ]
+    got = bench.tray_counts(records, np.eye(4), tray)
+    assert got == {"seedlings": 5, "planned": 4, "straight": 3, "first": 2, "refined": 1,
+                   "skipped": 1, "tried": 9, "not clear": 1}
+    # The grasps are moved into the believed frame before the test: shifted 5 cm, the oracle's
+    # grasp lands in the next cell's leaves or walls.
+    X = np.eye(4)
+    X[0, 3] = 0.05
+    assert bench.tray_counts(records[:1], X, tray)["not clear"] == 1
+
+
+def test_rows_give_the_difference_from_the_first_weights(benchmark_module):
+    bench = benchmark_module("bench_picks")
+    one = dict(zip(bench.COUNTS, (10, 9, 6, 5, 3, 1, 12, 0), strict=True))
+    two = dict(zip(bench.COUNTS, (10, 10, 8, 7, 2, 0, 11, 0), strict=True))
+    rows = bench.rows({"a.pt": {"128/0": one}, "b.pt": {"128/0": two}})
+    assert rows[0][-2:] == ("+0", "+0")
+    assert rows[1][-2:] == ("+2", "-1")
+    assert rows[1][3] == "10 (100.0 %)" and rows[0][8] == "1.33"
