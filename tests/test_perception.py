@@ -437,6 +437,23 @@ def test_quality_recipe_refuses_labels_without_it(tmp_path, tiny_variant, capsys
     assert not (tmp_path / "run" / "checkpoint.pt").exists()
 
 
+def test_region_weight_reaches_the_recipe_and_a_bad_one_is_refused(dataset, tmp_path,
+                                                                   tiny_variant, capsys):
+    from transplanter.cli import main
+
+    rc = main(["train", "--data", str(dataset), "--out", str(tmp_path / "bad"),
+               "--region-weight", "0", "--no-progress"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1 and "loss weight region must be > 0" in err
+    assert not (tmp_path / "bad").exists()
+    rc = main(["train", "--data", str(dataset), "--out", str(tmp_path / "run"), "--epochs", "1",
+               "--batch-size", "4", "--input-size", "48", "--region-weight", "50",
+               "--no-progress"])
+    assert rc == 0
+    ckpt = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=True)
+    assert ckpt["train_config"]["loss"]["region"] == 50.0
+
+
 @pytest.mark.parametrize("repeat", [1, 2])
 def test_train_resume_exact_and_refuses_overwrite(dataset, tmp_path, tiny_variant, repeat):
     cfg = _tiny_cfg(shifted_repeat=repeat)  # 2: the copies' augmentation resumes exactly too

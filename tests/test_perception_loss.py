@@ -140,3 +140,14 @@ def test_region_positive_adds_the_mean_over_the_labelled_pixels():
     assert gain > plain_gain > 0
     with pytest.raises(ValueError, match="region_positive"):
         LossWeights(region_positive=-1.0)
+
+
+def test_the_region_weight_scales_the_region_term_alone():
+    outputs, region, angle_bin, width = _batch()
+    one = grasp_loss(outputs, region, angle_bin, width, LossWeights(mask="region"))
+    fifty = grasp_loss(outputs, region, angle_bin, width, LossWeights(mask="region", region=50.0))
+    assert torch.allclose(fifty["loss"] - one["loss"], 49.0 * one["region"], atol=1e-5)
+    for k in ("region", "angle", "width"):
+        assert torch.equal(fifty[k], one[k])
+        with pytest.raises(ValueError, match=f"loss weight {k} must be > 0"):
+            LossWeights(**{k: 0.0})

@@ -47,6 +47,11 @@ def register(subparsers) -> None:
     p.add_argument("--region-positive", type=float,
                    help="add this weight x the region loss's mean over the labelled pixels "
                    "(perception/loss.py; default 0)")
+    p.add_argument("--region-weight", type=float,
+                   help="the region term's weight in the loss (perception/loss.py; the paper's "
+                   "1, against 10 for the angle and 5 for the width): the region head's "
+                   "map sets the grasp point, and at 1 its gradient on the shared layers is "
+                   "about 1 %% of the angle term's")
     p.add_argument("--target", choices=("region", "quality"),
                    help="what the region head learns: region, the label's binary grasp region "
                    "(default), or quality, its graded map (the clear placements near the stem "
@@ -107,17 +112,18 @@ def run(args) -> int:
             raise UsageError(f"--folder-repeat gives {len(args.folder_repeat)} counts for "
                              f"{len(folders)} dataset folders ({', '.join(folders)}): give one "
                              "per folder, in their order (a pack's packed folders one by one)")
+    loss = {"region_positive": args.region_positive, "region": args.region_weight}
+    loss = {k: v for k, v in loss.items() if v is not None}
     if args.resume:
-        if args.region_positive is not None:
-            overrides["region_positive"] = args.region_positive
+        overrides.update(loss)
         if overrides or args.preset is not None:
             raise UsageError("--resume continues the saved recipe: only --epochs may be given "
                              f"with it, not {', '.join(overrides) or '--preset'}")
         cfg = None
     else:
         cfg = replace(PRESETS[args.preset or "cpu"], **overrides)
-        if args.region_positive is not None:  # LossWeights refuses a negative weight
-            cfg = replace(cfg, loss=replace(cfg.loss, region_positive=args.region_positive))
+        if loss:  # LossWeights refuses a negative weight
+            cfg = replace(cfg, loss=replace(cfg.loss, **loss))
     entry = train(args.data, args.out, cfg, resume=args.resume, force=args.force,
                   progress=not args.no_progress, max_batches=args.max_batches,
                   epochs=args.epochs, device=args.device)

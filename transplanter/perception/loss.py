@@ -53,6 +53,9 @@ class LossWeights:
     def __post_init__(self):
         if self.mask not in LOSS_MASKS:
             raise ValueError(f"loss mask must be one of {LOSS_MASKS}, got {self.mask!r}")
+        for name in ("region", "angle", "width"):
+            if not getattr(self, name) > 0.0:
+                raise ValueError(f"loss weight {name} must be > 0, got {getattr(self, name)}")
         if not self.region_positive >= 0.0:
             raise ValueError(f"region_positive must be >= 0, got {self.region_positive}")
 
