@@ -4,6 +4,7 @@ budget and write the weights as shards of bounded size (shards.py), with the run
     python3 -m transplanter.perception.device_job --pack .pack/train --out "$OUT"
         [--minutes 7] [--device cuda] [--preset paper] [--init models/lrgn/weights.pt]
         [--shifted-repeat 1] [--empty-repeat 1] [--folder-repeat R ...] [--target region]
+        [--region-weight W]
 
 tools/device_train.sh runs it on the device (after installing the carried wheels). The number
 of epochs is chosen from a timed probe of training steps so that the preset's schedule, made
@@ -68,11 +69,15 @@ def seconds_per_epoch(cfg, pack: Path, device: str, workers: int, probe_steps: i
 
 def run_job(pack: Path, out: Path, minutes: float, device: str, preset: str = "paper",
             init: str = "", workers: int = 8, probe_steps: int = 10, max_epochs: int = 200,
-            shard_mib: float = 15.0, cfg_overrides: dict | None = None) -> dict:
-    """Train, then write OUT as in the module docstring; returns the last history entry."""
+            shard_mib: float = 15.0, cfg_overrides: dict | None = None,
+            region_weight: float | None = None) -> dict:
+    """Train, then write OUT as in the module docstring; returns the last history entry.
+    region_weight: the loss's region weight (train --region-weight; None: the preset's)."""
     meta = json.loads((pack / "pack.json").read_text())
     cfg = replace(PRESETS[preset], input_size=int(meta["input_size"]), precision="auto",
                   schedule="cosine", init=init, **(cfg_overrides or {}))
+    if region_weight is not None:
+        cfg = replace(cfg, loss=replace(cfg.loss, region=region_weight))
     per_epoch = seconds_per_epoch(cfg, pack, device, workers, probe_steps)
     budget = 60.0 * minutes
     # Validation and checkpoints cost a little more than the probe's steps: plan for 85 %.
@@ -109,6 +114,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--target", choices=TARGETS, default="region",
                     help="the region head's target: the binary disc or the graded quality map "
                     "(train --target; default region)")
+    ap.add_argument("--region-weight", type=float, default=None,
+                    help="the loss's region weight (train --region-weight; default the "
+                    "preset's)")
     ap.add_argument("--folder-repeat", type=int, nargs="+", default=(), metavar="R",
                     help="one count per packed folder, in pack.json's \"sources\" order: its "
                     "crops come that many times an epoch (train --folder-repeat; default 1)")
@@ -127,7 +135,8 @@ def main(argv: list[str] | None = None) -> int:
                         args.workers, cfg_overrides={"shifted_repeat": args.shifted_repeat,
                                                      "empty_repeat": args.empty_repeat,
                                                      "target": args.target,
-                                                     "folder_repeat": tuple(args.folder_repeat)})
+                                                     "folder_repeat": tuple(args.folder_repeat)},
+                        region_weight=args.region_weight)
     except ValueError as e:
         print(f"device_job: error: {e}", file=sys.stderr)
         return 2
