@@ -55,7 +55,7 @@ def trunk_norms(model, batch: dict, weights: LossWeights) -> dict[str, tuple[flo
         grads = torch.autograd.grad(getattr(weights, k) * terms[k], trunk, retain_graph=True,
                                     allow_unused=True)
         sq = sum(float((g.float() ** 2).sum()) for g in grads if g is not None)
-        norms[k] = (float(terms[k]), sq ** 0.5)
+        norms[k] = (float(terms[k].detach()), sq ** 0.5)
     return norms
 
 

@@ -9,7 +9,10 @@ direction, or along the cotyledon axis) when the fingers there would touch a lea
 not fit the cell; the label's reference grasp then lies a few millimetres from the stem. Table 1
 scores the best candidate (Jaccard 0.25, both protocols of perception/evaluate.py, and "clear":
 collision-free on the ground truth, sim.truth) on the seedlings whose reference grasp lies
-within SHIFT_MM of the stem base and on the others; a line
+within SHIFT_MM of the stem base and on the others; the next table says where the best
+candidate's point lies for the same groups: its distance to the stem base and to the label's
+quality peak (the clear placement nearest the stem base, sim.labels.quality_map), and how often
+it lies among the placements from which the label's grasp is collision-free; a line
 splits the shifted references' offsets into their parts along the closing direction and along
 the cotyledon axis; Table 2 scores both groups by the cell's distance from the camera's axis
 (where the leaves' parallax in the image is least and most). Table 3 replaces the candidate's
@@ -74,6 +77,26 @@ def hit(grasp, label: dict) -> tuple[bool, bool]:
     """(reference, region) hits of one grasp at Jaccard 0.25."""
     return (best_jaccard(grasp, reference_truths(label)) > 0.25,
             best_jaccard(grasp, region_truths(label)) > 0.25)
+
+
+def point_figures(cand, label: dict) -> tuple[float, float, bool] | None:
+    """(mm from the stem base, mm from the label's quality peak, inside the label's quality
+    support) of the candidate's grasp point, tray frame; None for a label without a quality
+    map (sim.labels.quality_map: the placements near the stem base from which the label's grasp
+    is collision-free, graded by their distance to it; its peak is the clear placement nearest
+    the stem base)."""
+    q = np.asarray(label.get("quality", np.zeros((0, 0))), dtype=float)
+    if q.size == 0 or q.max() <= 0.0:
+        return None
+    frame = label["crop_frame"]
+    u, v = cand.grasp[:2]
+    top = np.argwhere(q >= q.max())  # the peak's block of equal values: its centre
+    peak = frame.to_tray(top.mean(axis=0)[::-1][None].astype(float))[0]
+    xy = frame.to_tray(np.array([[u, v]], dtype=float))[0]
+    stem = 1e-3 * np.asarray(label["stem_xy_mm"], dtype=float)
+    iv, iu = int(round(v)), int(round(u))
+    inside = bool(0 <= iv < q.shape[0] and 0 <= iu < q.shape[1] and q[iv, iu] > 0.0)
+    return 1e3 * float(np.hypot(*(xy - stem))), 1e3 * float(np.hypot(*(xy - peak))), inside
 
 
 def pct(hits: list[bool]) -> str:
@@ -142,6 +165,20 @@ def main(argv=None) -> int:
           f"{len(seedlings) - sum(found)} called empty):")
     print(table(("seedlings", "count", "median shift (mm)", "reference 0.25", "region 0.25",
                  "clear"), rows1))
+    points = [point_figures(d.best, lab) if ok else None
+              for (d, lab, _), ok in zip(seedlings, found, strict=True)]
+    rows_p = []
+    for name, sel in groups:
+        got = [points[i] for i in np.flatnonzero(sel) if points[i] is not None]
+        if got:
+            stem_mm, peak_mm, inside = zip(*got, strict=True)
+            rows_p.append((name, len(got), f"{np.median(stem_mm):.2f}",
+                           f"{np.median(peak_mm):.2f}", f"{np.percentile(peak_mm, 75):.2f}",
+                           pct(list(inside))))
+    if rows_p:
+        print(table(("best candidate's point", "seedlings", "to the stem base (mm, median)",
+                     "to the label's quality peak (median)", "(75th percentile)",
+                     "inside the label's clear placements"), rows_p))
     parts = np.array([offset_parts(lab) for _, lab, _ in seedlings])[shifts >= SHIFT_MM]
     if len(parts):
         along, across, opening = parts.T

@@ -43,3 +43,25 @@ def test_axis_distance_is_from_the_principal_point(bench):
         frame = CropFrame(camera, camera.cx - 64.0 + du, camera.cy - 64.0 + dv, 128.0, 128, 0.0)
         label = {"crop_frame": frame}
         assert bench.axis_distance_px(label) == pytest.approx(expected, abs=1e-9)
+
+
+def test_point_figures_measure_from_the_stem_and_the_quality_peak(bench):
+    label, _, frame = _label(0.0, 0.0, 0.0)  # the stem under the grasp point (70, 50)
+    q = np.zeros((128, 128))
+    q[50, 80] = 0.6  # the clear placement nearest the stem base: 10 px along u
+    q[50, 79:90] = np.maximum(q[50, 79:90], 0.3)
+    label["quality"] = q
+    mm_px = 1e3 * frame.metres_per_pixel()
+
+    class Cand:
+        grasp = (80.0, 50.0, 0.0, 30.0)
+
+    stem_mm, peak_mm, inside = bench.point_figures(Cand, label)
+    assert stem_mm == pytest.approx(10 * mm_px, rel=1e-3) and peak_mm == pytest.approx(0.0)
+    assert inside
+    Cand.grasp = (70.0, 50.0, 0.0, 30.0)  # at the stem base, where the grasp is not clear
+    stem_mm, peak_mm, inside = bench.point_figures(Cand, label)
+    assert stem_mm == pytest.approx(0.0, abs=1e-6) and not inside
+    assert peak_mm == pytest.approx(10 * mm_px, rel=1e-3)
+    label["quality"] = np.zeros((128, 128))  # no clear placement (or no map): no figures
+    assert bench.point_figures(Cand, label) is None
