@@ -9,14 +9,20 @@ tray camera) is planned cell by cell exactly as the diagram plans it
 (bench_system.plan_records: perception, the GraspSelector's verifier and refiner, the motion),
 without simulating the execution, which is 3-4 times faster than `transplanter simulate`. One
 row per weights: the seedlings, those planned, straight (an LRGN candidate passed the verifier
-as it was), of them first (LRGN's best candidate), refined (the geometric refiner replaced the
-candidates the verifier rejected), skipped, the grasps checked per planned seedling, and "not
-clear on the truth": planned grasps, moved into the frame the machine believes the tray in,
-that the oracle's exact blade test (sim.labels.grasp_clear) rejects on the true plants (the
-verifier checks the machine's model of them; this should be 0). "vs first": the difference
-from the first weights' row, measured on the same trays in the same run.
+as it was), of them first (LRGN's best candidate; the selector refines each rejected candidate
+before it tries the next, so nearly every straight pick is the first), refined (the geometric
+refiner's grasp replaced a candidate the verifier rejected), skipped, the grasps checked per
+planned seedling, and the planned grasps, moved into the frame the machine believes the tray in,
+tested on the true plants with the oracle's exact blade test (sim.labels.grasp_clear): "below
+the margins", closer than the pick's leaf clearance to a leaf or stem or than its wall margin
+to the wall (the verifier checks the machine's model of the plants, which may place a leaf
+a little off), and "touching", a blade's footprint on a true leaf or stem or a tip against the
+wall (what would damage a seedling; this should be 0). "vs first": the difference from the
+first weights' row, measured on the same trays in the same run.
 
-Each (weights, tray, seed, verify) result is kept in the cache file (default
+Planning the trays reproduces `simulate`'s sources of the picks to within a few of 720
+(the simulated camera's render differs a little from the renderer's). Each (weights, tray,
+seed, verify) result is kept in the cache file (default
 runs/bench_picks.json, keyed by the weights file's SHA-256), so a stopped run resumes and a
 weights file already measured is not planned again.
 """
@@ -40,9 +46,10 @@ from sim.labels import grasp_clear  # noqa: E402
 from sim.world import grow_tray  # noqa: E402
 
 COUNTS = ("seedlings", "planned", "straight", "first", "refined", "skipped", "tried",
-          "not clear")
+          "not clear", "touching")
 HEADER = ("weights", "trays", "seedlings", "planned", "straight", "first", "refined", "skipped",
-          "checked / planned", "not clear on the truth", "straight vs first", "refined vs first")
+          "checked / planned", "truth: below the margins", "truth: touching",
+          "straight vs first", "refined vs first")
 
 
 def sha256(path: Path) -> str:
@@ -67,7 +74,9 @@ def tray_counts(records, X_NB, tray_world) -> dict[str, int]:
         out["tried"] += r.tried
         out["refined" if r.refined else "straight"] += 1
         out["first"] += (not r.refined) and r.tried == 1
-        out["not clear"] += not grasp_clear(tray_world, r.row, r.col, r.grasp.moved(X_NB))
+        g = r.grasp.moved(X_NB)
+        out["not clear"] += not grasp_clear(tray_world, r.row, r.col, g)
+        out["touching"] += not grasp_clear(tray_world, r.row, r.col, g, margins=(0.0, 0.0))
     return out
 
 
@@ -85,7 +94,7 @@ def measure(weights: list[Path], tray_types: list[int], seeds: list[int], verify
         tray, image = None, None
         for w in weights:
             key = f"{keys[str(w)]}/{tray_type}/{seed}/{verify}"
-            if key not in cache:
+            if set(cache.get(key, ())) != set(COUNTS):  # new, or counted by an older script
                 scenario = scenario_of(tray_type, seed, "lrgn", verify, weights=str(w))
                 if tray is None:
                     tray = grow_tray(scenario.world, seed)
@@ -115,7 +124,7 @@ def rows(results: dict[str, dict[str, dict[str, int]]]) -> list[tuple]:
                     f"{c['straight']} ({100 * c['straight'] / n:.1f} %)",
                     f"{c['first']} ({100 * c['first'] / n:.1f} %)",
                     c["refined"], c["skipped"],
-                    f"{c['tried'] / max(c['planned'], 1):.2f}", c["not clear"],
+                    f"{c['tried'] / max(c['planned'], 1):.2f}", c["not clear"], c["touching"],
                     f"{c['straight'] - base['straight']:+d}",
                     f"{c['refined'] - base['refined']:+d}"))
     return out

@@ -134,16 +134,20 @@ def oracle_candidates(world: TrayWorld, row: int, col: int) -> list[Grasp]:
     return out
 
 
-def grasp_clear(world: TrayWorld, row: int, col: int, grasp: Grasp) -> bool:
+def grasp_clear(world: TrayWorld, row: int, col: int, grasp: Grasp,
+                margins: tuple[float, float] | None = None) -> bool:
     """Whether a tray grasp's blades miss every leaf and stem around the cell (by at least
     `pick.leaf_clearance`) and fit inside the tapered cell at the tips with
-    `pick.wall_margin`: the oracle's own exact test."""
+    `pick.wall_margin`: the oracle's own exact test. margins: (leaf clearance, wall margin) m
+    instead of the pick config's; (0, 0) asks whether the blades touch anything at all."""
     x, y, phi, w = grasp
-    return bool(shifted_grasps_clear(world, row, col, grasp, np.array([[x, y]]), 0.0)[0])
+    return bool(shifted_grasps_clear(world, row, col, grasp, np.array([[x, y]]), 0.0,
+                                     margins)[0])
 
 
 def shifted_grasps_clear(world: TrayWorld, row: int, col: int, grasp: Grasp, xy: np.ndarray,
-                         v_step: float = 1e-4) -> np.ndarray:
+                         v_step: float = 1e-4, margins: tuple[float, float] | None = None
+                         ) -> np.ndarray:
     """`grasp_clear` of the grasp moved to each tray point xy (k, 2) with the same phi and w
     -> (k,) bool (planning.placement.blades_gap, grouped in steps of `v_step` m across the
     closing direction, erring only toward "not clear"; 0: exact)."""
@@ -154,13 +158,14 @@ def shifted_grasps_clear(world: TrayWorld, row: int, col: int, grasp: Grasp, xy:
     limit = tip_half_side(world, row, col)
     x, y, phi, w = grasp
     moved = np.asarray(xy, dtype=float).reshape(-1, 2)
-    cl = cfg.pick.leaf_clearance
+    cl, wall = margins if margins is not None else (cfg.pick.leaf_clearance,
+                                                     cfg.pick.wall_margin)
     ok = blades_gap(cell_obstacles(world, row, col).triangles, grasp, cl, gripper, moved,
                     v_step) >= cl
     for inner0, inner1 in ((0.5 * w, 0.5 * w + t), (-0.5 * w - t, -0.5 * w)):
         clear = wall_clearance(moved, centre, phi, np.array([inner0]), np.array([inner1]),
                                half_v, limit)[:, 0]
-        ok &= clear >= cfg.pick.wall_margin
+        ok &= clear >= wall
     return ok
 
 

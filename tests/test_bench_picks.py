@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from planning.grasp import TrayGrasp
+from sim.labels import grasp_clear
 from sim.world import WorldConfig, grow_tray
 from transplanter.planner_system import CellRecord
 
@@ -31,18 +32,28 @@ def test_tray_counts_sorts_the_records_and_rejects_a_grasp_through_the_cotyledon
     ]
     got = bench.tray_counts(records, np.eye(4), tray)
     assert got == {"seedlings": 5, "planned": 4, "straight": 3, "first": 2, "refined": 1,
-                   "skipped": 1, "tried": 9, "not clear": 1}
+                   "skipped": 1, "tried": 9, "not clear": 1, "touching": 1}
     # The grasps are moved into the believed frame before the test: shifted 5 cm, the oracle's
     # grasp lands in the next cell's leaves or walls.
     X = np.eye(4)
     X[0, 3] = 0.05
     assert bench.tray_counts(records[:1], X, tray)["not clear"] == 1
+    # The oracle's grasp slid along its closing direction in 0.05 mm steps: the first
+    # position the oracle's test rejects lies within its margins, not on a leaf or the wall.
+    g = oracle[0]
+    step = 5e-5 * np.array([np.cos(g.phi), np.sin(g.phi)])
+    slid = next(s for k in range(1, 200)
+                if not grasp_clear(tray, *seeded[0], s := g._replace(x=g.x + k * step[0],
+                                                                      y=g.y + k * step[1])))
+    record = CellRecord(*seeded[0], empty=False, outcome="picked", grasp=slid, tried=1)
+    got = bench.tray_counts([record], np.eye(4), tray)
+    assert got["not clear"] == 1 and got["touching"] == 0
 
 
 def test_rows_give_the_difference_from_the_first_weights(benchmark_module):
     bench = benchmark_module("bench_picks")
-    one = dict(zip(bench.COUNTS, (10, 9, 6, 5, 3, 1, 12, 0), strict=True))
-    two = dict(zip(bench.COUNTS, (10, 10, 8, 7, 2, 0, 11, 0), strict=True))
+    one = dict(zip(bench.COUNTS, (10, 9, 6, 5, 3, 1, 12, 0, 0), strict=True))
+    two = dict(zip(bench.COUNTS, (10, 10, 8, 7, 2, 0, 11, 1, 0), strict=True))
     rows = bench.rows({"a.pt": {"128/0": one}, "b.pt": {"128/0": two}})
     assert rows[0][-2:] == ("+0", "+0")
     assert rows[1][-2:] == ("+2", "-1")
