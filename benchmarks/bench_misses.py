@@ -17,7 +17,8 @@ splits the shifted references' offsets into their parts along the closing direct
 the cotyledon axis; Table 2 scores both groups by the cell's distance from the camera's axis
 (where the leaves' parallax in the image is least and most). Table 3 replaces the candidate's
 point, angle or width by the label's (or the width by a constant) and scores again: how much
-each part costs. --png draws the shifted labels the network missed: the label's grasp rectangle
+each part costs; its last row puts the label's own grasp at its quality peak, the ceiling of
+the graded target (`train --target quality`). --png draws the shifted labels the network missed: the label's grasp rectangle
 green, the network's red, the stem base a blue dot, the label's region tinted.
 """
 
@@ -79,19 +80,28 @@ def hit(grasp, label: dict) -> tuple[bool, bool]:
             best_jaccard(grasp, region_truths(label)) > 0.25)
 
 
-def point_figures(cand, label: dict) -> tuple[float, float, bool] | None:
-    """(mm from the stem base, mm from the label's quality peak, inside the label's quality
-    support) of the candidate's grasp point, tray frame; None for a label without a quality
-    map (sim.labels.quality_map: the placements near the stem base from which the label's grasp
-    is collision-free, graded by their distance to it; its peak is the clear placement nearest
-    the stem base)."""
+def quality_peak(label: dict) -> np.ndarray | None:
+    """(u, v) crop px of the label's quality peak (the centre of its block of highest values:
+    sim.labels.quality_map, the clear placement nearest the stem base), None for a label
+    without a map or with no clear placement in it."""
     q = np.asarray(label.get("quality", np.zeros((0, 0))), dtype=float)
     if q.size == 0 or q.max() <= 0.0:
         return None
+    return np.argwhere(q >= q.max()).mean(axis=0)[::-1].astype(float)
+
+
+def point_figures(cand, label: dict) -> tuple[float, float, bool] | None:
+    """(mm from the stem base, mm from the label's quality peak, inside the label's quality
+    support) of the candidate's grasp point, tray frame; None for a label without a quality
+    map (`quality_peak`; the support: the placements near the stem base from which the
+    label's grasp is collision-free)."""
+    peak_uv = quality_peak(label)
+    if peak_uv is None:
+        return None
+    q = np.asarray(label["quality"], dtype=float)
     frame = label["crop_frame"]
     u, v = cand.grasp[:2]
-    top = np.argwhere(q >= q.max())  # the peak's block of equal values: its centre
-    peak = frame.to_tray(top.mean(axis=0)[::-1][None].astype(float))[0]
+    peak = frame.to_tray(peak_uv[None])[0]
     xy = frame.to_tray(np.array([[u, v]], dtype=float))[0]
     stem = 1e-3 * np.asarray(label["stem_xy_mm"], dtype=float)
     iv, iu = int(round(v)), int(round(u))
@@ -104,9 +114,14 @@ def pct(hits: list[bool]) -> str:
 
 
 def substituted(cand, label: dict, part: str, width: float) -> tuple:
-    """The candidate's grasp with the label's point, angle or width (or a constant width)."""
+    """The candidate's grasp with the label's point, angle or width (or a constant width);
+    "quality peak": the label's own angle and width at its quality peak (its point when the
+    label has no map), what a network that learnt the quality target exactly would give."""
     u, v, phi, w = cand.grasp
     gu, gv, gphi, gw = label["grasp"]
+    if part == "quality peak":
+        peak = quality_peak(label)
+        return (gu, gv, gphi, gw) if peak is None else (*peak, gphi, gw)
     return {"none": (u, v, phi, w), "point": (gu, gv, phi, w), "angle": (u, v, gphi, w),
             "width": (u, v, phi, gw), "point + width": (gu, gv, phi, gw),
             "angle + width": (u, v, gphi, gw), "constant width": (u, v, phi, width)}[part]
@@ -210,11 +225,12 @@ def main(argv=None) -> int:
     width = float(np.median([lab["grasp"][3] for _, lab, _ in seedlings]))
     rows2 = []
     for part in ("none", "point", "angle", "width", "point + width", "angle + width",
-                 "constant width"):
+                 "constant width", "quality peak"):
         hits = [hit(substituted(d.best, lab, part, width), lab) if ok else (False, False)
                 for (d, lab, _), ok in zip(seedlings, found, strict=True)]
-        name = (f"constant width {width:.0f} px (the labels' median)" if part == "constant width"
-                else f"label's {part}" if part != "none" else "as predicted")
+        name = {"constant width": f"constant width {width:.0f} px (the labels' median)",
+                "quality peak": "the label's angle and width at its quality peak (the quality "
+                "target learnt exactly)", "none": "as predicted"}.get(part, f"label's {part}")
         rows2.append((name, pct([h[0] for h in hits]), pct([h[1] for h in hits])))
     print(table(("best candidate", "reference 0.25", "region 0.25"), rows2))
     if args.png is not None:

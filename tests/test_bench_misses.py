@@ -65,3 +65,18 @@ def test_point_figures_measure_from_the_stem_and_the_quality_peak(bench):
     assert peak_mm == pytest.approx(10 * mm_px, rel=1e-3)
     label["quality"] = np.zeros((128, 128))  # no clear placement (or no map): no figures
     assert bench.point_figures(Cand, label) is None
+
+
+def test_the_quality_peak_row_puts_the_labels_grasp_at_the_peak(bench):
+    label, _, _ = _label(0.0, 0.0, 0.0)
+    q = np.zeros((128, 128))
+    q[50:52, 80:82] = 0.6  # a 2 px block: its centre (80.5, 50.5)
+    label["quality"] = q
+
+    class Cand:
+        grasp = (10.0, 10.0, 1.0, 12.0)
+
+    u, v, phi, w = bench.substituted(Cand, label, "quality peak", 40.0)
+    assert (u, v) == (80.5, 50.5) and (phi, w) == tuple(label["grasp"][2:])
+    del label["quality"]  # no map: the label's own grasp
+    assert bench.substituted(Cand, label, "quality peak", 40.0) == tuple(label["grasp"])
