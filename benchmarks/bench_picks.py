@@ -53,10 +53,14 @@ HEADER = ("weights", "trays", "seedlings", "planned", "straight", "first", "refi
 
 
 def sha256(path: Path) -> str:
+    """The SHA-256 of a weights file, or of a folder of weight shards (its files in order)."""
     h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
+    for p in sorted(path.rglob("*")) if path.is_dir() else [path]:
+        if p.is_file():
+            h.update(p.name.encode())
+            with open(p, "rb") as f:
+                for block in iter(lambda f=f: f.read(1 << 20), b""):
+                    h.update(block)
     return h.hexdigest()
 
 
@@ -86,7 +90,11 @@ def measure(weights: list[Path], tray_types: list[int], seeds: list[int], verify
     cache where it has the result (each new one is written to it at once)."""
     from sim.renderer import TrayRenderer
 
-    cache = json.loads(cache_path.read_text()) if cache_path.is_file() else {}
+    try:
+        cache = json.loads(cache_path.read_text()) if cache_path.is_file() else {}
+    except ValueError as e:
+        raise ValueError(f"--cache {cache_path}: not a cache this script wrote ({e}); give "
+                         "another --cache path") from None
     keys = {str(w): sha256(w) for w in weights}
     out: dict[str, dict[str, dict[str, int]]] = {str(w): {} for w in weights}
     jobs = [(t, s) for t in tray_types for s in seeds]
@@ -139,10 +147,13 @@ def main() -> None:
     ap.add_argument("--cache", type=Path, default=Path("runs/bench_picks.json"))
     args = ap.parse_args()
     for w in args.weights:
-        if not w.is_file():
-            ap.error(f"--weights {w}: no such file (give LRGN weights files, e.g. "
-                     "models/lrgn/weights.pt)")
-    results = measure(args.weights, args.tray_types, args.seeds, args.verify, args.cache)
+        if not w.exists():
+            ap.error(f"--weights {w}: no such file (give LRGN weights files or folders of "
+                     "weight shards, e.g. models/lrgn/weights.pt)")
+    try:
+        results = measure(args.weights, args.tray_types, args.seeds, args.verify, args.cache)
+    except ValueError as e:
+        ap.exit(2, f"bench_picks: error: {e}\n")
     command = ["python", "benchmarks/bench_picks.py", "--weights", *map(str, args.weights),
                "--tray-types", *map(str, args.tray_types), "--seeds", *map(str, args.seeds),
                "--verify", args.verify]

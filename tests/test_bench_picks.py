@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from planning.grasp import TrayGrasp
 from sim.labels import grasp_clear
@@ -58,3 +59,22 @@ def test_rows_give_the_difference_from_the_first_weights(benchmark_module):
     assert rows[0][-2:] == ("+0", "+0")
     assert rows[1][-2:] == ("+2", "-1")
     assert rows[1][3] == "10 (100.0 %)" and rows[0][8] == "1.33"
+
+
+def test_weights_are_keyed_by_content_and_a_bad_cache_is_refused(benchmark_module, tmp_path):
+    bench = benchmark_module("bench_picks")
+    a, shards = tmp_path / "a.pt", tmp_path / "shards"
+    a.write_bytes(b"one")
+    shards.mkdir()
+    (shards / "weights-00.pt").write_bytes(b"one")
+    key = bench.sha256(a)
+    assert bench.sha256(shards) != key  # a folder hashes its files' names too
+    (shards / "weights-01.pt").write_bytes(b"two")
+    before = bench.sha256(shards)
+    (shards / "weights-01.pt").write_bytes(b"three")
+    assert bench.sha256(shards) != before
+    bad = tmp_path / "cache.json"
+    bad.write_text("{not json")
+    with pytest.raises(ValueError, match="not a cache this script wrote"):
+        bench.measure([a], [128], [0], "depth", bad)
+    assert bad.read_text() == "{not json"  # left as it was
