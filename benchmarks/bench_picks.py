@@ -3,22 +3,23 @@
     .venv/bin/python benchmarks/bench_picks.py --weights models/lrgn/weights.pt [OTHER ...]
         [--tray-types 128] [--seeds 0 1 2 3 4 9] [--verify depth] [--cache FILE]
 
-Held-out accuracy scores the network's best grasp against a label; what a ship decision needs
-is what the system then does with it. Each tray (grown from its seed, photographed once by the
-tray camera) is planned cell by cell exactly as the diagram plans it
-(bench_system.plan_records: perception, the GraspSelector's verifier and refiner, the motion),
-without simulating the execution, which is 3-4 times faster than `transplanter simulate`. One
-row per weights: the seedlings, those planned, straight (an LRGN candidate passed the verifier
-as it was), of them first (LRGN's best candidate; the selector refines each rejected candidate
-before it tries the next, so nearly every straight pick is the first), refined (the geometric
-refiner's grasp replaced a candidate the verifier rejected), skipped, the grasps checked per
-planned seedling, and the planned grasps, moved into the frame the machine believes the tray in,
-tested on the true plants with the oracle's exact blade test (sim.labels.grasp_clear): "below
-the margins", closer than the pick's leaf clearance to a leaf or stem or than its wall margin
-to the wall (the verifier checks the machine's model of the plants, which may place a leaf
-a little off), and "touching", a blade's footprint on a true leaf or stem or a tip against the
-wall (what would damage a seedling; this should be 0). "vs first": the difference from the
-first weights' row, measured on the same trays in the same run.
+Held-out accuracy scores the network's best grasp against a label; what a ship decision needs is
+what the system then does with it. Each tray (grown from its seed, photographed once by the tray
+camera) is planned cell by cell exactly as the diagram plans it (bench_system.plan_records:
+perception, the GraspSelector's verifier and refiner, the motion), without simulating the
+execution, which is 3-4 times faster than `transplanter simulate`. One row per tray standard and
+weights (and a row "all" of the standards): the seedlings, those planned, straight (an LRGN
+candidate passed the verifier as it was), of them first (LRGN's best candidate; the selector
+refines each rejected candidate before it tries the next, so nearly every straight pick is the
+first), refined (the geometric refiner's grasp replaced a candidate the verifier rejected),
+skipped, the grasps checked per planned seedling, and the planned grasps, moved into the frame
+the machine believes the tray in, tested on the true plants with the oracle's exact blade test
+(sim.labels.grasp_clear): "below the margins", closer than the pick's leaf clearance to a leaf
+or stem or than its wall margin to the wall (the verifier checks the machine's model of the
+plants, which may place a leaf a little off), and "touching", a blade's footprint on a true leaf
+or stem or a tip against the wall (what would damage a seedling; this should be 0). "vs first":
+the difference from the first weights' row of its tray standard, measured on the same trays in
+the same run.
 
 Planning the trays reproduces `simulate`'s sources of the picks to within a few of 720
 (the simulated camera's render differs a little from the renderer's). Each (weights, tray,
@@ -47,8 +48,8 @@ from sim.world import grow_tray  # noqa: E402
 
 COUNTS = ("seedlings", "planned", "straight", "first", "refined", "skipped", "tried",
           "not clear", "touching")
-HEADER = ("weights", "trays", "seedlings", "planned", "straight", "first", "refined", "skipped",
-          "checked / planned", "truth: below the margins", "truth: touching",
+HEADER = ("weights", "tray", "trays", "seedlings", "planned", "straight", "first", "refined",
+          "skipped", "checked / planned", "truth: below the margins", "truth: touching",
           "straight vs first", "refined vs first")
 
 
@@ -121,20 +122,25 @@ def totals(per_tray: dict[str, dict[str, int]]) -> dict[str, int]:
 
 
 def rows(results: dict[str, dict[str, dict[str, int]]]) -> list[tuple]:
-    """One table row per weights (HEADER), the first weights the baseline."""
-    out, base = [], None
-    for w, per_tray in results.items():
-        c = totals(per_tray)
-        base = base or c
-        n = max(c["seedlings"], 1)
-        out.append((f"`{w}`", len(per_tray), c["seedlings"],
-                    f"{c['planned']} ({100 * c['planned'] / n:.1f} %)",
-                    f"{c['straight']} ({100 * c['straight'] / n:.1f} %)",
-                    f"{c['first']} ({100 * c['first'] / n:.1f} %)",
-                    c["refined"], c["skipped"],
-                    f"{c['tried'] / max(c['planned'], 1):.2f}", c["not clear"], c["touching"],
-                    f"{c['straight'] - base['straight']:+d}",
-                    f"{c['refined'] - base['refined']:+d}"))
+    """Table rows (HEADER): for each tray standard (and "all" of them, when there are
+    several) one row per weights, the first weights that group's baseline."""
+    types = list(dict.fromkeys(k.split("/")[0] for per in results.values() for k in per))
+    groups = [(t, (t,)) for t in types] + ([("all", tuple(types))] if len(types) > 1 else [])
+    out = []
+    for name, members in groups:
+        base = None
+        for w, per_tray in results.items():
+            c = totals({k: v for k, v in per_tray.items() if k.split("/")[0] in members})
+            base = base or c
+            n = max(c["seedlings"], 1)
+            out.append((f"`{w}`", name, sum(k.split("/")[0] in members for k in per_tray),
+                        c["seedlings"], f"{c['planned']} ({100 * c['planned'] / n:.1f} %)",
+                        f"{c['straight']} ({100 * c['straight'] / n:.1f} %)",
+                        f"{c['first']} ({100 * c['first'] / n:.1f} %)",
+                        c["refined"], c["skipped"],
+                        f"{c['tried'] / max(c['planned'], 1):.2f}", c["not clear"],
+                        c["touching"], f"{c['straight'] - base['straight']:+d}",
+                        f"{c['refined'] - base['refined']:+d}"))
     return out
 
 

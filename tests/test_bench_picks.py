@@ -56,9 +56,15 @@ def test_rows_give_the_difference_from_the_first_weights(benchmark_module):
     one = dict(zip(bench.COUNTS, (10, 9, 6, 5, 3, 1, 12, 0, 0), strict=True))
     two = dict(zip(bench.COUNTS, (10, 10, 8, 7, 2, 0, 11, 1, 0), strict=True))
     rows = bench.rows({"a.pt": {"128/0": one}, "b.pt": {"128/0": two}})
+    assert len(rows) == 2 and rows[0][1] == rows[1][1] == "128"
     assert rows[0][-2:] == ("+0", "+0")
     assert rows[1][-2:] == ("+2", "-1")
-    assert rows[1][3] == "10 (100.0 %)" and rows[0][8] == "1.33"
+    assert rows[1][4] == "10 (100.0 %)" and rows[0][9] == "1.33"
+    # Two standards: a row for each and one for both, each against the first weights.
+    rows = bench.rows({"a.pt": {"128/0": one, "32/0": two}, "b.pt": {"128/0": two, "32/0": two}})
+    assert [(r[1], r[2], r[3]) for r in rows] == [("128", 1, 10), ("128", 1, 10), ("32", 1, 10),
+                                                 ("32", 1, 10), ("all", 2, 20), ("all", 2, 20)]
+    assert [r[-2] for r in rows] == ["+0", "+2", "+0", "+0", "+0", "+2"]
 
 
 def test_weights_are_keyed_by_content_and_a_bad_cache_is_refused(benchmark_module, tmp_path):
