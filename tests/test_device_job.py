@@ -85,7 +85,7 @@ def test_device_script_dry_run_on_the_cpu(tmp_path):
            "DEVICE": "cpu", "WORKERS": "0", "PYTHON": sys.executable,
            "OMP_WAIT_POLICY": "PASSIVE", "SHIFTED_REPEAT": "2", "EMPTY_REPEAT": "3",
            "FOLDER_REPEAT": "2", "TARGET": "quality",
-           "REGION_WEIGHT": "50"}
+           "REGION_WEIGHT": "50", "WINDOW": "0.8"}
     run = subprocess.run(["bash", str(ROOT / "tools" / "device_train.sh")], cwd=ROOT, env=env,
                          capture_output=True, text=True, timeout=600)
     assert run.returncode == 0, run.stderr[-2000:]
@@ -98,11 +98,12 @@ def test_device_script_dry_run_on_the_cpu(tmp_path):
     recipe = json.loads((out / "train_config.json").read_text())
     assert recipe["shifted_repeat"] == 2 and recipe["folder_repeat"] == [2]
     assert recipe["empty_repeat"] == 3 and recipe["target"] == "quality"
-    assert recipe["loss"]["region"] == 50.0
+    assert recipe["loss"]["region"] == 50.0 and recipe["window"] == 0.8
     assert history[0]["images"] == 96
     ckpt = load_checkpoint(out / "weights")
     assert ckpt["input_size"] == 48 and ckpt["stored_dtype"] == "bfloat16"
     det = GraspDetector(out / "weights", precision="fp32")
+    assert det.window == 0.8
     crops = torch.randint(0, 255, (2, 64, 64, 3), dtype=torch.uint8).numpy()
     assert len(det.detect(crops)) == 2
 

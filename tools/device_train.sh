@@ -7,6 +7,7 @@
 #   FOLDER_REPEAT (train --folder-repeat: counts for the packed folders, e.g. "1 3 4 6")
 #   TARGET (train --target: region, the default, or quality)
 #   REGION_WEIGHT (train --region-weight: the loss's region weight, default the preset's)
+#   WINDOW (train --window: the centred fraction of each crop's side the network sees)
 set -euo pipefail
 : "${OUT:?OUT must name the folder the shards go to}"
 PY=${PYTHON:-python3}
@@ -21,5 +22,5 @@ command -v nvidia-smi >/dev/null && nvidia-smi --query-gpu=name,memory.total --f
   --minutes "${MINUTES:-7}" --device "${DEVICE:-cuda}" ${INIT:+--init "$INIT"} \
   ${WORKERS:+--workers "$WORKERS"} ${SHIFTED_REPEAT:+--shifted-repeat "$SHIFTED_REPEAT"} \
   ${EMPTY_REPEAT:+--empty-repeat "$EMPTY_REPEAT"} ${TARGET:+--target "$TARGET"} \
-  ${REGION_WEIGHT:+--region-weight "$REGION_WEIGHT"} \
+  ${REGION_WEIGHT:+--region-weight "$REGION_WEIGHT"} ${WINDOW:+--window "$WINDOW"} \
   ${FOLDER_REPEAT:+--folder-repeat $FOLDER_REPEAT}

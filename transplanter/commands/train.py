@@ -31,6 +31,11 @@ def register(subparsers) -> None:
                    "control network (perception/grconvnet.py)")
     p.add_argument("--batch-size", type=int, help="override the preset's batch size")
     p.add_argument("--input-size", type=int, help="override the preset's input size (px)")
+    p.add_argument("--window", type=float, metavar="F",
+                   help="the network sees the centred fraction F of each crop's side, resized "
+                   "to the input size: the cell finer at the same cost (2/3 of the 1.5-pitch "
+                   "crops is one cell pitch); the weights record it and the detector cuts "
+                   "crops to match (default 1, the whole crop)")
     p.add_argument("--imagenet", help="local torchvision MobileNetV2 ImageNet weights (.pth)")
     p.add_argument("--init", help="warm start: weights.pt of an earlier run (e.g. "
                    "models/lrgn/weights.pt) whose network this run starts from")
@@ -90,6 +95,7 @@ def run(args) -> int:
         "variant": args.variant,
         "batch_size": args.batch_size,
         "input_size": args.input_size,
+        "window": args.window,
         "imagenet": args.imagenet,
         "init": args.init,
         "lr": args.lr,

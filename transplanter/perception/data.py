@@ -197,9 +197,10 @@ class GraspDataset(Dataset):
     def __init__(self, data_dirs: str | Path | list, split: str = "train", input_size: int = 350,
                  augment: AugmentConfig | None = None, seed: int = 0,
                  angle_classes: int = encoding.ANGLE_CLASSES, cache: bool = False,
-                 target: str = "region"):
+                 target: str = "region", window: float = 1.0):
         if target not in TARGETS:
             raise ValueError(f"target must be one of {TARGETS}, got {target!r}")
+        encoding.window_px(350, window)  # a window outside (0, 1] is refused here
         dirs = [data_dirs] if isinstance(data_dirs, (str, Path)) else list(data_dirs)
         per_dir = [read_manifest(d, split) for d in dirs]
         self.samples = [s for rows in per_dir for s in rows]
@@ -226,6 +227,9 @@ class GraspDataset(Dataset):
         self.epoch = 0
         self.angle_classes = angle_classes
         self.target = target
+        self.window = float(window)
+        """The centred fraction of each crop's side that becomes the network input
+        (encoding.window_px; TrainConfig.window); labels and grasps follow it."""
         self._cache: dict[int, dict] | None = {} if cache else None
 
     def set_epoch(self, epoch: int) -> None:
@@ -269,11 +273,11 @@ class GraspDataset(Dataset):
                                for k in range(int(copies.max()))])
 
     def decoded(self, index: int) -> dict:
-        """Sample `index` at the input size S, not augmented: "image" uint8 (S, S, 3),
-        "region" bool, "angle" float32 rad (NaN outside), "width" float32 input px, "support"
-        bool (or None), "quality" float32 (None unless target "quality"), each (S, S);
-        "grasp_in" the reference grasp in input px (NaN when empty); "grasp" (4,) in crop px;
-        "empty", "edge"."""
+        """Sample `index` at the input size S (its centred window, self.window), not
+        augmented: "image" uint8 (S, S, 3), "region" bool, "angle" float32 rad (NaN outside),
+        "width" float32 input px, "support" bool (or None), "quality" float32 (None unless
+        target "quality"), each (S, S); "grasp_in" the reference grasp in input px (NaN when
+        empty); "grasp" (4,) in crop px; "empty", "edge"."""
         if self._cache is not None and index in self._cache:
             return self._cache[index]
         s = self.samples[index]
@@ -283,7 +287,7 @@ class GraspDataset(Dataset):
         if image.shape[:2] != (src, src) or label["region"].shape != (src, src):
             raise ValueError(f"{s.sample_id}: image and label maps must be square and equal size")
         size = self.input_size
-        A = encoding.resize_affine(src, size)
+        A = encoding.window_affine(src, size, self.window)
         region, angle, width = encoding.warp_labels(label["region"], label["angle"],
                                                     label["width"], A, size)
         grasp = np.asarray(label.get("grasp", [np.nan] * 4), dtype=np.float64).reshape(4)
@@ -295,7 +299,7 @@ class GraspDataset(Dataset):
                                  "on: add it with `transplanter dataset --out DIR --relabel`")
             quality = _warp_soft(label["quality"], A, size)
         out = {
-            "image": encoding.resize_image(image, size),
+            "image": encoding.window_image(image, size, self.window),
             "region": region,
             "angle": angle,
             "width": width,

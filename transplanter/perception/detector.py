@@ -28,7 +28,10 @@ flips uses (`GraspDetector.decoding` says which set it decodes with).
 
 Checkpoints (written by train.py) are dicts loaded with torch.load(weights_only=True):
 {"format": CHECKPOINT_FORMAT, "arch": "lrgn" (absent in older files) or "grconvnet",
- "config": the network config's to_dict(), "input_size": int, "empty_threshold": float,
+ "config": the network config's to_dict(), "input_size": int, "window": the centred fraction of
+ each crop's side that is resized to the input (absent: 1, the whole crop; encoding.window_px:
+ the detector cuts every crop to it and returns candidates in the whole crop's pixels),
+ "empty_threshold": float,
  "width_calibration": WidthCalibration.to_dict() (absent: none), "sigma_input_px": float (the
  smoothing the empty threshold was calibrated with; absent: LEGACY_SIGMA_CROP_PX crop px),
  "flips_decoding": {"empty_threshold", "width_calibration", "sigma_input_px", "val",
@@ -187,6 +190,19 @@ def checkpoint_view(ckpt: dict) -> str:
     return str(ckpt.get("view", "camera"))
 
 
+def checkpoint_window(ckpt: dict, path: str | Path = "checkpoint") -> float:
+    """The centred fraction of each crop's side a checkpoint's network was trained to see
+    (TrainConfig.window): 1.0, the whole crop, for checkpoints written before windows; one
+    outside (0, 1] is a one-line ValueError."""
+    window = ckpt.get("window", 1.0)
+    try:
+        encoding.window_px(350, float(window))
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"{path}: bad window {window!r} in checkpoint: must be a fraction of "
+                         "the crop's side in (0, 1]") from e
+    return float(window)
+
+
 def weights_view(path: str | Path) -> str:
     """checkpoint_view of a weights file (or shard folder)."""
     return checkpoint_view(load_checkpoint(path))
@@ -296,6 +312,7 @@ class GraspDetector:
         self.flips = flips
         self.decoding = decoding
         self.view = checkpoint_view(ckpt)
+        self.window = checkpoint_window(ckpt, weights_path)
         try:
             calibration = WidthCalibration.from_dict(consts.get("width_calibration"))
         except ValueError as e:
@@ -306,12 +323,14 @@ class GraspDetector:
     def from_model(cls, model: LRGN, input_size: int, device: str = "cpu",
                    precision: str = "auto", candidates: int = 5, nms_px: float = 10.0,
                    sigma_input_px: float = SIGMA_INPUT_PX, empty_threshold: float = 0.5,
-                   batch_size: int = 16) -> GraspDetector:
+                   batch_size: int = 16, window: float = 1.0) -> GraspDetector:
         """A detector around a model in memory (used for validation during training); the
         model is put in eval mode."""
         det = cls.__new__(cls)
         det._setup(model, input_size, device, precision, candidates, nms_px, sigma_input_px,
                    empty_threshold, batch_size)
+        encoding.window_px(input_size, window)  # a window outside (0, 1] is refused here
+        det.window = float(window)
         return det
 
     def _setup(self, model, input_size, device, precision, candidates, nms_px, sigma_input_px,
@@ -334,15 +353,21 @@ class GraspDetector:
         smoothing) it decodes with: "single" (one pass's) or "flips" (calibrated on
         flip-averaged maps: flips on, and the checkpoint has them)."""
         self.view = "camera"  # the crops it was trained on (planning.ortho.VIEWS)
+        self.window = 1.0
+        """The centred fraction of each crop's side the network sees (its checkpoint's
+        "window", encoding.window_px): the maps cover that window, candidates come back in the
+        whole crop's pixels."""
         self.width_calibration: WidthCalibration | None = None
         self.config = self.model.config
 
     @torch.no_grad()
     def predict_maps(self, crops: np.ndarray) -> dict[str, torch.Tensor]:
         """Sigmoid maps at the network input size for uint8 crops (B, H, W, 3): region
-        (B, 1, S, S), angle (B, K, S, S), width (B, 1, S, S) (width / omega)."""
+        (B, 1, S, S), angle (B, K, S, S), width (B, 1, S, S) (width / omega), each over the
+        crop's centred window (self.window)."""
         crops = self._check(crops)
-        resized = np.stack([encoding.resize_image(c, self.input_size) for c in crops])
+        resized = np.stack([encoding.window_image(c, self.input_size, self.window)
+                            for c in crops])
         x = normalise(torch.from_numpy(resized)).to(self.device)
         if not self.flips:
             return self._maps(x)
@@ -383,10 +408,11 @@ class GraspDetector:
 
     def decode(self, maps: dict[str, torch.Tensor], crop_size: int,
                sides_mm=None) -> list[Detection]:
-        """Detections from sigmoid maps at the input size (see predict_maps); sides_mm as in
-        detect."""
+        """Detections from sigmoid maps at the input size (see predict_maps) of crops of
+        crop_size px (the window's offset added back); sides_mm as in detect."""
         factors = width_factors(self.width_calibration, maps["region"].shape[0], sides_mm)
-        s = crop_size / self.input_size  # crop px per input px
+        offset, side = encoding.window_px(crop_size, self.window)
+        s = side / self.input_size  # crop px per input px
         sigma = (max(LEGACY_SIGMA_CROP_PX / s, 0.5) if self.sigma_input_px is None
                  else self.sigma_input_px)
         region = smooth(maps["region"], sigma)
@@ -410,8 +436,8 @@ class GraspDetector:
                 for kb, w in self._angle_width(angle_pair[b], maps["width"][b, 0], v, u, r // 2,
                                                self.angles_per_peak):
                     cands.append(Candidate(
-                        u=(u + 0.5) * s - 0.5,
-                        v=(v + 0.5) * s - 0.5,
+                        u=offset + (u + 0.5) * s - 0.5,
+                        v=offset + (v + 0.5) * s - 0.5,
                         phi=float(encoding.bin_angle(kb, k)),
                         w=w * s * float(factors[b]),
                         score=float(score) if score > 0 else peak,

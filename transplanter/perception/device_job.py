@@ -45,7 +45,8 @@ from transplanter.perception.train import (
 def seconds_per_epoch(cfg, pack: Path, device: str, workers: int, probe_steps: int) -> float:
     """Training time of one epoch of cfg on the pack's train split, from up to probe_steps
     timed steps (after an untimed one, when there are two or more) on a throwaway model."""
-    ds = GraspDataset(pack, "train", cfg.input_size, cfg.augment, cfg.seed, cache=workers == 0)
+    ds = GraspDataset(pack, "train", cfg.input_size, cfg.augment, cfg.seed, cache=workers == 0,
+                      window=cfg.window)
     dev = torch.device(device)
     model = make_model(cfg).to(dev).to(memory_format=torch.channels_last)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
@@ -117,6 +118,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--region-weight", type=float, default=None,
                     help="the loss's region weight (train --region-weight; default the "
                     "preset's)")
+    ap.add_argument("--window", type=float, default=1.0, metavar="F",
+                    help="the network sees the centred fraction F of each packed crop's side "
+                    "(train --window; default 1, the whole crop)")
     ap.add_argument("--folder-repeat", type=int, nargs="+", default=(), metavar="R",
                     help="one count per packed folder, in pack.json's \"sources\" order: its "
                     "crops come that many times an epoch (train --folder-repeat; default 1)")
@@ -135,6 +139,7 @@ def main(argv: list[str] | None = None) -> int:
                         args.workers, cfg_overrides={"shifted_repeat": args.shifted_repeat,
                                                      "empty_repeat": args.empty_repeat,
                                                      "target": args.target,
+                                                     "window": args.window,
                                                      "folder_repeat": tuple(args.folder_repeat)},
                         region_weight=args.region_weight)
     except ValueError as e:

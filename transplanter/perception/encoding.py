@@ -195,6 +195,29 @@ def resize_affine(src: int, dst: int) -> np.ndarray:
     return np.array([[s, 0.0, 0.5 * s - 0.5], [0.0, s, 0.5 * s - 0.5]])
 
 
+def window_px(src: int, window: float = 1.0) -> tuple[int, int]:
+    """(offset, side) in pixels of the centred square that a window fraction of a src x src
+    crop's side keeps (the network's view of the crop: TrainConfig.window)."""
+    if not 0.0 < window <= 1.0:
+        raise ValueError(f"window must be in (0, 1] (a fraction of the crop's side), got {window}")
+    side = max(1, int(round(window * src)))
+    return (src - side) // 2, side
+
+
+def window_affine(src: int, dst: int, window: float = 1.0) -> np.ndarray:
+    """The 2x3 map from a src x src crop's pixels to the dst x dst network input of its
+    centred window (window_px), as window_image cuts and resizes it."""
+    offset, side = window_px(src, window)
+    return affine_compose(np.array([[1.0, 0.0, -offset], [0.0, 1.0, -offset]]),
+                          resize_affine(side, dst))
+
+
+def window_image(image: np.ndarray, size: int, window: float = 1.0) -> np.ndarray:
+    """The centred window (window_px) of a square RGB crop, resized to the network input."""
+    offset, side = window_px(image.shape[0], window)
+    return resize_image(image[offset:offset + side, offset:offset + side], size)
+
+
 def resize_image(image: np.ndarray, size: int) -> np.ndarray:
     """Resize an RGB crop to the network input (area averaging when shrinking)."""
     if image.shape[0] == size and image.shape[1] == size:

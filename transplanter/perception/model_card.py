@@ -60,6 +60,8 @@ def _recipe(cfg: dict, data_dirs: list[Path]) -> str:
     else:
         schedule = f"lr {cfg['lr']} x{cfg['lr_gamma']} every {cfg['lr_step_epochs']} epochs"
     extras = f", warm start from `{cfg['init']}`" if cfg.get("init") else ""
+    if cfg.get("window", 1.0) < 1.0:
+        extras += f", the centred {cfg['window']:g} of each crop's side (window)"
     if cfg.get("freeze"):
         extras += f", backbone fixed up to {cfg['freeze']}"
     if cfg.get("shifted_repeat", 1) > 1:

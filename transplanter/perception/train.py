@@ -76,6 +76,9 @@ class TrainConfig:
     lr_min: float = 1e-5  # cosine schedule: the lr of the last epoch
     weight_decay: float = 0.0  # Adam L2 weight decay
     input_size: int = 350  # network input (crops are resized to input_size x input_size)
+    window: float = 1.0  # the centred fraction of each crop's side that is resized to the
+    #                      input (encoding.window_px): below 1 the network sees the cell
+    #                      finer at the same cost (2/3 of a 1.5-pitch crop: one pitch)
     precision: str = "fp32"  # "auto" (bf16 where the device runs it fast), "fp32" or "bf16"
     compile_loss: bool = False  # torch.compile the loss (a fused kernel, faster on CPU)
     compile_model: bool = False  # torch.compile the network for training steps
@@ -118,6 +121,9 @@ class TrainConfig:
             raise ValueError(f"folder_repeat must be whole numbers >= 1, one per training "
                              f"folder (a pack's folders one by one), got {self.folder_repeat!r}")
         object.__setattr__(self, "folder_repeat", tuple(self.folder_repeat))
+        if not (isinstance(self.window, (int, float)) and 0.0 < self.window <= 1.0):
+            raise ValueError(f"window must be a fraction of the crop's side in (0, 1], got "
+                             f"{self.window!r}")
         if self.freeze and self.freeze not in FREEZE_STAGES:
             raise ValueError(f"freeze must be one of {FREEZE_STAGES} (or empty), got "
                              f"{self.freeze!r}")
@@ -235,6 +241,7 @@ def weights_dict(model: nn.Module, cfg: TrainConfig, extra: dict | None = None) 
         "arch": ARCHITECTURE_GRCONVNET if isinstance(model, GRConvNet) else "lrgn",
         "config": model.config.to_dict(),
         "input_size": cfg.input_size,
+        "window": cfg.window,
         "empty_threshold": 0.5,
         "model": model.state_dict(),
         **(extra or {}),
@@ -343,7 +350,8 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
     data_dirs = [data_dir] if isinstance(data_dir, (str, Path)) else list(data_dir)
     view = dataset_view(data_dirs)
     train_set = GraspDataset(data_dirs, "train", cfg.input_size, cfg.augment, cfg.seed,
-                             model.config.angle_classes, cache=workers == 0, target=cfg.target)
+                             model.config.angle_classes, cache=workers == 0, target=cfg.target,
+                             window=cfg.window)
     if cfg.target == "quality" and not train_set.labels_have("quality"):
         raise ValueError(f"{', '.join(map(str, data_dirs))}: its labels have no 'quality' map, "
                          "which target 'quality' trains on: add it with `transplanter dataset "
@@ -396,7 +404,7 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
         last = epoch + 1 == cfg.epochs or out_of_time
         if has_val and ((epoch + 1) % cfg.val_every == 0 or last):
             detector = GraspDetector.from_model(model, cfg.input_size, device=device,
-                                                precision=precision)
+                                                precision=precision, window=cfg.window)
             detector.view = view
             val = calibrated_validation(*detect_splits(detector, val_dirs, "val", False))
             threshold = val["empty_threshold"]
