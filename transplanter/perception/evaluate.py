@@ -343,6 +343,7 @@ def evaluate(weights, data_dir, split: str | None = None, speed_repeats: int = 3
     result["width_calibration"] = (detector.width_calibration.to_dict()
                                    if detector.width_calibration is not None else None)
     result["view"] = detector.view
+    result["window"] = detector.window
     result["precision"] = detector.precision
     result["cpu"] = describe_cpu()
     result["params"] = count_parameters(detector.model)
@@ -380,6 +381,8 @@ def format_report(r: dict) -> str:
     lines = [
         f"split {r.get('split', '?')}: cells {c['cells']} (seedlings {c['seedlings']}, empty "
         f"{c['empty']}, edge {c['edge']}); {r.get('view', 'camera')}-view crops"
+        + (f", the network seeing the centred {r['window']:g} of each crop's side"
+           if r.get("window", 1.0) < 1.0 else "")
         + ("; maps averaged over 4 flips of each crop, " + (
             "decoded with the constants calibrated on them" if r.get("decoding") == "flips"
             else "decoded with the single-pass constants (`transplanter calibrate --flips` "
