@@ -149,3 +149,8 @@ def test_train_window_reaches_the_weights_and_a_bad_one_is_refused(dataset, tmp_
     state = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=True)
     assert weights["window"] == 0.75 and state["train_config"]["window"] == 0.75
     assert GraspDetector(tmp_path / "run" / "weights.pt").window == 0.75
+    capsys.readouterr()
+    assert main(["evaluate", "--data", str(dataset), "--weights", str(tmp_path / "run" /
+                 "weights.pt"), "--speed-repeats", "0"]) == 0
+    head = next(line for line in capsys.readouterr().out.splitlines() if line.startswith("split"))
+    assert "the network seeing the centred 0.75 of each crop's side" in head
