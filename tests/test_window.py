@@ -39,7 +39,7 @@ def test_window_affine_is_the_cut_and_resize_of_window_image():
     assert np.array_equal(encoding.window_image(image, 100, 1.0), image)
 
 
-@pytest.mark.parametrize("bad", [0.0, -0.5, 1.2, math.nan])
+@pytest.mark.parametrize("bad", [0.0, -0.5, 1.2, math.nan, "wide", None])
 def test_a_window_outside_zero_one_is_refused(dataset, bad):
     with pytest.raises(ValueError, match=r"window must be .*\(0, 1\]"):
         encoding.window_px(350, bad)

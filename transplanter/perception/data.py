@@ -200,7 +200,6 @@ class GraspDataset(Dataset):
                  target: str = "region", window: float = 1.0):
         if target not in TARGETS:
             raise ValueError(f"target must be one of {TARGETS}, got {target!r}")
-        encoding.window_px(350, window)  # a window outside (0, 1] is refused here
         dirs = [data_dirs] if isinstance(data_dirs, (str, Path)) else list(data_dirs)
         per_dir = [read_manifest(d, split) for d in dirs]
         self.samples = [s for rows in per_dir for s in rows]
@@ -227,7 +226,7 @@ class GraspDataset(Dataset):
         self.epoch = 0
         self.angle_classes = angle_classes
         self.target = target
-        self.window = float(window)
+        self.window = encoding.check_window(window)
         """The centred fraction of each crop's side that becomes the network input
         (encoding.window_px; TrainConfig.window); labels and grasps follow it."""
         self._cache: dict[int, dict] | None = {} if cache else None

@@ -196,11 +196,10 @@ def checkpoint_window(ckpt: dict, path: str | Path = "checkpoint") -> float:
     outside (0, 1] is a one-line ValueError."""
     window = ckpt.get("window", 1.0)
     try:
-        encoding.window_px(350, float(window))
-    except (TypeError, ValueError) as e:
+        return encoding.check_window(window)
+    except ValueError as e:
         raise ValueError(f"{path}: bad window {window!r} in checkpoint: must be a fraction of "
                          "the crop's side in (0, 1]") from e
-    return float(window)
 
 
 def weights_view(path: str | Path) -> str:
@@ -329,8 +328,7 @@ class GraspDetector:
         det = cls.__new__(cls)
         det._setup(model, input_size, device, precision, candidates, nms_px, sigma_input_px,
                    empty_threshold, batch_size)
-        encoding.window_px(input_size, window)  # a window outside (0, 1] is refused here
-        det.window = float(window)
+        det.window = encoding.check_window(window)
         return det
 
     def _setup(self, model, input_size, device, precision, candidates, nms_px, sigma_input_px,

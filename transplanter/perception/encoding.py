@@ -195,12 +195,23 @@ def resize_affine(src: int, dst: int) -> np.ndarray:
     return np.array([[s, 0.0, 0.5 * s - 0.5], [0.0, s, 0.5 * s - 0.5]])
 
 
+def check_window(window) -> float:
+    """A window (the centred fraction of a crop's side the network sees: TrainConfig.window)
+    as a float; anything but a number in (0, 1] is a one-line ValueError."""
+    try:
+        w = float(window)
+    except (TypeError, ValueError):
+        w = math.nan
+    if isinstance(window, bool) or not 0.0 < w <= 1.0:
+        raise ValueError(f"window must be in (0, 1] (a fraction of the crop's side), got "
+                         f"{window!r}")
+    return w
+
+
 def window_px(src: int, window: float = 1.0) -> tuple[int, int]:
     """(offset, side) in pixels of the centred square that a window fraction of a src x src
     crop's side keeps (the network's view of the crop: TrainConfig.window)."""
-    if not 0.0 < window <= 1.0:
-        raise ValueError(f"window must be in (0, 1] (a fraction of the crop's side), got {window}")
-    side = max(1, int(round(window * src)))
+    side = max(1, int(round(check_window(window) * src)))
     return (src - side) // 2, side
 
 

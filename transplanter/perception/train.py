@@ -47,7 +47,7 @@ from transplanter.perception.detector import (
     build_model,
     load_checkpoint,
 )
-from transplanter.perception.encoding import AugmentConfig
+from transplanter.perception.encoding import AugmentConfig, check_window
 from transplanter.perception.evaluate import calibrated_validation, detect_splits
 from transplanter.perception.grconvnet import ARCHITECTURE as ARCHITECTURE_GRCONVNET
 from transplanter.perception.grconvnet import GRConvNet, GRConvNetConfig
@@ -121,9 +121,7 @@ class TrainConfig:
             raise ValueError(f"folder_repeat must be whole numbers >= 1, one per training "
                              f"folder (a pack's folders one by one), got {self.folder_repeat!r}")
         object.__setattr__(self, "folder_repeat", tuple(self.folder_repeat))
-        if not (isinstance(self.window, (int, float)) and 0.0 < self.window <= 1.0):
-            raise ValueError(f"window must be a fraction of the crop's side in (0, 1], got "
-                             f"{self.window!r}")
+        object.__setattr__(self, "window", check_window(self.window))
         if self.freeze and self.freeze not in FREEZE_STAGES:
             raise ValueError(f"freeze must be one of {FREEZE_STAGES} (or empty), got "
                              f"{self.freeze!r}")
