@@ -43,6 +43,9 @@ NO_AUGMENT = AugmentConfig(hflip=0.0, vflip=0.0, rot90=False, rotation_deg=0.0,
                            scale=(1.0, 1.0), shift=0.0, brightness=0.0, contrast=0.0,
                            saturation=0.0)
 
+EXACT_AUGMENT = AugmentConfig(rotation_deg=0.0, scale=(1.0, 1.0), shift=0.0)
+"""The augmentations that move no pixel off the grid: flips, quarter turns, colour jitter."""
+
 RECIPE = dict(batch_size=32, lr=3e-4, schedule="cosine-batch", precision="auto",
               target="quality", freeze="s8")
 """The shipped weights' recipe (the cpu preset with these; models/lrgn/MODEL_CARD.md), less
@@ -53,6 +56,8 @@ ARMS = {
     "recipe": ("the recipe: backbone fixed up to s8, augmented, lr 3e-4", {}),
     "unfrozen": ("nothing fixed, lr 5e-4 (recipe)", dict(freeze="", lr=5e-4)),
     "noaug": ("no augmentation (unfrozen)", dict(freeze="", lr=5e-4, augment=NO_AUGMENT)),
+    "exact": ("flips, quarter turns and colour only: no rotation, zoom or shift (unfrozen)",
+              dict(freeze="", lr=5e-4, augment=EXACT_AUGMENT)),
 }
 
 

@@ -14,8 +14,10 @@ candidate's point lies for the same groups: its distance to the stem base and to
 quality peak (the clear placement nearest the stem base, sim.labels.quality_map), and how often
 it lies among the placements from which the label's grasp is collision-free; a line
 splits the shifted references' offsets into their parts along the closing direction and along
-the cotyledon axis; Table 2 scores both groups by the cell's distance from the camera's axis
-(where the leaves' parallax in the image is least and most). Table 3 replaces the candidate's
+the cotyledon axis, another counts the shifted references whose mirror image through the stem
+base is clear as well (a tie the oracle broke by its search order); Table 2 scores both groups
+by the cell's distance from the camera's axis (where the leaves' parallax in the image is least
+and most). Table 3 replaces the candidate's
 point, angle or width by the label's (or the width by a constant) and scores again: how much
 each part costs; its last row puts the label's own grasp at its quality peak, the ceiling of
 the graded target (`train --target quality`). --png draws the shifted labels the network
@@ -89,6 +91,21 @@ def quality_peak(label: dict) -> np.ndarray | None:
     if q.size == 0 or q.max() <= 0.0:
         return None
     return np.argwhere(q >= q.max()).mean(axis=0)[::-1].astype(float)
+
+
+def mirror_clear(label: dict) -> bool | None:
+    """Whether the placement mirrored through the stem base (the reference grasp point
+    reflected through it, in the crop) is among the label's clear placements (quality > 0):
+    a tie the oracle would have broken by its search order, which no network could learn; None
+    for a label without a quality map or whose mirror lies outside the crop."""
+    q = np.asarray(label.get("quality", np.zeros((0, 0))), dtype=float)
+    if q.size == 0 or "stem_xy_mm" not in label:
+        return None
+    stem = label["crop_frame"].to_crop(1e-3 * np.asarray(label["stem_xy_mm"], float)).ravel()
+    mu, mv = np.rint(2.0 * stem - np.asarray(label["grasp"][:2], float)).astype(int)
+    if not (0 <= mv < q.shape[0] and 0 <= mu < q.shape[1]):
+        return None
+    return bool(q[mv, mu] > 0.0)
 
 
 def point_figures(cand, label: dict) -> tuple[float, float, bool] | None:
@@ -203,6 +220,12 @@ def main(argv=None) -> int:
               f"the closing direction {100 * np.mean(along > across):.0f} %; opening "
               f"{np.median(opening):.1f} mm; the stem outside the fingers "
               f"{100 * np.mean(along > 0.5 * opening):.0f} %")
+    mirrors = [mirror_clear(lab) for (_, lab, _), sh in zip(seedlings, shifts, strict=True)
+               if sh >= SHIFT_MM]
+    if any(m is not None for m in mirrors):
+        print(f"shifted references whose placement mirrored through the stem base is clear too "
+              f"(a tie): {sum(m is True for m in mirrors)} of "
+              f"{sum(m is not None for m in mirrors)}")
     ratios = [d.best.grasp[3] / lab["grasp"][3]
               for (d, lab, _), ok in zip(seedlings, found, strict=True) if ok]
     if ratios:

@@ -80,3 +80,18 @@ def test_the_quality_peak_row_puts_the_labels_grasp_at_the_peak(bench):
     assert (u, v) == (80.5, 50.5) and (phi, w) == tuple(label["grasp"][2:])
     del label["quality"]  # no map: the label's own grasp
     assert bench.substituted(Cand, label, "quality peak", 40.0) == tuple(label["grasp"])
+
+
+def test_mirror_clear_reflects_the_grasp_point_through_the_stem(bench):
+    label, _, frame = _label(0.0, 0.0, 0.0)  # the stem under the grasp point (70, 50)
+    stem = frame.to_crop(1e-3 * label["stem_xy_mm"]).ravel()
+    label["grasp"] = np.array([stem[0] + 8.0, stem[1] - 3.0, 0.0, 30.0])  # shifted (8, -3) px
+    q = np.zeros((128, 128))
+    mu, mv = int(round(stem[0] - 8.0)), int(round(stem[1] + 3.0))
+    label["quality"] = q
+    assert bench.mirror_clear(label) is False
+    q[mv, mu] = 0.4  # the mirrored placement clear: a tie
+    assert bench.mirror_clear(label) is True
+    label["grasp"] = np.array([stem[0] + 200.0, stem[1], 0.0, 30.0])  # mirror outside the crop
+    assert bench.mirror_clear(label) is None
+    assert bench.mirror_clear({k: v for k, v in label.items() if k != "quality"}) is None
