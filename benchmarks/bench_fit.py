@@ -2,7 +2,7 @@
 
     .venv/bin/python benchmarks/bench_fit.py [--data data/train-128-top] [--trays 0 1]
         [--val-tray 2] [--subset data/fit-128] [--init models/lrgn/weights.pt] [--epochs 40]
-        [--out runs/fit] [--arms init recipe unfrozen noaug]
+        [--out runs/fit] [--arms init recipe unfrozen noaug exact] [--window F]
 
 The crops of --trays of a training folder (256 on 128 cells) become the training split of a
 small folder (--subset: links to the folder's images and labels, a manifest of its own), one
@@ -35,7 +35,7 @@ from results_page import provenance, table  # noqa: E402
 from planning.atomic import write_text_atomic  # noqa: E402
 from transplanter.perception.data import SHIFT_MM, shift_mm  # noqa: E402
 from transplanter.perception.detector import GraspDetector  # noqa: E402
-from transplanter.perception.encoding import AugmentConfig  # noqa: E402
+from transplanter.perception.encoding import AugmentConfig, check_window  # noqa: E402
 from transplanter.perception.evaluate import detect_split, score_detections  # noqa: E402
 from transplanter.perception.train import PRESETS, TrainConfig, train  # noqa: E402
 
@@ -61,14 +61,15 @@ ARMS = {
 }
 
 
-def arm_config(arm: str, init: str, epochs: int) -> TrainConfig | None:
-    """The arm's recipe (None: the init weights scored as they are); validated only at the
-    end, so that weights.pt is the last epoch's model."""
+def arm_config(arm: str, init: str, epochs: int, window: float = 1.0) -> TrainConfig | None:
+    """The arm's recipe (None: the init weights scored as they are), seeing `window` of each
+    crop (TrainConfig.window); validated only at the end, so that weights.pt is the last
+    epoch's model."""
     overrides = ARMS[arm][1]
     if overrides is None:
         return None
     return replace(PRESETS["cpu"], **{**RECIPE, **overrides}, init=init, epochs=epochs,
-                   val_every=epochs)
+                   val_every=epochs, window=window)
 
 
 def make_subset(data: Path, trays: list[int], val_tray: int, subset: Path) -> None:
@@ -154,6 +155,9 @@ def main(argv=None) -> int:
     ap.add_argument("--epochs", type=int, default=40, help="passes over the crops (default 40)")
     ap.add_argument("--out", type=Path, default=Path("runs/fit"), help="one run folder an arm")
     ap.add_argument("--arms", nargs="+", default=list(ARMS), help=f"of {list(ARMS)}")
+    ap.add_argument("--window", type=float, default=1.0,
+                    help="the trained arms see this centred fraction of each crop (train "
+                    "--window; default 1); give an --init trained at the same window")
     args = ap.parse_args(argv)
     unknown = [a for a in args.arms if a not in ARMS]
     if unknown:
@@ -165,6 +169,11 @@ def main(argv=None) -> int:
     if not Path(args.init).is_file():
         print(f"bench_fit: --init {args.init} is not a file", file=sys.stderr)
         return 2
+    try:
+        check_window(args.window)
+    except ValueError as e:
+        print(f"bench_fit: --{e}", file=sys.stderr)
+        return 2
     if args.epochs < 1:
         print(f"bench_fit: --epochs must be >= 1, got {args.epochs}", file=sys.stderr)
         return 2
@@ -175,7 +184,7 @@ def main(argv=None) -> int:
         return 2
     rows = []
     for arm in args.arms:
-        change, cfg = ARMS[arm][0], arm_config(arm, args.init, args.epochs)
+        change, cfg = ARMS[arm][0], arm_config(arm, args.init, args.epochs, args.window)
         region = ("-", "-")
         if cfg is None:
             weights = Path(args.init)

@@ -75,3 +75,10 @@ def test_bad_arguments_give_one_line(bench, folder, capsys):
     assert "unknown arm 'wider'" in capsys.readouterr().err
     assert bench.main(["--data", str(folder), "--init", "nowhere.pt"]) == 2
     assert "--init nowhere.pt is not a file" in capsys.readouterr().err
+
+
+def test_window_reaches_the_trained_arms_only(bench, folder, capsys):
+    assert bench.arm_config("exact", "w.pt", 40, 0.7).window == 0.7
+    assert bench.arm_config("init", "w.pt", 40, 0.7) is None
+    assert bench.main(["--data", str(folder), "--init", __file__, "--window", "0"]) == 2
+    assert "window must be in (0, 1]" in capsys.readouterr().err
