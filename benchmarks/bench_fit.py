@@ -137,8 +137,7 @@ def scores(weights: Path, subset: Path) -> dict:
             sel = [i for i, k in enumerate(keep) if k]
             r = score_detections([dets[i] for i in sel], [labels[i] for i in sel],
                                  [empties[i] for i in sel])
-            out[name] = (r["accuracy"]["0.25"], r["accuracy_region"]["0.25"],
-                         r["counts"]["seedlings"])
+            out[name] = (r["accuracy"]["0.25"], r["accuracy_region"]["0.25"])
     return out
 
 

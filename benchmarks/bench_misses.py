@@ -17,12 +17,11 @@ splits the shifted references' offsets into their parts along the closing direct
 the cotyledon axis, another counts the shifted references whose mirror image through the stem
 base is clear as well (a tie the oracle broke by its search order); Table 2 scores both groups
 by the cell's distance from the camera's axis (where the leaves' parallax in the image is least
-and most). Table 3 replaces the candidate's
-point, angle or width by the label's (or the width by a constant) and scores again: how much
-each part costs; its last row puts the label's own grasp at its quality peak, the ceiling of
-the graded target (`train --target quality`). --png draws the shifted labels the network
-missed: the label's grasp rectangle green, the network's red, the stem base a blue dot, the
-label's region tinted.
+and most). Table 3 replaces the candidate's point, angle or width by the label's (or the width
+by a constant) and scores again: how much each part costs; its last row puts the label's own
+grasp at its quality peak, the ceiling of the graded target (`train --target quality`). --png
+draws the shifted labels the network missed: the label's grasp rectangle green, the network's
+red, the stem base a blue dot, the label's region tinted.
 """
 
 from __future__ import annotations
