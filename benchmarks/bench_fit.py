@@ -58,6 +58,8 @@ ARMS = {
     "noaug": ("no augmentation (unfrozen)", dict(freeze="", lr=5e-4, augment=NO_AUGMENT)),
     "exact": ("flips, quarter turns and colour only: no rotation, zoom or shift (unfrozen)",
               dict(freeze="", lr=5e-4, augment=EXACT_AUGMENT)),
+    "exact-lr2e-3": ("four times the learning rate, 2e-3 (exact)",
+                     dict(freeze="", lr=2e-3, augment=EXACT_AUGMENT)),
 }
 
 

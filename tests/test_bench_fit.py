@@ -68,6 +68,9 @@ def test_arms_change_one_thing_each(bench):
     assert noaug.freeze == "" and noaug.lr == unfrozen.lr
     assert noaug.augment.rotation_deg == 0.0 and noaug.augment.hflip == 0.0
     assert recipe.augment.rotation_deg > 0.0
+    exact = bench.arm_config("exact", "w.pt", 40)
+    fast = bench.arm_config("exact-lr2e-3", "w.pt", 40)
+    assert fast.lr == 4 * exact.lr and fast.augment == exact.augment != recipe.augment
 
 
 def test_bad_arguments_give_one_line(bench, folder, capsys):
