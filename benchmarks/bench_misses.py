@@ -92,6 +92,11 @@ def quality_peak(label: dict) -> np.ndarray | None:
     return np.argwhere(q >= q.max()).mean(axis=0)[::-1].astype(float)
 
 
+def stem_px(label: dict) -> np.ndarray:
+    """(u, v) crop px of the label's stem base."""
+    return label["crop_frame"].to_crop(1e-3 * np.asarray(label["stem_xy_mm"], float)).ravel()
+
+
 def mirror_clear(label: dict) -> bool | None:
     """Whether the placement mirrored through the stem base (the reference grasp point
     reflected through it, in the crop) is among the label's clear placements (quality > 0):
@@ -100,8 +105,7 @@ def mirror_clear(label: dict) -> bool | None:
     q = np.asarray(label.get("quality", np.zeros((0, 0))), dtype=float)
     if q.size == 0 or "stem_xy_mm" not in label:
         return None
-    stem = label["crop_frame"].to_crop(1e-3 * np.asarray(label["stem_xy_mm"], float)).ravel()
-    mu, mv = np.rint(2.0 * stem - np.asarray(label["grasp"][:2], float)).astype(int)
+    mu, mv = np.rint(2.0 * stem_px(label) - np.asarray(label["grasp"][:2], float)).astype(int)
     if not (0 <= mv < q.shape[0] and 0 <= mu < q.shape[1]):
         return None
     return bool(q[mv, mu] > 0.0)
@@ -151,7 +155,7 @@ def draw(image: np.ndarray, label: dict, cand) -> np.ndarray:
     for grasp, colour in ((label["grasp"], (0, 200, 0)), (cand.grasp, (230, 30, 30))):
         pts = np.rint(grasp_rectangle(*grasp)).astype(np.int32)
         cv2.polylines(out, [pts], True, colour, 2, cv2.LINE_AA)
-    stem = np.rint(label["crop_frame"].to_crop(np.asarray(label["stem_xy_mm"]) / 1e3))
+    stem = np.rint(stem_px(label))
     cv2.circle(out, (int(stem.ravel()[0]), int(stem.ravel()[1])), 5, (40, 60, 255), -1)
     return out
 
