@@ -24,6 +24,9 @@ def register(subparsers) -> None:
     p.add_argument("--flips", action="store_true",
                    help="average LRGN's maps over each crop's horizontal, vertical and double "
                    "flips (test-time augmentation: 4 passes a crop, which the images/s count)")
+    p.add_argument("--one-pass", action="store_true",
+                   help="weights trained with a fine pass (`train --zoom`): decode the first "
+                   "pass alone")
     p.add_argument("--raw-width", action="store_true",
                    help="ignore the weights' width calibration (the network's own openings)")
     p.add_argument("--no-truth", action="store_true",
@@ -44,7 +47,7 @@ def run(args) -> int:
 
     result = evaluate(args.weights, args.data, args.split, args.speed_repeats,
                       progress=not args.json, precision=args.precision, flips=args.flips,
-                      width_calibration=not args.raw_width,
+                      width_calibration=not args.raw_width, zoom=not args.one_pass,
                       truth=None if args.no_truth else best_grasps_clear)
     if args.json:
         print(json.dumps(result, allow_nan=False, default=float))

@@ -36,6 +36,16 @@ def register(subparsers) -> None:
                    "to the input size: the cell finer at the same cost (2/3 of the 1.5-pitch "
                    "crops is one cell pitch); the weights record it and the detector cuts "
                    "crops to match (default 1, the whole crop)")
+    p.add_argument("--zoom", type=float, metavar="F",
+                   help="coarse to fine: half the training crops (--zoom-share) show the square "
+                   "of F of the crop's side centred near the stem base, and the detector runs "
+                   "a second pass so centred on its first grasp, F times finer (default 0: one "
+                   "pass; e.g. 0.5)")
+    p.add_argument("--zoom-share", type=float, metavar="P",
+                   help="with --zoom: the fraction of training crops seen zoomed (default 0.5)")
+    p.add_argument("--zoom-jitter-mm", type=float, metavar="MM",
+                   help="with --zoom: the zoomed windows' centres move by a Gaussian of this "
+                   "many mm from the stem base, as the first pass errs (default 1.5)")
     p.add_argument("--imagenet", help="local torchvision MobileNetV2 ImageNet weights (.pth)")
     p.add_argument("--init", help="warm start: weights.pt of an earlier run (e.g. "
                    "models/lrgn/weights.pt) whose network this run starts from")
@@ -96,6 +106,9 @@ def run(args) -> int:
         "batch_size": args.batch_size,
         "input_size": args.input_size,
         "window": args.window,
+        "zoom": args.zoom,
+        "zoom_share": args.zoom_share,
+        "zoom_jitter_mm": args.zoom_jitter_mm,
         "imagenet": args.imagenet,
         "init": args.init,
         "lr": args.lr,

@@ -197,7 +197,8 @@ class GraspDataset(Dataset):
     def __init__(self, data_dirs: str | Path | list, split: str = "train", input_size: int = 350,
                  augment: AugmentConfig | None = None, seed: int = 0,
                  angle_classes: int = encoding.ANGLE_CLASSES, cache: bool = False,
-                 target: str = "region", window: float = 1.0):
+                 target: str = "region", window: float = 1.0, zoom: float = 0.0,
+                 zoom_share: float = 0.5, zoom_jitter_mm: float = 1.5):
         if target not in TARGETS:
             raise ValueError(f"target must be one of {TARGETS}, got {target!r}")
         dirs = [data_dirs] if isinstance(data_dirs, (str, Path)) else list(data_dirs)
@@ -229,7 +230,15 @@ class GraspDataset(Dataset):
         self.window = encoding.check_window(window)
         """The centred fraction of each crop's side that becomes the network input
         (encoding.window_px; TrainConfig.window); labels and grasps follow it."""
+        self.zoom, self.zoom_share, self.zoom_jitter_mm = encoding.check_zoom(
+            zoom, zoom_share, zoom_jitter_mm)
+        """zoom > 0: a share zoom_share of the items (drawn per item and epoch) shows instead
+        the square of that fraction of the crop's side centred at the stem base (the crop's
+        centre for an empty cell), moved by a Gaussian of zoom_jitter_mm (mm, each axis), at
+        the input size: the detector's fine pass (detector.py, TrainConfig.zoom), which centres
+        that window on the coarse pass's grasp; labels and grasps follow it."""
         self._cache: dict[int, dict] | None = {} if cache else None
+        self._zoom_cache: dict[int, np.ndarray] | None = {} if cache else None
 
     def set_epoch(self, epoch: int) -> None:
         """Select the augmentation randomness of this epoch."""
@@ -324,20 +333,27 @@ class GraspDataset(Dataset):
         index = item % len(self.samples)
         d = self.decoded(index)
         size = self.input_size
-        image, region, angle, width = d["image"], d["region"], d["angle"], d["width"]
-        support, grasp_in, quality = d["support"], d["grasp_in"], d["quality"]
-        if self.augment is not None:
-            rng = np.random.default_rng([self.seed, self.epoch, item])
-            A = encoding.random_affine(rng, size, self.augment)
-            image = encoding.jitter_colour(encoding.warp_image(image, A, size), rng,
-                                           self.augment)
-            region, angle, width = encoding.warp_labels(region, angle, width, A, size)
-            if support is not None:
-                support = _warp_mask(support, A, size)
-            if quality is not None:
-                quality = _warp_soft(quality, A, size)
-            if np.isfinite(grasp_in).all():
-                grasp_in = np.asarray(encoding.transform_grasp(grasp_in, A))
+        rng = np.random.default_rng([self.seed, self.epoch, item])
+        A = (encoding.random_affine(rng, size, self.augment) if self.augment is not None
+             else None)
+        zoom_rng = np.random.default_rng([self.seed, self.epoch, item, 1])
+        if self.zoom > 0.0 and zoom_rng.random() < self.zoom_share:
+            image, region, angle, width, support, quality, grasp_in = self._zoomed(
+                index, d, A, zoom_rng)
+        else:
+            image, region, angle, width = d["image"], d["region"], d["angle"], d["width"]
+            support, grasp_in, quality = d["support"], d["grasp_in"], d["quality"]
+            if A is not None:
+                image = encoding.warp_image(image, A, size)
+                region, angle, width = encoding.warp_labels(region, angle, width, A, size)
+                if support is not None:
+                    support = _warp_mask(support, A, size)
+                if quality is not None:
+                    quality = _warp_soft(quality, A, size)
+                if np.isfinite(grasp_in).all():
+                    grasp_in = np.asarray(encoding.transform_grasp(grasp_in, A))
+        if A is not None:
+            image = encoding.jitter_colour(image, rng, self.augment)
         if quality is None:
             angle_bin = np.where(region, encoding.angle_bin(np.nan_to_num(angle),
                                                             self.angle_classes), -1)
@@ -359,6 +375,42 @@ class GraspDataset(Dataset):
             "edge": d["edge"],
             "index": index,
         }
+
+    def _zoomed(self, index: int, d: dict, A: np.ndarray | None, rng: np.random.Generator):
+        """Item `index` as the fine pass sees it (self.zoom): image and labels through the
+        window centred at the stem base (jittered), then A; the labels are read again at the
+        crop's own size, so that they are as sharp as the input."""
+        s = self.samples[index]
+        label = load_label(s.label)
+        src = label["region"].shape[0]
+        frame = label.get("crop_frame")
+        stem = np.asarray(label.get("stem_xy_mm", [np.nan, np.nan]), float)
+        if frame is not None and np.isfinite(stem).all():
+            centre = frame.to_crop(1e-3 * stem[None])[0]
+        else:
+            centre = np.full(2, 0.5 * (src - 1))
+        px_per_mm = 1e-3 / frame.metres_per_pixel() if frame is not None else 0.0
+        centre = centre + rng.normal(0.0, self.zoom_jitter_mm * px_per_mm, size=2)
+        size = self.input_size
+        M = encoding.zoom_affine(src, size, self.zoom, centre)
+        if A is not None:
+            M = encoding.affine_compose(M, A)
+        cached = None if self._zoom_cache is None else self._zoom_cache.get(index)
+        if cached is None:
+            cached = encoding.resize_image(load_image(s.image),
+                                           encoding.zoom_source(src, size, self.zoom))
+            if self._zoom_cache is not None:
+                self._zoom_cache[index] = cached
+        image = encoding.zoom_image(cached, size, self.zoom, centre, A, src=src)
+        region, angle, width = encoding.warp_labels(label["region"], label["angle"],
+                                                    label["width"], M, size)
+        support = label.get("support")
+        support = None if support is None else _warp_mask(support, M, size)
+        quality = None if d["quality"] is None else _warp_soft(label["quality"], M, size)
+        grasp = d["grasp"]
+        grasp_in = (np.asarray(encoding.transform_grasp(grasp, M)) if np.isfinite(grasp).all()
+                    else np.full(4, np.nan))
+        return image, region, angle, width, support, quality, grasp_in
 
     def labels_have(self, key: str) -> bool:
         """Whether the labels carry `key`, e.g. the `support` mask or the `quality` map

@@ -18,6 +18,14 @@ each opening by it at the crop's side (`crop_side_mm` of its CropFrame), interpo
 the calibrated sides and constant beyond them. Crops passed without their sides keep the raw
 openings.
 
+Coarse to fine (weights trained with `train --zoom F`, checkpoint "zoom": F): the whole crop
+gives the empty call and a first grasp; a second pass then sees the square of F of the crop's
+side centred at that grasp (encoding.zoom_affine), F times finer, and its candidates come first,
+followed by the first pass's others that lie outside the suppression window of every one of
+them. Why: at 128 px a 128-cell crop's 1/8 feature map is 3.3 mm a cell, and most misses are
+the grasp point placed 1-6 mm off (models/lrgn/MODEL_CARD.md); the fine pass reads the same
+seedling at twice the resolution for one more forward pass of a crop.
+
 With `flips=True` (test-time augmentation, a decoding choice) the maps are the mean of the
 network's maps of the crop and of its horizontal, vertical and double flips, each flipped back;
 the angle classes move with the flip (phi -> pi - phi, -phi, phi + pi: `flip_classes`). Four
@@ -34,6 +42,7 @@ Checkpoints (written by train.py) are dicts loaded with torch.load(weights_only=
  "empty_threshold": float,
  "width_calibration": WidthCalibration.to_dict() (absent: none), "sigma_input_px": float (the
  smoothing the empty threshold was calibrated with; absent: LEGACY_SIGMA_CROP_PX crop px),
+ "zoom": the fine pass's window fraction (absent or 0: one pass),
  "flips_decoding": {"empty_threshold", "width_calibration", "sigma_input_px", "val",
  "calibrated_on"} (the same constants calibrated on the flip-averaged maps; absent: a detector
  with flips decodes with the single-pass ones), "model": state_dict,
@@ -202,6 +211,16 @@ def checkpoint_window(ckpt: dict, path: str | Path = "checkpoint") -> float:
                          "the crop's side in (0, 1]") from e
 
 
+def checkpoint_zoom(ckpt: dict, path: str | Path = "checkpoint") -> float:
+    """The fine pass's window fraction of a checkpoint (TrainConfig.zoom): 0, one pass, for
+    checkpoints without one; a bad value is a one-line ValueError."""
+    try:
+        return encoding.check_zoom(ckpt.get("zoom", 0.0), 0.5, 0.0)[0]
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"{path}: bad zoom {ckpt.get('zoom')!r} in checkpoint: must be 0 or "
+                         "a fraction of the crop's side in (0, 1)") from e
+
+
 def weights_view(path: str | Path) -> str:
     """checkpoint_view of a weights file (or shard folder)."""
     return checkpoint_view(load_checkpoint(path))
@@ -285,14 +304,15 @@ class GraspDetector:
     checkpoint's "flips_decoding" constants where it has them; input_size: resize
     crops to this many px instead of the size the weights were trained at (the network is fully
     convolutional; for experiments); width_calibration: False ignores the weights' width
-    calibration (raw openings, e.g. to calibrate or to compare).
+    calibration (raw openings, e.g. to calibrate or to compare); zoom: False decodes weights
+    trained with a fine pass (checkpoint "zoom") in one pass.
     """
 
     def __init__(self, weights_path: str | Path, device: str = "cpu", precision: str = "auto",
                  candidates: int = 5, nms_px: float = 10.0, sigma_input_px: float | None = None,
                  empty_threshold: float | None = None, batch_size: int = 16,
                  angles_per_peak: int = 1, flips: bool = False, input_size: int | None = None,
-                 width_calibration: bool = True):
+                 width_calibration: bool = True, zoom: bool = True):
         if candidates < 1 or angles_per_peak < 1:
             raise ValueError(f"candidates and angles_per_peak must be >= 1, got {candidates} "
                              f"and {angles_per_peak}")
@@ -312,6 +332,7 @@ class GraspDetector:
         self.decoding = decoding
         self.view = checkpoint_view(ckpt)
         self.window = checkpoint_window(ckpt, weights_path)
+        self.zoom = checkpoint_zoom(ckpt, weights_path) if zoom else 0.0
         try:
             calibration = WidthCalibration.from_dict(consts.get("width_calibration"))
         except ValueError as e:
@@ -322,13 +343,15 @@ class GraspDetector:
     def from_model(cls, model: LRGN, input_size: int, device: str = "cpu",
                    precision: str = "auto", candidates: int = 5, nms_px: float = 10.0,
                    sigma_input_px: float = SIGMA_INPUT_PX, empty_threshold: float = 0.5,
-                   batch_size: int = 16, window: float = 1.0) -> GraspDetector:
+                   batch_size: int = 16, window: float = 1.0,
+                   zoom: float = 0.0) -> GraspDetector:
         """A detector around a model in memory (used for validation during training); the
         model is put in eval mode."""
         det = cls.__new__(cls)
         det._setup(model, input_size, device, precision, candidates, nms_px, sigma_input_px,
                    empty_threshold, batch_size)
         det.window = encoding.check_window(window)
+        det.zoom = encoding.check_zoom(zoom, 0.5, 0.0)[0]
         return det
 
     def _setup(self, model, input_size, device, precision, candidates, nms_px, sigma_input_px,
@@ -355,17 +378,24 @@ class GraspDetector:
         """The centred fraction of each crop's side the network sees (its checkpoint's
         "window", encoding.window_px): the maps cover that window, candidates come back in the
         whole crop's pixels."""
+        self.zoom = 0.0
+        """The fine pass's fraction of the crop's side (module docstring); 0: one pass."""
         self.width_calibration: WidthCalibration | None = None
         self.config = self.model.config
 
     @torch.no_grad()
-    def predict_maps(self, crops: np.ndarray) -> dict[str, torch.Tensor]:
+    def predict_maps(self, crops: np.ndarray, centres=None) -> dict[str, torch.Tensor]:
         """Sigmoid maps at the network input size for uint8 crops (B, H, W, 3): region
         (B, 1, S, S), angle (B, K, S, S), width (B, 1, S, S) (width / omega), each over the
-        crop's centred window (self.window)."""
+        crop's centred window (self.window), or with centres (B, 2) crop px over the fine
+        pass's window centred at each (self.zoom: `fine_affines`)."""
         crops = self._check(crops)
-        resized = np.stack([encoding.window_image(c, self.input_size, self.window)
-                            for c in crops])
+        if centres is None:
+            resized = np.stack([encoding.window_image(c, self.input_size, self.window)
+                                for c in crops])
+        else:
+            resized = np.stack([encoding.zoom_image(c, self.input_size, self.zoom, centre)
+                                for c, centre in zip(crops, centres, strict=True)])
         x = normalise(torch.from_numpy(resized)).to(self.device)
         if not self.flips:
             return self._maps(x)
@@ -396,7 +426,35 @@ class GraspDetector:
         (`crop_side_mm` of its frame), for the width calibration (None: raw openings)."""
         crops = self._check(crops)
         maps = self.predict_maps(crops)
-        return self.decode(maps, crops.shape[1], sides_mm)
+        coarse = self.decode(maps, crops.shape[1], sides_mm)
+        return self._fine(crops, coarse, sides_mm) if self.zoom > 0.0 else coarse
+
+    def fine_affines(self, crop_size: int, centres) -> np.ndarray:
+        """(B, 2, 3) the fine pass's maps from crop px to input px, its windows centred at
+        centres (B, 2) crop px (encoding.zoom_affine)."""
+        return np.stack([encoding.zoom_affine(crop_size, self.input_size, self.zoom, c)
+                         for c in np.asarray(centres, float).reshape(-1, 2)])
+
+    def _fine(self, crops: np.ndarray, coarse: list[Detection], sides_mm) -> list[Detection]:
+        """The fine pass (module docstring) over the crops the coarse pass found a seedling in:
+        its candidates first, then the coarse ones outside their suppression windows."""
+        idx = [i for i, d in enumerate(coarse) if not d.empty and d.best is not None]
+        if not idx:
+            return coarse
+        centres = np.array([[coarse[i].best.u, coarse[i].best.v] for i in idx])
+        maps = self.predict_maps(crops[idx], centres)
+        sides = None if sides_mm is None else np.asarray(sides_mm, float).reshape(-1)[idx]
+        fine = self.decode(maps, crops.shape[1], sides, self.fine_affines(crops.shape[1],
+                                                                          centres))
+        out = list(coarse)
+        for i, d in zip(idx, fine, strict=True):
+            far = [c for c in coarse[i].candidates
+                   if all(max(abs(c.u - f.u), abs(c.v - f.v)) > self.nms_px
+                          for f in d.candidates)]
+            keep = self.candidates * self.angles_per_peak
+            out[i] = Detection((d.candidates + tuple(far))[:keep], coarse[i].empty_score,
+                               coarse[i].empty)
+        return out
 
     def detect_cells(self, crops) -> list[Detection]:
         """detect of cell crops that carry their frames (sim.crops: `.image`, `.frame`), each
@@ -405,12 +463,17 @@ class GraspDetector:
                            [crop_side_mm(c.frame) for c in crops])
 
     def decode(self, maps: dict[str, torch.Tensor], crop_size: int,
-               sides_mm=None) -> list[Detection]:
+               sides_mm=None, affines=None) -> list[Detection]:
         """Detections from sigmoid maps at the input size (see predict_maps) of crops of
-        crop_size px (the window's offset added back); sides_mm as in detect."""
-        factors = width_factors(self.width_calibration, maps["region"].shape[0], sides_mm)
-        offset, side = encoding.window_px(crop_size, self.window)
-        s = side / self.input_size  # crop px per input px
+        crop_size px (the window's offset added back); sides_mm as in detect; affines
+        (B, 2, 3): each crop's map from crop px to input px (None: the centred window's,
+        encoding.window_affine), all of one scale."""
+        n = maps["region"].shape[0]
+        factors = width_factors(self.width_calibration, n, sides_mm)
+        if affines is None:
+            affines = np.repeat(encoding.window_affine(crop_size, self.input_size,
+                                                       self.window)[None], n, axis=0)
+        s = 1.0 / float(affines[0, 0, 0])  # crop px per input px
         sigma = (max(LEGACY_SIGMA_CROP_PX / s, 0.5) if self.sigma_input_px is None
                  else self.sigma_input_px)
         region = smooth(maps["region"], sigma)
@@ -434,8 +497,8 @@ class GraspDetector:
                 for kb, w in self._angle_width(angle_pair[b], maps["width"][b, 0], v, u, r // 2,
                                                self.angles_per_peak):
                     cands.append(Candidate(
-                        u=offset + (u + 0.5) * s - 0.5,
-                        v=offset + (v + 0.5) * s - 0.5,
+                        u=(u - float(affines[b, 0, 2])) * s,
+                        v=(v - float(affines[b, 1, 2])) * s,
                         phi=float(encoding.bin_angle(kb, k)),
                         w=w * s * float(factors[b]),
                         score=float(score) if score > 0 else peak,

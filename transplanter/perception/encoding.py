@@ -223,6 +223,59 @@ def window_affine(src: int, dst: int, window: float = 1.0) -> np.ndarray:
                           resize_affine(side, dst))
 
 
+def check_zoom(zoom, share=0.5, jitter_mm=0.0) -> tuple[float, float, float]:
+    """(zoom, share, jitter_mm) of the fine pass (data.GraspDataset, TrainConfig.zoom) as
+    floats: zoom 0 (off) or a window fraction in (0, 1), share in (0, 1], jitter >= 0 mm;
+    anything else is a one-line ValueError."""
+    try:
+        zoom, share, jitter = float(zoom), float(share), float(jitter_mm)
+    except (TypeError, ValueError):
+        raise ValueError(f"zoom, its share and its jitter must be numbers, got {zoom!r}, "
+                         f"{share!r}, {jitter_mm!r}") from None
+    if zoom != 0.0 and not 0.0 < zoom < 1.0:
+        raise ValueError(f"zoom must be 0 (off) or a fraction of the crop's side in (0, 1), "
+                         f"got {zoom!r}")
+    if not 0.0 < share <= 1.0:
+        raise ValueError(f"zoom share must be in (0, 1] (a fraction of the items), got {share!r}")
+    if not (math.isfinite(jitter) and jitter >= 0.0):
+        raise ValueError(f"zoom jitter must be >= 0 mm, got {jitter_mm!r}")
+    return zoom, share, jitter
+
+
+def zoom_source(src: int, dst: int, window: float) -> int:
+    """The side (px) a src x src crop is first resized to (resize_image) when a window of it
+    centred anywhere (`zoom_affine`) becomes a dst x dst input: dst over the window."""
+    return max(dst, int(round(dst * src / window_px(src, window)[1])))
+
+
+def zoom_affine(src: int, dst: int, window: float, centre) -> np.ndarray:
+    """The 2x3 map from a src x src crop's pixels to the dst x dst input of the square of
+    window_px's side centred at `centre` (u, v) crop px: the crop resized to zoom_source px,
+    then shifted so that the centre lands in the input's middle (the coarse-to-fine pass of
+    detector.py, and its training items in data.py)."""
+    hi = zoom_source(src, dst, window)
+    s = hi / src
+    cu, cv = (np.asarray(centre, dtype=float) + 0.5) * s - 0.5
+    half = 0.5 * (dst - 1)
+    return affine_compose(resize_affine(src, hi),
+                          np.array([[1.0, 0.0, half - cu], [0.0, 1.0, half - cv]]))
+
+
+def zoom_image(image: np.ndarray, size: int, window: float, centre,
+               affine: np.ndarray | None = None, src: int | None = None) -> np.ndarray:
+    """The window of a square RGB crop centred at `centre` (zoom_affine) as a size x size
+    input: the crop resized once (area averaging, as resize_image), then shifted, and
+    `affine` (a 2x3 map of the input, e.g. an augmentation) applied after; edges replicated.
+    src: the crop's side when `image` is already the resized crop (zoom_source px)."""
+    src = image.shape[0] if src is None else src
+    hi = zoom_source(src, size, window)
+    to_hi = np.vstack([resize_affine(src, hi), [0.0, 0.0, 1.0]])
+    shift = affine_compose(np.linalg.inv(to_hi)[:2], zoom_affine(src, size, window, centre))
+    if affine is not None:
+        shift = affine_compose(shift, affine)
+    return warp_image(resize_image(image, hi), shift, size)
+
+
 def window_image(image: np.ndarray, size: int, window: float = 1.0) -> np.ndarray:
     """The centred window (window_px) of a square RGB crop, resized to the network input."""
     offset, side = window_px(image.shape[0], window)

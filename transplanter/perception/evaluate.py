@@ -326,15 +326,17 @@ def images_per_second(detector: GraspDetector, batch: int, repeats: int = 3,
 
 def evaluate(weights, data_dir, split: str | None = None, speed_repeats: int = 3,
              progress: bool = True, precision: str = "auto", flips: bool = False,
-             width_calibration: bool = True, truth: TruthCheck | None = None) -> dict:
+             width_calibration: bool = True, truth: TruthCheck | None = None,
+             zoom: bool = True) -> dict:
     """Every figure of `transplanter evaluate` as one JSON-ready dict. split None scores the
     validation split when the folder has one, else every cell (a held-out set); the split
     scored is in result["split"]; width_calibration False: the raw openings; truth: the
-    ground-truth check of the best grasps (evaluate_split)."""
+    ground-truth check of the best grasps (evaluate_split); zoom False: weights with a fine
+    pass decoded in one (GraspDetector)."""
     if split is None:
         split = "val" if read_manifest(data_dir, "val") else "all"
     detector = GraspDetector(weights, precision=precision, flips=flips,
-                             width_calibration=width_calibration)
+                             width_calibration=width_calibration, zoom=zoom)
     result = evaluate_split(detector, data_dir, split, progress=progress, truth=truth)
     result["split"] = split
     result["flips"] = flips
@@ -344,6 +346,7 @@ def evaluate(weights, data_dir, split: str | None = None, speed_repeats: int = 3
                                    if detector.width_calibration is not None else None)
     result["view"] = detector.view
     result["window"] = detector.window
+    result["zoom"] = detector.zoom
     result["precision"] = detector.precision
     result["cpu"] = describe_cpu()
     result["params"] = count_parameters(detector.model)
@@ -383,6 +386,8 @@ def format_report(r: dict) -> str:
         f"{c['empty']}, edge {c['edge']}); {r.get('view', 'camera')}-view crops"
         + (f", the network seeing the centred {r['window']:g} of each crop's side"
            if r.get("window", 1.0) < 1.0 else "")
+        + (f", then a second pass over the {r['zoom']:g} of each crop's side centred at the "
+           f"first grasp" if r.get("zoom") else "")
         + ("; maps averaged over 4 flips of each crop, " + (
             "decoded with the constants calibrated on them" if r.get("decoding") == "flips"
             else "decoded with the single-pass constants (`transplanter calibrate --flips` "

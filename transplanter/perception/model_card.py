@@ -62,6 +62,10 @@ def _recipe(cfg: dict, data_dirs: list[Path]) -> str:
     extras = f", warm start from `{cfg['init']}`" if cfg.get("init") else ""
     if cfg.get("window", 1.0) < 1.0:
         extras += f", the centred {cfg['window']:g} of each crop's side (window)"
+    if cfg.get("zoom", 0.0):
+        extras += (f", coarse to fine (zoom {cfg['zoom']:g}: {cfg.get('zoom_share', 0.5):g} of "
+                   f"the crops seen as the square of that fraction of their side centred at the "
+                   f"stem base, moved by {cfg.get('zoom_jitter_mm', 1.5):g} mm)")
     if cfg.get("freeze"):
         extras += f", backbone fixed up to {cfg['freeze']}"
     if cfg.get("shifted_repeat", 1) > 1:

@@ -47,7 +47,7 @@ from transplanter.perception.detector import (
     build_model,
     load_checkpoint,
 )
-from transplanter.perception.encoding import AugmentConfig, check_window
+from transplanter.perception.encoding import AugmentConfig, check_window, check_zoom
 from transplanter.perception.evaluate import calibrated_validation, detect_splits
 from transplanter.perception.grconvnet import ARCHITECTURE as ARCHITECTURE_GRCONVNET
 from transplanter.perception.grconvnet import GRConvNet, GRConvNetConfig
@@ -79,6 +79,12 @@ class TrainConfig:
     window: float = 1.0  # the centred fraction of each crop's side that is resized to the
     #                      input (encoding.window_px): below 1 the network sees the cell
     #                      finer at the same cost (2/3 of a 1.5-pitch crop: one pitch)
+    zoom: float = 0.0  # coarse to fine (encoding.zoom_affine): > 0, a share zoom_share of the
+    #                    training items shows the square of this fraction of the crop's side
+    #                    centred at the stem base (moved by zoom_jitter_mm), and the detector
+    #                    adds a pass so centred on its first grasp (detector.py); 0: one pass
+    zoom_share: float = 0.5
+    zoom_jitter_mm: float = 1.5
     precision: str = "fp32"  # "auto" (bf16 where the device runs it fast), "fp32" or "bf16"
     compile_loss: bool = False  # torch.compile the loss (a fused kernel, faster on CPU)
     compile_model: bool = False  # torch.compile the network for training steps
@@ -122,6 +128,12 @@ class TrainConfig:
                              f"folder (a pack's folders one by one), got {self.folder_repeat!r}")
         object.__setattr__(self, "folder_repeat", tuple(self.folder_repeat))
         object.__setattr__(self, "window", check_window(self.window))
+        zoom = check_zoom(self.zoom, self.zoom_share, self.zoom_jitter_mm)
+        for name, value in zip(("zoom", "zoom_share", "zoom_jitter_mm"), zoom, strict=True):
+            object.__setattr__(self, name, value)
+        if self.zoom and self.window < 1.0:
+            raise ValueError("zoom and window exclude each other: the fine pass's window is "
+                             "centred on the first grasp, the first pass sees the whole crop")
         if self.freeze and self.freeze not in FREEZE_STAGES:
             raise ValueError(f"freeze must be one of {FREEZE_STAGES} (or empty), got "
                              f"{self.freeze!r}")
@@ -240,6 +252,7 @@ def weights_dict(model: nn.Module, cfg: TrainConfig, extra: dict | None = None) 
         "config": model.config.to_dict(),
         "input_size": cfg.input_size,
         "window": cfg.window,
+        "zoom": cfg.zoom,
         "empty_threshold": 0.5,
         "model": model.state_dict(),
         **(extra or {}),
@@ -349,7 +362,8 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
     view = dataset_view(data_dirs)
     train_set = GraspDataset(data_dirs, "train", cfg.input_size, cfg.augment, cfg.seed,
                              model.config.angle_classes, cache=workers == 0, target=cfg.target,
-                             window=cfg.window)
+                             window=cfg.window, zoom=cfg.zoom, zoom_share=cfg.zoom_share,
+                             zoom_jitter_mm=cfg.zoom_jitter_mm)
     if cfg.target == "quality" and not train_set.labels_have("quality"):
         raise ValueError(f"{', '.join(map(str, data_dirs))}: its labels have no 'quality' map, "
                          "which target 'quality' trains on: add it with `transplanter dataset "
@@ -402,7 +416,8 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
         last = epoch + 1 == cfg.epochs or out_of_time
         if has_val and ((epoch + 1) % cfg.val_every == 0 or last):
             detector = GraspDetector.from_model(model, cfg.input_size, device=device,
-                                                precision=precision, window=cfg.window)
+                                                precision=precision, window=cfg.window,
+                                                zoom=cfg.zoom)
             detector.view = view
             val = calibrated_validation(*detect_splits(detector, val_dirs, "val", False))
             threshold = val["empty_threshold"]
