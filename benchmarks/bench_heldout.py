@@ -2,7 +2,7 @@
 
     .venv/bin/python benchmarks/bench_heldout.py --weights models/lrgn/weights.pt [OTHER ...]
         --data data/test-128-r40 data/test-72-r40 data/test-50-r40 data/test-32-r40 [--flips]
-        [--flips-only] [--raw-width] [--sigma-input-px S]
+        [--flips-only] [--raw-width] [--sigma-input-px S] [--one-pass]
 
 One row per weights and folder: the tray type, seedlings, accuracy at Jaccard 0.25 and 0.40
 against the label's reference grasp and against any grasp of its region (the paper's
@@ -17,9 +17,11 @@ file is scored a second time with its maps averaged over each crop's four flips
 (GraspDetector flips; the rows marked "flips", or "flips, single-pass constants" for weights
 that carry no constants calibrated on flips: `transplanter calibrate --flips`), with
 --flips-only with flip averaging only; with --raw-width once more without the
-weights' width calibration (the rows marked "raw width"). Each weights file is scored on the
-folders of the view it was trained on (camera or top-view crops: `transplanter dataset
---view`), so one run compares weights of both views on the same trays.
+weights' width calibration (the rows marked "raw width"); with --one-pass, weights trained
+with a fine pass (`train --zoom`) once more decoded in their first pass alone ("one pass").
+Each weights file is scored on the folders of the view it was trained on (camera or top-view
+crops: `transplanter dataset --view`), so one run compares weights of both views on the same
+trays.
 """
 
 from __future__ import annotations
@@ -36,7 +38,8 @@ from results_page import provenance, table, write_section  # noqa: E402
 
 from sim.truth import best_grasps_clear  # noqa: E402
 from transplanter.perception.data import dataset_view  # noqa: E402
-from transplanter.perception.detector import GraspDetector  # noqa: E402
+from transplanter.perception.detector import GraspDetector, checkpoint_zoom  # noqa: E402
+from transplanter.perception.detector import load_checkpoint as detector_checkpoint  # noqa: E402
 from transplanter.perception.evaluate import evaluate_split  # noqa: E402
 
 HEADER = ("weights", "tray", "seedlings", "ref 0.25", "ref 0.40", "region 0.25", "region 0.40",
@@ -94,6 +97,9 @@ def main(argv=None) -> int:
     ap.add_argument("--raw-width", action="store_true",
                     help="also score each weights file without its width calibration (the "
                     "network's own openings; rows marked \"raw width\")")
+    ap.add_argument("--one-pass", action="store_true",
+                    help="also score weights trained with a fine pass (train --zoom) in their "
+                    "first pass alone (rows marked \"one pass\")")
     ap.add_argument("--sigma-input-px", type=float,
                     help="smooth the region map by this sigma (network input px) instead of the "
                     "weights' (GraspDetector sigma_input_px; 0.73 is what the detector used "
@@ -106,18 +112,23 @@ def main(argv=None) -> int:
     rows = []
     for w in args.weights:
         passes = (True,) if args.flips_only else (False, True) if args.flips else (False,)
-        for flips, raw in [(f, r) for f in passes
-                           for r in ((False, True) if args.raw_width else (False,))]:
+        for flips, raw, one in [(f, r, o) for f in passes
+                                for r in ((False, True) if args.raw_width else (False,))
+                                for o in ((False, True) if args.one_pass else (False,))]:
             try:
                 detector = GraspDetector(w, flips=flips, input_size=args.input_size,
                                          width_calibration=not raw,
-                                         sigma_input_px=args.sigma_input_px)
+                                         sigma_input_px=args.sigma_input_px, zoom=not one)
             except ValueError as e:
                 print(f"bench_heldout: {e}", file=sys.stderr)
                 return 2
+            if one and not checkpoint_zoom(detector_checkpoint(w)):
+                continue  # one pass already: no second row
             name = w + ((" (flips)" if detector.decoding == "flips" else
                          " (flips, single-pass constants)") if flips else "") + (
                 " (raw width)" if raw else "")
+            if one:
+                name += " (one pass)"
             if args.input_size is not None:
                 name += f" (input {args.input_size} px)"
             if args.sigma_input_px is not None:
