@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import torch
 from test_perception import TINY, monkeypatch_module, tiny_variant, write_dataset  # noqa: F401
+from test_window import _peaked_maps
 
 from planning.label_file import read_label
 from transplanter.perception import encoding
@@ -123,14 +124,6 @@ def test_zoom_share_and_jitter_pick_items_reproducibly(dataset):
     moved = [not torch.equal(a[i]["image"], still[i % n]["image"])
              for i, z in zip(items, zoomed, strict=True) if z]
     assert np.mean(moved) > 0.9
-
-
-def _peaked_maps(size: int, u: int, v: int, k: int = 120, bin_: int = 10, width: float = 0.1):
-    region = torch.zeros(1, 1, size, size)
-    region[0, 0, v, u] = 1.0
-    angle = torch.zeros(1, k, size, size)
-    angle[0, bin_, v, u] = 1.0
-    return {"region": region, "angle": angle, "width": torch.full((1, 1, size, size), width)}
 
 
 def _model():
