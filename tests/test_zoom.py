@@ -35,6 +35,8 @@ def test_zoom_affine_centres_the_window_and_halves_the_pixel():
     v, u = np.unravel_index(np.argmax(out[..., 0]), out.shape[:2])
     assert abs(u - 15.5) <= 1 and abs(v - 15.5) <= 1
     assert out[..., 0].max() > 200 and out[0, 0, 0] == 0  # resized, then a subpixel shift
+    with pytest.raises(ValueError, match="zoom window's centre must be two finite"):
+        encoding.zoom_image(image, 32, 0.5, (np.nan, 3.0))
 
 
 @pytest.mark.parametrize("bad", [(1.0, 0.5, 1.0), (-0.2, 0.5, 1.0), (0.5, 0.0, 1.0),
@@ -87,7 +89,8 @@ def test_zoomed_items_follow_the_window_at_the_stem_base(dataset):
     for i, s in enumerate(zoomed.samples):
         item = zoomed[i]
         label = read_label(s.label)
-        centre = label["crop_frame"].to_crop(1e-3 * np.asarray(label["stem_xy_mm"])[None])[0]
+        centre = (np.full(2, 0.5 * 63) if s.empty  # an empty cell: the crop's centre
+                  else label["crop_frame"].to_crop(1e-3 * np.asarray(label["stem_xy_mm"])[None])[0])
         A = encoding.zoom_affine(64, 32, 0.5, centre)
         expect = encoding.zoom_image(load_image(s.image), 32, 0.5, centre)
         assert np.array_equal(item["image"].numpy(), expect)

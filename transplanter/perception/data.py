@@ -336,8 +336,9 @@ class GraspDataset(Dataset):
         rng = np.random.default_rng([self.seed, self.epoch, item])
         A = (encoding.random_affine(rng, size, self.augment) if self.augment is not None
              else None)
-        zoom_rng = np.random.default_rng([self.seed, self.epoch, item, 1])
-        if self.zoom > 0.0 and zoom_rng.random() < self.zoom_share:
+        zoom_rng = (np.random.default_rng([self.seed, self.epoch, item, 1]) if self.zoom > 0.0
+                    else None)
+        if zoom_rng is not None and zoom_rng.random() < self.zoom_share:
             image, region, angle, width, support, quality, grasp_in = self._zoomed(
                 index, d, A, zoom_rng)
         else:
@@ -345,13 +346,8 @@ class GraspDataset(Dataset):
             support, grasp_in, quality = d["support"], d["grasp_in"], d["quality"]
             if A is not None:
                 image = encoding.warp_image(image, A, size)
-                region, angle, width = encoding.warp_labels(region, angle, width, A, size)
-                if support is not None:
-                    support = _warp_mask(support, A, size)
-                if quality is not None:
-                    quality = _warp_soft(quality, A, size)
-                if np.isfinite(grasp_in).all():
-                    grasp_in = np.asarray(encoding.transform_grasp(grasp_in, A))
+                region, angle, width, support, quality, grasp_in = _warp_targets(
+                    region, angle, width, support, quality, grasp_in, A, size)
         if A is not None:
             image = encoding.jitter_colour(image, rng, self.augment)
         if quality is None:
@@ -402,15 +398,10 @@ class GraspDataset(Dataset):
             if self._zoom_cache is not None:
                 self._zoom_cache[index] = cached
         image = encoding.zoom_image(cached, size, self.zoom, centre, A, src=src)
-        region, angle, width = encoding.warp_labels(label["region"], label["angle"],
-                                                    label["width"], M, size)
-        support = label.get("support")
-        support = None if support is None else _warp_mask(support, M, size)
-        quality = None if d["quality"] is None else _warp_soft(label["quality"], M, size)
-        grasp = d["grasp"]
-        grasp_in = (np.asarray(encoding.transform_grasp(grasp, M)) if np.isfinite(grasp).all()
-                    else np.full(4, np.nan))
-        return image, region, angle, width, support, quality, grasp_in
+        return image, *_warp_targets(label["region"], label["angle"], label["width"],
+                                     label.get("support"),
+                                     None if d["quality"] is None else label["quality"],
+                                     d["grasp"], M, size)
 
     def labels_have(self, key: str) -> bool:
         """Whether the labels carry `key`, e.g. the `support` mask or the `quality` map
@@ -430,6 +421,17 @@ class GraspDataset(Dataset):
         bins[support] = int(encoding.angle_bin(phi, self.angle_classes))
         widths[support] = w / encoding.WIDTH_SCALE
         return bins, widths
+
+
+def _warp_targets(region, angle, width, support, quality, grasp, M: np.ndarray, size: int):
+    """An item's label maps (support and quality may be None) and its reference grasp
+    (4,) (NaN when empty) through the 2x3 map M onto a size x size grid."""
+    region, angle, width = encoding.warp_labels(region, angle, width, M, size)
+    support = None if support is None else _warp_mask(support, M, size)
+    quality = None if quality is None else _warp_soft(quality, M, size)
+    grasp = (np.asarray(encoding.transform_grasp(grasp, M)) if np.isfinite(grasp).all()
+             else np.full(4, np.nan))
+    return region, angle, width, support, quality, grasp
 
 
 def _warp_soft(values: np.ndarray, A: np.ndarray, size: int) -> np.ndarray:

@@ -248,17 +248,27 @@ def zoom_source(src: int, dst: int, window: float) -> int:
     return max(dst, int(round(dst * src / window_px(src, window)[1])))
 
 
+def _zoom_shift(src: int, dst: int, window: float, centre) -> tuple[int, np.ndarray]:
+    """(zoom_source side hi, the 2x3 shift from the crop resized to hi px to the dst x dst
+    input that puts `centre` (u, v) crop px in the input's middle); a centre that is not two
+    finite numbers is a one-line ValueError (cv2 would crash on it)."""
+    if np.shape(centre) != (2,) or not np.isfinite(np.asarray(centre, dtype=float)).all():
+        raise ValueError(f"a zoom window's centre must be two finite crop px (u, v), got "
+                         f"{centre!r}")
+    hi = zoom_source(src, dst, window)
+    s = hi / src
+    cu, cv = (np.asarray(centre, dtype=float) + 0.5) * s - 0.5
+    half = 0.5 * (dst - 1)
+    return hi, np.array([[1.0, 0.0, half - cu], [0.0, 1.0, half - cv]])
+
+
 def zoom_affine(src: int, dst: int, window: float, centre) -> np.ndarray:
     """The 2x3 map from a src x src crop's pixels to the dst x dst input of the square of
     window_px's side centred at `centre` (u, v) crop px: the crop resized to zoom_source px,
     then shifted so that the centre lands in the input's middle (the coarse-to-fine pass of
     detector.py, and its training items in data.py)."""
-    hi = zoom_source(src, dst, window)
-    s = hi / src
-    cu, cv = (np.asarray(centre, dtype=float) + 0.5) * s - 0.5
-    half = 0.5 * (dst - 1)
-    return affine_compose(resize_affine(src, hi),
-                          np.array([[1.0, 0.0, half - cu], [0.0, 1.0, half - cv]]))
+    hi, shift = _zoom_shift(src, dst, window, centre)
+    return affine_compose(resize_affine(src, hi), shift)
 
 
 def zoom_image(image: np.ndarray, size: int, window: float, centre,
@@ -267,10 +277,7 @@ def zoom_image(image: np.ndarray, size: int, window: float, centre,
     input: the crop resized once (area averaging, as resize_image), then shifted, and
     `affine` (a 2x3 map of the input, e.g. an augmentation) applied after; edges replicated.
     src: the crop's side when `image` is already the resized crop (zoom_source px)."""
-    src = image.shape[0] if src is None else src
-    hi = zoom_source(src, size, window)
-    to_hi = np.vstack([resize_affine(src, hi), [0.0, 0.0, 1.0]])
-    shift = affine_compose(np.linalg.inv(to_hi)[:2], zoom_affine(src, size, window, centre))
+    hi, shift = _zoom_shift(image.shape[0] if src is None else src, size, window, centre)
     if affine is not None:
         shift = affine_compose(shift, affine)
     return warp_image(resize_image(image, hi), shift, size)
