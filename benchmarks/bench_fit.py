@@ -60,6 +60,13 @@ ARMS = {
               dict(freeze="", lr=5e-4, augment=EXACT_AUGMENT)),
     "exact-lr2e-3": ("four times the learning rate, 2e-3 (exact)",
                      dict(freeze="", lr=2e-3, augment=EXACT_AUGMENT)),
+    "softmax": ("+ the region map's pixel-softmax cross-entropy, weight 1 (recipe)",
+                dict(loss=replace(PRESETS["cpu"].loss, region_softmax=1.0))),
+    "region-led": ("angle and width terms 1000 times lighter: the shared layers follow the "
+                   "region map (recipe)",
+                   dict(loss=replace(PRESETS["cpu"].loss, angle=0.01, width=0.005))),
+    "peak": ("the graded target scaled to 1 at each crop's highest pixel (data.TARGETS; recipe)",
+             dict(target="peak")),
 }
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+from dataclasses import replace
 
 import pytest
 
@@ -71,6 +72,15 @@ def test_arms_change_one_thing_each(bench):
     exact = bench.arm_config("exact", "w.pt", 40)
     fast = bench.arm_config("exact-lr2e-3", "w.pt", 40)
     assert fast.lr == 4 * exact.lr and fast.augment == exact.augment != recipe.augment
+    softmax = bench.arm_config("softmax", "w.pt", 40)
+    assert softmax.loss.region_softmax == 1.0 and recipe.loss.region_softmax == 0.0
+    assert replace(softmax, loss=recipe.loss) == recipe
+    led = bench.arm_config("region-led", "w.pt", 40)
+    assert (led.loss.angle, led.loss.width) == (recipe.loss.angle / 1000,
+                                                recipe.loss.width / 1000)
+    assert replace(led, loss=recipe.loss) == recipe
+    peak = bench.arm_config("peak", "w.pt", 40)
+    assert peak.target == "peak" and replace(peak, target=recipe.target) == recipe
 
 
 def test_bad_arguments_give_one_line(bench, folder, capsys):

@@ -346,6 +346,33 @@ def test_quality_target_is_graded_and_carries_the_reference_grasp(dataset):
         GraspDataset(dataset, "train", 48, target="disc")
 
 
+def test_peak_target_is_the_graded_map_scaled_to_one_in_each_crop(tmp_path):
+    root = write_dataset(tmp_path / "d")
+    for f in (root / "labels").glob("*.npz"):  # every grasp moved off its stem base: low maps
+        label = dict(np.load(f))
+        label["quality"] = (label["quality"].astype(np.float32) * 0.2).astype(np.float16)
+        np.savez(f, **label)
+    aug = encoding.AugmentConfig()
+    graded = GraspDataset(root, "train", 48, aug, seed=3, target="quality")
+    peak = GraspDataset(root, "train", 48, aug, seed=3, target="peak")
+    supervised = {"quality": 0, "peak": 0}
+    for i in range(len(graded)):
+        a, b = graded[i], peak[i]
+        assert torch.equal(a["image"], b["image"])
+        if a["empty"]:
+            assert (b["region"] == 0).all() and (b["angle_bin"] == -1).all()
+            continue
+        assert 0.0 < float(a["region"].max()) <= 0.2 + 1e-3
+        assert float(b["region"].max()) == pytest.approx(1.0)
+        assert torch.allclose(b["region"], a["region"] / a["region"].max())
+        # The angle and width are taught wherever the scaled map clears the floor: the graded
+        # map's pixels and more.
+        assert bool(((a["angle_bin"] >= 0) <= (b["angle_bin"] >= 0)).all())
+        supervised["quality"] += int((a["angle_bin"] >= 0).sum())
+        supervised["peak"] += int((b["angle_bin"] >= 0).sum())
+    assert supervised["peak"] > supervised["quality"] > 0
+
+
 def test_quality_target_refuses_labels_without_it(tmp_path):
     old = write_dataset(tmp_path / "old", with_quality=False)
     ds = GraspDataset(old, "train", 48, target="quality")
@@ -376,7 +403,7 @@ def test_loss_matches_dense_bce():
     assert torch.allclose(terms["loss"], expected)
 
 
-@pytest.mark.parametrize("target", ["region", "quality"])
+@pytest.mark.parametrize("target", ["region", "quality", "peak"])
 def test_a_few_steps_drive_the_loss_down(dataset, target):
     torch.manual_seed(0)
     ds = GraspDataset(dataset, "train", 48, target=target)
@@ -446,12 +473,20 @@ def test_region_weight_reaches_the_recipe_and_a_bad_one_is_refused(dataset, tmp_
     err = capsys.readouterr().err.strip()
     assert rc == 2 and len(err.splitlines()) == 1 and "loss weight region must be > 0" in err
     assert not (tmp_path / "bad").exists()
+    rc = main(["train", "--data", str(dataset), "--out", str(tmp_path / "bad"),
+               "--region-softmax", "-1", "--no-progress"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1 and "region_softmax must be >= 0" in err
+    assert not (tmp_path / "bad").exists()
     rc = main(["train", "--data", str(dataset), "--out", str(tmp_path / "run"), "--epochs", "1",
                "--batch-size", "4", "--input-size", "48", "--region-weight", "50",
-               "--no-progress"])
+               "--region-softmax", "0.5", "--no-progress"])
     assert rc == 0
     ckpt = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=True)
     assert ckpt["train_config"]["loss"]["region"] == 50.0
+    assert ckpt["train_config"]["loss"]["region_softmax"] == 0.5
+    history = json.loads((tmp_path / "run" / "history.json").read_text())
+    assert history[-1]["train_region_softmax"] > 0.0  # logged beside the other terms
 
 
 @pytest.mark.parametrize("repeat", [1, 2])

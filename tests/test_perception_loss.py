@@ -151,3 +151,31 @@ def test_the_region_weight_scales_the_region_term_alone():
         assert torch.equal(fifty[k], one[k])
         with pytest.raises(ValueError, match=f"loss weight {k} must be > 0"):
             LossWeights(**{k: 0.0})
+
+
+def test_region_softmax_is_the_cross_entropy_of_the_pixel_softmax():
+    outputs, region, angle_bin, width = _batch()
+    plain = grasp_loss(outputs, region, angle_bin, width, LossWeights(mask="region"))
+    w = LossWeights(mask="region", region_softmax=2.0)
+    soft = grasp_loss(outputs, region, angle_bin, width, w)
+    # By hand: only the first crop has target mass (4 pixels of 1 -> 1/4 each); the second
+    # (empty) crop is left out of the mean.
+    logp = torch.log_softmax(outputs["region"][0, 0].flatten(), 0).reshape(8, 8)
+    by_hand = -logp[3:5, 3:5].mean()
+    assert torch.allclose(soft["region_softmax"], by_hand, atol=1e-6)
+    assert torch.allclose(soft["loss"] - plain["loss"], 2.0 * by_hand, atol=1e-5)
+    assert "region_softmax" not in plain and torch.equal(soft["region"], plain["region"])
+    # A uniform map costs log(pixels); one that ranks a wrong pixel first costs more than one
+    # that ranks the target's first, whatever the absolute level (the BCE's business).
+    flat = {**outputs, "region": torch.zeros(2, 1, 8, 8)}
+    uniform = grasp_loss(flat, region, angle_bin, width, w)["region_softmax"]
+    assert torch.allclose(uniform, torch.log(torch.tensor(64.0)))
+    right, wrong = flat["region"].clone(), flat["region"].clone()
+    right[0, 0, 3:5, 3:5] += 4.0
+    wrong[0, 0, 0:2, 0:2] += 4.0
+    cost = {name: grasp_loss({**outputs, "region": m - 7.0}, region, angle_bin, width,
+                             w)["region_softmax"] for name, m in (("right", right),
+                                                                  ("wrong", wrong))}
+    assert cost["right"] < uniform < cost["wrong"]
+    with pytest.raises(ValueError, match="region_softmax"):
+        LossWeights(region_softmax=-0.1)

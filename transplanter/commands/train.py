@@ -67,10 +67,16 @@ def register(subparsers) -> None:
                    "1, against 10 for the angle and 5 for the width): the region head's "
                    "map sets the grasp point, and at 1 its gradient on the shared layers is "
                    "about 1 %% of the angle term's")
-    p.add_argument("--target", choices=("region", "quality"),
+    p.add_argument("--region-softmax", type=float,
+                   help="add this weight x the cross-entropy of the region map softmaxed over "
+                   "each crop's pixels against its target (perception/loss.py; default 0): "
+                   "trains the ranking of pixels the grasp point is read from")
+    p.add_argument("--target", choices=("region", "quality", "peak"),
                    help="what the region head learns: region, the label's binary grasp region "
-                   "(default), or quality, its graded map (the clear placements near the stem "
-                   "base; older datasets need `transplanter dataset --out DIR --relabel`)")
+                   "(default), quality, its graded map (the clear placements near the stem "
+                   "base; older datasets need `transplanter dataset --out DIR --relabel`), or "
+                   "peak, that map scaled to 1 at its highest pixel in each crop "
+                   "(perception/data.py)")
     # perception.train.FREEZE_STAGES, not imported here: torch loads only when a command runs
     # (a test in tests/test_perception.py holds the two equal).
     p.add_argument("--freeze", choices=("s2", "s4", "s8", "s16"),
@@ -131,7 +137,8 @@ def run(args) -> int:
             raise UsageError(f"--folder-repeat gives {len(args.folder_repeat)} counts for "
                              f"{len(folders)} dataset folders ({', '.join(folders)}): give one "
                              "per folder, in their order (a pack's packed folders one by one)")
-    loss = {"region_positive": args.region_positive, "region": args.region_weight}
+    loss = {"region_positive": args.region_positive, "region": args.region_weight,
+            "region_softmax": args.region_softmax}
     loss = {k: v for k, v in loss.items() if v is not None}
     if args.resume:
         overrides.update(loss)

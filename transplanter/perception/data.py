@@ -39,10 +39,18 @@ from transplanter.perception import encoding
 from transplanter.perception.encoding import AugmentConfig
 
 SPLITS = ("train", "val", "all")
-TARGETS = ("region", "quality")
+TARGETS = ("region", "quality", "peak")
 """What the region head is trained toward: "region", the label's binary grasp region (AFFGA-Net);
 "quality", the label's graded `quality` map (sim.labels.quality_map, GG-CNN style), with the
-angle and width targets (the reference grasp's) wherever it exceeds QUALITY_FLOOR."""
+angle and width targets (the reference grasp's) wherever it exceeds QUALITY_FLOOR; "peak", the
+same map divided by its highest value in the (augmented) crop, so that it is 1 at the clear
+placement nearest the stem base. Why "peak": the graded map falls with the distance from the
+stem base, so where a leaf moves the grasp off it (4 in 10 seedlings) the map's peak is low
+(exp(-d^2 / 2 sigma^2): 0.25 at 5 mm), and the BCE pulls on those crops, the ones the network
+misses, a fraction of what it pulls on a grasp at the stem base; the highest pixel, which the
+detector reads, is the same in both."""
+QUALITY_TARGETS = ("quality", "peak")
+"""The targets made from the label's `quality` map."""
 QUALITY_FLOOR = 0.05
 EDGE_PX = 15.0
 """A seedling whose stem lies within this many crop pixels of the cell wall counts as 'edge'
@@ -284,7 +292,7 @@ class GraspDataset(Dataset):
         """Sample `index` at the input size S (its centred window, self.window), not
         augmented: "image" uint8 (S, S, 3), "region" bool, "angle" float32 rad (NaN outside),
         "width" float32 input px, "support" bool (or None), "quality" float32 (None unless
-        target "quality"), each (S, S); "grasp_in" the reference grasp in input px (NaN when
+        a QUALITY_TARGETS target), each (S, S); "grasp_in" the reference grasp in input px (NaN when
         empty); "grasp" (4,) in crop px; "empty", "edge"."""
         if self._cache is not None and index in self._cache:
             return self._cache[index]
@@ -301,10 +309,11 @@ class GraspDataset(Dataset):
         grasp = np.asarray(label.get("grasp", [np.nan] * 4), dtype=np.float64).reshape(4)
         support = label.get("support")
         quality = None
-        if self.target == "quality":
+        if self.target in QUALITY_TARGETS:
             if "quality" not in label:
-                raise ValueError(f"{s.label}: no 'quality' map, which target 'quality' trains "
-                                 "on: add it with `transplanter dataset --out DIR --relabel`")
+                raise ValueError(f"{s.label}: no 'quality' map, which target "
+                                 f"{self.target!r} trains on: add it with `transplanter "
+                                 "dataset --out DIR --relabel`")
             quality = _warp_soft(label["quality"], A, size)
         out = {
             "image": encoding.window_image(image, size, self.window),
@@ -356,6 +365,8 @@ class GraspDataset(Dataset):
             width = np.where(region, width / encoding.WIDTH_SCALE, 0.0)
             target = region.astype(np.float32)
         else:  # the graded map, with the reference grasp wherever it is above the floor
+            if self.target == "peak" and quality.max() > 0.0:
+                quality = quality / quality.max()
             angle_bin, width = self._support(quality > QUALITY_FLOOR, grasp_in, size)
             target = quality
         support_bin, support_width = self._support(support, grasp_in, size)

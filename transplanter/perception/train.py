@@ -39,7 +39,13 @@ from torch import nn
 from tqdm import tqdm
 
 from planning.atomic import atomic_path, write_text_atomic
-from transplanter.perception.data import TARGETS, GraspDataset, dataset_view, read_manifest
+from transplanter.perception.data import (
+    QUALITY_TARGETS,
+    TARGETS,
+    GraspDataset,
+    dataset_view,
+    read_manifest,
+)
 from transplanter.perception.detector import (
     CHECKPOINT_FORMAT,
     SIGMA_INPUT_PX,
@@ -92,7 +98,8 @@ class TrainConfig:
     val_every: int = 5  # validate with the rectangle metric every this many epochs (and last)
     seed: int = 0  # seeds weights, sample order, augmentation and dropout
     imagenet: str = ""  # optional local torchvision MobileNetV2 ImageNet weights file
-    target: str = "region"  # region head's target: "region" (binary) or "quality" (data.TARGETS)
+    target: str = "region"  # region head's target: "region" (binary), "quality" or "peak"
+    # (graded; data.TARGETS)
     freeze: str = ""  # warm starts: backbone blocks up to this stage ("s2", "s4", "s8", "s16")
     #                   stay fixed, batch norm statistics included (MobileNetV2Features.freeze)
     shifted_repeat: int = 1  # each training crop whose reference grasp the oracle moved off the
@@ -364,10 +371,10 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
                              model.config.angle_classes, cache=workers == 0, target=cfg.target,
                              window=cfg.window, zoom=cfg.zoom, zoom_share=cfg.zoom_share,
                              zoom_jitter_mm=cfg.zoom_jitter_mm)
-    if cfg.target == "quality" and not train_set.labels_have("quality"):
+    if cfg.target in QUALITY_TARGETS and not train_set.labels_have("quality"):
         raise ValueError(f"{', '.join(map(str, data_dirs))}: its labels have no 'quality' map, "
-                         "which target 'quality' trains on: add it with `transplanter dataset "
-                         "--out DIR --relabel`")
+                         f"which target {cfg.target!r} trains on: add it with `transplanter "
+                         "dataset --out DIR --relabel`")
     if cfg.loss.mask == "support" and not train_set.labels_have("support"):
         raise ValueError(f"{', '.join(map(str, data_dirs))}: its labels have no 'support' "
                          "mask, which the loss mask "
@@ -397,6 +404,8 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
         train_set.set_epoch(epoch)
         order = epoch_items(pool, cfg.seed, epoch)
         sums = {"loss": 0.0, "region": 0.0, "angle": 0.0, "width": 0.0}
+        if cfg.loss.region_softmax > 0.0:
+            sums["region_softmax"] = 0.0
         t0 = time.perf_counter()
         for step, batch in enumerate(batches(train_set, order, steps, cfg.batch_size, workers)):
             lr = lr_at(cfg, epoch, step, steps)  # the history keeps the epoch's last
