@@ -9,7 +9,9 @@ direction, or along the cotyledon axis) when the fingers there would touch a lea
 not fit the cell; the label's reference grasp then lies a few millimetres from the stem. Table 1
 scores the best candidate (Jaccard 0.25, both protocols of perception/evaluate.py, and "clear":
 collision-free on the ground truth, sim.truth) on the seedlings whose reference grasp lies
-within SHIFT_MM of the stem base and on the others; the next table says where the best
+within SHIFT_MM of the stem base and on the others, and a line scores the first of the
+network's candidates the ground truth accepts (how far choosing among them by clearance, as
+a verifier does, moves the two protocols); the next table says where the best
 candidate's point lies for the same groups: its distance to the stem base and to the label's
 quality peak (the clear placement nearest the stem base, sim.labels.quality_map), and how often
 it lies among the placements from which the label's grasp is collision-free; a line
@@ -40,7 +42,7 @@ from results_page import table  # noqa: E402
 from planning.atomic import write_bytes_atomic  # noqa: E402
 from planning.rectangle import grasp_rectangle  # noqa: E402
 from sim.dataset import crop_grid, png_bytes  # noqa: E402
-from sim.truth import best_grasps_clear  # noqa: E402
+from sim.truth import DatasetTruth, best_grasps_clear  # noqa: E402
 from transplanter.perception.data import (  # noqa: E402
     SHIFT_MM,
     load_image,
@@ -130,6 +132,29 @@ def point_figures(cand, label: dict) -> tuple[float, float, bool] | None:
     return 1e3 * float(np.hypot(*(xy - stem))), 1e3 * float(np.hypot(*(xy - peak))), inside
 
 
+def first_clear(seedlings, clear) -> list:
+    """Each seedling's first candidate (of its Detection, best first) that clear(sample, label,
+    grasp in crop px) accepts, None where none is or the cell is called empty: what a verifier
+    on the ground truth would pick from the network's list."""
+    out = []
+    for det, label, sample in seedlings:
+        cands = () if det.empty else det.candidates
+        out.append(next((c for c in cands if clear(sample, label, c.grasp)), None))
+    return out
+
+
+def truth_check(data_dir):
+    """clear(sample, label, grasp) of first_clear on the ground truth of a dataset folder
+    (sim.truth.DatasetTruth; ValueError when its trays cannot be grown again)."""
+    truth = DatasetTruth(data_dir)
+
+    def clear(sample, label, grasp) -> bool:
+        return truth.clear(sample.tray, sample.row, sample.col,
+                           label["crop_frame"].grasp_to_tray(*(float(g) for g in grasp)),
+                           label["stem_xy_mm"])
+    return clear
+
+
 def pct(hits: list[bool]) -> str:
     return f"{100 * np.mean(hits):.1f} %" if hits else "n/a"
 
@@ -201,6 +226,17 @@ def main(argv=None) -> int:
           f"{len(seedlings) - sum(found)} called empty):")
     print(table(("seedlings", "count", "median shift (mm)", "reference 0.25", "region 0.25",
                  "clear"), rows1))
+    if checked:
+        picks = first_clear(seedlings, truth_check(args.data))
+        some = [i for i, c in enumerate(picks) if c is not None]
+        got = [hit(picks[i].grasp, seedlings[i][1]) for i in some]
+        most = max(len(d.candidates) for d, _, _ in seedlings)
+        print(f"on the {len(some)} seedlings one of whose {most} "
+              f"candidates (at most) the truth accepts, the first such (what a verifier on the "
+              f"ground truth picks) scores reference {pct([g[0] for g in got])}, region "
+              f"{pct([g[1] for g in got])}; their best candidate "
+              f"{pct([scored[i][0] for i in some])}, {pct([scored[i][1] for i in some])}; "
+              f"no candidate is clear for {len(picks) - len(some)}")
     points = [point_figures(d.best, lab) if ok else None
               for (d, lab, _), ok in zip(seedlings, found, strict=True)]
     rows_p = []

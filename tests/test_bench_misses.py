@@ -95,3 +95,24 @@ def test_mirror_clear_reflects_the_grasp_point_through_the_stem(bench):
     label["grasp"] = np.array([stem[0] + 200.0, stem[1], 0.0, 30.0])  # mirror outside the crop
     assert bench.mirror_clear(label) is None
     assert bench.mirror_clear({k: v for k, v in label.items() if k != "quality"}) is None
+
+
+def test_first_clear_takes_the_first_accepted_candidate_in_the_network_order(bench):
+    from transplanter.perception.detector import Candidate, Detection
+
+    def det(us, empty=False):
+        return Detection(tuple(Candidate(u=u, v=0.0, phi=0.0, w=10.0, score=1.0) for u in us),
+                         0.1, empty)
+
+    seedlings = [(det([1.0, 2.0, 3.0]), {}, "a"), (det([1.0, 5.0]), {}, "b"),
+                 (det([2.0], empty=True), {}, "c"), (det([]), {}, "d")]
+    seen = []
+
+    def clear(sample, label, grasp):  # accepts even u; records what it was asked
+        seen.append((sample, grasp[0]))
+        return grasp[0] % 2 == 0
+
+    picks = bench.first_clear(seedlings, clear)
+    assert [None if p is None else p.u for p in picks] == [2.0, None, None, None]
+    # Stops at the first accepted candidate; never asks about a cell called empty.
+    assert seen == [("a", 1.0), ("a", 2.0), ("b", 1.0), ("b", 5.0)]
