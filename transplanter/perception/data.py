@@ -292,8 +292,8 @@ class GraspDataset(Dataset):
         """Sample `index` at the input size S (its centred window, self.window), not
         augmented: "image" uint8 (S, S, 3), "region" bool, "angle" float32 rad (NaN outside),
         "width" float32 input px, "support" bool (or None), "quality" float32 (None unless
-        a QUALITY_TARGETS target), each (S, S); "grasp_in" the reference grasp in input px (NaN when
-        empty); "grasp" (4,) in crop px; "empty", "edge"."""
+        a QUALITY_TARGETS target), each (S, S); "grasp_in" the reference grasp in input px
+        (NaN when empty); "grasp" (4,) in crop px; "empty", "edge"."""
         if self._cache is not None and index in self._cache:
             return self._cache[index]
         s = self.samples[index]

@@ -25,10 +25,10 @@ seedling crop's region logits, softmaxed over its pixels, and its region target 
 grasp point as the map's highest pixel, a ranking of pixels, which the per-pixel BCE trains
 only weakly: its gradient is spread over 16,384 background pixels, and a larger weight does
 nothing under Adam, which rescales each parameter's step (the region head sees no other term;
-MODEL_CARD.md, "Four short arms"). The softmax's gradient, softmax - target, is nonzero only
-where the map puts its mass or the target has it: at a stem base the map ranks first and the
-target leaves out (a leaf over the fingers) and at the clear placement the oracle moved the
-grasp to. The BCE stays, for the empty call's absolute level.
+models/lrgn/MODEL_CARD.md, "four short arms"). The softmax's gradient, softmax - target, is
+nonzero only where the map puts its mass or the target has it: at a stem base the map ranks
+first but the target leaves out (a leaf over the fingers), and at the clear placement the
+oracle moved the grasp to. The BCE stays, for the empty call's absolute level.
 The logits may be bfloat16 (autocast); the loss is computed in float32. With masks "region"
 and "support" the angle logits may come at the heads' own resolution (LRGN dense_angle=False):
 they are then upsampled only at the labelled pixels (`upsampled_at`, the same bilinear
