@@ -143,18 +143,6 @@ def first_clear(seedlings, clear) -> list:
     return out
 
 
-def truth_check(data_dir):
-    """clear(sample, label, grasp) of first_clear on the ground truth of a dataset folder
-    (sim.truth.DatasetTruth; ValueError when its trays cannot be grown again)."""
-    truth = DatasetTruth(data_dir)
-
-    def clear(sample, label, grasp) -> bool:
-        return truth.clear(sample.tray, sample.row, sample.col,
-                           label["crop_frame"].grasp_to_tray(*(float(g) for g in grasp)),
-                           label["stem_xy_mm"])
-    return clear
-
-
 def pct(hits: list[bool]) -> str:
     return f"{100 * np.mean(hits):.1f} %" if hits else "n/a"
 
@@ -227,7 +215,7 @@ def main(argv=None) -> int:
     print(table(("seedlings", "count", "median shift (mm)", "reference 0.25", "region 0.25",
                  "clear"), rows1))
     if checked:
-        picks = first_clear(seedlings, truth_check(args.data))
+        picks = first_clear(seedlings, DatasetTruth(args.data).crop_grasp_clear)
         some = [i for i, c in enumerate(picks) if c is not None]
         got = [hit(picks[i].grasp, seedlings[i][1]) for i in some]
         most = max(len(d.candidates) for d, _, _ in seedlings)

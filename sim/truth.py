@@ -63,6 +63,12 @@ class DatasetTruth:
                              "render a new dataset to check grasps on the ground truth")
         return grasp_clear(world, row, col, tuple(float(g) for g in grasp))
 
+    def crop_grasp_clear(self, sample, label: dict, grasp: Sequence[float]) -> bool:
+        """`clear` of a grasp (u, v, phi, w) in the crop px of a manifest sample (.tray, .row,
+        .col) and its load_label dict (crop_frame, stem_xy_mm)."""
+        tray_grasp = label["crop_frame"].grasp_to_tray(*(float(g) for g in grasp))
+        return self.clear(sample.tray, sample.row, sample.col, tray_grasp, label["stem_xy_mm"])
+
 
 def best_grasps_clear(data_dir, samples, labels: Sequence[dict],
                       grasps: Sequence[Sequence[float] | None]) -> list[bool | None]:
@@ -76,7 +82,5 @@ def best_grasps_clear(data_dir, samples, labels: Sequence[dict],
         if sample.empty or grasp is None or not all(map(math.isfinite, grasp)):
             out.append(None)
             continue
-        tray_grasp = label["crop_frame"].grasp_to_tray(*(float(g) for g in grasp))
-        out.append(truth.clear(sample.tray, sample.row, sample.col, tray_grasp,
-                               label["stem_xy_mm"]))
+        out.append(truth.crop_grasp_clear(sample, label, grasp))
     return out
