@@ -19,7 +19,11 @@ splits the shifted references' offsets into their parts along the closing direct
 the cotyledon axis, another counts the shifted references whose mirror image through the stem
 base is clear as well (a tie the oracle broke by its search order); Table 2 scores both groups
 by the cell's distance from the camera's axis (where the leaves' parallax in the image is least
-and most). Table 3 replaces the candidate's point, angle or width by the label's (or the width
+and most); Table 2b scores them by how far the stem base stands from the cell's centre, with
+the edge seedlings (stem base within data.EDGE_MM of a wall) on a row of their own, and the
+best point's pull toward the centre: its error's part along the line from the label's grasp
+point to the cell's centre (positive: the point lies short of the grasp, toward the centre).
+Table 3 replaces the candidate's point, angle or width by the label's (or the width
 by a constant) and scores again: how much each part costs; its last row puts the label's own
 grasp at its quality peak, the ceiling of the graded target (`train --target quality`). --png
 draws the shifted labels the network missed: the label's grasp rectangle green, the network's
@@ -29,6 +33,7 @@ red, the stem base a blue dot, the label's region tinted.
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 from pathlib import Path
@@ -44,7 +49,11 @@ from planning.rectangle import grasp_rectangle  # noqa: E402
 from sim.dataset import crop_grid, png_bytes  # noqa: E402
 from sim.truth import DatasetTruth, best_grasps_clear  # noqa: E402
 from transplanter.perception.data import (  # noqa: E402
+    EDGE_MM,
+    OFF_CENTRE_MM,
     SHIFT_MM,
+    centre_offset_mm,
+    is_edge,
     load_image,
     read_manifest,
     shift_mm,
@@ -130,6 +139,25 @@ def point_figures(cand, label: dict) -> tuple[float, float, bool] | None:
     iv, iu = int(round(v)), int(round(u))
     inside = bool(0 <= iv < q.shape[0] and 0 <= iu < q.shape[1] and q[iv, iu] > 0.0)
     return 1e3 * float(np.hypot(*(xy - stem))), 1e3 * float(np.hypot(*(xy - peak))), inside
+
+
+def centre_pull_mm(cand, label: dict) -> float:
+    """The part (mm) of the candidate's grasp-point error (against the label's reference grasp
+    point) along the direction from that point to the crop's centre, the cell's: positive
+    when the candidate falls short of the grasp, toward the centre; 0 for a grasp at the
+    centre."""
+    frame = label["crop_frame"]
+    g = np.asarray(label["grasp"][:2], dtype=float)
+    to_centre = np.full(2, 0.5 * (frame.size - 1)) - g
+    n = float(np.hypot(*to_centre))
+    if n < 1e-9:
+        return 0.0
+    err = np.asarray(cand.grasp[:2], dtype=float) - g
+    return 1e3 * frame.metres_per_pixel() * float(err @ to_centre) / n
+
+
+OFFSET_BINS_MM = (0.0, 2.0, OFF_CENTRE_MM, 4.0, 6.0, math.inf)
+"""Table 2b's bins of the stem base's distance from the cell's centre (mm)."""
 
 
 def first_clear(seedlings, clear) -> list:
@@ -273,6 +301,20 @@ def main(argv=None) -> int:
                       pct([scored[i][0] for i in np.flatnonzero(sel & (shifts >= SHIFT_MM))])))
     print(table(("cell's distance from the camera axis (px)", "at the stem base", "reference 0.25",
                  "shifted", "reference 0.25"), rows3))
+    offsets = np.array([centre_offset_mm(lab) for _, lab, _ in seedlings])
+    edge = np.array([is_edge(lab) for _, lab, _ in seedlings], bool)
+    bins = [(f"{lo:g}-{hi:g} mm from the centre" if math.isfinite(hi) else f"{lo:g} mm or more",
+             (offsets >= lo) & (offsets < hi) & ~edge)
+            for lo, hi in zip(OFFSET_BINS_MM[:-1], OFFSET_BINS_MM[1:], strict=True)]
+    rows4 = []
+    for name, sel in [*bins, (f"edge seedlings (within {EDGE_MM:g} mm of a wall)", edge)]:
+        idx = np.flatnonzero(sel)
+        pulls = [centre_pull_mm(seedlings[i][0].best, seedlings[i][1]) for i in idx if found[i]]
+        rows4.append((name, len(idx), int((shifts[idx] < SHIFT_MM).sum()),
+                      pct([scored[i][0] for i in idx]), pct([scored[i][1] for i in idx]),
+                      f"{np.median(pulls):+.2f}" if pulls else "n/a"))
+    print(table(("stem base", "seedlings", "at the stem base", "reference 0.25", "region 0.25",
+                 "pull toward the centre (mm, median)"), rows4))
     width = float(np.median([lab["grasp"][3] for _, lab, _ in seedlings]))
     rows2 = []
     for part in ("none", "point", "angle", "width", "point + width", "angle + width",

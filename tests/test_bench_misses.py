@@ -116,3 +116,28 @@ def test_first_clear_takes_the_first_accepted_candidate_in_the_network_order(ben
     assert [None if p is None else p.u for p in picks] == [2.0, None, None, None]
     # Stops at the first accepted candidate; never asks about a cell called empty.
     assert seen == [("a", 1.0), ("a", 2.0), ("b", 1.0), ("b", 5.0)]
+
+
+def test_centre_pull_is_the_error_toward_the_cells_centre(bench):
+    """centre_pull_mm: the best point's error along the line from the label's grasp point
+    (70, 50) to the crop's centre (63.5, 63.5): + toward it, - away, 0 across; the stem
+    under the grasp point stands that line's length from the centre (centre_offset_mm)."""
+    from transplanter.perception.data import centre_offset_mm
+
+    label, _, frame = _label(0.0, 0.0, 0.0)
+    mm_px = 1e3 * frame.metres_per_pixel()
+    line = np.array([63.5 - 70.0, 63.5 - 50.0])
+    unit = line / np.hypot(*line)
+    across = np.array([-unit[1], unit[0]])
+
+    class Cand:
+        grasp = (70.0, 50.0, 0.0, 30.0)
+
+    for step, expected in ((5.0 * unit, 5.0), (-3.0 * unit, -3.0), (4.0 * across, 0.0),
+                           (2.0 * unit + 7.0 * across, 2.0)):
+        Cand.grasp = (70.0 + step[0], 50.0 + step[1], 0.0, 30.0)
+        assert bench.centre_pull_mm(Cand, label) == pytest.approx(expected * mm_px, abs=1e-6)
+    assert centre_offset_mm(label) == pytest.approx(np.hypot(*line) * mm_px, rel=1e-6)
+    centred = dict(label, grasp=np.array([63.5, 63.5, 0.0, 30.0]))
+    assert bench.centre_pull_mm(Cand, centred) == 0.0
+    assert math.isnan(centre_offset_mm({"grasp": label["grasp"]}))

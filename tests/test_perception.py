@@ -19,6 +19,8 @@ from planning.frames import CameraModel, CropFrame, image_angle
 from planning.grasp import angle_distance
 from transplanter.perception import encoding
 from transplanter.perception.data import (
+    EDGE_MM,
+    OFF_CENTRE_MM,
     QUALITY_FLOOR,
     SHIFT_MM,
     GraspDataset,
@@ -841,6 +843,74 @@ def test_empty_repeat_draws_the_empty_cells_more_often(tmp_path, tiny_variant):
     for bad in (0, 2.5):
         with pytest.raises(ValueError, match="empty_repeat must be"):
             _tiny_cfg(empty_repeat=bad)
+
+
+def _with_centre_offsets(root, offsets_mm: dict[int, float]):
+    """Put the stem base of each labelled sample i of a write_dataset folder offsets_mm[i] mm
+    (along x) from its crop's centre on the tray (0 mm for the others)."""
+    for s in read_manifest(root, "all"):
+        if s.empty:
+            continue
+        with np.load(s.label) as z:
+            arrays = dict(z)
+        frame = CropFrame.from_dict(json.loads(str(arrays["crop_frame"])))
+        c = 0.5 * (frame.size - 1)
+        x, y = frame.to_tray(np.array([c, c]))[:2]
+        arrays["stem_xy_mm"] = 1e3 * np.array([x, y]) + [offsets_mm.get(int(s.sample_id[1:]),
+                                                                         0.0), 0.0]
+        np.savez(s.label, **arrays)
+    return root
+
+
+def test_offset_repeat_draws_the_off_centre_stems_more_often(tmp_path, tiny_variant):
+    """--offset-repeat K: each crop whose stem base stands OFF_CENTRE_MM or more from its
+    cell's centre comes K times an epoch (each copy augmented its own way); the recipe says
+    so; whole and >= 1; labels without the stem base are a one-line refusal."""
+    root = _with_centre_offsets(write_dataset(tmp_path / "ds"),
+                                {1: 4.0, 2: 0.5 * OFF_CENTRE_MM, 5: OFF_CENTRE_MM})
+    ds = GraspDataset(root, "train", 48, encoding.AugmentConfig(), seed=0)
+    n = len(ds)  # write_dataset: training crops 3 and 7 are empty
+    offsets = ds.centre_offsets_mm()
+    assert offsets[[0, 1, 2, 5]] == pytest.approx([0.0, 4.0, 0.5 * OFF_CENTRE_MM,
+                                                   OFF_CENTRE_MM], abs=1e-6)
+    assert np.isnan(offsets[[3, 7]]).all()
+    assert np.array_equal(ds.epoch_pool(offset_repeat=1), np.arange(n))
+    pool = ds.epoch_pool(offset_repeat=3)
+    assert np.bincount(pool % n, minlength=n).tolist() == [1, 3, 1, 1, 1, 3, 1, 1]
+    a, b = ds[1], ds[int(pool[pool % n == 1].max())]
+    assert a["index"] == b["index"] == 1 and not torch.equal(a["image"], b["image"])
+    entry = train(root, tmp_path / "run", _tiny_cfg(epochs=1, offset_repeat=3), progress=False)
+    assert entry["images"] == 12  # 8 crops and the two off-centre ones twice more
+    ckpt = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=True)
+    from transplanter.perception.model_card import _recipe
+
+    assert "each crop whose stem base stands 3 mm or more from its cell's centre 3 times" in (
+        _recipe(ckpt["train_config"], [root]))
+    for bad in (0, 2.5):
+        with pytest.raises(ValueError, match="offset_repeat must be"):
+            _tiny_cfg(offset_repeat=bad)
+    for s in read_manifest(root, "train"):
+        with np.load(s.label) as z:
+            arrays = {k: z[k] for k in z.files if k != "stem_xy_mm"}
+        np.savez(s.label, **arrays)
+    with pytest.raises(ValueError, match="stem base"):
+        GraspDataset(root, "train", 48).epoch_pool(offset_repeat=2)
+
+
+def test_edge_accuracy_counts_the_stems_near_a_wall():
+    """The edge line scores the seedlings whose stem base stands within EDGE_MM of a wall (in
+    mm, whatever the crop's resolution), the others not at all."""
+    from transplanter.perception.detector import Candidate, Detection
+
+    truth = np.array([30.0, 30.0, 0.5, 20.0])
+    labels = [{"grasp": truth, "wall_distance_mm": np.float32(d)}
+              for d in (0.5 * EDGE_MM, 0.9 * EDGE_MM, EDGE_MM, 3 * EDGE_MM)]
+    hit = Candidate(30.0, 30.0, 0.5, 20.0, 0.9)
+    miss = Candidate(80.0, 80.0, 0.5, 20.0, 0.9)
+    dets = [Detection((c,), 0.1, False) for c in (hit, miss, miss, miss)]
+    r = score_detections(dets, labels, [False] * 4)
+    assert r["counts"]["edge"] == 2 and r["edge_accuracy"] == 0.5
+    assert r["accuracy"]["0.25"] == 0.25
 
 
 def test_train_cli_offers_the_freeze_stages_training_takes():

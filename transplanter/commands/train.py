@@ -90,6 +90,10 @@ def register(subparsers) -> None:
     p.add_argument("--empty-repeat", type=int, metavar="K",
                    help="each training crop of an empty cell comes K times an epoch, each copy "
                    "augmented its own way: the empty call's negatives weighed up (default 1)")
+    p.add_argument("--offset-repeat", type=int, metavar="K",
+                   help="each training crop whose stem base stands 3 mm or more from its cell's "
+                   "centre comes K times an epoch, each copy augmented its own way: the "
+                   "off-centre stems weighed up (default 1)")
     p.add_argument("--folder-repeat", type=int, nargs="+", metavar="R",
                    help="one count per --data folder, in the same order (a pack's packed "
                    "folders one by one): its crops come that many times an epoch (e.g. to weigh "
@@ -126,6 +130,7 @@ def run(args) -> int:
         "freeze": args.freeze,
         "shifted_repeat": args.shifted_repeat,
         "empty_repeat": args.empty_repeat,
+        "offset_repeat": args.offset_repeat,
         "folder_repeat": tuple(args.folder_repeat) if args.folder_repeat else None,
     }
     overrides = {k: v for k, v in overrides.items() if v is not None}

@@ -16,7 +16,7 @@ and along the seedling's skeleton (the label's optional `support` mask, sim.labe
 "support") "support_bin" int64 (S, S), the bin of the reference grasp there and -1 elsewhere,
 and "support_width" float (S, S), its width / omega there and 0 elsewhere;
 and, in crop pixels of the original image, "grasp" float64 (4,), "empty" bool, "edge" bool (the
-stem is within EDGE_PX crop pixels of the cell wall), "index" int. Training items are augmented
+stem base is within EDGE_MM of a cell wall: is_edge), "index" int. Training items are augmented
 (encoding.AugmentConfig) with randomness drawn from (seed, epoch, index), so a run is
 reproducible and a resumed run sees the same samples as an uninterrupted one.
 """
@@ -52,9 +52,13 @@ detector reads, is the same in both."""
 QUALITY_TARGETS = ("quality", "peak")
 """The targets made from the label's `quality` map."""
 QUALITY_FLOOR = 0.05
-EDGE_PX = 15.0
-"""A seedling whose stem lies within this many crop pixels of the cell wall counts as 'edge'
-(the paper reports a 3.2% accuracy drop there)."""
+EDGE_MM = 5.0
+"""A seedling whose stem base stands within this many mm of a cell wall (the label's
+wall_distance_mm, at the substrate) counts as 'edge': the world's edge seedlings, which
+sim.world.WorldConfig places 2-4 mm from a wall (edge_wall_distance_range), 7.5 % of the
+held-out seedlings. The paper reports a 3.2% accuracy drop for seedling
+centres within 15 px of the edge, 2.6 mm at its 5.7 px/mm, a line the world's walls leave almost
+no stem inside (the crop pixels it once counted in: 1 of 372 held-out 128-cell seedlings)."""
 
 MANIFEST_COLUMNS = ("sample_id", "tray", "row", "col", "empty", "split", "image", "label")
 
@@ -188,13 +192,30 @@ def shift_mm(label: dict) -> float:
     return float(np.hypot(1e3 * x - label["stem_xy_mm"][0], 1e3 * y - label["stem_xy_mm"][1]))
 
 
-def wall_distance_px(label: dict) -> float:
-    """The stem's distance to the cell wall in crop pixels (NaN when unknown or empty)."""
-    mm = float(np.asarray(label.get("wall_distance_mm", np.nan)))
-    if not math.isfinite(mm) or "crop_frame" not in label:
+OFF_CENTRE_MM = 3.0
+"""A seedling whose stem base stands this far from its cell's centre or farther counts as
+off-centre (1.5 times the world's offset deviation per axis, sim.world.WorldConfig
+stem_offset_sigma 2 mm; the edge seedlings among them): the network's grasp point falls
+short of the stem there, pulled toward the centre (the model card's "Off-centre stems")."""
+
+
+def centre_offset_mm(label: dict) -> float:
+    """Distance (mm, tray frame) from the stem base to the centre of the label's crop, which
+    sim.crops cuts around the cell's centre; NaN for an empty cell (or a label without the
+    stem's position or crop frame)."""
+    if "stem_xy_mm" not in label or "crop_frame" not in label:
         return math.nan
     frame = label["crop_frame"]
-    return mm * 1e-3 / frame.metres_per_pixel()
+    c = 0.5 * (frame.size - 1)
+    x, y = frame.to_tray(np.array([c, c], dtype=float))[:2]
+    stem = np.asarray(label["stem_xy_mm"], dtype=float)
+    return float(np.hypot(1e3 * x - stem[0], 1e3 * y - stem[1]))
+
+
+def is_edge(label: dict) -> bool:
+    """Whether the label's stem base stands within EDGE_MM of a cell wall (False when the
+    distance is unknown, e.g. an empty cell or a Cornell conversion)."""
+    return bool(float(np.asarray(label.get("wall_distance_mm", np.nan))) < EDGE_MM)
 
 
 class GraspDataset(Dataset):
@@ -262,12 +283,20 @@ class GraspDataset(Dataset):
         return np.array([math.nan if s.empty else shift_mm(load_label(s.label, keys))
                          for s in self.samples])
 
+    def centre_offsets_mm(self) -> np.ndarray:
+        """(len,) `centre_offset_mm` of every sample's label (NaN for empty cells), read from
+        the label files' stem position and crop frame only."""
+        keys = ("stem_xy_mm", "crop_frame")
+        return np.array([math.nan if s.empty else centre_offset_mm(load_label(s.label, keys))
+                         for s in self.samples])
+
     def epoch_pool(self, shifted_repeat: int = 1, folder_repeat=(),
-                   empty_repeat: int = 1) -> np.ndarray:
+                   empty_repeat: int = 1, offset_repeat: int = 1) -> np.ndarray:
         """The item indices one epoch draws from: each sample c times, with c its folder's
         entry of folder_repeat (1 when empty), times shifted_repeat when its reference grasp
-        is shifted (`shift_mm` >= SHIFT_MM), times empty_repeat when its cell is empty. Copy k
-        of sample i is the item i + k len, so that each copy gets its own augmentation
+        is shifted (`shift_mm` >= SHIFT_MM), times empty_repeat when its cell is empty, times
+        offset_repeat when its stem base is off-centre (`centre_offset_mm` >= OFF_CENTRE_MM).
+        Copy k of sample i is the item i + k len, so that each copy gets its own augmentation
         (__getitem__ takes the item modulo len). No repeats: arange(len)."""
         n = len(self.samples)
         copies = np.ones(n, np.int64)
@@ -285,6 +314,13 @@ class GraspDataset(Dataset):
             copies[shifts >= SHIFT_MM] *= shifted_repeat
         if empty_repeat > 1:
             copies[np.array([s.empty for s in self.samples], bool)] *= empty_repeat
+        if offset_repeat > 1:
+            offsets = self.centre_offsets_mm()
+            if not np.isfinite(offsets).any():
+                raise ValueError("offset_repeat needs the labels' stem base (stem_xy_mm) and "
+                                 "crop frame, which these have none of: render the dataset "
+                                 "again, or pack it again with `make gpu-pack`")
+            copies[offsets >= OFF_CENTRE_MM] *= offset_repeat
         return np.concatenate([np.flatnonzero(copies > k) + k * n
                                for k in range(int(copies.max()))])
 
@@ -326,7 +362,7 @@ class GraspDataset(Dataset):
                          if np.isfinite(grasp).all() else np.full(4, np.nan)),
             "grasp": grasp,
             "empty": bool(s.empty),
-            "edge": bool(wall_distance_px(label) < EDGE_PX),
+            "edge": is_edge(label),
         }
         if self._cache is not None:
             self._cache[index] = out

@@ -3,8 +3,8 @@ budget and write the weights as shards of bounded size (shards.py), with the run
 
     python3 -m transplanter.perception.device_job --pack .pack/train --out "$OUT"
         [--minutes 7] [--device cuda] [--preset paper] [--init models/lrgn/weights.pt]
-        [--shifted-repeat 1] [--empty-repeat 1] [--folder-repeat R ...] [--target region]
-        [--region-weight W]
+        [--shifted-repeat 1] [--empty-repeat 1] [--offset-repeat 1] [--folder-repeat R ...]
+        [--target region] [--region-weight W]
 
 tools/device_train.sh runs it on the device (after installing the carried wheels). The number
 of epochs is chosen from a timed probe of training steps so that the preset's schedule, made
@@ -50,7 +50,8 @@ def seconds_per_epoch(cfg, pack: Path, device: str, workers: int, probe_steps: i
     dev = torch.device(device)
     model = make_model(cfg).to(dev).to(memory_format=torch.channels_last)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
-    pool = ds.epoch_pool(cfg.shifted_repeat, cfg.folder_repeat, cfg.empty_repeat)
+    pool = ds.epoch_pool(cfg.shifted_repeat, cfg.folder_repeat, cfg.empty_repeat,
+                         cfg.offset_repeat)
     steps = len(pool) // cfg.batch_size
     n = min(probe_steps + 1, steps)
     warm = 1 if n > 1 else 0
@@ -112,6 +113,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--empty-repeat", type=int, default=1,
                     help="each crop of an empty cell this many times an epoch (train "
                     "--empty-repeat; default 1)")
+    ap.add_argument("--offset-repeat", type=int, default=1,
+                    help="each crop whose stem base stands 3 mm or more from its cell's centre "
+                    "this many times an epoch (train --offset-repeat; default 1)")
     ap.add_argument("--target", choices=TARGETS, default="region",
                     help="the region head's target: the binary disc or the graded quality map "
                     "(train --target; default region)")
@@ -138,6 +142,7 @@ def main(argv: list[str] | None = None) -> int:
         entry = run_job(args.pack, args.out, args.minutes, args.device, args.preset, args.init,
                         args.workers, cfg_overrides={"shifted_repeat": args.shifted_repeat,
                                                      "empty_repeat": args.empty_repeat,
+                                                     "offset_repeat": args.offset_repeat,
                                                      "target": args.target,
                                                      "window": args.window,
                                                      "folder_repeat": tuple(args.folder_repeat)},

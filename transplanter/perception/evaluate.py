@@ -10,8 +10,8 @@
     pixel as centre, with the region's angle and width there), where the label's region is
     collision-free (region_clear; sim.labels); elsewhere the reference alone.
   A non-empty cell that the detector calls empty counts as a failure in both.
-* edge_accuracy (edge_accuracy_region): the same at 0.25 on cells whose stem is within
-  data.EDGE_PX (15) crop pixels of the cell wall.
+* edge_accuracy (edge_accuracy_region): the same at 0.25 on the edge seedlings, whose stem
+  base stands within data.EDGE_MM (5 mm) of a cell wall (data.is_edge).
 * empty_precision / empty_recall: of the cells called empty, the fraction that are; of the
   empty cells, the fraction called empty (None when there is nothing to divide by). A cell is
   called empty when its peak region probability is below the weights' empty_threshold, which
@@ -42,12 +42,12 @@ from tqdm import tqdm
 from planning.grasp import angle_distance
 from planning.rectangle import ANGLE_THRESHOLD, PAPER_THRESHOLDS, max_jaccard
 from transplanter.perception.data import (
-    EDGE_PX,
+    EDGE_MM,
     dataset_view,
+    is_edge,
     load_image,
     load_label,
     read_manifest,
-    wall_distance_px,
 )
 from transplanter.perception.detector import (
     Detection,
@@ -121,7 +121,7 @@ def score_detections(detections, labels: Iterable[dict], empties: Iterable[bool]
             tp += det.empty
             continue
         n_full += 1
-        edge = bool(wall_distance_px(label) < EDGE_PX)
+        edge = is_edge(label)
         n_edge += edge
         found = not det.empty and det.best is not None
         mj = {}
@@ -399,7 +399,7 @@ def format_report(r: dict) -> str:
     lines += [
         "  (reference: the label's one reference grasp; region: any grasp of the label's "
         "region, the paper's pixel-level reading)",
-        f"edge accuracy (stem within {EDGE_PX:.0f} px of the wall, J 0.25): "
+        f"edge accuracy (stem base within {EDGE_MM:g} mm of a wall, J 0.25): "
         f"{pct(r['edge_accuracy'])} reference, {pct(r['edge_accuracy_region'])} region",
         f"empty cells: precision {pct(r['empty_precision'])}, recall {pct(r['empty_recall'])}"
         + (f" (threshold {r['empty_threshold']:.4f})" if "empty_threshold" in r else ""),

@@ -18,7 +18,7 @@ from pathlib import Path
 import torch
 
 from planning.atomic import atomic_path, write_text_atomic
-from transplanter.perception.data import source_folders
+from transplanter.perception.data import OFF_CENTRE_MM, source_folders
 from transplanter.perception.detector import GraspDetector, WidthCalibration, load_checkpoint
 from transplanter.perception.evaluate import evaluate, evaluate_split, format_report
 from transplanter.perception.precision import describe_cpu
@@ -73,6 +73,9 @@ def _recipe(cfg: dict, data_dirs: list[Path]) -> str:
                    "an epoch")
     if cfg.get("empty_repeat", 1) > 1:
         extras += f", each crop of an empty cell {cfg['empty_repeat']} times an epoch"
+    if cfg.get("offset_repeat", 1) > 1:
+        extras += (f", each crop whose stem base stands {OFF_CENTRE_MM:g} mm or more from its "
+                   f"cell's centre {cfg['offset_repeat']} times an epoch")
     if cfg.get("folder_repeat"):
         names = [f"`{d}`" for d in source_folders(data_dirs)]
         if len(names) != len(cfg["folder_repeat"]):  # the recorded folders are not here

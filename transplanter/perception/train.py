@@ -107,6 +107,8 @@ class TrainConfig:
     #                          copy augmented its own way (GraspDataset.epoch_pool)
     empty_repeat: int = 1  # each training crop of an empty cell comes this many times an epoch
     #                        (the empty call's negatives weighed up; GraspDataset.epoch_pool)
+    offset_repeat: int = 1  # each training crop whose stem base stands data.OFF_CENTRE_MM or
+    #                         more from the cell's centre comes this many times an epoch
     folder_repeat: tuple = ()  # one count per training folder (data.source_folders: a pack's
     #                            packed folders one by one), in the order given: its crops
     #                            come that many times an epoch (e.g. to weigh a small tray
@@ -122,10 +124,10 @@ class TrainConfig:
         if self.schedule not in SCHEDULES:
             raise ValueError(f"schedule must be one of {SCHEDULES}, got {self.schedule!r}")
         for name in ("epochs", "batch_size", "lr_step_epochs", "input_size", "val_every",
-                     "shifted_repeat", "empty_repeat"):
+                     "shifted_repeat", "empty_repeat", "offset_repeat"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
-        for name in ("shifted_repeat", "empty_repeat"):
+        for name in ("shifted_repeat", "empty_repeat", "offset_repeat"):
             if not isinstance(getattr(self, name), int):
                 raise ValueError(f"{name} must be a whole number >= 1, got "
                                  f"{getattr(self, name)!r}")
@@ -382,7 +384,8 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
                          "`transplanter dataset`, or choose a recipe with mask 'region' or 'all'")
     val_dirs = [d for d in data_dirs if read_manifest(d, "val")]
     has_val = bool(val_dirs)
-    pool = train_set.epoch_pool(cfg.shifted_repeat, cfg.folder_repeat, cfg.empty_repeat)
+    pool = train_set.epoch_pool(cfg.shifted_repeat, cfg.folder_repeat, cfg.empty_repeat,
+                                cfg.offset_repeat)
     steps = len(pool) // cfg.batch_size
     if steps == 0:
         raise ValueError(f"{len(pool)} training samples are fewer than one batch of "
