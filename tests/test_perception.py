@@ -513,6 +513,48 @@ def test_train_resume_exact_and_refuses_overwrite(dataset, tmp_path, tiny_varian
         train(dataset, tmp_path / "nothing", resume=True, progress=False)
 
 
+def test_train_resumes_inside_an_epoch_exactly(dataset, tmp_path, tiny_variant, monkeypatch,
+                                               capsys):
+    """An epoch stopped after a mid-epoch checkpoint resumes from its last written batch: the
+    same weights and losses as the run that was not stopped."""
+    from transplanter.cli import main
+    from transplanter.perception import train as train_mod
+
+    cfg = _tiny_cfg(epochs=1, shifted_repeat=2)
+    full = train(dataset, tmp_path / "full", cfg, progress=False)
+    assert full["images"] // cfg.batch_size >= 3
+
+    class Stopped(Exception):
+        pass
+
+    real, calls = train_mod.train_step, []
+
+    def stop_at_the_third_batch(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 3:
+            raise Stopped
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(train_mod, "train_step", stop_at_the_third_batch)
+    with pytest.raises(Stopped):
+        train(dataset, tmp_path / "cut", cfg, progress=False, checkpoint_s=0.0)
+    mid = torch.load(tmp_path / "cut" / "checkpoint.pt", weights_only=True)
+    assert (mid["epoch"], mid["step"], mid["history"]) == (0, 2, [])
+    monkeypatch.setattr(train_mod, "train_step", real)
+    resumed = train(dataset, tmp_path / "cut", resume=True, progress=False)
+    a = torch.load(tmp_path / "full" / "checkpoint.pt", weights_only=True)
+    b = torch.load(tmp_path / "cut" / "checkpoint.pt", weights_only=True)
+    assert b["epoch"] == 1 and "step" not in b
+    for k, v in a["model"].items():
+        assert torch.equal(v, b["model"][k]), k
+    assert resumed["train_loss"] == full["train_loss"]
+    rc = main(["train", "--data", str(dataset), "--out", str(tmp_path / "bad"),
+               "--checkpoint-minutes", "-1", "--no-progress"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1 and "--checkpoint-minutes must be >= 0" in err
+    assert not (tmp_path / "bad").exists()
+
+
 def test_detector_and_checkpoint_errors(dataset, tmp_path, tiny_variant):
     train(dataset, tmp_path / "run", _tiny_cfg(epochs=1), progress=False)
     weights = tmp_path / "run" / "weights.pt"

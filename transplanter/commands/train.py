@@ -22,7 +22,8 @@ def register(subparsers) -> None:
                    "fp32; cpu: 128 px, batch 16, precision auto, 20 epochs, lr halved every 8, "
                    "angle and width losses on the grasp region and the seedling's skeleton "
                    "(default: cpu)")
-    p.add_argument("--resume", action="store_true", help="continue the run in --out exactly")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out exactly "
+                   "(from inside an epoch when it stopped there: --checkpoint-minutes)")
     p.add_argument("--force", action="store_true", help="start again in an existing --out")
     p.add_argument("--epochs", type=int, help="override the preset's number of epochs")
     p.add_argument("--seed", type=int, help="override the seed (default 0)")
@@ -98,6 +99,10 @@ def register(subparsers) -> None:
                    help="one count per --data folder, in the same order (a pack's packed "
                    "folders one by one): its crops come that many times an epoch (e.g. to weigh "
                    "the small tray standards up; default 1)")
+    p.add_argument("--checkpoint-minutes", type=float, default=10.0, metavar="M",
+                   help="inside an epoch, write the checkpoint again every M minutes, so that "
+                   "--resume continues an interrupted epoch from its last written batch "
+                   "(default 10; 0: after every batch)")
     p.add_argument("--compile-model", action="store_true",
                    help="torch.compile the network for the training steps")
     p.add_argument("--max-batches", type=int, help=argparse.SUPPRESS)
@@ -134,6 +139,9 @@ def run(args) -> int:
         "folder_repeat": tuple(args.folder_repeat) if args.folder_repeat else None,
     }
     overrides = {k: v for k, v in overrides.items() if v is not None}
+    if not args.checkpoint_minutes >= 0.0:
+        raise UsageError(f"--checkpoint-minutes must be >= 0 (0: after every batch), not "
+                         f"{args.checkpoint_minutes:g}")
     if args.folder_repeat:
         from transplanter.perception.data import source_folders
 
@@ -157,7 +165,8 @@ def run(args) -> int:
             cfg = replace(cfg, loss=replace(cfg.loss, **loss))
     entry = train(args.data, args.out, cfg, resume=args.resume, force=args.force,
                   progress=not args.no_progress, max_batches=args.max_batches,
-                  epochs=args.epochs, device=args.device)
+                  epochs=args.epochs, device=args.device,
+                  checkpoint_s=60.0 * args.checkpoint_minutes)
     val = entry.get("val")
     msg = f"trained {entry.get('epoch', 0)} epochs into {args.out}"
     if val:

@@ -64,6 +64,10 @@ from transplanter.perception.precision import PRECISIONS, resolve_precision
 SCHEDULES = ("step", "cosine", "cosine-batch")
 FREEZE_STAGES = ("s2", "s4", "s8", "s16")
 """Backbone stages a warm-started run may keep fixed (TrainConfig.freeze)."""
+CHECKPOINT_S = 600.0
+"""`train`'s default: the checkpoint is written again every 10 minutes inside an epoch (a
+warm-started run of one epoch takes an hour on two cores), so an interrupted epoch loses at most
+that much; a write of the full state takes about a second."""
 
 
 @dataclass(frozen=True)
@@ -294,10 +298,13 @@ def epoch_items(pool: np.ndarray, seed: int, epoch: int) -> np.ndarray:
     return pool[epoch_order(seed, epoch, len(pool))]
 
 
-def batches(dataset, order: np.ndarray, steps: int, batch_size: int, workers: int = 0):
-    """The collated batches of one epoch: `steps` slices of `order`, in this process or in
-    `workers` DataLoader processes (the items do not depend on which)."""
-    index = [[int(i) for i in order[k * batch_size:(k + 1) * batch_size]] for k in range(steps)]
+def batches(dataset, order: np.ndarray, steps: int, batch_size: int, workers: int = 0,
+            first: int = 0):
+    """The collated batches of one epoch from its batch `first` on: slices first..steps-1 of
+    `order`, in this process or in `workers` DataLoader processes (the items do not depend on
+    which)."""
+    index = [[int(i) for i in order[k * batch_size:(k + 1) * batch_size]]
+             for k in range(first, steps)]
     if workers == 0:
         return (collate([dataset[i] for i in idx]) for idx in index)
     return torch.utils.data.DataLoader(dataset, batch_sampler=index, num_workers=workers,
@@ -315,7 +322,8 @@ TARGET_KEYS = ("image", "region", "angle_bin", "width", "support_bin", "support_
 def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = False,
           force: bool = False, progress: bool = True, max_batches: int | None = None,
           epochs: int | None = None, device: str = "cpu",
-          time_budget_s: float | None = None, workers: int = 0) -> dict:
+          time_budget_s: float | None = None, workers: int = 0,
+          checkpoint_s: float | None = CHECKPOINT_S) -> dict:
     """Train on one dataset folder or a list of them (their splits are joined) a new run with
     `cfg` (default: the cpu preset), or resume one with its saved
     recipe (`cfg` must then be None); `epochs` overrides the length in both cases.
@@ -323,7 +331,10 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
     string ("cpu", "cuda"); time_budget_s: stop after the epoch that passes this much training
     time (validating it as the last; `resume` continues from there); workers: processes that
     decode and augment batches (0: in this process, with the decoded crops cached; more, on a
-    machine with cores to spare: the same batches). Returns the last history entry."""
+    machine with cores to spare: the same batches); checkpoint_s: inside an epoch, write the
+    checkpoint again after a batch once this many seconds have passed since the last one, so an
+    interrupted epoch resumes from its last written batch, exactly (None: at epoch ends only).
+    Returns the last history entry."""
     run_dir = Path(run_dir)
     ckpt_path = run_dir / "checkpoint.pt"
     if resume and force:
@@ -353,7 +364,7 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
     optimizer = adam(model, cfg, dev)
     history: list[dict] = []
     best = -1.0
-    start_epoch = 0
+    start_epoch = start_step = 0
     if state is not None:
         model.load_state_dict(state["model"])
         optimizer.load_state_dict(state["optimizer"])
@@ -363,6 +374,7 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
         history = list(state["history"])
         best = float(state["best"])
         start_epoch = int(state["epoch"])
+        start_step = int(state.get("step", 0))
     elif cfg.init:
         warm_start(model, cfg.init)
     frozen = model.backbone.freeze(cfg.freeze) if cfg.freeze else []
@@ -398,10 +410,32 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
     run_dir.mkdir(parents=True, exist_ok=True)
     write_text_atomic(run_dir / "train_config.json", json.dumps(cfg.to_dict(), indent=2))
 
-    bar = tqdm(total=cfg.epochs * steps, initial=start_epoch * steps, desc="train",
+    if start_step >= steps:
+        raise ValueError(f"cannot resume: {ckpt_path} stopped after batch {start_step} of an "
+                         f"epoch, and this run has {steps} batches an epoch")
+    bar = tqdm(total=cfg.epochs * steps, initial=start_epoch * steps + start_step, desc="train",
                unit="batch", disable=not progress, dynamic_ncols=True)
     entry: dict = history[-1] if history else {}
     started = time.perf_counter()
+
+    def checkpoint(epochs_done: int, **partial) -> None:
+        """The full state, atomically: after `epochs_done` epochs and, inside the next one,
+        `partial` (its batches done, their loss sums and seconds)."""
+        save_atomic(
+            {
+                **weights_dict(model, cfg, {"view": view}),
+                "optimizer": optimizer.state_dict(),
+                "torch_rng": torch.get_rng_state(),
+                **({"cuda_rng": torch.cuda.get_rng_state(dev)} if dev.type == "cuda" else {}),
+                "epoch": epochs_done,
+                **partial,
+                "history": history,
+                "best": best,
+                "train_config": cfg.to_dict(),
+            },
+            ckpt_path,
+        )
+
     for epoch in range(start_epoch, cfg.epochs):
         train_mode(model, frozen)
         train_set.set_epoch(epoch)
@@ -409,8 +443,13 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
         sums = {"loss": 0.0, "region": 0.0, "angle": 0.0, "width": 0.0}
         if cfg.loss.region_softmax > 0.0:
             sums["region_softmax"] = 0.0
-        t0 = time.perf_counter()
-        for step, batch in enumerate(batches(train_set, order, steps, cfg.batch_size, workers)):
+        first = 0
+        done_s = 0.0  # the epoch's seconds before this process took it up
+        if epoch == start_epoch and start_step:
+            first, sums, done_s = start_step, dict(state["sums"]), float(state["epoch_seconds"])
+        t0 = saved = time.perf_counter()
+        for step, batch in enumerate(batches(train_set, order, steps, cfg.batch_size, workers,
+                                             first), start=first):
             lr = lr_at(cfg, epoch, step, steps)  # the history keeps the epoch's last
             for group in optimizer.param_groups:
                 group["lr"] = lr
@@ -420,7 +459,11 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
             bar.update(1)
             bar.set_postfix(epoch=epoch + 1, loss=f"{sums['loss'] / (step + 1):.4f}",
                             lr=f"{lr:.2e}")
-        entry = {"epoch": epoch + 1, "lr": lr, "seconds": time.perf_counter() - t0,
+            now = time.perf_counter()
+            if checkpoint_s is not None and step + 1 < steps and now - saved >= checkpoint_s:
+                checkpoint(epoch, step=step + 1, sums=sums, epoch_seconds=done_s + now - t0)
+                saved = time.perf_counter()
+        entry = {"epoch": epoch + 1, "lr": lr, "seconds": done_s + time.perf_counter() - t0,
                  "images": steps * cfg.batch_size, "precision": precision,
                  **{f"train_{k}": v / steps for k, v in sums.items()}}
         out_of_time = (time_budget_s is not None
@@ -454,19 +497,7 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
                                                   "view": view}),
                         run_dir / "weights.pt")
         history.append(entry)
-        save_atomic(
-            {
-                **weights_dict(model, cfg, {"view": view}),
-                "optimizer": optimizer.state_dict(),
-                "torch_rng": torch.get_rng_state(),
-                **({"cuda_rng": torch.cuda.get_rng_state(dev)} if dev.type == "cuda" else {}),
-                "epoch": epoch + 1,
-                "history": history,
-                "best": best,
-                "train_config": cfg.to_dict(),
-            },
-            ckpt_path,
-        )
+        checkpoint(epoch + 1)
         write_text_atomic(run_dir / "history.json", json.dumps(history, indent=2))
         if out_of_time:
             break
