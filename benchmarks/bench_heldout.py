@@ -43,7 +43,11 @@ from transplanter.perception.detector import load_checkpoint as detector_checkpo
 from transplanter.perception.evaluate import evaluate_split  # noqa: E402
 
 HEADER = ("weights", "tray", "seedlings", "ref 0.25", "ref 0.40", "region 0.25", "region 0.40",
-          "edge (ref)", "empty P", "empty R", "clear", "region 0.25 + clear")
+          "edge (ref / region)", "off-centre (ref / region)", "empty P", "empty R", "clear",
+          "region 0.25 + clear")
+GROUPS = ("edge", "off_centre")
+"""evaluate.score_detections' seedling groups with accuracies of their own: the stems within
+data.EDGE_MM of a wall, and the others data.OFF_CENTRE_MM or more from the cell's centre."""
 
 
 def pct(x) -> str:
@@ -56,15 +60,21 @@ def row(weights: str, data: Path, r: dict) -> tuple:
     tray = f"{tray} ({dataset_view(data)} view)"
     a, g = r["accuracy"], r["accuracy_region"]
     return (weights, tray, r["counts"]["seedlings"], pct(a["0.25"]), pct(a["0.40"]),
-            pct(g["0.25"]), pct(g["0.40"]), pct(r["edge_accuracy"]), pct(r["empty_precision"]),
-            pct(r["empty_recall"]), pct(r.get("truth_clear")), pct(r.get("truth_clear_region")))
+            pct(g["0.25"]), pct(g["0.40"]),
+            *(both(r.get(f"{k}_accuracy"), r.get(f"{k}_accuracy_region")) for k in GROUPS),
+            pct(r["empty_precision"]), pct(r["empty_recall"]), pct(r.get("truth_clear")),
+            pct(r.get("truth_clear_region")))
+
+
+def both(ref, region) -> str:
+    """A group's two accuracies in one cell, "ref / region"."""
+    return "n/a" if ref is None else f"{100 * ref:.1f} / {100 * region:.1f} %"
 
 
 def pooled(weights: str, results: list[dict]) -> tuple:
     """The row of every seedling and cell of several folders' results (evaluate_split) at
     once: accuracies weighted by their seedlings, the empty calls counted together."""
     n = sum(r["counts"]["seedlings"] for r in results)
-    edge = sum(r["counts"]["edge"] for r in results)
 
     def mean(key, t=None):
         if not n or any(r.get(key) is None for r in results):
@@ -75,11 +85,18 @@ def pooled(weights: str, results: list[dict]) -> tuple:
     def count(key):
         return sum(r["counts"][key] for r in results)
 
-    edge_ok = sum((r["edge_accuracy"] or 0.0) * r["counts"]["edge"] for r in results)
+    def group(key):
+        m = sum(r["counts"].get(key, 0) for r in results)
+        if not m:
+            return "n/a"
+        ok = [sum((r.get(f"{key}_accuracy{s}") or 0.0) * r["counts"].get(key, 0)
+                  for r in results) / m for s in ("", "_region")]
+        return both(*ok)
+
     found = count("empty_found")
     return (weights, "all", n, pct(mean("accuracy", "0.25")), pct(mean("accuracy", "0.40")),
             pct(mean("accuracy_region", "0.25")), pct(mean("accuracy_region", "0.40")),
-            pct(edge_ok / edge if edge else None),
+            *(group(k) for k in GROUPS),
             pct(found / count("called_empty") if count("called_empty") else None),
             pct(found / count("empty") if count("empty") else None),
             pct(mean("truth_clear")), pct(mean("truth_clear_region")))

@@ -24,6 +24,7 @@ from transplanter.perception.data import (
     QUALITY_FLOOR,
     SHIFT_MM,
     GraspDataset,
+    load_label,
     read_manifest,
     shift_mm,
 )
@@ -953,6 +954,30 @@ def test_edge_accuracy_counts_the_stems_near_a_wall():
     r = score_detections(dets, labels, [False] * 4)
     assert r["counts"]["edge"] == 2 and r["edge_accuracy"] == 0.5
     assert r["accuracy"]["0.25"] == 0.25
+
+
+def test_off_centre_accuracy_counts_the_other_stems_far_from_the_centre(tmp_path):
+    """The off-centre line scores the seedlings whose stem base stands OFF_CENTRE_MM or more
+    from the cell's centre, the edge seedlings apart (they have their own line)."""
+    from transplanter.perception.detector import Candidate, Detection
+
+    ids = [int(s.sample_id[1:]) for s in read_manifest(write_dataset(tmp_path / "ds"), "all")
+           if not s.empty][:5]
+    offsets = dict(zip(ids, (0.0, 0.5 * OFF_CENTRE_MM, OFF_CENTRE_MM, 4.0, 6.0), strict=True))
+    root = _with_centre_offsets(tmp_path / "ds", offsets)
+    samples = {int(s.sample_id[1:]): s for s in read_manifest(root, "all")}
+    labels = [load_label(samples[i].label) for i in ids]
+    for lab, wall in zip(labels, (3.0, 3.0, 3.0, 3.0, 0.5), strict=True):
+        lab["wall_distance_mm"] = np.float32(wall * EDGE_MM)  # the last at a wall, 6 mm off
+    hits = (False, True, True, False, True)
+    dets = []
+    for lab, ok in zip(labels, hits, strict=True):
+        u, v, phi, w = (float(x) for x in lab["grasp"])
+        dets.append(Detection((Candidate(u if ok else u + 3 * w, v, phi, w, 0.9),), 0.1, False))
+    r = score_detections(dets, labels, [False] * 5)
+    assert r["counts"]["off_centre"] == 2 and r["off_centre_accuracy"] == 0.5
+    assert r["counts"]["edge"] == 1 and r["edge_accuracy"] == 1.0
+    assert r["accuracy"]["0.25"] == 0.6
 
 
 def test_train_cli_offers_the_freeze_stages_training_takes():

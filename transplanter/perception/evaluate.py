@@ -11,7 +11,10 @@
     collision-free (region_clear; sim.labels); elsewhere the reference alone.
   A non-empty cell that the detector calls empty counts as a failure in both.
 * edge_accuracy (edge_accuracy_region): the same at 0.25 on the edge seedlings, whose stem
-  base stands within data.EDGE_MM (5 mm) of a cell wall (data.is_edge).
+  base stands within data.EDGE_MM (5 mm) of a cell wall (data.is_edge);
+  off_centre_accuracy (off_centre_accuracy_region): on the other seedlings whose stem base
+  stands data.OFF_CENTRE_MM (3 mm) or more from the cell's centre (data.centre_offset_mm),
+  where the network's point is pulled toward the centre.
 * empty_precision / empty_recall: of the cells called empty, the fraction that are; of the
   empty cells, the fraction called empty (None when there is nothing to divide by). A cell is
   called empty when its peak region probability is below the weights' empty_threshold, which
@@ -43,6 +46,8 @@ from planning.grasp import angle_distance
 from planning.rectangle import ANGLE_THRESHOLD, PAPER_THRESHOLDS, max_jaccard
 from transplanter.perception.data import (
     EDGE_MM,
+    OFF_CENTRE_MM,
+    centre_offset_mm,
     dataset_view,
     is_edge,
     load_image,
@@ -107,8 +112,9 @@ def score_detections(detections, labels: Iterable[dict], empties: Iterable[bool]
     has none: `best_grasps`, sim.truth) also truth_clear and truth_clear_region; see the
     module docstring."""
     correct = {p: {t: 0 for t in thresholds} for p in PROTOCOLS}
-    edge_ok = {p: 0 for p in PROTOCOLS}
-    n_full = n_edge = 0
+    group_ok = {g: {p: 0 for p in PROTOCOLS} for g in ("edge", "off_centre")}
+    group_n = {g: 0 for g in group_ok}
+    n_full = 0
     tp = called_empty = n_empty = 0
     n_clear = n_clear_region = 0
     detections = list(detections)
@@ -121,28 +127,31 @@ def score_detections(detections, labels: Iterable[dict], empties: Iterable[bool]
             tp += det.empty
             continue
         n_full += 1
-        edge = is_edge(label)
-        n_edge += edge
+        group = ("edge" if is_edge(label) else
+                 "off_centre" if centre_offset_mm(label) >= OFF_CENTRE_MM else None)
+        if group is not None:
+            group_n[group] += 1
         found = not det.empty and det.best is not None
         mj = {}
         for p, truths in (("reference", reference_truths), ("region", region_truths)):
             mj[p] = best_jaccard(det.best.grasp, truths(label)) if found else 0.0
             for t in thresholds:
                 correct[p][t] += bool(mj[p] > t)
-            edge_ok[p] += bool(edge and mj[p] > thresholds[0])
+            if group is not None:
+                group_ok[group][p] += bool(mj[p] > thresholds[0])
         n_clear += bool(found and ok)
         n_clear_region += bool(found and ok and mj["region"] > thresholds[0])
     return {
         "accuracy": {f"{t:.2f}": _ratio(correct["reference"][t], n_full) for t in thresholds},
         "accuracy_region": {f"{t:.2f}": _ratio(correct["region"][t], n_full)
                             for t in thresholds},
-        "edge_accuracy": _ratio(edge_ok["reference"], n_edge),
-        "edge_accuracy_region": _ratio(edge_ok["region"], n_edge),
+        **{f"{g}_accuracy{suffix}": _ratio(group_ok[g][p], group_n[g])
+           for g in group_ok for p, suffix in (("reference", ""), ("region", "_region"))},
         "empty_precision": _ratio(tp, called_empty),
         "empty_recall": _ratio(tp, n_empty),
         "truth_clear": _ratio(n_clear, n_full) if checked else None,
         "truth_clear_region": _ratio(n_clear_region, n_full) if checked else None,
-        "counts": {"cells": n_full + n_empty, "seedlings": n_full, "edge": n_edge,
+        "counts": {"cells": n_full + n_empty, "seedlings": n_full, **group_n,
                    "empty": n_empty, "called_empty": called_empty, "empty_found": tp},
     }
 
@@ -401,6 +410,9 @@ def format_report(r: dict) -> str:
         "region, the paper's pixel-level reading)",
         f"edge accuracy (stem base within {EDGE_MM:g} mm of a wall, J 0.25): "
         f"{pct(r['edge_accuracy'])} reference, {pct(r['edge_accuracy_region'])} region",
+        f"off-centre accuracy (the {c.get('off_centre', 0)} other stems {OFF_CENTRE_MM:g} mm or "
+        f"more from the cell's centre, J 0.25): {pct(r.get('off_centre_accuracy'))} reference, "
+        f"{pct(r.get('off_centre_accuracy_region'))} region",
         f"empty cells: precision {pct(r['empty_precision'])}, recall {pct(r['empty_recall'])}"
         + (f" (threshold {r['empty_threshold']:.4f})" if "empty_threshold" in r else ""),
         *truth_lines(r),
