@@ -521,9 +521,11 @@ def test_train_resumes_inside_an_epoch_exactly(dataset, tmp_path, tiny_variant, 
     from transplanter.cli import main
     from transplanter.perception import train as train_mod
 
-    cfg = _tiny_cfg(epochs=1, shifted_repeat=2)
-    full = train(dataset, tmp_path / "full", cfg, progress=False)
-    assert full["images"] // cfg.batch_size >= 3
+    cfg = _tiny_cfg(epochs=1, shifted_repeat=2, batch_size=2)
+    steps = train(dataset, tmp_path / "whole", cfg, progress=False)["images"] // cfg.batch_size
+    assert steps >= 4
+    # Cut short by max_batches (a short arm), which the resumed run keeps without being told.
+    full = train(dataset, tmp_path / "full", cfg, progress=False, max_batches=steps - 1)
 
     class Stopped(Exception):
         pass
@@ -538,7 +540,8 @@ def test_train_resumes_inside_an_epoch_exactly(dataset, tmp_path, tiny_variant, 
 
     monkeypatch.setattr(train_mod, "train_step", stop_at_the_third_batch)
     with pytest.raises(Stopped):
-        train(dataset, tmp_path / "cut", cfg, progress=False, checkpoint_s=0.0)
+        train(dataset, tmp_path / "cut", cfg, progress=False, checkpoint_s=0.0,
+              max_batches=steps - 1)
     mid = torch.load(tmp_path / "cut" / "checkpoint.pt", weights_only=True)
     assert (mid["epoch"], mid["step"], mid["history"]) == (0, 2, [])
     monkeypatch.setattr(train_mod, "train_step", real)
@@ -549,6 +552,7 @@ def test_train_resumes_inside_an_epoch_exactly(dataset, tmp_path, tiny_variant, 
     for k, v in a["model"].items():
         assert torch.equal(v, b["model"][k]), k
     assert resumed["train_loss"] == full["train_loss"]
+    assert resumed["images"] == full["images"] == (steps - 1) * cfg.batch_size
     rc = main(["train", "--data", str(dataset), "--out", str(tmp_path / "bad"),
                "--checkpoint-minutes", "-1", "--no-progress"])
     err = capsys.readouterr().err.strip()

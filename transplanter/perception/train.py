@@ -327,7 +327,8 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
     """Train on one dataset folder or a list of them (their splits are joined) a new run with
     `cfg` (default: the cpu preset), or resume one with its saved
     recipe (`cfg` must then be None); `epochs` overrides the length in both cases.
-    max_batches limits the batches per epoch (for timing and tests); device: a torch device
+    max_batches limits the batches per epoch (for timing, short arms and tests; a resumed run
+    keeps its saved limit unless given another); device: a torch device
     string ("cpu", "cuda"); time_budget_s: stop after the epoch that passes this much training
     time (validating it as the last; `resume` continues from there); workers: processes that
     decode and augment batches (0: in this process, with the decoded crops cached; more, on a
@@ -375,6 +376,8 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
         best = float(state["best"])
         start_epoch = int(state["epoch"])
         start_step = int(state.get("step", 0))
+        if max_batches is None:  # a run cut short keeps its length when resumed
+            max_batches = state.get("max_batches")
     elif cfg.init:
         warm_start(model, cfg.init)
     frozen = model.backbone.freeze(cfg.freeze) if cfg.freeze else []
@@ -429,6 +432,7 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
                 **({"cuda_rng": torch.cuda.get_rng_state(dev)} if dev.type == "cuda" else {}),
                 "epoch": epochs_done,
                 **partial,
+                "max_batches": max_batches,
                 "history": history,
                 "best": best,
                 "train_config": cfg.to_dict(),
