@@ -36,6 +36,22 @@ GROUND_Z = 0.005
 """Height (m, tray frame: the rim at 0) up to which a seen bin counts as ground (substrate, rim,
 table) for filling the bins the camera did not see."""
 
+FRINGE_JUMP = 0.002
+"""A pixel whose depth lies this much (m) or more beyond a neighbour's within FRINGE_PX is on
+the far side of an occluding edge, where the colour image blends the occluder (a leaf's edge)
+into the surface behind it while the depth image gives that surface: lifted, such a pixel drew
+a leaf-coloured ghost of the edge on the ground where the camera saw the edge, 1-2 cm from the
+leaf, and filling the hidden ground from it smeared the ghost into fans. `top_view` leaves
+these pixels out; their bins are filled like any the camera did not see."""
+
+FRINGE_PX = 2
+"""Neighbourhood (camera pixels, each way) of the occluding-edge test (FRINGE_JUMP)."""
+
+TOP_VIEW_VERSION = 2
+"""How top views are drawn, recorded in every top-view dataset (sim.dataset): 2 leaves the
+occluding-edge fringe out (FRINGE_JUMP); 1 (no record) drew its ghosts. A folder of another
+version is not resumed, so no training set mixes the two."""
+
 
 @dataclass(frozen=True)
 class TopView:
@@ -92,7 +108,8 @@ def top_view(rgb: np.ndarray, depth: np.ndarray, camera: CameraModel,
     colour = rgb.reshape(-1, rgb.shape[-1])
     i = np.floor((x - x_min) * ppm)
     j = np.floor((y_max - y) * ppm)
-    ok = np.isfinite(z) & (i >= 0) & (i < cols) & (j >= 0) & (j < rows)
+    ok = (np.isfinite(z) & (i >= 0) & (i < cols) & (j >= 0) & (j < rows)
+          & ~occlusion_fringe(depth).ravel())
     flat = j[ok].astype(np.int64) * cols + i[ok].astype(np.int64)
     z, colour = z[ok], colour[ok]
     # Per bin, the highest point (ties: any of them).
@@ -109,6 +126,16 @@ def top_view(rgb: np.ndarray, depth: np.ndarray, camera: CameraModel,
         image = fill_nearest(image, ~seen, low)
     return TopView(image=image, height=height, seen=seen, x0=float(x_min), y1=float(y_max),
                    ppm=float(ppm))
+
+
+def occlusion_fringe(depth: np.ndarray, jump: float = FRINGE_JUMP, px: int = FRINGE_PX
+                     ) -> np.ndarray:
+    """(H, W) bool: the pixels of a depth image (metres along the optical axis) that lie `jump`
+    or more beyond the nearest depth within `px` pixels, the far side of an occluding edge."""
+    d = np.where(np.isfinite(depth) & (depth > 0), depth, np.inf).astype(np.float32)
+    nearest = cv2.erode(d, np.ones((2 * px + 1, 2 * px + 1), np.uint8),
+                        borderType=cv2.BORDER_REPLICATE)
+    return d - nearest >= jump
 
 
 def fill_nearest(image: np.ndarray, holes: np.ndarray, source: np.ndarray) -> np.ndarray:

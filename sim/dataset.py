@@ -51,6 +51,7 @@ from planning import config as config_io
 from planning.atomic import write_bytes_atomic, write_text_atomic
 from planning.frames import CameraModel, CropFrame, image_direction
 from planning.label_file import label_bytes, read_label
+from planning.ortho import TOP_VIEW_VERSION
 from sim.camera import CameraConfig
 from sim.crops import VIEWS, crop_frames, cut_view_crops
 from sim.labels import dense_labels
@@ -95,6 +96,7 @@ class DatasetSpec:
             "crop_size": self.crop_size,
             "crop_margin": self.crop_margin,
             "view": self.view,
+            "top_view": TOP_VIEW_VERSION if self.view == "top" else None,
             "world": self.world.to_dict(),
             "camera": config_io.to_dict(self.camera),
             "scene": config_io.to_dict(self.scene),

@@ -12,10 +12,12 @@ import hashlib
 import json
 import shutil
 
+import cv2
 import numpy as np
 import pytest
 
 from planning.label_file import label_bytes
+from planning.ortho import TOP_VIEW_VERSION
 from sim.dataset import (
     LABEL_KEYS,
     MANIFEST_COLUMNS,
@@ -186,8 +188,34 @@ def test_a_top_view_dataset_draws_the_leaves_over_where_they_stand(built, tmp_pa
     # In the top-view crops the plant lies along the skeleton drawn straight down, not along
     # the one the camera would see.
     assert np.mean(on_plant["top"]) > np.mean(on_plant["camera"]) + 0.1
+    # No leaf-coloured ghosts of the leaves' edges on the ground (planning.ortho.FRINGE_JUMP):
+    # the green pixels lie over the leaves and stems that grow there (the camera's blended
+    # edge pixels, lifted onto the ground, drew 40 % as much green again off them here).
+    world = grow_tray(SPEC.world, tray_seed(SPEC.seed, 0))
+    stray = []
+    for r in rows[:10]:
+        lab = read_label(top / r["label"])
+        frame, row, col = lab["crop_frame"], int(r["row"]), int(r["col"])
+        plant = np.zeros((frame.size, frame.size), np.uint8)
+        for cell in [world.contents(row, col), *world.neighbours(row, col)]:
+            for tri in frame.to_crop(world.leaf_and_stem_triangles(cell.row, cell.col)[..., :2]):
+                cv2.fillConvexPoly(plant, np.rint(tri).astype(np.int32), 1)
+        near = cv2.dilate(plant, np.ones((7, 7), np.uint8)).astype(bool)  # 1 mm at 0.15 mm/px
+        rgb = read_image(top / r["image"]).astype(np.float32)
+        green = rgb[..., 1] / (rgb.sum(axis=-1) + 1e-6) > 0.40
+        stray.append((green & ~near).sum() / max(plant.sum(), 1))
+    assert np.mean(stray) < 0.08
+    assert json.loads((top / "dataset.json").read_text())["top_view"] == TOP_VIEW_VERSION
     with pytest.raises(ValueError, match="view"):
         build_dataset(top, 1, SPEC, progress=False, renderer=renderer)
+    # A top-view folder drawn before the fringe was left out is not resumed with new crops.
+    old = tmp_path / "old-top"
+    shutil.copytree(top, old)
+    meta = json.loads((old / "dataset.json").read_text())
+    del meta["top_view"]
+    (old / "dataset.json").write_text(json.dumps(meta))
+    with pytest.raises(ValueError, match="top_view None here vs 2 asked"):
+        build_dataset(old, 1, spec, progress=False, renderer=renderer)
     with pytest.raises(ValueError, match="--view 'side'"):
         dataclasses.replace(SPEC, view="side")
 

@@ -4,11 +4,19 @@ from __future__ import annotations
 
 import math
 
+import cv2
 import numpy as np
 import pytest
 
 from planning.frames import CameraModel, CropFrame
-from planning.ortho import cut_top, fill_nearest, frames_bounds, lift, top_view
+from planning.ortho import (
+    cut_top,
+    fill_nearest,
+    frames_bounds,
+    lift,
+    occlusion_fringe,
+    top_view,
+)
 
 GROUND, LEAF = (120, 80, 40), (40, 200, 40)
 H = 0.5  # camera height above the ground (m)
@@ -67,6 +75,26 @@ def test_a_raised_leaf_is_drawn_over_where_it_stands_not_where_the_camera_sees_i
     # Heights: the patch's bins hold 5 cm, the ground's 0.
     j, i = np.rint(view.grid(np.array([0.1, 0.0]))[::-1]).astype(int)
     assert view.height[j, i] == pytest.approx(h, abs=1e-4)
+
+
+def test_the_blended_edge_of_a_raised_leaf_draws_no_ghost_on_the_ground():
+    """The colour image blends a leaf's edge into the ground beyond it while the depth image
+    gives the ground there: those pixels (the far side of the occluding edge) are left out, so
+    neither they nor the hidden ground filled from them are drawn leaf-coloured on the ground
+    where the camera saw the edge."""
+    patch, h = (0.09, -0.01, 0.11, 0.01), 0.05
+    cam, rgb, depth = scene(patch, h)
+    on = np.all(rgb == LEAF, axis=-1)
+    bled = cv2.dilate(on.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool) & ~on
+    rgb[bled] = (np.array(LEAF) + np.array(GROUND)) // 2  # the edge pixels' blend
+    assert occlusion_fringe(depth)[bled].all() and not occlusion_fringe(depth)[on].any()
+    bounds = (0.08, -0.02, 0.14, 0.02)
+    view = top_view(rgb, depth, cam, bounds, 0.9 * cam.pixels_per_metre(0.0))
+    xs = (np.arange(view.image.shape[1]) + 0.5) / view.ppm + view.x0
+    greenish = view.image[..., 1].astype(int) > view.image[..., 0].astype(int) + 20
+    off_leaf = xs[None, :] > patch[2] + 0.001  # the ground beyond the leaf's outer edge
+    assert greenish[:, (xs > 0.095) & (xs < 0.105)].all(axis=1).any()  # the leaf is drawn
+    assert not (greenish & off_leaf).any()
 
 
 def test_unseen_bins_take_the_nearest_source_colour():
