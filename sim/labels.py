@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 import weakref
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -85,19 +86,29 @@ def _cell_obstacles(world: TrayWorld, row: int, col: int) -> CellObstacles:
     return CellObstacles(triangles=triangles)
 
 
-def _cell_search(world: TrayWorld, row: int, col: int) -> PlacementSearch:
+def cell_search(world: TrayWorld, row: int, col: int, triangles: np.ndarray | None = None,
+                base: Sequence[float] | None = None, phi0: float | None = None
+                ) -> PlacementSearch:
     """The oracle's search for one non-empty cell: anchored at the stem base, perpendicular to
-    the cotyledon axis, on the ground-truth triangles, with the WorldConfig's clearances."""
+    the cotyledon axis, on the ground-truth triangles, with the WorldConfig's clearances.
+    triangles (n, 3, 2), base (2,) and phi0 (rad) replace the obstacles, the anchor point and
+    the closing direction (e.g. obstacles read from a crop's pixels: benchmarks/bench_seen.py)."""
     cfg = world.config
     seedling = world.seedling(row, col)
     assert seedling is not None
+    if triangles is None:
+        triangles = cell_obstacles(world, row, col).triangles
+    if base is None:
+        base = seedling.stem_base[:2]
+    if phi0 is None:
+        phi0 = seedling.leaf_axis + 0.5 * math.pi
     gripper = gripper_geometry()
     tray = world.tray
     blades = Blades(gripper.finger_thickness, 0.5 * gripper.finger_width, cfg.pick.min_opening,
                     gripper.max_opening, cfg.pick.leaf_clearance, cfg.pick.wall_margin,
                     tray.cell_centre(row, col), tip_half_side(world, row, col))
-    return PlacementSearch(cell_obstacles(world, row, col).triangles, seedling.stem_base[:2],
-                           seedling.leaf_axis + 0.5 * math.pi, blades, 0.5 * tray.top_opening)
+    return PlacementSearch(triangles, np.asarray(base, dtype=float), float(phi0), blades,
+                           0.5 * tray.top_opening)
 
 
 def oracle_grasp(world: TrayWorld, row: int, col: int) -> Grasp | None:
@@ -106,7 +117,7 @@ def oracle_grasp(world: TrayWorld, row: int, col: int) -> Grasp | None:
     combinations of angle offset and shift (exact, by branch and bound on the fixed cost)."""
     if world.seedling(row, col) is None:
         return None
-    return ranked(_cell_search(world, row, col), 1)[0].grasp
+    return ranked(cell_search(world, row, col), 1)[0].grasp
 
 
 def oracle_candidates(world: TrayWorld, row: int, col: int) -> list[Grasp]:
@@ -118,7 +129,7 @@ def oracle_candidates(world: TrayWorld, row: int, col: int) -> list[Grasp]:
     if first is None:
         return []
     out: list[Grasp] = [first]
-    search = _cell_search(world, row, col)
+    search = cell_search(world, row, col)
     best = ranked(search, MAX_CANDIDATES)
     if len(best) < MAX_CANDIDATES:
         # Too few collision-free grasps: pad with the least-offending ones near the principles
