@@ -23,6 +23,9 @@ and most); Table 2b scores them by how far the stem base stands from the cell's 
 the edge seedlings (stem base within data.EDGE_MM of a wall) on a row of their own, and the
 best point's pull toward the centre: its error's part along the line from the label's grasp
 point to the cell's centre (positive: the point lies short of the grasp, toward the centre).
+Table 2c scores them by the stem's lean (how far its crown, where the cotyledons and the heart
+bud meet, stands from its base; each tray grown again): from above the crown shows and the
+base hides under it.
 Table 3 replaces the candidate's point, angle or width by the label's (or the width
 by a constant) and scores again: how much each part costs; its last row puts the label's own
 grasp at its quality peak, the ceiling of the graded target (`train --target quality`). --png
@@ -158,6 +161,21 @@ def centre_pull_mm(cand, label: dict) -> float:
 
 OFFSET_BINS_MM = (0.0, 2.0, OFF_CENTRE_MM, 4.0, 6.0, math.inf)
 """Table 2b's bins of the stem base's distance from the cell's centre (mm)."""
+
+
+LEAN_BINS_MM = (0.0, 1.0, 2.0, 3.0, 5.0, 8.0, math.inf)
+"""Table 2c's bins of the stem's lean: how far (mm, xy) its crown stands from its base."""
+
+
+def stem_leans_mm(data_dir, samples) -> np.ndarray | None:
+    """Each sample's stem lean (mm): the crown's horizontal distance from the stem base, from
+    its tray grown again (sim.truth.DatasetTruth); None when the folder's trays cannot be."""
+    try:
+        truth = DatasetTruth(data_dir)
+        grown = [truth.world(s.tray).seedling(s.row, s.col) for s in samples]
+    except ValueError:
+        return None
+    return np.array([1e3 * float(np.hypot(*(g.crown[:2] - g.stem_base[:2]))) for g in grown])
 
 
 def first_clear(seedlings, clear) -> list:
@@ -315,6 +333,19 @@ def main(argv=None) -> int:
                       f"{np.median(pulls):+.2f}" if pulls else "n/a"))
     print(table(("stem base", "seedlings", "at the stem base", "reference 0.25", "region 0.25",
                  "pull toward the centre (mm, median)"), rows4))
+    leans = stem_leans_mm(args.data, [s for _, _, s in seedlings])
+    if leans is not None:
+        rows5 = []
+        for lo, hi in zip(LEAN_BINS_MM[:-1], LEAN_BINS_MM[1:], strict=True):
+            idx = np.flatnonzero((leans >= lo) & (leans < hi))
+            at = [i for i in idx if shifts[i] < SHIFT_MM and points[i] is not None]
+            rows5.append((f"{lo:g}-{hi:g} mm" if math.isfinite(hi) else f"{lo:g} mm or more",
+                          len(idx), len(at), pct([scored[i][0] for i in idx]),
+                          pct([scored[i][1] for i in idx]),
+                          f"{np.median([points[i][0] for i in at]):.2f}" if at else "n/a"))
+        print(table(("stem's lean (crown from stem base, mm)", "seedlings", "at the stem base",
+                     "reference 0.25", "region 0.25",
+                     "best point to the stem base, those at it (mm, median)"), rows5))
     width = float(np.median([lab["grasp"][3] for _, lab, _ in seedlings]))
     rows2 = []
     for part in ("none", "point", "angle", "width", "point + width", "angle + width",

@@ -141,3 +141,28 @@ def test_centre_pull_is_the_error_toward_the_cells_centre(bench):
     centred = dict(label, grasp=np.array([63.5, 63.5, 0.0, 30.0]))
     assert bench.centre_pull_mm(Cand, centred) == 0.0
     assert math.isnan(centre_offset_mm({"grasp": label["grasp"]}))
+
+
+def test_stem_leans_are_the_crowns_distance_from_the_base(bench, tmp_path):
+    """Each sample's lean from its tray grown again; a folder that cannot be grown: None."""
+    import json
+    from types import SimpleNamespace
+
+    from sim.world import WorldConfig, grow_tray
+
+    config = WorldConfig(tray_type=32)
+    (tmp_path / "trays").mkdir()
+    (tmp_path / "dataset.json").write_text(json.dumps({"world": config.to_dict()}))
+    (tmp_path / "trays" / "t0000.json").write_text(json.dumps({"seed": 11}))
+    world = grow_tray(config, 11)
+    cells = [(r, c) for r in range(world.tray.rows) for c in range(world.tray.cols)
+             if world.seedling(r, c) is not None][:6]
+    samples = [SimpleNamespace(tray=0, row=r, col=c) for r, c in cells]
+    leans = bench.stem_leans_mm(tmp_path, samples)
+    for (r, c), lean in zip(cells, leans, strict=True):
+        s = world.seedling(r, c)
+        height = s.crown[2] - s.stem_base[2]
+        assert 0.0 <= lean <= 1e3 * height * math.tan(config.resolved().stem_tilt_max) + 1e-9
+        assert lean == pytest.approx(1e3 * math.dist(s.crown[:2], s.stem_base[:2]))
+    assert len(set(np.round(leans, 6))) == len(cells)  # one per seedling, not one for all
+    assert bench.stem_leans_mm(tmp_path / "nowhere", samples) is None
