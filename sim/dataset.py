@@ -224,10 +224,13 @@ def _check_spec(out: Path, spec: DatasetSpec) -> None:
                 if k not in ("world", "camera", "scene")
             )
             names = ", ".join(diff)
+            hint = ("; its crops were drawn by an older top view (planning.ortho."
+                    "TOP_VIEW_VERSION): move it away and render it again"
+                    if "top_view" in diff and have.get("view") == "top" else "")
             raise ValueError(
                 f"{out} already holds a dataset with other settings ({names}"
                 + (f": {detail}" if detail else "")
-                + "); use the same settings to resume or choose another --out"
+                + f"){hint}; use the same settings to resume or choose another --out"
             )
         return
     write_text_atomic(path, json.dumps(wanted, indent=1, sort_keys=True) + "\n")

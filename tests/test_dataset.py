@@ -214,7 +214,7 @@ def test_a_top_view_dataset_draws_the_leaves_over_where_they_stand(built, tmp_pa
     meta = json.loads((old / "dataset.json").read_text())
     del meta["top_view"]
     (old / "dataset.json").write_text(json.dumps(meta))
-    with pytest.raises(ValueError, match="top_view None here vs 2 asked"):
+    with pytest.raises(ValueError, match="top_view None here vs 2 asked.*older top view"):
         build_dataset(old, 1, spec, progress=False, renderer=renderer)
     with pytest.raises(ValueError, match="--view 'side'"):
         dataclasses.replace(SPEC, view="side")
