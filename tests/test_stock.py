@@ -104,3 +104,29 @@ def test_bad_stock_values_name_the_field():
         WorldConfig(tray_type=200, stem_height_range=(0.05, 0.03))
     with pytest.raises(ValueError, match="^true_leaf_probability:"):
         WorldConfig(true_leaf_probability=1.5)
+
+
+@pytest.mark.parametrize("name", ["upright_heldout", "upright_train"])
+def test_upright_scenarios_grow_the_same_seedlings_with_their_stems_upright(name):
+    """benchmarks/upright_*.yaml (the model card's "Upright stems"): the same seed grows the
+    same stem bases and cotyledons, with every crown straight above its stem base."""
+    from pathlib import Path
+
+    from transplanter.scenario import load_scenario
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / f"{name}.yaml"
+    upright = grow_tray(load_scenario(path).world, seed=2000)
+    leaning = grow_tray(WorldConfig(), seed=2000)
+    leans, pairs = [], 0
+    for row in range(upright.tray.rows):
+        for col in range(upright.tray.cols):
+            a, b = upright.seedling(row, col), leaning.seedling(row, col)
+            assert (a is None) == (b is None)
+            if a is None:
+                continue
+            pairs += 1
+            assert np.allclose(a.stem_base, b.stem_base)
+            assert a.leaf_axis == pytest.approx(b.leaf_axis)
+            assert np.hypot(*(a.crown[:2] - a.stem_base[:2])) < 1e-9
+            leans.append(float(np.hypot(*(b.crown[:2] - b.stem_base[:2]))))
+    assert pairs > 100 and np.median(leans) > 2e-3  # the stock does lean, millimetres
