@@ -2,6 +2,7 @@
 
     .venv/bin/python benchmarks/bench_empty.py [--standards 128 72 50 32 200] [--trays 3 2 2 3 2]
         [--seed 2000] [--weights models/lrgn/weights.pt] [--flips] [--results FILE ...]
+        [--png runs/empty_calls.png]
 
 For each tray standard, trays 0..N-1 of dataset seed SEED (with the defaults, the held-out trays
 of `make data` and `make data-top`: the same seeds, scenario models/lrgn/dataset.yaml) are
@@ -17,7 +18,9 @@ Per standard: seedlings, empty cells, seedlings called empty, empty cells found,
 precision / recall of "empty" (precision: of the cells called empty, the share that are; recall:
 of the empty cells, the share called empty; n/a with nothing to count), for the network alone and
 with the check. The issue's target is 99 % for both (a seedling called empty is a lost pick; an
-empty cell tried costs an air pick).
+empty cell tried costs an air pick). --png draws every wrong call: each seedling LRGN called
+empty (its stem base a blue dot, its crown a red ring, over the soil) and each empty cell the
+check sent to be tried, captioned with the standard, the cell and what the system did.
 """
 
 from __future__ import annotations
@@ -30,10 +33,12 @@ from pathlib import Path
 
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
+import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 from results_page import provenance, table, write_section  # noqa: E402
 
-from sim.dataset import tray_seed  # noqa: E402
+from planning.atomic import write_bytes_atomic  # noqa: E402
+from sim.dataset import crop_grid, png_bytes, tray_seed  # noqa: E402
 
 DEFAULT_SCENARIO = "models/lrgn/dataset.yaml"
 DEFAULT_TRAYS = {128: 3, 72: 2, 50: 2, 32: 3, 200: 2}
@@ -56,8 +61,26 @@ def calls(truth: list[bool], called: list[bool]) -> dict:
             "precision": ratio(hits, int(c.sum())), "recall": ratio(hits, int(t.sum()))}
 
 
-def measure(scenario, detector, trays: int, progress: bool = True) -> dict:
-    """{"seedlings", "empty", "network": calls, "with_check": calls} over trays 0..trays-1."""
+def draw_call(crop, seedling, caption: str) -> np.ndarray:
+    """A crop (sim.crops.Crop) with its seedling's stem base (blue dot) and crown (red ring)
+    drawn where they stand over the soil (None: an empty cell), and a caption."""
+    out = np.ascontiguousarray(crop.image[..., :3]).copy()
+    r = max(3, out.shape[0] // 60)
+    if seedling is not None:
+        base, crown = (np.rint(crop.frame.to_crop(np.asarray(p[:2], float))).astype(int).ravel()
+                       for p in (seedling.stem_base, seedling.crown))
+        cv2.circle(out, tuple(int(t) for t in base), r, (40, 60, 255), -1, cv2.LINE_AA)
+        cv2.circle(out, tuple(int(t) for t in crown), 2 * r, (230, 30, 30), 2, cv2.LINE_AA)
+    scale = out.shape[0] / 350
+    cv2.putText(out, caption, (4, out.shape[0] - 8), cv2.FONT_HERSHEY_SIMPLEX, 0.55 * scale,
+                (255, 255, 255), max(1, round(2 * scale)), cv2.LINE_AA)
+    return out
+
+
+def measure(scenario, detector, trays: int, progress: bool = True,
+            wrong: list | None = None) -> dict:
+    """{"seedlings", "empty", "network": calls, "with_check": calls} over trays 0..trays-1;
+    `wrong`, a list, gets draw_call's picture of every wrong call."""
     from tqdm import tqdm
 
     from sim.crops import cut_view_crops
@@ -87,6 +110,12 @@ def measure(scenario, detector, trays: int, progress: bool = True) -> dict:
             network.append(bool(det.empty))
             system.append(bool(det.empty) and not (
                 survey is not None and central_surface(survey, rc, p.central_fraction)))
+            seedling = world.seedling(*rc)
+            if wrong is not None and (network[-1] != truth[-1] or system[-1] != truth[-1]):
+                what = ("empty cell tried" if seedling is None else
+                        "called empty, skipped" if system[-1] else "called empty, tried")
+                wrong.append(draw_call(crop, seedling, f"{scenario.world.tray_type} t{i} "
+                                       f"r{rc[0]}c{rc[1]}: {what}"))
         bar.update(len(crops))
     bar.close()
     return {"seedlings": truth.count(False), "empty": truth.count(True),
@@ -121,8 +150,12 @@ def main(argv=None) -> int:
                     "with the weights' constants calibrated on them where they have them)")
     ap.add_argument("--results", nargs="+", default=[],
                     help="rewrite the 'empty' section of these Markdown files with the table")
+    ap.add_argument("--png", type=Path,
+                    help="draw every wrong call here (PNG; the module docstring)")
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
+    if args.png is not None and args.png.suffix.lower() != ".png":
+        ap.error(f"--png must name a .png file, got {args.png}")
 
     from sim.trays import TRAY_TYPES
 
@@ -147,10 +180,11 @@ def main(argv=None) -> int:
         print(f"bench_empty: {e}", file=sys.stderr)
         return 2
     rows = []
+    wrong = [] if args.png is not None else None
     t0 = time.perf_counter()
     for standard, n in zip(args.standards, trays, strict=True):
         sc = base.with_overrides(tray_type=standard, seed=args.seed)
-        rows.append(row(standard, n, measure(sc, detector, n, not args.no_progress)))
+        rows.append(row(standard, n, measure(sc, detector, n, not args.no_progress, wrong)))
     command = ["python", "benchmarks/bench_empty.py", *(argv if argv is not None
                                                          else sys.argv[1:])]
     body = "\n".join([provenance(command), "",
@@ -163,6 +197,11 @@ def main(argv=None) -> int:
     print(body)
     for path in args.results:
         write_section(Path(path), "empty", body)
+    if wrong is not None:
+        if wrong:
+            write_bytes_atomic(args.png, png_bytes(crop_grid(wrong, 4, tile=350)))
+        print(f"bench_empty: {len(wrong)} wrong calls"
+              + (f" drawn in {args.png}" if wrong else ", nothing drawn"))
     return 0
 
 

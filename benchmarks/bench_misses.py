@@ -25,7 +25,8 @@ best point's pull toward the centre: its error's part along the line from the la
 point to the cell's centre (positive: the point lies short of the grasp, toward the centre).
 Table 2c scores them by the stem's lean (how far its crown, where the cotyledons and the heart
 bud meet, stands from its base; each tray grown again): from above the crown shows and the
-base hides under it.
+base hides under it. A line scores the seedlings whose crown lies outside the tray camera's
+image (its field of view, in perspective, at the crown's height) against the others.
 Table 3 replaces the candidate's point, angle or width by the label's (or the width
 by a constant) and scores again: how much each part costs; its last row puts the label's own
 grasp at its quality peak, the ceiling of the graded target (`train --target quality`). --png
@@ -167,15 +168,38 @@ LEAN_BINS_MM = (0.0, 1.0, 2.0, 3.0, 5.0, 8.0, math.inf)
 """Table 2c's bins of the stem's lean: how far (mm, xy) its crown stands from its base."""
 
 
-def stem_leans_mm(data_dir, samples) -> np.ndarray | None:
-    """Each sample's stem lean (mm): the crown's horizontal distance from the stem base, from
-    its tray grown again (sim.truth.DatasetTruth); None when the folder's trays cannot be."""
+def grown_seedlings(data_dir, samples) -> list | None:
+    """Each sample's seedling (sim.seedling), from its tray grown again (sim.truth.DatasetTruth);
+    None when the folder's trays cannot be."""
     try:
         truth = DatasetTruth(data_dir)
-        grown = [truth.world(s.tray).seedling(s.row, s.col) for s in samples]
+        return [truth.world(s.tray).seedling(s.row, s.col) for s in samples]
     except ValueError:
         return None
+
+
+def stem_leans_mm(grown) -> np.ndarray:
+    """Each grown seedling's stem lean (mm): the crown's horizontal distance from the stem base."""
     return np.array([1e3 * float(np.hypot(*(g.crown[:2] - g.stem_base[:2]))) for g in grown])
+
+
+def in_view(camera, points: np.ndarray) -> np.ndarray:
+    """(n,) bool: which tray-frame points (n, 3) project inside the camera's image
+    (planning.frames.CameraModel)."""
+    uv = camera.project(np.asarray(points, dtype=float).reshape(-1, 3))
+    return ((uv[:, 0] >= -0.5) & (uv[:, 0] < camera.width - 0.5)
+            & (uv[:, 1] >= -0.5) & (uv[:, 1] < camera.height - 0.5))
+
+
+def dataset_camera(data_dir):
+    """The tray camera's model of a dataset folder (its dataset.json's camera config)."""
+    import json
+
+    from planning import config as config_io
+    from sim.camera import CameraConfig, camera_model
+
+    have = json.loads((Path(data_dir) / "dataset.json").read_text())
+    return camera_model(config_io.from_dict(CameraConfig, have["camera"]))
 
 
 def first_clear(seedlings, clear) -> list:
@@ -333,8 +357,15 @@ def main(argv=None) -> int:
                       f"{np.median(pulls):+.2f}" if pulls else "n/a"))
     print(table(("stem base", "seedlings", "at the stem base", "reference 0.25", "region 0.25",
                  "pull toward the centre (mm, median)"), rows4))
-    leans = stem_leans_mm(args.data, [s for _, _, s in seedlings])
-    if leans is not None:
+    grown = grown_seedlings(args.data, [s for _, _, s in seedlings])
+    if grown is not None:
+        seen = in_view(dataset_camera(args.data), np.array([g.crown for g in grown]))
+        print(f"crowns outside the tray camera's image: {int((~seen).sum())} of {len(seen)} "
+              f"seedlings, reference {pct([scored[i][0] for i in np.flatnonzero(~seen)])}, "
+              f"region {pct([scored[i][1] for i in np.flatnonzero(~seen)])} (the others: "
+              f"{pct([scored[i][0] for i in np.flatnonzero(seen)])}, "
+              f"{pct([scored[i][1] for i in np.flatnonzero(seen)])})")
+        leans = stem_leans_mm(grown)
         rows5 = []
         for lo, hi in zip(LEAN_BINS_MM[:-1], LEAN_BINS_MM[1:], strict=True):
             idx = np.flatnonzero((leans >= lo) & (leans < hi))

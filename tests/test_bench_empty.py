@@ -24,8 +24,9 @@ def test_calls_count_precision_and_recall(bench):
 
 def test_the_surface_check_only_overrules_empty_calls(bench, tmp_path, capsys):
     page = tmp_path / "results.md"
+    png = tmp_path / "calls.png"
     assert bench.main(["--standards", "32", "--trays", "1", "--no-progress",
-                       "--results", str(page)]) == 0
+                       "--results", str(page), "--png", str(png)]) == 0
     rows = [line for line in page.read_text().splitlines() if line.startswith("| 32 |")]
     assert len(rows) == 1
     cells = [c.strip() for c in rows[0].strip("|").split("|")]
@@ -34,6 +35,16 @@ def test_the_surface_check_only_overrules_empty_calls(bench, tmp_path, capsys):
     net_wrong, net_found, check_wrong, check_found = map(int, (cells[4], cells[5], cells[7],
                                                                cells[8]))
     assert check_wrong <= net_wrong and check_found <= net_found <= empty
+    # --png draws every cell that either call gets wrong, one 350 px tile each, 4 a row.
+    wrong = net_wrong + empty - check_found
+    assert f"bench_empty: {wrong} wrong calls" in capsys.readouterr().out
+    assert png.is_file() == (wrong > 0)
+    if wrong:
+        import cv2
+
+        h, w = cv2.imread(str(png)).shape[:2]
+        assert w == 4 + 4 * 354
+        assert h == 4 + -(-wrong // 4) * 354
 
 
 def test_bad_arguments_are_refused(bench):
@@ -41,3 +52,5 @@ def test_bad_arguments_are_refused(bench):
         bench.main(["--standards", "33"])
     with pytest.raises(SystemExit):
         bench.main(["--standards", "32", "50", "--trays", "1", "2", "3"])
+    with pytest.raises(SystemExit):
+        bench.main(["--standards", "32", "--png", "calls.jpg"])

@@ -158,11 +158,31 @@ def test_stem_leans_are_the_crowns_distance_from_the_base(bench, tmp_path):
     cells = [(r, c) for r in range(world.tray.rows) for c in range(world.tray.cols)
              if world.seedling(r, c) is not None][:6]
     samples = [SimpleNamespace(tray=0, row=r, col=c) for r, c in cells]
-    leans = bench.stem_leans_mm(tmp_path, samples)
+    leans = bench.stem_leans_mm(bench.grown_seedlings(tmp_path, samples))
     for (r, c), lean in zip(cells, leans, strict=True):
         s = world.seedling(r, c)
         height = s.crown[2] - s.stem_base[2]
         assert 0.0 <= lean <= 1e3 * height * math.tan(config.resolved().stem_tilt_max) + 1e-9
         assert lean == pytest.approx(1e3 * math.dist(s.crown[:2], s.stem_base[:2]))
     assert len(set(np.round(leans, 6))) == len(cells)  # one per seedling, not one for all
-    assert bench.stem_leans_mm(tmp_path / "nowhere", samples) is None
+    assert bench.grown_seedlings(tmp_path / "nowhere", samples) is None
+
+
+def test_in_view_follows_the_perspective_of_a_point_s_height(bench, tmp_path):
+    """A point over the tray's edge is in the image on the rim and out of it 6 cm higher,
+    where the camera's cone is narrower; a dataset folder's camera is its config's."""
+    import json
+
+    from planning import config as config_io
+    from sim.camera import CameraConfig, camera_model
+
+    camera = camera_model(CameraConfig())
+    half_x = 0.5 * 0.50 * camera.width / camera.fx  # the half width seen on the rim (m)
+    pts = np.array([[0.0, 0.0, 0.05], [0.98 * half_x, 0.0, 0.0], [0.98 * half_x, 0.0, 0.06],
+                    [-0.98 * half_x, 0.0, 0.06], [0.0, 2 * half_x, 0.0]])
+    assert bench.in_view(camera, pts).tolist() == [True, True, False, False, False]
+    higher = CameraConfig(height_above_tray=0.8)
+    (tmp_path / "dataset.json").write_text(json.dumps({"camera": config_io.to_dict(higher)}))
+    mine = bench.dataset_camera(tmp_path)
+    assert np.allclose(mine.p_TC, camera_model(higher).p_TC) and mine.fx == camera.fx
+    assert bench.in_view(mine, pts).tolist() == [True, True, True, True, False]
