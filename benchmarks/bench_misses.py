@@ -191,17 +191,6 @@ def in_view(camera, points: np.ndarray) -> np.ndarray:
             & (uv[:, 1] >= -0.5) & (uv[:, 1] < camera.height - 0.5))
 
 
-def dataset_camera(data_dir):
-    """The tray camera's model of a dataset folder (its dataset.json's camera config)."""
-    import json
-
-    from planning import config as config_io
-    from sim.camera import CameraConfig, camera_model
-
-    have = json.loads((Path(data_dir) / "dataset.json").read_text())
-    return camera_model(config_io.from_dict(CameraConfig, have["camera"]))
-
-
 def first_clear(seedlings, clear) -> list:
     """Each seedling's first candidate (of its Detection, best first) that clear(sample, label,
     grasp in crop px) accepts, None where none is or the cell is called empty: what a verifier
@@ -359,7 +348,8 @@ def main(argv=None) -> int:
                  "pull toward the centre (mm, median)"), rows4))
     grown = grown_seedlings(args.data, [s for _, _, s in seedlings])
     if grown is not None:
-        seen = in_view(dataset_camera(args.data), np.array([g.crown for g in grown]))
+        seen = np.array([in_view(lab["crop_frame"].camera, g.crown)[0]  # the label's camera
+                         for (_, lab, _), g in zip(seedlings, grown, strict=True)])
         print(f"crowns outside the tray camera's image: {int((~seen).sum())} of {len(seen)} "
               f"seedlings, reference {pct([scored[i][0] for i in np.flatnonzero(~seen)])}, "
               f"region {pct([scored[i][1] for i in np.flatnonzero(~seen)])} (the others: "

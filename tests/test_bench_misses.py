@@ -168,12 +168,9 @@ def test_stem_leans_are_the_crowns_distance_from_the_base(bench, tmp_path):
     assert bench.grown_seedlings(tmp_path / "nowhere", samples) is None
 
 
-def test_in_view_follows_the_perspective_of_a_point_s_height(bench, tmp_path):
+def test_in_view_follows_the_perspective_of_a_point_s_height(bench):
     """A point over the tray's edge is in the image on the rim and out of it 6 cm higher,
-    where the camera's cone is narrower; a dataset folder's camera is its config's."""
-    import json
-
-    from planning import config as config_io
+    where the camera's cone is narrower; a camera higher up sees it at both heights."""
     from sim.camera import CameraConfig, camera_model
 
     camera = camera_model(CameraConfig())
@@ -181,8 +178,5 @@ def test_in_view_follows_the_perspective_of_a_point_s_height(bench, tmp_path):
     pts = np.array([[0.0, 0.0, 0.05], [0.98 * half_x, 0.0, 0.0], [0.98 * half_x, 0.0, 0.06],
                     [-0.98 * half_x, 0.0, 0.06], [0.0, 2 * half_x, 0.0]])
     assert bench.in_view(camera, pts).tolist() == [True, True, False, False, False]
-    higher = CameraConfig(height_above_tray=0.8)
-    (tmp_path / "dataset.json").write_text(json.dumps({"camera": config_io.to_dict(higher)}))
-    mine = bench.dataset_camera(tmp_path)
-    assert np.allclose(mine.p_TC, camera_model(higher).p_TC) and mine.fx == camera.fx
-    assert bench.in_view(mine, pts).tolist() == [True, True, True, True, False]
+    higher = camera_model(CameraConfig(height_above_tray=0.8))
+    assert bench.in_view(higher, pts).tolist() == [True, True, True, True, False]
