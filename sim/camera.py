@@ -1,9 +1,16 @@
 """The overhead camera: a plain-data config, its pinhole model for `planning`, and Drake cameras.
 
-The camera is the paper's Hikvision MV-CU060-10GC: 3072 x 2048 pixels, 50 cm above the tray,
-looking straight down (planning.frames: x_C = +x_T, y_C = -y_T, so tray +y points up in the
-image). The field of view is chosen so the 540 x 280 mm tray fills the image width with a small
-margin: about 5.5 pixels per millimetre on the rim plane (the paper's crops suggest about 5.7).
+The camera has the pixels of the paper's Hikvision MV-CU060-10GC (2048 rows, the same field of
+view across the tray: about 5.5 pixels per millimetre on the rim plane; the paper's crops
+suggest about 5.7), 50 cm above the tray, looking straight down (planning.frames: x_C = +x_T,
+y_C = -y_T, so tray +y points up in the image), on a sensor 3712 px wide instead of 3072: it
+sees 675 x 372 mm on the rim. The paper's 3072 columns see 558 mm there, 9 mm past each end of
+the 540 mm tray, but in perspective the image ends 2-4 cm further in at a crown's height, so the
+crowns and leaves of the tallest end-column seedlings fell outside it (29 of 372 held-out
+128-cell seedlings; the leaves' tips of 40 trays of every standard reach column 3,661 of a
+sensor this wide). A wider lens on the paper's sensor would see them with a sixth fewer pixels
+a millimetre (benchmarks/wide_camera_heldout.yaml); this keeps the pixels and adds columns (a
+3712 x 2048 window of a larger machine-vision sensor).
 
 `camera_model` gives the intrinsics and the pose X_TC as plain numbers; `render_cameras` gives
 Drake render cameras built from exactly those numbers, so that a rendered image agrees with
@@ -24,10 +31,10 @@ from planning.frames import CameraModel
 class CameraConfig:
     """The overhead camera. Lengths in metres, angles in degrees (a config a person edits)."""
 
-    width: int = 3072  # image width in pixels (the paper's camera)
-    height: int = 2048  # image height in pixels
+    width: int = 3712  # image width in pixels (the paper's camera has 3072: see the docstring)
+    height: int = 2048  # image height in pixels (the paper's camera)
     height_above_tray: float = 0.50  # optical centre above the tray rim plane z_T = 0 (m)
-    fov_y_deg: float = 40.86  # vertical field of view: 5.5 px/mm on the rim, 558 x 372 mm seen
+    fov_y_deg: float = 40.86  # vertical field of view: 5.5 px/mm on the rim, 675 x 372 mm seen
     near: float = 0.05  # render clipping: nearest distance drawn (m)
     far: float = 2.0  # render clipping: farthest distance drawn (m)
     depth_min: float = 0.05  # depth image: nearer than this reads 0 (m)

@@ -282,3 +282,29 @@ def test_camera_model_matches_config():
     assert cam.p_TC[2] == pytest.approx(0.4)
     with pytest.raises(ValueError, match="fov_y_deg"):
         CameraConfig(fov_y_deg=0.0)
+
+
+def _seen_fraction(camera, points: np.ndarray) -> float:
+    uv = camera.project(points)
+    inside = ((uv[:, 0] >= -0.5) & (uv[:, 0] < camera.width - 0.5)
+              & (uv[:, 1] >= -0.5) & (uv[:, 1] < camera.height - 0.5))
+    return float(inside.mean())
+
+
+@pytest.mark.parametrize("tray_type", [32, 128, 200, 288])
+def test_tray_camera_sees_every_leaf_and_stem_of_the_tray(tray_type):
+    """The default tray camera's image holds every vertex of every seedling's leaves and stem
+    (sim.camera: the paper's 3072 columns end inside the tray's ends at a crown's height, and
+    there the tallest end-column seedlings' leaves fell outside the image)."""
+    from sim.world import WorldConfig, grow_tray
+
+    world = grow_tray(WorldConfig(tray_type=tray_type), seed=11)
+    points = np.vstack([world.leaf_and_stem_triangles(r, c).reshape(-1, 3)
+                        for r in range(world.tray.rows) for c in range(world.tray.cols)
+                        if world.seedling(r, c) is not None])
+    wide = camera_model()
+    assert _seen_fraction(wide, points) == 1.0
+    # The paper's sensor at the same field of view and pixels a millimetre does not.
+    paper = camera_model(dataclasses.replace(CameraConfig(), width=3072))
+    assert paper.fx == pytest.approx(wide.fx)
+    assert _seen_fraction(paper, points) < 1.0
