@@ -1,8 +1,8 @@
 """Empty cells: LRGN's "empty" alone, and with the full system's surface check beside it.
 
     .venv/bin/python benchmarks/bench_empty.py [--standards 128 72 50 32 200] [--trays 3 2 2 3 2]
-        [--seed 2000] [--weights models/lrgn/weights.pt] [--flips] [--results FILE ...]
-        [--png runs/empty_calls.png]
+        [--seed 2000] [--weights models/lrgn/weights.pt] [--flips] [--stem-height MM]
+        [--results FILE ...] [--png runs/empty_calls.png]
 
 For each tray standard, trays 0..N-1 of dataset seed SEED (with the defaults, the held-out trays
 of `make data` and `make data-top`: the same seeds, scenario models/lrgn/dataset.yaml) are
@@ -11,8 +11,9 @@ not (`transplanter evaluate`'s detector: GraspDetector, precision auto; with --f
 averaged over each crop's flips, as scenario perception.flips does). The full system does
 not skip a cell on that call alone: the tray camera's depth survey of the cells LRGN called empty
 (transplanter.perception_system.presence_survey) overrules it where a surface stands near the
-cell's centre (central_surface, the scenario's perception.central_fraction), and such a cell is
-tried like any other. A cell counts as empty for the system only when both say so.
+cell's centre (central_surface, the scenario's perception.central_fraction) or low over its
+soil, a stem (stem_surface, perception.stem_height), and such a cell is tried like any other.
+A cell counts as empty for the system only when both say so.
 
 Per standard: seedlings, empty cells, seedlings called empty, empty cells found, and the
 precision / recall of "empty" (precision: of the cells called empty, the share that are; recall:
@@ -26,9 +27,11 @@ check sent to be tried, captioned with the standard, the cell and what the syste
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
@@ -83,14 +86,21 @@ def measure(scenario, detector, trays: int, progress: bool = True,
     `wrong`, a list, gets draw_call's picture of every wrong call."""
     from tqdm import tqdm
 
+    from planning.depth_model import survey_model
     from sim.crops import cut_view_crops
     from sim.renderer import TrayRenderer
     from sim.world import grow_tray
-    from transplanter.perception_system import central_surface, presence_survey
+    from transplanter.perception_system import (
+        central_surface,
+        lowest_surface,
+        overrules_empty,
+        presence_survey,
+        survey_overrules,
+    )
 
     p = scenario.perception
     renderer = TrayRenderer(camera_config=scenario.camera, config=scenario.scene)
-    truth, network, system = [], [], []
+    truth, network, system, central, low = [], [], [], [], []
     bar = tqdm(total=trays * scenario.world.tray_type, unit="cell",
                desc=f"{scenario.world.tray_type} cells", disable=not progress)
     for i in range(trays):
@@ -103,13 +113,15 @@ def measure(scenario, detector, trays: int, progress: bool = True,
         detections = detector.detect_cells(crops)
         called = [(c.row, c.col) for c, d in zip(crops, detections, strict=True) if d.empty]
         survey = (presence_survey(shot.depth, renderer.camera, model, called)
-                  if called and p.central_fraction > 0 else None)
+                  if called and survey_overrules(p) else None)
+        whole = survey_model(shot.depth, renderer.camera, model)  # what it shows of every cell
         for crop, det in zip(crops, detections, strict=True):
             rc = (crop.row, crop.col)
+            central.append(central_surface(whole, rc, p.central_fraction))
+            low.append(lowest_surface(whole, rc))
             truth.append(world.seedling(*rc) is None)
             network.append(bool(det.empty))
-            system.append(bool(det.empty) and not (
-                survey is not None and central_surface(survey, rc, p.central_fraction)))
+            system.append(bool(det.empty) and not overrules_empty(survey, rc, p))
             seedling = world.seedling(*rc)
             if wrong is not None and (network[-1] != truth[-1] or system[-1] != truth[-1]):
                 what = ("empty cell tried" if seedling is None else
@@ -119,12 +131,39 @@ def measure(scenario, detector, trays: int, progress: bool = True,
         bar.update(len(crops))
     bar.close()
     return {"seedlings": truth.count(False), "empty": truth.count(True),
-            "network": calls(truth, network), "with_check": calls(truth, system)}
+            "network": calls(truth, network), "with_check": calls(truth, system),
+            "shows": shows(truth, central, low, p.stem_height)}
+
+
+def shows(truth: list[bool], central: list[bool], low: list[float], stem_height: float) -> dict:
+    """What the survey shows of every cell (each cell's central_surface and lowest_surface,
+    m, against `truth`, True for an empty cell): the seedlings and empty cells with a central
+    surface, with a stem (a surface no higher than stem_height), with neither, and the lowest
+    surface over an empty cell (m; inf where none shows any)."""
+    t, c = np.asarray(truth, bool), np.asarray(central, bool)
+    s = np.asarray(low, float) <= stem_height
+    low_empty = np.asarray(low, float)[t]
+    return {"seedling_central": int((~t & c).sum()), "seedling_stem": int((~t & s).sum()),
+            "seedling_neither": int((~t & ~c & ~s).sum()), "empty_central": int((t & c).sum()),
+            "empty_stem": int((t & s).sum()),
+            "empty_lowest": float(low_empty.min()) if low_empty.size else math.inf}
 
 
 HEADER = ("tray", "trays", "seedlings", "empty cells", "LRGN: seedlings called empty",
           "LRGN: empty found", "LRGN: precision / recall", "with check: seedlings called empty",
           "with check: empty found", "with check: precision / recall")
+
+
+SHOWS = ("tray", "seedlings", "central surface", "stem surface", "neither",
+         "empty cells", "empty: central surface", "empty: stem surface",
+         "lowest surface over an empty cell (mm)")
+
+
+def shows_row(standard: int, r: dict) -> tuple:
+    w = r["shows"]
+    lowest = "none" if not math.isfinite(w["empty_lowest"]) else f"{1e3 * w['empty_lowest']:.1f}"
+    return (standard, r["seedlings"], w["seedling_central"], w["seedling_stem"],
+            w["seedling_neither"], r["empty"], w["empty_central"], w["empty_stem"], lowest)
 
 
 def row(standard: int, trays: int, r: dict) -> tuple:
@@ -145,6 +184,9 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=2000,
                     help="dataset seed (default 2000, the held-out folders')")
     ap.add_argument("--scenario", default=DEFAULT_SCENARIO)
+    ap.add_argument("--stem-height", type=float,
+                    help="the check's perception.stem_height (mm; 0: only a central surface "
+                         "overrules; default: the scenario's)")
     ap.add_argument("--flips", action="store_true",
                     help="average LRGN's maps over each crop's four flips (GraspDetector flips, "
                     "with the weights' constants calibrated on them where they have them)")
@@ -176,15 +218,20 @@ def main(argv=None) -> int:
     try:
         detector = GraspDetector(args.weights, flips=args.flips)
         base = load_scenario(args.scenario)
+        if args.stem_height is not None:
+            base = replace(base, perception=replace(base.perception,
+                                                    stem_height=1e-3 * args.stem_height))
     except (OSError, ValueError) as e:
         print(f"bench_empty: {e}", file=sys.stderr)
         return 2
-    rows = []
+    rows, seen = [], []
     wrong = [] if args.png is not None else None
     t0 = time.perf_counter()
     for standard, n in zip(args.standards, trays, strict=True):
         sc = base.with_overrides(tray_type=standard, seed=args.seed)
-        rows.append(row(standard, n, measure(sc, detector, n, not args.no_progress, wrong)))
+        r = measure(sc, detector, n, not args.no_progress, wrong)
+        rows.append(row(standard, n, r))
+        seen.append(shows_row(standard, r))
     command = ["python", "benchmarks/bench_empty.py", *(argv if argv is not None
                                                          else sys.argv[1:])]
     body = "\n".join([provenance(command), "",
@@ -192,8 +239,15 @@ def main(argv=None) -> int:
                       + (f" with flips ({detector.decoding} constants)" if args.flips else "")
                       + f", dataset seed {args.seed}, scenario "
                       f"`{args.scenario}`, central_fraction "
-                      f"{base.perception.central_fraction}; {time.perf_counter() - t0:.0f} s.",
-                      "", table(HEADER, rows)])
+                      f"{base.perception.central_fraction}, stem_height "
+                      f"{1e3 * base.perception.stem_height:g} mm; "
+                      f"{time.perf_counter() - t0:.0f} s.",
+                      "", table(HEADER, rows), "",
+                      "What the tray camera's survey shows of every cell (the checks' inputs, "
+                      "whether or not LRGN called the cell empty): a surface within "
+                      "central_fraction of the opening of its centre, a surface no higher than "
+                      "stem_height above its soil inside the opening (its stem), and the lowest "
+                      "surface seen over an empty cell.", "", table(SHOWS, seen)])
     print(body)
     for path in args.results:
         write_section(Path(path), "empty", body)

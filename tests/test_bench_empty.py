@@ -28,13 +28,20 @@ def test_the_surface_check_only_overrules_empty_calls(bench, tmp_path, capsys):
     assert bench.main(["--standards", "32", "--trays", "1", "--no-progress",
                        "--results", str(page), "--png", str(png)]) == 0
     rows = [line for line in page.read_text().splitlines() if line.startswith("| 32 |")]
-    assert len(rows) == 1
+    assert len(rows) == 2  # the calls, and what the survey shows
     cells = [c.strip() for c in rows[0].strip("|").split("|")]
     seedlings, empty = int(cells[2]), int(cells[3])
     assert seedlings + empty == 32 and empty >= 1
     net_wrong, net_found, check_wrong, check_found = map(int, (cells[4], cells[5], cells[7],
                                                                cells[8]))
     assert check_wrong <= net_wrong and check_found <= net_found <= empty
+    # What the survey shows of every cell: the same cells; no empty cell shows a surface as low
+    # as a stem (the lowest one over an empty cell stands above the stem height).
+    s = [c.strip() for c in rows[1].strip("|").split("|")]
+    assert (int(s[1]), int(s[5])) == (seedlings, empty)
+    central, stem, neither = int(s[2]), int(s[3]), int(s[4])
+    assert max(central, stem) <= seedlings - neither and central + stem + neither >= seedlings
+    assert int(s[7]) == 0 and (s[8] == "none" or float(s[8]) > 12.0)
     # --png draws every cell that either call gets wrong, one 350 px tile each, 4 a row.
     wrong = net_wrong + empty - check_found
     assert f"bench_empty: {wrong} wrong calls" in capsys.readouterr().out

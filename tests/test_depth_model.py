@@ -315,6 +315,49 @@ def test_head_verifier_rejects_blades_outside_the_cell_before_any_capture(synthe
     assert 3 <= rejected <= 13, rejected  # both paths are taken (8 of the 16 pre-rejected)
 
 
+def _flat_part(cell, lo, hi, z):
+    """A survey 'leaf' part: the horizontal rectangle lo..hi (tray xy, m) at height z."""
+    from planning.world_model import MeshPart
+
+    v = np.array([[lo[0], lo[1], z], [hi[0], lo[1], z], [hi[0], hi[1], z], [lo[0], hi[1], z]])
+    return MeshPart("leaf", f"survey/r{cell[0]}c{cell[1]}", cell, v,
+                    np.array([[0, 1, 2], [0, 2, 3]], dtype=np.int32))
+
+
+def test_stem_surface_sees_a_low_surface_inside_the_cell_and_not_a_high_one():
+    """perception_system.stem_surface on a hand-made survey: a 2 mm square 8 mm above the soil,
+    3 mm inside a wall of cell (1, 1), is a stem for a 12 mm stem height, not for 6 mm; a
+    neighbour's leaf 30 mm above the soil of (0, 1) is none, nor a low square over the wall of
+    (1, 0) (beyond the opening); overrules_empty takes either check."""
+    from dataclasses import replace
+
+    from transplanter.perception_system import overrules_empty, stem_surface
+    from transplanter.scenario import PerceptionConfig
+
+    tray = _tray()
+    edge = 0.5 * OPENING  # the wall's inner face at the rim, from a cell's centre
+    c11, c01, c10 = (_centre(*rc)[:2] for rc in ((1, 1), (0, 1), (1, 0)))
+    x = c11[0] + edge - 0.003
+    parts = (_flat_part((1, 1), (x - 0.002, c11[1] - 0.001), (x, c11[1] + 0.001),
+                        SUBSTRATE_Z + 0.008),
+             _flat_part((0, 1), (c01[0] + edge - 0.006, c01[1]), (c01[0] + edge - 0.004,
+                                                                  c01[1] + 0.002),
+                        SUBSTRATE_Z + 0.030),
+             _flat_part((1, 0), (c10[0] + edge - 0.0003, c10[1]), (c10[0] + edge + 0.001,
+                                                                   c10[1] + 0.002),
+                        SUBSTRATE_Z + 0.004))
+    survey = replace(tray, parts=parts)
+    assert stem_surface(survey, (1, 1), 0.012)
+    assert not stem_surface(survey, (1, 1), 0.006) and not stem_surface(survey, (1, 1), 0.0)
+    assert not stem_surface(survey, (0, 1), 0.012) and stem_surface(survey, (0, 1), 0.031)
+    assert not stem_surface(survey, (1, 0), 0.012)
+    assert not stem_surface(survey, (2, 2), 0.012)  # nothing seen there
+    p = PerceptionConfig()
+    assert overrules_empty(survey, (1, 1), p) and not overrules_empty(survey, (0, 1), p)
+    assert not overrules_empty(survey, (1, 1), replace(p, stem_height=0.0))
+    assert not overrules_empty(None, (1, 1), p)
+
+
 def test_central_surface_sees_what_stands_over_a_cells_centre(synthetic):
     """perception_system.central_surface on the synthetic survey: the leaf plate stands over the
     centre of cell (1, 1); it reaches 16 mm from the centre of (0, 1), and (1, 0) holds only the

@@ -71,6 +71,7 @@ def test_overrides_are_validated():
     ({"order": "random"}, "order"),
     ({"perception": {"fixed_opening_fraction": 0.0}}, "perception.fixed_opening_fraction"),
     ({"perception": {"central_fraction": 0.8}}, "perception.central_fraction"),
+    ({"perception": {"stem_height": 0.04}}, "perception.stem_height"),
     ({"refine": {"retry_slack": -0.001}}, "refine.retry_slack"),
     ({"sede": 3}, "sede"),
 ])

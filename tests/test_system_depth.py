@@ -93,7 +93,8 @@ def test_the_survey_overrules_an_empty_call_over_a_standing_seedling(verify):
     empty threshold above any peak, so the test does not hang on one network's mistakes), the
     survey (central_fraction) overrules the call in either verify mode (with truth
     verification the survey only decides presence), their candidates are tried and a verified
-    grasp picks each; without it they stay empty."""
+    grasp picks each; without it (and without the stem check, stem_height 0) they stay
+    empty."""
     from dataclasses import replace
 
     from sim.camera import camera_model
@@ -112,7 +113,9 @@ def test_the_survey_overrules_an_empty_call_over_a_standing_seedling(verify):
     detector.empty_threshold = 1.1  # every cell is called empty by the network
     results = {}
     for fraction in (0.0, base.perception.central_fraction):
-        scenario = replace(base, perception=replace(base.perception, central_fraction=fraction))
+        scenario = replace(base, perception=replace(
+            base.perception, central_fraction=fraction,
+            stem_height=base.perception.stem_height if fraction else 0.0))
         perception = PerceptionSystem(scenario, tray, camera_model(scenario.camera), detector,
                                       cells=cells)
         results[fraction] = (scenario, perception.perceive(image.rgb, image.depth))
@@ -199,3 +202,31 @@ def test_top_view_weights_see_the_top_view_of_the_tray_camera():
                                                                      strict=True))
     assert asked == [True]  # only the top view needed the depth image
     assert not np.array_equal(seen[0][0], seen[1][0])
+
+
+def test_stem_check_finds_a_corner_seedling_the_central_check_cannot():
+    """The held-out 32-cell tray 1 of dataset seed 2000 (`make data-top`): the seedling in cell
+    (3, 7) stands 2.4 mm from the wall at the tray's end, its heart far from the cell's centre,
+    so central_surface misses it (the network calls that cell empty); the tray camera's survey
+    shows its stem low over the soil (stem_surface), and no empty cell of the tray shows any
+    surface that low."""
+    from planning.depth_model import survey_model
+    from sim.camera import camera_model
+    from sim.dataset import tray_seed
+    from sim.renderer import TrayRenderer
+    from sim.world import grow_tray
+    from transplanter.perception_system import central_surface, stem_surface
+    from transplanter.scenario import load_scenario
+
+    sc = load_scenario("models/lrgn/dataset.yaml").with_overrides(tray_type=32)
+    tray = grow_tray(sc.world, tray_seed(2000, 1))
+    truth = tray.world_model()
+    depth = TrayRenderer(tray, camera_config=sc.camera).render(depth=True, label=False).depth
+    survey = survey_model(depth, camera_model(sc.camera), truth)
+    p = sc.perception
+    corner = (3, 7)
+    assert not truth.cell(*corner).empty
+    assert not central_surface(survey, corner, p.central_fraction)
+    assert stem_surface(survey, corner, p.stem_height)
+    empties = [(c.row, c.col) for c in truth.cells if c.empty]
+    assert empties and not any(stem_surface(survey, rc, p.stem_height) for rc in empties)

@@ -11,7 +11,8 @@ Modes (transplanter.scenario.PERCEPTION_MODES):
   cell the detector calls empty gets no candidates, unless the tray camera's survey of its
   depth image (planning.depth_model.survey_model, in every verify mode; with head depth
   verification the refiner's own, below) shows a surface standing near its centre
-  (`central_surface`): its candidates are then tried like any others, and verification decides.
+  (`central_surface`) or one low over its soil, its stem (`stem_surface`): its candidates are
+  then tried like any others, and verification decides.
 * oracle: the ground-truth ranked grasps of sim.labels (perfect perception); empty cells known.
 * fixed: a conventional machine: the cell centre, angle 0 and a fixed opening
   (`fixed_opening`); it knows which cells are empty (the presence sensor such machines carry),
@@ -64,6 +65,11 @@ from sim.camera import head_camera_model
 from sim.faults import FaultSampler, true_camera
 from sim.trays import tray_standard
 from transplanter.scenario import Scenario
+
+STEM_WALL_GAP = 0.0005
+"""How far (m) inside a cell's top opening a low surface must lie to count as its stem
+(stem_surface): the survey may place an edge up to a grid step outward, and the walls' own
+surfaces are never obstacles there."""
 
 
 @dataclass(frozen=True)
@@ -299,6 +305,48 @@ def central_surface(survey: WorldModel, cell: tuple[int, int], fraction: float) 
     return False
 
 
+def lowest_surface(survey: WorldModel, cell: tuple[int, int],
+                   wall_gap: float = STEM_WALL_GAP) -> float:
+    """Height (m) above its measured soil of the lowest surface the survey shows of `cell`
+    (row, col) at least `wall_gap` inside its top opening; inf where it shows none."""
+    geo = survey.cell(*cell)
+    centre, half = np.asarray(geo.centre, float)[:2], 0.5 * np.asarray(geo.opening, float)
+    lowest = math.inf
+    for part in survey.parts:
+        if part.kind != "leaf" or part.cell is None or tuple(part.cell) != tuple(cell):
+            continue
+        tri = np.asarray(part.vertices)[np.asarray(part.faces)].mean(axis=1)
+        inside = np.all(np.abs(tri[:, :2] - centre) <= half - wall_gap, axis=1)
+        if inside.any():
+            lowest = min(lowest, float(tri[inside, 2].min()) - geo.substrate_z)
+    return lowest
+
+
+def stem_surface(survey: WorldModel, cell: tuple[int, int], height: float) -> bool:
+    """Whether the survey shows a surface of `cell` (row, col) no higher than `height` above
+    its measured soil inside its top opening (lowest_surface): a seedling's own stem, wherever
+    in the cell it stands (a stem beside a wall too, whose heart `central_surface` does not
+    reach). The leaves that neighbours lay over a cell stand far higher: over 7,384 cells of
+    six standards the lowest surface seen over an empty cell was 29 mm above its soil (288
+    cells; 32 mm in 200 cells, 39 mm in 128), while a seedling's stem shows below 12 mm in
+    about half of the cells (benchmarks/bench_empty.py; docs/results.md, "Empty cells")."""
+    return height > 0.0 and lowest_surface(survey, cell) <= height
+
+
+def overrules_empty(survey: WorldModel | None, cell: tuple[int, int], p) -> bool:
+    """Whether the survey overrules the detector's "empty" for `cell` under the perception
+    config `p` (transplanter.scenario.PerceptionConfig): a surface near its centre
+    (central_surface, p.central_fraction) or a low one that is its stem (stem_surface,
+    p.stem_height)."""
+    return survey is not None and (central_surface(survey, cell, p.central_fraction)
+                                   or stem_surface(survey, cell, p.stem_height))
+
+
+def survey_overrules(p) -> bool:
+    """Whether the perception config `p` lets a survey overrule empty calls at all."""
+    return p.central_fraction > 0 or p.stem_height > 0
+
+
 def _empty_result(world: WorldModel) -> dict:
     return {(c.row, c.col): () for c in world.cells}
 
@@ -483,12 +531,11 @@ class PerceptionSystem(LeafSystem):
                  if (c.row, c.col) in self.cells]
         detections = self.detector.detect_cells(crops)
         called = [(c.row, c.col) for c, d in zip(crops, detections, strict=True) if d.empty]
-        survey = presence(called) if presence and called and p.central_fraction > 0 else None
+        survey = presence(called) if presence and called and survey_overrules(p) else None
         candidates, empty = {}, {}
         for crop, det in zip(crops, detections, strict=True):
             rc = (crop.row, crop.col)
-            empty[rc] = bool(det.empty) and not (
-                survey is not None and central_surface(survey, rc, p.central_fraction))
+            empty[rc] = bool(det.empty) and not overrules_empty(survey, rc, p)
             grasps = []
             if not empty[rc]:
                 for cand in det.candidates:  # p.candidates peaks x p.angles_per_peak angles

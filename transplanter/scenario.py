@@ -58,7 +58,8 @@ class PerceptionConfig:
     """How cells are perceived (see PERCEPTION_MODES). A cell the detector calls empty is
     still tried when the tray camera's survey of its depth image shows a surface within
     `central_fraction` x its opening of its centre (transplanter.perception_system.
-    central_surface; 0 turns this off). With `exposure`, LRGN sees the image corrected to the
+    central_surface; 0 turns this off) or one no higher than `stem_height` above its soil, its
+    stem (stem_surface; 0 turns this off). With `exposure`, LRGN sees the image corrected to the
     light box's light on the tray's deck (transplanter.perception.exposure)."""
 
     mode: str = "lrgn"  # lrgn, oracle or fixed
@@ -71,6 +72,7 @@ class PerceptionConfig:
     crop_margin: float = 1.5  # crop side / cell pitch (shows the neighbours' overhanging leaves)
     fixed_opening_fraction: float = 0.6  # fixed mode: opening = this x the cell's top opening
     central_fraction: float = 0.3  # LRGN: a surface seen this x opening from the centre
+    stem_height: float = 0.012  # LRGN: a surface seen this low over a cell's soil (m): its stem
     exposure: bool = True  # LRGN: correct exposure and white balance on the tray's deck
     deck_rgb: tuple[float, float, float] = (22.0, 22.0, 25.5)  # the deck's colour (median,
     # grey levels) in the tray camera's image under the light box (measured, seeds 3 and 4:
@@ -92,6 +94,9 @@ class PerceptionConfig:
                 f"must lie in (0, 1], got {self.fixed_opening_fraction}")
         require(0.0 <= self.central_fraction <= 0.5, "central_fraction",
                 f"must lie in [0, 0.5], got {self.central_fraction}")
+        require(0.0 <= self.stem_height <= 0.025, "stem_height",
+                f"must lie in [0, 0.025] m (neighbours' leaves come down to about 0.029), "
+                f"got {self.stem_height}")
         require(len(self.deck_rgb) == 3 and all(2.0 <= v <= 255.0 for v in self.deck_rgb),
                 "deck_rgb", f"must be 3 grey levels in [2, 255], got {self.deck_rgb}")
         require(self.denoise_above >= 0.0, "denoise_above",
