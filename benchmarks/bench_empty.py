@@ -10,7 +10,8 @@ rendered as the dataset renders them, colour and depth. LRGN calls each cell cro
 not (`transplanter evaluate`'s detector: GraspDetector, precision auto; with --flips its maps
 averaged over each crop's flips, as scenario perception.flips does). The full system does
 not skip a cell on that call alone: the tray camera's depth survey of the cells LRGN called empty
-(transplanter.perception_system.presence_survey) overrules it where a surface stands near the
+(transplanter.perception_system.presence_survey; here the survey of the whole image, which
+decides the same) overrules it where a surface stands near the
 cell's centre (central_surface, the scenario's perception.central_fraction) or low over its
 soil, a stem (stem_surface, perception.stem_height), and such a cell is tried like any other.
 A cell counts as empty for the system only when both say so.
@@ -94,7 +95,6 @@ def measure(scenario, detector, trays: int, progress: bool = True,
         central_surface,
         lowest_surface,
         overrules_empty,
-        presence_survey,
         survey_overrules,
     )
 
@@ -112,9 +112,10 @@ def measure(scenario, detector, trays: int, progress: bool = True,
                                p.crop_size, p.crop_margin)
         detections = detector.detect_cells(crops)
         called = [(c.row, c.col) for c, d in zip(crops, detections, strict=True) if d.empty]
-        survey = (presence_survey(shot.depth, renderer.camera, model, called)
-                  if called and survey_overrules(p) else None)
-        whole = survey_model(shot.depth, renderer.camera, model)  # what it shows of every cell
+        # What the survey shows of every cell; the system surveys only the cells LRGN called
+        # empty (presence_survey), which decides the same (tests/test_system_depth.py).
+        whole = survey_model(shot.depth, renderer.camera, model)
+        survey = whole if called and survey_overrules(p) else None
         for crop, det in zip(crops, detections, strict=True):
             rc = (crop.row, crop.col)
             central.append(central_surface(whole, rc, p.central_fraction))

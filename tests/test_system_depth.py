@@ -132,13 +132,13 @@ def test_the_survey_overrules_an_empty_call_over_a_standing_seedling(verify):
 
 def test_presence_survey_of_a_few_cells_decides_as_the_whole_image_survey():
     """The survey of only the image region over one cell (presence_survey) finds a central
-    surface exactly where the whole image's survey does, on every cell of a 32-cell tray with
-    empty cells."""
+    surface and a stem exactly where the whole image's survey does, on every cell of a 32-cell
+    tray with empty cells."""
     from planning.depth_model import survey_model
     from sim.camera import camera_model
     from sim.renderer import TrayRenderer
     from sim.world import grow_tray
-    from transplanter.perception_system import central_surface, presence_survey
+    from transplanter.perception_system import central_surface, presence_survey, stem_surface
     from transplanter.scenario import scenario_from_dict
 
     data = default_scenario(tray_type=32, seed=4).to_dict()
@@ -149,15 +149,18 @@ def test_presence_survey_of_a_few_cells_decides_as_the_whole_image_survey():
     depth = TrayRenderer(tray, camera_config=sc.camera).render(depth=True, label=False).depth
     camera = camera_model(sc.camera)
     whole = survey_model(depth, camera, truth)
-    fraction = sc.perception.central_fraction
-    decisions = {}
+    fraction, height = sc.perception.central_fraction, sc.perception.stem_height
+    decisions, stems = {}, {}
     for cell in truth.cells:
         rc = (cell.row, cell.col)
         decisions[rc] = central_surface(whole, rc, fraction)
-        assert central_surface(presence_survey(depth, camera, truth, [rc]), rc, fraction) \
-            == decisions[rc]
+        stems[rc] = stem_surface(whole, rc, height)
+        part = presence_survey(depth, camera, truth, [rc])
+        assert central_surface(part, rc, fraction) == decisions[rc]
+        assert stem_surface(part, rc, height) == stems[rc]
     assert any(decisions.values()) and not all(decisions.values())
     assert all(decisions[(c.row, c.col)] for c in truth.cells if not c.empty)
+    assert any(stems.values()) and not any(stems[(c.row, c.col)] for c in truth.cells if c.empty)
 
 
 def test_top_view_weights_see_the_top_view_of_the_tray_camera():
