@@ -26,7 +26,11 @@ point to the cell's centre (positive: the point lies short of the grasp, toward 
 Table 2c scores them by the stem's lean (how far its crown, where the cotyledons and the heart
 bud meet, stands from its base; each tray grown again): from above the crown shows and the
 base hides under it. A line scores the seedlings whose crown lies outside the tray camera's
-image (its field of view, in perspective, at the crown's height) against the others.
+image (its field of view, in perspective, at the crown's height) against the others. With
+--survey each tray is rendered again and Table 2d scores them by whether the tray camera's
+survey (the one the empty check reads, transplanter.perception_system) shows the stem low over
+the soil, and by lean; it says how far the base it shows lies from the true one, and how the
+best candidate scores moved onto it (its angle and opening kept).
 Table 3 replaces the candidate's point, angle or width by the label's (or the width
 by a constant) and scores again: how much each part costs; its last row puts the label's own
 grasp at its quality peak, the ceiling of the graded target (`train --target quality`). --png
@@ -183,6 +187,55 @@ def stem_leans_mm(grown) -> np.ndarray:
     return np.array([1e3 * float(np.hypot(*(g.crown[:2] - g.stem_base[:2]))) for g in grown])
 
 
+BASE_BAND = 0.004
+"""The seen stem base (seen_bases): the centre of the surfaces within this (m) of the lowest
+one of those within the stem height of a cell's soil."""
+
+SURVEY_LEAN_BINS_MM = (0.0, 3.0, 6.0, math.inf)
+"""Table 2d's bins of the stem's lean."""
+
+
+def seen_bases(data_dir: Path, samples, height: float | None = None) -> list:
+    """Each sample's stem base as the tray camera's survey shows it: the (x, y) tray frame (m)
+    centre of its lowest surfaces (BASE_BAND) among those within `height` (default the
+    scenario's perception.stem_height) of its soil inside its opening
+    (transplanter.perception_system.cell_surfaces); None where it shows none. Each tray is
+    grown again from its recorded seed and rendered as the folder's dataset.json renders it."""
+    import json
+
+    from planning.depth_model import survey_model
+    from sim.renderer import TrayRenderer
+    from transplanter.perception_system import cell_surfaces
+    from transplanter.scenario import PerceptionConfig, scenario_from_dict
+
+    height = PerceptionConfig().stem_height if height is None else height
+    have = json.loads((Path(data_dir) / "dataset.json").read_text())
+    sc = scenario_from_dict({"camera": have["camera"], "scene": have["scene"]})
+    truth = DatasetTruth(data_dir)
+    renderer = TrayRenderer(camera_config=sc.camera, config=sc.scene)
+    surveys, out = {}, []
+    for s in samples:
+        if s.tray not in surveys:
+            world = truth.world(s.tray)
+            renderer.set_world(world)
+            shot = renderer.render(depth=True, label=False)
+            surveys[s.tray] = survey_model(shot.depth, renderer.camera, world.world_model())
+        survey = surveys[s.tray]
+        pts = cell_surfaces(survey, (s.row, s.col))
+        low = pts[pts[:, 2] <= survey.cell(s.row, s.col).substrate_z + height]
+        out.append(low[low[:, 2] <= low[:, 2].min() + BASE_BAND, :2].mean(axis=0)
+                   if len(low) else None)
+    return out
+
+
+def moved_onto(grasp, label: dict, xy) -> tuple[float, float, float, float]:
+    """The crop-px grasp (u, v, phi, w) with its centre moved onto the tray point xy (m), its
+    angle and opening kept."""
+    frame = label["crop_frame"]
+    _, _, phi, w = frame.grasp_to_tray(*grasp)
+    return frame.grasp_to_crop(float(xy[0]), float(xy[1]), phi, w)
+
+
 def in_view(camera, points: np.ndarray) -> np.ndarray:
     """(n,) bool: which tray-frame points (n, 3) project inside the camera's image
     (planning.frames.CameraModel)."""
@@ -232,12 +285,42 @@ def draw(image: np.ndarray, label: dict, cand) -> np.ndarray:
     return out
 
 
+def survey_table(data_dir: Path, seedlings, grown, leans: np.ndarray, scored, found) -> None:
+    """Table 2d (see the module docstring) and its two lines."""
+    bases = seen_bases(data_dir, [s for _, _, s in seedlings])
+    seen = np.array([b is not None for b in bases])
+    rows = []
+    for name, mask in (("shows the stem", seen), ("does not", ~seen)):
+        for lo, hi in zip(SURVEY_LEAN_BINS_MM[:-1], SURVEY_LEAN_BINS_MM[1:], strict=True):
+            idx = np.flatnonzero(mask & (leans >= lo) & (leans < hi))
+            rows.append((name, f"{lo:g}-{hi:g} mm" if math.isfinite(hi) else f"{lo:g} mm or more",
+                         len(idx), pct([scored[i][0] for i in idx]),
+                         pct([scored[i][1] for i in idx])))
+    print(table(("the survey", "stem's lean", "seedlings", "reference 0.25", "region 0.25"), rows))
+    errors = [1e3 * float(np.hypot(*(b - g.stem_base[:2])))
+              for b, g in zip(bases, grown, strict=True) if b is not None]
+    if errors:
+        print(f"the stem base the survey shows, from the true one: median {np.median(errors):.2f}"
+              f" mm, 90th percentile {np.percentile(errors, 90):.2f} mm ({len(errors)} of "
+              f"{len(bases)} seedlings)")
+    moved = [hit(moved_onto(d.best.grasp, lab, b), lab) if ok and b is not None else sc
+             for (d, lab, _), ok, b, sc in zip(seedlings, found, bases, scored, strict=True)]
+    far = np.flatnonzero(seen & (leans >= SURVEY_LEAN_BINS_MM[-2]))
+    print(f"the best candidate moved onto the stem base the survey shows (angle and opening "
+          f"kept): reference {pct([m[0] for m in moved])}, region {pct([m[1] for m in moved])} "
+          f"(as predicted {pct([c[0] for c in scored])}, {pct([c[1] for c in scored])}); those "
+          f"leaning {SURVEY_LEAN_BINS_MM[-2]:g} mm or more with the stem shown: "
+          f"{pct([moved[i][0] for i in far])}, {pct([moved[i][1] for i in far])}")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--weights", default="models/lrgn/weights.pt")
     ap.add_argument("--data", type=Path, required=True, help="a held-out dataset folder")
     ap.add_argument("--png", type=Path, help="write the missed shifted labels here (PNG)")
     ap.add_argument("--tiles", type=int, default=12, help="crops in the PNG (default 12)")
+    ap.add_argument("--survey", action="store_true",
+                    help="render each tray again: Table 2d (the stem base the survey shows)")
     args = ap.parse_args(argv)
     if not (args.data / "manifest.csv").is_file():
         print(f"bench_misses: {args.data} is not a dataset folder (make data)", file=sys.stderr)
@@ -367,6 +450,8 @@ def main(argv=None) -> int:
         print(table(("stem's lean (crown from stem base, mm)", "seedlings", "at the stem base",
                      "reference 0.25", "region 0.25",
                      "best point to the stem base, those at it (mm, median)"), rows5))
+        if args.survey:
+            survey_table(args.data, seedlings, grown, leans, scored, found)
     width = float(np.median([lab["grasp"][3] for _, lab, _ in seedlings]))
     rows2 = []
     for part in ("none", "point", "angle", "width", "point + width", "angle + width",

@@ -180,3 +180,14 @@ def test_in_view_follows_the_perspective_of_a_point_s_height(bench):
     assert bench.in_view(camera, pts).tolist() == [True, True, False, False, False]
     higher = camera_model(CameraConfig(height_above_tray=0.8))
     assert bench.in_view(higher, pts).tolist() == [True, True, True, True, False]
+
+
+def test_moved_onto_keeps_the_angle_and_opening(bench):
+    label, _, frame = _label(30.0, 2.0, -1.0)
+    x, y, phi, w = frame.grasp_to_tray(*label["grasp"])
+    same = bench.moved_onto(label["grasp"], label, (x, y))
+    assert np.allclose(same, label["grasp"], atol=1e-6)
+    moved = bench.moved_onto(label["grasp"], label, (x + 0.001, y))
+    assert moved[2:] == pytest.approx(label["grasp"][2:], abs=1e-6)
+    assert np.hypot(*(np.asarray(moved[:2]) - label["grasp"][:2])) > 0.0
+    assert frame.grasp_to_tray(*moved)[0] == pytest.approx(x + 0.001, abs=1e-9)

@@ -331,7 +331,7 @@ def test_stem_surface_sees_a_low_surface_inside_the_cell_and_not_a_high_one():
     (1, 0) (beyond the opening); overrules_empty takes either check."""
     from dataclasses import replace
 
-    from transplanter.perception_system import overrules_empty, stem_surface
+    from transplanter.perception_system import cell_surfaces, overrules_empty, stem_surface
     from transplanter.scenario import PerceptionConfig
 
     tray = _tray()
@@ -352,6 +352,7 @@ def test_stem_surface_sees_a_low_surface_inside_the_cell_and_not_a_high_one():
     assert not stem_surface(survey, (0, 1), 0.012) and stem_surface(survey, (0, 1), 0.031)
     assert not stem_surface(survey, (1, 0), 0.012)
     assert not stem_surface(survey, (2, 2), 0.012)  # nothing seen there
+    assert len(cell_surfaces(survey, (1, 1))) == 2 and len(cell_surfaces(survey, (1, 0))) == 0
     p = PerceptionConfig()
     assert overrules_empty(survey, (1, 1), p) and not overrules_empty(survey, (0, 1), p)
     assert not overrules_empty(survey, (1, 1), replace(p, stem_height=0.0))

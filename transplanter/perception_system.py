@@ -305,21 +305,28 @@ def central_surface(survey: WorldModel, cell: tuple[int, int], fraction: float) 
     return False
 
 
-def lowest_surface(survey: WorldModel, cell: tuple[int, int],
-                   wall_gap: float = STEM_WALL_GAP) -> float:
-    """Height (m) above its measured soil of the lowest surface the survey shows of `cell`
-    (row, col) at least `wall_gap` inside its top opening; inf where it shows none."""
+def cell_surfaces(survey: WorldModel, cell: tuple[int, int],
+                  wall_gap: float = STEM_WALL_GAP) -> np.ndarray:
+    """(n, 3) the centres (tray frame, m) of the survey's surface triangles of `cell` (row, col)
+    that lie at least `wall_gap` inside its top opening."""
     geo = survey.cell(*cell)
     centre, half = np.asarray(geo.centre, float)[:2], 0.5 * np.asarray(geo.opening, float)
-    lowest = math.inf
+    found = [np.zeros((0, 3))]
     for part in survey.parts:
         if part.kind != "leaf" or part.cell is None or tuple(part.cell) != tuple(cell):
             continue
         tri = np.asarray(part.vertices)[np.asarray(part.faces)].mean(axis=1)
-        inside = np.all(np.abs(tri[:, :2] - centre) <= half - wall_gap, axis=1)
-        if inside.any():
-            lowest = min(lowest, float(tri[inside, 2].min()) - geo.substrate_z)
-    return lowest
+        found.append(tri[np.all(np.abs(tri[:, :2] - centre) <= half - wall_gap, axis=1)])
+    return np.concatenate(found)
+
+
+def lowest_surface(survey: WorldModel, cell: tuple[int, int],
+                   wall_gap: float = STEM_WALL_GAP) -> float:
+    """Height (m) above its measured soil of the lowest surface the survey shows of `cell`
+    (row, col) at least `wall_gap` inside its top opening (cell_surfaces); inf where it shows
+    none."""
+    z = cell_surfaces(survey, cell, wall_gap)[:, 2]
+    return float(z.min()) - survey.cell(*cell).substrate_z if len(z) else math.inf
 
 
 def stem_surface(survey: WorldModel, cell: tuple[int, int], height: float) -> bool:
