@@ -236,14 +236,6 @@ def moved_onto(grasp, label: dict, xy) -> tuple[float, float, float, float]:
     return frame.grasp_to_crop(float(xy[0]), float(xy[1]), phi, w)
 
 
-def in_view(camera, points: np.ndarray) -> np.ndarray:
-    """(n,) bool: which tray-frame points (n, 3) project inside the camera's image
-    (planning.frames.CameraModel)."""
-    uv = camera.project(np.asarray(points, dtype=float).reshape(-1, 3))
-    return ((uv[:, 0] >= -0.5) & (uv[:, 0] < camera.width - 0.5)
-            & (uv[:, 1] >= -0.5) & (uv[:, 1] < camera.height - 0.5))
-
-
 def first_clear(seedlings, clear) -> list:
     """Each seedling's first candidate (of its Detection, best first) that clear(sample, label,
     grasp in crop px) accepts, None where none is or the cell is called empty: what a verifier
@@ -431,7 +423,7 @@ def main(argv=None) -> int:
                  "pull toward the centre (mm, median)"), rows4))
     grown = grown_seedlings(args.data, [s for _, _, s in seedlings])
     if grown is not None:
-        seen = np.array([in_view(lab["crop_frame"].camera, g.crown)[0]  # the label's camera
+        seen = np.array([lab["crop_frame"].camera.sees(g.crown)  # the label's camera
                          for (_, lab, _), g in zip(seedlings, grown, strict=True)])
         print(f"crowns outside the tray camera's image: {int((~seen).sum())} of {len(seen)} "
               f"seedlings, reference {pct([scored[i][0] for i in np.flatnonzero(~seen)])}, "

@@ -206,10 +206,7 @@ def _unseen_cells(camera: CameraModel, tray: WorldModel, substrate: np.ndarray,
         corners = np.array([[cell.centre[0] + sx * half[0], cell.centre[1] + sy * half[1], z]
                             for sx in (-1, 1) for sy in (-1, 1)
                             for z in (substrate[k], cfg.max_plant_height)])
-        uv = camera.project(corners)
-        inside = ((uv[:, 0] >= -0.5) & (uv[:, 0] <= camera.width - 0.5)
-                  & (uv[:, 1] >= -0.5) & (uv[:, 1] <= camera.height - 0.5))
-        if not inside.all():
+        if not camera.sees(corners).all():
             out.append(k)
     return out
 

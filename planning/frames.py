@@ -82,6 +82,13 @@ class CameraModel:
         v = self.fy * p_C[..., 1] / z + self.cy
         return np.stack([u, v], axis=-1)
 
+    def sees(self, p_T: np.ndarray) -> np.ndarray:
+        """Tray-frame points (..., 3) -> bool (...): whether each projects inside the image
+        (pixel centres at integers, so the image spans -0.5 .. width - 0.5)."""
+        uv = self.project(p_T)
+        return ((uv[..., 0] >= -0.5) & (uv[..., 0] <= self.width - 0.5)
+                & (uv[..., 1] >= -0.5) & (uv[..., 1] <= self.height - 0.5))
+
     def backproject(self, uv: np.ndarray, plane_z: float) -> np.ndarray:
         """Pixels (..., 2) -> tray-frame points (..., 3) on the horizontal plane z = plane_z."""
         uv = np.asarray(uv, dtype=float)

@@ -193,10 +193,7 @@ def grasp_depth_model(
                             for su_ in (0.5 * w - margin, 0.5 * w + t + margin)
                             for sv_ in (-hw - margin, hw + margin)])
         column = np.array([[*xy, z] for xy in corners for z in (z_soil, view_top)])
-        uv = camera.project(column)
-        inside = ((uv[:, 0] >= -0.5) & (uv[:, 0] <= camera.width - 0.5)
-                  & (uv[:, 1] >= -0.5) & (uv[:, 1] <= camera.height - 0.5))
-        if not inside.all():
+        if not camera.sees(column).all():
             lo = np.array([*corners.min(axis=0), z_soil + cfg.surface_tolerance])
             hi = np.array([*corners.max(axis=0), view_top])
             top = max(top, cfg.max_plant_height)

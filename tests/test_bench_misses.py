@@ -168,20 +168,6 @@ def test_stem_leans_are_the_crowns_distance_from_the_base(bench, tmp_path):
     assert bench.grown_seedlings(tmp_path / "nowhere", samples) is None
 
 
-def test_in_view_follows_the_perspective_of_a_point_s_height(bench):
-    """A point over the tray's edge is in the image on the rim and out of it 6 cm higher,
-    where the camera's cone is narrower; a camera higher up sees it at both heights."""
-    from sim.camera import CameraConfig, camera_model
-
-    camera = camera_model(CameraConfig())
-    half_x = 0.5 * 0.50 * camera.width / camera.fx  # the half width seen on the rim (m)
-    pts = np.array([[0.0, 0.0, 0.05], [0.98 * half_x, 0.0, 0.0], [0.98 * half_x, 0.0, 0.06],
-                    [-0.98 * half_x, 0.0, 0.06], [0.0, 2 * half_x, 0.0]])
-    assert bench.in_view(camera, pts).tolist() == [True, True, False, False, False]
-    higher = camera_model(CameraConfig(height_above_tray=0.8))
-    assert bench.in_view(higher, pts).tolist() == [True, True, True, True, False]
-
-
 def test_moved_onto_keeps_the_angle_and_opening(bench):
     label, _, frame = _label(30.0, 2.0, -1.0)
     x, y, phi, w = frame.grasp_to_tray(*label["grasp"])

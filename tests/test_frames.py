@@ -66,3 +66,18 @@ def test_dict_round_trip(camera):
     crop = CropFrame(camera, 10.0, 20.0, 175.0, 350, -0.004)
     again = CropFrame.from_dict(crop.to_dict())
     assert np.allclose(again.to_crop(np.array([0.01, 0.02])), crop.to_crop(np.array([0.01, 0.02])))
+
+
+def test_sees_follows_the_perspective_of_a_point_s_height():
+    """A point over the edge of the image on the rim is in it there and out of it 6 cm higher,
+    where the camera's cone is narrower; a camera higher up sees it at both heights."""
+    for height_m in (0.50, 0.80):
+        cam = CameraModel.looking_down(640, 480, math.radians(40.0), 0.50)
+        half_x = 0.5 * 0.50 * cam.width / cam.fx  # the half width seen on the rim (m)
+        pts = np.array([[0.0, 0.0, 0.05], [0.98 * half_x, 0.0, 0.0], [0.98 * half_x, 0.0, 0.06],
+                        [-0.98 * half_x, 0.0, 0.06], [0.0, 2 * half_x, 0.0]])
+        cam = CameraModel.looking_down(640, 480, math.radians(40.0), height_m)
+        expected = ([True, True, False, False, False] if height_m == 0.50
+                    else [True, True, True, True, False])
+        assert cam.sees(pts).tolist() == expected
+    assert cam.sees(pts).shape == (5,) and cam.sees(pts[0]).shape == ()

@@ -284,13 +284,6 @@ def test_camera_model_matches_config():
         CameraConfig(fov_y_deg=0.0)
 
 
-def _seen_fraction(camera, points: np.ndarray) -> float:
-    uv = camera.project(points)
-    inside = ((uv[:, 0] >= -0.5) & (uv[:, 0] < camera.width - 0.5)
-              & (uv[:, 1] >= -0.5) & (uv[:, 1] < camera.height - 0.5))
-    return float(inside.mean())
-
-
 @pytest.mark.parametrize("tray_type", [32, 128, 200, 288])
 def test_tray_camera_sees_every_leaf_and_stem_of_the_tray(tray_type):
     """The default tray camera's image holds every vertex of every seedling's leaves and stem
@@ -303,8 +296,8 @@ def test_tray_camera_sees_every_leaf_and_stem_of_the_tray(tray_type):
                         for r in range(world.tray.rows) for c in range(world.tray.cols)
                         if world.seedling(r, c) is not None])
     wide = camera_model()
-    assert _seen_fraction(wide, points) == 1.0
+    assert wide.sees(points).all()
     # The paper's sensor at the same field of view and pixels a millimetre does not.
     paper = camera_model(dataclasses.replace(CameraConfig(), width=3072))
     assert paper.fx == pytest.approx(wide.fx)
-    assert _seen_fraction(paper, points) < 1.0
+    assert not paper.sees(points).all()
