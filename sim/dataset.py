@@ -83,10 +83,15 @@ class DatasetSpec:
     crop_margin: float = 1.5
     view: str = "camera"  # what the crops show (planning.ortho.VIEWS): the camera's image or
     #                       the top view of its colour and depth
+    heights: bool = False  # top view: also heights/<id>.png, the crop's heights above the
+    #                        cell's substrate (planning.ortho.height_levels), a 4th input
 
     def __post_init__(self) -> None:
         if self.view not in VIEWS:
             raise ValueError(f"--view {self.view!r}: must be one of {', '.join(VIEWS)}")
+        if self.heights and self.view != "top":
+            raise ValueError(f"--heights: height crops come from the top view, not --view "
+                             f"{self.view}")
 
     def to_dict(self) -> dict:
         return {
@@ -100,7 +105,7 @@ class DatasetSpec:
             "world": self.world.to_dict(),
             "camera": config_io.to_dict(self.camera),
             "scene": config_io.to_dict(self.scene),
-        }
+        } | ({"heights": True} if self.heights else {})
 
 
 @dataclass
@@ -130,7 +135,8 @@ def split_of(tray: int) -> str:
 
 
 def png_bytes(rgb: np.ndarray) -> bytes:
-    ok, data = cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+    """PNG of an RGB (H, W, 3) or single-channel (H, W) uint8 image."""
+    ok, data = cv2.imencode(".png", rgb if rgb.ndim == 2 else cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
     if not ok:
         raise OSError("PNG encoding failed")
     return data.tobytes()
@@ -194,6 +200,8 @@ def _normalised(have: dict) -> dict:
     added since (with its default) or a default written out differently is no difference."""
     out = dict(have)
     out.setdefault("view", "camera")  # datasets written before views were camera crops
+    if not out.get("heights"):
+        out.pop("heights", None)
     readers = {"world": lambda d: world_config_from_dict(d).to_dict(),
                "camera": lambda d: config_io.to_dict(config_io.from_dict(CameraConfig, d)),
                "scene": lambda d: config_io.to_dict(config_io.from_dict(SceneConfig, d))}
@@ -216,10 +224,11 @@ def _check_spec(out: Path, spec: DatasetSpec) -> None:
         except (OSError, ValueError):
             raise ValueError(f"{path}: unreadable; remove it or choose another --out") from None
         have = _normalised(have)
-        diff = [k for k in wanted if have.get(k) != wanted[k]]
+        keys = list(wanted) + ["heights"] * ("heights" in have and "heights" not in wanted)
+        diff = [k for k in keys if have.get(k) != wanted.get(k)]
         if diff:
             detail = ", ".join(
-                f"{k} {have.get(k)!r} here vs {wanted[k]!r} asked"
+                f"{k} {have.get(k)!r} here vs {wanted.get(k)!r} asked"
                 for k in diff
                 if k not in ("world", "camera", "scene")
             )
@@ -260,7 +269,9 @@ def _bad_samples(out: Path, record: dict) -> set[str]:
     for s in record["samples"]:
         image = out / "images" / f"{s['sample_id']}.png"
         label = out / "labels" / f"{s['sample_id']}.npz"
-        if not (_file_ok(image, s["image_sha1"]) and _file_ok(label, s["label_sha1"])):
+        height = out / "heights" / f"{s['sample_id']}.png"
+        if not (_file_ok(image, s["image_sha1"]) and _file_ok(label, s["label_sha1"])
+                and ("height_sha1" not in s or _file_ok(height, s["height_sha1"]))):
             bad.add(s["sample_id"])
     return bad
 
@@ -391,7 +402,7 @@ def _render_tray(out: Path, tray: int, spec: DatasetSpec, renderer: TrayRenderer
     renderer.set_world(world)
     shot = renderer.render(depth=spec.view == "top", label=False)
     crops = cut_view_crops(spec.view, shot.rgb, shot.depth, renderer.camera, model,
-                           spec.crop_size, spec.crop_margin)
+                           spec.crop_size, spec.crop_margin, heights=spec.heights)
     samples = []
     for crop, (row, col, label, manifest_row) in zip(crops, label_files, strict=True):
         if (crop.row, crop.col) != (row, col):
@@ -405,6 +416,11 @@ def _render_tray(out: Path, tray: int, spec: DatasetSpec, renderer: TrayRenderer
         entry = dict(manifest_row)
         entry["image_sha1"] = _sha1(image)
         entry["label_sha1"] = _sha1(label)
+        if spec.heights:
+            height = png_bytes(crop.height)
+            if redo is None or sid in redo:
+                write_bytes_atomic(out / "heights" / f"{sid}.png", height)
+            entry["height_sha1"] = _sha1(height)
         samples.append(entry)
         bar.update(1)
     record = {

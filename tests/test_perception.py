@@ -89,10 +89,14 @@ def quality_of(region: np.ndarray, grasp) -> np.ndarray:
 
 
 def write_dataset(root, n_train=8, n_val=4, size=64, seed=0, empty_every=4, with_support=True,
-                  with_quality=True):
+                  with_quality=True, with_heights=False):
+    """with_heights: also heights/<id>.png (sim.dataset's --heights): the leaf line 40 mm
+    above the ground."""
     rng = np.random.default_rng(seed)
     (root / "images").mkdir(parents=True)
     (root / "labels").mkdir()
+    if with_heights:
+        (root / "heights").mkdir()
     camera = CameraModel.looking_down(640, 480, math.radians(60), 0.5)
     rows = []
     for i in range(n_train + n_val):
@@ -100,6 +104,9 @@ def write_dataset(root, n_train=8, n_val=4, size=64, seed=0, empty_every=4, with
         empty = i % empty_every == empty_every - 1
         img, region, angle, width, grasp, support = draw_cell(size, rng, empty)
         cv2.imwrite(str(root / "images" / f"{sid}.png"), cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
+        if with_heights:
+            leaf = (img[..., 1] > img[..., 0] + 40).astype(np.uint8) * 160
+            cv2.imwrite(str(root / "heights" / f"{sid}.png"), leaf)
         frame = CropFrame(camera, 100.0, 100.0, 2.0 * size, size, 0.0)
         np.savez(
             root / "labels" / f"{sid}.npz", region=region, angle=angle, width=width,
@@ -436,7 +443,7 @@ def tiny_variant(monkeypatch_module):
     from transplanter.perception import train as train_mod
 
     def make_model(cfg):
-        return LRGN(LRGNConfig.named(cfg.variant, **TINY))
+        return LRGN(LRGNConfig.named(cfg.variant, **TINY, in_channels=4 if cfg.heights else 3))
 
     monkeypatch_module.setattr(train_mod, "make_model", make_model)
 
@@ -1071,3 +1078,81 @@ def test_cosine_batch_anneals_inside_the_epoch(dataset, tmp_path, tiny_variant):
     assert history[0]["lr"] == pytest.approx(1e-4)
     ckpt = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=True)
     assert ckpt["optimizer"]["param_groups"][0]["lr"] == pytest.approx(1e-4)
+
+
+# --- the height channel (train --heights; not in the paper) -----------------------------------
+
+def test_the_height_branch_starts_at_zero_so_rgb_weights_predict_as_they_did():
+    """LRGNConfig.in_channels 4: RGB weights loaded into the network with the height branch give
+    the RGB network's maps exactly, whatever the heights; once the branch's last convolution
+    is no longer zero, the heights change them."""
+    torch.manual_seed(0)
+    rgb_net = LRGN(LRGNConfig(**TINY)).eval()
+    h_net = LRGN(LRGNConfig(**TINY, in_channels=4)).eval()
+    result = h_net.load_state_dict(rgb_net.state_dict(), strict=False)
+    assert result.missing_keys and all(k.startswith("height_stem.") for k in result.missing_keys)
+    images = torch.randint(0, 256, (2, 48, 48, 4), dtype=torch.uint8)
+    with torch.no_grad():
+        a = rgb_net(normalise(images[..., :3]))
+        b = h_net(normalise(images))
+        for k in a:
+            assert torch.equal(a[k], b[k]), k
+        torch.nn.init.normal_(h_net.height_stem.body[-1].weight)
+        c = h_net(normalise(images))
+    assert not torch.allclose(a["region"], c["region"])
+    with pytest.raises(ValueError, match="in_channels must be 3"):
+        LRGNConfig(in_channels=2)
+
+
+def test_normalise_scales_the_height_levels_apart_from_the_colours():
+    images = torch.zeros(1, 2, 2, 4, dtype=torch.uint8)
+    images[..., 3] = 255  # 63.75 mm
+    x = normalise(images)
+    assert x.shape == (1, 4, 2, 2)
+    assert torch.allclose(x[0, 3], torch.full((2, 2), (1.0 - 0.25) / 0.25))
+    assert torch.allclose(x[0, 0], torch.full((2, 2), -0.485 / 0.229))
+
+
+def test_colour_jitter_leaves_the_height_channel_as_it_is():
+    rng = np.random.default_rng(3)
+    image = rng.integers(0, 256, (16, 16, 4), dtype=np.uint8)
+    out = encoding.jitter_colour(image, np.random.default_rng(1), encoding.AugmentConfig())
+    assert np.array_equal(out[..., 3], image[..., 3])
+    assert not np.array_equal(out[..., :3], image[..., :3])
+    ref = encoding.jitter_colour(image[..., :3], np.random.default_rng(1),
+                                 encoding.AugmentConfig())
+    assert np.array_equal(out[..., :3], ref)
+
+
+def test_training_with_heights_trains_the_branch_behind_a_frozen_backbone(tmp_path,
+                                                                         tiny_variant):
+    """train --heights --init RGB --freeze s8: the RGB weights come in (the frozen blocks end
+    as they were), the branch starts at zero and learns; the detector takes 4-channel crops,
+    evaluate reads the folder's heights, and a folder without them is a one-line error."""
+    from transplanter.perception.data import load_crop
+
+    plain = write_dataset(tmp_path / "plain")
+    data = write_dataset(tmp_path / "h", with_heights=True)
+    train(plain, tmp_path / "rgb", _tiny_cfg(epochs=1), progress=False)
+    init = tmp_path / "rgb" / "weights.pt"
+    train(data, tmp_path / "ht", _tiny_cfg(epochs=1, init=str(init), freeze="s8", heights=True),
+          progress=False)
+    a = torch.load(init, weights_only=True)["model"]
+    b = torch.load(tmp_path / "ht" / "weights.pt", weights_only=True)["model"]
+    assert torch.equal(a["backbone.features.0.0.weight"], b["backbone.features.0.0.weight"])
+    assert b["height_stem.body.6.weight"].abs().sum() > 0
+    det = GraspDetector(tmp_path / "ht" / "weights.pt", precision="fp32")
+    assert det.channels == 4
+    sample = read_manifest(data, "val")[0]
+    crop = load_crop(sample, heights=True)
+    assert crop.shape == (64, 64, 4) and crop[..., 3].max() == 160
+    assert len(det.detect(crop[None])) == 1
+    with pytest.raises(ValueError, match=r"\(B, H, H, 4\) RGB \+ height levels"):
+        det.detect(crop[None, ..., :3])
+    assert evaluate_split(det, data, "val", progress=False)["counts"]["cells"] == 4
+    with pytest.raises(ValueError, match="no heights/ folder.*--heights"):
+        evaluate_split(det, plain, "val", progress=False)
+    with pytest.raises(ValueError, match="no heights/ folder"):
+        train(plain, tmp_path / "bad", _tiny_cfg(epochs=1, heights=True), progress=False)
+    with pytest.raises(ValueError, match="GR-ConvNet"):
+        _tiny_cfg(variant="grconvnet", heights=True)

@@ -103,6 +103,11 @@ def register(subparsers) -> None:
                    help="inside an epoch, write the checkpoint again every M minutes, so that "
                    "--resume continues an interrupted epoch from its last written batch "
                    "(default 10; 0: after every batch)")
+    p.add_argument("--heights", action="store_true",
+                   help="LRGN also takes each crop's heights (the top view's, a fourth input "
+                   "channel through a branch of its own, lrgn.HeightStem; not in the paper): "
+                   "the --data folders need heights/ (`transplanter dataset --view top "
+                   "--heights`); --init RGB weights start the branch at zero")
     p.add_argument("--compile-model", action="store_true",
                    help="torch.compile the network for the training steps")
     p.add_argument("--max-batches", type=int, help=argparse.SUPPRESS)
@@ -130,6 +135,7 @@ def run(args) -> int:
         "schedule": args.schedule,
         "precision": args.precision,
         "compile_model": args.compile_model or None,
+        "heights": args.heights or None,
         "val_every": args.val_every,
         "target": args.target,
         "freeze": args.freeze,

@@ -76,6 +76,7 @@ class Sample:
     image: Path
     label: Path
     source: int = 0  # a pack's: the index of the folder it was packed from (pack.py)
+    height: Path | None = None  # heights/<id>.png where the folder has heights (sim.dataset)
 
 
 def _source(row: dict, pack: bool) -> int:
@@ -105,6 +106,7 @@ def read_manifest(data_dir: str | Path, split: str = "all") -> list[Sample]:
         raise ValueError(f"{path} not found: --data must be a folder written by "
                          "`transplanter dataset`")
     pack = (data_dir / "pack.json").is_file()
+    heights = (data_dir / "heights").is_dir()
     with path.open(newline="") as f:
         reader = csv.DictReader(f)
         missing = [c for c in MANIFEST_COLUMNS if c not in (reader.fieldnames or ())]
@@ -121,6 +123,7 @@ def read_manifest(data_dir: str | Path, split: str = "all") -> list[Sample]:
                 image=data_dir / r["image"],
                 label=data_dir / r["label"],
                 source=_source(r, pack),
+                height=data_dir / "heights" / f"{r['sample_id']}.png" if heights else None,
             )
             for r in reader
         ]
@@ -167,6 +170,23 @@ def load_image(path: Path) -> np.ndarray:
     if bgr is None:
         raise ValueError(f"cannot read image {path}")
     return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+
+
+def load_crop(sample: Sample, heights: bool = False) -> np.ndarray:
+    """A sample's crop as the network takes it: RGB uint8 (H, W, 3), or with heights (weights
+    trained with `train --heights`) RGB and the height levels (H, W, 4)."""
+    image = load_image(sample.image)
+    if not heights:
+        return image
+    if sample.height is None:
+        raise ValueError(f"{sample.image.parent.parent}: no heights/ folder, which weights with "
+                         "a height channel need: render it with `transplanter dataset --view "
+                         "top --heights`")
+    height = cv2.imread(str(sample.height), cv2.IMREAD_GRAYSCALE)
+    if height is None or height.shape != image.shape[:2]:
+        raise ValueError(f"cannot read the height crop {sample.height} (or its size is not "
+                         f"the image's {image.shape[1]} x {image.shape[0]})")
+    return np.dstack([image, height])
 
 
 def load_label(path: Path, keys=None) -> dict:
@@ -227,7 +247,7 @@ class GraspDataset(Dataset):
                  augment: AugmentConfig | None = None, seed: int = 0,
                  angle_classes: int = encoding.ANGLE_CLASSES, cache: bool = False,
                  target: str = "region", window: float = 1.0, zoom: float = 0.0,
-                 zoom_share: float = 0.5, zoom_jitter_mm: float = 1.5):
+                 zoom_share: float = 0.5, zoom_jitter_mm: float = 1.5, heights: bool = False):
         if target not in TARGETS:
             raise ValueError(f"target must be one of {TARGETS}, got {target!r}")
         dirs = [data_dirs] if isinstance(data_dirs, (str, Path)) else list(data_dirs)
@@ -251,6 +271,8 @@ class GraspDataset(Dataset):
             where = ", ".join(str(d) for d in dirs)
             raise ValueError(f"{where}: no samples in split {split!r}")
         self.input_size = input_size
+        self.heights = heights
+        """Whether each image carries the crop's height levels as a 4th channel (load_crop)."""
         self.augment = augment
         self.seed = seed
         self.epoch = 0
@@ -333,7 +355,7 @@ class GraspDataset(Dataset):
         if self._cache is not None and index in self._cache:
             return self._cache[index]
         s = self.samples[index]
-        image = load_image(s.image)
+        image = load_crop(s, self.heights)
         label = load_label(s.label)
         src = image.shape[0]
         if image.shape[:2] != (src, src) or label["region"].shape != (src, src):
@@ -440,7 +462,7 @@ class GraspDataset(Dataset):
             M = encoding.affine_compose(M, A)
         cached = None if self._zoom_cache is None else self._zoom_cache.get(index)
         if cached is None:
-            cached = encoding.resize_image(load_image(s.image),
+            cached = encoding.resize_image(load_crop(s, self.heights),
                                            encoding.zoom_source(src, size, self.zoom))
             if self._zoom_cache is not None:
                 self._zoom_cache[index] = cached

@@ -382,6 +382,9 @@ class GraspDetector:
         """The fine pass's fraction of the crop's side (module docstring); 0: one pass."""
         self.width_calibration: WidthCalibration | None = None
         self.config = self.model.config
+        self.channels = getattr(self.config, "in_channels", 3)
+        """Channels of the crops it takes: 3 (RGB), or 4 for weights trained with heights
+        (RGB and the top view's height levels, data.load_crop)."""
 
     @torch.no_grad()
     def predict_maps(self, crops: np.ndarray, centres=None) -> dict[str, torch.Tensor]:
@@ -457,10 +460,15 @@ class GraspDetector:
         return out
 
     def detect_cells(self, crops) -> list[Detection]:
-        """detect of cell crops that carry their frames (sim.crops: `.image`, `.frame`), each
-        at its own side."""
-        return self.detect(np.stack([c.image for c in crops]),
-                           [crop_side_mm(c.frame) for c in crops])
+        """detect of cell crops that carry their frames (sim.crops: `.image`, `.frame`, and
+        `.height` for weights with heights: sim.crops.cut_view_crops(heights=True)), each at
+        its own side."""
+        if self.channels == 4 and any(getattr(c, "height", None) is None for c in crops):
+            raise ValueError("these weights take the top view's heights: cut the crops with "
+                             "sim.crops.cut_view_crops(..., heights=True)")
+        images = [c.image if self.channels == 3 else np.dstack([c.image, c.height])
+                  for c in crops]
+        return self.detect(np.stack(images), [crop_side_mm(c.frame) for c in crops])
 
     def decode(self, maps: dict[str, torch.Tensor], crop_size: int,
                sides_mm=None, affines=None) -> list[Detection]:
@@ -523,13 +531,15 @@ class GraspDetector:
             out.append((kb, float(width[v0 + dv, u0 + du]) * encoding.WIDTH_SCALE))
         return out
 
-    @staticmethod
-    def _check(crops: np.ndarray) -> np.ndarray:
+    def _check(self, crops: np.ndarray) -> np.ndarray:
         crops = np.asarray(crops)
         if crops.ndim == 3:
             crops = crops[None]
-        if crops.ndim != 4 or crops.shape[-1] != 3 or crops.shape[1] != crops.shape[2]:
-            raise ValueError(f"crops must be uint8 (B, H, H, 3) RGB, got shape {crops.shape}")
+        what = "RGB" if self.channels == 3 else "RGB + height levels"
+        if (crops.ndim != 4 or crops.shape[-1] != self.channels
+                or crops.shape[1] != crops.shape[2]):
+            raise ValueError(f"crops must be uint8 (B, H, H, {self.channels}) {what}, got shape "
+                             f"{crops.shape}")
         if crops.dtype != np.uint8:
             raise ValueError(f"crops must be uint8, got {crops.dtype}")
         return crops

@@ -177,7 +177,10 @@ def warp_image(image: np.ndarray, A: np.ndarray, size: int) -> np.ndarray:
 
 
 def jitter_colour(image: np.ndarray, rng: np.random.Generator, cfg: AugmentConfig) -> np.ndarray:
-    """Brightness, contrast and saturation jitter of an RGB uint8 image (labels unchanged)."""
+    """Brightness, contrast and saturation jitter of an RGB uint8 image (labels unchanged);
+    channels after the third (the height levels of data.load_crop) are left as they are."""
+    if image.shape[-1] > 3:
+        return np.concatenate([jitter_colour(image[..., :3], rng, cfg), image[..., 3:]], -1)
     x = image.astype(np.float32)
     x *= 1.0 + rng.uniform(-cfg.brightness, cfg.brightness)
     grey = x @ np.array([0.299, 0.587, 0.114], np.float32)

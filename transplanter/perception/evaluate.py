@@ -50,7 +50,7 @@ from transplanter.perception.data import (
     centre_offset_mm,
     dataset_view,
     is_edge,
-    load_image,
+    load_crop,
     load_label,
     read_manifest,
 )
@@ -178,7 +178,7 @@ def detect_split(detector: GraspDetector, data_dir, split: str = "val",
                leave=False)
     for i in range(0, len(samples), batch_size):
         chunk = samples[i:i + batch_size]
-        crops = np.stack([load_image(s.image) for s in chunk])
+        crops = np.stack([load_crop(s, detector.channels == 4) for s in chunk])
         part = [load_label(s.label) for s in chunk]
         detections += detector.detect(crops, label_sides_mm(part))
         labels += part
@@ -322,7 +322,8 @@ def calibrated_validation(detections: list[Detection], labels: list[dict],
 def images_per_second(detector: GraspDetector, batch: int, repeats: int = 3,
                       crop_size: int = 350) -> float:
     """Median throughput of detector.detect on random uint8 crops (one warm-up call)."""
-    crops = np.random.default_rng(0).integers(0, 256, (batch, crop_size, crop_size, 3),
+    crops = np.random.default_rng(0).integers(0, 256, (batch, crop_size, crop_size,
+                                                       detector.channels),
                                               dtype=np.uint8)
     detector.detect(crops)
     times = []

@@ -117,12 +117,17 @@ class MobileNetV2Features(nn.Module):
         self.features = nn.Sequential(*blocks)
         self.output_stride = output_stride
 
-    def forward(self, x: torch.Tensor) -> dict[str, torch.Tensor]:
+    def forward(self, x: torch.Tensor, add: dict[str, torch.Tensor] | None = None
+                ) -> dict[str, torch.Tensor]:
+        """Stage outputs of x; add: maps added to the named stages' outputs (same shape), which
+        the later stages then see (LRGN's height branch joins at s8)."""
         out: dict[str, torch.Tensor] = {}
         ends = {v: k for k, v in STAGE_ENDS.items()}
         for i, block in enumerate(self.features):
             x = block(x)
             if i in ends:
+                if add and ends[i] in add:
+                    x = x + add[ends[i]]
                 out[ends[i]] = x
         return out
 

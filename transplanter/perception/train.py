@@ -113,6 +113,9 @@ class TrainConfig:
     #                        (the empty call's negatives weighed up; GraspDataset.epoch_pool)
     offset_repeat: int = 1  # each training crop whose stem base stands data.OFF_CENTRE_MM or
     #                         more from the cell's centre comes this many times an epoch
+    heights: bool = False  # LRGN takes the top view's heights as a 4th input channel
+    #                        (LRGNConfig.in_channels, lrgn.HeightStem; not in the paper): the
+    #                        folders need heights/ (`transplanter dataset --heights`)
     folder_repeat: tuple = ()  # one count per training folder (data.source_folders: a pack's
     #                            packed folders one by one), in the order given: its crops
     #                            come that many times an epoch (e.g. to weigh a small tray
@@ -156,6 +159,8 @@ class TrainConfig:
             raise ValueError("--imagenet loads MobileNetV2 weights, which GR-ConvNet has none of")
         elif self.freeze:
             raise ValueError("--freeze fixes MobileNetV2 blocks, which GR-ConvNet has none of")
+        elif self.heights:
+            raise ValueError("--heights feeds LRGN's height branch, which GR-ConvNet has none of")
         if self.freeze and not (self.init or self.imagenet):
             raise ValueError(f"freeze {self.freeze!r} keeps trained blocks fixed: it needs a warm "
                              "start (--init WEIGHTS or --imagenet FILE)")
@@ -199,7 +204,7 @@ def adam(model: nn.Module, cfg: TrainConfig, dev: torch.device,
 def make_model(cfg: TrainConfig) -> nn.Module:
     if cfg.variant == ARCHITECTURE_GRCONVNET:
         return GRConvNet(GRConvNetConfig())
-    model = LRGN(LRGNConfig.named(cfg.variant))
+    model = LRGN(LRGNConfig.named(cfg.variant, in_channels=4 if cfg.heights else 3))
     if cfg.imagenet:
         model.backbone.load_imagenet(cfg.imagenet)
     return model
@@ -209,10 +214,17 @@ def warm_start(model: nn.Module, path: str) -> None:
     """Load the network of a weights file of `transplanter train` into model (the warm start
     of TrainConfig.init); a file of another architecture is a one-line ValueError."""
     trained = build_model(load_checkpoint(path), path)
-    if trained.config != model.config:
+    rgb_to_heights = (isinstance(model, LRGN) and model.height_stem is not None
+                      and trained.config == replace(model.config, in_channels=3))
+    if trained.config != model.config and not rgb_to_heights:
         raise ValueError(f"--init {path}: its network ({trained.config.to_dict()}) is not the "
                          "one this run trains")
-    model.load_state_dict(trained.state_dict())
+    # RGB weights into a network with the height branch: the branch keeps its zero start.
+    result = model.load_state_dict(trained.state_dict(), strict=not rgb_to_heights)
+    odd = [k for k in result.missing_keys if not k.startswith("height_stem.")]
+    if odd or result.unexpected_keys:
+        raise ValueError(f"--init {path}: its weights do not fit this network "
+                         f"({(odd + result.unexpected_keys)[:3]})")
 
 
 def train_mode(model: nn.Module, frozen: list[nn.Module]) -> None:
@@ -387,7 +399,7 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
     train_set = GraspDataset(data_dirs, "train", cfg.input_size, cfg.augment, cfg.seed,
                              model.config.angle_classes, cache=workers == 0, target=cfg.target,
                              window=cfg.window, zoom=cfg.zoom, zoom_share=cfg.zoom_share,
-                             zoom_jitter_mm=cfg.zoom_jitter_mm)
+                             zoom_jitter_mm=cfg.zoom_jitter_mm, heights=cfg.heights)
     if cfg.target in QUALITY_TARGETS and not train_set.labels_have("quality"):
         raise ValueError(f"{', '.join(map(str, data_dirs))}: its labels have no 'quality' map, "
                          f"which target {cfg.target!r} trains on: add it with `transplanter "
