@@ -1156,3 +1156,19 @@ def test_training_with_heights_trains_the_branch_behind_a_frozen_backbone(tmp_pa
         train(plain, tmp_path / "bad", _tiny_cfg(epochs=1, heights=True), progress=False)
     with pytest.raises(ValueError, match="GR-ConvNet"):
         _tiny_cfg(variant="grconvnet", heights=True)
+
+
+def test_the_height_branch_learns_at_its_own_rate():
+    """TrainConfig.height_lr_factor: Adam's second parameter group holds exactly the height
+    branch, at that multiple of the run's learning rate; an RGB network has one group."""
+    from transplanter.perception.train import adam
+
+    cfg = _tiny_cfg(heights=True, height_lr_factor=20.0)
+    net = LRGN(LRGNConfig(**TINY, in_channels=4))
+    groups = adam(net, cfg, torch.device("cpu")).param_groups
+    assert [g["lr_factor"] for g in groups] == [1.0, 20.0]
+    assert {id(p) for p in groups[1]["params"]} == {id(p) for p in net.height_stem.parameters()}
+    assert sum(len(g["params"]) for g in groups) == len(list(net.parameters()))
+    assert len(adam(LRGN(LRGNConfig(**TINY)), cfg, torch.device("cpu")).param_groups) == 1
+    with pytest.raises(ValueError, match="height_lr_factor must be > 0"):
+        _tiny_cfg(height_lr_factor=0.0)

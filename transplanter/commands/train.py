@@ -108,6 +108,9 @@ def register(subparsers) -> None:
                    "channel through a branch of its own, lrgn.HeightStem; not in the paper): "
                    "the --data folders need heights/ (`transplanter dataset --view top "
                    "--heights`); --init RGB weights start the branch at zero")
+    p.add_argument("--height-lr", type=float, metavar="F",
+                   help="with --heights: the height branch learns at F times the learning rate "
+                   "(it starts at zero on a warm start; default 1)")
     p.add_argument("--compile-model", action="store_true",
                    help="torch.compile the network for the training steps")
     p.add_argument("--max-batches", type=int, help=argparse.SUPPRESS)
@@ -136,6 +139,7 @@ def run(args) -> int:
         "precision": args.precision,
         "compile_model": args.compile_model or None,
         "heights": args.heights or None,
+        "height_lr_factor": args.height_lr,
         "val_every": args.val_every,
         "target": args.target,
         "freeze": args.freeze,

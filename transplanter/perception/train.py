@@ -116,6 +116,8 @@ class TrainConfig:
     heights: bool = False  # LRGN takes the top view's heights as a 4th input channel
     #                        (LRGNConfig.in_channels, lrgn.HeightStem; not in the paper): the
     #                        folders need heights/ (`transplanter dataset --heights`)
+    height_lr_factor: float = 1.0  # the height branch's learning rate, times the run's: it
+    #                                starts at zero on a warm start, where the rest is trained
     folder_repeat: tuple = ()  # one count per training folder (data.source_folders: a pack's
     #                            packed folders one by one), in the order given: its crops
     #                            come that many times an epoch (e.g. to weigh a small tray
@@ -134,6 +136,8 @@ class TrainConfig:
                      "shifted_repeat", "empty_repeat", "offset_repeat"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if not self.height_lr_factor > 0:
+            raise ValueError(f"height_lr_factor must be > 0, got {self.height_lr_factor}")
         for name in ("shifted_repeat", "empty_repeat", "offset_repeat"):
             if not isinstance(getattr(self, name), int):
                 raise ValueError(f"{name} must be a whole number >= 1, got "
@@ -197,7 +201,13 @@ def adam(model: nn.Module, cfg: TrainConfig, dev: torch.device,
     """The run's Adam; fused (one kernel over all parameters instead of a dozen small ops per
     tensor) on the CPU and CUDA, which torch supports there. Its state dict is the unfused
     one's, so checkpoints resume either way."""
-    return torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay,
+    branch = getattr(model, "height_stem", None)
+    fresh = {id(p) for p in branch.parameters()} if branch is not None else set()
+    groups = [{"params": [p for p in model.parameters() if id(p) not in fresh],
+               "lr_factor": 1.0}]
+    if fresh:  # the height branch, from zero, at its own pace (TrainConfig.height_lr_factor)
+        groups.append({"params": list(branch.parameters()), "lr_factor": cfg.height_lr_factor})
+    return torch.optim.Adam(groups, lr=cfg.lr, weight_decay=cfg.weight_decay,
                             fused=True if fused and dev.type in ("cpu", "cuda") else None)
 
 
@@ -468,7 +478,7 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
                                              first), start=first):
             lr = lr_at(cfg, epoch, step, steps)  # the history keeps the epoch's last
             for group in optimizer.param_groups:
-                group["lr"] = lr
+                group["lr"] = lr * group.get("lr_factor", 1.0)
             terms = train_step(step_model, optimizer, loss_fn, batch, cfg, precision, dev)
             for k in sums:
                 sums[k] += float(terms[k].detach())
