@@ -105,7 +105,8 @@ class DatasetSpec:
             "world": self.world.to_dict(),
             "camera": config_io.to_dict(self.camera),
             "scene": config_io.to_dict(self.scene),
-        } | ({"heights": True} if self.heights else {})
+            "heights": self.heights,
+        }
 
 
 @dataclass
@@ -200,8 +201,7 @@ def _normalised(have: dict) -> dict:
     added since (with its default) or a default written out differently is no difference."""
     out = dict(have)
     out.setdefault("view", "camera")  # datasets written before views were camera crops
-    if not out.get("heights"):
-        out.pop("heights", None)
+    out.setdefault("heights", False)  # and before heights, had none
     readers = {"world": lambda d: world_config_from_dict(d).to_dict(),
                "camera": lambda d: config_io.to_dict(config_io.from_dict(CameraConfig, d)),
                "scene": lambda d: config_io.to_dict(config_io.from_dict(SceneConfig, d))}
@@ -224,11 +224,10 @@ def _check_spec(out: Path, spec: DatasetSpec) -> None:
         except (OSError, ValueError):
             raise ValueError(f"{path}: unreadable; remove it or choose another --out") from None
         have = _normalised(have)
-        keys = list(wanted) + ["heights"] * ("heights" in have and "heights" not in wanted)
-        diff = [k for k in keys if have.get(k) != wanted.get(k)]
+        diff = [k for k in wanted if have.get(k) != wanted[k]]
         if diff:
             detail = ", ".join(
-                f"{k} {have.get(k)!r} here vs {wanted.get(k)!r} asked"
+                f"{k} {have.get(k)!r} here vs {wanted[k]!r} asked"
                 for k in diff
                 if k not in ("world", "camera", "scene")
             )

@@ -248,7 +248,7 @@ def test_a_top_view_dataset_with_heights_writes_them_beside_the_same_crops(built
     assert np.median(above) * HEIGHT_STEP > 0.01  # leaves and stems: over 1 cm up
     assert np.median(soil) * HEIGHT_STEP < 0.001
     assert json.loads((with_h / "dataset.json").read_text())["heights"] is True
-    assert "heights" not in json.loads((plain / "dataset.json").read_text())
+    assert json.loads((plain / "dataset.json").read_text())["heights"] is False
     with pytest.raises(ValueError, match="heights"):
         build_dataset(with_h, 1, dataclasses.replace(SPEC, view="top"), progress=False,
                       renderer=renderer)
