@@ -535,7 +535,7 @@ class PerceptionSystem(LeafSystem):
         camera = camera or self.camera
         crops = [c for c in cut_view_crops(self.detector.view, rgb, depth, camera, self.world,
                                            p.crop_size, p.crop_margin,
-                                           heights=self.detector.channels == 4)
+                                           heights=self.detector.heights)
                  if (c.row, c.col) in self.cells]
         detections = self.detector.detect_cells(crops)
         called = [(c.row, c.col) for c, d in zip(crops, detections, strict=True) if d.empty]

@@ -385,6 +385,8 @@ class GraspDetector:
         self.channels = getattr(self.config, "in_channels", 3)
         """Channels of the crops it takes: 3 (RGB), or 4 for weights trained with heights
         (RGB and the top view's height levels, data.load_crop)."""
+        self.heights = self.channels == 4
+        """Whether its crops carry the top view's heights (train --heights)."""
 
     @torch.no_grad()
     def predict_maps(self, crops: np.ndarray, centres=None) -> dict[str, torch.Tensor]:
@@ -463,10 +465,10 @@ class GraspDetector:
         """detect of cell crops that carry their frames (sim.crops: `.image`, `.frame`, and
         `.height` for weights with heights: sim.crops.cut_view_crops(heights=True)), each at
         its own side."""
-        if self.channels == 4 and any(getattr(c, "height", None) is None for c in crops):
+        if self.heights and any(getattr(c, "height", None) is None for c in crops):
             raise ValueError("these weights take the top view's heights: cut the crops with "
                              "sim.crops.cut_view_crops(..., heights=True)")
-        images = [c.image if self.channels == 3 else np.dstack([c.image, c.height])
+        images = [np.dstack([c.image, c.height]) if self.heights else c.image
                   for c in crops]
         return self.detect(np.stack(images), [crop_side_mm(c.frame) for c in crops])
 
@@ -535,7 +537,7 @@ class GraspDetector:
         crops = np.asarray(crops)
         if crops.ndim == 3:
             crops = crops[None]
-        what = "RGB" if self.channels == 3 else "RGB + height levels"
+        what = "RGB + height levels" if self.heights else "RGB"
         if (crops.ndim != 4 or crops.shape[-1] != self.channels
                 or crops.shape[1] != crops.shape[2]):
             raise ValueError(f"crops must be uint8 (B, H, H, {self.channels}) {what}, got shape "

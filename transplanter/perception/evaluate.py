@@ -178,7 +178,7 @@ def detect_split(detector: GraspDetector, data_dir, split: str = "val",
                leave=False)
     for i in range(0, len(samples), batch_size):
         chunk = samples[i:i + batch_size]
-        crops = np.stack([load_crop(s, detector.channels == 4) for s in chunk])
+        crops = np.stack([load_crop(s, detector.heights) for s in chunk])
         part = [load_label(s.label) for s in chunk]
         detections += detector.detect(crops, label_sides_mm(part))
         labels += part
