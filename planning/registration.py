@@ -5,10 +5,11 @@ puts them; a pushed tray or a knocked camera breaks that belief. Before planning
 looks at features whose shape it knows and measures how far they stand from where it expects
 them:
 
-* the tray's deck (the flat sheet at the rim plane z_T = 0 between the cell openings): the
-  four deck crossings next to the tray's corners, seen by the gantry-head camera before the
-  first pick (the tray as it stands now) and by the tray camera's depth image (the tray as it
-  was photographed: this corrects the tray camera's calibration for the crops);
+* the tray's deck (the flat sheet at the rim plane z_T = 0 between the cell openings): deck
+  crossings next to the tray's four corners, seen by the gantry-head camera before the first
+  pick (the tray as it stands now; one crossing a corner, each a gantry stop) and by the tray
+  camera's depth image (the tray as it was photographed, two crossings a corner: this corrects
+  the tray camera's calibration for the crops);
 * a calibration target fixed on the machine's table (a raised cross at a known world
   position), seen by the head camera: the only feature that is not on the tray, so the only
   one that tells the head camera's calibration error apart from a tray that moved (a tray seen
@@ -16,11 +17,16 @@ them:
 
 `locate` finds one known pattern in a view: the points of the view within `tolerance` of the
 pattern's plane are rasterised, and their shift against the pattern is the peak of a
-normalised cross-correlation (OpenCV) within `search`. `fit_rigid` turns the located crossings
-into the tray's rigid motion in the plane (x, y, yaw), and `register` refuses, with one line
-saying what it saw, a view where the pattern is not found, views that disagree with one rigid
-motion, or a motion beyond the limits: the tray is then stopped, not picked blind. Tray frame T
-(the machine's belief), metres; the target's position in the world frame W.
+normalised cross-correlation (OpenCV) within `search`; where the plane's height is searched
+too, only planes that hold a fair share of the view's points count (a leaf's flat patch of a
+few dozen points matches any pattern). `fit_robust` turns the located crossings into the
+tray's rigid motion in the plane (x, y, yaw), leaving out the worst-fitting crossing of a
+corner that has another (a crossing that leaves hide is mislocated, and one corner's spare
+shows it), never a corner's last: a camera's scale or tilt error moves every corner, and stays
+in the residual. `register` refuses, with one line saying what it saw, a corner where no
+crossing is found, crossings that disagree with one rigid motion, or a motion beyond the
+limits: the tray is then stopped, not picked blind. Tray frame T (the machine's belief),
+metres; the target's position in the world frame W.
 """
 
 from __future__ import annotations
@@ -51,10 +57,15 @@ class RegistrationConfig:
     # degree of camera tilt moves the tray 8.7 mm in it)
     overhead_max_offset: float = 0.012  # the photograph's crossings: the tray camera's limit
     overhead_max_residual: float = 0.0015  # ... and its agreement (scale errors of a camera
-    # height error show here)
+    # height error show here; fault-free trays of every standard stay below 0.2 mm,
+    # benchmarks/bench_registration.py)
+    overhead_crossings: int = 2  # deck crossings looked for next to each corner in the
+    # photograph (a spare for one that leaves hide)
     overhead_plane_search: float = 0.008  # the deck looked for this far above and below the
     # rim plane in the tray camera's image (a degree of tilt lifts its corners 4.7 mm)
     tolerance: float = 0.0012  # points within this of a pattern's plane are the pattern (m)
+    plane_share: float = 0.25  # with a plane search: planes holding fewer points than this
+    # share of the view's points over the pattern are not matched
     min_score: float = 0.5  # least normalised correlation of a view with its pattern
     target_W: tuple[float, float, float] = (-0.31, 0.0, 0.05)  # the calibration target's
     # cross centre and top in the world (m): a post on the table beyond the tray's -x end, at
@@ -76,12 +87,20 @@ class RegistrationConfig:
                 f"must lie in (0, 10] deg, got {self.max_yaw_deg}")
         require(0.0 < self.min_score < 1.0, "min_score",
                 f"must lie in (0, 1), got {self.min_score}")
+        require(0.0 < self.plane_share <= 1.0, "plane_share",
+                f"must lie in (0, 1], got {self.plane_share}")
+        require(isinstance(self.overhead_crossings, int) and 1 <= self.overhead_crossings <= 4,
+                "overhead_crossings", f"must be 1 to 4 a corner, got {self.overhead_crossings}")
         require(len(self.target_W) == 3 and all(math.isfinite(v) for v in self.target_W),
                 "target_W", f"must be 3 finite numbers, got {self.target_W}")
         require(len(self.target_arm) == 2 and 0.0 < self.target_arm[0] < self.target_arm[1],
                 "target_arm", f"must be (width, length) with 0 < width < length, got "
                 f"{self.target_arm}")
 
+
+PLANE_SCORE_SHARE = 0.9
+"""locate's plane search: planes matching at least this share of the best score compete on
+their support."""
 
 Pattern = Callable[[np.ndarray, np.ndarray], np.ndarray]
 """A known planar pattern: (x, y) arrays (m) -> bool array, True where its surface is."""
@@ -117,14 +136,18 @@ def cross_pattern(centre: Sequence[float], arm: tuple[float, float]) -> Pattern:
     return on_cross
 
 
-def deck_crossings(tray: WorldModel) -> np.ndarray:
-    """(4, 2) the deck crossings next to the tray's four corners (tray frame, m): where the
-    corner cell, its two neighbours and the cell between them meet."""
+def deck_crossings(tray: WorldModel, per_corner: int = 1) -> np.ndarray:
+    """(4 * per_corner, 2) deck crossings next to the tray's four corners (tray frame, m),
+    corner by corner: first the crossing where the corner cell, its two neighbours and the cell
+    between them meet, then the next ones inward along the tray's rows (corner k's crossings
+    are rows k * per_corner ... of the result)."""
     out = []
     for r, dr in ((0, 1), (tray.rows - 1, -1)):
         for c, dc in ((0, 1), (tray.cols - 1, -1)):
-            a, b = tray.cell(r, c).centre[:2], tray.cell(r + dr, c + dc).centre[:2]
-            out.append(0.5 * (np.asarray(a) + np.asarray(b)))
+            for k in range(per_corner):
+                a = tray.cell(r, c + k * dc).centre[:2]
+                b = tray.cell(r + dr, c + (k + 1) * dc).centre[:2]
+                out.append(0.5 * (np.asarray(a) + np.asarray(b)))
     return np.array(out)
 
 
@@ -169,8 +192,8 @@ class Located:
 
 
 def locate(points: np.ndarray, pattern: Pattern, plane_z: float, centre: Sequence[float],
-           search: float, resolution: float, tolerance: float, plane_search: float = 0.0
-           ) -> Located | None:
+           search: float, resolution: float, tolerance: float, plane_search: float = 0.0,
+           plane_share: float = 0.5) -> Located | None:
     """Where `pattern` (on the plane z = plane_z) lies in a view's points (N, 3) (the machine's
     frame), as a shift from its expected place: the points within `tolerance` of the plane,
     rasterised at `resolution` over the view, correlated with the pattern rasterised over the
@@ -178,20 +201,31 @@ def locate(points: np.ndarray, pattern: Pattern, plane_z: float, centre: Sequenc
     the plane is seen or seen through: on it or below it; the peak refined to a fraction of a
     cell by a parabola). With `plane_search`, planes up to that far above and below plane_z
     (in steps of `tolerance`) are tried too and the best match kept: a tilted camera shows the
-    plane off its height. None when the view holds no point on a plane or the pattern is
-    uniform over it (nothing to register against); a score of -1 when the best match lies at
-    the search's edge (the pattern is farther off than `search`)."""
+    plane off its height; only planes holding at least `plane_share` as many points as the
+    view has over the pattern are tried (the correlation is normalised: a handful of points on
+    a leaf's flat patch can match the pattern perfectly), and of those scoring at least
+    PLANE_SCORE_SHARE of the best, the one with the most points is kept. None when the view
+    holds no point on a plane or the pattern is uniform over it (nothing to register against);
+    a score of -1 when the best match lies at the search's edge (the pattern is farther off
+    than `search`)."""
     p = np.asarray(points, dtype=float).reshape(-1, 3)
     p = p[np.all(np.isfinite(p), axis=1)]
     if len(p) == 0:
         return None
     steps = int(math.floor(plane_search / tolerance))
-    best = None
-    for z in plane_z + tolerance * np.arange(-steps, steps + 1):
-        found = _locate_on(p, pattern, float(z), centre, search, resolution, tolerance)
-        if found is not None and (best is None or found.score > best.score):
-            best = found
-    return best
+    planes = plane_z + tolerance * np.arange(-steps, steps + 1)
+    support = np.array([np.count_nonzero(np.abs(p[:, 2] - z) < tolerance) for z in planes])
+    over = np.count_nonzero(pattern(p[:, 0], p[:, 1])) if steps else 0
+    found = [f for z in planes[support >= plane_share * over]
+             if (f := _locate_on(p, pattern, float(z), centre, search, resolution, tolerance))
+             is not None]
+    if not found:
+        return None
+    # Of the planes that match about as well as the best, the one most of the view lies on:
+    # the deck, not the rims of the cells' walls just below it.
+    best = max(f.score for f in found)
+    return max((f for f in found if f.score >= best - (1.0 - PLANE_SCORE_SHARE) * abs(best)),
+               key=lambda f: f.support)
 
 
 def _locate_on(p: np.ndarray, pattern: Pattern, plane_z: float, centre: Sequence[float],
@@ -257,13 +291,33 @@ def fit_rigid(expected: np.ndarray, measured: np.ndarray) -> tuple[np.ndarray, f
     return X, residual
 
 
+def fit_robust(expected: np.ndarray, measured: np.ndarray, corner: np.ndarray,
+               max_residual: float) -> tuple[np.ndarray, float, np.ndarray]:
+    """(X (4, 4), residual m, kept (n,) bool): fit_rigid on the points (n, 2), leaving out one
+    at a time the worst-fitting point of a corner (`corner` (n,) its corner's index) that
+    still has another, while the residual exceeds max_residual. A corner's last point is never
+    left out, so an error that moves every corner (a camera's scale or tilt) stays in the
+    residual."""
+    corner = np.asarray(corner)
+    kept = np.ones(len(expected), bool)
+    while True:
+        X, residual = fit_rigid(expected[kept], measured[kept])
+        if residual <= max_residual:
+            return X, residual, kept
+        error = np.linalg.norm(expected @ X[:2, :2].T + X[:2, 3] - measured, axis=1)
+        spare = kept & (np.bincount(corner[kept], minlength=corner.max() + 1)[corner] > 1)
+        if not spare.any():
+            return X, residual, kept
+        kept[np.argmax(np.where(spare, error, -1.0))] = False
+
+
 @dataclass(frozen=True)
 class Registration:
     """What a registration found: X (4, 4), the pose of what was registered in the frame the
     machine believed it in (tray frame: X_T̂T, the tray's true pose in the believed tray frame);
-    the largest shift of a located feature (m), the yaw (deg), the residual (m), the view points
-    (x, y) m in the believed frame, and `stopped`: None, or the one-line reason the tray is
-    stopped."""
+    the largest shift of a located feature the fit used (m), the yaw (deg), the residual (m),
+    the view points (x, y) m in the believed frame, `stopped`: None, or the one-line reason the
+    tray is stopped, and `used`: how many of the views' crossings the fit used."""
 
     X: np.ndarray
     offset: float
@@ -271,6 +325,7 @@ class Registration:
     residual: float
     views: tuple[tuple[float, float], ...]
     stopped: str | None = None
+    used: int = 0
 
     @staticmethod
     def identity() -> Registration:
@@ -282,45 +337,55 @@ class Registration:
 
 def register(view: Callable[[np.ndarray], np.ndarray | None], tray: WorldModel,
              config: RegistrationConfig, *, search: float, resolution: float,
-             max_offset: float, max_residual: float, what: str, plane_search: float = 0.0
-             ) -> Registration:
-    """Register `tray` (its deck, deck_crossings) from the points (N, 3) that view(xy) returns
-    of a view centred over each crossing xy (None: not seen). `what` names the camera in the
-    messages. The result's `stopped` says why the tray may not be picked: a crossing not found
-    (no deck in view, or a correlation below config.min_score), a crossing moved more than
-    max_offset or a yaw beyond config.max_yaw_deg, or crossings that disagree with one rigid
-    motion by more than max_residual."""
+             max_offset: float, max_residual: float, what: str, plane_search: float = 0.0,
+             per_corner: int = 1) -> Registration:
+    """Register `tray` (its deck, deck_crossings with `per_corner` crossings a corner) from the
+    points (N, 3) that view(xy) returns of a view centred over each crossing xy (None: not
+    seen), corner by corner (fit_robust). `what` names the camera in the messages. The result's
+    `stopped` says why the tray may not be picked: a corner where no crossing is found (no deck
+    in view, or a correlation below config.min_score), a crossing moved more than max_offset or
+    a yaw beyond config.max_yaw_deg, or crossings that disagree with one rigid motion by more
+    than max_residual."""
     pattern = deck_pattern(tray)
-    expected = deck_crossings(tray)
-    measured = []
-    for k, xy in enumerate(expected):
-        points = view(xy)
-        found = None if points is None else locate(points, pattern, 0.0, xy, search, resolution,
-                                                   config.tolerance, plane_search)
-        if found is None or found.score < config.min_score:
-            seen = ("no deck in view" if found is None else "its best match lies at the edge "
-                    "of the search" if found.score == -1.0 else
-                    f"correlation {found.score:.2f}, at least {config.min_score:.2f} needed")
+    crossings = deck_crossings(tray, per_corner)
+    expected, measured, corner = [], [], []
+    for k in range(4):
+        seen = None
+        for xy in crossings[k * per_corner:(k + 1) * per_corner]:
+            points = view(xy)
+            found = None if points is None else locate(
+                points, pattern, 0.0, xy, search, resolution, config.tolerance, plane_search,
+                config.plane_share)
+            if found is not None and found.score >= config.min_score:
+                expected.append(xy)
+                measured.append(np.asarray(xy) + found.shift)
+                corner.append(k)
+            elif seen is None:
+                seen = ("no deck in view" if found is None else "its best match lies at the "
+                        "edge of the search" if found.score == -1.0 else
+                        f"correlation {found.score:.2f}, at least {config.min_score:.2f} needed")
+        if not corner or corner[-1] != k:
+            xy = crossings[k * per_corner]
+            near = "deck crossing" if per_corner == 1 else f"{per_corner} deck crossings"
             return Registration(np.eye(4), math.inf, 0.0, math.inf,
-                                tuple(map(tuple, expected)), stopped=(
-                f"tray registration ({what}): the deck crossing near corner {k + 1} of 4, at "
-                f"({1e3 * xy[0]:.1f}, {1e3 * xy[1]:.1f}) mm, was not found ({seen}): the tray "
-                f"is more than about "
-                f"{1e3 * search:.0f} mm from its place or its deck is hidden; the tray is "
-                f"stopped"))
-        measured.append(np.asarray(xy) + found.shift)
-    measured = np.array(measured)
-    X, residual = fit_rigid(expected, measured)
-    offset = float(np.max(np.linalg.norm(measured - expected, axis=1)))
+                                tuple(map(tuple, crossings)), stopped=(
+                f"tray registration ({what}): the {near} near corner {k + 1} of 4, at "
+                f"({1e3 * xy[0]:.1f}, {1e3 * xy[1]:.1f}) mm, {'was' if per_corner == 1 else 'were'}"
+                f" not found ({seen}): the tray is more than about {1e3 * search:.0f} mm from "
+                f"its place or its deck is hidden; the tray is stopped"))
+    expected, measured = np.array(expected), np.array(measured)
+    X, residual, kept = fit_robust(expected, measured, np.array(corner), max_residual)
+    offset = float(np.max(np.linalg.norm(measured[kept] - expected[kept], axis=1)))
     yaw = math.degrees(math.atan2(X[1, 0], X[0, 0]))
     stopped = None
     if residual > max_residual:
-        stopped = (f"tray registration ({what}): the four deck crossings disagree with one "
-                   f"rigid motion by {1e3 * residual:.2f} mm (at most {1e3 * max_residual:.2f} "
-                   f"mm): a camera or the tray is not where the machine believes; the tray is "
-                   f"stopped")
+        stopped = (f"tray registration ({what}): the deck crossings of the four corners "
+                   f"disagree with one rigid motion by {1e3 * residual:.2f} mm (at most "
+                   f"{1e3 * max_residual:.2f} mm): a camera or the tray is not where the "
+                   f"machine believes; the tray is stopped")
     elif offset > max_offset or abs(yaw) > config.max_yaw_deg:
         stopped = (f"tray registration ({what}): the tray lies {1e3 * offset:.1f} mm and "
                    f"{yaw:.2f} deg from its place (limits {1e3 * max_offset:.1f} mm, "
                    f"{config.max_yaw_deg:.2f} deg); the tray is stopped")
-    return Registration(X, offset, yaw, residual, tuple(map(tuple, expected)), stopped)
+    return Registration(X, offset, yaw, residual, tuple(map(tuple, crossings)), stopped,
+                        int(kept.sum()))

@@ -16,6 +16,7 @@ from planning.registration import (
     deck_crossings,
     deck_pattern,
     fit_rigid,
+    fit_robust,
     locate,
     register,
 )
@@ -68,6 +69,43 @@ def test_a_tilted_plane_is_found_with_the_plane_search():
     assert locate(points, pattern, 0.0, centre, 0.005, 0.00015, 0.001) is None
     found = locate(points, pattern, 0.0, centre, 0.005, 0.00015, 0.001, plane_search=0.006)
     assert found.score > 0.9 and np.allclose(found.shift, 0.0, atol=1e-4)
+
+
+def test_the_plane_search_ignores_a_plane_seen_on_a_few_points():
+    centre = np.zeros(2)
+    pattern = cross_pattern(centre, (0.004, 0.03))
+    points = _plane_points(pattern, centre, 0.0065, 0.0001, z_on=0.0, z_off=-0.005)
+    # Leaves' shadows leave a third of the deck's pixels without a deck reading.
+    lost = np.random.default_rng(0).random(len(points)) < 0.35
+    points[lost, 2] = -0.005
+    # Deep in one cell, 7 mm below the deck, a few points shaped like the cross 2 mm off, the
+    # rest of that patch deeper: on that plane the pattern matches them perfectly.
+    g = np.arange(-0.001, 0.00101, 0.0001)
+    patch = np.array([(0.004 + x, 0.004 + y) for x in g for y in g])
+    shifted = cross_pattern((0.002, 0.002), (0.004, 0.03))(patch[:, 0], patch[:, 1])
+    patch = np.column_stack([patch, np.where(shifted, -0.007, -0.0095)])
+    view = np.vstack([points, patch])
+    found = locate(view, pattern, 0.0, centre, 0.005, 0.00015, 0.001, plane_search=0.008)
+    assert found.score > 0.8 and np.allclose(found.shift, 0.0, atol=1e-4)
+    # Every plane competing on its score alone takes the patch.
+    blind = locate(view, pattern, 0.0, centre, 0.005, 0.00015, 0.001, plane_search=0.008,
+                   plane_share=0.0)
+    assert blind.score > found.score and not np.allclose(blind.shift, 0.0, atol=1e-3)
+
+
+def test_fit_robust_leaves_out_a_corner_spare_never_a_corner_last():
+    rng = np.random.default_rng(1)
+    a = rng.uniform(-0.25, 0.25, (8, 2))
+    corner = np.repeat(np.arange(4), 2)
+    b = a + (0.002, -0.001)
+    b[3] += (0.003, 0.002)  # one crossing of corner 1 mislocated by 3.6 mm
+    X, residual, kept = fit_robust(a, b, corner, 0.0005)
+    assert residual < 1e-9 and kept.sum() == 7 and not kept[3]
+    assert np.allclose(X[:2, 3], (0.002, -0.001), atol=1e-9)
+    # A scale error (a camera too high) moves every corner: it stays in the residual.
+    scaled = 1.01 * a
+    _, residual, kept = fit_robust(a, scaled, corner, 0.0005)
+    assert residual > 0.0005 and set(corner[kept]) == {0, 1, 2, 3}
 
 
 def test_fit_rigid_recovers_a_motion_and_reports_disagreement():
@@ -126,6 +164,54 @@ def test_register_finds_a_moved_tray_and_stops_one_beyond_its_limits():
     # A view that sees nothing: stopped, naming the corner.
     blind = register(lambda xy: None, world, cfg, **kw)
     assert blind.stopped is not None and "corner 1 of 4" in blind.stopped
+
+
+def test_a_hidden_crossing_is_replaced_by_its_corner_spare():
+    world = grow_tray(seed=0).world_model()
+    X = np.eye(4)
+    X[:2, 3] = (0.002, 0.001)
+    seen = _deck_view(world, X)
+    hidden = deck_crossings(world)[2]  # corner 3's first crossing under a leaf
+
+    def view(xy):
+        points = seen(xy)
+        if np.allclose(xy, hidden):
+            points[:, 2] = 0.02
+        return points
+
+    cfg = RegistrationConfig()
+    kw = dict(search=cfg.head_search, resolution=0.00015, max_offset=cfg.max_offset,
+              max_residual=cfg.max_residual, what="test camera")
+    alone = register(view, world, cfg, **kw)
+    assert alone.stopped is not None and "corner 3 of 4" in alone.stopped
+    spared = register(view, world, cfg, per_corner=2, **kw)
+    assert spared.stopped is None and spared.used == 7
+    assert np.allclose(spared.X[:2, 3], (0.002, 0.001), atol=2e-4)
+    # Every crossing of a corner hidden: stopped, naming it.
+    none = register(lambda xy: None if xy[0] > 0 and xy[1] < 0 else seen(xy), world, cfg,
+                    per_corner=2, **kw)
+    assert none.stopped is not None and "corner 2 of 4" in none.stopped
+
+
+def test_the_tray_camera_registers_a_dense_tray_whose_leaves_hide_a_crossing(monkeypatch):
+    """Seed 106's 288-cell tray: a leaf's flat patch over corner 1's crossing matched the deck
+    perfectly on 85 points, 3 mm off, and stopped the fault-free tray."""
+    from dataclasses import replace
+
+    from sim.renderer import TrayRenderer
+    from transplanter.perception_system import register_overhead
+    from transplanter.scenario import Scenario
+
+    sc = Scenario()
+    tray = grow_tray(replace(sc.world, tray_type=288), 106)
+    renderer = TrayRenderer(tray, camera_config=sc.camera, config=sc.scene)
+    depth = renderer.render(depth=True, label=False).depth
+    reg = register_overhead(depth, renderer.camera, tray.world_model(), sc.registration)
+    assert reg.stopped is None and reg.offset < 0.0005 and reg.residual < 0.0005
+    # The crossings near the corners only, each plane on its score alone: stopped.
+    old = replace(sc.registration, overhead_crossings=1, plane_share=1e-9)
+    monkeypatch.setattr("planning.registration.PLANE_SCORE_SHARE", 1.0)
+    assert register_overhead(depth, renderer.camera, tray.world_model(), old).stopped
 
 
 def test_dropouts_are_filled_with_the_nearest_reading_never_the_background():

@@ -165,9 +165,10 @@ class HeadCapture:
 def register_overhead(depth: np.ndarray, camera: CameraModel, world: WorldModel,
                       config: RegistrationConfig) -> Registration:
     """The tray as the tray camera photographed it, registered (planning.registration) in its
-    depth image: the four corner deck crossings, each in the sub-image of the crossing grown
-    by overhead_search and 8 mm, at its pixels' size; X is the photographed tray in the frame the
-    camera's calibration shows it in (corrected_camera turns it into the camera's pose)."""
+    depth image: overhead_crossings deck crossings next to each corner, each in the sub-image
+    of the crossing grown by overhead_search and 8 mm, at its pixels' size; X is the
+    photographed tray in the frame the camera's calibration shows it in (corrected_camera turns
+    it into the camera's pose)."""
     margin = config.overhead_search + 0.008
     resolution = ground_sample(camera)
 
@@ -185,7 +186,8 @@ def register_overhead(depth: np.ndarray, camera: CameraModel, world: WorldModel,
     return register(view, world, config, search=config.overhead_search, resolution=resolution,
                     max_offset=config.overhead_max_offset,
                     max_residual=config.overhead_max_residual, what="tray camera",
-                    plane_search=config.overhead_plane_search)
+                    plane_search=config.overhead_plane_search,
+                    per_corner=config.overhead_crossings)
 
 
 def corrected_camera(camera: CameraModel, registration: Registration,
