@@ -1,0 +1,84 @@
+"""transplanter.lifetime: a diagram with Python LeafSystems is freed once released, and its
+systems still work while it lives."""
+
+from __future__ import annotations
+
+import gc
+import weakref
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import BasicVector, DiagramBuilder, EventStatus, LeafSystem
+
+from transplanter.lifetime import MortalLeafSystem, release
+
+
+class _Counting:
+    """Counts its updates in its state, outputs the count and a label, tallies its publishes."""
+
+    def __init__(self):
+        super().__init__()
+        self.payload = np.zeros(1000)
+        self.published = 0
+        self._count = self.DeclareAbstractState(AbstractValue.Make(0))
+        self.DeclareVectorOutputPort("count", BasicVector(1), self._calc_count)
+        self.DeclareAbstractOutputPort("label", lambda: AbstractValue.Make(""), self._calc_label)
+        self.DeclareInitializationUnrestrictedUpdateEvent(self._update)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(0.1, 0.0, self._update)
+        self.DeclarePeriodicPublishEvent(0.25, 0.0, self._publish)
+
+    def _calc_count(self, context, output):
+        output.SetFromVector([context.get_abstract_state(self._count).get_value()])
+
+    def _calc_label(self, context, output):
+        output.set_value(f"n={context.get_abstract_state(self._count).get_value()}")
+
+    def _update(self, context, state):
+        n = context.get_abstract_state(self._count).get_value()
+        state.get_mutable_abstract_state(self._count).set_value(n + 1)
+        return EventStatus.Succeeded()
+
+    def _publish(self, context):
+        self.published += 1
+        return EventStatus.Succeeded()
+
+
+class Counter(_Counting, MortalLeafSystem):
+    """_Counting on a MortalLeafSystem."""
+
+
+class PlainCounter(_Counting, LeafSystem):
+    """_Counting on a plain LeafSystem (callbacks held strongly): the reference."""
+
+
+def _run(kind=Counter) -> tuple[LeafSystem, object, float, str]:
+    builder = DiagramBuilder()
+    counter = builder.AddSystem(kind())
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    simulator.AdvanceTo(1.0)
+    ctx = counter.GetMyContextFromRoot(simulator.get_context())
+    count = float(counter.GetOutputPort("count").Eval(ctx)[0])
+    label = counter.GetOutputPort("label").Eval(ctx)
+    return counter, diagram, count, label
+
+
+def test_a_mortal_systems_callbacks_run_as_declared():
+    counter, diagram, count, label = _run()
+    plain, _, plain_count, plain_label = _run(PlainCounter)
+    assert count == plain_count > 10 and label == plain_label == f"n={int(count)}"
+    assert counter.published == plain.published >= 4
+    release(diagram)
+
+
+def test_a_released_diagram_and_its_systems_are_freed():
+    counter, diagram, _, _ = _run()
+    system, whole, payload = weakref.ref(counter), weakref.ref(diagram), counter.payload
+    held = weakref.ref(payload) if hasattr(payload, "__weakref__") else None
+    del payload
+    release(diagram)
+    del counter, diagram
+    gc.collect()
+    assert system() is None and whole() is None
+    assert held is None or held() is None
