@@ -59,6 +59,8 @@ class RegistrationConfig:
     overhead_max_residual: float = 0.0015  # ... and its agreement (scale errors of a camera
     # height error show here; fault-free trays of every standard stay below 0.2 mm,
     # benchmarks/bench_registration.py)
+    overhead_max_tilt_deg: float = 1.5  # the deck's plane in the photograph tilted more than
+    # this: the tray camera is off its calibration beyond what the crops can follow
     overhead_crossings: int = 2  # deck crossings looked for next to each corner in the
     # photograph (a spare for one that leaves hide)
     overhead_plane_search: float = 0.008  # the deck looked for this far above and below the
@@ -83,8 +85,9 @@ class RegistrationConfig:
                      "max_calibration_error", "deadband", "overhead_deadband"):
             value = getattr(self, name)
             require(math.isfinite(value) and value > 0.0, name, f"must be > 0 m, got {value}")
-        require(0.0 < self.max_yaw_deg <= 10.0, "max_yaw_deg",
-                f"must lie in (0, 10] deg, got {self.max_yaw_deg}")
+        for name in ("max_yaw_deg", "overhead_max_tilt_deg"):
+            value = getattr(self, name)
+            require(0.0 < value <= 10.0, name, f"must lie in (0, 10] deg, got {value}")
         require(0.0 < self.min_score < 1.0, "min_score",
                 f"must lie in (0, 1), got {self.min_score}")
         require(0.0 < self.plane_share <= 1.0, "plane_share",
@@ -184,11 +187,13 @@ def ground_sample(camera: CameraModel, plane_z: float = 0.0) -> float:
 @dataclass(frozen=True)
 class Located:
     """A pattern found in a view: its shift (2,) m from where it was expected, the normalised
-    correlation there (1: a perfect match), and how many points of the view lay on its plane."""
+    correlation there (1: a perfect match), how many points of the view lay on its plane, and
+    the plane's height z (m) in the view's frame."""
 
     shift: np.ndarray
     score: float
     support: int
+    plane_z: float = 0.0
 
 
 def locate(points: np.ndarray, pattern: Pattern, plane_z: float, centre: Sequence[float],
@@ -260,7 +265,7 @@ def _locate_on(p: np.ndarray, pattern: Pattern, plane_z: float, centre: Sequence
     score = np.where(np.isfinite(score), score, -1.0)  # a window the mask leaves flat
     j, i = np.unravel_index(int(np.argmax(score)), score.shape)
     if i in (0, 2 * k) or j in (0, 2 * k):
-        return Located(np.zeros(2), -1.0, int(on.sum()))  # best at the search's edge: beyond it
+        return Located(np.zeros(2), -1.0, int(on.sum()), plane_z)  # at the search's edge: beyond
 
     def vertex(a: float, b: float, c: float) -> float:
         d = a - 2.0 * b + c
@@ -270,7 +275,7 @@ def _locate_on(p: np.ndarray, pattern: Pattern, plane_z: float, centre: Sequence
     # The view matched the expected pattern at offset (i, j) cells: the pattern seen moved by
     # the opposite (the view grid starts k cells after the expected one).
     shift = -resolution * np.array([i + di - k, j + dj - k])
-    return Located(shift, float(score[j, i]), int(on.sum()))
+    return Located(shift, float(score[j, i]), int(on.sum()), plane_z)
 
 
 def fit_rigid(expected: np.ndarray, measured: np.ndarray) -> tuple[np.ndarray, float]:
@@ -317,7 +322,9 @@ class Registration:
     machine believed it in (tray frame: X_T̂T, the tray's true pose in the believed tray frame);
     the largest shift of a located feature the fit used (m), the yaw (deg), the residual (m),
     the view points (x, y) m in the believed frame, `stopped`: None, or the one-line reason the
-    tray is stopped, and `used`: how many of the views' crossings the fit used."""
+    tray is stopped, `used`: how many of the views' crossings the fit used, and `tilt_deg`: the
+    slope of the plane through the heights they were found at (deg; 0 without a plane
+    search)."""
 
     X: np.ndarray
     offset: float
@@ -326,6 +333,7 @@ class Registration:
     views: tuple[tuple[float, float], ...]
     stopped: str | None = None
     used: int = 0
+    tilt_deg: float = 0.0
 
     @staticmethod
     def identity() -> Registration:
@@ -338,17 +346,18 @@ class Registration:
 def register(view: Callable[[np.ndarray], np.ndarray | None], tray: WorldModel,
              config: RegistrationConfig, *, search: float, resolution: float,
              max_offset: float, max_residual: float, what: str, plane_search: float = 0.0,
-             per_corner: int = 1) -> Registration:
+             per_corner: int = 1, max_tilt_deg: float | None = None) -> Registration:
     """Register `tray` (its deck, deck_crossings with `per_corner` crossings a corner) from the
     points (N, 3) that view(xy) returns of a view centred over each crossing xy (None: not
     seen), corner by corner (fit_robust). `what` names the camera in the messages. The result's
     `stopped` says why the tray may not be picked: a corner where no crossing is found (no deck
     in view, or a correlation below config.min_score), a crossing moved more than max_offset or
-    a yaw beyond config.max_yaw_deg, or crossings that disagree with one rigid motion by more
-    than max_residual."""
+    a yaw beyond config.max_yaw_deg, crossings that disagree with one rigid motion by more
+    than max_residual, or (with `max_tilt_deg`) crossings found on planes (locate's plane
+    search) whose heights slope by more than that: a camera tilted that far."""
     pattern = deck_pattern(tray)
     crossings = deck_crossings(tray, per_corner)
-    expected, measured, corner = [], [], []
+    expected, measured, corner, heights = [], [], [], []
     for k in range(4):
         seen = None
         for xy in crossings[k * per_corner:(k + 1) * per_corner]:
@@ -360,6 +369,7 @@ def register(view: Callable[[np.ndarray], np.ndarray | None], tray: WorldModel,
                 expected.append(xy)
                 measured.append(np.asarray(xy) + found.shift)
                 corner.append(k)
+                heights.append(found.plane_z)
             elif seen is None:
                 seen = ("no deck in view" if found is None else "its best match lies at the "
                         "edge of the search" if found.score == -1.0 else
@@ -377,8 +387,16 @@ def register(view: Callable[[np.ndarray], np.ndarray | None], tray: WorldModel,
     X, residual, kept = fit_robust(expected, measured, np.array(corner), max_residual)
     offset = float(np.max(np.linalg.norm(measured[kept] - expected[kept], axis=1)))
     yaw = math.degrees(math.atan2(X[1, 0], X[0, 0]))
+    # The plane z = a + b x + c y through the heights the kept crossings were found at.
+    A = np.column_stack([np.ones(int(kept.sum())), expected[kept]])
+    slope = np.linalg.lstsq(A, np.asarray(heights)[kept], rcond=None)[0][1:]
+    tilt = math.degrees(math.atan(float(np.linalg.norm(slope))))
     stopped = None
-    if residual > max_residual:
+    if max_tilt_deg is not None and tilt > max_tilt_deg:
+        stopped = (f"tray registration ({what}): the deck lies on a plane tilted {tilt:.1f} "
+                   f"deg in its view (at most {max_tilt_deg:.1f} deg): the camera is off its "
+                   f"calibration; recalibrate it; the tray is stopped")
+    elif residual > max_residual:
         stopped = (f"tray registration ({what}): the deck crossings of the four corners "
                    f"disagree with one rigid motion by {1e3 * residual:.2f} mm (at most "
                    f"{1e3 * max_residual:.2f} mm): a camera or the tray is not where the "
@@ -388,4 +406,4 @@ def register(view: Callable[[np.ndarray], np.ndarray | None], tray: WorldModel,
                    f"{yaw:.2f} deg from its place (limits {1e3 * max_offset:.1f} mm, "
                    f"{config.max_yaw_deg:.2f} deg); the tray is stopped")
     return Registration(X, offset, yaw, residual, tuple(map(tuple, crossings)), stopped,
-                        int(kept.sum()))
+                        int(kept.sum()), tilt)

@@ -122,9 +122,9 @@ def test_fit_rigid_recovers_a_motion_and_reports_disagreement():
     assert fit_rigid(a, b)[1] > 0.001
 
 
-def _deck_view(world, X_true):
+def _deck_view(world, X_true, slope=0.0):
     """A view function that sees the deck of `world` moved by X_true (4 x 4, believed frame),
-    as flat points: on the deck at z = 0, soil 10 mm below elsewhere."""
+    as points: on the deck at z = slope * y (flat by default), soil 10 mm below elsewhere."""
     on = deck_pattern(world)
     X_inv = np.linalg.inv(X_true)
 
@@ -133,7 +133,7 @@ def _deck_view(world, X_true):
         x, y = np.meshgrid(xy[0] + g, xy[1] + g)
         p = np.stack([x.ravel(), y.ravel()], axis=1)
         q = p @ X_inv[:2, :2].T + X_inv[:2, 3]  # where each point lies on the true tray
-        z = np.where(on(q[:, 0], q[:, 1]), 0.0, -0.01)
+        z = np.where(on(q[:, 0], q[:, 1]), 0.0, -0.01) + slope * p[:, 1]
         return np.column_stack([p, z])
 
     return view
@@ -164,6 +164,23 @@ def test_register_finds_a_moved_tray_and_stops_one_beyond_its_limits():
     # A view that sees nothing: stopped, naming the corner.
     blind = register(lambda xy: None, world, cfg, **kw)
     assert blind.stopped is not None and "corner 1 of 4" in blind.stopped
+
+
+@pytest.mark.parametrize("tilt_deg", [0.5, 2.0])
+def test_a_deck_seen_tilted_stops_the_tray_beyond_the_tilt_limit(tilt_deg):
+    world = grow_tray(seed=0).world_model()
+    cfg = RegistrationConfig()
+    view = _deck_view(world, np.eye(4), slope=math.tan(math.radians(tilt_deg)))
+    reg = register(view, world, cfg, search=cfg.head_search, resolution=0.00015,
+                   max_offset=cfg.max_offset, max_residual=cfg.max_residual, what="test camera",
+                   plane_search=cfg.overhead_plane_search, per_corner=2,
+                   max_tilt_deg=cfg.overhead_max_tilt_deg)
+    # The heights come in steps of the tolerance (1.2 mm over the crossings' 233 mm in y).
+    assert math.isclose(reg.tilt_deg, tilt_deg, abs_tol=0.35)
+    if tilt_deg < cfg.overhead_max_tilt_deg:
+        assert reg.stopped is None
+    else:
+        assert reg.stopped is not None and "tilted" in reg.stopped
 
 
 def test_a_hidden_crossing_is_replaced_by_its_corner_spare():

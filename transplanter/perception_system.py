@@ -187,7 +187,8 @@ def register_overhead(depth: np.ndarray, camera: CameraModel, world: WorldModel,
                     max_offset=config.overhead_max_offset,
                     max_residual=config.overhead_max_residual, what="tray camera",
                     plane_search=config.overhead_plane_search,
-                    per_corner=config.overhead_crossings)
+                    per_corner=config.overhead_crossings,
+                    max_tilt_deg=config.overhead_max_tilt_deg)
 
 
 def corrected_camera(camera: CameraModel, registration: Registration,
