@@ -11,7 +11,11 @@ Prints one table: grasps, truth accepts, false accepts (truth rejects, depth acc
 0), the false-reject rate, the share of non-empty cells that keep a verified candidate (what
 `transplanter simulate --verify depth` can pick at best), and the cost per grasp (median over
 the grasps: render, depth model + FCL build, verify) against the truth verifier's own verify
-time per grasp measured in the same run (the baseline).
+time per grasp measured in the same run (the baseline). The margin table: how much nearer
+than the head captures showed it a grasp's nearest leaf or stem truly lay (the head model's
+clearance less the truth's, over the grasps where both lie within the verifier's range),
+against the error the head verifier allows for (planning.head_depth.HEAD_DEPTH_CONFIG's
+surface_error, by which it grows its clearances): its largest value must stay below it.
 
 Usage: .venv/bin/python benchmarks/bench_depth.py [--trays 3] [--tray-type 128] [--seed 0]
     [--results docs/results.md]
@@ -31,6 +35,7 @@ from results_page import provenance, table, write_section
 from tqdm import tqdm
 
 from planning.depth_model import depth_world_model
+from planning.head_depth import HEAD_DEPTH_CONFIG
 from planning.verification import make_verifier
 from planning.verifier import VerifierConfig
 from planning.world_model import known_tray
@@ -69,6 +74,7 @@ def main() -> None:
     stats = {n: {"grasps": 0, "truth_ok": 0, "fa": 0, "fr": 0, "cells": 0, "cells_ok": 0}
              for n in names}
     t_truth, t_head_verify, t_head_model, t_overhead_build = [], [], [], []
+    over: list[float] = []  # head clearance less the truth's (m), both within range
     renderer = None
     capture = None
     for seed in tqdm(range(args.seed, args.seed + args.trays), desc="trays"):
@@ -99,7 +105,8 @@ def main() -> None:
             any_ok = dict.fromkeys(names, False)
             for g in tray.oracle_candidates(*rc)[:args.candidates]:
                 t = time.perf_counter()
-                truth_ok = vt.verify(g, rc).ok
+                truth_verdict = vt.verify(g, rc)
+                truth_ok = truth_verdict.ok
                 t_truth.append(time.perf_counter() - t)
                 for name, ver in verifiers.items():
                     t = time.perf_counter()
@@ -107,9 +114,13 @@ def main() -> None:
                         ver.grasp_model(g, rc)
                         t_head_model.append(time.perf_counter() - t)
                         t = time.perf_counter()
-                    ok = ver.verify(g, rc).ok
+                    verdict = ver.verify(g, rc)
+                    ok = verdict.ok
                     if name == "head":
                         t_head_verify.append(time.perf_counter() - t)
+                        seen, true = plant_clearance(verdict), plant_clearance(truth_verdict)
+                        if max(seen, true) < vcfg.clearance_range:
+                            over.append(seen - true)
                     st = stats[name]
                     st["grasps"] += 1
                     st["truth_ok"] += truth_ok
@@ -130,6 +141,8 @@ def main() -> None:
         print(f"{name:9} {st['grasps']:7d} {st['truth_ok']:9d} {st['fa']:11d} "
               f"{st['fr'] / max(st['truth_ok'], 1):11.1%} "
               f"{st['cells_ok'] / max(st['cells'], 1):9.1%}")
+    margin = margin_rows(over)
+    print(f"\nHead model against the truth: {table(('', 'mm'), margin)}")
     base = statistics.median(t_truth)
     render = statistics.median(capture.times)
     model = statistics.median(t_head_model)
@@ -146,12 +159,31 @@ def main() -> None:
     for label, t in rows:
         print(f"{label:34} {t * 1e3:8.2f} {t / base:11.1f}")
     if args.results is not None:
-        write_section(args.results, "depth", results_section(args, names, stats, rows, base))
+        write_section(args.results, "depth",
+                      results_section(args, names, stats, rows, base, margin))
         print(f"results: {args.results} (section depth)")
 
 
-def results_section(args, names, stats, rows, base: float) -> str:
-    """The results page's section: provenance, the verdicts and the cost per grasp."""
+def plant_clearance(verdict) -> float:
+    """A verdict's clearance (m) to the nearest leaf or stem."""
+    return min(verdict.clearance["leaf"], verdict.clearance["stem"])
+
+
+def margin_rows(over: list[float]) -> list[tuple[str, str]]:
+    """The margin table's rows (module docstring) of the head-minus-truth clearances (m)."""
+    if not over:
+        return [("grasps with both clearances in range", "0")]
+    ordered = sorted(over)
+    return [("grasps with both clearances in range", str(len(ordered))),
+            ("median head - truth clearance", f"{1e3 * statistics.median(ordered):.3f}"),
+            ("99th percentile", f"{1e3 * ordered[int(0.99 * (len(ordered) - 1))]:.3f}"),
+            ("largest (truly nearer than seen)", f"{1e3 * ordered[-1]:.3f}"),
+            ("allowed for (surface_error)", f"{1e3 * HEAD_DEPTH_CONFIG.surface_error:.3f}")]
+
+
+def results_section(args, names, stats, rows, base: float, margin) -> str:
+    """The results page's section: provenance, the verdicts, the margin and the cost per
+    grasp."""
     command = ["python", "benchmarks/bench_depth.py", "--trays", str(args.trays),
                "--tray-type", str(args.tray_type), "--seed", str(args.seed),
                "--candidates", str(args.candidates)] + (["--no-overhead"] * args.no_overhead)
@@ -167,6 +199,7 @@ def results_section(args, names, stats, rows, base: float) -> str:
             f"accept is a grasp truth rejects and depth accepts (must be 0).\n\n"
             + table(("model", "grasps", "truth ok", "false accepts", "false rejects",
                      "cells ok"), verdicts)
+            + "\n\nThe head model against the truth (mm):\n\n" + table(("", "mm"), margin)
             + f"\n\nCost per grasp, median (baseline: the truth verifier's verify, "
               f"{base * 1e3:.2f} ms):\n\n"
             + table(("step", "ms", "x baseline"), cost))

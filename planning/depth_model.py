@@ -53,6 +53,8 @@ class DepthModelConfig:
     denoise_above: float = 5e-5  # depth noise (sigma, m; depth_noise) above which the image is
     # median-filtered before it is modelled (0: never); clean renders read ~0
     denoise_size: int = 5  # the median filter's side (pixels, odd)
+    surface_error: float = 0.0  # how far the model's surfaces may lie inside the true ones (m):
+    # a verifier on the model grows its leaf and stem clearances by it (VerifierConfig.widened)
 
     def __post_init__(self) -> None:
         if self.denoise_above < 0.0 or self.denoise_size < 1 or self.denoise_size % 2 == 0:
@@ -63,6 +65,8 @@ class DepthModelConfig:
                              f"{self.block} and {self.dilate}")
         if not (0.0 <= self.substrate_percentile <= 100.0):
             raise ValueError("DepthModelConfig.substrate_percentile must lie in [0, 100]")
+        if not (math.isfinite(self.surface_error) and self.surface_error >= 0.0):
+            raise ValueError("DepthModelConfig.surface_error must be a finite value >= 0")
         if not self.occlusion_reach >= 0.0:
             raise ValueError("DepthModelConfig.occlusion_reach must be >= 0 (inf: the shadow)")
         if not (self.head_reach >= 0.0 and self.collar_band >= 0.0 and self.collar_slope >= 0.0

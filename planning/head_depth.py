@@ -44,10 +44,14 @@ def finger_view_points(grasp: Sequence[float], gripper: GripperGeometry | None =
     return np.array([[x, y] + d, [x, y] - d])
 
 
-HEAD_DEPTH_CONFIG = DepthModelConfig(block=1, dilate=1, surface_tolerance=0.0006)
+HEAD_DEPTH_CONFIG = DepthModelConfig(block=1, dilate=1, surface_tolerance=0.0006,
+                                     surface_error=0.0003)
 """The depth model of head captures: every pixel a grid point (0.1 mm at the default 128 x 128
 head camera), obstacles grown by one pixel (a leaf edge may reach up to the next pixel's ray),
-anything 0.6 mm above the soil an obstacle (the peat's bumps reach 0.4 mm). A finer head camera
+anything 0.6 mm above the soil an obstacle (the peat's bumps reach 0.4 mm), and its clearances
+taken 0.3 mm larger than the contract's: a grasp's nearest leaf or stem lay up to 0.23 mm
+nearer than the captures showed it (the executed grasps of 128-cell trays, seeds 0-3; the
+`margin` table of benchmarks/bench_depth.py). A finer head camera
 rejects fewer of the oracle's grasps at a higher cost per grasp (figures in docs/results.md,
 "Depth verification against the truth")."""
 
@@ -253,7 +257,8 @@ class HeadDepthVerifier:
         self.camera_at = camera_at
         self.depth_config = HEAD_DEPTH_CONFIG if config is None else config
         config_v = VerifierConfig() if verifier_config is None else verifier_config
-        self.config = replace(config_v, pick=config_v.pick.for_tray(tray.tray_type))
+        self.config = replace(config_v, pick=config_v.pick.for_tray(tray.tray_type)).widened(
+            self.depth_config.surface_error)
         self.gripper = gripper_geometry() if gripper is None else gripper
         self.captures = 0  # depth images taken so far
         self.rejected_unseen = 0  # grasps the pre-check rejected, without a capture

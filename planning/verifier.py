@@ -90,6 +90,19 @@ class VerifierConfig:
         return max(self.pick.leaf_clearance, self.stem_clearance,
                    self.closing_clearance + self.closing_stroke)
 
+    def widened(self, error: float) -> VerifierConfig:
+        """This config for a world model whose surfaces may lie up to `error` (m) inside the
+        true ones: every clearance to a leaf or stem (the blades' sweeps, their closing stroke,
+        the palm) grown by it, so that what it accepts keeps this config's clearances against
+        the truth."""
+        if error == 0.0:
+            return self
+        pick = replace(self.pick, leaf_clearance=self.pick.leaf_clearance + error)
+        return replace(self, pick=pick, stem_clearance=self.stem_clearance + error,
+                       closing_clearance=self.closing_clearance + error,
+                       palm_clearance=self.palm_clearance + error,
+                       clearance_range=self.clearance_range + error)
+
     def closed_width(self, w: float) -> float:
         """Opening (m) between the blade inner faces after closing from the opening w."""
         return max(w - 2.0 * self.closing_stroke, 0.0)

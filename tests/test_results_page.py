@@ -58,9 +58,12 @@ def test_the_benchmarks_sections_are_tables_with_their_command(page):
 
     args = Namespace(trays=3, tray_type=128, seed=0, candidates=5, no_overhead=True)
     stats = {"head": {"grasps": 10, "truth_ok": 8, "fa": 0, "fr": 2, "cells": 4, "cells_ok": 3}}
+    margin = bench_depth.margin_rows([0.0001, -0.0002, 0.00023])
     text = bench_depth.results_section(args, ["head"], stats, [("head: whole grasp", 0.022)],
-                                       base=0.001)
+                                       base=0.001, margin=margin)
     assert "--candidates 5 --no-overhead` on " in text
+    assert "| largest (truly nearer than seen) | 0.230 |" in text
+    assert "| median head - truth clearance | 0.100 |" in text
     assert "| head | 10 | 8 | 0 | 25.0% | 75.0% |" in text
     assert "| head: whole grasp | 22.00 | 22.0 |" in text
 

@@ -156,6 +156,33 @@ def test_leaf_closer_than_the_clearance_is_rejected(clean_world):
     assert any(r.startswith("approach: left finger 4.0 mm from leaf") for r in v.reasons)
 
 
+def test_a_widened_config_keeps_the_clearances_against_surfaces_that_lie_nearer(clean_world):
+    # The open blades pass 4.0 mm from the leaf edges: a contract of 3.8 mm accepts the grasp,
+    # and the same contract widened by 0.3 mm (a model whose leaves may lie that much nearer)
+    # rejects it on the approach, as a leaf 3.7 mm away would be.
+    config = VerifierConfig(pick=PickContract(leaf_clearance=0.0038), clearance_range=0.005)
+    grasp = centre_grasp((1, 1))
+    assert GraspVerifier(clean_world, config=config).verify(grasp, (1, 1)).ok
+    wide = config.widened(0.0003)
+    assert wide.pick.leaf_clearance == pytest.approx(0.0041)
+    assert wide.stem_clearance == pytest.approx(config.stem_clearance + 0.0003)
+    assert wide.pick.wall_margin == config.pick.wall_margin  # walls are known, not seen
+    v = GraspVerifier(clean_world, config=wide).verify(grasp, (1, 1))
+    assert not v.checks["approach"] and any("needs 4.1 mm" in r for r in v.reasons)
+    assert config.widened(0.0) is config
+
+
+def test_the_head_verifier_allows_for_its_measured_surface_error(clean_world):
+    from planning.head_depth import HEAD_DEPTH_CONFIG, HeadDepthVerifier
+
+    contract = VerifierConfig()
+    ver = HeadDepthVerifier(clean_world, lambda camera: None, lambda x, y: None,
+                            verifier_config=contract)
+    assert HEAD_DEPTH_CONFIG.surface_error > 0.0
+    assert ver.config.pick.leaf_clearance == pytest.approx(
+        contract.pick.leaf_clearance + HEAD_DEPTH_CONFIG.surface_error)
+
+
 def test_neighbours_overhanging_leaf():
     # Cell (1, 2)'s cotyledon points along -x and reaches 12 mm into cell (1, 1).
     world = hand_world({(1, 1): {}, (1, 2): {"axis": 0.0, "leaf_len": 0.045}})

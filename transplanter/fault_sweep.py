@@ -15,7 +15,8 @@ trays (seeds seed, seed + 1, ...), and so does the perfect machine (the baseline
 the sweep counts, over its trays: seedlings, picked, skipped, damaged (the damage audit of the
 executed states against the true, moved and leaning, tray), false accepts (picks whose executed
 grasp the truth verifier rejects, its margins included: the grasp moved from the frame the
-machine believed the tray in to the frame it truly stood in), the closest any executed grasp
+machine believed the tray in to the frame it truly stood in, its tips at the height the
+executed motion took them to), the closest any executed grasp
 came to a leaf or stem, and trays stopped (registration refused them, with the reason).
 DIR/faults.csv is rewritten after each level (a rerun skips the finished ones) and
 DIR/faults.png plots damage and picks against each fault's level. `envelope` reads the rows:
@@ -175,7 +176,11 @@ def tray_outcome(run) -> dict[str, float | str]:
     from planning.verification import make_verifier
 
     truth = make_verifier("truth", run.world, run.scenario.verifier_config())
-    verdicts = [truth.verify(g, cell) for cell, g in executed_grasps(run).items()]
+    # The tips where the executed motion took them (the soil the verifier measured, not the
+    # true one: a taper's landing margin depends on the height).
+    tips = {(r.row, r.col): r.insertion_z for r in run.records}
+    verdicts = [truth.verify(g, cell, tip_z=tips[cell])
+                for cell, g in executed_grasps(run).items()]
     false = sum(not v.ok for v in verdicts)
     closest = min((min(v.clearance["leaf"], v.clearance["stem"]) for v in verdicts),
                   default=math.inf)
