@@ -6,8 +6,8 @@ the xy projection of every leaf and stem (planning.placement), and the labels ar
 The tray camera sees the tray in perspective from 0.5 m: a cotyledon 5 cm above the substrate
 of a cell 0.2 m from the camera axis is drawn 2 cm farther out than it stands, so in 4 of 10
 held-out cells the labelled (clear) grasp has a blade drawn on a leaf in the camera's crop, in
-the top view 3 in 100 (benchmarks/bench_views.py). A top view draws each surface over the point
-of the tray it stands above, which is what the labels say.
+the top view 3 in 100. A top view draws each surface over the point of the tray it stands
+above, which is what the labels say.
 
 How: every pixel of the depth image is lifted to its 3-D point in the tray frame; the points are
 binned on a metric grid of the tray plane, and each bin keeps the colour of its highest point

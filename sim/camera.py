@@ -9,9 +9,8 @@ the 540 mm tray, but in perspective the image ends 2-4 cm further in at a crown'
 crowns and leaves of the tallest end-column seedlings fell outside it (29 of 372 held-out
 128-cell seedlings; a leaf point of 12 % of all seedlings; the leaves of 20 trays of every
 standard reach column 3,653 of a sensor this wide: tests/test_scene.py). A wider lens on the
-paper's sensor would see them with a sixth fewer pixels a millimetre
-(benchmarks/wide_camera_heldout.yaml); this keeps the pixels and adds columns (a 3712 x 2048
-window of a larger machine-vision sensor).
+paper's sensor would see them with a sixth fewer pixels a millimetre; this keeps the pixels
+and adds columns (a 3712 x 2048 window of a larger machine-vision sensor).
 
 `camera_model` gives the intrinsics and the pose X_TC as plain numbers; `render_cameras` gives
 Drake render cameras built from exactly those numbers, so that a rendered image agrees with

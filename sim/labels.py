@@ -92,7 +92,7 @@ def cell_search(world: TrayWorld, row: int, col: int, triangles: np.ndarray | No
     """The oracle's search for one non-empty cell: anchored at the stem base, perpendicular to
     the cotyledon axis, on the ground-truth triangles, with the WorldConfig's clearances.
     triangles (n, 3, 2), base (2,) and phi0 (rad) replace the obstacles, the anchor point and
-    the closing direction (e.g. obstacles read from a crop's pixels: benchmarks/bench_seen.py)."""
+    the closing direction (e.g. obstacles read from a crop's pixels)."""
     cfg = world.config
     seedling = world.seedling(row, col)
     assert seedling is not None

@@ -106,16 +106,10 @@ def test_bad_stock_values_name_the_field():
         WorldConfig(true_leaf_probability=1.5)
 
 
-@pytest.mark.parametrize("name", ["upright_heldout", "upright_train"])
-def test_upright_scenarios_grow_the_same_seedlings_with_their_stems_upright(name):
-    """benchmarks/upright_*.yaml (the model card's "Upright stems"): the same seed grows the
-    same stem bases and cotyledons, with every crown straight above its stem base."""
-    from pathlib import Path
-
-    from transplanter.scenario import load_scenario
-
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / f"{name}.yaml"
-    upright = grow_tray(load_scenario(path).world, seed=2000)
+def test_a_stock_without_lean_grows_the_same_seedlings_with_their_stems_upright():
+    """stem_tilt_max and stem_bow_max at 0 change only the lean: the same seed grows the same
+    stem bases and cotyledons, with every crown straight above its stem base."""
+    upright = grow_tray(WorldConfig(stem_tilt_max=0.0, stem_bow_max=0.0), seed=2000)
     leaning = grow_tray(WorldConfig(), seed=2000)
     leans, pairs = [], 0
     for row in range(upright.tray.rows):
