@@ -168,34 +168,10 @@ def cut_top(view: TopView, frame: CropFrame) -> np.ndarray:
     frame.to_tray((a, b)) (bilinear; outside the view, the nearest edge). Crop pixels map to
     the tray plane through the pinhole camera by a homography, and the tray plane to the view's
     grid by a scale, so one cv2.warpPerspective on four corners is exact."""
-    return _warp_to_crop(view, frame, view.image)
-
-
-def cut_top_height(view: TopView, frame: CropFrame) -> np.ndarray:
-    """(size, size) float32: the height (m) of the top view's highest surface above the crop's
-    plane (frame.plane_z, the cell's substrate surface) at each pixel of the crop `frame`
-    describes, as `cut_top` samples the colour; 0 where the camera saw nothing (the ground a
-    leaf hides, which `top_view` colours as ground) or below the plane."""
-    height = np.where(view.seen, view.height - frame.plane_z, 0.0).astype(np.float32)
-    return np.maximum(_warp_to_crop(view, frame, height), 0.0)
-
-
-HEIGHT_STEP = 0.00025
-"""Metres a level of an 8-bit height crop (`height_levels`): 0.25 mm, up to 63.75 mm above the
-cell's substrate, higher surfaces saturate (a stem's lowest 12 mm, which tells where its base
-stands, takes 48 levels)."""
-
-
-def height_levels(height: np.ndarray) -> np.ndarray:
-    """A height crop (m, `cut_top_height`) as uint8 levels of HEIGHT_STEP (saturating)."""
-    return np.clip(np.rint(height / HEIGHT_STEP), 0, 255).astype(np.uint8)
-
-
-def _warp_to_crop(view: TopView, frame: CropFrame, values: np.ndarray) -> np.ndarray:
     e = float(frame.size - 1)
     corners = np.array([[0.0, 0.0], [e, 0.0], [e, e], [0.0, e]])
     H = cv2.getPerspectiveTransform(corners.astype(np.float32),
                                     view.grid(frame.to_tray(corners)).astype(np.float32))
-    return cv2.warpPerspective(values, H, (frame.size, frame.size),
+    return cv2.warpPerspective(view.image, H, (frame.size, frame.size),
                                flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
                                borderMode=cv2.BORDER_REPLICATE)

@@ -16,7 +16,7 @@ import cv2
 import numpy as np
 
 from planning.frames import CameraModel, CropFrame
-from planning.ortho import VIEWS, cut_top, cut_top_height, frames_bounds, height_levels, top_view
+from planning.ortho import VIEWS, cut_top, frames_bounds, top_view
 from planning.world_model import WorldModel
 
 TOP_VIEW_PAD = 0.01
@@ -29,15 +29,12 @@ nearly every bin of the ground gets a point."""
 
 @dataclass(frozen=True)
 class Crop:
-    """One cell's crop: row, col of the cell; image (size, size[, C]); its CropFrame; height
-    (size, size) uint8, the top view's heights above the cell's substrate in levels of
-    planning.ortho.HEIGHT_STEP (top-view crops cut with heights=True; else None)."""
+    """One cell's crop: row, col of the cell; image (size, size[, C]); its CropFrame."""
 
     row: int
     col: int
     image: np.ndarray
     frame: CropFrame
-    height: np.ndarray | None = None
 
 
 def cell_centres(tray) -> tuple[np.ndarray, np.ndarray]:
@@ -136,16 +133,13 @@ def cut_crops(
 
 
 def cut_view_crops(view: str, rgb: np.ndarray, depth: np.ndarray | None, camera: CameraModel,
-                   tray, size: int = 350, margin: float = 1.5, heights: bool = False
-                   ) -> list[Crop]:
+                   tray, size: int = 350, margin: float = 1.5) -> list[Crop]:
     """Every cell's crop as `view` (VIEWS) shows it, row-major, on cut_crops' CropFrames:
     "camera" cuts the image itself (depth unused), "top" the top view of its colour and depth
     (planning.ortho.top_view), whose crop pixel (a, b) shows the column above
-    frame.to_tray((a, b)); heights (top view only): each crop also gets its `height` levels."""
+    frame.to_tray((a, b))."""
     if view not in VIEWS:
         raise ValueError(f"crop view {view!r}: must be one of {', '.join(VIEWS)}")
-    if heights and view != "top":
-        raise ValueError(f"height crops come from the top view, not the {view!r} view")
     if view == "camera":
         return cut_crops(rgb, camera, tray, size, margin)
     if depth is None:
@@ -155,6 +149,4 @@ def cut_view_crops(view: str, rgb: np.ndarray, depth: np.ndarray | None, camera:
         [f.plane_z for _, _, f in frames])))
     seen = top_view(rgb, depth, camera, frames_bounds([f for _, _, f in frames], TOP_VIEW_PAD),
                     ppm)
-    return [Crop(row, col, cut_top(seen, frame), frame,
-                 height_levels(cut_top_height(seen, frame)) if heights else None)
-            for row, col, frame in frames]
+    return [Crop(row, col, cut_top(seen, frame), frame) for row, col, frame in frames]

@@ -83,15 +83,10 @@ class DatasetSpec:
     crop_margin: float = 1.5
     view: str = "camera"  # what the crops show (planning.ortho.VIEWS): the camera's image or
     #                       the top view of its colour and depth
-    heights: bool = False  # top view: also heights/<id>.png, the crop's heights above the
-    #                        cell's substrate (planning.ortho.height_levels), a 4th input
 
     def __post_init__(self) -> None:
         if self.view not in VIEWS:
             raise ValueError(f"--view {self.view!r}: must be one of {', '.join(VIEWS)}")
-        if self.heights and self.view != "top":
-            raise ValueError(f"--heights: height crops come from the top view, not --view "
-                             f"{self.view}")
 
     def to_dict(self) -> dict:
         return {
@@ -105,7 +100,6 @@ class DatasetSpec:
             "world": self.world.to_dict(),
             "camera": config_io.to_dict(self.camera),
             "scene": config_io.to_dict(self.scene),
-            "heights": self.heights,
         }
 
 
@@ -201,7 +195,6 @@ def _normalised(have: dict) -> dict:
     added since (with its default) or a default written out differently is no difference."""
     out = dict(have)
     out.setdefault("view", "camera")  # datasets written before views were camera crops
-    out.setdefault("heights", False)  # and before heights, had none
     readers = {"world": lambda d: world_config_from_dict(d).to_dict(),
                "camera": lambda d: config_io.to_dict(config_io.from_dict(CameraConfig, d)),
                "scene": lambda d: config_io.to_dict(config_io.from_dict(SceneConfig, d))}
@@ -268,9 +261,7 @@ def _bad_samples(out: Path, record: dict) -> set[str]:
     for s in record["samples"]:
         image = out / "images" / f"{s['sample_id']}.png"
         label = out / "labels" / f"{s['sample_id']}.npz"
-        height = out / "heights" / f"{s['sample_id']}.png"
-        if not (_file_ok(image, s["image_sha1"]) and _file_ok(label, s["label_sha1"])
-                and ("height_sha1" not in s or _file_ok(height, s["height_sha1"]))):
+        if not (_file_ok(image, s["image_sha1"]) and _file_ok(label, s["label_sha1"])):
             bad.add(s["sample_id"])
     return bad
 
@@ -401,7 +392,7 @@ def _render_tray(out: Path, tray: int, spec: DatasetSpec, renderer: TrayRenderer
     renderer.set_world(world)
     shot = renderer.render(depth=spec.view == "top", label=False)
     crops = cut_view_crops(spec.view, shot.rgb, shot.depth, renderer.camera, model,
-                           spec.crop_size, spec.crop_margin, heights=spec.heights)
+                           spec.crop_size, spec.crop_margin)
     samples = []
     for crop, (row, col, label, manifest_row) in zip(crops, label_files, strict=True):
         if (crop.row, crop.col) != (row, col):
@@ -415,11 +406,6 @@ def _render_tray(out: Path, tray: int, spec: DatasetSpec, renderer: TrayRenderer
         entry = dict(manifest_row)
         entry["image_sha1"] = _sha1(image)
         entry["label_sha1"] = _sha1(label)
-        if spec.heights:
-            height = png_bytes(crop.height)
-            if redo is None or sid in redo:
-                write_bytes_atomic(out / "heights" / f"{sid}.png", height)
-            entry["height_sha1"] = _sha1(height)
         samples.append(entry)
         bar.update(1)
     record = {

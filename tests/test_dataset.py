@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from planning.label_file import label_bytes
-from planning.ortho import HEIGHT_STEP, TOP_VIEW_VERSION
+from planning.ortho import TOP_VIEW_VERSION
 from sim.dataset import (
     LABEL_KEYS,
     MANIFEST_COLUMNS,
@@ -220,44 +220,6 @@ def test_a_top_view_dataset_draws_the_leaves_over_where_they_stand(built, tmp_pa
         dataclasses.replace(SPEC, view="side")
 
 
-def test_a_top_view_dataset_with_heights_writes_them_beside_the_same_crops(built, tmp_path):
-    """--heights: the same crops and labels as without, plus heights/<id>.png (8-bit levels
-    of planning.ortho.HEIGHT_STEP above the cell's substrate): the leaves and stems stand
-    above the soil, the soil reads 0; the folder resumes only with heights, and a folder
-    without them refuses them; the camera view has none."""
-    _, renderer, _, _ = built
-    plain, with_h = tmp_path / "top", tmp_path / "top-h"
-    build_dataset(plain, 1, dataclasses.replace(SPEC, view="top"), progress=False,
-                  renderer=renderer)
-    spec = dataclasses.replace(SPEC, view="top", heights=True)
-    build_dataset(with_h, 1, spec, progress=False, renderer=renderer)
-    rows = read_manifest(with_h)
-    assert sorted(p.stem for p in (with_h / "heights").glob("*.png")) == sorted(
-        r["sample_id"] for r in rows)
-    above, soil = [], []
-    for r in rows[:12]:
-        assert _digest(with_h / r["image"]) == _digest(plain / r["image"])
-        assert _digest(with_h / r["label"]) == _digest(plain / r["label"])
-        rgb = read_image(with_h / r["image"]).astype(np.float32)
-        h = cv2.imread(str(with_h / "heights" / f"{r['sample_id']}.png"), cv2.IMREAD_GRAYSCALE)
-        assert h.shape == rgb.shape[:2]
-        green = rgb[..., 1] / (rgb.sum(axis=-1) + 1e-6) > 0.45
-        brown = (rgb[..., 0] > rgb[..., 2] + 20) & ~green  # the substrate
-        above += list(h[green])
-        soil += list(h[brown])
-    assert np.median(above) * HEIGHT_STEP > 0.01  # leaves and stems: over 1 cm up
-    assert np.median(soil) * HEIGHT_STEP < 0.001
-    assert json.loads((with_h / "dataset.json").read_text())["heights"] is True
-    assert json.loads((plain / "dataset.json").read_text())["heights"] is False
-    with pytest.raises(ValueError, match="heights"):
-        build_dataset(with_h, 1, dataclasses.replace(SPEC, view="top"), progress=False,
-                      renderer=renderer)
-    with pytest.raises(ValueError, match="heights"):
-        build_dataset(plain, 1, spec, progress=False, renderer=renderer)
-    with pytest.raises(ValueError, match="--heights: height crops come from the top view"):
-        dataclasses.replace(SPEC, heights=True)
-
-
 def test_bad_counts_and_unwritable_directory(tmp_path):
     with pytest.raises(ValueError, match="trays"):
         build_dataset(tmp_path / "a", -1, SPEC, progress=False)
@@ -275,8 +237,6 @@ def test_bad_counts_and_unwritable_directory(tmp_path):
         (["--tray-type", "100"], "--tray-type 100: unknown tray type; use one of 32, 50"),
         (["--trays", "-2"], "--trays -2: must be >= 1"),
         (["--seed", "-1"], "--seed -1: must be >= 0"),
-        (["--heights"], "--heights needs --view top (heights come from the top view), not "
-                        "--view camera"),
     ],
 )
 def test_cli_bad_input_is_one_line(tmp_path, capsys, argv, message):

@@ -10,12 +10,9 @@ import pytest
 
 from planning.frames import CameraModel, CropFrame
 from planning.ortho import (
-    HEIGHT_STEP,
     cut_top,
-    cut_top_height,
     fill_nearest,
     frames_bounds,
-    height_levels,
     lift,
     occlusion_fringe,
     top_view,
@@ -121,30 +118,3 @@ def test_top_view_refuses_mismatched_images_and_empty_bounds():
         top_view(rgb[:-1], depth, cam, (0, 0, 0.1, 0.1), 1000.0)
     with pytest.raises(ValueError, match="x_max > x_min"):
         top_view(rgb, depth, cam, (0.1, 0, 0.1, 0.1), 1000.0)
-
-
-def test_height_crops_hold_each_surface_above_the_crop_plane():
-    """cut_top_height: a leaf 5 cm up reads 5 cm over its own footprint and 0 on the ground
-    (the hidden ground beside it too), on the same pixels as the colour crop; on a crop plane
-    1 cm up, 4 cm and 0 (not negative); 8-bit levels of 0.25 mm saturate above 63.75 mm."""
-    patch, h = (0.09, -0.01, 0.11, 0.01), 0.05
-    cam, rgb, depth = scene(patch, h)
-    u, v = cam.project(np.array([[0.1, 0.0, 0.0]]))[0]
-    frame = CropFrame(cam, float(round(u - 60)), float(round(v - 60)), 120.0, 120, 0.0)
-    view = top_view(rgb, depth, cam, frames_bounds([frame], 0.005),
-                    0.9 * cam.pixels_per_metre(0.0))
-    colour, height = cut_top(view, frame), cut_top_height(view, frame)
-    assert height.shape == colour.shape[:2] and height.dtype == np.float32
-    leaf = np.all(colour == LEAF, axis=-1)
-    assert leaf.sum() > 100
-    assert np.allclose(height[leaf], h, atol=1e-4)
-    ground = np.all(colour == GROUND, axis=-1)
-    assert np.allclose(height[ground], 0.0, atol=1e-4)
-    a, b = np.rint(frame.to_crop(np.array([0.112, 0.0]))).astype(int)  # hidden ground
-    assert height[b, a] == pytest.approx(0.0, abs=1e-4)
-    raised = CropFrame(cam, frame.u0, frame.v0, frame.side_px, frame.size, 0.01)
-    up = cut_top_height(view, raised)
-    assert up.min() >= 0.0 and np.isclose(np.percentile(up, 99), h - 0.01, atol=1e-3)
-    levels = height_levels(np.array([0.0, 0.012, h, 0.07]))
-    assert levels.dtype == np.uint8
-    assert levels.tolist() == [0, round(0.012 / HEIGHT_STEP), round(h / HEIGHT_STEP), 255]

@@ -168,7 +168,6 @@ def test_top_view_weights_see_the_top_view_of_the_tray_camera():
     """Weights trained on top-view crops (their view "top") get the top view of the tray
     camera's colour and depth (sim.crops.cut_view_crops), the depth rendered for them when the
     verifier did not need it; camera-view weights get the camera's crops."""
-    import numpy as np
 
     from sim.camera import camera_model
     from sim.crops import cut_view_crops
@@ -234,54 +233,3 @@ def test_stem_check_finds_a_corner_seedling_the_central_check_cannot():
     assert stem_surface(survey, corner, p.stem_height)
     empties = [(c.row, c.col) for c in truth.cells if c.empty]
     assert empties and not any(stem_surface(survey, rc, p.stem_height) for rc in empties)
-
-
-def test_the_full_system_feeds_weights_with_heights_the_top_views_heights(tmp_path):
-    """Weights with the height branch (train --heights): the perception system cuts the top
-    view's heights with the crops and the detector takes them. The shipped weights with a
-    zero branch grasp exactly as the shipped weights; with the branch's last convolution
-    set, the heights move the grasps."""
-    from dataclasses import replace
-
-    import torch
-
-    from sim.camera import camera_model
-    from sim.renderer import TrayRenderer
-    from sim.world import grow_tray
-    from transplanter.perception.detector import GraspDetector, load_checkpoint
-    from transplanter.perception.lrgn import LRGN, LRGNConfig
-    from transplanter.perception_system import PerceptionSystem, make_detector
-
-    base = default_scenario(tray_type=32, seed=3, perception="lrgn", verify="truth")
-    tray = grow_tray(base.world, base.seed)
-    image = TrayRenderer(tray, camera_config=base.camera).render(depth=True, label=False)
-    cells = ((1, 2), (2, 3), (3, 5))
-    shipped = make_detector(base)
-    ckpt = load_checkpoint(base.perception.weights_path())
-    config = replace(LRGNConfig.from_dict(ckpt["config"]), in_channels=4)
-    model = LRGN(config)
-    model.load_state_dict(ckpt["model"], strict=False)
-
-    def perceive(detector):
-        return PerceptionSystem(base, tray, camera_model(base.camera), detector,
-                                cells=cells).perceive(image.rgb, image.depth).candidates
-
-    def with_heights(net, name):
-        path = tmp_path / name
-        torch.save({**ckpt, "config": config.to_dict(), "model": net.state_dict()}, path)
-        detector = GraspDetector(path, precision=shipped.precision)
-        assert detector.channels == 4
-        return detector
-
-    def best(candidates):
-        return np.array([candidates[rc][0] for rc in cells])
-
-    plain = perceive(shipped)
-    assert all(plain[rc] for rc in cells)
-    # The same network up to float rounding (the RGB channels are a slice of the input), which
-    # may reorder the weakest peaks: the best grasps agree.
-    assert np.allclose(best(perceive(with_heights(model, "zero.pt"))), best(plain), atol=1e-6)
-    with torch.no_grad():
-        torch.nn.init.normal_(model.height_stem.body[-1].weight, std=0.5)
-    assert not np.allclose(best(perceive(with_heights(model, "set.pt"))), best(plain),
-                           atol=1e-4)

@@ -29,10 +29,6 @@ def register(subparsers) -> None:
                    help="what the crops show: camera, the tray camera's image (default), or "
                    "top, its colour and depth re-projected straight down (planning/ortho.py), "
                    "where a leaf is drawn over the point it stands above")
-    p.add_argument("--heights", action="store_true",
-                   help="with --view top: also write heights/*.png, each crop's heights above "
-                   "its cell's substrate (0.25 mm a level, 8 bits), for weights that take "
-                   "them as a fourth input channel (`train --heights`)")
     p.add_argument("--preview", action="store_true",
                    help="also write preview.png: crops with their labels drawn")
     p.add_argument("--relabel", action="store_true",
@@ -51,9 +47,6 @@ def run(args) -> int:
         return relabel(Path(args.out))
     if args.trays < 1:
         raise UsageError(f"--trays {args.trays}: must be >= 1")
-    if args.heights and args.view != "top":
-        raise UsageError(f"--heights needs --view top (heights come from the top view), not "
-                         f"--view {args.view}")
     if args.seed is not None and args.seed < 0:
         raise UsageError(f"--seed {args.seed}: must be >= 0")
     if args.tray_type is not None and args.tray_type not in TRAY_TYPES:
@@ -76,7 +69,6 @@ def run(args) -> int:
         crop_size=scenario.perception.crop_size,
         crop_margin=scenario.perception.crop_margin,
         view=args.view,
-        heights=args.heights,
     )
     t0 = time.perf_counter()
     summary = build_dataset(Path(args.out), args.trays, spec, preview=args.preview)
