@@ -1,14 +1,13 @@
 """Empty cells: LRGN's "empty" alone, and with the full system's surface check beside it.
 
     .venv/bin/python benchmarks/bench_empty.py [--standards 128 72 50 32 200] [--trays 3 2 2 3 2]
-        [--seed 2000] [--weights models/lrgn/weights.pt] [--flips] [--stem-height MM]
+        [--seed 2000] [--weights models/lrgn/weights.pt] [--stem-height MM]
         [--results FILE ...] [--png runs/empty_calls.png]
 
 For each tray standard, trays 0..N-1 of dataset seed SEED (with the defaults, the held-out trays
-of `make data` and `make data-top`: the same seeds, scenario models/lrgn/dataset.yaml) are
+of `make data-top`: the same seeds, scenario models/lrgn/dataset.yaml) are
 rendered as the dataset renders them, colour and depth. LRGN calls each cell crop empty or
-not (`transplanter evaluate`'s detector: GraspDetector, precision auto; with --flips its maps
-averaged over each crop's flips, as scenario perception.flips does). The full system does
+not (`transplanter evaluate`'s detector: GraspDetector, precision auto). The full system does
 not skip a cell on that call alone: the tray camera's depth survey of the cells LRGN called empty
 (transplanter.perception_system.presence_survey; here the survey of the whole image, which
 decides the same) overrules it where a surface stands near the
@@ -188,9 +187,6 @@ def main(argv=None) -> int:
     ap.add_argument("--stem-height", type=float,
                     help="the check's perception.stem_height (mm; 0: only a central surface "
                          "overrules; default: the scenario's)")
-    ap.add_argument("--flips", action="store_true",
-                    help="average LRGN's maps over each crop's four flips (GraspDetector flips, "
-                    "with the weights' constants calibrated on them where they have them)")
     ap.add_argument("--results", nargs="+", default=[],
                     help="rewrite the 'empty' section of these Markdown files with the table")
     ap.add_argument("--png", type=Path,
@@ -217,7 +213,7 @@ def main(argv=None) -> int:
     from transplanter.scenario import load_scenario
 
     try:
-        detector = GraspDetector(args.weights, flips=args.flips)
+        detector = GraspDetector(args.weights)
         base = load_scenario(args.scenario)
         if args.stem_height is not None:
             base = replace(base, perception=replace(base.perception,
@@ -236,9 +232,7 @@ def main(argv=None) -> int:
     command = ["python", "benchmarks/bench_empty.py", *(argv if argv is not None
                                                          else sys.argv[1:])]
     body = "\n".join([provenance(command), "",
-                      f"Weights `{args.weights}`"
-                      + (f" with flips ({detector.decoding} constants)" if args.flips else "")
-                      + f", dataset seed {args.seed}, scenario "
+                      f"Weights `{args.weights}`, dataset seed {args.seed}, scenario "
                       f"`{args.scenario}`, central_fraction "
                       f"{base.perception.central_fraction}, stem_height "
                       f"{1e3 * base.perception.stem_height:g} mm; "

@@ -3,8 +3,8 @@ loss, backward, Adam) for the steps that make training cheaper, each against the
 was (every crop decoded and warped from its 350 px files each step, angle logits upsampled to
 full size, eager network), measured in the same run.
 
-    .venv/bin/python benchmarks/bench_train.py --data data/train-128-r40
-        [--results docs/results.md models/lrgn/MODEL_CARD.md]
+    .venv/bin/python benchmarks/bench_train.py --data data/train-128-top
+        [--results docs/results.md]
 
 Rows: median images/s over --steps timed steps after --warmup steps (a torch.compile'd network
 compiles during its warm-up), the rows' steps taken in turn so that a shared machine's drift
@@ -69,8 +69,7 @@ fp32 elsewhere; so the ratios compare recipes at the precision this CPU would tr
 def setup(data, cached, dense, compiled, batch, precision, depthwise_fp32, fused, freeze,
           size, n_batches):
     """One row's training step as a closure over its own model, optimiser and batches."""
-    cfg = replace(PRESETS["cpu"], batch_size=batch, input_size=size, precision=precision,
-                  compile_model=compiled)
+    cfg = replace(PRESETS["cpu"], batch_size=batch, input_size=size, precision=precision)
     torch.manual_seed(0)
     model = make_model(cfg).to(memory_format=torch.channels_last)
     if not depthwise_fp32:  # the recipe as it was: depthwise layers in autocast's bf16 too
@@ -116,14 +115,13 @@ def measure(rows, data, steps, warmup, size) -> list[float]:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--data", default="data/train-128-r40",
-                    help="a dataset folder of `transplanter dataset` (default data/train-128-r40)")
+    ap.add_argument("--data", default="data/train-128-top",
+                    help="a dataset folder of `transplanter dataset` (default data/train-128-top)")
     ap.add_argument("--steps", type=int, default=6, help="timed steps per row (default 6)")
     ap.add_argument("--warmup", type=int, default=3, help="untimed steps per row (default 3)")
     ap.add_argument("--input-size", type=int, default=128, help="network input px (default 128)")
     ap.add_argument("--results", nargs="+", default=[],
-                    help="rewrite the --section section of these pages (e.g. docs/results.md "
-                    "models/lrgn/MODEL_CARD.md)")
+                    help="rewrite the --section section of these pages (e.g. docs/results.md)")
     ap.add_argument("--section", default="train",
                     help="the pages' section to rewrite (default train; e.g. train-no-bf16 for "
                     "a CPU without bf16 units, beside the table of one with them)")

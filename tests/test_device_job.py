@@ -74,10 +74,9 @@ def test_shards_round_trip_and_refuse_foreign_files(tmp_path):
 
 def test_device_script_dry_run_on_the_cpu(tmp_path):
     # 24 training crops, 18 of them seedlings whose grasp lies off the stem base (write_dataset
-    # puts every stem at the tray origin, far off every cell's centre), 6 empty: with
-    # SHIFTED_REPEAT 2, OFFSET_REPEAT 2, EMPTY_REPEAT 3 and the one packed folder twice
-    # (FOLDER_REPEAT 2) an epoch holds 18 x 8 + 6 x 6 = 180 items, eleven batches of the paper
-    # preset's 16 instead of one.
+    # puts every stem at the tray origin), 6 empty: with SHIFTED_REPEAT 2, EMPTY_REPEAT 3 and
+    # the one packed folder twice (FOLDER_REPEAT 2) an epoch holds 18 x 4 + 6 x 6 = 108 items,
+    # six batches of the paper preset's 16 instead of one.
     src = write_dataset(tmp_path / "src", n_train=24, n_val=4, size=64)
     pack([src], tmp_path / "pack", input_size=48)
     out = tmp_path / "out"
@@ -85,9 +84,7 @@ def test_device_script_dry_run_on_the_cpu(tmp_path):
     env = {**os.environ, "OUT": str(out), "PACK": str(tmp_path / "pack"), "MINUTES": "0.02",
            "DEVICE": "cpu", "WORKERS": "0", "PYTHON": sys.executable,
            "OMP_WAIT_POLICY": "PASSIVE", "SHIFTED_REPEAT": "2", "EMPTY_REPEAT": "3",
-           "OFFSET_REPEAT": "2",
-           "FOLDER_REPEAT": "2", "TARGET": "quality",
-           "REGION_WEIGHT": "50", "WINDOW": "0.8"}
+           "FOLDER_REPEAT": "2", "TARGET": "quality"}
     run = subprocess.run(["bash", str(ROOT / "tools" / "device_train.sh")], cwd=ROOT, env=env,
                          capture_output=True, text=True, timeout=600)
     assert run.returncode == 0, run.stderr[-2000:]
@@ -100,13 +97,10 @@ def test_device_script_dry_run_on_the_cpu(tmp_path):
     recipe = json.loads((out / "train_config.json").read_text())
     assert recipe["shifted_repeat"] == 2 and recipe["folder_repeat"] == [2]
     assert recipe["empty_repeat"] == 3 and recipe["target"] == "quality"
-    assert recipe["offset_repeat"] == 2
-    assert recipe["loss"]["region"] == 50.0 and recipe["window"] == 0.8
-    assert history[0]["images"] == 176
+    assert history[0]["images"] == 96
     ckpt = load_checkpoint(out / "weights")
     assert ckpt["input_size"] == 48 and ckpt["stored_dtype"] == "bfloat16"
     det = GraspDetector(out / "weights", precision="fp32")
-    assert det.window == 0.8
     crops = torch.randint(0, 255, (2, 64, 64, 3), dtype=torch.uint8).numpy()
     assert len(det.detect(crops)) == 2
 

@@ -120,28 +120,6 @@ def test_low_resolution_angle_logits_give_the_full_size_loss(mask):
         grasp_loss({**rest, "angle": low}, region, angle_bin, width, LossWeights(mask="all"))
 
 
-def test_region_positive_adds_the_mean_over_the_labelled_pixels():
-    outputs, region, angle_bin, width = _batch()
-    plain = grasp_loss(outputs, region, angle_bin, width, LossWeights(mask="region"))
-    weighted = grasp_loss(outputs, region, angle_bin, width,
-                          LossWeights(mask="region", region_positive=0.5))
-    logits = outputs["region"][:, 0][region > 0]  # the 4 labelled pixels of the first crop
-    by_hand = torch.nn.functional.binary_cross_entropy_with_logits(logits, torch.ones(4))
-    assert torch.allclose(weighted["loss"] - plain["loss"], 0.5 * by_hand, atol=1e-6)
-    assert torch.allclose(weighted["region"], plain["region"])  # the reported term is unchanged
-    # Raising the labelled pixels' logits lowers the added term.
-    raised = {k: v.clone() for k, v in outputs.items()}
-    raised["region"][0, 0, 3:5, 3:5] += 3.0
-    w = LossWeights(mask="region", region_positive=0.5)
-    gain = (grasp_loss(outputs, region, angle_bin, width, w)["loss"]
-            - grasp_loss(raised, region, angle_bin, width, w)["loss"])
-    plain_gain = (plain["loss"] - grasp_loss(raised, region, angle_bin, width,
-                                             LossWeights(mask="region"))["loss"])
-    assert gain > plain_gain > 0
-    with pytest.raises(ValueError, match="region_positive"):
-        LossWeights(region_positive=-1.0)
-
-
 def test_the_region_weight_scales_the_region_term_alone():
     outputs, region, angle_bin, width = _batch()
     one = grasp_loss(outputs, region, angle_bin, width, LossWeights(mask="region"))
@@ -151,31 +129,3 @@ def test_the_region_weight_scales_the_region_term_alone():
         assert torch.equal(fifty[k], one[k])
         with pytest.raises(ValueError, match=f"loss weight {k} must be > 0"):
             LossWeights(**{k: 0.0})
-
-
-def test_region_softmax_is_the_cross_entropy_of_the_pixel_softmax():
-    outputs, region, angle_bin, width = _batch()
-    plain = grasp_loss(outputs, region, angle_bin, width, LossWeights(mask="region"))
-    w = LossWeights(mask="region", region_softmax=2.0)
-    soft = grasp_loss(outputs, region, angle_bin, width, w)
-    # By hand: only the first crop has target mass (4 pixels of 1 -> 1/4 each); the second
-    # (empty) crop is left out of the mean.
-    logp = torch.log_softmax(outputs["region"][0, 0].flatten(), 0).reshape(8, 8)
-    by_hand = -logp[3:5, 3:5].mean()
-    assert torch.allclose(soft["region_softmax"], by_hand, atol=1e-6)
-    assert torch.allclose(soft["loss"] - plain["loss"], 2.0 * by_hand, atol=1e-5)
-    assert "region_softmax" not in plain and torch.equal(soft["region"], plain["region"])
-    # A uniform map costs log(pixels); one that ranks a wrong pixel first costs more than one
-    # that ranks the target's first, whatever the absolute level (the BCE's business).
-    flat = {**outputs, "region": torch.zeros(2, 1, 8, 8)}
-    uniform = grasp_loss(flat, region, angle_bin, width, w)["region_softmax"]
-    assert torch.allclose(uniform, torch.log(torch.tensor(64.0)))
-    right, wrong = flat["region"].clone(), flat["region"].clone()
-    right[0, 0, 3:5, 3:5] += 4.0
-    wrong[0, 0, 0:2, 0:2] += 4.0
-    cost = {name: grasp_loss({**outputs, "region": m - 7.0}, region, angle_bin, width,
-                             w)["region_softmax"] for name, m in (("right", right),
-                                                                  ("wrong", wrong))}
-    assert cost["right"] < uniform < cost["wrong"]
-    with pytest.raises(ValueError, match="region_softmax"):
-        LossWeights(region_softmax=-0.1)

@@ -20,7 +20,6 @@ from transplanter.perception.detector import (
 )
 from transplanter.perception.evaluate import (
     WIDTH_MIN_SEEDLINGS,
-    calibrate_empty_threshold,
     calibrate_width,
     calibrated_validation,
     detect_split,
@@ -186,8 +185,8 @@ def test_calibrate_command_writes_new_weights_and_keeps_the_old(data, tmp_path, 
 
 
 def test_smoothing_comes_from_the_checkpoint_unless_given(tmp_path):
-    # Weights calibrated before sigma_input_px keep the smoothing of their threshold.
-    assert GraspDetector(_weights(tmp_path / "a.pt", None)).sigma_input_px is None
+    # Weights that do not record it are decoded with the paper's smoothing.
+    assert GraspDetector(_weights(tmp_path / "a.pt", None)).sigma_input_px == SIGMA_INPUT_PX
     w = _weights(tmp_path / "b.pt", None, sigma_input_px=3.0)
     assert GraspDetector(w).sigma_input_px == 3.0
     assert GraspDetector(w, sigma_input_px=1.0).sigma_input_px == 1.0
@@ -203,51 +202,3 @@ def test_evaluate_names_the_openings_it_scored_with(data, tmp_path, capsys):
     assert f"openings: {cal.describe()}" in capsys.readouterr().out
     assert cli_main(base + ["--raw-width"]) == 0
     assert "openings: raw (no width calibration)" in capsys.readouterr().out
-
-
-def test_calibrate_with_flips_adds_constants_that_only_a_flipping_detector_uses(data, tmp_path,
-                                                                                capsys):
-    src = _weights(tmp_path / "w.pt", None, empty_threshold=0.777, sigma_input_px=3.0)
-    out = tmp_path / "flips.pt"
-    assert cli_main(["calibrate", "--weights", str(src), "--data", str(data), "--out", str(out),
-                     "--flips", "--no-progress"]) == 0
-    assert capsys.readouterr().out.startswith("with flips: empty threshold")
-    ckpt = load_checkpoint(out)
-    assert ckpt["empty_threshold"] == 0.777 and ckpt["sigma_input_px"] == 3.0  # untouched
-    consts = ckpt["flips_decoding"]
-    assert consts["calibrated_on"] == [data.name] and consts["sigma_input_px"] == SIGMA_INPUT_PX
-    # The constants are those of the flip-averaged maps, which differ from one pass's.
-    kw = dict(width_calibration=False, sigma_input_px=SIGMA_INPUT_PX)
-    flipped, labels, empties = detect_split(GraspDetector(src, flips=True, **kw), data, "val",
-                                            progress=False)
-    single = detect_split(GraspDetector(src, **kw), data, "val", progress=False)[0]
-    assert [d.empty_score for d in flipped] != [d.empty_score for d in single]
-    assert consts["empty_threshold"] == calibrate_empty_threshold(flipped, empties)
-    expect = calibrated_validation(flipped, labels, empties)
-    assert (consts["val"]["counts"], consts["val"]["accuracy"]) == (expect["counts"],
-                                                                    expect["accuracy"])
-    with_flips, without = GraspDetector(out, flips=True), GraspDetector(out)
-    assert (with_flips.decoding, with_flips.empty_threshold) == ("flips",
-                                                                 consts["empty_threshold"])
-    assert (without.decoding, without.empty_threshold, without.sigma_input_px) == (
-        "single", 0.777, 3.0)
-    # Weights never calibrated with flips decode flips with their one set of constants.
-    old = GraspDetector(src, flips=True)
-    assert (old.decoding, old.empty_threshold) == ("single", 0.777)
-
-
-def test_evaluate_with_flips_names_the_constants_it_decoded_with(data, tmp_path, capsys):
-    src = _weights(tmp_path / "w.pt", None, empty_threshold=0.777)
-    flips = ["--speed-repeats", "0", "--flips"]
-    assert cli_main(["evaluate", "--data", str(data), "--weights", str(src), *flips]) == 0
-    out = capsys.readouterr().out
-    assert "decoded with the single-pass constants" in out and "(threshold 0.7770)" in out
-    cal = tmp_path / "flips.pt"
-    assert cli_main(["calibrate", "--weights", str(src), "--data", str(data), "--out", str(cal),
-                     "--flips", "--no-progress"]) == 0
-    capsys.readouterr()
-    assert cli_main(["evaluate", "--data", str(data), "--weights", str(cal), *flips]) == 0
-    out = capsys.readouterr().out
-    threshold = load_checkpoint(cal)["flips_decoding"]["empty_threshold"]
-    assert "decoded with the constants calibrated on them" in out
-    assert f"(threshold {threshold:.4f})" in out and threshold != 0.777

@@ -4,11 +4,8 @@
 #   PACK (default .pack/train)  MINUTES (default 7)  INIT (optional warm-start weights)
 #   DEVICE (default cuda)  WORKERS (data loader processes, default 8)  PYTHON (default python3)
 #   SHIFTED_REPEAT (train --shifted-repeat, default 1)  EMPTY_REPEAT (train --empty-repeat)
-#   OFFSET_REPEAT (train --offset-repeat: the crops whose stem base stands off the cell's centre)
 #   FOLDER_REPEAT (train --folder-repeat: counts for the packed folders, e.g. "1 3 4 6")
 #   TARGET (train --target: region, the default, or quality)
-#   REGION_WEIGHT (train --region-weight: the loss's region weight, default the preset's)
-#   WINDOW (train --window: the centred fraction of each crop's side the network sees)
 set -euo pipefail
 : "${OUT:?OUT must name the folder the shards go to}"
 PY=${PYTHON:-python3}
@@ -22,7 +19,5 @@ command -v nvidia-smi >/dev/null && nvidia-smi --query-gpu=name,memory.total --f
 "$PY" -m transplanter.perception.device_job --pack "${PACK:-.pack/train}" --out "$OUT" \
   --minutes "${MINUTES:-7}" --device "${DEVICE:-cuda}" ${INIT:+--init "$INIT"} \
   ${WORKERS:+--workers "$WORKERS"} ${SHIFTED_REPEAT:+--shifted-repeat "$SHIFTED_REPEAT"} \
-  ${EMPTY_REPEAT:+--empty-repeat "$EMPTY_REPEAT"} ${OFFSET_REPEAT:+--offset-repeat "$OFFSET_REPEAT"} \
-  ${TARGET:+--target "$TARGET"} \
-  ${REGION_WEIGHT:+--region-weight "$REGION_WEIGHT"} ${WINDOW:+--window "$WINDOW"} \
+  ${EMPTY_REPEAT:+--empty-repeat "$EMPTY_REPEAT"} ${TARGET:+--target "$TARGET"} \
   ${FOLDER_REPEAT:+--folder-repeat $FOLDER_REPEAT}

@@ -534,8 +534,7 @@ class PerceptionSystem(LeafSystem):
         p = self.scenario.perception
         camera = camera or self.camera
         crops = [c for c in cut_view_crops(self.detector.view, rgb, depth, camera, self.world,
-                                           p.crop_size, p.crop_margin,
-                                           heights=self.detector.heights)
+                                           p.crop_size, p.crop_margin)
                  if (c.row, c.col) in self.cells]
         detections = self.detector.detect_cells(crops)
         called = [(c.row, c.col) for c, d in zip(crops, detections, strict=True) if d.empty]
@@ -566,5 +565,4 @@ def make_detector(scenario: Scenario):
 
     return GraspDetector(path, precision=scenario.perception.precision,
                          candidates=scenario.perception.candidates,
-                         angles_per_peak=scenario.perception.angles_per_peak,
-                         flips=scenario.perception.flips)
+                         angles_per_peak=scenario.perception.angles_per_peak)

@@ -67,7 +67,6 @@ class PerceptionConfig:
     precision: str = "auto"  # LRGN inference: auto (bf16 only with AMX / AVX512-BF16), bf16, fp32
     candidates: int = 5  # ranked candidates per cell handed to the verifier (LRGN: region peaks)
     angles_per_peak: int = 3  # LRGN: best angle classes tried at each region peak, best first
-    flips: bool = False  # LRGN: average its maps over the crop's flips (4 passes a crop)
     crop_size: int = 350  # cell crop side (px), the paper's
     crop_margin: float = 1.5  # crop side / cell pitch (shows the neighbours' overhanging leaves)
     fixed_opening_fraction: float = 0.6  # fixed mode: opening = this x the cell's top opening

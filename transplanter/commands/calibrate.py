@@ -22,10 +22,6 @@ def register(subparsers) -> None:
                    help="replace --out if it exists (it may be --weights itself)")
     p.add_argument("--precision", choices=("auto", "fp32", "bf16"), default="auto",
                    help="inference precision (default auto: bf16 where the CPU runs it fast)")
-    p.add_argument("--flips", action="store_true",
-                   help="calibrate for decoding with flips (maps averaged over each crop's four "
-                   "flips: `evaluate --flips`, scenario perception.flips), a second set of "
-                   "constants beside the single-pass ones, which stay as they are")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
@@ -35,11 +31,9 @@ def run(args) -> int:
     from transplanter.perception.train import calibrate
 
     val = calibrate(args.weights, args.data, args.out, force=args.force,
-                    precision=args.precision, progress=not args.no_progress,
-                    flips=args.flips)
+                    precision=args.precision, progress=not args.no_progress)
     width = WidthCalibration.from_dict(val["width_calibration"])
-    print(("with flips: " if args.flips else "")
-          + f"empty threshold {val['empty_threshold']:.3f}; openings "
+    print(f"empty threshold {val['empty_threshold']:.3f}; openings "
           + (width.describe() if width is not None else "not calibrated (too few seedlings "
              "found where their reference grasp is, or crops without frames)"))
     print(f"validation with them (in-sample: calibrated on these crops): "

@@ -31,22 +31,6 @@ def register(subparsers) -> None:
                    "+dgfm, +mam, ema, cbam, eca; or grconvnet, the perception study's "
                    "control network (perception/grconvnet.py)")
     p.add_argument("--batch-size", type=int, help="override the preset's batch size")
-    p.add_argument("--input-size", type=int, help="override the preset's input size (px)")
-    p.add_argument("--window", type=float, metavar="F",
-                   help="the network sees the centred fraction F of each crop's side, resized "
-                   "to the input size: the cell finer at the same cost (2/3 of the 1.5-pitch "
-                   "crops is one cell pitch); the weights record it and the detector cuts "
-                   "crops to match (default 1, the whole crop)")
-    p.add_argument("--zoom", type=float, metavar="F",
-                   help="coarse to fine: half the training crops (--zoom-share) show the square "
-                   "of F of the crop's side centred near the stem base, and the detector runs "
-                   "a second pass so centred on its first grasp, F times finer (default 0: one "
-                   "pass; e.g. 0.5)")
-    p.add_argument("--zoom-share", type=float, metavar="P",
-                   help="with --zoom: the fraction of training crops seen zoomed (default 0.5)")
-    p.add_argument("--zoom-jitter-mm", type=float, metavar="MM",
-                   help="with --zoom: the zoomed windows' centres move by a Gaussian of this "
-                   "many mm from the stem base, as the first pass errs (default 1.5)")
     p.add_argument("--imagenet", help="local torchvision MobileNetV2 ImageNet weights (.pth)")
     p.add_argument("--init", help="warm start: weights.pt of an earlier run (e.g. "
                    "models/lrgn/weights.pt) whose network this run starts from")
@@ -55,35 +39,16 @@ def register(subparsers) -> None:
                    help="learning-rate schedule: step (the presets'), cosine (to lr_min, one lr "
                    "an epoch) or cosine-batch (to lr_min, annealed across the batches: for short "
                    "warm-started runs)")
-    p.add_argument("--precision", choices=("auto", "fp32", "bf16"),
-                   help="auto (bf16 where the CPU or GPU runs it fast; the cpu preset), fp32 or "
-                   "bf16")
-    p.add_argument("--val-every", type=int,
-                   help="validate every this many epochs (and after the last)")
-    p.add_argument("--region-positive", type=float,
-                   help="add this weight x the region loss's mean over the labelled pixels "
-                   "(perception/loss.py; default 0)")
-    p.add_argument("--region-weight", type=float,
-                   help="the region term's weight in the loss (perception/loss.py; the paper's "
-                   "1, against 10 for the angle and 5 for the width): the region head's "
-                   "map sets the grasp point, and at 1 its gradient on the shared layers is "
-                   "about 1 %% of the angle term's")
-    p.add_argument("--region-softmax", type=float,
-                   help="add this weight x the cross-entropy of the region map softmaxed over "
-                   "each crop's pixels against its target (perception/loss.py; default 0): "
-                   "trains the ranking of pixels the grasp point is read from")
-    p.add_argument("--target", choices=("region", "quality", "peak"),
+    p.add_argument("--target", choices=("region", "quality"),
                    help="what the region head learns: region, the label's binary grasp region "
-                   "(default), quality, its graded map (the clear placements near the stem "
-                   "base; older datasets need `transplanter dataset --out DIR --relabel`), or "
-                   "peak, that map scaled to 1 at its highest pixel in each crop "
-                   "(perception/data.py)")
+                   "(default), or quality, its graded map (the clear placements near the stem "
+                   "base; older datasets need `transplanter dataset --out DIR --relabel`)")
     # perception.train.FREEZE_STAGES, not imported here: torch loads only when a command runs
     # (a test in tests/test_perception.py holds the two equal).
     p.add_argument("--freeze", choices=("s2", "s4", "s8", "s16"),
                    help="warm starts: keep the backbone's blocks up to this stage (by stride) "
-                   "fixed, batch norm statistics included; s8 trains about 1.2x faster "
-                   "(benchmarks/bench_train.py)")
+                   "fixed, batch norm statistics included (faster steps: "
+                   "benchmarks/bench_train.py)")
     p.add_argument("--shifted-repeat", type=int, metavar="K",
                    help="each training crop whose reference grasp the oracle moved off the stem "
                    "base (by 1 mm or more) comes K times an epoch, each copy augmented its own "
@@ -91,10 +56,6 @@ def register(subparsers) -> None:
     p.add_argument("--empty-repeat", type=int, metavar="K",
                    help="each training crop of an empty cell comes K times an epoch, each copy "
                    "augmented its own way: the empty call's negatives weighed up (default 1)")
-    p.add_argument("--offset-repeat", type=int, metavar="K",
-                   help="each training crop whose stem base stands 3 mm or more from its cell's "
-                   "centre comes K times an epoch, each copy augmented its own way: the "
-                   "off-centre stems weighed up (default 1)")
     p.add_argument("--folder-repeat", type=int, nargs="+", metavar="R",
                    help="one count per --data folder, in the same order (a pack's packed "
                    "folders one by one): its crops come that many times an epoch (e.g. to weigh "
@@ -103,16 +64,6 @@ def register(subparsers) -> None:
                    help="inside an epoch, write the checkpoint again every M minutes, so that "
                    "--resume continues an interrupted epoch from its last written batch "
                    "(default 10; 0: after every batch)")
-    p.add_argument("--heights", action="store_true",
-                   help="LRGN also takes each crop's heights (the top view's, a fourth input "
-                   "channel through a branch of its own, lrgn.HeightStem; not in the paper): "
-                   "the --data folders need heights/ (`transplanter dataset --view top "
-                   "--heights`); --init RGB weights start the branch at zero")
-    p.add_argument("--height-lr", type=float, metavar="F",
-                   help="with --heights: the height branch learns at F times the learning rate "
-                   "(it starts at zero on a warm start; default 1)")
-    p.add_argument("--compile-model", action="store_true",
-                   help="torch.compile the network for the training steps")
     p.add_argument("--max-batches", type=int, help=argparse.SUPPRESS)
     p.add_argument("--device", default="cpu", help="torch device, e.g. cpu or cuda (default cpu)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -127,25 +78,14 @@ def run(args) -> int:
         "seed": args.seed,
         "variant": args.variant,
         "batch_size": args.batch_size,
-        "input_size": args.input_size,
-        "window": args.window,
-        "zoom": args.zoom,
-        "zoom_share": args.zoom_share,
-        "zoom_jitter_mm": args.zoom_jitter_mm,
         "imagenet": args.imagenet,
         "init": args.init,
         "lr": args.lr,
         "schedule": args.schedule,
-        "precision": args.precision,
-        "compile_model": args.compile_model or None,
-        "heights": args.heights or None,
-        "height_lr_factor": args.height_lr,
-        "val_every": args.val_every,
         "target": args.target,
         "freeze": args.freeze,
         "shifted_repeat": args.shifted_repeat,
         "empty_repeat": args.empty_repeat,
-        "offset_repeat": args.offset_repeat,
         "folder_repeat": tuple(args.folder_repeat) if args.folder_repeat else None,
     }
     overrides = {k: v for k, v in overrides.items() if v is not None}
@@ -160,19 +100,13 @@ def run(args) -> int:
             raise UsageError(f"--folder-repeat gives {len(args.folder_repeat)} counts for "
                              f"{len(folders)} dataset folders ({', '.join(folders)}): give one "
                              "per folder, in their order (a pack's packed folders one by one)")
-    loss = {"region_positive": args.region_positive, "region": args.region_weight,
-            "region_softmax": args.region_softmax}
-    loss = {k: v for k, v in loss.items() if v is not None}
     if args.resume:
-        overrides.update(loss)
         if overrides or args.preset is not None:
             raise UsageError("--resume continues the saved recipe: only --epochs may be given "
                              f"with it, not {', '.join(overrides) or '--preset'}")
         cfg = None
     else:
         cfg = replace(PRESETS[args.preset or "cpu"], **overrides)
-        if loss:  # LossWeights refuses a negative weight
-            cfg = replace(cfg, loss=replace(cfg.loss, **loss))
     entry = train(args.data, args.out, cfg, resume=args.resume, force=args.force,
                   progress=not args.no_progress, max_batches=args.max_batches,
                   epochs=args.epochs, device=args.device,

@@ -39,26 +39,17 @@ from transplanter.perception import encoding
 from transplanter.perception.encoding import AugmentConfig
 
 SPLITS = ("train", "val", "all")
-TARGETS = ("region", "quality", "peak")
+TARGETS = ("region", "quality")
 """What the region head is trained toward: "region", the label's binary grasp region (AFFGA-Net);
 "quality", the label's graded `quality` map (sim.labels.quality_map, GG-CNN style), with the
-angle and width targets (the reference grasp's) wherever it exceeds QUALITY_FLOOR; "peak", the
-same map divided by its highest value in the (augmented) crop, so that it is 1 at the clear
-placement nearest the stem base. Why "peak": the graded map falls with the distance from the
-stem base, so where a leaf moves the grasp off it (4 in 10 seedlings) the map's peak is low
-(exp(-d^2 / 2 sigma^2): 0.25 at 5 mm), and the BCE pulls on those crops, the ones the network
-misses, a fraction of what it pulls on a grasp at the stem base; the highest pixel, which the
-detector reads, is the same in both."""
-QUALITY_TARGETS = ("quality", "peak")
-"""The targets made from the label's `quality` map."""
+angle and width targets (the reference grasp's) wherever it exceeds QUALITY_FLOOR."""
 QUALITY_FLOOR = 0.05
 EDGE_MM = 5.0
 """A seedling whose stem base stands within this many mm of a cell wall (the label's
 wall_distance_mm, at the substrate) counts as 'edge': the world's edge seedlings, which
-sim.world.WorldConfig places 2-4 mm from a wall (edge_wall_distance_range), 7.5 % of the
-held-out seedlings. The paper reports a 3.2% accuracy drop for seedling
-centres within 15 px of the edge, 2.6 mm at its 5.7 px/mm, a line the world's walls leave almost
-no stem inside (the crop pixels it once counted in: 1 of 372 held-out 128-cell seedlings)."""
+sim.world.WorldConfig places 2-4 mm from a wall (edge_wall_distance_range). The paper reports
+its accuracy drop for seedling centres within 15 px of the edge, 2.6 mm at its 5.7 px/mm, a
+line the world's walls leave almost no stem inside."""
 
 MANIFEST_COLUMNS = ("sample_id", "tray", "row", "col", "empty", "split", "image", "label")
 
@@ -76,7 +67,6 @@ class Sample:
     image: Path
     label: Path
     source: int = 0  # a pack's: the index of the folder it was packed from (pack.py)
-    height: Path | None = None  # heights/<id>.png where the folder has heights (sim.dataset)
 
 
 def _source(row: dict, pack: bool) -> int:
@@ -106,7 +96,6 @@ def read_manifest(data_dir: str | Path, split: str = "all") -> list[Sample]:
         raise ValueError(f"{path} not found: --data must be a folder written by "
                          "`transplanter dataset`")
     pack = (data_dir / "pack.json").is_file()
-    heights = (data_dir / "heights").is_dir()
     with path.open(newline="") as f:
         reader = csv.DictReader(f)
         missing = [c for c in MANIFEST_COLUMNS if c not in (reader.fieldnames or ())]
@@ -123,7 +112,6 @@ def read_manifest(data_dir: str | Path, split: str = "all") -> list[Sample]:
                 image=data_dir / r["image"],
                 label=data_dir / r["label"],
                 source=_source(r, pack),
-                height=data_dir / "heights" / f"{r['sample_id']}.png" if heights else None,
             )
             for r in reader
         ]
@@ -164,29 +152,30 @@ def dataset_view(data_dirs) -> str:
     return next(iter(views.values()), "camera")
 
 
+def dataset_tray_type(data_dir) -> int | None:
+    """The tray standard of a dataset folder (its dataset.json), None when it does not say."""
+    try:
+        return json.loads((Path(data_dir) / "dataset.json").read_text()).get("tray_type")
+    except (OSError, ValueError):
+        return None
+
+
+def portable_path(path) -> str:
+    """A path as a record may keep it: relative to the working directory when it lies inside
+    it, else its last component (no machine path goes into weights, results or model cards)."""
+    p = Path(path).resolve()
+    try:
+        return p.relative_to(Path.cwd().resolve()).as_posix()
+    except ValueError:
+        return p.name
+
+
 def load_image(path: Path) -> np.ndarray:
     """An RGB uint8 image (H, W, 3)."""
     bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
     if bgr is None:
         raise ValueError(f"cannot read image {path}")
     return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
-
-
-def load_crop(sample: Sample, heights: bool = False) -> np.ndarray:
-    """A sample's crop as the network takes it: RGB uint8 (H, W, 3), or with heights (weights
-    trained with `train --heights`) RGB and the height levels (H, W, 4)."""
-    image = load_image(sample.image)
-    if not heights:
-        return image
-    if sample.height is None:
-        raise ValueError(f"{sample.image.parent.parent}: no heights/ folder, which weights with "
-                         "a height channel need: render it with `transplanter dataset --view "
-                         "top --heights`")
-    height = cv2.imread(str(sample.height), cv2.IMREAD_GRAYSCALE)
-    if height is None or height.shape != image.shape[:2]:
-        raise ValueError(f"cannot read the height crop {sample.height} (or its size is not "
-                         f"the image's {image.shape[1]} x {image.shape[0]})")
-    return np.dstack([image, height])
 
 
 def load_label(path: Path, keys=None) -> dict:
@@ -215,8 +204,8 @@ def shift_mm(label: dict) -> float:
 OFF_CENTRE_MM = 3.0
 """A seedling whose stem base stands this far from its cell's centre or farther counts as
 off-centre (1.5 times the world's offset deviation per axis, sim.world.WorldConfig
-stem_offset_sigma 2 mm; the edge seedlings among them): the network's grasp point falls
-short of the stem there, pulled toward the centre (the model card's "Off-centre stems")."""
+stem_offset_sigma 2 mm; the edge seedlings among them), where a grasp point read from straight
+above is drawn toward the centre."""
 
 
 def centre_offset_mm(label: dict) -> float:
@@ -246,8 +235,7 @@ class GraspDataset(Dataset):
     def __init__(self, data_dirs: str | Path | list, split: str = "train", input_size: int = 350,
                  augment: AugmentConfig | None = None, seed: int = 0,
                  angle_classes: int = encoding.ANGLE_CLASSES, cache: bool = False,
-                 target: str = "region", window: float = 1.0, zoom: float = 0.0,
-                 zoom_share: float = 0.5, zoom_jitter_mm: float = 1.5, heights: bool = False):
+                 target: str = "region"):
         if target not in TARGETS:
             raise ValueError(f"target must be one of {TARGETS}, got {target!r}")
         dirs = [data_dirs] if isinstance(data_dirs, (str, Path)) else list(data_dirs)
@@ -271,25 +259,12 @@ class GraspDataset(Dataset):
             where = ", ".join(str(d) for d in dirs)
             raise ValueError(f"{where}: no samples in split {split!r}")
         self.input_size = input_size
-        self.heights = heights
-        """Whether each image carries the crop's height levels as a 4th channel (load_crop)."""
         self.augment = augment
         self.seed = seed
         self.epoch = 0
         self.angle_classes = angle_classes
         self.target = target
-        self.window = encoding.check_window(window)
-        """The centred fraction of each crop's side that becomes the network input
-        (encoding.window_px; TrainConfig.window); labels and grasps follow it."""
-        self.zoom, self.zoom_share, self.zoom_jitter_mm = encoding.check_zoom(
-            zoom, zoom_share, zoom_jitter_mm)
-        """zoom > 0: a share zoom_share of the items (drawn per item and epoch) shows instead
-        the square of that fraction of the crop's side centred at the stem base (the crop's
-        centre for an empty cell), moved by a Gaussian of zoom_jitter_mm (mm, each axis), at
-        the input size: the detector's fine pass (detector.py, TrainConfig.zoom), which centres
-        that window on the coarse pass's grasp; labels and grasps follow it."""
         self._cache: dict[int, dict] | None = {} if cache else None
-        self._zoom_cache: dict[int, np.ndarray] | None = {} if cache else None
 
     def set_epoch(self, epoch: int) -> None:
         """Select the augmentation randomness of this epoch."""
@@ -305,19 +280,11 @@ class GraspDataset(Dataset):
         return np.array([math.nan if s.empty else shift_mm(load_label(s.label, keys))
                          for s in self.samples])
 
-    def centre_offsets_mm(self) -> np.ndarray:
-        """(len,) `centre_offset_mm` of every sample's label (NaN for empty cells), read from
-        the label files' stem position and crop frame only."""
-        keys = ("stem_xy_mm", "crop_frame")
-        return np.array([math.nan if s.empty else centre_offset_mm(load_label(s.label, keys))
-                         for s in self.samples])
-
     def epoch_pool(self, shifted_repeat: int = 1, folder_repeat=(),
-                   empty_repeat: int = 1, offset_repeat: int = 1) -> np.ndarray:
+                   empty_repeat: int = 1) -> np.ndarray:
         """The item indices one epoch draws from: each sample c times, with c its folder's
         entry of folder_repeat (1 when empty), times shifted_repeat when its reference grasp
-        is shifted (`shift_mm` >= SHIFT_MM), times empty_repeat when its cell is empty, times
-        offset_repeat when its stem base is off-centre (`centre_offset_mm` >= OFF_CENTRE_MM).
+        is shifted (`shift_mm` >= SHIFT_MM), times empty_repeat when its cell is empty.
         Copy k of sample i is the item i + k len, so that each copy gets its own augmentation
         (__getitem__ takes the item modulo len). No repeats: arange(len)."""
         n = len(self.samples)
@@ -336,45 +303,38 @@ class GraspDataset(Dataset):
             copies[shifts >= SHIFT_MM] *= shifted_repeat
         if empty_repeat > 1:
             copies[np.array([s.empty for s in self.samples], bool)] *= empty_repeat
-        if offset_repeat > 1:
-            offsets = self.centre_offsets_mm()
-            if not np.isfinite(offsets).any():
-                raise ValueError("offset_repeat needs the labels' stem base (stem_xy_mm) and "
-                                 "crop frame, which these have none of: render the dataset "
-                                 "again, or pack it again with `make gpu-pack`")
-            copies[offsets >= OFF_CENTRE_MM] *= offset_repeat
         return np.concatenate([np.flatnonzero(copies > k) + k * n
                                for k in range(int(copies.max()))])
 
     def decoded(self, index: int) -> dict:
-        """Sample `index` at the input size S (its centred window, self.window), not
-        augmented: "image" uint8 (S, S, 3), "region" bool, "angle" float32 rad (NaN outside),
-        "width" float32 input px, "support" bool (or None), "quality" float32 (None unless
-        a QUALITY_TARGETS target), each (S, S); "grasp_in" the reference grasp in input px
-        (NaN when empty); "grasp" (4,) in crop px; "empty", "edge"."""
+        """Sample `index` at the input size S, not augmented: "image" uint8 (S, S, 3), "region"
+        bool, "angle" float32 rad (NaN outside), "width" float32 input px, "support" bool (or
+        None), "quality" float32 (None unless target "quality"), each (S, S); "grasp_in" the
+        reference grasp in input px (NaN when empty); "grasp" (4,) in crop px; "empty",
+        "edge"."""
         if self._cache is not None and index in self._cache:
             return self._cache[index]
         s = self.samples[index]
-        image = load_crop(s, self.heights)
+        image = load_image(s.image)
         label = load_label(s.label)
         src = image.shape[0]
         if image.shape[:2] != (src, src) or label["region"].shape != (src, src):
             raise ValueError(f"{s.sample_id}: image and label maps must be square and equal size")
         size = self.input_size
-        A = encoding.window_affine(src, size, self.window)
+        A = encoding.resize_affine(src, size)
         region, angle, width = encoding.warp_labels(label["region"], label["angle"],
                                                     label["width"], A, size)
         grasp = np.asarray(label.get("grasp", [np.nan] * 4), dtype=np.float64).reshape(4)
         support = label.get("support")
         quality = None
-        if self.target in QUALITY_TARGETS:
+        if self.target == "quality":
             if "quality" not in label:
                 raise ValueError(f"{s.label}: no 'quality' map, which target "
                                  f"{self.target!r} trains on: add it with `transplanter "
                                  "dataset --out DIR --relabel`")
             quality = _warp_soft(label["quality"], A, size)
         out = {
-            "image": encoding.window_image(image, size, self.window),
+            "image": encoding.resize_image(image, size),
             "region": region,
             "angle": angle,
             "width": width,
@@ -403,28 +363,19 @@ class GraspDataset(Dataset):
         rng = np.random.default_rng([self.seed, self.epoch, item])
         A = (encoding.random_affine(rng, size, self.augment) if self.augment is not None
              else None)
-        zoom_rng = (np.random.default_rng([self.seed, self.epoch, item, 1]) if self.zoom > 0.0
-                    else None)
-        if zoom_rng is not None and zoom_rng.random() < self.zoom_share:
-            image, region, angle, width, support, quality, grasp_in = self._zoomed(
-                index, d, A, zoom_rng)
-        else:
-            image, region, angle, width = d["image"], d["region"], d["angle"], d["width"]
-            support, grasp_in, quality = d["support"], d["grasp_in"], d["quality"]
-            if A is not None:
-                image = encoding.warp_image(image, A, size)
-                region, angle, width, support, quality, grasp_in = _warp_targets(
-                    region, angle, width, support, quality, grasp_in, A, size)
+        image, region, angle, width = d["image"], d["region"], d["angle"], d["width"]
+        support, grasp_in, quality = d["support"], d["grasp_in"], d["quality"]
         if A is not None:
-            image = encoding.jitter_colour(image, rng, self.augment)
+            image = encoding.jitter_colour(encoding.warp_image(image, A, size), rng,
+                                           self.augment)
+            region, angle, width, support, quality, grasp_in = _warp_targets(
+                region, angle, width, support, quality, grasp_in, A, size)
         if quality is None:
             angle_bin = np.where(region, encoding.angle_bin(np.nan_to_num(angle),
                                                             self.angle_classes), -1)
             width = np.where(region, width / encoding.WIDTH_SCALE, 0.0)
             target = region.astype(np.float32)
         else:  # the graded map, with the reference grasp wherever it is above the floor
-            if self.target == "peak" and quality.max() > 0.0:
-                quality = quality / quality.max()
             angle_bin, width = self._support(quality > QUALITY_FLOOR, grasp_in, size)
             target = quality
         support_bin, support_width = self._support(support, grasp_in, size)
@@ -440,37 +391,6 @@ class GraspDataset(Dataset):
             "edge": d["edge"],
             "index": index,
         }
-
-    def _zoomed(self, index: int, d: dict, A: np.ndarray | None, rng: np.random.Generator):
-        """Item `index` as the fine pass sees it (self.zoom): image and labels through the
-        window centred at the stem base (jittered), then A; the labels are read again at the
-        crop's own size, so that they are as sharp as the input."""
-        s = self.samples[index]
-        label = load_label(s.label)
-        src = label["region"].shape[0]
-        frame = label.get("crop_frame")
-        stem = np.asarray(label.get("stem_xy_mm", [np.nan, np.nan]), float)
-        if frame is not None and np.isfinite(stem).all():
-            centre = frame.to_crop(1e-3 * stem[None])[0]
-        else:
-            centre = np.full(2, 0.5 * (src - 1))
-        px_per_mm = 1e-3 / frame.metres_per_pixel() if frame is not None else 0.0
-        centre = centre + rng.normal(0.0, self.zoom_jitter_mm * px_per_mm, size=2)
-        size = self.input_size
-        M = encoding.zoom_affine(src, size, self.zoom, centre)
-        if A is not None:
-            M = encoding.affine_compose(M, A)
-        cached = None if self._zoom_cache is None else self._zoom_cache.get(index)
-        if cached is None:
-            cached = encoding.resize_image(load_crop(s, self.heights),
-                                           encoding.zoom_source(src, size, self.zoom))
-            if self._zoom_cache is not None:
-                self._zoom_cache[index] = cached
-        image = encoding.zoom_image(cached, size, self.zoom, centre, A, src=src)
-        return image, *_warp_targets(label["region"], label["angle"], label["width"],
-                                     label.get("support"),
-                                     None if d["quality"] is None else label["quality"],
-                                     d["grasp"], M, size)
 
     def labels_have(self, key: str) -> bool:
         """Whether the labels carry `key`, e.g. the `support` mask or the `quality` map

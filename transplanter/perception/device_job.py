@@ -3,8 +3,7 @@ budget and write the weights as shards of bounded size (shards.py), with the run
 
     python3 -m transplanter.perception.device_job --pack .pack/train --out "$OUT"
         [--minutes 7] [--device cuda] [--preset paper] [--init models/lrgn/weights.pt]
-        [--shifted-repeat 1] [--empty-repeat 1] [--offset-repeat 1] [--folder-repeat R ...]
-        [--target region] [--region-weight W]
+        [--shifted-repeat 1] [--empty-repeat 1] [--folder-repeat R ...] [--target region]
 
 tools/device_train.sh runs it on the device (after installing the carried wheels). The number
 of epochs is chosen from a timed probe of training steps so that the preset's schedule, made
@@ -45,13 +44,11 @@ from transplanter.perception.train import (
 def seconds_per_epoch(cfg, pack: Path, device: str, workers: int, probe_steps: int) -> float:
     """Training time of one epoch of cfg on the pack's train split, from up to probe_steps
     timed steps (after an untimed one, when there are two or more) on a throwaway model."""
-    ds = GraspDataset(pack, "train", cfg.input_size, cfg.augment, cfg.seed, cache=workers == 0,
-                      window=cfg.window)
+    ds = GraspDataset(pack, "train", cfg.input_size, cfg.augment, cfg.seed, cache=workers == 0)
     dev = torch.device(device)
     model = make_model(cfg).to(dev).to(memory_format=torch.channels_last)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
-    pool = ds.epoch_pool(cfg.shifted_repeat, cfg.folder_repeat, cfg.empty_repeat,
-                         cfg.offset_repeat)
+    pool = ds.epoch_pool(cfg.shifted_repeat, cfg.folder_repeat, cfg.empty_repeat)
     steps = len(pool) // cfg.batch_size
     n = min(probe_steps + 1, steps)
     warm = 1 if n > 1 else 0
@@ -71,15 +68,11 @@ def seconds_per_epoch(cfg, pack: Path, device: str, workers: int, probe_steps: i
 
 def run_job(pack: Path, out: Path, minutes: float, device: str, preset: str = "paper",
             init: str = "", workers: int = 8, probe_steps: int = 10, max_epochs: int = 200,
-            shard_mib: float = 15.0, cfg_overrides: dict | None = None,
-            region_weight: float | None = None) -> dict:
-    """Train, then write OUT as in the module docstring; returns the last history entry.
-    region_weight: the loss's region weight (train --region-weight; None: the preset's)."""
+            shard_mib: float = 15.0, cfg_overrides: dict | None = None) -> dict:
+    """Train, then write OUT as in the module docstring; returns the last history entry."""
     meta = json.loads((pack / "pack.json").read_text())
     cfg = replace(PRESETS[preset], input_size=int(meta["input_size"]), precision="auto",
                   schedule="cosine", init=init, **(cfg_overrides or {}))
-    if region_weight is not None:
-        cfg = replace(cfg, loss=replace(cfg.loss, region=region_weight))
     per_epoch = seconds_per_epoch(cfg, pack, device, workers, probe_steps)
     budget = 60.0 * minutes
     # Validation and checkpoints cost a little more than the probe's steps: plan for 85 %.
@@ -113,18 +106,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--empty-repeat", type=int, default=1,
                     help="each crop of an empty cell this many times an epoch (train "
                     "--empty-repeat; default 1)")
-    ap.add_argument("--offset-repeat", type=int, default=1,
-                    help="each crop whose stem base stands 3 mm or more from its cell's centre "
-                    "this many times an epoch (train --offset-repeat; default 1)")
     ap.add_argument("--target", choices=TARGETS, default="region",
                     help="the region head's target: the binary disc or the graded quality map "
                     "(train --target; default region)")
-    ap.add_argument("--region-weight", type=float, default=None,
-                    help="the loss's region weight (train --region-weight; default the "
-                    "preset's)")
-    ap.add_argument("--window", type=float, default=1.0, metavar="F",
-                    help="the network sees the centred fraction F of each packed crop's side "
-                    "(train --window; default 1, the whole crop)")
     ap.add_argument("--folder-repeat", type=int, nargs="+", default=(), metavar="R",
                     help="one count per packed folder, in pack.json's \"sources\" order: its "
                     "crops come that many times an epoch (train --folder-repeat; default 1)")
@@ -142,11 +126,8 @@ def main(argv: list[str] | None = None) -> int:
         entry = run_job(args.pack, args.out, args.minutes, args.device, args.preset, args.init,
                         args.workers, cfg_overrides={"shifted_repeat": args.shifted_repeat,
                                                      "empty_repeat": args.empty_repeat,
-                                                     "offset_repeat": args.offset_repeat,
                                                      "target": args.target,
-                                                     "window": args.window,
-                                                     "folder_repeat": tuple(args.folder_repeat)},
-                        region_weight=args.region_weight)
+                                                     "folder_repeat": tuple(args.folder_repeat)})
     except ValueError as e:
         print(f"device_job: error: {e}", file=sys.stderr)
         return 2

@@ -177,10 +177,7 @@ def warp_image(image: np.ndarray, A: np.ndarray, size: int) -> np.ndarray:
 
 
 def jitter_colour(image: np.ndarray, rng: np.random.Generator, cfg: AugmentConfig) -> np.ndarray:
-    """Brightness, contrast and saturation jitter of an RGB uint8 image (labels unchanged);
-    channels after the third (the height levels of data.load_crop) are left as they are."""
-    if image.shape[-1] > 3:
-        return np.concatenate([jitter_colour(image[..., :3], rng, cfg), image[..., 3:]], -1)
+    """Brightness, contrast and saturation jitter of an RGB uint8 image (labels unchanged)."""
     x = image.astype(np.float32)
     x *= 1.0 + rng.uniform(-cfg.brightness, cfg.brightness)
     grey = x @ np.array([0.299, 0.587, 0.114], np.float32)
@@ -196,100 +193,6 @@ def resize_affine(src: int, dst: int) -> np.ndarray:
     """The 2x3 map of cv2.resize from src x src to dst x dst pixels (pixel-centre convention)."""
     s = dst / src
     return np.array([[s, 0.0, 0.5 * s - 0.5], [0.0, s, 0.5 * s - 0.5]])
-
-
-def check_window(window) -> float:
-    """A window (the centred fraction of a crop's side the network sees: TrainConfig.window)
-    as a float; anything but a number in (0, 1] is a one-line ValueError."""
-    try:
-        w = float(window)
-    except (TypeError, ValueError):
-        w = math.nan
-    if isinstance(window, bool) or not 0.0 < w <= 1.0:
-        raise ValueError(f"window must be in (0, 1] (a fraction of the crop's side), got "
-                         f"{window!r}")
-    return w
-
-
-def window_px(src: int, window: float = 1.0) -> tuple[int, int]:
-    """(offset, side) in pixels of the centred square that a window fraction of a src x src
-    crop's side keeps (the network's view of the crop: TrainConfig.window)."""
-    side = max(1, int(round(check_window(window) * src)))
-    return (src - side) // 2, side
-
-
-def window_affine(src: int, dst: int, window: float = 1.0) -> np.ndarray:
-    """The 2x3 map from a src x src crop's pixels to the dst x dst network input of its
-    centred window (window_px), as window_image cuts and resizes it."""
-    offset, side = window_px(src, window)
-    return affine_compose(np.array([[1.0, 0.0, -offset], [0.0, 1.0, -offset]]),
-                          resize_affine(side, dst))
-
-
-def check_zoom(zoom, share=0.5, jitter_mm=0.0) -> tuple[float, float, float]:
-    """(zoom, share, jitter_mm) of the fine pass (data.GraspDataset, TrainConfig.zoom) as
-    floats: zoom 0 (off) or a window fraction in (0, 1), share in (0, 1], jitter >= 0 mm;
-    anything else is a one-line ValueError."""
-    try:
-        zoom, share, jitter = float(zoom), float(share), float(jitter_mm)
-    except (TypeError, ValueError):
-        raise ValueError(f"zoom, its share and its jitter must be numbers, got {zoom!r}, "
-                         f"{share!r}, {jitter_mm!r}") from None
-    if zoom != 0.0 and not 0.0 < zoom < 1.0:
-        raise ValueError(f"zoom must be 0 (off) or a fraction of the crop's side in (0, 1), "
-                         f"got {zoom!r}")
-    if not 0.0 < share <= 1.0:
-        raise ValueError(f"zoom share must be in (0, 1] (a fraction of the items), got {share!r}")
-    if not (math.isfinite(jitter) and jitter >= 0.0):
-        raise ValueError(f"zoom jitter must be >= 0 mm, got {jitter_mm!r}")
-    return zoom, share, jitter
-
-
-def zoom_source(src: int, dst: int, window: float) -> int:
-    """The side (px) a src x src crop is first resized to (resize_image) when a window of it
-    centred anywhere (`zoom_affine`) becomes a dst x dst input: dst over the window."""
-    return max(dst, int(round(dst * src / window_px(src, window)[1])))
-
-
-def _zoom_shift(src: int, dst: int, window: float, centre) -> tuple[int, np.ndarray]:
-    """(zoom_source side hi, the 2x3 shift from the crop resized to hi px to the dst x dst
-    input that puts `centre` (u, v) crop px in the input's middle); a centre that is not two
-    finite numbers is a one-line ValueError (cv2 would crash on it)."""
-    if np.shape(centre) != (2,) or not np.isfinite(np.asarray(centre, dtype=float)).all():
-        raise ValueError(f"a zoom window's centre must be two finite crop px (u, v), got "
-                         f"{centre!r}")
-    hi = zoom_source(src, dst, window)
-    s = hi / src
-    cu, cv = (np.asarray(centre, dtype=float) + 0.5) * s - 0.5
-    half = 0.5 * (dst - 1)
-    return hi, np.array([[1.0, 0.0, half - cu], [0.0, 1.0, half - cv]])
-
-
-def zoom_affine(src: int, dst: int, window: float, centre) -> np.ndarray:
-    """The 2x3 map from a src x src crop's pixels to the dst x dst input of the square of
-    window_px's side centred at `centre` (u, v) crop px: the crop resized to zoom_source px,
-    then shifted so that the centre lands in the input's middle (the coarse-to-fine pass of
-    detector.py, and its training items in data.py)."""
-    hi, shift = _zoom_shift(src, dst, window, centre)
-    return affine_compose(resize_affine(src, hi), shift)
-
-
-def zoom_image(image: np.ndarray, size: int, window: float, centre,
-               affine: np.ndarray | None = None, src: int | None = None) -> np.ndarray:
-    """The window of a square RGB crop centred at `centre` (zoom_affine) as a size x size
-    input: the crop resized once (area averaging, as resize_image), then shifted, and
-    `affine` (a 2x3 map of the input, e.g. an augmentation) applied after; edges replicated.
-    src: the crop's side when `image` is already the resized crop (zoom_source px)."""
-    hi, shift = _zoom_shift(image.shape[0] if src is None else src, size, window, centre)
-    if affine is not None:
-        shift = affine_compose(shift, affine)
-    return warp_image(resize_image(image, hi), shift, size)
-
-
-def window_image(image: np.ndarray, size: int, window: float = 1.0) -> np.ndarray:
-    """The centred window (window_px) of a square RGB crop, resized to the network input."""
-    offset, side = window_px(image.shape[0], window)
-    return resize_image(image[offset:offset + side, offset:offset + side], size)
 
 
 def resize_image(image: np.ndarray, size: int) -> np.ndarray:

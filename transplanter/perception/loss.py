@@ -13,22 +13,7 @@ seedling's skeleton (stem and cotyledon axis as the camera sees them, sim.labels
 seedling_support), where the targets are the reference grasp's angle and width. Why: the angle
 is set by the cotyledons, which the camera's oblique view of a tray's outer cells shows up to
 ~30 mm from the grasp point, and trained from scratch on the region pixels alone the angle
-term can stay at its uniform prior (docs/results.md, "Training the angle head").
-With `region_positive` > 0 the region term gains that weight times its mean over the labelled
-pixels alone. Why: the grasp region is ~0.2 % of a crop (about 30 of 16,384 pixels at 128 px
-with 1.5 mm discs), so in the all-pixel mean its pixels weigh little against the silent
-background, and the peak probability stays low (median 0.35 on held-out trays); 0.05 weighs each
-labelled pixel about 27 times more, at batch 16, without moving the background's term.
-With `region_softmax` > 0 the loss gains that weight times the cross-entropy between each
-seedling crop's region logits, softmaxed over its pixels, and its region target normalised to sum
-1 (keypoint heatmap regression, e.g. Nibali et al. 2018, DSNT). Why: the detector reads the
-grasp point as the map's highest pixel, a ranking of pixels, which the per-pixel BCE trains
-only weakly: its gradient is spread over 16,384 background pixels, and a larger weight does
-nothing under Adam, which rescales each parameter's step (the region head sees no other term;
-models/lrgn/MODEL_CARD.md, "four short arms"). The softmax's gradient, softmax - target, is
-nonzero only where the map puts its mass or the target has it: at a stem base the map ranks
-first but the target leaves out (a leaf over the fingers), and at the clear placement the
-oracle moved the grasp to. The BCE stays, for the empty call's absolute level.
+term can stay at its uniform prior.
 The logits may be bfloat16 (autocast); the loss is computed in float32. With masks "region"
 and "support" the angle logits may come at the heads' own resolution (LRGN dense_angle=False):
 they are then upsampled only at the labelled pixels (`upsampled_at`, the same bilinear
@@ -58,8 +43,6 @@ class LossWeights:
     angle: float = 10.0  # L_ang
     width: float = 5.0  # L_wid (AFFGA-Net's code: 1.0)
     mask: str = "all"  # angle and width terms: "all" (AFFGA-Net), "region" or "support"
-    region_positive: float = 0.0  # + this x the region BCE's mean over the labelled pixels
-    region_softmax: float = 0.0  # + this x the pixel-softmax cross-entropy of the region map
 
     def __post_init__(self):
         if self.mask not in LOSS_MASKS:
@@ -67,9 +50,6 @@ class LossWeights:
         for name in ("region", "angle", "width"):
             if not getattr(self, name) > 0.0:
                 raise ValueError(f"loss weight {name} must be > 0, got {getattr(self, name)}")
-        for name in ("region_positive", "region_softmax"):
-            if not getattr(self, name) >= 0.0:
-                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
 
 
 def bce_with_logits(logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
@@ -104,18 +84,6 @@ def region_bce(logits: torch.Tensor, target: torch.Tensor, inside: torch.Tensor)
     x = logits.float()
     per_pixel = F.softplus(x) - target * x
     return (per_pixel * inside).sum() / inside.sum().clamp_min(1.0)
-
-
-def region_softmax_ce(logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-    """Mean over the crops whose target (B, H, W) has positive mass of the cross-entropy of
-    softmax(logits (B, H, W) over each crop's pixels) against the target normalised to sum 1
-    (0 when no crop has any)."""
-    x = logits.float().flatten(1)
-    t = target.float().flatten(1)
-    mass = t.sum(1)
-    keep = (mass > 0).float()
-    ce = -((t / mass.clamp_min(1e-12)[:, None]) * F.log_softmax(x, dim=1)).sum(1)
-    return (ce * keep).sum() / keep.sum().clamp_min(1.0)
 
 
 def region_angle_bce(logits: torch.Tensor, angle_bin: torch.Tensor) -> torch.Tensor:
@@ -168,8 +136,7 @@ def grasp_loss(outputs: dict[str, torch.Tensor], region: torch.Tensor, angle_bin
     """outputs: logits {"region" (B,1,H,W), "angle" (B,K,H,W), "width" (B,1,H,W)}; compact
     targets as in the module docstring; support_bin / support_width (B, H, W): the targets on
     the skeleton (data.py), needed by mask "support". Returns {"loss": the weighted total,
-    "region", "angle", "width": the unweighted terms, and "region_softmax" when its weight is
-    positive}."""
+    "region", "angle", "width": the unweighted terms}."""
     sparse = outputs["angle"].shape[-2:] != region.shape[-2:]
     if sparse and weights.mask == "all":
         raise ValueError('loss mask "all" needs the angle logits at full size (dense_angle)')
@@ -194,10 +161,4 @@ def grasp_loss(outputs: dict[str, torch.Tensor], region: torch.Tensor, angle_bin
     }
     total = (weights.region * terms["region"] + weights.angle * terms["angle"]
              + weights.width * terms["width"])
-    if weights.region_positive > 0.0:
-        total = total + weights.region_positive * region_bce(outputs["region"][:, 0], region,
-                                                             region)
-    if weights.region_softmax > 0.0:
-        terms["region_softmax"] = region_softmax_ce(outputs["region"][:, 0], region)
-        total = total + weights.region_softmax * terms["region_softmax"]
     return {"loss": total, **terms}

@@ -72,7 +72,6 @@ class LRGNConfig:
     head_channels: int = 128  # channels inside each head
     dropout: float = 0.1  # dropout inside the heads (AFFGA-Net uses dropout in its heads)
     prior: float = 0.01  # initial sigmoid output of every head (bias initialisation)
-    in_channels: int = 3  # 3: RGB (the paper's); 4: RGB and the top view's heights
 
     def __post_init__(self):
         if self.attention not in ATTENTIONS:
@@ -83,9 +82,6 @@ class LRGNConfig:
             raise ValueError(f"angle_classes must be even, got {self.angle_classes}")
         if len(self.dilations) != 4:
             raise ValueError(f"dilations must have 4 rates, got {self.dilations}")
-        if self.in_channels not in (3, 4):
-            raise ValueError(f"in_channels must be 3 (RGB) or 4 (RGB and heights), got "
-                             f"{self.in_channels}")
 
     VARIANTS = ("baseline", "+drm", "+pag", "+dgfm", "+mam", "lrgn", "ema", "cbam", "eca")
 
@@ -114,11 +110,16 @@ class LRGNConfig:
 
     @staticmethod
     def from_dict(d: dict) -> LRGNConfig:
+        """The config of a to_dict(); older files may name in_channels, read at 3 (RGB) only."""
+        d = dict(d)
+        channels = d.pop("in_channels", 3)
+        if channels != 3:
+            raise ValueError(f"in_channels {channels!r}: this version of LRGN takes RGB crops "
+                             "only (3 channels; the height channel is gone)")
         known = {f.name for f in fields(LRGNConfig)}
         unknown = sorted(set(d) - known)
         if unknown:
             raise ValueError(f"unknown LRGNConfig fields {unknown}")
-        d = dict(d)
         if "dilations" in d:
             d["dilations"] = tuple(int(r) for r in d["dilations"])
         return LRGNConfig(**d)
@@ -351,27 +352,6 @@ class Head(nn.Module):
                                                     align_corners=False)
 
 
-class HeightStem(nn.Module):
-    """The height channel's branch (LRGNConfig.in_channels 4, not in the paper): three stride-2
-    3x3 convolutions take the top view's heights (B, 1, H, W) to the backbone's 1/8 map,
-    where they are added (MobileNetV2Features.forward's `add`) before the PAG and the deeper
-    stages see it. The last convolution starts at zero, so a network warm-started from RGB
-    weights starts exactly where they are, and a frozen backbone (train --freeze s8) leaves
-    the branch trainable."""
-
-    def __init__(self, channels: int):
-        super().__init__()
-        self.body = nn.Sequential(
-            nn.Conv2d(1, 16, 3, 2, 1, bias=False), nn.BatchNorm2d(16), nn.ReLU(inplace=True),
-            nn.Conv2d(16, 32, 3, 2, 1, bias=False), nn.BatchNorm2d(32), nn.ReLU(inplace=True),
-            nn.Conv2d(32, channels, 3, 2, 1))
-        nn.init.zeros_(self.body[-1].weight)
-        nn.init.zeros_(self.body[-1].bias)
-
-    def forward(self, h: torch.Tensor) -> torch.Tensor:
-        return self.body(h)
-
-
 class LRGN(nn.Module):
     """The grasp network (see the module docstring for the wiring).
 
@@ -386,7 +366,6 @@ class LRGN(nn.Module):
         super().__init__()
         self.config = config = config or LRGNConfig()
         self.backbone = MobileNetV2Features(config.output_stride)
-        self.height_stem = HeightStem(STAGE_CHANNELS["s8"]) if config.in_channels == 4 else None
         c_s8, c_s16, c_s32 = STAGE_CHANNELS["s8"], STAGE_CHANNELS["s16"], STAGE_CHANNELS["s32"]
         sc = config.shallow_channels
         self.proj_l = conv_bn_relu(c_s8, sc, 1)
@@ -422,10 +401,7 @@ class LRGN(nn.Module):
 
     def forward(self, x: torch.Tensor, dense_angle: bool = True) -> dict[str, torch.Tensor]:
         size = (x.shape[-2], x.shape[-1])
-        if self.height_stem is not None:
-            feats = self.backbone(x[:, :3], {"s8": self.height_stem(x[:, 3:])})
-        else:
-            feats = self.backbone(x)
+        feats = self.backbone(x)
         shallow = self.proj_l(feats["s8"])
         if self.pag is not None:
             shallow = self.pag(shallow, self.proj_h(feats["s16"]))
@@ -443,19 +419,12 @@ class LRGN(nn.Module):
         }
 
 
-HEIGHT_MEAN, HEIGHT_STD = 0.25, 0.25
-"""Normalisation of the height channel's levels / 255 (planning.ortho.HEIGHT_STEP: 1 is
-63.75 mm above the substrate): the ground at -1, a crown 30 mm up near +1."""
-
-
 def normalise(images: torch.Tensor) -> torch.Tensor:
-    """uint8 RGB (B, H, W, 3) -> float (B, 3, H, W) with ImageNet mean/std, channels_last; a
-    4th channel (the height levels of data.load_crop) by HEIGHT_MEAN / HEIGHT_STD."""
+    """uint8 RGB (B, H, W, 3) -> float (B, 3, H, W) with ImageNet mean/std, channels_last."""
     x = images.permute(0, 3, 1, 2).float().div_(255.0)
-    c = x.shape[1]
-    mean = torch.tensor((*IMAGENET_MEAN, HEIGHT_MEAN)[:c], dtype=x.dtype, device=x.device)
-    std = torch.tensor((*IMAGENET_STD, HEIGHT_STD)[:c], dtype=x.dtype, device=x.device)
-    x = (x - mean.view(1, c, 1, 1)) / std.view(1, c, 1, 1)
+    mean = torch.tensor(IMAGENET_MEAN, dtype=x.dtype, device=x.device)
+    std = torch.tensor(IMAGENET_STD, dtype=x.dtype, device=x.device)
+    x = (x - mean.view(1, 3, 1, 1)) / std.view(1, 3, 1, 1)
     return x.contiguous(memory_format=torch.channels_last)
 
 
@@ -465,17 +434,16 @@ def count_parameters(model: nn.Module) -> int:
 
 
 def count_flops(model: nn.Module, size: int = 350) -> int:
-    """FLOPs of one forward pass on a (1, C, size, size) input (C: its config's in_channels),
-    counted by torch.utils.flop_counter.FlopCounterMode (a multiply-add counts as 2 FLOPs;
-    convolutions, transposed convolutions and matrix products only)."""
+    """FLOPs of one forward pass on a (1, 3, size, size) input, counted by
+    torch.utils.flop_counter.FlopCounterMode (a multiply-add counts as 2 FLOPs; convolutions,
+    transposed convolutions and matrix products only)."""
     from torch.utils.flop_counter import FlopCounterMode
 
     was_training = model.training
     model.eval()
     try:
         with torch.no_grad(), FlopCounterMode(display=False) as counter:
-            model(torch.zeros(1, getattr(getattr(model, "config", None), "in_channels", 3),
-                              size, size))
+            model(torch.zeros(1, 3, size, size))
     finally:
         model.train(was_training)
     return int(counter.get_total_flops())

@@ -117,17 +117,13 @@ class MobileNetV2Features(nn.Module):
         self.features = nn.Sequential(*blocks)
         self.output_stride = output_stride
 
-    def forward(self, x: torch.Tensor, add: dict[str, torch.Tensor] | None = None
-                ) -> dict[str, torch.Tensor]:
-        """Stage outputs of x; add: maps added to the named stages' outputs (same shape), which
-        the later stages then see (LRGN's height branch joins at s8)."""
+    def forward(self, x: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Stage outputs of x (STAGE_ENDS names)."""
         out: dict[str, torch.Tensor] = {}
         ends = {v: k for k, v in STAGE_ENDS.items()}
         for i, block in enumerate(self.features):
             x = block(x)
             if i in ends:
-                if add and ends[i] in add:
-                    x = x + add[ends[i]]
                 out[ends[i]] = x
         return out
 
@@ -172,8 +168,3 @@ class MobileNetV2Features(nn.Module):
                 )
         self.load_state_dict(wanted, strict=True)
 
-
-def load_imagenet(model: MobileNetV2Features, path: str | Path) -> MobileNetV2Features:
-    """Load local ImageNet weights into `model` (see MobileNetV2Features.load_imagenet)."""
-    model.load_imagenet(path)
-    return model

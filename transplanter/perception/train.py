@@ -40,10 +40,10 @@ from tqdm import tqdm
 
 from planning.atomic import atomic_path, write_text_atomic
 from transplanter.perception.data import (
-    QUALITY_TARGETS,
     TARGETS,
     GraspDataset,
     dataset_view,
+    portable_path,
     read_manifest,
 )
 from transplanter.perception.detector import (
@@ -53,7 +53,7 @@ from transplanter.perception.detector import (
     build_model,
     load_checkpoint,
 )
-from transplanter.perception.encoding import AugmentConfig, check_window, check_zoom
+from transplanter.perception.encoding import AugmentConfig
 from transplanter.perception.evaluate import calibrated_validation, detect_splits
 from transplanter.perception.grconvnet import ARCHITECTURE as ARCHITECTURE_GRCONVNET
 from transplanter.perception.grconvnet import GRConvNet, GRConvNetConfig
@@ -65,9 +65,18 @@ SCHEDULES = ("step", "cosine", "cosine-batch")
 FREEZE_STAGES = ("s2", "s4", "s8", "s16")
 """Backbone stages a warm-started run may keep fixed (TrainConfig.freeze)."""
 CHECKPOINT_S = 600.0
-"""`train`'s default: the checkpoint is written again every 10 minutes inside an epoch (a
-warm-started run of one epoch takes an hour on two cores), so an interrupted epoch loses at most
-that much; a write of the full state takes about a second."""
+"""`train`'s default: the checkpoint is written again every 10 minutes inside an epoch, so an
+interrupted epoch loses at most that much of its training."""
+
+
+ANY = object()
+"""REMOVED_TRAINING's mark of a field that any value may leave (a knob of speed, not of what is
+trained)."""
+REMOVED_TRAINING = {"window": 1.0, "zoom": 0.0, "zoom_share": ANY, "zoom_jitter_mm": ANY,
+                    "heights": False, "height_lr_factor": ANY, "offset_repeat": 1,
+                    "compile_model": ANY, "loss.region_positive": 0.0,
+                    "loss.region_softmax": 0.0}
+"""Recipe fields of older versions, each with the value that leaves training as it is now."""
 
 
 @dataclass(frozen=True)
@@ -86,24 +95,14 @@ class TrainConfig:
     lr_min: float = 1e-5  # cosine schedule: the lr of the last epoch
     weight_decay: float = 0.0  # Adam L2 weight decay
     input_size: int = 350  # network input (crops are resized to input_size x input_size)
-    window: float = 1.0  # the centred fraction of each crop's side that is resized to the
-    #                      input (encoding.window_px): below 1 the network sees the cell
-    #                      finer at the same cost (2/3 of a 1.5-pitch crop: one pitch)
-    zoom: float = 0.0  # coarse to fine (encoding.zoom_affine): > 0, a share zoom_share of the
-    #                    training items shows the square of this fraction of the crop's side
-    #                    centred at the stem base (moved by zoom_jitter_mm), and the detector
-    #                    adds a pass so centred on its first grasp (detector.py); 0: one pass
-    zoom_share: float = 0.5
-    zoom_jitter_mm: float = 1.5
     precision: str = "fp32"  # "auto" (bf16 where the device runs it fast), "fp32" or "bf16"
     compile_loss: bool = False  # torch.compile the loss (a fused kernel, faster on CPU)
-    compile_model: bool = False  # torch.compile the network for training steps
     init: str = ""  # warm start: a weights.pt of `transplanter train` whose model starts the run
     val_every: int = 5  # validate with the rectangle metric every this many epochs (and last)
     seed: int = 0  # seeds weights, sample order, augmentation and dropout
     imagenet: str = ""  # optional local torchvision MobileNetV2 ImageNet weights file
-    target: str = "region"  # region head's target: "region" (binary), "quality" or "peak"
-    # (graded; data.TARGETS)
+    target: str = "region"  # region head's target: "region" (binary) or "quality" (graded;
+    #                         data.TARGETS)
     freeze: str = ""  # warm starts: backbone blocks up to this stage ("s2", "s4", "s8", "s16")
     #                   stay fixed, batch norm statistics included (MobileNetV2Features.freeze)
     shifted_repeat: int = 1  # each training crop whose reference grasp the oracle moved off the
@@ -111,13 +110,6 @@ class TrainConfig:
     #                          copy augmented its own way (GraspDataset.epoch_pool)
     empty_repeat: int = 1  # each training crop of an empty cell comes this many times an epoch
     #                        (the empty call's negatives weighed up; GraspDataset.epoch_pool)
-    offset_repeat: int = 1  # each training crop whose stem base stands data.OFF_CENTRE_MM or
-    #                         more from the cell's centre comes this many times an epoch
-    heights: bool = False  # LRGN takes the top view's heights as a 4th input channel
-    #                        (LRGNConfig.in_channels, lrgn.HeightStem; not in the paper): the
-    #                        folders need heights/ (`transplanter dataset --heights`)
-    height_lr_factor: float = 1.0  # the height branch's learning rate, times the run's: it
-    #                                starts at zero on a warm start, where the rest is trained
     folder_repeat: tuple = ()  # one count per training folder (data.source_folders: a pack's
     #                            packed folders one by one), in the order given: its crops
     #                            come that many times an epoch (e.g. to weigh a small tray
@@ -133,12 +125,10 @@ class TrainConfig:
         if self.schedule not in SCHEDULES:
             raise ValueError(f"schedule must be one of {SCHEDULES}, got {self.schedule!r}")
         for name in ("epochs", "batch_size", "lr_step_epochs", "input_size", "val_every",
-                     "shifted_repeat", "empty_repeat", "offset_repeat"):
+                     "shifted_repeat", "empty_repeat"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
-        if not self.height_lr_factor > 0:
-            raise ValueError(f"height_lr_factor must be > 0, got {self.height_lr_factor}")
-        for name in ("shifted_repeat", "empty_repeat", "offset_repeat"):
+        for name in ("shifted_repeat", "empty_repeat"):
             if not isinstance(getattr(self, name), int):
                 raise ValueError(f"{name} must be a whole number >= 1, got "
                                  f"{getattr(self, name)!r}")
@@ -147,13 +137,6 @@ class TrainConfig:
             raise ValueError(f"folder_repeat must be whole numbers >= 1, one per training "
                              f"folder (a pack's folders one by one), got {self.folder_repeat!r}")
         object.__setattr__(self, "folder_repeat", tuple(self.folder_repeat))
-        object.__setattr__(self, "window", check_window(self.window))
-        zoom = check_zoom(self.zoom, self.zoom_share, self.zoom_jitter_mm)
-        for name, value in zip(("zoom", "zoom_share", "zoom_jitter_mm"), zoom, strict=True):
-            object.__setattr__(self, name, value)
-        if self.zoom and self.window < 1.0:
-            raise ValueError("zoom and window exclude each other: the fine pass's window is "
-                             "centred on the first grasp, the first pass sees the whole crop")
         if self.freeze and self.freeze not in FREEZE_STAGES:
             raise ValueError(f"freeze must be one of {FREEZE_STAGES} (or empty), got "
                              f"{self.freeze!r}")
@@ -163,8 +146,6 @@ class TrainConfig:
             raise ValueError("--imagenet loads MobileNetV2 weights, which GR-ConvNet has none of")
         elif self.freeze:
             raise ValueError("--freeze fixes MobileNetV2 blocks, which GR-ConvNet has none of")
-        elif self.heights:
-            raise ValueError("--heights feeds LRGN's height branch, which GR-ConvNet has none of")
         if self.freeze and not (self.init or self.imagenet):
             raise ValueError(f"freeze {self.freeze!r} keeps trained blocks fixed: it needs a warm "
                              "start (--init WEIGHTS or --imagenet FILE)")
@@ -174,13 +155,24 @@ class TrainConfig:
 
     @staticmethod
     def from_dict(d: dict) -> TrainConfig:
+        """The recipe of a to_dict(); a recipe of an older version that names a training path
+        this one lacks (REMOVED_TRAINING) at anything but its inert value is a one-line
+        ValueError."""
         d = dict(d)
+        loss = dict(d.get("loss", {}))
+        for key, inert in REMOVED_TRAINING.items():
+            section, name = (loss, key.removeprefix("loss.")) if key.startswith("loss.") else (
+                d, key)
+            if name in section and inert is not ANY and section[name] != inert:
+                raise ValueError(f"train_config: {key} {section[name]!r} names a training path "
+                                 f"this version no longer has (only {key} {inert!r})")
+            section.pop(name, None)
         known = {f.name for f in fields(TrainConfig)}
         unknown = sorted(set(d) - known)
         if unknown:
             raise ValueError(f"unknown TrainConfig fields {unknown}")
         if "loss" in d:
-            d["loss"] = LossWeights(**d["loss"])
+            d["loss"] = LossWeights(**loss)
         if "augment" in d:
             a = dict(d["augment"])
             a["scale"] = tuple(a.get("scale", AugmentConfig().scale))
@@ -201,20 +193,14 @@ def adam(model: nn.Module, cfg: TrainConfig, dev: torch.device,
     """The run's Adam; fused (one kernel over all parameters instead of a dozen small ops per
     tensor) on the CPU and CUDA, which torch supports there. Its state dict is the unfused
     one's, so checkpoints resume either way."""
-    branch = getattr(model, "height_stem", None)
-    fresh = {id(p) for p in branch.parameters()} if branch is not None else set()
-    groups = [{"params": [p for p in model.parameters() if id(p) not in fresh],
-               "lr_factor": 1.0}]
-    if fresh:  # the height branch, from zero, at its own pace (TrainConfig.height_lr_factor)
-        groups.append({"params": list(branch.parameters()), "lr_factor": cfg.height_lr_factor})
-    return torch.optim.Adam(groups, lr=cfg.lr, weight_decay=cfg.weight_decay,
+    return torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay,
                             fused=True if fused and dev.type in ("cpu", "cuda") else None)
 
 
 def make_model(cfg: TrainConfig) -> nn.Module:
     if cfg.variant == ARCHITECTURE_GRCONVNET:
         return GRConvNet(GRConvNetConfig())
-    model = LRGN(LRGNConfig.named(cfg.variant, in_channels=4 if cfg.heights else 3))
+    model = LRGN(LRGNConfig.named(cfg.variant))
     if cfg.imagenet:
         model.backbone.load_imagenet(cfg.imagenet)
     return model
@@ -224,17 +210,10 @@ def warm_start(model: nn.Module, path: str) -> None:
     """Load the network of a weights file of `transplanter train` into model (the warm start
     of TrainConfig.init); a file of another architecture is a one-line ValueError."""
     trained = build_model(load_checkpoint(path), path)
-    rgb_to_heights = (isinstance(model, LRGN) and model.height_stem is not None
-                      and trained.config == replace(model.config, in_channels=3))
-    if trained.config != model.config and not rgb_to_heights:
+    if type(trained) is not type(model) or trained.config != model.config:
         raise ValueError(f"--init {path}: its network ({trained.config.to_dict()}) is not the "
                          "one this run trains")
-    # RGB weights into a network with the height branch: the branch keeps its zero start.
-    result = model.load_state_dict(trained.state_dict(), strict=not rgb_to_heights)
-    odd = [k for k in result.missing_keys if not k.startswith("height_stem.")]
-    if odd or result.unexpected_keys:
-        raise ValueError(f"--init {path}: its weights do not fit this network "
-                         f"({(odd + result.unexpected_keys)[:3]})")
+    model.load_state_dict(trained.state_dict())
 
 
 def train_mode(model: nn.Module, frozen: list[nn.Module]) -> None:
@@ -286,8 +265,6 @@ def weights_dict(model: nn.Module, cfg: TrainConfig, extra: dict | None = None) 
         "arch": ARCHITECTURE_GRCONVNET if isinstance(model, GRConvNet) else "lrgn",
         "config": model.config.to_dict(),
         "input_size": cfg.input_size,
-        "window": cfg.window,
-        "zoom": cfg.zoom,
         "empty_threshold": 0.5,
         "model": model.state_dict(),
         **(extra or {}),
@@ -297,16 +274,6 @@ def weights_dict(model: nn.Module, cfg: TrainConfig, extra: dict | None = None) 
 def save_atomic(obj: dict, path: Path) -> None:
     with atomic_path(path) as tmp:
         torch.save(obj, tmp)
-
-
-def portable_path(path) -> str:
-    """A path as a record may keep it: relative to the working directory when it lies inside
-    it, else its last component (no machine path goes into weights or model cards)."""
-    p = Path(path).resolve()
-    try:
-        return p.relative_to(Path.cwd().resolve()).as_posix()
-    except ValueError:
-        return p.name
 
 
 def epoch_order(seed: int, epoch: int, n: int) -> np.ndarray:
@@ -407,10 +374,8 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
     data_dirs = [data_dir] if isinstance(data_dir, (str, Path)) else list(data_dir)
     view = dataset_view(data_dirs)
     train_set = GraspDataset(data_dirs, "train", cfg.input_size, cfg.augment, cfg.seed,
-                             model.config.angle_classes, cache=workers == 0, target=cfg.target,
-                             window=cfg.window, zoom=cfg.zoom, zoom_share=cfg.zoom_share,
-                             zoom_jitter_mm=cfg.zoom_jitter_mm, heights=cfg.heights)
-    if cfg.target in QUALITY_TARGETS and not train_set.labels_have("quality"):
+                             model.config.angle_classes, cache=workers == 0, target=cfg.target)
+    if cfg.target == "quality" and not train_set.labels_have("quality"):
         raise ValueError(f"{', '.join(map(str, data_dirs))}: its labels have no 'quality' map, "
                          f"which target {cfg.target!r} trains on: add it with `transplanter "
                          "dataset --out DIR --relabel`")
@@ -421,8 +386,7 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
                          "`transplanter dataset`, or choose a recipe with mask 'region' or 'all'")
     val_dirs = [d for d in data_dirs if read_manifest(d, "val")]
     has_val = bool(val_dirs)
-    pool = train_set.epoch_pool(cfg.shifted_repeat, cfg.folder_repeat, cfg.empty_repeat,
-                                cfg.offset_repeat)
+    pool = train_set.epoch_pool(cfg.shifted_repeat, cfg.folder_repeat, cfg.empty_repeat)
     steps = len(pool) // cfg.batch_size
     if steps == 0:
         raise ValueError(f"{len(pool)} training samples are fewer than one batch of "
@@ -430,7 +394,6 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
     if max_batches is not None:
         steps = min(steps, max_batches)
     loss_fn = torch.compile(grasp_loss) if cfg.compile_loss else grasp_loss
-    step_model = torch.compile(model) if cfg.compile_model else model
     data_path = [portable_path(d) for d in data_dirs]
     run_dir.mkdir(parents=True, exist_ok=True)
     write_text_atomic(run_dir / "train_config.json", json.dumps(cfg.to_dict(), indent=2))
@@ -467,8 +430,6 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
         train_set.set_epoch(epoch)
         order = epoch_items(pool, cfg.seed, epoch)
         sums = {"loss": 0.0, "region": 0.0, "angle": 0.0, "width": 0.0}
-        if cfg.loss.region_softmax > 0.0:
-            sums["region_softmax"] = 0.0
         first = 0
         done_s = 0.0  # the epoch's seconds before this process took it up
         if epoch == start_epoch and start_step:
@@ -478,8 +439,8 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
                                              first), start=first):
             lr = lr_at(cfg, epoch, step, steps)  # the history keeps the epoch's last
             for group in optimizer.param_groups:
-                group["lr"] = lr * group.get("lr_factor", 1.0)
-            terms = train_step(step_model, optimizer, loss_fn, batch, cfg, precision, dev)
+                group["lr"] = lr
+            terms = train_step(model, optimizer, loss_fn, batch, cfg, precision, dev)
             for k in sums:
                 sums[k] += float(terms[k].detach())
             bar.update(1)
@@ -497,8 +458,7 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
         last = epoch + 1 == cfg.epochs or out_of_time
         if has_val and ((epoch + 1) % cfg.val_every == 0 or last):
             detector = GraspDetector.from_model(model, cfg.input_size, device=device,
-                                                precision=precision, window=cfg.window,
-                                                zoom=cfg.zoom)
+                                                precision=precision)
             detector.view = view
             val = calibrated_validation(*detect_splits(detector, val_dirs, "val", False))
             threshold = val["empty_threshold"]
@@ -534,31 +494,25 @@ def train(data_dir, run_dir, cfg: TrainConfig | None = None, resume: bool = Fals
 
 
 def calibrate(weights, data_dirs, out, force: bool = False, precision: str = "auto",
-              progress: bool = True, flips: bool = False) -> dict:
+              progress: bool = True) -> dict:
     """Calibrate the decoding constants of trained weights again on the validation splits of
     data_dirs, as training does after each validated epoch (evaluate.calibrated_validation:
     the empty threshold and the width calibration), and write the weights with them to `out`
     (atomically; an existing file only with force, `out` may then be `weights` itself), with
-    the detector's present smoothing (detector.SIGMA_INPUT_PX), which the threshold depends on.
+    the detector's smoothing (detector.SIGMA_INPUT_PX), which the threshold depends on.
     Returns the validation dict scored with the new constants; the checkpoint's "val" becomes
-    it and "calibrated_on" names the folders. flips: calibrate on the maps averaged over each
-    crop's flips instead, into the checkpoint's "flips_decoding" (the same keys), which a
-    detector with flips decodes with; the single-pass constants stay as they are."""
+    it and "calibrated_on" names the folders."""
     out = Path(out)
     if out.exists() and not force:
         raise ValueError(f"{out} exists: pass --force to replace it")
     ckpt = load_checkpoint(weights)
     detector = GraspDetector(weights, precision=precision, width_calibration=False,
-                             sigma_input_px=SIGMA_INPUT_PX, flips=flips)
+                             sigma_input_px=SIGMA_INPUT_PX)
     val = calibrated_validation(*detect_splits(detector, data_dirs, "val", progress))
-    consts = {"empty_threshold": val["empty_threshold"],
-              "width_calibration": val["width_calibration"], "val": val,
-              "sigma_input_px": detector.sigma_input_px,
-              "calibrated_on": [portable_path(d) for d in data_dirs]}
-    if flips:
-        ckpt["flips_decoding"] = consts
-    else:
-        ckpt.update(consts)
+    ckpt.update({"empty_threshold": val["empty_threshold"],
+                 "width_calibration": val["width_calibration"], "val": val,
+                 "sigma_input_px": detector.sigma_input_px,
+                 "calibrated_on": [portable_path(d) for d in data_dirs]})
     out.parent.mkdir(parents=True, exist_ok=True)
     save_atomic(ckpt, out)
     return val
