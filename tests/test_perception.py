@@ -89,14 +89,10 @@ def quality_of(region: np.ndarray, grasp) -> np.ndarray:
 
 
 def write_dataset(root, n_train=8, n_val=4, size=64, seed=0, empty_every=4, with_support=True,
-                  with_quality=True, with_heights=False):
-    """with_heights: also heights/<id>.png (sim.dataset's --heights): the leaf line 40 mm
-    above the ground."""
+                  with_quality=True):
     rng = np.random.default_rng(seed)
     (root / "images").mkdir(parents=True)
     (root / "labels").mkdir()
-    if with_heights:
-        (root / "heights").mkdir()
     camera = CameraModel.looking_down(640, 480, math.radians(60), 0.5)
     rows = []
     for i in range(n_train + n_val):
@@ -104,9 +100,6 @@ def write_dataset(root, n_train=8, n_val=4, size=64, seed=0, empty_every=4, with
         empty = i % empty_every == empty_every - 1
         img, region, angle, width, grasp, support = draw_cell(size, rng, empty)
         cv2.imwrite(str(root / "images" / f"{sid}.png"), cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
-        if with_heights:
-            leaf = (img[..., 1] > img[..., 0] + 40).astype(np.uint8) * 160
-            cv2.imwrite(str(root / "heights" / f"{sid}.png"), leaf)
         frame = CropFrame(camera, 100.0, 100.0, 2.0 * size, size, 0.0)
         np.savez(
             root / "labels" / f"{sid}.npz", region=region, angle=angle, width=width,
@@ -356,33 +349,6 @@ def test_quality_target_is_graded_and_carries_the_reference_grasp(dataset):
         GraspDataset(dataset, "train", 48, target="disc")
 
 
-def test_peak_target_is_the_graded_map_scaled_to_one_in_each_crop(tmp_path):
-    root = write_dataset(tmp_path / "d")
-    for f in (root / "labels").glob("*.npz"):  # every grasp moved off its stem base: low maps
-        label = dict(np.load(f))
-        label["quality"] = (label["quality"].astype(np.float32) * 0.2).astype(np.float16)
-        np.savez(f, **label)
-    aug = encoding.AugmentConfig()
-    graded = GraspDataset(root, "train", 48, aug, seed=3, target="quality")
-    peak = GraspDataset(root, "train", 48, aug, seed=3, target="peak")
-    supervised = {"quality": 0, "peak": 0}
-    for i in range(len(graded)):
-        a, b = graded[i], peak[i]
-        assert torch.equal(a["image"], b["image"])
-        if a["empty"]:
-            assert (b["region"] == 0).all() and (b["angle_bin"] == -1).all()
-            continue
-        assert 0.0 < float(a["region"].max()) <= 0.2 + 1e-3
-        assert float(b["region"].max()) == pytest.approx(1.0)
-        assert torch.allclose(b["region"], a["region"] / a["region"].max())
-        # The angle and width are taught wherever the scaled map clears the floor: the graded
-        # map's pixels and more.
-        assert bool(((a["angle_bin"] >= 0) <= (b["angle_bin"] >= 0)).all())
-        supervised["quality"] += int((a["angle_bin"] >= 0).sum())
-        supervised["peak"] += int((b["angle_bin"] >= 0).sum())
-    assert supervised["peak"] > supervised["quality"] > 0
-
-
 def test_quality_target_refuses_labels_without_it(tmp_path):
     old = write_dataset(tmp_path / "old", with_quality=False)
     ds = GraspDataset(old, "train", 48, target="quality")
@@ -413,7 +379,7 @@ def test_loss_matches_dense_bce():
     assert torch.allclose(terms["loss"], expected)
 
 
-@pytest.mark.parametrize("target", ["region", "quality", "peak"])
+@pytest.mark.parametrize("target", ["region", "quality"])
 def test_a_few_steps_drive_the_loss_down(dataset, target):
     torch.manual_seed(0)
     ds = GraspDataset(dataset, "train", 48, target=target)
@@ -443,7 +409,7 @@ def tiny_variant(monkeypatch_module):
     from transplanter.perception import train as train_mod
 
     def make_model(cfg):
-        return LRGN(LRGNConfig.named(cfg.variant, **TINY, in_channels=4 if cfg.heights else 3))
+        return LRGN(LRGNConfig.named(cfg.variant, **TINY))
 
     monkeypatch_module.setattr(train_mod, "make_model", make_model)
 
@@ -472,31 +438,6 @@ def test_quality_recipe_refuses_labels_without_it(tmp_path, tiny_variant, capsys
     err = capsys.readouterr().err.strip()
     assert rc == 2 and len(err.splitlines()) == 1 and "--relabel" in err
     assert not (tmp_path / "run" / "checkpoint.pt").exists()
-
-
-def test_region_weight_reaches_the_recipe_and_a_bad_one_is_refused(dataset, tmp_path,
-                                                                   tiny_variant, capsys):
-    from transplanter.cli import main
-
-    rc = main(["train", "--data", str(dataset), "--out", str(tmp_path / "bad"),
-               "--region-weight", "0", "--no-progress"])
-    err = capsys.readouterr().err.strip()
-    assert rc == 2 and len(err.splitlines()) == 1 and "loss weight region must be > 0" in err
-    assert not (tmp_path / "bad").exists()
-    rc = main(["train", "--data", str(dataset), "--out", str(tmp_path / "bad"),
-               "--region-softmax", "-1", "--no-progress"])
-    err = capsys.readouterr().err.strip()
-    assert rc == 2 and len(err.splitlines()) == 1 and "region_softmax must be >= 0" in err
-    assert not (tmp_path / "bad").exists()
-    rc = main(["train", "--data", str(dataset), "--out", str(tmp_path / "run"), "--epochs", "1",
-               "--batch-size", "4", "--input-size", "48", "--region-weight", "50",
-               "--region-softmax", "0.5", "--no-progress"])
-    assert rc == 0
-    ckpt = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=True)
-    assert ckpt["train_config"]["loss"]["region"] == 50.0
-    assert ckpt["train_config"]["loss"]["region_softmax"] == 0.5
-    history = json.loads((tmp_path / "run" / "history.json").read_text())
-    assert history[-1]["train_region_softmax"] > 0.0  # logged beside the other terms
 
 
 @pytest.mark.parametrize("repeat", [1, 2])
@@ -584,14 +525,6 @@ def test_detector_and_checkpoint_errors(dataset, tmp_path, tiny_variant):
     assert det.detect(crops[:1].copy())[0].best is not None
     bf = GraspDetector(weights, precision="bf16").detect(crops[:2])
     assert len(bf) == 2
-    # Another input size than the training's (48 px): the network runs at it, and the grasps
-    # still come in crop pixels.
-    big = GraspDetector(weights, precision="fp32", input_size=96)
-    assert big.input_size == 96 and det.input_size == 48
-    for d in big.detect(crops):
-        assert all(-1 <= c.u <= 64 and -1 <= c.v <= 64 for c in d.candidates)
-    with pytest.raises(ValueError, match="input_size must be >= 32"):
-        GraspDetector(weights, input_size=16)
     # Errors: corrupt file, foreign file, wrong architecture, bad input.
     (tmp_path / "corrupt.pt").write_bytes(b"not a checkpoint")
     with pytest.raises(ValueError, match="not a readable"):
@@ -608,6 +541,44 @@ def test_detector_and_checkpoint_errors(dataset, tmp_path, tiny_variant):
         GraspDetector(tmp_path / "missing.pt")
     with pytest.raises(ValueError, match="uint8"):
         det.detect(crops.astype(np.float32))
+
+
+def test_weights_of_removed_decodings_are_refused_and_inert_ones_load(dataset, tmp_path,
+                                                                    tiny_variant):
+    """Weights written before the window, the fine pass, the height channel and flip decoding
+    went load when they record them at their inert values (whole crop, one pass, RGB) and
+    detect as before; a file that needs one of them is a one-line error naming it. A recipe of
+    such a version resumes the same way."""
+    train(dataset, tmp_path / "run", _tiny_cfg(epochs=1), progress=False)
+    weights = tmp_path / "run" / "weights.pt"
+    ckpt = torch.load(weights, weights_only=True)
+    old = {**ckpt, "window": 1.0, "zoom": 0.0, "config": {**ckpt["config"], "in_channels": 3},
+           "flips_decoding": {"empty_threshold": 0.9}}
+    torch.save(old, tmp_path / "old.pt")
+    crops = np.stack([cv2.cvtColor(cv2.imread(str(s.image)), cv2.COLOR_BGR2RGB)
+                      for s in read_manifest(dataset, "val")])
+    new, was = (GraspDetector(w, precision="fp32").detect(crops)
+                for w in (weights, tmp_path / "old.pt"))
+    assert new == was
+    for change, named in ((dict(window=0.7), "window 0.7"), (dict(zoom=0.5), "zoom 0.5"),
+                          (dict(config={**ckpt["config"], "in_channels": 4}), "in_channels 4")):
+        torch.save({**ckpt, **change}, tmp_path / "gone.pt")
+        with pytest.raises(ValueError, match=named) as e:
+            GraspDetector(tmp_path / "gone.pt")
+        assert "\n" not in str(e.value)
+    cfg = _tiny_cfg(epochs=1)
+    recipe = cfg.to_dict()
+    older = {**recipe, "window": 1.0, "zoom": 0.0, "zoom_share": 0.5, "heights": False,
+             "offset_repeat": 1, "compile_model": True,
+             "loss": {**recipe["loss"], "region_positive": 0.0, "region_softmax": 0.0}}
+    assert TrainConfig.from_dict(older) == cfg
+    for key, value in (("window", 0.7), ("offset_repeat", 3), ("heights", True)):
+        with pytest.raises(ValueError, match=f"{key} {value}"):
+            TrainConfig.from_dict({**recipe, key: value})
+    with pytest.raises(ValueError, match="loss.region_softmax 0.5"):
+        TrainConfig.from_dict({**recipe, "loss": {**recipe["loss"], "region_softmax": 0.5}})
+    with pytest.raises(ValueError, match="target must be one of"):
+        TrainConfig.from_dict({**recipe, "target": "peak"})
 
 
 def test_score_detections_counts():
@@ -669,25 +640,40 @@ def test_empty_threshold_calibration():
     assert calibrate_empty_threshold(dets, [False] * 6) == 0.5
 
 
-def test_model_card_from_a_run(dataset, tmp_path, tiny_variant):
-    from transplanter.perception.model_card import write_model_card
+def test_facts_sheet_of_a_warm_started_run(dataset, tmp_path, tiny_variant):
+    """model_card: compact weights, the evaluation and the facts sheet in OUT, the training
+    time counting the run the warm start began from; never into the shipped folder."""
+    from transplanter.perception.model_card import SHIPPED_FOLDER, run_minutes, write_model_card
 
-    train(dataset, tmp_path / "run", _tiny_cfg(epochs=1), progress=False)
-    card = write_model_card(tmp_path / "run", dataset, tmp_path / "ship", speed_repeats=0)
-    text = card.read_text()
+    train(dataset, tmp_path / "first", _tiny_cfg(epochs=1), progress=False)
+    train(dataset, tmp_path / "run", _tiny_cfg(epochs=1, init=str(tmp_path / "first" /
+                                                                   "weights.pt")),
+          progress=False)
+    sheet = write_model_card(tmp_path / "run", [dataset], tmp_path / "ship", speed_repeats=0)
+    assert sheet == tmp_path / "ship" / "FACTS.md"
+    text = sheet.read_text()
     assert "| 1 |" in text and "Jaccard threshold" in text
-    assert (tmp_path / "ship" / "weights.pt").is_file()
+    shipped = torch.load(tmp_path / "ship" / "weights.pt", weights_only=True)
+    assert shipped["stored_dtype"] == "bfloat16"
     result = json.loads((tmp_path / "ship" / "evaluation.json").read_text())
     assert set(result) >= {"accuracy", "edge_accuracy", "empty_precision", "empty_recall",
-                           "params", "flops", "images_per_s"}
+                           "params", "flops", "images_per_s", "held_out"}
+    seconds = [sum(h["seconds"] for h in json.loads((tmp_path / r / "history.json")
+                                                        .read_text())) for r in ("first", "run")]
+    assert run_minutes(tmp_path / "run") == pytest.approx(sum(seconds) / 60.0)
+    assert f"with the runs it began from: {sum(seconds) / 60.0:.1f} min" in text
+    (tmp_path / "first" / "history.json").unlink()  # the chain leaves the files at hand
+    assert run_minutes(tmp_path / "run") is None
+    with pytest.raises(ValueError, match="overwrite the shipped weights"):
+        write_model_card(tmp_path / "run", [dataset], SHIPPED_FOLDER, speed_repeats=0)
 
 
 def test_train_and_evaluate_commands(dataset, tmp_path, capsys):
     from transplanter.cli import main as cli_main
 
     run = tmp_path / "run"
-    argv = ["train", "--data", str(dataset), "--out", str(run), "--preset", "paper",
-            "--input-size", "48", "--batch-size", "4", "--epochs", "1", "--no-progress"]
+    argv = ["train", "--data", str(dataset), "--out", str(run), "--batch-size", "4",
+            "--epochs", "1", "--no-progress"]
     assert cli_main(argv) == 0
     assert cli_main(argv) == 2  # refuses to overwrite the run
     assert "--resume" in capsys.readouterr().err
@@ -899,6 +885,22 @@ def test_empty_repeat_draws_the_empty_cells_more_often(tmp_path, tiny_variant):
             _tiny_cfg(empty_repeat=bad)
 
 
+def test_edge_accuracy_counts_the_stems_near_a_wall():
+    """The edge line scores the seedlings whose stem base stands within EDGE_MM of a wall (in
+    mm, whatever the crop's resolution), the others not at all."""
+    from transplanter.perception.detector import Candidate, Detection
+
+    truth = np.array([30.0, 30.0, 0.5, 20.0])
+    labels = [{"grasp": truth, "wall_distance_mm": np.float32(d)}
+              for d in (0.5 * EDGE_MM, 0.9 * EDGE_MM, EDGE_MM, 3 * EDGE_MM)]
+    hit = Candidate(30.0, 30.0, 0.5, 20.0, 0.9)
+    miss = Candidate(80.0, 80.0, 0.5, 20.0, 0.9)
+    dets = [Detection((c,), 0.1, False) for c in (hit, miss, miss, miss)]
+    r = score_detections(dets, labels, [False] * 4)
+    assert r["counts"]["edge"] == 2 and r["edge_accuracy"] == 0.5
+    assert r["accuracy"]["0.25"] == 0.25
+
+
 def _with_centre_offsets(root, offsets_mm: dict[int, float]):
     """Put the stem base of each labelled sample i of a write_dataset folder offsets_mm[i] mm
     (along x) from its crop's centre on the tray (0 mm for the others)."""
@@ -914,57 +916,6 @@ def _with_centre_offsets(root, offsets_mm: dict[int, float]):
                                                                          0.0), 0.0]
         np.savez(s.label, **arrays)
     return root
-
-
-def test_offset_repeat_draws_the_off_centre_stems_more_often(tmp_path, tiny_variant):
-    """--offset-repeat K: each crop whose stem base stands OFF_CENTRE_MM or more from its
-    cell's centre comes K times an epoch (each copy augmented its own way); the recipe says
-    so; whole and >= 1; labels without the stem base are a one-line refusal."""
-    root = _with_centre_offsets(write_dataset(tmp_path / "ds"),
-                                {1: 4.0, 2: 0.5 * OFF_CENTRE_MM, 5: OFF_CENTRE_MM})
-    ds = GraspDataset(root, "train", 48, encoding.AugmentConfig(), seed=0)
-    n = len(ds)  # write_dataset: training crops 3 and 7 are empty
-    offsets = ds.centre_offsets_mm()
-    assert offsets[[0, 1, 2, 5]] == pytest.approx([0.0, 4.0, 0.5 * OFF_CENTRE_MM,
-                                                   OFF_CENTRE_MM], abs=1e-6)
-    assert np.isnan(offsets[[3, 7]]).all()
-    assert np.array_equal(ds.epoch_pool(offset_repeat=1), np.arange(n))
-    pool = ds.epoch_pool(offset_repeat=3)
-    assert np.bincount(pool % n, minlength=n).tolist() == [1, 3, 1, 1, 1, 3, 1, 1]
-    a, b = ds[1], ds[int(pool[pool % n == 1].max())]
-    assert a["index"] == b["index"] == 1 and not torch.equal(a["image"], b["image"])
-    entry = train(root, tmp_path / "run", _tiny_cfg(epochs=1, offset_repeat=3), progress=False)
-    assert entry["images"] == 12  # 8 crops and the two off-centre ones twice more
-    ckpt = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=True)
-    from transplanter.perception.model_card import _recipe
-
-    assert "each crop whose stem base stands 3 mm or more from its cell's centre 3 times" in (
-        _recipe(ckpt["train_config"], [root]))
-    for bad in (0, 2.5):
-        with pytest.raises(ValueError, match="offset_repeat must be"):
-            _tiny_cfg(offset_repeat=bad)
-    for s in read_manifest(root, "train"):
-        with np.load(s.label) as z:
-            arrays = {k: z[k] for k in z.files if k != "stem_xy_mm"}
-        np.savez(s.label, **arrays)
-    with pytest.raises(ValueError, match="stem base"):
-        GraspDataset(root, "train", 48).epoch_pool(offset_repeat=2)
-
-
-def test_edge_accuracy_counts_the_stems_near_a_wall():
-    """The edge line scores the seedlings whose stem base stands within EDGE_MM of a wall (in
-    mm, whatever the crop's resolution), the others not at all."""
-    from transplanter.perception.detector import Candidate, Detection
-
-    truth = np.array([30.0, 30.0, 0.5, 20.0])
-    labels = [{"grasp": truth, "wall_distance_mm": np.float32(d)}
-              for d in (0.5 * EDGE_MM, 0.9 * EDGE_MM, EDGE_MM, 3 * EDGE_MM)]
-    hit = Candidate(30.0, 30.0, 0.5, 20.0, 0.9)
-    miss = Candidate(80.0, 80.0, 0.5, 20.0, 0.9)
-    dets = [Detection((c,), 0.1, False) for c in (hit, miss, miss, miss)]
-    r = score_detections(dets, labels, [False] * 4)
-    assert r["counts"]["edge"] == 2 and r["edge_accuracy"] == 0.5
-    assert r["accuracy"]["0.25"] == 0.25
 
 
 def test_off_centre_accuracy_counts_the_other_stems_far_from_the_centre(tmp_path):
@@ -1048,6 +999,57 @@ def test_training_on_several_folders_and_evaluating_a_held_out_set(tmp_path, tin
     assert "no val split: scoring all" in out and "split all" in out
 
 
+def test_several_folders_are_scored_cell_by_cell_and_each_on_its_own(tmp_path, monkeypatch,
+                                                                      capsys):
+    """evaluate_folders: the figures of all the folders' cells at once (3 of 4 seedlings, not
+    the mean of the folders' 67 and 100 %; the empty calls counted together), each folder's
+    own in "held_out"; a folder whose truth cannot be checked leaves the pooled truth figures
+    unknown and says why. The command prints a row a folder and one of all of them."""
+    from transplanter.cli import main as cli_main
+    from transplanter.perception import evaluate as ev
+    from transplanter.perception.detector import Candidate, Detection
+
+    truth = (30.0, 30.0, 0.5, 20.0)
+    seedling = {"grasp": np.array(truth), "wall_distance_mm": np.nan}
+    empty = {"grasp": np.full(4, np.nan), "wall_distance_mm": np.nan}
+    hit = Detection((Candidate(*truth, 0.9),), 0.1, False)
+    miss = Detection((Candidate(90.0, 90.0, 0.5, 20.0, 0.9),), 0.1, False)
+    called = Detection((), 0.9, True)
+    a, b = (write_dataset(tmp_path / n, n_train=4, n_val=0) for n in ("a", "b"))
+    cells = {a: ([hit, hit, miss, called], [seedling] * 3 + [empty], [False] * 3 + [True]),
+             b: ([hit, called, miss], [seedling, empty, empty], [False, True, True])}
+    monkeypatch.setattr(ev, "detect_split", lambda det, d, *rest: cells[Path(d)])
+
+    def truth_check(d, samples, labels, grasps):
+        if Path(d) == b:
+            raise ValueError("no world config")
+        return [g is not None for g in grasps]
+
+    r = ev.evaluate_folders(None, [a, b], "all", progress=False, truth=truth_check)
+    assert r["counts"]["seedlings"] == 4 and r["accuracy"]["0.25"] == 0.75
+    assert (r["empty_precision"], r["empty_recall"]) == (1.0, pytest.approx(2 / 3))
+    assert r["truth_clear"] is None and "no world config" in r["truth_note"]
+    held = r["held_out"]
+    assert [h["accuracy"]["0.25"] for h in held.values()] == pytest.approx([2 / 3, 1.0])
+    assert held[next(iter(held))]["truth_clear"] == 1.0
+    assert all(h["split"] == "all" and h["tray_type"] is None for h in held.values())
+    one = ev.evaluate_folders(None, [a], "all", progress=False)
+    assert one["accuracy"] == next(iter(held.values()))["accuracy"]
+    table = ev.folder_table(r)
+    assert table.count("\n") == 4 and "| all |  | 4 | 75.00% |" in table
+
+    class Shipped:  # what evaluate() reads of a detector beside the cells
+        view, empty_threshold, width_calibration, precision, input_size = ("camera", 0.5, None,
+                                                                            "fp32", 48)
+        model = LRGN(LRGNConfig(**TINY))
+
+    monkeypatch.setattr(ev, "GraspDetector", lambda *args, **kw: Shipped())
+    assert cli_main(["evaluate", "--data", str(a), str(b), "--weights", "w.pt",
+                     "--speed-repeats", "0", "--no-truth"]) == 0
+    out = capsys.readouterr().out
+    assert "| all |" in out and "all 2 folders, split all: cells 7 (seedlings 4" in out
+
+
 def test_learning_rate_schedules():
     from transplanter.perception.train import lr_at
 
@@ -1078,97 +1080,3 @@ def test_cosine_batch_anneals_inside_the_epoch(dataset, tmp_path, tiny_variant):
     assert history[0]["lr"] == pytest.approx(1e-4)
     ckpt = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=True)
     assert ckpt["optimizer"]["param_groups"][0]["lr"] == pytest.approx(1e-4)
-
-
-# --- the height channel (train --heights; not in the paper) -----------------------------------
-
-def test_the_height_branch_starts_at_zero_so_rgb_weights_predict_as_they_did():
-    """LRGNConfig.in_channels 4: RGB weights loaded into the network with the height branch give
-    the RGB network's maps exactly, whatever the heights; once the branch's last convolution
-    is no longer zero, the heights change them."""
-    torch.manual_seed(0)
-    rgb_net = LRGN(LRGNConfig(**TINY)).eval()
-    h_net = LRGN(LRGNConfig(**TINY, in_channels=4)).eval()
-    result = h_net.load_state_dict(rgb_net.state_dict(), strict=False)
-    assert result.missing_keys and all(k.startswith("height_stem.") for k in result.missing_keys)
-    images = torch.randint(0, 256, (2, 48, 48, 4), dtype=torch.uint8)
-    with torch.no_grad():
-        a = rgb_net(normalise(images[..., :3]))
-        b = h_net(normalise(images))
-        for k in a:
-            assert torch.equal(a[k], b[k]), k
-        torch.nn.init.normal_(h_net.height_stem.body[-1].weight)
-        c = h_net(normalise(images))
-    assert not torch.allclose(a["region"], c["region"])
-    with pytest.raises(ValueError, match="in_channels must be 3"):
-        LRGNConfig(in_channels=2)
-
-
-def test_normalise_scales_the_height_levels_apart_from_the_colours():
-    images = torch.zeros(1, 2, 2, 4, dtype=torch.uint8)
-    images[..., 3] = 255  # 63.75 mm
-    x = normalise(images)
-    assert x.shape == (1, 4, 2, 2)
-    assert torch.allclose(x[0, 3], torch.full((2, 2), (1.0 - 0.25) / 0.25))
-    assert torch.allclose(x[0, 0], torch.full((2, 2), -0.485 / 0.229))
-
-
-def test_colour_jitter_leaves_the_height_channel_as_it_is():
-    rng = np.random.default_rng(3)
-    image = rng.integers(0, 256, (16, 16, 4), dtype=np.uint8)
-    out = encoding.jitter_colour(image, np.random.default_rng(1), encoding.AugmentConfig())
-    assert np.array_equal(out[..., 3], image[..., 3])
-    assert not np.array_equal(out[..., :3], image[..., :3])
-    ref = encoding.jitter_colour(image[..., :3], np.random.default_rng(1),
-                                 encoding.AugmentConfig())
-    assert np.array_equal(out[..., :3], ref)
-
-
-def test_training_with_heights_trains_the_branch_behind_a_frozen_backbone(tmp_path,
-                                                                         tiny_variant):
-    """train --heights --init RGB --freeze s8: the RGB weights come in (the frozen blocks end
-    as they were), the branch starts at zero and learns; the detector takes 4-channel crops,
-    evaluate reads the folder's heights, and a folder without them is a one-line error."""
-    from transplanter.perception.data import load_crop
-
-    plain = write_dataset(tmp_path / "plain")
-    data = write_dataset(tmp_path / "h", with_heights=True)
-    train(plain, tmp_path / "rgb", _tiny_cfg(epochs=1), progress=False)
-    init = tmp_path / "rgb" / "weights.pt"
-    train(data, tmp_path / "ht", _tiny_cfg(epochs=1, init=str(init), freeze="s8", heights=True),
-          progress=False)
-    a = torch.load(init, weights_only=True)["model"]
-    b = torch.load(tmp_path / "ht" / "weights.pt", weights_only=True)["model"]
-    assert torch.equal(a["backbone.features.0.0.weight"], b["backbone.features.0.0.weight"])
-    assert b["height_stem.body.6.weight"].abs().sum() > 0
-    det = GraspDetector(tmp_path / "ht" / "weights.pt", precision="fp32")
-    assert det.channels == 4
-    sample = read_manifest(data, "val")[0]
-    crop = load_crop(sample, heights=True)
-    assert crop.shape == (64, 64, 4) and crop[..., 3].max() == 160
-    assert len(det.detect(crop[None])) == 1
-    with pytest.raises(ValueError, match=r"\(B, H, H, 4\) RGB \+ height levels"):
-        det.detect(crop[None, ..., :3])
-    assert evaluate_split(det, data, "val", progress=False)["counts"]["cells"] == 4
-    with pytest.raises(ValueError, match="no heights/ folder.*--heights"):
-        evaluate_split(det, plain, "val", progress=False)
-    with pytest.raises(ValueError, match="no heights/ folder"):
-        train(plain, tmp_path / "bad", _tiny_cfg(epochs=1, heights=True), progress=False)
-    with pytest.raises(ValueError, match="GR-ConvNet"):
-        _tiny_cfg(variant="grconvnet", heights=True)
-
-
-def test_the_height_branch_learns_at_its_own_rate():
-    """TrainConfig.height_lr_factor: Adam's second parameter group holds exactly the height
-    branch, at that multiple of the run's learning rate; an RGB network has one group."""
-    from transplanter.perception.train import adam
-
-    cfg = _tiny_cfg(heights=True, height_lr_factor=20.0)
-    net = LRGN(LRGNConfig(**TINY, in_channels=4))
-    groups = adam(net, cfg, torch.device("cpu")).param_groups
-    assert [g["lr_factor"] for g in groups] == [1.0, 20.0]
-    assert {id(p) for p in groups[1]["params"]} == {id(p) for p in net.height_stem.parameters()}
-    assert sum(len(g["params"]) for g in groups) == len(list(net.parameters()))
-    assert len(adam(LRGN(LRGNConfig(**TINY)), cfg, torch.device("cpu")).param_groups) == 1
-    with pytest.raises(ValueError, match="height_lr_factor must be > 0"):
-        _tiny_cfg(height_lr_factor=0.0)

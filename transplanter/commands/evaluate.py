@@ -6,27 +6,23 @@ from __future__ import annotations
 def register(subparsers) -> None:
     p = subparsers.add_parser(
         "evaluate",
-        help="evaluate LRGN weights on a dataset split (paper Table 4 metrics)",
+        help="evaluate LRGN weights on dataset folders (paper Table 4 metrics)",
         description="Accuracy at Jaccard 0.25/0.30/0.35/0.40, edge-cell accuracy, empty-cell "
         "precision/recall, parameters, FLOPs and images/s (batch 1 and 16, fp32 and bf16). "
         "Accuracy under two protocols: against the label's one reference grasp, and against "
         "any grasp of the label's region (the paper's pixel-level reading); and whether each best "
-        "grasp is collision-free on the ground truth (the tray grown again).",
+        "grasp is collision-free on the ground truth (the tray grown again). Several folders "
+        "(e.g. the held-out trays of each standard): a row each and one of all their cells.",
     )
-    p.add_argument("--data", required=True, help="dataset folder written by `transplanter dataset`")
+    p.add_argument("--data", required=True, nargs="+",
+                   help="dataset folder(s) written by `transplanter dataset`")
     p.add_argument("--weights", required=True, help="weights.pt of `transplanter train`")
     p.add_argument("--split", choices=("train", "val", "all"), default=None,
-                   help="which manifest split to score (default: val when the folder has one, "
+                   help="which manifest split to score (default: val when a folder has one, "
                    "else all: a held-out set is scored whole)")
     p.add_argument("--precision", choices=("auto", "fp32", "bf16"), default="auto",
                    help="inference precision for the accuracy figures (default auto: bf16 "
                    "where the CPU has AMX or AVX512-BF16)")
-    p.add_argument("--flips", action="store_true",
-                   help="average LRGN's maps over each crop's horizontal, vertical and double "
-                   "flips (test-time augmentation: 4 passes a crop, which the images/s count)")
-    p.add_argument("--one-pass", action="store_true",
-                   help="weights trained with a fine pass (`train --zoom`): decode the first "
-                   "pass alone")
     p.add_argument("--raw-width", action="store_true",
                    help="ignore the weights' width calibration (the network's own openings)")
     p.add_argument("--no-truth", action="store_true",
@@ -46,13 +42,15 @@ def run(args) -> int:
     from transplanter.perception.evaluate import evaluate, format_report
 
     result = evaluate(args.weights, args.data, args.split, args.speed_repeats,
-                      progress=not args.json, precision=args.precision, flips=args.flips,
-                      width_calibration=not args.raw_width, zoom=not args.one_pass,
+                      progress=not args.json, precision=args.precision,
+                      width_calibration=not args.raw_width,
                       truth=None if args.no_truth else best_grasps_clear)
     if args.json:
         print(json.dumps(result, allow_nan=False, default=float))
     else:
-        if args.split is None and result["split"] == "all":
-            print(f"{args.data} has no val split: scoring all of its cells")
+        if args.split is None:
+            for d, r in result["held_out"].items():
+                if r["split"] == "all":
+                    print(f"{d} has no val split: scoring all of its cells")
         print(format_report(result))
     return 0

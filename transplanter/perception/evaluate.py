@@ -29,6 +29,8 @@
   side, read from its label's crop_frame; calibrate_width makes one from a validation split.
 * params, flops (FlopCounterMode, one 350 x 350 crop; a multiply-add is 2 FLOPs) and
   images_per_s (full detect() calls at batch 1 and 16, fp32 and bf16, median of repeats).
+* Several folders (e.g. the held-out trays of each tray standard): every figure above over
+  all their cells at once, and each folder's own in "held_out".
 """
 
 from __future__ import annotations
@@ -38,6 +40,7 @@ import statistics
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
@@ -48,10 +51,12 @@ from transplanter.perception.data import (
     EDGE_MM,
     OFF_CENTRE_MM,
     centre_offset_mm,
+    dataset_tray_type,
     dataset_view,
     is_edge,
-    load_crop,
+    load_image,
     load_label,
+    portable_path,
     read_manifest,
 )
 from transplanter.perception.detector import (
@@ -178,7 +183,7 @@ def detect_split(detector: GraspDetector, data_dir, split: str = "val",
                leave=False)
     for i in range(0, len(samples), batch_size):
         chunk = samples[i:i + batch_size]
-        crops = np.stack([load_crop(s, detector.heights) for s in chunk])
+        crops = np.stack([load_image(s.image) for s in chunk])
         part = [load_label(s.label) for s in chunk]
         detections += detector.detect(crops, label_sides_mm(part))
         labels += part
@@ -264,23 +269,56 @@ TruthCheck = Callable[..., list]
 package imports no simulator, so the caller hands it in). ValueError: it cannot be checked."""
 
 
+def truth_check(truth: TruthCheck | None, data_dir, split: str, labels: list[dict],
+                detections) -> tuple[list | None, str | None]:
+    """(each cell's truth_clear entry, None) from `truth` (see TruthCheck), or (None, why it
+    could not be checked); (None, None) without a truth check."""
+    if truth is None:
+        return None, None
+    try:
+        return truth(data_dir, read_manifest(data_dir, split), labels,
+                     best_grasps(detections)), None
+    except ValueError as e:
+        return None, str(e)
+
+
 def evaluate_split(detector: GraspDetector, data_dir, split: str = "val",
                    batch_size: int = 16, progress: bool = True,
                    truth: TruthCheck | None = None) -> dict:
     """score_detections over every cell of a split of a dataset folder; with `truth`, also
     the ground-truth figures (truth_clear, truth_clear_region), or "truth_note" saying why
     they could not be had."""
-    detections, labels, empties = detect_split(detector, data_dir, split, batch_size, progress)
-    clear, note = None, None
-    if truth is not None:
-        try:
-            clear = truth(data_dir, read_manifest(data_dir, split), labels,
-                          best_grasps(detections))
-        except ValueError as e:
-            note = str(e)
-    result = score_detections(detections, labels, empties, clear=clear)
-    if note is not None:
-        result["truth_note"] = note
+    return evaluate_folders(detector, [data_dir], split, batch_size, progress, truth)
+
+
+def evaluate_folders(detector: GraspDetector, data_dirs, split: str | None = "val",
+                     batch_size: int = 16, progress: bool = True,
+                     truth: TruthCheck | None = None) -> dict:
+    """evaluate_split over the cells of several folders at once (split None: each folder's
+    val split where it has one, else all of its cells), and in "held_out" each folder's own
+    (by its portable path: its "split", "tray_type" and score_detections' figures). The truth
+    figures of all the folders are None when one of them could not be checked."""
+    parts, held = [], {}
+    for d in data_dirs:
+        s = split or ("val" if read_manifest(d, "val") else "all")
+        detections, labels, empties = detect_split(detector, d, s, batch_size, progress)
+        clear, note = truth_check(truth, d, s, labels, detections)
+        r = score_detections(detections, labels, empties, clear=clear)
+        if note is not None:
+            r["truth_note"] = note
+        held[portable_path(d)] = {"split": s, "tray_type": dataset_tray_type(d), **r}
+        parts.append((detections, labels, empties, clear, note))
+    if len(parts) == 1:
+        result = {k: v for k, v in next(iter(held.values())).items() if k != "tray_type"}
+    else:
+        checked = all(p[3] is not None for p in parts)
+        result = score_detections(*(sum((list(p[i]) for p in parts), []) for i in range(3)),
+                                  clear=sum((p[3] for p in parts), []) if checked else None)
+        notes = [f"{d}: {p[4]}" for d, p in zip(held, parts, strict=True) if p[4]]
+        if notes:
+            result["truth_note"] = "; ".join(notes)
+        result["split"] = "/".join(sorted({h["split"] for h in held.values()}))
+    result["held_out"] = held
     return result
 
 
@@ -322,8 +360,7 @@ def calibrated_validation(detections: list[Detection], labels: list[dict],
 def images_per_second(detector: GraspDetector, batch: int, repeats: int = 3,
                       crop_size: int = 350) -> float:
     """Median throughput of detector.detect on random uint8 crops (one warm-up call)."""
-    crops = np.random.default_rng(0).integers(0, 256, (batch, crop_size, crop_size,
-                                                       detector.channels),
+    crops = np.random.default_rng(0).integers(0, 256, (batch, crop_size, crop_size, 3),
                                               dtype=np.uint8)
     detector.detect(crops)
     times = []
@@ -334,29 +371,21 @@ def images_per_second(detector: GraspDetector, batch: int, repeats: int = 3,
     return batch / statistics.median(times)
 
 
-def evaluate(weights, data_dir, split: str | None = None, speed_repeats: int = 3,
-             progress: bool = True, precision: str = "auto", flips: bool = False,
-             width_calibration: bool = True, truth: TruthCheck | None = None,
-             zoom: bool = True) -> dict:
-    """Every figure of `transplanter evaluate` as one JSON-ready dict. split None scores the
-    validation split when the folder has one, else every cell (a held-out set); the split
-    scored is in result["split"]; width_calibration False: the raw openings; truth: the
-    ground-truth check of the best grasps (evaluate_split); zoom False: weights with a fine
-    pass decoded in one (GraspDetector)."""
-    if split is None:
-        split = "val" if read_manifest(data_dir, "val") else "all"
-    detector = GraspDetector(weights, precision=precision, flips=flips,
-                             width_calibration=width_calibration, zoom=zoom)
-    result = evaluate_split(detector, data_dir, split, progress=progress, truth=truth)
-    result["split"] = split
-    result["flips"] = flips
-    result["decoding"] = detector.decoding
+def evaluate(weights, data_dirs, split: str | None = None, speed_repeats: int = 3,
+             progress: bool = True, precision: str = "auto", width_calibration: bool = True,
+             truth: TruthCheck | None = None) -> dict:
+    """Every figure of `transplanter evaluate` as one JSON-ready dict: evaluate_folders of one
+    dataset folder or several (split None: each folder's validation split where it has one,
+    else all of its cells, a held-out set), with the decoding constants, size and speed;
+    width_calibration False: the raw openings; truth: the ground-truth check of the best
+    grasps (evaluate_split)."""
+    dirs = [data_dirs] if isinstance(data_dirs, (str, Path)) else list(data_dirs)
+    detector = GraspDetector(weights, precision=precision, width_calibration=width_calibration)
+    result = evaluate_folders(detector, dirs, split, progress=progress, truth=truth)
     result["empty_threshold"] = detector.empty_threshold
     result["width_calibration"] = (detector.width_calibration.to_dict()
                                    if detector.width_calibration is not None else None)
     result["view"] = detector.view
-    result["window"] = detector.window
-    result["zoom"] = detector.zoom
     result["precision"] = detector.precision
     result["cpu"] = describe_cpu()
     result["params"] = count_parameters(detector.model)
@@ -374,6 +403,34 @@ def evaluate(weights, data_dir, split: str | None = None, speed_repeats: int = 3
     return result
 
 
+def _pct(x, digits: int = 2) -> str:
+    return "n/a" if x is None else f"{100 * x:.{digits}f}%"
+
+
+FOLDER_HEADER = ("folder", "tray", "seedlings", "reference 0.25", "region 0.25",
+                 "reference 0.40", "region 0.40", "empty precision", "empty recall",
+                 "collision-free", "region 0.25 + collision-free")
+"""The columns of folder_table."""
+
+
+def folder_table(r: dict) -> str:
+    """A Markdown table of an evaluate() result's folders (its "held_out"), one row each, and
+    with two or more a row "all" of their cells together."""
+    def row(name, tray, x):
+        a, g = x["accuracy"], x["accuracy_region"]
+        return (name, tray, x["counts"]["seedlings"], _pct(a["0.25"]), _pct(g["0.25"]),
+                _pct(a["0.40"]), _pct(g["0.40"]), _pct(x["empty_precision"]),
+                _pct(x["empty_recall"]), _pct(x.get("truth_clear")),
+                _pct(x.get("truth_clear_region")))
+
+    held = r.get("held_out", {})
+    rows = [row(f"`{d}`", x.get("tray_type") or "?", x) for d, x in held.items()]
+    if len(held) > 1:
+        rows.append(row("all", "", r))
+    lines = ["| " + " | ".join(FOLDER_HEADER) + " |", "|" + "---|" * len(FOLDER_HEADER)]
+    return "\n".join(lines + ["| " + " | ".join(str(c) for c in x) + " |" for x in rows])
+
+
 def truth_lines(r: dict) -> list[str]:
     """format_report's lines on the ground-truth check (none when it was not asked for)."""
     if r.get("truth_note"):
@@ -386,22 +443,16 @@ def truth_lines(r: dict) -> list[str]:
 
 
 def format_report(r: dict) -> str:
-    """A plain-text table of an evaluate() result."""
-    def pct(x):
-        return "n/a" if x is None else f"{100 * x:.2f}%"
-
+    """A plain-text report of an evaluate() result: with several folders their table first,
+    then the figures of all their cells together."""
+    pct = _pct
     c = r["counts"]
-    lines = [
-        f"split {r.get('split', '?')}: cells {c['cells']} (seedlings {c['seedlings']}, empty "
-        f"{c['empty']}, edge {c['edge']}); {r.get('view', 'camera')}-view crops"
-        + (f", the network seeing the centred {r['window']:g} of each crop's side"
-           if r.get("window", 1.0) < 1.0 else "")
-        + (f", then a second pass over the {r['zoom']:g} of each crop's side centred at the "
-           f"first grasp" if r.get("zoom") else "")
-        + ("; maps averaged over 4 flips of each crop, " + (
-            "decoded with the constants calibrated on them" if r.get("decoding") == "flips"
-            else "decoded with the single-pass constants (`transplanter calibrate --flips` "
-            "calibrates the averaged maps)") if r.get("flips") else ""),
+    held = r.get("held_out", {})
+    lines = [folder_table(r), ""] if len(held) > 1 else []
+    lines += [
+        (f"all {len(held)} folders, " if len(held) > 1 else "")
+        + f"split {r.get('split', '?')}: cells {c['cells']} (seedlings {c['seedlings']}, empty "
+        f"{c['empty']}, edge {c['edge']}); {r.get('view', 'camera')}-view crops",
         "Jaccard threshold  reference  region",
     ]
     lines += [f"  {t:>8}          {pct(a):>9}  {pct(r['accuracy_region'][t]):>6}"

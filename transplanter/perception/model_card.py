@@ -1,12 +1,16 @@
-"""Ship a trained run: copy its weights into models/lrgn/ and write the model card from facts.
+"""A trained run's weights, compacted, with their facts sheet: what `make weights` ends with.
 
     .venv/bin/python -m transplanter.perception.model_card --run RUN --test DIR [DIR ...]
-        [--out models/lrgn] [--prior-minutes M]
+        --out OUT
 
-The card is assembled only from files: the training dataset's dataset.json (tray type, seed,
-trays), RUN/train_config.json (the recipe), RUN/history.json (epochs, time, validation) and a
-fresh `evaluate` of the weights on the held-out test dataset DIR (all its cells, every tray grown
-from a seed the training set does not use).
+OUT receives weights.pt (RUN/weights.pt with its parameters in bfloat16: compact_weights),
+evaluation.json (`transplanter evaluate`'s figures on the held-out folders DIR, every cell of
+each, their trays grown from seeds the training set does not use) and FACTS.md, assembled only
+from files: the training folders' dataset.json (tray type, seed, trays), RUN/train_config.json
+(the recipe), RUN/history.json (epochs, time, validation) and that evaluation. The training
+time counts the runs a warm start began from where their folders are at hand (the folder of
+the --init weights with its history.json). models/lrgn/MODEL_CARD.md, the shipped weights'
+card, is written by hand from such a sheet.
 """
 
 from __future__ import annotations
@@ -18,11 +22,13 @@ from pathlib import Path
 import torch
 
 from planning.atomic import atomic_path, write_text_atomic
-from transplanter.perception.data import OFF_CENTRE_MM, source_folders
-from transplanter.perception.detector import GraspDetector, WidthCalibration, load_checkpoint
-from transplanter.perception.evaluate import evaluate, evaluate_split, format_report
+from transplanter.perception.data import portable_path, source_folders
+from transplanter.perception.detector import WidthCalibration, load_checkpoint
+from transplanter.perception.evaluate import evaluate, folder_table, format_report
 from transplanter.perception.precision import describe_cpu
-from transplanter.perception.train import portable_path
+
+SHIPPED_FOLDER = Path(__file__).resolve().parents[2] / "models" / "lrgn"
+"""The shipped weights and their hand-written card, which this never writes into."""
 
 
 def _dataset_facts(data_dir: Path) -> dict:
@@ -60,12 +66,8 @@ def _recipe(cfg: dict, data_dirs: list[Path]) -> str:
     else:
         schedule = f"lr {cfg['lr']} x{cfg['lr_gamma']} every {cfg['lr_step_epochs']} epochs"
     extras = f", warm start from `{cfg['init']}`" if cfg.get("init") else ""
-    if cfg.get("window", 1.0) < 1.0:
-        extras += f", the centred {cfg['window']:g} of each crop's side (window)"
-    if cfg.get("zoom", 0.0):
-        extras += (f", coarse to fine (zoom {cfg['zoom']:g}: {cfg.get('zoom_share', 0.5):g} of "
-                   f"the crops seen as the square of that fraction of their side centred at the "
-                   f"stem base, moved by {cfg.get('zoom_jitter_mm', 1.5):g} mm)")
+    if cfg.get("target", "region") != "region":
+        extras += f", region head trained toward the {cfg['target']} map"
     if cfg.get("freeze"):
         extras += f", backbone fixed up to {cfg['freeze']}"
     if cfg.get("shifted_repeat", 1) > 1:
@@ -73,9 +75,6 @@ def _recipe(cfg: dict, data_dirs: list[Path]) -> str:
                    "an epoch")
     if cfg.get("empty_repeat", 1) > 1:
         extras += f", each crop of an empty cell {cfg['empty_repeat']} times an epoch"
-    if cfg.get("offset_repeat", 1) > 1:
-        extras += (f", each crop whose stem base stands {OFF_CENTRE_MM:g} mm or more from its "
-                   f"cell's centre {cfg['offset_repeat']} times an epoch")
     if cfg.get("folder_repeat"):
         names = [f"`{d}`" for d in source_folders(data_dirs)]
         if len(names) != len(cfg["folder_repeat"]):  # the recorded folders are not here
@@ -87,33 +86,41 @@ def _recipe(cfg: dict, data_dirs: list[Path]) -> str:
             f"{cfg['precision']}, loss weights {cfg['loss']}, seed {cfg['seed']}{extras}")
 
 
-def _heldout_row(facts: dict, r: dict) -> str:
-    a, g = r["accuracy"], r["accuracy_region"]
+def run_minutes(run: Path, seen: frozenset = frozenset()) -> float | None:
+    """Training minutes of RUN (its history.json) and of the runs its warm start began from
+    (train_config.json's init, when that weights file lies in a run folder with a history);
+    None when the chain leaves the files at hand."""
+    try:
+        history = json.loads((run / "history.json").read_text())
+        cfg = json.loads((run / "train_config.json").read_text())
+    except (OSError, ValueError):
+        return None
+    minutes = sum(h["seconds"] for h in history) / 60.0
+    if not cfg.get("init"):
+        return minutes
+    start = Path(cfg["init"]).parent
+    if start.resolve() in seen or start.resolve() == run.resolve():
+        return None
+    before = run_minutes(start, seen | {run.resolve()})
+    return None if before is None else minutes + before
 
-    def pct(x):
-        return "n/a" if x is None else f"{100 * x:.2f}%"
 
-    return (f"| `{facts['dir']}` | {facts['tray_type']} | {r['counts']['seedlings']} | "
-            f"{pct(a['0.25'])} | {pct(g['0.25'])} | {pct(a['0.40'])} | {pct(g['0.40'])} | "
-            f"{pct(r['empty_precision'])} | {pct(r['empty_recall'])} |")
-
-
-def write_model_card(run: Path, test_dirs: list[Path], out: Path, speed_repeats: int = 3,
-                     prior_minutes: float | None = None) -> Path:
-    """Copy RUN/weights.pt to OUT/weights.pt, evaluate it on every held-out folder (the first
-    in full, with speed), write OUT/MODEL_CARD.md and OUT/evaluation.json (the first folder's
-    figures, and "held_out": every folder's); returns the card's path. prior_minutes: the
-    training time of the weights a warm-started run began from (0 for a run from scratch)."""
+def write_model_card(run: Path, test_dirs: list[Path], out: Path,
+                     speed_repeats: int = 3) -> Path:
+    """Write OUT/weights.pt, OUT/evaluation.json and OUT/FACTS.md as the module docstring
+    says; returns the sheet's path. OUT the shipped folder (models/lrgn), or a held-out folder
+    grown from a training folder's seed and tray standard, is a one-line ValueError."""
+    if Path(out).resolve() == SHIPPED_FOLDER:
+        raise ValueError(f"--out {out} would overwrite the shipped weights: choose another "
+                         "folder (e.g. runs/weights)")
     test_dirs = [Path(d) for d in ([test_dirs] if isinstance(test_dirs, (str, Path))
                                    else test_dirs)]
-    test_dir = test_dirs[0]
     weights = run / "weights.pt"
     ckpt = load_checkpoint(weights)
     cfg = json.loads((run / "train_config.json").read_text())
     history = json.loads((run / "history.json").read_text())
     train_facts = [_dataset_facts(d) for d in _data_dirs(ckpt) if d.is_dir()]
     all_test = [_dataset_facts(d) for d in test_dirs]
-    test_facts = all_test[0]
     for f in train_facts:
         for t in all_test:
             if f["seed"] is not None and (f["seed"], f["tray_type"]) == (t["seed"],
@@ -122,20 +129,10 @@ def write_model_card(run: Path, test_dirs: list[Path], out: Path, speed_repeats:
     out.mkdir(parents=True, exist_ok=True)
     with atomic_path(out / "weights.pt") as tmp:
         torch.save(compact_weights(ckpt), tmp)
-    result = evaluate(out / "weights.pt", test_dir, "all", speed_repeats, progress=True)
-    detector = GraspDetector(out / "weights.pt")
-    held = {test_facts["dir"]: result, **{
-        f["dir"]: evaluate_split(detector, d, "all", progress=True)
-        for f, d in zip(all_test[1:], test_dirs[1:], strict=True)}}
-    result["held_out"] = {k: {key: v[key] for key in ("accuracy", "accuracy_region", "counts",
-                                                       "empty_precision", "empty_recall")}
-                          for k, v in held.items()}
+    result = evaluate(out / "weights.pt", test_dirs, "all", speed_repeats, progress=True)
     write_text_atomic(out / "evaluation.json", json.dumps(result, indent=2) + "\n")
     minutes = sum(h["seconds"] for h in history) / 60.0
-    if prior_minutes is None and not cfg.get("init"):
-        prior_minutes = 0.0
-    total = ("unknown (the warm start's own time is in its card)" if prior_minutes is None
-             else f"{minutes + prior_minutes:.1f} min")
+    total = run_minutes(run)
     precisions = sorted({h.get("precision", cfg["precision"]) for h in history})
     val_rows = [
         f"| {h['epoch']} | {h['train_loss']:.4f} | {100 * h['val']['accuracy']['0.25']:.2f}% "
@@ -148,7 +145,7 @@ def write_model_card(run: Path, test_dirs: list[Path], out: Path, speed_repeats:
         "8:2)." for f in train_facts
     ] or ["- Training: (dataset folders not found)"]
     lines = [
-        "# LRGN weights (transplanter)",
+        "# LRGN weights: facts of a training run",
         "",
         "LRGN (Yuan et al., Agronomy 2025, 15(6), 1376) as built in "
         "`transplanter/perception/lrgn.py`, trained on simulated plug-tray cells.",
@@ -166,8 +163,10 @@ def write_model_card(run: Path, test_dirs: list[Path], out: Path, speed_repeats:
         f"{ckpt.get('epoch')}; empty threshold {ckpt.get('empty_threshold'):.3f} (calibrated "
         "on validation); openings " + _width_line(ckpt) + ".",
         f"Training time: {minutes:.1f} min over {len(history)} epochs of this run "
-        f"(ran in {', '.join(precisions)} on a CPU with {describe_cpu()}); in all, from "
-        f"scratch: {total}.",
+        f"(ran in {', '.join(precisions)} on a CPU with {describe_cpu()}); with the runs it "
+        "began from: "
+        + ("unknown (their run folders are not at hand)" if total is None
+           else f"{total:.1f} min") + ".",
         "",
         "| epoch | train loss | val accuracy@0.25 (reference) | (region) |",
         "|---|---|---|---|",
@@ -175,13 +174,10 @@ def write_model_card(run: Path, test_dirs: list[Path], out: Path, speed_repeats:
         "",
         "## Evaluation on the held-out test trays",
         "",
-        "| held-out folder | tray | seedlings | reference 0.25 | region 0.25 | reference 0.40 "
-        "| region 0.40 | empty precision | empty recall |",
-        "|---|---|---|---|---|---|---|---|---|",
-        *[_heldout_row(t, held[t["dir"]]) for t in all_test],
+        folder_table(result),
         "",
-        f"`transplanter evaluate --data {test_facts['dir']} --weights "
-        f"{portable_path(out / 'weights.pt')}` (the folder is scored whole):",
+        "`transplanter evaluate --weights " + portable_path(out / "weights.pt") + " --data "
+        + " ".join(t["dir"] for t in all_test) + "`:",
         "",
         "```",
         format_report(result),
@@ -194,9 +190,9 @@ def write_model_card(run: Path, test_dirs: list[Path], out: Path, speed_repeats:
         "headline: 98.83% at 0.25.",
         "",
     ]
-    card = out / "MODEL_CARD.md"
-    write_text_atomic(card, "\n".join(lines))
-    return card
+    sheet = out / "FACTS.md"
+    write_text_atomic(sheet, "\n".join(lines))
+    return sheet
 
 
 def _width_line(ckpt: dict) -> str:
@@ -213,13 +209,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--run", required=True, type=Path, help="run folder of `transplanter train`")
     ap.add_argument("--test", required=True, type=Path, nargs="+",
                     help="held-out dataset folders (the first is reported in full)")
-    ap.add_argument("--out", type=Path, default=Path("models/lrgn"))
+    ap.add_argument("--out", required=True, type=Path,
+                    help="folder for weights.pt, evaluation.json and FACTS.md")
     ap.add_argument("--speed-repeats", type=int, default=3)
-    ap.add_argument("--prior-minutes", type=float, default=None,
-                    help="training time (min) of the weights a warm-started run began from")
     args = ap.parse_args(argv)
-    print(write_model_card(args.run, args.test, args.out, args.speed_repeats,
-                           args.prior_minutes))
+    try:
+        print(write_model_card(args.run, args.test, args.out, args.speed_repeats))
+    except ValueError as e:
+        ap.exit(2, f"model_card: error: {e}\n")
     return 0
 
 
