@@ -4,11 +4,20 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint browser clean gpu-pack data data-top
+.PHONY: demo test lint browser clean gpu-pack data weights
 
-# The training set the GPU job packs (transplanter dataset folders; models/lrgn/MODEL_CARD.md).
-GPU_DATA ?= data/train-128-top data/train-72-top data/train-50-top data/train-32-top
+# The datasets of the shipped weights (models/lrgn/MODEL_CARD.md): top-view crops of training
+# trays (dataset seeds 3000 and 1000, the default 1.5 mm label regions) and of held-out trays
+# (seed 2000, 4 mm label regions: DATA_SCENARIO), never used for training.
+TRAIN_DATA := data/train-128-s3000-top data/train-128-top data/train-72-top data/train-50-top \
+  data/train-32-top data/train-200-top
+TEST_DATA := data/test-128-top-r40 data/test-72-top-r40 data/test-50-top-r40 \
+  data/test-32-top-r40 data/test-200-top-r40
 DATA_SCENARIO := models/lrgn/dataset.yaml
+# The training set the GPU job packs (tools/device_train.sh).
+GPU_DATA ?= $(TRAIN_DATA)
+# Where `make weights` trains and writes its weights (never models/lrgn/).
+WEIGHTS_DIR ?= runs/weights
 
 $(STAMP): pyproject.toml constraints.txt
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV) || python3 -m venv $(VENV)
@@ -33,33 +42,15 @@ browser:
 	  command -v apt-get >/dev/null 2>&1 || { echo "make: chromium is missing and apt-get is not available"; exit 1; }; \
 	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; }
 
-# The datasets of the shipped weights' recipe (models/lrgn/MODEL_CARD.md): training trays of
-# dataset seed 1000 and held-out trays of seed 2000, four tray standards, 4 mm label regions
-# (DATA_SCENARIO). Resumable.
+# Renders the folders of TRAIN_DATA and TEST_DATA (`transplanter dataset --view top`: the tray
+# camera's colour and depth re-projected straight down, planning/ortho.py). Resumable: a
+# complete tray is skipped.
 data: $(STAMP)
-	$(BIN)/transplanter dataset --out data/train-128-r40 --trays 15 --tray-type 128 --seed 1000 --scenario $(DATA_SCENARIO)
-	$(BIN)/transplanter dataset --out data/train-72-r40 --trays 6 --tray-type 72 --seed 1000 --scenario $(DATA_SCENARIO)
-	$(BIN)/transplanter dataset --out data/train-50-r40 --trays 8 --tray-type 50 --seed 1000 --scenario $(DATA_SCENARIO)
-	$(BIN)/transplanter dataset --out data/train-32-r40 --trays 10 --tray-type 32 --seed 1000 --scenario $(DATA_SCENARIO)
-	$(BIN)/transplanter dataset --out data/test-128-r40 --trays 3 --tray-type 128 --seed 2000 --scenario $(DATA_SCENARIO)
-	$(BIN)/transplanter dataset --out data/test-72-r40 --trays 2 --tray-type 72 --seed 2000 --scenario $(DATA_SCENARIO)
-	$(BIN)/transplanter dataset --out data/test-50-r40 --trays 2 --tray-type 50 --seed 2000 --scenario $(DATA_SCENARIO)
-	$(BIN)/transplanter dataset --out data/test-32-r40 --trays 3 --tray-type 32 --seed 2000 --scenario $(DATA_SCENARIO)
-
-# The same held-out trays as top-view crops (`transplanter dataset --view top`: the camera's
-# colour and depth re-projected straight down, planning/ortho.py) and two of 200 cells, the
-# training trays of the
-# top-view weights (models/lrgn/MODEL_CARD.md): 60 of dataset seed 3000 (the study's `s3000-top`
-# arm) and 60 of seed 4000; and the trays of `make data`'s training folders (dataset seed 1000,
-# four standards, the default 1.5 mm label regions) in top view, for the small standards and
-# the GPU job's pack. Resumable.
-data-top: $(STAMP)
 	$(BIN)/transplanter dataset --out data/train-128-s3000-top --trays 60 --tray-type 128 --seed 3000 --view top
-	$(BIN)/transplanter dataset --out data/train-128-s4000-top --trays 60 --tray-type 128 --seed 4000 --view top
+	$(BIN)/transplanter dataset --out data/train-128-top --trays 15 --tray-type 128 --seed 1000 --view top
 	$(BIN)/transplanter dataset --out data/train-72-top --trays 6 --tray-type 72 --seed 1000 --view top
 	$(BIN)/transplanter dataset --out data/train-50-top --trays 8 --tray-type 50 --seed 1000 --view top
 	$(BIN)/transplanter dataset --out data/train-32-top --trays 10 --tray-type 32 --seed 1000 --view top
-	$(BIN)/transplanter dataset --out data/train-128-top --trays 15 --tray-type 128 --seed 1000 --view top
 	$(BIN)/transplanter dataset --out data/train-200-top --trays 6 --tray-type 200 --seed 1000 --view top
 	$(BIN)/transplanter dataset --out data/test-128-top-r40 --trays 3 --tray-type 128 --seed 2000 --scenario $(DATA_SCENARIO) --view top
 	$(BIN)/transplanter dataset --out data/test-72-top-r40 --trays 2 --tray-type 72 --seed 2000 --scenario $(DATA_SCENARIO) --view top
@@ -67,12 +58,31 @@ data-top: $(STAMP)
 	$(BIN)/transplanter dataset --out data/test-32-top-r40 --trays 3 --tray-type 32 --seed 2000 --scenario $(DATA_SCENARIO) --view top
 	$(BIN)/transplanter dataset --out data/test-200-top-r40 --trays 2 --tray-type 200 --seed 2000 --scenario $(DATA_SCENARIO) --view top
 
+# LRGN rebuilt from the datasets, without ImageNet: the region target from scratch, then the
+# graded quality target with the backbone fixed up to stride 8, both with the shipped weights'
+# sampling (shifted and empty crops weighed up, the small standards repeated); then the
+# compact weights, their evaluation.json and FACTS.md in WEIGHTS_DIR, and the held-out figures
+# (`transplanter evaluate`, the grasps checked on the ground truth). Resumable: run it again
+# after an interruption and each stage continues from its checkpoint (`train --resume`).
+SAMPLING := --batch-size 32 --shifted-repeat 3 --empty-repeat 2 --folder-repeat 1 1 3 4 6 2
+train_stage = if [ -f $(1)/checkpoint.pt ]; then \
+	  $(BIN)/transplanter train --data $(TRAIN_DATA) --out $(1) --resume; else \
+	  $(BIN)/transplanter train --data $(TRAIN_DATA) --out $(1) $(2); fi
+
+weights: data
+	$(call train_stage,$(WEIGHTS_DIR)/region,--epochs 12 --lr 1e-3 --schedule cosine $(SAMPLING))
+	$(call train_stage,$(WEIGHTS_DIR)/quality,--init $(WEIGHTS_DIR)/region/weights.pt \
+	  --target quality --freeze s8 --epochs 2 --lr 3e-4 --schedule cosine-batch $(SAMPLING))
+	$(BIN)/python -m transplanter.perception.model_card --run $(WEIGHTS_DIR)/quality \
+	  --test $(TEST_DATA) --out $(WEIGHTS_DIR)
+	$(BIN)/transplanter evaluate --weights $(WEIGHTS_DIR)/weights.pt --data $(TEST_DATA)
+
 # The GPU training job's luggage: the packed training set (.pack/train, at most 60 MiB) and the
 # wheels the device lacks (.whl: shapely for the metric). tools/device_train.sh runs it there.
 gpu-pack: $(STAMP)
 	rm -rf .pack/train
 	$(BIN)/python -m transplanter.perception.pack --data $(GPU_DATA) --out .pack/train \
-	  --input-size 350
+	  --input-size 128
 	$(BIN)/python -m pip download -q --no-deps --only-binary=:all: --python-version 3.12 \
 	  --implementation cp --platform manylinux_2_28_x86_64 --platform manylinux_2_17_x86_64 \
 	  -d .whl shapely==2.2.0

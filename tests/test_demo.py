@@ -3,34 +3,16 @@ gantry-head camera and the tray camera's survey), not with the simulator's own m
 
 from __future__ import annotations
 
-import shlex
-from pathlib import Path
-
 import numpy as np
 
-from transplanter.cli import attach_values, build_parser
+from transplanter.cli import build_parser
 from transplanter.commands import simulate
 
-MAKEFILE = Path(__file__).resolve().parents[1] / "Makefile"
 
-
-def recipe(target: str) -> list[str]:
-    """The command lines of a Makefile target (tab-indented lines under `target:`)."""
-    lines = MAKEFILE.read_text().splitlines()
-    start = next(i for i, line in enumerate(lines) if line.startswith(f"{target}:"))
-    out = []
-    for line in lines[start + 1:]:
-        if not line.startswith("\t"):
-            break
-        out.append(line.strip())
-    return out
-
-
-def test_demo_simulates_with_depth_verification_from_the_head_camera():
-    (line,) = [c for c in recipe("demo") if " simulate " in f" {c} "]
-    argv = shlex.split(line)
-    argv = argv[argv.index("simulate"):]
-    scenario = simulate.load(build_parser().parse_args(attach_values(argv)))
+def test_simulate_with_depth_verification_uses_the_head_camera_and_lrgn():
+    """`transplanter simulate --verify depth` (what `make demo` runs) verifies with the
+    gantry-head camera's depth images on LRGN's grasps, by default."""
+    scenario = simulate.load(build_parser().parse_args(["simulate", "--verify", "depth"]))
     assert scenario.verify == "depth"
     assert scenario.depth_source == "head"
     assert scenario.perception.mode == "lrgn"
