@@ -5,7 +5,7 @@
         [--results FILE ...] [--png runs/empty_calls.png]
 
 For each tray standard, trays 0..N-1 of dataset seed SEED (with the defaults, the held-out trays
-of `make data-top`: the same seeds, scenario models/lrgn/dataset.yaml) are
+of `make data`: the same seeds, scenario models/lrgn/dataset.yaml) are
 rendered as the dataset renders them, colour and depth. LRGN calls each cell crop empty or
 not (`transplanter evaluate`'s detector: GraspDetector, precision auto). The full system does
 not skip a cell on that call alone: the tray camera's depth survey of the cells LRGN called empty
@@ -45,7 +45,7 @@ from sim.dataset import crop_grid, png_bytes, tray_seed  # noqa: E402
 
 DEFAULT_SCENARIO = "models/lrgn/dataset.yaml"
 DEFAULT_TRAYS = {128: 3, 72: 2, 50: 2, 32: 3, 200: 2}
-"""Trays per standard of the held-out folders (`make data`; 200 cells: `make data-top`)."""
+"""Trays per standard of the held-out folders (`make data`)."""
 
 
 def ratio(num: int, den: int) -> float | None:

@@ -5,8 +5,8 @@
         [--levels image_blur=0,1,2,4 ...] [--out DIR]
 
 Held-out trays (tray i of dataset seed SEED grows from sim.dataset.tray_seed(SEED, i), as a
-`transplanter dataset --seed SEED` folder's would; the shipped weights trained on seed 1000,
-which is refused) are rendered by the dataset's path (sim.renderer.TrayRenderer with the
+`transplanter dataset --seed SEED` folder's would; the seeds the shipped weights trained on,
+1000 and 3000, are refused) are rendered by the dataset's path (sim.renderer.TrayRenderer with the
 scenario's camera and scene, sim.crops.cut_view_crops in the weights' view, labels by
 sim.dataset.label_tray, the scenario being models/lrgn/dataset.yaml's, the held-out folders'
 4 mm label regions) with one fault of sim.faults at a time, the others at a perfect machine's
@@ -66,11 +66,11 @@ FAULTS: dict[str, tuple[tuple[float, ...], str]] = {
 LIGHTING = ("light_intensity", "light_temperature")
 """The faults of the scene the camera renders with (each lighting needs its own renderer)."""
 
-TRAINED_SEEDS = (1000,)
-"""Dataset seeds the shipped weights trained on (models/lrgn/MODEL_CARD.md, `make data`)."""
+TRAINED_SEEDS = (1000, 3000)
+"""Dataset seeds the shipped weights trained on (`make data`'s training folders)."""
 
 DEFAULT_SCENARIO = "models/lrgn/dataset.yaml"
-"""The scenario of the held-out folders (`make data`): 4 mm label regions."""
+"""The scenario of `make data`'s held-out folders: 4 mm label regions."""
 
 BF16_FLAGS = ("amx_bf16", "avx512_bf16")
 

@@ -9,7 +9,7 @@ carrier update and the audit samples the executed state once a step: between ste
 plant's state does not change).
 
 1. The audit (`--perception`, `--verify`; default the unverified fixed-pose baseline, where the
-   audit has the most to see, about 60 % damaged), per seed: the damaged seedlings and the
+   audit has the most to see), per seed: the damaged seedlings and the
    median of their deepest penetrations, whether they are exactly the first step's (the same
    cells), the largest difference of a seedling's deepest penetration from the first step's
    (the audit takes depths at a few of the colliding samples), the largest lateral deviation of

@@ -49,7 +49,7 @@ def test_untrained_detector_on_rendered_cells(rendered, tmp_path):
 
 
 def test_shipped_weights_grasp_rendered_cells_as_the_model_card_claims(rendered):
-    # The card's figure comes from other held-out trays (`make data-top`'s 128-cell folder); one
+    # The card's figure comes from other held-out trays (`make data`'s 128-cell folder); one
     # fresh tray of ~122 seedlings must agree within its sampling noise (2.5 sigma of a binomial
     # is <= 0.12).
     held_out = json.loads((SHIPPED.parent / "evaluation.json").read_text())["held_out"]

@@ -208,7 +208,7 @@ def test_top_view_weights_see_the_top_view_of_the_tray_camera():
 
 
 def test_stem_check_finds_a_corner_seedling_the_central_check_cannot():
-    """The held-out 32-cell tray 1 of dataset seed 2000 (`make data-top`): the seedling in cell
+    """The held-out 32-cell tray 1 of dataset seed 2000 (`make data`): the seedling in cell
     (3, 7) stands 2.4 mm from the wall at the tray's end, its heart far from the cell's centre,
     so central_surface misses it (the network calls that cell empty); the tray camera's survey
     shows its stem low over the soil (stem_surface), and no empty cell of the tray shows any

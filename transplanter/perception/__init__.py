@@ -10,6 +10,10 @@ Imports no Drake (training and evaluation run without a simulator). One concept 
   detector.py    GraspDetector: crops -> ranked candidates + empty-cell score
   evaluate.py    `transplanter evaluate`: rectangle-metric accuracy, empty cells, size, speed
   cornell.py     Cornell grasp dataset loader / converter
-  model_card.py  ship a run's weights into models/lrgn/ with a model card
+  grconvnet.py   GR-ConvNet, the paper's baseline (`train --variant grconvnet`)
+  precision.py   fp32 or bf16, by what the device runs fast
+  exposure.py    the image corrected to the light box's light on the tray's deck
+  pack.py, shards.py, device_job.py   the GPU training job (tools/device_train.sh)
+  model_card.py  a run's compact weights, their evaluation and facts sheet (`make weights`)
 Submodules are imported explicitly (torch loads only where it is needed).
 """

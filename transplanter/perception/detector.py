@@ -204,7 +204,7 @@ def load_checkpoint(path: str | Path) -> dict:
 
 def network(arch: str, config: dict) -> nn.Module:
     """An untrained network of a checkpoint's `arch` ("lrgn", the shipped network, or
-    "grconvnet", the perception study's control) with its config dict."""
+    "grconvnet", the paper's GR-ConvNet baseline) with its config dict."""
     if arch == "lrgn":
         return LRGN(LRGNConfig.from_dict(config))
     if arch == ARCHITECTURE_GRCONVNET:

@@ -1,9 +1,9 @@
-"""GR-ConvNet (Kumra et al., IROS 2020) as the perception study's control network.
+"""GR-ConvNet (Kumra et al., IROS 2020), a baseline of the paper's comparison (Table 3).
 
-Not the shipped network: the study trains it on the same labels and budget as LRGN to tell
-whether the labels are learnable (Yuan et al. report 96.49 % for it on their seedling set,
-Table 3). Built from the paper's description: a 9x9 stem and two stride-2 4x4 convolutions
-to 1/4 resolution, five residual blocks, two stride-2 transposed convolutions and a 9x9 one
+Not the shipped network: `train --variant grconvnet` trains it on the same labels and recipe
+as LRGN, which tells whether the labels are learnable apart from LRGN's design. Built from
+the paper's description: a 9x9 stem and two stride-2 4x4 convolutions to 1/4 resolution, five
+residual blocks, two stride-2 transposed convolutions and a 9x9 one
 back to full resolution. Its outputs are ours rather than its own cos/sin maps, so that loss,
 decoding and metric are shared with LRGN: forward returns the same dict of logits,
 {"region": (B, 1, H, W), "angle": (B, K, H, W), "width": (B, 1, H, W)}, from 1x1 heads at full

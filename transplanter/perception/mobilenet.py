@@ -1,6 +1,6 @@
 """MobileNetV2 (Sandler et al., 2018) as a multi-scale feature extractor for dense prediction.
 
-Written here because torchvision does not import beside torch 2.13 on this machine. Module and
+Written here because torchvision's wheel does not import beside the pinned torch. Module and
 parameter names follow torchvision's `mobilenet_v2().features` exactly (`features.0.0.weight`,
 `features.1.conv.0.0.weight`, `features.2.conv.3.running_mean`, ...), so a user's local copy of
 torchvision's ImageNet weights (`mobilenet_v2-b0353104.pth` or `-7ebf99e0.pth`) loads offline with
@@ -40,10 +40,9 @@ class DepthwiseConv2d(nn.Conv2d):
     """A depthwise Conv2d (groups == channels) that runs in float32 inside CPU autocast.
 
     Why: oneDNN's bfloat16 depthwise kernels are slower than its float32 ones on the CPU, even
-    with AMX, backward most of all (2 AMX cores, batch 32, channels_last: a dilated 960-channel
-    layer at 8 x 8 takes 80 ms in bf16 and 29 ms in fp32, a strided 96-channel one at 64 x 64
-    100 and 45 ms), and a depthwise layer has too few multiply-adds for bf16 to pay. The
-    parameters are a plain Conv2d's, so checkpoints load either way."""
+    with AMX, backward most of all (benchmarks/bench_train.py), and a depthwise layer has too
+    few multiply-adds for bf16 to pay. The parameters are a plain Conv2d's, so checkpoints
+    load either way."""
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if x.device.type == "cpu" and torch.is_autocast_enabled("cpu"):

@@ -16,13 +16,13 @@ Presets:
   paper  Adam lr 1e-3, batch 16, 200 epochs, lr halved every 50 epochs, 350 px input, fp32
          (the paper's recipe, for a GPU).
   cpu    the same optimiser at 128 px input (the 350 px crops resized by 0.37), batch 16,
-         bfloat16 autocast + channels_last and a compiled loss, 20 epochs with the lr halved
-         every 8, and angle / width targets along the seedling's skeleton as well as on the
-         grasp region (LossWeights.mask = "support": loss.py says why). Why 128 px: it makes
-         a CPU run of 20 epochs take under an hour on two AMX cores (the costs and that run
-         are in docs/results.md, "Training on the CPU"), while keeping a 45 px grasp's 22 px
-         jaw at ~8 input px and the grasp point's displacement from the cotyledons (up to
-         ~30 mm, ~75 input px) inside the reach of the dilated module at 1/16.
+         bfloat16 autocast where the CPU runs it fast + channels_last and a compiled loss,
+         20 epochs with the lr halved every 8, and angle / width targets along the
+         seedling's skeleton as well as on the grasp region (LossWeights.mask = "support":
+         loss.py says why). Why 128 px: a step costs about a seventh of one at 350 px (the
+         pixels), while a 45 px grasp's 22 px jaw keeps ~8 input px and the grasp point's
+         displacement from the cotyledons (up to ~30 mm, ~75 input px) stays inside the reach
+         of the dilated module at 1/16.
 """
 
 from __future__ import annotations
@@ -84,7 +84,7 @@ class TrainConfig:
     """One training recipe (plain data, stored in the checkpoint)."""
 
     variant: str = "lrgn"  # LRGNConfig.named variant (ablations: baseline, +drm, ...) or
-    #                        "grconvnet" (the perception study's control network)
+    #                        "grconvnet" (the paper's GR-ConvNet baseline)
     epochs: int = 200  # passes over the training split (with repeats: over the epoch's pool)
     batch_size: int = 16  # crops per optimiser step
     lr: float = 1e-3  # Adam learning rate
