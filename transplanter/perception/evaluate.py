@@ -287,7 +287,7 @@ def evaluate_split(detector: GraspDetector, data_dir, split: str = "val",
                    truth: TruthCheck | None = None) -> dict:
     """score_detections over every cell of a split of a dataset folder; with `truth`, also
     the ground-truth figures (truth_clear, truth_clear_region), or "truth_note" saying why
-    they could not be had."""
+    they could not be had (evaluate_folders of the one folder)."""
     return evaluate_folders(detector, [data_dir], split, batch_size, progress, truth)
 
 
@@ -403,8 +403,8 @@ def evaluate(weights, data_dirs, split: str | None = None, speed_repeats: int = 
     return result
 
 
-def _pct(x, digits: int = 2) -> str:
-    return "n/a" if x is None else f"{100 * x:.{digits}f}%"
+def _pct(x) -> str:
+    return "n/a" if x is None else f"{100 * x:.2f}%"
 
 
 FOLDER_HEADER = ("folder", "tray", "seedlings", "reference 0.25", "region 0.25",
