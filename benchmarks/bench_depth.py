@@ -35,6 +35,7 @@ from planning.verification import make_verifier
 from planning.verifier import VerifierConfig
 from planning.world_model import known_tray
 from sim.camera import HeadCameraConfig, head_camera_model
+from sim.labels import oracle_candidates
 from sim.renderer import TrayRenderer
 from sim.world import WorldConfig, grow_tray
 
@@ -97,7 +98,7 @@ def main() -> None:
         for cell in tqdm(cells, desc=f"seed {seed}", leave=False):
             rc = (cell.row, cell.col)
             any_ok = dict.fromkeys(names, False)
-            for g in tray.oracle_candidates(*rc)[:args.candidates]:
+            for g in oracle_candidates(tray, *rc)[:args.candidates]:
                 t = time.perf_counter()
                 truth_ok = vt.verify(g, rc).ok
                 t_truth.append(time.perf_counter() - t)

@@ -25,6 +25,7 @@ from bench_system import scenario_of as scenario  # noqa: E402
 from results_page import provenance, table, write_section  # noqa: E402
 
 from planning.verifier import GraspVerifier  # noqa: E402
+from sim.labels import oracle_grasp  # noqa: E402
 from sim.world import grow_tray  # noqa: E402
 from transplanter.report import build_report  # noqa: E402
 from transplanter.scenario import Scenario  # noqa: E402
@@ -41,7 +42,7 @@ def oracle_acceptance(sc: Scenario) -> tuple[int, int]:
         if cell.empty:
             continue
         seedlings += 1
-        grasp = world.oracle_grasp(cell.row, cell.col)
+        grasp = oracle_grasp(world, cell.row, cell.col)
         accepted += grasp is not None and verifier.verify(grasp, (cell.row, cell.col)).ok
     return seedlings, accepted
 

@@ -25,6 +25,7 @@ from tqdm import tqdm
 
 from planning.depth_model import DepthModelConfig, depth_world_model
 from planning.verifier import GraspVerifier
+from sim.labels import oracle_candidates, oracle_grasp
 from sim.renderer import TrayRenderer
 from sim.world import WorldConfig, grow_tray
 
@@ -87,7 +88,7 @@ def main() -> None:
         else:
             renderer.set_world(tray)
         image = renderer.render(depth=True, label=False)
-        grasps = {(c.row, c.col): tray.oracle_grasp(c.row, c.col) for c in truth.cells}
+        grasps = {(c.row, c.col): oracle_grasp(tray, c.row, c.col) for c in truth.cells}
         grasps = {rc: g for rc, g in grasps.items() if g is not None}
         if seed == 0:
             t_bare, timing_rows = _timing(truth, image, grasps, args.repeats)
@@ -101,7 +102,7 @@ def main() -> None:
             if cell.empty:
                 continue
             rc = (cell.row, cell.col)
-            cands = list(tray.oracle_candidates(*rc))
+            cands = list(oracle_candidates(tray, *rc))
             for _ in range(args.random_grasps):
                 x, y = cell.stem_base[:2] + rng.normal(0.0, 0.002, 2)
                 cands.append((x, y, rng.uniform(0.0, math.pi), rng.uniform(0.004, 0.02)))

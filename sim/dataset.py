@@ -57,7 +57,8 @@ from sim.crops import VIEWS, crop_frames, cut_view_crops
 from sim.labels import dense_labels
 from sim.renderer import TrayRenderer
 from sim.scene import SceneConfig
-from sim.world import WorldConfig, X_WT_of, grow_tray, world_config_from_dict
+from sim.world import grow_tray
+from sim.world_config import WorldConfig, X_WT_of, world_config_from_dict
 
 FORMAT_VERSION = 1
 MANIFEST_COLUMNS = (

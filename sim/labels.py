@@ -20,7 +20,6 @@ import math
 import weakref
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
@@ -37,9 +36,7 @@ from planning.placement import (
     ranked,
     wall_clearance,
 )
-
-if TYPE_CHECKING:
-    from sim.world import TrayWorld
+from sim.world import TrayWorld
 
 Grasp = tuple[float, float, float, float]
 
@@ -111,21 +108,36 @@ def cell_search(world: TrayWorld, row: int, col: int, triangles: np.ndarray | No
                            0.5 * tray.top_opening)
 
 
+_ORACLE: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+_CANDIDATES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
 def oracle_grasp(world: TrayWorld, row: int, col: int) -> Grasp | None:
     """The ground-truth grasp (x, y, phi, w) of a cell (tray frame; m, rad with phi in [0, pi);
     w between the finger inner faces), None for an empty cell: the lowest-cost grasp over all
-    combinations of angle offset and shift (exact, by branch and bound on the fixed cost)."""
-    if world.seedling(row, col) is None:
-        return None
-    return ranked(cell_search(world, row, col), 1)[0].grasp
+    combinations of angle offset and shift (exact, by branch and bound on the fixed cost).
+    Kept for as long as the world lives."""
+    per_world = _ORACLE.setdefault(world, {})
+    if (row, col) not in per_world:
+        per_world[(row, col)] = (None if world.seedling(row, col) is None else
+                                 ranked(cell_search(world, row, col), 1)[0].grasp)
+    return per_world[(row, col)]
 
 
 def oracle_candidates(world: TrayWorld, row: int, col: int) -> list[Grasp]:
     """Ranked ground-truth grasps of a cell, best first ([0] is `oracle_grasp`), empty for an
     empty cell: the best grasps of further combinations (angle offsets, shifts along the
     cotyledon axis), collision-free ones first, then (when fewer than MAX_CANDIDATES are) the
-    least-offending ones, for a verifier to fall back on."""
-    first = world.oracle_grasp(row, col)
+    least-offending ones, for a verifier to fall back on. Kept for as long as the world lives
+    (a new list each call)."""
+    per_world = _CANDIDATES.setdefault(world, {})
+    if (row, col) not in per_world:
+        per_world[(row, col)] = _oracle_candidates(world, row, col)
+    return list(per_world[(row, col)])
+
+
+def _oracle_candidates(world: TrayWorld, row: int, col: int) -> list[Grasp]:
+    first = oracle_grasp(world, row, col)
     if first is None:
         return []
     out: list[Grasp] = [first]
@@ -216,7 +228,7 @@ def dense_labels(world: TrayWorld, row: int, col: int, crop: CropFrame,
     angle = np.full((size, size), np.nan, np.float32)
     width = np.zeros((size, size), np.float32)
     seedling = world.seedling(row, col)
-    grasp = world.oracle_grasp(row, col)
+    grasp = oracle_grasp(world, row, col)
     if seedling is None or grasp is None:
         nan2 = np.full(2, np.nan)
         return {"region": region, "quality": np.zeros((size, size), np.float16),

@@ -111,7 +111,7 @@ def as_world_model(world) -> tuple[WorldModel, np.ndarray | None]:
 
 def default_X_WT(p_WT: np.ndarray | None) -> np.ndarray:
     if p_WT is None:
-        from sim.world import X_WT_DEFAULT
+        from sim.world_config import X_WT_DEFAULT
 
         return as_matrix(X_WT_DEFAULT)
     X = np.eye(4)

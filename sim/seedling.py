@@ -12,14 +12,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from sim import meshes
-
-if TYPE_CHECKING:
-    from sim.world import WorldConfig
+from sim.world_config import WorldConfig
 
 STEM_BURIED = 0.003
 """How far (m) the stem mesh continues below the substrate surface (the root collar)."""

@@ -19,7 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from sim.labels import grasp_clear
-from sim.world import TrayWorld, grow_tray, world_config_from_dict
+from sim.world import TrayWorld, grow_tray
+from sim.world_config import world_config_from_dict
 
 STEM_TOLERANCE_MM = 1e-3
 """How far (mm) a regrown stem base may lie from the one a label recorded: farther, the folder

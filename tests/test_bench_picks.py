@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from planning.grasp import TrayGrasp
-from sim.labels import grasp_clear
+from sim.labels import grasp_clear, oracle_grasp
 from sim.world import WorldConfig, grow_tray
 from transplanter.planner_system import CellRecord
 
@@ -18,7 +18,7 @@ def test_tray_counts_sorts_the_records_and_rejects_a_grasp_through_the_cotyledon
     cells = [(r, c) for r in range(tray.tray.rows) for c in range(tray.tray.cols)]
     seeded = [rc for rc in cells if tray.seedling(*rc) is not None][:4]
     empty = next(rc for rc in cells if tray.seedling(*rc) is None)
-    oracle = [TrayGrasp(*tray.oracle_grasp(*rc)) for rc in seeded]
+    oracle = [TrayGrasp(*oracle_grasp(tray, *rc)) for rc in seeded]
     s = tray.seedling(*seeded[3])
     # Fingers closing along the cotyledons at 1 mm around the stem: through both leaves.
     through = TrayGrasp(float(s.stem_base[0]), float(s.stem_base[1]), float(s.leaf_axis), 0.001)

@@ -31,6 +31,7 @@ from sim.dataset import (
     split_of,
     tray_seed,
 )
+from sim.labels import oracle_grasp
 from sim.renderer import TrayRenderer
 from sim.world import WorldConfig, grow_tray
 from transplanter.cli import main
@@ -111,7 +112,7 @@ def test_sample_files_schema(built):
             assert np.all(np.isfinite(lab["angle"][lab["region"]]))
             # The stored CropFrame maps the grasp back onto the tray's oracle grasp.
             x, y, phi, w = lab["crop_frame"].grasp_to_tray(*lab["grasp"])
-            ox, oy, ophi, ow = worlds[int(r["tray"])].oracle_grasp(int(r["row"]), int(r["col"]))
+            ox, oy, ophi, ow = oracle_grasp(worlds[int(r["tray"])], int(r["row"]), int(r["col"]))
             assert np.hypot(x - ox, y - oy) < 0.5e-3 and abs(w - ow) < 0.5e-3
             assert abs(np.remainder(phi - ophi + np.pi / 2, np.pi) - np.pi / 2) < np.radians(0.5)
     assert seen_empty and seen_full

@@ -117,6 +117,7 @@ def test_bad_input():
 
 
 def test_depth_never_accepts_what_truth_rejects_on_a_grown_tray():
+    from sim.labels import oracle_candidates
     from sim.renderer import TrayRenderer
     from sim.world import grow_tray
 
@@ -133,7 +134,7 @@ def test_depth_never_accepts_what_truth_rejects_on_a_grown_tray():
         if cell.empty:
             continue
         rc = (cell.row, cell.col)
-        grasps = tray.oracle_candidates(*rc)[:1]
+        grasps = oracle_candidates(tray, *rc)[:1]
         for _ in range(2):
             x, y = cell.stem_base[:2] + rng.normal(0.0, 0.002, 2)
             grasps.append((x, y, rng.uniform(0.0, math.pi), rng.uniform(0.004, 0.02)))
@@ -209,6 +210,7 @@ def test_head_depth_never_accepts_what_truth_rejects_on_a_grown_tray():
 
     from planning.head_depth import HeadDepthVerifier
     from sim.camera import HeadCameraConfig, head_camera_model
+    from sim.labels import oracle_candidates
     from sim.renderer import TrayRenderer
     from sim.world import grow_tray
 
@@ -223,7 +225,7 @@ def test_head_depth_never_accepts_what_truth_rejects_on_a_grown_tray():
     counts = {"truth_ok": 0, "truth_reject": 0, "false_reject": 0, "cells": 0, "cells_ok": 0}
     for cell in [c for c in truth.cells if not c.empty][:24]:
         rc = (cell.row, cell.col)
-        oracle = tray.oracle_candidates(*rc)[:5]
+        oracle = oracle_candidates(tray, *rc)[:5]
         grasps = list(oracle)
         for _ in range(3):
             x, y = cell.stem_base[:2] + rng.normal(0.0, 0.002, 2)

@@ -10,7 +10,7 @@ import pytest
 from planning.frames import CameraModel, CropFrame
 from planning.grasp import angle_distance
 from planning.gripper import gripper_geometry
-from sim.labels import SUPPORT_RADIUS, dense_labels, grasp_clear
+from sim.labels import SUPPORT_RADIUS, dense_labels, grasp_clear, oracle_candidates, oracle_grasp
 from sim.world import WorldConfig, grow_tray
 
 GRIPPER = gripper_geometry()
@@ -92,7 +92,7 @@ def test_oracle_is_collision_free_for_97_percent_by_an_independent_point_test(tr
     n = clear = 0
     for world in trays:
         for cell in world.cells:
-            grasp = world.oracle_grasp(cell.row, cell.col)
+            grasp = oracle_grasp(world, cell.row, cell.col)
             if grasp is None:
                 assert cell.seedling is None
                 continue
@@ -128,7 +128,7 @@ def test_oracle_follows_the_labelling_principles(trays):
     for world in trays:
         tray = world.tray
         for cell in world.cells:
-            grasp = world.oracle_grasp(cell.row, cell.col)
+            grasp = oracle_grasp(world, cell.row, cell.col)
             if grasp is None:
                 continue
             n += 1
@@ -157,7 +157,7 @@ def test_oracle_is_centred_on_an_upright_centred_seedling():
     world = grow_tray(cfg, 4)
     for cell in world.cells[:8]:
         s = cell.seedling
-        x, y, phi, w = world.oracle_grasp(cell.row, cell.col)
+        x, y, phi, w = oracle_grasp(world, cell.row, cell.col)
         assert math.hypot(x - s.stem_base[0], y - s.stem_base[1]) < 4e-4
         assert angle_distance(phi, s.leaf_axis + 0.5 * math.pi) < 1e-9
         # Both blades clear the stem: the stem lies between the inner faces.
@@ -168,8 +168,8 @@ def test_candidates_start_with_the_oracle_and_are_distinct(trays):
     world = trays[1]
     cells = [c for c in world.cells if c.seedling is not None][:12]
     for cell in cells:
-        cands = world.oracle_candidates(cell.row, cell.col)
-        assert cands[0] == world.oracle_grasp(cell.row, cell.col)
+        cands = oracle_candidates(world, cell.row, cell.col)
+        assert cands[0] == oracle_grasp(world, cell.row, cell.col)
         assert len(cands) >= 3
         for i in range(len(cands)):
             for j in range(i):
@@ -177,8 +177,8 @@ def test_candidates_start_with_the_oracle_and_are_distinct(trays):
                 assert (math.hypot(a[0] - b[0], a[1] - b[1]) > 1e-4
                         or angle_distance(a[2], b[2]) > 1e-4 or abs(a[3] - b[3]) > 1e-4)
     empty = next(c for c in world.cells if c.seedling is None)
-    assert world.oracle_candidates(empty.row, empty.col) == []
-    assert world.oracle_grasp(empty.row, empty.col) is None
+    assert oracle_candidates(world, empty.row, empty.col) == []
+    assert oracle_grasp(world, empty.row, empty.col) is None
 
 
 @pytest.mark.parametrize("cells, clear_at_least", [(32, 19), (50, 19), (72, 19), (200, 12),
@@ -191,7 +191,7 @@ def test_oracle_works_on_every_tray_type(cells, clear_at_least):
     sample = [c for c in world.cells if c.seedling is not None][:20]
     clear = 0
     for c in sample:
-        grasp = world.oracle_grasp(c.row, c.col)
+        grasp = oracle_grasp(world, c.row, c.col)
         clear += grasp_clear(world, c.row, c.col, grasp)
         off = np.abs(blade_corners(grasp) - world.tray.cell_centre(c.row, c.col)).max()
         assert off < world.tray.inner_half_side(c.substrate_z)
@@ -201,8 +201,8 @@ def test_oracle_works_on_every_tray_type(cells, clear_at_least):
 def test_dense_labels_of_a_cell(trays):
     world = trays[0]
     cell = next(c for c in world.cells if c.seedling is not None
-                and grasp_clear(world, c.row, c.col, world.oracle_grasp(c.row, c.col))
-                and angle_distance(world.oracle_grasp(c.row, c.col)[2],
+                and grasp_clear(world, c.row, c.col, oracle_grasp(world, c.row, c.col))
+                and angle_distance(oracle_grasp(world, c.row, c.col)[2],
                                    c.seedling.leaf_axis + 0.5 * math.pi) < 1e-6)
     crop = crop_of(world, cell.row, cell.col)
     lab = dense_labels(world, cell.row, cell.col, crop)
@@ -212,7 +212,7 @@ def test_dense_labels_of_a_cell(trays):
     assert region.sum() > 20
     assert np.isnan(angle[~region]).all() and (width[~region] == 0).all()
     assert (angle[region] >= 0).all() and (angle[region] < math.pi).all()
-    x, y, phi, w = world.oracle_grasp(cell.row, cell.col)
+    x, y, phi, w = oracle_grasp(world, cell.row, cell.col)
     u, v, phi_px, w_px = lab["grasp"]
     assert (u, v, phi_px, w_px) == pytest.approx(crop.grasp_to_crop(x, y, phi, w))
     assert np.allclose(width[region], w_px)

@@ -35,3 +35,40 @@ def test_imports_run_downward(layer):
     assert files
     wrong = {str(f.relative_to(ROOT)): sorted(imported(f) & FORBIDDEN[layer]) for f in files}
     assert not {f: w for f, w in wrong.items() if w}
+
+
+def module_imports() -> dict[str, set[str]]:
+    """{module: the house's modules it imports} for every module of planning, sim and
+    transplanter (every import statement, inside functions and TYPE_CHECKING blocks too)."""
+    files = {".".join(f.relative_to(ROOT).with_suffix("").parts).removesuffix(".__init__"): f
+             for layer in ("planning", "sim", "transplanter")
+             for f in (ROOT / layer).rglob("*.py")}
+    graph = {}
+    for name, path in files.items():
+        deps = set()
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                deps.update({node.module} | {f"{node.module}.{a.name}" for a in node.names})
+            elif isinstance(node, ast.Import):
+                deps.update(a.name for a in node.names)
+        graph[name] = (deps & set(files)) - {name}
+    return graph
+
+
+def test_no_import_cycle():
+    """No module reaches itself through the modules it imports (sim.world grows seedlings and
+    sim.labels labels the grown tray: neither imports the other back)."""
+    graph = module_imports()
+    assert graph["sim.labels"] >= {"sim.world"} and "sim.labels" not in graph["sim.world"]
+    done: set[str] = set()
+
+    def visit(name: str, path: tuple[str, ...]) -> None:
+        assert name not in path, f"import cycle: {' -> '.join(path[path.index(name):])} -> {name}"
+        if name in done:
+            return
+        for dep in sorted(graph[name]):
+            visit(dep, (*path, name))
+        done.add(name)
+
+    for name in sorted(graph):
+        visit(name, ())

@@ -12,6 +12,7 @@ import pytest
 from planning.config import to_dict
 from planning.place_check import HeldPlug, PlaceChecker, moved_plant
 from planning.verifier import VerifierConfig
+from sim.labels import oracle_grasp
 from sim.world import WorldConfig, grow_tray
 from transplanter.scenario import Scenario, scenario_from_dict
 from transplanter.system import simulate
@@ -50,7 +51,7 @@ def _release(truth, rc, grasp, dest, dest_rc):
 
 def test_places_into_free_cells_pass_and_onto_a_placed_plant_fail(source, destination):
     world, truth, rc = source
-    grasp = world.oracle_grasp(*rc)
+    grasp = oracle_grasp(world, *rc)
     checker = PlaceChecker(destination, VerifierConfig(), LIFT_D)
     place, tip_z, plug, shift = _release(truth, rc, grasp, destination, (0, 0))
     first = checker.verify(place, tip_z, plug, (0, 0))
@@ -71,7 +72,7 @@ def test_places_into_free_cells_pass_and_onto_a_placed_plant_fail(source, destin
 
 def test_blades_in_the_wall_and_a_plug_too_big_fail(source, destination):
     world, truth, rc = source
-    grasp = world.oracle_grasp(*rc)
+    grasp = oracle_grasp(world, *rc)
     checker = PlaceChecker(destination, VerifierConfig(), LIFT_D)
     place, tip_z, plug, _ = _release(truth, rc, grasp, destination, (2, 3))
     pitch = destination.pitch[0]
@@ -91,7 +92,7 @@ def test_explicit_poses_check_the_plants_released_there(source):
     from planning.world_model import WorldModel
 
     world, truth, rc = source
-    grasp = world.oracle_grasp(*rc)
+    grasp = oracle_grasp(world, *rc)
     checker = PlaceChecker(WorldModel(0, 0, 0, np.ones(2), ()), VerifierConfig(), LIFT_D)
     place, tip_z, plug, shift = _release(truth, rc, grasp, grow_tray(
         WorldConfig(tray_type=50, empty_fraction=1.0), 0).world_model(), (1, 1))
@@ -127,7 +128,7 @@ def test_the_planners_checks_skip_an_occupied_cell_and_start_over_with_each_tray
     from transplanter.planner_system import PlaceChecks, PlaceSchedule
 
     world, truth, rc = source
-    grasp = world.oracle_grasp(*rc)
+    grasp = oracle_grasp(world, *rc)
     sc = scenario_from_dict(to_dict(Scenario()))
     schedule = PlaceSchedule(sc)
     checks = PlaceChecks(sc, schedule)

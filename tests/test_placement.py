@@ -17,7 +17,7 @@ from planning.placement import (
 )
 from planning.verifier import GraspVerifier, VerifierConfig
 from planning.world_model import MeshPart
-from sim.labels import grasp_clear
+from sim.labels import grasp_clear, oracle_grasp
 from sim.world import WorldConfig, grow_tray
 
 
@@ -82,7 +82,7 @@ def _perturbed(world, rng):
     out = []
     for r in range(world.tray.rows):
         for c in range(world.tray.cols):
-            g = world.oracle_grasp(r, c)
+            g = oracle_grasp(world, r, c)
             if g is None:
                 continue
             x, y, phi, w = g
@@ -151,7 +151,7 @@ def test_clear_agrees_with_the_verifiers_finger_checks(tray):
     verifier = GraspVerifier(truth, config=config)
     refiner = GraspRefiner.for_verifier(truth, config)
     pairs = _perturbed(world, np.random.default_rng(3))
-    grasps = pairs + [(rc, world.oracle_grasp(*rc)) for rc, _ in pairs]
+    grasps = pairs + [(rc, oracle_grasp(world, *rc)) for rc, _ in pairs]
     passed = clear = agree = 0
     for rc, g in grasps:
         v = verifier.verify(g, rc)

@@ -15,6 +15,7 @@ from planning.placement import RefineConfig
 from planning.selection import GraspSelector
 from planning.verifier import GraspVerifier, Verdict, VerifierConfig
 from planning.world_model import known_tray
+from sim.labels import oracle_grasp
 from sim.world import WorldConfig, grow_tray
 
 
@@ -76,7 +77,7 @@ def _perturbed(world, truth, count: int):
     verifier = GraspVerifier(truth)
     out = []
     for cell in truth.cells:
-        g = world.oracle_grasp(cell.row, cell.col)
+        g = oracle_grasp(world, cell.row, cell.col)
         if g is None:
             continue
         x, y, phi, w = g
@@ -134,7 +135,7 @@ def test_a_cell_without_a_verified_grasp_is_skipped_with_its_reason(tray):
 def test_nothing_unverified_is_chosen_and_an_unreachable_grasp_gives_way(tray):
     world, truth = tray
     for rc, cand in _perturbed(world, truth, 6):
-        oracle = TrayGrasp(*world.oracle_grasp(*rc))
+        oracle = TrayGrasp(*oracle_grasp(world, *rc))
         verifier = Recording(truth)
         selector = GraspSelector(verifier, RefineConfig())
         s = selector.select(rc, [cand, oracle], plan_ok)

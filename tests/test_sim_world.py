@@ -8,14 +8,11 @@ import numpy as np
 import pytest
 
 from planning.world_model import PART_KINDS
+from sim.labels import oracle_grasp
 from sim.meshes import mesh_problems, signed_volume
 from sim.trays import TRAY_TYPES, tray_standard
-from sim.world import (
-    X_WT_DEFAULT,
-    WorldConfig,
-    grow_tray,
-    world_config_from_dict,
-)
+from sim.world import grow_tray
+from sim.world_config import X_WT_DEFAULT, WorldConfig, world_config_from_dict
 
 
 @pytest.fixture(scope="module")
@@ -106,7 +103,7 @@ def test_same_seed_gives_identical_arrays_and_another_seed_differs():
     a, b, c = grow_tray(cfg, 11), grow_tray(cfg, 11), grow_tray(cfg, 12)
     assert all(np.array_equal(x, y) for x, y in zip(_arrays(a), _arrays(b), strict=True))
     assert [p.name for p in a.world_model().parts] == [p.name for p in b.world_model().parts]
-    assert a.oracle_grasp(2, 3) == b.oracle_grasp(2, 3)
+    assert oracle_grasp(a, 2, 3) == oracle_grasp(b, 2, 3)
     assert not np.array_equal(_arrays(a)[0][:1000], _arrays(c)[0][:1000])
 
 

@@ -8,6 +8,7 @@ import pytest
 from planning.config import to_dict
 from planning.pick import INSERTION_DEPTHS, PickContract
 from planning.verifier import GraspVerifier
+from sim.labels import oracle_grasp
 from sim.stock import STOCK_FIELDS, STOCKS, describe, stock_warnings
 from sim.trays import TRAY_TYPES
 from sim.world import WorldConfig, grow_tray
@@ -45,7 +46,7 @@ def test_every_standard_grows_renders_labels_and_is_graspable(tray_type):
         # a labelled graspable region in the cell's crop
         labels = dense_labels(world, cell.row, cell.col, crops[(cell.row, cell.col)].frame)
         labelled += bool(labels["region"].any())
-        accepted += verifier.verify(world.oracle_grasp(cell.row, cell.col),
+        accepted += verifier.verify(oracle_grasp(world, cell.row, cell.col),
                                     (cell.row, cell.col)).ok
     leaves = [k for k, name in image.part_labels.items() if "/cotyledon" in name]
     assert len(leaves) == 2 * seedlings

@@ -350,9 +350,12 @@ def grown():
 
 
 def test_oracle_grasps_of_a_grown_tray_are_mostly_accepted(grown):
+    from sim.labels import oracle_grasp
+
     tray, ver = grown
     world = tray.world_model()
-    grasps = {(c.row, c.col): tray.oracle_grasp(c.row, c.col) for c in world.cells if not c.empty}
+    grasps = {(c.row, c.col): oracle_grasp(tray, c.row, c.col) for c in world.cells
+              if not c.empty}
     verdicts = ver.verify_tray(grasps)
     accepted = sum(v.ok for v in verdicts.values())
     assert accepted >= 0.9 * len(grasps)

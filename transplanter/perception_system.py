@@ -63,6 +63,7 @@ from planning.registration import (
 from planning.world_model import WorldModel, moved_parts
 from sim.camera import head_camera_model
 from sim.faults import FaultSampler, true_camera
+from sim.labels import oracle_candidates
 from sim.trays import tray_standard
 from transplanter.scenario import Scenario
 
@@ -509,7 +510,7 @@ class PerceptionSystem(LeafSystem):
             rc = (cell.row, cell.col)
             empty[rc] = cell.empty
             candidates[rc] = tuple(TrayGrasp(*g) for g in
-                                   self.tray_world.oracle_candidates(*rc)[
+                                   oracle_candidates(self.tray_world, *rc)[
                                        :self.scenario.perception.candidates])
         return candidates, empty
 

@@ -110,6 +110,7 @@ def run(args) -> int:
 
     from planning.verification import make_verifier
     from planning.verifier import VerifierConfig
+    from sim.labels import oracle_grasp
     from sim.trays import TRAY_TYPES
     from sim.world import WorldConfig, grow_tray
 
@@ -143,11 +144,11 @@ def run(args) -> int:
                              soil_range=tray.config.substrate_depth_range)
 
     if args.all:
-        grasps = {(c.row, c.col): tray.oracle_grasp(c.row, c.col) for c in truth.cells}
+        grasps = {(c.row, c.col): oracle_grasp(tray, c.row, c.col) for c in truth.cells}
         grasps = {rc: g for rc, g in grasps.items() if g is not None}
     else:
         if grasp is None:
-            grasp = tray.oracle_grasp(*cell)
+            grasp = oracle_grasp(tray, *cell)
             if grasp is None:
                 raise UsageError(f"cell {cell[0]},{cell[1]} is empty: it has no oracle grasp; "
                                  "give one with --grasp X,Y,PHI,W")
