@@ -104,7 +104,7 @@ def measure(scenario, detector, trays: int, progress: bool = True,
     bar = tqdm(total=trays * scenario.world.tray_type, unit="cell",
                desc=f"{scenario.world.tray_type} cells", disable=not progress)
     for i in range(trays):
-        world = grow_tray(scenario.world, tray_seed(scenario.seed, i))
+        world = grow_tray(scenario.world_config(), tray_seed(scenario.seed, i))
         model = world.world_model()
         renderer.set_world(world)
         shot = renderer.render(depth=True, label=False)

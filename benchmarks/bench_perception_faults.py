@@ -329,7 +329,7 @@ def main(argv=None) -> int:
     from transplanter.scenario import load_scenario
 
     sc = load_scenario(args.scenario).with_overrides(tray_type=args.tray_type, seed=args.seed)
-    spec = DatasetSpec(seed=sc.seed, world=sc.world, camera=sc.camera, scene=sc.scene,
+    spec = DatasetSpec(seed=sc.seed, world=sc.world_config(), camera=sc.camera, scene=sc.scene,
                        crop_size=sc.perception.crop_size, crop_margin=sc.perception.crop_margin)
     detector = GraspDetector(args.weights, precision=args.precision)
     flags = cpu_flags()

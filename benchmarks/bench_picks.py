@@ -106,7 +106,7 @@ def measure(weights: list[Path], tray_types: list[int], seeds: list[int], verify
             if set(cache.get(key, ())) != set(COUNTS):  # new, or counted by an older script
                 scenario = scenario_of(tray_type, seed, "lrgn", verify, weights=str(w))
                 if tray is None:
-                    tray = grow_tray(scenario.world, seed)
+                    tray = grow_tray(scenario.world_config(), seed)
                     image = TrayRenderer(tray, camera_config=scenario.camera).render(
                         depth=True, label=False)
                 _, records, _, X_NB = plan_records(scenario, image.rgb, image.depth, tray)

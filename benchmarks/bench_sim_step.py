@@ -28,7 +28,6 @@ import argparse
 import os
 import statistics
 import sys
-from dataclasses import replace
 
 import numpy as np
 
@@ -61,8 +60,7 @@ def lateral_deviation(run) -> float:
 def at_step(sc: Scenario, step: float) -> Scenario:
     """`sc` with the plant stepping, the planner and the carrier updating and the audit sampling
     every `step` s."""
-    return replace(sc, scene=replace(sc.scene, time_step=step), control_period=step,
-                   audit_period=step)
+    return sc.with_overrides(scene={"time_step": step}, control_period=step, audit_period=step)
 
 
 def audit_rows(args) -> list[tuple]:

@@ -34,7 +34,7 @@ from transplanter.system import simulate  # noqa: E402
 
 def oracle_acceptance(sc: Scenario) -> tuple[int, int]:
     """(seedlings, oracle grasps the truth verifier accepts) of the scenario's tray."""
-    world = grow_tray(sc.world, sc.seed)
+    world = grow_tray(sc.world_config(), sc.seed)
     truth = world.world_model()
     verifier = GraspVerifier(truth, config=sc.verifier_config())
     seedlings = accepted = 0

@@ -29,10 +29,9 @@ from pathlib import Path
 import numpy as np
 from results_page import provenance, table, write_section
 
-from planning.config import to_dict
 from sim.world import grow_tray
 from transplanter.planner_system import PlannerSystem, park_q
-from transplanter.scenario import Scenario, scenario_from_dict
+from transplanter.scenario import Scenario
 
 MODES = (("fixed", "off"), ("fixed", "truth"), ("oracle", "truth"), ("oracle", "depth"),
          ("lrgn", "off"), ("lrgn", "truth"), ("lrgn", "depth"))
@@ -42,13 +41,8 @@ def scenario_of(tray_type: int, seed: int, perception: str, verify: str,
                 weights: str | None = None) -> Scenario:
     """The default scenario on a tray_type tray grown from seed, with these perception and
     verify modes (and LRGN weights file, when given)."""
-    data = to_dict(Scenario())
-    data["world"]["tray_type"] = tray_type
-    data["perception"]["mode"] = perception
-    if weights is not None:
-        data["perception"]["weights"] = weights
-    data.update(seed=seed, verify=verify)
-    return scenario_from_dict(data)
+    return Scenario().with_overrides(tray_type=tray_type, seed=seed, perception=perception,
+                                     verify=verify, weights=weights)
 
 
 def plan_records(scenario: Scenario, rgb: np.ndarray | None, depth: np.ndarray | None = None,
@@ -61,7 +55,7 @@ def plan_records(scenario: Scenario, rgb: np.ndarray | None, depth: np.ndarray |
     from transplanter.perception_system import PerceptionSystem, make_detector
 
     if tray_world is None:
-        tray_world = grow_tray(scenario.world, scenario.seed)
+        tray_world = grow_tray(scenario.world_config(), scenario.seed)
     truth = tray_world.world_model()
     detector = make_detector(scenario) if scenario.perception.mode == "lrgn" else None
     planner = PlannerSystem(scenario, truth, tray_world.X_WT[:3, 3])
@@ -102,8 +96,8 @@ def main() -> None:
     have_weights = base.perception.weights_path().is_file()
     from sim.renderer import TrayRenderer
 
-    image = TrayRenderer(grow_tray(base.world, args.seed), camera_config=base.camera).render(
-        depth=True, label=False)
+    image = TrayRenderer(grow_tray(base.world_config(), args.seed),
+                         camera_config=base.camera).render(depth=True, label=False)
     rgb = image.rgb if have_weights else None
     rows = []
     for perception, verify in MODES:

@@ -8,6 +8,7 @@ key, a wrong type or an impossible value (`field: message`) in a one-line ValueE
 from __future__ import annotations
 
 import dataclasses
+import functools
 import types
 import typing
 from collections.abc import Mapping
@@ -130,6 +131,23 @@ def require(condition: bool, field: str, message: str) -> None:
     """Raise `ValueError("field: message")` unless condition holds (for __post_init__)."""
     if not condition:
         raise ValueError(f"{field}: {message}")
+
+
+@functools.cache
+def _choices(cls: type) -> dict[str, tuple]:
+    """{field: its allowed values} of the fields of dataclass `cls` typed as a Literal."""
+    hints = typing.get_type_hints(cls)
+    return {f.name: typing.get_args(hints[f.name]) for f in dataclasses.fields(cls)
+            if typing.get_origin(hints[f.name]) is typing.Literal}
+
+
+def require_choices(config: Any) -> None:
+    """Require every field of dataclass `config` typed as a Literal (a mode) to hold one of its
+    values: `ValueError("field: must be one of a, b, got 'c'")` (for __post_init__)."""
+    for name, allowed in _choices(type(config)).items():
+        value = getattr(config, name)
+        require(value in allowed, name,
+                f"must be one of {', '.join(map(str, allowed))}, got {value!r}")
 
 
 def check_positive(config: Any, names: str) -> None:

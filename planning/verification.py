@@ -11,7 +11,7 @@ views taken for it. `make_verifier` builds the one a mode asks for.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from typing import Protocol
+from typing import Literal, Protocol, get_args
 
 import numpy as np
 
@@ -20,16 +20,20 @@ from planning.head_depth import HeadDepthVerifier
 from planning.verifier import GraspVerifier, Verdict, VerifierConfig
 from planning.world_model import WorldModel, known_tray
 
-VERIFY_MODES = ("truth", "depth", "off")
+VerifyMode = Literal["truth", "depth", "off"]
 """truth: the verifier sees the ground-truth meshes; depth: an obstacle model built from depth
 images; off: candidates are executed unverified."""
 
-DEPTH_SOURCES = ("head", "overhead")
+VERIFY_MODES: tuple[str, ...] = get_args(VerifyMode)
+
+DepthSource = Literal["head", "overhead"]
 """Where `depth` verification gets its depth images: head: the gantry-head camera, two captures
 per grasp centred over the fingers (HeadDepthVerifier; it sees the landing zones without the
 occlusion shadows of an oblique view); overhead: the one image of the tray camera
 (planning.depth_model.depth_world_model; a tall stem off the optical axis shadows the soil
 beside it, so many grasps next to a stem are rejected)."""
+
+DEPTH_SOURCES: tuple[str, ...] = get_args(DepthSource)
 
 
 class Verifier(Protocol):
@@ -51,11 +55,11 @@ class Verifier(Protocol):
 
 
 def make_verifier(
-    verify: str,
+    verify: VerifyMode,
     truth: WorldModel,
     config: VerifierConfig,
     *,
-    depth_source: str = "head",
+    depth_source: DepthSource = "head",
     obstacles: WorldModel | None = None,
     capture: Callable[[CameraModel], np.ndarray] | None = None,
     camera_at: Callable[[float, float], CameraModel] | None = None,

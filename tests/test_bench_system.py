@@ -14,7 +14,7 @@ def test_lrgn_without_depth_verification_gets_the_depth_image_registration_asks_
     base = bench.scenario_of(128, 0, "lrgn", "off")
     assert base.registration.enabled and base.perception.weights_path().is_file()
     scenario = scenario_from_dict({**to_dict(base), "max_cells": 4})
-    tray = grow_tray(scenario.world, scenario.seed)
+    tray = grow_tray(scenario.world_config(), scenario.seed)
     image = TrayRenderer(tray, camera_config=scenario.camera).render(depth=True, label=False)
     _, cells, planned = bench.plan_tray(scenario, image.rgb, image.depth)
     seedlings = sum(tray.seedling(r, c) is not None

@@ -140,12 +140,11 @@ def test_a_fault_changes_what_the_machine_sees_never_the_truth(key):
     aside), where the tray fault puts it; the machine's camera model is the calibrated one."""
     from transplanter.system import build_system
 
-    base = replace(default_scenario(tray_type=32, perception="oracle", verify="depth"),
-                   max_cells=2)
+    base = default_scenario(tray_type=32, perception="oracle", verify="depth", max_cells=2)
     if "perfect" not in _BUILT:
         _BUILT["perfect"] = build_system(base)
     perfect = _BUILT["perfect"]
-    faulty = build_system(replace(base, faults=fault_config(key, SOME_LEVEL[key])))
+    faulty = build_system(base.with_overrides(faults=fault_config(key, SOME_LEVEL[key])))
     believed, calibrated = faulty.scene.camera, perfect.scene.camera  # what the machine believes
     assert np.array_equal(X_TC_matrix(believed), X_TC_matrix(calibrated))
     assert believed.fx == calibrated.fx and believed.width == calibrated.width
@@ -171,8 +170,8 @@ def test_a_fault_changes_what_the_machine_sees_never_the_truth(key):
 def _run(faults: FaultConfig, cells: int = 4):
     from transplanter.system import simulate
 
-    sc = replace(default_scenario(seed=1, perception="oracle", verify="depth"),
-                 max_cells=cells, faults=faults)
+    sc = default_scenario(seed=1, perception="oracle", verify="depth", max_cells=cells,
+                          faults=faults)
     return simulate(sc, progress=False)
 
 

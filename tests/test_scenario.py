@@ -22,16 +22,20 @@ def test_default_is_a_128_cell_lrgn_tray():
     assert s.perception.mode == "lrgn" and s.verify == "truth"
     assert s.destination_tray_type() == 50
     v = s.verifier_config()
-    assert v.pick == s.motion.pick == s.world.pick == s.contract
+    assert v.pick == s.motion_config().pick == s.world_config().pick == s.contract
     assert s.pick.insertion_depth is None and s.contract.insertion_depth == 0.025
     assert v.safe_height == s.motion.safe_height
 
 
 def test_one_pick_contract_for_world_verifier_and_motion():
     s = scenario_from_dict({"pick": {"insertion_depth": 0.02, "leaf_clearance": 0.0007}})
-    assert s.world.pick == s.verifier_config().pick == s.motion.pick == s.pick
+    assert s.world_config().pick == s.verifier_config().pick == s.motion_config().pick == s.pick
     assert s.pick.insertion_depth == 0.02 and s.pick.leaf_clearance == 0.0007
     assert scenario_from_dict(s.to_dict()) == s
+    assert all("pick" not in s.to_dict()[name] for name in ("world", "verifier", "motion"))
+    # Changed to a standard of another insertion depth, the sections follow the contract.
+    deep = default_scenario(tray_type=288)
+    assert deep.contract.insertion_depth == 0.008 == deep.motion_config().pick.insertion_depth
     for section in ("world", "verifier", "motion"):
         with pytest.raises(ValueError, match=f"^{section}.pick: is set by pick"):
             scenario_from_dict({section: {"pick": {"wall_margin": 0.002}}})
@@ -52,6 +56,37 @@ def test_overrides_are_validated():
         default_scenario(perception="camera")
     with pytest.raises(ValueError, match="^verify"):
         default_scenario(verify="maybe")
+
+
+def test_with_overrides_is_the_one_builder():
+    base = default_scenario(tray_type=32, seed=3, perception="oracle", verify="depth")
+    s = base.with_overrides(max_cells=8, depth_source="overhead", refine={"count": 1},
+                            faults=base.faults, control_period=0.02)
+    assert (s.max_cells, s.depth_source, s.refine.count, s.control_period) == (
+        8, "overhead", 1, 0.02)
+    assert s.refine.retry_shift == base.refine.retry_shift  # the keys not named are kept
+    assert s.world.tray_type == 32 and s.with_overrides() == s
+    with pytest.raises(ValueError, match="^refine.retry_slack"):  # validated as a YAML file is
+        base.with_overrides(refine={"retry_slack": -0.001})
+    with pytest.raises(ValueError, match="^sede: unknown key"):
+        base.with_overrides(sede=3)
+
+
+def test_the_commands_offer_the_scenario_modes():
+    from planning.verification import VERIFY_MODES
+    from transplanter.commands import simulate
+    from transplanter.scenario import PERCEPTION_MODES
+
+    assert simulate.PERCEPTION == PERCEPTION_MODES and simulate.VERIFY == VERIFY_MODES
+
+
+def test_modes_are_checked_however_a_scenario_is_made():
+    with pytest.raises(ValueError, match="^verify: must be one of truth, depth, off, got 'maybe'"):
+        Scenario(verify="maybe")
+    with pytest.raises(ValueError, match="^depth_source: must be one of head, overhead"):
+        Scenario(depth_source="side")
+    with pytest.raises(ValueError, match="^perception.precision: must be one of auto, bf16, fp32"):
+        scenario_from_dict({"perception": {"precision": "fp16"}})
 
 
 @pytest.mark.parametrize("data, field", [

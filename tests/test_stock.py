@@ -28,7 +28,7 @@ def test_every_standard_grows_renders_labels_and_is_graspable(tray_type):
     from sim.renderer import TrayRenderer
 
     sc = scenario_from_dict({"world": {"tray_type": tray_type}, "seed": SEED})
-    world = grow_tray(sc.world, sc.seed)
+    world = grow_tray(sc.world_config(), sc.seed)
     assert all(getattr(world.config, f) == getattr(STOCKS[tray_type], f) for f in STOCK_FIELDS)
     model = world.world_model()
     renderer = TrayRenderer(world, camera_config=sc.camera, config=sc.scene)
@@ -65,22 +65,23 @@ def test_stock_defaults_follow_the_tray_type_through_a_dict():
     assert data["world"]["stem_height_range"] is None and data["pick"]["insertion_depth"] is None
     data["world"]["tray_type"] = 288
     sc = scenario_from_dict(data)
-    grown = sc.world.resolved()
+    grown = sc.world_config().resolved()
     assert grown.cotyledon_length_range == STOCKS[288].cotyledon_length_range
     assert grown.cotyledon_length_range[1] < STOCKS[128].cotyledon_length_range[1]
     assert sc.contract.insertion_depth == INSERTION_DEPTHS[288] < INSERTION_DEPTHS[128]
-    assert sc.world.pick == sc.motion.pick == sc.verifier_config().pick == sc.contract
-    assert scenario_from_dict(to_dict(sc)) == sc
-    data = to_dict(Scenario())  # its sections hold the 128-cell contract of then
+    assert (sc.world_config().pick == sc.motion_config().pick == sc.verifier_config().pick
+            == sc.contract)
+    assert scenario_from_dict(to_dict(sc)) == sc == scenario_from_dict(sc.to_dict())
+    data = to_dict(Scenario())
     data["pick"]["insertion_depth"] = 0.015
     changed = scenario_from_dict(data)
-    assert changed.contract.insertion_depth == 0.015 == changed.world.pick.insertion_depth
-    assert changed.motion.pick == changed.verifier_config().pick == changed.contract
+    assert changed.contract.insertion_depth == 0.015 == changed.world_config().pick.insertion_depth
+    assert changed.motion_config().pick == changed.verifier_config().pick == changed.contract
     own = scenario_from_dict({"world": {"tray_type": 288, "true_leaf_probability": 0.5},
                               "pick": {"insertion_depth": 0.01}})
-    assert own.world.resolved().true_leaf_probability == 0.5
-    assert own.world.resolved().stem_height_range == STOCKS[288].stem_height_range
-    assert own.contract.insertion_depth == 0.01 == own.motion.pick.insertion_depth
+    assert own.world_config().resolved().true_leaf_probability == 0.5
+    assert own.world_config().resolved().stem_height_range == STOCKS[288].stem_height_range
+    assert own.contract.insertion_depth == 0.01 == own.motion_config().pick.insertion_depth
 
 
 def test_stock_that_cannot_fit_is_named_in_a_warning():

@@ -146,14 +146,13 @@ def test_dense_tray_with_its_own_stock_and_contract():
 def test_default_step_audit_sees_the_damage_of_2_ms():
     """The default plant step (planner, carrier and audit on it) finds the damaged seedlings
     that 2 ms steps find on the unverified fixed baseline, at nearly the same depths."""
-    from dataclasses import replace
 
     from transplanter.scenario import DEFAULT_TIME_STEP
 
     base = scenario(128, "fixed", "off", seed=1, max_cells=8)
     assert base.scene.time_step == base.control_period == base.audit_period == DEFAULT_TIME_STEP
-    fine = replace(base, scene=replace(base.scene, time_step=0.002), control_period=0.002,
-                   audit_period=0.002)
+    fine = base.with_overrides(scene={"time_step": 0.002}, control_period=0.002,
+                               audit_period=0.002)
     coarse_damage = simulate(base, progress=False).damage
     fine_damage = simulate(fine, progress=False).damage
     assert len(fine_damage) >= 3

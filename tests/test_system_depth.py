@@ -65,14 +65,14 @@ def test_survey_screens_candidates_and_a_bolder_retry_saves_a_cell():
 
     rc = (3, 1)
     base = default_scenario(tray_type=128, seed=4, perception="fixed", verify="depth")
-    tray = grow_tray(base.world, base.seed)
+    tray = grow_tray(base.world_config(), base.seed)
     truth = tray.world_model()
     image = TrayRenderer(tray, camera_config=base.camera).render(depth=True, label=False)
     records = {}
     plain = replace(base.refine, retry_slack=base.refine.survey_slack,
                     retry_shift=base.refine.max_shift)  # the retry repeats the first search
     for name, refine in (("plain", plain), ("retry", base.refine)):
-        scenario = replace(base, refine=refine)
+        scenario = base.with_overrides(refine=refine)
         planner = PlannerSystem(scenario, truth, tray.X_WT[:3, 3])
         perception = PerceptionSystem(scenario, tray, camera_model(scenario.camera),
                                       cells=(rc,))
@@ -96,7 +96,6 @@ def test_the_survey_overrules_an_empty_call_over_a_standing_seedling(verify):
     verification the survey only decides presence), their candidates are tried and a verified
     grasp picks each; without it (and without the stem check, stem_height 0) they stay
     empty."""
-    from dataclasses import replace
 
     from sim.camera import camera_model
     from sim.renderer import TrayRenderer
@@ -106,7 +105,7 @@ def test_the_survey_overrules_an_empty_call_over_a_standing_seedling(verify):
 
     cells = ((1, 11), (6, 7))
     base = default_scenario(tray_type=128, seed=2, perception="lrgn", verify=verify)
-    tray = grow_tray(base.world, base.seed)
+    tray = grow_tray(base.world_config(), base.seed)
     truth = tray.world_model()
     assert not any(truth.cell(*rc).empty for rc in cells)
     image = TrayRenderer(tray, camera_config=base.camera).render(depth=True, label=False)
@@ -114,9 +113,9 @@ def test_the_survey_overrules_an_empty_call_over_a_standing_seedling(verify):
     detector.empty_threshold = 1.1  # every cell is called empty by the network
     results = {}
     for fraction in (0.0, base.perception.central_fraction):
-        scenario = replace(base, perception=replace(
-            base.perception, central_fraction=fraction,
-            stem_height=base.perception.stem_height if fraction else 0.0))
+        scenario = base.with_overrides(perception={
+            "central_fraction": fraction,
+            "stem_height": base.perception.stem_height if fraction else 0.0})
         perception = PerceptionSystem(scenario, tray, camera_model(scenario.camera), detector,
                                       cells=cells)
         results[fraction] = (scenario, perception.perceive(image.rgb, image.depth))
@@ -145,7 +144,7 @@ def test_presence_survey_of_a_few_cells_decides_as_the_whole_image_survey():
     data = default_scenario(tray_type=32, seed=4).to_dict()
     data["world"]["empty_fraction"] = 0.3
     sc = scenario_from_dict(data)
-    tray = grow_tray(sc.world, sc.seed)
+    tray = grow_tray(sc.world_config(), sc.seed)
     truth = tray.world_model()
     depth = TrayRenderer(tray, camera_config=sc.camera).render(depth=True, label=False).depth
     camera = camera_model(sc.camera)
@@ -177,13 +176,12 @@ def test_top_view_weights_see_the_top_view_of_the_tray_camera():
     from transplanter.perception_system import PerceptionSystem, make_detector
 
     cells = ((2, 3), (5, 9))
-    from dataclasses import replace
 
     scenario = default_scenario(tray_type=128, seed=3, perception="lrgn", verify="truth")
     # Without registration (which reads the depth image itself) and truth verification, only
     # the top view asks for the depth image.
-    scenario = replace(scenario, registration=replace(scenario.registration, enabled=False))
-    tray = grow_tray(scenario.world, scenario.seed)
+    scenario = scenario.with_overrides(registration={"enabled": False})
+    tray = grow_tray(scenario.world_config(), scenario.seed)
     image = TrayRenderer(tray, camera_config=scenario.camera).render(depth=True, label=False)
     camera = camera_model(scenario.camera)
     detector = make_detector(scenario)
@@ -223,7 +221,7 @@ def test_stem_check_finds_a_corner_seedling_the_central_check_cannot():
     from transplanter.scenario import load_scenario
 
     sc = load_scenario("models/lrgn/dataset.yaml").with_overrides(tray_type=32)
-    tray = grow_tray(sc.world, tray_seed(2000, 1))
+    tray = grow_tray(sc.world_config(), tray_seed(2000, 1))
     truth = tray.world_model()
     depth = TrayRenderer(tray, camera_config=sc.camera).render(depth=True, label=False).depth
     survey = survey_model(depth, camera_model(sc.camera), truth)
@@ -253,7 +251,7 @@ def test_the_full_system_feeds_weights_with_heights_the_top_views_heights(tmp_pa
     from transplanter.perception_system import PerceptionSystem, make_detector
 
     base = default_scenario(tray_type=32, seed=3, perception="lrgn", verify="truth")
-    tray = grow_tray(base.world, base.seed)
+    tray = grow_tray(base.world_config(), base.seed)
     image = TrayRenderer(tray, camera_config=base.camera).render(depth=True, label=False)
     cells = ((1, 2), (2, 3), (3, 5))
     shipped = make_detector(base)

@@ -149,11 +149,9 @@ def load_fault_grid(path: str | Path) -> FaultGrid:
 def with_fault(base, fault: str | None, level: Level | None):
     """The scenario `base` with one fault at one level (None: the perfect machine), the fault
     seed its tray's seed (so each tray draws its own noise)."""
-    from dataclasses import replace
-
     if fault is None:
-        return replace(base, faults=FaultConfig(seed=base.seed))
-    return replace(base, faults=fault_config(fault, level, seed=base.seed))
+        return base.with_overrides(faults=FaultConfig(seed=base.seed))
+    return base.with_overrides(faults=fault_config(fault, level, seed=base.seed))
 
 
 def executed_grasps(run) -> dict[tuple[int, int], tuple[float, float, float, float]]:

@@ -366,7 +366,7 @@ class PlannerSystem(LeafSystem):
         q = np.array(s.q_rest)
         if head is not None and head.stops_W:
             traj = plan_captures(q, list(head.stops_W), self.scenario.head_camera.capture_dwell,
-                                 self.scenario.motion, p_WT=self.p_WT)
+                                 self.scenario.motion_config(), p_WT=self.p_WT)
             records[0] = replace(records[0], breakdown=breakdown(traj))
         state.get_mutable_abstract_state(self._index).set_value(replace(
             s, next_index=len(self.order), traj=traj, t_start=t, records=tuple(records),
@@ -427,7 +427,7 @@ class PlannerSystem(LeafSystem):
             return [] if head is None else list(head.stops_W[first_view:])
 
         def plan(grasp: TrayGrasp, cell: CellGeometry, verdict: Verdict | None):
-            heights = CellHeights.approach(cell, self.scenario.motion)
+            heights = CellHeights.approach(cell, self.scenario.motion_config())
             clear = None if verdict is None else min(verdict.clearance["leaf"],
                                                      verdict.clearance["stem"])
             return self._plan(grasp, cell, heights, q, n_placed, stops(), clear, checks,
@@ -444,7 +444,7 @@ class PlannerSystem(LeafSystem):
                 return base, None
             try:
                 views = plan_captures(q, stops(), self.scenario.head_camera.capture_dwell,
-                                      self.scenario.motion, p_WT=self.p_WT)
+                                      self.scenario.motion_config(), p_WT=self.p_WT)
             except ValueError:  # no stop is reachable: the views could not have been taken
                 return base, None
             return replace(base, breakdown=breakdown(views)), views
@@ -488,7 +488,7 @@ class PlannerSystem(LeafSystem):
         n_placed-th on (at most one destination's worth) that passes the place check; a
         ValueError when none does or the motion is out of reach. X_NB: the believed tray in the
         nominal frame (the grasp is moved by it for the motion; default: the identity)."""
-        m = self.scenario.motion
+        m = self.scenario.motion_config()
         plug = HeldPlug.of_cell(cell, grasp, heights.substrate_z, m.pick.insertion_depth)
         grasp = grasp.moved(np.eye(4) if X_NB is None else X_NB)
         closed = self.scenario.verifier_config().closed_width(grasp.w)

@@ -16,22 +16,25 @@ SI units throughout (m, rad, s); the YAML is the same numbers a person can edit.
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any, Literal, get_args
 
-from planning.config import from_dict, load_yaml, require, to_dict
+from planning.config import from_dict, load_yaml, require, require_choices, to_dict
 from planning.motion import MotionConfig
-from planning.pick import INSERTION_DEPTHS, PickContract
+from planning.pick import PickContract
 from planning.placement import RefineConfig
 from planning.registration import RegistrationConfig
-from planning.verification import DEPTH_SOURCES, VERIFY_MODES
+from planning.verification import DepthSource, VerifyMode
 from planning.verifier import VerifierConfig
 from sim.camera import CameraConfig, HeadCameraConfig
 from sim.faults import FaultConfig
 from sim.scene import SceneConfig
 from sim.trays import tray_standard
-from sim.world import WorldConfig
+from sim.world_config import WorldConfig
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 
@@ -45,12 +48,21 @@ of seeds 0-2 the audit finds the same damaged seedlings as at 2 ms, and the defa
 at about twice the real-time factor of 5 ms (docs/results.md, "The full system's simulation
 cost")."""
 
-PERCEPTION_MODES = ("lrgn", "oracle", "fixed")
+PerceptionMode = Literal["lrgn", "oracle", "fixed"]
 """lrgn: the shipped network; oracle: the ground-truth labels (perfect perception); fixed: what a
 conventional machine does (cell centre, angle 0, a fixed opening)."""
 
-ORDERS = ("serpentine", "row-major")
+PERCEPTION_MODES: tuple[str, ...] = get_args(PerceptionMode)
+
+Precision = Literal["auto", "bf16", "fp32"]
+"""LRGN inference: auto (bf16 only where the CPU has AMX / AVX512-BF16), bf16 or fp32."""
+
+Order = Literal["serpentine", "row-major"]
 """Cell order: serpentine (row 0 along +x, row 1 back along -x, ...) or row by row along +x."""
+
+PICK_SECTIONS = ("world", "verifier", "motion")
+"""The sections whose configs carry a pick contract: the scenario hands each its own `pick`
+(Scenario.world_config, verifier_config, motion_config); they set none of their own."""
 
 
 @dataclass(frozen=True)
@@ -62,9 +74,9 @@ class PerceptionConfig:
     stem (stem_surface; 0 turns this off). With `exposure`, LRGN sees the image corrected to the
     light box's light on the tray's deck (transplanter.perception.exposure)."""
 
-    mode: str = "lrgn"  # lrgn, oracle or fixed
+    mode: PerceptionMode = "lrgn"  # lrgn, oracle or fixed
     weights: str = DEFAULT_WEIGHTS  # LRGN checkpoint (relative: from the repository root)
-    precision: str = "auto"  # LRGN inference: auto (bf16 only with AMX / AVX512-BF16), bf16, fp32
+    precision: Precision = "auto"  # LRGN inference: auto, bf16 or fp32 (Precision)
     candidates: int = 5  # ranked candidates per cell handed to the verifier (LRGN: region peaks)
     angles_per_peak: int = 3  # LRGN: best angle classes tried at each region peak, best first
     flips: bool = False  # LRGN: average its maps over the crop's flips (4 passes a crop)
@@ -81,10 +93,7 @@ class PerceptionConfig:
     # (grey levels, sigma; 0: never)
 
     def __post_init__(self) -> None:
-        require(self.mode in PERCEPTION_MODES, "mode",
-                f"must be one of {', '.join(PERCEPTION_MODES)}, got {self.mode!r}")
-        require(self.precision in ("auto", "bf16", "fp32"), "precision",
-                f"must be auto, bf16 or fp32, got {self.precision!r}")
+        require_choices(self)
         require(self.candidates >= 1, "candidates", f"must be >= 1, got {self.candidates}")
         require(self.angles_per_peak >= 1, "angles_per_peak",
                 f"must be >= 1, got {self.angles_per_peak}")
@@ -138,7 +147,11 @@ class DestinationConfig:
 
 @dataclass(frozen=True)
 class Scenario:
-    """One full-system run (see the module docstring)."""
+    """One full-system run (see the module docstring). The pick contract is `pick` alone: the
+    world, verifier and motion sections set none of their own, and world_config(),
+    verifier_config() and motion_config() hand each section the contract in force (with the
+    tray standard's insertion depth where `pick` leaves it open). Modes are Literal types,
+    checked on construction; `with_overrides` builds a changed scenario."""
 
     seed: int = 0  # the tray's seed (sim.world.grow_tray)
     pick: PickContract = field(default_factory=PickContract)  # world, verifier, motion keep to it
@@ -149,11 +162,11 @@ class Scenario:
     verifier: VerifierConfig = field(default_factory=VerifierConfig)  # verifier clearances
     refine: RefineConfig = field(default_factory=RefineConfig)  # refining rejected candidates
     perception: PerceptionConfig = field(default_factory=PerceptionConfig)  # perception mode
-    verify: str = "truth"  # truth, depth or off (planning.verification.VERIFY_MODES)
-    depth_source: str = "head"  # verify depth's images: head or overhead (DEPTH_SOURCES)
+    verify: VerifyMode = "truth"  # truth, depth or off (planning.verification.VerifyMode)
+    depth_source: DepthSource = "head"  # verify depth's images: head or overhead (DepthSource)
     head_camera: HeadCameraConfig = field(default_factory=HeadCameraConfig)  # gantry-head camera
     destination: DestinationConfig = field(default_factory=DestinationConfig)  # where plugs go
-    order: str = "serpentine"  # cell order: serpentine or row-major
+    order: Order = "serpentine"  # cell order: serpentine or row-major
     max_cells: int = 0  # visit only the first this many cells of the order (0: all)
     control_period: float = DEFAULT_TIME_STEP  # planner and plug-carrier update period (s)
     audit_period: float = DEFAULT_TIME_STEP  # damage audit's executed-state sampling period (s)
@@ -166,31 +179,19 @@ class Scenario:
     def __post_init__(self) -> None:
         require(not isinstance(self.seed, bool) and self.seed >= 0, "seed",
                 f"must be a non-negative integer, got {self.seed}")
-        require(self.verify in VERIFY_MODES, "verify",
-                f"must be one of {', '.join(VERIFY_MODES)}, got {self.verify!r}")
-        require(self.depth_source in DEPTH_SOURCES, "depth_source",
-                f"must be one of {', '.join(DEPTH_SOURCES)}, got {self.depth_source!r}")
-        require(self.order in ORDERS, "order",
-                f"must be one of {', '.join(ORDERS)}, got {self.order!r}")
+        require_choices(self)
         require(self.max_cells >= 0, "max_cells", f"must be >= 0 (0: all), got {self.max_cells}")
         for name in ("control_period", "audit_period", "meshcat_period"):
             value = getattr(self, name)
             require(math.isfinite(value) and value > 0.0, name, f"must be > 0 s, got {value}")
         require(self.control_period >= self.scene.time_step, "control_period",
                 f"must be >= scene.time_step = {self.scene.time_step}, got {self.control_period}")
-        contract = self.contract
-        for name in ("world", "verifier", "motion"):
+        for name in PICK_SECTIONS:
             section = getattr(self, name)
-            # A section's pick is derived from `pick`: as written by to_dict it holds the
-            # contract of then, whose insertion depth may be a tray standard's.
-            mine = section.pick
-            if mine.insertion_depth in INSERTION_DEPTHS.values():
-                mine = replace(mine, insertion_depth=self.pick.insertion_depth)
-            unset = (PickContract(), type(section)().pick)
-            require(mine in (*unset, self.pick) or section.pick in unset, f"{name}.pick",
+            require(section.pick == type(section)().pick, f"{name}.pick",
                     f"is set by pick (one contract for the oracle, the verifier and the motion); "
                     f"leave it out, got {section.pick}")
-            object.__setattr__(self, name, replace(section, pick=contract))
+        contract = self.contract
         tray = tray_standard(self.world.tray_type)
         deepest = self.world.substrate_depth_range[1] + contract.insertion_depth
         require(deepest < tray.depth, "pick.insertion_depth",
@@ -222,8 +223,22 @@ class Scenario:
     @property
     def contract(self) -> PickContract:
         """The pick contract in force: `pick` with the source tray standard's insertion depth
-        where it leaves it open (planning.pick.INSERTION_DEPTHS); the sections hold it."""
+        where it leaves it open (planning.pick.INSERTION_DEPTHS)."""
         return self.pick.for_tray(self.world.tray_type)
+
+    def world_config(self) -> WorldConfig:
+        """The source tray's config (sim.world.grow_tray): the `world` section with the
+        contract, which the oracle's grasps keep to."""
+        return replace(self.world, pick=self.contract)
+
+    def motion_config(self) -> MotionConfig:
+        """The motion's config (planning.motion): the `motion` section with the contract."""
+        return replace(self.motion, pick=self.contract)
+
+    def verifier_config(self) -> VerifierConfig:
+        """The verifier's config: the `verifier` section with the contract and the motion's safe
+        height (the fingers close by its `closing_stroke`, transplanter.tray_planner)."""
+        return replace(self.verifier, safe_height=self.motion.safe_height, pick=self.contract)
 
     def destination_tray_type(self) -> int:
         """The destination tray's cell count: destination.tray_type, or by default 50, unless the
@@ -233,32 +248,38 @@ class Scenario:
         source = tray_standard(self.world.tray_type)
         return 50 if source.top_opening <= tray_standard(50).top_opening else source.cells
 
-    def verifier_config(self) -> VerifierConfig:
-        """The verifier's config: this scenario's `verifier` section with the motion's safe
-        height (the fingers close by its `closing_stroke`, planner_system)."""
-        return replace(self.verifier, safe_height=self.motion.safe_height)
-
     def with_overrides(self, *, tray_type: int | None = None, seed: int | None = None,
                        perception: str | None = None, verify: str | None = None,
-                       depth_source: str | None = None) -> Scenario:
-        """A copy with the command-line overrides applied (None keeps the value); values are
-        validated as in a YAML file and errors name the field."""
-        data = to_dict(self)
-        if tray_type is not None:
-            data["world"]["tray_type"] = tray_type
-        if perception is not None:
-            data["perception"]["mode"] = perception
-        if seed is not None:
-            data["seed"] = seed
-        if verify is not None:
-            data["verify"] = verify
-        if depth_source is not None:
-            data["depth_source"] = depth_source
+                       depth_source: str | None = None, max_cells: int | None = None,
+                       weights: str | None = None, **fields: Any) -> Scenario:
+        """A copy with overrides applied, validated as a YAML file is (errors name the field):
+        the named ones (None keeps the value: world.tray_type, seed, perception.mode, verify,
+        depth_source, max_cells, perception.weights), and `fields`, top-level fields by name,
+        where a section given as a mapping (or a config) replaces only the keys it names, e.g.
+        `registration={"enabled": False}`. The one way a changed scenario is made."""
+        data = self.to_dict()
+        named = {("world", "tray_type"): tray_type, ("seed",): seed,
+                 ("perception", "mode"): perception, ("verify",): verify,
+                 ("depth_source",): depth_source, ("max_cells",): max_cells,
+                 ("perception", "weights"): weights}
+        for path, value in named.items():
+            if value is not None:
+                (data[path[0]] if len(path) == 2 else data)[path[-1]] = value
+        for name, value in fields.items():
+            if dataclasses.is_dataclass(value):
+                value = to_dict(value)
+            if isinstance(value, Mapping) and isinstance(data.get(name), dict):
+                value = {**data[name], **value}
+            data[name] = value
         return scenario_from_dict(data)
 
     def to_dict(self) -> dict:
-        """Plain YAML/JSON-ready dict (scenario_from_dict reads it back)."""
-        return to_dict(self)
+        """Plain YAML/JSON-ready dict (scenario_from_dict reads it back); the pick once, at the
+        top (the sections' configs take it from there)."""
+        data = to_dict(self)
+        for name in PICK_SECTIONS:
+            del data[name]["pick"]
+        return data
 
 
 def scenario_from_dict(d: dict | None) -> Scenario:

@@ -106,7 +106,7 @@ def build_system(scenario: Scenario, meshcat: Meshcat | None = None) -> Transpla
     detector here (ValueError naming the weights file when it is missing)."""
     t0 = time.perf_counter()
     detector = make_detector(scenario) if scenario.perception.mode == "lrgn" else None
-    tray_world = grow_tray(scenario.world, scenario.seed)
+    tray_world = grow_tray(scenario.world_config(), scenario.seed)
     faults = scenario.faults
     photographed = tray_world.world_model()  # the tray as the camera saw it
     truth = FaultSampler(faults).lean(photographed)  # ... as the fingers meet it

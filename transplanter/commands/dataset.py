@@ -70,7 +70,7 @@ def run(args) -> int:
 
     spec = DatasetSpec(
         seed=scenario.seed,
-        world=scenario.world,
+        world=scenario.world_config(),
         camera=scenario.camera,
         scene=scenario.scene,
         crop_size=scenario.perception.crop_size,

@@ -73,7 +73,7 @@ def run(args) -> int:
 
         view = weights_view(scenario.perception.weights_path())
     t0 = time.perf_counter()
-    world = grow_tray(scenario.world, scenario.seed)
+    world = grow_tray(scenario.world_config(), scenario.seed)
     model = world.world_model()
     t1 = time.perf_counter()
     renderer = TrayRenderer(world, camera_config=scenario.camera, config=scenario.scene)

@@ -49,19 +49,16 @@ def run(args) -> int:
     if args.max_cells is not None and args.max_cells < 1:
         raise UsageError(f"--max-cells must be >= 1, got {args.max_cells}")
 
-    from dataclasses import replace
-
     from transplanter import fault_sweep
     from transplanter.scenario import Scenario, load_scenario
 
     grid = fault_sweep.load_fault_grid(args.grid)
     base = load_scenario(args.scenario) if args.scenario else Scenario()
     base = base.with_overrides(tray_type=args.tray_type, seed=args.seed,
-                               perception=args.perception, verify=args.verify)
-    if args.max_cells is not None:
-        base = replace(base, max_cells=args.max_cells)
-    if args.no_registration:
-        base = replace(base, registration=replace(base.registration, enabled=False))
+                               perception=args.perception, verify=args.verify,
+                               max_cells=args.max_cells,
+                               **({"registration": {"enabled": False}}
+                                  if args.no_registration else {}))
     rows = fault_sweep.sweep_faults(base, grid, args.out, trays=args.trays, seed=args.seed,
                                     workers=args.workers, executor=args.executor,
                                     address=args.address, progress=not args.no_progress,

@@ -14,8 +14,8 @@ from pathlib import Path
 
 from transplanter.cli import UsageError
 
-PERCEPTION = ("lrgn", "oracle", "fixed")
-VERIFY = ("truth", "depth", "off")
+PERCEPTION = ("lrgn", "oracle", "fixed")  # transplanter.scenario.PerceptionMode (not imported:
+VERIFY = ("truth", "depth", "off")  # planning.verification.VerifyMode; --help stays fast)
 
 
 def register(subparsers) -> None:
@@ -49,17 +49,12 @@ def check_outputs(paths, force: bool) -> None:
 
 def load(args) -> object:
     """The scenario of the arguments: the file (or the default) with the overrides."""
-    from planning.config import to_dict
-    from transplanter.scenario import Scenario, load_scenario, scenario_from_dict
+    from transplanter.scenario import Scenario, load_scenario
 
     scenario = load_scenario(args.scenario) if args.scenario else Scenario()
-    scenario = scenario.with_overrides(tray_type=args.tray_type, seed=args.seed,
-                                       perception=args.perception, verify=args.verify)
-    if getattr(args, "max_cells", None) is not None:
-        data = to_dict(scenario)
-        data["max_cells"] = args.max_cells
-        scenario = scenario_from_dict(data)
-    return scenario
+    return scenario.with_overrides(tray_type=args.tray_type, seed=args.seed,
+                                   perception=args.perception, verify=args.verify,
+                                   max_cells=getattr(args, "max_cells", None))
 
 
 def run(args) -> int:
@@ -73,7 +68,7 @@ def run(args) -> int:
     from transplanter.report import build_report, summary_table, write_report
     from transplanter.system import build_system, make_meshcat, run_system
 
-    grown = scenario.world.resolved()
+    grown = scenario.world_config().resolved()
     print(f"{grown.tray_type}-cell tray, {describe(grown)}", flush=True)
     for line in stock_warnings(grown):
         print(f"warning: {line}", file=sys.stderr, flush=True)

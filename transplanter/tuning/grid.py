@@ -108,11 +108,7 @@ def load_grid(path: str | Path) -> Grid:
 def apply_setting(scenario, setting: Mapping[str, float]):
     """The scenario with the setting's MotionConfig fields replaced (validated as a YAML
     scenario: ValueError naming the field, e.g. `motion.v2: must not exceed v1 = ...`)."""
-    from transplanter.scenario import scenario_from_dict
-
-    data = scenario.to_dict()
-    data["motion"].update({k: float(v) for k, v in setting.items()})
-    return scenario_from_dict(data)
+    return scenario.with_overrides(motion={k: float(v) for k, v in setting.items()})
 
 
 def full_setting(motion: MotionConfig, setting: Mapping[str, float]) -> dict[str, float]:
