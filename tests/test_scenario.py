@@ -66,6 +66,8 @@ def test_with_overrides_is_the_one_builder():
         8, "overhead", 1, 0.02)
     assert s.refine.retry_shift == base.refine.retry_shift  # the keys not named are kept
     assert s.world.tray_type == 32 and s.with_overrides() == s
+    section = base.with_overrides(perception={"stem_height": 0.0})  # a section, not a mode
+    assert section.perception.stem_height == 0.0 and section.perception.mode == "oracle"
     with pytest.raises(ValueError, match="^refine.retry_slack"):  # validated as a YAML file is
         base.with_overrides(refine={"retry_slack": -0.001})
     with pytest.raises(ValueError, match="^sede: unknown key"):

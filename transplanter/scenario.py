@@ -249,14 +249,18 @@ class Scenario:
         return 50 if source.top_opening <= tray_standard(50).top_opening else source.cells
 
     def with_overrides(self, *, tray_type: int | None = None, seed: int | None = None,
-                       perception: str | None = None, verify: str | None = None,
-                       depth_source: str | None = None, max_cells: int | None = None,
-                       weights: str | None = None, **fields: Any) -> Scenario:
+                       perception: str | Mapping | PerceptionConfig | None = None,
+                       verify: str | None = None, depth_source: str | None = None,
+                       max_cells: int | None = None, weights: str | None = None,
+                       **fields: Any) -> Scenario:
         """A copy with overrides applied, validated as a YAML file is (errors name the field):
         the named ones (None keeps the value: world.tray_type, seed, perception.mode, verify,
         depth_source, max_cells, perception.weights), and `fields`, top-level fields by name,
         where a section given as a mapping (or a config) replaces only the keys it names, e.g.
-        `registration={"enabled": False}`. The one way a changed scenario is made."""
+        `registration={"enabled": False}` (so does `perception` given as one, not as a mode).
+        The one way a changed scenario is made."""
+        if isinstance(perception, Mapping) or dataclasses.is_dataclass(perception):
+            fields["perception"], perception = perception, None
         data = self.to_dict()
         named = {("world", "tray_type"): tray_type, ("seed",): seed,
                  ("perception", "mode"): perception, ("verify",): verify,
