@@ -13,8 +13,10 @@ the seedling's initial pose: the meshes keep their tray-frame vertices) at
   the destination's conveyor step when its tray is full and conveyed away).
 
 Which seedling is held comes from the planner's `grip` output (GripCommand), latched in this
-system's abstract state by a periodic unrestricted update; the planner holds the wrist still
-across both transitions, so the latching period does not move the plug. The camera's copy of
+system's State by a periodic unrestricted update (a few numbers: the held cell, X_GM and the
+destination round; the events and the placed seedlings go to its log, transplanter.
+context_log); the planner holds the wrist still across both transitions, so the latching
+period does not move the plug. The camera's copy of
 the seedlings (perception role) is anchored at the tray pose and registered only when an image
 is taken (`camera`), as they were photographed (`photographed`: before any seedling leaned,
 sim.faults); the moving frames carry the illustration copy only, registered when a
@@ -24,7 +26,7 @@ visualizer is attached (`illustrate`): moving geometry costs SceneGraph time at 
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -34,6 +36,7 @@ from pydrake.systems.framework import EventStatus, LeafSystem
 
 from planning.world_model import MeshPart, WorldModel
 from sim.scene import geometry_instance
+from transplanter.context_log import declare_log, log_of
 
 SEEDLING_KINDS = ("plug", "stem", "leaf")
 """The part kinds that travel with a plug (walls and substrate surfaces stay in the tray)."""
@@ -48,9 +51,6 @@ class GripCommand:
     held: tuple[int, int] | None = None
     round: int = 0
 
-    def __deepcopy__(self, memo):  # immutable: a copy may share it
-        return self
-
 
 @dataclass(frozen=True)
 class CarrierEvent:
@@ -63,24 +63,31 @@ class CarrierEvent:
     t: float
     X: np.ndarray
 
-    def __deepcopy__(self, memo):
-        return self
+
+@dataclass
+class CarrierLog:
+    """What the carrier has done so far (its log in the Context): every event in order, and the
+    placed seedlings {cell: (X_WM at release, round placed)}."""
+
+    events: list[CarrierEvent] = field(default_factory=list)
+    placed: dict[tuple[int, int], tuple[np.ndarray, int]] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
 class CarrierState:
-    """The carrier's discrete knowledge: the held seedling and X_GM (4x4) or None, the placed
-    seedlings {cell: (X_WM at release, round placed)}, the current round, and every event."""
+    """The carrier's knowledge at a time: the held seedling and X_GM (4x4) or None, the placed
+    seedlings (cell, X_WM at release, round placed), the current round, and every event."""
 
     held: tuple[int, int] | None = None
     X_GM: np.ndarray | None = None
     placed: tuple[tuple[tuple[int, int], np.ndarray, int], ...] = ()
     round: int = 0
     events: tuple[CarrierEvent, ...] = ()
-    X_GM_rt: object = None  # X_GM as a pydrake RigidTransform (for the per-step pose output)
 
-    def __deepcopy__(self, memo):
-        return self
+
+_HELD, _ROUND, _X_GM = slice(0, 2), 2, slice(3, 19)
+"""The carrier's State vector: the held cell (row, col; -1, -1 when none), the destination
+round, X_GM (16 numbers, row-major; zeros when none is held)."""
 
 
 def X_WG_of(q: np.ndarray) -> np.ndarray:
@@ -113,8 +120,8 @@ class SeedlingCarrier(LeafSystem):
 
     Inputs: `gantry_state` (12,) = (q, v) of the gantry in planning.gripper.JOINT_NAMES order;
     `grip` (GripCommand). Output: `geometry_pose` (FramePoseVector) for
-    scene_graph.get_source_pose_port(source_id). Abstract state: the FramePoseVector of the
-    seedlings that are not held, and a CarrierState."""
+    scene_graph.get_source_pose_port(source_id). State: the FramePoseVector of the seedlings
+    that are not held (abstract) and the vector _HELD, _ROUND, _X_GM; log: a CarrierLog."""
 
     def __init__(self, scene_graph, world: WorldModel, X_WT: np.ndarray, label_offset: int,
                  period: float, conveyor_step_W=(0.0, 0.0, 0.0), illustrate: bool = True,
@@ -154,7 +161,8 @@ class SeedlingCarrier(LeafSystem):
         for frame in self.frames.values():
             poses.set_value(frame, X_WT_rt)
         self._poses_index = self.DeclareAbstractState(AbstractValue.Make(poses))
-        self._state_index = self.DeclareAbstractState(AbstractValue.Make(CarrierState()))
+        self._grip_index = self.DeclareDiscreteState(np.r_[-1.0, -1.0, np.zeros(17)])
+        self._log = declare_log(self, "carrier log", CarrierLog)
         self.gantry_state_port = self.DeclareVectorInputPort("gantry_state", 12)
         self.grip_port = self.DeclareAbstractInputPort(
             "grip", AbstractValue.Make(GripCommand()))
@@ -164,54 +172,61 @@ class SeedlingCarrier(LeafSystem):
                                    self.gantry_state_port.ticket()})
         self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._update)
 
+    def _held(self, context) -> tuple[tuple[int, int] | None, np.ndarray | None, int]:
+        """(held cell or None, X_GM (4, 4) or None, round) of the State in `context`."""
+        x = context.get_discrete_state(self._grip_index).get_value()
+        if x[0] < 0:
+            return None, None, int(x[_ROUND])
+        return (int(x[0]), int(x[1])), x[_X_GM].reshape(4, 4).copy(), int(x[_ROUND])
+
     def carrier_state(self, context) -> CarrierState:
-        """The CarrierState in this system's `context`."""
-        return context.get_abstract_state(self._state_index).get_value()
+        """The CarrierState in this system's `context`: its State and its log."""
+        held, X_GM, rnd = self._held(context)
+        log: CarrierLog = log_of(self._log, context)
+        return CarrierState(held, X_GM, tuple((c, X, r) for c, (X, r) in log.placed.items()),
+                            rnd, tuple(log.events))
 
     def _calc_poses(self, context, output) -> None:
         output.SetFrom(context.get_abstract_state(self._poses_index))
-        s = self.carrier_state(context)
-        if s.held is not None and self.frames:
+        held, X_GM, _ = self._held(context)
+        if held is not None and self.frames:
             q = self.gantry_state_port.Eval(context)
             X_WG = RigidTransform(RotationMatrix.MakeZRotation(q[3]), q[:3])
-            output.get_mutable_value().set_value(self.frames[s.held], X_WG @ s.X_GM_rt)
+            output.get_mutable_value().set_value(self.frames[held],
+                                                 X_WG @ RigidTransform(X_GM))
 
     def _set(self, poses, cell, X_WM: np.ndarray) -> None:
         if cell in self.frames:
             poses.set_value(self.frames[cell], RigidTransform(X_WM))
 
     def _update(self, context, state):
-        s = self.carrier_state(context)
+        held, X_GM, rnd = self._held(context)
         grip: GripCommand = self.grip_port.Eval(context)
-        if grip.held == s.held and grip.round == s.round:
+        if grip.held == held and grip.round == rnd:
             return EventStatus.DidNothing()
         t = context.get_time()
         poses = state.get_mutable_abstract_state(self._poses_index).get_mutable_value()
         X_WG = X_WG_of(np.asarray(self.gantry_state_port.Eval(context)[:6]))
-        events = list(s.events)
-        placed = dict((c, (X, r)) for c, X, r in s.placed)
-        held, X_GM = s.held, s.X_GM
+        log: CarrierLog = log_of(self._log, context)
         if held is not None and grip.held != held:
             X_WM = X_WG @ X_GM
-            placed[held] = (X_WM, s.round)
+            log.placed[held] = (X_WM, rnd)
             self._set(poses, held, X_WM)
-            events.append(CarrierEvent(held, "release", t, X_WM))
+            log.events.append(CarrierEvent(held, "release", t, X_WM))
             held, X_GM = None, None
-        if grip.round != s.round:
-            for cell, (X_WM, r) in placed.items():
+        if grip.round != rnd:
+            for cell, (X_WM, r) in log.placed.items():
                 X = X_WM.copy()
                 X[:3, 3] += self.conveyor_step_W * (grip.round - r)
                 self._set(poses, cell, X)
-                if r == s.round:  # this round's plugs leave with their tray now
-                    events.append(CarrierEvent(cell, "convey", t, X))
+                if r == rnd:  # this round's plugs leave with their tray now
+                    log.events.append(CarrierEvent(cell, "convey", t, X))
         if grip.held is not None and grip.held != held:
             held = grip.held
             X_WM = self.X_WT  # every seedling is picked from the source tray
             X_GM = np.linalg.inv(X_WG) @ X_WM
-            events.append(CarrierEvent(held, "attach", t, X_GM))
-        state.get_mutable_abstract_state(self._state_index).set_value(CarrierState(
-            held=held, X_GM=X_GM,
-            placed=tuple((c, X, r) for c, (X, r) in placed.items()),
-            round=grip.round, events=tuple(events),
-            X_GM_rt=None if X_GM is None else RigidTransform(X_GM)))
+            log.events.append(CarrierEvent(held, "attach", t, X_GM))
+        state.get_mutable_discrete_state(self._grip_index).SetFromVector(np.r_[
+            (-1.0, -1.0) if held is None else held, grip.round,
+            np.zeros(16) if X_GM is None else X_GM.ravel()])
         return EventStatus.Succeeded()

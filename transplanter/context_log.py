@@ -1,0 +1,30 @@
+"""A log kept in a Drake Context: what a LeafSystem's events record as a run goes on.
+
+The Simulator copies a LeafSystem's State (a deep copy of each abstract value) at every one of
+its unrestricted updates, so a State that grew with the run (every pick's record, every
+carrier event) would make each step dearer than the last. A system keeps such a record where
+Drake's own VectorLogSink keeps its samples: in a cache entry that nothing invalidates,
+allocated empty with each Context (and copied with it), appended to by the system's events and
+read after the run. Its State then holds only what the next step needs, a few numbers.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import CacheEntry, LeafSystem, ValueProducer
+
+
+def declare_log(system: LeafSystem, name: str, make: Callable[[], object]) -> CacheEntry:
+    """A log of `system` in each of its Contexts, made empty by `make()` (a new object each
+    time; it is copied with the Context, so it must copy cheaply while empty)."""
+    return system.DeclareCacheEntry(
+        name, ValueProducer(allocate=lambda: AbstractValue.Make(make()),
+                            calc=lambda context, value: None),
+        prerequisites_of_calc={system.nothing_ticket()})
+
+
+def log_of(entry: CacheEntry, context) -> object:
+    """The log `entry` holds in `context` (the system's own Context), to read or append to."""
+    return entry.get_mutable_cache_entry_value(context).GetMutableValueOrThrow()
