@@ -292,7 +292,7 @@ def quality_map(world: TrayWorld, row: int, col: int, crop: CropFrame, grasp: Gr
     cotyledon axis), where the fingers there would touch a leaning stem or a leaf or not fit
     the cell. A binary disc around that one point asks
     the network for a decision it does not learn (it keeps the fingers at the stem base, see
-    models/lrgn/MODEL_CARD.md). This target is local instead: "is a grasp from here clear, and
+    docs/experiments.md). This target is local instead: "is a grasp from here clear, and
     how near the stem base is it", both of which the crop shows; its peak is the clear
     placement nearest the stem base, which is where the oracle's grasp lies (median 0.2 mm)."""
     size = crop.size
