@@ -15,7 +15,7 @@ time per grasp measured in the same run (the baseline). The margin table: how mu
 than the head captures showed it a grasp's nearest leaf or stem truly lay (the head model's
 clearance less the truth's, over the grasps where both lie within the verifier's range),
 against the error the head verifier allows for (planning.head_depth.HEAD_DEPTH_CONFIG's
-surface_error, by which it grows its clearances): its largest value must stay below it.
+surface_error, by which it grows its clearances).
 
 Usage: .venv/bin/python benchmarks/bench_depth.py [--trays 3] [--tray-type 128] [--seed 0]
     [--results docs/results.md]

@@ -44,16 +44,16 @@ def finger_view_points(grasp: Sequence[float], gripper: GripperGeometry | None =
     return np.array([[x, y] + d, [x, y] - d])
 
 
-HEAD_DEPTH_CONFIG = DepthModelConfig(block=1, dilate=1, surface_tolerance=0.0006,
-                                     surface_error=0.0003)
+HEAD_DEPTH_CONFIG = DepthModelConfig(block=1, dilate=1, surface_tolerance=0.0006)
 """The depth model of head captures: every pixel a grid point (0.1 mm at the default 128 x 128
 head camera), obstacles grown by one pixel (a leaf edge may reach up to the next pixel's ray),
-anything 0.6 mm above the soil an obstacle (the peat's bumps reach 0.4 mm), and its clearances
-taken 0.3 mm larger than the contract's: a grasp's nearest leaf or stem lay up to 0.23 mm
-nearer than the captures showed it (the executed grasps of 128-cell trays, seeds 0-3; the
-`margin` table of benchmarks/bench_depth.py). A finer head camera
-rejects fewer of the oracle's grasps at a higher cost per grasp (figures in docs/results.md,
-"Depth verification against the truth")."""
+anything 0.6 mm above the soil an obstacle (the peat's bumps reach 0.4 mm). Its surfaces may
+lie nearer than the captures show them (the margin table of benchmarks/bench_depth.py), but
+its surface_error stays 0: growing the clearances by that error rejected most of the oracle's
+grasps, which keep the contract exactly, and the executed grasps are checked against the
+truth instead (the fault sweep's false accepts). A finer head camera rejects fewer of the
+oracle's grasps at a higher cost per grasp (figures in docs/results.md, "Depth verification
+against the truth")."""
 
 
 FINGER_SIDES = (("left", 1.0), ("right", -1.0))

@@ -172,15 +172,20 @@ def test_a_widened_config_keeps_the_clearances_against_surfaces_that_lie_nearer(
     assert config.widened(0.0) is config
 
 
-def test_the_head_verifier_allows_for_its_measured_surface_error(clean_world):
+def test_the_head_verifier_grows_its_clearances_by_its_models_surface_error(clean_world):
+    from dataclasses import replace
+
     from planning.head_depth import HEAD_DEPTH_CONFIG, HeadDepthVerifier
 
     contract = VerifierConfig()
-    ver = HeadDepthVerifier(clean_world, lambda camera: None, lambda x, y: None,
+    wary = replace(HEAD_DEPTH_CONFIG, surface_error=0.0003)
+    ver = HeadDepthVerifier(clean_world, lambda camera: None, lambda x, y: None, config=wary,
                             verifier_config=contract)
-    assert HEAD_DEPTH_CONFIG.surface_error > 0.0
     assert ver.config.pick.leaf_clearance == pytest.approx(
-        contract.pick.leaf_clearance + HEAD_DEPTH_CONFIG.surface_error)
+        contract.pick.leaf_clearance + 0.0003)
+    plain = HeadDepthVerifier(clean_world, lambda camera: None, lambda x, y: None,
+                              verifier_config=contract)
+    assert plain.config.pick.leaf_clearance == contract.pick.leaf_clearance
 
 
 def test_neighbours_overhanging_leaf():
