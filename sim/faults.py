@@ -1,7 +1,7 @@
-"""Faults of a real machine, simulated: what the machine sees and believes, never the truth.
+"""Faults of a real machine, simulated: what the machine sees and believes, and picks that fail.
 
 A `FaultConfig` (a scenario's `faults:` section) says how the machine's sensors and its belief
-differ from the world the damage audit measures:
+differ from the world the damage audit measures, and how often a pick goes wrong:
 
 * calibration: the overhead and the head camera stand where their calibration does not put
   them (`true_camera`: the camera's real pose; the machine keeps the calibrated CameraModel);
@@ -12,7 +12,10 @@ differ from the world the damage audit measures:
   (`degrade_color`);
 * the world moves after the photograph: the tray is pushed (`tray_displacement`, tray frame)
   and seedlings lean (`lean_world`), so the photograph shows the tray as it stood, the head
-  camera's captures and the fingers meet it as it stands.
+  camera's captures and the fingers meet it as it stands;
+* picks fail: a grip slips and leaves its plug, a plug drops during the carry, a plug breaks
+  and leaves part of its substrate (`FaultSampler.pick_outcome`; sim.pick_outcome: the tray and
+  the fingers after each).
 
 The random faults draw from `FaultConfig.seed` (`FaultSampler`), so a faulty run is as
 reproducible as a perfect one. SI units (m, s), angles in degrees (a config a person edits).
@@ -38,6 +41,12 @@ LUMINANCE = (0.2126, 0.7152, 0.0722)
 
 WHITE_K = 6500.0
 """The light box's colour temperature (K): lights of this temperature are white (1, 1, 1)."""
+
+PICK_FAULTS = {"slipped": "slip_rate", "dropped": "drop_rate", "broken": "break_rate"}
+"""The failed outcomes of a pick attempt (sim.pick_outcome.PICK_OUTCOMES) and their rates."""
+
+PICK_STREAM = 17
+"""The pick outcomes' entropy word beside the seed (the other draws spawn from [seed, 16])."""
 
 
 def _vector(value, n: int, name: str) -> None:
@@ -69,6 +78,11 @@ class FaultConfig:
     lean_deg: float = 0.0  # seedlings lean after the photograph by this (deg) about the stem
     # base, each in a random direction
     lean_fraction: float = 1.0  # ... this fraction of the seedlings (drawn from seed)
+    slip_rate: float = 0.0  # probability per pick attempt that the grip slips: the plug stays
+    # in its cell, the fingers lift empty
+    drop_rate: float = 0.0  # ... that the plug drops during the carry, before the place
+    break_rate: float = 0.0  # ... that the plug breaks: the seedling rises with the upper part
+    # of its plug, the rest of the substrate stays in the cell
 
     def __post_init__(self) -> None:
         require(not isinstance(self.seed, bool) and self.seed >= 0, "seed",
@@ -84,6 +98,13 @@ class FaultConfig:
                 f"must lie in [0, 1), got {self.depth_dropout}")
         require(0.0 <= self.lean_fraction <= 1.0, "lean_fraction",
                 f"must lie in [0, 1], got {self.lean_fraction}")
+        for name in PICK_FAULTS.values():
+            value = getattr(self, name)
+            require(0.0 <= value <= 1.0, name,
+                    f"must be a probability per pick attempt in [0, 1], got {value}")
+        total = sum(getattr(self, name) for name in PICK_FAULTS.values())
+        require(total <= 1.0, "slip_rate + drop_rate + break_rate",
+                f"must not exceed 1 (one outcome per pick attempt), got {total:g}")
         require(math.isfinite(self.tray_yaw_deg) and abs(self.tray_yaw_deg) <= 45.0,
                 "tray_yaw_deg", f"must lie in [-45, 45] deg, got {self.tray_yaw_deg}")
         require(math.isfinite(self.light_intensity) and self.light_intensity > 0.0,
@@ -231,7 +252,8 @@ def lean_world(world: WorldModel, lean_deg: float, fraction: float,
 class FaultSampler:
     """The random draws of one run's faults, one generator per use (so that, e.g., the number
     of head captures does not change the overhead image's noise): `depth(image)`,
-    `color(image)` degrade an image as the config says; `lean(world)` leans its seedlings."""
+    `color(image)` degrade an image as the config says; `lean(world)` leans its seedlings;
+    `pick_outcome(cell, attempt)` says what a pick attempt does."""
 
     def __init__(self, config: FaultConfig):
         self.config = config
@@ -253,3 +275,22 @@ class FaultSampler:
 
     def lean(self, world: WorldModel) -> WorldModel:
         return lean_world(world, self.config.lean_deg, self.config.lean_fraction, self._lean)
+
+    def pick_outcome(self, cell: tuple[int, int], attempt: int) -> str:
+        """What pick attempt `attempt` (0 the first) of `cell` (row, col) does: "held",
+        "slipped", "dropped" or "broken" (sim.pick_outcome), with the config's rates. A pure
+        function of (seed, cell, attempt), drawn on a generator of its own: the order and
+        number of picks change neither it nor any other draw."""
+        row, col = (int(v) for v in cell)
+        if min(row, col, int(attempt)) < 0 or isinstance(attempt, bool):
+            raise ValueError(f"pick_outcome: cell {tuple(cell)} and attempt {attempt} must be "
+                             "non-negative integers")
+        c = self.config
+        if c.slip_rate == c.drop_rate == c.break_rate == 0.0:
+            return "held"
+        u = np.random.default_rng([c.seed, PICK_STREAM, row, col, int(attempt)]).random()
+        for outcome, name in PICK_FAULTS.items():
+            u -= getattr(c, name)
+            if u < 0.0:
+                return outcome
+        return "held"

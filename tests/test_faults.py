@@ -40,6 +40,7 @@ SOME_LEVEL = {
     "depth_noise": 0.0002, "depth_dropout": 0.05, "tray_offset": (0.003, 0.0),
     "tray_yaw_deg": 0.5, "light_intensity": 0.7, "light_temperature": 4000.0,
     "image_noise": 4.0, "image_blur": 1.0, "lean_deg": 8.0, "lean_fraction": 0.5,
+    "slip_rate": 0.1, "drop_rate": 0.05, "break_rate": 0.02,
 }
 
 
@@ -129,6 +130,44 @@ def test_leaning_moves_only_the_chosen_seedlings_leaves_and_stems():
             lowest = min(np.min(np.linalg.norm(p.vertices - base, axis=1)) for p in stems)
             assert lowest < 0.002
     assert lean_world(world, 0.0, 1.0, np.random.default_rng(0)) is world
+
+
+def test_pick_outcomes_are_drawn_per_cell_and_attempt_at_their_rates():
+    """A pure function of (seed, cell, attempt), whatever was drawn before; over 40,000 draws
+    each rate within 4 sigma; a perfect machine always holds; the other draws do not move."""
+    rates = {"slipped": 0.10, "dropped": 0.05, "broken": 0.02}
+    config = FaultConfig(seed=7, slip_rate=0.10, drop_rate=0.05, break_rate=0.02,
+                         depth_noise=0.001)
+    keys = [((r, c), a) for r in range(10) for c in range(20) for a in range(200)]
+    a, b = FaultSampler(config), FaultSampler(config)
+    drawn = [a.pick_outcome(*k) for k in keys]
+    assert [b.pick_outcome(*k) for k in reversed(keys)] == drawn[::-1]
+    other = FaultSampler(replace(config, seed=8))
+    assert [other.pick_outcome(*k) for k in keys[:200]] != drawn[:200]
+    n = len(keys)
+    for outcome, rate in rates.items():
+        count = drawn.count(outcome)
+        assert abs(count - rate * n) < 4.0 * math.sqrt(n * rate * (1 - rate)), (outcome, count)
+    assert drawn.count("held") + sum(drawn.count(o) for o in rates) == n
+    image = np.full((32, 32), 0.25, np.float32)
+    fresh = FaultSampler(config)  # the depth noise draws as if no pick were drawn
+    assert np.array_equal(a.depth(image), fresh.depth(image))
+    perfect = FaultSampler(FaultConfig(seed=7))
+    assert {perfect.pick_outcome(*k) for k in keys[:500]} == {"held"}
+    certain = FaultSampler(FaultConfig(break_rate=1.0))
+    assert {certain.pick_outcome(*k) for k in keys[:500]} == {"broken"}
+    with pytest.raises(ValueError, match="attempt -1 must be non-negative"):
+        a.pick_outcome((0, 0), -1)
+    for bad, match in (({"slip_rate": 1.5}, "slip_rate: must be a probability per pick "
+                        "attempt in \\[0, 1\\], got 1.5"),
+                       ({"drop_rate": -0.1}, "drop_rate: must be a probability"),
+                       ({"break_rate": float("nan")}, "break_rate: must be a probability"),
+                       ({"slip_rate": 0.6, "drop_rate": 0.3, "break_rate": 0.2},
+                        "slip_rate \\+ drop_rate \\+ break_rate: must not exceed 1 .*got 1.1")):
+        with pytest.raises(ValueError, match=match):
+            FaultConfig(**bad)
+    with pytest.raises(ValueError, match="faults.break_rate: must be a probability"):
+        scenario_from_dict({"faults": {"break_rate": 2}})
 
 
 _BUILT: dict = {}
@@ -228,6 +267,10 @@ def test_fault_grid_levels_and_errors():
         parse_fault_grid({"lean_deg": [[1, 2]]})
     with pytest.raises(ValueError, match="non-empty list"):
         parse_fault_grid({"lean_deg": []})
+    assert parse_fault_grid({"slip_rate": [0.05, 0.1]}).levels["slip_rate"] == (0.05, 0.1)
+    assert fault_config("drop_rate", 0.1).active() == {"drop_rate": 0.1}
+    with pytest.raises(ValueError, match="break_rate: level 1.5: break_rate: must be a prob"):
+        parse_fault_grid({"break_rate": [1.5]})
 
 
 def test_envelope_is_the_largest_level_before_damage():
