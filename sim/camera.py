@@ -51,7 +51,7 @@ def _check_camera(c, what: str) -> None:
         raise ValueError(f"{what} size {c.width} x {c.height}: both must be > 0 px")
     if not 0.0 < c.fov_y_deg < 180.0:
         raise ValueError(f"{what} fov_y_deg {c.fov_y_deg}: must lie in (0, 180) degrees")
-    if c.height_above_tray <= 0.0:
+    if getattr(c, "height_above_tray", 1.0) <= 0.0:  # the cameras that look down on the tray
         raise ValueError(f"{what} height_above_tray {c.height_above_tray}: must be > 0 m")
     if not 0.0 < c.near < c.far or not 0.0 < c.depth_min < c.depth_max:
         raise ValueError(f"{what} clipping/depth ranges: need 0 < near < far, 0 < min < max")
@@ -75,7 +75,8 @@ def X_TC_matrix(model: CameraModel) -> np.ndarray:
     return X
 
 
-def render_cameras(model: CameraModel, config: CameraConfig | HeadCameraConfig | None = None):
+def render_cameras(model: CameraModel,
+                   config: CameraConfig | HeadCameraConfig | GripperCameraConfig | None = None):
     """(ColorRenderCamera, DepthRenderCamera) of Drake with the intrinsics of `model`; the sensor
     body frame is the camera frame itself (X_BS = identity), so X_WB = X_WT X_TC."""
     config = config or CameraConfig()
@@ -160,3 +161,47 @@ def head_camera_model(config: HeadCameraConfig | None, x_T: float, y_T: float) -
     )
     return CameraModel(model.width, model.height, model.fx, model.fy, model.cx, model.cy,
                        model.R_TC, np.array([float(x_T), float(y_T), config.height_above_tray]))
+
+
+@dataclass(frozen=True)
+class GripperCameraConfig:
+    """The gripper camera: a depth camera fixed on the table, looking straight up, that the
+    gantry stops the fingers over on the way to the place, so that it sees the bottom of the
+    plug they hold (planning.pick_check.plug_in_gripper). It stands between the source tray
+    (its end at x = 0.27 m in the world) and the default destination tray (from x = 0.33 m),
+    where every carry passes. Lengths in metres, angles in degrees."""
+
+    width: int = 128  # image width in pixels
+    height: int = 128  # image height in pixels
+    position_W: tuple[float, float, float] = (0.30, 0.0, 0.01)  # optical centre in the world
+    # (m): on the table's centre line in the trays' 60 mm gap, 10 mm above the table top
+    fov_y_deg: float = 10.0  # square field of view: 24 mm across at a held plug's bottom, about
+    # 0.14 m above it at the carry height (the check reads 4 mm of it)
+    near: float = 0.02  # render clipping: nearest distance drawn (m)
+    far: float = 1.0  # render clipping: farthest distance drawn (m)
+    depth_min: float = 0.02  # depth image: nearer than this reads 0 (m)
+    depth_max: float = 1.0  # depth image: farther than this reads +inf (m)
+    renderer_name: str = "vtk"  # name of the SceneGraph renderer the camera uses
+    capture_dwell: float = 0.05  # standstill of the fingers over it (s), as the head camera's
+
+    def __post_init__(self) -> None:
+        _check_camera(self, "gripper camera")
+        if len(self.position_W) != 3 or not all(math.isfinite(v) for v in self.position_W):
+            raise ValueError(f"gripper camera position_W {self.position_W}: must be 3 finite "
+                             "numbers (x, y, z) m")
+        if not (math.isfinite(self.capture_dwell) and self.capture_dwell >= 0.0):
+            raise ValueError(f"gripper camera capture_dwell {self.capture_dwell}: must be >= 0 s")
+
+
+def gripper_camera_model(config: GripperCameraConfig | None = None, X_WT=None) -> CameraModel:
+    """The pinhole model of the gripper camera looking straight up (x_C = +x_W, y_C = +y_W,
+    z_C = +z_W; principal point at the image centre), posed in the frame T of X_WT (4, 4), the
+    pose of that frame in the world (default identity: the model in the world frame), e.g. a
+    tray's frame for sim.renderer.TrayRenderer.render_depth."""
+    config = config or GripperCameraConfig()
+    X_WT = np.eye(4) if X_WT is None else np.asarray(X_WT, dtype=float)
+    R_TW = X_WT[:3, :3].T
+    f = 0.5 * config.height / math.tan(0.5 * math.radians(config.fov_y_deg))
+    return CameraModel(config.width, config.height, f, f, (config.width - 1) / 2.0,
+                       (config.height - 1) / 2.0, R_TW.copy(),
+                       R_TW @ (np.asarray(config.position_W, dtype=float) - X_WT[:3, 3]))

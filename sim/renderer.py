@@ -14,7 +14,14 @@ import numpy as np
 
 from planning.frames import CameraModel
 from planning.world_model import MeshPart, WorldModel
-from sim.camera import CameraConfig, HeadCameraConfig, X_TC_matrix, camera_model, render_cameras
+from sim.camera import (
+    CameraConfig,
+    GripperCameraConfig,
+    HeadCameraConfig,
+    X_TC_matrix,
+    camera_model,
+    render_cameras,
+)
 from sim.scene import (
     PART_LABEL_OFFSET,
     TABLE_CENTRE_W,
@@ -124,11 +131,13 @@ class TrayRenderer:
             lab = np.array(sensor.label_image_output_port().Eval(ctx).data[:, :, 0], np.int32)
         return RenderedTray(rgb, d, lab, self.camera, dict(self.part_labels))
 
-    def render_depth(self, camera: CameraModel, config: HeadCameraConfig | None = None
+    def render_depth(self, camera: CameraModel,
+                     config: HeadCameraConfig | GripperCameraConfig | None = None
                      ) -> np.ndarray:
         """The depth image (H, W) float32, metres along the optical axis (+inf beyond
         depth_max, 0 nearer than depth_min) of the current tray seen by a camera with the
-        intrinsics and pose X_TC of `camera` (tray frame), e.g. sim.camera.head_camera_model;
+        intrinsics and pose X_TC of `camera` (tray frame), e.g. sim.camera.head_camera_model
+        or gripper_camera_model;
         clipping and depth range from `config` (default HeadCameraConfig()). Depth only, with
         this renderer's engine: no colour or label pass, no sensor system; the gantry is not
         in this scene (as if parked out of view)."""
