@@ -57,6 +57,17 @@ def _check_camera(c, what: str) -> None:
         raise ValueError(f"{what} clipping/depth ranges: need 0 < near < far, 0 < min < max")
 
 
+def _check_stop(c, what: str, where: str, n: int) -> None:
+    """The checks of a camera the gantry stops for: its placement `where`, n finite numbers
+    (x, y or x, y, z m), and its capture_dwell (s, >= 0); `what` names the camera."""
+    value = getattr(c, where)
+    if len(value) != n or not all(math.isfinite(v) for v in value):
+        raise ValueError(f"{what} {where} {value}: must be {n} finite numbers "
+                         f"({', '.join('xyz'[:n])}) m")
+    if not (math.isfinite(c.capture_dwell) and c.capture_dwell >= 0.0):
+        raise ValueError(f"{what} capture_dwell {c.capture_dwell}: must be >= 0 s")
+
+
 def camera_model(config: CameraConfig | None = None) -> CameraModel:
     """The pinhole model of `config` in the tray frame: centred over the tray origin, looking
     down, principal point at the image centre ((w - 1) / 2, (h - 1) / 2), pixel centres at
@@ -144,11 +155,7 @@ class HeadCameraConfig:
 
     def __post_init__(self) -> None:
         _check_camera(self, "head camera")
-        if len(self.mount_offset) != 2 or not all(math.isfinite(v) for v in self.mount_offset):
-            raise ValueError(f"head camera mount_offset {self.mount_offset}: must be 2 finite "
-                             "numbers (x, y) m")
-        if not (math.isfinite(self.capture_dwell) and self.capture_dwell >= 0.0):
-            raise ValueError(f"head camera capture_dwell {self.capture_dwell}: must be >= 0 s")
+        _check_stop(self, "head camera", "mount_offset", 2)
 
 
 def head_camera_model(config: HeadCameraConfig | None, x_T: float, y_T: float) -> CameraModel:
@@ -186,11 +193,7 @@ class GripperCameraConfig:
 
     def __post_init__(self) -> None:
         _check_camera(self, "gripper camera")
-        if len(self.position_W) != 3 or not all(math.isfinite(v) for v in self.position_W):
-            raise ValueError(f"gripper camera position_W {self.position_W}: must be 3 finite "
-                             "numbers (x, y, z) m")
-        if not (math.isfinite(self.capture_dwell) and self.capture_dwell >= 0.0):
-            raise ValueError(f"gripper camera capture_dwell {self.capture_dwell}: must be >= 0 s")
+        _check_stop(self, "gripper camera", "position_W", 3)
 
 
 def gripper_camera_model(config: GripperCameraConfig | None = None, X_WT=None) -> CameraModel:
