@@ -39,7 +39,8 @@ readings may be on it; noise moves this percentile 0.67 sigma low (0.3 mm at 0.5
 
 MIN_SEEN = 0.25
 """Below this fraction of the read rays reaching down into the cell (the rest end on leaves
-above the rim, or have no return), too little of the floor shows: the state is "unknown"."""
+above the rim), a few gaps between leaves would decide the floor: the state is "unknown", and
+a hidden cell is never read as lifted."""
 
 SOIL_TOLERANCE = 0.003
 """A floor less than this (m) below the soil the pick measured is the plug still in its cell:

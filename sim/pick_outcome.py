@@ -11,8 +11,9 @@ A pick's outcome (sim.faults.FaultSampler.pick_outcome) is one of PICK_OUTCOMES:
   REMNANT_FRACTION of it stays in the cell as a remnant whose flat top is the cell's new soil.
 
 `after_lift` gives both sides of it as plain data, tray frame T, metres: the tray's WorldModel
-after the lift (what the head camera sees over the cell) and the parts the fingers hold as they
-leave the cell (what the gripper camera sees under them, once moved with the fingers).
+after the lift (what the head camera sees over the cell; `around` keeps what stands near it)
+and the parts the fingers hold as they leave the cell (what the gripper camera sees under
+them, once moved with the fingers).
 """
 
 from __future__ import annotations
@@ -100,3 +101,16 @@ def after_lift(world: WorldModel, cell: tuple[int, int], outcome: str) -> Lift:
                       canopy_top_z=None)
     cells = tuple(emptied if (c.row, c.col) == key else c for c in world.cells)
     return Lift(replace(world, cells=cells, parts=tuple(stays)), tuple(lifted))
+
+
+def around(world: WorldModel, cell: tuple[int, int], reach: int = 1) -> WorldModel:
+    """`world` with only the parts of the cells within `reach` rows and columns of `cell` (row,
+    col) and the parts of no cell: all a head-camera view over the cell can show (the view is
+    13-15 mm across, and leaves reach 5-20 mm into the next cells, never two cells on), and
+    cheap to render: sim.renderer.TrayRenderer registers a world's parts anew whenever the
+    index of a leaf in it changes, as it does for every part after a lifted cell's."""
+    r0, c0 = (int(v) for v in cell)
+    world.cell(r0, c0)  # a cell outside the tray is an error here
+    near = tuple(p for p in world.parts if p.cell is None
+                 or max(abs(p.cell[0] - r0), abs(p.cell[1] - c0)) <= reach)
+    return replace(world, parts=near)

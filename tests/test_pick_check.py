@@ -23,7 +23,13 @@ from sim.camera import (
 )
 from sim.faults import FaultConfig, FaultSampler
 from sim.meshes import mesh_problems, signed_volume
-from sim.pick_outcome import LIFTED_KINDS, REMNANT_FRACTION, after_lift, split_frustum
+from sim.pick_outcome import (
+    LIFTED_KINDS,
+    REMNANT_FRACTION,
+    after_lift,
+    around,
+    split_frustum,
+)
 from sim.world import WorldConfig, grow_tray
 
 SEED = 4
@@ -91,6 +97,12 @@ def test_after_lift_takes_what_each_outcome_lifts_and_leaves_the_rest():
     assert {p.name for p in broken.lifted} == {p.name for p in mine}
     assert len(broken.world.parts) == len(others) + 1
 
+    near = around(broken.world, key)
+    assert {p.cell for p in near.parts} == {(key[0] + dr, key[1] + dc) for dr in (-1, 0, 1)
+                                            for dc in (-1, 0, 1)}
+    assert sum(p.kind == "wall" for p in near.parts) == 9 and near.cells == broken.world.cells
+    with pytest.raises(ValueError, match="cell \\(8, 0\\) is outside"):
+        around(world, (8, 0))
     with pytest.raises(ValueError, match="pick outcome 'lost' is not one of held"):
         after_lift(world, key, "lost")
     leaf = next(p for p in mine if p.kind == "leaf")
@@ -118,6 +130,9 @@ def test_the_head_camera_reads_each_outcome_in_rendered_cells(scene):
                                    cell.substrate_z).state == state, (key, outcome)
             if key == OVERHUNG and outcome == "held":  # the leaf hides part of the floor
                 assert check.seen < 0.8, check
+                near, _ = _head_view(renderer, around(after_lift(world, key, outcome).world,
+                                                      key), key)
+                assert np.array_equal(near, depth)  # the cells around show all the view does
     with pytest.raises(ValueError, match="does not match the camera's 128 x 128"):
         cell_after_lift(depth[:64], camera, cell, cell.substrate_z)
 
