@@ -194,7 +194,7 @@ def _blades(tcp: np.ndarray, phi: float, opening: float) -> list[MeshPart]:
 
 def test_the_gripper_camera_sees_a_held_plug_and_not_an_empty_or_broken_one(scene):
     """The fingers stopped at the carry height over the gripper camera with the plug's centre
-    over it, after each outcome of a grown cell's pick at its oracle grasp: the held plug's
+    over it, after each outcome of a grown cell's pick at its stem: the held plug's
     bottom lies where the grip put it; fingers that lost it (slipped or dropped) show only their
     tips, 16 mm higher, and a broken plug its torn bottom, higher still."""
     tray, renderer = scene
@@ -205,7 +205,8 @@ def test_the_gripper_camera_sees_a_held_plug_and_not_an_empty_or_broken_one(scen
                        [camera.cx + 0.01 * camera.fx, camera.cy + 0.02 * camera.fy])
     key = OVERHUNG
     cell = world.cell(*key)
-    x, y, phi, _ = tray.oracle_grasp(*key)
+    x, y = cell.stem_base[:2]  # the fingers close on the stem's foot, along the leaf axis
+    phi = cell.leaf_axis
     tip_z = cell.substrate_z - INSERTION_DEPTHS[128]  # tray frame, at the grip
     carry_z = 0.12  # the tool point's height at the stop (planning.motion's lift_height)
     rise = np.array([*(camera.p_TC[:2] - cell.centre[:2]), carry_z - tip_z])
