@@ -10,7 +10,7 @@ rendered as the dataset renders them, colour and depth. LRGN calls each cell cro
 not (`transplanter evaluate`'s detector: GraspDetector, precision auto; with --flips its maps
 averaged over each crop's flips, as scenario perception.flips does). The full system does
 not skip a cell on that call alone: the tray camera's depth survey of the cells LRGN called empty
-(transplanter.perception_system.presence_survey; here the survey of the whole image, which
+(planning.empty_cells.presence_survey; here the survey of the whole image, which
 decides the same) overrules it where a surface stands near the
 cell's centre (central_surface, the scenario's perception.central_fraction) or low over its
 soil, a stem (stem_surface, perception.stem_height), and such a cell is tried like any other.
@@ -88,15 +88,15 @@ def measure(scenario, detector, trays: int, progress: bool = True,
     from tqdm import tqdm
 
     from planning.depth_model import survey_model
-    from sim.crops import cut_view_crops
-    from sim.renderer import TrayRenderer
-    from sim.world import grow_tray
-    from transplanter.perception_system import (
+    from planning.empty_cells import (
         central_surface,
         lowest_surface,
         overrules_empty,
         survey_overrules,
     )
+    from sim.crops import cut_view_crops
+    from sim.renderer import TrayRenderer
+    from sim.world import grow_tray
 
     p = scenario.perception
     renderer = TrayRenderer(camera_config=scenario.camera, config=scenario.scene)

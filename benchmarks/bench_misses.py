@@ -199,13 +199,13 @@ def seen_bases(data_dir: Path, samples, height: float | None = None) -> list:
     """Each sample's stem base as the tray camera's survey shows it: the (x, y) tray frame (m)
     centre of its lowest surfaces (BASE_BAND) among those within `height` (default the
     scenario's perception.stem_height) of its soil inside its opening
-    (transplanter.perception_system.cell_surfaces); None where it shows none. Each tray is
+    (planning.empty_cells.cell_surfaces); None where it shows none. Each tray is
     grown again from its recorded seed and rendered as the folder's dataset.json renders it."""
     import json
 
     from planning.depth_model import survey_model
+    from planning.empty_cells import cell_surfaces
     from sim.renderer import TrayRenderer
-    from transplanter.perception_system import cell_surfaces
     from transplanter.scenario import PerceptionConfig, scenario_from_dict
 
     height = PerceptionConfig().stem_height if height is None else height

@@ -5,7 +5,7 @@
 
 Held-out accuracy scores the network's best grasp against a label; what a ship decision needs is
 what the system then does with it. Each tray (grown from its seed, photographed once by the tray
-camera) is planned cell by cell exactly as the diagram plans it (bench_system.plan_records:
+camera) is planned cell by cell by the plain steps the diagram runs (bench_system.plan_records:
 perception, the GraspSelector's verifier and refiner, the motion), without simulating the
 execution, which is 3-4 times faster than `transplanter simulate`. One row per tray standard and
 weights (and a row "all" of the standards): the seedlings, those planned, straight (an LRGN
@@ -109,8 +109,8 @@ def measure(weights: list[Path], tray_types: list[int], seeds: list[int], verify
                     tray = grow_tray(scenario.world_config(), seed)
                     image = TrayRenderer(tray, camera_config=scenario.camera).render(
                         depth=True, label=False)
-                _, records, _, X_NB = plan_records(scenario, image.rgb, image.depth, tray)
-                cache[key] = tray_counts(records, X_NB, tray)
+                _, records, planner = plan_records(scenario, image.rgb, image.depth, tray)
+                cache[key] = tray_counts(records, planner.X_NB, tray)
                 cache_path.parent.mkdir(parents=True, exist_ok=True)
                 write_text_atomic(cache_path, json.dumps(cache, indent=1, sort_keys=True))
             out[str(w)][f"{tray_type}/{seed}"] = cache[key]

@@ -1,13 +1,14 @@
 """Planning throughput of the full system: perception + verification + motion, cells per second.
 
-Runs exactly the code the diagram runs at each cell (PerceptionSystem.perceive, then
-PlannerSystem.plan_cell: planning.selection's GraspSelector, the verifier on the ranked
-candidates and the refinements of those it rejects, planning.motion for the first verified one;
-with verify depth the head camera's two captures per grasp are rendered and counted) over a
-whole tray without simulating it, for several perception / verify modes, and prints the median
-of the repeats, the seedlings planned and the ratio against the baseline measured in the same
-run: fixed perception without verification (motion planning alone). The target: at least 10
-cells per second (the fastest commercial lines place about 10 plants per second).
+Runs the plain steps the diagram's systems run (transplanter.tray_perception.TrayPerception,
+then transplanter.tray_planner.TrayPlanner.plan_next: planning.selection's GraspSelector, the
+verifier on the ranked candidates and the refinements of those it rejects, planning.motion for
+the first verified one; with verify depth the head camera's two captures per grasp are rendered
+and counted) over a whole tray without simulating it, for several perception / verify modes,
+and prints the median of the repeats, the seedlings planned and the ratio against the baseline
+measured in the same run: fixed perception without verification (motion planning alone). The
+target: at least 10 cells per second (the fastest commercial lines place about 10 plants per
+second).
 
     .venv/bin/python benchmarks/bench_system.py [--tray-type 128] [--seed 0] [--repeats 3]
         [--results docs/results.md]
@@ -30,8 +31,8 @@ import numpy as np
 from results_page import provenance, table, write_section
 
 from sim.world import grow_tray
-from transplanter.planner_system import PlannerSystem, park_q
 from transplanter.scenario import Scenario
+from transplanter.tray_planner import CellRecord, TrayPlanner
 
 MODES = (("fixed", "off"), ("fixed", "truth"), ("oracle", "truth"), ("oracle", "depth"),
          ("lrgn", "off"), ("lrgn", "truth"), ("lrgn", "depth"))
@@ -46,43 +47,46 @@ def scenario_of(tray_type: int, seed: int, perception: str, verify: str,
 
 
 def plan_records(scenario: Scenario, rgb: np.ndarray | None, depth: np.ndarray | None = None,
-                 tray_world=None) -> tuple[float, list, int, np.ndarray]:
-    """(seconds, CellRecords in the planning order, plants placed, X_NB: where the machine
-    believes the tray) of perceiving and planning every cell of the tray (grown from the
-    scenario, or tray_world when given) from the tray camera's colour image rgb and depth image
-    (verify depth: the refiner's survey)."""
+                 tray_world=None) -> tuple[float, tuple[CellRecord, ...], TrayPlanner]:
+    """(seconds, CellRecords in the planning order labelled by the audit, the TrayPlanner after
+    the tray: its places, its belief X_NB) of perceiving and planning every cell of the tray
+    (grown from the scenario, or tray_world when given) from the tray camera's colour image rgb
+    and depth image, each step starting where the last one ended (the trajectories run back to
+    back, not simulated)."""
     from sim.camera import camera_model
-    from transplanter.perception_system import PerceptionSystem, make_detector
+    from transplanter.damage import label_records
+    from transplanter.head_camera import head_sensor
+    from transplanter.tray_perception import TrayPerception, make_detector
+    from transplanter.tray_planner import TrayTruth, cell_order, park_q, source_tray
 
     if tray_world is None:
         tray_world = grow_tray(scenario.world_config(), scenario.seed)
     truth = tray_world.world_model()
     detector = make_detector(scenario) if scenario.perception.mode == "lrgn" else None
-    planner = PlannerSystem(scenario, truth, tray_world.X_WT[:3, 3])
-    perception = PerceptionSystem(scenario, tray_world, camera_model(scenario.camera), detector,
-                                  cells=planner.order)
+    sensor = head_sensor(scenario, truth, tray_world.X_WT)
+    tray = source_tray(scenario, truth)
+    perception = TrayPerception(scenario, tray_world, camera_model(scenario.camera), detector,
+                                cells=cell_order(tray.rows, tray.cols, scenario.order,
+                                                 scenario.max_cells), head_sensor=sensor)
     t0 = time.perf_counter()
     # As the diagram does: the depth image up front for depth verification, else only when
     # perception asks for it (registration, the survey of cells LRGN calls empty).
     result = perception.perceive(rgb, depth if scenario.verify == "depth" else None,
                                  depth_later=lambda: depth)
-    selector, checks = planner.make_selector(result), planner.make_place_checks()
-    q, t, placed, records = park_q(scenario), 0.0, 0, []
-    for rc in planner.order:
-        record, traj = planner.plan_cell(rc, result, selector, q, t, placed, checks)
-        records.append(record)
-        if traj is not None:  # a pick, or a skipped cell's head-camera stops
-            q, t = traj.end_q, t + traj.duration
-            if record.t_start is not None:
-                placed = record.place_index + 1
-    return time.perf_counter() - t0, records, placed, planner.belief(result)
+    planner = TrayPlanner(scenario, tray, tray_world.X_WT[:3, 3], result,
+                          truth=TrayTruth(truth) if scenario.verify != "depth" else None,
+                          head_sensor=sensor)
+    q, t = park_q(scenario), 0.0
+    while (step := planner.plan_next(q, t)) is not None:
+        q, t = step.traj.end_q, t + step.traj.duration
+    return time.perf_counter() - t0, label_records(planner.records, truth), planner
 
 
 def plan_tray(scenario: Scenario, rgb: np.ndarray | None, depth: np.ndarray | None = None
               ) -> tuple[float, int, int]:
     """(seconds, cells, planned) of `plan_records`."""
-    secs, records, placed, _ = plan_records(scenario, rgb, depth)
-    return secs, len(records), placed
+    secs, records, planner = plan_records(scenario, rgb, depth)
+    return secs, len(records), planner.n_placed
 
 
 def main() -> None:

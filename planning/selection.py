@@ -4,7 +4,8 @@
 checked by the verifier (planning.verification.Verifier); right after one is rejected, up to
 refine.count refinements of it (planning.placement.GraspRefiner: the nearest finger placements
 whose blades miss every leaf and stem of the verifier's own model) are checked in turn. The
-first accepted grasp for which `plan` succeeds is chosen; a cell left without one is refined
+first accepted grasp that `plan` can plan is chosen (it returns Unplannable, or
+planning.motion's ValueError, for one it cannot); a cell left without one is refined
 once more, a little wider (refine.retry_shift). Nothing unverified is chosen, unless there is
 no verifier at all (verification off: the candidates in rank order). Tray frame T; metres and
 radians.
@@ -30,9 +31,17 @@ from planning.world_model import CellGeometry, MeshPart, WorldModel
 SKIP_KINDS = ("perceived empty", "no candidate", "not verified", "unreachable", "tray stopped")
 """Why a cell gets no grasp: perception called it empty; it gave no candidate; no candidate
 passed the verifier; every verified candidate was out of the gantry's reach (`plan` failed);
-registration stopped the tray before its first pick (transplanter.planner_system)."""
+registration stopped the tray before its first pick (transplanter.tray_planner)."""
 
 P = TypeVar("P")
+
+
+@dataclass(frozen=True)
+class Unplannable:
+    """What a selection's `plan` returns for an accepted grasp it cannot plan: why (one line,
+    e.g. that no destination cell takes the plant)."""
+
+    reason: str
 
 
 @dataclass(frozen=True)
@@ -96,14 +105,14 @@ class GraspSelector:
         self._whole: GraspRefiner | None = None
 
     def select(self, cell: tuple[int, int], candidates: Sequence[Sequence[float]],
-               plan: Callable[[TrayGrasp, CellGeometry, Verdict | None], P],
+               plan: Callable[[TrayGrasp, CellGeometry, Verdict | None], P | Unplannable],
                perceived_empty: bool = False) -> Selection[P]:
         """The Selection of cell (row, col) from its ranked tray-frame candidates (x, y m, phi
         rad, w m): the first grasp tried (see the class docstring) that the verifier accepts
-        and for which plan(grasp, cell geometry, verdict) returns without a ValueError (the
-        geometry the grasp was checked on: soil level and canopy top as the verifier knows
-        them; the verdict None without a verifier).
-        A cell perceived empty gets none."""
+        and that plan(grasp, cell geometry, verdict) plans (the geometry the grasp was checked
+        on: soil level and canopy top as the verifier knows them; the verdict None without a
+        verifier): it returns an Unplannable, or raises the motion's ValueError, for one it
+        cannot. A cell perceived empty gets none."""
         if perceived_empty:
             return Selection(reason="perceived empty", skip="perceived empty")
         if not candidates:
@@ -120,8 +129,11 @@ class GraspSelector:
             grasp = TrayGrasp(*cand)
             try:
                 planned = plan(grasp, self.checked_cell(grasp, cell), verdict)
-            except ValueError as e:
+            except ValueError as e:  # the motion planner's refusal (out of reach)
                 first_reason = first_reason or f"motion: {e}"
+                continue
+            if isinstance(planned, Unplannable):
+                first_reason = first_reason or f"motion: {planned.reason}"
                 continue
             return Selection(grasp, verdict, planned, n, refined)
         what = "verified, reachable" if self.verifier is not None else "reachable"

@@ -8,7 +8,7 @@ import pytest
 from planning.grasp import TrayGrasp
 from sim.labels import grasp_clear, oracle_grasp
 from sim.world import WorldConfig, grow_tray
-from transplanter.planner_system import CellRecord
+from transplanter.tray_planner import CellRecord
 
 
 def test_tray_counts_sorts_the_records_and_rejects_a_grasp_through_the_cotyledons(

@@ -327,13 +327,13 @@ def _flat_part(cell, lo, hi, z):
 
 
 def test_stem_surface_sees_a_low_surface_inside_the_cell_and_not_a_high_one():
-    """perception_system.stem_surface on a hand-made survey: a 2 mm square 8 mm above the soil,
+    """planning.empty_cells.stem_surface on a hand-made survey: a 2 mm square 8 mm above the soil,
     3 mm inside a wall of cell (1, 1), is a stem for a 12 mm stem height, not for 6 mm; a
     neighbour's leaf 30 mm above the soil of (0, 1) is none, nor a low square over the wall of
     (1, 0) (beyond the opening); overrules_empty takes either check."""
     from dataclasses import replace
 
-    from transplanter.perception_system import cell_surfaces, overrules_empty, stem_surface
+    from planning.empty_cells import cell_surfaces, overrules_empty, stem_surface
     from transplanter.scenario import PerceptionConfig
 
     tray = _tray()
@@ -362,11 +362,11 @@ def test_stem_surface_sees_a_low_surface_inside_the_cell_and_not_a_high_one():
 
 
 def test_central_surface_sees_what_stands_over_a_cells_centre(synthetic):
-    """perception_system.central_surface on the synthetic survey: the leaf plate stands over the
+    """planning.empty_cells.central_surface on the synthetic survey: the leaf plate stands over the
     centre of cell (1, 1); it reaches 16 mm from the centre of (0, 1), and (1, 0) holds only the
     scene's rim ring, 14 mm out."""
     from planning.depth_model import survey_model
-    from transplanter.perception_system import central_surface
+    from planning.empty_cells import central_surface
 
     camera, tray, _ = synthetic
     survey = survey_model(_render(camera), camera, tray)

@@ -182,14 +182,14 @@ def test_a_tray_moved_inside_the_envelope_is_registered_and_picked_without_damag
     reg = run.perception.registration
     assert run.perception.stopped is None and reg.stopped is None
     assert math.isclose(reg.yaw_deg, 0.5, abs_tol=0.05)
-    X_NB = run.perception.head_capture.X_NB
+    X_NB = run.perception.head.X_NB
     assert np.allclose(X_NB[:2, 3], (0.003, -0.002), atol=3e-4)
     out = tray_outcome(run)
     assert out["damaged"] == 0 and out["false_accepts"] == 0 and out["closest_mm"] > 0.0
     assert out["picked"] == out["seedlings"] > 0
     # The registration's views are stops of the first cell's motion.
     first = run.records[0]
-    views = run.perception.head_capture.registration_captures
+    views = len(run.perception.head.stops_W)
     assert views == 5 and first.breakdown["captures"] >= (views + 2) * 0.05 - 1e-9
 
 
@@ -206,7 +206,7 @@ def test_a_tray_moved_beyond_the_envelope_stops_with_one_line_and_nothing_picked
 def test_a_head_camera_off_its_calibration_is_corrected_or_stops_the_tray():
     small = _run(FaultConfig(head_camera_translation=(0.001, -0.0005, 0.0)), cells=2)
     assert small.perception.stopped is None
-    assert np.allclose(small.perception.head_capture.correction, (0.001, -0.0005), atol=1e-4)
+    assert np.allclose(small.perception.head.correction, (0.001, -0.0005), atol=1e-4)
     assert not small.damage
     large = _run(FaultConfig(head_camera_translation=(0.003, 0.0, 0.0)), cells=2)
     assert large.perception.stopped.startswith("head camera check")

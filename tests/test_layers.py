@@ -72,3 +72,20 @@ def test_no_import_cycle():
 
     for name in sorted(graph):
         visit(name, ())
+
+
+def test_the_plain_policy_imports_no_drake():
+    """The tray's perception step and planner, the empty-cell overrule and the registrations
+    are plain Python: importing them loads no pydrake (the LeafSystems around them do)."""
+    import os
+    import subprocess
+    import sys
+
+    plain = ("transplanter.tray_perception", "transplanter.tray_planner",
+             "transplanter.tray_registration", "transplanter.head_camera",
+             "planning.empty_cells")
+    code = (f"import sys\nfor m in {plain!r}: __import__(m)\n"
+            "print(sorted(m for m in sys.modules if m.split('.')[0] == 'pydrake'))")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
+                         check=True, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert out.stdout.strip() == "[]"

@@ -37,7 +37,7 @@ def destination():
 def _release(truth, rc, grasp, dest, dest_rc):
     """(place (x, y, phi, w) in D, tip z in D, plug, shift T -> D of the plant) for releasing
     the plant of source cell rc gripped at `grasp` centred in destination cell dest_rc, its
-    plug bottom 2 mm above the cell bottom (as PlannerSystem places it)."""
+    plug bottom 2 mm above the cell bottom (as the tray planner places it)."""
     depth = VerifierConfig().pick.for_tray(truth.tray_type).insertion_depth
     cell = truth.cell(*rc)
     plug = HeldPlug.of_cell(cell, grasp, cell.substrate_z, depth)
@@ -125,7 +125,7 @@ def test_the_planners_checks_skip_an_occupied_cell_and_start_over_with_each_tray
     """PlaceChecks over the default 50-cell destination: a plant released at place 0 blocks
     place 0 (and is seen, at a finite clearance, from place 1); place 50, in the next tray,
     is free until a plant is released there, which empties the first tray's record."""
-    from transplanter.planner_system import PlaceChecks, PlaceSchedule
+    from transplanter.tray_planner import PlaceChecks, PlaceSchedule
 
     world, truth, rc = source
     grasp = oracle_grasp(world, *rc)
@@ -137,7 +137,7 @@ def test_the_planners_checks_skip_an_occupied_cell_and_start_over_with_each_tray
     z_ins = cell.substrate_z - sc.contract.insertion_depth
 
     def release(i):
-        place, _ = schedule.pose(i, grasp[2], plug)
+        place = schedule.pose(i, grasp[2], plug)
         shift = np.asarray(place[:3]) - schedule.p_WD - (grasp[0], grasp[1], z_ins)
         return place, moved_plant([p for p in truth.parts if p.cell == rc], shift, f"p{i}")
 

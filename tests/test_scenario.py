@@ -6,14 +6,14 @@ import pytest
 import yaml
 
 from planning.config import to_dict
-from transplanter.perception_system import fixed_opening, make_detector
-from transplanter.planner_system import cell_order
 from transplanter.scenario import (
     Scenario,
     default_scenario,
     load_scenario,
     scenario_from_dict,
 )
+from transplanter.tray_perception import fixed_opening, make_detector
+from transplanter.tray_planner import cell_order
 
 
 def test_default_is_a_128_cell_lrgn_tray():

@@ -21,12 +21,11 @@ def test_head_depth_verification_picks_without_damage():
     # The verifier saw depth images only: two head captures per grasp it checked (none for
     # those whose blades leave the cell or that the survey screened out), no model of the
     # whole tray; the refiner also had the tray camera's survey.
-    head = run.perception.head_capture
+    verifier = run.planner.selector.verifier
     tried = sum(r.tried for r in run.records)
     assert run.perception.obstacles is None and run.perception.survey is not None
-    unseen = run.planner.selector.verifier.rejected_unseen
-    assert head is not None and head.captures % 2 == 0
-    assert 0 < head.captures <= 2 * (tried - unseen)
+    assert run.perception.head is not None and verifier.captures % 2 == 0
+    assert 0 < verifier.captures <= 2 * (tried - verifier.rejected_unseen)
     for r in run.records:
         if r.outcome == "picked":
             assert set(r.clearance) == {"leaf", "stem", "wall"}
@@ -34,7 +33,9 @@ def test_head_depth_verification_picks_without_damage():
     # its views' dwell and adds up to its cycle time; the summary's parts total the cells'.
     dwell = scenario.head_camera.capture_dwell
     executed = [r for r in run.records if r.t_start is not None]
-    assert sum(r.breakdown["captures"] for r in run.records if r.breakdown) >= head.captures * dwell
+    views = len(run.planner.head.stops_W)  # registration's and verification's
+    assert views == len(run.perception.head.stops_W) + verifier.captures
+    assert sum(r.breakdown["captures"] for r in run.records if r.breakdown) >= views * dwell
     for r in executed:
         assert abs(sum(r.breakdown.values()) - r.cycle_time) < 1e-9
         assert r.breakdown["captures"] >= 2 * dwell
@@ -60,8 +61,9 @@ def test_survey_screens_candidates_and_a_bolder_retry_saves_a_cell():
     from sim.camera import camera_model
     from sim.renderer import TrayRenderer
     from sim.world import grow_tray
-    from transplanter.perception_system import PerceptionSystem
-    from transplanter.planner_system import PlannerSystem, park_q
+    from transplanter.head_camera import head_sensor
+    from transplanter.tray_perception import TrayPerception
+    from transplanter.tray_planner import TrayPlanner, park_q, source_tray
 
     rc = (3, 1)
     base = default_scenario(tray_type=128, seed=4, perception="fixed", verify="depth")
@@ -73,17 +75,18 @@ def test_survey_screens_candidates_and_a_bolder_retry_saves_a_cell():
                     retry_shift=base.refine.max_shift)  # the retry repeats the first search
     for name, refine in (("plain", plain), ("retry", base.refine)):
         scenario = base.with_overrides(refine=refine)
-        planner = PlannerSystem(scenario, truth, tray.X_WT[:3, 3])
-        perception = PerceptionSystem(scenario, tray, camera_model(scenario.camera),
-                                      cells=(rc,))
-        result = perception.perceive(image.rgb, image.depth)
-        selector = planner.make_selector(result)
-        attempts = list(selector.attempts(rc, result.candidates[rc]))
+        sensor = head_sensor(scenario, truth, tray.X_WT)
+        result = TrayPerception(scenario, tray, camera_model(scenario.camera), cells=(rc,),
+                                head_sensor=sensor).perceive(image.rgb, image.depth)
+        planner = TrayPlanner(scenario, source_tray(scenario, truth), tray.X_WT[:3, 3], result,
+                              head_sensor=sensor)
+        attempts = list(planner.make_selector().attempts(rc, result.candidates[rc]))
         assert any(v.reasons[0].startswith("screen:") for _, v, _ in attempts if not v.ok)
-        records[name] = planner.plan_cell(rc, result, selector, park_q(scenario), 0.0, 0)[0]
-    assert records["plain"].skip == "not verified"
+        records[name] = planner.plan_cell(rc, park_q(scenario), 0.0)[0]
+    assert records["plain"].skip == "not verified" and records["plain"].grasp is None
     picked = records["retry"]
-    assert picked.outcome == "picked" and picked.refined and min(picked.clearance.values()) > 0
+    assert picked.grasp is not None and picked.skip is None and picked.refined
+    assert min(picked.clearance.values()) > 0
     assert GraspVerifier(truth, config=base.verifier_config()).verify(picked.grasp, rc).ok
 
 
@@ -100,8 +103,9 @@ def test_the_survey_overrules_an_empty_call_over_a_standing_seedling(verify):
     from sim.camera import camera_model
     from sim.renderer import TrayRenderer
     from sim.world import grow_tray
-    from transplanter.perception_system import PerceptionSystem, make_detector
-    from transplanter.planner_system import PlannerSystem, park_q
+    from transplanter.head_camera import head_sensor
+    from transplanter.tray_perception import TrayPerception, make_detector
+    from transplanter.tray_planner import TrayPlanner, TrayTruth, park_q, source_tray
 
     cells = ((1, 11), (6, 7))
     base = default_scenario(tray_type=128, seed=2, perception="lrgn", verify=verify)
@@ -116,18 +120,20 @@ def test_the_survey_overrules_an_empty_call_over_a_standing_seedling(verify):
         scenario = base.with_overrides(perception={
             "central_fraction": fraction,
             "stem_height": base.perception.stem_height if fraction else 0.0})
-        perception = PerceptionSystem(scenario, tray, camera_model(scenario.camera), detector,
-                                      cells=cells)
-        results[fraction] = (scenario, perception.perceive(image.rgb, image.depth))
-    assert all(results[0.0][1].perceived_empty[rc] for rc in cells)
-    scenario, result = results[base.perception.central_fraction]
+        sensor = head_sensor(scenario, truth, tray.X_WT)
+        perception = TrayPerception(scenario, tray, camera_model(scenario.camera), detector,
+                                    cells=cells, head_sensor=sensor)
+        results[fraction] = (scenario, sensor, perception.perceive(image.rgb, image.depth))
+    assert all(results[0.0][2].perceived_empty[rc] for rc in cells)
+    scenario, sensor, result = results[base.perception.central_fraction]
     assert (result.survey is None) == (verify == "truth")  # the refiner's survey: depth only
-    planner = PlannerSystem(scenario, truth, tray.X_WT[:3, 3])
-    selector = planner.make_selector(result)
+    planner = TrayPlanner(scenario, source_tray(scenario, truth), tray.X_WT[:3, 3], result,
+                          truth=TrayTruth(truth) if verify == "truth" else None,
+                          head_sensor=sensor)
     for rc in cells:
         assert not result.perceived_empty[rc] and result.candidates[rc]
-        record, _ = planner.plan_cell(rc, result, selector, park_q(scenario), 0.0, 0)
-        assert record.outcome == "picked" and min(record.clearance.values()) > 0
+        record, _ = planner.plan_cell(rc, park_q(scenario), 0.0)
+        assert record.grasp is not None and min(record.clearance.values()) > 0
 
 
 def test_presence_survey_of_a_few_cells_decides_as_the_whole_image_survey():
@@ -135,10 +141,10 @@ def test_presence_survey_of_a_few_cells_decides_as_the_whole_image_survey():
     surface and a stem exactly where the whole image's survey does, on every cell of a 32-cell
     tray with empty cells."""
     from planning.depth_model import survey_model
+    from planning.empty_cells import central_surface, presence_survey, stem_surface
     from sim.camera import camera_model
     from sim.renderer import TrayRenderer
     from sim.world import grow_tray
-    from transplanter.perception_system import central_surface, presence_survey, stem_surface
     from transplanter.scenario import scenario_from_dict
 
     data = default_scenario(tray_type=32, seed=4).to_dict()
@@ -173,7 +179,7 @@ def test_top_view_weights_see_the_top_view_of_the_tray_camera():
     from sim.crops import cut_view_crops
     from sim.renderer import TrayRenderer
     from sim.world import grow_tray
-    from transplanter.perception_system import PerceptionSystem, make_detector
+    from transplanter.tray_perception import TrayPerception, make_detector
 
     cells = ((2, 3), (5, 9))
 
@@ -196,7 +202,7 @@ def test_top_view_weights_see_the_top_view_of_the_tray_camera():
 
     for view in ("top", "camera"):
         detector.view = view
-        PerceptionSystem(scenario, tray, camera, detector, cells=cells).perceive(
+        TrayPerception(scenario, tray, camera, detector, cells=cells).perceive(
             image.rgb, None, depth_later=depth_later)
         want = {(c.row, c.col): c.image for c in cut_view_crops(
             view, image.rgb, image.depth, camera, tray.world_model(), 350, 1.5)}
@@ -213,11 +219,11 @@ def test_stem_check_finds_a_corner_seedling_the_central_check_cannot():
     shows its stem low over the soil (stem_surface), and no empty cell of the tray shows any
     surface that low."""
     from planning.depth_model import survey_model
+    from planning.empty_cells import central_surface, stem_surface
     from sim.camera import camera_model
     from sim.dataset import tray_seed
     from sim.renderer import TrayRenderer
     from sim.world import grow_tray
-    from transplanter.perception_system import central_surface, stem_surface
     from transplanter.scenario import load_scenario
 
     sc = load_scenario("models/lrgn/dataset.yaml").with_overrides(tray_type=32)
@@ -248,7 +254,7 @@ def test_the_full_system_feeds_weights_with_heights_the_top_views_heights(tmp_pa
     from sim.world import grow_tray
     from transplanter.perception.detector import GraspDetector, load_checkpoint
     from transplanter.perception.lrgn import LRGN, LRGNConfig
-    from transplanter.perception_system import PerceptionSystem, make_detector
+    from transplanter.tray_perception import TrayPerception, make_detector
 
     base = default_scenario(tray_type=32, seed=3, perception="lrgn", verify="truth")
     tray = grow_tray(base.world_config(), base.seed)
@@ -261,8 +267,8 @@ def test_the_full_system_feeds_weights_with_heights_the_top_views_heights(tmp_pa
     model.load_state_dict(ckpt["model"], strict=False)
 
     def perceive(detector):
-        return PerceptionSystem(base, tray, camera_model(base.camera), detector,
-                                cells=cells).perceive(image.rgb, image.depth).candidates
+        return TrayPerception(base, tray, camera_model(base.camera), detector,
+                              cells=cells).perceive(image.rgb, image.depth).candidates
 
     def with_heights(net, name):
         path = tmp_path / name

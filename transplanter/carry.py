@@ -12,7 +12,8 @@ the seedling's initial pose: the meshes keep their tray-frame vertices) at
 * X_WM = X_WG X_GM latched when the fingers open at the place pose; it stays there (and moves by
   the destination's conveyor step when its tray is full and conveyed away).
 
-Which seedling is held comes from the planner's `grip` output (GripCommand), latched in this
+Which seedling is held comes from the planner's `grip` output (GripCommand: the cell the fingers
+close on; a cell that holds no seedling leaves nothing between them), latched in this
 system's State by a periodic unrestricted update (a few numbers: the held cell, X_GM and the
 destination round; the events and the placed seedlings go to its log, transplanter.
 context_log); the planner holds the wrist still across both transitions, so the latching
@@ -135,6 +136,7 @@ class SeedlingCarrier(LeafSystem):
         X_WT_rt = RigidTransform(self.X_WT)
         label = label_offset
         seen = seedling_parts(world if photographed is None else photographed)
+        self.seedlings = {(c.row, c.col) for c in world.cells if not c.empty}
         for cell, parts in sorted(seedling_parts(world).items()):
             frame = None
             if illustrate:
@@ -202,6 +204,8 @@ class SeedlingCarrier(LeafSystem):
     def _update(self, context, state):
         held, X_GM, rnd = self._held(context)
         grip: GripCommand = self.grip_port.Eval(context)
+        if grip.held not in self.seedlings:  # an air pick: no plant between the fingers
+            grip = GripCommand(None, grip.round)
         if grip.held == held and grip.round == rnd:
             return EventStatus.DidNothing()
         t = context.get_time()

@@ -26,13 +26,17 @@ one by one. The first pass is conservative (its boxes contain the samples' boxes
 seedlings are damaged is exactly what checking every sample gives; the depth (a clipping of the
 part's triangles to the blade, costly) is taken at up to DEPTH_SAMPLES of the colliding samples
 of each part and element, so a reported depth may be slightly below the deepest one.
+
+The audit also labels what the machine did in each cell with what the cell held
+(`label_records`): the planner's records say what ran, only the ground truth says whether a
+seedling was there.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import fcl
 import numpy as np
@@ -43,6 +47,23 @@ from planning.world_model import MeshPart, WorldModel
 
 DAMAGE_KINDS = ("leaf", "stem")
 """The part kinds whose penetration is damage."""
+
+OUTCOMES = ("picked", "skipped", "empty")
+"""picked: a seedling taken to the destination; skipped: a seedling left in the tray (the record
+says why); empty: a cell that holds no seedling (the record keeps an air pick where perception
+thought otherwise)."""
+
+
+def label_records(records: Sequence, truth: WorldModel) -> tuple:
+    """The planner's CellRecords (transplanter.tray_planner) labelled from the ground truth
+    `truth`: `empty`, whether the cell holds no seedling, and `outcome` (OUTCOMES): picked
+    where a pick ran in a cell with a seedling."""
+    out = []
+    for r in records:
+        empty = truth.cell(r.row, r.col).empty
+        outcome = "empty" if empty else "picked" if r.grasp is not None else "skipped"
+        out.append(replace(r, empty=empty, outcome=outcome))
+    return tuple(out)
 
 
 @dataclass(frozen=True)

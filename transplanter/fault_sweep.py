@@ -160,7 +160,7 @@ def executed_grasps(run) -> dict[tuple[int, int], tuple[float, float, float, flo
     frame, and from there into the frame the tray stood in (the scenario's tray fault)."""
     from sim.faults import tray_displacement
 
-    head = run.perception.head_capture
+    head = run.perception.head
     X_NB = np.eye(4) if head is None else head.X_NB
     f = run.scenario.faults
     X = np.linalg.inv(tray_displacement(f.tray_offset, f.tray_yaw_deg)) @ X_NB

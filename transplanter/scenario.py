@@ -69,7 +69,7 @@ PICK_SECTIONS = ("world", "verifier", "motion")
 class PerceptionConfig:
     """How cells are perceived (see PERCEPTION_MODES). A cell the detector calls empty is
     still tried when the tray camera's survey of its depth image shows a surface within
-    `central_fraction` x its opening of its centre (transplanter.perception_system.
+    `central_fraction` x its opening of its centre (planning.empty_cells.
     central_surface; 0 turns this off) or one no higher than `stem_height` above its soil, its
     stem (stem_surface; 0 turns this off). With `exposure`, LRGN sees the image corrected to the
     light box's light on the tray's deck (transplanter.perception.exposure)."""

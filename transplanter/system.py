@@ -13,10 +13,18 @@
 * the RgbdSensor over the source tray (in add_tray_scene);
 * PerceptionSystem (transplanter.perception_system), PlannerSystem
   (transplanter.planner_system), SeedlingCarrier, a VectorLogSink of the executed gantry state
-  for the damage audit, and a MeshcatVisualizer when a Meshcat is given.
+  for the damage audit, and a MeshcatVisualizer when a Meshcat is given;
+* for head depth verification, the simulated head camera (transplanter.head_camera) both
+  perception (registration) and the planner (verification) aim.
+
+The machine's systems get the tray as a machine knows it (its cells and walls); the ground
+truth goes to the simulation's side (the plant, the carrier, the head camera's renders, the
+audit) and, as a world model, to the modes that stand in for a perfect sensor (truth
+verification, unverified planning: transplanter.tray_planner.TrayTruth).
 
 `run_system(system)` runs the whole tray in ONE Simulator.AdvanceTo (the planner ends it when the
-last pick is done), audits the executed states (transplanter.damage) and returns a TrayRun.
+last pick is done), audits the executed states and labels the planner's records with what the
+cells held (transplanter.damage) and returns a TrayRun.
 
 The camera images the tray once, at t = 0 (the perception system's initialization event, run by
 Simulator.Initialize), and only when a mode needs an image (lrgn perception, depth
@@ -43,15 +51,19 @@ from sim.faults import FaultSampler, lit_scene, tray_displacement, true_camera
 from sim.scene import PART_LABEL_OFFSET, add_tray, add_tray_scene
 from sim.world import grow_tray
 from transplanter.carry import CarrierState, SeedlingCarrier, tray_wide
-from transplanter.damage import Damage, DamageAudit, Presence
-from transplanter.perception_system import PerceptionResult, PerceptionSystem, make_detector
-from transplanter.planner_system import (
-    CellRecord,
-    PlannerState,
-    PlannerSystem,
-    destination_world,
-)
+from transplanter.damage import Damage, DamageAudit, Presence, label_records
+from transplanter.head_camera import head_sensor
+from transplanter.perception_system import PerceptionSystem
+from transplanter.planner_system import PlannerSystem
 from transplanter.scenario import Scenario
+from transplanter.tray_perception import PerceptionResult, TrayPerception, make_detector
+from transplanter.tray_planner import (
+    CellRecord,
+    TrayPlanner,
+    TrayTruth,
+    destination_world,
+    source_tray,
+)
 
 MAX_PICK_TIME = 20.0
 """Upper bound (s) of simulated time per cell for the AdvanceTo target; the planner's
@@ -80,17 +92,18 @@ class TransplanterSystem:
 
 @dataclass
 class TrayRun:
-    """What one run produced: the per-cell records (in visiting order), the damaged seedlings,
-    the perception result, the planner's and carrier's final states, the executed samples (times
-    (N,) s, gantry states (N, 12)), and timings (s): wall time of the whole run, of the
-    simulation, of the audit; the simulated time."""
+    """What one run produced: the per-cell records (in visiting order, labelled by the audit:
+    transplanter.damage.label_records), the damaged seedlings, the perception result, the tray
+    planner after the run and the carrier's final state, the executed samples (times (N,) s,
+    gantry states (N, 12)), and timings (s): wall time of the whole run, of the simulation, of
+    the audit; the simulated time."""
 
     scenario: Scenario
     world: WorldModel
     records: tuple[CellRecord, ...]
     damage: dict[tuple[int, int], Damage]
     perception: PerceptionResult
-    planner: PlannerState
+    planner: TrayPlanner
     carrier: CarrierState
     times: np.ndarray
     states: np.ndarray
@@ -110,6 +123,7 @@ def build_system(scenario: Scenario, meshcat: Meshcat | None = None) -> Transpla
     faults = scenario.faults
     photographed = tray_world.world_model()  # the tray as the camera saw it
     truth = FaultSampler(faults).lean(photographed)  # ... as the fingers meet it
+    sampler = FaultSampler(faults)  # the cameras' noise, drawn in the order they image
     X_NT = tray_displacement(faults.tray_offset, faults.tray_yaw_deg)  # moved since the photo
     X_WT = tray_world.X_WT @ X_NT  # the truth: where the tray stands
     builder = DiagramBuilder()
@@ -144,10 +158,14 @@ def build_system(scenario: Scenario, meshcat: Meshcat | None = None) -> Transpla
     gantry_state = plant.get_state_output_port(scene.gantry)
     builder.Connect(gantry_state, carrier.gantry_state_port)
 
-    planner = PlannerSystem(scenario, truth, tray_world.X_WT[:3, 3], X_NT=X_NT)
-    perception = builder.AddNamedSystem(
-        "perception", PerceptionSystem(scenario, tray_world, scene.camera, detector,
-                                       cells=planner.order, truth=truth, X_NT=X_NT))
+    head = head_sensor(scenario, truth, tray_world.X_WT, X_NT, sampler)
+    planner = PlannerSystem(
+        scenario, source_tray(scenario, photographed), tray_world.X_WT[:3, 3],
+        truth=TrayTruth(truth, X_NT) if scenario.verify in ("truth", "off") else None,
+        head_sensor=head)
+    perception = builder.AddNamedSystem("perception", PerceptionSystem(TrayPerception(
+        scenario, tray_world, scene.camera, detector, cells=planner.order, head_sensor=head),
+        sampler))
     builder.Connect(scene.sensor.color_image_output_port(), perception.color_port)
     builder.Connect(scene.sensor.depth_image_32F_output_port(), perception.depth_port)
 
@@ -229,14 +247,14 @@ def run_system(system: TransplanterSystem, progress: bool = True,
         system.visualizer.StopRecording()
         system.visualizer.PublishRecording()
 
-    planner_state = system.planner.planner_state(planner_ctx)
+    planner = system.planner.tray_planner(planner_ctx)
     carrier_state = system.carrier.carrier_state(system.carrier.GetMyContextFromRoot(context))
     perception = system.perception.result(system.perception.GetMyContextFromRoot(context))
     log = system.logger.FindLog(context)
     times, states = np.array(log.sample_times()), np.array(log.data()).T
-    records = planner_state.records
     t_audit = time.perf_counter()
     truth = system.truth
+    records = label_records(planner.records, truth)
     audit = DamageAudit(truth)
     during = [(r.t_start, r.t_end, (r.row, r.col)) for r in records if r.t_start is not None]
     damage = audit.audit(times, states[:, :6],
@@ -245,7 +263,7 @@ def run_system(system: TransplanterSystem, progress: bool = True,
     audit_wall = time.perf_counter() - t_audit
     return TrayRun(
         scenario=scenario, world=truth, records=records, damage=damage, perception=perception,
-        planner=planner_state, carrier=carrier_state, times=times, states=states,
+        planner=planner, carrier=carrier_state, times=times, states=states,
         sim_time_s=context.get_time(),
         wall_time_s=time.perf_counter() - t_wall + system.build_time_s,
         sim_wall_s=sim_wall, audit_wall_s=audit_wall, build_wall_s=system.build_time_s,
