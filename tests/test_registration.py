@@ -216,8 +216,8 @@ def test_the_tray_camera_registers_a_dense_tray_whose_leaves_hide_a_crossing(mon
     from dataclasses import replace
 
     from sim.renderer import TrayRenderer
-    from transplanter.perception_system import register_overhead
     from transplanter.scenario import Scenario
+    from transplanter.tray_registration import register_overhead
 
     sc = Scenario()
     tray = grow_tray(replace(sc.world, tray_type=288), 106)
