@@ -28,6 +28,7 @@ visualizer is attached (`illustrate`): moving geometry costs SceneGraph time at 
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from typing import NamedTuple
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -43,11 +44,10 @@ SEEDLING_KINDS = ("plug", "stem", "leaf")
 """The part kinds that travel with a plug (walls and substrate surfaces stay in the tray)."""
 
 
-@dataclass(frozen=True)
-class GripCommand:
+class GripCommand(NamedTuple):
     """What the planner asks of the carrier now: the (row, col) of the seedling held between the
     fingers (None when none is), and the destination round (how many full destination trays have
-    been conveyed away)."""
+    been conveyed away). A tuple: the planner makes one at every step."""
 
     held: tuple[int, int] | None = None
     round: int = 0
@@ -174,40 +174,46 @@ class SeedlingCarrier(LeafSystem):
                                    self.gantry_state_port.ticket()})
         self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._update)
 
-    def _held(self, context) -> tuple[tuple[int, int] | None, np.ndarray | None, int]:
-        """(held cell or None, X_GM (4, 4) or None, round) of the State in `context`."""
-        x = context.get_discrete_state(self._grip_index).get_value()
-        if x[0] < 0:
-            return None, None, int(x[_ROUND])
-        return (int(x[0]), int(x[1])), x[_X_GM].reshape(4, 4).copy(), int(x[_ROUND])
+    @staticmethod
+    def _held(context) -> tuple[tuple[int, int] | None, list[float], int]:
+        """(held cell or None, the State vector's numbers (copied), round) in `context`."""
+        x = context.get_discrete_state_vector().get_value().tolist()
+        return (None if x[0] < 0 else (int(x[0]), int(x[1]))), x, int(x[_ROUND])
+
+    @staticmethod
+    def _X_GM(x: list[float]) -> np.ndarray:
+        """X_GM (4, 4) of the State vector's numbers x."""
+        return np.reshape(x[_X_GM], (4, 4))
 
     def carrier_state(self, context) -> CarrierState:
         """The CarrierState in this system's `context`: its State and its log."""
-        held, X_GM, rnd = self._held(context)
+        held, x, rnd = self._held(context)
         log: CarrierLog = log_of(self._log, context)
-        return CarrierState(held, X_GM, tuple((c, X, r) for c, (X, r) in log.placed.items()),
-                            rnd, tuple(log.events))
+        return CarrierState(held, None if held is None else self._X_GM(x),
+                            tuple((c, X, r) for c, (X, r) in log.placed.items()), rnd,
+                            tuple(log.events))
 
     def _calc_poses(self, context, output) -> None:
         output.SetFrom(context.get_abstract_state(self._poses_index))
-        held, X_GM, _ = self._held(context)
+        held, x, _ = self._held(context)
         if held is not None and self.frames:
             q = self.gantry_state_port.Eval(context)
             X_WG = RigidTransform(RotationMatrix.MakeZRotation(q[3]), q[:3])
             output.get_mutable_value().set_value(self.frames[held],
-                                                 X_WG @ RigidTransform(X_GM))
+                                                 X_WG @ RigidTransform(self._X_GM(x)))
 
     def _set(self, poses, cell, X_WM: np.ndarray) -> None:
         if cell in self.frames:
             poses.set_value(self.frames[cell], RigidTransform(X_WM))
 
     def _update(self, context, state):
-        held, X_GM, rnd = self._held(context)
+        held, x, rnd = self._held(context)
         grip: GripCommand = self.grip_port.Eval(context)
         if grip.held not in self.seedlings:  # an air pick: no plant between the fingers
             grip = GripCommand(None, grip.round)
         if grip.held == held and grip.round == rnd:
             return EventStatus.DidNothing()
+        X_GM = None if held is None else self._X_GM(x)
         t = context.get_time()
         poses = state.get_mutable_abstract_state(self._poses_index).get_mutable_value()
         X_WG = X_WG_of(np.asarray(self.gantry_state_port.Eval(context)[:6]))

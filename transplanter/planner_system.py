@@ -12,9 +12,11 @@ Outputs: `desired_state` (12,) = (q, qd) of the current trajectory at the contex
 before the first and after the last), for the plant's desired-state input (PD tracking);
 `grip` (carry.GripCommand): the cell picked while its plug is held between the fingers (from the
 end of `close` to the start of `open`) and the destination round. State (a vector, copied at
-every step for a few bytes): the current step's index in the log (-1: none), whether the tray
-is done, the destination round and the rest state q (6,). Log (transplanter.context_log): the
-steps so far and the tray's TrayPlanner, which keeps the records.
+every step for a few bytes; what the update's check and the outputs read at every step): the
+current step's index in the log (-1: none), whether the tray is done, the destination round,
+the step's start time, duration and hold window, the cell it picks (-1, -1: none) and the rest
+state q (6,). Log (transplanter.context_log): the steps so far and the tray's TrayPlanner,
+which keeps the records.
 """
 
 from __future__ import annotations
@@ -36,8 +38,9 @@ from transplanter.tray_planner import Step, TrayPlanner, TrayTruth, cell_order, 
 PROGRESS_PERIOD = 0.5
 """Simulated seconds between progress reports."""
 
-_STEP, _DONE, _ROUND, _Q = 0, 1, 2, slice(3, 9)
-"""The State vector: the current step (-1: none), done (0 or 1), the round, the rest state."""
+_STEP, _DONE, _ROUND, _T_START, _DURATION, _HOLD_START, _HOLD_END, _ROW, _COL = range(9)
+_Q = slice(9, 15)
+"""The State vector (see the module docstring)."""
 
 
 @dataclass
@@ -65,7 +68,7 @@ class PlannerSystem(LeafSystem):
         self.order = cell_order(tray.rows, tray.cols, scenario.order, scenario.max_cells)
         self.candidates_port = self.DeclareAbstractInputPort(
             "candidates", AbstractValue.Make(PerceptionResult({}, {})))
-        self._index = self.DeclareDiscreteState(np.r_[-1.0, 0.0, 0.0, park_q(scenario)])
+        self._index = self.DeclareDiscreteState(self._vector(None, False, 0, park_q(scenario)))
         self._log = declare_log(self, "planner log", PlannerLog)
         ticket = {self.discrete_state_ticket(self._index), self.time_ticket()}
         self.DeclareVectorOutputPort("desired_state", BasicVector(12), self._calc_desired,
@@ -80,10 +83,18 @@ class PlannerSystem(LeafSystem):
         """The TrayPlanner in this system's `context` (None before the first update)."""
         return log_of(self._log, context).planner
 
-    def _current(self, context) -> tuple[np.ndarray, Step | None]:
-        """(State vector, its current Step or None) in `context`."""
-        x = context.get_discrete_state(self._index).get_value()
-        return x, (None if x[_STEP] < 0 else log_of(self._log, context).steps[int(x[_STEP])])
+    @staticmethod
+    def _vector(step: Step | None, done: bool, rnd: int, q, index: int = -1) -> np.ndarray:
+        """The State vector of `step` (the log's index-th; None: at rest at q)."""
+        if step is None:
+            return np.r_[-1.0, done, rnd, 0.0, 0.0, 0.0, 0.0, -1.0, -1.0, q]
+        cell = (-1.0, -1.0) if step.cell is None else step.cell
+        return np.r_[index, done, rnd, step.t_start, step.traj.duration, step.hold, cell, q]
+
+    @staticmethod
+    def _state(context) -> list[float]:
+        """The State vector in `context` (its numbers, copied)."""
+        return context.get_discrete_state_vector().get_value().tolist()
 
     def _publish_progress(self, context):
         planner = self.tray_planner(context)
@@ -92,25 +103,25 @@ class PlannerSystem(LeafSystem):
         return EventStatus.Succeeded()
 
     def _calc_desired(self, context, output) -> None:
-        x, step = self._current(context)
-        if step is None:
-            output.SetFromVector(np.concatenate([x[_Q], np.zeros(6)]))
+        x = self._state(context)
+        if x[_STEP] < 0:
+            output.SetFromVector(np.r_[x[_Q], np.zeros(6)])
             return
-        q, qd, _ = step.traj.sample(context.get_time() - step.t_start)
+        traj = log_of(self._log, context).steps[int(x[_STEP])].traj
+        q, qd, _ = traj.sample(context.get_time() - x[_T_START])
         output.SetFromVector(np.concatenate([q, qd]))
 
     def _calc_grip(self, context, output) -> None:
-        x, step = self._current(context)
+        x = self._state(context)
         held = None
-        if step is not None and step.cell is not None:
-            if step.hold[0] <= context.get_time() - step.t_start < step.hold[1]:
-                held = step.cell
+        if x[_ROW] >= 0 and x[_HOLD_START] <= context.get_time() - x[_T_START] < x[_HOLD_END]:
+            held = (int(x[_ROW]), int(x[_COL]))
         output.set_value(GripCommand(held, int(x[_ROUND])))
 
     def _update(self, context, state):
-        x, step = self._current(context)
+        x = self._state(context)
         t = context.get_time()
-        if step is not None and t < step.t_start + step.traj.duration - 1e-9:
+        if x[_STEP] >= 0 and t < x[_T_START] + x[_DURATION] - 1e-9:
             return EventStatus.DidNothing()
         if x[_DONE]:
             return EventStatus.ReachedTermination(self, "every cell is done")
@@ -119,12 +130,12 @@ class PlannerSystem(LeafSystem):
             scenario, tray, p_WT, truth, head_sensor = self.plan_args
             log.planner = TrayPlanner(scenario, tray, p_WT, self.candidates_port.Eval(context),
                                       truth=truth, head_sensor=head_sensor)
-        q = step.traj.end_q if step is not None else np.array(x[_Q])
+        q = log.steps[int(x[_STEP])].traj.end_q if x[_STEP] >= 0 else np.array(x[_Q])
         step = log.planner.plan_next(q, t)
         if step is not None:
             log.steps.append(step)
-        state.get_mutable_discrete_state(self._index).SetFromVector(np.r_[
-            -1.0 if step is None else len(log.steps) - 1, step is None, log.planner.round, q])
+        state.get_mutable_discrete_state(self._index).SetFromVector(
+            self._vector(step, step is None, log.planner.round, q, len(log.steps) - 1))
         if step is None:
             return EventStatus.ReachedTermination(self, "every cell is done")
         return EventStatus.Succeeded()
