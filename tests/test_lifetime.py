@@ -11,6 +11,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import BasicVector, DiagramBuilder, EventStatus, LeafSystem
 
+from transplanter.context_log import declare_log, log_of
 from transplanter.lifetime import MortalLeafSystem, release
 
 
@@ -82,3 +83,45 @@ def test_a_released_diagram_and_its_systems_are_freed():
     gc.collect()
     assert system() is None and whole() is None
     assert held is None or held() is None
+
+
+class Logging(MortalLeafSystem):
+    """A system with a log in its Context (transplanter.context_log), as the planner's."""
+
+    def __init__(self):
+        super().__init__()
+        self._log = declare_log(self, "log", list)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(0.1, 0.0, self._update)
+
+    def _update(self, context, state):
+        log_of(self, self._log, context).append(context.get_time())
+        return EventStatus.Succeeded()
+
+
+def test_a_system_with_a_context_log_is_freed_and_its_log_kept_in_the_context():
+    builder = DiagramBuilder()
+    logging = builder.AddSystem(Logging())
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    simulator.AdvanceTo(0.35)
+    log = log_of(logging, logging._log, logging.GetMyContextFromRoot(simulator.get_context()))
+    assert len(log) >= 3 and log == sorted(log)
+    system = weakref.ref(logging)
+    release(diagram)
+    del logging, diagram, simulator
+    gc.collect()
+    assert system() is None
+
+
+def test_a_whole_tray_system_is_freed_once_closed():
+    from transplanter.scenario import default_scenario
+    from transplanter.system import build_system, run_system
+
+    scenario = default_scenario(tray_type=32, seed=3, perception="oracle", verify="truth")
+    with build_system(scenario.with_overrides(max_cells=2)) as system:
+        run = run_system(system, progress=False)
+        parts = [weakref.ref(getattr(system, name))
+                 for name in ("diagram", "perception", "planner", "carrier")]
+    assert system.diagram is None and len(run.records) == 2
+    gc.collect()
+    assert all(part() is None for part in parts)

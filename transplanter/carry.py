@@ -34,11 +34,12 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.geometry import FramePoseVector, GeometryFrame, GeometryInstance
 from pydrake.math import RigidTransform, RotationMatrix
-from pydrake.systems.framework import EventStatus, LeafSystem
+from pydrake.systems.framework import EventStatus
 
 from planning.world_model import MeshPart, WorldModel
 from sim.scene import geometry_instance
 from transplanter.context_log import declare_log, log_of
+from transplanter.lifetime import MortalLeafSystem
 
 SEEDLING_KINDS = ("plug", "stem", "leaf")
 """The part kinds that travel with a plug (walls and substrate surfaces stay in the tray)."""
@@ -116,7 +117,7 @@ def tray_wide(world: WorldModel) -> WorldModel:
     return replace(world, parts=keep)
 
 
-class SeedlingCarrier(LeafSystem):
+class SeedlingCarrier(MortalLeafSystem):
     """The seedlings' geometry source (see the module docstring).
 
     Inputs: `gantry_state` (12,) = (q, v) of the gantry in planning.gripper.JOINT_NAMES order;
@@ -188,7 +189,7 @@ class SeedlingCarrier(LeafSystem):
     def carrier_state(self, context) -> CarrierState:
         """The CarrierState in this system's `context`: its State and its log."""
         held, x, rnd = self._held(context)
-        log: CarrierLog = log_of(self._log, context)
+        log: CarrierLog = log_of(self, self._log, context)
         return CarrierState(held, None if held is None else self._X_GM(x),
                             tuple((c, X, r) for c, (X, r) in log.placed.items()), rnd,
                             tuple(log.events))
@@ -217,7 +218,7 @@ class SeedlingCarrier(LeafSystem):
         t = context.get_time()
         poses = state.get_mutable_abstract_state(self._poses_index).get_mutable_value()
         X_WG = X_WG_of(np.asarray(self.gantry_state_port.Eval(context)[:6]))
-        log: CarrierLog = log_of(self._log, context)
+        log: CarrierLog = log_of(self, self._log, context)
         if held is not None and grip.held != held:
             X_WM = X_WG @ X_GM
             log.placed[held] = (X_WM, rnd)

@@ -13,18 +13,23 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import CacheEntry, LeafSystem, ValueProducer
+from pydrake.systems.framework import CacheIndex, LeafSystem, ValueProducer
 
 
-def declare_log(system: LeafSystem, name: str, make: Callable[[], object]) -> CacheEntry:
+def declare_log(system: LeafSystem, name: str, make: Callable[[], object]) -> CacheIndex:
     """A log of `system` in each of its Contexts, made empty by `make()` (a new object each
-    time; it is copied with the Context, so it must copy cheaply while empty)."""
-    return system.DeclareCacheEntry(
+    time; it is copied with the Context, so it must copy cheaply while empty). The index, not
+    the CacheEntry, is what a system keeps: pydrake ties a CacheEntry's lifetime to its system,
+    so a system holding its own entry is never freed (transplanter.lifetime)."""
+    entry = system.DeclareCacheEntry(
         name, ValueProducer(allocate=lambda: AbstractValue.Make(make()),
                             calc=lambda context, value: None),
         prerequisites_of_calc={system.nothing_ticket()})
+    return entry.cache_index()
 
 
-def log_of(entry: CacheEntry, context) -> object:
-    """The log `entry` holds in `context` (the system's own Context), to read or append to."""
+def log_of(system: LeafSystem, index: CacheIndex, context) -> object:
+    """The log `index` (declare_log) of `system` holds in `context` (the system's own Context),
+    to read or append to."""
+    entry = system.get_cache_entry(index)
     return entry.get_mutable_cache_entry_value(context).GetMutableValueOrThrow()

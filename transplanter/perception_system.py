@@ -13,14 +13,15 @@ from __future__ import annotations
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import EventStatus, LeafSystem
+from pydrake.systems.framework import EventStatus
 from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
 
 from sim.faults import FaultSampler
+from transplanter.lifetime import MortalLeafSystem
 from transplanter.tray_perception import PerceptionResult, TrayPerception
 
 
-class PerceptionSystem(LeafSystem):
+class PerceptionSystem(MortalLeafSystem):
     """See the module docstring. Inputs `color_image` (ImageRgba8U) and `depth_image`
     (ImageDepth32F) from the RgbdSensor; output `candidates` (PerceptionResult). step: the
     tray's TrayPerception; sampler: the faults' noise on the tray camera's images (shared with

@@ -25,12 +25,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
+from pydrake.systems.framework import BasicVector, EventStatus
 
 from planning.world_model import WorldModel
 from transplanter.carry import GripCommand
 from transplanter.context_log import declare_log, log_of
 from transplanter.head_camera import SimulatedHeadCamera
+from transplanter.lifetime import MortalLeafSystem
 from transplanter.scenario import Scenario
 from transplanter.tray_perception import PerceptionResult
 from transplanter.tray_planner import Step, TrayPlanner, TrayTruth, cell_order, park_q
@@ -52,7 +53,7 @@ class PlannerLog:
     steps: list[Step] = field(default_factory=list)
 
 
-class PlannerSystem(LeafSystem):
+class PlannerSystem(MortalLeafSystem):
     """See the module docstring. Input `candidates` (PerceptionResult). Outputs `desired_state`
     (12,) and `grip` (GripCommand). The tray planner's arguments: tray, the source tray as the
     machine knows it; p_WT, where the machine believes the tray's origin (its nominal pose);
@@ -81,7 +82,7 @@ class PlannerSystem(LeafSystem):
 
     def tray_planner(self, context) -> TrayPlanner | None:
         """The TrayPlanner in this system's `context` (None before the first update)."""
-        return log_of(self._log, context).planner
+        return log_of(self, self._log, context).planner
 
     @staticmethod
     def _vector(step: Step | None, done: bool, rnd: int, q, index: int = -1) -> np.ndarray:
@@ -107,7 +108,7 @@ class PlannerSystem(LeafSystem):
         if x[_STEP] < 0:
             output.SetFromVector(np.r_[x[_Q], np.zeros(6)])
             return
-        traj = log_of(self._log, context).steps[int(x[_STEP])].traj
+        traj = log_of(self, self._log, context).steps[int(x[_STEP])].traj
         q, qd, _ = traj.sample(context.get_time() - x[_T_START])
         output.SetFromVector(np.concatenate([q, qd]))
 
@@ -125,7 +126,7 @@ class PlannerSystem(LeafSystem):
             return EventStatus.DidNothing()
         if x[_DONE]:
             return EventStatus.ReachedTermination(self, "every cell is done")
-        log = log_of(self._log, context)
+        log = log_of(self, self._log, context)
         if log.planner is None:
             scenario, tray, p_WT, truth, head_sensor = self.plan_args
             log.planner = TrayPlanner(scenario, tray, p_WT, self.candidates_port.Eval(context),

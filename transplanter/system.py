@@ -53,6 +53,7 @@ from sim.world import grow_tray
 from transplanter.carry import CarrierState, SeedlingCarrier, tray_wide
 from transplanter.damage import Damage, DamageAudit, Presence, label_records
 from transplanter.head_camera import head_sensor
+from transplanter.lifetime import release
 from transplanter.perception_system import PerceptionSystem
 from transplanter.planner_system import PlannerSystem
 from transplanter.scenario import Scenario
@@ -72,7 +73,9 @@ termination ends the run long before."""
 
 @dataclass
 class TransplanterSystem:
-    """Handles of one built diagram (build_system)."""
+    """Handles of one built diagram (build_system). `close()` (or leaving a `with` block)
+    releases the diagram (transplanter.lifetime), so that it is freed with its last reference;
+    the handles are unusable afterwards."""
 
     scenario: Scenario
     tray_world: object  # sim.world.TrayWorld
@@ -88,6 +91,19 @@ class TransplanterSystem:
     build_time_s: float = 0.0
     truth: WorldModel | None = None  # the tray as it stands (after the scenario's faults)
     X_WT: np.ndarray | None = None  # where it stands (4, 4)
+
+    def close(self) -> None:
+        """Release the diagram and drop the handles into it (a second call does nothing)."""
+        if self.diagram is not None:
+            release(self.diagram)
+        self.diagram = self.scene = self.perception = self.planner = None
+        self.carrier = self.logger = self.visualizer = None
+
+    def __enter__(self) -> TransplanterSystem:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
 
 
 @dataclass
@@ -279,5 +295,7 @@ def make_meshcat() -> Meshcat:
 
 def simulate(scenario: Scenario, meshcat: Meshcat | None = None, progress: bool = True,
              record: bool = False) -> TrayRun:
-    """Build and run the scenario's tray (build_system + run_system)."""
-    return run_system(build_system(scenario, meshcat), progress=progress, record=record)
+    """Build and run the scenario's tray (build_system + run_system), then release its
+    diagram."""
+    with build_system(scenario, meshcat) as system:
+        return run_system(system, progress=progress, record=record)

@@ -114,8 +114,7 @@ def make_detector(scenario: Scenario):
 
     return GraspDetector(path, precision=scenario.perception.precision,
                          candidates=scenario.perception.candidates,
-                         angles_per_peak=scenario.perception.angles_per_peak,
-                         flips=scenario.perception.flips)
+                         angles_per_peak=scenario.perception.angles_per_peak)
 
 
 class TrayPerception:
@@ -263,8 +262,7 @@ class TrayPerception:
 
         p = self.scenario.perception
         crops = [c for c in cut_view_crops(self.detector.view, rgb, depth, camera, self.world,
-                                           p.crop_size, p.crop_margin,
-                                           heights=self.detector.heights)
+                                           p.crop_size, p.crop_margin)
                  if (c.row, c.col) in self.cells]
         detections = self.detector.detect_cells(crops)
         called = [(c.row, c.col) for c, d in zip(crops, detections, strict=True) if d.empty]

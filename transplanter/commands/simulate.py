@@ -75,8 +75,9 @@ def run(args) -> int:
     meshcat = make_meshcat() if (args.meshcat or args.record) else None
     if meshcat is not None and args.meshcat:
         print(f"Meshcat: {meshcat.web_url()}", flush=True)
-    system = build_system(scenario, meshcat)
-    result = run_system(system, progress=not args.no_progress, record=args.record is not None)
+    with build_system(scenario, meshcat) as system:
+        result = run_system(system, progress=not args.no_progress,
+                            record=args.record is not None)
     report = build_report(result)
     print(summary_table(report))
     if args.report is not None:

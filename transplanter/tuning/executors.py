@@ -103,11 +103,10 @@ def executor_map(tasks: list[dict], executor: str, workers: int, address: str | 
         from concurrent.futures import ProcessPoolExecutor, as_completed
 
         # spawn, not fork: Drake and VTK hold threads and GL state a fork would copy broken.
-        # One task per process: a full-system run leaves ~0.6 GB behind in its process (render
-        # engines), which a long sweep would pile up until the machine runs out of memory.
+        # Each worker runs many tasks: a run releases its diagram (transplanter.lifetime), so
+        # its memory stays flat (benchmarks/bench_memory.py).
         with ProcessPoolExecutor(min(workers, len(tasks)),
-                                 mp_context=multiprocessing.get_context("spawn"),
-                                 max_tasks_per_child=1) as ex:
+                                 mp_context=multiprocessing.get_context("spawn")) as ex:
             for fut in as_completed([ex.submit(run, t) for t in tasks]):
                 yield fut.result()
 
