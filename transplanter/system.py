@@ -66,6 +66,9 @@ from transplanter.tray_planner import (
     source_tray,
 )
 
+PICK_FAULTS = ("slip_rate", "drop_rate", "break_rate")
+"""The faults of sim.faults that happen at a pick (sim.pick_outcome)."""
+
 MAX_PICK_TIME = 20.0
 """Upper bound (s) of simulated time per cell for the AdvanceTo target; the planner's
 termination ends the run long before."""
@@ -132,8 +135,14 @@ class TrayRun:
 
 def build_system(scenario: Scenario, meshcat: Meshcat | None = None) -> TransplanterSystem:
     """Build the diagram of `scenario` (see the module docstring). lrgn perception loads its
-    detector here (ValueError naming the weights file when it is missing)."""
+    detector here (ValueError naming the weights file when it is missing). A pick fault
+    (faults.slip_rate, drop_rate, break_rate) is refused: the system does not check its picks
+    after the lift yet (planning.pick_check)."""
     t0 = time.perf_counter()
+    for name in PICK_FAULTS:
+        if getattr(scenario.faults, name) != 0.0:
+            raise ValueError(f"faults.{name}: the full system does not check a pick after the "
+                             f"lift yet; allowed: 0")
     detector = make_detector(scenario) if scenario.perception.mode == "lrgn" else None
     tray_world = grow_tray(scenario.world_config(), scenario.seed)
     faults = scenario.faults
