@@ -339,9 +339,6 @@ class Registration:
     def identity() -> Registration:
         return Registration(np.eye(4), 0.0, 0.0, 0.0, ())
 
-    def __deepcopy__(self, memo):  # immutable
-        return self
-
 
 def register(view: Callable[[np.ndarray], np.ndarray | None], tray: WorldModel,
              config: RegistrationConfig, *, search: float, resolution: float,
