@@ -8,21 +8,17 @@ import json
 import numpy as np
 import pytest
 
-from planning.config import to_dict
 from sim.trays import tray_standard
 from transplanter.cli import main
 from transplanter.report import CELL_KEYS, SUMMARY_KEYS, build_report
-from transplanter.scenario import Scenario, scenario_from_dict
+from transplanter.scenario import Scenario
 from transplanter.system import simulate
 
 
 def scenario(tray_type: int, perception: str, verify: str, seed: int = 0, max_cells: int = 0,
              **world) -> Scenario:
-    data = to_dict(Scenario())
-    data["world"].update(tray_type=tray_type, **world)
-    data["perception"]["mode"] = perception
-    data.update(verify=verify, seed=seed, max_cells=max_cells)
-    return scenario_from_dict(data)
+    return Scenario().with_overrides(tray_type=tray_type, perception=perception, verify=verify,
+                                     seed=seed, max_cells=max_cells, world=world)
 
 
 @pytest.fixture(scope="module")
@@ -119,13 +115,13 @@ def test_verification_removes_the_fixed_baselines_damage():
     assert len(unverified.damage) > 0
     d = next(iter(unverified.damage.values()))
     assert d.kind in ("leaf", "stem") and d.depth > 0
-    data = to_dict(scenario(128, "fixed", "truth", seed=0, max_cells=5))
-    plain = simulate(scenario_from_dict({**data, "refine": {"enabled": False}}), progress=False)
+    base = scenario(128, "fixed", "truth", seed=0, max_cells=5)
+    plain = simulate(base.with_overrides(refine={"enabled": False}), progress=False)
     assert plain.damage == {}
     skipped = {(r.row, r.col) for r in plain.records
                if r.outcome == "skipped" and r.skip == "not verified"}
     assert skipped
-    refined = simulate(scenario_from_dict(data), progress=False)
+    refined = simulate(base, progress=False)
     assert refined.damage == {}
     assert all(r.outcome == "picked" and r.refined for r in refined.records
                if (r.row, r.col) in skipped)
@@ -213,9 +209,8 @@ def test_lrgn_candidates_are_executed_only_when_verified(tmp_path):
     weights = tmp_path / "untrained.pt"
     torch.save({"format": CHECKPOINT_FORMAT, "config": model.config.to_dict(),
                 "input_size": 96, "empty_threshold": 0.0, "model": model.state_dict()}, weights)
-    data = to_dict(scenario(32, "lrgn", "truth", seed=0, max_cells=2))
-    data["perception"].update(weights=str(weights), precision="fp32")
-    run = simulate(scenario_from_dict(data), progress=False)
+    run = simulate(scenario(32, "lrgn", "truth", seed=0, max_cells=2).with_overrides(
+        weights=str(weights), perception={"precision": "fp32"}), progress=False)
     assert set(run.perception.candidates) == {(0, 0), (0, 1)}
     assert run.damage == {}
     for r in run.records:
@@ -228,11 +223,9 @@ def test_refined_grasps_are_verified_and_pick_more():
     """The shipped LRGN on the default tray's first 8 cells: refining the candidates the truth
     verifier rejects (planning.placement) picks more seedlings, each refined grasp executed
     only after it passed the verifier, and damages none."""
-    base = to_dict(scenario(128, "lrgn", "truth", seed=0, max_cells=8))
-    runs = {}
-    for enabled in (False, True):
-        data = {**base, "refine": {"enabled": enabled}}
-        runs[enabled] = simulate(scenario_from_dict(data), progress=False)
+    base = scenario(128, "lrgn", "truth", seed=0, max_cells=8)
+    runs = {enabled: simulate(base.with_overrides(refine={"enabled": enabled}), progress=False)
+            for enabled in (False, True)}
     picked = {k: sum(r.outcome == "picked" for r in run.records) for k, run in runs.items()}
     assert picked[True] > picked[False]
     refined = [r for r in runs[True].records if r.refined]

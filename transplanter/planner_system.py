@@ -21,6 +21,7 @@ which keeps the records.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -54,17 +55,19 @@ class PlannerLog:
 
 class PlannerSystem(LeafSystem):
     """See the module docstring. Input `candidates` (PerceptionResult). Outputs `desired_state`
-    (12,) and `grip` (GripCommand). The tray planner's arguments: tray, the source tray as the
-    machine knows it; p_WT, where the machine believes the tray's origin (its nominal pose);
-    truth, the TrayTruth of the modes that need one (verify truth or off); head_sensor, the
-    simulated head camera (head depth verification)."""
+    (12,) and `grip` (GripCommand). The tray planner's arguments (`make_planner` takes the
+    perception result): tray, the source tray as the machine knows it; p_WT, where the machine
+    believes the tray's origin (its nominal pose); truth, the TrayTruth of the modes that need
+    one (verify truth or off); head_sensor, the simulated head camera (head depth
+    verification)."""
 
     def __init__(self, scenario: Scenario, tray: WorldModel, p_WT,
                  truth: TrayTruth | None = None,
                  head_sensor: SimulatedHeadCamera | None = None):
         super().__init__()
         self.scenario = scenario
-        self.plan_args = (scenario, tray, p_WT, truth, head_sensor)
+        self.make_planner = functools.partial(TrayPlanner, scenario, tray, p_WT, truth=truth,
+                                              head_sensor=head_sensor)
         self.order = cell_order(tray.rows, tray.cols, scenario.order, scenario.max_cells)
         self.candidates_port = self.DeclareAbstractInputPort(
             "candidates", AbstractValue.Make(PerceptionResult({}, {})))
@@ -127,9 +130,7 @@ class PlannerSystem(LeafSystem):
             return EventStatus.ReachedTermination(self, "every cell is done")
         log = log_of(self._log, context)
         if log.planner is None:
-            scenario, tray, p_WT, truth, head_sensor = self.plan_args
-            log.planner = TrayPlanner(scenario, tray, p_WT, self.candidates_port.Eval(context),
-                                      truth=truth, head_sensor=head_sensor)
+            log.planner = self.make_planner(self.candidates_port.Eval(context))
         q = log.steps[int(x[_STEP])].traj.end_q if x[_STEP] >= 0 else np.array(x[_Q])
         step = log.planner.plan_next(q, t)
         if step is not None:
