@@ -31,6 +31,7 @@ reads it (`depth_later` renders it on demand).
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from collections.abc import Callable
@@ -118,6 +119,25 @@ def make_detector(scenario: Scenario):
                          flips=scenario.perception.flips)
 
 
+class DepthImage:
+    """The tray camera's depth image (H, W) m: as given, else rendered by `later` when first
+    asked for (`get`; None without either); render_s: the seconds rendering took (the
+    camera's, not perception's)."""
+
+    def __init__(self, image: np.ndarray | None = None,
+                 later: Callable[[], np.ndarray] | None = None):
+        self.image = image
+        self.later = later
+        self.render_s = 0.0
+
+    def get(self) -> np.ndarray | None:
+        if self.image is None and self.later is not None:
+            t0 = time.perf_counter()
+            self.image = self.later()
+            self.render_s += time.perf_counter() - t0
+        return self.image
+
+
 class TrayPerception:
     """The perception of one tray (see the module docstring).
 
@@ -157,34 +177,45 @@ class TrayPerception:
         `depth` is None (registration, the survey's overrule, a top-view detector)."""
         t0 = time.perf_counter()
         sc = self.scenario
-        mode = sc.perception.mode
-        obstacles = survey = overhead = registration = stopped = None
-        rendering: list[float] = []  # seconds of depth rendering asked for here (not counted)
-        camera = self.camera
+        image = DepthImage(depth, depth_later)
         head = (None if self.head_sensor is None else
                 HeadCamera(sc, self.tray_world.X_WT, self.head_sensor))
+        camera, overhead, registration, stopped = self._register(image, head)
+        obstacles = survey = exposure = None
+        candidates, empty = self.nothing().candidates, {}
+        if stopped is None:
+            obstacles, survey = self._depth_models(image.image, camera, head)
+            if sc.perception.mode == "oracle":
+                candidates, empty = self._oracle()
+            elif sc.perception.mode == "fixed":
+                candidates, empty = self._fixed()
+            else:
+                rgb, exposure = self._exposed(rgb, camera)
+                if exposure is not None and exposure.stopped is not None:
+                    obstacles = survey = None
+                    stopped = exposure.stopped
+                else:
+                    if self.detector.view == "top":
+                        image.get()
+                    presence = functools.partial(self._presence, image=image, survey=survey,
+                                                 camera=camera)
+                    candidates, empty = self._lrgn(rgb, presence, camera, image.image)
+        return PerceptionResult(candidates, empty, obstacles,
+                                time.perf_counter() - t0 - image.render_s,
+                                None if head is None else head.belief(), survey, overhead,
+                                registration, stopped, exposure)
 
-        def fetch_depth():
-            """The depth image: as given, else rendered now (once) by depth_later, else None."""
-            nonlocal depth
-            if depth is None and depth_later is not None:
-                t_render = time.perf_counter()  # the camera's time, not perception's
-                depth = depth_later()
-                rendering.append(time.perf_counter() - t_render)
-            return depth
-
-        def result(candidates=None, empty=None, exposure=None) -> PerceptionResult:
-            return PerceptionResult(
-                self.nothing().candidates if candidates is None else candidates,
-                {} if empty is None else empty, obstacles,
-                time.perf_counter() - t0 - sum(rendering),
-                None if head is None else head.belief(), survey, overhead, registration,
-                stopped, exposure)
-
-        if sc.registration.enabled and (mode == "lrgn" or sc.verify == "depth"):
-            if fetch_depth() is None:
+    def _register(self, image: DepthImage, head: HeadCamera | None):
+        """(the tray camera as registered, its Registration, the head camera's, the reason to
+        stop or None): registration on the photograph's depth image, then the head camera's
+        check and the tray located by it (its belief set in `head`); nothing without
+        registration (or for modes that read no depth)."""
+        sc, camera = self.scenario, self.camera
+        overhead = registration = stopped = None
+        if sc.registration.enabled and (sc.perception.mode == "lrgn" or sc.verify == "depth"):
+            if image.get() is None:
                 raise ValueError("registration needs the tray camera's depth image")
-            overhead = register_overhead(depth, camera, self.world, sc.registration)
+            overhead = register_overhead(image.image, camera, self.world, sc.registration)
             stopped = overhead.stopped
             camera = corrected_camera(camera, overhead, sc.registration.overhead_deadband)
         if head is not None and sc.registration.enabled and stopped is None:
@@ -192,43 +223,46 @@ class TrayPerception:
             if stopped is None:
                 registration = register_head(head, self.world, sc.registration)
                 stopped = registration.stopped
-        if stopped is not None:
-            return result()
+        return camera, overhead, registration, stopped
+
+    def _depth_models(self, depth: np.ndarray | None, camera: CameraModel,
+                      head: HeadCamera | None) -> tuple[WorldModel | None, WorldModel | None]:
+        """(the overhead obstacle model, the refiner's survey) of the depth image, each None
+        where the verify mode needs none."""
+        sc = self.scenario
         if sc.verify == "depth" and head is None:
             if depth is None:
                 raise ValueError("verify depth (overhead) needs the tray camera's depth image")
-            obstacles = depth_world_model(depth, camera, self.world)
-        elif head is not None and sc.refine.enabled:
+            return depth_world_model(depth, camera, self.world), None
+        if head is not None and sc.refine.enabled:
             if depth is None:
                 raise ValueError("verify depth (head) with refinement needs the tray camera's "
                                  "depth image (the refiner's survey)")
-            survey = survey_model(depth, camera, self.world)
-        if mode == "oracle":
-            return result(*self._oracle())
-        if mode == "fixed":
-            return result(*self._fixed())
+            return None, survey_model(depth, camera, self.world)
+        return None, None
+
+    def _exposed(self, rgb: np.ndarray | None, camera: CameraModel):
+        """(the colour image LRGN sees, the exposure correction's Exposure or None when it is
+        off): corrected to the light box's light on the tray's deck
+        (transplanter.perception.exposure)."""
         if rgb is None:
             raise ValueError("perception lrgn needs the colour image")
-        exposure = None
-        if sc.perception.exposure:
-            from transplanter.perception.exposure import correct_exposure
+        p = self.scenario.perception
+        if not p.exposure:
+            return rgb, None
+        from transplanter.perception.exposure import correct_exposure
 
-            rgb, exposure = correct_exposure(rgb, camera, self.world, sc.perception.deck_rgb,
-                                             denoise_above=sc.perception.denoise_above)
-            if exposure.stopped is not None:
-                obstacles = survey = None
-                stopped = exposure.stopped
-                return result(exposure=exposure)
+        return correct_exposure(rgb, camera, self.world, p.deck_rgb,
+                                denoise_above=p.denoise_above)
 
-        def presence(cells):  # the survey that may overrule the detector's "empty"
-            if survey is not None:
-                return survey
-            image = fetch_depth()
-            return None if image is None else presence_survey(image, camera, self.world, cells)
-
-        if self.detector.view == "top":
-            fetch_depth()
-        return result(*self._lrgn(rgb, presence, camera, depth), exposure=exposure)
+    def _presence(self, cells, *, image: DepthImage, survey: WorldModel | None,
+                  camera: CameraModel) -> WorldModel | None:
+        """The survey that may overrule the detector's "empty" for `cells`: the refiner's, else
+        one of the depth image over those cells (presence_survey), None without the image."""
+        if survey is not None:
+            return survey
+        depth = image.get()
+        return None if depth is None else presence_survey(depth, camera, self.world, cells)
 
     def _cells(self):
         return [c for c in self.world.cells if (c.row, c.col) in self.cells]
