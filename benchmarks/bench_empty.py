@@ -32,7 +32,6 @@ import math
 import os
 import sys
 import time
-from dataclasses import replace
 from pathlib import Path
 
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
@@ -220,8 +219,7 @@ def main(argv=None) -> int:
         detector = GraspDetector(args.weights, flips=args.flips)
         base = load_scenario(args.scenario)
         if args.stem_height is not None:
-            base = replace(base, perception=replace(base.perception,
-                                                    stem_height=1e-3 * args.stem_height))
+            base = base.with_overrides(perception={"stem_height": 1e-3 * args.stem_height})
     except (OSError, ValueError) as e:
         print(f"bench_empty: {e}", file=sys.stderr)
         return 2

@@ -106,13 +106,10 @@ def test_a_release_onto_a_placed_plant_is_never_executed():
     """Two explicit release poses at one spot: the second pick would come down on the first
     plant, so its place moves on to the next round (the conveyor takes the first away), and so
     on; nothing is damaged. Without verification the poses are used in turn."""
-    data = to_dict(Scenario())
-    data["world"]["tray_type"] = 32
-    data["perception"]["mode"] = "oracle"
     pose = [0.60, 0.0, 0.05, 0.0]
-    data.update(verify="truth", seed=0, max_cells=3)
-    data["destination"]["place_poses_W"] = [pose, pose]
-    run = simulate(scenario_from_dict(data), progress=False)
+    run = simulate(Scenario().with_overrides(
+        tray_type=32, perception="oracle", verify="truth", seed=0, max_cells=3,
+        destination={"place_poses_W": [pose, pose]}), progress=False)
     picks = [r for r in run.records if r.t_start is not None]
     assert len(picks) == 3 and run.damage == {}
     assert [r.place_index for r in picks] == [0, 2, 4]

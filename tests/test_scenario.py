@@ -129,10 +129,8 @@ def test_missing_file_and_bad_yaml(tmp_path):
 
 
 def test_lrgn_without_weights_is_a_clear_error(tmp_path):
-    data = to_dict(Scenario())
-    data["perception"]["weights"] = str(tmp_path / "missing.pt")
     with pytest.raises(ValueError, match="missing.pt not found.*--perception oracle"):
-        make_detector(scenario_from_dict(data))
+        make_detector(Scenario().with_overrides(weights=str(tmp_path / "missing.pt")))
 
 
 def test_serpentine_order_and_limit():
