@@ -5,7 +5,9 @@ its unrestricted updates, so a State that grew with the run (every pick's record
 carrier event) would make each step dearer than the last. A system keeps such a record where
 Drake's own VectorLogSink keeps its samples: in a cache entry that nothing invalidates,
 allocated empty with each Context (and copied with it), appended to by the system's events and
-read after the run. Its State then holds only what the next step needs, a few numbers.
+read after the run. Its State then holds only what the next step needs, a few numbers. A log
+that holds what cannot be copied (the planner's FCL models and Ruckig trajectories) makes a
+Context cloned mid-run raise rather than share it.
 """
 
 from __future__ import annotations
