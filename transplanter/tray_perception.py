@@ -141,9 +141,11 @@ class DepthImage:
 class TrayPerception:
     """The perception of one tray (see the module docstring).
 
-    tray_world: the sim.world.TrayWorld (for the oracle and the cell grid: the tray as it was
-    photographed); camera: the tray camera's CameraModel as calibrated (tray frame); detector:
-    a GraspDetector for lrgn mode (None otherwise); cells: the (row, col) to perceive (default
+    tray_world: the sim.world.TrayWorld (the tray as it was photographed: the oracle's labels,
+    and the cell grid the crops, depth models and registrations stand on, whose soil levels
+    are the grown ones: crops are cut on each cell's soil plane); camera: the tray camera's
+    CameraModel as calibrated (tray frame); detector: a GraspDetector for lrgn mode (None
+    otherwise); cells: the (row, col) to perceive (default
     all; the planner's visiting order); head_sensor: the simulated head camera
     (transplanter.head_camera.head_sensor) for head depth verification, None otherwise."""
 
