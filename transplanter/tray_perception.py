@@ -145,9 +145,9 @@ class TrayPerception:
     and the cell grid the crops, depth models and registrations stand on, whose soil levels
     are the grown ones: crops are cut on each cell's soil plane); camera: the tray camera's
     CameraModel as calibrated (tray frame); detector: a GraspDetector for lrgn mode (None
-    otherwise); cells: the (row, col) to perceive (default
-    all; the planner's visiting order); head_sensor: the simulated head camera
-    (transplanter.head_camera.head_sensor) for head depth verification, None otherwise."""
+    otherwise); cells: the (row, col) to perceive (default all; the planner's visiting order);
+    head_sensor: the simulated head camera (transplanter.head_camera.head_sensor) for head
+    depth verification, None otherwise."""
 
     def __init__(self, scenario: Scenario, tray_world, camera: CameraModel, detector=None,
                  cells: tuple[tuple[int, int], ...] | None = None,
