@@ -13,3 +13,6 @@ light_temperature: [3000, 4500, 9000]            # ... warmer or cooler (K)
 image_noise: [4, 8, 16]                          # overhead colour image, sigma (grey levels)
 image_blur: [1, 2, 4]                            # ... Gaussian blur sigma (px)
 lean_deg: [5, 10, 20]                            # every seedling leans after the photograph
+slip_rate: [0.05, 0.1, 0.2]                      # a grip slips: the plug stays (per attempt)
+drop_rate: [0.02, 0.05, 0.1]                     # the plug drops during the carry
+break_rate: [0.02, 0.05, 0.1]                    # the plug breaks, its remnant stays

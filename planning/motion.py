@@ -312,6 +312,18 @@ def concatenate(trajectories: Sequence[JointTrajectory]) -> JointTrajectory:
     return JointTrajectory(segments)
 
 
+def split_after(traj: JointTrajectory, phase: str) -> tuple[JointTrajectory, JointTrajectory]:
+    """`traj` cut at the end of its phase `phase`: (the part up to it, the rest), each timed
+    from 0 (the rest starts where the first part ends, at rest after a dwell)."""
+    ends = [i + 1 for i, s in enumerate(traj.segments) if s.name == phase]
+    if not ends:
+        raise ValueError(f"split_after: the trajectory has no phase {phase!r}")
+    k = ends[-1]
+    t = traj.segments[k - 1].t_end
+    return (JointTrajectory(traj.segments[:k]),
+            JointTrajectory([replace(s, t_start=s.t_start - t) for s in traj.segments[k:]]))
+
+
 BREAKDOWN = {
     "captures": ("capture_travel", "capture"),  # head-camera stops before the pick
     "travel": ("rise", "travel_to_view", "travel"),  # from the previous release to above the
@@ -320,6 +332,8 @@ BREAKDOWN = {
     "v2": ("slow_descent",),  # from E to the insertion depth at up to V2
     "grip": ("close", "grip_dwell"),
     "lift": ("lift", "lift_free"),
+    "checks": ("check_travel", "check", "gripper_travel", "gripper_check"),  # the pick checked
+    #                                   after the lift: over the cell, over the gripper camera
     "carry": ("carry",),
     "place": ("place_descent", "open", "release_dwell"),
     "rise": ("place_rise",),  # after the release, back to the carry height
@@ -501,6 +515,10 @@ def plan_pick_and_place(
     captures: Sequence[Sequence[float]] = (),
     capture_dwell: float = 0.0,
     clearance: float | None = None,
+    check_stop: Sequence[float] | None = None,
+    gripper_stop: Sequence[float] | None = None,
+    check_dwell: float = 0.0,
+    gripper_dwell: float = 0.0,
 ) -> PickPlaceTrajectory:
     """Plan one pick and place of a seedling (phases in the module docstring).
 
@@ -514,7 +532,10 @@ def plan_pick_and_place(
     height for capture_dwell s each (head-camera views) before the travel; clearance: the
     verified distance (m) of the grasp's finger sweeps to the nearest leaf or stem (None:
     unknown), which moves point E down to the substrate when it is at least
-    config.fast_clearance (MotionConfig). Raises ValueError
+    config.fast_clearance (MotionConfig); check_stop: the world (x, y) TCP position (m) where the
+    gantry stops at the carry height for check_dwell s after the lift (the head camera over the
+    emptied cell), gripper_stop: the world (x, y) where it then stops for gripper_dwell s (the
+    held plug over the gripper camera), both before the carry (None: no stop). Raises ValueError
     naming the axis, value and limit for an out-of-reach target and naming the quantity for an
     inconsistent cell or grasp.
     """
@@ -585,6 +606,12 @@ def plan_pick_and_place(
         p.move("lift_free", p.with_(z=z_carry))
     else:
         p.move("lift", p.with_(z=z_carry), z_speed=config.lift_speed)
+    if check_stop is not None:
+        p.move("check_travel", p.with_(x=float(check_stop[0]), y=float(check_stop[1])))
+        p.dwell("check", check_dwell)
+    if gripper_stop is not None:
+        p.move("gripper_travel", p.with_(x=float(gripper_stop[0]), y=float(gripper_stop[1])))
+        p.dwell("gripper_check", gripper_dwell)
     place_phi = nearest_symmetric_angle(place_pose[3], phi, limits[PHI])
     p.move("carry", p.with_(x=place_pose[0], y=place_pose[1], phi=place_phi))
     p.move("place_descent", p.with_(z=place_pose[2]), z_speed=config.v1)

@@ -310,12 +310,3 @@ def test_exposure_correction_restores_a_dimmed_image_and_refuses_a_dark_one():
     dark = (img // 10).astype(np.uint8)
     kept, e = correct_exposure(dark, cam, world, (22.0, 22.0, 25.0))
     assert kept is dark and e.stopped.startswith("tray camera exposure") and "lights" in e.stopped
-
-
-def test_the_full_system_refuses_a_pick_fault_it_cannot_notice():
-    from transplanter.system import build_system
-
-    scenario = replace(default_scenario(seed=1, perception="oracle", verify="truth"),
-                       faults=FaultConfig(slip_rate=0.1))
-    with pytest.raises(ValueError, match=r"^faults\.slip_rate: .*allowed: 0$"):
-        build_system(scenario)

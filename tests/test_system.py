@@ -240,3 +240,81 @@ def test_refined_grasps_are_verified_and_pick_more():
     for r in refined:
         assert r.outcome == "picked" and min(r.clearance.values()) > 0
     assert runs[True].damage == {} and runs[False].damage == {}
+
+
+def pick_fault_run(max_cells: int = 4, **faults):
+    """A 128-cell tray's first cells (oracle, truth verification), every pick checked after the
+    lift, under the pick faults given (sim.faults.FaultConfig's rates)."""
+    from dataclasses import replace
+
+    from sim.faults import FaultConfig
+    from transplanter.scenario import default_scenario
+
+    sc = replace(default_scenario(seed=1, perception="oracle", verify="truth"),
+                 max_cells=max_cells, faults=FaultConfig(**faults))
+    return simulate(sc, progress=False)
+
+
+def destination_releases(run):
+    """The carrier's releases that put a plug into a destination cell."""
+    s = run.scenario
+    dest = tray_standard(s.destination_tray_type())
+    p_WD = np.asarray(s.destination.p_WD)
+    out = []
+    for e in run.carrier.events:
+        if e.kind == "release":
+            cell = run.world.cell(*e.cell)
+            p = (e.X @ np.array([*cell.centre[:2], -cell.depth, 1.0]))[:3] - p_WD
+            if (abs(p[0]) < dest.length / 2 and abs(p[1]) < dest.width / 2
+                    and -dest.depth < p[2] < 0.0):
+                out.append(e.cell)
+    return out
+
+
+def test_a_slipped_grip_is_noticed_retried_and_left():
+    run = pick_fault_run(3, slip_rate=1.0)
+    retries = run.scenario.pick_check.retries
+    assert [r.outcome for r in run.records] == ["slipped"] * 3
+    assert all(r.attempts == 1 + retries and r.place_index is None for r in run.records)
+    assert {e.kind for e in run.carrier.events} == {"slip"}  # every plug stayed in its cell
+    assert not destination_releases(run) and not run.damage
+    report = build_report(run)
+    assert report["summary"]["picked"] == 0
+    assert {c["outcome"] for c in report["cells"]} == {"slipped"}
+
+
+def test_a_dropped_plug_is_noticed_and_the_next_pick_fills_its_place():
+    from sim.faults import FaultConfig, FaultSampler
+
+    # seed 2 at a drop rate of 0.5: the first pick drops, the next three hold.
+    faults = dict(seed=2, drop_rate=0.5)
+    sampler = FaultSampler(FaultConfig(**faults))
+    assert [sampler.pick_outcome((0, c), 0) for c in range(4)] == ["dropped"] + ["held"] * 3
+    run = pick_fault_run(4, **faults)
+    assert [r.outcome for r in run.records] == ["dropped", "picked", "picked", "picked"]
+    assert run.records[0].place_index is None
+    assert [r.place_index for r in run.records[1:]] == [0, 1, 2]  # no gap
+    assert [e.kind for e in run.carrier.events if e.cell == (0, 0)] == ["attach", "drop"]
+    picked = [(r.row, r.col) for r in run.records if r.outcome == "picked"]
+    assert destination_releases(run) == picked
+    assert build_report(run)["summary"]["picked"] == len(picked) and not run.damage
+
+
+def test_a_broken_plug_is_noticed_and_not_placed():
+    run = pick_fault_run(3, break_rate=1.0)
+    assert [r.outcome for r in run.records] == ["broken"] * 3
+    assert all(r.attempts == 1 and r.place_index is None for r in run.records)
+    assert [e.kind for e in run.carrier.events] == ["attach", "reject"] * 3
+    assert not destination_releases(run) and not run.damage
+
+
+def test_a_perfect_machine_checks_every_pick_and_places_it():
+    run = pick_fault_run(3)
+    assert [r.outcome for r in run.records] == ["picked"] * 3
+    assert all(r.attempts == 1 and r.breakdown["checks"] > 0.0 for r in run.records)
+    assert destination_releases(run) == [(r.row, r.col) for r in run.records]
+    # Its motion runs in three steps (to the stop over the cell, to the gripper camera, the
+    # place), each started at the planner's next update: at most a control period later.
+    wait = 3 * run.scenario.control_period
+    for r in run.records:
+        assert 0.0 <= r.t_end - r.t_start - sum(r.breakdown.values()) <= wait + 1e-9

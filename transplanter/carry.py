@@ -13,7 +13,11 @@ the seedling's initial pose: the meshes keep their tray-frame vertices) at
   the destination's conveyor step when its tray is full and conveyed away).
 
 Which seedling is held comes from the planner's `grip` output (GripCommand: the cell the fingers
-close on; a cell that holds no seedling leaves nothing between them), latched in this
+close on; a cell that holds no seedling leaves nothing between them; what the grip does is
+`outcome(cell, attempt)`, sim.faults.FaultSampler.pick_outcome: a slipped grip leaves the
+plug in its cell, a dropped plug falls out of view, FALLEN_Z under its tray, once the wrist
+has moved DROP_TRAVEL sideways, a broken one's seedling rises with the fingers; one let go
+over the reject bin, `bin_W`, falls into it, out of view), latched in this
 system's State by a periodic unrestricted update (a few numbers: the held cell, X_GM and the
 destination round; the events and the placed seedlings go to its log, transplanter.
 context_log); the planner holds the wrist still across both transitions, so the latching
@@ -56,8 +60,10 @@ class GripCommand(NamedTuple):
 
 @dataclass(frozen=True)
 class CarrierEvent:
-    """One latched transition of a seedling: kind "attach", "release" or "convey"; time t (s);
-    X_WM (4x4, world) the seedling's mesh-frame pose from then on (the grip pose X_GM for
+    """One latched transition of a seedling: kind "attach", "slip" (the fingers closed and rose
+    without it), "drop" (it fell during the carry), "reject" (let go over the reject bin),
+    "release" or "convey"; time t (s); X_WM
+    (4x4, world) the seedling's mesh-frame pose from then on (the grip pose X_GM for
     "attach")."""
 
     cell: tuple[int, int]
@@ -87,9 +93,23 @@ class CarrierState:
     events: tuple[CarrierEvent, ...] = ()
 
 
-_HELD, _ROUND, _X_GM = slice(0, 2), 2, slice(3, 19)
+_HELD, _ROUND, _X_GM, _GRIP, _DROPS, _XY = (slice(0, 2), 2, slice(3, 19), slice(19, 21), 21,
+                                           slice(22, 24))
 """The carrier's State vector: the held cell (row, col; -1, -1 when none), the destination
-round, X_GM (16 numbers, row-major; zeros when none is held)."""
+round, X_GM (16 numbers, row-major; zeros when none is held), the cell the fingers closed on
+(-1, -1: open or an air pick), whether the held plug will drop and the wrist's (x, y) m at the
+grip."""
+
+DROP_TRAVEL = 0.005
+"""A plug that drops (sim.faults' drop_rate) falls once the wrist has moved this far (m)
+sideways from where it gripped: at the start of the carry."""
+
+FALLEN_Z = -1.0
+"""A dropped or rejected plug lies this far (m) below its tray's frame: under the table (on
+the floor, in the reject bin), out of every view."""
+
+BIN_RADIUS = 0.02
+"""A plug let go with the wrist within this (m) of the reject bin's centre falls into it."""
 
 
 def X_WG_of(q: np.ndarray) -> np.ndarray:
@@ -127,8 +147,11 @@ class SeedlingCarrier(MortalLeafSystem):
 
     def __init__(self, scene_graph, world: WorldModel, X_WT: np.ndarray, label_offset: int,
                  period: float, conveyor_step_W=(0.0, 0.0, 0.0), illustrate: bool = True,
-                 camera: bool = True, photographed: WorldModel | None = None):
+                 camera: bool = True, photographed: WorldModel | None = None,
+                 outcome=None, bin_W=None):
         super().__init__()
+        self.outcome = outcome or (lambda cell, attempt: "held")
+        self.bin_W = None if bin_W is None else np.asarray(bin_W, dtype=float)
         self.source_id = scene_graph.RegisterSource("seedling_carrier")
         self.X_WT = np.asarray(X_WT, dtype=float)
         self.conveyor_step_W = np.asarray(conveyor_step_W, dtype=float)
@@ -164,7 +187,8 @@ class SeedlingCarrier(MortalLeafSystem):
         for frame in self.frames.values():
             poses.set_value(frame, X_WT_rt)
         self._poses_index = self.DeclareAbstractState(AbstractValue.Make(poses))
-        self._grip_index = self.DeclareDiscreteState(np.r_[-1.0, -1.0, np.zeros(17)])
+        self._grip_index = self.DeclareDiscreteState(
+            np.r_[-1.0, -1.0, np.zeros(17), -1.0, -1.0, np.zeros(3)])
         self._log = declare_log(self, "carrier log", CarrierLog)
         self.gantry_state_port = self.DeclareVectorInputPort("gantry_state", 12)
         self.grip_port = self.DeclareAbstractInputPort(
@@ -207,24 +231,41 @@ class SeedlingCarrier(MortalLeafSystem):
         if cell in self.frames:
             poses.set_value(self.frames[cell], RigidTransform(X_WM))
 
+    def _over_bin(self, X_WG: np.ndarray) -> bool:
+        return self.bin_W is not None and np.hypot(*(X_WG[:2, 3] - self.bin_W)) <= BIN_RADIUS
+
     def _update(self, context, state):
         held, x, rnd = self._held(context)
         grip: GripCommand = self.grip_port.Eval(context)
         if grip.held not in self.seedlings:  # an air pick: no plant between the fingers
             grip = GripCommand(None, grip.round)
-        if grip.held == held and grip.round == rnd:
+        gripped = None if x[_GRIP][0] < 0 else (int(x[_GRIP][0]), int(x[_GRIP][1]))
+        if grip.held == gripped and grip.round == rnd and not x[_DROPS]:
             return EventStatus.DidNothing()
         X_GM = None if held is None else self._X_GM(x)
         t = context.get_time()
         poses = state.get_mutable_abstract_state(self._poses_index).get_mutable_value()
         X_WG = X_WG_of(np.asarray(self.gantry_state_port.Eval(context)[:6]))
         log: CarrierLog = log_of(self, self._log, context)
-        if held is not None and grip.held != held:
-            X_WM = X_WG @ X_GM
-            log.placed[held] = (X_WM, rnd)
+        drops, xy = bool(x[_DROPS]), x[_XY]
+        if drops and np.hypot(*(X_WG[:2, 3] - xy)) > DROP_TRAVEL:
+            X_WM = self.X_WT.copy()
+            X_WM[2, 3] += FALLEN_Z
             self._set(poses, held, X_WM)
-            log.events.append(CarrierEvent(held, "release", t, X_WM))
-            held, X_GM = None, None
+            log.events.append(CarrierEvent(held, "drop", t, X_WM))
+            held, X_GM, drops = None, None, False
+        if gripped is not None and grip.held != gripped:  # the fingers open
+            if held is not None and self._over_bin(X_WG):
+                X_WM = self.X_WT.copy()
+                X_WM[2, 3] += FALLEN_Z
+                self._set(poses, held, X_WM)
+                log.events.append(CarrierEvent(held, "reject", t, X_WM))
+            elif held is not None:
+                X_WM = X_WG @ X_GM
+                log.placed[held] = (X_WM, rnd)
+                self._set(poses, held, X_WM)
+                log.events.append(CarrierEvent(held, "release", t, X_WM))
+            held, X_GM, drops, gripped = None, None, False, None
         if grip.round != rnd:
             for cell, (X_WM, r) in log.placed.items():
                 X = X_WM.copy()
@@ -232,12 +273,19 @@ class SeedlingCarrier(MortalLeafSystem):
                 self._set(poses, cell, X)
                 if r == rnd:  # this round's plugs leave with their tray now
                     log.events.append(CarrierEvent(cell, "convey", t, X))
-        if grip.held is not None and grip.held != held:
-            held = grip.held
-            X_WM = self.X_WT  # every seedling is picked from the source tray
-            X_GM = np.linalg.inv(X_WG) @ X_WM
-            log.events.append(CarrierEvent(held, "attach", t, X_GM))
+        if grip.held is not None and grip.held != gripped:  # the fingers close
+            gripped = grip.held
+            attempt = sum(e.cell == gripped and e.kind in ("attach", "slip") for e in log.events)
+            outcome = self.outcome(gripped, attempt)
+            if outcome == "slipped":  # the plug stays in its cell
+                log.events.append(CarrierEvent(gripped, "slip", t, self.X_WT))
+            else:  # held, dropped (later) or broken (the seedling with the plug's upper part)
+                held = gripped
+                X_GM = np.linalg.inv(X_WG) @ self.X_WT  # every plug is picked from the tray
+                log.events.append(CarrierEvent(held, "attach", t, X_GM))
+                drops, xy = outcome == "dropped", X_WG[:2, 3]
         state.get_mutable_discrete_state(self._grip_index).SetFromVector(np.r_[
             (-1.0, -1.0) if held is None else held, grip.round,
-            np.zeros(16) if X_GM is None else X_GM.ravel()])
+            np.zeros(16) if X_GM is None else X_GM.ravel(),
+            (-1.0, -1.0) if gripped is None else gripped, drops, xy])
         return EventStatus.Succeeded()

@@ -48,20 +48,22 @@ from planning.world_model import MeshPart, WorldModel
 DAMAGE_KINDS = ("leaf", "stem")
 """The part kinds whose penetration is damage."""
 
-OUTCOMES = ("picked", "skipped", "empty")
+OUTCOMES = ("picked", "skipped", "empty", "slipped", "dropped", "broken")
 """picked: a seedling taken to the destination; skipped: a seedling left in the tray (the record
 says why); empty: a cell that holds no seedling (the record keeps an air pick where perception
-thought otherwise)."""
+thought otherwise); slipped, dropped, broken: a pick whose check after the lift found its plug
+left in the cell, lost from the gripper, or broken (transplanter.tray_planner.PICK_CHECKS),
+never placed."""
 
 
 def label_records(records: Sequence, truth: WorldModel) -> tuple:
     """The planner's CellRecords (transplanter.tray_planner) labelled from the ground truth
-    `truth`: `empty`, whether the cell holds no seedling, and `outcome` (OUTCOMES): picked
-    where a pick ran in a cell with a seedling."""
+    `truth`: `empty`, whether the cell holds no seedling, and `outcome` (OUTCOMES): where a
+    pick ran in a cell with a seedling, what its check found (picked when unchecked)."""
     out = []
     for r in records:
         empty = truth.cell(r.row, r.col).empty
-        outcome = "empty" if empty else "picked" if r.grasp is not None else "skipped"
+        outcome = ("empty" if empty else "skipped" if r.grasp is None else r.check or "picked")
         out.append(replace(r, empty=empty, outcome=outcome))
     return tuple(out)
 

@@ -44,9 +44,14 @@ class SimulatedHeadCamera:
         self.sampler = sampler or FaultSampler(scenario.faults)
         self.X_NT = np.eye(4) if X_NT is None else np.asarray(X_NT, dtype=float)
         X_WT = np.asarray(X_WN, dtype=float) @ self.X_NT
-        target = moved_parts(target_parts(scenario.registration), np.linalg.inv(X_WT))
-        self.renderer = TrayRenderer(replace(world, parts=world.parts + target), X_WT,
+        self.X_WT = X_WT
+        self.target = moved_parts(target_parts(scenario.registration), np.linalg.inv(X_WT))
+        self.renderer = TrayRenderer(replace(world, parts=world.parts + self.target), X_WT,
                                      camera_config=scenario.camera, config=scenario.scene)
+
+    def show(self, world: WorldModel) -> None:
+        """Render the tray as `world` (its frame T) from now on, with the calibration target."""
+        self.renderer.set_world(replace(world, parts=world.parts + self.target), self.X_WT)
 
     def render(self, aimed_N: CameraModel, correction: np.ndarray) -> np.ndarray:
         """(H, W) float32 depth (m along the optical axis) seen by the camera the machine aims
@@ -110,12 +115,15 @@ class HeadCamera:
         """The depth image (H, W) m of `camera` (a camera_at model): the machine aims it as it
         believes the tray lies and the camera beside the wrist where its corrected calibration
         puts it; the gantry's stop for it is logged."""
-        aimed_N = moved_camera(camera, self.X_NB)
-        depth = self.sensor.render(aimed_N, self.correction)
-        p_W = self.X_WN @ np.append(aimed_N.p_TC, 1.0)
-        mount = np.asarray(self.config.mount_offset) + self.correction
-        self.stops_W.append((float(p_W[0] - mount[0]), float(p_W[1] - mount[1])))
+        depth = self.sensor.render(moved_camera(camera, self.X_NB), self.correction)
+        self.stops_W.append(self.stop_for(camera))
         return depth
+
+    def stop_for(self, camera: CameraModel) -> tuple[float, float]:
+        """The gantry's world (x, y) m for a view of `camera` (a camera_at model)."""
+        p_W = self.X_WN @ np.append(moved_camera(camera, self.X_NB).p_TC, 1.0)
+        mount = np.asarray(self.config.mount_offset) + self.correction
+        return float(p_W[0] - mount[0]), float(p_W[1] - mount[1])
 
     def belief(self) -> HeadBelief:
         """What it knows now, frozen."""

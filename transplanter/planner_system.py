@@ -58,14 +58,15 @@ class PlannerSystem(MortalLeafSystem):
     (12,) and `grip` (GripCommand). The tray planner's arguments: tray, the source tray as the
     machine knows it; p_WT, where the machine believes the tray's origin (its nominal pose);
     truth, the TrayTruth of the modes that need one (verify truth or off); head_sensor, the
-    simulated head camera (head depth verification)."""
+    simulated head camera (head depth verification); pick_sensor, the simulated sensors each pick
+    is checked with after its lift (transplanter.pick_sensor)."""
 
     def __init__(self, scenario: Scenario, tray: WorldModel, p_WT,
                  truth: TrayTruth | None = None,
-                 head_sensor: SimulatedHeadCamera | None = None):
+                 head_sensor: SimulatedHeadCamera | None = None, pick_sensor=None):
         super().__init__()
         self.scenario = scenario
-        self.plan_args = (scenario, tray, p_WT, truth, head_sensor)
+        self.plan_args = (scenario, tray, p_WT, truth, head_sensor, pick_sensor)
         self.order = cell_order(tray.rows, tray.cols, scenario.order, scenario.max_cells)
         self.candidates_port = self.DeclareAbstractInputPort(
             "candidates", AbstractValue.Make(PerceptionResult({}, {})))
@@ -128,9 +129,10 @@ class PlannerSystem(MortalLeafSystem):
             return EventStatus.ReachedTermination(self, "every cell is done")
         log = log_of(self, self._log, context)
         if log.planner is None:
-            scenario, tray, p_WT, truth, head_sensor = self.plan_args
+            scenario, tray, p_WT, truth, head_sensor, pick_sensor = self.plan_args
             log.planner = TrayPlanner(scenario, tray, p_WT, self.candidates_port.Eval(context),
-                                      truth=truth, head_sensor=head_sensor)
+                                      truth=truth, head_sensor=head_sensor,
+                                      pick_sensor=pick_sensor)
         q = log.steps[int(x[_STEP])].traj.end_q if x[_STEP] >= 0 else np.array(x[_Q])
         step = log.planner.plan_next(q, t)
         if step is not None:

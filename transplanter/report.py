@@ -23,7 +23,8 @@ JSON schema (millimetres and degrees here only; the code is SI):
   (planning.motion.BREAKDOWN: captures, travel, v1, v2, grip, lift, carry, place, rise; the
   head-camera stops of skipped cells included); real_time_factor: simulated s / the wall s of
   the simulation (Simulator.AdvanceTo).
-* a cell: outcome picked, skipped or empty (transplanter.damage.OUTCOMES); grasp: the executed grasp
+* a cell: outcome picked, skipped, empty, or a pick its check found slipped, dropped or broken
+  (transplanter.damage.OUTCOMES); grasp: the executed grasp
   {x_mm, y_mm, phi_deg, w_mm} in the tray frame or null; clearance_mm: the verifier's signed
   clearances {leaf, stem, wall} of that grasp (null with verification off); damage: null or
   {kind, part, depth_mm, element, time_s, during: [row, col] of the pick that caused it};

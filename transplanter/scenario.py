@@ -30,7 +30,7 @@ from planning.placement import RefineConfig
 from planning.registration import RegistrationConfig
 from planning.verification import DepthSource, VerifyMode
 from planning.verifier import VerifierConfig
-from sim.camera import CameraConfig, HeadCameraConfig
+from sim.camera import CameraConfig, GripperCameraConfig, HeadCameraConfig
 from sim.faults import FaultConfig
 from sim.scene import SceneConfig
 from sim.trays import tray_standard
@@ -117,6 +117,24 @@ class PerceptionConfig:
 
 
 @dataclass(frozen=True)
+class PickCheckConfig:
+    """A pick checked after it happens (planning.pick_check): the head camera over the cell
+    after the lift, the gripper camera under the held plug before the place; what the machine
+    does with a pick that failed."""
+
+    retries: int = 1  # picks of a cell again after its plug stayed in it ("plug left")
+    gripper_camera: GripperCameraConfig = field(default_factory=GripperCameraConfig)
+    reject_W: tuple[float, float] = (0.30, 0.15)  # TCP (x, y) world over the reject bin, where
+    # a broken plug is let go (m): beside the gripper camera, off every tray
+
+    def __post_init__(self) -> None:
+        require(not isinstance(self.retries, bool) and self.retries >= 0, "pick_check.retries",
+                f"must be a non-negative integer, got {self.retries}")
+        require(len(self.reject_W) == 2 and all(math.isfinite(v) for v in self.reject_W),
+                "pick_check.reject_W", f"must be 2 finite numbers (x, y), got {self.reject_W}")
+
+
+@dataclass(frozen=True)
 class DestinationConfig:
     """Where the plugs go: by default the cells of a tray beside the source (at +x), filled in
     row-major order; when it is full it is conveyed away and an empty one takes its place. A
@@ -165,6 +183,7 @@ class Scenario:
     depth_source: DepthSource = "head"  # verify depth's images: head or overhead (DepthSource)
     head_camera: HeadCameraConfig = field(default_factory=HeadCameraConfig)  # gantry-head camera
     destination: DestinationConfig = field(default_factory=DestinationConfig)  # where plugs go
+    pick_check: PickCheckConfig = field(default_factory=PickCheckConfig)  # each pick checked
     order: Order = "serpentine"  # cell order: serpentine or row-major
     max_cells: int = 0  # visit only the first this many cells of the order (0: all)
     control_period: float = DEFAULT_TIME_STEP  # planner and plug-carrier update period (s)

@@ -55,6 +55,7 @@ from transplanter.damage import Damage, DamageAudit, Presence, label_records
 from transplanter.head_camera import head_sensor
 from transplanter.lifetime import release
 from transplanter.perception_system import PerceptionSystem
+from transplanter.pick_sensor import PickSensor
 from transplanter.planner_system import PlannerSystem
 from transplanter.scenario import Scenario
 from transplanter.tray_perception import PerceptionResult, TrayPerception, make_detector
@@ -65,9 +66,6 @@ from transplanter.tray_planner import (
     destination_world,
     source_tray,
 )
-
-PICK_FAULTS = ("slip_rate", "drop_rate", "break_rate")
-"""The faults of sim.faults that happen at a pick (sim.pick_outcome)."""
 
 MAX_PICK_TIME = 20.0
 """Upper bound (s) of simulated time per cell for the AdvanceTo target; the planner's
@@ -135,14 +133,8 @@ class TrayRun:
 
 def build_system(scenario: Scenario, meshcat: Meshcat | None = None) -> TransplanterSystem:
     """Build the diagram of `scenario` (see the module docstring). lrgn perception loads its
-    detector here (ValueError naming the weights file when it is missing). A pick fault
-    (faults.slip_rate, drop_rate, break_rate) is refused: the system does not check its picks
-    after the lift yet (planning.pick_check)."""
+    detector here (ValueError naming the weights file when it is missing)."""
     t0 = time.perf_counter()
-    for name in PICK_FAULTS:
-        if getattr(scenario.faults, name) != 0.0:
-            raise ValueError(f"faults.{name}: the full system does not check a pick after the "
-                             f"lift yet; allowed: 0")
     detector = make_detector(scenario) if scenario.perception.mode == "lrgn" else None
     tray_world = grow_tray(scenario.world_config(), scenario.seed)
     faults = scenario.faults
@@ -175,7 +167,8 @@ def build_system(scenario: Scenario, meshcat: Meshcat | None = None) -> Transpla
         scene_graph, truth, X_WT, dest_offset + 10000, scenario.control_period,
         scenario.destination.conveyor_step_W, illustrate=meshcat is not None,
         camera=scenario.perception.mode == "lrgn" or scenario.verify == "depth",
-        photographed=photographed))
+        photographed=photographed, outcome=sampler.pick_outcome,
+        bin_W=scenario.pick_check.reject_W))
     part_labels.update(carrier.part_labels)
     if carrier.frames:
         builder.Connect(carrier.get_output_port(),
@@ -187,7 +180,8 @@ def build_system(scenario: Scenario, meshcat: Meshcat | None = None) -> Transpla
     planner = PlannerSystem(
         scenario, source_tray(scenario, photographed), tray_world.X_WT[:3, 3],
         truth=TrayTruth(truth, X_NT) if scenario.verify in ("truth", "off") else None,
-        head_sensor=head)
+        head_sensor=head,
+        pick_sensor=PickSensor(scenario, truth, tray_world.X_WT, X_NT, FaultSampler(faults)))
     perception = builder.AddNamedSystem("perception", PerceptionSystem(TrayPerception(
         scenario, tray_world, scene.camera, detector, cells=planner.order, head_sensor=head),
         sampler))
@@ -218,16 +212,23 @@ def build_system(scenario: Scenario, meshcat: Meshcat | None = None) -> Transpla
 
 
 def presences(records, carrier: CarrierState, X_WT: np.ndarray, t_end: float) -> list[Presence]:
-    """Where every seedling was, and when (for the damage audit): in the source tray until its
-    lift, at its release pose from the release until it is conveyed away (carrier events)."""
+    """Where every seedling was, and when (for the damage audit), from the carrier's events: in
+    the source tray until it rose with the fingers (a slipped grip leaves it there), where it
+    fell from its drop on (or into the reject bin), at its release pose from the release until
+    it is conveyed away."""
     out = []
-    lifted = {(r.row, r.col): r.t_lift for r in records if r.outcome == "picked"}
+    lifted = {}
+    for ev in carrier.events:
+        if ev.kind == "attach":
+            lifted.setdefault(ev.cell, ev.t)
     for r in records:
         if not r.empty:
             out.append(Presence((r.row, r.col), 0.0, lifted.get((r.row, r.col), np.inf), X_WT))
     release = {}
     for ev in carrier.events:
-        if ev.kind == "release":
+        if ev.kind in ("drop", "reject"):
+            out.append(Presence(ev.cell, ev.t, np.inf, ev.X))
+        elif ev.kind == "release":
             release[ev.cell] = (ev.t, ev.X)
         elif ev.kind == "convey" and ev.cell in release:
             t0, X = release.pop(ev.cell)

@@ -43,19 +43,24 @@ from planning.motion import (
     JointTrajectory,
     PickPlaceTrajectory,
     breakdown,
+    concatenate,
     nearest_symmetric_angle,
     plan_captures,
+    plan_move,
     plan_pick_and_place,
+    split_after,
 )
+from planning.pick_check import cell_after_lift, plug_in_gripper
 from planning.place_check import HeldPlug, PlaceChecker, moved_plant
 from planning.selection import GraspSelector, Unplannable
 from planning.verification import make_verifier
 from planning.verifier import Verdict
 from planning.world_model import CellGeometry, WorldModel, known_tray, moved, moved_parts
+from sim.camera import gripper_camera_model
 from sim.trays import tray_standard
 from sim.world import grow_tray
 from sim.world_config import WorldConfig
-from transplanter.head_camera import HeadCamera, SimulatedHeadCamera
+from transplanter.head_camera import HeadBelief, HeadCamera, SimulatedHeadCamera
 from transplanter.scenario import Order, Scenario
 from transplanter.tray_perception import PerceptionResult
 
@@ -89,7 +94,9 @@ class CellRecord:
     executed motion used: the tips at the grip, point E (V1 -> V2), the substrate surface and
     the canopy top of the model the grasp was checked on. empty, outcome: the audit's labels
     from the ground truth (transplanter.damage.label_records: whether the cell holds no
-    seedling, and transplanter.damage.OUTCOMES); None as the planner records a cell."""
+    seedling, and transplanter.damage.OUTCOMES); None as the planner records a cell. check:
+    what the pick's check after the lift found (PICK_CHECKS; None: not checked), attempts: the
+    picks made in the cell."""
 
     row: int
     col: int
@@ -113,8 +120,19 @@ class CellRecord:
     e_z: float | None = None
     soil_z: float | None = None
     canopy_top_z: float | None = None
+    check: str | None = None
+    attempts: int = 0
     empty: bool | None = None
     outcome: str | None = None
+
+
+PICK_CHECKS = ("picked", "slipped", "dropped", "broken")
+"""What a checked pick came to: placed; its plug left in the cell after every retry (or not
+seen to rise and not in the gripper); lifted, then not in the gripper; broken, its substrate
+left in the cell (the part lifted let go at the reject point)."""
+
+HELD_ON = float("inf")
+"""A Step's hold end when the plug stays held into the next Step."""
 
 
 @dataclass(frozen=True)
@@ -266,6 +284,26 @@ class PlannedPick:
     traj: PickPlaceTrajectory
     place: Place
     heights: CellHeights
+    grasp: TrayGrasp
+    cell: CellGeometry
+    verdict: Verdict | None
+
+
+@dataclass
+class PendingPick:
+    """A checked pick under way: its record's index, the plan of its current attempt (0 the
+    first), the rest of that attempt's motion after the stop now reached ("cell": over the
+    cell after the lift; "gripper": over the gripper camera), the cell check's state, the
+    gantry state at the grip and the seconds run so far by part of the cycle."""
+
+    index: int
+    planned: PlannedPick
+    rest: JointTrajectory
+    stage: str
+    q_grip: np.ndarray
+    attempt: int = 0
+    state: str | None = None
+    seconds: dict[str, float] = field(default_factory=dict)
 
 
 class TrayPlanner:
@@ -276,11 +314,13 @@ class TrayPlanner:
     the machine believes the tray's origin (its nominal pose, world); perception: what the
     tray's perception saw; truth: the TrayTruth the truth verifier and unverified planning
     need (verify truth or off); head_sensor: the simulated head camera head depth verification
-    asks for images (its belief from perception.head)."""
+    asks for images (its belief from perception.head); pick_sensor: the simulated sensors
+    (transplanter.pick_sensor.PickSensor) each pick is checked with after its lift (None: picks
+    are not checked)."""
 
     def __init__(self, scenario: Scenario, tray: WorldModel, p_WT, perception: PerceptionResult,
                  *, truth: TrayTruth | None = None,
-                 head_sensor: SimulatedHeadCamera | None = None):
+                 head_sensor: SimulatedHeadCamera | None = None, pick_sensor=None):
         t0 = time.perf_counter()
         if scenario.verify in ("truth", "off") and truth is None:
             raise ValueError(f"verify {scenario.verify}: the planner needs the TrayTruth it "
@@ -299,6 +339,10 @@ class TrayPlanner:
         X_WN[:3, 3] = self.p_WT
         self.head = (None if belief is None or head_sensor is None else
                      HeadCamera(scenario, X_WN, head_sensor, belief))
+        self.pick_sensor = pick_sensor
+        self.check_head = None if pick_sensor is None else HeadCamera(
+            scenario, X_WN, pick_sensor.head, belief or HeadBelief())
+        self.pending: PendingPick | None = None
         stopped = perception.stopped is not None
         self.selector = None if stopped else self.make_selector()
         self.checks = (None if stopped or scenario.verify == "off" else
@@ -335,6 +379,10 @@ class TrayPlanner:
         try:
             if self.perception.stopped is not None:
                 return None if self.next_index else self._stop(q, t)
+            if self.pending is not None:
+                step = self._checked(q, t)
+                if step is not None:
+                    return step
             traj = rec = None
             while self.next_index < len(self.order) and traj is None:
                 rc = self.order[self.next_index]
@@ -345,6 +393,11 @@ class TrayPlanner:
                 return None
             if not isinstance(traj, PickPlaceTrajectory):
                 return Step(traj, t)
+            if self.pick_sensor is not None:
+                self.pending = PendingPick(len(self.records) - 1, self._planned, traj, "cell",
+                                           traj.phase("close").q_end)
+                return self._attempt(traj, t)
+            self._placed(self._planned)
             return Step(traj, t, (rec.row, rec.col),
                         (traj.phase("close").t_end, traj.phase("open").t_start))
         finally:
@@ -388,14 +441,7 @@ class TrayPlanner:
             return replace(rec, breakdown=breakdown(views)), views
         planned: PlannedPick = choice.plan
         traj, place = planned.traj, planned.place
-        if place.verdict is not None:  # the plant, as the machine knows it, is in the destination
-            g = choice.grasp.moved(self.X_NB)
-            shift = (np.asarray(place.pose[:3]) - self.places.p_WD
-                     - (g.x, g.y, traj.info.z_insert - self.p_WT[2]))
-            plant = moved_parts(self.selector.plant_parts(choice.grasp, rc), self.X_NB)
-            self.checks.placed(place.index, moved_plant(plant, shift, f"placed_r{rc[0]}c{rc[1]}"))
-        self.n_placed = place.index + 1
-        self.round = place.index // self.places.count
+        self._planned = planned
         return CellRecord(
             rc[0], rc[1],
             grasp=choice.grasp,
@@ -416,8 +462,111 @@ class TrayPlanner:
             soil_z=planned.heights.substrate_z,
             canopy_top_z=planned.heights.canopy_top_z,
             e_z=traj.info.z_e - self.p_WT[2],
+            attempts=1,
         ), traj
 
+    def _placed(self, planned: PlannedPick) -> None:
+        """The plug of `planned` goes to its place: the destination's next place is the one
+        after it, and the place checks see the plant there (as the machine knows it)."""
+        place, traj, rc = planned.place, planned.traj, (planned.cell.row, planned.cell.col)
+        if place.verdict is not None:  # the plant, as the machine knows it, is in the destination
+            g = planned.grasp.moved(self.X_NB)
+            shift = (np.asarray(place.pose[:3]) - self.places.p_WD
+                     - (g.x, g.y, traj.info.z_insert - self.p_WT[2]))
+            plant = moved_parts(self.selector.plant_parts(planned.grasp, rc), self.X_NB)
+            self.checks.placed(place.index, moved_plant(plant, shift, f"placed_r{rc[0]}c{rc[1]}"))
+        self.n_placed = place.index + 1
+        self.round = place.index // self.places.count
+
+    def _attempt(self, traj: PickPlaceTrajectory, t: float) -> Step:
+        """The pending pick's attempt `traj` from time t up to the stop over the cell."""
+        p = self.pending
+        head, p.rest = split_after(traj, "check")
+        p.stage, p.q_grip = "cell", traj.phase("close").q_end
+        rec = self.records[p.index]
+        self.records[p.index] = replace(rec, t_lift=t + traj.phase("lift").t_start)
+        return self._run(head, t, traj.phase("close").t_end)
+
+    def _run(self, traj: JointTrajectory, t: float, hold_start: float = 0.0,
+             hold_end: float = HELD_ON) -> Step:
+        """The pending pick's Step of `traj` from t, its seconds counted."""
+        p = self.pending
+        for part, sec in breakdown(traj).items():
+            p.seconds[part] = p.seconds.get(part, 0.0) + sec
+        rec = self.records[p.index]
+        return Step(traj, t, (rec.row, rec.col), (hold_start, hold_end))
+
+    def _finish(self, check: str, t_end: float, placed: bool) -> None:
+        """The pending pick ends as `check` (PICK_CHECKS) at t_end (s); `placed`: released at
+        its place. Its cycle time is the seconds its motion ran (the steps start at the
+        planner's updates, up to a control period after the previous one ended)."""
+        p = self.pending
+        rec = self.records[p.index]
+        rec = replace(rec, check=check, attempts=p.attempt + 1, t_end=t_end,
+                      cycle_time=sum(p.seconds.values()), breakdown=dict(p.seconds))
+        if not placed:
+            rec = replace(rec, t_release=None, place=None, place_index=None,
+                          place_clearance=None)
+        self.records[p.index] = rec
+        self.pending = None
+
+    def _checked(self, q: np.ndarray, t: float) -> Step | None:
+        """The pending pick's next Step after the stop reached at the rest state q (6,) at time
+        t (s), by what that stop's camera shows (see PICK_CHECKS), or None when the pick has
+        ended without more motion."""
+        p, sensor = self.pending, self.pick_sensor
+        planned = p.planned
+        cell = planned.cell
+        if p.stage == "cell":
+            sensor.lift((cell.row, cell.col), p.attempt)
+            camera = self.check_head.camera_at(*cell.centre[:2])
+            # An emptied cell shows its bottom or, through its open bottom, the table's top
+            # (world z = 0) where that stands higher.
+            check = cell_after_lift(self.check_head.capture(camera), camera, cell,
+                                    planned.heights.substrate_z,
+                                    max(-cell.depth, -float(self.p_WT[2])))
+            p.state = check.state
+            if check.state == "plug left":
+                if p.attempt < self.scenario.pick_check.retries:
+                    try:
+                        again = self.plan_grasp(planned.grasp, cell, planned.verdict, q=q,
+                                                first_view=len(self.check_head.stops_W))
+                    except ValueError:
+                        again = None
+                    if isinstance(again, PlannedPick):
+                        p.attempt += 1
+                        p.planned = again
+                        return self._attempt(again.traj, t)
+                self._finish("slipped", t, False)
+                return None
+            if check.state == "substrate left":
+                reject = self._reject(q, planned.grasp.w)
+                step = self._run(reject, t, 0.0, reject.phase("open").t_start)
+                self._finish("broken", t + reject.duration, False)
+                return step
+            head, p.rest = split_after(p.rest, "gripper_check")
+            p.stage = "gripper"
+            return self._run(head, t)
+        expected = self.p_WT[2] - cell.depth + (q[2] - p.q_grip[2])
+        camera = gripper_camera_model(self.scenario.pick_check.gripper_camera)
+        if plug_in_gripper(sensor.gripper_view(p.q_grip, q), camera, expected):
+            self._placed(planned)
+            step = self._run(p.rest, t, 0.0, p.rest.phase("open").t_start)
+            self.records[p.index] = replace(self.records[p.index],
+                                            t_release=t + p.rest.phase("open").t_end)
+            self._finish("picked", t + p.rest.duration, True)
+            return step
+        self._finish("dropped" if p.state == "lifted" else "slipped", t, False)
+        return None
+
+    def _reject(self, q: np.ndarray, w: float) -> JointTrajectory:
+        """From the rest state q (6,) to the reject point at the same height, opening to w (m)
+        there (a broken plug let go off every tray)."""
+        x, y = self.scenario.pick_check.reject_W
+        there = np.r_[x, y, q[2:]]
+        opened = np.r_[there[:4], 0.5 * w, 0.5 * w]
+        return concatenate([plan_move(q, there, self.motion, name="carry"),
+                            plan_move(there, opened, self.motion, name="open")])
     def stops(self, first_view: int) -> list[tuple[float, float]]:
         """The gantry's (x, y) world of the head-camera views taken from the `first_view`-th
         on (none without a head camera)."""
@@ -433,6 +582,7 @@ class TrayPlanner:
         clearance = None if verdict is None else min(verdict.clearance["leaf"],
                                                      verdict.clearance["stem"])
         plug = HeldPlug.of_cell(cell, grasp, heights.substrate_z, self.motion.pick.insertion_depth)
+        checked = grasp
         grasp = grasp.moved(self.X_NB)
         # The wrist angle the plan will use at the grip (phi or phi + pi, nearer the start).
         phi = nearest_symmetric_angle(grasp.phi, float(q[3]), joint_limits()[3])
@@ -441,11 +591,20 @@ class TrayPlanner:
             return place
         config = replace(self.motion, release_opening=grasp.w,
                          closed_opening=self.scenario.verifier_config().closed_width(grasp.w))
+        stops = {}
+        if self.check_head is not None:
+            gripper = self.scenario.pick_check.gripper_camera
+            stops = dict(
+                check_stop=self.check_head.stop_for(self.check_head.camera_at(*cell.centre[:2])),
+                gripper_stop=(gripper.position_W[0] - plug.offset[0],
+                              gripper.position_W[1] - plug.offset[1]),
+                check_dwell=self.scenario.head_camera.capture_dwell,
+                gripper_dwell=gripper.capture_dwell)
         traj = plan_pick_and_place(grasp, heights, q, place.pose, config, p_WT=self.p_WT,
                                    captures=self.stops(first_view),
                                    capture_dwell=self.scenario.head_camera.capture_dwell,
-                                   clearance=clearance)
-        return PlannedPick(traj, place, heights)
+                                   clearance=clearance, **stops)
+        return PlannedPick(traj, place, heights, checked, cell, verdict)
 
     def find_place(self, w: float, phi: float, plug: HeldPlug) -> Place | Unplannable:
         """The first release from the next one on (at most one destination's worth) that passes
