@@ -530,7 +530,7 @@ class TrayPlanner:
                 if p.attempt < self.scenario.pick_check.retries:
                     try:
                         again = self.plan_grasp(planned.grasp, cell, planned.verdict, q=q,
-                                                first_view=len(self.check_head.stops_W))
+                                                first_view=len(self.stops(0)))
                     except ValueError:
                         again = None
                     if isinstance(again, PlannedPick):
