@@ -56,19 +56,19 @@ class PlannerLog:
 
 class PlannerSystem(MortalLeafSystem):
     """See the module docstring. Input `candidates` (PerceptionResult). Outputs `desired_state`
-    (12,) and `grip` (GripCommand). The tray planner's arguments (`make_planner` takes the
-    perception result): tray, the source tray as the machine knows it; p_WT, where the machine
-    believes the tray's origin (its nominal pose); truth, the TrayTruth of the modes that need
-    one (verify truth or off); head_sensor, the simulated head camera (head depth
-    verification)."""
+    (12,) and `grip` (GripCommand). The tray planner's arguments: tray, the source tray as the
+    machine knows it; p_WT, where the machine believes the tray's origin (its nominal pose);
+    truth, the TrayTruth of the modes that need one (verify truth or off); head_sensor, the
+    simulated head camera (head depth verification); pick_sensor, the simulated sensors each pick
+    is checked with after its lift (transplanter.pick_sensor)."""
 
     def __init__(self, scenario: Scenario, tray: WorldModel, p_WT,
                  truth: TrayTruth | None = None,
-                 head_sensor: SimulatedHeadCamera | None = None):
+                 head_sensor: SimulatedHeadCamera | None = None, pick_sensor=None):
         super().__init__()
         self.scenario = scenario
         self.make_planner = functools.partial(TrayPlanner, scenario, tray, p_WT, truth=truth,
-                                              head_sensor=head_sensor)
+                                              head_sensor=head_sensor, pick_sensor=pick_sensor)
         self.order = cell_order(tray.rows, tray.cols, scenario.order, scenario.max_cells)
         self.candidates_port = self.DeclareAbstractInputPort(
             "candidates", AbstractValue.Make(PerceptionResult({}, {})))
