@@ -125,3 +125,8 @@ def test_a_whole_tray_system_is_freed_once_closed():
     assert system.diagram is None and len(run.records) == 2
     gc.collect()
     assert all(part() is None for part in parts)
+    # The run keeps its records and its planner, but no renderer of the closed sensors.
+    from sim.renderer import TrayRenderer
+
+    assert run.planner is not None
+    assert not any(isinstance(o, TrayRenderer) for o in gc.get_objects())

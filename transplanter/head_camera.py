@@ -49,6 +49,10 @@ class SimulatedHeadCamera:
         self.renderer = TrayRenderer(replace(world, parts=world.parts + self.target), X_WT,
                                      camera_config=scenario.camera, config=scenario.scene)
 
+    def close(self) -> None:
+        """Free the renderer (the run is over: nothing is rendered any more)."""
+        self.renderer = None
+
     def show(self, world: WorldModel) -> None:
         """Render the tray as `world` (its frame T) from now on, with the calibration target."""
         self.renderer.set_world(replace(world, parts=world.parts + self.target), self.X_WT)

@@ -47,6 +47,11 @@ class PickSensor:
         self.gripper = TrayRenderer(replace(world, parts=()), self.X_WT,
                                     camera_config=scenario.camera, config=scenario.scene)
 
+    def close(self) -> None:
+        """Free the renderers (the run is over: nothing is rendered any more)."""
+        self.head.close()
+        self.gripper = None
+
     def lift(self, cell: tuple[int, int], attempt: int) -> None:
         """The fingers lift `cell` (row, col) at its `attempt`-th pick (0 the first): the tray
         and what they hold from now on (an empty cell: an air pick, nothing changes)."""

@@ -92,13 +92,19 @@ class TransplanterSystem:
     build_time_s: float = 0.0
     truth: WorldModel | None = None  # the tray as it stands (after the scenario's faults)
     X_WT: np.ndarray | None = None  # where it stands (4, 4)
+    sensors: tuple = ()  # the simulated sensors with renderers of their own (closed by close)
 
     def close(self) -> None:
-        """Release the diagram and drop the handles into it (a second call does nothing)."""
+        """Release the diagram, close the simulated sensors' renderers (a TrayRun keeps its
+        planner, which refers to them) and drop the handles into the diagram (a second call
+        does nothing)."""
         if self.diagram is not None:
             release(self.diagram)
+        for sensor in self.sensors:
+            sensor.close()
         self.diagram = self.scene = self.perception = self.planner = None
         self.carrier = self.logger = self.visualizer = None
+        self.sensors = ()
 
     def __enter__(self) -> TransplanterSystem:
         return self
@@ -177,11 +183,11 @@ def build_system(scenario: Scenario, meshcat: Meshcat | None = None) -> Transpla
     builder.Connect(gantry_state, carrier.gantry_state_port)
 
     head = head_sensor(scenario, truth, tray_world.X_WT, X_NT, sampler)
+    pick_sensor = PickSensor(scenario, truth, tray_world.X_WT, X_NT, FaultSampler(faults))
     planner = PlannerSystem(
         scenario, source_tray(scenario, photographed), tray_world.X_WT[:3, 3],
         truth=TrayTruth(truth, X_NT) if scenario.verify in ("truth", "off") else None,
-        head_sensor=head,
-        pick_sensor=PickSensor(scenario, truth, tray_world.X_WT, X_NT, FaultSampler(faults)))
+        head_sensor=head, pick_sensor=pick_sensor)
     perception = builder.AddNamedSystem("perception", PerceptionSystem(TrayPerception(
         scenario, tray_world, scene.camera, detector, cells=planner.order, head_sensor=head),
         sampler))
@@ -208,7 +214,8 @@ def build_system(scenario: Scenario, meshcat: Meshcat | None = None) -> Transpla
     diagram.set_name("transplanter")
     return TransplanterSystem(scenario, tray_world, diagram, scene, perception, planner, carrier,
                               logger, meshcat, visualizer, part_labels,
-                              time.perf_counter() - t0, truth, X_WT)
+                              time.perf_counter() - t0, truth, X_WT,
+                              tuple(x for x in (head, pick_sensor) if x is not None))
 
 
 def presences(records, carrier: CarrierState, X_WT: np.ndarray, t_end: float) -> list[Presence]:
