@@ -114,6 +114,8 @@ def test_a_system_with_a_context_log_is_freed_and_its_log_kept_in_the_context():
 
 
 def test_a_whole_tray_system_is_freed_once_closed():
+    from sim.renderer import TrayRenderer
+    from transplanter.head_camera import SimulatedHeadCamera
     from transplanter.scenario import default_scenario
     from transplanter.system import build_system, run_system
 
@@ -122,11 +124,14 @@ def test_a_whole_tray_system_is_freed_once_closed():
         run = run_system(system, progress=False)
         parts = [weakref.ref(getattr(system, name))
                  for name in ("diagram", "perception", "planner", "carrier")]
+        # The simulated sensors' renderers (the pick checks' head and gripper cameras).
+        found = [v for s in system.sensors for v in vars(s).values()]
+        found = [v.renderer if isinstance(v, SimulatedHeadCamera) else v for v in found]
+        renderers = [weakref.ref(v) for v in found if isinstance(v, TrayRenderer)]
     assert system.diagram is None and len(run.records) == 2
     gc.collect()
     assert all(part() is None for part in parts)
-    # The run keeps its records and its planner, but no renderer of the closed sensors.
-    from sim.renderer import TrayRenderer
-
-    assert run.planner is not None
-    assert not any(isinstance(o, TrayRenderer) for o in gc.get_objects())
+    # The run keeps its records and its planner, which refers to the sensors, but not to their
+    # renderers.
+    assert run.planner is not None and len(renderers) == 2
+    assert all(r() is None for r in renderers)

@@ -454,7 +454,7 @@ class TrayPlanner:
             t_end=t + traj.duration,
             cycle_time=traj.pick_cycle_time,
             place=place.pose,
-            round=self.round,
+            round=place.index // self.places.count,
             place_index=place.index,
             place_clearance=None if place.verdict is None else dict(place.verdict.clearance),
             breakdown=breakdown(traj),
