@@ -128,6 +128,7 @@ def test_a_whole_tray_system_is_freed_once_closed():
         found = [v for s in system.sensors for v in vars(s).values()]
         found = [v.renderer if isinstance(v, SimulatedHeadCamera) else v for v in found]
         renderers = [weakref.ref(v) for v in found if isinstance(v, TrayRenderer)]
+        del found
     assert system.diagram is None and len(run.records) == 2
     gc.collect()
     assert all(part() is None for part in parts)
