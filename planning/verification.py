@@ -11,6 +11,7 @@ views taken for it. `make_verifier` builds the one a mode asks for.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from dataclasses import replace
 from typing import Literal, Protocol, get_args
 
 import numpy as np
@@ -52,6 +53,26 @@ class Verifier(Protocol):
         views taken for it (made once per grasp); None when every grasp is checked on
         `world`."""
         ...
+
+
+KEPT_SHORTFALL: dict[str, float] = {"truth": 0.0, "depth": 0.0004}
+"""What each verify mode guarantees, as the shortfall (m) from the contract's clearances (leaf,
+stem, closing, palm and wall) that an executed grasp it accepted may have against the truth:
+truth sees the truth and keeps the contract; depth keeps it less 0.4 mm (its head captures may
+show a leaf up to 0.23 mm farther than it is, benchmarks/bench_depth.py; it places the known
+walls where registration believes the tray, up to 0.36 mm off on fault-free trays,
+benchmarks/bench_registration.py; executed grasps inside the fault envelope came within 0.12
+mm of a leaf where the contract asks 0.5 mm, docs/results.md "Faults: the envelope"). The
+damage audit checks every executed grasp against it (transplanter.damage.margin_audit)."""
+
+
+def kept_config(config: VerifierConfig, verify: str) -> VerifierConfig:
+    """The clearances an executed grasp of verify mode `verify` keeps against the truth
+    (KEPT_SHORTFALL; verify "off" keeps none of the leaf clearances)."""
+    short = config.clearance_range if verify == "off" else KEPT_SHORTFALL[verify]
+    kept = config.widened(-short)
+    return replace(kept, pick=replace(kept.pick,
+                                      wall_margin=max(config.pick.wall_margin - short, 0.0)))
 
 
 def make_verifier(

@@ -94,14 +94,20 @@ class VerifierConfig:
         """This config for a world model whose surfaces may lie up to `error` (m) inside the
         true ones: every clearance to a leaf or stem (the blades' sweeps, their closing stroke,
         the palm) grown by it, so that what it accepts keeps this config's clearances against
-        the truth."""
+        the truth; a negative error shrinks them (not below 0), e.g. to what a verify mode
+        guarantees (planning.verification.kept_config)."""
         if error == 0.0:
             return self
-        pick = replace(self.pick, leaf_clearance=self.pick.leaf_clearance + error)
-        return replace(self, pick=pick, stem_clearance=self.stem_clearance + error,
-                       closing_clearance=self.closing_clearance + error,
-                       palm_clearance=self.palm_clearance + error,
-                       clearance_range=self.clearance_range + error)
+
+        def grown(value: float) -> float:
+            return max(value + error, 0.0)
+
+        pick = replace(self.pick, leaf_clearance=grown(self.pick.leaf_clearance))
+        return replace(self, pick=pick, stem_clearance=grown(self.stem_clearance),
+                       closing_clearance=grown(self.closing_clearance),
+                       palm_clearance=grown(self.palm_clearance),
+                       clearance_range=max(self.clearance_range + max(error, 0.0),
+                                           self.pick.wall_margin))
 
     def closed_width(self, w: float) -> float:
         """Opening (m) between the blade inner faces after closing from the opening w."""

@@ -18,6 +18,11 @@ def test_head_depth_verification_picks_without_damage():
     s = build_report(run)["summary"]
     assert s["damaged"] == 0 and not run.damage
     assert s["success_rate"] >= 0.97, [r.reason for r in run.records if r.skip]
+    # Every executed grasp audited against the truth keeps what depth verification guarantees.
+    picked = [(r.row, r.col) for r in run.records if r.outcome == "picked"]
+    assert sorted(run.margin.verdicts) == sorted(picked)
+    assert run.margin.breaches == () and s["margin_breaches"] == []
+    assert 0.0 < s["closest_mm"] < 5.0
     # The verifier saw depth images only: two head captures per grasp it checked (none for
     # those whose blades leave the cell or that the survey screened out), no model of the
     # whole tray; the refiner also had the tray camera's survey.

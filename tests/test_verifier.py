@@ -172,6 +172,30 @@ def test_a_widened_config_keeps_the_clearances_against_surfaces_that_lie_nearer(
     assert config.widened(0.0) is config
 
 
+def test_the_margin_audit_holds_each_mode_to_what_it_guarantees(clean_world):
+    from types import SimpleNamespace
+
+    from planning.verification import KEPT_SHORTFALL, kept_config
+    from transplanter.damage import margin_audit
+
+    # The open blades pass 4.0 mm from the leaves: a contract asking 4.2 mm rejects the
+    # executed grasp (a false accept), which the truth mode's guarantee counts as a breach and
+    # depth's (0.4 mm short of the contract) does not.
+    config = VerifierConfig(pick=PickContract(leaf_clearance=0.0042), clearance_range=0.006)
+    grasp = centre_grasp((1, 1))
+    record = SimpleNamespace(row=1, col=1, outcome="picked", grasp=grasp, insertion_z=None)
+    for verify, breached in (("truth", True), ("depth", False)):
+        margin = margin_audit(clean_world, [record], np.eye(4), config, verify)
+        assert margin.false_accepts == 1
+        assert margin.breaches == (((1, 1),) if breached else ())
+    assert margin.closest == pytest.approx(0.0037, abs=2e-4)  # the closed blades' 3.7 mm
+    assert kept_config(config, "depth").pick.leaf_clearance == pytest.approx(
+        0.0042 - KEPT_SHORTFALL["depth"])
+    assert kept_config(config, "depth").pick.wall_margin == pytest.approx(
+        config.pick.wall_margin - KEPT_SHORTFALL["depth"])
+    assert kept_config(config, "off").pick.leaf_clearance == 0.0
+
+
 def test_the_head_verifier_grows_its_clearances_by_its_models_surface_error(clean_world):
     from dataclasses import replace
 

@@ -69,6 +69,51 @@ def label_records(records: Sequence, truth: WorldModel) -> tuple:
 
 
 @dataclass(frozen=True)
+class Margin:
+    """The executed grasps against the truth (margin_audit): per picked cell the truth
+    verifier's Verdict of the grasp as it was executed (in the frame the tray truly stood in,
+    the tips at the height the motion took them to) with the contract's clearances
+    (`verdicts`) and with those the verify mode guarantees (planning.verification.kept_config;
+    `breaches`: the cells whose grasp missed them), and the closest an executed blade came to a
+    leaf or stem (m)."""
+
+    verdicts: dict[tuple[int, int], object]
+    breaches: tuple[tuple[int, int], ...]
+    closest: float
+
+    @property
+    def false_accepts(self) -> int:
+        """Executed grasps the truth verifier rejects with the contract's clearances."""
+        return sum(not v.ok for v in self.verdicts.values())
+
+
+def executed_grasps(records: Sequence, X_TB: np.ndarray) -> dict[tuple[int, int], object]:
+    """{cell: TrayGrasp} of every pick of `records` (labelled: label_records) as it was
+    executed, in the TRUE tray frame: the chosen grasp (in the frame B the machine believed the
+    tray in) moved by X_TB (4, 4), the believed frame in the true one."""
+    return {(r.row, r.col): r.grasp.moved(X_TB) for r in records
+            if r.outcome == "picked" and r.grasp is not None}
+
+
+def margin_audit(truth: WorldModel, records: Sequence, X_TB: np.ndarray, config,
+                 verify: str) -> Margin:
+    """The Margin of a run's picks (executed_grasps with X_TB) on the true tray `truth`, with
+    the verifier clearances `config` (planning.verifier.VerifierConfig) and what verify mode
+    `verify` keeps of them."""
+    from planning.verification import kept_config, make_verifier
+
+    tips = {(r.row, r.col): r.insertion_z for r in records}
+    grasps = executed_grasps(records, X_TB)
+    contract = make_verifier("truth", truth, config)
+    kept = make_verifier("truth", truth, kept_config(config, verify))
+    verdicts = {c: contract.verify(g, c, tip_z=tips[c]) for c, g in grasps.items()}
+    breaches = tuple(c for c, g in grasps.items() if not kept.verify(g, c, tip_z=tips[c]).ok)
+    closest = min((min(v.clearance["leaf"], v.clearance["stem"]) for v in verdicts.values()),
+                  default=math.inf)
+    return Margin(verdicts, breaches, closest)
+
+
+@dataclass(frozen=True)
 class Damage:
     """The worst penetration of one seedling: its cell (row, col), the part kind and name, the
     depth (m, > 0), the gripper element, the time (s) and the cell being picked then."""

@@ -155,33 +155,10 @@ def with_fault(base, fault: str | None, level: Level | None):
     return base.with_overrides(faults=fault_config(fault, level, seed=base.seed))
 
 
-def executed_grasps(run) -> dict[tuple[int, int], tuple[float, float, float, float]]:
-    """{cell: grasp} of every pick as it was executed, in the TRUE tray frame: the chosen grasp
-    moved from the frame the machine believed the tray in (its registration) into the nominal
-    frame, and from there into the frame the tray stood in (the scenario's tray fault)."""
-    from sim.faults import tray_displacement
-
-    head = run.perception.head
-    X_NB = np.eye(4) if head is None else head.X_NB
-    f = run.scenario.faults
-    X = np.linalg.inv(tray_displacement(f.tray_offset, f.tray_yaw_deg)) @ X_NB
-    return {(r.row, r.col): r.grasp.moved(X) for r in run.records
-            if r.outcome == "picked" and r.grasp is not None}
-
-
 def tray_outcome(run) -> dict[str, float | str]:
-    """One tray's counts (COLUMNS' numbers) from a TrayRun."""
-    from planning.verification import make_verifier
-
-    truth = make_verifier("truth", run.world, run.scenario.verifier_config())
-    # The tips where the executed motion took them (the soil the verifier measured, not the
-    # true one: a taper's landing margin depends on the height).
-    tips = {(r.row, r.col): r.insertion_z for r in run.records}
-    verdicts = [truth.verify(g, cell, tip_z=tips[cell])
-                for cell, g in executed_grasps(run).items()]
-    false = sum(not v.ok for v in verdicts)
-    closest = min((min(v.clearance["leaf"], v.clearance["stem"]) for v in verdicts),
-                  default=math.inf)
+    """One tray's counts (COLUMNS' numbers) from a TrayRun (its margin audit's executed
+    grasps: transplanter.damage.margin_audit)."""
+    false, closest = run.margin.false_accepts, run.margin.closest
     seedlings = sum(not r.empty for r in run.records)
     picked = sum(r.outcome == "picked" for r in run.records)
     reg = run.perception.registration

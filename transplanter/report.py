@@ -2,7 +2,8 @@
 
 JSON schema (millimetres and degrees here only; the code is SI):
 
-    {"summary": {"cells", "empty", "picked", "skipped", "damaged", "damage_rate", "success_rate",
+    {"summary": {"cells", "empty", "picked", "skipped", "damaged", "damage_rate",
+                 "false_accepts", "margin_breaches", "closest_mm", "success_rate",
                  "cycle_time_s", "seedlings_per_hour", "planning_cells_per_s", "breakdown_s",
                  "real_time_factor"},
      "cells": [{"row", "col", "empty", "outcome", "grasp", "clearance_mm", "damage", "time_s",
@@ -15,7 +16,11 @@ JSON schema (millimetres and degrees here only; the code is SI):
 * cells: the visited cells; empty: those that hold no seedling (ground truth); picked: seedlings
   taken to the destination; skipped: seedlings left in the tray (kinds in skipped_by_reason);
   damaged: seedlings whose leaf or stem a gripper element penetrated at an executed state
-  (transplanter.damage); damage_rate = damaged / non-empty; success_rate = picked / non-empty;
+  (transplanter.damage); damage_rate = damaged / non-empty; false_accepts: executed grasps the
+  truth verifier rejects with the contract's clearances, margin_breaches: the cells whose
+  executed grasp missed what the verify mode guarantees (planning.verification.KEPT_SHORTFALL),
+  closest_mm: the closest an executed blade came to a leaf or stem (transplanter.damage.
+  margin_audit); success_rate = picked / non-empty;
   cycle_time_s: mean pick cycle time of the executed picks (s); seedlings_per_hour: picked per
   hour of simulated time from the first pick's start to the last pick's end, for one gripper
   head; planning_cells_per_s: visited cells / (perception + verification + motion planning time);
@@ -58,9 +63,9 @@ import numpy as np
 from planning.atomic import write_text_atomic
 from planning.motion import BREAKDOWN
 
-SUMMARY_KEYS = ("cells", "empty", "picked", "skipped", "damaged", "damage_rate", "success_rate",
-                "cycle_time_s", "seedlings_per_hour", "planning_cells_per_s", "breakdown_s",
-                "real_time_factor")
+SUMMARY_KEYS = ("cells", "empty", "picked", "skipped", "damaged", "damage_rate", "false_accepts",
+                "margin_breaches", "closest_mm", "success_rate", "cycle_time_s",
+                "seedlings_per_hour", "planning_cells_per_s", "breakdown_s", "real_time_factor")
 CELL_KEYS = ("row", "col", "empty", "outcome", "grasp", "clearance_mm", "damage", "time_s",
              "refined", "tried", "breakdown_s", "insertion_z_mm", "e_z_mm", "soil_z_mm",
              "canopy_top_z_mm", "place_index", "place_clearance_mm")
@@ -113,6 +118,10 @@ def build_report(run) -> dict:
         "skipped": skipped,
         "damaged": damaged,
         "damage_rate": damaged / planted if planted else 0.0,
+        "false_accepts": run.margin.false_accepts,
+        "margin_breaches": [list(c) for c in run.margin.breaches],
+        "closest_mm": None if run.margin.closest == float("inf") else
+        round(1e3 * run.margin.closest, 3),
         "success_rate": picked / planted if planted else 0.0,
         "cycle_time_s": cycle,
         "seedlings_per_hour": 3600.0 * picked / span if span > 0 else 0.0,

@@ -51,7 +51,7 @@ from sim.faults import FaultSampler, lit_scene, tray_displacement, true_camera
 from sim.scene import PART_LABEL_OFFSET, add_tray, add_tray_scene
 from sim.world import grow_tray
 from transplanter.carry import CarrierState, SeedlingCarrier, tray_wide
-from transplanter.damage import Damage, DamageAudit, Presence, label_records
+from transplanter.damage import Damage, DamageAudit, Margin, Presence, label_records, margin_audit
 from transplanter.head_camera import head_sensor
 from transplanter.lifetime import release
 from transplanter.perception_system import PerceptionSystem
@@ -116,7 +116,8 @@ class TransplanterSystem:
 @dataclass
 class TrayRun:
     """What one run produced: the per-cell records (in visiting order, labelled by the audit:
-    transplanter.damage.label_records), the damaged seedlings, the perception result, the tray
+    transplanter.damage.label_records), the damaged seedlings, the margin (the executed grasps
+    against the truth: transplanter.damage.Margin), the perception result, the tray
     planner after the run and the carrier's final state, the executed samples (times (N,) s,
     gantry states (N, 12)), and timings (s): wall time of the whole run, of the simulation, of
     the audit; the simulated time."""
@@ -125,6 +126,7 @@ class TrayRun:
     world: WorldModel
     records: tuple[CellRecord, ...]
     damage: dict[tuple[int, int], Damage]
+    margin: Margin
     perception: PerceptionResult
     planner: TrayPlanner
     carrier: CarrierState
@@ -293,9 +295,14 @@ def run_system(system: TransplanterSystem, progress: bool = True,
     damage = audit.audit(times, states[:, :6],
                          presences(records, carrier_state, system.X_WT, context.get_time()),
                          during)
+    X_NB = np.eye(4) if perception.head is None else perception.head.X_NB
+    f = scenario.faults
+    X_TB = np.linalg.inv(tray_displacement(f.tray_offset, f.tray_yaw_deg)) @ X_NB
+    margin = margin_audit(truth, records, X_TB, scenario.verifier_config(), scenario.verify)
     audit_wall = time.perf_counter() - t_audit
     return TrayRun(
-        scenario=scenario, world=truth, records=records, damage=damage, perception=perception,
+        scenario=scenario, world=truth, records=records, damage=damage, margin=margin,
+        perception=perception,
         planner=planner, carrier=carrier_state, times=times, states=states,
         sim_time_s=context.get_time(),
         wall_time_s=time.perf_counter() - t_wall + system.build_time_s,
