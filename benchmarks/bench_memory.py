@@ -20,7 +20,7 @@ import time
 
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
-from results_page import provenance, table, write_section  # noqa: E402
+from results_page import provenance, publish, table  # noqa: E402
 
 from transplanter.scenario import default_scenario  # noqa: E402
 from transplanter.system import simulate  # noqa: E402
@@ -67,10 +67,7 @@ def main(argv=None) -> int:
                    for k, s, p, m, t in rows]),
             "", f"Largest growth since the first tray: "
             f"{max(m for *_, m, _ in rows) - first:+.0f} MB over {args.trays} trays."]
-    text = "\n".join(body)
-    print(text)
-    if args.results:
-        write_section(args.results, "memory", text)
+    publish("\n".join(body), args.results, "memory")
     return 0
 
 

@@ -27,7 +27,7 @@ from pathlib import Path
 
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
-from results_page import provenance, table, write_section  # noqa: E402
+from results_page import provenance, publish, table  # noqa: E402
 
 from transplanter.fault_sweep import with_fault  # noqa: E402
 from transplanter.scenario import default_scenario  # noqa: E402
@@ -128,10 +128,7 @@ def main(argv=None) -> int:
                 row.append(f"{sum(bool(r['stopped']) for r in mine)}/{len(mine)}")
             rows.append(row)
         body += ["", table(["fault beyond the envelope", *map(str, args.standards)], rows)]
-    text = "\n".join(body)
-    print(text)
-    if args.results:
-        write_section(args.results, "registration", text)
+    publish("\n".join(body), args.results, "registration")
     return 0
 
 

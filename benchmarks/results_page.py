@@ -43,6 +43,14 @@ def write_section(path: str | os.PathLike, name: str, body: str) -> None:
     write_text_atomic(path, replace_section(page, name, body))
 
 
+def publish(text: str, path: str | os.PathLike | None, name: str) -> None:
+    """Print a benchmark's `text` and, when a page `path` is given, rewrite its section
+    `name` with it."""
+    print(text)
+    if path:
+        write_section(path, name, text)
+
+
 def machine() -> str:
     """This machine's CPU (model name of /proc/cpuinfo, where there is one) and core count."""
     model = "unknown CPU"

@@ -72,3 +72,12 @@ def test_the_projects_page_has_both_sections_once(page):
     text = (ROOT / "docs" / "results.md").read_text()
     for name in ("system", "depth"):
         assert page.replace_section(text, name, "x").count(page.markers(name)[0]) == 1
+
+
+def test_publish_prints_the_table_and_writes_its_section_only_when_asked(page, tmp_path, capsys):
+    path = tmp_path / "results.md"
+    page.publish("| a |\n|---|", None, "memory")
+    assert "| a |" in capsys.readouterr().out and not path.exists()
+    page.publish("| b |\n|---|", path, "memory")
+    text = path.read_text()
+    assert "<!-- results:memory -->\n| b |" in text and "| a |" not in text
