@@ -204,6 +204,7 @@ def test_a_fault_changes_what_the_machine_sees_never_the_truth(key):
     f = faulty.scenario.faults
     real = true_camera(perfect.scene.camera, f.camera_translation, f.camera_rotation_deg)
     assert np.allclose(X_WB, faulty.X_WT @ X_TC_matrix(real))
+    faulty.close()  # a diagram is freed only once released (transplanter.lifetime)
 
 
 def _run(faults: FaultConfig, cells: int = 4):

@@ -94,6 +94,8 @@ def test_the_truth_reaches_the_planner_only_where_a_mode_stands_in_for_a_sensor(
         carrier = system.carrier.GetMyContextFromRoot(context)
         assert planner.num_abstract_states() == 0 and planner.num_discrete_state_groups() == 1
         assert carrier.num_abstract_states() == 1  # its FramePoseVector
+        del context, planner, carrier
+        system.close()
 
 
 def test_a_grasp_no_destination_cell_takes_is_unplannable(planned):
