@@ -105,9 +105,11 @@ def margin_audit(truth: WorldModel, records: Sequence, X_TB: np.ndarray, config,
     tips = {(r.row, r.col): r.insertion_z for r in records}
     grasps = executed_grasps(records, X_TB)
     contract = make_verifier("truth", truth, config)
-    kept = make_verifier("truth", truth, kept_config(config, verify))
     verdicts = {c: contract.verify(g, c, tip_z=tips[c]) for c, g in grasps.items()}
-    breaches = tuple(c for c, g in grasps.items() if not kept.verify(g, c, tip_z=tips[c]).ok)
+    # What keeps the contract keeps the weaker guarantee: only the false accepts are checked.
+    false = [c for c, v in verdicts.items() if not v.ok]
+    kept = make_verifier("truth", truth, kept_config(config, verify)) if false else None
+    breaches = tuple(c for c in false if not kept.verify(grasps[c], c, tip_z=tips[c]).ok)
     closest = min((min(v.clearance["leaf"], v.clearance["stem"]) for v in verdicts.values()),
                   default=math.inf)
     return Margin(verdicts, breaches, closest)
