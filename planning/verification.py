@@ -59,7 +59,7 @@ KEPT_SHORTFALL: dict[str, float] = {"truth": 0.0, "depth": 0.0004}
 """What each verify mode guarantees, as the shortfall (m) from the contract's clearances (leaf,
 stem, closing, palm and wall) that an executed grasp it accepted may have against the truth:
 truth sees the truth and keeps the contract; depth keeps it less 0.4 mm (its head captures may
-show a leaf up to 0.23 mm farther than it is, benchmarks/bench_depth.py; it places the known
+show a leaf up to 0.26 mm farther than it is, benchmarks/bench_depth.py; it places the known
 walls where registration believes the tray, up to 0.36 mm off on fault-free trays,
 benchmarks/bench_registration.py; executed grasps inside the fault envelope came within 0.12
 mm of a leaf where the contract asks 0.5 mm, docs/results.md "Faults: the envelope"). The
