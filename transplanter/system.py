@@ -295,9 +295,9 @@ def run_system(system: TransplanterSystem, progress: bool = True,
     damage = audit.audit(times, states[:, :6],
                          presences(records, carrier_state, system.X_WT, context.get_time()),
                          during)
+    # The believed tray frame B in the true one T: X_TN X_NB, where X_WT = X_WN X_NT.
     X_NB = np.eye(4) if perception.head is None else perception.head.X_NB
-    f = scenario.faults
-    X_TB = np.linalg.inv(tray_displacement(f.tray_offset, f.tray_yaw_deg)) @ X_NB
+    X_TB = np.linalg.inv(system.X_WT) @ system.tray_world.X_WT @ X_NB
     margin = margin_audit(truth, records, X_TB, scenario.verifier_config(), scenario.verify)
     audit_wall = time.perf_counter() - t_audit
     return TrayRun(
