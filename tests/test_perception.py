@@ -1104,3 +1104,31 @@ def test_a_time_budget_stops_inside_an_epoch_and_keeps_the_best(dataset, tmp_pat
         assert torch.equal(v, after["model"][k]), k
     with pytest.raises(ValueError, match="minutes must be >= 0"):
         _tiny_cfg(minutes=-1.0)
+
+
+def test_a_cpu_budget_reads_the_cpu_clock(dataset, tmp_path, tiny_variant, monkeypatch):
+    """budget_clock "cpu" spends the budget on the process's CPU clock, not the wall's: with a
+    clock that each batch advances by 10 s, a budget 5 s past a whole epoch ends the run after
+    the next epoch's first batch, and the history keeps each epoch's CPU seconds beside its
+    (far fewer) wall seconds."""
+    import transplanter.perception.train as train_module
+
+    cpu = {"s": 0.0}
+    step = train_module.train_step
+
+    def ten_seconds_a_batch(*args, **kwargs):
+        cpu["s"] += 10.0
+        return step(*args, **kwargs)
+
+    monkeypatch.setattr(train_module, "train_step", ten_seconds_a_batch)
+    monkeypatch.setitem(train_module.BUDGET_CLOCKS, "cpu", (lambda: cpu["s"], "cpu_seconds"))
+    steps = len(read_manifest(dataset, "train")) // 4
+    cfg = _tiny_cfg(epochs=5, val_every=5, minutes=(10 * steps + 5) / 60, budget_clock="cpu")
+    run = tmp_path / "run"
+    entry = train(dataset, run, cfg, progress=False)
+    history = json.loads((run / "history.json").read_text())
+    assert [h["batches"] for h in history] == [steps, 1]
+    assert [h["cpu_seconds"] for h in history] == pytest.approx([10.0 * steps, 10.0])
+    assert entry["seconds"] < 10.0
+    with pytest.raises(ValueError, match="budget_clock must be one of"):
+        _tiny_cfg(budget_clock="gpu")

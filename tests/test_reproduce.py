@@ -35,8 +35,8 @@ def folders(tmp_path_factory):
             write_dataset(root / "test", n_train=0, n_val=8, size=64, seed=1))
 
 
-def argv(data, test, out, minutes="0.001", repeats="1"):
-    return ["reproduce", "--table", "3", "--data", str(data), "--test", str(test), "--out",
+def argv(data, test, out, minutes="0.001", repeats="1", table="3"):
+    return ["reproduce", "--table", table, "--data", str(data), "--test", str(test), "--out",
             str(out), "--minutes", minutes, "--labels", "physical", "--preset", "paper",
             "--input-size", "48", "--batch-size", "4", "--speed-repeats", repeats,
             "--no-progress"]
@@ -81,6 +81,14 @@ def test_the_table_has_every_arm_and_a_rerun_skips_or_resumes_them(folders, tmp_
     assert results["GR-ConvNet"].is_file()
     assert (out / "table3.md").read_text().count("| GR-ConvNet |") == 1
 
+    # Table 6 in the same folder trains its three attention arms and shares LRGN's.
+    assert main(argv(data, test, out, table="6")) == 0
+    assert "1 arms finished before, 3 to train" in capsys.readouterr().out
+    assert results["LRGN"].stat().st_mtime_ns == stamps["LRGN"]
+    six = (out / "table6.md").read_text()
+    lrgn = next(line for line in text.splitlines() if line.startswith("| LRGN |"))
+    assert lrgn.replace("| LRGN |", "| MAM (LRGN) |") in six
+
     # Another budget in the same folder is refused in one line, naming what changed.
     assert main(argv(data, test, out, minutes="0.002")) == 2
     err = capsys.readouterr().err.strip()
@@ -95,8 +103,18 @@ def test_every_arm_is_a_variant_train_takes():
     variants = [a.variant for a in TABLES[5].arms]
     assert variants == ["baseline", "+drm", "+pag", "+dgfm", "+mam"]
     assert [a.variant for a in TABLES[6].arms] == ["ema", "cbam", "eca", "lrgn"]
-    assert len({arm_folder("o", a) for t in TABLES.values() for a in t.arms}) == len(
-        {a.variant for t in TABLES.values() for a in t.arms})
+    # Two arms share a folder (one training) exactly where their variants build one network.
+    from transplanter.perception.detector import BASELINES
+    from transplanter.perception.lrgn import LRGNConfig
+
+    def network(variant):
+        return variant if variant in BASELINES else LRGNConfig.named(variant)
+
+    arms = [a for t in TABLES.values() for a in t.arms]
+    for a in arms:
+        for b in arms:
+            assert (arm_folder("o", a) == arm_folder("o", b)) == (
+                network(a.variant) == network(b.variant)), (a.variant, b.variant)
 
 
 def _result(p: float, n: int) -> dict:

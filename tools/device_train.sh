@@ -8,8 +8,8 @@
 #   TARGET (train --target: region, the default, or quality)
 #   LABELS (train --labels: physical, the default, or paper: the paper-protocol recipe,
 #           e.g. LABELS=paper INIT=models/lrgn/weights.pt)
-# With TABLE (3, 5 or 6) it regenerates that paper table instead (`transplanter reproduce`, the
-# arms one after another, each MINUTES of training on DEVICE) into $OUT/table$TABLE, scored on
+# With TABLE (3, 5 or 6, or several: "3 5 6") it regenerates those paper tables instead (`transplanter reproduce`, the
+# arms one after another, each MINUTES of elapsed training on DEVICE) into $OUT/table<N..>, scored on
 # TEST (carried held-out folders, e.g. packed: `python -m transplanter.perception.pack --data
 # TEST... --out .pack/test --input-size 128`):
 #   TEST (required with TABLE)  LABELS (paper, the default, or physical)
@@ -26,9 +26,9 @@ export PYTHONUNBUFFERED=1
 command -v nvidia-smi >/dev/null && nvidia-smi --query-gpu=name,memory.total --format=csv,noheader
 if [[ -n "${TABLE:-}" ]]; then
   # shellcheck disable=SC2086  # TEST may name several folders
-  exec "$PY" -m transplanter.commands.reproduce --table "$TABLE" --data "${PACK:-.pack/train}" \
-    --test ${TEST:?TEST must name the held-out folders of the table} --out "$OUT/table$TABLE" \
-    --minutes "${MINUTES:-7}" --device "${DEVICE:-cuda}" --labels "${LABELS:-paper}" \
+  exec "$PY" -m transplanter.commands.reproduce --table $TABLE --data "${PACK:-.pack/train}" \
+    --test ${TEST:?TEST must name the held-out folders of the table} --out "$OUT/table${TABLE// /-}" \
+    --minutes "${MINUTES:-7}" --clock wall --device "${DEVICE:-cuda}" --labels "${LABELS:-paper}" \
     --preset "${PRESET:-cpu}" ${INPUT_SIZE:+--input-size "$INPUT_SIZE"} --no-progress
 fi
 "$PY" -m transplanter.perception.device_job --pack "${PACK:-.pack/train}" --out "$OUT" \

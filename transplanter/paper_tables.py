@@ -5,14 +5,17 @@ Table 3 compares grasp networks (GG-CNN2, GR-ConvNet, LRGN), Table 5 is LRGN's a
 MobileNetV2 backbone with the heads alone, then + DRM, + PAG, + DGFM, + MAM, cumulatively) and
 Table 6 the attention module before the heads (EMA, CBAM, ECA, MAM). Every arm trains the same
 recipe (a train preset, its epochs a ceiling) on the same folders from the same seed for the same
-minutes of training (TrainConfig.minutes), keeps its best validated epoch as `train` does, and is
+minutes of training (TrainConfig.minutes, on its budget_clock: CPU time by default, so that arms
+trained while the machine was shared get the same work), keeps its best validated epoch as
+`train` does, and is
 scored on the held-out folders, every cell of them (perception.evaluate), at J 0.25 under both
 protocols (region, the paper's reading; reference), with its parameters and FLOPs
 (FlopCounterMode, a multiply-add counted as 2) and, once every arm has trained, its images/s at
 batch 1 and 16, one arm at a time so that the arms do not share the machine while timed.
 
-The output folder DIR holds reproduce.json (what the table was asked for: a rerun with another
-table, data, recipe or budget is refused), arms/<arm>/run (the arm's `train` run folder: an
+The output folder DIR holds reproduce.json (the recipe, budget, data and label set its arms
+share: a rerun with another is refused; the tables of one recipe share a folder, and an arm two
+tables have trains once), arms/<arm>/run (the arm's `train` run folder: an
 interrupted arm resumes from its checkpoint), arms/<arm>/result.json (a finished arm, which a
 rerun skips) and table<N>.md (written atomically, and printed). Arms run in this process
 (executor local, one worker) or as tasks of transplanter.tuning.executors (a local process pool,
@@ -86,9 +89,15 @@ CHECKPOINT_S = 120.0
 """An arm's checkpoint inside an epoch, every this many seconds (an interruption loses less)."""
 
 
+SAME_NETWORK = {"+mam": "lrgn"}
+"""Variants that build the same network as another (LRGNConfig.named): one arm trains for all."""
+
+
 def arm_folder(out: Path, arm: Arm) -> Path:
-    """DIR/arms/<the arm's variant, as a file name>."""
-    return Path(out) / "arms" / arm.variant.replace("+", "plus-")
+    """DIR/arms/<the network the arm's variant builds, as a file name>: an arm of several
+    tables (LRGN in 3, 5 and 6) is trained once for all of them."""
+    variant = SAME_NETWORK.get(arm.variant, arm.variant)
+    return Path(out) / "arms" / variant.replace("+", "plus-")
 
 
 def label_options(labels: str) -> tuple[dict, dict]:
@@ -138,8 +147,8 @@ def speeds(weights: Path, repeats: int, device: str) -> dict:
 
 
 def check_meta(out: Path, meta: dict, force: bool) -> None:
-    """Refuse (ValueError) a folder that holds another table's arms or arms of another recipe,
-    unless force, which removes them."""
+    """Refuse (ValueError) a folder that holds arms of another recipe, data, test folders or
+    label set, unless force, which removes them."""
     path = out / META
     if not path.is_file():
         return
@@ -156,22 +165,24 @@ def check_meta(out: Path, meta: dict, force: bool) -> None:
     shutil.rmtree(out / "arms", ignore_errors=True)
 
 
-def reproduce(table: int, data, test, out, recipe, *, labels: str = "paper", workers: int = 1,
+def reproduce(tables, data, test, out, recipe, *, labels: str = "paper", workers: int = 1,
               executor: str = "local", address: str | None = None, device: str = "cpu",
               speed_repeats: int = 3, force: bool = False, progress: bool = True,
-              log: Callable[[str], None] | None = None) -> str:
-    """Train and score every arm of the paper's Table `table` (TABLES) that `out` does not hold
-    finished yet, each with `recipe` (a TrainConfig whose variant is the arm's and whose
-    minutes are the budget) on the dataset folders `data`, scored on the folders `test`; then
-    time the arms not yet timed and write out/table<N>.md (module docstring). Returns the
-    table's Markdown."""
+              log: Callable[[str], None] | None = None) -> dict[int, str]:
+    """Train and score every arm of the paper's Tables `tables` (TABLES; an arm two tables share
+    trains once) that `out` does not hold finished yet, each with `recipe` (a TrainConfig whose
+    variant is the arm's and whose minutes on its budget_clock are the budget) on the dataset
+    folders `data`, scored on the folders `test`; then time the arms not yet timed and write
+    out/table<N>.md for each table (module docstring). Returns {table: its Markdown}."""
     from tqdm import tqdm
 
     from transplanter.perception.data import portable_path, read_manifest
 
-    if table not in TABLES:
-        raise ValueError(f"--table {table}: the paper's tables here are "
-                         f"{', '.join(map(str, TABLES))}")
+    tables = [tables] if isinstance(tables, int) else list(dict.fromkeys(tables))
+    for table in tables:
+        if table not in TABLES:
+            raise ValueError(f"--table {table}: the paper's tables here are "
+                             f"{', '.join(map(str, TABLES))}")
     if not recipe.minutes > 0:
         raise ValueError(f"every arm needs the same time budget: minutes must be > 0, got "
                          f"{recipe.minutes:g}")
@@ -186,27 +197,28 @@ def reproduce(table: int, data, test, out, recipe, *, labels: str = "paper", wor
                              "`transplanter dataset`)")
     base = {**recipe.to_dict(), **train_fields}
     base.pop("variant")
-    meta = {"table": table, "data": [portable_path(d) for d in data],
+    meta = {"data": [portable_path(d) for d in data],
             "test": [portable_path(d) for d in test], "labels": labels, "recipe": base}
     check_meta(out, meta, force)
     out.mkdir(parents=True, exist_ok=True)
     write_text_atomic(out / META, json.dumps(meta, indent=1) + "\n")
 
-    spec = TABLES[table]
-    results = {a.name: read_result(out, a) for a in spec.arms}
-    todo = [a for a in spec.arms if results[a.name] is None]
+    arms = list({arm_folder(out, a): a for t in tables for a in TABLES[t].arms}.values())
+    results = {arm_folder(out, a): read_result(out, a) for a in arms}
+    todo = [a for a in arms if results[arm_folder(out, a)] is None]
     here = executor == "local" and workers == 1
     if log is not None:
-        log(f"table {table}: {len(spec.arms) - len(todo)} arms finished before, {len(todo)} to "
-            f"train, {recipe.minutes:g} min each")
+        unit = "CPU min" if recipe.budget_clock == "cpu" else "min"
+        log(f"table {', '.join(map(str, tables))}: {len(arms) - len(todo)} arms finished "
+            f"before, {len(todo)} to train, {recipe.minutes:g} {unit} each")
     tasks = [{"run": str(arm_folder(out, a) / "run"), "variant": a.variant,
               "recipe": {**base, "variant": a.variant}, "data": data, "test": test,
               "labels": labels, "device": device, "progress": progress and here,
               "threads": 0 if here else max(1, (os.cpu_count() or 1) // workers)}
              for a in todo]
     by_variant = {a.variant: a for a in todo}
-    bar = tqdm(total=len(spec.arms), initial=len(spec.arms) - len(todo), unit="arm",
-               desc=f"table {table}", disable=not progress)
+    bar = tqdm(total=len(arms), initial=len(arms) - len(todo), unit="arm",
+               desc=f"table {', '.join(map(str, tables))}", disable=not progress)
     if here:  # the tuning executors (and the planning packages they import) not needed
         done = map(run_arm, tasks)
     else:
@@ -215,20 +227,23 @@ def reproduce(table: int, data, test, out, recipe, *, labels: str = "paper", wor
         done = executor_map(tasks, executor, workers, address, run=run_arm)
     for result in done:
         arm = by_variant[result["variant"]]
-        results[arm.name] = result
+        results[arm_folder(out, arm)] = result
         write_result(out, arm, result)
         bar.update(1)
         bar.set_postfix(last=arm.name)
     bar.close()
-    for arm in spec.arms:  # timed after training, one at a time, in this process
-        result = results[arm.name]
+    for arm in arms:  # timed after training, one at a time, in this process
+        result = results[arm_folder(out, arm)]
         if "images_per_s" not in result and speed_repeats > 0:
             result["images_per_s"] = speeds(arm_folder(out, arm) / "run" / "weights.pt",
                                             speed_repeats, device)
             write_result(out, arm, result)
-    text = format_table(table, results, recipe, labels)
-    write_text_atomic(out / f"table{table}.md", text)
-    return text
+    texts = {}
+    for table in tables:
+        named = {a.name: results[arm_folder(out, a)] for a in TABLES[table].arms}
+        texts[table] = format_table(table, named, recipe, labels)
+        write_text_atomic(out / f"table{table}.md", texts[table])
+    return texts
 
 
 def read_result(out: Path, arm: Arm) -> dict | None:
@@ -303,6 +318,14 @@ def ranking_sentence(spec: Table, results: dict) -> str:
             f"first here, {gap(top, proposed)}." + tail)
 
 
+def budget_phrase(recipe) -> str:
+    """How long each arm trained, in words: the budget and the clock it was read on."""
+    if recipe.budget_clock == "cpu":
+        return (f"{recipe.minutes:g} CPU minutes (this process's CPU time over all its threads, "
+                "its batches; validation aside: the same work wherever the machine was shared)")
+    return f"{recipe.minutes:g} min (elapsed, its batches; validation aside)"
+
+
 def format_table(table: int, results: dict, recipe, labels: str) -> str:
     """The Markdown of a finished table: a paragraph on how it was made, the rows, and the
     ranking sentence."""
@@ -331,7 +354,7 @@ def format_table(table: int, results: dict, recipe, labels: str) -> str:
     lines = [
         f"# Table {table}: {spec.title}, regenerated",
         "",
-        f"Every arm trained {recipe.minutes:g} min (its batches; validation aside) from seed "
+        f"Every arm trained {budget_phrase(recipe)} from seed "
         f"{recipe.seed}: Adam lr {recipe.lr:g}, batch {recipe.batch_size}, input "
         f"{recipe.input_size} px, {trained_in} precision, at most {recipe.epochs} epochs, "
         f"on the {labels} labels; its best validated epoch scored on every cell of {folders} "

@@ -1,10 +1,12 @@
-"""`transplanter reproduce`: the paper's Table 3, 5 or 6 regenerated (transplanter.paper_tables).
+"""`transplanter reproduce`: the paper's Tables 3, 5 and 6 regenerated (transplanter.paper_tables).
 
 Table 3: GG-CNN2, GR-ConvNet and LRGN; Table 5: LRGN's ablation (the backbone with the heads,
 + DRM, + PAG, + DGFM, + MAM); Table 6: the attention module (EMA, CBAM, ECA, MAM). Every arm
 trains the same recipe (the --preset's, its loss not compiled) from the same seed on the
---data folders for --minutes of training, keeps its best validated epoch and is scored on
-every cell of the --test folders (held out);
+--data folders for --minutes of training (CPU minutes: the process's CPU time, so a shared
+machine gives every arm the same work; --clock wall for elapsed minutes, e.g. on a GPU), keeps
+its best validated epoch and is scored on every cell of the --test folders (held out); an arm
+that several of the --table tables have trains once.
 DIR gets table<N>.md (printed too) with parameters, FLOPs, images/s (batch 1 and 16) and
 accuracy at J 0.25 (region and reference, with standard errors) beside the paper's figures.
 A rerun skips the finished arms and resumes an interrupted one from its checkpoint.
@@ -27,15 +29,20 @@ def register(subparsers) -> None:
         "reproduce", help="regenerate the paper's Table 3, 5 or 6: every arm trained under "
         "one budget, scored held out, beside the paper's figures", description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--table", type=int, choices=(3, 5, 6), required=True,
-                   help="3: grasp networks, 5: LRGN's ablation, 6: attention modules")
+    p.add_argument("--table", type=int, choices=(3, 5, 6), required=True, nargs="+",
+                   help="3: grasp networks, 5: LRGN's ablation, 6: attention modules (several: "
+                   "their shared arms train once)")
     p.add_argument("--data", required=True, nargs="+", help="training dataset folder(s) (their "
                    "train and val splits, as `train --data`)")
     p.add_argument("--test", required=True, nargs="+",
                    help="held-out dataset folder(s), every cell of which is scored")
     p.add_argument("--out", type=Path, required=True, help="the results folder DIR")
     p.add_argument("--minutes", type=float, default=15.0,
-                   help="training budget of every arm, in minutes of training (default 15)")
+                   help="training budget of every arm, in minutes of training on --clock "
+                   "(default 15)")
+    p.add_argument("--clock", choices=("cpu", "wall"), default="cpu",
+                   help="what --minutes counts: cpu (the process's CPU time over its threads, "
+                   "the default: the same work on a shared machine) or wall (elapsed: a GPU)")
     p.add_argument("--labels", choices=("paper", "physical"), default="paper",
                    help="the label set trained on and the protocol scored: paper (the paper's "
                    "hand-labelling principles, the default: the tables are the paper's) or "
@@ -80,14 +87,15 @@ def run(args) -> int:
     # The loss is not compiled: its first compiles take a minute or more of a CPU budget (the
     # first arm of a process the most) for a step about 1 % faster.
     recipe = replace(PRESETS[args.preset], minutes=args.minutes, epochs=args.epochs,
-                     seed=args.seed, compile_loss=False,
+                     seed=args.seed, compile_loss=False, budget_clock=args.clock,
                      **{k: v for k, v in overrides.items() if v is not None})
-    text = reproduce(args.table, args.data, args.test, args.out, recipe, labels=args.labels,
+    texts = reproduce(args.table, args.data, args.test, args.out, recipe, labels=args.labels,
                      workers=args.workers, executor=args.executor, address=args.address,
                      device=args.device, speed_repeats=args.speed_repeats, force=args.force,
                      progress=not args.no_progress, log=print)
-    print(text, end="")
-    print(f"table: {args.out / f'table{args.table}.md'}")
+    for table, text in texts.items():
+        print(text, end="")
+        print(f"table: {args.out / f'table{table}.md'}")
     return 0
 
 

@@ -75,6 +75,10 @@ from transplanter.perception.precision import PRECISIONS, resolve_precision
 SCHEDULES = ("step", "cosine", "cosine-batch")
 FREEZE_STAGES = ("s2", "s4", "s8", "s16")
 """Backbone stages a warm-started run may keep fixed (TrainConfig.freeze)."""
+BUDGET_CLOCKS = {"wall": (time.perf_counter, "seconds"),
+                 "cpu": (time.process_time, "cpu_seconds")}
+"""TrainConfig.budget_clock: the clock the time budget reads, and the history key that keeps
+each epoch's seconds on it."""
 CHECKPOINT_S = 600.0
 """`train`'s default: the checkpoint is written again every 10 minutes inside an epoch, so an
 interrupted epoch loses at most that much of its training."""
@@ -129,6 +133,9 @@ class TrainConfig:
     minutes: float = 0.0  # time budget: training stops after the batch that reaches this
     #                       many minutes of training (its batches, resumed parts included; not
     #                       validation), the epoch it cuts short validated as the last (0: none)
+    budget_clock: str = "wall"  # what `minutes` counts: "wall" (elapsed time) or "cpu" (this
+    #                             process's CPU time over all its threads, data-loader workers
+    #                             not counted): arms that share a machine get the same work
     folder_repeat: tuple = ()  # one count per training folder (data.source_folders: a pack's
     #                            packed folders one by one), in the order given: its crops
     #                            come that many times an epoch (e.g. to weigh a small tray
@@ -155,6 +162,9 @@ class TrainConfig:
         if not (isinstance(self.minutes, (int, float)) and math.isfinite(self.minutes)
                 and self.minutes >= 0):
             raise ValueError(f"minutes must be >= 0 (0: no time budget), got {self.minutes!r}")
+        if self.budget_clock not in BUDGET_CLOCKS:
+            raise ValueError(f"budget_clock must be one of {BUDGET_CLOCKS}, got "
+                             f"{self.budget_clock!r}")
         for name in ("shifted_repeat", "empty_repeat"):
             if not isinstance(getattr(self, name), int):
                 raise ValueError(f"{name} must be a whole number >= 1, got "
@@ -496,7 +506,8 @@ def _train(data_dir, run_dir: Path, cfg, resume, force, progress, max_batches, e
     if start_step >= steps:
         raise ValueError(f"cannot resume: {ckpt_path} stopped after batch {start_step} of an "
                          f"epoch, and this run has {steps} batches an epoch")
-    spent_s = sum(h["seconds"] for h in history)  # of the finished epochs
+    clock, clock_key = BUDGET_CLOCKS[cfg.budget_clock]
+    spent_s = sum(h.get(clock_key, h["seconds"]) for h in history)  # of the finished epochs
     if budget_s:  # the budget's seconds
         bar = tqdm(total=round(budget_s), initial=min(round(spent_s), round(budget_s)),
                    desc="train", disable=not progress, dynamic_ncols=True,
@@ -533,10 +544,12 @@ def _train(data_dir, run_dir: Path, cfg, resume, force, progress, max_batches, e
         order = epoch_items(pool, cfg.seed, epoch)
         sums = {"loss": 0.0, "region": 0.0, "angle": 0.0, "width": 0.0}
         first = 0
-        done_s = 0.0  # the epoch's seconds before this process took it up
+        done_s = done_b = 0.0  # the epoch's seconds (wall, budget clock) before this process
         if epoch == start_epoch and start_step:
             first, sums, done_s = start_step, dict(state["sums"]), float(state["epoch_seconds"])
+            done_b = float(state.get("epoch_budget_seconds", done_s))
         t0 = saved = time.perf_counter()
+        b0 = clock()
         out_of_time = False
         done = first
         for step, batch in enumerate(batches(train_set, order, steps, cfg.batch_size, workers,
@@ -549,12 +562,12 @@ def _train(data_dir, run_dir: Path, cfg, resume, force, progress, max_batches, e
                 sums[k] += float(terms[k].detach())
             done = step + 1
             now = time.perf_counter()
+            used = spent_s + done_b + clock() - b0  # of the budget, this epoch's batches included
             # The ranks agree on stopping and on a checkpoint (any rank's clock decides).
-            stop, save = agreed([budget_s > 0 and spent_s + done_s + now - t0 >= budget_s,
+            stop, save = agreed([budget_s > 0 and used >= budget_s,
                                  checkpoint_s is not None and done < steps
                                  and now - saved >= checkpoint_s], world, "max")
-            bar.update(min(round(spent_s + done_s + now - t0), bar.total) - bar.n
-                       if budget_s else 1)
+            bar.update(min(round(used), bar.total) - bar.n if budget_s else 1)
             bar.set_postfix(epoch=epoch + 1, loss=f"{sums['loss'] / done:.4f}", lr=f"{lr:.2e}")
             if stop:
                 out_of_time = True
@@ -563,16 +576,20 @@ def _train(data_dir, run_dir: Path, cfg, resume, force, progress, max_batches, e
                 partial = dict(zip(sums, agreed(list(sums.values()), world, "mean"),
                                    strict=True))
                 if writer:
-                    checkpoint(epoch, step=done, sums=partial, epoch_seconds=done_s + now - t0)
+                    checkpoint(epoch, step=done, sums=partial, epoch_seconds=done_s + now - t0,
+                               epoch_budget_seconds=done_b + clock() - b0)
                 saved = time.perf_counter()
-        *totals, seconds = agreed([*sums.values(), done_s + time.perf_counter() - t0], world,
-                                  "mean")
+        *totals, seconds, budget_seconds = agreed(
+            [*sums.values(), done_s + time.perf_counter() - t0, done_b + clock() - b0], world,
+            "mean")
         # batches: those trained, fewer than the epoch's epoch_batches where the budget ended it
-        entry = {"epoch": epoch + 1, "lr": lr, "seconds": seconds, "batches": done,
+        entry = {"epoch": epoch + 1, "lr": lr, "seconds": seconds,
+                 **({clock_key: budget_seconds} if clock_key != "seconds" else {}),
+                 "batches": done,
                  "epoch_batches": steps, "images": done * cfg.batch_size,
                  "precision": precision,
                  **{f"train_{k}": v / done for k, v in zip(sums, totals, strict=True)}}
-        spent_s += seconds
+        spent_s += budget_seconds
         last = epoch + 1 == cfg.epochs or out_of_time
         if writer and has_val and ((epoch + 1) % cfg.val_every == 0 or last):
             detector = GraspDetector.from_model(model, cfg.input_size, device=device,
