@@ -15,7 +15,11 @@ gripper's blade or palm penetrates at the EXECUTED states, every gripper audited
 accepts (executed grasps the truth verifier rejects); loads; picks with a refined grasp;
 deferred (cells a load refused and a later load of their own picked); the mean load cycle;
 seedlings per hour (picked per hour from the first load's start to the last load's end), per
-gripper, and against N = 1 measured in the same run; the simulation's real-time factor. The
+gripper, and against N = 1 measured in the same run; the simulation's real-time factor. A
+second table says where a load's time goes: the mean seconds per load of each part of the cycle
+(planning.motion.BREAKDOWN; travel is the return from the last release to the cell, by the
+camera stops; the rail's spread to the destination's pitch moves within the carry and back
+within the travel, so it takes no time of its own) and the camera stops per load. The
 planning and the simulation are deterministic: one run each, no repeats.
 """
 
@@ -33,6 +37,7 @@ from results_page import provenance, publish, table  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
 from planning.head_motion import rest_q  # noqa: E402
+from planning.motion import BREAKDOWN, breakdown  # noqa: E402
 from sim.camera import camera_model  # noqa: E402
 from sim.renderer import TrayRenderer  # noqa: E402
 from sim.world import grow_tray  # noqa: E402
@@ -47,6 +52,9 @@ from transplanter.tray_planner import TrayTruth, cell_order, park_q, source_tray
 HEADER = ("grippers", "trays", "seedlings", "picked", "picked %", "damaged", "false accepts",
           "loads", "refined", "deferred", "load cycle s", "seedlings/h", "per gripper /h",
           "vs N = 1", "real-time factor")
+PARTS = tuple(k for k in BREAKDOWN if k != "checks")  # no pick is checked after its lift here
+BREAKDOWN_HEADER = ("grippers", "loads", "camera stops / load",
+                    *(f"{k} s" for k in PARTS), "load cycle s")
 POT_PITCH = 0.05
 """Pot row pitch (m): within the rail's reach, wider than a 128-cell plant's crown."""
 POT_X = 0.34
@@ -93,7 +101,9 @@ def run(args, seed: int, ns: list[int], bar) -> dict[int, dict]:
         margin = margin_audit(truth, records, X_NB, sc.verifier_config(), sc.verify,
                               planner.gripper)
         span = loads[-1].t_start + loads[-1].traj.duration - loads[0].t_start if loads else 0.0
-        out[n] = dict(
+        parts = {k: sum(breakdown(ld.traj)[k] for ld in loads) for k in PARTS}
+        out[n] = dict(**parts, stops=sum(s.name == "capture" for ld in loads
+                                         for s in ld.traj.segments),
             seedlings=sum(not r.empty for r in records),
             picked=sum(r.outcome == "picked" for r in records),
             damaged=len(executed.damage), false=margin.false_accepts, loads=len(loads),
@@ -131,12 +141,16 @@ def main() -> None:
                      f"{t['span'] / max(t['loads'], 1):.2f}", f"{rate[n]:.0f}",
                      f"{rate[n] / n:.0f}", "-" if not base else f"{rate[n] / base:.2f}",
                      f"{t['sim_s'] / t['wall_s']:.1f}"))
+    spent = [(n, t["loads"], f"{t['stops'] / max(t['loads'], 1):.1f}",
+              *(f"{t[k] / max(t['loads'], 1):.3f}" for k in PARTS),
+              f"{t['span'] / max(t['loads'], 1):.2f}") for n, t in totals.items()]
     text = "\n".join([
         f"Heads of N grippers on {args.tray_type}-cell trays (seeds "
         f"{', '.join(map(str, args.seeds))}), perception {args.perception}, verify "
         f"{args.verify}, executed by the head in Drake, into pot rows {1e3 * POT_PITCH:.0f} mm "
         f"apart.",
-        "", table(HEADER, rows), "", provenance([Path(sys.executable).name, *sys.argv])])
+        "", table(HEADER, rows), "", "Where a load's time goes (mean simulated s per load):", "",
+        table(BREAKDOWN_HEADER, spent), "", provenance([Path(sys.executable).name, *sys.argv])])
     publish(text, args.results, "head")
 
 

@@ -190,7 +190,8 @@ def plan_load(joints: HeadJoints, layout: HeadLayout | None, start_q: Sequence[f
         phis[i] = nearest_symmetric_angle(grip.grasp[2], float(p.q[j.index(i, "phi")]),
                                           p.limits[j.index(i, "phi")])
 
-    _views(g, captures, z_safe, capture_dwell, head)
+    _views(g, captures, z_safe, capture_dwell, head,
+           {i: (phis[i], grips[i].grasp[3]) for i in picking})
     target = p.q.copy()
     g.carriage(target, *carriage_pick[:2], pitch_pick)
     for i in range(j.n):
@@ -299,11 +300,16 @@ def plan_head_captures(joints: HeadJoints, layout: HeadLayout | None, start_q: S
     return JointTrajectory(g.p.segments)
 
 
-def _views(g: _Head, captures, z_safe: float, dwell: float, head: HeadConfig) -> None:
+def _views(g: _Head, captures, z_safe: float, dwell: float, head: HeadConfig,
+           grasps: dict[int, tuple[float, float]] | None = None) -> None:
     """The camera stops before a load: with one gripper planning.motion's (the TCP at each
     (x, y)); with several each a ViewStop (the carriage there, the grippers whose cameras take
-    a view trimmed to them, the others re-centred, every gripper square to the rail), every
-    travel checked for grippers meeting."""
+    a view trimmed to them, the others re-centred), every travel checked for grippers meeting.
+    The picking grippers (`grasps`: {slot: (wrist angle rad, opening m) at the grip}) turn and
+    open to their grasps on the way where that keeps every pair of bodies apart over the
+    travel (the cameras ride beside the wrists: turning moves no view), so that only the
+    trims and the carriage move after the last stop; elsewhere every gripper stands square to
+    the rail."""
     if g.j.n == 1:
         _capture_stops(g.p, captures, z_safe, dwell)
         return
@@ -316,19 +322,26 @@ def _views(g: _Head, captures, z_safe: float, dwell: float, head: HeadConfig) ->
         p.move("rise", target, z_axes=g.z_axes)
     pitch = g.layout.pick_pitch
     for k, stop in enumerate(captures):
+        name = "capture_travel" if k else "travel_to_view"
         target = p.q.copy()
         g.carriage(target, *stop.carriage, pitch)
         for i in range(g.j.n):
-            # Square to the rail (the palm's 12 mm across it), no two trimmed bodies meet.
-            phi = g.j.index(i, "phi")
-            target[phi] = nearest_symmetric_angle(0.0, float(p.q[phi]), p.limits[phi])
             x, y = stop.tcp.get(i, (None, None))
             if x is None:
                 g.set(target, i, "trim_x", 0.0)
                 g.set(target, i, "trim_y", 0.0)
             else:
                 g.trim(target, i, x, y, stop.carriage[1], pitch)
-        _move_apart(g, "capture_travel" if k else "travel_to_view", target, head)
+        turned = target.copy()
+        for i, (phi, w) in (grasps or {}).items():
+            g.set(turned, i, "phi", phi)
+            g.opening(turned, i, w)
+        if not grasps or not _move_checked(g, name, turned, head):
+            for i in range(g.j.n):
+                # Square to the rail (the palm's 12 mm across it), no two trimmed bodies meet.
+                phi = g.j.index(i, "phi")
+                target[phi] = nearest_symmetric_angle(0.0, float(p.q[phi]), p.limits[phi])
+            _move_apart(g, name, target, head)
         p.dwell("capture", dwell)
 
 
@@ -338,22 +351,29 @@ def _on(axes: Sequence[int], value: float, size: int) -> np.ndarray:
     return out
 
 
+def _move_checked(g: _Head, name: str, target: np.ndarray, head: HeadConfig) -> bool:
+    """A sideways move straight to `target` when no two grippers meet over it (True), else
+    nothing (False)."""
+    p = g.p
+    saved = (p.q.copy(), p.qd.copy(), p.t, len(p.segments))
+    p.move(name, target)
+    try:
+        check_meeting(p.segments[-1], g.j, g.layout, head)
+        return True
+    except ValueError:
+        p.q, p.qd, p.t = saved[0], saved[1], saved[2]
+        del p.segments[saved[3]:]
+        return False
+
+
 def _move_apart(g: _Head, name: str, target: np.ndarray, head: HeadConfig) -> None:
     """A sideways move of the head to `target` at the safe height in which no two grippers
     meet: straight there, or where that would bring two together, in three moves (every
     gripper re-centred on its slot, where the bodies clear each other at any angle; then
     turned and opened; then trimmed). ValueError when even those meet."""
     p, j = g.p, g.j
-    saved = (p.q.copy(), p.qd.copy(), p.t, len(p.segments))
-    p.move(name, target)
-    try:
-        check_meeting(p.segments[-1], j, g.layout, head)
+    if _move_checked(g, name, target, head):  # always with one gripper: it meets none
         return
-    except ValueError:
-        if j.n == 1:
-            raise
-    p.q, p.qd, p.t = saved[0], saved[1], saved[2]
-    del p.segments[saved[3]:]
     trims = [j.index(i, k) for i in range(j.n) for k in ("trim_x", "trim_y")]
     turns = [j.index(i, k) for i in range(j.n) for k in ("phi", "finger_left", "finger_right")]
     centred = target.copy()

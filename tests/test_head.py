@@ -255,3 +255,69 @@ def test_meshcat_shows_and_records_every_gripper_of_the_head(tray128):
     assert all(meshcat.HasPath(f"/drake/visualizer/gripper{i}") for i in range(2))
     assert not meshcat.HasPath("/drake/visualizer/gripper2")
     assert len(meshcat.StaticHtml()) > 1_000_000  # the recording, meshes inline
+
+
+def test_the_grippers_turn_to_their_grasps_on_the_way_to_their_views_where_they_clear():
+    from planning.head import ViewStop
+
+    head = HeadConfig(grippers=2)
+    layout = HeadLayout(head, 0.035, 0.05)
+    j, motion = HeadJoints(2), MotionConfig()
+    heights = CellHeights(-0.01, 0.05, 0.045)
+    slot_y = [layout.slot_offset(i, layout.pick_pitch) for i in range(2)]
+    place = [(0.34, layout.slot_offset(i, 0.05), 0.025, 0.0) for i in range(2)]
+    q0 = rest_q(j, layout, (0.30, 0.0, 0.2, 0.0, 0.01, 0.01))
+
+    def load(phis, ws, apart=0.0):
+        """Grasps `apart` (m) farther apart than the slots, views as much nearer."""
+        side = (-1.0, 1.0)
+        grips = [Grip((0.10, slot_y[i] + side[i] * apart, phis[i], ws[i]), heights, place[i],
+                      0.008) for i in range(2)]
+        views = [ViewStop((0.14, 0.0), {i: (0.14, slot_y[i] - side[i] * apart)
+                                        for i in range(2)})]
+        return plan_load(j, layout, q0, grips, (0.10, 0.0), (0.34, 0.0), motion, head,
+                         p_WT=(0.0, 0.0, 0.05), captures=views, capture_dwell=0.05)
+
+    turns = [j.index(i, k) for i in range(2) for k in ("phi", "finger_left")]
+    # Square grasps clear each other turned: after the view only the carriage and trims move.
+    traj = load((0.6, -0.6), (0.012, 0.012))
+    at_view = traj.phase("travel_to_view").q_end
+    np.testing.assert_allclose(at_view[turns], traj.phase("travel").q_end[turns], atol=1e-12)
+    # Both turned along the rail and opened wide, 43 mm apart at their grasps: their palms
+    # would meet at views 27 mm apart, where they stand square to the rail instead.
+    assert footprints_meet([(0.14, y, math.pi / 2, 0.028) for y in (-0.0135, 0.0135)],
+                           layout.gripper, head.gripper_clearance)
+    traj = load((math.pi / 2, math.pi / 2), (0.028, 0.028), apart=0.004)
+    at_view = traj.phase("travel_to_view").q_end
+    assert [at_view[j.index(i, "phi")] % math.pi for i in range(2)] == [0.0, 0.0]
+
+
+def test_simulate_runs_a_head_tray_and_its_report_gives_every_pick_its_gripper_and_load():
+    from transplanter.report import LOAD_KEYS, build_report, summary_table
+    from transplanter.system import simulate
+
+    sc = default_scenario(tray_type=128, seed=11, perception="oracle", verify="truth",
+                          head={"grippers": 2}, destination={"place_poses_W": pot_row(2)},
+                          max_cells=32)  # rows 0 and 1: 16 loads of two
+    run = simulate(sc, progress=False)
+    report = build_report(run)
+    loads = report["loads"]
+    assert len(loads) == len(run.loads) >= 16 and all(tuple(ld) == LOAD_KEYS for ld in loads)
+    for ld in loads:  # every load's parts add up to its cycle, its picks name it
+        assert sum(ld["breakdown_s"].values()) == pytest.approx(ld["time_s"], abs=1e-3)
+        picked = sorted(c["gripper"] for c in report["cells"]
+                        if c["load"] == ld["index"] and c["outcome"] == "picked")
+        assert picked == ld["grippers"]
+    picked = [c for c in report["cells"] if c["outcome"] == "picked"]
+    assert picked and {c["gripper"] for c in picked} == {0, 1}
+    span = sum(ld["time_s"] for ld in loads)
+    assert report["summary"]["seedlings_per_hour"] == pytest.approx(3600 * len(picked) / span,
+                                                                    rel=1e-5)
+    assert report["summary"]["damaged"] == 0
+    assert "a head of 2 grippers" in summary_table(report)
+    # tune's metrics read each pick on the states of the gripper that made it
+    r = next(r for r in run.records if r.outcome == "picked" and r.gripper == 1)
+    assert run.states_of(r) is run.gripper_states[1]
+    with pytest.raises(ValueError, match=r"^faults: a head of 2 grippers runs without faults "
+                                         r"\(depth_noise given\)"):
+        simulate(sc.with_overrides(faults={"depth_noise": 0.001}), progress=False)

@@ -17,14 +17,23 @@ planned (transplanter.head_planner; its perception and planning ran before, as p
 
 The run is audited on the EXECUTED states of every gripper (transplanter.damage.
 audit_grippers) with the seedlings where the carriers' events put them.
+
+`simulate_tray(scenario)` is the head's whole tray as transplanter.system.simulate is the gantry
+gripper's (and what simulate runs for a scenario whose head has several grippers): the tray
+grown and photographed once (sim.renderer), perceived (transplanter.tray_perception), planned
+(HeadPlanner), executed and audited here, returned as a transplanter.system.TrayRun with the
+planned loads, so that the report, tune and compare read it as any run. Faults are refused with
+a head (one line naming them): its perception does not render the faults' cameras and lights,
+and its planner checks no pick after its lift.
 """
 
 from __future__ import annotations
 
 import bisect
+import functools
 import time
 import weakref
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -34,14 +43,22 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import BasicVector, DiagramBuilder
 from pydrake.systems.primitives import ConstantValueSource, LogVectorOutput
 
+from planning.head_motion import rest_q
 from planning.motion import concatenate
 from planning.world_model import WorldModel
+from sim.camera import camera_model
+from sim.renderer import TrayRenderer
 from sim.scene import add_head, add_table, add_tray
+from sim.world import grow_tray
 from transplanter.carry import CarrierState, GripCommand, SeedlingCarrier, tray_wide
-from transplanter.damage import Damage, DamageAudit, audit_grippers, label_records
+from transplanter.damage import Damage, DamageAudit, audit_grippers, label_records, margin_audit
+from transplanter.head_camera import head_sensor
 from transplanter.head_planner import HeadPlanner
 from transplanter.lifetime import MortalLeafSystem, release
-from transplanter.system import presences
+from transplanter.scenario import Scenario
+from transplanter.system import TrayRun, presences
+from transplanter.tray_perception import TrayPerception, make_detector
+from transplanter.tray_planner import TrayTruth, cell_order, park_q, source_tray
 
 
 class HeadPlayback(MortalLeafSystem):
@@ -93,8 +110,9 @@ class HeadRun:
     """What one head run produced: the planner's records labelled by the audit, the damaged
     seedlings at the executed states, the executed samples (times (T,) s, per gripper its
     states (T, 12)), the largest horizontal error (m) of any gripper's TCP from its planned
-    position while its tips are below the safe height (among the plants), and timings (s):
-    the simulated time and the wall time of the simulation."""
+    position while its tips are below the safe height (among the plants), timings (s): the
+    simulated time and the wall time of the simulation, and the carriers' events in time
+    order."""
 
     records: tuple
     damage: dict[tuple[int, int], Damage]
@@ -103,6 +121,7 @@ class HeadRun:
     tracking_error: float
     sim_time_s: float
     sim_wall_s: float
+    events: tuple = field(default=())
 
     @property
     def real_time_factor(self) -> float:
@@ -185,7 +204,87 @@ def simulate_head(planner: HeadPlanner, truth: WorldModel, X_WT: np.ndarray,
         if low.any():
             off = s[low, :2] - j.tcp(planned[low], i, layout)[:, :2]
             error = max(error, float(np.max(np.linalg.norm(off, axis=1))))
-    return HeadRun(records, damage, times, states, error, float(t_end), sim_wall)
+    return HeadRun(records, damage, times, states, error, float(t_end), sim_wall,
+                   tuple(events))
+
+
+@dataclass
+class PerceivedTray:
+    """A tray grown from its scenario's seed and perceived once at t = 0: the TrayWorld, its
+    truth (WorldModel), the head camera's simulated sensor (None where none is used; close it
+    after), the source tray as the machine knows it and the PerceptionResult."""
+
+    tray_world: object  # sim.world.TrayWorld
+    truth: WorldModel
+    sensor: object
+    tray: WorldModel
+    result: object  # transplanter.tray_perception.PerceptionResult
+
+
+def perceive_tray(scenario: Scenario) -> PerceivedTray:
+    """Grow, photograph (the tray camera's colour and depth) and perceive the scenario's tray
+    (the lrgn detector loaded here; ValueError naming its weights when they are missing)."""
+    tray_world = grow_tray(scenario.world_config(), scenario.seed)
+    truth = tray_world.world_model()
+
+    @functools.cache
+    def photo():  # rendered where a mode reads it (oracle perception, truth verify: none)
+        return TrayRenderer(tray_world, camera_config=scenario.camera).render(depth=True,
+                                                                              label=False)
+
+    detector = make_detector(scenario) if scenario.perception.mode == "lrgn" else None
+    sensor = head_sensor(scenario, truth, tray_world.X_WT)
+    tray = source_tray(scenario, truth)
+    perception = TrayPerception(scenario, tray_world, camera_model(scenario.camera), detector,
+                                cells=cell_order(tray.rows, tray.cols, scenario.order),
+                                head_sensor=sensor)
+    lrgn = scenario.perception.mode == "lrgn"
+    result = perception.perceive(photo().rgb if lrgn else None,
+                                 photo().depth if scenario.verify == "depth" else None,
+                                 depth_later=lambda: photo().depth)
+    return PerceivedTray(tray_world, truth, sensor, tray, result)
+
+
+def plan_tray(scenario: Scenario, seen: PerceivedTray) -> HeadPlanner:
+    """The HeadPlanner of the scenario's head over a perceived tray, its whole tray planned
+    from the park pose (its `planned` loads and `records` filled)."""
+    planner = HeadPlanner(scenario, seen.tray, seen.tray_world.X_WT[:3, 3], seen.result,
+                          truth=TrayTruth(seen.truth) if scenario.verify != "depth" else None,
+                          head_sensor=seen.sensor)
+    planner.plan(rest_q(planner.joints, planner.layout, park_q(scenario)), 0.0)
+    return planner
+
+
+def simulate_tray(scenario: Scenario, meshcat: Meshcat | None = None,
+                  record: bool = False) -> TrayRun:
+    """The scenario's whole tray by its head (see the module docstring) as a TrayRun: its
+    states those of gripper 0, every gripper's in gripper_states, its planned loads in loads.
+    ValueError naming the faults when the scenario has any."""
+    active = scenario.faults.active()
+    if active:
+        raise ValueError(f"faults: a head of {scenario.head.grippers} grippers runs without "
+                         f"faults ({', '.join(active)} given); set head.grippers to 1 for them")
+    t0 = time.perf_counter()
+    seen = perceive_tray(scenario)
+    try:
+        planner = plan_tray(scenario, seen)
+        build = time.perf_counter() - t0
+        run = simulate_head(planner, seen.truth, seen.tray_world.X_WT, meshcat, record)
+    finally:
+        if seen.sensor is not None:
+            seen.sensor.close()
+    t_audit = time.perf_counter()
+    X_NB = np.eye(4) if seen.result.head is None else seen.result.head.X_NB
+    margin = margin_audit(seen.truth, run.records, X_NB, scenario.verifier_config(),
+                          scenario.verify, planner.gripper)
+    audit = time.perf_counter() - t_audit
+    return TrayRun(
+        scenario=scenario, world=seen.truth, records=run.records, damage=run.damage,
+        margin=margin, perception=seen.result, planner=planner,
+        carrier=CarrierState(events=run.events), times=run.times, states=run.states[0],
+        sim_time_s=run.sim_time_s, wall_time_s=time.perf_counter() - t0,
+        sim_wall_s=run.sim_wall_s, audit_wall_s=audit, build_wall_s=build,
+        gripper_states=tuple(run.states), loads=tuple(planner.planned))
 
 
 def _carrier(builder, scene_graph, truth: WorldModel, X_WT: np.ndarray, cells: set, i: int,

@@ -8,7 +8,8 @@ JSON schema (millimetres and degrees here only; the code is SI):
                  "real_time_factor"},
      "cells": [{"row", "col", "empty", "outcome", "grasp", "clearance_mm", "damage", "time_s",
                 "refined", "tried", "breakdown_s", "insertion_z_mm", "e_z_mm", "soil_z_mm",
-                "canopy_top_z_mm", "place_index", "place_clearance_mm"}],
+                "canopy_top_z_mm", "place_index", "place_clearance_mm", "gripper", "load"}],
+     "loads": [{"index", "col", "rows", "grippers", "time_s", "camera_stops", "breakdown_s"}],
      "skipped_by_reason": {kind: count}, "skip_reasons": [{"row", "col", "reason"}],
      "timing": {...}, "run": {...}, "faults": {key: level}, "registration": {"stopped",
      "tray_camera", "head_camera", "head_camera_correction_mm", "exposure"}, "scenario": {...}}
@@ -43,7 +44,13 @@ JSON schema (millimetres and degrees here only; the code is SI):
   place_index: the release's index in the destination's order (cells a rejected place skipped
   stay empty), place_clearance_mm: the place check's signed clearances {leaf, stem, wall} to the
   destination's walls and the plants released before (null with verification off).
+  gripper, load: the head's gripper slot that picked the cell and the index of its load (null
+  for the gantry gripper's picks: transplanter.head_planner).
   The summary table also counts the picks made with a refined grasp.
+* loads: a head of several grippers' descents in order (empty for the gantry gripper): its
+  column, the source row under each gripper slot (null: none), the slots that picked, its
+  cycle (s from rest to rest), its camera stops and its cycle by part (BREAKDOWN; they add up
+  to time_s); the summary's seedlings_per_hour is then the head's.
 * faults: the scenario's faults that differ from a perfect machine (sim.faults); registration:
   what the registrations measured (offset_mm, yaw_deg, residual_mm, stopped) by the tray camera
   on its photograph and by the head camera before the first pick, the head camera's corrected
@@ -61,14 +68,15 @@ from pathlib import Path
 import numpy as np
 
 from planning.atomic import write_text_atomic
-from planning.motion import BREAKDOWN
+from planning.motion import BREAKDOWN, breakdown
 
 SUMMARY_KEYS = ("cells", "empty", "picked", "skipped", "damaged", "damage_rate", "false_accepts",
                 "margin_breaches", "closest_mm", "success_rate", "cycle_time_s",
                 "seedlings_per_hour", "planning_cells_per_s", "breakdown_s", "real_time_factor")
 CELL_KEYS = ("row", "col", "empty", "outcome", "grasp", "clearance_mm", "damage", "time_s",
              "refined", "tried", "breakdown_s", "insertion_z_mm", "e_z_mm", "soil_z_mm",
-             "canopy_top_z_mm", "place_index", "place_clearance_mm")
+             "canopy_top_z_mm", "place_index", "place_clearance_mm", "gripper", "load")
+LOAD_KEYS = ("index", "col", "rows", "grippers", "time_s", "camera_stops", "breakdown_s")
 
 
 def _mm(x: float | None) -> float | None:
@@ -143,11 +151,17 @@ def build_report(run) -> dict:
             "e_z_mm": _mm(r.e_z),
             "soil_z_mm": _mm(r.soil_z), "canopy_top_z_mm": _mm(r.canopy_top_z),
             "place_index": r.place_index, "place_clearance_mm": _mm_map(r.place_clearance),
+            "gripper": r.gripper, "load": r.load,
         })
+    loads = [{"index": ld.index, "col": ld.load.col, "rows": list(ld.load.rows),
+              "grippers": sorted(ld.picks), "time_s": round(ld.traj.duration, 4),
+              "camera_stops": sum(seg.name == "capture" for seg in ld.traj.segments),
+              "breakdown_s": _seconds(breakdown(ld.traj))} for ld in run.loads]
     s = run.scenario
     return {
         "summary": summary,
         "cells": cells,
+        "loads": loads,
         "skipped_by_reason": dict(Counter(r.skip for r in records if r.outcome == "skipped")),
         "skip_reasons": [{"row": r.row, "col": r.col, "reason": r.reason}
                          for r in records if r.outcome == "skipped"],
@@ -158,7 +172,7 @@ def build_report(run) -> dict:
                    "build_wall_s": run.build_wall_s, "perception_s": run.perception.time_s,
                    "planning_s": run.planner.planning_time_s},
         "run": {"tray_type": s.world.tray_type, "seed": s.seed, "perception": s.perception.mode,
-                "verify": s.verify},
+                "verify": s.verify, "grippers": s.head.grippers},
         "faults": {k: list(v) if isinstance(v, tuple) else v
                    for k, v in s.faults.active().items()},
         "registration": _registration(run.perception),
@@ -204,11 +218,15 @@ def summary_table(report: dict) -> str:
         ("skipped", f"{s['skipped']}" + (f"  ({reasons})" if reasons else "")),
         ("damaged", f"{s['damaged']}  (damage rate {100 * s['damage_rate']:.2f} %)"),
         ("mean pick cycle", cycle + _parts(report["cells"])),
-        ("seedlings per hour", f"{s['seedlings_per_hour']:.0f}  (one gripper head)"),
+        ("seedlings per hour", f"{s['seedlings_per_hour']:.0f}  (" + (
+            "one gripper head" if run["grippers"] == 1
+            else f"a head of {run['grippers']} grippers") + ")"),
         ("planning throughput", f"{planning}  (perception + verification + motion)"),
         ("wall time", f"{timing['wall_s']:.1f} s  (simulated {timing['simulated_s']:.1f} s; "
                       f"real-time factor {_factor(s['real_time_factor'])})"),
     ]
+    if report["loads"]:
+        rows.insert(6, ("mean load cycle", _load_parts(report["loads"])))
     reg = report["registration"]
     if reg["head_camera"] is not None and reg["head_camera"]["offset_mm"] is not None:
         h = reg["head_camera"]
@@ -237,6 +255,17 @@ def _parts(cells: list[dict]) -> str:
                 if c["time_s"] is None and c["breakdown_s"] is not None)
     return f"  ({text}" + (f"; and {stops:.1f} s of camera stops in cells not picked)" if stops
                            else ")")
+
+
+def _load_parts(loads: list[dict]) -> str:
+    """'3.12 s over 16 loads, 2.4 camera stops a load  (captures 0.41, ...)': the mean of each
+    part over the loads (they add up to the mean load cycle)."""
+    n = len(loads)
+    means = {k: sum(ld["breakdown_s"][k] for ld in loads) / n for k in loads[0]["breakdown_s"]}
+    stops = sum(ld["camera_stops"] for ld in loads) / n
+    return (f"{sum(ld['time_s'] for ld in loads) / n:.2f} s over {n} loads, {stops:.1f} camera "
+            f"stops a load  (" + ", ".join(f"{k} {v:.2f}" for k, v in means.items() if v > 0)
+            + ")")
 
 
 def _factor(x: float | None) -> str:

@@ -120,7 +120,8 @@ class TrayRun:
     against the truth: transplanter.damage.Margin), the perception result, the tray
     planner after the run and the carrier's final state, the executed samples (times (N,) s,
     gantry states (N, 12)), and timings (s): wall time of the whole run, of the simulation, of
-    the audit; the simulated time."""
+    the audit; the simulated time. A head of several grippers (transplanter.head_system) adds
+    every gripper's states and its planned loads; `states` are then gripper 0's."""
 
     scenario: Scenario
     world: WorldModel
@@ -137,6 +138,14 @@ class TrayRun:
     sim_wall_s: float
     audit_wall_s: float
     build_wall_s: float
+    gripper_states: tuple[np.ndarray, ...] = ()  # a head's: every gripper's states (N, 12)
+    loads: tuple = ()  # a head's planned loads (transplanter.head_planner.PlannedLoad)
+
+    def states_of(self, record: CellRecord) -> np.ndarray:
+        """The executed states (N, 12) of the gripper that picked `record`."""
+        if not self.gripper_states:
+            return self.states
+        return self.gripper_states[record.gripper or 0]
 
 
 def build_system(scenario: Scenario, meshcat: Meshcat | None = None) -> TransplanterSystem:
@@ -320,6 +329,11 @@ def make_meshcat() -> Meshcat:
 def simulate(scenario: Scenario, meshcat: Meshcat | None = None, progress: bool = True,
              record: bool = False) -> TrayRun:
     """Build and run the scenario's tray (build_system + run_system), then release its
-    diagram."""
+    diagram; a head of several grippers runs transplanter.head_system.simulate_tray (its
+    planner plans before the simulation and shows no progress)."""
+    if scenario.head.multi:
+        from transplanter.head_system import simulate_tray
+
+        return simulate_tray(scenario, meshcat, record)
     with build_system(scenario, meshcat) as system:
         return run_system(system, progress=progress, record=record)

@@ -1,9 +1,11 @@
 """`transplanter simulate`: transplant one whole tray in the full Drake system and report it.
 
 With no arguments it runs the built-in default scenario (a 128-cell tray, LRGN perception, truth
-verification). Prints the summary table (transplanter.report); `--report` writes the JSON report,
-`--meshcat` serves Meshcat on localhost and prints its URL, `--record` writes the whole cycle as a
-self-contained HTML recording. Existing output files are kept unless --force.
+verification); a scenario whose `head:` has several grippers runs the head
+(transplanter.head_system). Prints the summary table (transplanter.report); `--report` writes
+the JSON report, `--meshcat` serves Meshcat on localhost and prints its URL, `--record` writes
+the whole cycle as a self-contained HTML recording. Existing output files are kept unless
+--force.
 """
 
 from __future__ import annotations
@@ -66,7 +68,7 @@ def run(args) -> int:
     from planning.atomic import write_text_atomic
     from sim.stock import describe, stock_warnings
     from transplanter.report import build_report, summary_table, write_report
-    from transplanter.system import build_system, make_meshcat, run_system
+    from transplanter.system import make_meshcat, simulate
 
     grown = scenario.world_config().resolved()
     print(f"{grown.tray_type}-cell tray, {describe(grown)}", flush=True)
@@ -75,9 +77,13 @@ def run(args) -> int:
     meshcat = make_meshcat() if (args.meshcat or args.record) else None
     if meshcat is not None and args.meshcat:
         print(f"Meshcat: {meshcat.web_url()}", flush=True)
-    with build_system(scenario, meshcat) as system:
-        result = run_system(system, progress=not args.no_progress,
-                            record=args.record is not None)
+    try:
+        result = simulate(scenario, meshcat, progress=not args.no_progress,
+                          record=args.record is not None)
+    except ValueError as e:  # a scenario the head refuses (faults): one line
+        if not scenario.head.multi:
+            raise
+        raise UsageError(str(e)) from None
     report = build_report(result)
     print(summary_table(report))
     if args.report is not None:

@@ -144,12 +144,13 @@ def min_leaf_clearance(verifier, q_T: np.ndarray, stride: int = CLEARANCE_STRIDE
 
 
 def pick_metrics(run, record, verifier) -> PickMetrics:
-    """The executed-state metrics of one picked CellRecord of a TrayRun (run.times, run.states:
-    TCP x, y, z in the world, wrist angle, the finger joints, then velocities). `verifier`: a
+    """The executed-state metrics of one picked CellRecord of a TrayRun (run.times, the states
+    of the gripper that picked it, run.states_of: TCP x, y, z in the world, wrist angle, the
+    finger joints, then velocities). `verifier`: a
     GraspVerifier over the run's ground truth (clearance_range CLEARANCE_RANGE)."""
     p_WT = np.asarray(run.scenario.world.p_WT, dtype=float)
     cell = run.world.cell(record.row, record.col)
-    t, x = run.times, run.states
+    t, x = run.times, run.states_of(record)
     window = (t >= record.t_start) & (t < record.t_release)
     i0 = int(np.argmax(window))
     tw, xw = t[window], x[window]
@@ -222,7 +223,8 @@ def pick_profile(run, record) -> dict[str, np.ndarray | float]:
     m = (run.times >= record.t_start) & (run.times <= record.t_end)
     motion = run.scenario.motion
     canopy = p_WT[2] + float(cell.canopy_top_z)
-    return {"t": run.times[m] - record.t_start, "z": run.states[m, 2], "vz": run.states[m, 8],
+    x = run.states_of(record)
+    return {"t": run.times[m] - record.t_start, "z": x[m, 2], "vz": x[m, 8],
             "z_e": (canopy + motion.e_height if record.e_z is None
                     else p_WT[2] + float(record.e_z)), "canopy_top": canopy,
             "substrate": p_WT[2] + float(cell.substrate_z), "v1": motion.v1, "v2": motion.v2,
