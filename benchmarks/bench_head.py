@@ -36,18 +36,10 @@ import numpy as np  # noqa: E402
 from results_page import provenance, publish, table  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
-from planning.head_motion import rest_q  # noqa: E402
 from planning.motion import BREAKDOWN, breakdown  # noqa: E402
-from sim.camera import camera_model  # noqa: E402
-from sim.renderer import TrayRenderer  # noqa: E402
-from sim.world import grow_tray  # noqa: E402
 from transplanter.damage import label_records, margin_audit  # noqa: E402
-from transplanter.head_camera import head_sensor  # noqa: E402
-from transplanter.head_planner import HeadPlanner  # noqa: E402
-from transplanter.head_system import simulate_head  # noqa: E402
+from transplanter.head_system import perceive_tray, plan_tray, simulate_head  # noqa: E402
 from transplanter.scenario import Scenario  # noqa: E402
-from transplanter.tray_perception import TrayPerception, make_detector  # noqa: E402
-from transplanter.tray_planner import TrayTruth, cell_order, park_q, source_tray  # noqa: E402
 
 HEADER = ("grippers", "trays", "seedlings", "picked", "picked %", "damaged", "false accepts",
           "loads", "refined", "deferred", "load cycle s", "seedlings/h", "per gripper /h",
@@ -75,35 +67,22 @@ def scenario_of(args, seed: int, n: int) -> Scenario:
 
 def run(args, seed: int, ns: list[int], bar) -> dict[int, dict]:
     """{N: counts} of one tray planned by each head size."""
-    base = scenario_of(args, seed, 1)
-    tray_world = grow_tray(base.world_config(), seed)
-    truth = tray_world.world_model()
-    image = TrayRenderer(tray_world, camera_config=base.camera).render(
-        depth=True, label=False)
-    detector = make_detector(base) if base.perception.mode == "lrgn" else None
-    sensor = head_sensor(base, truth, tray_world.X_WT)
-    tray = source_tray(base, truth)
-    perception = TrayPerception(base, tray_world, camera_model(base.camera), detector,
-                                cells=cell_order(tray.rows, tray.cols, base.order),
-                                head_sensor=sensor)
-    result = perception.perceive(image.rgb, image.depth if base.verify == "depth" else None,
-                                 depth_later=lambda: image.depth)
+    seen = perceive_tray(scenario_of(args, seed, 1))
+    truth, result = seen.truth, seen.result
     out = {}
     for n in ns:
         sc = scenario_of(args, seed, n)
-        planner = HeadPlanner(sc, tray, tray_world.X_WT[:3, 3], result,
-                              truth=TrayTruth(truth) if sc.verify != "depth" else None,
-                              head_sensor=sensor)
-        loads = planner.plan(rest_q(planner.joints, planner.layout, park_q(sc)), 0.0)
+        planner = plan_tray(sc, seen)
+        loads = planner.planned
         records = label_records(planner.records, truth)
-        executed = simulate_head(planner, truth, tray_world.X_WT)
+        executed = simulate_head(planner, truth, seen.tray_world.X_WT)
         X_NB = np.eye(4) if result.head is None else result.head.X_NB
         margin = margin_audit(truth, records, X_NB, sc.verifier_config(), sc.verify,
                               planner.gripper)
         span = loads[-1].t_start + loads[-1].traj.duration - loads[0].t_start if loads else 0.0
         parts = {k: sum(breakdown(ld.traj)[k] for ld in loads) for k in PARTS}
-        out[n] = dict(**parts, stops=sum(s.name == "capture" for ld in loads
-                                         for s in ld.traj.segments),
+        out[n] = dict(
+            **parts, stops=sum(s.name == "capture" for ld in loads for s in ld.traj.segments),
             seedlings=sum(not r.empty for r in records),
             picked=sum(r.outcome == "picked" for r in records),
             damaged=len(executed.damage), false=margin.false_accepts, loads=len(loads),
@@ -111,8 +90,8 @@ def run(args, seed: int, ns: list[int], bar) -> dict[int, dict]:
             deferred=len(planner.deferrals), span=span, sim_s=executed.sim_time_s,
             wall_s=executed.sim_wall_s)
         bar.update(1)
-    if sensor is not None:
-        sensor.close()
+    if seen.sensor is not None:
+        seen.sensor.close()
     return out
 
 

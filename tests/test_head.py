@@ -295,6 +295,7 @@ def test_the_grippers_turn_to_their_grasps_on_the_way_to_their_views_where_they_
 def test_simulate_runs_a_head_tray_and_its_report_gives_every_pick_its_gripper_and_load():
     from transplanter.report import LOAD_KEYS, build_report, summary_table
     from transplanter.system import simulate
+    from transplanter.tuning import apply_setting, tray_metrics
 
     sc = default_scenario(tray_type=128, seed=11, perception="oracle", verify="truth",
                           head={"grippers": 2}, destination={"place_poses_W": pot_row(2)},
@@ -315,9 +316,15 @@ def test_simulate_runs_a_head_tray_and_its_report_gives_every_pick_its_gripper_a
                                                                     rel=1e-5)
     assert report["summary"]["damaged"] == 0
     assert "a head of 2 grippers" in summary_table(report)
-    # tune's metrics read each pick on the states of the gripper that made it
-    r = next(r for r in run.records if r.outcome == "picked" and r.gripper == 1)
-    assert run.states_of(r) is run.gripper_states[1]
+    # tune's metrics read each pick on the states of the gripper that made it: among the
+    # plants every TCP stood over its own grasp (gripper 0's is 35 mm from gripper 1's)
+    metrics = tray_metrics(run)
+    assert len(metrics.picks) == len(picked) and metrics.damaged == 0
+    assert max(p.max_lateral for p in metrics.picks) < 0.001
+    assert min(p.min_clearance for p in metrics.picks) > 0.0
+    slow = apply_setting(sc, {"rail_velocity": 0.2, "v2": 0.05})
+    assert (slow.head.rail_velocity, slow.motion.v2, slow.head.trim_velocity) == (
+        0.2, 0.05, sc.head.trim_velocity)
     with pytest.raises(ValueError, match=r"^faults: a head of 2 grippers runs without faults "
                                          r"\(depth_noise given\)"):
         simulate(sc.with_overrides(faults={"depth_noise": 0.001}), progress=False)

@@ -6,10 +6,12 @@ The grid YAML maps a setting name to a list of values in SI units (m/s, m, m/s^2
     v2: [0.05, 0.1, 0.2]      # slow speed from E into the substrate (m/s)
     e_height: [0.005, 0.01]   # point E above the canopy top (m)
     z_jerk: [200, 400]        # any MotionConfig axis limit by its field name
+    rail_velocity: [0.3, 0.5] # the head's rail and trim limits (HeadConfig's names)
 
 The sweep is the product of the lists plus the scenario's own setting (the default). Each
-setting runs the whole system (PD-tracked gantry, perception oracle and truth verification by
-default, so the sweep isolates the motion) on the same trays (seeds SEED, SEED + 1, ...) and is
+setting runs the whole system (PD-tracked gantry, or a scenario's head of several grippers,
+transplanter.head_system; perception oracle and truth verification by default, so the sweep
+isolates the motion) on the same trays (seeds SEED, SEED + 1, ...) and is
 measured on the executed states (transplanter.tuning). DIR gets results.csv (rewritten after
 every setting; a rerun skips the finished ones), pareto.png and profile.png, and the
 recommendation is printed: the fastest setting with zero damage, an entry speed at most

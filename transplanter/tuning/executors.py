@@ -64,7 +64,7 @@ def check_sweep(executor: str, trays: int, workers: int) -> None:
 @dataclass
 class SweepResult:
     """The finished sweep: every row (TUNABLE + METRIC columns) of the folder keyed by
-    setting_key, the keys run now (the others were found finished), the settings MotionConfig
+    setting_key, the keys run now (the others were found finished), the settings the scenario
     refused ({label: error}), and the default setting's key."""
 
     rows: dict[tuple[float, ...], dict[str, float]]
@@ -124,9 +124,8 @@ def sweep(base, grid: Grid, out_dir: str | Path, *, trays: int = 1, seed: int = 
     out_dir = Path(out_dir)
     meta = sweep_meta(base, trays, seed)
     check_meta(out_dir, meta)
-    motion = base.motion
     settings, refused = [], {}
-    default_key = setting_key(full_setting(motion, {}))
+    default_key = setting_key(full_setting(base, {}))
     for s in grid.settings() + [{}]:
         try:
             apply_setting(base, s)
@@ -140,16 +139,16 @@ def sweep(base, grid: Grid, out_dir: str | Path, *, trays: int = 1, seed: int = 
                          + (f" ({first[0]}: {first[1]})" if first else ""))
     out_dir.mkdir(parents=True, exist_ok=True)
     write_text_atomic(out_dir / META, json.dumps(meta, indent=1) + "\n")
-    rows = read_results(out_dir / RESULTS, motion)
+    rows = read_results(out_dir / RESULTS, base)
     todo: dict[tuple[float, ...], dict] = {}
     for s in settings:
-        key = setting_key(full_setting(motion, s))
+        key = setting_key(full_setting(base, s))
         if key not in rows and key not in todo:
             todo[key] = s
-    total = len({setting_key(full_setting(motion, s)) for s in settings})
+    total = len({setting_key(full_setting(base, s)) for s in settings})
     if log is not None:
         log(f"{total} settings: {total - len(todo)} finished before, {len(todo)} to run"
-            + (f"; {len(refused)} refused by MotionConfig" if refused else ""))
+            + (f"; {len(refused)} refused by the scenario" if refused else ""))
     scenario = base.to_dict()
     tasks = [{"scenario": scenario, "setting": s, "seeds": [seed + i for i in range(trays)]}
              for s in todo.values()]
@@ -157,7 +156,7 @@ def sweep(base, grid: Grid, out_dir: str | Path, *, trays: int = 1, seed: int = 
     bar = tqdm(total=total, initial=total - len(todo), unit="setting", desc="tuning",
                disable=not progress)
     for result in executor_map(tasks, executor, workers, address):
-        full = full_setting(motion, result["setting"])
+        full = full_setting(base, result["setting"])
         key = setting_key(full)
         rows[key] = full | result["metrics"]
         ran.append(key)
@@ -165,7 +164,7 @@ def sweep(base, grid: Grid, out_dir: str | Path, *, trays: int = 1, seed: int = 
             (out_dir / PROFILES).mkdir(exist_ok=True)
             with atomic_path(profile_path(out_dir, key)) as tmp:
                 np.savez(tmp, **result["profile"])
-        write_results(out_dir / RESULTS, rows.values(), motion, tuple(grid.axes))
+        write_results(out_dir / RESULTS, rows.values(), base, tuple(grid.axes))
         bar.update(1)
     bar.close()
     return SweepResult(rows, ran, refused, default_key, tuple(grid.axes))

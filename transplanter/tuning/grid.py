@@ -3,11 +3,13 @@
 A grid (YAML: a setting name -> a list of values, SI units) names values of the fast descent
 speed `v1`, the slow speed `v2`, the switch height `e_height` of point E above the canopy top, the
 per-cell approach `fast_clearance` (a grasp verified at least this far from every leaf and stem
-descends at V1 down to e_height above the substrate; 0: never), and any axis limit of
-planning.motion.MotionConfig by its field name (`z_acceleration`, `z_jerk`, ...; TUNABLE lists
-them). The sweep is the product of the lists, plus the base
-scenario's own setting (the defaults). A setting is a {name: value} mapping applied to a
-scenario's MotionConfig; its key (setting_key) is its full TUNABLE tuple.
+descends at V1 down to e_height above the substrate; 0: never), any axis limit of
+planning.motion.MotionConfig by its field name (`z_acceleration`, `z_jerk`, ...) and the head's
+rail and trim-stage limits by their planning.head.HeadConfig names (`rail_velocity`,
+`trim_acceleration`, ...; they move nothing on a one-gripper machine); TUNABLE lists them. The
+sweep is the product of the lists, plus the base scenario's own setting (the defaults). A
+setting is a {name: value} mapping applied to a scenario's MotionConfig and HeadConfig; its key
+(setting_key) is its full TUNABLE tuple.
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ from pathlib import Path
 
 import yaml
 
-from planning.motion import MotionConfig
+from planning.head import HeadConfig
 
 SETTING_COLUMNS = ("v1", "v2", "e_height")
 """The approach settings every results row names (m/s, m/s, m)."""
@@ -29,7 +31,11 @@ AXIS_LIMITS = tuple(f"{axis}_{kind}" for axis in ("x", "y", "z", "phi", "finger"
                     for kind in ("velocity", "acceleration", "jerk"))
 """MotionConfig's per-axis limit fields (SI: m/s, m/s^2, m/s^3; rad/s... for phi)."""
 
-TUNABLE = SETTING_COLUMNS + ("fast_clearance",) + AXIS_LIMITS
+HEAD_LIMITS = tuple(f"{axis}_{kind}" for axis in ("rail", "trim")
+                    for kind in ("velocity", "acceleration", "jerk"))
+"""HeadConfig's rail (pitch change) and trim-stage limit fields (SI: m/s, m/s^2, m/s^3)."""
+
+TUNABLE = SETTING_COLUMNS + ("fast_clearance",) + AXIS_LIMITS + HEAD_LIMITS
 """Every setting name a grid may sweep."""
 
 ZERO_ALLOWED = ("fast_clearance",)
@@ -106,16 +112,25 @@ def load_grid(path: str | Path) -> Grid:
 
 
 def apply_setting(scenario, setting: Mapping[str, float]):
-    """The scenario with the setting's MotionConfig fields replaced (validated as a YAML
-    scenario: ValueError naming the field, e.g. `motion.v2: must not exceed v1 = ...`)."""
-    return scenario.with_overrides(motion={k: float(v) for k, v in setting.items()})
+    """The scenario with the setting's MotionConfig and HeadConfig fields replaced (validated as
+    a YAML scenario: ValueError naming the field, e.g. `motion.v2: must not exceed v1 = ...`)."""
+    head = {k: float(v) for k, v in setting.items() if k in HEAD_LIMITS}
+    motion = {k: float(v) for k, v in setting.items() if k not in HEAD_LIMITS}
+    return scenario.with_overrides(motion=motion, **({"head": head} if head else {}))
 
 
-def full_setting(motion: MotionConfig, setting: Mapping[str, float]) -> dict[str, float]:
-    """Every TUNABLE value of `motion` with the setting's values applied."""
-    out = {name: float(getattr(motion, name)) for name in TUNABLE}
-    out.update({k: float(v) for k, v in setting.items()})
-    return out
+def base_values(base) -> dict[str, float]:
+    """Every TUNABLE value of `base`: a scenario's (its motion's and head's) or a MotionConfig's
+    (the head's defaults)."""
+    motion, head = (base.motion, base.head) if hasattr(base, "motion") else (base, HeadConfig())
+    return {name: float(getattr(head if name in HEAD_LIMITS else motion, name))
+            for name in TUNABLE}
+
+
+def full_setting(base, setting: Mapping[str, float]) -> dict[str, float]:
+    """Every TUNABLE value of `base` (a scenario or a MotionConfig, base_values) with the
+    setting's values applied."""
+    return base_values(base) | {k: float(v) for k, v in setting.items()}
 
 
 def setting_key(full: Mapping[str, float]) -> tuple[float, ...]:

@@ -183,7 +183,8 @@ def tray_metrics(run) -> TrayMetrics:
     from planning.verifier import GraspVerifier, VerifierConfig
     from transplanter.report import build_report
 
-    verifier = GraspVerifier(run.world, config=VerifierConfig(clearance_range=CLEARANCE_RANGE))
+    verifier = GraspVerifier(run.world, run.scenario.head.gripper(),
+                             VerifierConfig(clearance_range=CLEARANCE_RANGE))
     picks = tuple(pick_metrics(run, r, verifier) for r in run.records if r.outcome == "picked")
     summary = build_report(run)["summary"]
     executed = [r for r in run.records if r.t_start is not None]

@@ -20,10 +20,10 @@ from pathlib import Path
 import numpy as np
 
 from planning.atomic import write_text_atomic
-from planning.motion import MotionConfig
 from transplanter.tuning.grid import (
     SETTING_COLUMNS,
     TUNABLE,
+    base_values,
     full_setting,
     setting_key,
 )
@@ -38,9 +38,10 @@ def _fmt(v: float) -> str:
     return "nan" if not math.isfinite(v) else format(float(v), ".10g")
 
 
-def read_results(path: Path, motion: MotionConfig) -> dict[tuple[float, ...], dict[str, float]]:
-    """The rows of a results.csv keyed by setting_key (columns the file lacks take `motion`'s
-    values: that axis was not swept then). Each row has every TUNABLE and METRIC column."""
+def read_results(path: Path, motion) -> dict[tuple[float, ...], dict[str, float]]:
+    """The rows of a results.csv keyed by setting_key (columns the file lacks take the values
+    of `motion`, the sweep's scenario or MotionConfig: that axis was not swept then). Each row
+    has every TUNABLE and METRIC column."""
     rows: dict[tuple[float, ...], dict[str, float]] = {}
     if not path.is_file():
         return rows
@@ -60,14 +61,16 @@ def read_results(path: Path, motion: MotionConfig) -> dict[tuple[float, ...], di
     return rows
 
 
-def write_results(path: Path, rows: Iterable[Mapping[str, float]], motion: MotionConfig,
+def write_results(path: Path, rows: Iterable[Mapping[str, float]], motion,
                   swept: Sequence[str] = ()) -> None:
     """Write the rows atomically: SETTING_COLUMNS, then every other TUNABLE setting (the
-    per-cell approach, axis limits) that is `swept` or differs from `motion` in some row (swept
-    before), then METRIC_COLUMNS; rows sorted by setting."""
+    per-cell approach, axis and head limits) that is `swept` or differs from `motion` (the
+    sweep's scenario or MotionConfig) in some row (swept before), then METRIC_COLUMNS; rows
+    sorted by setting."""
     rows = sorted(rows, key=lambda r: setting_key(r))
+    base = base_values(motion)
     extra = [n for n in TUNABLE if n not in SETTING_COLUMNS and (
-        n in swept or any(round(r[n], 12) != round(getattr(motion, n), 12) for r in rows))]
+        n in swept or any(round(r[n], 12) != round(base[n], 12) for r in rows))]
     columns = list(SETTING_COLUMNS) + extra + list(METRIC_COLUMNS)
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
