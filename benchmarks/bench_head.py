@@ -75,7 +75,7 @@ def run(args, seed: int, ns: list[int], bar) -> dict[int, dict]:
         planner = plan_tray(sc, seen)
         loads = planner.planned
         records = label_records(planner.records, truth)
-        executed = simulate_head(planner, truth, seen.tray_world.X_WT)
+        executed = simulate_head(planner, truth, seen.X_WT)
         X_NB = np.eye(4) if result.head is None else result.head.X_NB
         margin = margin_audit(truth, records, X_NB, sc.verifier_config(), sc.verify,
                               planner.gripper)

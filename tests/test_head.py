@@ -325,6 +325,12 @@ def test_simulate_runs_a_head_tray_and_its_report_gives_every_pick_its_gripper_a
     slow = apply_setting(sc, {"rail_velocity": 0.2, "v2": 0.05})
     assert (slow.head.rail_velocity, slow.motion.v2, slow.head.trim_velocity) == (
         0.2, 0.05, sc.head.trim_velocity)
-    with pytest.raises(ValueError, match=r"^faults: a head of 2 grippers runs without faults "
-                                         r"\(depth_noise given\)"):
-        simulate(sc.with_overrides(faults={"depth_noise": 0.001}), progress=False)
+    # faults act on a head as on the gantry: with the tray moved 3 mm after the photograph (no
+    # registration with oracle perception) the truth verifier refuses grasps it accepted on
+    # the tray in place, the selector goes on to others, and nothing is damaged
+    moved = simulate(sc.with_overrides(faults={"tray_offset": [0.003, 0.0]}), progress=False)
+    assert sum(a.tried for a in moved.records) > sum(a.tried for a in run.records)
+    assert not moved.damage
+    with pytest.raises(ValueError, match=r"^faults: a head of 2 grippers checks no pick after "
+                                         r"its lift \(slip_rate given\)"):
+        simulate(sc.with_overrides(faults={"slip_rate": 0.1}), progress=False)

@@ -22,9 +22,12 @@ audit_grippers) with the seedlings where the carriers' events put them.
 gripper's (and what simulate runs for a scenario whose head has several grippers): the tray
 grown and photographed once (sim.renderer), perceived (transplanter.tray_perception), planned
 (HeadPlanner), executed and audited here, returned as a transplanter.system.TrayRun with the
-planned loads, so that the report, tune and compare read it as any run. Faults are refused with
-a head (one line naming them): its perception does not render the faults' cameras and lights,
-and its planner checks no pick after its lift.
+planned loads, so that the report, tune, faults and compare read it as any run. The scenario's
+faults act as in transplanter.system: the photograph through the overhead camera as it truly
+stands and the lights as they are, both cameras' images degraded, the tray moved and its
+seedlings leaning after the photograph (the truth the head meets and the audit checks). The
+pick faults (a grip that slips, a plug that drops or breaks) are refused with a head, one line
+naming them: its planner checks no pick after its lift, so nothing would notice them.
 """
 
 from __future__ import annotations
@@ -47,6 +50,7 @@ from planning.head_motion import rest_q
 from planning.motion import concatenate
 from planning.world_model import WorldModel
 from sim.camera import camera_model
+from sim.faults import PICK_FAULTS, FaultSampler, lit_scene, tray_displacement, true_camera
 from sim.renderer import TrayRenderer
 from sim.scene import add_head, add_table, add_tray
 from sim.world import grow_tray
@@ -210,12 +214,16 @@ def simulate_head(planner: HeadPlanner, truth: WorldModel, X_WT: np.ndarray,
 
 @dataclass
 class PerceivedTray:
-    """A tray grown from its scenario's seed and perceived once at t = 0: the TrayWorld, its
-    truth (WorldModel), the head camera's simulated sensor (None where none is used; close it
-    after), the source tray as the machine knows it and the PerceptionResult."""
+    """A tray grown from its scenario's seed and perceived once at t = 0: the TrayWorld, the
+    truth (WorldModel: the seedlings as the fingers meet them) and where it stands X_WT
+    (4, 4), the tray moved since the photograph X_NT (4, 4), the head camera's simulated
+    sensor (None where none is used; close it after), the source tray as the machine knows it
+    (as photographed) and the PerceptionResult."""
 
     tray_world: object  # sim.world.TrayWorld
     truth: WorldModel
+    X_WT: np.ndarray
+    X_NT: np.ndarray
     sensor: object
     tray: WorldModel
     result: object  # transplanter.tray_perception.PerceptionResult
@@ -223,34 +231,42 @@ class PerceivedTray:
 
 def perceive_tray(scenario: Scenario) -> PerceivedTray:
     """Grow, photograph (the tray camera's colour and depth) and perceive the scenario's tray
-    (the lrgn detector loaded here; ValueError naming its weights when they are missing)."""
+    with its faults (as transplanter.system.build_system: see the module docstring; the lrgn
+    detector loaded here, ValueError naming its weights when they are missing)."""
+    faults = scenario.faults
     tray_world = grow_tray(scenario.world_config(), scenario.seed)
-    truth = tray_world.world_model()
+    photographed = tray_world.world_model()
+    truth = FaultSampler(faults).lean(photographed)
+    sampler = FaultSampler(faults)  # the cameras' noise, drawn in the order they image
+    X_NT = tray_displacement(faults.tray_offset, faults.tray_yaw_deg)
+    camera = true_camera(camera_model(scenario.camera), faults.camera_translation,
+                         faults.camera_rotation_deg)
 
     @functools.cache
     def photo():  # rendered where a mode reads it (oracle perception, truth verify: none)
-        return TrayRenderer(tray_world, camera_config=scenario.camera).render(depth=True,
-                                                                              label=False)
+        return TrayRenderer(tray_world, camera_config=scenario.camera,
+                            config=lit_scene(scenario.scene, faults), camera=camera).render(
+            depth=True, label=False)
 
     detector = make_detector(scenario) if scenario.perception.mode == "lrgn" else None
-    sensor = head_sensor(scenario, truth, tray_world.X_WT)
-    tray = source_tray(scenario, truth)
+    sensor = head_sensor(scenario, truth, tray_world.X_WT, X_NT, sampler)
+    tray = source_tray(scenario, photographed)
     perception = TrayPerception(scenario, tray_world, camera_model(scenario.camera), detector,
                                 cells=cell_order(tray.rows, tray.cols, scenario.order),
                                 head_sensor=sensor)
-    lrgn = scenario.perception.mode == "lrgn"
-    result = perception.perceive(photo().rgb if lrgn else None,
-                                 photo().depth if scenario.verify == "depth" else None,
-                                 depth_later=lambda: photo().depth)
-    return PerceivedTray(tray_world, truth, sensor, tray, result)
+    rgb = sampler.color(photo().rgb) if scenario.perception.mode == "lrgn" else None
+    depth = functools.cache(lambda: sampler.depth(photo().depth))
+    result = perception.perceive(rgb, depth() if scenario.verify == "depth" else None,
+                                 depth_later=depth)
+    return PerceivedTray(tray_world, truth, tray_world.X_WT @ X_NT, X_NT, sensor, tray, result)
 
 
 def plan_tray(scenario: Scenario, seen: PerceivedTray) -> HeadPlanner:
     """The HeadPlanner of the scenario's head over a perceived tray, its whole tray planned
     from the park pose (its `planned` loads and `records` filled)."""
+    truth = TrayTruth(seen.truth, seen.X_NT) if scenario.verify != "depth" else None
     planner = HeadPlanner(scenario, seen.tray, seen.tray_world.X_WT[:3, 3], seen.result,
-                          truth=TrayTruth(seen.truth) if scenario.verify != "depth" else None,
-                          head_sensor=seen.sensor)
+                          truth=truth, head_sensor=seen.sensor)
     planner.plan(rest_q(planner.joints, planner.layout, park_q(scenario)), 0.0)
     return planner
 
@@ -259,24 +275,26 @@ def simulate_tray(scenario: Scenario, meshcat: Meshcat | None = None,
                   record: bool = False) -> TrayRun:
     """The scenario's whole tray by its head (see the module docstring) as a TrayRun: its
     states those of gripper 0, every gripper's in gripper_states, its planned loads in loads.
-    ValueError naming the faults when the scenario has any."""
-    active = scenario.faults.active()
-    if active:
-        raise ValueError(f"faults: a head of {scenario.head.grippers} grippers runs without "
-                         f"faults ({', '.join(active)} given); set head.grippers to 1 for them")
+    ValueError naming the pick faults when the scenario has any."""
+    picks = [k for k in PICK_FAULTS.values() if getattr(scenario.faults, k)]
+    if picks:
+        raise ValueError(f"faults: a head of {scenario.head.grippers} grippers checks no pick "
+                         f"after its lift ({', '.join(picks)} given); set head.grippers to 1 "
+                         f"for them")
     t0 = time.perf_counter()
     seen = perceive_tray(scenario)
     try:
         planner = plan_tray(scenario, seen)
         build = time.perf_counter() - t0
-        run = simulate_head(planner, seen.truth, seen.tray_world.X_WT, meshcat, record)
+        run = simulate_head(planner, seen.truth, seen.X_WT, meshcat, record)
     finally:
         if seen.sensor is not None:
             seen.sensor.close()
     t_audit = time.perf_counter()
+    # The believed tray frame B in the true one T: X_TN X_NB (transplanter.system.run_system).
     X_NB = np.eye(4) if seen.result.head is None else seen.result.head.X_NB
-    margin = margin_audit(seen.truth, run.records, X_NB, scenario.verifier_config(),
-                          scenario.verify, planner.gripper)
+    margin = margin_audit(seen.truth, run.records, np.linalg.inv(seen.X_NT) @ X_NB,
+                          scenario.verifier_config(), scenario.verify, planner.gripper)
     audit = time.perf_counter() - t_audit
     return TrayRun(
         scenario=scenario, world=seen.truth, records=run.records, damage=run.damage,
