@@ -334,3 +334,15 @@ def test_simulate_runs_a_head_tray_and_its_report_gives_every_pick_its_gripper_a
     with pytest.raises(ValueError, match=r"^faults: a head of 2 grippers checks no pick after "
                                          r"its lift \(slip_rate given\)"):
         simulate(sc.with_overrides(faults={"slip_rate": 0.1}), progress=False)
+
+
+def test_a_fault_sweep_of_a_head_refuses_the_pick_faults_it_could_not_notice(tmp_path):
+    from transplanter.fault_sweep import parse_fault_grid, sweep_faults
+
+    sc = default_scenario(tray_type=128, head={"grippers": 2},
+                          destination={"place_poses_W": pot_row(2)})
+    with pytest.raises(ValueError, match=r"^drop_rate: a head of 2 grippers checks no pick "
+                                         r"after its lift"):
+        sweep_faults(sc, parse_fault_grid({"lean_deg": [2.0], "drop_rate": [0.1]}), tmp_path,
+                     progress=False)
+    assert not any(tmp_path.iterdir())  # nothing ran, nothing written

@@ -77,13 +77,8 @@ def run(args) -> int:
     meshcat = make_meshcat() if (args.meshcat or args.record) else None
     if meshcat is not None and args.meshcat:
         print(f"Meshcat: {meshcat.web_url()}", flush=True)
-    try:
-        result = simulate(scenario, meshcat, progress=not args.no_progress,
-                          record=args.record is not None)
-    except ValueError as e:  # a scenario the head refuses (faults): one line
-        if not scenario.head.multi:
-            raise
-        raise UsageError(str(e)) from None
+    result = simulate(scenario, meshcat, progress=not args.no_progress,
+                      record=args.record is not None)
     report = build_report(result)
     print(summary_table(report))
     if args.report is not None:
