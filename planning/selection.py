@@ -18,6 +18,7 @@ views for them), and refiners see beyond the verifier's views: see GraspSelector
 from __future__ import annotations
 
 import copy
+import itertools
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, replace
 from typing import Generic, TypeVar
@@ -106,19 +107,22 @@ class GraspSelector:
 
     def select(self, cell: tuple[int, int], candidates: Sequence[Sequence[float]],
                plan: Callable[[TrayGrasp, CellGeometry, Verdict | None], P | Unplannable],
-               perceived_empty: bool = False) -> Selection[P]:
+               perceived_empty: bool = False, max_tries: int = 0) -> Selection[P]:
         """The Selection of cell (row, col) from its ranked tray-frame candidates (x, y m, phi
         rad, w m): the first grasp tried (see the class docstring) that the verifier accepts
         and that plan(grasp, cell geometry, verdict) plans (the geometry the grasp was checked
         on: soil level and canopy top as the verifier knows them; the verdict None without a
         verifier): it returns an Unplannable, or raises the motion's ValueError, for one it
-        cannot. A cell perceived empty gets none."""
+        cannot. A cell perceived empty gets none; max_tries > 0: none after that many grasps
+        tried (no later one is verified)."""
         if perceived_empty:
             return Selection(reason="perceived empty", skip="perceived empty")
         if not candidates:
             return Selection(reason="no candidate", skip="no candidate")
         first_reason, verified, n = None, 0, 0
-        for cand, verdict, refined in self.attempts(cell, candidates):
+        attempts = self.attempts(cell, candidates)
+        for cand, verdict, refined in (itertools.islice(attempts, max_tries) if max_tries
+                                       else attempts):
             n += 1
             if verdict is not None:
                 if not verdict.ok:
@@ -137,7 +141,8 @@ class GraspSelector:
                 continue
             return Selection(grasp, verdict, planned, n, refined)
         what = "verified, reachable" if self.verifier is not None else "reachable"
-        return Selection(tried=n, reason=f"no {what} candidate of {len(candidates)}: "
+        within = f" in {n} tries (max_tries)" if max_tries and n == max_tries else ""
+        return Selection(tried=n, reason=f"no {what} candidate of {len(candidates)}{within}: "
                                          f"{first_reason}",
                          skip="unreachable" if verified else "not verified")
 

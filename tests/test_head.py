@@ -102,12 +102,14 @@ def tray128():
     return tray, tray.world_model()
 
 
-def head_planner(tray128, n: int, candidates: dict, verify: str = "off", **kw) -> HeadPlanner:
-    """A head of n grippers over the 128-cell tray with these candidates alone (every other
-    cell perceived empty), releasing into a pot row."""
+def head_planner(tray128, n: int, candidates: dict, verify: str = "off", head=None,
+                 **kw) -> HeadPlanner:
+    """A head of n grippers (and `head`'s other fields) over the 128-cell tray with these
+    candidates alone (every other cell perceived empty), releasing into a pot row."""
     tray, truth = tray128
     sc = default_scenario(tray_type=128, seed=11, perception="oracle", verify=verify,
-                          head={"grippers": n}, destination={"place_poses_W": pot_row(n)}, **kw)
+                          head={"grippers": n, **(head or {})},
+                          destination={"place_poses_W": pot_row(n)}, **kw)
     cells = {(c.row, c.col) for c in truth.cells}
     result = PerceptionResult({rc: tuple(candidates.get(rc, ())) for rc in cells},
                               {rc: rc not in candidates for rc in cells})
@@ -198,6 +200,24 @@ def test_a_neighbours_leaf_under_a_second_grippers_blade_is_caught(tray128):
     plan(planner)
     rec = {(r.row, r.col): r for r in planner.records}
     assert rec[nb].grasp is None and rec[nb].skip == "not verified"  # it stayed up
+
+
+def test_a_cell_whose_first_max_tries_grasps_fail_is_skipped(tray128):
+    _, truth = tray128
+    cell, nb, point = overhanging_leaf(truth)
+    w = 0.010
+    # Five grasps of the neighbour, each with a blade under the leaf of `cell`'s seedling.
+    bad = [TrayGrasp(float(point[0]) - 0.5 * w - 0.001, float(point[1]) + 2e-4 * k, 0.0, w)
+           for k in range(5)]
+    for limit, tried in ((3, 3), (0, 5)):
+        planner = head_planner(tray128, 2, {cell: [centre(truth, cell)], nb: bad},
+                               verify="truth", head={"max_tries": limit},
+                               refine={"enabled": False})
+        plan(planner)
+        rec = {(r.row, r.col): r for r in planner.records}
+        assert rec[nb].grasp is None and rec[nb].tried == tried
+        assert rec[nb].skip == "not verified"
+        assert ("in 3 tries (max_tries)" in rec[nb].reason) == bool(limit)
 
 
 def test_the_heads_executed_picks_are_audited_per_gripper(tray128):

@@ -14,7 +14,9 @@ neighbours' seedlings included) chooses the first verified grasp that fits the l
 * its release passes the place check (planning.place_check) at its destination cell: the
   load's destination column, the row of its slot (one gripper: the next place, as today).
 
-A slot left without a grasp (perceived empty, no candidate, nothing verified) stays up. Then the
+A slot left without a grasp (perceived empty, no candidate, nothing verified in head.max_tries
+grasps: with depth verification every grasp tried is a pair of views the whole head stops for)
+stays up. Then the
 load is checked whole: every held plant against every other gripper's blades and palm over the
 carry (the rail's spread moves them sideways relative to each other), every release against the
 plants the same load releases beside it, and the load's motion (planning.head_motion: reach,
@@ -215,7 +217,8 @@ class HeadPlanner:
                                      block=block, first_view=first_view)
             p = base.perception
             choice = base.selector.select(rc, p.candidates.get(rc, ()), plan,
-                                          p.perceived_empty.get(rc, False))
+                                          p.perceived_empty.get(rc, False),
+                                          self.config.max_tries if self.multi else 0)
             outcome[slot] = choice
             views[slot] = [] if head_cam is None else head_cam.stops_W[n0:seen()]
             if choice.grasp is not None:
