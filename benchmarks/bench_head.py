@@ -2,6 +2,7 @@
 
     .venv/bin/python benchmarks/bench_head.py [--grippers 1 2 4 8] [--seeds 201 202]
         [--tray-type 128] [--perception lrgn] [--verify depth] [--results docs/results.md]
+        [--motion-only]
 
 Each tray (grown from its seed, photographed once by the tray camera) is perceived once and then
 planned by transplanter.head_planner.HeadPlanner for every head size: its loads back to back,
@@ -21,6 +22,12 @@ second table says where a load's time goes: the mean seconds per load of each pa
 camera stops; the rail's spread to the destination's pitch moves within the carry and back
 within the travel, so it takes no time of its own) and the camera stops per load. The
 planning and the simulation are deterministic: one run each, no repeats.
+
+--motion-only measures what the head's motion alone costs, the floor under any verification: a
+full tray (every cell, in the loads that cover it) picked at the cell centres (angle 0, a 12 mm
+opening) with no camera stop, each load planned from the last one's end (planning.head_motion),
+once with every grasp clear enough of its leaves to pass the canopy at V1 (fast_clearance) and
+once with none; its section of the results page is "head-motion".
 """
 
 from __future__ import annotations
@@ -36,10 +43,14 @@ import numpy as np  # noqa: E402
 from results_page import provenance, publish, table  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
-from planning.motion import BREAKDOWN, breakdown  # noqa: E402
+from planning.head import HeadJoints  # noqa: E402
+from planning.head_motion import Grip, plan_load, rest_q  # noqa: E402
+from planning.motion import BREAKDOWN, CellHeights, breakdown  # noqa: E402
+from sim.world import grow_tray  # noqa: E402
 from transplanter.damage import label_records, margin_audit  # noqa: E402
 from transplanter.head_system import perceive_tray, plan_tray, simulate_head  # noqa: E402
 from transplanter.scenario import Scenario  # noqa: E402
+from transplanter.tray_planner import park_q  # noqa: E402
 
 HEADER = ("grippers", "trays", "seedlings", "picked", "picked %", "damaged", "false accepts",
           "loads", "refined", "deferred", "load cycle s", "seedlings/h", "per gripper /h",
@@ -95,6 +106,75 @@ def run(args, seed: int, ns: list[int], bar) -> dict[int, dict]:
     return out
 
 
+MOTION_HEADER = ("grippers", "approach", "loads", "mean load s", "fastest s", "slowest s",
+                 *(f"{k} s" for k in PARTS if k != "captures"), "seedlings/h (full tray)")
+
+
+def motion_floor(args, seed: int, n: int, clear: bool) -> dict:
+    """The motion alone of a full tray by a head of n (see the module docstring): the load
+    durations (s, the first from the park pose left out) and their parts summed."""
+    sc = scenario_of(args, seed, n)
+    truth = grow_tray(sc.world_config(), seed).world_model()
+    p_WT = np.asarray(sc.world.p_WT, dtype=float)
+    motion, cfg = sc.motion_config(), sc.verifier_config()
+    planner_layout = sc.head_layout() if n > 1 else None
+    layout = sc.head_layout()
+    joints = HeadJoints(n)
+    clearance = motion.fast_clearance if clear else None
+    q = rest_q(joints, planner_layout, park_q(sc))
+    durations, parts = [], dict.fromkeys(PARTS, 0.0)
+    for k, load in enumerate(layout.loads(truth.rows, truth.cols)):
+        grips = [None] * n
+        for slot, row, col in load.cells():
+            c = truth.cell(row, col)
+            x, y = (float(v) for v in c.centre[:2])
+            pot = sc.destination.place_poses_W[slot]
+            grips[slot] = Grip((x, y, 0.0, 0.012), CellHeights.approach(c, motion),
+                               (pot[0], pot[1], pot[2], 0.0), cfg.closed_width(0.012),
+                               clearance)
+        slot, row, col = load.cells()[0]
+        c0 = truth.cell(row, col).centre
+        if n == 1:
+            at_pick = (p_WT[0] + c0[0], p_WT[1] + c0[1])
+            at_place = sc.destination.place_poses_W[0][:2]
+        else:
+            at_pick = (p_WT[0] + c0[0], p_WT[1] + c0[1] - layout.slot_offset(
+                slot, layout.pick_pitch))
+            at_place = (POT_X, 0.0)
+        traj = plan_load(joints, planner_layout, q, grips, at_pick, at_place, motion, sc.head,
+                         p_WT=p_WT)
+        q = traj.end_q
+        if k:
+            durations.append(traj.duration)
+            for part, v in breakdown(traj).items():
+                if part in parts:
+                    parts[part] += v
+    return {"durations": durations, "parts": parts, "cells": sum(
+        len(ld.cells()) for ld in layout.loads(truth.rows, truth.cols)[1:])}
+
+
+def main_motion(args) -> None:
+    """The --motion-only tables (see the module docstring)."""
+    rows = []
+    for n in args.grippers:
+        for clear in (True, False):
+            runs = [motion_floor(args, seed, n, clear) for seed in args.seeds]
+            d = [x for r in runs for x in r["durations"]]
+            cells = sum(r["cells"] for r in runs)
+            rows.append((n, "V1 through the canopy" if clear else "V2 from above the canopy",
+                         len(d), f"{np.mean(d):.2f}", f"{min(d):.2f}", f"{max(d):.2f}",
+                         *(f"{sum(r['parts'][k] for r in runs) / len(d):.3f}"
+                           for k in PARTS if k != "captures"),
+                         f"{3600 * cells / sum(d):.0f}"))
+    text = "\n".join([
+        f"The motion alone of full {args.tray_type}-cell trays (seeds "
+        f"{', '.join(map(str, args.seeds))}; every cell at its centre, no camera stop, the "
+        f"first load from the park pose left out), into pot rows {1e3 * POT_PITCH:.0f} mm "
+        f"apart.", "", table(MOTION_HEADER, rows), "",
+        provenance([Path(sys.executable).name, *sys.argv])])
+    publish(text, args.results, "head-motion")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--grippers", type=int, nargs="+", default=[1, 2, 4, 8])
@@ -102,8 +182,14 @@ def main() -> None:
     ap.add_argument("--tray-type", type=int, default=128)
     ap.add_argument("--perception", default="lrgn")
     ap.add_argument("--verify", default="depth")
-    ap.add_argument("--results", type=Path, help="rewrite the 'head' section of this page")
+    ap.add_argument("--results", type=Path, help="rewrite the 'head' section of this page "
+                    "('head-motion' with --motion-only)")
+    ap.add_argument("--motion-only", action="store_true",
+                    help="the floor of the head's motion alone (see the module docstring)")
     args = ap.parse_args()
+    if args.motion_only:
+        main_motion(args)
+        return
     totals = {n: {} for n in args.grippers}
     with tqdm(total=len(args.seeds) * len(args.grippers), desc="trays x heads") as bar:
         for seed in args.seeds:

@@ -4,7 +4,9 @@ fixed (a conventional machine: cell centre, angle 0, a fixed opening, no verific
 without verification, lrgn + depth verification, lrgn + truth verification, and the oracle
 (ground-truth grasps, truth verification) run on the same N trays (seeds S, S+1, ...); one row
 per method: damage rate, pick success rate, skipped seedlings and seedlings per hour, pooled over
-the trays. Without the LRGN weights the lrgn rows are reported as missing and the rest run.
+the trays. Without the LRGN weights the lrgn rows are reported as missing and the rest run. A
+scenario whose head has several grippers compares them on that head (transplanter.system.
+simulate).
 """
 
 from __future__ import annotations
@@ -98,7 +100,8 @@ def run(args) -> int:
             reports.append(build_report(simulate(scenario, progress=not args.no_progress)))
         rows.append((name, pooled(reports)))
     note = (f"{base.world.tray_type}-cell trays x {args.trays} (seeds {args.seed}-"
-            f"{args.seed + args.trays - 1})")
+            f"{args.seed + args.trays - 1})"
+            + (f", a head of {base.head.grippers} grippers" if base.head.multi else ""))
     if not have_weights:
         note += f"; LRGN weights {base.perception.weights_path()} missing: lrgn rows skipped"
     print(table(rows, note))
