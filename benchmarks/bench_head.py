@@ -117,8 +117,8 @@ def motion_floor(args, seed: int, n: int, clear: bool) -> dict:
     truth = grow_tray(sc.world_config(), seed).world_model()
     p_WT = np.asarray(sc.world.p_WT, dtype=float)
     motion, cfg = sc.motion_config(), sc.verifier_config()
-    planner_layout = sc.head_layout() if n > 1 else None
     layout = sc.head_layout()
+    planner_layout = layout if n > 1 else None  # one gripper plans as the gantry
     joints = HeadJoints(n)
     clearance = motion.fast_clearance if clear else None
     q = rest_q(joints, planner_layout, park_q(sc))

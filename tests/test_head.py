@@ -315,7 +315,7 @@ def test_the_grippers_turn_to_their_grasps_on_the_way_to_their_views_where_they_
 def test_simulate_runs_a_head_tray_and_its_report_gives_every_pick_its_gripper_and_load():
     from transplanter.report import LOAD_KEYS, build_report, summary_table
     from transplanter.system import simulate
-    from transplanter.tuning import apply_setting, tray_metrics
+    from transplanter.tuning import apply_setting, full_setting, tray_metrics
 
     sc = default_scenario(tray_type=128, seed=11, perception="oracle", verify="truth",
                           head={"grippers": 2}, destination={"place_poses_W": pot_row(2)},
@@ -345,6 +345,9 @@ def test_simulate_runs_a_head_tray_and_its_report_gives_every_pick_its_gripper_a
     slow = apply_setting(sc, {"rail_velocity": 0.2, "v2": 0.05})
     assert (slow.head.rail_velocity, slow.motion.v2, slow.head.trim_velocity) == (
         0.2, 0.05, sc.head.trim_velocity)
+    # a sweep keys its rows by every setting of its own scenario, the head's included
+    assert full_setting(slow, {"v1": 0.8}) | {"v1": 1.0} == full_setting(slow, {})
+    assert full_setting(slow, {})["rail_velocity"] == 0.2 != HeadConfig().rail_velocity
     # faults act on a head as on the gantry: with the tray moved 3 mm after the photograph (no
     # registration with oracle perception) the truth verifier refuses grasps it accepted on
     # the tray in place, the selector goes on to others, and nothing is damaged
