@@ -128,9 +128,13 @@ class HeadPlanner:
 
     # -- the tray -----------------------------------------------------------------------
 
-    def plan(self, q: np.ndarray, t: float = 0.0) -> list[PlannedLoad]:
+    def plan(self, q: np.ndarray, t: float = 0.0, progress: bool = False
+             ) -> list[PlannedLoad]:
         """Every load of the tray, then the deferred cells one by one (see the module
-        docstring), from the head at rest at q (joints.size,) at time t (s)."""
+        docstring), from the head at rest at q (joints.size,) at time t (s); `progress` shows
+        a bar over the loads."""
+        from tqdm import tqdm
+
         t0 = time.perf_counter()
         try:
             if self.base.perception.stopped is not None:
@@ -138,7 +142,8 @@ class HeadPlanner:
                 self.records = [CellRecord(r, c, reason=why, skip="tray stopped")
                                 for r, c in self.base.order]
                 return []
-            for load in self.loads:
+            for load in tqdm(self.loads, unit="load", desc="planning the head's loads",
+                             disable=not progress, leave=False):
                 q, t = self._load(load, q, t, block=self._block())
             deferred, self.deferred = self.deferred, []
             for rc in deferred:

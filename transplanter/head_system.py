@@ -261,21 +261,22 @@ def perceive_tray(scenario: Scenario) -> PerceivedTray:
     return PerceivedTray(tray_world, truth, tray_world.X_WT @ X_NT, X_NT, sensor, tray, result)
 
 
-def plan_tray(scenario: Scenario, seen: PerceivedTray) -> HeadPlanner:
+def plan_tray(scenario: Scenario, seen: PerceivedTray, progress: bool = False) -> HeadPlanner:
     """The HeadPlanner of the scenario's head over a perceived tray, its whole tray planned
-    from the park pose (its `planned` loads and `records` filled)."""
+    from the park pose (its `planned` loads and `records` filled; `progress`: a bar)."""
     truth = TrayTruth(seen.truth, seen.X_NT) if scenario.verify != "depth" else None
     planner = HeadPlanner(scenario, seen.tray, seen.tray_world.X_WT[:3, 3], seen.result,
                           truth=truth, head_sensor=seen.sensor)
-    planner.plan(rest_q(planner.joints, planner.layout, park_q(scenario)), 0.0)
+    planner.plan(rest_q(planner.joints, planner.layout, park_q(scenario)), 0.0, progress)
     return planner
 
 
 def simulate_tray(scenario: Scenario, meshcat: Meshcat | None = None,
-                  record: bool = False) -> TrayRun:
+                  record: bool = False, progress: bool = False) -> TrayRun:
     """The scenario's whole tray by its head (see the module docstring) as a TrayRun: its
     states those of gripper 0, every gripper's in gripper_states, its planned loads in loads.
-    ValueError naming the pick faults when the scenario has any."""
+    ValueError naming the pick faults when the scenario has any; `progress` shows the
+    planning's bar."""
     picks = [k for k in PICK_FAULTS.values() if getattr(scenario.faults, k)]
     if picks:
         raise ValueError(f"faults: a head of {scenario.head.grippers} grippers checks no pick "
@@ -284,7 +285,7 @@ def simulate_tray(scenario: Scenario, meshcat: Meshcat | None = None,
     t0 = time.perf_counter()
     seen = perceive_tray(scenario)
     try:
-        planner = plan_tray(scenario, seen)
+        planner = plan_tray(scenario, seen, progress)
         build = time.perf_counter() - t0
         run = simulate_head(planner, seen.truth, seen.X_WT, meshcat, record)
     finally:

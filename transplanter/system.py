@@ -330,10 +330,10 @@ def simulate(scenario: Scenario, meshcat: Meshcat | None = None, progress: bool 
              record: bool = False) -> TrayRun:
     """Build and run the scenario's tray (build_system + run_system), then release its
     diagram; a head of several grippers runs transplanter.head_system.simulate_tray (its
-    planner plans before the simulation and shows no progress)."""
+    planner plans before the simulation, its progress bar over the loads)."""
     if scenario.head.multi:
         from transplanter.head_system import simulate_tray
 
-        return simulate_tray(scenario, meshcat, record)
+        return simulate_tray(scenario, meshcat, record, progress)
     with build_system(scenario, meshcat) as system:
         return run_system(system, progress=progress, record=record)
