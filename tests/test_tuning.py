@@ -155,6 +155,9 @@ def test_recommend_fastest_admissible():
                             "lower success rate than the default": 1}
     text = tuning.recommendation_text(rec)
     assert "+25 %" in text and "1440 seedlings/h" in text and "0.52 x" in text
+    # A head's rate is measured against the mark of all its grippers.
+    assert "1440 seedlings/h per gripper, 11520 for 8 grippers: the recommended setting " \
+           "reaches 0.07 x" in tuning.recommendation_text(rec, grippers=8)
     # A looser entry limit admits the faster one.
     assert tuning.recommend(rows, max_entry_speed=0.25,
                             default_key=tuning.setting_key(default)).best["v2"] == 0.2

@@ -124,7 +124,7 @@ def run(args) -> int:
     names = list(tuning.SETTING_COLUMNS) + [n for n in result.swept
                                             if n not in tuning.SETTING_COLUMNS]
     tuning.plot_pareto(rows, args.out / "pareto.png", rec, names)
-    print(tuning.recommendation_text(rec, names))
+    print(tuning.recommendation_text(rec, names, base.head.grippers))
     print(f"results: {args.out / tuning.RESULTS}")
     print(f"pareto:  {args.out / 'pareto.png'}")
     if rec.best is not None:

@@ -88,8 +88,10 @@ def _describe(r: Mapping[str, float], names: Sequence[str]) -> str:
             f"{100 * r['success_rate']:.1f} %")
 
 
-def recommendation_text(rec: Recommendation, names: Sequence[str] = SETTING_COLUMNS) -> str:
-    """The printed recommendation: the chosen setting vs the default and vs 2.5 s per pick."""
+def recommendation_text(rec: Recommendation, names: Sequence[str] = SETTING_COLUMNS,
+                        grippers: int = 1) -> str:
+    """The printed recommendation: the chosen setting vs the default and vs 2.5 s per pick of
+    each of the head's `grippers`."""
     speed, margin, success = rec.limits
     names = list(SETTING_COLUMNS) + [n for n in names if n not in SETTING_COLUMNS]
     lines = [f"criteria: zero damage, entry speed <= {speed:g} m/s, leaf clearance >= "
@@ -106,7 +108,9 @@ def recommendation_text(rec: Recommendation, names: Sequence[str] = SETTING_COLU
             gain = rec.best["seedlings_per_hour"] / rec.default["seedlings_per_hour"] - 1.0
             lines.append(f"  {100 * gain:+.0f} % seedlings per hour over the default")
     if rec.best is not None:
-        ratio = rec.best["seedlings_per_hour"] / commercial
+        ratio = rec.best["seedlings_per_hour"] / (grippers * commercial)
+        head = "" if grippers == 1 else f", {grippers * commercial:.0f} for {grippers} grippers"
         lines.append(f"commercial   {COMMERCIAL_PICK_TIME_S:g} s per pick = {commercial:.0f} "
-                     f"seedlings/h per gripper: the recommended setting reaches {ratio:.2f} x")
+                     f"seedlings/h per gripper{head}: the recommended setting reaches "
+                     f"{ratio:.2f} x")
     return "\n".join(lines)
