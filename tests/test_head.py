@@ -102,12 +102,14 @@ def tray128():
     return tray, tray.world_model()
 
 
-def head_planner(tray128, n: int, candidates: dict, verify: str = "off", **kw) -> HeadPlanner:
-    """A head of n grippers over the 128-cell tray with these candidates alone (every other
-    cell perceived empty), releasing into a pot row."""
+def head_planner(tray128, n: int, candidates: dict, verify: str = "off", head=None,
+                 **kw) -> HeadPlanner:
+    """A head of n grippers (and `head`'s other fields) over the 128-cell tray with these
+    candidates alone (every other cell perceived empty), releasing into a pot row."""
     tray, truth = tray128
     sc = default_scenario(tray_type=128, seed=11, perception="oracle", verify=verify,
-                          head={"grippers": n}, destination={"place_poses_W": pot_row(n)}, **kw)
+                          head={"grippers": n, **(head or {})},
+                          destination={"place_poses_W": pot_row(n)}, **kw)
     cells = {(c.row, c.col) for c in truth.cells}
     result = PerceptionResult({rc: tuple(candidates.get(rc, ())) for rc in cells},
                               {rc: rc not in candidates for rc in cells})
@@ -200,6 +202,24 @@ def test_a_neighbours_leaf_under_a_second_grippers_blade_is_caught(tray128):
     assert rec[nb].grasp is None and rec[nb].skip == "not verified"  # it stayed up
 
 
+def test_a_cell_whose_first_max_tries_grasps_fail_is_skipped(tray128):
+    _, truth = tray128
+    cell, nb, point = overhanging_leaf(truth)
+    w = 0.010
+    # Five grasps of the neighbour, each with a blade under the leaf of `cell`'s seedling.
+    bad = [TrayGrasp(float(point[0]) - 0.5 * w - 0.001, float(point[1]) + 2e-4 * k, 0.0, w)
+           for k in range(5)]
+    for limit, tried in ((3, 3), (0, 5)):
+        planner = head_planner(tray128, 2, {cell: [centre(truth, cell)], nb: bad},
+                               verify="truth", head={"max_tries": limit},
+                               refine={"enabled": False})
+        plan(planner)
+        rec = {(r.row, r.col): r for r in planner.records}
+        assert rec[nb].grasp is None and rec[nb].tried == tried
+        assert rec[nb].skip == "not verified"
+        assert ("in 3 tries (max_tries)" in rec[nb].reason) == bool(limit)
+
+
 def test_the_heads_executed_picks_are_audited_per_gripper(tray128):
     from transplanter.head_system import simulate_head
 
@@ -255,3 +275,97 @@ def test_meshcat_shows_and_records_every_gripper_of_the_head(tray128):
     assert all(meshcat.HasPath(f"/drake/visualizer/gripper{i}") for i in range(2))
     assert not meshcat.HasPath("/drake/visualizer/gripper2")
     assert len(meshcat.StaticHtml()) > 1_000_000  # the recording, meshes inline
+
+
+def test_the_grippers_turn_to_their_grasps_on_the_way_to_their_views_where_they_clear():
+    from planning.head import ViewStop
+
+    head = HeadConfig(grippers=2)
+    layout = HeadLayout(head, 0.035, 0.05)
+    j, motion = HeadJoints(2), MotionConfig()
+    heights = CellHeights(-0.01, 0.05, 0.045)
+    slot_y = [layout.slot_offset(i, layout.pick_pitch) for i in range(2)]
+    place = [(0.34, layout.slot_offset(i, 0.05), 0.025, 0.0) for i in range(2)]
+    q0 = rest_q(j, layout, (0.30, 0.0, 0.2, 0.0, 0.01, 0.01))
+
+    def load(phis, ws, apart=0.0):
+        """Grasps `apart` (m) farther apart than the slots, views as much nearer."""
+        side = (-1.0, 1.0)
+        grips = [Grip((0.10, slot_y[i] + side[i] * apart, phis[i], ws[i]), heights, place[i],
+                      0.008) for i in range(2)]
+        views = [ViewStop((0.14, 0.0), {i: (0.14, slot_y[i] - side[i] * apart)
+                                        for i in range(2)})]
+        return plan_load(j, layout, q0, grips, (0.10, 0.0), (0.34, 0.0), motion, head,
+                         p_WT=(0.0, 0.0, 0.05), captures=views, capture_dwell=0.05)
+
+    turns = [j.index(i, k) for i in range(2) for k in ("phi", "finger_left")]
+    # Square grasps clear each other turned: after the view only the carriage and trims move.
+    traj = load((0.6, -0.6), (0.012, 0.012))
+    at_view = traj.phase("travel_to_view").q_end
+    np.testing.assert_allclose(at_view[turns], traj.phase("travel").q_end[turns], atol=1e-12)
+    # Both turned along the rail and opened wide, 43 mm apart at their grasps: their palms
+    # would meet at views 27 mm apart, where they stand square to the rail instead.
+    assert footprints_meet([(0.14, y, math.pi / 2, 0.028) for y in (-0.0135, 0.0135)],
+                           layout.gripper, head.gripper_clearance)
+    traj = load((math.pi / 2, math.pi / 2), (0.028, 0.028), apart=0.004)
+    at_view = traj.phase("travel_to_view").q_end
+    assert [at_view[j.index(i, "phi")] % math.pi for i in range(2)] == [0.0, 0.0]
+
+
+def test_simulate_runs_a_head_tray_and_its_report_gives_every_pick_its_gripper_and_load():
+    from transplanter.report import LOAD_KEYS, build_report, summary_table
+    from transplanter.system import simulate
+    from transplanter.tuning import apply_setting, full_setting, tray_metrics
+
+    sc = default_scenario(tray_type=128, seed=11, perception="oracle", verify="truth",
+                          head={"grippers": 2}, destination={"place_poses_W": pot_row(2)},
+                          max_cells=32)  # rows 0 and 1: 16 loads of two
+    run = simulate(sc, progress=False)
+    report = build_report(run)
+    loads = report["loads"]
+    assert len(loads) == len(run.loads) >= 16 and all(tuple(ld) == LOAD_KEYS for ld in loads)
+    for ld in loads:  # every load's parts add up to its cycle, its picks name it
+        assert sum(ld["breakdown_s"].values()) == pytest.approx(ld["time_s"], abs=1e-3)
+        picked = sorted(c["gripper"] for c in report["cells"]
+                        if c["load"] == ld["index"] and c["outcome"] == "picked")
+        assert picked == ld["grippers"]
+    picked = [c for c in report["cells"] if c["outcome"] == "picked"]
+    assert picked and {c["gripper"] for c in picked} == {0, 1}
+    span = sum(ld["time_s"] for ld in loads)
+    assert report["summary"]["seedlings_per_hour"] == pytest.approx(3600 * len(picked) / span,
+                                                                    rel=1e-5)
+    assert report["summary"]["damaged"] == 0
+    assert "a head of 2 grippers" in summary_table(report)
+    # tune's metrics read each pick on the states of the gripper that made it: among the
+    # plants every TCP stood over its own grasp (gripper 0's is 35 mm from gripper 1's)
+    metrics = tray_metrics(run)
+    assert len(metrics.picks) == len(picked) and metrics.damaged == 0
+    assert max(p.max_lateral for p in metrics.picks) < 0.001
+    assert min(p.min_clearance for p in metrics.picks) > 0.0
+    slow = apply_setting(sc, {"rail_velocity": 0.2, "v2": 0.05})
+    assert (slow.head.rail_velocity, slow.motion.v2, slow.head.trim_velocity) == (
+        0.2, 0.05, sc.head.trim_velocity)
+    # a sweep keys its rows by every setting of its own scenario, the head's included
+    assert full_setting(slow, {"v1": 0.8}) | {"v1": 1.0} == full_setting(slow, {})
+    assert full_setting(slow, {})["rail_velocity"] == 0.2 != HeadConfig().rail_velocity
+    # faults act on a head as on the gantry: with the tray moved 3 mm after the photograph (no
+    # registration with oracle perception) the truth verifier refuses grasps it accepted on
+    # the tray in place, the selector goes on to others, and nothing is damaged
+    moved = simulate(sc.with_overrides(faults={"tray_offset": [0.003, 0.0]}), progress=False)
+    assert sum(a.tried for a in moved.records) > sum(a.tried for a in run.records)
+    assert not moved.damage
+    with pytest.raises(ValueError, match=r"^faults: a head of 2 grippers checks no pick after "
+                                         r"its lift \(slip_rate given\)"):
+        simulate(sc.with_overrides(faults={"slip_rate": 0.1}), progress=False)
+
+
+def test_a_fault_sweep_of_a_head_refuses_the_pick_faults_it_could_not_notice(tmp_path):
+    from transplanter.fault_sweep import parse_fault_grid, sweep_faults
+
+    sc = default_scenario(tray_type=128, head={"grippers": 2},
+                          destination={"place_poses_W": pot_row(2)})
+    with pytest.raises(ValueError, match=r"^drop_rate: a head of 2 grippers checks no pick "
+                                         r"after its lift"):
+        sweep_faults(sc, parse_fault_grid({"lean_deg": [2.0], "drop_rate": [0.1]}), tmp_path,
+                     progress=False)
+    assert not any(tmp_path.iterdir())  # nothing ran, nothing written

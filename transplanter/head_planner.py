@@ -14,7 +14,9 @@ neighbours' seedlings included) chooses the first verified grasp that fits the l
 * its release passes the place check (planning.place_check) at its destination cell: the
   load's destination column, the row of its slot (one gripper: the next place, as today).
 
-A slot left without a grasp (perceived empty, no candidate, nothing verified) stays up. Then the
+A slot left without a grasp (perceived empty, no candidate, nothing verified in head.max_tries
+grasps: with depth verification every grasp tried is a pair of views the whole head stops for)
+stays up. Then the
 load is checked whole: every held plant against every other gripper's blades and palm over the
 carry (the rail's spread moves them sideways relative to each other), every release against the
 plants the same load releases beside it, and the load's motion (planning.head_motion: reach,
@@ -126,9 +128,13 @@ class HeadPlanner:
 
     # -- the tray -----------------------------------------------------------------------
 
-    def plan(self, q: np.ndarray, t: float = 0.0) -> list[PlannedLoad]:
+    def plan(self, q: np.ndarray, t: float = 0.0, progress: bool = False
+             ) -> list[PlannedLoad]:
         """Every load of the tray, then the deferred cells one by one (see the module
-        docstring), from the head at rest at q (joints.size,) at time t (s)."""
+        docstring), from the head at rest at q (joints.size,) at time t (s); `progress` shows
+        a bar over the loads."""
+        from tqdm import tqdm
+
         t0 = time.perf_counter()
         try:
             if self.base.perception.stopped is not None:
@@ -136,7 +142,8 @@ class HeadPlanner:
                 self.records = [CellRecord(r, c, reason=why, skip="tray stopped")
                                 for r, c in self.base.order]
                 return []
-            for load in self.loads:
+            for load in tqdm(self.loads, unit="load", desc="planning the head's loads",
+                             disable=not progress, leave=False):
                 q, t = self._load(load, q, t, block=self._block())
             deferred, self.deferred = self.deferred, []
             for rc in deferred:
@@ -215,7 +222,8 @@ class HeadPlanner:
                                      block=block, first_view=first_view)
             p = base.perception
             choice = base.selector.select(rc, p.candidates.get(rc, ()), plan,
-                                          p.perceived_empty.get(rc, False))
+                                          p.perceived_empty.get(rc, False),
+                                          self.config.max_tries if self.multi else 0)
             outcome[slot] = choice
             views[slot] = [] if head_cam is None else head_cam.stops_W[n0:seen()]
             if choice.grasp is not None:
