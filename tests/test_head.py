@@ -369,3 +369,15 @@ def test_a_fault_sweep_of_a_head_refuses_the_pick_faults_it_could_not_notice(tmp
         sweep_faults(sc, parse_fault_grid({"lean_deg": [2.0], "drop_rate": [0.1]}), tmp_path,
                      progress=False)
     assert not any(tmp_path.iterdir())  # nothing ran, nothing written
+
+
+def test_the_shipped_head_scenario_is_the_benchmarks_machine():
+    """scenarios/head8.yaml, the README's head, loads as eight grippers over the pot row of
+    bench_head (pots 50 mm apart beside the tray, one a gripper)."""
+    from pathlib import Path
+
+    from transplanter.scenario import load_scenario
+
+    sc = load_scenario(Path(__file__).resolve().parents[1] / "scenarios" / "head8.yaml")
+    assert sc.head.grippers == 8
+    assert np.allclose(np.asarray(sc.destination.place_poses_W), pot_row(8))
