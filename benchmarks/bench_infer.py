@@ -30,7 +30,7 @@ from tqdm import tqdm
 from transplanter.perception.detector import GraspDetector, build_model, load_checkpoint
 from transplanter.perception.evaluate import detect_seconds
 from transplanter.perception.grconvnet import GRConvNet
-from transplanter.perception.onnx_model import export_onnx
+from transplanter.perception.onnx_model import OnnxDetector, export_onnx
 from transplanter.perception.precision import cpu_bf16_units, fast_bf16
 from transplanter.perception.train import PRESETS, weights_dict
 
@@ -47,7 +47,7 @@ def detectors(weights: dict[str, Path], onnx: dict[str, Path], threads: int):
         yield name, "torch fp32", GraspDetector(weights[name], precision="fp32")
         if fast_bf16("cpu"):
             yield name, "torch bf16", GraspDetector(weights[name], precision="bf16")
-        yield name, "onnxruntime", GraspDetector(onnx[name], onnx_threads=threads)
+        yield name, "onnxruntime", OnnxDetector(onnx[name], threads)
 
 
 def main() -> None:

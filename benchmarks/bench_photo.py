@@ -44,7 +44,8 @@ from sim.scene import SceneConfig
 from sim.trays import tray_standard
 from sim.world import grow_tray
 from sim.world_config import WorldConfig
-from transplanter.perception.detector import Candidate, Detection, GraspDetector
+from transplanter.perception.decoding import Candidate, Detection
+from transplanter.perception.detector import GraspDetector
 from transplanter.perception.evaluate import score_detections
 from transplanter.photo import detect_photo
 from transplanter.scenario import PerceptionConfig

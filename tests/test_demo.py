@@ -24,7 +24,7 @@ def test_demo_crops_show_the_view_the_shipped_weights_see(tmp_path, capsys):
     import cv2
 
     from transplanter.cli import main
-    from transplanter.perception.detector import weights_view
+    from transplanter.perception.onnx_model import weights_view
     from transplanter.scenario import default_scenario
 
     shipped = weights_view(default_scenario().perception.weights_path())

@@ -1,10 +1,15 @@
 """The shipped weights exported to ONNX: the same maps and decoded grasps in onnxruntime as
-in torch on a held-out 32-cell tray, `evaluate` on the file, and the export's refusals."""
+in torch on a held-out 32-cell tray, detection and `evaluate` on the file in a process where
+torch cannot be imported (the same grasps and scores as the weights in torch), and the
+export's refusals."""
 
 from __future__ import annotations
 
 import json
 import math
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -14,9 +19,16 @@ import pytest
 from transplanter.cli import main as cli_main
 from transplanter.perception.data import load_image, read_manifest
 from transplanter.perception.detector import GraspDetector, load_checkpoint
-from transplanter.perception.onnx_model import METADATA_KEY, ONNX_OPSET, OnnxNetwork
+from transplanter.perception.onnx_model import (
+    METADATA_KEY,
+    ONNX_OPSET,
+    OnnxDetector,
+    OnnxNetwork,
+    open_detector,
+)
 
-SHIPPED = Path(__file__).resolve().parent.parent / "models" / "lrgn" / "weights.pt"
+ROOT = Path(__file__).resolve().parent.parent
+SHIPPED = ROOT / "models" / "lrgn" / "weights.pt"
 TEST_SEED = 90210  # not a seed of the training data (models/lrgn/MODEL_CARD.md)
 MAP_TOLERANCE = 1e-4  # sigmoid probabilities: fp32 in both, only the kernels differ
 
@@ -52,20 +64,74 @@ def test_onnx_maps_and_grasps_match_torch_on_held_out_crops(exported, held_out):
     samples = read_manifest(held_out)
     crops = np.stack([load_image(s.image) for s in samples])
     torch_det = GraspDetector(SHIPPED, precision="fp32")
-    onnx_det = GraspDetector(exported)
-    assert onnx_det.backend == "onnxruntime" and onnx_det.view == torch_det.view
+    onnx_det = open_detector(exported)
+    assert isinstance(onnx_det, OnnxDetector) and onnx_det.view == torch_det.view
     a, b = torch_det.predict_maps(crops), onnx_det.predict_maps(crops)
     for key in a:
         assert a[key].shape == b[key].shape
-        assert float((a[key] - b[key]).abs().max()) < MAP_TOLERANCE, key
+        assert float(np.abs(a[key] - b[key]).max()) < MAP_TOLERANCE, key
     sides = [100.0] * len(crops)
-    for da, db in zip(torch_det.detect(crops, sides), onnx_det.detect(crops, sides),
-                      strict=True):
-        assert da.empty == db.empty
-        assert len(da.candidates) == len(db.candidates)
-        for ca, cb in zip(da.candidates, db.candidates, strict=True):
-            assert (ca.u, ca.v) == (cb.u, cb.v)
-            assert math.isclose(ca.phi, cb.phi) and abs(ca.w - cb.w) < 1e-3
+    assert_same_grasps(grasps(torch_det.detect(crops, sides)),
+                       grasps(onnx_det.detect(crops, sides)))
+
+
+def grasps(detections) -> list:
+    """Each detection as plain data: its empty call and its candidates' (u, v, phi, w)."""
+    return [[d.empty, [list(c.grasp) for c in d.candidates]] for d in detections]
+
+
+def assert_same_grasps(a: list, b: list) -> None:
+    """The same empty calls and candidates: the same centres, angles and openings (1e-3 px)."""
+    assert len(a) == len(b) and a
+    for (empty_a, cands_a), (empty_b, cands_b) in zip(a, b, strict=True):
+        assert empty_a == empty_b
+        assert len(cands_a) == len(cands_b)
+        for (ua, va, pa, wa), (ub, vb, pb, wb) in zip(cands_a, cands_b, strict=True):
+            assert (ua, va) == (ub, vb)
+            assert math.isclose(pa, pb) and abs(wa - wb) < 1e-3
+
+
+# A process in which `import torch` fails: it detects on the held-out crops with the ONNX file
+# and scores them with `transplanter evaluate`, then says whether any torch module loaded.
+WITHOUT_TORCH = """
+import json, sys
+sys.modules["torch"] = None  # import torch raises ImportError from here on
+import numpy as np
+from transplanter.cli import main
+from transplanter.perception.data import load_image, read_manifest
+from transplanter.perception.onnx_model import open_detector
+onnx, data, out = sys.argv[1:]
+crops = np.stack([load_image(s.image) for s in read_manifest(data)])
+detections = open_detector(onnx).detect(crops, [100.0] * len(crops))
+rc = main(["evaluate", "--data", data, "--weights", onnx, "--no-truth", "--speed-repeats", "0",
+           "--json"])
+loaded = sorted(m for m, v in sys.modules.items() if m.split(".")[0] == "torch" and v)
+json.dump({"grasps": [[d.empty, [list(c.grasp) for c in d.candidates]] for d in detections],
+           "evaluate_rc": rc, "torch_modules": loaded}, open(out, "w"))
+"""
+
+
+def test_onnx_detect_and_evaluate_run_without_torch(exported, held_out, tmp_path, capsys):
+    out = tmp_path / "child.json"
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get(
+        "PYTHONPATH", "")])}
+    run = subprocess.run([sys.executable, "-c", WITHOUT_TORCH, str(exported), str(held_out),
+                          str(out)], cwd=ROOT, env=env, capture_output=True, text=True,
+                         timeout=300)
+    assert run.returncode == 0, run.stderr[-2000:]
+    child = json.loads(out.read_text())
+    assert child["evaluate_rc"] == 0 and child["torch_modules"] == []
+    crops = np.stack([load_image(s.image) for s in read_manifest(held_out)])
+    torch_det = GraspDetector(SHIPPED, precision="fp32")
+    assert_same_grasps(grasps(torch_det.detect(crops, [100.0] * len(crops))), child["grasps"])
+    scored = json.loads(run.stdout[run.stdout.index("{"):])
+    assert scored["backend"] == "onnxruntime" and scored["params"] is None
+    assert cli_main(["evaluate", "--data", str(held_out), "--weights", str(SHIPPED),
+                     "--no-truth", "--speed-repeats", "0", "--json", "--precision",
+                     "fp32"]) == 0
+    reference = json.loads(capsys.readouterr().out)
+    for key in ("accuracy", "accuracy_region", "counts", "empty_threshold"):
+        assert scored[key] == reference[key], key
 
 
 def test_onnx_runs_any_batch(exported):
@@ -75,18 +141,6 @@ def test_onnx_runs_any_batch(exported):
         maps = net(np.zeros((batch, 3, size, size), np.float32))
         assert maps["region"].shape == (batch, 1, size, size)
         assert maps["angle"].shape[0] == batch
-
-
-def test_evaluate_scores_the_onnx_file_as_the_weights(exported, held_out, capsys):
-    def scores(weights, *extra):
-        assert cli_main(["evaluate", "--data", str(held_out), "--weights", str(weights),
-                         "--no-truth", "--speed-repeats", "0", "--json", *extra]) == 0
-        return json.loads(capsys.readouterr().out)
-
-    a, b = scores(SHIPPED, "--precision", "fp32"), scores(exported)
-    assert b["backend"] == "onnxruntime" and b["params"] is None
-    assert a["accuracy"] == b["accuracy"] and a["accuracy_region"] == b["accuracy_region"]
-    assert a["counts"] == b["counts"]
 
 
 def test_export_refusals(exported, tmp_path, capsys):
@@ -102,6 +156,6 @@ def test_export_refusals(exported, tmp_path, capsys):
     junk = tmp_path / "junk.onnx"
     junk.write_bytes(b"junk")
     with pytest.raises(ValueError, match="not a readable ONNX file"):
-        GraspDetector(junk)
+        open_detector(junk)
     with pytest.raises(ValueError, match="onnxruntime"):
-        GraspDetector(exported, precision="bf16")
+        open_detector(exported, precision="bf16")

@@ -203,7 +203,7 @@ def hand_folder(root, n=4, size=64):
 def test_evaluate_scores_each_protocol_against_its_own_labels_and_names_it(tmp_path,
                                                                            monkeypatch):
     from transplanter.perception import evaluate as ev
-    from transplanter.perception.detector import Candidate, Detection
+    from transplanter.perception.decoding import Candidate, Detection
 
     folder = hand_folder(tmp_path / "ds")
     at_physical = Detection((Candidate(20.0, 32.0, 0.0, 16.0, 0.9),), 0.1, False)

@@ -582,7 +582,7 @@ def test_weights_of_removed_decodings_are_refused_and_inert_ones_load(dataset, t
 
 
 def test_score_detections_counts():
-    from transplanter.perception.detector import Candidate, Detection
+    from transplanter.perception.decoding import Candidate, Detection
 
     truth = (30.0, 30.0, 0.5, 20.0)
     labels = [
@@ -604,7 +604,7 @@ def test_score_detections_counts():
 def test_truth_figures_count_the_clear_best_grasps():
     """truth_clear: best candidates collision-free on the ground truth, of all seedlings (one
     called empty counts as not clear); truth_clear_region: those that are region hits too."""
-    from transplanter.perception.detector import Candidate, Detection
+    from transplanter.perception.decoding import Candidate, Detection
     from transplanter.perception.evaluate import best_grasps
 
     label = {"grasp": np.array([30.0, 30.0, 0.5, 20.0]), "wall_distance_mm": np.nan}
@@ -625,7 +625,7 @@ def test_truth_figures_count_the_clear_best_grasps():
 
 
 def test_empty_threshold_calibration():
-    from transplanter.perception.detector import Detection
+    from transplanter.perception.decoding import Detection
     from transplanter.perception.evaluate import (
         calibrate_empty_threshold,
         with_empty_threshold,
@@ -693,7 +693,7 @@ def test_train_and_evaluate_commands(dataset, tmp_path, capsys):
 
 
 def test_accuracy_thresholds_just_below_and_above():
-    from transplanter.perception.detector import Candidate, Detection
+    from transplanter.perception.decoding import Candidate, Detection
 
     # Same angle and size, shifted across the jaw (jaw = w / 2 = 20 px): IoU = (20 - d) / (20 + d).
     truth = (100.0, 100.0, 0.0, 40.0)
@@ -709,7 +709,7 @@ def test_accuracy_thresholds_just_below_and_above():
 def test_region_protocol_counts_any_grasp_of_the_region():
     """A prediction on a region pixel far from the reference misses the reference protocol and
     hits the region protocol; one off every region pixel misses both."""
-    from transplanter.perception.detector import Candidate, Detection
+    from transplanter.perception.decoding import Candidate, Detection
 
     region = np.zeros((100, 100), bool)
     region[50, 20:81] = True  # a strip of clear grasp centres along u
@@ -888,7 +888,7 @@ def test_empty_repeat_draws_the_empty_cells_more_often(tmp_path, tiny_variant):
 def test_edge_accuracy_counts_the_stems_near_a_wall():
     """The edge line scores the seedlings whose stem base stands within EDGE_MM of a wall (in
     mm, whatever the crop's resolution), the others not at all."""
-    from transplanter.perception.detector import Candidate, Detection
+    from transplanter.perception.decoding import Candidate, Detection
 
     truth = np.array([30.0, 30.0, 0.5, 20.0])
     labels = [{"grasp": truth, "wall_distance_mm": np.float32(d)}
@@ -921,7 +921,7 @@ def _with_centre_offsets(root, offsets_mm: dict[int, float]):
 def test_off_centre_accuracy_counts_the_other_stems_far_from_the_centre(tmp_path):
     """The off-centre line scores the seedlings whose stem base stands OFF_CENTRE_MM or more
     from the cell's centre, the edge seedlings apart (they have their own line)."""
-    from transplanter.perception.detector import Candidate, Detection
+    from transplanter.perception.decoding import Candidate, Detection
 
     ids = [int(s.sample_id[1:]) for s in read_manifest(write_dataset(tmp_path / "ds"), "all")
            if not s.empty][:5]
@@ -1007,7 +1007,7 @@ def test_several_folders_are_scored_cell_by_cell_and_each_on_its_own(tmp_path, m
     unknown and says why. The command prints a row a folder and one of all of them."""
     from transplanter.cli import main as cli_main
     from transplanter.perception import evaluate as ev
-    from transplanter.perception.detector import Candidate, Detection
+    from transplanter.perception.decoding import Candidate, Detection
 
     truth = (30.0, 30.0, 0.5, 20.0)
     seedling = {"grasp": np.array(truth), "wall_distance_mm": np.nan}
@@ -1041,10 +1041,10 @@ def test_several_folders_are_scored_cell_by_cell_and_each_on_its_own(tmp_path, m
     class Shipped:  # what evaluate() reads of a detector beside the cells
         view, empty_threshold, width_calibration, precision, input_size = ("camera", 0.5, None,
                                                                             "fp32", 48)
-        trained_labels, backend, onnx = "physical", "torch fp32", False
+        trained_labels, backend = "physical", "torch fp32"
         model = LRGN(LRGNConfig(**TINY))
 
-    monkeypatch.setattr(ev, "GraspDetector", lambda *args, **kw: Shipped())
+    monkeypatch.setattr(ev, "open_detector", lambda *args, **kw: Shipped())
     assert cli_main(["evaluate", "--data", str(a), str(b), "--weights", "w.pt",
                      "--speed-repeats", "0", "--no-truth"]) == 0
     out = capsys.readouterr().out

@@ -13,9 +13,10 @@ import torch
 
 from transplanter.cli import main as cli_main
 from transplanter.perception.data import load_image, read_manifest
-from transplanter.perception.detector import GraspDetector, weights_view
+from transplanter.perception.detector import GraspDetector
 from transplanter.perception.evaluate import evaluate_split
 from transplanter.perception.lrgn import LRGN, LRGNConfig
+from transplanter.perception.onnx_model import weights_view
 from transplanter.perception.train import PRESETS, weights_dict
 
 SHIPPED = Path(__file__).resolve().parent.parent / "models" / "lrgn" / "weights.pt"

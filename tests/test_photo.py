@@ -7,6 +7,9 @@ from __future__ import annotations
 import csv
 import json
 import math
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import cv2
@@ -25,7 +28,8 @@ from transplanter.cli import main as cli_main
 from transplanter.perception.detector import GraspDetector
 from transplanter.photo import bare_tray, detect_photo, read_photo
 
-SHIPPED = Path(__file__).resolve().parent.parent / "models" / "lrgn" / "weights.pt"
+ROOT = Path(__file__).resolve().parent.parent
+SHIPPED = ROOT / "models" / "lrgn" / "weights.pt"
 SEED = 90210  # not a seed of the training data
 OFF_POSE = dict(width=2400, height=1600, fov_y_deg=46.0, height_above_tray=0.5, tilt_deg=2.0,
                 yaw_deg=12.0, shift=(0.015, -0.01))
@@ -127,6 +131,40 @@ def test_corners_by_hand_and_exif_orientation_through_the_cli(scene, tmp_path, c
     found = np.array(json.loads((tmp_path / "exif" / "grasps.json").read_text())["corners_px"])
     assert np.abs(found - corners).max() < 2.0
     capsys.readouterr()
+
+
+# `transplanter detect` in a process in which `import torch` fails.
+DETECT_WITHOUT_TORCH = """
+import sys
+sys.modules["torch"] = None
+from transplanter.cli import main
+sys.exit(main(["detect", *sys.argv[1:]]))
+"""
+
+
+def test_onnx_detect_runs_without_torch_and_finds_the_torch_grasps(scene, detector, tmp_path):
+    photo = tmp_path / "tray.png"
+    cv2.imwrite(str(photo), cv2.cvtColor(scene["off_photo"], cv2.COLOR_RGB2BGR))
+    onnx = tmp_path / "lrgn.onnx"
+    assert cli_main(["export", "--onnx", str(onnx), "--weights", str(SHIPPED)]) == 0
+    args = ["--image", str(photo), "--tray-type", "32"]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get(
+        "PYTHONPATH", "")])}
+    run = subprocess.run([sys.executable, "-c", DETECT_WITHOUT_TORCH, *args, "--onnx", str(onnx),
+                          "--out", str(tmp_path / "onnx")], cwd=ROOT, env=env,
+                         capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert "onnxruntime" in run.stdout
+    cells = json.loads((tmp_path / "onnx" / "grasps.json").read_text())["cells"]
+    torch_cells = detect_photo(read_photo(photo), 32, detector).cells  # fp32, as onnxruntime
+    assert len(cells) == len(torch_cells) == 32 and any(not c["empty"] for c in cells)
+    for c, t in zip(cells, torch_cells, strict=True):
+        assert (c["row"], c["col"], c["empty"]) == (t.row, t.col, t.empty)
+        if not t.empty:
+            assert math.isclose(c["x_mm"], t.x_mm, abs_tol=1e-6)
+            assert math.isclose(c["y_mm"], t.y_mm, abs_tol=1e-6)
+            assert math.isclose(c["angle_deg"], t.angle_deg, abs_tol=1e-6)
+            assert math.isclose(c["opening_mm"], t.opening_mm, abs_tol=0.01)
 
 
 def test_order_corners_follows_the_tray_frame():

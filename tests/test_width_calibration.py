@@ -9,15 +9,14 @@ import torch
 from test_perception import TINY, write_dataset
 
 from transplanter.cli import main as cli_main
-from transplanter.perception.detector import (
+from transplanter.perception.decoding import (
     SIGMA_INPUT_PX,
     Candidate,
     Detection,
-    GraspDetector,
     WidthCalibration,
     crop_side_mm,
-    load_checkpoint,
 )
+from transplanter.perception.detector import GraspDetector, load_checkpoint
 from transplanter.perception.evaluate import (
     WIDTH_MIN_SEEDLINGS,
     calibrate_width,

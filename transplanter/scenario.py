@@ -76,7 +76,7 @@ class PerceptionConfig:
     light box's light on the tray's deck (transplanter.perception.exposure)."""
 
     mode: PerceptionMode = "lrgn"  # lrgn, oracle or fixed
-    weights: str = DEFAULT_WEIGHTS  # LRGN checkpoint (relative: from the repository root)
+    weights: str = DEFAULT_WEIGHTS  # LRGN checkpoint or .onnx export (relative: from the repo root)
     precision: Precision = "auto"  # LRGN inference: auto, bf16 or fp32 (Precision)
     candidates: int = 5  # ranked candidates per cell handed to the verifier (LRGN: region peaks)
     angles_per_peak: int = 3  # LRGN: best angle classes tried at each region peak, best first

@@ -104,16 +104,16 @@ def fixed_opening(scenario: Scenario) -> float:
 
 
 def make_detector(scenario: Scenario):
-    """The GraspDetector of the scenario's lrgn weights; ValueError with what to do when the
-    weights file is missing."""
+    """The detector of the scenario's lrgn weights (a checkpoint, or its ONNX export:
+    onnx_model.open_detector); ValueError with what to do when the weights file is missing."""
     path = scenario.perception.weights_path()
     if not path.is_file():
         raise ValueError(
             f"perception lrgn: weights {path} not found (train them with `transplanter train` "
             f"and set perception.weights, or use --perception oracle or fixed)")
-    from transplanter.perception.detector import GraspDetector
+    from transplanter.perception.onnx_model import open_detector
 
-    return GraspDetector(path, precision=scenario.perception.precision,
+    return open_detector(path, precision=scenario.perception.precision,
                          candidates=scenario.perception.candidates,
                          angles_per_peak=scenario.perception.angles_per_peak)
 

@@ -27,7 +27,7 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    from transplanter.perception.detector import WidthCalibration
+    from transplanter.perception.decoding import WidthCalibration
     from transplanter.perception.train import calibrate
 
     val = calibrate(args.weights, args.data, args.out, force=args.force,

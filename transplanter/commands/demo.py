@@ -69,7 +69,7 @@ def run(args) -> int:
     check_writable(out)
     view = args.view
     if view is None:
-        from transplanter.perception.detector import weights_view
+        from transplanter.perception.onnx_model import weights_view
 
         view = weights_view(scenario.perception.weights_path())
     t0 = time.perf_counter()

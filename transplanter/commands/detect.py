@@ -58,12 +58,15 @@ def run(args) -> int:
         raise UsageError(f"--out {out} is a file, not a folder")
     photo = read_photo(args.image)
 
-    from transplanter.perception.detector import GraspDetector
+    from transplanter.perception.onnx_model import open_detector
     from transplanter.photo import detect_photo, write_outputs
     from transplanter.scenario import PerceptionConfig
 
     weights = args.onnx or args.weights or PerceptionConfig().weights_path()
-    detector = GraspDetector(weights)
+    if args.onnx and not args.onnx.lower().endswith(".onnx"):
+        raise UsageError(f"--onnx {args.onnx}: the file name must end in .onnx (a checkpoint "
+                         "goes to --weights)")
+    detector = open_detector(weights)
     result = detect_photo(photo, args.tray_type, detector, corners,
                           camera_height=1e-3 * args.camera_height)
     paths = write_outputs(out, photo, result, str(args.image), detector.backend)

@@ -7,7 +7,10 @@ Imports no Drake (training and evaluation run without a simulator). One concept 
   loss.py        sigmoid + BCE per head, 1 / 10 / 5
   data.py        GraspDataset over a `transplanter dataset` folder
   train.py       `transplanter train`: presets, exact resume, validation, checkpoints
-  detector.py    GraspDetector: crops -> ranked candidates + empty-cell score
+  decoding.py    Detector: crops -> network input, logit maps -> ranked candidates + empty-cell
+                 score, in numpy (no torch): the one decoder of every backend
+  detector.py    GraspDetector: Detector on the network in torch; checkpoints
+  onnx_model.py  export to ONNX, OnnxDetector (onnxruntime), open_detector of any weights
   evaluate.py    `transplanter evaluate`: rectangle-metric accuracy, empty cells, size, speed
   cornell.py     Cornell grasp dataset loader / converter
   grconvnet.py   GR-ConvNet, a baseline of the paper's Table 3 (`train --variant grconvnet`)

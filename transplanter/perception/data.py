@@ -1,5 +1,6 @@
-"""The grasp dataset written by `transplanter dataset` (or converted from Cornell), as a
-torch Dataset.
+"""The grasp dataset written by `transplanter dataset` (or converted from Cornell): its
+folder read without torch (what evaluation needs), and GraspDataset, the map-style dataset
+torch's DataLoader takes.
 
 Layout of DIR: manifest.csv with columns sample_id, tray, row, col, empty, split, image, label
 (split "train" or "val"; image and label are paths relative to DIR; a pack, pack.py, adds
@@ -31,8 +32,6 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-import torch
-from torch.utils.data import Dataset
 
 from planning.label_file import LABEL_SETS, read_label
 from transplanter.perception import encoding
@@ -239,7 +238,7 @@ def is_edge(label: dict) -> bool:
     return bool(float(np.asarray(label.get("wall_distance_mm", np.nan))) < EDGE_MM)
 
 
-class GraspDataset(Dataset):
+class GraspDataset:
     """Crops and targets of one split of one or more dataset folders (see the module
     docstring). Each crop is decoded and resized to the input size once; with cache=True the
     result is kept in memory (about 0.2 MB a crop at 128 px), so later epochs only augment."""
@@ -369,6 +368,9 @@ class GraspDataset(Dataset):
         return (self[i] for i in range(len(self)))
 
     def __getitem__(self, item: int) -> dict:
+        # Imported here: the rest of this module reads a folder without torch (evaluate's).
+        import torch
+
         # item >= len: a repeated copy of sample item % len (epoch_pool), augmented its own way
         if item < 0:
             raise IndexError(f"item {item}: must be >= 0")

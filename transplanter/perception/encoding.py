@@ -31,6 +31,10 @@ import numpy as np
 ANGLE_CLASSES = 120
 WIDTH_SCALE = 200.0  # omega: width targets are width_px / omega
 
+# ImageNet statistics: the backbone may start from torchvision's ImageNet weights.
+IMAGENET_MEAN = (0.485, 0.456, 0.406)
+IMAGENET_STD = (0.229, 0.224, 0.225)
+
 
 def angle_bin(phi: np.ndarray | float, classes: int = ANGLE_CLASSES) -> np.ndarray:
     """Bin index (int) nearest to the angle phi (rad), bins of 2 pi / classes from 0."""
@@ -193,6 +197,13 @@ def resize_affine(src: int, dst: int) -> np.ndarray:
     """The 2x3 map of cv2.resize from src x src to dst x dst pixels (pixel-centre convention)."""
     s = dst / src
     return np.array([[s, 0.0, 0.5 * s - 0.5], [0.0, s, 0.5 * s - 0.5]])
+
+
+def normalise_images(images: np.ndarray) -> np.ndarray:
+    """uint8 RGB (B, H, W, 3) -> float32 (B, H, W, 3) with ImageNet mean/std: what the network
+    takes (lrgn.normalise computes the same on a torch tensor, channels first)."""
+    x = np.asarray(images, np.float32) / np.float32(255.0)
+    return (x - np.array(IMAGENET_MEAN, np.float32)) / np.array(IMAGENET_STD, np.float32)
 
 
 def resize_image(image: np.ndarray, size: int) -> np.ndarray:

@@ -1,4 +1,5 @@
-"""Evaluation of a GraspDetector on a dataset split: the paper's Table 4 metrics and more.
+"""Evaluation of a detector (decoding.Detector: torch or ONNX) on a dataset split: the paper's
+Table 4 metrics and more.
 
 * Two protocols, both at t = 0.25 / 0.30 / 0.35 / 0.40, by the rectangle metric of
   planning.rectangle (angle within 30 degrees modulo pi, Jaccard index strictly above t):
@@ -25,12 +26,13 @@
   stem clearance, the cell's walls); truth_clear_region: both that and a region hit at 0.25.
   The rectangle metric accepts a grasp that overlaps a labelled one enough, which may still put
   a finger on a leaf; this is what the full system's verifier would find.
-* Openings: the weights' width calibration (detector.WidthCalibration) applies at each crop's
+* Openings: the weights' width calibration (decoding.WidthCalibration) applies at each crop's
   side, read from its label's crop_frame; calibrate_width makes one from a validation split.
 * params, flops (FlopCounterMode, one 350 x 350 crop, None for a network whose input sides
   must be multiples of 4, GG-CNN2 and GR-ConvNet; a multiply-add is 2 FLOPs) and
   images_per_s (full detect() calls at batch 1 and 16, fp32 and bf16, median of repeats);
-  for an ONNX file (onnx_model) no parameter or FLOP count, and onnxruntime's speed.
+  for an ONNX file (onnx_model) no parameter or FLOP count, and onnxruntime's speed: its
+  evaluation imports no torch.
 * Several folders (e.g. the held-out trays of each tray standard): every figure above over
   all their cells at once, and each folder's own in "held_out".
 """
@@ -38,6 +40,8 @@
 from __future__ import annotations
 
 import math
+import os
+import platform
 import statistics
 import time
 from collections.abc import Callable, Iterable
@@ -62,15 +66,14 @@ from transplanter.perception.data import (
     portable_path,
     read_manifest,
 )
-from transplanter.perception.detector import (
+from transplanter.perception.decoding import (
     Detection,
-    GraspDetector,
+    Detector,
     WidthCalibration,
     crop_side_mm,
     width_factors,
 )
-from transplanter.perception.lrgn import count_flops, count_parameters
-from transplanter.perception.precision import describe_cpu
+from transplanter.perception.onnx_model import OnnxDetector, open_detector
 
 
 def _ratio(num: int, den: int) -> float | None:
@@ -178,7 +181,7 @@ def best_grasps(detections) -> list:
     return [None if d.empty or d.best is None else d.best.grasp for d in detections]
 
 
-def detect_split(detector: GraspDetector, data_dir, split: str = "val",
+def detect_split(detector: Detector, data_dir, split: str = "val",
                  batch_size: int = 16, progress: bool = True, labels: str = "physical"):
     """Detections, labels (load_label dicts of label set `labels`) and manifest empty flags of
     every cell of a split."""
@@ -204,7 +207,7 @@ def detect_split(detector: GraspDetector, data_dir, split: str = "val",
     return detections, dicts, [s.empty for s in samples]
 
 
-def detect_splits(detector: GraspDetector, data_dirs, split: str = "val",
+def detect_splits(detector: Detector, data_dirs, split: str = "val",
                   progress: bool = True, labels: str = "physical"):
     """detect_split over several folders, joined: detections, labels and empty flags."""
     dets, labels_out, empties = [], [], []
@@ -299,7 +302,7 @@ def truth_check(truth: TruthCheck | None, data_dir, split: str, labels: list[dic
         return None, str(e)
 
 
-def evaluate_split(detector: GraspDetector, data_dir, split: str = "val",
+def evaluate_split(detector: Detector, data_dir, split: str = "val",
                    batch_size: int = 16, progress: bool = True,
                    truth: TruthCheck | None = None) -> dict:
     """score_detections over every cell of a split of a dataset folder; with `truth`, also
@@ -308,7 +311,7 @@ def evaluate_split(detector: GraspDetector, data_dir, split: str = "val",
     return evaluate_folders(detector, [data_dir], split, batch_size, progress, truth)
 
 
-def evaluate_folders(detector: GraspDetector, data_dirs, split: str | None = "val",
+def evaluate_folders(detector: Detector, data_dirs, split: str | None = "val",
                      batch_size: int = 16, progress: bool = True,
                      truth: TruthCheck | None = None,
                      protocols: tuple[str, ...] = ("physical",)) -> dict:
@@ -391,7 +394,7 @@ def calibrated_validation(detections: list[Detection], labels: list[dict],
     return val
 
 
-def detect_seconds(detector: GraspDetector, batch: int, repeats: int = 3,
+def detect_seconds(detector: Detector, batch: int, repeats: int = 3,
                    crop_size: int = 350) -> float:
     """Median seconds of one detector.detect call on `batch` random uint8 crops (one warm-up
     call)."""
@@ -406,7 +409,7 @@ def detect_seconds(detector: GraspDetector, batch: int, repeats: int = 3,
     return statistics.median(times)
 
 
-def images_per_second(detector: GraspDetector, batch: int, repeats: int = 3,
+def images_per_second(detector: Detector, batch: int, repeats: int = 3,
                       crop_size: int = 350) -> float:
     """Median throughput of detector.detect on random uint8 crops (detect_seconds)."""
     return batch / detect_seconds(detector, batch, repeats, crop_size)
@@ -438,7 +441,7 @@ def evaluate(weights, data_dirs, split: str | None = None, speed_repeats: int = 
         if missing:
             raise ValueError(f"{', '.join(missing)}: no {p} labels: label again with "
                              "`transplanter dataset --out DIR --relabel`")
-    detector = GraspDetector(weights, precision=precision, width_calibration=width_calibration)
+    detector = open_detector(weights, precision=precision, width_calibration=width_calibration)
     result = evaluate_folders(detector, dirs, split, progress=progress, truth=truth,
                               protocols=tuple(protocols))
     if note is not None:
@@ -450,20 +453,12 @@ def evaluate(weights, data_dirs, split: str | None = None, speed_repeats: int = 
     result["view"] = detector.view
     result["precision"] = detector.precision
     result["backend"] = detector.backend
-    result["cpu"] = describe_cpu()
-    # An ONNX file's graph has no torch module to count (its batch norms are folded).
-    counted = not detector.onnx
-    result["params"] = count_parameters(detector.model) if counted else None
-    try:
-        result["flops"] = count_flops(detector.model, 350) if counted else None
-    except ValueError:  # its input sides must be multiples of 4 (the detector resizes to them)
-        result["flops"] = None
-    result["flops_at_input_size"] = (count_flops(detector.model, detector.input_size)
-                                     if counted else None)
+    result.update(network_size(detector))
     result["input_size"] = detector.input_size
     speeds: dict[str, dict[str, float | None]] = {}
-    for p in ("fp32", "bf16") if counted else ("onnxruntime",):
-        if counted:
+    onnx = isinstance(detector, OnnxDetector)
+    for p in ("onnxruntime",) if onnx else ("fp32", "bf16"):
+        if not onnx:
             detector.precision = p
         speeds[p] = {
             str(b): images_per_second(detector, b, speed_repeats) if speed_repeats > 0 else None
@@ -471,6 +466,25 @@ def evaluate(weights, data_dirs, split: str | None = None, speed_repeats: int = 
         }
     result["images_per_s"] = speeds
     return result
+
+
+def network_size(detector: Detector) -> dict:
+    """evaluate's "cpu", "params", "flops" (at 350 x 350, None where the network's input sides
+    must be multiples of 4) and "flops_at_input_size" of a detector: all but "cpu" None for
+    an ONNX file, whose graph has no torch module to count (its batch norms are folded), and
+    "cpu" then the platform's, not torch's bf16 units (an ONNX evaluation imports no torch)."""
+    if isinstance(detector, OnnxDetector):
+        return {"cpu": f"{platform.machine()}, {os.cpu_count()} cores", "params": None,
+                "flops": None, "flops_at_input_size": None}
+    from transplanter.perception.lrgn import count_flops, count_parameters
+    from transplanter.perception.precision import describe_cpu
+
+    try:
+        flops = count_flops(detector.model, 350)
+    except ValueError:  # its input sides must be multiples of 4 (the detector resizes to them)
+        flops = None
+    return {"cpu": describe_cpu(), "params": count_parameters(detector.model), "flops": flops,
+            "flops_at_input_size": count_flops(detector.model, detector.input_size)}
 
 
 def _pct(x) -> str:

@@ -45,13 +45,10 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from transplanter.perception.encoding import IMAGENET_MEAN, IMAGENET_STD
 from transplanter.perception.mobilenet import STAGE_CHANNELS, MobileNetV2Features
 
 ATTENTIONS = ("none", "mam", "ema", "cbam", "eca")
-
-# ImageNet statistics: the backbone may start from torchvision's ImageNet weights.
-IMAGENET_MEAN = (0.485, 0.456, 0.406)
-IMAGENET_STD = (0.229, 0.224, 0.225)
 
 
 @dataclass(frozen=True)
@@ -420,7 +417,8 @@ class LRGN(nn.Module):
 
 
 def normalise(images: torch.Tensor) -> torch.Tensor:
-    """uint8 RGB (B, H, W, 3) -> float (B, 3, H, W) with ImageNet mean/std, channels_last."""
+    """uint8 RGB (B, H, W, 3) -> float (B, 3, H, W) with ImageNet mean/std, channels_last (on
+    the tensor's device: training's; inference normalises with encoding.normalise_images)."""
     x = images.permute(0, 3, 1, 2).float().div_(255.0)
     mean = torch.tensor(IMAGENET_MEAN, dtype=x.dtype, device=x.device)
     std = torch.tensor(IMAGENET_STD, dtype=x.dtype, device=x.device)

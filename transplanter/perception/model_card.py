@@ -23,7 +23,8 @@ import torch
 
 from planning.atomic import atomic_path, write_text_atomic
 from transplanter.perception.data import portable_path, source_folders
-from transplanter.perception.detector import WidthCalibration, load_checkpoint
+from transplanter.perception.decoding import WidthCalibration
+from transplanter.perception.detector import load_checkpoint
 from transplanter.perception.evaluate import evaluate, folder_table, format_report
 from transplanter.perception.precision import describe_cpu
 

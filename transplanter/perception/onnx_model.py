@@ -1,14 +1,16 @@
-"""The grasp network as an ONNX file, and its forward pass in onnxruntime.
+"""The grasp network as an ONNX file, its forward pass in onnxruntime, and the detector of
+any weights file.
 
 `export_onnx` writes a checkpoint's network (LRGN or GR-ConvNet) as one ONNX graph, opset
-ONNX_OPSET: input "image", float32 (B, 3, S, S) normalised as lrgn.normalise does, S the
-checkpoint's input_size, the batch B dynamic; outputs the network's logit maps "region"
+ONNX_OPSET: input "image", float32 (B, 3, S, S) normalised as encoding.normalise_images does,
+S the checkpoint's input_size, the batch B dynamic; outputs the network's logit maps "region"
 (B, 1, S, S), "angle" (B, K, S, S) and "width" (B, 1, S, S), exactly as the torch module returns
 them. The checkpoint's plain-data entries (view, input size, empty threshold, width calibration,
 smoothing, arch and config, its validation record) travel in the file's metadata under
-METADATA_KEY as JSON, so that detector.GraspDetector decodes an ONNX file as it decodes the
-checkpoint: the same decoder, only the forward pass runs in onnxruntime (`OnnxNetwork`),
-without the network's torch code.
+METADATA_KEY as JSON, so that `OnnxDetector` decodes an ONNX file as detector.GraspDetector
+decodes the checkpoint: decoding.Detector's one decoder, only the forward pass runs in
+onnxruntime (`OnnxNetwork`). Nothing here but export_onnx imports torch: `open_detector` of an
+ONNX file runs with onnxruntime and numpy alone.
 """
 
 from __future__ import annotations
@@ -19,6 +21,8 @@ import warnings
 from pathlib import Path
 
 import numpy as np
+
+from transplanter.perception.decoding import Detector, checkpoint_view
 
 ONNX_OPSET = 17
 """The ONNX opset the export writes (onnxruntime runs it on every execution provider)."""
@@ -111,3 +115,46 @@ class OnnxNetwork:
     def __call__(self, x: np.ndarray) -> dict[str, np.ndarray]:
         x = np.ascontiguousarray(x, dtype=np.float32)
         return dict(zip(OUTPUTS, self.session.run(list(OUTPUTS), {"image": x}), strict=True))
+
+
+class OnnxDetector(Detector):
+    """decoding.Detector on an exported network (`OnnxNetwork`: onnxruntime, CPU, fp32):
+    path the .onnx file, threads onnxruntime's intra-op threads (0: every core), decoding
+    Detector's options."""
+
+    def __init__(self, path: str | Path, threads: int = 0, **decoding):
+        self.network = OnnxNetwork(path, threads)
+        super().__init__(self.network.header, path, **decoding)
+
+    @property
+    def backend(self) -> str:
+        return "onnxruntime"
+
+    def _forward(self, x: np.ndarray) -> dict[str, np.ndarray]:
+        return self.network(x.transpose(0, 3, 1, 2))
+
+
+def open_detector(weights: str | Path, device: str = "cpu", precision: str = "auto",
+                  threads: int = 0, **decoding) -> Detector:
+    """The detector of a weights file: an ONNX export (.onnx: `OnnxDetector`, onnxruntime on
+    the CPU in fp32 with `threads` intra-op threads, 0 every core; torch is never imported) or
+    a checkpoint or shard folder of `transplanter train` (detector.GraspDetector on `device`
+    in `precision`, with torch's threads); decoding: decoding.Detector's options. A bad file
+    or an ONNX file asked for another device or precision is a one-line ValueError."""
+    if is_onnx(weights):
+        if device != "cpu" or precision not in ("auto", "fp32"):
+            raise ValueError(f"an ONNX network runs on the CPU in fp32 (onnxruntime), not on "
+                             f"{device} in {precision}")
+        return OnnxDetector(weights, threads, **decoding)
+    from transplanter.perception.detector import GraspDetector
+
+    return GraspDetector(weights, device, precision, **decoding)
+
+
+def weights_view(path: str | Path) -> str:
+    """checkpoint_view of a weights file (or shard folder, or exported ONNX file)."""
+    if is_onnx(path):
+        return checkpoint_view(OnnxNetwork(path).header)
+    from transplanter.perception.detector import load_checkpoint
+
+    return checkpoint_view(load_checkpoint(path))

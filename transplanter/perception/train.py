@@ -57,10 +57,10 @@ from transplanter.perception.data import (
     portable_path,
     read_manifest,
 )
+from transplanter.perception.decoding import SIGMA_INPUT_PX
 from transplanter.perception.detector import (
     BASELINES,
     CHECKPOINT_FORMAT,
-    SIGMA_INPUT_PX,
     GraspDetector,
     architecture,
     build_model,
@@ -619,7 +619,7 @@ def calibrate(weights, data_dirs, out, force: bool = False, precision: str = "au
     data_dirs, as training does after each validated epoch (evaluate.calibrated_validation:
     the empty threshold and the width calibration), and write the weights with them to `out`
     (atomically; an existing file only with force, `out` may then be `weights` itself), with
-    the detector's smoothing (detector.SIGMA_INPUT_PX), which the threshold depends on.
+    the detector's smoothing (decoding.SIGMA_INPUT_PX), which the threshold depends on.
     Returns the validation dict scored with the new constants; the checkpoint's "val" becomes
     it and "calibrated_on" names the folders."""
     out = Path(out)
