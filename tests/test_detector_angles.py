@@ -1,9 +1,14 @@
-"""The detector hands the verifier the network's next-best angles at each region peak."""
+"""The detector hands the verifier the network's next-best angles at each region peak; its
+inference network computes what the network computes, and the angle maps at the heads'
+resolution decode as the network's upsampled ones."""
 
 import numpy as np
+import pytest
+import torch
 
 from transplanter.perception import encoding
-from transplanter.perception.detector import GraspDetector
+from transplanter.perception.detector import GraspDetector, inference_network
+from transplanter.perception.grconvnet import GRConvNet
 from transplanter.perception.lrgn import LRGN, LRGNConfig
 
 
@@ -35,3 +40,53 @@ def test_angles_per_peak_ranks_the_angle_classes():
     det.angles_per_peak = 1
     (d,) = det.decode(_logits(), crop_size=32)
     assert len(d.candidates) == 1 and np.isclose(d.candidates[0].phi, expected[0])
+
+
+def _network_with_batch_statistics(model):
+    """model in eval mode with random batch-norm statistics and affine parameters (a fresh
+    network's are the identity, which folding would leave unchanged)."""
+    gen = torch.Generator().manual_seed(1)
+    for m in model.modules():
+        if isinstance(m, torch.nn.BatchNorm2d):
+            m.running_mean.copy_(0.2 * torch.randn(m.num_features, generator=gen))
+            m.running_var.copy_(0.5 + torch.rand(m.num_features, generator=gen))
+            m.weight.data.copy_(1.0 + 0.2 * torch.randn(m.num_features, generator=gen))
+            m.bias.data.copy_(0.1 * torch.randn(m.num_features, generator=gen))
+    return model.eval()
+
+
+@pytest.mark.parametrize("network", ["lrgn", "grconvnet"])
+def test_the_inference_network_computes_what_the_network_computes(network):
+    torch.manual_seed(0)
+    model = _network_with_batch_statistics(
+        LRGN(LRGNConfig.named("baseline")) if network == "lrgn" else GRConvNet())
+    x = torch.randn(2, 3, 64, 64).contiguous(memory_format=torch.channels_last)
+    for precision, tolerance in (("fp32", 1e-4), ("bf16", 0.1)):
+        net = inference_network(model, precision)
+        assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in net.modules())
+        with torch.no_grad(), torch.autocast("cpu", torch.bfloat16,
+                                             enabled=precision == "bf16"):
+            want, got = model(x, dense_angle=False), net(x, dense_angle=False)
+        for key in want:
+            scale = float(want[key].float().abs().max())
+            assert float((want[key].float() - got[key].float()).abs().max()) < tolerance * scale
+    assert any(isinstance(m, torch.nn.BatchNorm2d) for m in model.modules())  # not folded
+
+
+def test_angles_at_the_heads_resolution_decode_as_the_upsampled_ones():
+    torch.manual_seed(0)
+    model = _network_with_batch_statistics(LRGN(LRGNConfig.named("baseline")))
+    det = GraspDetector.from_model(model, input_size=64, precision="fp32", candidates=3)
+    det.angles_per_peak = 2
+    x = torch.randn(3, 3, 64, 64)
+    with torch.no_grad():
+        dense, coarse = model(x), model(x, dense_angle=False)
+    assert coarse["angle"].shape[-1] == 16 and dense["angle"].shape[-1] == 64
+    a, b = (det.decode({k: v.numpy() for k, v in maps.items()}, crop_size=100)
+            for maps in (dense, coarse))
+    assert sum(len(d.candidates) for d in a) >= 6
+    for da, db in zip(a, b, strict=True):
+        assert [(c.u, c.v, c.phi) for c in da.candidates] == [
+            (c.u, c.v, c.phi) for c in db.candidates]
+        assert np.allclose([c.w for c in da.candidates], [c.w for c in db.candidates],
+                           atol=1e-3)

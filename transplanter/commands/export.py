@@ -11,7 +11,8 @@ def register(subparsers) -> None:
         help="export LRGN weights as an ONNX file (dynamic batch) for onnxruntime",
         description=f"Write the network of --weights as one ONNX graph (opset {ONNX_OPSET}, "
         "float32, dynamic batch; input 'image' (B, 3, S, S) ImageNet-normalised RGB at the "
-        "weights' input size S, outputs the logit maps 'region', 'angle', 'width'), with the "
+        "weights' input size S, outputs the logit maps 'region', 'angle' (at the angle "
+        "head's resolution, S / 4 for LRGN), 'width'; batch norms folded), with the "
         "weights' decoding constants (view, empty threshold, width calibration) in its "
         "metadata: `detect --onnx` and `evaluate --weights OUT` decode it as the weights.",
     )

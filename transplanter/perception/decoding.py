@@ -7,8 +7,10 @@ ONNX export decode alike; this module imports no torch.
 
 Input: each uint8 RGB crop resized to the network input size S (encoding.resize_image) and
 normalised (encoding.normalise_images), float32 (B, S, S, 3). Output: the network's logit
-maps by name, region (B, 1, S, S), angle (B, K, S, S), width (B, 1, S, S), float32, whose
-sigmoids are the probabilities the decoding reads.
+maps by name, float32, whose sigmoids are the probabilities the decoding reads: region
+(B, 1, S, S), width (B, 1, S, S) and angle (B, K, s, s), at S or at the angle head's own
+resolution s (LRGN's S / 4), which the decoding resizes as the network's own bilinear
+upsampling would (F.interpolate, align_corners False), only at the pixels it reads.
 
 Decoding, as in the paper (Section 2.5): the region map is smoothed lightly (Gaussian, sigma
 SIGMA_INPUT_PX network input px) and its peaks are the grasp centres; at each centre the angle
@@ -200,6 +202,21 @@ def local_peaks(region: np.ndarray, r: int) -> np.ndarray:
     return region == cv2.dilate(region, np.ones((2 * r + 1, 2 * r + 1), np.uint8))
 
 
+def bilinear_weights(out: np.ndarray, size: int, src: int) -> tuple[int, np.ndarray]:
+    """(first, W): the weights W (len(out), n) of source pixels first .. first + n - 1 that
+    give the pixels `out` of a line of `src` px resized bilinearly to `size` px (F.interpolate,
+    align_corners False: source position (i + 0.5) src / size - 0.5, clamped at 0)."""
+    pos = np.maximum((np.asarray(out, np.float64) + 0.5) * (src / size) - 0.5, 0.0)
+    i0 = np.floor(pos).astype(np.int64)
+    i1 = np.minimum(i0 + 1, src - 1)
+    first = int(i0.min())
+    weights = np.zeros((len(pos), int(i1.max()) - first + 1))
+    rows = np.arange(len(pos))
+    np.add.at(weights, (rows, i0 - first), 1.0 - (pos - i0))
+    np.add.at(weights, (rows, i1 - first), pos - i0)
+    return first, weights
+
+
 def top_indices(scores: np.ndarray, n: int) -> np.ndarray:
     """The indices of the n largest of a 1-D array, largest first, ties by lower index."""
     n = min(n, scores.size)
@@ -271,8 +288,9 @@ class Detector(ABC):
         return {k: np.concatenate([o[k] for o in outs]) for k in outs[0]}
 
     def predict_maps(self, crops: np.ndarray) -> dict[str, np.ndarray]:
-        """Sigmoid maps at the network input size S for uint8 crops (B, H, W, 3): region
-        (B, 1, S, S), angle (B, K, S, S), width (B, 1, S, S) (width / omega), float32."""
+        """Sigmoid maps for uint8 crops (B, H, W, 3), float32: region (B, 1, S, S), width
+        (B, 1, S, S) (width / omega), angle (B, K, s, s) at its resolution s (module
+        docstring)."""
         return {k: sigmoid(v) for k, v in self.logit_maps(crops).items()}
 
     def detect(self, crops: np.ndarray, sides_mm=None) -> list[Detection]:
@@ -327,15 +345,23 @@ class Detector(ABC):
     def _angle_width(angle: np.ndarray, width: np.ndarray, v: int, u: int, r: int,
                      n: int = 1) -> list[tuple[int, float]]:
         """The n best two-finger angle classes, best first, each with its width (input px),
-        for a peak at (u, v) of the angle and width logit maps (K, S, S) and (S, S): the
-        probabilities of bins k and k + K/2 are added and summed over a (2r+1)^2 window (the
-        angle head's region may sit a pixel or two beside the smoothed region peak), a width is
-        read where, in that window, its class is most confident. More than one class hands the
-        verifier the network's next-best angles at the same point when the best one collides."""
+        for a peak at (u, v) of the angle and width logit maps (K, s, s) and (S, S): the angle
+        logits resized to S in a (2r+1)^2 window (module docstring), the probabilities of bins
+        k and k + K/2 added and summed over the window (the angle head's region may sit a pixel
+        or two beside the smoothed region peak), a width read where, in that window, its class
+        is most confident. More than one class hands the verifier the network's next-best
+        angles at the same point when the best one collides."""
         h, w = width.shape
         half = angle.shape[0] // 2
         v0, v1, u0, u1 = max(v - r, 0), min(v + r + 1, h), max(u - r, 0), min(u + r + 1, w)
-        win = sigmoid(angle[:half, v0:v1, u0:u1]) + sigmoid(angle[half:, v0:v1, u0:u1])
+        if angle.shape[1:] == (h, w):
+            logits = angle[:, v0:v1, u0:u1]
+        else:
+            first_v, rows = bilinear_weights(np.arange(v0, v1), h, angle.shape[1])
+            first_u, cols = bilinear_weights(np.arange(u0, u1), w, angle.shape[2])
+            logits = rows @ angle[:, first_v:first_v + rows.shape[1],
+                                  first_u:first_u + cols.shape[1]] @ cols.T
+        win = sigmoid(logits[:half]) + sigmoid(logits[half:])
         out = []
         for kb in top_indices(win.sum(axis=(1, 2)), n):
             dv, du = divmod(int(np.argmax(win[kb])), u1 - u0)

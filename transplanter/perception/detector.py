@@ -14,11 +14,13 @@ plain-data entries are the header decoding.Detector reads. A checkpoint may also
 
 from __future__ import annotations
 
+import copy
 from pathlib import Path
 
 import numpy as np
 import torch
 from torch import nn
+from torch.nn.utils.fusion import fuse_conv_bn_eval
 
 from transplanter.perception.decoding import (
     SIGMA_INPUT_PX,
@@ -30,6 +32,7 @@ from transplanter.perception.ggcnn2 import GGCNN2, GGCNN2Config
 from transplanter.perception.grconvnet import ARCHITECTURE as ARCHITECTURE_GRCONVNET
 from transplanter.perception.grconvnet import GRConvNet, GRConvNetConfig
 from transplanter.perception.lrgn import LRGN, LRGNConfig
+from transplanter.perception.mobilenet import DepthwiseConv2d
 from transplanter.perception.precision import resolve_precision
 from transplanter.perception.shards import join_shards
 
@@ -96,8 +99,63 @@ def build_model(ckpt: dict, path: str | Path = "checkpoint") -> nn.Module:
     return model
 
 
+class OneDnnConv2d(nn.Module):
+    """A Conv2d (zero padding) for inference on the CPU in fp32 that always runs oneDNN's
+    kernel: PyTorch gives small batch-1 fp32 convolutions (under 20,480 input values, as LRGN's
+    maps of 8 x 8 and 16 x 16 are) its native im2col kernels, which run them 1.4-2.8 times
+    slower (dilated ones the slowest)."""
+
+    def __init__(self, conv: nn.Conv2d):
+        super().__init__()
+        self.weight, self.bias = conv.weight, conv.bias
+        self.conv = (list(conv.padding), list(conv.stride), list(conv.dilation), conv.groups)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return torch.ops.aten.mkldnn_convolution(x, self.weight, self.bias, *self.conv)
+
+
+def folded_network(model: nn.Module) -> nn.Module:
+    """A copy of `model` in eval mode, without gradients, with every BatchNorm2d that follows a
+    convolution in a Sequential folded into it (torch.nn.utils.fusion): what its eval mode
+    computes, up to float rounding, in fewer operations."""
+    net = copy.deepcopy(model).eval().requires_grad_(False)
+    for seq in net.modules():
+        if not isinstance(seq, nn.Sequential):
+            continue
+        names = list(seq._modules)
+        for a, b in zip(names, names[1:], strict=False):
+            conv, bn = seq._modules[a], seq._modules[b]
+            if isinstance(bn, nn.BatchNorm2d) and isinstance(conv, (nn.Conv2d, nn.ConvTranspose2d)):
+                seq._modules[a] = fuse_conv_bn_eval(conv, bn,
+                                                    transpose=isinstance(conv, nn.ConvTranspose2d))
+                seq._modules[b] = nn.Identity()
+    return net
+
+
+def inference_network(model: nn.Module, precision: str = "fp32") -> nn.Module:
+    """folded_network of `model`, channels_last, made cheaper for its device and precision
+    without changing what it computes beyond float rounding: in "fp32" on a CPU with oneDNN
+    every Conv2d run by oneDNN (OneDnnConv2d); in "bf16" the weights and biases of the
+    convolutions that CPU autocast runs in bf16 (all but the depthwise ones,
+    mobilenet.DepthwiseConv2d) stored in bf16, which autocast would otherwise cast again on
+    every call."""
+    net = folded_network(model).to(memory_format=torch.channels_last)
+    if precision == "bf16":
+        for m in net.modules():
+            if isinstance(m, (nn.Conv2d, nn.ConvTranspose2d)) and not isinstance(
+                    m, DepthwiseConv2d):
+                m.to(torch.bfloat16)
+    elif next(net.parameters()).device.type == "cpu" and torch.backends.mkldnn.is_available():
+        for seq in list(net.modules()):
+            for name, m in seq.named_children():
+                if type(m) in (nn.Conv2d, DepthwiseConv2d) and m.padding_mode == "zeros":
+                    setattr(seq, name, OneDnnConv2d(m))
+    return net
+
+
 class GraspDetector(Detector):
-    """decoding.Detector on a network in torch.
+    """decoding.Detector on a network in torch: `model` the network as trained (eval mode),
+    `network` its inference_network, which runs the forward pass.
 
     weights_path: a checkpoint of `transplanter train` (or a folder of its shards); device:
     torch device string; precision: "auto" (bf16 where the device runs it fast, else fp32:
@@ -125,18 +183,29 @@ class GraspDetector(Detector):
 
     def _set_model(self, model: nn.Module, device: str, precision: str) -> None:
         self.device = torch.device(device)
-        self.precision = resolve_precision(precision, device)
-        self.model = model.eval().to(self.device).to(memory_format=torch.channels_last)
+        self.model = model.eval().to(self.device)
+        self.precision = precision
+
+    @property
+    def precision(self) -> str:
+        """"fp32" or "bf16" (bfloat16 autocast); set to one of precision.PRECISIONS, it
+        prepares `network` for it."""
+        return self._precision
+
+    @precision.setter
+    def precision(self, precision: str) -> None:
+        self._precision = resolve_precision(precision, self.device)
+        self.network = inference_network(self.model, self._precision)
 
     @property
     def backend(self) -> str:
         return f"torch {self.precision}"
 
-    @torch.no_grad()
     def _forward(self, x: np.ndarray) -> dict[str, np.ndarray]:
         # (B, S, S, 3) seen as (B, 3, S, S): channels_last strides, no copy
         t = torch.from_numpy(x).permute(0, 3, 1, 2).to(self.device)
-        with torch.autocast(self.device.type, dtype=torch.bfloat16,
-                            enabled=self.precision == "bf16"):
-            out = self.model(t)
+        with torch.inference_mode(), torch.autocast(self.device.type, dtype=torch.bfloat16,
+                                                    enabled=self.precision == "bf16"):
+            # the angle logits at the head's resolution: the decoding resizes what it reads
+            out = self.network(t, dense_angle=False)
         return {k: v.float().cpu().numpy() for k, v in out.items()}

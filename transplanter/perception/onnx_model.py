@@ -4,9 +4,11 @@ any weights file.
 `export_onnx` writes a checkpoint's network (LRGN or GR-ConvNet) as one ONNX graph, opset
 ONNX_OPSET: input "image", float32 (B, 3, S, S) normalised as encoding.normalise_images does,
 S the checkpoint's input_size, the batch B dynamic; outputs the network's logit maps "region"
-(B, 1, S, S), "angle" (B, K, S, S) and "width" (B, 1, S, S), exactly as the torch module returns
-them. The checkpoint's plain-data entries (view, input size, empty threshold, width calibration,
-smoothing, arch and config, its validation record) travel in the file's metadata under
+(B, 1, S, S), "angle" (B, K, s, s) and "width" (B, 1, S, S), exactly as the torch module returns
+them with dense_angle False (the angle at its head's resolution s: S / 4 for LRGN, S for
+GR-ConvNet; decoding resizes it where it reads it), its batch norms folded. The checkpoint's
+plain-data entries (view, input size, empty threshold, width calibration, smoothing, arch and
+config, its validation record) travel in the file's metadata under
 METADATA_KEY as JSON, so that `OnnxDetector` decodes an ONNX file as detector.GraspDetector
 decodes the checkpoint: decoding.Detector's one decoder, only the forward pass runs in
 onnxruntime (`OnnxNetwork`). Nothing here but export_onnx imports torch: `open_detector` of an
@@ -56,13 +58,15 @@ def checkpoint_header(ckpt: dict) -> dict:
 
 def export_onnx(ckpt: dict, model, out: str | Path, opset: int = ONNX_OPSET) -> dict:
     """Write `model`, the network of checkpoint `ckpt` (detector.load_checkpoint and
-    build_model), to `out` (module docstring), atomically; the header it carries is returned."""
+    build_model), to `out` (module docstring), its batch norms folded (detector.folded_network),
+    atomically; the header it carries is returned."""
     import onnx
     import torch
 
     from planning.atomic import write_bytes_atomic
+    from transplanter.perception.detector import folded_network
 
-    model = model.eval().float()
+    model = folded_network(model.float())
     size = int(ckpt.get("input_size", 350))
     header = checkpoint_header(ckpt)
     header["input_size"] = size
@@ -72,7 +76,10 @@ def export_onnx(ckpt: dict, model, out: str | Path, opset: int = ONNX_OPSET) -> 
         # The TorchScript exporter (dynamo=False) needs no onnxscript; PyTorch warns that it
         # is the older one, and its tracer that the input size becomes a constant, which it is.
         warnings.simplefilter("ignore")
+        # dense_angle False: the angle logits at the head's resolution, as the torch
+        # detector runs the network (decoding resizes what it reads).
         torch.onnx.export(model, (torch.zeros(1, 3, size, size),), buffer,
+                          kwargs={"dense_angle": False},
                           input_names=["image"], output_names=list(OUTPUTS),
                           dynamic_axes={n: {0: "batch"} for n in ("image", *OUTPUTS)},
                           opset_version=opset, dynamo=False)
@@ -99,6 +106,8 @@ class OnnxNetwork:
             raise ValueError(f"ONNX file {path} not found")
         options = ort.SessionOptions()
         options.intra_op_num_threads = threads
+        # every graph optimisation (fusions, constant folding, the CPU's blocked layouts)
+        options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
         try:
             self.session = ort.InferenceSession(str(path), options,
                                                 providers=["CPUExecutionProvider"])
