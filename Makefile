@@ -4,7 +4,8 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint browser clean gpu-pack data heldout weights paper-weights
+.PHONY: demo test lint browser clean gpu-pack data heldout weights paper-weights \
+  appearance-data appearance-weights
 
 # The datasets of the shipped weights (models/lrgn/MODEL_CARD.md): top-view crops of training
 # trays (dataset seeds 3000 and 1000, the default 1.5 mm label regions) and of held-out trays
@@ -107,6 +108,39 @@ paper-weights: data heldout
 	$(BIN)/python -m transplanter.perception.model_card --run $(PAPER_DIR) --test $(HELDOUT) \
 	  --out $(PAPER_DIR)/card
 	$(BIN)/transplanter evaluate --weights $(PAPER_DIR)/card/weights.pt --data $(HELDOUT_R40)
+
+# LRGN with appearance randomisation: training trays of every standard drawn in colours of their
+# own (`transplanter dataset --appearance random`, sim/appearance.py: black, white or grey
+# plastic, substrate and leaf colours from each tray's seed; dataset seed 5000, used by no
+# other folder), the shipped weights warm-started on them beside the nominal folders for
+# APPEARANCE_MINUTES of training (the quality target, the backbone fixed up to stride 8, the
+# shipped weights' sampling with the new folders weighed up to about 40 % of an epoch); then
+# the compact weights and facts sheet in APPEARANCE_DIR/card, their held-out figures and the
+# photographs of other appearances (bench_photo), beside the shipped weights' in the same
+# run. Resumable.
+APPEARANCE_TRAYS := 128:8 72:3 50:3 32:4 200:3
+APPEARANCE_DATA := data/train-128-app data/train-72-app data/train-50-app data/train-32-app \
+  data/train-200-app
+APPEARANCE_DIR ?= runs/appearance
+APPEARANCE_MINUTES ?= 10
+appearance-data: $(STAMP)
+	@for tt in $(APPEARANCE_TRAYS); do t=$${tt%%:*}; n=$${tt##*:}; \
+	  $(BIN)/transplanter dataset --out data/train-$$t-app --trays $$n --tray-type $$t \
+	    --seed 5000 --view top --appearance random || exit 1; done
+
+appearance-weights: data heldout appearance-data
+	@if [ -f $(APPEARANCE_DIR)/checkpoint.pt ]; then \
+	  $(BIN)/transplanter train --data $(TRAIN_DATA) $(APPEARANCE_DATA) --out $(APPEARANCE_DIR) \
+	    --resume; else \
+	  $(BIN)/transplanter train --data $(TRAIN_DATA) $(APPEARANCE_DATA) --out $(APPEARANCE_DIR) \
+	    --init models/lrgn/weights.pt --target quality --freeze s8 --epochs 1 \
+	    --minutes $(APPEARANCE_MINUTES) --lr 3e-4 --schedule cosine-batch --batch-size 32 \
+	    --shifted-repeat 3 --empty-repeat 2 --folder-repeat 1 1 3 4 6 2 4 6 8 10 4; fi
+	$(BIN)/python -m transplanter.perception.model_card --run $(APPEARANCE_DIR) --test $(TEST_DATA) \
+	  --out $(APPEARANCE_DIR)/card
+	$(BIN)/transplanter evaluate --weights $(APPEARANCE_DIR)/card/weights.pt --data $(HELDOUT_R40)
+	$(BIN)/python benchmarks/bench_photo.py --weights $(APPEARANCE_DIR)/card/weights.pt
+	$(BIN)/python benchmarks/bench_photo.py
 
 # The GPU training job's luggage: the packed training set (.pack/train, at most 60 MiB) and the
 # wheels the device lacks (.whl: shapely for the metric). tools/device_train.sh runs it there.

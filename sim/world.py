@@ -16,6 +16,7 @@ import numpy as np
 
 from planning.world_model import CellGeometry, MeshPart, WorldModel
 from sim import meshes
+from sim.appearance import drawn_appearance
 from sim.seedling import Seedling, grow_seedling
 from sim.trays import TrayStandard, tray_standard
 from sim.world_config import WorldConfig, X_WT_of
@@ -127,7 +128,8 @@ class TrayWorld:
     def __init__(self, config: WorldConfig, seed: int) -> None:
         if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
             raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
-        config = config.resolved()  # the stock and the pick of its standard where left open
+        # the stock and the pick of its standard where left open, the colours of its appearance
+        config = drawn_appearance(config.resolved(), seed)
         self.config = config
         self.seed = int(seed)
         self.tray = tray_standard(config.tray_type)

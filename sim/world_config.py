@@ -15,6 +15,7 @@ import numpy as np
 from planning import config as config_io
 from planning.config import require
 from planning.pick import PickContract
+from sim.appearance import APPEARANCES
 from sim.stock import STOCK_FIELDS, stock_of
 from sim.trays import TRAY_TYPES, tray_standard
 
@@ -70,6 +71,8 @@ class WorldConfig:
     bud_rgba: RGBA = (0.34, 0.60, 0.20, 1.0)  # mean heart bud colour
     substrate_rgba: RGBA = (0.30, 0.22, 0.15, 1.0)  # peat substrate colour
     tray_rgba: RGBA = (0.07, 0.07, 0.08, 1.0)  # black tray plastic
+    appearance: str = "fixed"  # fixed: the colours above; random: each tray's own, drawn from
+    #                            its seed (sim.appearance: plastic, substrate, leaves)
     pick: PickContract = field(default_factory=PickContract)  # the oracle's grasps keep to it
     # (insertion_depth None: the standard's, planning.pick.INSERTION_DEPTHS)
     label_region_radius: float = 0.0015  # labels: graspable region around the oracle point (m)
@@ -117,6 +120,8 @@ class WorldConfig:
             lo, hi = getattr(self, name)
             require(-0.5 * math.pi < lo and hi < 0.5 * math.pi, name,
                     f"must lie within (-pi/2, pi/2), got {(lo, hi)}")
+        require(self.appearance in APPEARANCES, "appearance",
+                f"must be one of {', '.join(APPEARANCES)}, got {self.appearance!r}")
         for name in ("leaf_rgba", "stem_rgba", "bud_rgba", "substrate_rgba", "tray_rgba"):
             rgba = getattr(self, name)
             require(len(rgba) == 4 and all(0.0 <= c <= 1.0 for c in rgba), name,

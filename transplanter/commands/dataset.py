@@ -30,6 +30,11 @@ def register(subparsers) -> None:
                    help="what the crops show: camera, the tray camera's image (default), or "
                    "top, its colour and depth re-projected straight down (planning/ortho.py), "
                    "where a leaf is drawn over the point it stands above")
+    p.add_argument("--appearance", choices=("fixed", "random"), default=None,
+                   help="the trays' colours: fixed, the world config's (default: the "
+                   "scenario's world.appearance, fixed), or random, each tray's plastic "
+                   "(black, white or grey), substrate and leaf colours drawn from its seed "
+                   "(sim/appearance.py; the labels are the same either way)")
     p.add_argument("--preview", action="store_true",
                    help="also write preview.png: crops with their labels drawn")
     p.add_argument("--relabel", action="store_true",
@@ -57,6 +62,8 @@ def run(args) -> int:
         )
     base = load_scenario(args.scenario) if args.scenario else default_scenario()
     scenario = base.with_overrides(tray_type=args.tray_type, seed=args.seed)
+    if args.appearance is not None:
+        scenario = scenario.with_overrides(world={"appearance": args.appearance})
 
     import time
 
@@ -77,7 +84,7 @@ def run(args) -> int:
     print(
         f"{summary.out}: {summary.samples} samples ({summary.empty} empty) from "
         f"{summary.trays} trays of {spec.world.tray_type} cells, seed {spec.seed}, "
-        f"{spec.view} view; "
+        f"{spec.view} view, {spec.world.appearance} appearance; "
         f"rendered {summary.rendered}, repaired {summary.repaired}, skipped {summary.skipped} "
         f"(complete), labelled again {summary.relabelled} in {wall:.1f} s"
     )
