@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from transplanter.perception import encoding
-from transplanter.perception.detector import GraspDetector, inference_network
+from transplanter.perception.detector import GraspDetector, PackedConv2d, inference_network
 from transplanter.perception.grconvnet import GRConvNet
 from transplanter.perception.lrgn import LRGN, LRGNConfig
 
@@ -60,10 +60,12 @@ def test_the_inference_network_computes_what_the_network_computes(network):
     torch.manual_seed(0)
     model = _network_with_batch_statistics(
         LRGN(LRGNConfig.named("baseline")) if network == "lrgn" else GRConvNet())
-    x = torch.randn(2, 3, 64, 64).contiguous(memory_format=torch.channels_last)
+    x = torch.randn(3, 3, 64, 64).contiguous(memory_format=torch.channels_last)  # batch 3:
+    # the convolutions are packed for batch 1
     for precision, tolerance in (("fp32", 1e-4), ("bf16", 0.1)):
-        net = inference_network(model, precision)
+        net = inference_network(model, precision, input_size=64)
         assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in net.modules())
+        assert any(isinstance(m, PackedConv2d) for m in net.modules())
         with torch.no_grad(), torch.autocast("cpu", torch.bfloat16,
                                              enabled=precision == "bf16"):
             want, got = model(x, dense_angle=False), net(x, dense_angle=False)

@@ -99,19 +99,26 @@ def build_model(ckpt: dict, path: str | Path = "checkpoint") -> nn.Module:
     return model
 
 
-class OneDnnConv2d(nn.Module):
-    """A Conv2d (zero padding) for inference on the CPU in fp32 that always runs oneDNN's
-    kernel: PyTorch gives small batch-1 fp32 convolutions (under 20,480 input values, as LRGN's
-    maps of 8 x 8 and 16 x 16 are) its native im2col kernels, which run them 1.4-2.8 times
-    slower (dilated ones the slowest)."""
+class PackedConv2d(nn.Module):
+    """A Conv2d (zero padding) for inference on the CPU, run by oneDNN on weights reordered once
+    into the blocked layout it picks for inputs of `shape` (B, C, H, W; other batches run as
+    fast), in `dtype` (its input cast to it, as CPU autocast casts a convolution's): the same
+    products and sums as the Conv2d. Why: PyTorch's convolution reorders the weights on every
+    call, which costs about as much as a batch-1 convolution of LRGN's small maps (8 x 8 and
+    16 x 16), and gives small batch-1 fp32 convolutions (under 20,480 input values) its native
+    im2col kernels, 1.4-2.8 times slower than oneDNN's."""
 
-    def __init__(self, conv: nn.Conv2d):
+    def __init__(self, conv: nn.Conv2d, dtype: torch.dtype, shape: list[int]):
         super().__init__()
-        self.weight, self.bias = conv.weight, conv.bias
+        self.dtype = dtype
         self.conv = (list(conv.padding), list(conv.stride), list(conv.dilation), conv.groups)
+        self.packed = torch._C._nn.mkldnn_reorder_conv2d_weight(
+            conv.weight.detach().to(dtype).to_mkldnn(), *self.conv, shape)
+        self.bias = None if conv.bias is None else conv.bias.detach().to(dtype)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return torch.ops.aten.mkldnn_convolution(x, self.weight, self.bias, *self.conv)
+        return torch.ops.mkldnn._convolution_pointwise(x.to(self.dtype), self.packed, self.bias,
+                                                       *self.conv, "none", [], "")
 
 
 def folded_network(model: nn.Module) -> nn.Module:
@@ -132,24 +139,40 @@ def folded_network(model: nn.Module) -> nn.Module:
     return net
 
 
-def inference_network(model: nn.Module, precision: str = "fp32") -> nn.Module:
+def inference_network(model: nn.Module, precision: str = "fp32",
+                      input_size: int | None = None) -> nn.Module:
     """folded_network of `model`, channels_last, made cheaper for its device and precision
-    without changing what it computes beyond float rounding: in "fp32" on a CPU with oneDNN
-    every Conv2d run by oneDNN (OneDnnConv2d); in "bf16" the weights and biases of the
-    convolutions that CPU autocast runs in bf16 (all but the depthwise ones,
-    mobilenet.DepthwiseConv2d) stored in bf16, which autocast would otherwise cast again on
-    every call."""
+    without changing what it computes beyond float rounding: in "bf16" the weights and biases
+    of the convolutions that CPU autocast runs in bf16 (all but the depthwise ones,
+    mobilenet.DepthwiseConv2d, which it keeps in fp32) stored in bf16, which autocast would
+    otherwise cast again on every call; with the input size (px) on a CPU whose oneDNN runs the
+    precision, every dense Conv2d (not 1 x 1 x C depthwise) a PackedConv2d in the precision
+    autocast runs it in, packed for the inputs it meets at batch 1."""
     net = folded_network(model).to(memory_format=torch.channels_last)
+    dense = [m for m in net.modules() if type(m) is nn.Conv2d and m.groups == 1
+             and m.padding_mode == "zeros"]
+    shapes: dict[nn.Module, list[int]] = {}
+    if (input_size and dense and next(net.parameters()).device.type == "cpu"
+            and torch.backends.mkldnn.is_available()
+            and (precision != "bf16" or torch.ops.mkldnn._is_mkldnn_bf16_supported())):
+        def record(conv, args):
+            shapes[conv] = list(args[0].shape)
+
+        hooks = [m.register_forward_pre_hook(record) for m in dense]
+        with torch.inference_mode():
+            net(torch.zeros(1, 3, input_size, input_size).contiguous(
+                memory_format=torch.channels_last), dense_angle=False)
+        for h in hooks:
+            h.remove()
     if precision == "bf16":
         for m in net.modules():
             if isinstance(m, (nn.Conv2d, nn.ConvTranspose2d)) and not isinstance(
                     m, DepthwiseConv2d):
                 m.to(torch.bfloat16)
-    elif next(net.parameters()).device.type == "cpu" and torch.backends.mkldnn.is_available():
-        for seq in list(net.modules()):
-            for name, m in seq.named_children():
-                if type(m) in (nn.Conv2d, DepthwiseConv2d) and m.padding_mode == "zeros":
-                    setattr(seq, name, OneDnnConv2d(m))
+    for seq in list(net.modules()):
+        for name, m in seq.named_children():
+            if m in shapes:
+                setattr(seq, name, PackedConv2d(m, m.weight.dtype, shapes[m]))
     return net
 
 
@@ -195,7 +218,7 @@ class GraspDetector(Detector):
     @precision.setter
     def precision(self, precision: str) -> None:
         self._precision = resolve_precision(precision, self.device)
-        self.network = inference_network(self.model, self._precision)
+        self.network = inference_network(self.model, self._precision, self.input_size)
 
     @property
     def backend(self) -> str:
