@@ -106,7 +106,8 @@ class PackedConv2d(nn.Module):
     products and sums as the Conv2d. Why: PyTorch's convolution reorders the weights on every
     call, which costs about as much as a batch-1 convolution of LRGN's small maps (8 x 8 and
     16 x 16), and gives small batch-1 fp32 convolutions (under 20,480 input values) its native
-    im2col kernels, 1.4-2.8 times slower than oneDNN's."""
+    im2col kernels, 1.4-2.8 times slower than oneDNN's. `fuse` takes the ReLU or ReLU6 that
+    follows it into the convolution (oneDNN's post-op: the same clamp, one pass fewer)."""
 
     def __init__(self, conv: nn.Conv2d, dtype: torch.dtype, shape: list[int]):
         super().__init__()
@@ -115,10 +116,22 @@ class PackedConv2d(nn.Module):
         self.packed = torch._C._nn.mkldnn_reorder_conv2d_weight(
             conv.weight.detach().to(dtype).to_mkldnn(), *self.conv, shape)
         self.bias = None if conv.bias is None else conv.bias.detach().to(dtype)
+        self.activation: tuple[str, list[float]] = ("none", [])
+
+    def fuse(self, activation: nn.Module) -> bool:
+        """Whether `activation` (the module after this one) is now applied here: a ReLU or a
+        ReLU6."""
+        if type(activation) is nn.ReLU:
+            self.activation = ("relu", [])
+        elif type(activation) is nn.ReLU6:
+            self.activation = ("hardtanh", [0.0, 6.0])
+        else:
+            return False
+        return True
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return torch.ops.mkldnn._convolution_pointwise(x.to(self.dtype), self.packed, self.bias,
-                                                       *self.conv, "none", [], "")
+                                                       *self.conv, *self.activation, "")
 
 
 def folded_network(model: nn.Module) -> nn.Module:
@@ -147,7 +160,8 @@ def inference_network(model: nn.Module, precision: str = "fp32",
     mobilenet.DepthwiseConv2d, which it keeps in fp32) stored in bf16, which autocast would
     otherwise cast again on every call; with the input size (px) on a CPU whose oneDNN runs the
     precision, every dense Conv2d (not 1 x 1 x C depthwise) a PackedConv2d in the precision
-    autocast runs it in, packed for the inputs it meets at batch 1."""
+    autocast runs it in, packed for the inputs it meets at batch 1, with the ReLU or ReLU6
+    after it in a Sequential."""
     net = folded_network(model).to(memory_format=torch.channels_last)
     dense = [m for m in net.modules() if type(m) is nn.Conv2d and m.groups == 1
              and m.padding_mode == "zeros"]
@@ -173,6 +187,11 @@ def inference_network(model: nn.Module, precision: str = "fp32",
         for name, m in seq.named_children():
             if m in shapes:
                 setattr(seq, name, PackedConv2d(m, m.weight.dtype, shapes[m]))
+        if isinstance(seq, nn.Sequential):  # conv (batch norm folded away) activation
+            layers = [(n, m) for n, m in seq.named_children() if not isinstance(m, nn.Identity)]
+            for (_, conv), (name, act) in zip(layers, layers[1:], strict=False):
+                if isinstance(conv, PackedConv2d) and conv.fuse(act):
+                    setattr(seq, name, nn.Identity())
     return net
 
 
