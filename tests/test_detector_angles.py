@@ -92,3 +92,24 @@ def test_angles_at_the_heads_resolution_decode_as_the_upsampled_ones():
             (c.u, c.v, c.phi) for c in db.candidates]
         assert np.allclose([c.w for c in da.candidates], [c.w for c in db.candidates],
                            atol=1e-3)
+
+
+def test_a_cpu_without_onednns_packed_convolutions_keeps_the_plain_network(monkeypatch):
+    """Where oneDNN's packed convolution fails (a CPU or build without it), the inference
+    network is the folded one, unpacked, and still computes what the network computes."""
+    from transplanter.perception import detector
+
+    def unsupported(self, x):
+        raise RuntimeError("mkldnn convolution not supported on this CPU")
+
+    monkeypatch.setattr(detector.PackedConv2d, "forward", unsupported)
+    torch.manual_seed(0)
+    model = _network_with_batch_statistics(LRGN(LRGNConfig.named("baseline")))
+    net = inference_network(model, "fp32", input_size=64)
+    assert not any(isinstance(m, PackedConv2d) for m in net.modules())
+    x = torch.randn(1, 3, 64, 64).contiguous(memory_format=torch.channels_last)
+    with torch.no_grad():
+        want, got = model(x, dense_angle=False), net(x, dense_angle=False)
+    for key in want:
+        assert torch.allclose(want[key], got[key], rtol=1e-4, atol=1e-4 * float(
+            want[key].abs().max()))

@@ -183,15 +183,26 @@ def inference_network(model: nn.Module, precision: str = "fp32",
             if isinstance(m, (nn.Conv2d, nn.ConvTranspose2d)) and not isinstance(
                     m, DepthwiseConv2d):
                 m.to(torch.bfloat16)
-    for seq in list(net.modules()):
-        for name, m in seq.named_children():
-            if m in shapes:
-                setattr(seq, name, PackedConv2d(m, m.weight.dtype, shapes[m]))
-        if isinstance(seq, nn.Sequential):  # conv (batch norm folded away) activation
-            layers = [(n, m) for n, m in seq.named_children() if not isinstance(m, nn.Identity)]
-            for (_, conv), (name, act) in zip(layers, layers[1:], strict=False):
-                if isinstance(conv, PackedConv2d) and conv.fuse(act):
-                    setattr(seq, name, nn.Identity())
+    if not shapes:
+        return net
+    plain = copy.deepcopy(net)
+    try:  # oneDNN's private operators: a CPU or build that lacks them keeps the plain network
+        for seq in list(net.modules()):
+            for name, m in seq.named_children():
+                if m in shapes:
+                    setattr(seq, name, PackedConv2d(m, m.weight.dtype, shapes[m]))
+            if isinstance(seq, nn.Sequential):  # conv (batch norm folded away) activation
+                layers = [(n, m) for n, m in seq.named_children()
+                          if not isinstance(m, nn.Identity)]
+                for (_, conv), (name, act) in zip(layers, layers[1:], strict=False):
+                    if isinstance(conv, PackedConv2d) and conv.fuse(act):
+                        setattr(seq, name, nn.Identity())
+        with torch.inference_mode(), torch.autocast("cpu", torch.bfloat16,
+                                                    enabled=precision == "bf16"):
+            net(torch.zeros(1, 3, input_size, input_size).contiguous(
+                memory_format=torch.channels_last), dense_angle=False)
+    except RuntimeError:
+        return plain
     return net
 
 
