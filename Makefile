@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
 .PHONY: demo test lint browser clean gpu-pack data heldout weights paper-weights \
-  appearance-data appearance-weights
+  appearance-data appearance-weights tables
 
 # The datasets of the shipped weights (models/lrgn/MODEL_CARD.md): top-view crops of training
 # trays (dataset seeds 3000 and 1000, the default 1.5 mm label regions) and of held-out trays
@@ -108,6 +108,18 @@ paper-weights: data heldout
 	$(BIN)/python -m transplanter.perception.model_card --run $(PAPER_DIR) --test $(HELDOUT) \
 	  --out $(PAPER_DIR)/card
 	$(BIN)/transplanter evaluate --weights $(PAPER_DIR)/card/weights.pt --data $(HELDOUT_R40)
+
+# The paper's Tables 3, 5 and 6 (`transplanter reproduce`): every arm trained from scratch on
+# the paper's labels of TRAIN_DATA, packed once at the 128 px input (.pack/tables: the crops
+# decoded once, not by every arm), for TABLE_MINUTES of its process's CPU time, LRGN once for
+# the three tables, each scored on the held-out trays of seed 4000. Resumable arm by arm.
+TABLES_DIR ?= runs/tables
+TABLE_MINUTES ?= 15
+tables: data heldout
+	@test -f .pack/tables/pack.json || $(BIN)/python -m transplanter.perception.pack \
+	  --data $(TRAIN_DATA) --out .pack/tables --input-size 128 --max-mib 150
+	$(BIN)/transplanter reproduce --table 3 5 6 --data .pack/tables --test $(HELDOUT) \
+	  --out $(TABLES_DIR) --minutes $(TABLE_MINUTES)
 
 # LRGN with appearance randomisation: training trays of every standard drawn in colours of their
 # own (`transplanter dataset --appearance random`, sim/appearance.py: black, white or grey
