@@ -60,9 +60,9 @@ from transplanter.head_camera import head_sensor
 from transplanter.head_planner import HeadPlanner
 from transplanter.lifetime import MortalLeafSystem, release
 from transplanter.scenario import Scenario
-from transplanter.system import TrayRun, presences
 from transplanter.tray_perception import TrayPerception, make_detector
 from transplanter.tray_planner import TrayTruth, cell_order, park_q, source_tray
+from transplanter.tray_run import TrayRun, presences
 
 
 class HeadPlayback(MortalLeafSystem):
