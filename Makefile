@@ -125,7 +125,7 @@ tables: data heldout
 # own (`transplanter dataset --appearance random`, sim/appearance.py: black, white or grey
 # plastic, substrate and leaf colours from each tray's seed; dataset seed 5000, used by no
 # other folder), the shipped weights warm-started on them beside the nominal folders for
-# APPEARANCE_MINUTES of training (the quality target, the backbone fixed up to stride 8, the
+# APPEARANCE_MINUTES of its CPU time (the quality target, the backbone fixed up to stride 8, the
 # shipped weights' sampling with the new folders weighed up to about 40 % of an epoch); then
 # the compact weights and facts sheet in APPEARANCE_DIR/card, their held-out figures and the
 # photographs of other appearances (bench_photo), beside the shipped weights' in the same
@@ -134,7 +134,7 @@ APPEARANCE_TRAYS := 128:8 72:3 50:3 32:4 200:3
 APPEARANCE_DATA := data/train-128-app data/train-72-app data/train-50-app data/train-32-app \
   data/train-200-app
 APPEARANCE_DIR ?= runs/appearance
-APPEARANCE_MINUTES ?= 10
+APPEARANCE_MINUTES ?= 60
 appearance-data: $(STAMP)
 	@for tt in $(APPEARANCE_TRAYS); do t=$${tt%%:*}; n=$${tt##*:}; \
 	  $(BIN)/transplanter dataset --out data/train-$$t-app --trays $$n --tray-type $$t \
@@ -146,7 +146,7 @@ appearance-weights: data heldout appearance-data
 	    --resume; else \
 	  $(BIN)/transplanter train --data $(TRAIN_DATA) $(APPEARANCE_DATA) --out $(APPEARANCE_DIR) \
 	    --init models/lrgn/weights.pt --target quality --freeze s8 --epochs 1 \
-	    --minutes $(APPEARANCE_MINUTES) --lr 3e-4 --schedule cosine-batch --batch-size 32 \
+	    --minutes $(APPEARANCE_MINUTES) --clock cpu --lr 3e-4 --schedule cosine-batch --batch-size 32 \
 	    --shifted-repeat 3 --empty-repeat 2 --folder-repeat 1 1 3 4 6 2 4 6 8 10 4; fi
 	$(BIN)/python -m transplanter.perception.model_card --run $(APPEARANCE_DIR) --test $(TEST_DATA) \
 	  --out $(APPEARANCE_DIR)/card

@@ -673,8 +673,10 @@ def test_train_and_evaluate_commands(dataset, tmp_path, capsys):
 
     run = tmp_path / "run"
     argv = ["train", "--data", str(dataset), "--out", str(run), "--batch-size", "4",
-            "--epochs", "1", "--no-progress"]
+            "--epochs", "1", "--minutes", "60", "--clock", "cpu", "--no-progress"]
     assert cli_main(argv) == 0
+    recipe = json.loads((run / "train_config.json").read_text())
+    assert recipe["budget_clock"] == "cpu" and recipe["minutes"] == 60
     assert cli_main(argv) == 2  # refuses to overwrite the run
     assert "--resume" in capsys.readouterr().err
     assert cli_main(["evaluate", "--data", str(dataset), "--weights", str(run / "weights.pt"),

@@ -37,6 +37,9 @@ def register(subparsers) -> None:
                    help="time budget: stop after the batch that reaches M minutes of training "
                    "(resumed parts included, validation not), validate the epoch it cuts short "
                    "as the last and keep the best validated weights as always (default: none)")
+    p.add_argument("--clock", choices=("wall", "cpu"),
+                   help="what --minutes counts: wall (elapsed, the default) or cpu (the "
+                   "process's CPU time over its threads: the same work on a shared machine)")
     p.add_argument("--batch-size", type=int, help="override the preset's batch size (the "
                    "global batch: data-parallel, each process takes an equal part of it)")
     p.add_argument("--val-every", type=int, metavar="K",
@@ -99,6 +102,7 @@ def run(args) -> int:
         "val_every": args.val_every,
         "input_size": args.input_size,
         "minutes": args.minutes,
+        "budget_clock": args.clock,
         "imagenet": args.imagenet,
         "init": args.init,
         "lr": args.lr,
