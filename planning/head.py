@@ -60,6 +60,9 @@ class HeadConfig:
     trim_velocity: float = 0.2  # trim stage speed along x and y (m/s)
     trim_acceleration: float = 4.0  # trim stage acceleration (m/s^2)
     trim_jerk: float = 100.0  # trim stage jerk (m/s^3)
+    blend: bool = True  # the lift runs into the carry and the carry into the place descent
+    # without stopping, where every stroke stays at least as high as in the stops' motion
+    # (planning.head_motion); False: each stops before the next begins
     max_tries: int = 8  # grasps tried for one cell of a load (with depth verification each a
     # pair of camera views the whole head stops for): a cell none of them gets is skipped, its
     # gripper stays up; 0: every grasp the selector proposes (the gantry gripper's: no limit)
@@ -77,6 +80,8 @@ class HeadConfig:
                 "head.gripper_clearance", f"must be >= 0 m, got {self.gripper_clearance}")
         check_positive(self, "rail_velocity rail_acceleration rail_jerk trim_velocity "
                              "trim_acceleration trim_jerk")
+        require(isinstance(self.blend, bool), "head.blend",
+                f"must be true or false, got {self.blend!r}")
         require(not isinstance(self.max_tries, bool) and isinstance(self.max_tries, int)
                 and self.max_tries >= 0, "head.max_tries",
                 f"must be an integer >= 0 (0: no limit), got {self.max_tries}")

@@ -305,7 +305,7 @@ class HeadDepthVerifier:
         reach = max(self.depth_config.head_reach, self.config.blade_clearance())
         if verdict.clearance["leaf"] > reach:
             verdict.clearance["leaf"] = reach
-        return verdict
+        return replace(verdict, descent=min(verdict.descent, reach))
 
     def verify_tray(self, grasps: dict[tuple[int, int], Sequence[float]]) -> dict:
         """{(row, col): grasp} -> {(row, col): Verdict}."""

@@ -26,6 +26,7 @@ footprints_meet), a ValueError naming them.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -45,6 +46,14 @@ from planning.motion import (
 _TOL = 1e-9
 SAMPLE_DT = 0.01
 """Seconds between the samples of a travel or carry checked for grippers meeting."""
+
+
+class GrippersMeet(ValueError):
+    """Two grippers' bodies would come too close in a segment: the pair (i, k), i < k."""
+
+    def __init__(self, message: str, pair: tuple[int, int]) -> None:
+        super().__init__(message)
+        self.pair = pair
 
 
 @dataclass(frozen=True)
@@ -244,27 +253,32 @@ def plan_load(joints: HeadJoints, layout: HeadLayout | None, start_q: Sequence[f
         up[g.z_axes] = motion.lift_speed
         p.move("lift", p.q + _on(g.z_axes, rise_slow, j.size), target_qd=up,
                z_speed=motion.lift_speed, z_axes=g.z_axes)
-        p.move("lift_free", p.q + _on(g.z_axes, z_carry - lowest - rise_slow, j.size))
+        lift_free = p.q + _on(g.z_axes, z_carry - lowest - rise_slow, j.size)
     else:
         p.move("lift", p.q + _on(g.z_axes, z_carry - lowest, j.size), z_speed=motion.lift_speed,
                z_axes=g.z_axes)
+        lift_free = None
 
-    target = p.q.copy()
+    target = lift_free.copy() if lift_free is not None else p.q.copy()
     g.carriage(target, *carriage_place[:2], pitch_place)
     for i in picking:
         place = grips[i].place
+        if place[2] > z_carry + _TOL:
+            raise ValueError(f"gripper {i}: place pose z = {place[2]:.4f} m lies above "
+                             f"the carry height {z_carry:.4f} m")
         g.trim(target, i, place[0], place[1], carriage_place[1], pitch_place or 0.0)
         g.set(target, i, "phi", nearest_symmetric_angle(place[3], phis[i],
                                                         p.limits[j.index(i, "phi")]))
-    p.move("carry", target)
-    check_meeting(p.segments[-1], j, layout, head)
-    target = p.q.copy()
+    place = target.copy()
     for i in picking:
-        if grips[i].place[2] > z_carry + _TOL:
-            raise ValueError(f"gripper {i}: place pose z = {grips[i].place[2]:.4f} m lies above "
-                             f"the carry height {z_carry:.4f} m")
-        target[j.index(i, "z")] = grips[i].place[2]
-    p.move("place_descent", target, z_speed=motion.v1, z_axes=g.z_axes)
+        place[j.index(i, "z")] = grips[i].place[2]
+    if not (head.blend and j.n > 1 and lift_free is not None
+            and _blended_carry(g, lift_free, target, place, len(picking) == j.n, head)):
+        if lift_free is not None:
+            p.move("lift_free", lift_free)
+        p.move("carry", target)
+        check_meeting(p.segments[-1], j, layout, head)
+        p.move("place_descent", place, z_speed=motion.v1, z_axes=g.z_axes)
     target = p.q.copy()
     for i in picking:
         g.opening(target, i, grips[i].grasp[3])
@@ -345,6 +359,52 @@ def _views(g: _Head, captures, z_safe: float, dwell: float, head: HeadConfig,
         p.dwell("capture", dwell)
 
 
+BLEND_ROOM = 0.5
+"""The share of the strokes' room above their carry heights (to the module's upper limit) a
+blended lift may overshoot by: the speed it keeps into the carry is sqrt(BLEND_ROOM * a * room)
+(its overshoot at most half the room at the z acceleration a, its jerk taking the rest)."""
+
+
+def _blended_carry(g: _Head, lift_top: np.ndarray, carry: np.ndarray, place: np.ndarray,
+                   into_place: bool, head: HeadConfig) -> bool:
+    """The lift's free part, the carry and the place descent without a stop between them
+    (True), where that keeps what the sequential ones keep (else nothing is added: False).
+
+    The free lift ends at lift_top's heights still rising; the carry (to `carry`, the strokes
+    at those heights) moves every stroke alike (the same boundary speeds, zero net travel), so
+    the grippers and the plants they hold keep their heights relative to each other as they do
+    in the sequential carry, and it ends still descending into the place descent (to `place`)
+    when every gripper releases (`into_place`), else at rest there. Kept: no stroke moves
+    sideways below its sequential carry height (the carry's exact position extrema), the
+    joint limits and the grippers' bodies apart (check_meeting)."""
+    p, j = g.p, g.j
+    motion = p.config
+    z = g.z_axes
+    upper = np.array([p.limits[k].upper for k in z])
+    room = float(np.min(upper - lift_top[z]))
+    speed = min(motion.z_velocity, math.sqrt(max(BLEND_ROOM * motion.z_acceleration * room,
+                                                 0.0)))
+    if speed <= 1e-3:
+        return False
+    saved = (p.q.copy(), p.qd.copy(), p.t, len(p.segments))
+    up, down = np.zeros(j.size), np.zeros(j.size)
+    up[z] = speed
+    down[z] = -min(speed, motion.v1) if into_place else 0.0
+    try:
+        p.move("lift_free", lift_top, target_qd=up)
+        p.move("carry", carry, target_qd=down)
+        lo = p.segments[-1].position_extrema()[0]
+        if np.any(lo[z] < lift_top[z] - _TOL):
+            raise ValueError("carry: a stroke dips below its carry height")
+        check_meeting(p.segments[-1], j, g.layout, head)
+        p.move("place_descent", place, z_speed=motion.v1, z_axes=z)
+    except ValueError:
+        p.q, p.qd, p.t = saved[0], saved[1], saved[2]
+        del p.segments[saved[3]:]
+        return False
+    return True
+
+
 def _on(axes: Sequence[int], value: float, size: int) -> np.ndarray:
     out = np.zeros(size)
     out[list(axes)] = value
@@ -388,8 +448,8 @@ def _move_apart(g: _Head, name: str, target: np.ndarray, head: HeadConfig) -> No
 
 def check_meeting(segment, joints: HeadJoints, layout: HeadLayout | None,
                   head: HeadConfig) -> None:
-    """ValueError naming the grippers when two grippers' bodies come closer than
-    head.gripper_clearance at a sample (every SAMPLE_DT s and the end) of `segment`."""
+    """GrippersMeet (a ValueError) naming the grippers when two grippers' bodies come closer
+    than head.gripper_clearance at a sample (every SAMPLE_DT s and the end) of `segment`."""
     if joints.n == 1:
         return
     ts = np.append(np.arange(0.0, segment.duration, SAMPLE_DT), segment.duration)
@@ -402,9 +462,9 @@ def check_meeting(segment, joints: HeadJoints, layout: HeadLayout | None,
         meet = footprints_meet(poses, layout.gripper, head.gripper_clearance)
         if meet:
             i, k, d = meet[0]
-            raise ValueError(f"{segment.name}: grippers {i} and {k} come {1e3 * d:.2f} mm "
-                             f"apart at {segment.t_start + t:.3f} s (need "
-                             f"{1e3 * head.gripper_clearance:.1f} mm)")
+            raise GrippersMeet(f"{segment.name}: grippers {i} and {k} come {1e3 * d:.2f} mm "
+                               f"apart at {segment.t_start + t:.3f} s (need "
+                               f"{1e3 * head.gripper_clearance:.1f} mm)", (i, k))
 
 
 def check_head_approach(traj: JointTrajectory, joints: HeadJoints,

@@ -129,7 +129,10 @@ class Verdict:
     """The answer for one grasp: ok, the reasons of a rejection (one line each), the signed
     clearances (m) to leaves, stems and walls over all sweeps (negative: penetration; capped at
     VerifierConfig.clearance_range, meaning "at least"; inf when the world has no part of a
-    kind), the pass/fail of each check in CHECKS, and the nearest part of each kind."""
+    kind), the pass/fail of each check in CHECKS, the nearest part of each kind, and the
+    least signed distance (m) of the descent's own sweeps (the blades' approach and the palm,
+    what passes the canopy on the way down; not the closing stroke, made at rest at the grip)
+    to a leaf or stem, capped as the clearances are."""
 
     ok: bool
     reasons: list[str]
@@ -138,6 +141,7 @@ class Verdict:
     grasp: TrayGrasp
     cell: tuple[int, int]
     nearest: dict[str, Clearance] = field(default_factory=dict)
+    descent: float = math.inf
 
 
 _TOL = 1e-7
@@ -455,6 +459,7 @@ class GraspVerifier:
         R = _rot_z(grasp.phi)
         p0 = np.array([grasp.x, grasp.y, 0.0])
         near_of: dict[str, set[int]] = {}
+        descent = min(reach if k in self._kinds else math.inf for k in ("leaf", "stem"))
         for sw in self._sweeps(grasp, z_ins):
             p = p0 + R @ np.array(sw.centre)
             if sw.check == "closing":
@@ -465,6 +470,8 @@ class GraspVerifier:
                 if not hits:
                     continue
                 d, name = hits[0]
+                if sw.check != "closing" and kind in ("leaf", "stem"):
+                    descent = min(descent, d)
                 if d < nearest[kind].distance:
                     nearest[kind] = Clearance(d, name, sw.element)
                 need = (cfg.palm_clearance if sw.check == "palm"
@@ -499,6 +506,7 @@ class GraspVerifier:
             grasp=grasp,
             cell=rc,
             nearest=nearest,
+            descent=descent,
         )
 
     def _landing(self, grasp: TrayGrasp, geo: CellGeometry, z_ins: float, fail) -> float:

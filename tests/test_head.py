@@ -381,3 +381,95 @@ def test_the_shipped_head_scenario_is_the_benchmarks_machine():
     sc = load_scenario(Path(__file__).resolve().parents[1] / "scenarios" / "head8.yaml")
     assert sc.head.grippers == 8
     assert np.allclose(np.asarray(sc.destination.place_poses_W), pot_row(8))
+
+
+def test_of_two_grippers_a_load_cannot_take_together_the_slower_or_harder_one_stays_up(tray128):
+    from planning.selection import Selection
+    from transplanter.head_planner import GripperPick
+
+    _, truth = tray128
+    planner = head_planner(tray128, 2, {}, verify="truth")
+    verifier = planner.base.selector.verifier
+    fast = planner.base.motion.fast_clearance
+
+    def pick(slot, tried, descent=None):
+        rc = (slot, 0)
+        grasp = centre(truth, rc)
+        v = verifier.verify(grasp, rc)
+        assert v.ok and v.descent >= fast
+        if descent is not None:
+            v = dataclasses.replace(v, descent=descent)
+        return GripperPick(slot, truth.cell(*rc), grasp, v, None, None, None,
+                           Selection(grasp=grasp, verdict=v, tried=tried))
+
+    assert planner._yielder({0: pick(0, 1), 1: pick(1, 1)}, 0, 1) == 1  # alike: the later
+    assert planner._yielder({0: pick(0, 3), 1: pick(1, 1)}, 0, 1) == 0  # harder to verify
+    # A grasp that would pass its canopy at V2 stays up before one that took more tries.
+    assert planner._yielder({0: pick(0, 1, 0.5 * fast), 1: pick(1, 3)}, 0, 1) == 0
+
+
+def test_a_head_gripper_passes_its_canopy_at_v1_where_only_its_closing_stroke_nears_a_leaf(
+        tray128):
+    _, truth = tray128
+    # Its closing stroke passes 0.47 mm from a leaf, its blades' descent more than 0.5 mm.
+    near = centre(truth, (0, 2), dx=-0.001, phi=0.8, w=0.010)
+    one = head_planner(tray128, 1, {(0, 2): [near]}, verify="truth")
+    v = one.base.selector.verifier.verify(near, (0, 2))
+    fast = one.base.motion.fast_clearance
+    assert v.ok and min(v.clearance["leaf"], v.clearance["stem"]) < fast <= v.descent
+    (load,) = plan(one)
+    heights = CellHeights.from_cell(truth.cell(0, 2))
+    e = one.base.motion.e_height
+    z_off = one.base.p_WT[2]
+    # One gripper keeps today's rule (the least clearance of all its sweeps): V2 from above
+    # the canopy; on a head the descent's own sweeps decide: V1 down to the soil.
+    assert load.traj.info.z_e[0] == pytest.approx(z_off + heights.canopy_top_z + e)
+    two = head_planner(tray128, 2, {(0, 2): [near], (1, 2): [centre(truth, (1, 2))]},
+                       verify="truth")
+    (load,) = plan(two)
+    assert sorted(load.picks) == [0, 1]
+    assert load.traj.info.z_e[0] == pytest.approx(z_off + heights.substrate_z + e)
+
+
+def test_a_blended_carry_moves_sideways_only_where_the_stopping_one_does():
+    head = HeadConfig(grippers=3)
+    layout = HeadLayout(head, 0.035, 0.05)
+    j, motion = HeadJoints(3), MotionConfig()
+    slot_y = [layout.slot_offset(i, layout.pick_pitch) for i in range(3)]
+    q0 = rest_q(j, layout, (0.30, 0.0, 0.2, 0.0, 0.01, 0.01))
+    soils = (-0.004, -0.001, -0.006)
+
+    def load(config, picking=(0, 1, 2)):
+        grips = [Grip((0.10, slot_y[i], 0.0, 0.012), CellHeights(soils[i], 0.06, 0.045),
+                      (0.34, layout.slot_offset(i, 0.05), 0.025, 0.0), 0.008, 0.002)
+                 if i in picking else None for i in range(3)]
+        return plan_load(j, layout, q0, grips, (0.10, 0.0), (0.34, 0.0), motion, config,
+                         p_WT=(0.0, 0.0, 0.05))
+
+    z = [j.index(i, "z") for i in range(3)]
+    for picking in ((0, 1, 2), (0, 2)):
+        stops = load(dataclasses.replace(head, blend=False), picking)
+        blended = load(head, picking)
+        assert blended.duration < stops.duration - 0.05
+        carry_z = stops.phase("carry").q_start[z]  # the strokes' heights in the stopping carry
+        seg = blended.phase("carry")
+        assert np.all(seg.qd_start[z] > 0.0)  # still rising from the lift
+        assert np.all(seg.position_extrema()[0][z] >= carry_z - 1e-9)
+        # Every stroke alike: the grippers and their plants keep their relative heights.
+        q = blended.sample_many(np.linspace(seg.t_start, seg.t_end, 40))[0][:, z]
+        np.testing.assert_allclose(q - q[:, :1], np.broadcast_to(carry_z - carry_z[0], q.shape),
+                                   atol=1e-9)
+        # Into the place descent without a stop only when every gripper releases.
+        assert (np.all(seg.qd_end[z] < 0.0)) == (len(picking) == 3)
+        np.testing.assert_allclose(blended.end_q, stops.end_q, atol=1e-9)
+    # The highest stroke 0.1 mm under its upper limit at the carry height: rising on into the
+    # carry would pass the limit, so the load stops between them as before.
+    low = dataclasses.replace(motion, lift_height=0.40 - 0.05 - 0.005 - 1e-4)
+    grips = [Grip((0.10, slot_y[i], 0.0, 0.012), CellHeights(soils[i], 0.06, 0.045),
+                  (0.34, layout.slot_offset(i, 0.05), 0.025, 0.0), 0.008, 0.002)
+             for i in range(3)]
+    a, b = (plan_load(j, layout, q0, grips, (0.10, 0.0), (0.34, 0.0), low, cfg,
+                      p_WT=(0.0, 0.0, 0.05)) for cfg in (head, dataclasses.replace(
+                          head, blend=False)))
+    assert [s.name for s in a.segments] == [s.name for s in b.segments]
+    assert a.duration == pytest.approx(b.duration, abs=1e-12)

@@ -41,7 +41,13 @@ import numpy as np
 
 from planning.grasp import TrayGrasp
 from planning.head import HeadJoints, Load, camera_stops, footprints_meet
-from planning.head_motion import Grip, LoadTrajectory, plan_head_captures, plan_load
+from planning.head_motion import (
+    Grip,
+    GrippersMeet,
+    LoadTrajectory,
+    plan_head_captures,
+    plan_load,
+)
 from planning.motion import CellHeights, breakdown, nearest_symmetric_angle
 from planning.place_check import HeldPlug, PlaceChecker
 from planning.selection import Selection, Unplannable
@@ -238,6 +244,8 @@ class HeadPlanner:
             try:
                 traj = self._motion(load, picks, q, stops)
                 break
+            except GrippersMeet as e:  # one of the two stays up
+                self._refuse(picks.pop(self._yielder(picks, *e.pair)), outcome, f"motion: {e}")
             except ValueError as e:  # the last gripper of the load stays up
                 self._refuse(picks.pop(max(picks)), outcome, f"motion: {e}")
         if traj is None and stops:
@@ -364,10 +372,8 @@ class HeadPlanner:
         grips = [None] * self.joints.n
         for slot, pick in picks.items():
             g = pick.grasp.moved(base.X_NB)
-            v = pick.verdict
-            clearance = None if v is None else min(v.clearance["leaf"], v.clearance["stem"])
             grips[slot] = Grip(tuple(g), pick.heights, pick.place.pose, cfg.closed_width(g.w),
-                               clearance)
+                               self._clearance(pick))
         at_pick, at_place = self._carriages(load, picks)
         return plan_load(self.joints, self.layout, q, grips, at_pick, at_place, base.motion,
                          self.config, p_WT=base.p_WT, captures=stops,
@@ -390,9 +396,9 @@ class HeadPlanner:
                     continue
                 d = self._spread_clearance(picks[i], other, held)
                 if d < need:
-                    refused[max(i, k)] = (f"the carry moves gripper {k} {1e3 * d:.1f} mm past "
-                                          f"the plant gripper {i} holds (needs "
-                                          f"{1e3 * need:.1f} mm)")
+                    refused[self._yielder(picks, i, k)] = (
+                        f"the carry moves gripper {k} {1e3 * d:.1f} mm past the plant "
+                        f"gripper {i} holds (needs {1e3 * need:.1f} mm)")
         # Every release against the plants the load releases beside it: the blades' rise after
         # the release over its whole height; the plug's column only over the descent it makes
         # relative to them (the load's plants descend together).
@@ -418,6 +424,30 @@ class HeadPlanner:
                     refused[k] = f"release beside the load's other plants: {v.reasons[0]}"
                     break
         return refused
+
+    def _clearance(self, pick: GripperPick) -> float | None:
+        """The verified clearance (m) that decides how fast `pick`'s gripper passes its canopy
+        (planning.motion's fast approach; None: unverified): with one gripper the least of the
+        Verdict's (as TrayPlanner's); on a head that of the descent's own sweeps (the blades
+        and the palm on their way down, Verdict.descent): the closing stroke is made at rest
+        at the grip, whatever the descent's speed."""
+        v = pick.verdict
+        if v is None:
+            return None
+        return v.descent if self.multi else min(v.clearance["leaf"], v.clearance["stem"])
+
+    def _yielder(self, picks: dict[int, GripperPick], i: int, k: int) -> int:
+        """Which of two grippers whose picks the load cannot take together stays up (its cell
+        deferred to a load of its own): the one whose descent is the slower (its grasp passes
+        the canopy at V2, which sets the load's descent), then the one whose cell took more
+        grasps to verify (its own load tries without head.max_tries), then the later slot."""
+        fast = self.base.motion.fast_clearance
+
+        def cost(slot: int) -> tuple[bool, int, int]:
+            clearance = self._clearance(picks[slot])
+            return clearance is None or clearance < fast, picks[slot].selection.tried, slot
+
+        return max((i, k), key=cost)
 
     def _descent(self, pick: GripperPick) -> float:
         """How far (m) `pick`'s gripper descends from its height after the load's lift to its
