@@ -246,6 +246,17 @@ class HeadJoints:
         return np.stack([x, y, q[..., k + 2], q[..., k + 3], q[..., k + 4], q[..., k + 5]],
                         axis=-1)
 
+    def tcps(self, q: np.ndarray) -> np.ndarray:
+        """(n, 6): every gripper's tcp(q, i) at once, at head joints (or joint velocities) q
+        (size,) (the map is linear)."""
+        q = np.asarray(q, dtype=float)
+        if self.n == 1:
+            return q.reshape(1, 6).copy()
+        per = q[3:].reshape(self.n, 6).copy()
+        per[:, 0] += q[0]
+        per[:, 1] += q[1] + (np.arange(self.n) - 0.5 * (self.n - 1)) * q[2]
+        return per
+
     def limits(self, config: HeadConfig | None = None) -> tuple[JointLimit, ...]:
         """The position (and URDF speed) limits of every joint: the gantry's, the head
         module's stroke, angle and fingers, the rail's pitch range and the trim."""

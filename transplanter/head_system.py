@@ -43,7 +43,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.geometry import Meshcat, MeshcatVisualizer, MeshcatVisualizerParams, Role
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
 from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import BasicVector, DiagramBuilder
+from pydrake.systems.framework import BasicVector, DiagramBuilder, ValueProducer
 from pydrake.systems.primitives import ConstantValueSource, LogVectorOutput
 
 from planning.head_motion import rest_q
@@ -87,6 +87,12 @@ class HeadPlayback(MortalLeafSystem):
                 self.holds[slot].append((ld.t_start + close, ld.t_start + opened,
                                          (pick.cell.row, pick.cell.col)))
         me = weakref.ref(self)  # per-gripper callbacks, held weakly (transplanter.lifetime)
+        n = self.joints.n
+        # Every gripper's desired state sampled once a step, for all the grippers' ports.
+        self._all_index = self.DeclareCacheEntry(
+            "desired states", ValueProducer(allocate=lambda: AbstractValue.Make(np.zeros((n, 12))),
+                                            calc=lambda c, v: me()._all(c, v)),
+            prerequisites_of_calc={self.time_ticket()}).cache_index()
         for i in range(self.joints.n):
             self.DeclareVectorOutputPort(f"desired_state{i}", BasicVector(12),
                                          lambda c, o, i=i: me()._desired(c, o, i))
@@ -97,10 +103,13 @@ class HeadPlayback(MortalLeafSystem):
     def duration(self) -> float:
         return self.traj.duration
 
-    def _desired(self, context, output, i: int) -> None:
+    def _all(self, context, value) -> None:
+        """(n, 12): every gripper's (q, qd) in JOINT_NAMES order at the context's time."""
         q, qd, _ = self.traj.sample(context.get_time())
-        output.SetFromVector(np.concatenate([self.joints.tcp(q, i, self.layout),
-                                             self.joints.tcp(qd, i, self.layout)]))
+        value.set_value(np.hstack([self.joints.tcps(q), self.joints.tcps(qd)]))
+
+    def _desired(self, context, output, i: int) -> None:
+        output.SetFromVector(self.get_cache_entry(self._all_index).Eval(context)[i])
 
     def _grip(self, context, output, i: int) -> None:
         t = context.get_time()
