@@ -323,7 +323,7 @@ def _views(g: _Head, captures, z_safe: float, dwell: float, head: HeadConfig,
     open to their grasps on the way where that keeps every pair of bodies apart over the
     travel (the cameras ride beside the wrists: turning moves no view), so that only the
     trims and the carriage move after the last stop; elsewhere every gripper stands square to
-    the rail."""
+    the rail. Every stroke comes to the travel height on the way to the first stop."""
     if g.j.n == 1:
         _capture_stops(g.p, captures, z_safe, dwell)
         return
@@ -338,6 +338,9 @@ def _views(g: _Head, captures, z_safe: float, dwell: float, head: HeadConfig,
     for k, stop in enumerate(captures):
         name = "capture_travel" if k else "travel_to_view"
         target = p.q.copy()
+        # Every stroke at the travel height from the first stop on: one a load left up over
+        # the destination comes down on the way rather than after the last view.
+        target[g.z_axes] = z_safe
         g.carriage(target, *stop.carriage, pitch)
         for i in range(g.j.n):
             x, y = stop.tcp.get(i, (None, None))
