@@ -44,7 +44,7 @@ from results_page import provenance, publish, table  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
 from planning.head import HeadJoints  # noqa: E402
-from planning.head_motion import Grip, plan_load, rest_q  # noqa: E402
+from planning.head_motion import Grip, come_to_rest, plan_load, rest_q  # noqa: E402
 from planning.motion import BREAKDOWN, CellHeights, breakdown  # noqa: E402
 from sim.world import grow_tray  # noqa: E402
 from transplanter.damage import label_records, margin_audit  # noqa: E402
@@ -121,9 +121,10 @@ def motion_floor(args, seed: int, n: int, clear: bool) -> dict:
     planner_layout = layout if n > 1 else None  # one gripper plans as the gantry
     joints = HeadJoints(n)
     clearance = motion.fast_clearance if clear else None
-    q = rest_q(joints, planner_layout, park_q(sc))
+    q, qd = rest_q(joints, planner_layout, park_q(sc)), None
     durations, parts = [], dict.fromkeys(PARTS, 0.0)
-    for k, load in enumerate(layout.loads(truth.rows, truth.cols)):
+    loads = layout.loads(truth.rows, truth.cols)
+    for k, load in enumerate(loads):
         grips = [None] * n
         for slot, row, col in load.cells():
             c = truth.cell(row, col)
@@ -142,8 +143,10 @@ def motion_floor(args, seed: int, n: int, clear: bool) -> dict:
                 slot, layout.pick_pitch))
             at_place = (POT_X, 0.0)
         traj = plan_load(joints, planner_layout, q, grips, at_pick, at_place, motion, sc.head,
-                         p_WT=p_WT)
-        q = traj.end_q
+                         p_WT=p_WT, start_qd=qd, rise_on=n > 1)
+        if k == len(loads) - 1:
+            traj = come_to_rest(traj, motion, sc.head)
+        q, qd = traj.end_q, traj.segments[-1].qd_end
         if k:
             durations.append(traj.duration)
             for part, v in breakdown(traj).items():

@@ -91,8 +91,9 @@ class LoadTrajectory(JointTrajectory):
 
     @property
     def pick_cycle_time(self) -> float:
-        """Time (s) from the start (at rest) to the end of place_rise: the load's cycle."""
-        return self.phase("place_rise").t_end
+        """Time (s) from the start to the end of the rise after the release: the load's cycle
+        (its whole duration)."""
+        return self.duration
 
 
 def axis_limits(joints: HeadJoints, motion: MotionConfig, head: HeadConfig
@@ -127,9 +128,11 @@ class _Head:
     """A _Planner over a head's joints with the head's named targets."""
 
     def __init__(self, q0, joints: HeadJoints, layout: HeadLayout | None, motion: MotionConfig,
-                 head: HeadConfig):
+                 head: HeadConfig, qd0=None):
         self.j, self.layout = joints, layout
         self.p = _Planner(q0, motion, joints.limits(head), axis_limits(joints, motion, head))
+        if qd0 is not None:
+            self.p.qd = np.asarray(qd0, dtype=float).copy()
         self.z_axes = [joints.index(i, "z") for i in range(joints.n)]
 
     def set(self, q: np.ndarray, i: int, what: str, value: float) -> None:
@@ -157,18 +160,22 @@ def plan_load(joints: HeadJoints, layout: HeadLayout | None, start_q: Sequence[f
               grips: Sequence[Grip | None], carriage_pick: Sequence[float],
               carriage_place: Sequence[float], motion: MotionConfig, head: HeadConfig, *,
               p_WT: Sequence[float], captures: Sequence[Sequence[float]] = (),
-              capture_dwell: float = 0.0) -> LoadTrajectory:
-    """The load of `grips` (one per slot, None: that gripper stays up) from the head at rest at
-    start_q (joints.size,): the carriage at world (x, y) carriage_pick over the cells (the
+              capture_dwell: float = 0.0, start_qd: Sequence[float] | None = None,
+              rise_on: bool = False) -> LoadTrajectory:
+    """The load of `grips` (one per slot, None: that gripper stays up) from the head at
+    start_q (joints.size,), moving at start_qd (default at rest: the previous load's rise going
+    on, `rise_on`): the carriage at world (x, y) carriage_pick over the cells (the
     grippers trimmed from there to their grasp points, the rail at layout.pick_pitch), then at
     carriage_place over the destination (the rail at layout.dest_pitch); captures: the camera
     stops before the travel, capture_dwell s each: with one gripper its TCP's (x, y) world at
     each (the head camera beside it), with several planning.head.ViewStops (a camera beside
     each gripper's TCP).
     With one gripper carriage_pick and carriage_place are its grasp point and release point.
+    rise_on (a head of several, head.blend): the rise after the release ends at the carry height
+    still rising, for the next load's travel to go on from (come_to_rest ends the last load).
     ValueError naming the joint, the phase or the grippers for a motion out of reach, a point E
     not below the safe height, or two grippers that would meet."""
-    g = _Head(np.asarray(start_q, dtype=float), joints, layout, motion, head)
+    g = _Head(np.asarray(start_q, dtype=float), joints, layout, motion, head, start_qd)
     p, j = g.p, joints
     picking = [i for i, grip in enumerate(grips) if grip is not None]
     if not picking:
@@ -289,7 +296,7 @@ def plan_load(joints: HeadJoints, layout: HeadLayout | None, start_q: Sequence[f
     target = p.q.copy()
     for i in picking:
         target[j.index(i, "z")] = z_carry
-    p.move("place_rise", target)
+    p.move("place_rise", target, target_qd=_rising(g, target, picking, rise_on and head.blend))
 
     traj = LoadTrajectory(p.segments, LoadInfo(tuple(phis), tuple(z_ins), tuple(z_e),
                                                z_carry), j)
@@ -301,14 +308,14 @@ def plan_load(joints: HeadJoints, layout: HeadLayout | None, start_q: Sequence[f
 
 def plan_head_captures(joints: HeadJoints, layout: HeadLayout | None, start_q: Sequence[float],
                        captures: Sequence[Sequence[float]], capture_dwell: float,
-                       motion: MotionConfig, head: HeadConfig, *, p_WT: Sequence[float]
-                       ) -> JointTrajectory:
+                       motion: MotionConfig, head: HeadConfig, *, p_WT: Sequence[float],
+                       start_qd: Sequence[float] | None = None) -> JointTrajectory:
     """The camera stops of a load that picks nothing (its views were taken, no grasp passed):
-    from rest at start_q, as plan_load makes them (with one gripper planning.motion's
-    plan_captures)."""
+    from start_q (moving at start_qd, default at rest), as plan_load makes them (with one
+    gripper planning.motion's plan_captures)."""
     if not len(captures):
         raise ValueError("plan_head_captures needs at least one capture point")
-    g = _Head(np.asarray(start_q, dtype=float), joints, layout, motion, head)
+    g = _Head(np.asarray(start_q, dtype=float), joints, layout, motion, head, start_qd)
     z_safe = float(np.asarray(p_WT, dtype=float).reshape(3)[2]) + motion.safe_height
     _views(g, captures, z_safe, capture_dwell, head)
     return JointTrajectory(g.p.segments)
@@ -366,6 +373,36 @@ BLEND_ROOM = 0.5
 """The share of the strokes' room above their carry heights (to the module's upper limit) a
 blended lift may overshoot by: the speed it keeps into the carry is sqrt(BLEND_ROOM * a * room)
 (its overshoot at most half the room at the z acceleration a, its jerk taking the rest)."""
+
+
+def _rising(g: _Head, top: np.ndarray, strokes: Sequence[int], on: bool) -> np.ndarray | None:
+    """The joint velocities a rise to `top` ends at: `strokes`' z still rising at the blend's
+    speed (BLEND_ROOM of their room to the upper limit) when `on` on a head of several, else
+    None (at rest)."""
+    if not on or g.j.n == 1:
+        return None
+    p = g.p
+    z = [g.j.index(i, "z") for i in strokes]
+    room = float(min(p.limits[k].upper - top[k] for k in z))
+    speed = min(p.config.z_velocity,
+                math.sqrt(max(BLEND_ROOM * p.config.z_acceleration * room, 0.0)))
+    qd = np.zeros(g.j.size)
+    qd[z] = speed
+    return qd
+
+
+def come_to_rest(traj: LoadTrajectory, motion: MotionConfig, head: HeadConfig) -> LoadTrajectory:
+    """`traj` (a load whose rise goes on, plan_load's rise_on) ended at rest: its strokes
+    brought to a stop where they rise and back down to their heights at its end (vertical
+    only: no other joint moves)."""
+    qd = traj.segments[-1].qd_end
+    if not np.any(qd):
+        return traj
+    j = traj.joints
+    g = _Head(traj.end_q, j, None, motion, head, qd)
+    g.p.t = traj.duration
+    g.p.move("place_rise", traj.end_q)
+    return LoadTrajectory(list(traj.segments) + list(g.p.segments), traj.info, j)
 
 
 def _blended_carry(g: _Head, lift_top: np.ndarray, carry: np.ndarray, place: np.ndarray,

@@ -473,3 +473,25 @@ def test_a_blended_carry_moves_sideways_only_where_the_stopping_one_does():
                           head, blend=False)))
     assert [s.name for s in a.segments] == [s.name for s in b.segments]
     assert a.duration == pytest.approx(b.duration, abs=1e-12)
+
+
+def test_a_loads_rise_after_its_release_runs_into_the_next_loads_travel(tray128):
+    _, truth = tray128
+    picks = {(r, c): [centre(truth, (r, c))] for r in (0, 1) for c in (0, 1)}
+    planner = head_planner(tray128, 2, picks)
+    first, last = plan(planner)
+    j, z_carry = planner.joints, first.traj.info.z_carry
+    z = [j.index(i, "z") for i in range(2)]
+    rise = first.traj.segments[-1]
+    assert rise.name == "place_rise" and np.all(rise.qd_end[z] > 0.0)  # still rising
+    np.testing.assert_allclose(rise.q_end[z], z_carry, atol=1e-12)
+    travel = last.traj.segments[0]
+    np.testing.assert_array_equal(travel.qd_start, rise.qd_end)
+    # The travel starts sideways at the carry height and stays above the safe height.
+    assert np.all(travel.position_extrema()[0][z] >= planner.base.p_WT[2]
+                  + planner.base.motion.safe_height - 1e-9)
+    # The tray's last load comes to rest, and its picks' records end with it.
+    assert not np.any(last.traj.segments[-1].qd_end)
+    assert last.traj.phase("place_rise").t_end < last.traj.duration
+    ends = [r.t_end for r in planner.records if r.load == last.index]
+    assert ends == pytest.approx([last.t_start + last.traj.duration] * 2)

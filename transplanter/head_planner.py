@@ -45,6 +45,7 @@ from planning.head_motion import (
     Grip,
     GrippersMeet,
     LoadTrajectory,
+    come_to_rest,
     plan_head_captures,
     plan_load,
 )
@@ -127,6 +128,8 @@ class HeadPlanner:
         self.planned: list[PlannedLoad] = []
         self.deferred: list[tuple[int, int]] = []
         self.deferrals: list[tuple[tuple[int, int], str]] = []  # (cell, why) of every deferral
+        self.qd = np.zeros(self.joints.size)  # the head's joint velocities where the next load
+        # starts (a rise after a release going on: planning.head_motion's rise_on)
 
     @property
     def planning_time_s(self) -> float:
@@ -154,6 +157,7 @@ class HeadPlanner:
             deferred, self.deferred = self.deferred, []
             for rc in deferred:
                 q, t = self._refill(rc, q, t)
+            self._come_to_rest()
             return self.planned
         finally:
             self.base.planning_time_s += time.perf_counter() - t0
@@ -252,7 +256,8 @@ class HeadPlanner:
             try:
                 traj = plan_head_captures(self.joints, self.layout, q, stops,
                                           self.scenario.head_camera.capture_dwell,
-                                          base.motion, self.config, p_WT=base.p_WT)
+                                          base.motion, self.config, p_WT=base.p_WT,
+                                          start_qd=self.qd)
             except ValueError:  # no stop is reachable: the views could not have been taken
                 traj = None
         index = len(self.planned)
@@ -281,6 +286,7 @@ class HeadPlanner:
                 self.records[last] = replace(self.records[last], breakdown=share)
         if traj is None:
             return q, t
+        self.qd = traj.segments[-1].qd_end.copy()
         return traj.end_q, t + traj.duration
 
     @staticmethod
@@ -377,7 +383,8 @@ class HeadPlanner:
         at_pick, at_place = self._carriages(load, picks)
         return plan_load(self.joints, self.layout, q, grips, at_pick, at_place, base.motion,
                          self.config, p_WT=base.p_WT, captures=stops,
-                         capture_dwell=self.scenario.head_camera.capture_dwell)
+                         capture_dwell=self.scenario.head_camera.capture_dwell,
+                         start_qd=self.qd, rise_on=self.multi)
 
     def _refused_together(self, picks: dict[int, GripperPick]) -> dict[int, str]:
         """{slot: why} of the grasps the load cannot take together (see the module docstring):
@@ -492,6 +499,23 @@ class HeadPlanner:
                     if hits:
                         worst = min(worst, hits[0][0] - 0.5 * SPREAD_STEP)
         return worst
+
+    def _come_to_rest(self) -> None:
+        """The tray's last load ended at rest (planning.head_motion.come_to_rest: its rise
+        brought to a stop), its picks' records timed with it."""
+        if not self.planned or not np.any(self.qd):
+            return
+        last = self.planned[-1]
+        traj = come_to_rest(last.traj, self.base.motion, self.config)
+        self.planned[-1] = replace(last, traj=traj)
+        self.qd = np.zeros(self.joints.size)
+        share = breakdown(traj)
+        n_picks = max(len(last.picks), 1)
+        self.records = [replace(r, t_end=last.t_start + traj.duration,
+                                cycle_time=traj.pick_cycle_time / n_picks,
+                                breakdown={k: v / n_picks for k, v in share.items()})
+                        if r.load == last.index and r.grasp is not None else r
+                        for r in self.records]
 
     # -- records ------------------------------------------------------------------------
 
