@@ -18,7 +18,6 @@ views for them), and refiners see beyond the verifier's views: see GraspSelector
 from __future__ import annotations
 
 import copy
-import itertools
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, replace
 from typing import Generic, TypeVar
@@ -69,6 +68,12 @@ def screened(grasp: Sequence[float], cell: tuple[int, int]) -> Verdict:
                    {}, {}, TrayGrasp(*grasp), cell)
 
 
+def unfit(grasp: Sequence[float], cell: tuple[int, int], why: str) -> Verdict:
+    """The rejection of a grasp the machine cannot take where it stands (select's `fits`),
+    before any verification (no view was taken for it)."""
+    return Verdict(False, [f"fit: {why}"], {}, {}, TrayGrasp(*grasp), cell)
+
+
 class GraspSelector:
     """The selection policy of one tray (see the module docstring).
 
@@ -107,23 +112,32 @@ class GraspSelector:
 
     def select(self, cell: tuple[int, int], candidates: Sequence[Sequence[float]],
                plan: Callable[[TrayGrasp, CellGeometry, Verdict | None], P | Unplannable],
-               perceived_empty: bool = False, max_tries: int = 0) -> Selection[P]:
+               perceived_empty: bool = False, max_tries: int = 0,
+               fits: Callable[[TrayGrasp], str | None] | None = None) -> Selection[P]:
         """The Selection of cell (row, col) from its ranked tray-frame candidates (x, y m, phi
         rad, w m): the first grasp tried (see the class docstring) that the verifier accepts
         and that plan(grasp, cell geometry, verdict) plans (the geometry the grasp was checked
         on: soil level and canopy top as the verifier knows them; the verdict None without a
         verifier): it returns an Unplannable, or raises the motion's ValueError, for one it
         cannot. A cell perceived empty gets none; max_tries > 0: none after that many grasps
-        tried (no later one is verified)."""
+        tried (no later one is verified). fits(grasp): why the machine cannot take a grasp
+        where it stands, from its geometry alone (None: it can), asked before the verifier (no
+        view taken for a grasp it refuses, nor is one refined from it; such a grasp counts as
+        tried but not toward max_tries)."""
         if perceived_empty:
             return Selection(reason="perceived empty", skip="perceived empty")
         if not candidates:
             return Selection(reason="no candidate", skip="no candidate")
-        first_reason, verified, n = None, 0, 0
-        attempts = self.attempts(cell, candidates)
-        for cand, verdict, refined in (itertools.islice(attempts, max_tries) if max_tries
-                                       else attempts):
+        first_reason, verified, n, counted = None, 0, 0, 0
+        attempts = self.attempts(cell, candidates, fits)
+        # The limit is checked before the next attempt is drawn: drawing it verifies it.
+        while not (max_tries and counted >= max_tries):
+            cand, verdict, refined = next(attempts, (None, None, None))
+            if cand is None:
+                break
             n += 1
+            counted += not (verdict is not None and verdict.reasons
+                            and verdict.reasons[0].startswith("fit: "))
             if verdict is not None:
                 if not verdict.ok:
                     first_reason = first_reason or verdict.reasons[0]
@@ -141,10 +155,11 @@ class GraspSelector:
                 continue
             return Selection(grasp, verdict, planned, n, refined)
         what = "verified, reachable" if self.verifier is not None else "reachable"
-        within = f" in {n} tries (max_tries)" if max_tries and n == max_tries else ""
+        within = f" in {n} tries (max_tries)" if max_tries and counted == max_tries else ""
+        # A grasp `fits` refused may suit the machine standing elsewhere: as one verified.
         return Selection(tried=n, reason=f"no {what} candidate of {len(candidates)}{within}: "
                                          f"{first_reason}",
-                         skip="unreachable" if verified else "not verified")
+                         skip="unreachable" if verified or n > counted else "not verified")
 
     def checked_cell(self, grasp: Sequence[float], cell: tuple[int, int]) -> CellGeometry:
         """The geometry of cell (row, col) in the model the grasp was checked on (its own model
@@ -181,16 +196,23 @@ class GraspSelector:
                                                     self.refine, self.verifier.gripper)
         return self._whole
 
-    def attempts(self, rc: tuple[int, int], candidates: Sequence[Sequence[float]]
-               ) -> Iterator[tuple[Sequence[float], Verdict | None, bool]]:
+    def attempts(self, rc: tuple[int, int], candidates: Sequence[Sequence[float]],
+                 fits: Callable[[TrayGrasp], str | None] | None = None
+                 ) -> Iterator[tuple[Sequence[float], Verdict | None, bool]]:
         """(grasp, Verdict or None, refined) for the grasps of cell rc in the order they are tried
-        (the class docstring), from its ranked candidates; `select` stops at the first it
-        chooses."""
+        (the class docstring), from its ranked candidates, those `fits` refuses (select) with
+        their `unfit` Verdict; `select` stops at the first it chooses."""
         verifier, refine = self.verifier, self.refine
+
+        def refused(grasp) -> Verdict | None:
+            why = None if fits is None else fits(TrayGrasp(*grasp))
+            return None if why is None else unfit(grasp, rc, why)
+
         if verifier is None:
             for cand in candidates:
-                yield cand, None, False
+                yield cand, refused(cand), False
             return
+
         around = screen = None
         if self.survey is not None and refine.enabled:
             # A blade that fits the cell lies over the cell's own section, so the refiner needs
@@ -202,6 +224,9 @@ class GraspSelector:
         own_models = False  # some grasp of this cell was checked on a model made for it
         tried: list[TrayGrasp] = []  # refinements verified in this cell
         for cand in candidates:
+            if (no := refused(cand)) is not None:
+                yield cand, no, False
+                continue
             if screen is not None and not screen.clear(cand):
                 yield cand, screened(cand, rc), False
                 refiner = copy.copy(screen)  # see() rebinds its arrays: the screen keeps its own
@@ -223,7 +248,7 @@ class GraspSelector:
                                                         verifier.gripper)
                 else:
                     refiner = self.whole_refiner()
-            yield from self._refinements(refiner, cand, rc, tried, refine.count)
+            yield from self._refinements(refiner, cand, rc, tried, refine.count, refused)
         if not refine.enabled or (screen is None and own_models):
             return
         # Nothing verified so far: once more, for at most refine.count grasps, with shifts up to
@@ -237,24 +262,30 @@ class GraspSelector:
         for cand in candidates:
             if budget <= 0:
                 break
-            if screen is not None and not screen.clear(cand) and retry.clear(cand):
+            if (screen is not None and not screen.clear(cand) and retry.clear(cand)
+                    and refused(cand) is None):
                 budget -= 1
                 yield cand, verifier.verify(cand, rc), False
-            for found in self._refinements(copy.copy(retry), cand, rc, tried, budget):
+            for found in self._refinements(copy.copy(retry), cand, rc, tried, budget, refused):
                 budget -= 1
                 yield found
 
     def _refinements(self, refiner: GraspRefiner, cand: Sequence[float], rc: tuple[int, int],
-                     tried: list[TrayGrasp], count: int
+                     tried: list[TrayGrasp], count: int,
+                     refused: Callable[[Sequence[float]], Verdict | None] = lambda g: None
                      ) -> Iterator[tuple[TrayGrasp, Verdict, bool]]:
         """(grasp, Verdict, True) for up to `count` refinements of `cand` by `refiner`, each
-        distinct from those in `tried` (which it extends) and verified; the refiner sees each
-        one's own model, if it has one, before it proposes the next."""
+        distinct from those in `tried` (which it extends) and verified (or `refused`'s Verdict
+        without a view); the refiner sees each one's own model, if it has one, before it
+        proposes the next."""
         for _ in range(count):
             found = refiner.refine(cand, rc, exclude=tried)
             if not found:
                 break
             tried.append(found[0])
+            if (no := refused(found[0])) is not None:
+                yield found[0], no, True
+                continue
             yield found[0], self.verifier.verify(found[0], rc), True
             model = self.verifier.grasp_model(found[0], rc)
             if model is not None:

@@ -495,3 +495,26 @@ def test_a_loads_rise_after_its_release_runs_into_the_next_loads_travel(tray128)
     assert last.traj.phase("place_rise").t_end < last.traj.duration
     ends = [r.t_end for r in planner.records if r.load == last.index]
     assert ends == pytest.approx([last.t_start + last.traj.duration] * 2)
+
+
+def test_grasps_a_load_could_not_take_are_refused_before_verification(tray128):
+    _, truth = tray128
+    meet_a = centre(truth, (0, 0), dy=0.007, phi=math.pi / 2)
+    meets = [centre(truth, (1, 0), dy=-0.007 + 1e-4 * k, phi=math.pi / 2) for k in range(3)]
+    square_b = centre(truth, (1, 0))
+    planner = head_planner(tray128, 2, {(0, 0): [meet_a], (1, 0): [*meets, square_b]},
+                           head={"max_tries": 1})
+    plan(planner)
+    rec = {(r.row, r.col): r for r in planner.records}
+    # The three grasps whose blades would meet gripper 0's were not tried against max_tries:
+    # the fourth is taken in the same load.
+    assert rec[(1, 0)].grasp == square_b and rec[(1, 0)].tried == 4
+    assert rec[(0, 0)].load == rec[(1, 0)].load == 0 and not planner.deferrals
+    # Left with those alone, the cell goes to a load of its own, where they fit.
+    planner = head_planner(tray128, 2, {(0, 0): [meet_a], (1, 0): meets},
+                           head={"max_tries": 1})
+    loads = plan(planner)
+    (cell, why), = planner.deferrals
+    assert cell == (1, 0) and "fit: head: gripper 1's blades would meet gripper 0's" in why
+    rec = {(r.row, r.col): r for r in planner.records}
+    assert rec[(1, 0)].grasp == meets[0] and rec[(1, 0)].load == len(loads) - 1 == 1

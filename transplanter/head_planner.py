@@ -231,9 +231,11 @@ class HeadPlanner:
             plan = functools.partial(self._fit, load=load, slot=slot, picks=picks, q=q,
                                      block=block, first_view=first_view)
             p = base.perception
+            fits = (functools.partial(self._unfit, load=load, slot=slot, picks=picks)
+                    if self.multi else None)
             choice = base.selector.select(rc, p.candidates.get(rc, ()), plan,
                                           p.perceived_empty.get(rc, False),
-                                          self.config.max_tries if self.multi else 0)
+                                          self.config.max_tries if self.multi else 0, fits)
             outcome[slot] = choice
             views[slot] = [] if head_cam is None else head_cam.stops_W[n0:seen()]
             if choice.grasp is not None:
@@ -315,21 +317,9 @@ class HeadPlanner:
             pick = GripperPick(slot, cell, grasp, verdict, heights, plug, place, None)
             self._motion(load, {slot: pick}, q, base.stops(first_view))  # ValueError: next
             return pick
-        slot_xy = self._slot_xy(load, slot)
-        off = np.array([g.x, g.y]) - slot_xy
-        if np.max(np.abs(off)) > self.config.trim + 1e-9:
-            return Unplannable(f"head: gripper {slot}'s trim stage reaches "
-                               f"{1e3 * self.config.trim:.1f} mm, the grasp is "
-                               f"{1e3 * float(np.max(np.abs(off))):.1f} mm from its slot")
-        poses = [None] * self.joints.n
-        for k, other in picks.items():
-            o = other.grasp.moved(base.X_NB)
-            poses[k] = (o.x, o.y, o.phi, o.w)
-        poses[slot] = (g.x, g.y, g.phi, g.w)
-        for i, k, d in footprints_meet(poses, self.gripper, self.config.gripper_clearance):
-            if slot in (i, k):
-                return Unplannable(f"head: gripper {slot}'s blades would meet gripper "
-                                   f"{k if i == slot else i}'s ({1e3 * d:.2f} mm apart)")
+        why = self._unfit(grasp, load=load, slot=slot, picks=picks)
+        if why is not None:
+            return Unplannable(why)
         index = block[slot]
         pose = base.places.pose(index, phi, plug)
         if self.pots:  # the plug centred over its pot, the gripper's angle kept (pots are round)
@@ -340,6 +330,29 @@ class HeadPlanner:
             return Unplannable(f"place: {verdict_place.reasons[0]}")
         return GripperPick(slot, cell, grasp, verdict, heights, plug,
                            Place(pose, index, verdict_place), None)
+
+    def _unfit(self, grasp: TrayGrasp, *, load: Load, slot: int,
+               picks: dict[int, GripperPick]) -> str | None:
+        """Why `slot` cannot take `grasp` (the believed tray frame) beside the grasps already
+        chosen for the load, from the geometry alone (its trim's reach, its blades and palm
+        meeting another gripper's), or None: asked before the grasp is verified, so that a
+        grasp the load could not take costs no camera view."""
+        base = self.base
+        g = grasp.moved(base.X_NB)
+        off = np.array([g.x, g.y]) - self._slot_xy(load, slot)
+        if np.max(np.abs(off)) > self.config.trim + 1e-9:
+            return (f"head: gripper {slot}'s trim stage reaches {1e3 * self.config.trim:.1f} "
+                    f"mm, the grasp is {1e3 * float(np.max(np.abs(off))):.1f} mm from its slot")
+        poses = [None] * self.joints.n
+        for k, other in picks.items():
+            o = other.grasp.moved(base.X_NB)
+            poses[k] = (o.x, o.y, o.phi, o.w)
+        poses[slot] = (g.x, g.y, g.phi, g.w)
+        for i, k, d in footprints_meet(poses, self.gripper, self.config.gripper_clearance):
+            if slot in (i, k):
+                return (f"head: gripper {slot}'s blades would meet gripper "
+                        f"{k if i == slot else i}'s ({1e3 * d:.2f} mm apart)")
+        return None
 
     def _slot_xy(self, load: Load, slot: int) -> np.ndarray:
         """The tray-frame (x, y) of `slot` over the load's column (the nominal cell centres:
