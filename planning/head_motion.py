@@ -21,7 +21,18 @@ plan_pick_and_place (same segments, same times: tests/test_head.py). Every segme
 against the joint limits; every phase that moves a gripper sideways stays at the safe height,
 and below its cell's canopy top a gripper's TCP and angle stand still (check_head_approach);
 the travel and the carry are sampled for two grippers' bodies meeting (planning.head.
-footprints_meet), a ValueError naming them.
+footprints_meet), a ValueError naming them (GrippersMeet).
+
+Blends (a head of several, head.blend): where a stop between two phases keeps nothing safe, the
+head does not stop. The free lift runs into the carry and the carry into the place descent
+(_blended_carry): every stroke moves alike from the lift to the descent, so that the grippers
+and the plants they hold keep their heights relative to each other, and none moves sideways
+below its height in the stopping carry (the carry's exact position extrema); into the place
+descent only when every gripper releases, where a gripper that stays up would otherwise sink
+relative to its neighbours' plants. A load's rise after its release ends at the carry height
+still rising (rise_on), and the next load's travel starts from there: sideways from the carry
+height on, as after a stop there. Whatever fails those checks or a joint limit is planned with
+the stops instead.
 """
 
 from __future__ import annotations

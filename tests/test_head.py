@@ -518,3 +518,25 @@ def test_grasps_a_load_could_not_take_are_refused_before_verification(tray128):
     assert cell == (1, 0) and "fit: head: gripper 1's blades would meet gripper 0's" in why
     rec = {(r.row, r.col): r for r in planner.records}
     assert rec[(1, 0)].grasp == meets[0] and rec[(1, 0)].load == len(loads) - 1 == 1
+
+
+def test_a_gripper_left_up_comes_to_the_travel_height_on_the_way_to_the_first_view():
+    from planning.head import ViewStop
+
+    head = HeadConfig(grippers=2)
+    layout = HeadLayout(head, 0.035, 0.05)
+    j, motion = HeadJoints(2), MotionConfig()
+    slot_y = [layout.slot_offset(i, layout.pick_pitch) for i in range(2)]
+    q0 = rest_q(j, layout, (0.34, 0.0, 0.17, 0.0, 0.01, 0.01))
+    q0[j.index(1, "z")] = 0.30  # left up over the destination by the last load
+    grips = [Grip((0.10, slot_y[i], 0.0, 0.012), CellHeights(-0.004, 0.06, 0.045),
+                  (0.34, layout.slot_offset(i, 0.05), 0.025, 0.0), 0.008) for i in range(2)]
+    views = [ViewStop((0.14, 0.0), {i: (0.14, slot_y[i]) for i in range(2)})]
+    traj = plan_load(j, layout, q0, grips, (0.10, 0.0), (0.34, 0.0), motion, head,
+                     p_WT=(0.0, 0.0, 0.05), captures=views, capture_dwell=0.05)
+    z = [j.index(i, "z") for i in range(2)]
+    np.testing.assert_allclose(traj.phase("travel_to_view").q_end[z], 0.05 + motion.safe_height,
+                               atol=1e-12)
+    # After the last view only the carriage, trims, wrists and fingers move to the grasps.
+    travel = traj.phase("travel")
+    np.testing.assert_allclose(travel.q_end[z], travel.q_start[z], atol=1e-12)

@@ -14,15 +14,26 @@ neighbours' seedlings included) chooses the first verified grasp that fits the l
 * its release passes the place check (planning.place_check) at its destination cell: the
   load's destination column, the row of its slot (one gripper: the next place, as today).
 
-A slot left without a grasp (perceived empty, no candidate, nothing verified in head.max_tries
+The first two depend on the grasp's geometry alone and are asked before it is verified (the
+selector's `fits`): a grasp they refuse costs no camera view and no try of head.max_tries. A
+slot left without a grasp (perceived empty, no candidate, nothing verified in head.max_tries
 grasps: with depth verification every grasp tried is a pair of views the whole head stops for)
-stays up. Then the
-load is checked whole: every held plant against every other gripper's blades and palm over the
-carry (the rail's spread moves them sideways relative to each other), every release against the
-plants the same load releases beside it, and the load's motion (planning.head_motion: reach,
-grippers meeting); a gripper whose grasp fails one of them stays up and its cell is deferred.
-Deferred cells are picked after the tray's loads, each in a load of its own, released into a
-destination cell an earlier load left empty where one is left in the current destination tray.
+stays up. Then the load is checked whole: every held plant against every other gripper's
+blades and palm over the carry (the rail's spread moves them sideways relative to each other),
+every release against the plants the same load releases beside it, and the load's motion
+(planning.head_motion: reach, grippers meeting); where two grippers cannot go together, one of
+the pair stays up (`_yielder`: the one whose descent is the slower, then the one whose cell
+took more tries), its cell deferred. Deferred cells, and cells whose every grasp the load's
+geometry refused, are picked after the tray's loads, each in a load of its own, released into
+a destination cell an earlier load left empty where one is left in the current destination
+tray.
+
+A head gripper passes its cell's canopy at V1 where the descent's own sweeps (its blades'
+approach and its palm: Verdict.descent) keep motion.fast_clearance from every leaf and stem:
+its closing stroke, made at rest at the grip, does not decide its descent's speed. One gripper
+keeps TrayPlanner's rule (the least clearance of all its sweeps). Each load's rise after its
+release runs on into the next load's travel (planning.head_motion's rise_on); the tray's last
+load comes to rest.
 
 The records (transplanter.tray_planner.CellRecord) give each pick its gripper slot and load;
 its cycle_time and breakdown are its load's shared by the load's picks (they add up to the
