@@ -313,21 +313,33 @@ def camera_stops(views: dict[int | None, Sequence[Sequence[float]]], layout: Hea
             target = (float(v[m][0]), float(v[m][1]))
             trial = {**group, slot: target}
             if group and _carriage(trial, layout) is None:
-                stops.append(ViewStop(_carriage(group, layout), group))
+                stops.append(ViewStop(_carriage(group, layout, stops[-1] if stops else None),
+                                      group))
                 trial = {slot: target}
             group = trial
         if group:
-            stops.append(ViewStop(_carriage(group, layout), group))
+            stops.append(ViewStop(_carriage(group, layout, stops[-1] if stops else None), group))
     return stops
 
 
-def _carriage(tcp: dict[int, tuple[float, float]], layout: HeadLayout
-              ) -> tuple[float, float] | None:
-    """The carriage's (x, y) that puts each slot's TCP at its target within the trims (the
-    middle of what each allows), None when no position does."""
+def _carriage(tcp: dict[int, tuple[float, float]], layout: HeadLayout,
+              after: ViewStop | None = None) -> tuple[float, float] | None:
+    """The carriage's (x, y) that puts each slot's TCP at its target within the trims, None
+    when no position does: the middle of what each allows, or, after the stop `after`, the
+    allowed position that moves the trims of the slots both stops trim the least (the carriage
+    steps by the middle of their steps: the carriage is the faster axis)."""
     trim, pitch = layout.config.trim, layout.pick_pitch
     xs = [x for x, _ in tcp.values()]
     ys = [y - layout.slot_offset(i, pitch) for i, (_, y) in tcp.items()]
+    shared = [] if after is None else [i for i in tcp if i in after.tcp]
+    if shared:
+        out = []
+        for axis, values in ((0, xs), (1, ys)):
+            steps = [tcp[i][axis] - after.tcp[i][axis] for i in shared]
+            c = after.carriage[axis] + 0.5 * (max(steps) + min(steps))
+            out.append(min(max(c, max(values) - trim), min(values) + trim))
+        if max(xs) - min(xs) <= 2.0 * trim + 1e-12 and max(ys) - min(ys) <= 2.0 * trim + 1e-12:
+            return out[0], out[1]
     if max(xs) - min(xs) > 2.0 * trim + 1e-12 or max(ys) - min(ys) > 2.0 * trim + 1e-12:
         return None
     return 0.5 * (max(xs) + min(xs)), 0.5 * (max(ys) + min(ys))

@@ -336,7 +336,8 @@ def _views(g: _Head, captures, z_safe: float, dwell: float, head: HeadConfig,
            grasps: dict[int, tuple[float, float]] | None = None) -> None:
     """The camera stops before a load: with one gripper planning.motion's (the TCP at each
     (x, y)); with several each a ViewStop (the carriage there, the grippers whose cameras take
-    a view trimmed to them, the others re-centred), every travel checked for grippers meeting.
+    a view trimmed to them, the others re-centred on the way to the first stop and then left
+    as they are), every travel checked for grippers meeting.
     The picking grippers (`grasps`: {slot: (wrist angle rad, opening m) at the grip}) turn and
     open to their grasps on the way where that keeps every pair of bodies apart over the
     travel (the cameras ride beside the wrists: turning moves no view), so that only the
@@ -362,10 +363,10 @@ def _views(g: _Head, captures, z_safe: float, dwell: float, head: HeadConfig,
         g.carriage(target, *stop.carriage, pitch)
         for i in range(g.j.n):
             x, y = stop.tcp.get(i, (None, None))
-            if x is None:
+            if x is None and not k:  # takes no view here: re-centred on the way to the first
                 g.set(target, i, "trim_x", 0.0)
                 g.set(target, i, "trim_y", 0.0)
-            else:
+            elif x is not None:  # (later, one that takes none keeps its trims: they are slow)
                 g.trim(target, i, x, y, stop.carriage[1], pitch)
         turned = target.copy()
         for i, (phi, w) in (grasps or {}).items():
