@@ -540,3 +540,35 @@ def test_a_gripper_left_up_comes_to_the_travel_height_on_the_way_to_the_first_vi
     # After the last view only the carriage, trims, wrists and fingers move to the grasps.
     travel = traj.phase("travel")
     np.testing.assert_allclose(travel.q_end[z], travel.q_start[z], atol=1e-12)
+
+
+def test_between_camera_stops_the_carriage_takes_the_shared_step_and_the_trims_the_rest():
+    from planning.head import camera_stops
+
+    layout = HeadLayout(HeadConfig(grippers=3), 0.035, 0.05)
+    slot_y = [layout.slot_offset(i, 0.035) for i in range(3)]
+    # Slot 2's one view 14 mm along x from the others' first: the carriage stands between.
+    views = {0: [(0.100, slot_y[0]), (0.101, slot_y[0])],
+             1: [(0.100, slot_y[1]), (0.101, slot_y[1])], 2: [(0.114, slot_y[2])]}
+    first, second = camera_stops(views, layout, (-0.18, 0.18))
+    assert sorted(first.tcp) == [0, 1, 2] and sorted(second.tcp) == [0, 1]
+
+    def trim(stop, i):
+        return stop.tcp[i][0] - stop.carriage[0]
+
+    # Both shared slots step 1 mm: the carriage does, their trims stay (-7 mm each).
+    assert second.carriage[0] - first.carriage[0] == pytest.approx(0.001)
+    for i in (0, 1):
+        assert trim(second, i) == pytest.approx(trim(first, i)) == pytest.approx(-0.007)
+    # Planned, slot 2's gripper (no view at the second stop) keeps its trims there.
+    j, motion = HeadJoints(3), MotionConfig()
+    grips = [Grip((0.100 + (0.014 if i == 2 else 0.0), slot_y[i], 0.0, 0.012),
+                  CellHeights(-0.004, 0.06, 0.045), (0.34, layout.slot_offset(i, 0.05), 0.025,
+                                                     0.0), 0.008) for i in range(3)]
+    q0 = rest_q(j, layout, (0.34, 0.0, 0.17, 0.0, 0.01, 0.01))
+    traj = plan_load(j, layout, q0, grips, (0.107, 0.0), (0.34, 0.0), motion,
+                     layout.config, p_WT=(0.0, 0.0, 0.05), captures=[first, second],
+                     capture_dwell=0.05)
+    trims = [j.index(2, "trim_x"), j.index(2, "trim_y")]
+    np.testing.assert_allclose(traj.phase("capture_travel").q_end[trims],
+                               traj.phase("travel_to_view").q_end[trims], atol=1e-12)
