@@ -431,11 +431,17 @@ def test_a_head_gripper_passes_its_canopy_at_v1_where_only_its_closing_stroke_ne
     assert load.traj.info.z_e[0] == pytest.approx(z_off + heights.substrate_z + e)
 
 
-def test_a_blended_carry_moves_sideways_only_where_the_stopping_one_does():
-    head = HeadConfig(grippers=3)
+def small_head(n: int):
+    """A head of n grippers over 35 mm rows into 50 mm pots: its config, layout, joints, the
+    default motion and the slots' y at the pick pitch (m)."""
+    head = HeadConfig(grippers=n)
     layout = HeadLayout(head, 0.035, 0.05)
-    j, motion = HeadJoints(3), MotionConfig()
-    slot_y = [layout.slot_offset(i, layout.pick_pitch) for i in range(3)]
+    return (head, layout, HeadJoints(n), MotionConfig(),
+            [layout.slot_offset(i, layout.pick_pitch) for i in range(n)])
+
+
+def test_a_blended_carry_moves_sideways_only_where_the_stopping_one_does():
+    head, layout, j, motion, slot_y = small_head(3)
     q0 = rest_q(j, layout, (0.30, 0.0, 0.2, 0.0, 0.01, 0.01))
     soils = (-0.004, -0.001, -0.006)
 
@@ -523,10 +529,7 @@ def test_grasps_a_load_could_not_take_are_refused_before_verification(tray128):
 def test_a_gripper_left_up_comes_to_the_travel_height_on_the_way_to_the_first_view():
     from planning.head import ViewStop
 
-    head = HeadConfig(grippers=2)
-    layout = HeadLayout(head, 0.035, 0.05)
-    j, motion = HeadJoints(2), MotionConfig()
-    slot_y = [layout.slot_offset(i, layout.pick_pitch) for i in range(2)]
+    head, layout, j, motion, slot_y = small_head(2)
     q0 = rest_q(j, layout, (0.34, 0.0, 0.17, 0.0, 0.01, 0.01))
     q0[j.index(1, "z")] = 0.30  # left up over the destination by the last load
     grips = [Grip((0.10, slot_y[i], 0.0, 0.012), CellHeights(-0.004, 0.06, 0.045),
