@@ -575,3 +575,26 @@ def test_between_camera_stops_the_carriage_takes_the_shared_step_and_the_trims_t
     trims = [j.index(2, "trim_x"), j.index(2, "trim_y")]
     np.testing.assert_allclose(traj.phase("capture_travel").q_end[trims],
                                traj.phase("travel_to_view").q_end[trims], atol=1e-12)
+
+
+def test_a_blend_that_would_carry_the_plants_lower_than_the_stopping_carry_is_refused():
+    from planning.head_motion import _blended_carry, _Head
+
+    head, layout, j, motion, slot_y = small_head(2)
+    z = [j.index(i, "z") for i in range(2)]
+    lift_top = rest_q(j, layout, (0.10, 0.0, 0.17, 0.0, 0.005, 0.005))
+    start = lift_top.copy()
+    start[z] -= 0.08  # the free lift's start
+    g = _Head(start, j, layout, motion, head)
+    carry = lift_top.copy()
+    carry[0] = 0.34  # over the pots, the strokes 20 mm under their heights at the lift's end:
+    carry[z] -= 0.02  # the held plants would pass over the next columns' canopies that low
+    place = carry.copy()
+    place[z] = 0.075
+    assert not _blended_carry(g, lift_top, carry, place, True, head)
+    assert g.p.segments == [] and np.array_equal(g.p.q, start)  # nothing added
+    # At the lift's heights the same blend is taken, its carry no lower than they are.
+    carry[z] += 0.02
+    assert _blended_carry(g, lift_top, carry, place, True, head)
+    seg = next(s for s in g.p.segments if s.name == "carry")
+    assert np.all(seg.position_extrema()[0][z] >= lift_top[z] - 1e-9)
