@@ -60,6 +60,9 @@ class HeadConfig:
     trim_velocity: float = 0.2  # trim stage speed along x and y (m/s)
     trim_acceleration: float = 4.0  # trim stage acceleration (m/s^2)
     trim_jerk: float = 100.0  # trim stage jerk (m/s^3)
+    blend: bool = True  # the lift runs into the carry and the carry into the place descent
+    # without stopping, where every stroke stays at least as high as in the stops' motion
+    # (planning.head_motion); False: each stops before the next begins
     max_tries: int = 8  # grasps tried for one cell of a load (with depth verification each a
     # pair of camera views the whole head stops for): a cell none of them gets is skipped, its
     # gripper stays up; 0: every grasp the selector proposes (the gantry gripper's: no limit)
@@ -77,6 +80,8 @@ class HeadConfig:
                 "head.gripper_clearance", f"must be >= 0 m, got {self.gripper_clearance}")
         check_positive(self, "rail_velocity rail_acceleration rail_jerk trim_velocity "
                              "trim_acceleration trim_jerk")
+        require(isinstance(self.blend, bool), "head.blend",
+                f"must be true or false, got {self.blend!r}")
         require(not isinstance(self.max_tries, bool) and isinstance(self.max_tries, int)
                 and self.max_tries >= 0, "head.max_tries",
                 f"must be an integer >= 0 (0: no limit), got {self.max_tries}")
@@ -241,6 +246,17 @@ class HeadJoints:
         return np.stack([x, y, q[..., k + 2], q[..., k + 3], q[..., k + 4], q[..., k + 5]],
                         axis=-1)
 
+    def tcps(self, q: np.ndarray) -> np.ndarray:
+        """(n, 6): every gripper's tcp(q, i) at once, at head joints (or joint velocities) q
+        (size,) (the map is linear)."""
+        q = np.asarray(q, dtype=float)
+        if self.n == 1:
+            return q.reshape(1, 6).copy()
+        per = q[3:].reshape(self.n, 6).copy()
+        per[:, 0] += q[0]
+        per[:, 1] += q[1] + (np.arange(self.n) - 0.5 * (self.n - 1)) * q[2]
+        return per
+
     def limits(self, config: HeadConfig | None = None) -> tuple[JointLimit, ...]:
         """The position (and URDF speed) limits of every joint: the gantry's, the head
         module's stroke, angle and fingers, the rail's pitch range and the trim."""
@@ -297,21 +313,33 @@ def camera_stops(views: dict[int | None, Sequence[Sequence[float]]], layout: Hea
             target = (float(v[m][0]), float(v[m][1]))
             trial = {**group, slot: target}
             if group and _carriage(trial, layout) is None:
-                stops.append(ViewStop(_carriage(group, layout), group))
+                stops.append(ViewStop(_carriage(group, layout, stops[-1] if stops else None),
+                                      group))
                 trial = {slot: target}
             group = trial
         if group:
-            stops.append(ViewStop(_carriage(group, layout), group))
+            stops.append(ViewStop(_carriage(group, layout, stops[-1] if stops else None), group))
     return stops
 
 
-def _carriage(tcp: dict[int, tuple[float, float]], layout: HeadLayout
-              ) -> tuple[float, float] | None:
-    """The carriage's (x, y) that puts each slot's TCP at its target within the trims (the
-    middle of what each allows), None when no position does."""
+def _carriage(tcp: dict[int, tuple[float, float]], layout: HeadLayout,
+              after: ViewStop | None = None) -> tuple[float, float] | None:
+    """The carriage's (x, y) that puts each slot's TCP at its target within the trims, None
+    when no position does: the middle of what each allows, or, after the stop `after`, the
+    allowed position that moves the trims of the slots both stops trim the least (the carriage
+    steps by the middle of their steps: the carriage is the faster axis)."""
     trim, pitch = layout.config.trim, layout.pick_pitch
     xs = [x for x, _ in tcp.values()]
     ys = [y - layout.slot_offset(i, pitch) for i, (_, y) in tcp.items()]
+    shared = [] if after is None else [i for i in tcp if i in after.tcp]
+    if shared:
+        out = []
+        for axis, values in ((0, xs), (1, ys)):
+            steps = [tcp[i][axis] - after.tcp[i][axis] for i in shared]
+            c = after.carriage[axis] + 0.5 * (max(steps) + min(steps))
+            out.append(min(max(c, max(values) - trim), min(values) + trim))
+        if max(xs) - min(xs) <= 2.0 * trim + 1e-12 and max(ys) - min(ys) <= 2.0 * trim + 1e-12:
+            return out[0], out[1]
     if max(xs) - min(xs) > 2.0 * trim + 1e-12 or max(ys) - min(ys) > 2.0 * trim + 1e-12:
         return None
     return 0.5 * (max(xs) + min(xs)), 0.5 * (max(ys) + min(ys))

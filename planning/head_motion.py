@@ -21,11 +21,23 @@ plan_pick_and_place (same segments, same times: tests/test_head.py). Every segme
 against the joint limits; every phase that moves a gripper sideways stays at the safe height,
 and below its cell's canopy top a gripper's TCP and angle stand still (check_head_approach);
 the travel and the carry are sampled for two grippers' bodies meeting (planning.head.
-footprints_meet), a ValueError naming them.
+footprints_meet), a ValueError naming them (GrippersMeet).
+
+Blends (a head of several, head.blend): where a stop between two phases keeps nothing safe, the
+head does not stop. The free lift runs into the carry and the carry into the place descent
+(_blended_carry): every stroke moves alike from the lift to the descent, so that the grippers
+and the plants they hold keep their heights relative to each other, and none moves sideways
+below its height in the stopping carry (the carry's exact position extrema); into the place
+descent only when every gripper releases, where a gripper that stays up would otherwise sink
+relative to its neighbours' plants. A load's rise after its release ends at the carry height
+still rising (rise_on), and the next load's travel starts from there: sideways from the carry
+height on, as after a stop there. Whatever fails those checks or a joint limit is planned with
+the stops instead.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -45,6 +57,14 @@ from planning.motion import (
 _TOL = 1e-9
 SAMPLE_DT = 0.01
 """Seconds between the samples of a travel or carry checked for grippers meeting."""
+
+
+class GrippersMeet(ValueError):
+    """Two grippers' bodies would come too close in a segment: the pair (i, k), i < k."""
+
+    def __init__(self, message: str, pair: tuple[int, int]) -> None:
+        super().__init__(message)
+        self.pair = pair
 
 
 @dataclass(frozen=True)
@@ -82,8 +102,9 @@ class LoadTrajectory(JointTrajectory):
 
     @property
     def pick_cycle_time(self) -> float:
-        """Time (s) from the start (at rest) to the end of place_rise: the load's cycle."""
-        return self.phase("place_rise").t_end
+        """Time (s) from the start to the end of the rise after the release: the load's cycle
+        (its whole duration)."""
+        return self.duration
 
 
 def axis_limits(joints: HeadJoints, motion: MotionConfig, head: HeadConfig
@@ -118,9 +139,11 @@ class _Head:
     """A _Planner over a head's joints with the head's named targets."""
 
     def __init__(self, q0, joints: HeadJoints, layout: HeadLayout | None, motion: MotionConfig,
-                 head: HeadConfig):
+                 head: HeadConfig, qd0=None):
         self.j, self.layout = joints, layout
         self.p = _Planner(q0, motion, joints.limits(head), axis_limits(joints, motion, head))
+        if qd0 is not None:
+            self.p.qd = np.asarray(qd0, dtype=float).copy()
         self.z_axes = [joints.index(i, "z") for i in range(joints.n)]
 
     def set(self, q: np.ndarray, i: int, what: str, value: float) -> None:
@@ -148,18 +171,22 @@ def plan_load(joints: HeadJoints, layout: HeadLayout | None, start_q: Sequence[f
               grips: Sequence[Grip | None], carriage_pick: Sequence[float],
               carriage_place: Sequence[float], motion: MotionConfig, head: HeadConfig, *,
               p_WT: Sequence[float], captures: Sequence[Sequence[float]] = (),
-              capture_dwell: float = 0.0) -> LoadTrajectory:
-    """The load of `grips` (one per slot, None: that gripper stays up) from the head at rest at
-    start_q (joints.size,): the carriage at world (x, y) carriage_pick over the cells (the
+              capture_dwell: float = 0.0, start_qd: Sequence[float] | None = None,
+              rise_on: bool = False) -> LoadTrajectory:
+    """The load of `grips` (one per slot, None: that gripper stays up) from the head at
+    start_q (joints.size,), moving at start_qd (default at rest: the previous load's rise going
+    on, `rise_on`): the carriage at world (x, y) carriage_pick over the cells (the
     grippers trimmed from there to their grasp points, the rail at layout.pick_pitch), then at
     carriage_place over the destination (the rail at layout.dest_pitch); captures: the camera
     stops before the travel, capture_dwell s each: with one gripper its TCP's (x, y) world at
     each (the head camera beside it), with several planning.head.ViewStops (a camera beside
     each gripper's TCP).
     With one gripper carriage_pick and carriage_place are its grasp point and release point.
+    rise_on (a head of several, head.blend): the rise after the release ends at the carry height
+    still rising, for the next load's travel to go on from (come_to_rest ends the last load).
     ValueError naming the joint, the phase or the grippers for a motion out of reach, a point E
     not below the safe height, or two grippers that would meet."""
-    g = _Head(np.asarray(start_q, dtype=float), joints, layout, motion, head)
+    g = _Head(np.asarray(start_q, dtype=float), joints, layout, motion, head, start_qd)
     p, j = g.p, joints
     picking = [i for i, grip in enumerate(grips) if grip is not None]
     if not picking:
@@ -244,27 +271,32 @@ def plan_load(joints: HeadJoints, layout: HeadLayout | None, start_q: Sequence[f
         up[g.z_axes] = motion.lift_speed
         p.move("lift", p.q + _on(g.z_axes, rise_slow, j.size), target_qd=up,
                z_speed=motion.lift_speed, z_axes=g.z_axes)
-        p.move("lift_free", p.q + _on(g.z_axes, z_carry - lowest - rise_slow, j.size))
+        lift_free = p.q + _on(g.z_axes, z_carry - lowest - rise_slow, j.size)
     else:
         p.move("lift", p.q + _on(g.z_axes, z_carry - lowest, j.size), z_speed=motion.lift_speed,
                z_axes=g.z_axes)
+        lift_free = None
 
-    target = p.q.copy()
+    target = lift_free.copy() if lift_free is not None else p.q.copy()
     g.carriage(target, *carriage_place[:2], pitch_place)
     for i in picking:
         place = grips[i].place
+        if place[2] > z_carry + _TOL:
+            raise ValueError(f"gripper {i}: place pose z = {place[2]:.4f} m lies above "
+                             f"the carry height {z_carry:.4f} m")
         g.trim(target, i, place[0], place[1], carriage_place[1], pitch_place or 0.0)
         g.set(target, i, "phi", nearest_symmetric_angle(place[3], phis[i],
                                                         p.limits[j.index(i, "phi")]))
-    p.move("carry", target)
-    check_meeting(p.segments[-1], j, layout, head)
-    target = p.q.copy()
+    place = target.copy()
     for i in picking:
-        if grips[i].place[2] > z_carry + _TOL:
-            raise ValueError(f"gripper {i}: place pose z = {grips[i].place[2]:.4f} m lies above "
-                             f"the carry height {z_carry:.4f} m")
-        target[j.index(i, "z")] = grips[i].place[2]
-    p.move("place_descent", target, z_speed=motion.v1, z_axes=g.z_axes)
+        place[j.index(i, "z")] = grips[i].place[2]
+    if not (head.blend and j.n > 1 and lift_free is not None
+            and _blended_carry(g, lift_free, target, place, len(picking) == j.n, head)):
+        if lift_free is not None:
+            p.move("lift_free", lift_free)
+        p.move("carry", target)
+        check_meeting(p.segments[-1], j, layout, head)
+        p.move("place_descent", place, z_speed=motion.v1, z_axes=g.z_axes)
     target = p.q.copy()
     for i in picking:
         g.opening(target, i, grips[i].grasp[3])
@@ -275,7 +307,7 @@ def plan_load(joints: HeadJoints, layout: HeadLayout | None, start_q: Sequence[f
     target = p.q.copy()
     for i in picking:
         target[j.index(i, "z")] = z_carry
-    p.move("place_rise", target)
+    p.move("place_rise", target, target_qd=_rising(g, target, picking, rise_on and head.blend))
 
     traj = LoadTrajectory(p.segments, LoadInfo(tuple(phis), tuple(z_ins), tuple(z_e),
                                                z_carry), j)
@@ -287,14 +319,14 @@ def plan_load(joints: HeadJoints, layout: HeadLayout | None, start_q: Sequence[f
 
 def plan_head_captures(joints: HeadJoints, layout: HeadLayout | None, start_q: Sequence[float],
                        captures: Sequence[Sequence[float]], capture_dwell: float,
-                       motion: MotionConfig, head: HeadConfig, *, p_WT: Sequence[float]
-                       ) -> JointTrajectory:
+                       motion: MotionConfig, head: HeadConfig, *, p_WT: Sequence[float],
+                       start_qd: Sequence[float] | None = None) -> JointTrajectory:
     """The camera stops of a load that picks nothing (its views were taken, no grasp passed):
-    from rest at start_q, as plan_load makes them (with one gripper planning.motion's
-    plan_captures)."""
+    from start_q (moving at start_qd, default at rest), as plan_load makes them (with one
+    gripper planning.motion's plan_captures)."""
     if not len(captures):
         raise ValueError("plan_head_captures needs at least one capture point")
-    g = _Head(np.asarray(start_q, dtype=float), joints, layout, motion, head)
+    g = _Head(np.asarray(start_q, dtype=float), joints, layout, motion, head, start_qd)
     z_safe = float(np.asarray(p_WT, dtype=float).reshape(3)[2]) + motion.safe_height
     _views(g, captures, z_safe, capture_dwell, head)
     return JointTrajectory(g.p.segments)
@@ -304,12 +336,13 @@ def _views(g: _Head, captures, z_safe: float, dwell: float, head: HeadConfig,
            grasps: dict[int, tuple[float, float]] | None = None) -> None:
     """The camera stops before a load: with one gripper planning.motion's (the TCP at each
     (x, y)); with several each a ViewStop (the carriage there, the grippers whose cameras take
-    a view trimmed to them, the others re-centred), every travel checked for grippers meeting.
+    a view trimmed to them, the others re-centred on the way to the first stop and then left
+    as they are), every travel checked for grippers meeting.
     The picking grippers (`grasps`: {slot: (wrist angle rad, opening m) at the grip}) turn and
     open to their grasps on the way where that keeps every pair of bodies apart over the
     travel (the cameras ride beside the wrists: turning moves no view), so that only the
     trims and the carriage move after the last stop; elsewhere every gripper stands square to
-    the rail."""
+    the rail. Every stroke comes to the travel height on the way to the first stop."""
     if g.j.n == 1:
         _capture_stops(g.p, captures, z_safe, dwell)
         return
@@ -324,13 +357,16 @@ def _views(g: _Head, captures, z_safe: float, dwell: float, head: HeadConfig,
     for k, stop in enumerate(captures):
         name = "capture_travel" if k else "travel_to_view"
         target = p.q.copy()
+        # Every stroke at the travel height from the first stop on: one a load left up over
+        # the destination comes down on the way rather than after the last view.
+        target[g.z_axes] = z_safe
         g.carriage(target, *stop.carriage, pitch)
         for i in range(g.j.n):
             x, y = stop.tcp.get(i, (None, None))
-            if x is None:
+            if x is None and not k:  # takes no view here: re-centred on the way to the first
                 g.set(target, i, "trim_x", 0.0)
                 g.set(target, i, "trim_y", 0.0)
-            else:
+            elif x is not None:  # (later, one that takes none keeps its trims: they are slow)
                 g.trim(target, i, x, y, stop.carriage[1], pitch)
         turned = target.copy()
         for i, (phi, w) in (grasps or {}).items():
@@ -343,6 +379,82 @@ def _views(g: _Head, captures, z_safe: float, dwell: float, head: HeadConfig,
                 target[phi] = nearest_symmetric_angle(0.0, float(p.q[phi]), p.limits[phi])
             _move_apart(g, name, target, head)
         p.dwell("capture", dwell)
+
+
+BLEND_ROOM = 0.5
+"""The share of the strokes' room above their carry heights (to the module's upper limit) a
+blended lift may overshoot by: the speed it keeps into the carry is sqrt(BLEND_ROOM * a * room)
+(its overshoot at most half the room at the z acceleration a, its jerk taking the rest)."""
+
+
+def _rising(g: _Head, top: np.ndarray, strokes: Sequence[int], on: bool) -> np.ndarray | None:
+    """The joint velocities a rise to `top` ends at: `strokes`' z still rising at the blend's
+    speed (BLEND_ROOM of their room to the upper limit) when `on` on a head of several, else
+    None (at rest)."""
+    if not on or g.j.n == 1:
+        return None
+    p = g.p
+    z = [g.j.index(i, "z") for i in strokes]
+    room = float(min(p.limits[k].upper - top[k] for k in z))
+    speed = min(p.config.z_velocity,
+                math.sqrt(max(BLEND_ROOM * p.config.z_acceleration * room, 0.0)))
+    qd = np.zeros(g.j.size)
+    qd[z] = speed
+    return qd
+
+
+def come_to_rest(traj: LoadTrajectory, motion: MotionConfig, head: HeadConfig) -> LoadTrajectory:
+    """`traj` (a load whose rise goes on, plan_load's rise_on) ended at rest: its strokes
+    brought to a stop where they rise and back down to their heights at its end (vertical
+    only: no other joint moves)."""
+    qd = traj.segments[-1].qd_end
+    if not np.any(qd):
+        return traj
+    j = traj.joints
+    g = _Head(traj.end_q, j, None, motion, head, qd)
+    g.p.t = traj.duration
+    g.p.move("place_rise", traj.end_q)
+    return LoadTrajectory(list(traj.segments) + list(g.p.segments), traj.info, j)
+
+
+def _blended_carry(g: _Head, lift_top: np.ndarray, carry: np.ndarray, place: np.ndarray,
+                   into_place: bool, head: HeadConfig) -> bool:
+    """The lift's free part, the carry and the place descent without a stop between them
+    (True), where that keeps what the sequential ones keep (else nothing is added: False).
+
+    The free lift ends at lift_top's heights still rising; the carry (to `carry`, the strokes
+    at those heights) moves every stroke alike (the same boundary speeds, zero net travel), so
+    the grippers and the plants they hold keep their heights relative to each other as they do
+    in the sequential carry, and it ends still descending into the place descent (to `place`)
+    when every gripper releases (`into_place`), else at rest there. Kept: no stroke moves
+    sideways below its sequential carry height (the carry's exact position extrema), the
+    joint limits and the grippers' bodies apart (check_meeting)."""
+    p, j = g.p, g.j
+    motion = p.config
+    z = g.z_axes
+    upper = np.array([p.limits[k].upper for k in z])
+    room = float(np.min(upper - lift_top[z]))
+    speed = min(motion.z_velocity, math.sqrt(max(BLEND_ROOM * motion.z_acceleration * room,
+                                                 0.0)))
+    if speed <= 1e-3:
+        return False
+    saved = (p.q.copy(), p.qd.copy(), p.t, len(p.segments))
+    up, down = np.zeros(j.size), np.zeros(j.size)
+    up[z] = speed
+    down[z] = -min(speed, motion.v1) if into_place else 0.0
+    try:
+        p.move("lift_free", lift_top, target_qd=up)
+        p.move("carry", carry, target_qd=down)
+        lo = p.segments[-1].position_extrema()[0]
+        if np.any(lo[z] < lift_top[z] - _TOL):
+            raise ValueError("carry: a stroke dips below its carry height")
+        check_meeting(p.segments[-1], j, g.layout, head)
+        p.move("place_descent", place, z_speed=motion.v1, z_axes=z)
+    except ValueError:
+        p.q, p.qd, p.t = saved[0], saved[1], saved[2]
+        del p.segments[saved[3]:]
+        return False
+    return True
 
 
 def _on(axes: Sequence[int], value: float, size: int) -> np.ndarray:
@@ -388,8 +500,8 @@ def _move_apart(g: _Head, name: str, target: np.ndarray, head: HeadConfig) -> No
 
 def check_meeting(segment, joints: HeadJoints, layout: HeadLayout | None,
                   head: HeadConfig) -> None:
-    """ValueError naming the grippers when two grippers' bodies come closer than
-    head.gripper_clearance at a sample (every SAMPLE_DT s and the end) of `segment`."""
+    """GrippersMeet (a ValueError) naming the grippers when two grippers' bodies come closer
+    than head.gripper_clearance at a sample (every SAMPLE_DT s and the end) of `segment`."""
     if joints.n == 1:
         return
     ts = np.append(np.arange(0.0, segment.duration, SAMPLE_DT), segment.duration)
@@ -402,9 +514,9 @@ def check_meeting(segment, joints: HeadJoints, layout: HeadLayout | None,
         meet = footprints_meet(poses, layout.gripper, head.gripper_clearance)
         if meet:
             i, k, d = meet[0]
-            raise ValueError(f"{segment.name}: grippers {i} and {k} come {1e3 * d:.2f} mm "
-                             f"apart at {segment.t_start + t:.3f} s (need "
-                             f"{1e3 * head.gripper_clearance:.1f} mm)")
+            raise GrippersMeet(f"{segment.name}: grippers {i} and {k} come {1e3 * d:.2f} mm "
+                               f"apart at {segment.t_start + t:.3f} s (need "
+                               f"{1e3 * head.gripper_clearance:.1f} mm)", (i, k))
 
 
 def check_head_approach(traj: JointTrajectory, joints: HeadJoints,

@@ -381,3 +381,220 @@ def test_the_shipped_head_scenario_is_the_benchmarks_machine():
     sc = load_scenario(Path(__file__).resolve().parents[1] / "scenarios" / "head8.yaml")
     assert sc.head.grippers == 8
     assert np.allclose(np.asarray(sc.destination.place_poses_W), pot_row(8))
+
+
+def test_of_two_grippers_a_load_cannot_take_together_the_slower_or_harder_one_stays_up(tray128):
+    from planning.selection import Selection
+    from transplanter.head_planner import GripperPick
+
+    _, truth = tray128
+    planner = head_planner(tray128, 2, {}, verify="truth")
+    verifier = planner.base.selector.verifier
+    fast = planner.base.motion.fast_clearance
+
+    def pick(slot, tried, descent=None):
+        rc = (slot, 0)
+        grasp = centre(truth, rc)
+        v = verifier.verify(grasp, rc)
+        assert v.ok and v.descent >= fast
+        if descent is not None:
+            v = dataclasses.replace(v, descent=descent)
+        return GripperPick(slot, truth.cell(*rc), grasp, v, None, None, None,
+                           Selection(grasp=grasp, verdict=v, tried=tried))
+
+    assert planner._yielder({0: pick(0, 1), 1: pick(1, 1)}, 0, 1) == 1  # alike: the later
+    assert planner._yielder({0: pick(0, 3), 1: pick(1, 1)}, 0, 1) == 0  # harder to verify
+    # A grasp that would pass its canopy at V2 stays up before one that took more tries.
+    assert planner._yielder({0: pick(0, 1, 0.5 * fast), 1: pick(1, 3)}, 0, 1) == 0
+
+
+def test_a_head_gripper_passes_its_canopy_at_v1_where_only_its_closing_stroke_nears_a_leaf(
+        tray128):
+    _, truth = tray128
+    # Its closing stroke passes 0.47 mm from a leaf, its blades' descent more than 0.5 mm.
+    near = centre(truth, (0, 2), dx=-0.001, phi=0.8, w=0.010)
+    one = head_planner(tray128, 1, {(0, 2): [near]}, verify="truth")
+    v = one.base.selector.verifier.verify(near, (0, 2))
+    fast = one.base.motion.fast_clearance
+    assert v.ok and min(v.clearance["leaf"], v.clearance["stem"]) < fast <= v.descent
+    (load,) = plan(one)
+    heights = CellHeights.from_cell(truth.cell(0, 2))
+    e = one.base.motion.e_height
+    z_off = one.base.p_WT[2]
+    # One gripper keeps today's rule (the least clearance of all its sweeps): V2 from above
+    # the canopy; on a head the descent's own sweeps decide: V1 down to the soil.
+    assert load.traj.info.z_e[0] == pytest.approx(z_off + heights.canopy_top_z + e)
+    two = head_planner(tray128, 2, {(0, 2): [near], (1, 2): [centre(truth, (1, 2))]},
+                       verify="truth")
+    (load,) = plan(two)
+    assert sorted(load.picks) == [0, 1]
+    assert load.traj.info.z_e[0] == pytest.approx(z_off + heights.substrate_z + e)
+
+
+def small_head(n: int):
+    """A head of n grippers over 35 mm rows into 50 mm pots: its config, layout, joints, the
+    default motion and the slots' y at the pick pitch (m)."""
+    head = HeadConfig(grippers=n)
+    layout = HeadLayout(head, 0.035, 0.05)
+    return (head, layout, HeadJoints(n), MotionConfig(),
+            [layout.slot_offset(i, layout.pick_pitch) for i in range(n)])
+
+
+def test_a_blended_carry_moves_sideways_only_where_the_stopping_one_does():
+    head, layout, j, motion, slot_y = small_head(3)
+    q0 = rest_q(j, layout, (0.30, 0.0, 0.2, 0.0, 0.01, 0.01))
+    soils = (-0.004, -0.001, -0.006)
+
+    def load(config, picking=(0, 1, 2)):
+        grips = [Grip((0.10, slot_y[i], 0.0, 0.012), CellHeights(soils[i], 0.06, 0.045),
+                      (0.34, layout.slot_offset(i, 0.05), 0.025, 0.0), 0.008, 0.002)
+                 if i in picking else None for i in range(3)]
+        return plan_load(j, layout, q0, grips, (0.10, 0.0), (0.34, 0.0), motion, config,
+                         p_WT=(0.0, 0.0, 0.05))
+
+    z = [j.index(i, "z") for i in range(3)]
+    for picking in ((0, 1, 2), (0, 2)):
+        stops = load(dataclasses.replace(head, blend=False), picking)
+        blended = load(head, picking)
+        assert blended.duration < stops.duration - 0.05
+        carry_z = stops.phase("carry").q_start[z]  # the strokes' heights in the stopping carry
+        seg = blended.phase("carry")
+        assert np.all(seg.qd_start[z] > 0.0)  # still rising from the lift
+        assert np.all(seg.position_extrema()[0][z] >= carry_z - 1e-9)
+        # Every stroke alike: the grippers and their plants keep their relative heights.
+        q = blended.sample_many(np.linspace(seg.t_start, seg.t_end, 40))[0][:, z]
+        np.testing.assert_allclose(q - q[:, :1], np.broadcast_to(carry_z - carry_z[0], q.shape),
+                                   atol=1e-9)
+        # Into the place descent without a stop only when every gripper releases.
+        assert (np.all(seg.qd_end[z] < 0.0)) == (len(picking) == 3)
+        np.testing.assert_allclose(blended.end_q, stops.end_q, atol=1e-9)
+    # The highest stroke 0.1 mm under its upper limit at the carry height: rising on into the
+    # carry would pass the limit, so the load stops between them as before.
+    low = dataclasses.replace(motion, lift_height=0.40 - 0.05 - 0.005 - 1e-4)
+    grips = [Grip((0.10, slot_y[i], 0.0, 0.012), CellHeights(soils[i], 0.06, 0.045),
+                  (0.34, layout.slot_offset(i, 0.05), 0.025, 0.0), 0.008, 0.002)
+             for i in range(3)]
+    a, b = (plan_load(j, layout, q0, grips, (0.10, 0.0), (0.34, 0.0), low, cfg,
+                      p_WT=(0.0, 0.0, 0.05)) for cfg in (head, dataclasses.replace(
+                          head, blend=False)))
+    assert [s.name for s in a.segments] == [s.name for s in b.segments]
+    assert a.duration == pytest.approx(b.duration, abs=1e-12)
+
+
+def test_a_loads_rise_after_its_release_runs_into_the_next_loads_travel(tray128):
+    _, truth = tray128
+    picks = {(r, c): [centre(truth, (r, c))] for r in (0, 1) for c in (0, 1)}
+    planner = head_planner(tray128, 2, picks)
+    first, last = plan(planner)
+    j, z_carry = planner.joints, first.traj.info.z_carry
+    z = [j.index(i, "z") for i in range(2)]
+    rise = first.traj.segments[-1]
+    assert rise.name == "place_rise" and np.all(rise.qd_end[z] > 0.0)  # still rising
+    np.testing.assert_allclose(rise.q_end[z], z_carry, atol=1e-12)
+    travel = last.traj.segments[0]
+    np.testing.assert_array_equal(travel.qd_start, rise.qd_end)
+    # The travel starts sideways at the carry height and stays above the safe height.
+    assert np.all(travel.position_extrema()[0][z] >= planner.base.p_WT[2]
+                  + planner.base.motion.safe_height - 1e-9)
+    # The tray's last load comes to rest, and its picks' records end with it.
+    assert not np.any(last.traj.segments[-1].qd_end)
+    assert last.traj.phase("place_rise").t_end < last.traj.duration
+    ends = [r.t_end for r in planner.records if r.load == last.index]
+    assert ends == pytest.approx([last.t_start + last.traj.duration] * 2)
+
+
+def test_grasps_a_load_could_not_take_are_refused_before_verification(tray128):
+    _, truth = tray128
+    meet_a = centre(truth, (0, 0), dy=0.007, phi=math.pi / 2)
+    meets = [centre(truth, (1, 0), dy=-0.007 + 1e-4 * k, phi=math.pi / 2) for k in range(3)]
+    square_b = centre(truth, (1, 0))
+    planner = head_planner(tray128, 2, {(0, 0): [meet_a], (1, 0): [*meets, square_b]},
+                           head={"max_tries": 1})
+    plan(planner)
+    rec = {(r.row, r.col): r for r in planner.records}
+    # The three grasps whose blades would meet gripper 0's were not tried against max_tries:
+    # the fourth is taken in the same load.
+    assert rec[(1, 0)].grasp == square_b and rec[(1, 0)].tried == 4
+    assert rec[(0, 0)].load == rec[(1, 0)].load == 0 and not planner.deferrals
+    # Left with those alone, the cell goes to a load of its own, where they fit.
+    planner = head_planner(tray128, 2, {(0, 0): [meet_a], (1, 0): meets},
+                           head={"max_tries": 1})
+    loads = plan(planner)
+    (cell, why), = planner.deferrals
+    assert cell == (1, 0) and "fit: head: gripper 1's blades would meet gripper 0's" in why
+    rec = {(r.row, r.col): r for r in planner.records}
+    assert rec[(1, 0)].grasp == meets[0] and rec[(1, 0)].load == len(loads) - 1 == 1
+
+
+def test_a_gripper_left_up_comes_to_the_travel_height_on_the_way_to_the_first_view():
+    from planning.head import ViewStop
+
+    head, layout, j, motion, slot_y = small_head(2)
+    q0 = rest_q(j, layout, (0.34, 0.0, 0.17, 0.0, 0.01, 0.01))
+    q0[j.index(1, "z")] = 0.30  # left up over the destination by the last load
+    grips = [Grip((0.10, slot_y[i], 0.0, 0.012), CellHeights(-0.004, 0.06, 0.045),
+                  (0.34, layout.slot_offset(i, 0.05), 0.025, 0.0), 0.008) for i in range(2)]
+    views = [ViewStop((0.14, 0.0), {i: (0.14, slot_y[i]) for i in range(2)})]
+    traj = plan_load(j, layout, q0, grips, (0.10, 0.0), (0.34, 0.0), motion, head,
+                     p_WT=(0.0, 0.0, 0.05), captures=views, capture_dwell=0.05)
+    z = [j.index(i, "z") for i in range(2)]
+    np.testing.assert_allclose(traj.phase("travel_to_view").q_end[z], 0.05 + motion.safe_height,
+                               atol=1e-12)
+    # After the last view only the carriage, trims, wrists and fingers move to the grasps.
+    travel = traj.phase("travel")
+    np.testing.assert_allclose(travel.q_end[z], travel.q_start[z], atol=1e-12)
+
+
+def test_between_camera_stops_the_carriage_takes_the_shared_step_and_the_trims_the_rest():
+    from planning.head import camera_stops
+
+    layout = HeadLayout(HeadConfig(grippers=3), 0.035, 0.05)
+    slot_y = [layout.slot_offset(i, 0.035) for i in range(3)]
+    # Slot 2's one view 14 mm along x from the others' first: the carriage stands between.
+    views = {0: [(0.100, slot_y[0]), (0.101, slot_y[0])],
+             1: [(0.100, slot_y[1]), (0.101, slot_y[1])], 2: [(0.114, slot_y[2])]}
+    first, second = camera_stops(views, layout, (-0.18, 0.18))
+    assert sorted(first.tcp) == [0, 1, 2] and sorted(second.tcp) == [0, 1]
+
+    def trim(stop, i):
+        return stop.tcp[i][0] - stop.carriage[0]
+
+    # Both shared slots step 1 mm: the carriage does, their trims stay (-7 mm each).
+    assert second.carriage[0] - first.carriage[0] == pytest.approx(0.001)
+    for i in (0, 1):
+        assert trim(second, i) == pytest.approx(trim(first, i)) == pytest.approx(-0.007)
+    # Planned, slot 2's gripper (no view at the second stop) keeps its trims there.
+    j, motion = HeadJoints(3), MotionConfig()
+    grips = [Grip((0.100 + (0.014 if i == 2 else 0.0), slot_y[i], 0.0, 0.012),
+                  CellHeights(-0.004, 0.06, 0.045), (0.34, layout.slot_offset(i, 0.05), 0.025,
+                                                     0.0), 0.008) for i in range(3)]
+    q0 = rest_q(j, layout, (0.34, 0.0, 0.17, 0.0, 0.01, 0.01))
+    traj = plan_load(j, layout, q0, grips, (0.107, 0.0), (0.34, 0.0), motion,
+                     layout.config, p_WT=(0.0, 0.0, 0.05), captures=[first, second],
+                     capture_dwell=0.05)
+    trims = [j.index(2, "trim_x"), j.index(2, "trim_y")]
+    np.testing.assert_allclose(traj.phase("capture_travel").q_end[trims],
+                               traj.phase("travel_to_view").q_end[trims], atol=1e-12)
+
+
+def test_a_blend_that_would_carry_the_plants_lower_than_the_stopping_carry_is_refused():
+    from planning.head_motion import _blended_carry, _Head
+
+    head, layout, j, motion, slot_y = small_head(2)
+    z = [j.index(i, "z") for i in range(2)]
+    lift_top = rest_q(j, layout, (0.10, 0.0, 0.17, 0.0, 0.005, 0.005))
+    start = lift_top.copy()
+    start[z] -= 0.08  # the free lift's start
+    g = _Head(start, j, layout, motion, head)
+    carry = lift_top.copy()
+    carry[0] = 0.34  # over the pots, the strokes 20 mm under their heights at the lift's end:
+    carry[z] -= 0.02  # the held plants would pass over the next columns' canopies that low
+    place = carry.copy()
+    place[z] = 0.075
+    assert not _blended_carry(g, lift_top, carry, place, True, head)
+    assert g.p.segments == [] and np.array_equal(g.p.q, start)  # nothing added
+    # At the lift's heights the same blend is taken, its carry no lower than they are.
+    carry[z] += 0.02
+    assert _blended_carry(g, lift_top, carry, place, True, head)
+    seg = next(s for s in g.p.segments if s.name == "carry")
+    assert np.all(seg.position_extrema()[0][z] >= lift_top[z] - 1e-9)

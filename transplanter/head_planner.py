@@ -14,15 +14,26 @@ neighbours' seedlings included) chooses the first verified grasp that fits the l
 * its release passes the place check (planning.place_check) at its destination cell: the
   load's destination column, the row of its slot (one gripper: the next place, as today).
 
-A slot left without a grasp (perceived empty, no candidate, nothing verified in head.max_tries
+The first two depend on the grasp's geometry alone and are asked before it is verified (the
+selector's `fits`): a grasp they refuse costs no camera view and no try of head.max_tries. A
+slot left without a grasp (perceived empty, no candidate, nothing verified in head.max_tries
 grasps: with depth verification every grasp tried is a pair of views the whole head stops for)
-stays up. Then the
-load is checked whole: every held plant against every other gripper's blades and palm over the
-carry (the rail's spread moves them sideways relative to each other), every release against the
-plants the same load releases beside it, and the load's motion (planning.head_motion: reach,
-grippers meeting); a gripper whose grasp fails one of them stays up and its cell is deferred.
-Deferred cells are picked after the tray's loads, each in a load of its own, released into a
-destination cell an earlier load left empty where one is left in the current destination tray.
+stays up. Then the load is checked whole: every held plant against every other gripper's
+blades and palm over the carry (the rail's spread moves them sideways relative to each other),
+every release against the plants the same load releases beside it, and the load's motion
+(planning.head_motion: reach, grippers meeting); where two grippers cannot go together, one of
+the pair stays up (`_yielder`: the one whose descent is the slower, then the one whose cell
+took more tries), its cell deferred. Deferred cells, and cells whose every grasp the load's
+geometry refused, are picked after the tray's loads, each in a load of its own, released into
+a destination cell an earlier load left empty where one is left in the current destination
+tray.
+
+A head gripper passes its cell's canopy at V1 where the descent's own sweeps (its blades'
+approach and its palm: Verdict.descent) keep motion.fast_clearance from every leaf and stem:
+its closing stroke, made at rest at the grip, does not decide its descent's speed. One gripper
+keeps TrayPlanner's rule (the least clearance of all its sweeps). Each load's rise after its
+release runs on into the next load's travel (planning.head_motion's rise_on); the tray's last
+load comes to rest.
 
 The records (transplanter.tray_planner.CellRecord) give each pick its gripper slot and load;
 its cycle_time and breakdown are its load's shared by the load's picks (they add up to the
@@ -41,7 +52,14 @@ import numpy as np
 
 from planning.grasp import TrayGrasp
 from planning.head import HeadJoints, Load, camera_stops, footprints_meet
-from planning.head_motion import Grip, LoadTrajectory, plan_head_captures, plan_load
+from planning.head_motion import (
+    Grip,
+    GrippersMeet,
+    LoadTrajectory,
+    come_to_rest,
+    plan_head_captures,
+    plan_load,
+)
 from planning.motion import CellHeights, breakdown, nearest_symmetric_angle
 from planning.place_check import HeldPlug, PlaceChecker
 from planning.selection import Selection, Unplannable
@@ -121,6 +139,8 @@ class HeadPlanner:
         self.planned: list[PlannedLoad] = []
         self.deferred: list[tuple[int, int]] = []
         self.deferrals: list[tuple[tuple[int, int], str]] = []  # (cell, why) of every deferral
+        self.qd = np.zeros(self.joints.size)  # the head's joint velocities where the next load
+        # starts (a rise after a release going on: planning.head_motion's rise_on)
 
     @property
     def planning_time_s(self) -> float:
@@ -148,6 +168,7 @@ class HeadPlanner:
             deferred, self.deferred = self.deferred, []
             for rc in deferred:
                 q, t = self._refill(rc, q, t)
+            self._come_to_rest()
             return self.planned
         finally:
             self.base.planning_time_s += time.perf_counter() - t0
@@ -221,9 +242,11 @@ class HeadPlanner:
             plan = functools.partial(self._fit, load=load, slot=slot, picks=picks, q=q,
                                      block=block, first_view=first_view)
             p = base.perception
+            fits = (functools.partial(self._unfit, load=load, slot=slot, picks=picks)
+                    if self.multi else None)
             choice = base.selector.select(rc, p.candidates.get(rc, ()), plan,
                                           p.perceived_empty.get(rc, False),
-                                          self.config.max_tries if self.multi else 0)
+                                          self.config.max_tries if self.multi else 0, fits)
             outcome[slot] = choice
             views[slot] = [] if head_cam is None else head_cam.stops_W[n0:seen()]
             if choice.grasp is not None:
@@ -238,13 +261,16 @@ class HeadPlanner:
             try:
                 traj = self._motion(load, picks, q, stops)
                 break
+            except GrippersMeet as e:  # one of the two stays up
+                self._refuse(picks.pop(self._yielder(picks, *e.pair)), outcome, f"motion: {e}")
             except ValueError as e:  # the last gripper of the load stays up
                 self._refuse(picks.pop(max(picks)), outcome, f"motion: {e}")
         if traj is None and stops:
             try:
                 traj = plan_head_captures(self.joints, self.layout, q, stops,
                                           self.scenario.head_camera.capture_dwell,
-                                          base.motion, self.config, p_WT=base.p_WT)
+                                          base.motion, self.config, p_WT=base.p_WT,
+                                          start_qd=self.qd)
             except ValueError:  # no stop is reachable: the views could not have been taken
                 traj = None
         index = len(self.planned)
@@ -273,6 +299,7 @@ class HeadPlanner:
                 self.records[last] = replace(self.records[last], breakdown=share)
         if traj is None:
             return q, t
+        self.qd = traj.segments[-1].qd_end.copy()
         return traj.end_q, t + traj.duration
 
     @staticmethod
@@ -301,21 +328,9 @@ class HeadPlanner:
             pick = GripperPick(slot, cell, grasp, verdict, heights, plug, place, None)
             self._motion(load, {slot: pick}, q, base.stops(first_view))  # ValueError: next
             return pick
-        slot_xy = self._slot_xy(load, slot)
-        off = np.array([g.x, g.y]) - slot_xy
-        if np.max(np.abs(off)) > self.config.trim + 1e-9:
-            return Unplannable(f"head: gripper {slot}'s trim stage reaches "
-                               f"{1e3 * self.config.trim:.1f} mm, the grasp is "
-                               f"{1e3 * float(np.max(np.abs(off))):.1f} mm from its slot")
-        poses = [None] * self.joints.n
-        for k, other in picks.items():
-            o = other.grasp.moved(base.X_NB)
-            poses[k] = (o.x, o.y, o.phi, o.w)
-        poses[slot] = (g.x, g.y, g.phi, g.w)
-        for i, k, d in footprints_meet(poses, self.gripper, self.config.gripper_clearance):
-            if slot in (i, k):
-                return Unplannable(f"head: gripper {slot}'s blades would meet gripper "
-                                   f"{k if i == slot else i}'s ({1e3 * d:.2f} mm apart)")
+        why = self._unfit(grasp, load=load, slot=slot, picks=picks)
+        if why is not None:
+            return Unplannable(why)
         index = block[slot]
         pose = base.places.pose(index, phi, plug)
         if self.pots:  # the plug centred over its pot, the gripper's angle kept (pots are round)
@@ -326,6 +341,29 @@ class HeadPlanner:
             return Unplannable(f"place: {verdict_place.reasons[0]}")
         return GripperPick(slot, cell, grasp, verdict, heights, plug,
                            Place(pose, index, verdict_place), None)
+
+    def _unfit(self, grasp: TrayGrasp, *, load: Load, slot: int,
+               picks: dict[int, GripperPick]) -> str | None:
+        """Why `slot` cannot take `grasp` (the believed tray frame) beside the grasps already
+        chosen for the load, from the geometry alone (its trim's reach, its blades and palm
+        meeting another gripper's), or None: asked before the grasp is verified, so that a
+        grasp the load could not take costs no camera view."""
+        base = self.base
+        g = grasp.moved(base.X_NB)
+        off = np.array([g.x, g.y]) - self._slot_xy(load, slot)
+        if np.max(np.abs(off)) > self.config.trim + 1e-9:
+            return (f"head: gripper {slot}'s trim stage reaches {1e3 * self.config.trim:.1f} "
+                    f"mm, the grasp is {1e3 * float(np.max(np.abs(off))):.1f} mm from its slot")
+        poses = [None] * self.joints.n
+        for k, other in picks.items():
+            o = other.grasp.moved(base.X_NB)
+            poses[k] = (o.x, o.y, o.phi, o.w)
+        poses[slot] = (g.x, g.y, g.phi, g.w)
+        for i, k, d in footprints_meet(poses, self.gripper, self.config.gripper_clearance):
+            if slot in (i, k):
+                return (f"head: gripper {slot}'s blades would meet gripper "
+                        f"{k if i == slot else i}'s ({1e3 * d:.2f} mm apart)")
+        return None
 
     def _slot_xy(self, load: Load, slot: int) -> np.ndarray:
         """The tray-frame (x, y) of `slot` over the load's column (the nominal cell centres:
@@ -364,14 +402,13 @@ class HeadPlanner:
         grips = [None] * self.joints.n
         for slot, pick in picks.items():
             g = pick.grasp.moved(base.X_NB)
-            v = pick.verdict
-            clearance = None if v is None else min(v.clearance["leaf"], v.clearance["stem"])
             grips[slot] = Grip(tuple(g), pick.heights, pick.place.pose, cfg.closed_width(g.w),
-                               clearance)
+                               self._clearance(pick))
         at_pick, at_place = self._carriages(load, picks)
         return plan_load(self.joints, self.layout, q, grips, at_pick, at_place, base.motion,
                          self.config, p_WT=base.p_WT, captures=stops,
-                         capture_dwell=self.scenario.head_camera.capture_dwell)
+                         capture_dwell=self.scenario.head_camera.capture_dwell,
+                         start_qd=self.qd, rise_on=self.multi)
 
     def _refused_together(self, picks: dict[int, GripperPick]) -> dict[int, str]:
         """{slot: why} of the grasps the load cannot take together (see the module docstring):
@@ -390,9 +427,9 @@ class HeadPlanner:
                     continue
                 d = self._spread_clearance(picks[i], other, held)
                 if d < need:
-                    refused[max(i, k)] = (f"the carry moves gripper {k} {1e3 * d:.1f} mm past "
-                                          f"the plant gripper {i} holds (needs "
-                                          f"{1e3 * need:.1f} mm)")
+                    refused[self._yielder(picks, i, k)] = (
+                        f"the carry moves gripper {k} {1e3 * d:.1f} mm past the plant "
+                        f"gripper {i} holds (needs {1e3 * need:.1f} mm)")
         # Every release against the plants the load releases beside it: the blades' rise after
         # the release over its whole height; the plug's column only over the descent it makes
         # relative to them (the load's plants descend together).
@@ -418,6 +455,30 @@ class HeadPlanner:
                     refused[k] = f"release beside the load's other plants: {v.reasons[0]}"
                     break
         return refused
+
+    def _clearance(self, pick: GripperPick) -> float | None:
+        """The verified clearance (m) that decides how fast `pick`'s gripper passes its canopy
+        (planning.motion's fast approach; None: unverified): with one gripper the least of the
+        Verdict's (as TrayPlanner's); on a head that of the descent's own sweeps (the blades
+        and the palm on their way down, Verdict.descent): the closing stroke is made at rest
+        at the grip, whatever the descent's speed."""
+        v = pick.verdict
+        if v is None:
+            return None
+        return v.descent if self.multi else min(v.clearance["leaf"], v.clearance["stem"])
+
+    def _yielder(self, picks: dict[int, GripperPick], i: int, k: int) -> int:
+        """Which of two grippers whose picks the load cannot take together stays up (its cell
+        deferred to a load of its own): the one whose descent is the slower (its grasp passes
+        the canopy at V2, which sets the load's descent), then the one whose cell took more
+        grasps to verify (its own load tries without head.max_tries), then the later slot."""
+        fast = self.base.motion.fast_clearance
+
+        def cost(slot: int) -> tuple[bool, int, int]:
+            clearance = self._clearance(picks[slot])
+            return clearance is None or clearance < fast, picks[slot].selection.tried, slot
+
+        return max((i, k), key=cost)
 
     def _descent(self, pick: GripperPick) -> float:
         """How far (m) `pick`'s gripper descends from its height after the load's lift to its
@@ -462,6 +523,23 @@ class HeadPlanner:
                     if hits:
                         worst = min(worst, hits[0][0] - 0.5 * SPREAD_STEP)
         return worst
+
+    def _come_to_rest(self) -> None:
+        """The tray's last load ended at rest (planning.head_motion.come_to_rest: its rise
+        brought to a stop), its picks' records timed with it."""
+        if not self.planned or not np.any(self.qd):
+            return
+        last = self.planned[-1]
+        traj = come_to_rest(last.traj, self.base.motion, self.config)
+        self.planned[-1] = replace(last, traj=traj)
+        self.qd = np.zeros(self.joints.size)
+        share = breakdown(traj)
+        n_picks = max(len(last.picks), 1)
+        self.records = [replace(r, t_end=last.t_start + traj.duration,
+                                cycle_time=traj.pick_cycle_time / n_picks,
+                                breakdown={k: v / n_picks for k, v in share.items()})
+                        if r.load == last.index and r.grasp is not None else r
+                        for r in self.records]
 
     # -- records ------------------------------------------------------------------------
 
