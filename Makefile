@@ -110,14 +110,15 @@ paper-weights: data heldout
 	$(BIN)/transplanter evaluate --weights $(PAPER_DIR)/card/weights.pt --data $(HELDOUT_R40)
 
 # The paper's Tables 3, 5 and 6 (`transplanter reproduce`): every arm trained from scratch on
-# the paper's labels of TRAIN_DATA, packed once at the 128 px input (.pack/tables: the crops
-# decoded once, not by every arm), for TABLE_MINUTES of its process's CPU time, LRGN once for
-# the three tables, each scored on the held-out trays of seed 4000. Resumable arm by arm.
+# the paper's labels of TRAIN_DATA, packed once at the 128 px input (.pack/tables, the paper's
+# label set only: the crops decoded once, not by every arm), for TABLE_MINUTES of its
+# process's CPU time, LRGN once for the three tables, each scored on the held-out trays of
+# seed 4000. Resumable arm by arm.
 TABLES_DIR ?= runs/tables
 TABLE_MINUTES ?= 15
 tables: data heldout
 	@test -f .pack/tables/pack.json || $(BIN)/python -m transplanter.perception.pack \
-	  --data $(TRAIN_DATA) --out .pack/tables --input-size 128 --max-mib 150
+	  --data $(TRAIN_DATA) --out .pack/tables --input-size 128 --labels paper
 	$(BIN)/transplanter reproduce --table 3 5 6 --data .pack/tables --test $(HELDOUT) \
 	  --out $(TABLES_DIR) --minutes $(TABLE_MINUTES)
 
@@ -154,12 +155,14 @@ appearance-weights: data heldout appearance-data
 	$(BIN)/python benchmarks/bench_photo.py --weights $(APPEARANCE_DIR)/card/weights.pt
 	$(BIN)/python benchmarks/bench_photo.py
 
-# The GPU training job's luggage: the packed training set (.pack/train, at most 60 MiB) and the
-# wheels the device lacks (.whl: shapely for the metric). tools/device_train.sh runs it there.
+# The GPU training job's luggage: the packed training set (.pack/train: GPU_LABELS, the one
+# label set the job trains on, at most 60 MiB) and the wheels the device lacks (.whl: shapely
+# for the metric). tools/device_train.sh runs it there.
+GPU_LABELS ?= physical
 gpu-pack: $(STAMP)
 	rm -rf .pack/train
 	$(BIN)/python -m transplanter.perception.pack --data $(GPU_DATA) --out .pack/train \
-	  --input-size 128
+	  --input-size 128 --labels $(GPU_LABELS)
 	$(BIN)/python -m pip download -q --no-deps --only-binary=:all: --python-version 3.12 \
 	  --implementation cp --platform manylinux_2_28_x86_64 --platform manylinux_2_17_x86_64 \
 	  -d .whl shapely==2.2.0

@@ -5,10 +5,11 @@ copies; `transplanter.perception.data` and `sim.dataset` read it. Arrays: see si
 module docstring (region, angle, width, grasp, ..., crop_frame as the JSON text of a
 planning.frames.CropFrame). read_label returns the arrays with crop_frame as a CropFrame.
 
-A file holds two label sets of its crop (LABEL_SETS): "physical", the oracle's collision-free
-grasps at the stem base (sim.labels: what the machine needs), and "paper", the grasp drawn by
-the paper's hand-labelling principles from what the image shows (sim.paper_labels), stored
-under PAPER_KEYS; read_label(labels="paper") returns the latter under the physical names.
+A dataset's file holds two label sets of its crop (LABEL_SETS; a pack's holds one):
+"physical", the oracle's collision-free grasps at the stem base (sim.labels: what the machine
+needs), and "paper", the grasp drawn by the paper's hand-labelling principles from what the
+image shows (sim.paper_labels), stored under PAPER_KEYS; read_label(labels="paper") returns
+the latter under the physical names.
 """
 
 from __future__ import annotations
@@ -54,8 +55,7 @@ def read_label(path: str | Path, keys=None, labels: str = "physical") -> dict:
     others are not decompressed), crop_frame (where present) as a CropFrame; with labels
     "paper", the paper's labels under the physical names (PAPER_KEYS) and without
     PHYSICAL_ONLY (with "physical", every array as stored). A missing or corrupt file, an
-    unknown label set, or a paper read of a file without the paper's labels is a one-line
-    ValueError."""
+    unknown label set, or a read of a label set the file lacks is a one-line ValueError."""
     if labels not in LABEL_SETS:
         raise ValueError(f"labels {labels!r}: must be one of {', '.join(LABEL_SETS)}")
     paper = labels == "paper"
@@ -67,11 +67,17 @@ def read_label(path: str | Path, keys=None, labels: str = "physical") -> dict:
                 keys is None or k in keys or (paper and PAPER_KEYS.get(k) in keys))]
             out = {PAPER_KEYS.get(k, k) if paper else k: z[k] for k in names}
             has_paper = "paper_grasp" in z.files
+            # A pack of the paper's labels (transplanter.perception.pack) holds no physical set.
+            paper_only = "paper_region" in z.files and "region" not in z.files
         if "crop_frame" in out:
             out["crop_frame"] = CropFrame.from_dict(json.loads(str(out["crop_frame"])))
     except (OSError, ValueError, KeyError) as e:
         raise ValueError(f"cannot read label {path}: {str(e).splitlines()[0][:120]}") from e
     if paper and not has_paper:
         raise ValueError(f"label {path} holds no paper labels: label its dataset again "
-                         "with `transplanter dataset --out DIR --relabel`")
+                         "with `transplanter dataset --out DIR --relabel` (a pack: pack it "
+                         "with --labels paper)")
+    if not paper and paper_only:
+        raise ValueError(f"label {path} holds the paper labels only (a pack of --labels "
+                         "paper): read it with the paper labels, or pack with --labels physical")
     return out

@@ -33,7 +33,7 @@ def test_pack_is_a_dataset_at_the_input_size(tmp_path):
         x, y = a[i], b[i]
         assert torch.equal(x["region"], y["region"]) and x["empty"] == y["empty"]
         assert torch.equal(x["angle_bin"], y["angle_bin"])
-        assert (x["image"].float() - y["image"].float()).abs().mean() < 4.0  # JPEG
+        assert (x["image"].float() - y["image"].float()).abs().mean() < 4.0  # lossy WebP
     # The graded quality map travels too (float16, resized once).
     a = GraspDataset(src, "val", 48, target="quality")
     b = GraspDataset(tmp_path / "pack", "val", 48, target="quality")
@@ -57,6 +57,42 @@ def test_pack_is_a_dataset_at_the_input_size(tmp_path):
         pack([src], tmp_path / "pack", input_size=48)
     with pytest.raises(ValueError, match="max-mib"):
         pack([src], tmp_path / "small", input_size=48, max_mib=0.001)
+
+
+def test_a_pack_holds_one_label_set_and_the_size_limit_refuses_in_one_line(tmp_path, capsys):
+    from tests.test_paper_labels import hand_folder
+    from transplanter.perception.data import GraspDataset, has_labels
+
+    src = hand_folder(tmp_path / "src")  # physical grasps at u = 20 px, the paper's at 44
+    for labels, other in (("physical", "paper"), ("paper", "physical")):
+        out = tmp_path / labels
+        assert pack([src], out, input_size=32, labels=labels)["labels"] == labels
+        keys = set().union(*(np.load(f).files for f in (out / "labels").glob("*.npz")))
+        assert ("paper_region" in keys) == (labels == "paper")
+        assert ("region" in keys) == ("quality" in keys) == (labels == "physical")
+        assert has_labels(out, labels) and not has_labels(out, other)
+        grasp = GraspDataset(out, "all", 32, labels=labels).decoded(0)["grasp_in"]
+        assert grasp[0] == pytest.approx((20.0 if labels == "physical" else 44.0) / 2, abs=0.5)
+        with pytest.raises(ValueError, match=f"{labels} labels only|no paper labels"):
+            GraspDataset(out, "all", 32, labels=other).decoded(0)
+    from transplanter.perception.pack import main
+
+    assert main(["--data", str(src), "--out", str(tmp_path / "big"), "--input-size", "32",
+                 "--max-mib", "0.001"]) == 2
+    err = capsys.readouterr().err
+    line = err.split("\r")[-1]  # after the progress bar
+    assert line.startswith("pack: error: the pack would hold") and line.count("\n") == 1
+    assert "max-mib 0.001" in line and "Traceback" not in err
+    assert not (tmp_path / "big").exists()
+    assert main(["--data", str(tmp_path / "physical"), "--out", str(tmp_path / "p2"),
+                 "--labels", "paper"]) == 2
+    assert "no paper labels to pack" in capsys.readouterr().err
+    # The job trains on the set its pack holds; another set is refused before it trains.
+    from transplanter.perception.device_job import main as job
+
+    assert job(["--pack", str(tmp_path / "physical"), "--out", str(tmp_path / "job"),
+                "--device", "cpu", "--labels", "paper"]) == 2
+    assert "holds the physical labels only" in capsys.readouterr().err
 
 
 def test_shards_round_trip_and_refuse_foreign_files(tmp_path):

@@ -6,8 +6,8 @@
 #   SHIFTED_REPEAT (train --shifted-repeat, default 1)  EMPTY_REPEAT (train --empty-repeat)
 #   FOLDER_REPEAT (train --folder-repeat: counts for the packed folders, e.g. "1 3 4 6")
 #   TARGET (train --target: region, the default, or quality)
-#   LABELS (train --labels: physical, the default, or paper: the paper-protocol recipe,
-#           e.g. LABELS=paper INIT=models/lrgn/weights.pt)
+#   LABELS (train --labels: the set the pack holds, the default; `make gpu-pack GPU_LABELS=paper`
+#           packs the paper's for the paper-protocol recipe, e.g. INIT=models/lrgn/weights.pt)
 # With TABLE (3, 5 or 6, or several: "3 5 6") it regenerates those paper tables instead (`transplanter reproduce`, the
 # arms one after another, each MINUTES of elapsed training on DEVICE) into $OUT/table<N..>, scored on
 # TEST (carried held-out folders, e.g. packed: `python -m transplanter.perception.pack --data

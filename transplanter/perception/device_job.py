@@ -4,6 +4,7 @@ budget and write the weights as shards of bounded size (shards.py), with the run
     python3 -m transplanter.perception.device_job --pack .pack/train --out "$OUT"
         [--minutes 7] [--device cuda] [--preset paper] [--init models/lrgn/weights.pt]
         [--shifted-repeat 1] [--empty-repeat 1] [--folder-repeat R ...] [--target region]
+        [--labels physical|paper]
 
 tools/device_train.sh runs it on the device (after installing the carried wheels). The number
 of epochs is chosen from a timed probe of training steps so that the preset's schedule, made
@@ -25,6 +26,7 @@ from pathlib import Path
 
 import torch
 
+from planning.label_file import LABEL_SETS
 from transplanter.perception.data import TARGETS, GraspDataset, source_folders
 from transplanter.perception.detector import load_checkpoint
 from transplanter.perception.loss import grasp_loss
@@ -108,8 +110,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--target", choices=TARGETS, default="region",
                     help="the region head's target: the binary disc or the graded quality map "
                     "(train --target; default region)")
-    ap.add_argument("--labels", choices=("physical", "paper"), default="physical",
-                    help="the label set trained on (train --labels; default physical)")
+    ap.add_argument("--labels", choices=LABEL_SETS, default=None,
+                    help="the label set trained on (train --labels; default: the one the pack "
+                    "holds, pack.py --labels)")
     ap.add_argument("--folder-repeat", type=int, nargs="+", default=(), metavar="R",
                     help="one count per packed folder, in pack.json's \"sources\" order: its "
                     "crops come that many times an epoch (train --folder-repeat; default 1)")
@@ -118,6 +121,13 @@ def main(argv: list[str] | None = None) -> int:
         print("device_job: error: --device cuda but no CUDA device is visible", file=sys.stderr)
         return 2
     folders = source_folders(args.pack)
+    meta = args.pack / "pack.json"
+    packed = json.loads(meta.read_text()).get("labels") if meta.is_file() else None
+    labels = args.labels or packed or "physical"
+    if packed and labels != packed:
+        print(f"device_job: error: --labels {labels}, but {args.pack} holds the {packed} labels "
+              f"only: pack it again with --labels {labels}", file=sys.stderr)
+        return 2
     if args.folder_repeat and len(args.folder_repeat) != len(folders):
         print(f"device_job: error: --folder-repeat gives {len(args.folder_repeat)} counts for "
               f"the {len(folders)} packed folders ({', '.join(folders)}): give one per packed "
@@ -128,7 +138,7 @@ def main(argv: list[str] | None = None) -> int:
                         args.workers, cfg_overrides={"shifted_repeat": args.shifted_repeat,
                                                      "empty_repeat": args.empty_repeat,
                                                      "target": args.target,
-                                                     "labels": args.labels,
+                                                     "labels": labels,
                                                      "folder_repeat": tuple(args.folder_repeat)})
     except ValueError as e:
         print(f"device_job: error: {e}", file=sys.stderr)
