@@ -95,7 +95,7 @@ weights: data
 # LRGN on the paper's protocol (models/lrgn/MODEL_CARD.md): the shipped weights warm-started
 # on the paper's labels of the same training folders (the backbone fixed up to stride 8, the
 # best validated epoch kept), compacted with its facts sheet into PAPER_DIR/card (the file
-# shipped as models/lrgn/paper-weights.pt), and scored on the held-out trays of both region
+# shipped as models/lrgn/paper/weights.pt), and scored on the held-out trays of both region
 # radii under both protocols. Resumable.
 PAPER_DIR ?= runs/paper
 PAPER_EPOCHS ?= 2

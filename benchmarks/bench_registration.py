@@ -22,7 +22,6 @@ import gc
 import json
 import os
 import sys
-from dataclasses import replace
 from pathlib import Path
 
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
@@ -46,8 +45,8 @@ def stop_checks(tray_type: int, seed: int, fault: str | None = None,
 
     from transplanter.system import build_system
 
-    base = default_scenario(tray_type=tray_type, seed=seed, verify="depth")
-    scenario = with_fault(replace(base, max_cells=1), fault, level)
+    base = default_scenario(tray_type=tray_type, seed=seed, verify="depth", max_cells=1)
+    scenario = with_fault(base, fault, level)
     with build_system(scenario) as system:
         simulator = Simulator(system.diagram)
         simulator.Initialize()

@@ -14,6 +14,7 @@ second process (sim.dataset.LabelWorker) while this one grows, loads, renders an
 Target: a whole 128-cell tray in under 2 s.
 
     .venv/bin/python benchmarks/bench_render.py [--repeats 3] [--trays 32 128]
+        [--results docs/results.md]
 """
 
 from __future__ import annotations
@@ -21,6 +22,8 @@ from __future__ import annotations
 import argparse
 import statistics
 import time
+
+from results_page import provenance, publish, table
 
 from sim.crops import cut_crops, cut_view_crops
 from sim.dataset import DatasetSpec, LabelWorker, tray_seed
@@ -92,17 +95,16 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3, help="trays per type (median)")
     parser.add_argument("--trays", type=int, nargs="+", default=[32, 128], help="tray types")
+    parser.add_argument("--results", help="rewrite the 'render' section of this results page")
     args = parser.parse_args()
 
     renderer = TrayRenderer()
     renderer.set_world(grow_tray(WorldConfig(tray_type=32), 999))
     renderer.render(depth=False, label=False)  # the first render sets up the GL context
-    header = (f"{'tray':>5} {'cells':>5} " + " ".join(f"{s + ' s':>8}" for s in STAGES)
-              + f" {'serial s':>8} {'pipelined s':>11} {'cells/s':>8} {'serial/pipe':>11}"
-              f" {'render-only s':>13} {'fresh s':>8} {'fresh/reuse':>11}"
-              + "".join(f" {'+' + s + ' s':>11}" for s in TOP))
-    print(header)
-    print("-" * len(header))
+    header = (["tray"] + [f"{s} s" for s in STAGES]
+              + ["serial s", "pipelined s", "cells/s", "serial / pipelined", "render-only s",
+                 "fresh s", "fresh / reusable"] + [f"+{s} s" for s in TOP])
+    rows = []
     for tray_type in args.trays:
         runs = [time_reusable(renderer, tray_type, seed) for seed in range(args.repeats)]
         med = {s: statistics.median(r[s] for r in runs) for s in STAGES + TOP}
@@ -115,14 +117,19 @@ def main() -> None:
                                      for k in range(args.repeats))
         fresh = statistics.median(time_fresh_diagram(tray_type, seed)
                                   for seed in range(args.repeats))
-        print(f"{tray_type:>5} {tray_type:>5} " + " ".join(f"{med[s]:>8.2f}" for s in STAGES)
-              + f" {total:>8.2f} {pipe:>11.2f} {tray_type / pipe:>8.1f} {total / pipe:>11.2f}"
-              f" {scene_s:>13.2f} {fresh:>8.2f} {fresh / scene_s:>11.2f}"
-              + "".join(f" {med[s]:>11.2f}" for s in TOP))
-    print(f"(median of {args.repeats} trays per type; cells/s from the pipelined time; "
-          "render-only = grow + load + render with "
-          "the reusable TrayRenderer; fresh = grow + new add_tray_scene diagram + render; "
-          "+depth, +top crop: what top-view crops cost over the camera's, not in the totals)")
+        rows.append([tray_type] + [f"{med[s]:.2f}" for s in STAGES]
+                    + [f"{total:.2f}", f"{pipe:.2f}", f"{tray_type / pipe:.1f}",
+                       f"{total / pipe:.2f}", f"{scene_s:.2f}", f"{fresh:.2f}",
+                       f"{fresh / scene_s:.2f}"] + [f"{med[s]:.2f}" for s in TOP])
+    command = ["python", "benchmarks/bench_render.py", "--repeats", str(args.repeats),
+               "--trays", *map(str, args.trays)]
+    publish("\n\n".join([
+        provenance(command),
+        f"Median of {args.repeats} trays per type; cells/s from the pipelined time; "
+        "render-only: grow + load + render with the reusable TrayRenderer; fresh: grow + a new "
+        "add_tray_scene diagram + render; +depth, +top crop: what top-view crops cost over the "
+        "camera's, not in the totals.",
+        table(header, rows)]), args.results, "render")
 
 
 if __name__ == "__main__":
