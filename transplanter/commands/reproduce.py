@@ -84,8 +84,8 @@ def run(args) -> int:
     from transplanter.perception.train import PRESETS
 
     overrides = {"input_size": args.input_size, "batch_size": args.batch_size}
-    # The loss is not compiled: its first compiles take a minute or more of a CPU budget (the
-    # first arm of a process the most) for a step about 1 % faster.
+    # The loss is not compiled: its first compiles cost more of a CPU budget (the first arm of
+    # a process the most) than its slightly faster steps give back within a budget.
     recipe = replace(PRESETS[args.preset], minutes=args.minutes, epochs=args.epochs,
                      seed=args.seed, compile_loss=False, budget_clock=args.clock,
                      **{k: v for k, v in overrides.items() if v is not None})

@@ -106,7 +106,7 @@ class PackedConv2d(nn.Module):
     products and sums as the Conv2d. Why: PyTorch's convolution reorders the weights on every
     call, which costs about as much as a batch-1 convolution of LRGN's small maps (8 x 8 and
     16 x 16), and gives small batch-1 fp32 convolutions (under 20,480 input values) its native
-    im2col kernels, 1.4-2.8 times slower than oneDNN's. `fuse` takes the ReLU or ReLU6 that
+    im2col kernels, slower than oneDNN's (docs/experiments.md). `fuse` takes the ReLU or ReLU6 that
     follows it into the convolution (oneDNN's post-op: the same clamp, one pass fewer)."""
 
     def __init__(self, conv: nn.Conv2d, dtype: torch.dtype, shape: list[int]):
