@@ -155,17 +155,23 @@ appearance-weights: data heldout appearance-data
 	$(BIN)/python benchmarks/bench_photo.py --weights $(APPEARANCE_DIR)/card/weights.pt
 	$(BIN)/python benchmarks/bench_photo.py
 
-# The GPU training job's luggage: the packed training set (.pack/train: GPU_LABELS, the one
-# label set the job trains on, at most 60 MiB) and the wheels the device lacks (.whl: shapely
-# for the metric). tools/device_train.sh runs it there.
+# The GPU training job's luggage: the wheels the device lacks (.whl: shapely for the metric)
+# and the packed training set (.pack/train: GPU_LABELS, the one label set the job trains on).
+# The device takes a working tree of GPU_TRAVEL_MIB in all, the tracked files (the shipped
+# weights among them) and the wheels included: the pack gets what they leave, and is refused in
+# one line when it would hold more. tools/device_train.sh runs the job there.
 GPU_LABELS ?= physical
+GPU_TRAVEL_MIB ?= 64
 gpu-pack: $(STAMP)
 	rm -rf .pack/train
-	$(BIN)/python -m transplanter.perception.pack --data $(GPU_DATA) --out .pack/train \
-	  --input-size 128 --labels $(GPU_LABELS)
 	$(BIN)/python -m pip download -q --no-deps --only-binary=:all: --python-version 3.12 \
 	  --implementation cp --platform manylinux_2_28_x86_64 --platform manylinux_2_17_x86_64 \
 	  -d .whl shapely==2.2.0
+	@room=$$({ git ls-files -z | xargs -0 cat; cat .whl/*.whl; } | wc -c | \
+	  awk '{printf "%.2f", $(GPU_TRAVEL_MIB) - $$1 / 1048576}'); \
+	echo "gpu-pack: $$room MiB left for the pack (the device's $(GPU_TRAVEL_MIB) MiB less the tracked files and the wheels)"; \
+	$(BIN)/python -m transplanter.perception.pack --data $(GPU_DATA) --out .pack/train \
+	  --input-size 128 --labels $(GPU_LABELS) --max-mib $$room
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
