@@ -5,12 +5,12 @@
 
 The copy is itself a dataset folder (perception.data reads it as it reads `transplanter
 dataset` output): manifest.csv with the sources' splits, images/<id>.webp (the crop resized to
-the input size, lossy WebP: at the same quality setting about half a JPEG's bytes at 128 px,
-with a smaller error), labels/<id>.npz (one label set, planning.label_file: the physical set
-under its names, with the graded `quality` map where the source has one, or the paper's under
-PAPER_KEYS, which only a `labels="paper"` read takes; the dense maps resized nearest
-neighbour, `quality` bilinear; the reference grasp in the input's pixels; crop_frame with size
-= the input size, so pixels still map to the tray) and pack.json (sources, label set, input
+the input size, lossy WebP: fewer bytes than JPEG for a smaller error, docs/experiments.md),
+labels/<id>.npz (one label set, planning.label_file: the physical set under its names, with
+the graded `quality` map where the source has one, or the paper's under PAPER_KEYS, which
+only a `labels="paper"` read takes; the dense maps resized nearest neighbour, `quality`
+bilinear; the reference grasp in the input's pixels; crop_frame with size = the input size,
+so pixels still map to the tray) and pack.json (sources, label set, input
 size, counts). Sample ids are prefixed with their source folder's index, which the manifest's
 `source` column holds too (`train --folder-repeat` and the device job's count the packed
 folders one by one, in pack.json's "sources" order). A copy larger than --max-mib is refused
