@@ -95,7 +95,7 @@ weights: data
 # LRGN on the paper's protocol (models/lrgn/MODEL_CARD.md): the shipped weights warm-started
 # on the paper's labels of the same training folders (the backbone fixed up to stride 8, the
 # best validated epoch kept), compacted with its facts sheet into PAPER_DIR/card (the file
-# shipped as models/lrgn/paper-weights.pt), and scored on the held-out trays of both region
+# shipped as models/lrgn/paper/weights.pt), and scored on the held-out trays of both region
 # radii under both protocols. Resumable.
 PAPER_DIR ?= runs/paper
 PAPER_EPOCHS ?= 2
@@ -110,14 +110,15 @@ paper-weights: data heldout
 	$(BIN)/transplanter evaluate --weights $(PAPER_DIR)/card/weights.pt --data $(HELDOUT_R40)
 
 # The paper's Tables 3, 5 and 6 (`transplanter reproduce`): every arm trained from scratch on
-# the paper's labels of TRAIN_DATA, packed once at the 128 px input (.pack/tables: the crops
-# decoded once, not by every arm), for TABLE_MINUTES of its process's CPU time, LRGN once for
-# the three tables, each scored on the held-out trays of seed 4000. Resumable arm by arm.
+# the paper's labels of TRAIN_DATA, packed once at the 128 px input (.pack/tables, the paper's
+# label set only: the crops decoded once, not by every arm), for TABLE_MINUTES of its
+# process's CPU time, LRGN once for the three tables, each scored on the held-out trays of
+# seed 4000. Resumable arm by arm.
 TABLES_DIR ?= runs/tables
 TABLE_MINUTES ?= 15
 tables: data heldout
 	@test -f .pack/tables/pack.json || $(BIN)/python -m transplanter.perception.pack \
-	  --data $(TRAIN_DATA) --out .pack/tables --input-size 128 --max-mib 150
+	  --data $(TRAIN_DATA) --out .pack/tables --input-size 128 --labels paper
 	$(BIN)/transplanter reproduce --table 3 5 6 --data .pack/tables --test $(HELDOUT) \
 	  --out $(TABLES_DIR) --minutes $(TABLE_MINUTES)
 
@@ -154,15 +155,23 @@ appearance-weights: data heldout appearance-data
 	$(BIN)/python benchmarks/bench_photo.py --weights $(APPEARANCE_DIR)/card/weights.pt
 	$(BIN)/python benchmarks/bench_photo.py
 
-# The GPU training job's luggage: the packed training set (.pack/train, at most 60 MiB) and the
-# wheels the device lacks (.whl: shapely for the metric). tools/device_train.sh runs it there.
+# The GPU training job's luggage: the wheels the device lacks (.whl: shapely for the metric)
+# and the packed training set (.pack/train: GPU_LABELS, the one label set the job trains on).
+# The device takes a working tree of GPU_TRAVEL_MIB in all, the tracked files (the shipped
+# weights among them) and the wheels included: the pack gets what they leave, and is refused in
+# one line when it would hold more. tools/device_train.sh runs the job there.
+GPU_LABELS ?= physical
+GPU_TRAVEL_MIB ?= 64
 gpu-pack: $(STAMP)
 	rm -rf .pack/train
-	$(BIN)/python -m transplanter.perception.pack --data $(GPU_DATA) --out .pack/train \
-	  --input-size 128
 	$(BIN)/python -m pip download -q --no-deps --only-binary=:all: --python-version 3.12 \
 	  --implementation cp --platform manylinux_2_28_x86_64 --platform manylinux_2_17_x86_64 \
 	  -d .whl shapely==2.2.0
+	@room=$$({ git ls-files -z | xargs -0 cat; cat .whl/*.whl; } | wc -c | \
+	  awk '{printf "%.2f", $(GPU_TRAVEL_MIB) - $$1 / 1048576}'); \
+	echo "gpu-pack: $$room MiB left for the pack (the device's $(GPU_TRAVEL_MIB) MiB less the tracked files and the wheels)"; \
+	$(BIN)/python -m transplanter.perception.pack --data $(GPU_DATA) --out .pack/train \
+	  --input-size 128 --labels $(GPU_LABELS) --max-mib $$room
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
