@@ -21,6 +21,10 @@ HELDOUT := data/heldout-128-top data/heldout-72-top data/heldout-50-top data/hel
   data/heldout-200-top
 HELDOUT_R40 := $(HELDOUT:%=%-r40)
 HELDOUT_TRAYS := 128:3 72:2 50:2 32:3 200:2
+# More trays of the two smallest standards, of a further unused seed (4100): their seed-4000
+# folders hold about 95 seedlings each, one standard error about 2 points at 97 %.
+HELDOUT_SMALL := data/heldout-32-top-s4100 data/heldout-50-top-s4100
+HELDOUT_SMALL_TRAYS := 32:9 50:6
 # The training set the GPU job packs (tools/device_train.sh).
 GPU_DATA ?= $(TRAIN_DATA)
 # Where `make weights` trains and writes its weights (never models/lrgn/).
@@ -65,13 +69,17 @@ data: $(STAMP)
 	$(BIN)/transplanter dataset --out data/test-32-top-r40 --trays 3 --tray-type 32 --seed 2000 --scenario $(DATA_SCENARIO) --view top
 	$(BIN)/transplanter dataset --out data/test-200-top-r40 --trays 2 --tray-type 200 --seed 2000 --scenario $(DATA_SCENARIO) --view top
 
-# Renders HELDOUT and HELDOUT_R40 (the same trays and images, labels of both region radii).
+# Renders HELDOUT and HELDOUT_R40 (the same trays and images, labels of both region radii), and
+# HELDOUT_SMALL.
 heldout: $(STAMP)
 	@for tt in $(HELDOUT_TRAYS); do t=$${tt%%:*}; n=$${tt##*:}; \
 	  $(BIN)/transplanter dataset --out data/heldout-$$t-top --trays $$n --tray-type $$t \
 	    --seed 4000 --view top || exit 1; \
 	  $(BIN)/transplanter dataset --out data/heldout-$$t-top-r40 --trays $$n --tray-type $$t \
 	    --seed 4000 --scenario $(DATA_SCENARIO) --view top || exit 1; done
+	@for tt in $(HELDOUT_SMALL_TRAYS); do t=$${tt%%:*}; n=$${tt##*:}; \
+	  $(BIN)/transplanter dataset --out data/heldout-$$t-top-s4100 --trays $$n --tray-type $$t \
+	    --seed 4100 --view top || exit 1; done
 
 # LRGN rebuilt from the datasets, without ImageNet: the region target from scratch, then the
 # graded quality target with the backbone fixed up to stride 8, both with the shipped weights'
