@@ -7,9 +7,11 @@ planned (transplanter.head_planner; its perception and planning ran before, as p
   (sim.scene.add_head: each module's joints are its TCP in the world, its stroke, its rotation
   and its fingers, PD-controlled by the URDF's gains as the gantry's), the table, the source
   tray's walls and substrate;
-* `HeadPlayback`, a trajectory source: the loads back to back, each gripper's desired state
-  (planning.head.HeadJoints.tcp of the head's joints) and its grip (the cell it holds from the
-  end of its load's close to the start of its open; the destination round of the load);
+* `HeadPlayback`, the loads back to back: each gripper's grip (the cell it holds from the end
+  of its load's close to the start of its open; the destination round of the load), and each
+  gripper's desired state (planning.head.HeadJoints.tcp of the head's joints) sampled at the
+  plant's steps into a TrajectorySource (`add_desired_states`), so that no Python runs for
+  it at a step;
 * one SeedlingCarrier a gripper (transplanter.carry) carrying the seedlings of the cells it
   picks, and one holding the seedlings nobody picks when Meshcat shows them;
 * a VectorLogSink of every gripper's executed state, and a MeshcatVisualizer when a Meshcat
@@ -43,8 +45,14 @@ from pydrake.common.value import AbstractValue
 from pydrake.geometry import Meshcat, MeshcatVisualizer, MeshcatVisualizerParams, Role
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
 from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import BasicVector, DiagramBuilder, ValueProducer
-from pydrake.systems.primitives import ConstantValueSource, LogVectorOutput
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import (
+    ConstantValueSource,
+    Demultiplexer,
+    LogVectorOutput,
+    TrajectorySource,
+)
+from pydrake.trajectories import PiecewisePolynomial
 
 from planning.head_motion import rest_q
 from planning.motion import concatenate
@@ -67,8 +75,8 @@ from transplanter.tray_run import TrayRun, presences
 
 class HeadPlayback(MortalLeafSystem):
     """The planned loads of a head as a source (no input, no state: the plan is a parameter):
-    outputs `desired_state{i}` (12,) = (q, qd) of gripper i (planning.gripper.JOINT_NAMES
-    order) and `grip{i}` (GripCommand) for each gripper."""
+    outputs `grip{i}` (GripCommand) for each gripper i; `add_desired_states` adds the
+    grippers' desired states beside it."""
 
     def __init__(self, planner: HeadPlanner):
         super().__init__()
@@ -86,16 +94,11 @@ class HeadPlayback(MortalLeafSystem):
             for slot, pick in ld.picks.items():
                 self.holds[slot].append((ld.t_start + close, ld.t_start + opened,
                                          (pick.cell.row, pick.cell.col)))
+        # A gripper's holds follow each other in time: the one that may hold at t is the last
+        # to have started by t.
+        self._hold_starts = [[t0 for t0, _, _ in holds] for holds in self.holds]
         me = weakref.ref(self)  # per-gripper callbacks, held weakly (transplanter.lifetime)
-        n = self.joints.n
-        # Every gripper's desired state sampled once a step, for all the grippers' ports.
-        self._all_index = self.DeclareCacheEntry(
-            "desired states", ValueProducer(allocate=lambda: AbstractValue.Make(np.zeros((n, 12))),
-                                            calc=lambda c, v: me()._all(c, v)),
-            prerequisites_of_calc={self.time_ticket()}).cache_index()
         for i in range(self.joints.n):
-            self.DeclareVectorOutputPort(f"desired_state{i}", BasicVector(12),
-                                         lambda c, o, i=i: me()._desired(c, o, i))
             self.DeclareAbstractOutputPort(f"grip{i}", lambda: AbstractValue.Make(GripCommand()),
                                            lambda c, o, i=i: me()._grip(c, o, i))
 
@@ -103,19 +106,36 @@ class HeadPlayback(MortalLeafSystem):
     def duration(self) -> float:
         return self.traj.duration
 
-    def _all(self, context, value) -> None:
-        """(n, 12): every gripper's (q, qd) in JOINT_NAMES order at the context's time."""
-        q, qd, _ = self.traj.sample(context.get_time())
-        value.set_value(np.hstack([self.joints.tcps(q), self.joints.tcps(qd)]))
-
-    def _desired(self, context, output, i: int) -> None:
-        output.SetFromVector(self.get_cache_entry(self._all_index).Eval(context)[i])
+    def desired_states(self, time_step: float, t_end: float) -> tuple[np.ndarray, np.ndarray]:
+        """(times (K,) s, states (n * 12, K)): every gripper's (q, qd) in JOINT_NAMES order,
+        gripper after gripper, sampled at the plant's steps k * time_step up to t_end, each
+        held from half a step before its time to half a step after (a zero-order hold whose
+        value at a step is the plan's at that step, where the discrete plant reads it)."""
+        ts = np.arange(int(np.ceil(t_end / time_step)) + 2) * time_step
+        q, qd, _ = self.traj.sample_many(ts)
+        x = np.hstack([np.hstack([self.joints.tcp(q, i, self.layout),
+                                  self.joints.tcp(qd, i, self.layout)])
+                       for i in range(self.joints.n)])
+        return ts - 0.5 * time_step, x.T
 
     def _grip(self, context, output, i: int) -> None:
         t = context.get_time()
-        held = next((cell for t0, t1, cell in self.holds[i] if t0 <= t < t1), None)
+        k = bisect.bisect_right(self._hold_starts[i], t) - 1
+        held = self.holds[i][k][2] if k >= 0 and t < self.holds[i][k][1] else None
         k = max(bisect.bisect_right(self.starts, t) - 1, 0)
         output.set_value(GripCommand(held, self.rounds[k] if self.rounds else 0))
+
+
+def add_desired_states(builder, playback: HeadPlayback, time_step: float, t_end: float):
+    """A TrajectorySource of playback.desired_states (C++: nothing in Python at the plant's
+    steps) and a Demultiplexer whose output i is gripper i's desired state (12,)."""
+    times, states = playback.desired_states(time_step, t_end)
+    source = builder.AddNamedSystem("head_desired_states", TrajectorySource(
+        PiecewisePolynomial.ZeroOrderHold(times, states)))
+    demux = builder.AddNamedSystem("head_desired_state_per_gripper",
+                                   Demultiplexer(states.shape[0], 12))
+    builder.Connect(source.get_output_port(), demux.get_input_port())
+    return demux
 
 
 @dataclass
@@ -157,6 +177,8 @@ def simulate_head(planner: HeadPlanner, truth: WorldModel, X_WT: np.ndarray,
     add_table(plant, sc.scene)
     add_tray(plant, tray_wide(truth), X_WT, sc.scene)
     plant.Finalize()
+    until = playback.duration + 0.2
+    desired = add_desired_states(builder, playback, sc.scene.time_step, until)
     show = meshcat is not None
     carriers, picked = [], set()
     for i, module in enumerate(modules):
@@ -165,8 +187,7 @@ def simulate_head(planner: HeadPlanner, truth: WorldModel, X_WT: np.ndarray,
         carrier = _carrier(builder, scene_graph, truth, X_WT, cells, i, sc, show)
         builder.Connect(plant.get_state_output_port(module), carrier.gantry_state_port)
         builder.Connect(playback.GetOutputPort(f"grip{i}"), carrier.grip_port)
-        builder.Connect(playback.GetOutputPort(f"desired_state{i}"),
-                        plant.get_desired_state_input_port(module))
+        builder.Connect(desired.get_output_port(i), plant.get_desired_state_input_port(module))
         carriers.append(carrier)
     if show:  # the seedlings nobody picks, where they stand
         rest = {(c.row, c.col) for c in truth.cells} - picked
@@ -189,7 +210,7 @@ def simulate_head(planner: HeadPlanner, truth: WorldModel, X_WT: np.ndarray,
             visualizer.StartRecording(False)
         simulator.Initialize()
         t0 = time.perf_counter()
-        simulator.AdvanceTo(playback.duration + 0.2)
+        simulator.AdvanceTo(until)
         sim_wall = time.perf_counter() - t0
         if show and record:
             visualizer.StopRecording()
