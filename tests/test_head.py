@@ -598,3 +598,26 @@ def test_a_blend_that_would_carry_the_plants_lower_than_the_stopping_carry_is_re
     assert _blended_carry(g, lift_top, carry, place, True, head)
     seg = next(s for s in g.p.segments if s.name == "carry")
     assert np.all(seg.position_extrema()[0][z] >= lift_top[z] - 1e-9)
+
+
+def test_the_unseen_carriers_replayed_on_the_log_latch_what_they_latch_in_the_diagram(tray128):
+    import copy
+
+    from transplanter.head_system import simulate_head
+
+    tray, truth = tray128
+    planner = head_planner(tray128, 2, {(0, 5): [centre(truth, (0, 5))],
+                                        (1, 5): [centre(truth, (1, 5))]})
+    plan(planner)
+    replayed = simulate_head(planner, truth, tray.X_WT)
+    # A log sampled more coarsely than the carriers' updates keeps them in the diagram.
+    coarse = copy.copy(planner)
+    coarse.scenario = dataclasses.replace(planner.scenario,
+                                          audit_period=2 * planner.scenario.control_period)
+    in_diagram = simulate_head(coarse, truth, tray.X_WT)
+    assert len(in_diagram.times) < len(replayed.times)
+    kinds = [(e.cell, e.kind, e.t) for e in replayed.events]
+    assert {k for _, k, _ in kinds} >= {"attach", "release"}
+    assert kinds == [(e.cell, e.kind, e.t) for e in in_diagram.events]
+    for a, b in zip(replayed.events, in_diagram.events, strict=True):
+        np.testing.assert_array_equal(a.X, b.X)

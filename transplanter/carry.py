@@ -218,6 +218,18 @@ class SeedlingCarrier(MortalLeafSystem):
                             tuple((c, X, r) for c, (X, r) in log.placed.items()), rnd,
                             tuple(log.events))
 
+    def replay(self, context, samples) -> None:
+        """This carrier's update run on its own `context` (a CreateDefaultContext of it, outside
+        any diagram) at each of `samples`, (t s, gantry_state (12,), GripCommand) in time order:
+        the events a diagram would latch at those update times, where nothing else reads the
+        carrier (no `illustrate`: it moves no geometry) and the samples hold every update at
+        which its grip changes (an update at which it does not does nothing)."""
+        for t, x, grip in samples:
+            context.SetTime(t)
+            self.gantry_state_port.FixValue(context, x)
+            self.grip_port.FixValue(context, AbstractValue.Make(grip))
+            self._update(context, context.get_mutable_state())
+
     def _calc_poses(self, context, output) -> None:
         output.SetFrom(context.get_abstract_state(self._poses_index))
         held, x, _ = self._held(context)

@@ -118,12 +118,15 @@ class HeadPlayback(MortalLeafSystem):
                        for i in range(self.joints.n)])
         return ts - 0.5 * time_step, x.T
 
-    def _grip(self, context, output, i: int) -> None:
-        t = context.get_time()
+    def grip(self, t: float, i: int) -> GripCommand:
+        """Gripper i's GripCommand at time t (s)."""
         k = bisect.bisect_right(self._hold_starts[i], t) - 1
         held = self.holds[i][k][2] if k >= 0 and t < self.holds[i][k][1] else None
         k = max(bisect.bisect_right(self.starts, t) - 1, 0)
-        output.set_value(GripCommand(held, self.rounds[k] if self.rounds else 0))
+        return GripCommand(held, self.rounds[k] if self.rounds else 0)
+
+    def _grip(self, context, output, i: int) -> None:
+        output.set_value(self.grip(context.get_time(), i))
 
 
 def add_desired_states(builder, playback: HeadPlayback, time_step: float, t_end: float):
@@ -180,13 +183,19 @@ def simulate_head(planner: HeadPlanner, truth: WorldModel, X_WT: np.ndarray,
     until = playback.duration + 0.2
     desired = add_desired_states(builder, playback, sc.scene.time_step, until)
     show = meshcat is not None
+    # Unseen, a carrier moves nothing the plant or a camera meets: it is replayed after the
+    # run on the logged states (one Python call a grip change, not one a step), where the log
+    # samples every one of its updates.
+    replayed = not show and sc.audit_period == sc.control_period
     carriers, picked = [], set()
     for i, module in enumerate(modules):
         cells = {cell for _, _, cell in playback.holds[i]}
         picked |= cells
-        carrier = _carrier(builder, scene_graph, truth, X_WT, cells, i, sc, show)
-        builder.Connect(plant.get_state_output_port(module), carrier.gantry_state_port)
-        builder.Connect(playback.GetOutputPort(f"grip{i}"), carrier.grip_port)
+        carrier = _carrier(None if replayed else builder, scene_graph, truth, X_WT, cells, i,
+                           sc, show)
+        if not replayed:
+            builder.Connect(plant.get_state_output_port(module), carrier.gantry_state_port)
+            builder.Connect(playback.GetOutputPort(f"grip{i}"), carrier.grip_port)
         builder.Connect(desired.get_output_port(i), plant.get_desired_state_input_port(module))
         carriers.append(carrier)
     if show:  # the seedlings nobody picks, where they stand
@@ -200,8 +209,13 @@ def simulate_head(planner: HeadPlanner, truth: WorldModel, X_WT: np.ndarray,
         visualizer = MeshcatVisualizer.AddToBuilder(
             builder, scene_graph, meshcat,
             MeshcatVisualizerParams(publish_period=sc.meshcat_period, role=Role.kIllustration))
-    loggers = [LogVectorOutput(plant.get_state_output_port(m), builder, sc.audit_period)
-               for m in modules]
+    # One log of the whole plant's state (one event a sample, not one a gripper), cut into
+    # each module's (q, v) by the plant's own index of its positions and velocities.
+    logger = LogVectorOutput(plant.get_state_output_port(), builder, sc.audit_period)
+    nq = plant.num_positions()
+    rows = [np.r_[plant.GetPositionsFromArray(m, np.arange(nq)),
+                  nq + plant.GetVelocitiesFromArray(m, np.arange(plant.num_velocities()))]
+            .astype(int) for m in modules]
     diagram = builder.Build()
     try:
         simulator = Simulator(diagram)
@@ -215,13 +229,19 @@ def simulate_head(planner: HeadPlanner, truth: WorldModel, X_WT: np.ndarray,
         if show and record:
             visualizer.StopRecording()
             visualizer.PublishRecording()
-        logs = [lg.FindLog(context) for lg in loggers]
-        times = np.array(logs[0].sample_times())
-        states = [np.array(log.data()).T for log in logs]
-        events = sorted((e for c in carriers
-                         for e in c.carrier_state(c.GetMyContextFromRoot(context)).events),
-                        key=lambda e: e.t)
+        log = logger.FindLog(context)
+        times = np.array(log.sample_times())
+        data = np.asarray(log.data())
+        states = [data[r].T for r in rows]
         t_end = context.get_time()
+        if replayed:  # the updates at t_end are the next step's: AdvanceTo stopped before them
+            contexts = [c.CreateDefaultContext() for c in carriers]
+            for i, (c, own) in enumerate(zip(carriers, contexts, strict=True)):
+                c.replay(own, _grip_changes(playback, i, times[times < t_end], states[i]))
+        else:
+            contexts = [c.GetMyContextFromRoot(context) for c in carriers]
+        events = sorted((e for c, own in zip(carriers, contexts, strict=True)
+                         for e in c.carrier_state(own).events), key=lambda e: e.t)
     finally:
         release(diagram)
     records = label_records(planner.records, truth)
@@ -336,14 +356,29 @@ def simulate_tray(scenario: Scenario, meshcat: Meshcat | None = None,
         gripper_states=tuple(run.states), loads=tuple(planner.planned))
 
 
+def _grip_changes(playback: HeadPlayback, i: int, times: np.ndarray, states: np.ndarray):
+    """(t, gantry state, GripCommand) of gripper i at each of `times` (its logged `states`)
+    at which its grip differs from the one before (the first: from none held in round 0)."""
+    before = GripCommand()
+    for t, x in zip(times, states, strict=False):
+        grip = playback.grip(float(t), i)
+        if grip != before:
+            yield float(t), x, grip
+        before = grip
+
+
 def _carrier(builder, scene_graph, truth: WorldModel, X_WT: np.ndarray, cells: set, i: int,
              scenario, show: bool) -> SeedlingCarrier:
-    """A SeedlingCarrier of the seedlings of `cells` alone (the i-th of the run's)."""
+    """A SeedlingCarrier of the seedlings of `cells` alone (the i-th of the run's), added to
+    `builder` (None: to no diagram, to be replayed)."""
     parts = tuple(p for p in truth.parts if p.cell is not None and tuple(p.cell) in cells)
-    carrier = builder.AddNamedSystem(f"carrier{i}", SeedlingCarrier(
+    carrier = SeedlingCarrier(
         scene_graph, replace(truth, parts=parts), X_WT, 1000 * (i + 1),
         scenario.control_period, scenario.destination.conveyor_step_W, illustrate=show,
-        camera=False, name=f"seedling_carrier{i}"))
+        camera=False, name=f"seedling_carrier{i}")
+    if builder is None:
+        return carrier
+    builder.AddNamedSystem(f"carrier{i}", carrier)
     if carrier.frames:
         builder.Connect(carrier.get_output_port(),
                         scene_graph.get_source_pose_port(carrier.source_id))
