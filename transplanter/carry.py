@@ -21,7 +21,8 @@ over the reject bin, `bin_W`, falls into it, out of view), latched in this
 system's State by a periodic unrestricted update (a few numbers: the held cell, X_GM and the
 destination round; the events and the placed seedlings go to its log, transplanter.
 context_log); the planner holds the wrist still across both transitions, so the latching
-period does not move the plug. The camera's copy of
+period does not move the plug. A carrier that moves no geometry can instead be `replay`ed
+outside the diagram on the gantry states logged at its updates. The camera's copy of
 the seedlings (perception role) is anchored at the tray pose and registered only when an image
 is taken (`camera`), as they were photographed (`photographed`: before any seedling leaned,
 sim.faults); the moving frames carry the illustration copy only, registered when a
