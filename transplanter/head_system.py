@@ -43,6 +43,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.geometry import Meshcat, MeshcatVisualizer, MeshcatVisualizerParams, Role
+from pydrake.math import BsplineBasis
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
@@ -52,7 +53,7 @@ from pydrake.systems.primitives import (
     LogVectorOutput,
     TrajectorySource,
 )
-from pydrake.trajectories import PiecewisePolynomial
+from pydrake.trajectories import BsplineTrajectory
 
 from planning.head_motion import rest_q
 from planning.motion import concatenate
@@ -106,17 +107,19 @@ class HeadPlayback(MortalLeafSystem):
     def duration(self) -> float:
         return self.traj.duration
 
-    def desired_states(self, time_step: float, t_end: float) -> tuple[np.ndarray, np.ndarray]:
-        """(times (K,) s, states (n * 12, K)): every gripper's (q, qd) in JOINT_NAMES order,
-        gripper after gripper, sampled at the plant's steps k * time_step up to t_end, each
-        held from half a step before its time to half a step after (a zero-order hold whose
-        value at a step is the plan's at that step, where the discrete plant reads it)."""
+    def desired_states(self, time_step: float, t_end: float) -> BsplineTrajectory:
+        """Every gripper's (q, qd) in JOINT_NAMES order, gripper after gripper (n * 12,),
+        sampled at the plant's steps k * time_step up to t_end, each sample held from half a
+        step before its step to half a step after (a B-spline of order 1: a zero-order hold
+        kept as one column a step), so that its value at a step is the plan's there, where the
+        discrete plant reads it."""
         ts = np.arange(int(np.ceil(t_end / time_step)) + 2) * time_step
         q, qd, _ = self.traj.sample_many(ts)
         x = np.hstack([np.hstack([self.joints.tcp(q, i, self.layout),
                                   self.joints.tcp(qd, i, self.layout)])
                        for i in range(self.joints.n)])
-        return ts - 0.5 * time_step, x.T
+        knots = (np.arange(len(ts) + 1) - 0.5) * time_step
+        return BsplineTrajectory(BsplineBasis(1, knots), [row[:, None] for row in x])
 
     def grip(self, t: float, i: int) -> GripCommand:
         """Gripper i's GripCommand at time t (s)."""
@@ -132,11 +135,10 @@ class HeadPlayback(MortalLeafSystem):
 def add_desired_states(builder, playback: HeadPlayback, time_step: float, t_end: float):
     """A TrajectorySource of playback.desired_states (C++: nothing in Python at the plant's
     steps) and a Demultiplexer whose output i is gripper i's desired state (12,)."""
-    times, states = playback.desired_states(time_step, t_end)
-    source = builder.AddNamedSystem("head_desired_states", TrajectorySource(
-        PiecewisePolynomial.ZeroOrderHold(times, states)))
+    states = playback.desired_states(time_step, t_end)
+    source = builder.AddNamedSystem("head_desired_states", TrajectorySource(states))
     demux = builder.AddNamedSystem("head_desired_state_per_gripper",
-                                   Demultiplexer(states.shape[0], 12))
+                                   Demultiplexer(states.rows(), 12))
     builder.Connect(source.get_output_port(), demux.get_input_port())
     return demux
 
