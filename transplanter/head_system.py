@@ -13,9 +13,10 @@ planned (transplanter.head_planner; its perception and planning ran before, as p
   plant's steps into a TrajectorySource (`add_desired_states`), so that no Python runs for
   it at a step;
 * one SeedlingCarrier a gripper (transplanter.carry) carrying the seedlings of the cells it
-  picks, and one holding the seedlings nobody picks when Meshcat shows them;
-* a VectorLogSink of every gripper's executed state, and a MeshcatVisualizer when a Meshcat
-  is given (the head, the tray and the carried plants).
+  picks, and one holding the seedlings nobody picks when Meshcat shows them; with no Meshcat
+  the grippers' carriers stay out of the diagram and are replayed on the log after the run;
+* a VectorLogSink of the plant's state (every gripper's executed state), and a
+  MeshcatVisualizer when a Meshcat is given (the head, the tray and the carried plants).
 
 The run is audited on the EXECUTED states of every gripper (transplanter.damage.
 audit_grippers) with the seedlings where the carriers' events put them.
