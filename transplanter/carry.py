@@ -21,7 +21,8 @@ over the reject bin, `bin_W`, falls into it, out of view), latched in this
 system's State by a periodic unrestricted update (a few numbers: the held cell, X_GM and the
 destination round; the events and the placed seedlings go to its log, transplanter.
 context_log); the planner holds the wrist still across both transitions, so the latching
-period does not move the plug. The camera's copy of
+period does not move the plug. A carrier that moves no geometry can instead be `replay`ed
+outside the diagram on the gantry states logged at its updates. The camera's copy of
 the seedlings (perception role) is anchored at the tray pose and registered only when an image
 is taken (`camera`), as they were photographed (`photographed`: before any seedling leaned,
 sim.faults); the moving frames carry the illustration copy only, registered when a
@@ -217,6 +218,18 @@ class SeedlingCarrier(MortalLeafSystem):
         return CarrierState(held, None if held is None else self._X_GM(x),
                             tuple((c, X, r) for c, (X, r) in log.placed.items()), rnd,
                             tuple(log.events))
+
+    def replay(self, context, samples) -> None:
+        """This carrier's update run on its own `context` (a CreateDefaultContext of it, outside
+        any diagram) at each of `samples`, (t s, gantry_state (12,), GripCommand) in time order:
+        the events a diagram would latch at those update times, where nothing else reads the
+        carrier (no `illustrate`: it moves no geometry) and the samples hold every update at
+        which its grip changes (an update at which it does not does nothing)."""
+        for t, x, grip in samples:
+            context.SetTime(t)
+            self.gantry_state_port.FixValue(context, x)
+            self.grip_port.FixValue(context, AbstractValue.Make(grip))
+            self._update(context, context.get_mutable_state())
 
     def _calc_poses(self, context, output) -> None:
         output.SetFrom(context.get_abstract_state(self._poses_index))

@@ -7,13 +7,16 @@ planned (transplanter.head_planner; its perception and planning ran before, as p
   (sim.scene.add_head: each module's joints are its TCP in the world, its stroke, its rotation
   and its fingers, PD-controlled by the URDF's gains as the gantry's), the table, the source
   tray's walls and substrate;
-* `HeadPlayback`, a trajectory source: the loads back to back, each gripper's desired state
-  (planning.head.HeadJoints.tcp of the head's joints) and its grip (the cell it holds from the
-  end of its load's close to the start of its open; the destination round of the load);
+* `HeadPlayback`, the loads back to back: each gripper's grip (the cell it holds from the end
+  of its load's close to the start of its open; the destination round of the load), and each
+  gripper's desired state (planning.head.HeadJoints.tcp of the head's joints) sampled at the
+  plant's steps into a TrajectorySource (`add_desired_states`), so that no Python runs for
+  it at a step;
 * one SeedlingCarrier a gripper (transplanter.carry) carrying the seedlings of the cells it
-  picks, and one holding the seedlings nobody picks when Meshcat shows them;
-* a VectorLogSink of every gripper's executed state, and a MeshcatVisualizer when a Meshcat
-  is given (the head, the tray and the carried plants).
+  picks, and one holding the seedlings nobody picks when Meshcat shows them; with no Meshcat
+  the grippers' carriers stay out of the diagram and are replayed on the log after the run;
+* a VectorLogSink of the plant's state (every gripper's executed state), and a
+  MeshcatVisualizer when a Meshcat is given (the head, the tray and the carried plants).
 
 The run is audited on the EXECUTED states of every gripper (transplanter.damage.
 audit_grippers) with the seedlings where the carriers' events put them.
@@ -41,10 +44,17 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.geometry import Meshcat, MeshcatVisualizer, MeshcatVisualizerParams, Role
+from pydrake.math import BsplineBasis
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
 from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import BasicVector, DiagramBuilder, ValueProducer
-from pydrake.systems.primitives import ConstantValueSource, LogVectorOutput
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import (
+    ConstantValueSource,
+    Demultiplexer,
+    LogVectorOutput,
+    TrajectorySource,
+)
+from pydrake.trajectories import BsplineTrajectory
 
 from planning.head_motion import rest_q
 from planning.motion import concatenate
@@ -67,8 +77,8 @@ from transplanter.tray_run import TrayRun, presences
 
 class HeadPlayback(MortalLeafSystem):
     """The planned loads of a head as a source (no input, no state: the plan is a parameter):
-    outputs `desired_state{i}` (12,) = (q, qd) of gripper i (planning.gripper.JOINT_NAMES
-    order) and `grip{i}` (GripCommand) for each gripper."""
+    outputs `grip{i}` (GripCommand) for each gripper i; `add_desired_states` adds the
+    grippers' desired states beside it."""
 
     def __init__(self, planner: HeadPlanner):
         super().__init__()
@@ -86,16 +96,11 @@ class HeadPlayback(MortalLeafSystem):
             for slot, pick in ld.picks.items():
                 self.holds[slot].append((ld.t_start + close, ld.t_start + opened,
                                          (pick.cell.row, pick.cell.col)))
+        # A gripper's holds follow each other in time: the one that may hold at t is the last
+        # to have started by t.
+        self._hold_starts = [[t0 for t0, _, _ in holds] for holds in self.holds]
         me = weakref.ref(self)  # per-gripper callbacks, held weakly (transplanter.lifetime)
-        n = self.joints.n
-        # Every gripper's desired state sampled once a step, for all the grippers' ports.
-        self._all_index = self.DeclareCacheEntry(
-            "desired states", ValueProducer(allocate=lambda: AbstractValue.Make(np.zeros((n, 12))),
-                                            calc=lambda c, v: me()._all(c, v)),
-            prerequisites_of_calc={self.time_ticket()}).cache_index()
         for i in range(self.joints.n):
-            self.DeclareVectorOutputPort(f"desired_state{i}", BasicVector(12),
-                                         lambda c, o, i=i: me()._desired(c, o, i))
             self.DeclareAbstractOutputPort(f"grip{i}", lambda: AbstractValue.Make(GripCommand()),
                                            lambda c, o, i=i: me()._grip(c, o, i))
 
@@ -103,19 +108,40 @@ class HeadPlayback(MortalLeafSystem):
     def duration(self) -> float:
         return self.traj.duration
 
-    def _all(self, context, value) -> None:
-        """(n, 12): every gripper's (q, qd) in JOINT_NAMES order at the context's time."""
-        q, qd, _ = self.traj.sample(context.get_time())
-        value.set_value(np.hstack([self.joints.tcps(q), self.joints.tcps(qd)]))
+    def desired_states(self, time_step: float, t_end: float) -> BsplineTrajectory:
+        """Every gripper's (q, qd) in JOINT_NAMES order, gripper after gripper (n * 12,),
+        sampled at the plant's steps k * time_step up to t_end, each sample held from half a
+        step before its step to half a step after (a B-spline of order 1: a zero-order hold
+        kept as one column a step), so that its value at a step is the plan's there, where the
+        discrete plant reads it."""
+        ts = np.arange(int(np.ceil(t_end / time_step)) + 2) * time_step
+        q, qd, _ = self.traj.sample_many(ts)
+        x = np.hstack([np.hstack([self.joints.tcp(q, i, self.layout),
+                                  self.joints.tcp(qd, i, self.layout)])
+                       for i in range(self.joints.n)])
+        knots = (np.arange(len(ts) + 1) - 0.5) * time_step
+        return BsplineTrajectory(BsplineBasis(1, knots), [row[:, None] for row in x])
 
-    def _desired(self, context, output, i: int) -> None:
-        output.SetFromVector(self.get_cache_entry(self._all_index).Eval(context)[i])
+    def grip(self, t: float, i: int) -> GripCommand:
+        """Gripper i's GripCommand at time t (s)."""
+        k = bisect.bisect_right(self._hold_starts[i], t) - 1
+        held = self.holds[i][k][2] if k >= 0 and t < self.holds[i][k][1] else None
+        k = max(bisect.bisect_right(self.starts, t) - 1, 0)
+        return GripCommand(held, self.rounds[k] if self.rounds else 0)
 
     def _grip(self, context, output, i: int) -> None:
-        t = context.get_time()
-        held = next((cell for t0, t1, cell in self.holds[i] if t0 <= t < t1), None)
-        k = max(bisect.bisect_right(self.starts, t) - 1, 0)
-        output.set_value(GripCommand(held, self.rounds[k] if self.rounds else 0))
+        output.set_value(self.grip(context.get_time(), i))
+
+
+def add_desired_states(builder, playback: HeadPlayback, time_step: float, t_end: float):
+    """A TrajectorySource of playback.desired_states (C++: nothing in Python at the plant's
+    steps) and a Demultiplexer whose output i is gripper i's desired state (12,)."""
+    states = playback.desired_states(time_step, t_end)
+    source = builder.AddNamedSystem("head_desired_states", TrajectorySource(states))
+    demux = builder.AddNamedSystem("head_desired_state_per_gripper",
+                                   Demultiplexer(states.rows(), 12))
+    builder.Connect(source.get_output_port(), demux.get_input_port())
+    return demux
 
 
 @dataclass
@@ -157,16 +183,23 @@ def simulate_head(planner: HeadPlanner, truth: WorldModel, X_WT: np.ndarray,
     add_table(plant, sc.scene)
     add_tray(plant, tray_wide(truth), X_WT, sc.scene)
     plant.Finalize()
+    until = playback.duration + 0.2
+    desired = add_desired_states(builder, playback, sc.scene.time_step, until)
     show = meshcat is not None
+    # Unseen, a carrier moves nothing the plant or a camera meets: it is replayed after the
+    # run on the logged states (one Python call a grip change, not one a step), where the log
+    # samples every one of its updates.
+    replayed = not show and sc.audit_period == sc.control_period
     carriers, picked = [], set()
     for i, module in enumerate(modules):
         cells = {cell for _, _, cell in playback.holds[i]}
         picked |= cells
-        carrier = _carrier(builder, scene_graph, truth, X_WT, cells, i, sc, show)
-        builder.Connect(plant.get_state_output_port(module), carrier.gantry_state_port)
-        builder.Connect(playback.GetOutputPort(f"grip{i}"), carrier.grip_port)
-        builder.Connect(playback.GetOutputPort(f"desired_state{i}"),
-                        plant.get_desired_state_input_port(module))
+        carrier = _carrier(None if replayed else builder, scene_graph, truth, X_WT, cells, i,
+                           sc, show)
+        if not replayed:
+            builder.Connect(plant.get_state_output_port(module), carrier.gantry_state_port)
+            builder.Connect(playback.GetOutputPort(f"grip{i}"), carrier.grip_port)
+        builder.Connect(desired.get_output_port(i), plant.get_desired_state_input_port(module))
         carriers.append(carrier)
     if show:  # the seedlings nobody picks, where they stand
         rest = {(c.row, c.col) for c in truth.cells} - picked
@@ -179,8 +212,13 @@ def simulate_head(planner: HeadPlanner, truth: WorldModel, X_WT: np.ndarray,
         visualizer = MeshcatVisualizer.AddToBuilder(
             builder, scene_graph, meshcat,
             MeshcatVisualizerParams(publish_period=sc.meshcat_period, role=Role.kIllustration))
-    loggers = [LogVectorOutput(plant.get_state_output_port(m), builder, sc.audit_period)
-               for m in modules]
+    # One log of the whole plant's state (one event a sample, not one a gripper), cut into
+    # each module's (q, v) by the plant's own index of its positions and velocities.
+    logger = LogVectorOutput(plant.get_state_output_port(), builder, sc.audit_period)
+    nq = plant.num_positions()
+    rows = [np.r_[plant.GetPositionsFromArray(m, np.arange(nq)),
+                  nq + plant.GetVelocitiesFromArray(m, np.arange(plant.num_velocities()))]
+            .astype(int) for m in modules]
     diagram = builder.Build()
     try:
         simulator = Simulator(diagram)
@@ -189,18 +227,24 @@ def simulate_head(planner: HeadPlanner, truth: WorldModel, X_WT: np.ndarray,
             visualizer.StartRecording(False)
         simulator.Initialize()
         t0 = time.perf_counter()
-        simulator.AdvanceTo(playback.duration + 0.2)
+        simulator.AdvanceTo(until)
         sim_wall = time.perf_counter() - t0
         if show and record:
             visualizer.StopRecording()
             visualizer.PublishRecording()
-        logs = [lg.FindLog(context) for lg in loggers]
-        times = np.array(logs[0].sample_times())
-        states = [np.array(log.data()).T for log in logs]
-        events = sorted((e for c in carriers
-                         for e in c.carrier_state(c.GetMyContextFromRoot(context)).events),
-                        key=lambda e: e.t)
+        log = logger.FindLog(context)
+        times = np.array(log.sample_times())
+        data = np.asarray(log.data())
+        states = [data[r].T for r in rows]
         t_end = context.get_time()
+        if replayed:  # the updates at t_end are the next step's: AdvanceTo stopped before them
+            contexts = [c.CreateDefaultContext() for c in carriers]
+            for i, (c, own) in enumerate(zip(carriers, contexts, strict=True)):
+                c.replay(own, _grip_changes(playback, i, times[times < t_end], states[i]))
+        else:
+            contexts = [c.GetMyContextFromRoot(context) for c in carriers]
+        events = sorted((e for c, own in zip(carriers, contexts, strict=True)
+                         for e in c.carrier_state(own).events), key=lambda e: e.t)
     finally:
         release(diagram)
     records = label_records(planner.records, truth)
@@ -315,14 +359,29 @@ def simulate_tray(scenario: Scenario, meshcat: Meshcat | None = None,
         gripper_states=tuple(run.states), loads=tuple(planner.planned))
 
 
+def _grip_changes(playback: HeadPlayback, i: int, times: np.ndarray, states: np.ndarray):
+    """(t, gantry state, GripCommand) of gripper i at each of `times` (its logged `states`)
+    at which its grip differs from the one before (the first: from none held in round 0)."""
+    before = GripCommand()
+    for t, x in zip(times, states, strict=False):
+        grip = playback.grip(float(t), i)
+        if grip != before:
+            yield float(t), x, grip
+        before = grip
+
+
 def _carrier(builder, scene_graph, truth: WorldModel, X_WT: np.ndarray, cells: set, i: int,
              scenario, show: bool) -> SeedlingCarrier:
-    """A SeedlingCarrier of the seedlings of `cells` alone (the i-th of the run's)."""
+    """A SeedlingCarrier of the seedlings of `cells` alone (the i-th of the run's), added to
+    `builder` (None: to no diagram, to be replayed)."""
     parts = tuple(p for p in truth.parts if p.cell is not None and tuple(p.cell) in cells)
-    carrier = builder.AddNamedSystem(f"carrier{i}", SeedlingCarrier(
+    carrier = SeedlingCarrier(
         scene_graph, replace(truth, parts=parts), X_WT, 1000 * (i + 1),
         scenario.control_period, scenario.destination.conveyor_step_W, illustrate=show,
-        camera=False, name=f"seedling_carrier{i}"))
+        camera=False, name=f"seedling_carrier{i}")
+    if builder is None:
+        return carrier
+    builder.AddNamedSystem(f"carrier{i}", carrier)
     if carrier.frames:
         builder.Connect(carrier.get_output_port(),
                         scene_graph.get_source_pose_port(carrier.source_id))
