@@ -331,15 +331,14 @@ def _carriage(tcp: dict[int, tuple[float, float]], layout: HeadLayout,
     trim, pitch = layout.config.trim, layout.pick_pitch
     xs = [x for x, _ in tcp.values()]
     ys = [y - layout.slot_offset(i, pitch) for i, (_, y) in tcp.items()]
-    shared = [] if after is None else [i for i in tcp if i in after.tcp]
-    if shared:
-        out = []
-        for axis, values in ((0, xs), (1, ys)):
-            steps = [tcp[i][axis] - after.tcp[i][axis] for i in shared]
-            c = after.carriage[axis] + 0.5 * (max(steps) + min(steps))
-            out.append(min(max(c, max(values) - trim), min(values) + trim))
-        if max(xs) - min(xs) <= 2.0 * trim + 1e-12 and max(ys) - min(ys) <= 2.0 * trim + 1e-12:
-            return out[0], out[1]
     if max(xs) - min(xs) > 2.0 * trim + 1e-12 or max(ys) - min(ys) > 2.0 * trim + 1e-12:
         return None
-    return 0.5 * (max(xs) + min(xs)), 0.5 * (max(ys) + min(ys))
+    shared = [] if after is None else [i for i in tcp if i in after.tcp]
+    if not shared:
+        return 0.5 * (max(xs) + min(xs)), 0.5 * (max(ys) + min(ys))
+    out = []
+    for axis, values in ((0, xs), (1, ys)):
+        steps = [tcp[i][axis] - after.tcp[i][axis] for i in shared]
+        c = after.carriage[axis] + 0.5 * (max(steps) + min(steps))
+        out.append(min(max(c, max(values) - trim), min(values) + trim))
+    return out[0], out[1]

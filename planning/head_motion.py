@@ -393,14 +393,18 @@ def _rising(g: _Head, top: np.ndarray, strokes: Sequence[int], on: bool) -> np.n
     None (at rest)."""
     if not on or g.j.n == 1:
         return None
-    p = g.p
     z = [g.j.index(i, "z") for i in strokes]
-    room = float(min(p.limits[k].upper - top[k] for k in z))
-    speed = min(p.config.z_velocity,
-                math.sqrt(max(BLEND_ROOM * p.config.z_acceleration * room, 0.0)))
     qd = np.zeros(g.j.size)
-    qd[z] = speed
+    qd[z] = _blend_speed(g.p, z, top)
     return qd
+
+
+def _blend_speed(p, z: Sequence[int], top: np.ndarray) -> float:
+    """The z speed (m/s) strokes z may keep at heights `top` (joints): BLEND_ROOM of their
+    least room to the module's upper limit at the z acceleration, at most the z velocity."""
+    room = float(min(p.limits[k].upper - top[k] for k in z))
+    return min(p.config.z_velocity,
+               math.sqrt(max(BLEND_ROOM * p.config.z_acceleration * room, 0.0)))
 
 
 def come_to_rest(traj: LoadTrajectory, motion: MotionConfig, head: HeadConfig) -> LoadTrajectory:
@@ -432,10 +436,7 @@ def _blended_carry(g: _Head, lift_top: np.ndarray, carry: np.ndarray, place: np.
     p, j = g.p, g.j
     motion = p.config
     z = g.z_axes
-    upper = np.array([p.limits[k].upper for k in z])
-    room = float(np.min(upper - lift_top[z]))
-    speed = min(motion.z_velocity, math.sqrt(max(BLEND_ROOM * motion.z_acceleration * room,
-                                                 0.0)))
+    speed = _blend_speed(p, z, lift_top)
     if speed <= 1e-3:
         return False
     saved = (p.q.copy(), p.qd.copy(), p.t, len(p.segments))
