@@ -81,24 +81,29 @@ heldout: $(STAMP)
 	  $(BIN)/transplanter dataset --out data/heldout-$$t-top-s4100 --trays $$n --tray-type $$t \
 	    --seed 4100 --view top || exit 1; done
 
-# LRGN rebuilt from the datasets, without ImageNet: the region target from scratch, then the
-# graded quality target with the backbone fixed up to stride 8, both with the shipped weights'
-# sampling (shifted and empty crops weighed up, the small standards repeated); then the
-# compact weights, their evaluation.json and FACTS.md in WEIGHTS_DIR, and the held-out figures
-# (`transplanter evaluate`, the grasps checked on the ground truth). Resumable: run it again
-# after an interruption and each stage continues from its checkpoint (`train --resume`).
+# LRGN rebuilt from the datasets, without ImageNet, in about 80 minutes of two CPU cores: the
+# region target from scratch (2 epochs, lr annealed across the batches from 1e-3), then the
+# graded quality target with the backbone fixed up to stride 8 (1 epoch), both with the shipped
+# weights' sampling (shifted and empty crops weighed up, the small standards repeated) and
+# validated every epoch, the best kept; then the compact weights, their evaluation.json and
+# FACTS.md in WEIGHTS_DIR, and the held-out figures of seed 4000 (`transplanter evaluate`, both
+# protocols). Resumable: run it again after an interruption and each stage continues from its
+# checkpoint (`train --resume`).
 SAMPLING := --batch-size 32 --shifted-repeat 3 --empty-repeat 2 --folder-repeat 1 1 3 4 6 2
 train_stage = if [ -f $(1)/checkpoint.pt ]; then \
 	  $(BIN)/transplanter train --data $(TRAIN_DATA) --out $(1) --resume; else \
 	  $(BIN)/transplanter train --data $(TRAIN_DATA) --out $(1) $(2); fi
 
-weights: data
-	$(call train_stage,$(WEIGHTS_DIR)/region,--epochs 12 --lr 1e-3 --schedule cosine $(SAMPLING))
+weights: data heldout
+	$(call train_stage,$(WEIGHTS_DIR)/region,--epochs 2 --val-every 1 --lr 1e-3 \
+	  --schedule cosine-batch $(SAMPLING))
 	$(call train_stage,$(WEIGHTS_DIR)/quality,--init $(WEIGHTS_DIR)/region/weights.pt \
-	  --target quality --freeze s8 --epochs 2 --lr 3e-4 --schedule cosine-batch $(SAMPLING))
+	  --target quality --freeze s8 --epochs 1 --val-every 1 --lr 3e-4 --schedule cosine-batch \
+	  $(SAMPLING))
 	$(BIN)/python -m transplanter.perception.model_card --run $(WEIGHTS_DIR)/quality \
 	  --test $(TEST_DATA) --out $(WEIGHTS_DIR)
-	$(BIN)/transplanter evaluate --weights $(WEIGHTS_DIR)/weights.pt --data $(TEST_DATA)
+	$(BIN)/transplanter evaluate --weights $(WEIGHTS_DIR)/weights.pt --data $(HELDOUT) \
+	  --protocol both
 
 # LRGN on the paper's protocol (models/lrgn/MODEL_CARD.md): the shipped weights warm-started
 # on the paper's labels of the same training folders (the backbone fixed up to stride 8, the
