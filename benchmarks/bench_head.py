@@ -7,7 +7,9 @@
 Each tray (grown from its seed, photographed once by the tray camera) is perceived once and then
 planned by transplanter.head_planner.HeadPlanner for every head size: its loads back to back,
 each gripper's grasp verified by the verify mode (depth: the head camera's captures, every stop
-counted in its load), released into a pot row of N pots 50 mm apart beside the tray (a
+counted in its load), every pick checked after its lift (the cell, then the plug in the gripper
+camera's view: transplanter.pick_sensor; the checks' stops counted in its load), released into
+a pot row of N pots 50 mm apart beside the tray (a
 conveyor brings the next row; one gripper releases into one pot). The plan is then executed by
 the head's PD-controlled modules in Drake (transplanter.head_system) and audited there.
 
@@ -25,9 +27,9 @@ planning and the simulation are deterministic: one run each, no repeats.
 
 --motion-only measures what the head's motion alone costs, the floor under any verification: a
 full tray (every cell, in the loads that cover it) picked at the cell centres (angle 0, a 12 mm
-opening) with no camera stop, each load planned from the last one's end (planning.head_motion),
-once with every grasp clear enough of its leaves to pass the canopy at V1 (fast_clearance) and
-once with none; its section of the results page is "head-motion".
+opening) with no camera stop and no check, each load planned from the last one's end
+(planning.head_motion), once with every grasp clear enough of its leaves to pass the canopy at
+V1 (fast_clearance) and once with none; its section of the results page is "head-motion".
 """
 
 from __future__ import annotations
@@ -55,7 +57,7 @@ from transplanter.tray_planner import park_q  # noqa: E402
 HEADER = ("grippers", "trays", "seedlings", "picked", "picked %", "damaged", "false accepts",
           "loads", "refined", "deferred", "load cycle s", "seedlings/h", "per gripper /h",
           "vs N = 1", "real-time factor")
-PARTS = tuple(k for k in BREAKDOWN if k != "checks")  # no pick is checked after its lift here
+PARTS = tuple(BREAKDOWN)
 BREAKDOWN_HEADER = ("grippers", "loads", "camera stops / load",
                     *(f"{k} s" for k in PARTS), "load cycle s")
 POT_PITCH = 0.05
@@ -106,8 +108,9 @@ def run(args, seed: int, ns: list[int], bar) -> dict[int, dict]:
     return out
 
 
+FLOOR_PARTS = tuple(k for k in PARTS if k not in ("captures", "checks"))  # the motion alone
 MOTION_HEADER = ("grippers", "approach", "loads", "mean load s", "fastest s", "slowest s",
-                 *(f"{k} s" for k in PARTS if k != "captures"), "seedlings/h (full tray)")
+                 *(f"{k} s" for k in FLOOR_PARTS), "seedlings/h (full tray)")
 
 
 def motion_floor(args, seed: int, n: int, clear: bool) -> dict:
@@ -167,7 +170,7 @@ def main_motion(args) -> None:
             rows.append((n, "V1 through the canopy" if clear else "V2 from above the canopy",
                          len(d), f"{np.mean(d):.2f}", f"{min(d):.2f}", f"{max(d):.2f}",
                          *(f"{sum(r['parts'][k] for r in runs) / len(d):.3f}"
-                           for k in PARTS if k != "captures"),
+                           for k in FLOOR_PARTS),
                          f"{3600 * cells / sum(d):.0f}"))
     text = "\n".join([
         f"The motion alone of full {args.tray_type}-cell trays (seeds "

@@ -43,7 +43,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planning.head import HeadConfig, HeadJoints, HeadLayout, footprints_meet
+from planning.head import HeadConfig, HeadJoints, HeadLayout, ViewStop, footprints_meet
 from planning.motion import (
     AxisLimits,
     CellHeights,
@@ -79,6 +79,26 @@ class Grip:
     place: tuple[float, float, float, float]
     closed: float
     clearance: float | None = None
+
+
+PLACE, EMPTY, REJECT = "place", "empty", "reject"
+"""What a picking gripper does after its load's checks (plan_load's `after`): releases at its
+place; holds nothing (its plug stayed in its cell or fell) and opens where it stands, up; holds
+a broken plug, up, and opens it over the reject bin."""
+
+
+@dataclass(frozen=True)
+class LoadChecks:
+    """The stops at which a load's picks are checked after the lift (planning.pick_check), at
+    the carry height: `cell`, where the picking grippers' head cameras look into their emptied
+    cells; `gripper`, where the plugs they hold stand over the gripper cameras (none: no
+    gripper holds one after the cell check), each a ViewStop (one gripper: its carriage is the
+    TCP's world (x, y) m), held cell_dwell and gripper_dwell s."""
+
+    cell: tuple[ViewStop, ...]
+    gripper: tuple[ViewStop, ...]
+    cell_dwell: float
+    gripper_dwell: float
 
 
 @dataclass(frozen=True)
@@ -172,7 +192,9 @@ def plan_load(joints: HeadJoints, layout: HeadLayout | None, start_q: Sequence[f
               carriage_place: Sequence[float], motion: MotionConfig, head: HeadConfig, *,
               p_WT: Sequence[float], captures: Sequence[Sequence[float]] = (),
               capture_dwell: float = 0.0, start_qd: Sequence[float] | None = None,
-              rise_on: bool = False) -> LoadTrajectory:
+              rise_on: bool = False, checks: LoadChecks | None = None,
+              after: dict[int, str] | None = None,
+              reject: Sequence[float] | None = None) -> LoadTrajectory:
     """The load of `grips` (one per slot, None: that gripper stays up) from the head at
     start_q (joints.size,), moving at start_qd (default at rest: the previous load's rise going
     on, `rise_on`): the carriage at world (x, y) carriage_pick over the cells (the
@@ -184,6 +206,12 @@ def plan_load(joints: HeadJoints, layout: HeadLayout | None, start_q: Sequence[f
     With one gripper carriage_pick and carriage_place are its grasp point and release point.
     rise_on (a head of several, head.blend): the rise after the release ends at the carry height
     still rising, for the next load's travel to go on from (come_to_rest ends the last load).
+    checks: the stops after the lift at which the picks are checked (LoadChecks: check_travel,
+    check, gripper_travel, gripper_check; no blend into the carry then); after: what each
+    picking gripper does once checked ({slot: PLACE, EMPTY or REJECT}, default PLACE): only
+    those that PLACE descend and release, those EMPTY open with them at the carry height, and
+    after the release the carriage moves to world (x, y) `reject` (reject_travel), where those
+    that REJECT open (reject_open).
     ValueError naming the joint, the phase or the grippers for a motion out of reach, a point E
     not below the safe height, or two grippers that would meet."""
     g = _Head(np.asarray(start_q, dtype=float), joints, layout, motion, head, start_qd)
@@ -277,6 +305,29 @@ def plan_load(joints: HeadJoints, layout: HeadLayout | None, start_q: Sequence[f
                z_axes=g.z_axes)
         lift_free = None
 
+    if checks is not None:
+        if lift_free is not None:
+            p.move("lift_free", lift_free)
+            lift_free = None
+        for stops, travel, dwell, seconds, pitch in (
+                (checks.cell, "check_travel", "check", checks.cell_dwell, pitch_pick),
+                (checks.gripper, "gripper_travel", "gripper_check", checks.gripper_dwell,
+                 pitch_place)):
+            for stop in stops:
+                target = p.q.copy()
+                g.carriage(target, *stop.carriage, pitch)
+                for i, (x, y) in stop.tcp.items():
+                    g.trim(target, i, x, y, stop.carriage[1], pitch or 0.0)
+                p.move(travel, target)
+                check_meeting(p.segments[-1], j, layout, head)
+                p.dwell(dwell, seconds)
+    fate = {i: (after or {}).get(i, PLACE) for i in picking}
+    placing = [i for i in picking if fate[i] == PLACE]
+    opening = [i for i in picking if fate[i] != REJECT]
+    rejecting = [i for i in picking if fate[i] == REJECT]
+    if rejecting and reject is None:
+        raise ValueError(f"plan_load: grippers {rejecting} reject their plugs, no reject point")
+
     target = lift_free.copy() if lift_free is not None else p.q.copy()
     g.carriage(target, *carriage_place[:2], pitch_place)
     for i in picking:
@@ -288,26 +339,42 @@ def plan_load(joints: HeadJoints, layout: HeadLayout | None, start_q: Sequence[f
         g.set(target, i, "phi", nearest_symmetric_angle(place[3], phis[i],
                                                         p.limits[j.index(i, "phi")]))
     place = target.copy()
-    for i in picking:
+    for i in placing:
         place[j.index(i, "z")] = grips[i].place[2]
-    if not (head.blend and j.n > 1 and lift_free is not None
-            and _blended_carry(g, lift_free, target, place, len(picking) == j.n, head)):
+    if not placing:  # nothing to release: the empty grippers open where they stand
+        target = p.q.copy()
+        for i in opening:
+            g.opening(target, i, grips[i].grasp[3])
+        if opening:
+            p.move("open", target)
+    elif not (head.blend and j.n > 1 and lift_free is not None
+              and _blended_carry(g, lift_free, target, place, len(picking) == j.n, head)):
         if lift_free is not None:
             p.move("lift_free", lift_free)
         p.move("carry", target)
         check_meeting(p.segments[-1], j, layout, head)
         p.move("place_descent", place, z_speed=motion.v1, z_axes=g.z_axes)
-    target = p.q.copy()
-    for i in picking:
-        g.opening(target, i, grips[i].grasp[3])
-    p.move("open", target)
-    p.dwell("release_dwell", motion.release_dwell)
-    # Only the grippers that released rise back to the carry height: those that stayed up
-    # stay above the destination's plants until the next travel.
-    target = p.q.copy()
-    for i in picking:
-        target[j.index(i, "z")] = z_carry
-    p.move("place_rise", target, target_qd=_rising(g, target, picking, rise_on and head.blend))
+    if placing:
+        target = p.q.copy()
+        for i in opening:
+            g.opening(target, i, grips[i].grasp[3])
+        p.move("open", target)
+        p.dwell("release_dwell", motion.release_dwell)
+        # Only the grippers that released rise back to the carry height: those that stayed
+        # up stay above the destination's plants until the next travel.
+        target = p.q.copy()
+        for i in placing:
+            target[j.index(i, "z")] = z_carry
+        p.move("place_rise", target, target_qd=_rising(
+            g, target, placing, rise_on and head.blend and not rejecting))
+    if rejecting:  # the carriage alone moves: the grippers keep their places to each other
+        target = p.q.copy()
+        g.carriage(target, *reject[:2], pitch_place)
+        p.move("reject_travel", target)
+        target = p.q.copy()
+        for i in rejecting:
+            g.opening(target, i, grips[i].grasp[3])
+        p.move("reject_open", target)
 
     traj = LoadTrajectory(p.segments, LoadInfo(tuple(phis), tuple(z_ins), tuple(z_e),
                                                z_carry), j)

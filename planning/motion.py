@@ -334,8 +334,9 @@ BREAKDOWN = {
     "lift": ("lift", "lift_free"),
     "checks": ("check_travel", "check", "gripper_travel", "gripper_check"),  # the pick checked
     #                                   after the lift: over the cell, over the gripper camera
-    "carry": ("carry",),
-    "place": ("place_descent", "open", "release_dwell"),
+    "carry": ("carry", "reject_travel"),  # to the place (and a broken plug's to the reject
+    #                                       bin)
+    "place": ("place_descent", "open", "release_dwell", "reject_open"),
     "rise": ("place_rise",),  # after the release, back to the carry height
 }
 """The parts of a pick cycle and the trajectory phases each is made of."""

@@ -15,8 +15,11 @@ from planning.head import HeadConfig, HeadJoints, HeadLayout, body_radius, footp
 from planning.head_motion import Grip, plan_load, rest_q
 from planning.motion import CellHeights, MotionConfig, plan_pick_and_place
 from sim.camera import camera_model
+from sim.faults import FaultSampler
 from sim.world import grow_tray
+from transplanter.damage import label_records
 from transplanter.head_planner import HeadPlanner
+from transplanter.pick_sensor import PickSensor
 from transplanter.scenario import default_scenario
 from transplanter.tray_perception import PerceptionResult, TrayPerception
 from transplanter.tray_planner import TrayPlanner, TrayTruth, park_q, source_tray
@@ -103,9 +106,10 @@ def tray128():
 
 
 def head_planner(tray128, n: int, candidates: dict, verify: str = "off", head=None,
-                 **kw) -> HeadPlanner:
+                 pick_sensor=False, **kw) -> HeadPlanner:
     """A head of n grippers (and `head`'s other fields) over the 128-cell tray with these
-    candidates alone (every other cell perceived empty), releasing into a pot row."""
+    candidates alone (every other cell perceived empty), releasing into a pot row; each pick
+    checked after its lift with `pick_sensor` (close it after planning)."""
     tray, truth = tray128
     sc = default_scenario(tray_type=128, seed=11, perception="oracle", verify=verify,
                           head={"grippers": n, **(head or {})},
@@ -113,8 +117,10 @@ def head_planner(tray128, n: int, candidates: dict, verify: str = "off", head=No
     cells = {(c.row, c.col) for c in truth.cells}
     result = PerceptionResult({rc: tuple(candidates.get(rc, ())) for rc in cells},
                               {rc: rc not in candidates for rc in cells})
+    sensor = (PickSensor(sc, truth, tray.X_WT, np.eye(4), FaultSampler(sc.faults))
+              if pick_sensor else None)
     return HeadPlanner(sc, source_tray(sc, truth), tray.X_WT[:3, 3], result,
-                       truth=TrayTruth(truth))
+                       truth=TrayTruth(truth), pick_sensor=sensor)
 
 
 def centre(truth, rc, dx=0.0, dy=0.0, phi=0.0, w=0.012) -> TrayGrasp:
@@ -354,21 +360,13 @@ def test_simulate_runs_a_head_tray_and_its_report_gives_every_pick_its_gripper_a
     moved = simulate(sc.with_overrides(faults={"tray_offset": [0.003, 0.0]}), progress=False)
     assert sum(a.tried for a in moved.records) > sum(a.tried for a in run.records)
     assert not moved.damage
-    with pytest.raises(ValueError, match=r"^faults: a head of 2 grippers checks no pick after "
-                                         r"its lift \(slip_rate given\)"):
-        simulate(sc.with_overrides(faults={"slip_rate": 0.1}), progress=False)
-
-
-def test_a_fault_sweep_of_a_head_refuses_the_pick_faults_it_could_not_notice(tmp_path):
-    from transplanter.fault_sweep import parse_fault_grid, sweep_faults
-
-    sc = default_scenario(tray_type=128, head={"grippers": 2},
-                          destination={"place_poses_W": pot_row(2)})
-    with pytest.raises(ValueError, match=r"^drop_rate: a head of 2 grippers checks no pick "
-                                         r"after its lift"):
-        sweep_faults(sc, parse_fault_grid({"lean_deg": [2.0], "drop_rate": [0.1]}), tmp_path,
-                     progress=False)
-    assert not any(tmp_path.iterdir())  # nothing ran, nothing written
+    # and the pick faults: every pick is checked after its lift, each cell reported once
+    slips = simulate(sc.with_overrides(faults={"slip_rate": 0.3}), progress=False)
+    cells = [(r.row, r.col) for r in slips.records]
+    assert len(cells) == len(set(cells)) == len(run.records) and not slips.damage
+    again = [r for r in slips.records if r.attempts == 2]
+    assert again and {r.check for r in again} <= {"picked", "slipped"}
+    assert all(r.check == "picked" for r in run.records if r.grasp is not None)
 
 
 def test_the_shipped_head_scenario_is_the_benchmarks_machine():
@@ -621,3 +619,110 @@ def test_the_unseen_carriers_replayed_on_the_log_latch_what_they_latch_in_the_di
     assert kinds == [(e.cell, e.kind, e.t) for e in in_diagram.events]
     for a, b in zip(replayed.events, in_diagram.events, strict=True):
         np.testing.assert_array_equal(a.X, b.X)
+
+
+def checked(tray128, n: int, cells, faults: dict) -> HeadPlanner:
+    """A head of n grippers that checks its picks of `cells` (at their centres) after the lift,
+    its tray planned, under these pick faults."""
+    _, truth = tray128
+    planner = head_planner(tray128, n, {rc: [centre(truth, rc)] for rc in cells}, "truth",
+                           pick_sensor=True, faults=faults)
+    try:
+        plan(planner)
+    finally:
+        planner.base.pick_sensor.close()
+    return planner
+
+
+def picks(planner: HeadPlanner) -> list:
+    """The planner's records of the cells it picked (checked or not)."""
+    return [r for r in planner.records if r.grasp is not None]
+
+
+def test_a_heads_picks_are_checked_after_their_lift_and_a_failed_pick_is_handled(tray128):
+    from transplanter.head_system import simulate_head
+
+    tray, truth = tray128
+    cells = [(2, 0), (3, 0)]  # two full cells of one column: one load of two
+    assert not any(truth.cell(*rc).empty for rc in cells)
+    held = checked(tray128, 2, cells, {})
+    (load,) = held.planned
+    names = [s.name for s in load.traj.segments]
+    assert names.index("lift_free") < names.index("check") < names.index("gripper_check") < \
+        names.index("carry")
+    assert names.count("check") == names.count("gripper_check") == 1  # both grippers at once
+    assert [r.check for r in picks(held)] == ["picked", "picked"]
+    # The cameras' stops move the carriage alone: the grippers keep their places to each other.
+    at = {s.name: s.q_end for s in load.traj.segments}
+    tcp = [held.joints.tcps(at[k])[:, :2] for k in ("close", "check", "gripper_check",
+                                                    "place_descent")]
+    np.testing.assert_allclose(tcp[1][1] - tcp[1][0], tcp[0][1] - tcp[0][0], atol=1e-9)
+    np.testing.assert_allclose(tcp[2][1] - tcp[2][0], tcp[3][1] - tcp[3][0], atol=1e-9)
+    # Seed 4 at a 0.5 slip rate: (2, 0)'s first pick slips, (3, 0)'s holds, and so does the
+    # second pick of (2, 0), in a load of its own after the tray's.
+    one = checked(tray128, 2, cells, {"slip_rate": 0.5, "seed": 4})
+    first, second = one.planned
+    assert first.after == {0: "empty"} and second.attempts == {0: 1} and not second.after
+    assert "place_descent" in [s.name for s in first.traj.segments]  # gripper 1 releases
+    rec = {(r.row, r.col): r for r in picks(one)}
+    assert len(rec) == 2 and len({(r.row, r.col) for r in one.records}) == len(one.records)
+    assert rec[(2, 0)].attempts == 2 and rec[(3, 0)].attempts == 1
+    assert rec[(2, 0)].check == rec[(3, 0)].check == "picked"
+    assert rec[(2, 0)].load == 1 and rec[(2, 0)].t_start == first.t_start
+    assert rec[(2, 0)].cycle_time == pytest.approx(
+        first.traj.duration / 2 + second.traj.duration)
+    # The load's motion up to the check is the same as without a failed check.
+    up_to = names.index("check") + 1
+    for a, b in zip(load.traj.segments[:up_to], first.traj.segments[:up_to], strict=True):
+        assert a.name == b.name and a.duration == b.duration
+        np.testing.assert_array_equal(a.q_end, b.q_end)
+    # Every failure the checks catch, and what the executed head does with it: the plug left
+    # in its cell (picked again, then reported), dropped (not in the gripper camera's view),
+    # broken (let go over the reject bin); no release, the place left free.
+    for rate, check, event, retried in (("slip_rate", "slipped", "slip", True),
+                                        ("drop_rate", "dropped", "drop", False),
+                                        ("break_rate", "broken", "reject", False)):
+        planner = checked(tray128, 2, cells, {rate: 1.0})
+        assert [r.check for r in picks(planner)] == [check, check]
+        assert all(r.place is None and r.t_release is None for r in picks(planner))
+        assert [r.attempts for r in picks(planner)] == [1 + retried] * 2
+        assert len(planner.planned) == 1 + 2 * retried
+        assert not any("place_descent" in [s.name for s in ld.traj.segments]
+                       for ld in planner.planned)
+        run = simulate_head(planner, truth, tray.X_WT)
+        assert not run.damage
+        assert [e.kind for e in run.events if e.cell == cells[0]][-1] == event
+        assert [r.outcome for r in label_records(picks(planner), truth)] == [check, check]
+
+
+def test_the_one_gripper_head_checks_its_picks_as_todays_machine(tray128):
+    sc = default_scenario(tray_type=32, seed=3, perception="oracle", verify="truth",
+                          max_cells=4)
+    tray = grow_tray(sc.world_config(), sc.seed)
+    truth = tray.world_model()
+    result = TrayPerception(sc, tray, camera_model(sc.camera), cells=None).perceive()
+
+    def sensor():
+        return PickSensor(sc, truth, tray.X_WT, np.eye(4), FaultSampler(sc.faults))
+
+    today = TrayPlanner(sc, source_tray(sc, truth), tray.X_WT[:3, 3], result,
+                        truth=TrayTruth(truth), pick_sensor=sensor())
+    q, t = park_q(sc), 0.0
+    while (step := today.plan_next(q, t)) is not None:
+        q, t = step.traj.end_q, t + step.traj.duration
+    head = HeadPlanner(sc, source_tray(sc, truth), tray.X_WT[:3, 3], result,
+                       truth=TrayTruth(truth), pick_sensor=sensor())
+    head.plan(park_q(sc), 0.0)
+    picks = [r for r in today.records if r.grasp is not None]
+    assert len(picks) >= 3 and all(r.check == "picked" for r in picks)
+    assert "gripper_check" in [s.name for s in head.planned[0].traj.segments]
+    # The same records, times alike to rounding (today's machine runs its pick in two steps).
+    timed = ("t_start", "t_lift", "t_release", "t_end", "cycle_time")
+    for a, b in zip(today.records, head.records, strict=True):
+        b = dataclasses.replace(b, gripper=None, load=None)
+        untimed = dict.fromkeys((*timed, "breakdown"))
+        assert dataclasses.replace(b, **untimed) == dataclasses.replace(a, **untimed)
+        if a.grasp is not None:
+            for k in timed:
+                assert getattr(b, k) == pytest.approx(getattr(a, k), abs=1e-9)
+            assert b.breakdown == pytest.approx(a.breakdown, abs=1e-9)

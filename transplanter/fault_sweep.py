@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from planning.atomic import write_text_atomic
-from sim.faults import PICK_FAULTS, FaultConfig
+from sim.faults import FaultConfig
 
 RESULTS = "faults.csv"
 COLUMNS = ("fault", "level", "trays", "seedlings", "picked", "skipped", "damaged",
@@ -234,10 +234,6 @@ def sweep_faults(base, grid: FaultGrid, out_dir: str | Path, *, trays: int = 1, 
     from transplanter.tuning.results import META, check_meta, sweep_meta
 
     check_sweep(executor, trays, workers)
-    picks = [f for f in grid.levels if f in PICK_FAULTS.values()]
-    if base.head.multi and picks:
-        raise ValueError(f"{picks[0]}: a head of {base.head.grippers} grippers checks no pick "
-                         f"after its lift; sweep the pick faults with head.grippers 1")
     out_dir = Path(out_dir)
     meta = sweep_meta(base, trays, seed)
     check_meta(out_dir, meta, RESULTS)

@@ -35,36 +35,58 @@ keeps TrayPlanner's rule (the least clearance of all its sweeps). Each load's ri
 release runs on into the next load's travel (planning.head_motion's rise_on); the tray's last
 load comes to rest.
 
+With a pick sensor (transplanter.pick_sensor) every pick is checked after its lift as the
+one-gripper machine checks it (planning.pick_check), the checks of a load's grippers at once:
+the head stops at the carry height with each picking gripper's head camera over its grasp
+point (one carriage move: the grippers and the plants they hold keep their places relative to
+each other; one gripper: over its cell's centre, as TrayPlanner), then, for the grippers the
+cell check saw lift their plugs, with each held plug over a gripper camera (a row of them on
+the table, laid out as the load's releases are, centred on pick_check.gripper_camera's
+position; one gripper: that camera). What the checks show decides the rest of the load, planned
+again from the same start (the same motion up to the check): a plug left in its cell ("plug
+left") is picked again with the same grasp in a load of its own after the tray's loads (one
+gripper: the next load), up to pick_check.retries times, then recorded "slipped"; a plug broken
+("substrate left") is held up over the release and let go over the reject bin (a head: a
+trough at pick_check.reject_W, one bin under each gripper at the destination's pitch), recorded
+"broken"; a plug lifted but not in the gripper camera's view is recorded "dropped"; those
+grippers stay up over the release, and their places are left free for later loads.
+
 The records (transplanter.tray_planner.CellRecord) give each pick its gripper slot and load;
 its cycle_time and breakdown are its load's shared by the load's picks (they add up to the
-tray's time). transplanter.head_system executes the loads in Drake. A load of one gripper is
-planned exactly as TrayPlanner plans a pick (tests/test_head.py). Picks are not checked after
-their lift here (the full system's pick checks are the one-gripper TrayPlanner's).
+tray's time; a cell picked again: both attempts'). transplanter.head_system executes the loads
+in Drake. A load of one gripper is planned exactly as TrayPlanner plans a pick, checked or not
+(tests/test_head.py).
 """
 
 from __future__ import annotations
 
 import functools
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from planning.grasp import TrayGrasp
-from planning.head import HeadJoints, Load, camera_stops, footprints_meet
+from planning.head import HeadJoints, Load, ViewStop, camera_stops, footprints_meet
 from planning.head_motion import (
+    EMPTY,
+    PLACE,
+    REJECT,
     Grip,
     GrippersMeet,
+    LoadChecks,
     LoadTrajectory,
     come_to_rest,
     plan_head_captures,
     plan_load,
 )
 from planning.motion import CellHeights, breakdown, nearest_symmetric_angle
+from planning.pick_check import cell_after_lift, plug_in_gripper
 from planning.place_check import HeldPlug, PlaceChecker
 from planning.selection import Selection, Unplannable
 from planning.verifier import GraspVerifier, Verdict
 from planning.world_model import CellGeometry, WorldModel
+from sim.camera import gripper_camera_model
 from sim.trays import tray_standard
 from transplanter.head_camera import SimulatedHeadCamera
 from transplanter.scenario import Scenario
@@ -91,13 +113,17 @@ class GripperPick:
 @dataclass(frozen=True)
 class PlannedLoad:
     """A load as planned: its index, the Load (column and rows), the picks by slot, its
-    trajectory and its start time (s)."""
+    trajectory and its start time (s); what each pick's gripper did after its checks ({slot:
+    planning.head_motion's PLACE, EMPTY or REJECT}; PLACE unchecked) and the attempt (0 the
+    first) each slot's pick is of its cell."""
 
     index: int
     load: Load
     picks: dict[int, GripperPick]
     traj: LoadTrajectory | None
     t_start: float
+    after: dict[int, str] = field(default_factory=dict)
+    attempts: dict[int, int] = field(default_factory=dict)
 
 
 SPREAD_STEP = 0.001
@@ -107,15 +133,16 @@ SPREAD_STEP = 0.001
 
 class HeadPlanner:
     """The plan of one tray by the scenario's head (see the module docstring); arguments as
-    TrayPlanner's. `plan(q, t)` plans the whole tray from the head at rest at q (t: the start
+    TrayPlanner's (pick_sensor: the picks are checked after their lift, see the module
+    docstring). `plan(q, t)` plans the whole tray from the head at rest at q (t: the start
     time, s) and returns the PlannedLoads; `records` then holds every visited cell's record in
     the order planned."""
 
     def __init__(self, scenario: Scenario, tray: WorldModel, p_WT, perception: PerceptionResult,
                  *, truth: TrayTruth | None = None,
-                 head_sensor: SimulatedHeadCamera | None = None):
+                 head_sensor: SimulatedHeadCamera | None = None, pick_sensor=None):
         self.base = TrayPlanner(scenario, tray, p_WT, perception, truth=truth,
-                                head_sensor=head_sensor)
+                                head_sensor=head_sensor, pick_sensor=pick_sensor)
         self.scenario = scenario
         self.config = scenario.head
         self.joints = HeadJoints(self.config.grippers)
@@ -141,6 +168,11 @@ class HeadPlanner:
         self.deferrals: list[tuple[tuple[int, int], str]] = []  # (cell, why) of every deferral
         self.qd = np.zeros(self.joints.size)  # the head's joint velocities where the next load
         # starts (a rise after a release going on: planning.head_motion's rise_on)
+        self.attempts: dict[tuple[int, int], int] = {}  # picks made of a cell so far
+        self.retry: dict[tuple[int, int], GripperPick] = {}  # cells to pick again: the pick
+        # whose plug stayed in its cell
+        self.record_of: dict[tuple[int, int], int] = {}  # each picked cell's index in records
+        # (a later attempt's record merges into it)
 
     @property
     def planning_time_s(self) -> float:
@@ -165,9 +197,11 @@ class HeadPlanner:
             for load in tqdm(self.loads, unit="load", desc="planning the head's loads",
                              disable=not progress, leave=False):
                 q, t = self._load(load, q, t, block=self._block())
-            deferred, self.deferred = self.deferred, []
-            for rc in deferred:
-                q, t = self._refill(rc, q, t)
+                while not self.multi and self.deferred:  # one gripper picks again at once
+                    rc = self.deferred.pop(0)
+                    q, t = self._load(Load(rc[1], (rc[0],)), q, t, None)
+            while self.deferred:
+                q, t = self._refill(self.deferred.pop(0), q, t)
             self._come_to_rest()
             return self.planned
         finally:
@@ -218,7 +252,7 @@ class HeadPlanner:
         rows = tuple(rc[0] if k == slot else None for k in range(n))
         q2, t2 = self._load(Load(rc[1], rows), q, t,
                             [index if k == slot else None for k in range(n)], refill=True)
-        if self.records[-1].grasp is None:  # not placed: the place stays free
+        if not any(r.place_index == index for r in self.records):  # not placed: it stays free
             self.free.insert(0, found)
         return q2, t2
 
@@ -244,9 +278,12 @@ class HeadPlanner:
             p = base.perception
             fits = (functools.partial(self._unfit, load=load, slot=slot, picks=picks)
                     if self.multi else None)
-            choice = base.selector.select(rc, p.candidates.get(rc, ()), plan,
-                                          p.perceived_empty.get(rc, False),
-                                          self.config.max_tries if self.multi else 0, fits)
+            if rc in self.retry:
+                choice = self._again(self.retry.pop(rc), plan)
+            else:
+                choice = base.selector.select(rc, p.candidates.get(rc, ()), plan,
+                                              p.perceived_empty.get(rc, False),
+                                              self.config.max_tries if self.multi else 0, fits)
             outcome[slot] = choice
             views[slot] = [] if head_cam is None else head_cam.stops_W[n0:seen()]
             if choice.grasp is not None:
@@ -265,6 +302,10 @@ class HeadPlanner:
                 self._refuse(picks.pop(self._yielder(picks, *e.pair)), outcome, f"motion: {e}")
             except ValueError as e:  # the last gripper of the load stays up
                 self._refuse(picks.pop(max(picks)), outcome, f"motion: {e}")
+        after: dict[int, str] = {}
+        checks: dict[int, str] = {}
+        if traj is not None and base.pick_sensor is not None:
+            traj, after, checks, again = self._check(load, picks, q, stops, traj)
         if traj is None and stops:
             try:
                 traj = plan_head_captures(self.joints, self.layout, q, stops,
@@ -274,15 +315,26 @@ class HeadPlanner:
             except ValueError:  # no stop is reachable: the views could not have been taken
                 traj = None
         index = len(self.planned)
+        attempts = {s: self.attempts.get((p.cell.row, p.cell.col), 0) for s, p in picks.items()}
         if traj is not None:
-            self.planned.append(PlannedLoad(index, load, dict(picks), traj, t))
+            self.planned.append(PlannedLoad(index, load, dict(picks), traj, t, after, attempts))
         share = breakdown(traj) if traj is not None else None
         n_picks = max(len(picks), 1)
         for slot, row, col in load.cells():
             choice = outcome[slot]
             if slot in picks:
-                self.records.append(self._record(picks[slot], traj, t, index, n_picks, share))
-                self._placed(picks[slot], traj)
+                self._recorded(self._record(picks[slot], traj, t, index, n_picks, share,
+                                            checks.get(slot)))
+                if after.get(slot, PLACE) == PLACE:
+                    self._placed(picks[slot], traj)
+                    continue
+                if self.multi and not refill:  # its place is left for a later load
+                    self.free.append((block[slot], slot))
+                self.attempts[(row, col)] = attempts[slot] + 1
+                if (slot in again
+                        and attempts[slot] < self.scenario.pick_check.retries):
+                    self.retry[(row, col)] = picks[slot]
+                    self.deferred.append((row, col))
                 continue
             if self.multi and not refill:
                 self.free.append((block[slot], slot))
@@ -290,8 +342,8 @@ class HeadPlanner:
                     self.deferred.append((row, col))
                     self.deferrals.append(((row, col), choice.reason))
                     continue
-            self.records.append(CellRecord(row, col, reason=choice.reason, skip=choice.skip,
-                                           tried=choice.tried))
+            self._recorded(CellRecord(row, col, reason=choice.reason, skip=choice.skip,
+                                      tried=choice.tried))
         if traj is not None and not picks:  # the views of cells left without a grasp
             last = next((k for k in range(len(self.records) - 1, -1, -1)
                          if self.records[k].breakdown is None), None)
@@ -301,6 +353,110 @@ class HeadPlanner:
             return q, t
         self.qd = traj.segments[-1].qd_end.copy()
         return traj.end_q, t + traj.duration
+
+    # -- the checks after the lift ------------------------------------------------------
+
+    def _check(self, load: Load, picks: dict[int, GripperPick], q: np.ndarray, stops,
+               traj: LoadTrajectory):
+        """The load's picks checked after their lift (see the module docstring): (the load's
+        trajectory, planned again from q where a check failed; {slot: EMPTY or REJECT} of the
+        grippers that do not release; {slot: PICK_CHECKS} of every pick; the slots whose
+        plug stayed in its cell)."""
+        base, sensor, head = self.base, self.base.pick_sensor, self.base.check_head
+        cells = {s: (p.cell.row, p.cell.col) for s, p in picks.items()}
+        for rc in cells.values():  # the load's grippers lift together
+            sensor.lift(rc, self.attempts.get(rc, 0))
+        after, checks, states = {}, {}, {}
+        for s, pick in picks.items():
+            sensor.show(cells[s])
+            camera = self._check_camera(pick)
+            cell = pick.cell
+            # An emptied cell shows its bottom or, through its open bottom, the table's top
+            # (world z = 0) where that stands higher.
+            states[s] = cell_after_lift(head.capture(camera), camera, cell,
+                                        pick.heights.substrate_z,
+                                        max(-cell.depth, -float(base.p_WT[2]))).state
+            if states[s] == "plug left":
+                after[s], checks[s] = EMPTY, "slipped"
+            elif states[s] == "substrate left":
+                after[s], checks[s] = REJECT, "broken"
+        if after:
+            traj = self._motion(load, picks, q, stops, after)
+        if any(s not in after for s in picks):
+            q_grip = traj.phase("close").q_end
+            q_now = traj.phase("gripper_check").q_end
+            lost = {}
+            for s, pick in picks.items():
+                if s in after:
+                    continue
+                grip, now = (self.joints.tcp(x, s, self.layout) for x in (q_grip, q_now))
+                at = self._gripper_camera(pick, now)
+                camera = gripper_camera_model(replace(
+                    self.scenario.pick_check.gripper_camera, position_W=at))
+                expected = base.p_WT[2] - pick.cell.depth + (now[2] - grip[2])
+                if plug_in_gripper(sensor.gripper_view(grip, now, cells[s], at), camera,
+                                   expected):
+                    checks[s] = "picked"
+                else:
+                    lost[s] = "dropped" if states[s] == "lifted" else "slipped"
+            if lost:  # planned again with the same stops: the gripper check has been made
+                viewed = {s for s in picks if s not in after}
+                after.update(dict.fromkeys(lost, EMPTY))
+                checks.update(lost)
+                traj = self._motion(load, picks, q, stops, after, viewed)
+        return traj, after, checks, {s for s, state in states.items() if state == "plug left"}
+
+    def _check_camera(self, pick: GripperPick):
+        """The head camera's model (the machine's tray frame) for the check of `pick`'s cell
+        after the lift: over the cell's centre with one gripper (as TrayPlanner's), over the
+        grasp point on a head (its grippers' cameras reach their cells in one carriage move)."""
+        at = pick.cell.centre[:2] if not self.multi else (pick.grasp.x, pick.grasp.y)
+        return self.base.check_head.camera_at(*(float(v) for v in at))
+
+    def _gripper_camera(self, pick: GripperPick, tcp: np.ndarray) -> tuple[float, float, float]:
+        """The world position (m) of the gripper camera that sees `pick`'s plug with its
+        gripper at `tcp` (its joint vector at the gripper check): under the plug's centre."""
+        z = self.scenario.pick_check.gripper_camera.position_W[2]
+        return (float(tcp[0] + pick.plug.offset[0]), float(tcp[1] + pick.plug.offset[1]),
+                float(z))
+
+    def _checks(self, load: Load, picks: dict[int, GripperPick], after: dict[int, str],
+                viewed: set[int] | None = None) -> LoadChecks | None:
+        """The stops of the load's checks (None without a pick sensor): the cell check's
+        (camera_stops of each pick's check view), and the gripper check's for the slots
+        `viewed` (None: those that release by `after`): one gripper over pick_check's gripper
+        camera, a head with its releases' layout moved over the camera row centred there."""
+        head = self.base.check_head
+        if head is None:
+            return None
+        pc = self.scenario.pick_check
+        at = np.asarray(pc.gripper_camera.position_W[:2], dtype=float)
+        views = {s: [head.stop_for(self._check_camera(p))] for s, p in picks.items()}
+        lifted = {s: p for s, p in picks.items()
+                  if (after.get(s, PLACE) == PLACE if viewed is None else s in viewed)}
+        if not self.multi:
+            cells = tuple(ViewStop(v[0], {}) for v in views.values())
+            grippers = tuple(ViewStop(tuple(at - p.plug.offset), {}) for p in lifted.values())
+        else:
+            cells = tuple(camera_stops(views, self.layout, self._carriage_y()))
+            shift = at - np.asarray(self._carriages(load, picks)[1])
+            grippers = (ViewStop(tuple(at), {s: tuple(np.asarray(p.place.pose[:2]) + shift)
+                                              for s, p in lifted.items()}),) if lifted else ()
+        return LoadChecks(cells, grippers, self.scenario.head_camera.capture_dwell,
+                          pc.gripper_camera.capture_dwell)
+
+    def _again(self, pick: GripperPick, plan) -> Selection:
+        """The Selection of a cell picked again after its plug stayed in it: the earlier
+        pick's grasp and Verdict planned for this load (no view and no verification: the cell
+        check showed the plug where it was), or why this load cannot take it (unreachable)."""
+        prior = pick.selection
+        try:
+            planned = plan(pick.grasp, pick.cell, pick.verdict)
+        except ValueError as e:
+            planned = Unplannable(f"motion: {e}")
+        if isinstance(planned, Unplannable):
+            return Selection(tried=prior.tried, reason=planned.reason, skip="unreachable")
+        return replace(prior, plan=planned)
 
     @staticmethod
     def _refuse(pick: GripperPick, outcome: dict, reason: str) -> None:
@@ -395,8 +551,11 @@ class HeadPlanner:
         return lim.lower, lim.upper
 
     def _motion(self, load: Load, picks: dict[int, GripperPick], q: np.ndarray,
-                stops) -> LoadTrajectory:
-        """The load of `picks` from rest at q after the camera stops `stops` (plan_load)."""
+                stops, after: dict[int, str] | None = None, viewed: set[int] | None = None
+                ) -> LoadTrajectory:
+        """The load of `picks` from rest at q after the camera stops `stops` (plan_load),
+        checked after the lift with a pick sensor (the stops of _checks(after, viewed)),
+        `after` what each gripper does then (all PLACE by default)."""
         base = self.base
         cfg = self.scenario.verifier_config()
         grips = [None] * self.joints.n
@@ -408,7 +567,9 @@ class HeadPlanner:
         return plan_load(self.joints, self.layout, q, grips, at_pick, at_place, base.motion,
                          self.config, p_WT=base.p_WT, captures=stops,
                          capture_dwell=self.scenario.head_camera.capture_dwell,
-                         start_qd=self.qd, rise_on=self.multi)
+                         start_qd=self.qd, rise_on=self.multi,
+                         checks=self._checks(load, picks, after or {}, viewed), after=after,
+                         reject=self.scenario.pick_check.reject_W)
 
     def _refused_together(self, picks: dict[int, GripperPick]) -> dict[int, str]:
         """{slot: why} of the grasps the load cannot take together (see the module docstring):
@@ -533,26 +694,32 @@ class HeadPlanner:
         traj = come_to_rest(last.traj, self.base.motion, self.config)
         self.planned[-1] = replace(last, traj=traj)
         self.qd = np.zeros(self.joints.size)
-        share = breakdown(traj)
+        # Each pick's share of what the stop adds (a record may hold an earlier attempt too).
+        before, share = breakdown(last.traj), breakdown(traj)
         n_picks = max(len(last.picks), 1)
-        self.records = [replace(r, t_end=last.t_start + traj.duration,
-                                cycle_time=traj.pick_cycle_time / n_picks,
-                                breakdown={k: v / n_picks for k, v in share.items()})
-                        if r.load == last.index and r.grasp is not None else r
-                        for r in self.records]
+        self.records = [replace(
+            r, t_end=last.t_start + traj.duration,
+            cycle_time=r.cycle_time + (traj.duration - last.traj.duration) / n_picks,
+            breakdown={k: r.breakdown.get(k, 0.0) + (v - before.get(k, 0.0)) / n_picks
+                       for k, v in share.items()})
+            if r.load == last.index and r.grasp is not None else r for r in self.records]
 
     # -- records ------------------------------------------------------------------------
 
     def _record(self, pick: GripperPick, traj: LoadTrajectory, t: float, load: int,
-                n_picks: int, share: dict[str, float]) -> CellRecord:
+                n_picks: int, share: dict[str, float], check: str | None) -> CellRecord:
+        """The record of `pick` in its load (check: what its check after the lift found,
+        None: unchecked); a pick not placed has no release."""
         base = self.base
         choice = pick.selection
         i = pick.slot
-        return CellRecord(
+        placed = check in (None, "picked")
+        rec = CellRecord(
             pick.cell.row, pick.cell.col, grasp=pick.grasp,
             clearance=None if pick.verdict is None else dict(pick.verdict.clearance),
             tried=choice.tried, refined=choice.refined, t_start=t,
-            t_lift=t + traj.phase("lift").t_start, t_release=t + traj.phase("open").t_end,
+            t_lift=t + traj.phase("lift").t_start,
+            t_release=t + traj.phase("open").t_end if placed else None,
             t_end=t + traj.duration, cycle_time=traj.pick_cycle_time / n_picks,
             place=tuple(pick.place.pose), round=pick.place.index // base.places.count,
             place_index=pick.place.index,
@@ -561,7 +728,31 @@ class HeadPlanner:
             breakdown={k: v / n_picks for k, v in share.items()},
             insertion_z=traj.info.z_insert[i] - base.p_WT[2],
             soil_z=pick.heights.substrate_z, canopy_top_z=pick.heights.canopy_top_z,
-            e_z=traj.info.z_e[i] - base.p_WT[2], attempts=1, gripper=i, load=load)
+            e_z=traj.info.z_e[i] - base.p_WT[2], attempts=1, gripper=i, load=load,
+            check=check)
+        if placed:
+            return rec
+        return replace(rec, t_release=None, place=None, place_index=None, place_clearance=None)
+
+    def _recorded(self, rec: CellRecord) -> None:
+        """`rec` added to the records, a cell's later attempt merged into its earlier record
+        (from the first attempt's start, both attempts' seconds; one that got no pick leaves
+        the earlier record as it is)."""
+        rc = (rec.row, rec.col)
+        k = self.record_of.get(rc)
+        if k is None:
+            if rec.grasp is not None:
+                self.record_of[rc] = len(self.records)
+            self.records.append(rec)
+            return
+        if rec.grasp is None:
+            return
+        old = self.records[k]
+        self.records[k] = replace(
+            rec, t_start=old.t_start, attempts=old.attempts + rec.attempts,
+            cycle_time=old.cycle_time + rec.cycle_time,
+            breakdown={p: old.breakdown.get(p, 0.0) + rec.breakdown.get(p, 0.0)
+                       for p in {**old.breakdown, **rec.breakdown}})
 
     def _placed(self, pick: GripperPick, traj: LoadTrajectory) -> None:
         """The plant of `pick` is in the destination: the place checks see it from now on."""

@@ -8,12 +8,15 @@ planned (transplanter.head_planner; its perception and planning ran before, as p
   and its fingers, PD-controlled by the URDF's gains as the gantry's), the table, the source
   tray's walls and substrate;
 * `HeadPlayback`, the loads back to back: each gripper's grip (the cell it holds from the end
-  of its load's close to the start of its open; the destination round of the load), and each
+  of its load's close to the start of its open, or of its reject_open for a plug it lets go
+  over the reject bin; the destination round of the load), and each
   gripper's desired state (planning.head.HeadJoints.tcp of the head's joints) sampled at the
   plant's steps into a TrajectorySource (`add_desired_states`), so that no Python runs for
   it at a step;
 * one SeedlingCarrier a gripper (transplanter.carry) carrying the seedlings of the cells it
-  picks, and one holding the seedlings nobody picks when Meshcat shows them; with no Meshcat
+  picks, each grip doing what the scenario's pick faults draw for its cell and attempt (the
+  very draw the planner's pick sensor made), its reject bin the one under it; and one holding
+  the seedlings nobody picks when Meshcat shows them; with no Meshcat
   the grippers' carriers stay out of the diagram and are replayed on the log after the run;
 * a VectorLogSink of the plant's state (every gripper's executed state), and a
   MeshcatVisualizer when a Meshcat is given (the head, the tray and the carried plants).
@@ -28,9 +31,9 @@ grown and photographed once (sim.renderer), perceived (transplanter.tray_percept
 planned loads, so that the report, tune, faults and compare read it as any run. The scenario's
 faults act as in transplanter.system: the photograph through the overhead camera as it truly
 stands and the lights as they are, both cameras' images degraded, the tray moved and its
-seedlings leaning after the photograph (the truth the head meets and the audit checks). The
-pick faults (a grip that slips, a plug that drops or breaks) are refused with a head, one line
-naming them: its planner checks no pick after its lift, so nothing would notice them.
+seedlings leaning after the photograph (the truth the head meets and the audit checks), the
+picks slipping, dropping or breaking as drawn; every pick is checked after its lift
+(transplanter.pick_sensor, as transplanter.system's).
 """
 
 from __future__ import annotations
@@ -56,11 +59,11 @@ from pydrake.systems.primitives import (
 )
 from pydrake.trajectories import BsplineTrajectory
 
-from planning.head_motion import rest_q
+from planning.head_motion import REJECT, rest_q
 from planning.motion import concatenate
 from planning.world_model import WorldModel
 from sim.camera import camera_model
-from sim.faults import PICK_FAULTS, FaultSampler, lit_scene, tray_displacement, true_camera
+from sim.faults import FaultSampler, lit_scene, tray_displacement, true_camera
 from sim.renderer import TrayRenderer
 from sim.scene import add_head, add_table, add_tray
 from sim.world import grow_tray
@@ -69,6 +72,7 @@ from transplanter.damage import Damage, DamageAudit, audit_grippers, label_recor
 from transplanter.head_camera import head_sensor
 from transplanter.head_planner import HeadPlanner
 from transplanter.lifetime import MortalLeafSystem, release
+from transplanter.pick_sensor import PickSensor
 from transplanter.scenario import Scenario
 from transplanter.tray_perception import TrayPerception, make_detector
 from transplanter.tray_planner import TrayTruth, cell_order, park_q, source_tray
@@ -91,11 +95,15 @@ class HeadPlayback(MortalLeafSystem):
                        for ld in loads]
         self.holds: list[list[tuple[float, float, tuple[int, int]]]] = [
             [] for _ in range(self.joints.n)]
+        self.attempts: list[dict[tuple[int, int], list[int]]] = [{} for _ in range(self.joints.n)]
         for ld in (ld for ld in loads if ld.picks):  # a load of camera stops holds nothing
-            close, opened = ld.traj.phase("close").t_end, ld.traj.phase("open").t_start
+            close = ld.traj.phase("close").t_end
             for slot, pick in ld.picks.items():
-                self.holds[slot].append((ld.t_start + close, ld.t_start + opened,
-                                         (pick.cell.row, pick.cell.col)))
+                rc = (pick.cell.row, pick.cell.col)
+                opened = ld.traj.phase("reject_open" if ld.after.get(slot) == REJECT
+                                       else "open").t_start
+                self.holds[slot].append((ld.t_start + close, ld.t_start + opened, rc))
+                self.attempts[slot].setdefault(rc, []).append(ld.attempts.get(slot, 0))
         # A gripper's holds follow each other in time: the one that may hold at t is the last
         # to have started by t.
         self._hold_starts = [[t0 for t0, _, _ in holds] for holds in self.holds]
@@ -121,6 +129,11 @@ class HeadPlayback(MortalLeafSystem):
                        for i in range(self.joints.n)])
         knots = (np.arange(len(ts) + 1) - 0.5) * time_step
         return BsplineTrajectory(BsplineBasis(1, knots), [row[:, None] for row in x])
+
+    def outcome(self, sampler: FaultSampler, i: int):
+        """Gripper i's carrier's `outcome(cell, k)`: what the pick faults draw for the attempt
+        (of the cell, over every gripper) that gripper i's k-th grip of the cell is."""
+        return lambda cell, k: sampler.pick_outcome(cell, self.attempts[i][tuple(cell)][k])
 
     def grip(self, t: float, i: int) -> GripCommand:
         """Gripper i's GripCommand at time t (s)."""
@@ -170,7 +183,8 @@ class HeadRun:
 def simulate_head(planner: HeadPlanner, truth: WorldModel, X_WT: np.ndarray,
                   meshcat: Meshcat | None = None, record: bool = False) -> HeadRun:
     """Build, run and audit the diagram of a planned head (see the module docstring); `truth`
-    the tray as it stands at X_WT (4, 4). `record` records the Meshcat animation."""
+    the tray as it stands at X_WT (4, 4), the grips' outcomes drawn by the scenario's pick
+    faults. `record` records the Meshcat animation."""
     sc = planner.scenario
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlant(MultibodyPlantConfig(
@@ -191,11 +205,12 @@ def simulate_head(planner: HeadPlanner, truth: WorldModel, X_WT: np.ndarray,
     # samples every one of its updates.
     replayed = not show and sc.audit_period == sc.control_period
     carriers, picked = [], set()
+    sampler = FaultSampler(sc.faults)
     for i, module in enumerate(modules):
         cells = {cell for _, _, cell in playback.holds[i]}
         picked |= cells
         carrier = _carrier(None if replayed else builder, scene_graph, truth, X_WT, cells, i,
-                           sc, show)
+                           sc, show, playback.outcome(sampler, i), _bin(planner, i))
         if not replayed:
             builder.Connect(plant.get_state_output_port(module), carrier.gantry_state_port)
             builder.Connect(playback.GetOutputPort(f"grip{i}"), carrier.grip_port)
@@ -316,25 +331,25 @@ def perceive_tray(scenario: Scenario) -> PerceivedTray:
 
 def plan_tray(scenario: Scenario, seen: PerceivedTray, progress: bool = False) -> HeadPlanner:
     """The HeadPlanner of the scenario's head over a perceived tray, its whole tray planned
-    from the park pose (its `planned` loads and `records` filled; `progress`: a bar)."""
+    from the park pose, every pick checked after its lift (transplanter.pick_sensor on the
+    truth; its `planned` loads and `records` filled; `progress`: a bar)."""
     truth = TrayTruth(seen.truth, seen.X_NT) if scenario.verify != "depth" else None
-    planner = HeadPlanner(scenario, seen.tray, seen.tray_world.X_WT[:3, 3], seen.result,
-                          truth=truth, head_sensor=seen.sensor)
-    planner.plan(rest_q(planner.joints, planner.layout, park_q(scenario)), 0.0, progress)
+    sensor = PickSensor(scenario, seen.truth, seen.tray_world.X_WT, seen.X_NT,
+                        FaultSampler(scenario.faults))
+    try:
+        planner = HeadPlanner(scenario, seen.tray, seen.tray_world.X_WT[:3, 3], seen.result,
+                              truth=truth, head_sensor=seen.sensor, pick_sensor=sensor)
+        planner.plan(rest_q(planner.joints, planner.layout, park_q(scenario)), 0.0, progress)
+    finally:
+        sensor.close()
     return planner
 
 
 def simulate_tray(scenario: Scenario, meshcat: Meshcat | None = None,
                   record: bool = False, progress: bool = False) -> TrayRun:
     """The scenario's whole tray by its head (see the module docstring) as a TrayRun: its
-    states those of gripper 0, every gripper's in gripper_states, its planned loads in loads.
-    ValueError naming the pick faults when the scenario has any; `progress` shows the
-    planning's bar."""
-    picks = [k for k in PICK_FAULTS.values() if getattr(scenario.faults, k)]
-    if picks:
-        raise ValueError(f"faults: a head of {scenario.head.grippers} grippers checks no pick "
-                         f"after its lift ({', '.join(picks)} given); set head.grippers to 1 "
-                         f"for them")
+    states those of gripper 0, every gripper's in gripper_states, its planned loads in loads;
+    `progress` shows the planning's bar."""
     t0 = time.perf_counter()
     seen = perceive_tray(scenario)
     try:
@@ -370,15 +385,25 @@ def _grip_changes(playback: HeadPlayback, i: int, times: np.ndarray, states: np.
         before = grip
 
 
+def _bin(planner: HeadPlanner, i: int) -> tuple[float, float]:
+    """The world (x, y) m of gripper i's reject bin: pick_check.reject_W with one gripper, on a
+    head the bin of the trough there under gripper i at the destination's pitch (where the
+    rail stands when the carriage reaches reject_W, planning.head_motion)."""
+    x, y = planner.scenario.pick_check.reject_W
+    if not planner.multi:
+        return x, y
+    return x, y + planner.layout.slot_offset(i, planner.layout.dest_pitch)
+
+
 def _carrier(builder, scene_graph, truth: WorldModel, X_WT: np.ndarray, cells: set, i: int,
-             scenario, show: bool) -> SeedlingCarrier:
+             scenario, show: bool, outcome=None, bin_W=None) -> SeedlingCarrier:
     """A SeedlingCarrier of the seedlings of `cells` alone (the i-th of the run's), added to
-    `builder` (None: to no diagram, to be replayed)."""
+    `builder` (None: to no diagram, to be replayed); outcome and bin_W as SeedlingCarrier's."""
     parts = tuple(p for p in truth.parts if p.cell is not None and tuple(p.cell) in cells)
     carrier = SeedlingCarrier(
         scene_graph, replace(truth, parts=parts), X_WT, 1000 * (i + 1),
         scenario.control_period, scenario.destination.conveyor_step_W, illustrate=show,
-        camera=False, name=f"seedling_carrier{i}")
+        camera=False, outcome=outcome, bin_W=bin_W, name=f"seedling_carrier{i}")
     if builder is None:
         return carrier
     builder.AddNamedSystem(f"carrier{i}", carrier)

@@ -7,9 +7,12 @@ SeedlingCarrier makes at the grip) and renders, with the scenario's depth faults
 
 * `cell_view`: the head camera over a cell after its lift, through a SimulatedHeadCamera of its
   own that shows only the cell's neighbourhood (sim.pick_outcome.around: cheap to render);
-* `gripper_view`: the gripper camera (sim.camera.GripperCameraConfig, on the table) under the
-  fingers, on a renderer of its own that shows what they hold: the lifted plug, moved as the
-  fingers moved since the grip (nothing after a slip or a drop).
+* `gripper_view`: the gripper camera (sim.camera.GripperCameraConfig, on the table; a head's
+  grippers each over one of a row of them) under the fingers, on a renderer of its own that
+  shows what they hold: the lifted plug, moved as the fingers moved since the grip (nothing
+  after a slip or a drop).
+
+A head lifts several cells at once: `lift` each, then `show` each cell before its view.
 
 The machine asks for images as it asks its head camera (transplanter.head_camera.HeadCamera);
 it never reads the outcome or the world.
@@ -43,7 +46,7 @@ class PickSensor:
         self.config = scenario.pick_check.gripper_camera
         self.head = SimulatedHeadCamera(scenario, around(world, (0, 0)), X_WN, X_NT, sampler)
         self.X_WT = self.head.X_WT
-        self.lifted: tuple = ()
+        self.lifted: dict[tuple[int, int], tuple] = {}  # what the fingers of a cell lifted hold
         self.gripper = TrayRenderer(replace(world, parts=()), self.X_WT,
                                     camera_config=scenario.camera, config=scenario.scene)
 
@@ -60,15 +63,23 @@ class PickSensor:
             outcome = "slipped"
         lift = after_lift(self.world, cell, outcome)
         self.world = lift.world
-        self.lifted = () if outcome == "dropped" else lift.lifted
+        self.lifted[tuple(cell)] = () if outcome == "dropped" else lift.lifted
+        self.show(cell)
+
+    def show(self, cell: tuple[int, int]) -> None:
+        """The head camera shows `cell`'s neighbourhood as the tray stands now."""
         self.head.show(around(self.world, cell))
 
-    def gripper_view(self, q_grip: np.ndarray, q_now: np.ndarray) -> np.ndarray:
-        """The gripper camera's depth image (H, W) m with the fingers at gantry state q_now (6,)
-        after gripping at q_grip (6,): what they hold moved rigidly with them; a dropped plug
-        has fallen out of view by then."""
+    def gripper_view(self, q_grip: np.ndarray, q_now: np.ndarray, cell: tuple[int, int],
+                     position_W=None) -> np.ndarray:
+        """The gripper camera's depth image (H, W) m with the fingers that lifted `cell` at
+        gantry state q_now (6,) after gripping at q_grip (6,): what they hold moved rigidly
+        with them; a dropped plug has fallen out of view by then. position_W: the camera's
+        optical centre (3,) m in the world (None: the config's)."""
         X_WF = X_WG_of(q_now) @ np.linalg.inv(X_WG_of(q_grip)) @ self.X_WT
-        held = moved_parts(self.lifted, np.linalg.inv(self.X_WT) @ X_WF)
+        held = moved_parts(self.lifted.get(tuple(cell), ()), np.linalg.inv(self.X_WT) @ X_WF)
         self.gripper.set_world(replace(self.world, parts=tuple(held)), self.X_WT)
-        camera = gripper_camera_model(self.config, self.X_WT)
-        return self.sampler.depth(self.gripper.render_depth(camera, self.config))
+        config = (self.config if position_W is None else
+                  replace(self.config, position_W=tuple(float(v) for v in position_W)))
+        camera = gripper_camera_model(config, self.X_WT)
+        return self.sampler.depth(self.gripper.render_depth(camera, config))

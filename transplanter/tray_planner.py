@@ -562,7 +562,8 @@ class TrayPlanner:
             return self._run(head, t)
         expected = self.p_WT[2] - cell.depth + (q[2] - p.q_grip[2])
         camera = gripper_camera_model(self.scenario.pick_check.gripper_camera)
-        if plug_in_gripper(sensor.gripper_view(p.q_grip, q), camera, expected):
+        if plug_in_gripper(sensor.gripper_view(p.q_grip, q, (cell.row, cell.col)), camera,
+                           expected):
             self._placed(planned)
             step = self._run(p.rest, t, 0.0, p.rest.phase("open").t_start)
             self.records[p.index] = replace(self.records[p.index],
