@@ -27,9 +27,10 @@ planning and the simulation are deterministic: one run each, no repeats.
 
 --motion-only measures what the head's motion alone costs, the floor under any verification: a
 full tray (every cell, in the loads that cover it) picked at the cell centres (angle 0, a 12 mm
-opening) with no camera stop and no check, each load planned from the last one's end
+opening) with no camera stop, each load planned from the last one's end
 (planning.head_motion), once with every grasp clear enough of its leaves to pass the canopy at
-V1 (fast_clearance) and once with none; its section of the results page is "head-motion".
+V1 (fast_clearance), once with none, and once at V1 with every pick checked after its lift
+(the checks' stops, every check passing); its section of the results page is "head-motion".
 """
 
 from __future__ import annotations
@@ -45,8 +46,8 @@ import numpy as np  # noqa: E402
 from results_page import provenance, publish, table  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
-from planning.head import HeadJoints  # noqa: E402
-from planning.head_motion import Grip, come_to_rest, plan_load, rest_q  # noqa: E402
+from planning.head import HeadJoints, ViewStop  # noqa: E402
+from planning.head_motion import Grip, LoadChecks, come_to_rest, plan_load, rest_q  # noqa: E402
 from planning.motion import BREAKDOWN, CellHeights, breakdown  # noqa: E402
 from sim.world import grow_tray  # noqa: E402
 from transplanter.damage import label_records, margin_audit  # noqa: E402
@@ -108,14 +109,16 @@ def run(args, seed: int, ns: list[int], bar) -> dict[int, dict]:
     return out
 
 
-FLOOR_PARTS = tuple(k for k in PARTS if k not in ("captures", "checks"))  # the motion alone
+FLOOR_PARTS = tuple(k for k in PARTS if k != "captures")  # no camera stop before a load
 MOTION_HEADER = ("grippers", "approach", "loads", "mean load s", "fastest s", "slowest s",
                  *(f"{k} s" for k in FLOOR_PARTS), "seedlings/h (full tray)")
 
 
-def motion_floor(args, seed: int, n: int, clear: bool) -> dict:
+def motion_floor(args, seed: int, n: int, clear: bool, checked: bool = False) -> dict:
     """The motion alone of a full tray by a head of n (see the module docstring): the load
-    durations (s, the first from the park pose left out) and their parts summed."""
+    durations (s, the first from the park pose left out) and their parts summed; `checked`:
+    with the stops of every pick's checks after its lift (transplanter.head_planner's: the
+    head cameras over the grasp points, the plugs over the gripper cameras)."""
     sc = scenario_of(args, seed, n)
     truth = grow_tray(sc.world_config(), seed).world_model()
     p_WT = np.asarray(sc.world.p_WT, dtype=float)
@@ -145,8 +148,9 @@ def motion_floor(args, seed: int, n: int, clear: bool) -> dict:
             at_pick = (p_WT[0] + c0[0], p_WT[1] + c0[1] - layout.slot_offset(
                 slot, layout.pick_pitch))
             at_place = (POT_X, 0.0)
+        checks = floor_checks(sc, grips, at_pick, at_place, p_WT) if checked else None
         traj = plan_load(joints, planner_layout, q, grips, at_pick, at_place, motion, sc.head,
-                         p_WT=p_WT, start_qd=qd, rise_on=n > 1)
+                         p_WT=p_WT, start_qd=qd, rise_on=n > 1, checks=checks)
         if k == len(loads) - 1:
             traj = come_to_rest(traj, motion, sc.head)
         q, qd = traj.end_q, traj.segments[-1].qd_end
@@ -159,15 +163,37 @@ def motion_floor(args, seed: int, n: int, clear: bool) -> dict:
         len(ld.cells()) for ld in layout.loads(truth.rows, truth.cols)[1:])}
 
 
+def floor_checks(sc: Scenario, grips, at_pick, at_place, p_WT) -> LoadChecks:
+    """The check stops of a load of grips at their cell centres (HeadPlanner._checks): every
+    TCP where its head camera (mount_offset beside it) looks at its grasp point, then every
+    plug over a gripper camera of the row centred at pick_check's."""
+    mount = np.asarray(sc.head_camera.mount_offset, dtype=float)
+    camera = np.asarray(sc.pick_check.gripper_camera.position_W[:2], dtype=float)
+    picking = {i: grip for i, grip in enumerate(grips) if grip is not None}
+    view = {i: tuple(p_WT[:2] + grip.grasp[:2] - mount) for i, grip in picking.items()}
+    if len(grips) == 1:
+        cell, gripper = ViewStop(view[0], {}), ViewStop(tuple(camera), {})
+    else:
+        cell = ViewStop(tuple(np.asarray(at_pick) - mount), view)
+        shift = camera - np.asarray(at_place)
+        gripper = ViewStop(tuple(camera), {i: tuple(np.asarray(grip.place[:2]) + shift)
+                                           for i, grip in picking.items()})
+    return LoadChecks((cell,), (gripper,), sc.head_camera.capture_dwell,
+                      sc.pick_check.gripper_camera.capture_dwell)
+
+
 def main_motion(args) -> None:
     """The --motion-only tables (see the module docstring)."""
     rows = []
+    approaches = (("V1 through the canopy", True, False),
+                  ("V2 from above the canopy", False, False),
+                  ("V1, every pick checked after its lift", True, True))
     for n in args.grippers:
-        for clear in (True, False):
-            runs = [motion_floor(args, seed, n, clear) for seed in args.seeds]
+        for name, clear, checked in approaches:
+            runs = [motion_floor(args, seed, n, clear, checked) for seed in args.seeds]
             d = [x for r in runs for x in r["durations"]]
             cells = sum(r["cells"] for r in runs)
-            rows.append((n, "V1 through the canopy" if clear else "V2 from above the canopy",
+            rows.append((n, name,
                          len(d), f"{np.mean(d):.2f}", f"{min(d):.2f}", f"{max(d):.2f}",
                          *(f"{sum(r['parts'][k] for r in runs) / len(d):.3f}"
                            for k in FLOOR_PARTS),
