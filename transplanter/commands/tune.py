@@ -123,7 +123,7 @@ def run(args) -> int:
                            default_key=result.default_key)
     names = list(tuning.SETTING_COLUMNS) + [n for n in result.swept
                                             if n not in tuning.SETTING_COLUMNS]
-    tuning.plot_pareto(rows, args.out / "pareto.png", rec, names)
+    tuning.plot_pareto(rows, args.out / "pareto.png", rec, names, base.head.grippers)
     print(tuning.recommendation_text(rec, names, base.head.grippers))
     print(f"results: {args.out / tuning.RESULTS}")
     print(f"pareto:  {args.out / 'pareto.png'}")

@@ -10,7 +10,11 @@ import numpy as np
 
 from planning.atomic import atomic_path
 from transplanter.tuning.grid import SETTING_COLUMNS
-from transplanter.tuning.recommendation import COMMERCIAL_PICK_TIME_S, Recommendation
+from transplanter.tuning.recommendation import (
+    COMMERCIAL_PICK_TIME_S,
+    Recommendation,
+    commercial_per_hour,
+)
 
 
 def pareto_front(points: np.ndarray) -> np.ndarray:
@@ -29,11 +33,11 @@ def _short(r: Mapping[str, float], names: Sequence[str]) -> str:
 
 def plot_pareto(rows: Sequence[Mapping[str, float]], path: str | Path,
                 rec: Recommendation | None = None,
-                names: Sequence[str] = SETTING_COLUMNS) -> None:
+                names: Sequence[str] = SETTING_COLUMNS, grippers: int = 1) -> None:
     """pareto.png: seedlings per hour against the minimum leaf clearance (mm), the Pareto front
     of the undamaging settings highlighted, damaging settings marked, the recommendation and the
-    default ringed, each point labelled with its values of `names` (e_height in mm); written
-    atomically."""
+    default ringed, each point labelled with its values of `names` (e_height in mm), the
+    commercial mark of a head of `grippers` drawn; written atomically."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -64,12 +68,14 @@ def plot_pareto(rows: Sequence[Mapping[str, float]], path: str | Path,
         ax.annotate(_short(rows[i], names), pts[i], fontsize=6, xytext=(6 * side, 0),
                     textcoords="offset points", ha="left" if side > 0 else "right",
                     va="center")
-    ax.axhline(3600.0 / COMMERCIAL_PICK_TIME_S, c="grey", ls=":",
-               label=f"{COMMERCIAL_PICK_TIME_S:g} s per pick (commercial)")
+    each = "" if grippers == 1 else f" of each of {grippers} grippers"
+    ax.axhline(commercial_per_hour(grippers), c="grey", ls=":",
+               label=f"{COMMERCIAL_PICK_TIME_S:g} s per pick{each} (commercial)")
     if rec is not None:
         ax.axvline(1e3 * rec.limits[1], c="grey", ls="--", lw=0.8, label="clearance margin")
     ax.set_xlabel("minimum leaf clearance over the approach (mm, executed)")
-    ax.set_ylabel("seedlings per hour (one head)")
+    ax.set_ylabel("seedlings per hour (one head)" if grippers == 1 else
+                  f"seedlings per hour (a head of {grippers} grippers)")
     units = ", ".join("e_height (mm)" if n == "e_height" else n for n in names)
     ax.set_title(f"approach settings: speed against clearance (labels: {units})", fontsize=9)
     ax.grid(alpha=0.3)

@@ -16,6 +16,12 @@ COMMERCIAL_PICK_TIME_S = 2.5
 """Time per pick of one gripper of the fastest commercial lines (Visser Pic-O-Mat: 35,000
 plants/h with 24 grippers)."""
 
+def commercial_per_hour(grippers: int = 1) -> float:
+    """The commercial mark of a head of `grippers` (seedlings per hour): COMMERCIAL_PICK_TIME_S
+    a pick for each of its grippers."""
+    return grippers * 3600.0 / COMMERCIAL_PICK_TIME_S
+
+
 DEFAULT_MAX_ENTRY_SPEED = 0.1
 """Default limit (m/s) of the finger speed entering the substrate: the default slow speed V2
 (MotionConfig.v2). The slow approach exists so the blades part the
@@ -96,7 +102,7 @@ def recommendation_text(rec: Recommendation, names: Sequence[str] = SETTING_COLU
     names = list(SETTING_COLUMNS) + [n for n in names if n not in SETTING_COLUMNS]
     lines = [f"criteria: zero damage, entry speed <= {speed:g} m/s, leaf clearance >= "
              f"{1e3 * margin:g} mm, success rate >= {100 * success:.1f} % (the default's)"]
-    commercial = 3600.0 / COMMERCIAL_PICK_TIME_S
+    commercial = commercial_per_hour()
     if rec.best is None:
         why = ", ".join(f"{k}: {v}" for k, v in sorted(rec.rejected.items()))
         lines.append(f"no setting meets them ({why})")
