@@ -148,7 +148,7 @@ def motion_floor(args, seed: int, n: int, clear: bool, checked: bool = False) ->
             at_pick = (p_WT[0] + c0[0], p_WT[1] + c0[1] - layout.slot_offset(
                 slot, layout.pick_pitch))
             at_place = (POT_X, 0.0)
-        checks = floor_checks(sc, grips, at_place, p_WT) if checked else None
+        checks = floor_checks(sc, grips, at_pick, at_place, p_WT) if checked else None
         traj = plan_load(joints, planner_layout, q, grips, at_pick, at_place, motion, sc.head,
                          p_WT=p_WT, start_qd=qd, rise_on=n > 1, checks=checks)
         if k == len(loads) - 1:
@@ -163,23 +163,23 @@ def motion_floor(args, seed: int, n: int, clear: bool, checked: bool = False) ->
         len(ld.cells()) for ld in layout.loads(truth.rows, truth.cols)[1:])}
 
 
-def floor_checks(sc: Scenario, grips, at_place, p_WT) -> LoadChecks:
-    """The check stops of a load of grips at their cell centres, every check passing
-    (HeadPlanner._checks): one gripper's TCP where its head camera (mount_offset beside it)
-    looks at its cell, then its plug over the gripper camera; a head's plugs over the gripper
-    camera row centred at pick_check's (no cell is looked at where every plug is held)."""
+def floor_checks(sc: Scenario, grips, at_pick, at_place, p_WT) -> LoadChecks:
+    """The check stops of a load of grips at their cell centres (HeadPlanner._checks): every
+    TCP where its head camera (mount_offset beside it) looks at its grasp point, then every
+    plug over a gripper camera of the row centred at pick_check's."""
     mount = np.asarray(sc.head_camera.mount_offset, dtype=float)
     camera = np.asarray(sc.pick_check.gripper_camera.position_W[:2], dtype=float)
     picking = {i: grip for i, grip in enumerate(grips) if grip is not None}
     view = {i: tuple(p_WT[:2] + grip.grasp[:2] - mount) for i, grip in picking.items()}
     if len(grips) == 1:
-        return LoadChecks((ViewStop(view[0], {}),), (ViewStop(tuple(camera), {}),),
-                          sc.head_camera.capture_dwell, sc.pick_check.gripper_camera.capture_dwell)
-    shift = camera - np.asarray(at_place)
-    gripper = ViewStop(tuple(camera), {i: tuple(np.asarray(grip.place[:2]) + shift)
-                                       for i, grip in picking.items()})
-    return LoadChecks((), (gripper,), sc.head_camera.capture_dwell,
-                      sc.pick_check.gripper_camera.capture_dwell, cell_last=True)
+        cell, gripper = ViewStop(view[0], {}), ViewStop(tuple(camera), {})
+    else:
+        cell = ViewStop(tuple(np.asarray(at_pick) - mount), view)
+        shift = camera - np.asarray(at_place)
+        gripper = ViewStop(tuple(camera), {i: tuple(np.asarray(grip.place[:2]) + shift)
+                                           for i, grip in picking.items()})
+    return LoadChecks((cell,), (gripper,), sc.head_camera.capture_dwell,
+                      sc.pick_check.gripper_camera.capture_dwell)
 
 
 def main_motion(args) -> None:

@@ -93,14 +93,12 @@ class LoadChecks:
     the carry height: `cell`, where the picking grippers' head cameras look into their emptied
     cells; `gripper`, where the plugs they hold stand over the gripper cameras (none: no
     gripper holds one after the cell check), each a ViewStop (one gripper: its carriage is the
-    TCP's world (x, y) m), held cell_dwell and gripper_dwell s. cell_last: the cell stops come
-    at the load's end (after the release and the reject), not before the gripper stops."""
+    TCP's world (x, y) m), held cell_dwell and gripper_dwell s."""
 
     cell: tuple[ViewStop, ...]
     gripper: tuple[ViewStop, ...]
     cell_dwell: float
     gripper_dwell: float
-    cell_last: bool = False
 
 
 @dataclass(frozen=True)
@@ -213,7 +211,7 @@ def plan_load(joints: HeadJoints, layout: HeadLayout | None, start_q: Sequence[f
     picking gripper does once checked ({slot: PLACE, EMPTY or REJECT}, default PLACE): only
     those that PLACE descend and release, those EMPTY open with them at the carry height, and
     after the release the carriage moves to world (x, y) `reject` (reject_travel), where those
-    that REJECT open (reject_open); then the cell stops where checks.cell_last.
+    that REJECT open (reject_open).
     ValueError naming the joint, the phase or the grippers for a motion out of reach, a point E
     not below the safe height, or two grippers that would meet."""
     g = _Head(np.asarray(start_q, dtype=float), joints, layout, motion, head, start_qd)
@@ -311,11 +309,10 @@ def plan_load(joints: HeadJoints, layout: HeadLayout | None, start_q: Sequence[f
         if lift_free is not None:
             p.move("lift_free", lift_free)
             lift_free = None
-        cell = (() if checks.cell_last else
-                ((checks.cell, "check_travel", "check", checks.cell_dwell, pitch_pick),))
         for stops, travel, dwell, seconds, pitch in (
-                *cell, (checks.gripper, "gripper_travel", "gripper_check", checks.gripper_dwell,
-                        pitch_place)):
+                (checks.cell, "check_travel", "check", checks.cell_dwell, pitch_pick),
+                (checks.gripper, "gripper_travel", "gripper_check", checks.gripper_dwell,
+                 pitch_place)):
             for stop in stops:
                 target = p.q.copy()
                 g.carriage(target, *stop.carriage, pitch)
@@ -368,9 +365,8 @@ def plan_load(joints: HeadJoints, layout: HeadLayout | None, start_q: Sequence[f
         target = p.q.copy()
         for i in placing:
             target[j.index(i, "z")] = z_carry
-        trailing = checks is not None and checks.cell_last and bool(checks.cell)
         p.move("place_rise", target, target_qd=_rising(
-            g, target, placing, rise_on and head.blend and not rejecting and not trailing))
+            g, target, placing, rise_on and head.blend and not rejecting))
     if rejecting:  # the carriage alone moves: the grippers keep their places to each other
         target = p.q.copy()
         g.carriage(target, *reject[:2], pitch_place)
@@ -379,14 +375,6 @@ def plan_load(joints: HeadJoints, layout: HeadLayout | None, start_q: Sequence[f
         for i in rejecting:
             g.opening(target, i, grips[i].grasp[3])
         p.move("reject_open", target)
-    if checks is not None and checks.cell_last:  # the grippers hold nothing any more
-        for stop in checks.cell:
-            target = p.q.copy()
-            g.carriage(target, *stop.carriage, pitch_pick)
-            for i, (x, y) in stop.tcp.items():
-                g.trim(target, i, x, y, stop.carriage[1], pitch_pick or 0.0)
-            _move_apart(g, "check_travel", target, head)
-            p.dwell("check", checks.cell_dwell)
 
     traj = LoadTrajectory(p.segments, LoadInfo(tuple(phis), tuple(z_ins), tuple(z_e),
                                                z_carry), j)

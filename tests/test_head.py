@@ -648,24 +648,22 @@ def test_a_heads_picks_are_checked_after_their_lift_and_a_failed_pick_is_handled
     held = checked(tray128, 2, cells, {})
     (load,) = held.planned
     names = [s.name for s in load.traj.segments]
-    # Both plugs seen held over the gripper cameras at one stop: no cell is looked at.
-    assert names.index("lift_free") < names.index("gripper_check") < names.index("carry")
-    assert names.count("gripper_check") == 1 and "check" not in names
+    assert names.index("lift_free") < names.index("check") < names.index("gripper_check") < \
+        names.index("carry")
+    assert names.count("check") == names.count("gripper_check") == 1  # both grippers at once
     assert [r.check for r in picks(held)] == ["picked", "picked"]
-    # The stop moves the grippers as the carry does: they keep their places to each other.
+    # The cameras' stops move the carriage alone: the grippers keep their places to each other.
     at = {s.name: s.q_end for s in load.traj.segments}
-    tcp = [held.joints.tcps(at[k])[:, :2] for k in ("gripper_check", "place_descent")]
-    np.testing.assert_allclose(tcp[0][1] - tcp[0][0], tcp[1][1] - tcp[1][0], atol=1e-9)
+    tcp = [held.joints.tcps(at[k])[:, :2] for k in ("close", "check", "gripper_check",
+                                                    "place_descent")]
+    np.testing.assert_allclose(tcp[1][1] - tcp[1][0], tcp[0][1] - tcp[0][0], atol=1e-9)
+    np.testing.assert_allclose(tcp[2][1] - tcp[2][0], tcp[3][1] - tcp[3][0], atol=1e-9)
     # Seed 4 at a 0.5 slip rate: (2, 0)'s first pick slips, (3, 0)'s holds, and so does the
     # second pick of (2, 0), in a load of its own after the tray's.
     one = checked(tray128, 2, cells, {"slip_rate": 0.5, "seed": 4})
     first, second = one.planned
-    assert first.after == {0: "reject"} and second.attempts == {0: 1} and not second.after
-    first_names = [s.name for s in first.traj.segments]
-    assert "place_descent" in first_names  # gripper 1 releases
-    # Gripper 0 lets go over the reject bin what it may hold, then its camera looks into the
-    # cell (the one stop of the cell check): the plug is still there, so it is picked again.
-    assert first_names[-4:] == ["reject_travel", "reject_open", "check_travel", "check"]
+    assert first.after == {0: "empty"} and second.attempts == {0: 1} and not second.after
+    assert "place_descent" in [s.name for s in first.traj.segments]  # gripper 1 releases
     rec = {(r.row, r.col): r for r in picks(one)}
     assert len(rec) == 2 and len({(r.row, r.col) for r in one.records}) == len(one.records)
     assert rec[(2, 0)].attempts == 2 and rec[(3, 0)].attempts == 1
@@ -674,7 +672,7 @@ def test_a_heads_picks_are_checked_after_their_lift_and_a_failed_pick_is_handled
     assert rec[(2, 0)].cycle_time == pytest.approx(
         first.traj.duration / 2 + second.traj.duration)
     # The load's motion up to the check is the same as without a failed check.
-    up_to = names.index("gripper_check") + 1
+    up_to = names.index("check") + 1
     for a, b in zip(load.traj.segments[:up_to], first.traj.segments[:up_to], strict=True):
         assert a.name == b.name and a.duration == b.duration
         np.testing.assert_array_equal(a.q_end, b.q_end)

@@ -35,23 +35,21 @@ keeps TrayPlanner's rule (the least clearance of all its sweeps). Each load's ri
 release runs on into the next load's travel (planning.head_motion's rise_on); the tray's last
 load comes to rest.
 
-With a pick sensor (transplanter.pick_sensor) every pick is checked after its lift with the
-one-gripper machine's checks (planning.pick_check), a load's grippers at once. One gripper
-checks as TrayPlanner does: its head camera over the cell's centre at the carry height, then,
-where the plug rose, the plug over the gripper camera. A head stops after the lift with every
-plug over a gripper camera (a row of them on the table, laid out as the load's releases are,
-centred on pick_check.gripper_camera's position: the grippers move as in the carry and keep
-their places relative to each other and the plants they hold); a plug seen held there is
-held, whatever its cell shows, so the cells are looked at only where one is not: such a
-gripper stays up over the release, lets go over the reject bin whatever it may hold (a trough
-at pick_check.reject_W, one bin under each gripper at the destination's pitch), and its head
-camera then looks into its cell (over the grasp point, at one stop for all of them) to say what
-happened. What the checks show decides the rest of the load, planned again from the same start
-(the same motion up to the check): a plug left in its cell ("plug left") is picked again with
-the same grasp in a load of its own after the tray's loads (one gripper: the next load), up to
-pick_check.retries times, then recorded "slipped"; a plug broken ("substrate left") is let go
-over the reject bin, recorded "broken"; a plug lifted but not in the gripper camera's view is
-recorded "dropped"; the places of picks not released are left free for later loads.
+With a pick sensor (transplanter.pick_sensor) every pick is checked after its lift as the
+one-gripper machine checks it (planning.pick_check), the checks of a load's grippers at once:
+the head stops at the carry height with each picking gripper's head camera over its grasp
+point (one carriage move: the grippers and the plants they hold keep their places relative to
+each other; one gripper: over its cell's centre, as TrayPlanner), then, for the grippers the
+cell check saw lift their plugs, with each held plug over a gripper camera (a row of them on
+the table, laid out as the load's releases are, centred on pick_check.gripper_camera's
+position; one gripper: that camera). What the checks show decides the rest of the load, planned
+again from the same start (the same motion up to the check): a plug left in its cell ("plug
+left") is picked again with the same grasp in a load of its own after the tray's loads (one
+gripper: the next load), up to pick_check.retries times, then recorded "slipped"; a plug broken
+("substrate left") is held up over the release and let go over the reject bin (a head: a
+trough at pick_check.reject_W, one bin under each gripper at the destination's pitch), recorded
+"broken"; a plug lifted but not in the gripper camera's view is recorded "dropped"; those
+grippers stay up over the release, and their places are left free for later loads.
 
 The records (transplanter.tray_planner.CellRecord) give each pick its gripper slot and load;
 its cycle_time and breakdown are its load's shared by the load's picks (they add up to the
@@ -360,80 +358,58 @@ class HeadPlanner:
 
     def _check(self, load: Load, picks: dict[int, GripperPick], q: np.ndarray, stops,
                traj: LoadTrajectory):
-        """The load's picks checked after their lift (see the module docstring; one gripper:
-        the cell, then the gripper camera; a head: the gripper cameras, then the cells of the
-        plugs not held): (the load's trajectory, planned again from q where a check failed;
-        {slot: EMPTY or REJECT} of the grippers that do not release; {slot: PICK_CHECKS} of
-        every pick; the slots whose plug stayed in its cell)."""
-        sensor = self.base.pick_sensor
+        """The load's picks checked after their lift (see the module docstring): (the load's
+        trajectory, planned again from q where a check failed; {slot: EMPTY or REJECT} of the
+        grippers that do not release; {slot: PICK_CHECKS} of every pick; the slots whose
+        plug stayed in its cell)."""
+        base, sensor, head = self.base, self.base.pick_sensor, self.base.check_head
         cells = {s: (p.cell.row, p.cell.col) for s, p in picks.items()}
         for rc in cells.values():  # the load's grippers lift together
             sensor.lift(rc, self.attempts.get(rc, 0))
-        if self.multi:  # the gripper cameras first; a cell looked at where its plug is not held
-            held = self._held(picks, traj, cells)
-            after = {s: REJECT for s in picks if s not in held}
-            checks = dict.fromkeys(held, "picked")
-            if after:
-                traj = self._motion(load, picks, q, stops, after)
-            states = {s: self._cell_state(picks[s], cells[s]) for s in after}
-            for s, state in states.items():
-                checks[s] = {"plug left": "slipped", "substrate left": "broken",
-                             "lifted": "dropped"}.get(state, "slipped")
-            return traj, after, checks, {s for s, st in states.items() if st == "plug left"}
-        after, checks = {}, {}
-        states = {s: self._cell_state(pick, cells[s]) for s, pick in picks.items()}
-        for s, state in states.items():
-            if state == "plug left":
+        after, checks, states = {}, {}, {}
+        for s, pick in picks.items():
+            sensor.show(cells[s])
+            camera = self._check_camera(pick)
+            cell = pick.cell
+            # An emptied cell shows its bottom or, through its open bottom, the table's top
+            # (world z = 0) where that stands higher.
+            states[s] = cell_after_lift(head.capture(camera), camera, cell,
+                                        pick.heights.substrate_z,
+                                        max(-cell.depth, -float(base.p_WT[2]))).state
+            if states[s] == "plug left":
                 after[s], checks[s] = EMPTY, "slipped"
-            elif state == "substrate left":
+            elif states[s] == "substrate left":
                 after[s], checks[s] = REJECT, "broken"
         if after:
             traj = self._motion(load, picks, q, stops, after)
         if any(s not in after for s in picks):
-            rest = {s: p for s, p in picks.items() if s not in after}
-            held = self._held(rest, traj, cells)
-            checks.update(dict.fromkeys(held, "picked"))
-            lost = {s: "dropped" if states[s] == "lifted" else "slipped"
-                    for s in rest if s not in held}
+            q_grip = traj.phase("close").q_end
+            q_now = traj.phase("gripper_check").q_end
+            lost = {}
+            for s, pick in picks.items():
+                if s in after:
+                    continue
+                grip, now = (self.joints.tcp(x, s, self.layout) for x in (q_grip, q_now))
+                at = self._gripper_camera(pick, now)
+                camera = gripper_camera_model(replace(
+                    self.scenario.pick_check.gripper_camera, position_W=at))
+                expected = base.p_WT[2] - pick.cell.depth + (now[2] - grip[2])
+                if plug_in_gripper(sensor.gripper_view(grip, now, cells[s], at), camera,
+                                   expected):
+                    checks[s] = "picked"
+                else:
+                    lost[s] = "dropped" if states[s] == "lifted" else "slipped"
             if lost:  # planned again with the same stops: the gripper check has been made
-                viewed = set(rest)
+                viewed = {s for s in picks if s not in after}
                 after.update(dict.fromkeys(lost, EMPTY))
                 checks.update(lost)
                 traj = self._motion(load, picks, q, stops, after, viewed)
         return traj, after, checks, {s for s, state in states.items() if state == "plug left"}
 
-    def _cell_state(self, pick: GripperPick, rc: tuple[int, int]) -> str:
-        """What the head camera's check view of `pick`'s cell shows now (CELL_STATES)."""
-        head = self.base.check_head
-        self.base.pick_sensor.show(rc)
-        camera = self._check_camera(pick)
-        cell = pick.cell
-        # An emptied cell shows its bottom or, through its open bottom, the table's top
-        # (world z = 0) where that stands higher.
-        return cell_after_lift(head.capture(camera), camera, cell, pick.heights.substrate_z,
-                               max(-cell.depth, -float(self.base.p_WT[2]))).state
-
-    def _held(self, picks: dict[int, GripperPick], traj: LoadTrajectory, cells) -> set[int]:
-        """The slots of `picks` whose plug the gripper cameras see held at traj's gripper
-        check (planning.pick_check.plug_in_gripper)."""
-        q_grip = traj.phase("close").q_end
-        q_now = traj.phase("gripper_check").q_end
-        out = set()
-        for s, pick in picks.items():
-            grip, now = (self.joints.tcp(x, s, self.layout) for x in (q_grip, q_now))
-            at = self._gripper_camera(pick, now)
-            camera = gripper_camera_model(replace(
-                self.scenario.pick_check.gripper_camera, position_W=at))
-            expected = self.base.p_WT[2] - pick.cell.depth + (now[2] - grip[2])
-            if plug_in_gripper(self.base.pick_sensor.gripper_view(grip, now, cells[s], at),
-                               camera, expected):
-                out.add(s)
-        return out
-
     def _check_camera(self, pick: GripperPick):
         """The head camera's model (the machine's tray frame) for the check of `pick`'s cell
         after the lift: over the cell's centre with one gripper (as TrayPlanner's), over the
-        grasp point on a head (its grippers' cameras reach their cells at one stop)."""
+        grasp point on a head (its grippers' cameras reach their cells in one carriage move)."""
         at = pick.cell.centre[:2] if not self.multi else (pick.grasp.x, pick.grasp.y)
         return self.base.check_head.camera_at(*(float(v) for v in at))
 
@@ -446,31 +422,28 @@ class HeadPlanner:
 
     def _checks(self, load: Load, picks: dict[int, GripperPick], after: dict[int, str],
                 viewed: set[int] | None = None) -> LoadChecks | None:
-        """The stops of the load's checks (None without a pick sensor). One gripper: its cell
-        check's, then the gripper check's if it is `viewed` (None: if it releases by
-        `after`), over pick_check's gripper camera. A head: the gripper check's, its releases'
-        layout moved over the camera row centred there, then, at the load's end, the cell
-        check's of the grippers that REJECT (camera_stops of their check views)."""
+        """The stops of the load's checks (None without a pick sensor): the cell check's
+        (camera_stops of each pick's check view), and the gripper check's for the slots
+        `viewed` (None: those that release by `after`): one gripper over pick_check's gripper
+        camera, a head with its releases' layout moved over the camera row centred there."""
         head = self.base.check_head
         if head is None:
             return None
         pc = self.scenario.pick_check
         at = np.asarray(pc.gripper_camera.position_W[:2], dtype=float)
         views = {s: [head.stop_for(self._check_camera(p))] for s, p in picks.items()}
+        lifted = {s: p for s, p in picks.items()
+                  if (after.get(s, PLACE) == PLACE if viewed is None else s in viewed)}
         if not self.multi:
-            lifted = {s: p for s, p in picks.items()
-                      if (after.get(s, PLACE) == PLACE if viewed is None else s in viewed)}
             cells = tuple(ViewStop(v[0], {}) for v in views.values())
             grippers = tuple(ViewStop(tuple(at - p.plug.offset), {}) for p in lifted.values())
-            return LoadChecks(cells, grippers, self.scenario.head_camera.capture_dwell,
-                              pc.gripper_camera.capture_dwell)
-        failed = {s: v for s, v in views.items() if after.get(s) == REJECT}
-        shift = at - np.asarray(self._carriages(load, picks)[1])
-        grippers = (ViewStop(tuple(at), {s: tuple(np.asarray(p.place.pose[:2]) + shift)
-                                          for s, p in picks.items()}),)
-        return LoadChecks(tuple(camera_stops(failed, self.layout, self._carriage_y())),
-                          grippers, self.scenario.head_camera.capture_dwell,
-                          pc.gripper_camera.capture_dwell, cell_last=True)
+        else:
+            cells = tuple(camera_stops(views, self.layout, self._carriage_y()))
+            shift = at - np.asarray(self._carriages(load, picks)[1])
+            grippers = (ViewStop(tuple(at), {s: tuple(np.asarray(p.place.pose[:2]) + shift)
+                                              for s, p in lifted.items()}),) if lifted else ()
+        return LoadChecks(cells, grippers, self.scenario.head_camera.capture_dwell,
+                          pc.gripper_camera.capture_dwell)
 
     def _again(self, pick: GripperPick, plan) -> Selection:
         """The Selection of a cell picked again after its plug stayed in it: the earlier
