@@ -138,32 +138,35 @@ tables: data heldout
 # LRGN with appearance randomisation: training trays of every standard drawn in colours of their
 # own (`transplanter dataset --appearance random`, sim/appearance.py: black, white or grey
 # plastic, substrate and leaf colours from each tray's seed; dataset seed 5000, used by no
-# other folder), the shipped weights warm-started on them beside the nominal folders for
-# APPEARANCE_MINUTES of its CPU time (the quality target, the backbone fixed up to stride 8, the
-# shipped weights' sampling with the new folders weighed up to about 40 % of an epoch); then
-# the compact weights and facts sheet in APPEARANCE_DIR/card, their held-out figures and the
-# photographs of other appearances (bench_photo), beside the shipped weights' in the same
-# run. Resumable.
+# other folder) beside the nominal folders, the new ones weighed up to about 40 % of an epoch
+# (the shipped weights' sampling otherwise), the quality target, each stage APPEARANCE_MINUTES
+# of its CPU time at most: the shipped weights warm-started with the backbone fixed up to
+# stride 8 (APPEARANCE_DIR/s8), then the whole network at a third of the learning rate
+# (APPEARANCE_DIR/all), the colour features the fixed layers hold included; then the compact
+# weights and facts sheet in APPEARANCE_DIR/card, their held-out figures and the photographs of
+# other appearances (bench_photo), beside the shipped weights' in the same run. Resumable.
 APPEARANCE_TRAYS := 128:8 72:3 50:3 32:4 200:3
 APPEARANCE_DATA := data/train-128-app data/train-72-app data/train-50-app data/train-32-app \
   data/train-200-app
 APPEARANCE_DIR ?= runs/appearance
 APPEARANCE_MINUTES ?= 60
+APPEARANCE_SAMPLING := --target quality --epochs 1 --minutes $(APPEARANCE_MINUTES) --clock cpu \
+  --schedule cosine-batch --val-every 1 --batch-size 32 --shifted-repeat 3 --empty-repeat 2 \
+  --folder-repeat 1 1 3 4 6 2 4 6 8 10 4
+appearance_stage = if [ -f $(1)/checkpoint.pt ]; then \
+	  $(BIN)/transplanter train --data $(TRAIN_DATA) $(APPEARANCE_DATA) --out $(1) --resume; else \
+	  $(BIN)/transplanter train --data $(TRAIN_DATA) $(APPEARANCE_DATA) --out $(1) \
+	    $(APPEARANCE_SAMPLING) $(2); fi
 appearance-data: $(STAMP)
 	@for tt in $(APPEARANCE_TRAYS); do t=$${tt%%:*}; n=$${tt##*:}; \
 	  $(BIN)/transplanter dataset --out data/train-$$t-app --trays $$n --tray-type $$t \
 	    --seed 5000 --view top --appearance random || exit 1; done
 
 appearance-weights: data heldout appearance-data
-	@if [ -f $(APPEARANCE_DIR)/checkpoint.pt ]; then \
-	  $(BIN)/transplanter train --data $(TRAIN_DATA) $(APPEARANCE_DATA) --out $(APPEARANCE_DIR) \
-	    --resume; else \
-	  $(BIN)/transplanter train --data $(TRAIN_DATA) $(APPEARANCE_DATA) --out $(APPEARANCE_DIR) \
-	    --init models/lrgn/weights.pt --target quality --freeze s8 --epochs 1 \
-	    --minutes $(APPEARANCE_MINUTES) --clock cpu --lr 3e-4 --schedule cosine-batch --batch-size 32 \
-	    --shifted-repeat 3 --empty-repeat 2 --folder-repeat 1 1 3 4 6 2 4 6 8 10 4; fi
-	$(BIN)/python -m transplanter.perception.model_card --run $(APPEARANCE_DIR) --test $(TEST_DATA) \
-	  --out $(APPEARANCE_DIR)/card
+	$(call appearance_stage,$(APPEARANCE_DIR)/s8,--init models/lrgn/weights.pt --freeze s8 --lr 3e-4)
+	$(call appearance_stage,$(APPEARANCE_DIR)/all,--init $(APPEARANCE_DIR)/s8/weights.pt --lr 1e-4)
+	$(BIN)/python -m transplanter.perception.model_card --run $(APPEARANCE_DIR)/all \
+	  --test $(TEST_DATA) --out $(APPEARANCE_DIR)/card
 	$(BIN)/transplanter evaluate --weights $(APPEARANCE_DIR)/card/weights.pt --data $(HELDOUT_R40)
 	$(BIN)/python benchmarks/bench_photo.py --weights $(APPEARANCE_DIR)/card/weights.pt
 	$(BIN)/python benchmarks/bench_photo.py
