@@ -81,7 +81,7 @@ heldout: $(STAMP)
 	  $(BIN)/transplanter dataset --out data/heldout-$$t-top-s4100 --trays $$n --tray-type $$t \
 	    --seed 4100 --view top || exit 1; done
 
-# LRGN rebuilt from the datasets, without ImageNet, in about 80 minutes of two CPU cores: the
+# LRGN rebuilt from the datasets, without ImageNet, in about 70 minutes of two CPU cores: the
 # region target from scratch (2 epochs, lr annealed across the batches from 1e-3), then the
 # graded quality target with the backbone fixed up to stride 8 (1 epoch), both with the shipped
 # weights' sampling (shifted and empty crops weighed up, the small standards repeated) and
