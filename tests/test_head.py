@@ -695,6 +695,15 @@ def test_a_heads_picks_are_checked_after_their_lift_and_a_failed_pick_is_handled
         assert [r.outcome for r in label_records(picks(planner), truth)] == [check, check]
 
 
+def test_a_reject_bin_the_heads_carriage_cannot_reach_is_refused_before_planning(tray128):
+    _, truth = tray128
+    with pytest.raises(ValueError, match=r"pick_check.reject_W.*outside the head carriage"):
+        head_planner(tray128, 2, {(2, 0): [centre(truth, (2, 0))]}, "truth", pick_sensor=True,
+                     pick_check={"reject_W": (5.0, 0.15)})
+    planner = head_planner(tray128, 2, {}, "truth", pick_sensor=True)  # the default bin
+    planner.base.pick_sensor.close()
+
+
 def test_the_one_gripper_head_checks_its_picks_as_todays_machine(tray128):
     sc = default_scenario(tray_type=32, seed=3, perception="oracle", verify="truth",
                           max_cells=4)

@@ -149,6 +149,8 @@ class HeadPlanner:
         self.multi = self.config.multi
         self.layout = scenario.head_layout() if self.multi else None
         self.gripper = self.config.gripper()
+        if self.multi and pick_sensor is not None:
+            _reject_reached(scenario.pick_check.reject_W, self.joints.limits(self.config))
         visit = set(self.base.order)
         if self.multi:
             loads = [Load(ld.col, tuple(r if (r, ld.col) in visit else None for r in ld.rows))
@@ -767,3 +769,16 @@ class HeadPlanner:
 def _plants(parts) -> WorldModel:
     """A world of these plant parts alone (no tray, no cells)."""
     return WorldModel(0, 0, 0, np.ones(2), (), tuple(parts))
+
+
+def _reject_reached(reject_W, limits) -> None:
+    """ValueError, naming pick_check.reject_W, when the head's carriage (its joints carriage_x
+    and carriage_y, world x and y of the carriage, m) cannot stand over the reject bin: refused
+    before the tray is planned, not at the first broken plug."""
+    lim = {j.name: j for j in limits}
+    for value, name in zip(reject_W, ("carriage_x", "carriage_y"), strict=True):
+        j = lim[name]
+        if not j.lower <= value <= j.upper:
+            raise ValueError(f"pick_check.reject_W: ({reject_W[0]:g}, {reject_W[1]:g}) m lies "
+                             f"outside the head carriage's travel ({name} {j.lower:g} to "
+                             f"{j.upper:g} m)")
