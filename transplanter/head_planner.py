@@ -150,7 +150,7 @@ class HeadPlanner:
         self.layout = scenario.head_layout() if self.multi else None
         self.gripper = self.config.gripper()
         if self.multi and pick_sensor is not None:
-            _reject_reached(scenario.pick_check.reject_W, self.joints.limits(self.config))
+            self._reject_reached(scenario.pick_check.reject_W)
         visit = set(self.base.order)
         if self.multi:
             loads = [Load(ld.col, tuple(r if (r, ld.col) in visit else None for r in ld.rows))
@@ -295,7 +295,7 @@ class HeadPlanner:
                 self._refuse(picks.pop(slot), outcome, f"load: {why}")
         traj = None
         stops = (base.stops(first_view) if not self.multi else camera_stops(
-            views, self.layout, self._carriage_y()))
+            views, self.layout, self._travel(1)))
         while picks:
             try:
                 traj = self._motion(load, picks, q, stops)
@@ -440,7 +440,7 @@ class HeadPlanner:
             cells = tuple(ViewStop(v[0], {}) for v in views.values())
             grippers = tuple(ViewStop(tuple(at - p.plug.offset), {}) for p in lifted.values())
         else:
-            cells = tuple(camera_stops(views, self.layout, self._carriage_y()))
+            cells = tuple(camera_stops(views, self.layout, self._travel(1)))
             shift = at - np.asarray(self._carriages(load, picks)[1])
             grippers = (ViewStop(tuple(at), {s: tuple(np.asarray(p.place.pose[:2]) + shift)
                                               for s, p in lifted.items()}),) if lifted else ()
@@ -548,9 +548,21 @@ class HeadPlanner:
         place = (dx, dy - self.layout.slot_offset(slot, self.layout.dest_pitch))
         return pick, place
 
-    def _carriage_y(self) -> tuple[float, float]:
-        lim = self.joints.limits(self.config)[1]
+    def _travel(self, axis: int) -> tuple[float, float]:
+        """The (lower, upper) world coordinate (m) the carriage reaches along x (axis 0) or y
+        (1)."""
+        lim = self.joints.limits(self.config)[axis]
         return lim.lower, lim.upper
+
+    def _reject_reached(self, reject_W) -> None:
+        """ValueError, naming pick_check.reject_W, when the carriage cannot stand over the
+        reject bin at world (x, y) reject_W m: refused before the tray is planned, not at the
+        first broken plug."""
+        for axis, name in enumerate("xy"):
+            lo, hi = self._travel(axis)
+            if not lo <= reject_W[axis] <= hi:
+                raise ValueError(f"pick_check.reject_W: ({reject_W[0]:g}, {reject_W[1]:g}) m lies "
+                                 f"outside the head carriage's travel ({name} {lo:g} to {hi:g} m)")
 
     def _motion(self, load: Load, picks: dict[int, GripperPick], q: np.ndarray,
                 stops, after: dict[int, str] | None = None, viewed: set[int] | None = None
@@ -734,7 +746,7 @@ class HeadPlanner:
             check=check)
         if placed:
             return rec
-        return replace(rec, t_release=None, place=None, place_index=None, place_clearance=None)
+        return replace(rec, place=None, place_index=None, place_clearance=None)
 
     def _recorded(self, rec: CellRecord) -> None:
         """`rec` added to the records, a cell's later attempt merged into its earlier record
@@ -769,16 +781,3 @@ class HeadPlanner:
 def _plants(parts) -> WorldModel:
     """A world of these plant parts alone (no tray, no cells)."""
     return WorldModel(0, 0, 0, np.ones(2), (), tuple(parts))
-
-
-def _reject_reached(reject_W, limits) -> None:
-    """ValueError, naming pick_check.reject_W, when the head's carriage (its joints carriage_x
-    and carriage_y, world x and y of the carriage, m) cannot stand over the reject bin: refused
-    before the tray is planned, not at the first broken plug."""
-    lim = {j.name: j for j in limits}
-    for value, name in zip(reject_W, ("carriage_x", "carriage_y"), strict=True):
-        j = lim[name]
-        if not j.lower <= value <= j.upper:
-            raise ValueError(f"pick_check.reject_W: ({reject_W[0]:g}, {reject_W[1]:g}) m lies "
-                             f"outside the head carriage's travel ({name} {j.lower:g} to "
-                             f"{j.upper:g} m)")
