@@ -47,7 +47,14 @@ from results_page import provenance, publish, table  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
 from planning.head import HeadJoints, ViewStop  # noqa: E402
-from planning.head_motion import Grip, LoadChecks, come_to_rest, plan_load, rest_q  # noqa: E402
+from planning.head_motion import (  # noqa: E402
+    Grip,
+    LoadChecks,
+    come_to_rest,
+    plan_load,
+    rest_q,
+    view_count,
+)
 from planning.motion import BREAKDOWN, CellHeights, breakdown  # noqa: E402
 from sim.world import grow_tray  # noqa: E402
 from transplanter.damage import label_records, margin_audit  # noqa: E402
@@ -96,7 +103,7 @@ def run(args, seed: int, ns: list[int], bar) -> dict[int, dict]:
         span = loads[-1].t_start + loads[-1].traj.duration - loads[0].t_start if loads else 0.0
         parts = {k: sum(breakdown(ld.traj)[k] for ld in loads) for k in PARTS}
         out[n] = dict(
-            **parts, stops=sum(s.name == "capture" for ld in loads for s in ld.traj.segments),
+            **parts, stops=sum(view_count(ld.traj) for ld in loads),
             seedlings=sum(not r.empty for r in records),
             picked=sum(r.outcome == "picked" for r in records),
             damaged=len(executed.damage), false=margin.false_accepts, loads=len(loads),

@@ -63,6 +63,11 @@ class HeadConfig:
     blend: bool = True  # the lift runs into the carry and the carry into the place descent
     # without stopping, where every stroke stays at least as high as in the stops' motion
     # (planning.head_motion); False: each stops before the next begins
+    flying_speed: float = 0.25  # the carriage's speed (m/s) along x as a head of several
+    # passes its camera stops (the views of its grasps, the checks after the lift), every other
+    # joint at rest: frames taken on the fly, as a placement machine's vision centres a part
+    # without stopping (0.5 ms of exposure smears 0.125 mm, under a pixel of either camera);
+    # 0: it stops for each, held capture_dwell, as the one gripper always does
     max_tries: int = 8  # grasps tried for one cell of a load (with depth verification each a
     # pair of camera views the whole head stops for): a cell none of them gets is skipped, its
     # gripper stays up; 0: every grasp the selector proposes (the gantry gripper's: no limit)
@@ -80,6 +85,8 @@ class HeadConfig:
                 "head.gripper_clearance", f"must be >= 0 m, got {self.gripper_clearance}")
         check_positive(self, "rail_velocity rail_acceleration rail_jerk trim_velocity "
                              "trim_acceleration trim_jerk")
+        require(math.isfinite(self.flying_speed) and self.flying_speed >= 0.0,
+                "head.flying_speed", f"must be >= 0 m/s (0: stop), got {self.flying_speed}")
         require(isinstance(self.blend, bool), "head.blend",
                 f"must be true or false, got {self.blend!r}")
         require(not isinstance(self.max_tries, bool) and isinstance(self.max_tries, int)

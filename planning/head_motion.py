@@ -104,12 +104,14 @@ class LoadChecks:
 @dataclass(frozen=True)
 class LoadInfo:
     """What a load's plan aimed at: per slot the wrist angle at the grip, the TCP heights of
-    the grip and point E (world, m; None for a gripper that stays up), the carry height."""
+    the grip and point E (world, m; None for a gripper that stays up), the carry height, the
+    camera views before it."""
 
     phi: tuple[float | None, ...]
     z_insert: tuple[float | None, ...]
     z_e: tuple[float | None, ...]
     z_carry: float
+    views: int = 0  # the camera stops (or passes, planning.head's HeadConfig.flying_speed)
 
 
 class LoadTrajectory(JointTrajectory):
@@ -245,8 +247,8 @@ def plan_load(joints: HeadJoints, layout: HeadLayout | None, start_q: Sequence[f
         phis[i] = nearest_symmetric_angle(grip.grasp[2], float(p.q[j.index(i, "phi")]),
                                           p.limits[j.index(i, "phi")])
 
-    _views(g, captures, z_safe, capture_dwell, head,
-           {i: (phis[i], grips[i].grasp[3]) for i in picking})
+    views = _views(g, captures, z_safe, capture_dwell, head,
+                   {i: (phis[i], grips[i].grasp[3]) for i in picking}, then_x=carriage_pick[0])
     target = p.q.copy()
     g.carriage(target, *carriage_pick[:2], pitch_pick)
     for i in range(j.n):
@@ -309,17 +311,23 @@ def plan_load(joints: HeadJoints, layout: HeadLayout | None, start_q: Sequence[f
         if lift_free is not None:
             p.move("lift_free", lift_free)
             lift_free = None
-        for stops, travel, dwell, seconds, pitch in (
-                (checks.cell, "check_travel", "check", checks.cell_dwell, pitch_pick),
-                (checks.gripper, "gripper_travel", "gripper_check", checks.gripper_dwell,
-                 pitch_place)):
-            for stop in stops:
-                target = p.q.copy()
-                g.carriage(target, *stop.carriage, pitch)
-                for i, (x, y) in stop.tcp.items():
-                    g.trim(target, i, x, y, stop.carriage[1], pitch or 0.0)
-                p.move(travel, target)
-                check_meeting(p.segments[-1], j, layout, head)
+        route = [(stop, travel, dwell, seconds, pitch)
+                 for stops, travel, dwell, seconds, pitch in (
+                     (checks.cell, "check_travel", "check", checks.cell_dwell, pitch_pick),
+                     (checks.gripper, "gripper_travel", "gripper_check",
+                      checks.gripper_dwell, pitch_place))
+                 for stop in stops]
+        for k, (stop, travel, dwell, seconds, pitch) in enumerate(route):
+            target = p.q.copy()
+            g.carriage(target, *stop.carriage, pitch)
+            for i, (x, y) in stop.tcp.items():
+                g.trim(target, i, x, y, stop.carriage[1], pitch or 0.0)
+            ahead = route[k + 1][0].carriage[0] if k + 1 < len(route) else carriage_place[0]
+            qd = _passing(g, head, stop.carriage[0], ahead)
+            # Passing: the move is named for its capture (the frames taken at its end).
+            p.move(travel if qd is None else dwell, target, target_qd=qd)
+            check_meeting(p.segments[-1], j, layout, head)
+            if qd is None:
                 p.dwell(dwell, seconds)
     fate = {i: (after or {}).get(i, PLACE) for i in picking}
     placing = [i for i in picking if fate[i] == PLACE]
@@ -377,7 +385,7 @@ def plan_load(joints: HeadJoints, layout: HeadLayout | None, start_q: Sequence[f
         p.move("reject_open", target)
 
     traj = LoadTrajectory(p.segments, LoadInfo(tuple(phis), tuple(z_ins), tuple(z_e),
-                                               z_carry), j)
+                                               z_carry, views), j)
     canopy = [None if grips[i] is None else z_off + grips[i].heights.canopy_top_z
               for i in range(j.n)]
     check_head_approach(traj, j, canopy, z_safe)
@@ -399,8 +407,27 @@ def plan_head_captures(joints: HeadJoints, layout: HeadLayout | None, start_q: S
     return JointTrajectory(g.p.segments)
 
 
+def view_count(traj: JointTrajectory) -> int:
+    """The camera stops or passes of a load's trajectory (plan_load's or plan_head_captures')."""
+    if isinstance(traj, LoadTrajectory):
+        return traj.info.views
+    return sum(s.name == "capture" for s in traj.segments)
+
+
+def _passing(g: _Head, head: HeadConfig, x: float, ahead: float | None) -> np.ndarray | None:
+    """The joint velocities a head of several passes a camera stop at, carriage x `x`, on its
+    way to x `ahead`: head.flying_speed along x towards it, every other joint at rest; None
+    (a stop) with one gripper, flying_speed 0, or nothing ahead."""
+    if g.j.n == 1 or head.flying_speed <= 0.0 or ahead is None or abs(ahead - x) <= _TOL:
+        return None
+    qd = np.zeros(g.j.size)
+    qd[0] = math.copysign(head.flying_speed, ahead - x)
+    return qd
+
+
 def _views(g: _Head, captures, z_safe: float, dwell: float, head: HeadConfig,
-           grasps: dict[int, tuple[float, float]] | None = None) -> None:
+           grasps: dict[int, tuple[float, float]] | None = None,
+           then_x: float | None = None) -> int:
     """The camera stops before a load: with one gripper planning.motion's (the TCP at each
     (x, y)); with several each a ViewStop (the carriage there, the grippers whose cameras take
     a view trimmed to them, the others re-centred on the way to the first stop and then left
@@ -409,10 +436,14 @@ def _views(g: _Head, captures, z_safe: float, dwell: float, head: HeadConfig,
     open to their grasps on the way where that keeps every pair of bodies apart over the
     travel (the cameras ride beside the wrists: turning moves no view), so that only the
     trims and the carriage move after the last stop; elsewhere every gripper stands square to
-    the rail. Every stroke comes to the travel height on the way to the first stop."""
+    the rail. Every stroke comes to the travel height on the way to the first stop.
+    With head.flying_speed the head passes each stop on its way to the next (then_x: the
+    carriage's x after the last, None: it stops there), the frames taken passing: the moves
+    end at the stops (each named capture_travel, the first travel_to_view), no dwell.
+    Returns the number of stops."""
     if g.j.n == 1:
         _capture_stops(g.p, captures, z_safe, dwell)
-        return
+        return len(captures)
     p = g.p
     if dwell < 0 or not np.isfinite(dwell):
         raise ValueError(f"capture_dwell must be a finite value >= 0 s, got {dwell}")
@@ -439,13 +470,17 @@ def _views(g: _Head, captures, z_safe: float, dwell: float, head: HeadConfig,
         for i, (phi, w) in (grasps or {}).items():
             g.set(turned, i, "phi", phi)
             g.opening(turned, i, w)
-        if not grasps or not _move_checked(g, name, turned, head):
+        ahead = captures[k + 1].carriage[0] if k + 1 < len(captures) else then_x
+        qd = _passing(g, head, stop.carriage[0], ahead)
+        if not grasps or not _move_checked(g, name, turned, head, qd):
             for i in range(g.j.n):
                 # Square to the rail (the palm's 12 mm across it), no two trimmed bodies meet.
                 phi = g.j.index(i, "phi")
                 target[phi] = nearest_symmetric_angle(0.0, float(p.q[phi]), p.limits[phi])
-            _move_apart(g, name, target, head)
-        p.dwell("capture", dwell)
+            _move_apart(g, name, target, head, qd)
+        if qd is None:
+            p.dwell("capture", dwell)
+    return len(captures)
 
 
 BLEND_ROOM = 0.5
@@ -531,12 +566,13 @@ def _on(axes: Sequence[int], value: float, size: int) -> np.ndarray:
     return out
 
 
-def _move_checked(g: _Head, name: str, target: np.ndarray, head: HeadConfig) -> bool:
-    """A sideways move straight to `target` when no two grippers meet over it (True), else
-    nothing (False)."""
+def _move_checked(g: _Head, name: str, target: np.ndarray, head: HeadConfig,
+                  target_qd: np.ndarray | None = None) -> bool:
+    """A sideways move straight to `target` (arriving at target_qd, default at rest) when no
+    two grippers meet over it (True), else nothing (False)."""
     p = g.p
     saved = (p.q.copy(), p.qd.copy(), p.t, len(p.segments))
-    p.move(name, target)
+    p.move(name, target, target_qd=target_qd)
     try:
         check_meeting(p.segments[-1], g.j, g.layout, head)
         return True
@@ -546,13 +582,15 @@ def _move_checked(g: _Head, name: str, target: np.ndarray, head: HeadConfig) -> 
         return False
 
 
-def _move_apart(g: _Head, name: str, target: np.ndarray, head: HeadConfig) -> None:
-    """A sideways move of the head to `target` at the safe height in which no two grippers
-    meet: straight there, or where that would bring two together, in three moves (every
-    gripper re-centred on its slot, where the bodies clear each other at any angle; then
-    turned and opened; then trimmed). ValueError when even those meet."""
+def _move_apart(g: _Head, name: str, target: np.ndarray, head: HeadConfig,
+                target_qd: np.ndarray | None = None) -> None:
+    """A sideways move of the head to `target` (arriving at target_qd, default at rest) at the
+    safe height in which no two grippers meet: straight there, or where that would bring two
+    together, in three moves (every gripper re-centred on its slot, where the bodies clear
+    each other at any angle; then turned and opened; then trimmed). ValueError when even
+    those meet."""
     p, j = g.p, g.j
-    if _move_checked(g, name, target, head):  # always with one gripper: it meets none
+    if _move_checked(g, name, target, head, target_qd):  # always with one gripper
         return
     trims = [j.index(i, k) for i in range(j.n) for k in ("trim_x", "trim_y")]
     turns = [j.index(i, k) for i in range(j.n) for k in ("phi", "finger_left", "finger_right")]
@@ -561,8 +599,8 @@ def _move_apart(g: _Head, name: str, target: np.ndarray, head: HeadConfig) -> No
     centred[turns] = p.q[turns]
     turned = centred.copy()
     turned[turns] = target[turns]
-    for step in (centred, turned, target):
-        p.move(name, step)
+    for step, qd in ((centred, None), (turned, None), (target, target_qd)):
+        p.move(name, step, target_qd=qd)
         check_meeting(p.segments[-1], j, g.layout, head)
 
 

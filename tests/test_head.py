@@ -12,7 +12,8 @@ import pytest
 
 from planning.grasp import TrayGrasp
 from planning.head import HeadConfig, HeadJoints, HeadLayout, body_radius, footprints_meet
-from planning.head_motion import Grip, plan_load, rest_q
+from planning.head import ViewStop
+from planning.head_motion import Grip, LoadChecks, plan_load, rest_q, view_count
 from planning.motion import CellHeights, MotionConfig, plan_pick_and_place
 from sim.camera import camera_model
 from sim.faults import FaultSampler
@@ -154,6 +155,23 @@ def test_two_grippers_whose_blades_would_meet_are_refused(tray128):
     # The refused cell is picked later, in a load of its own, with the grasp it was refused.
     assert rec[(1, 0)].grasp == meet_b and rec[(1, 0)].load == len(loads) - 1
     assert [sorted(ld.picks) for ld in loads] == [[0], [rec[(1, 0)].gripper]]
+
+
+def test_a_gripper_whose_every_grasp_meets_its_neighbours_takes_it_by_the_neighbour_giving_way(
+        tray128):
+    _, truth = tray128
+    meet_a = centre(truth, (0, 0), dy=0.007, phi=math.pi / 2)
+    square_a = centre(truth, (0, 0))
+    meet_b = centre(truth, (1, 0), dy=-0.007, phi=math.pi / 2)
+    # Slot 0 takes its first grasp, which leaves slot 1's only grasp nothing to fit beside:
+    # chosen again with slot 0's set aside, slot 1 takes it and slot 0 its second.
+    planner = head_planner(tray128, 2, {(0, 0): [meet_a, square_a], (1, 0): [meet_b]})
+    loads = plan(planner)
+    rec = {(r.row, r.col): r for r in planner.records}
+    assert rec[(0, 0)].grasp == square_a and rec[(1, 0)].grasp == meet_b
+    assert [sorted(ld.picks) for ld in loads] == [[0, 1]] and not planner.deferrals
+    # Where the neighbour has nothing else, it keeps its grasp and the cell waits (the
+    # deferral of test_two_grippers_whose_blades_would_meet_are_refused).
 
 
 def test_a_gripper_over_an_empty_cell_stays_up_while_the_others_pick(tray128):
@@ -573,6 +591,51 @@ def test_between_camera_stops_the_carriage_takes_the_shared_step_and_the_trims_t
     trims = [j.index(2, "trim_x"), j.index(2, "trim_y")]
     np.testing.assert_allclose(traj.phase("capture_travel").q_end[trims],
                                traj.phase("travel_to_view").q_end[trims], atol=1e-12)
+
+
+def test_a_head_takes_its_camera_frames_passing_every_other_joint_at_rest():
+    from planning.head import camera_stops
+
+    layout = HeadLayout(HeadConfig(grippers=3), 0.035, 0.05)
+    slot_y = [layout.slot_offset(i, 0.035) for i in range(3)]
+    views = {0: [(0.100, slot_y[0]), (0.101, slot_y[0])],
+             1: [(0.100, slot_y[1]), (0.101, slot_y[1])], 2: [(0.114, slot_y[2])]}
+    stops = camera_stops(views, layout, (-0.18, 0.18))
+    j, motion = HeadJoints(3), MotionConfig()
+    grips = [Grip((0.100 + (0.014 if i == 2 else 0.0), slot_y[i], 0.0, 0.012),
+                  CellHeights(-0.004, 0.06, 0.045), (0.34, layout.slot_offset(i, 0.05), 0.025,
+                                                     0.0), 0.008) for i in range(3)]
+    q0 = rest_q(j, layout, (0.34, 0.0, 0.17, 0.0, 0.01, 0.01))
+
+    def load(flying: float):
+        head = HeadConfig(grippers=3, flying_speed=flying)
+        checks = LoadChecks((ViewStop((0.147, 0.0), {i: (0.14 + (0.014 if i == 2 else 0.0),
+                                                         slot_y[i]) for i in range(3)}),),
+                            (ViewStop((0.30, 0.0), {i: (0.30, layout.slot_offset(i, 0.05))
+                                                    for i in range(3)}),), 0.05, 0.05)
+        return plan_load(j, layout, q0, grips, (0.107, 0.0), (0.34, 0.0), motion, head,
+                         p_WT=(0.0, 0.0, 0.05), captures=stops, capture_dwell=0.05,
+                         checks=checks)
+
+    stopping, passing = load(0.0), load(0.25)
+    names = [s.name for s in passing.segments]
+    assert "capture" not in names and "capture" in [s.name for s in stopping.segments]
+    assert view_count(passing) == view_count(stopping) == len(stops) == 2
+    # Each view's move ends with the cameras where the stop puts them, the carriage passing
+    # at 0.25 m/s towards what comes next (the second view at +x, then the grasps at -x;
+    # after the lift both checks towards the pots at +x), every other joint at rest.
+    ends = [passing.phase("travel_to_view"), passing.phase("capture_travel"),
+            passing.phase("check"), passing.phase("gripper_check")]
+    for seg, stop, sign in zip(ends, (*stops, None, None), (1, -1, 1, 1), strict=True):
+        assert seg.qd_end[0] == pytest.approx(0.25 * sign, abs=1e-12)
+        np.testing.assert_allclose(seg.qd_end[1:], 0.0, atol=1e-12)
+        if stop is not None:
+            for i, (x, y) in stop.tcp.items():
+                np.testing.assert_allclose(j.tcp(seg.q_end, i, layout)[:2], (x, y),
+                                           atol=1e-9)
+    # The same stops and grasps, the frames taken on the fly: a shorter load.
+    assert passing.duration < stopping.duration - 0.1
+    np.testing.assert_allclose(passing.end_q, stopping.end_q, atol=1e-12)
 
 
 def test_a_blend_that_would_carry_the_plants_lower_than_the_stopping_carry_is_refused():

@@ -272,14 +272,19 @@ class HeadPlanner:
         outcome: dict[int, Selection] = {}
         seen = (lambda: 0) if head_cam is None else (lambda: len(head_cam.stops_W))
         views = {None: base.stops(first_view)}  # registration's (the first load's)
-        for slot, row, col in load.cells():
-            rc = (row, col)
+        blockers: dict[int, set[int]] = {}  # the grippers whose grasps refused a slot's
+        retried: set[int] = set()  # slots that pick a cell again (its earlier grasp)
+
+        def choose(slot: int, rc: tuple[int, int]) -> None:
             n0 = seen()
             plan = functools.partial(self._fit, load=load, slot=slot, picks=picks, q=q,
                                      block=block, first_view=first_view)
             p = base.perception
-            fits = (functools.partial(self._unfit, load=load, slot=slot, picks=picks)
-                    if self.multi else None)
+            blockers[slot] = set()
+            if rc in self.retry:
+                retried.add(slot)
+            fits = (functools.partial(self._unfit, load=load, slot=slot, picks=picks,
+                                      blockers=blockers[slot]) if self.multi else None)
             if rc in self.retry:
                 choice = self._again(self.retry.pop(rc), plan)
             else:
@@ -287,10 +292,16 @@ class HeadPlanner:
                                               p.perceived_empty.get(rc, False),
                                               self.config.max_tries if self.multi else 0, fits)
             outcome[slot] = choice
-            views[slot] = [] if head_cam is None else head_cam.stops_W[n0:seen()]
+            views[slot] = views.get(slot, []) + ([] if head_cam is None
+                                                 else head_cam.stops_W[n0:seen()])
             if choice.grasp is not None:
                 picks[slot] = replace(choice.plan, selection=choice)
+
+        for slot, row, col in load.cells():
+            choose(slot, (row, col))
         if self.multi:
+            self._give_way(load, picks, outcome, {s: b for s, b in blockers.items()
+                                                  if s not in retried}, choose)
             for slot, why in self._refused_together(picks).items():
                 self._refuse(picks.pop(slot), outcome, f"load: {why}")
         traj = None
@@ -500,12 +511,41 @@ class HeadPlanner:
         return GripperPick(slot, cell, grasp, verdict, heights, plug,
                            Place(pose, index, verdict_place), None)
 
+    def _give_way(self, load: Load, picks: dict[int, GripperPick], outcome: dict,
+                  blockers: dict[int, set[int]], choose) -> None:
+        """A slot left without a grasp because every grasp it had met one neighbour's chosen
+        grasp (blockers: {slot: the grippers whose grasps refused its}) is chosen again with
+        that neighbour's grasp set aside, and then the neighbour beside it: its own grasp
+        where that still fits, else its next (choose(slot, cell): the selection of _load).
+        Where the neighbour then gets none, both go back to what they were: a cell deferred to
+        a load of its own costs a whole load, the views of a second choice a stop or two."""
+        for slot, row, col in load.cells():
+            held = blockers.get(slot, set()) & set(picks)
+            if slot in picks or len(held) != 1 or outcome[slot].skip != "unreachable":
+                continue
+            (k,) = held
+            if k not in blockers:  # picks its cell again: its grasp is the one it had
+                continue
+            kept, kept_out = picks.pop(k), outcome[k]
+            was = outcome[slot]
+            choose(slot, (row, col))
+            if slot in picks:
+                if self._unfit(kept.grasp, load=load, slot=k, picks=picks) is None:
+                    picks[k], outcome[k] = kept, kept_out
+                    continue
+                choose(k, (kept.cell.row, kept.cell.col))
+                if k in picks:
+                    continue
+                picks.pop(slot)
+            picks[k], outcome[k], outcome[slot] = kept, kept_out, was
+
     def _unfit(self, grasp: TrayGrasp, *, load: Load, slot: int,
-               picks: dict[int, GripperPick]) -> str | None:
+               picks: dict[int, GripperPick], blockers: set[int] | None = None) -> str | None:
         """Why `slot` cannot take `grasp` (the believed tray frame) beside the grasps already
         chosen for the load, from the geometry alone (its trim's reach, its blades and palm
-        meeting another gripper's), or None: asked before the grasp is verified, so that a
-        grasp the load could not take costs no camera view."""
+        meeting another gripper's: that gripper added to `blockers`), or None: asked before
+        the grasp is verified, so that a grasp the load could not take costs no camera
+        view."""
         base = self.base
         g = grasp.moved(base.X_NB)
         off = np.array([g.x, g.y]) - self._slot_xy(load, slot)
@@ -519,6 +559,8 @@ class HeadPlanner:
         poses[slot] = (g.x, g.y, g.phi, g.w)
         for i, k, d in footprints_meet(poses, self.gripper, self.config.gripper_clearance):
             if slot in (i, k):
+                if blockers is not None:
+                    blockers.add(k if i == slot else i)
                 return (f"head: gripper {slot}'s blades would meet gripper "
                         f"{k if i == slot else i}'s ({1e3 * d:.2f} mm apart)")
         return None
