@@ -7,8 +7,9 @@
 Each tray (grown from its seed, photographed once by the tray camera) is perceived once and then
 planned by transplanter.head_planner.HeadPlanner for every head size: its loads back to back,
 each gripper's grasp verified by the verify mode (depth: the head camera's captures, every stop
-counted in its load), every pick checked after its lift (the cell, then the plug in the gripper
-camera's view: transplanter.pick_sensor; the checks' stops counted in its load), released into
+counted in its load; a head of several takes its frames passing, head.flying_speed), every pick
+checked after its lift (the cell, then the plug in the gripper camera's view:
+transplanter.pick_sensor; the checks' stops or passes counted in its load), released into
 a pot row of N pots 50 mm apart beside the tray (a
 conveyor brings the next row; one gripper releases into one pot). The plan is then executed by
 the head's PD-controlled modules in Drake (transplanter.head_system) and audited there.
@@ -29,8 +30,9 @@ planning and the simulation are deterministic: one run each, no repeats.
 full tray (every cell, in the loads that cover it) picked at the cell centres (angle 0, a 12 mm
 opening) with no camera stop, each load planned from the last one's end
 (planning.head_motion), once with every grasp clear enough of its leaves to pass the canopy at
-V1 (fast_clearance), once with none, and once at V1 with every pick checked after its lift
-(the checks' stops, every check passing); its section of the results page is "head-motion".
+V1 (fast_clearance), once with none, and at V1 with every pick checked after its lift (every
+check passing), the head stopping for the checks' frames and (several grippers) taking them
+passing (head.flying_speed); its section of the results page is "head-motion".
 """
 
 from __future__ import annotations
@@ -121,12 +123,16 @@ MOTION_HEADER = ("grippers", "approach", "loads", "mean load s", "fastest s", "s
                  *(f"{k} s" for k in FLOOR_PARTS), "seedlings/h (full tray)")
 
 
-def motion_floor(args, seed: int, n: int, clear: bool, checked: bool = False) -> dict:
+def motion_floor(args, seed: int, n: int, clear: bool, checked: bool = False,
+                 flying: float | None = None) -> dict:
     """The motion alone of a full tray by a head of n (see the module docstring): the load
     durations (s, the first from the park pose left out) and their parts summed; `checked`:
     with the stops of every pick's checks after its lift (transplanter.head_planner's: the
-    head cameras over the grasp points, the plugs over the gripper cameras)."""
+    head cameras over the grasp points, the plugs over the gripper cameras); flying: the
+    head's flying_speed (None: the scenario's)."""
     sc = scenario_of(args, seed, n)
+    if flying is not None:
+        sc = sc.with_overrides(head={"flying_speed": flying})
     truth = grow_tray(sc.world_config(), seed).world_model()
     p_WT = np.asarray(sc.world.p_WT, dtype=float)
     motion, cfg = sc.motion_config(), sc.verifier_config()
@@ -192,12 +198,16 @@ def floor_checks(sc: Scenario, grips, at_pick, at_place, p_WT) -> LoadChecks:
 def main_motion(args) -> None:
     """The --motion-only tables (see the module docstring)."""
     rows = []
-    approaches = (("V1 through the canopy", True, False),
-                  ("V2 from above the canopy", False, False),
-                  ("V1, every pick checked after its lift", True, True))
+    approaches = (("V1 through the canopy", True, False, None),
+                  ("V2 from above the canopy", False, False, None),
+                  ("V1, every pick checked after its lift, the head stopping", True, True, 0.0),
+                  ("V1, every pick checked after its lift, frames taken passing", True, True,
+                   None))
     for n in args.grippers:
-        for name, clear, checked in approaches:
-            runs = [motion_floor(args, seed, n, clear, checked) for seed in args.seeds]
+        for name, clear, checked, flying in approaches:
+            if n == 1 and flying is None and checked:
+                continue  # one gripper always stops (planning.head's flying_speed)
+            runs = [motion_floor(args, seed, n, clear, checked, flying) for seed in args.seeds]
             d = [x for r in runs for x in r["durations"]]
             cells = sum(r["cells"] for r in runs)
             rows.append((n, name,

@@ -66,8 +66,9 @@ class HeadConfig:
     flying_speed: float = 0.25  # the carriage's speed (m/s) along x as a head of several
     # passes its camera stops (the views of its grasps, the checks after the lift), every other
     # joint at rest: frames taken on the fly, as a placement machine's vision centres a part
-    # without stopping (0.5 ms of exposure smears 0.125 mm, under a pixel of either camera);
-    # 0: it stops for each, held capture_dwell, as the one gripper always does
+    # without stopping (a 0.4 ms strobed exposure smears 0.1 mm, a pixel of the head camera
+    # on the rim, half one of the gripper camera's); 0: it stops for each, held its
+    # capture_dwell, as the one gripper always does
     max_tries: int = 8  # grasps tried for one cell of a load (with depth verification each a
     # pair of camera views the whole head stops for): a cell none of them gets is skipped, its
     # gripper stays up; 0: every grasp the selector proposes (the gantry gripper's: no limit)
