@@ -23,6 +23,13 @@ and below its cell's canopy top a gripper's TCP and angle stand still (check_hea
 the travel and the carry are sampled for two grippers' bodies meeting (planning.head.
 footprints_meet), a ValueError naming them (GrippersMeet).
 
+Frames taken passing (a head of several, head.flying_speed > 0): the head does not stop for
+its cameras. Each move to a camera stop (the views before the travel, the checks after the
+lift) ends there with the carriage passing at flying_speed along x towards what comes next and
+every other joint at rest, the frame taken at that instant; no capture dwell (the move to a
+view is named capture_travel, the first travel_to_view; the checks' moves are named check and
+gripper_check, for their captures). view_count gives a load's stops either way.
+
 Blends (a head of several, head.blend): where a stop between two phases keeps nothing safe, the
 head does not stop. The free lift runs into the carry and the carry into the place descent
 (_blended_carry): every stroke moves alike from the lift to the descent, so that the grippers

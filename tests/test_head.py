@@ -366,9 +366,10 @@ def test_simulate_runs_a_head_tray_and_its_report_gives_every_pick_its_gripper_a
     assert len(metrics.picks) == len(picked) and metrics.damaged == 0
     assert max(p.max_lateral for p in metrics.picks) < 0.001
     assert min(p.min_clearance for p in metrics.picks) > 0.0
-    slow = apply_setting(sc, {"rail_velocity": 0.2, "v2": 0.05})
+    slow = apply_setting(sc, {"rail_velocity": 0.2, "v2": 0.05, "flying_speed": 0.0})
     assert (slow.head.rail_velocity, slow.motion.v2, slow.head.trim_velocity) == (
         0.2, 0.05, sc.head.trim_velocity)
+    assert slow.head.flying_speed == 0.0 < sc.head.flying_speed  # the head stops, a setting
     # a sweep keys its rows by every setting of its own scenario, the head's included
     assert full_setting(slow, {"v1": 0.8}) | {"v1": 1.0} == full_setting(slow, {})
     assert full_setting(slow, {})["rail_velocity"] == 0.2 != HeadConfig().rail_velocity

@@ -34,6 +34,13 @@ def test_grid_repeated_value_is_one_setting():
     assert tuning.parse_grid({"v2": [0.1, 0.1, 0.2]}).axes == {"v2": (0.1, 0.2)}
 
 
+def test_a_grid_may_stop_the_heads_camera_passes():
+    # flying_speed 0: the head stops for its cameras; a negative speed is refused
+    assert tuning.parse_grid({"flying_speed": [0, 0.25]}).axes == {"flying_speed": (0.0, 0.25)}
+    with pytest.raises(ValueError, match="flying_speed.*>= 0"):
+        tuning.parse_grid({"flying_speed": [-0.1]})
+
+
 @pytest.mark.parametrize("text, words", [
     ("v3: [0.1]\n", ["'v3'", "allowed", "v1", "z_jerk"]),
     ("v2: []\n", ["v2", "non-empty list", "allowed"]),

@@ -16,6 +16,9 @@ neighbours' seedlings included) chooses the first verified grasp that fits the l
 
 The first two depend on the grasp's geometry alone and are asked before it is verified (the
 selector's `fits`): a grasp they refuse costs no camera view and no try of head.max_tries. A
+slot whose every grasp met one neighbour's chosen grasp is chosen again with that neighbour's
+set aside, and the neighbour after it (`_give_way`: its own grasp where it still fits, else its
+next); where the neighbour then has none, both keep what they had and the cell waits. A
 slot left without a grasp (perceived empty, no candidate, nothing verified in head.max_tries
 grasps: with depth verification every grasp tried is a pair of views the whole head stops for)
 stays up. Then the load is checked whole: every held plant against every other gripper's
@@ -37,12 +40,13 @@ load comes to rest.
 
 With a pick sensor (transplanter.pick_sensor) every pick is checked after its lift as the
 one-gripper machine checks it (planning.pick_check), the checks of a load's grippers at once:
-the head stops at the carry height with each picking gripper's head camera over its grasp
+the head comes at the carry height with each picking gripper's head camera over its grasp
 point (one carriage move: the grippers and the plants they hold keep their places relative to
 each other; one gripper: over its cell's centre, as TrayPlanner), then, for the grippers the
 cell check saw lift their plugs, with each held plug over a gripper camera (a row of them on
 the table, laid out as the load's releases are, centred on pick_check.gripper_camera's
-position; one gripper: that camera). What the checks show decides the rest of the load, planned
+position; one gripper: that camera); a head of several passes both without stopping, as it
+passes its views' stops (head.flying_speed, planning.head_motion). What the checks show decides the rest of the load, planned
 again from the same start (the same motion up to the check): a plug left in its cell ("plug
 left") is picked again with the same grasp in a load of its own after the tray's loads (one
 gripper: the next load), up to pick_check.retries times, then recorded "slipped"; a plug broken

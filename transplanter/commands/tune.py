@@ -7,6 +7,7 @@ The grid YAML maps a setting name to a list of values in SI units (m/s, m, m/s^2
     e_height: [0.005, 0.01]   # point E above the canopy top (m)
     z_jerk: [200, 400]        # any MotionConfig axis limit by its field name
     rail_velocity: [0.3, 0.5] # the head's rail and trim limits (HeadConfig's names)
+    flying_speed: [0, 0.25]   # the head's carriage past its camera stops (0: it stops)
 
 The sweep is the product of the lists plus the scenario's own setting (the default). Each
 setting runs the whole system (PD-tracked gantry, or a scenario's head of several grippers,
