@@ -11,8 +11,7 @@ import numpy as np
 import pytest
 
 from planning.grasp import TrayGrasp
-from planning.head import HeadConfig, HeadJoints, HeadLayout, body_radius, footprints_meet
-from planning.head import ViewStop
+from planning.head import HeadConfig, HeadJoints, HeadLayout, ViewStop, body_radius, footprints_meet
 from planning.head_motion import Grip, LoadChecks, plan_load, rest_q, view_count
 from planning.motion import CellHeights, MotionConfig, plan_pick_and_place
 from sim.camera import camera_model

@@ -46,8 +46,9 @@ each other; one gripper: over its cell's centre, as TrayPlanner), then, for the 
 cell check saw lift their plugs, with each held plug over a gripper camera (a row of them on
 the table, laid out as the load's releases are, centred on pick_check.gripper_camera's
 position; one gripper: that camera); a head of several passes both without stopping, as it
-passes its views' stops (head.flying_speed, planning.head_motion). What the checks show decides the rest of the load, planned
-again from the same start (the same motion up to the check): a plug left in its cell ("plug
+passes its views' stops (head.flying_speed, planning.head_motion). What the checks show
+decides the rest of the load, planned again from the same start (the same motion up to the
+check): a plug left in its cell ("plug
 left") is picked again with the same grasp in a load of its own after the tray's loads (one
 gripper: the next load), up to pick_check.retries times, then recorded "slipped"; a plug broken
 ("substrate left") is held up over the release and let go over the reject bin (a head: a
