@@ -48,9 +48,9 @@ the table, laid out as the load's releases are, centred on pick_check.gripper_ca
 position; one gripper: that camera); a head of several passes both without stopping, as it
 passes its views' stops (head.flying_speed, planning.head_motion). What the checks show
 decides the rest of the load, planned again from the same start (the same motion up to the
-check): a plug left in its cell ("plug
-left") is picked again with the same grasp in a load of its own after the tray's loads (one
-gripper: the next load), up to pick_check.retries times, then recorded "slipped"; a plug broken
+check): a plug left in its cell ("plug left") is picked again with the same grasp in a load of
+its own after the tray's loads (one gripper: the next load), up to pick_check.retries times,
+then recorded "slipped"; a plug broken
 ("substrate left") is held up over the release and let go over the reject bin (a head: a
 trough at pick_check.reject_W, one bin under each gripper at the destination's pitch), recorded
 "broken"; a plug lifted but not in the gripper camera's view is recorded "dropped"; those
