@@ -402,20 +402,23 @@ def plan_load(joints: HeadJoints, layout: HeadLayout | None, start_q: Sequence[f
 def plan_head_captures(joints: HeadJoints, layout: HeadLayout | None, start_q: Sequence[float],
                        captures: Sequence[Sequence[float]], capture_dwell: float,
                        motion: MotionConfig, head: HeadConfig, *, p_WT: Sequence[float],
-                       start_qd: Sequence[float] | None = None) -> JointTrajectory:
+                       start_qd: Sequence[float] | None = None) -> LoadTrajectory:
     """The camera stops of a load that picks nothing (its views were taken, no grasp passed):
     from start_q (moving at start_qd, default at rest), as plan_load makes them (with one
-    gripper planning.motion's plan_captures)."""
+    gripper planning.motion's plan_captures); its LoadInfo names no grip, the travel height
+    as its carry height."""
     if not len(captures):
         raise ValueError("plan_head_captures needs at least one capture point")
     g = _Head(np.asarray(start_q, dtype=float), joints, layout, motion, head, start_qd)
     z_safe = float(np.asarray(p_WT, dtype=float).reshape(3)[2]) + motion.safe_height
-    _views(g, captures, z_safe, capture_dwell, head)
-    return JointTrajectory(g.p.segments)
+    views = _views(g, captures, z_safe, capture_dwell, head)
+    none = (None,) * joints.n
+    return LoadTrajectory(g.p.segments, LoadInfo(none, none, none, z_safe, views), joints)
 
 
 def view_count(traj: JointTrajectory) -> int:
-    """The camera stops or passes of a load's trajectory (plan_load's or plan_head_captures')."""
+    """The camera stops or passes of a load's trajectory (plan_load's or plan_head_captures';
+    another trajectory's capture dwells)."""
     if isinstance(traj, LoadTrajectory):
         return traj.info.views
     return sum(s.name == "capture" for s in traj.segments)

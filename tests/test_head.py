@@ -12,7 +12,14 @@ import pytest
 
 from planning.grasp import TrayGrasp
 from planning.head import HeadConfig, HeadJoints, HeadLayout, ViewStop, body_radius, footprints_meet
-from planning.head_motion import Grip, LoadChecks, plan_load, rest_q, view_count
+from planning.head_motion import (
+    Grip,
+    LoadChecks,
+    plan_head_captures,
+    plan_load,
+    rest_q,
+    view_count,
+)
 from planning.motion import CellHeights, MotionConfig, plan_pick_and_place
 from sim.camera import camera_model
 from sim.faults import FaultSampler
@@ -636,6 +643,11 @@ def test_a_head_takes_its_camera_frames_passing_every_other_joint_at_rest():
     # The same stops and grasps, the frames taken on the fly: a shorter load.
     assert passing.duration < stopping.duration - 0.1
     np.testing.assert_allclose(passing.end_q, stopping.end_q, atol=1e-12)
+    # A load whose views found no grasp passes all but its last stop, and counts them all.
+    only_views = plan_head_captures(j, layout, q0, stops, 0.05, motion, HeadConfig(grippers=3),
+                                    p_WT=(0.0, 0.0, 0.05))
+    assert [s.name for s in only_views.segments].count("capture") == 1
+    assert view_count(only_views) == len(stops)
 
 
 def test_a_blend_that_would_carry_the_plants_lower_than_the_stopping_carry_is_refused():

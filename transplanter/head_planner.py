@@ -40,9 +40,9 @@ load comes to rest.
 
 With a pick sensor (transplanter.pick_sensor) every pick is checked after its lift as the
 one-gripper machine checks it (planning.pick_check), the checks of a load's grippers at once:
-the head comes at the carry height with each picking gripper's head camera over its grasp
-point (one carriage move: the grippers and the plants they hold keep their places relative to
-each other; one gripper: over its cell's centre, as TrayPlanner), then, for the grippers the
+at the carry height the head puts each picking gripper's head camera over its grasp point
+(one carriage move: the grippers and the plants they hold keep their places relative to each
+other; one gripper: over its cell's centre, as TrayPlanner), then, for the grippers the
 cell check saw lift their plugs, with each held plug over a gripper camera (a row of them on
 the table, laid out as the load's releases are, centred on pick_check.gripper_camera's
 position; one gripper: that camera); a head of several passes both without stopping, as it
@@ -50,11 +50,11 @@ passes its views' stops (head.flying_speed, planning.head_motion). What the chec
 decides the rest of the load, planned again from the same start (the same motion up to the
 check): a plug left in its cell ("plug left") is picked again with the same grasp in a load of
 its own after the tray's loads (one gripper: the next load), up to pick_check.retries times,
-then recorded "slipped"; a plug broken
-("substrate left") is held up over the release and let go over the reject bin (a head: a
-trough at pick_check.reject_W, one bin under each gripper at the destination's pitch), recorded
-"broken"; a plug lifted but not in the gripper camera's view is recorded "dropped"; those
-grippers stay up over the release, and their places are left free for later loads.
+then recorded "slipped"; a plug broken ("substrate left") is held up over the release and let
+go over the reject bin (a head: a trough at pick_check.reject_W, one bin under each gripper at
+the destination's pitch), recorded "broken"; a plug lifted but not in the gripper camera's view
+is recorded "dropped"; those grippers stay up over the release, and their places are left free
+for later loads.
 
 The records (transplanter.tray_planner.CellRecord) give each pick its gripper slot and load;
 its cycle_time and breakdown are its load's shared by the load's picks (they add up to the
