@@ -301,18 +301,19 @@ def camera_stops(views: dict[int | None, Sequence[Sequence[float]]], layout: Hea
                  carriage_y: tuple[float, float]) -> list[ViewStop]:
     """The stops that take `views` ({slot: [TCP (x, y) world of each view of its cell's
     grasps, in order]}; slot None: views any camera may take, each a stop of its own, taken by
-    the gripper that keeps the carriage nearest the middle of its y range `carriage_y`) with
+    the gripper that keeps the carriage nearest the middle of its y range `carriage_y`, first,
+    on a path that ends nearest the slots' first view) with
     every gripper's camera at once: the m-th view of every slot at one stop where the trims
     reach them all, else at a further stop (the grippers turn square to the rail for their
     views, planning.head_motion, where trimmed bodies clear each other)."""
     pitch = layout.pick_pitch
     mid = 0.5 * (carriage_y[0] + carriage_y[1])
     stops = []
-    for x, y in views.get(None, ()):
+    own = {k: list(v) for k, v in views.items() if k is not None and len(v)}
+    for x, y in _chained(views.get(None, ()), own[min(own)][0] if own else None):
         slot = min(range(layout.n), key=lambda i: abs(y - layout.slot_offset(i, pitch) - mid))
         stops.append(ViewStop((float(x), float(y) - layout.slot_offset(slot, pitch)),
                               {slot: (float(x), float(y))}))
-    own = {k: list(v) for k, v in views.items() if k is not None and len(v)}
     for m in range(max((len(v) for v in own.values()), default=0)):
         group: dict[int, tuple[float, float]] = {}
         for slot, v in sorted(own.items()):
@@ -328,6 +329,21 @@ def camera_stops(views: dict[int | None, Sequence[Sequence[float]]], layout: Hea
         if group:
             stops.append(ViewStop(_carriage(group, layout, stops[-1] if stops else None), group))
     return stops
+
+
+def _chained(points: Sequence[Sequence[float]], end: Sequence[float] | None) -> list:
+    """`points` (x, y) in the order a path through them takes that ends nearest `end` (None:
+    as given): each, back from the end, the nearest of those left to the one after it."""
+    rest = [tuple(p) for p in points]
+    if end is None:
+        return rest
+    chain: list = []
+    at = tuple(end)
+    while rest:
+        k = min(range(len(rest)), key=lambda i: math.dist(rest[i], at))
+        at = rest.pop(k)
+        chain.insert(0, at)
+    return chain
 
 
 def _carriage(tcp: dict[int, tuple[float, float]], layout: HeadLayout,

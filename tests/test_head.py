@@ -291,6 +291,19 @@ def test_the_grippers_cameras_take_their_cells_views_at_once_where_the_trims_rea
             assert abs(y - s.carriage[1] - slot_y[k]) <= 0.008 + 1e-12
 
 
+def test_registrations_views_are_taken_on_a_path_that_ends_by_the_loads_own():
+    from planning.head import camera_stops
+
+    layout = HeadLayout(HeadConfig(grippers=4), 0.035, 0.05)
+    slot_y = [layout.slot_offset(i, 0.035) for i in range(4)]
+    deck = [(-0.2, -0.1), (0.25, -0.1), (-0.2, 0.1), (0.25, 0.1)]  # as registration asks
+    stops = camera_stops({None: deck, 0: [(-0.21, slot_y[0])]}, layout, (-0.18, 0.18))
+    # One crossing of the tray, not three: the far end's views first, the load's after.
+    reg = [xy for s in stops[:4] for xy in s.tcp.values()]
+    assert sorted(reg) == sorted(deck) and [x for x, _ in reg] == [0.25, 0.25, -0.2, -0.2]
+    assert list(stops[4].tcp) == [0]
+
+
 def test_meshcat_shows_and_records_every_gripper_of_the_head(tray128):
     from pydrake.geometry import Meshcat, MeshcatParams
 
