@@ -70,7 +70,7 @@ class HeadConfig:
     # on the rim, half one of the gripper camera's); 0: it stops for each, held its
     # capture_dwell, as the one gripper always does
     max_tries: int = 8  # grasps tried for one cell of a load (with depth verification each a
-    # pair of camera views the whole head stops for): a cell none of them gets is skipped, its
+    # pair of camera views the whole head waits for): a cell none of them gets is skipped, its
     # gripper stays up; 0: every grasp the selector proposes (the gantry gripper's: no limit)
 
     def __post_init__(self) -> None:

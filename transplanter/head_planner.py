@@ -20,7 +20,7 @@ slot whose every grasp met one neighbour's chosen grasp is chosen again with tha
 set aside, and the neighbour after it (`_give_way`: its own grasp where it still fits, else its
 next); where the neighbour then has none, both keep what they had and the cell waits. A
 slot left without a grasp (perceived empty, no candidate, nothing verified in head.max_tries
-grasps: with depth verification every grasp tried is a pair of views the whole head stops for)
+grasps: with depth verification every grasp tried is a pair of views the whole head waits for)
 stays up. Then the load is checked whole: every held plant against every other gripper's
 blades and palm over the carry (the rail's spread moves them sideways relative to each other),
 every release against the plants the same load releases beside it, and the load's motion
