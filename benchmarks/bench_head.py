@@ -2,7 +2,7 @@
 
     .venv/bin/python benchmarks/bench_head.py [--grippers 1 2 4 8] [--seeds 201 202]
         [--tray-type 128] [--perception lrgn] [--verify depth] [--results docs/results.md]
-        [--motion-only]
+        [--motion-only | --what-if]
 
 Each tray (grown from its seed, photographed once by the tray camera) is perceived once and then
 planned by transplanter.head_planner.HeadPlanner for every head size: its loads back to back,
@@ -32,7 +32,10 @@ opening) with no camera stop, each load planned from the last one's end
 (planning.head_motion), once with every grasp clear enough of its leaves to pass the canopy at
 V1 (fast_clearance), once with none, and at V1 with every pick checked after its lift (every
 check passing), the head stopping for the checks' frames and (several grippers) taking them
-passing (head.flying_speed); its section of the results page is "head-motion".
+passing (head.flying_speed); its section of the results page is "head-motion". --what-if
+measures that checked floor (frames passing) of the largest head under faster process speeds
+than the tuned ones (WHAT_IF: V2, the lift, the carriage's acceleration): what the commercial
+mark would need of them; section "head-what-if".
 """
 
 from __future__ import annotations
@@ -124,15 +127,17 @@ MOTION_HEADER = ("grippers", "approach", "loads", "mean load s", "fastest s", "s
 
 
 def motion_floor(args, seed: int, n: int, clear: bool, checked: bool = False,
-                 flying: float | None = None) -> dict:
+                 flying: float | None = None, motion: dict | None = None) -> dict:
     """The motion alone of a full tray by a head of n (see the module docstring): the load
     durations (s, the first from the park pose left out) and their parts summed; `checked`:
     with the stops of every pick's checks after its lift (transplanter.head_planner's: the
     head cameras over the grasp points, the plugs over the gripper cameras); flying: the
-    head's flying_speed (None: the scenario's)."""
+    head's flying_speed (None: the scenario's); motion: MotionConfig fields changed."""
     sc = scenario_of(args, seed, n)
     if flying is not None:
         sc = sc.with_overrides(head={"flying_speed": flying})
+    if motion:
+        sc = sc.with_overrides(motion=motion)
     truth = grow_tray(sc.world_config(), seed).world_model()
     p_WT = np.asarray(sc.world.p_WT, dtype=float)
     motion, cfg = sc.motion_config(), sc.verifier_config()
@@ -224,6 +229,36 @@ def main_motion(args) -> None:
     publish(text, args.results, "head-motion")
 
 
+WHAT_IF = (("as built", {}),
+           ("V2 0.2 m/s", {"v2": 0.2}),
+           ("lift at 0.4 m/s", {"lift_speed": 0.4}),
+           ("V2 0.2 m/s, lift at 0.4 m/s", {"v2": 0.2, "lift_speed": 0.4}),
+           ("and the carriage's x and y at 30 m/s^2 (jerk 600 m/s^3)",
+            {"v2": 0.2, "lift_speed": 0.4, "x_acceleration": 30.0, "y_acceleration": 30.0,
+             "x_jerk": 600.0, "y_jerk": 600.0}))
+"""The process speeds --what-if changes (MotionConfig fields): faster than the tuned ones,
+with no model yet of what they do to a plug."""
+
+
+def main_what_if(args) -> None:
+    """The --what-if table: the checked floor (frames taken passing) of the largest head of
+    --grippers under each of WHAT_IF's speeds."""
+    n = max(args.grippers)
+    rows = []
+    for name, motion in tqdm(WHAT_IF, desc="speeds"):
+        runs = [motion_floor(args, seed, n, True, True, None, motion) for seed in args.seeds]
+        d = [x for r in runs for x in r["durations"]]
+        cells = sum(r["cells"] for r in runs)
+        rows.append((name, f"{np.mean(d):.2f}", f"{min(d):.2f}", f"{3600 * cells / sum(d):.0f}"))
+    text = "\n".join([
+        f"The checked floor of a head of {n} (its motion alone, every pick checked after its "
+        f"lift, frames taken passing) on full {args.tray_type}-cell trays (seeds "
+        f"{', '.join(map(str, args.seeds))}) under faster process speeds.", "",
+        table(("speeds", "mean load s", "nearest column s", "seedlings/h (full tray)"), rows),
+        "", provenance([Path(sys.executable).name, *sys.argv])])
+    publish(text, args.results, "head-what-if")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--grippers", type=int, nargs="+", default=[1, 2, 4, 8])
@@ -232,10 +267,16 @@ def main() -> None:
     ap.add_argument("--perception", default="lrgn")
     ap.add_argument("--verify", default="depth")
     ap.add_argument("--results", type=Path, help="rewrite the 'head' section of this page "
-                    "('head-motion' with --motion-only)")
+                    "('head-motion' with --motion-only, 'head-what-if' with --what-if)")
     ap.add_argument("--motion-only", action="store_true",
                     help="the floor of the head's motion alone (see the module docstring)")
+    ap.add_argument("--what-if", action="store_true",
+                    help="the checked floor under faster process speeds (WHAT_IF; section "
+                         "'head-what-if')")
     args = ap.parse_args()
+    if args.what_if:
+        main_what_if(args)
+        return
     if args.motion_only:
         main_motion(args)
         return
