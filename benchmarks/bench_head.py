@@ -58,7 +58,6 @@ from planning.head_motion import (  # noqa: E402
     come_to_rest,
     plan_load,
     rest_q,
-    view_count,
 )
 from planning.motion import BREAKDOWN, CellHeights, breakdown  # noqa: E402
 from sim.world import grow_tray  # noqa: E402
@@ -108,7 +107,7 @@ def run(args, seed: int, ns: list[int], bar) -> dict[int, dict]:
         span = loads[-1].t_start + loads[-1].traj.duration - loads[0].t_start if loads else 0.0
         parts = {k: sum(breakdown(ld.traj)[k] for ld in loads) for k in PARTS}
         out[n] = dict(
-            **parts, stops=sum(view_count(ld.traj) for ld in loads),
+            **parts, stops=sum(ld.traj.info.views for ld in loads),
             seedlings=sum(not r.empty for r in records),
             picked=sum(r.outcome == "picked" for r in records),
             damaged=len(executed.damage), false=margin.false_accepts, loads=len(loads),

@@ -28,7 +28,7 @@ its cameras. Each move to a camera stop (the views before the travel, the checks
 lift) ends there with the carriage passing at flying_speed along x towards what comes next and
 every other joint at rest, the frame taken at that instant; no capture dwell (the move to a
 view is named capture_travel, the first travel_to_view; the checks' moves are named check and
-gripper_check, for their captures). view_count gives a load's stops either way.
+gripper_check, for their captures). LoadInfo.views counts a load's stops either way.
 
 Blends (a head of several, head.blend): where a stop between two phases keeps nothing safe, the
 head does not stop. The free lift runs into the carry and the carry into the place descent
@@ -414,14 +414,6 @@ def plan_head_captures(joints: HeadJoints, layout: HeadLayout | None, start_q: S
     views = _views(g, captures, z_safe, capture_dwell, head)
     none = (None,) * joints.n
     return LoadTrajectory(g.p.segments, LoadInfo(none, none, none, z_safe, views), joints)
-
-
-def view_count(traj: JointTrajectory) -> int:
-    """The camera stops or passes of a load's trajectory (plan_load's or plan_head_captures';
-    another trajectory's capture dwells)."""
-    if isinstance(traj, LoadTrajectory):
-        return traj.info.views
-    return sum(s.name == "capture" for s in traj.segments)
 
 
 def _passing(g: _Head, head: HeadConfig, x: float, ahead: float | None) -> np.ndarray | None:

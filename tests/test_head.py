@@ -18,7 +18,6 @@ from planning.head_motion import (
     plan_head_captures,
     plan_load,
     rest_q,
-    view_count,
 )
 from planning.motion import CellHeights, MotionConfig, plan_pick_and_place
 from sim.camera import camera_model
@@ -640,7 +639,7 @@ def test_a_head_takes_its_camera_frames_passing_every_other_joint_at_rest():
     stopping, passing = load(0.0), load(0.25)
     names = [s.name for s in passing.segments]
     assert "capture" not in names and "capture" in [s.name for s in stopping.segments]
-    assert view_count(passing) == view_count(stopping) == len(stops) == 2
+    assert passing.info.views == stopping.info.views == len(stops) == 2
     # Each view's move ends with the cameras where the stop puts them, the carriage passing
     # at 0.25 m/s towards what comes next (the second view at +x, then the grasps at -x;
     # after the lift both checks towards the pots at +x), every other joint at rest.
@@ -660,7 +659,7 @@ def test_a_head_takes_its_camera_frames_passing_every_other_joint_at_rest():
     only_views = plan_head_captures(j, layout, q0, stops, 0.05, motion, HeadConfig(grippers=3),
                                     p_WT=(0.0, 0.0, 0.05))
     assert [s.name for s in only_views.segments].count("capture") == 1
-    assert view_count(only_views) == len(stops)
+    assert only_views.info.views == len(stops)
 
 
 def test_a_blend_that_would_carry_the_plants_lower_than_the_stopping_carry_is_refused():

@@ -68,7 +68,6 @@ from pathlib import Path
 import numpy as np
 
 from planning.atomic import write_text_atomic
-from planning.head_motion import view_count
 from planning.motion import BREAKDOWN, breakdown
 
 SUMMARY_KEYS = ("cells", "empty", "picked", "skipped", "damaged", "damage_rate", "false_accepts",
@@ -156,7 +155,7 @@ def build_report(run) -> dict:
         })
     loads = [{"index": ld.index, "col": ld.load.col, "rows": list(ld.load.rows),
               "grippers": sorted(ld.picks), "time_s": round(ld.traj.duration, 4),
-              "camera_stops": view_count(ld.traj),
+              "camera_stops": ld.traj.info.views,
               "breakdown_s": _seconds(breakdown(ld.traj))} for ld in run.loads]
     s = run.scenario
     return {
