@@ -72,6 +72,13 @@ class HeadConfig:
     max_tries: int = 8  # grasps tried for one cell of a load (with depth verification each a
     # pair of camera views the whole head waits for): a cell none of them gets is skipped, its
     # gripper stays up; 0: every grasp the selector proposes (the gantry gripper's: no limit)
+    camera_carriage: bool = False  # a second carriage on the gantry's x rails, on the far side
+    # of the tray from the destination, with a camera per gripper slot on a rail and trims like
+    # the head's, takes the views of each load's grasps while the head is away (the head keeps
+    # its own cameras for registration and the checks after the lift); the columns are then
+    # picked from the destination's side outward
+    carriage_gap: float = 0.10  # least distance (m) along x between the head's carriage and the
+    # camera carriage (their modules' trims and bodies and the head cameras' mount offset)
 
     def __post_init__(self) -> None:
         require(not isinstance(self.grippers, bool) and 1 <= self.grippers <= 16,
@@ -93,6 +100,14 @@ class HeadConfig:
         require(not isinstance(self.max_tries, bool) and isinstance(self.max_tries, int)
                 and self.max_tries >= 0, "head.max_tries",
                 f"must be an integer >= 0 (0: no limit), got {self.max_tries}")
+        require(isinstance(self.camera_carriage, bool), "head.camera_carriage",
+                f"must be true or false, got {self.camera_carriage!r}")
+        require(not self.camera_carriage or self.grippers > 1, "head.camera_carriage",
+                "needs a head of several grippers (head.grippers > 1)")
+        reach = 2.0 * (self.trim + body_radius(self.gripper())) if self.camera_carriage else 0.0
+        require(math.isfinite(self.carriage_gap) and self.carriage_gap >= reach,
+                "head.carriage_gap", f"must be at least {reach:.4f} m (two modules' trims and "
+                f"bodies), got {self.carriage_gap}")
 
     @property
     def multi(self) -> bool:

@@ -50,6 +50,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from planning.gripper import JointLimit
 from planning.head import HeadConfig, HeadJoints, HeadLayout, ViewStop, footprints_meet
 from planning.motion import (
     AxisLimits,
@@ -168,9 +169,10 @@ class _Head:
     """A _Planner over a head's joints with the head's named targets."""
 
     def __init__(self, q0, joints: HeadJoints, layout: HeadLayout | None, motion: MotionConfig,
-                 head: HeadConfig, qd0=None):
+                 head: HeadConfig, qd0=None, limits: Sequence[JointLimit] | None = None):
         self.j, self.layout = joints, layout
-        self.p = _Planner(q0, motion, joints.limits(head), axis_limits(joints, motion, head))
+        self.p = _Planner(q0, motion, joints.limits(head) if limits is None else limits,
+                          axis_limits(joints, motion, head))
         if qd0 is not None:
             self.p.qd = np.asarray(qd0, dtype=float).copy()
         self.z_axes = [joints.index(i, "z") for i in range(joints.n)]
@@ -203,7 +205,7 @@ def plan_load(joints: HeadJoints, layout: HeadLayout | None, start_q: Sequence[f
               capture_dwell: float = 0.0, start_qd: Sequence[float] | None = None,
               rise_on: bool = False, checks: LoadChecks | None = None,
               after: dict[int, str] | None = None,
-              reject: Sequence[float] | None = None) -> LoadTrajectory:
+              reject: Sequence[float] | None = None, wait: float = 0.0) -> LoadTrajectory:
     """The load of `grips` (one per slot, None: that gripper stays up) from the head at
     start_q (joints.size,), moving at start_qd (default at rest: the previous load's rise going
     on, `rise_on`): the carriage at world (x, y) carriage_pick over the cells (the
@@ -221,10 +223,16 @@ def plan_load(joints: HeadJoints, layout: HeadLayout | None, start_q: Sequence[f
     those that PLACE descend and release, those EMPTY open with them at the carry height, and
     after the release the carriage moves to world (x, y) `reject` (reject_travel), where those
     that REJECT open (reject_open).
+    wait: seconds the head stands at start_q (at rest) before anything moves (view_wait: the
+    camera carriage taking the load's views, head.camera_carriage).
     ValueError naming the joint, the phase or the grippers for a motion out of reach, a point E
     not below the safe height, or two grippers that would meet."""
     g = _Head(np.asarray(start_q, dtype=float), joints, layout, motion, head, start_qd)
     p, j = g.p, joints
+    if wait > 0.0:
+        if np.any(p.qd):
+            raise ValueError("plan_load: a head that waits starts at rest")
+        p.dwell("view_wait", wait)
     picking = [i for i, grip in enumerate(grips) if grip is not None]
     if not picking:
         raise ValueError("plan_load: no gripper of the load picks")
@@ -412,6 +420,28 @@ def plan_head_captures(joints: HeadJoints, layout: HeadLayout | None, start_q: S
     g = _Head(np.asarray(start_q, dtype=float), joints, layout, motion, head, start_qd)
     z_safe = float(np.asarray(p_WT, dtype=float).reshape(3)[2]) + motion.safe_height
     views = _views(g, captures, z_safe, capture_dwell, head)
+    none = (None,) * joints.n
+    return LoadTrajectory(g.p.segments, LoadInfo(none, none, none, z_safe, views), joints)
+
+
+def plan_carriage_views(joints: HeadJoints, layout: HeadLayout, start_q: Sequence[float],
+                        stops: Sequence[ViewStop], capture_dwell: float, motion: MotionConfig,
+                        head: HeadConfig, *, p_WT: Sequence[float], park_x: float,
+                        limits: Sequence[JointLimit]) -> LoadTrajectory:
+    """The camera carriage's (head.camera_carriage) part in one load: a head of cameras (the
+    head's joint vector, `limits` its joints', its strokes standing at the travel height, its
+    wrists and fingers at rest) from rest at start_q through `stops` as a head takes its views
+    (their frames taken passing towards what comes next), then its carriage to world x park_x
+    m (carriage_park), out of the head's way; LoadInfo.views counts the stops."""
+    g = _Head(np.asarray(start_q, dtype=float), joints, layout, motion, head, limits=limits)
+    z_safe = float(np.asarray(p_WT, dtype=float).reshape(3)[2]) + motion.safe_height
+    views = _views(g, stops, z_safe, capture_dwell, head, then_x=park_x) if len(stops) else 0
+    target = g.p.q.copy()
+    target[0] = park_x
+    if abs(target[0] - g.p.q[0]) > _TOL or np.any(g.p.qd):
+        g.p.move("carriage_park", target)
+    elif not g.p.segments:  # it stays where it stands
+        g.p.dwell("carriage_park", 0.0)
     none = (None,) * joints.n
     return LoadTrajectory(g.p.segments, LoadInfo(none, none, none, z_safe, views), joints)
 

@@ -325,7 +325,8 @@ def split_after(traj: JointTrajectory, phase: str) -> tuple[JointTrajectory, Joi
 
 
 BREAKDOWN = {
-    "captures": ("capture_travel", "capture"),  # head-camera stops before the pick
+    "captures": ("capture_travel", "capture", "view_wait"),  # head-camera stops before the
+    #                                   pick (or the head waiting for the camera carriage's)
     "travel": ("rise", "travel_to_view", "travel"),  # from the previous release to above the
     #                                                  cell (the return leg, by a first view)
     "v1": ("fast_descent",),  # down to point E at up to V1

@@ -66,11 +66,21 @@ in Drake. A load of one gripper is planned exactly as TrayPlanner plans a pick, 
 from __future__ import annotations
 
 import functools
+import math
 import time
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from planning.camera_carriage import (
+    DT,
+    FRAMES,
+    CameraCarriage,
+    Run,
+    carriage_x,
+    frame_times,
+    place_run,
+)
 from planning.grasp import TrayGrasp
 from planning.head import HeadJoints, Load, ViewStop, camera_stops, footprints_meet
 from planning.head_motion import (
@@ -131,6 +141,10 @@ class PlannedLoad:
     attempts: dict[int, int] = field(default_factory=dict)
 
 
+WAIT_STEP, WAIT_MAX = 0.02, 6.0
+"""The head's waits (s) for its camera carriage tried before a load: every WAIT_STEP up to
+WAIT_MAX, beyond which it takes the load's views itself."""
+
 SPREAD_STEP = 0.001
 """Steps (m) at which a gripper's boxes are checked along its shift relative to a held plant
 (less than a blade's 2 mm thickness, so that the steps' boxes overlap)."""
@@ -157,10 +171,13 @@ class HeadPlanner:
         if self.multi and pick_sensor is not None:
             self._reject_reached(scenario.pick_check.reject_W)
         visit = set(self.base.order)
+        self.carriage = None
         if self.multi:
             loads = [Load(ld.col, tuple(r if (r, ld.col) in visit else None for r in ld.rows))
                      for ld in self.layout.loads(tray.rows, tray.cols)]
             self.loads = [ld for ld in loads if ld.cells()]
+            if self.config.camera_carriage:
+                self.carriage = self._camera_carriage()
         else:
             self.loads = [Load(c, (r,)) for r, c in self.base.order]
         dest = tray_standard(scenario.destination_tray_type())
@@ -180,6 +197,21 @@ class HeadPlanner:
         # whose plug stayed in its cell
         self.record_of: dict[tuple[int, int], int] = {}  # each picked cell's index in records
         # (a later attempt's record merges into it)
+        self.wait = 0.0  # the head's wait (s) for the camera carriage before the load planned
+
+    def _camera_carriage(self) -> CameraCarriage:
+        """The head's camera carriage (head.camera_carriage), on the far side of the tray from
+        the destination, and the loads ordered from the destination's side outward (within a
+        column as they were), so that the carriage always works behind the head."""
+        base = self.base
+        x_of = {c: float(base.tray.cell(0, c).centre[0] + base.p_WT[0])
+                for c in range(base.tray.cols)}
+        side = 1.0 if base.places.xy(0)[0] >= float(base.p_WT[0]) else -1.0
+        self.loads.sort(key=lambda ld: -side * x_of[ld.col])
+        return CameraCarriage(self.joints, self.layout, self.config, base.motion,
+                              p_WT=base.p_WT,
+                              capture_dwell=self.scenario.head_camera.capture_dwell,
+                              side=side, y=float(base.p_WT[1]))
 
     @property
     def planning_time_s(self) -> float:
@@ -194,7 +226,7 @@ class HeadPlanner:
         a bar over the loads."""
         from tqdm import tqdm
 
-        t0 = time.perf_counter()
+        t0, q0 = time.perf_counter(), q
         try:
             if self.base.perception.stopped is not None:
                 why = self.base.perception.stopped
@@ -210,6 +242,8 @@ class HeadPlanner:
             while self.deferred:
                 q, t = self._refill(self.deferred.pop(0), q, t)
             self._come_to_rest()
+            if self.carriage is not None:
+                self._carriage_kept_apart(q0)
             return self.planned
         finally:
             self.base.planning_time_s += time.perf_counter() - t0
@@ -310,8 +344,8 @@ class HeadPlanner:
             for slot, why in self._refused_together(picks).items():
                 self._refuse(picks.pop(slot), outcome, f"load: {why}")
         traj = None
-        stops = (base.stops(first_view) if not self.multi else camera_stops(
-            views, self.layout, self._travel(1)))
+        stops = (base.stops(first_view) if not self.multi else [] if self.carriage else
+                 camera_stops(views, self.layout, self._travel(1)))
         while picks:
             try:
                 traj = self._motion(load, picks, q, stops)
@@ -320,11 +354,7 @@ class HeadPlanner:
                 self._refuse(picks.pop(self._yielder(picks, *e.pair)), outcome, f"motion: {e}")
             except ValueError as e:  # the last gripper of the load stays up
                 self._refuse(picks.pop(max(picks)), outcome, f"motion: {e}")
-        after: dict[int, str] = {}
-        checks: dict[int, str] = {}
-        if traj is not None and base.pick_sensor is not None:
-            traj, after, checks, again = self._check(load, picks, q, stops, traj)
-        if traj is None and stops:
+        if traj is None and stops:  # a load that picks nothing: its views alone
             try:
                 traj = plan_head_captures(self.joints, self.layout, q, stops,
                                           self.scenario.head_camera.capture_dwell,
@@ -332,6 +362,12 @@ class HeadPlanner:
                                           start_qd=self.qd)
             except ValueError:  # no stop is reachable: the views could not have been taken
                 traj = None
+        if self.carriage is not None:
+            traj, t, stops = self._carriage_views(load, picks, q, t, views, stops, traj)
+        after: dict[int, str] = {}
+        checks: dict[int, str] = {}
+        if traj is not None and picks and base.pick_sensor is not None:
+            traj, after, checks, again = self._check(load, picks, q, stops, traj)
         index = len(self.planned)
         attempts = {s: self.attempts.get((p.cell.row, p.cell.col), 0) for s, p in picks.items()}
         if traj is not None:
@@ -367,10 +403,121 @@ class HeadPlanner:
                          if self.records[k].breakdown is None), None)
             if last is not None:
                 self.records[last] = replace(self.records[last], breakdown=share)
+        self.wait = 0.0
         if traj is None:
             return q, t
         self.qd = traj.segments[-1].qd_end.copy()
         return traj.end_q, t + traj.duration
+
+    # -- the camera carriage ------------------------------------------------------------
+
+    def _carriage_views(self, load: Load, picks: dict[int, GripperPick], q: np.ndarray,
+                        t: float, views: dict, stops: list, traj: LoadTrajectory | None):
+        """The camera carriage's run for the load's `views` (by slot; None: registration's),
+        placed in time (planning.camera_carriage.place_run) against the head's previous load
+        and this one (`traj`, planned from q at t with the head's own `stops`): where the head
+        must wait for it, its previous load is brought to rest and the load waits (view_wait);
+        where no wait up to WAIT_MAX lets the carriage take them, the head takes the views
+        itself. Returns (the load's trajectory, its start time, the head's stops)."""
+        car = self.carriage
+        cam = (camera_stops(views, self.layout, self._travel(1))
+               if any(len(v) for v in views.values()) else [])
+        if not cam and traj is None:
+            return traj, t, stops
+        x_pick = self._carriages(load, picks)[0][0] if picks else None
+        park = cam[-1].carriage[0] if x_pick is None else car.park_x(x_pick)
+        prev = self.planned[-1] if self.planned else None
+        t0 = 0.0 if prev is None else prev.t_start
+        lifted = (0.0 if prev is None else prev.t_start + max(
+            (sg.t_end for sg in prev.traj.segments if sg.name in ("lift", "lift_free")),
+            default=0.0))
+        rested = None if prev is None else come_to_rest(prev.traj, self.base.motion,
+                                                         self.config)
+        from_rest: list[LoadTrajectory | None] = []
+
+        def head(wait):
+            """The head's carriage x every DT s from t0 to its load's end, and its start."""
+            done = [] if prev is None else [Run(prev.t_start, prev.traj if wait is None
+                                                else rested)]
+            start = t if not done else done[-1].t_end
+            if traj is None:
+                end = max(start, car.t_free) + 2.0 * run.duration + 1.0
+                return self._sampled(done, q, t0, end), math.inf
+            if wait is None:
+                this = traj
+            else:
+                if not from_rest:
+                    from_rest.append(self._from_rest(load, picks, q, stops))
+                this = from_rest[0]
+                if this is None:
+                    return np.zeros(0), -math.inf
+                start += wait
+            return self._sampled(done + [Run(start, this)], q, t0, start + this.duration), start
+
+        # A load that picks nothing neither waits nor gives its views back to the head.
+        waits = ([None] if np.any(self.qd) or not picks else []) + (
+            [k * WAIT_STEP for k in range(int(WAIT_MAX / WAIT_STEP) + 1)] if picks else [])
+
+        def place(run: LoadTrajectory, frames_after: float):
+            before = car.x_at(t0 + DT * np.arange(int(max(car.t_free - t0, 0.0) / DT) + 2))
+            return place_run(run, frame_times(run, FRAMES), t_free=car.t_free,
+                             frames_after=frames_after, t0=t0, head=head,
+                             carriage_before=before, side=car.side,
+                             gap=self.config.carriage_gap, speed=car.speed, waits=waits)
+
+        run = car.plan(cam, park)
+        placement = place(run, lifted if cam else t0)
+        if placement is None and cam and picks:
+            # The head takes the views itself; the carriage only keeps out of its way.
+            stops = camera_stops(views, self.layout, self._travel(1))
+            traj = self._motion(load, picks, q, stops)
+            from_rest.clear()
+            run = car.plan([], park)
+            placement = place(run, t0)
+        if placement is None:
+            raise RuntimeError(f"the camera carriage cannot keep out of the head's way in the "
+                               f"load of column {load.col}")
+        car.runs.append(Run(placement.t_start, run))
+        if placement.wait is not None:
+            self._come_to_rest()
+            if prev is not None:
+                t = self.planned[-1].t_start + self.planned[-1].traj.duration
+            self.wait = placement.wait
+            traj = self._motion(load, picks, q, stops)
+        return traj, t, stops
+
+    def carriage_margin(self, q0: np.ndarray) -> float:
+        """The least side * (head x - camera carriage x) (m) every DT s over the planned tray,
+        the head starting at rest at q0."""
+        runs = [Run(p.t_start, p.traj) for p in self.planned]
+        end = max([r.t_end for r in runs + self.carriage.runs], default=0.0)
+        ts = DT * np.arange(int(end / DT) + 2)
+        gap = carriage_x(runs, float(q0[0]), ts) - self.carriage.x_at(ts)
+        return float(np.min(self.carriage.side * gap))
+
+    def _carriage_kept_apart(self, q0: np.ndarray) -> None:
+        """RuntimeError if the planned head and camera carriage come closer than
+        head.carriage_gap anywhere (the placements keep them apart: this checks them)."""
+        margin = self.carriage_margin(q0)
+        if margin < self.config.carriage_gap - 1e-9:
+            raise RuntimeError(f"the head and its camera carriage come {1e3 * margin:.1f} mm "
+                               f"apart (head.carriage_gap {1e3 * self.config.carriage_gap:.0f} "
+                               f"mm)")
+
+    def _from_rest(self, load: Load, picks: dict[int, GripperPick], q: np.ndarray,
+                   stops: list) -> LoadTrajectory | None:
+        """The load planned from rest at q (None: it cannot be)."""
+        qd, self.qd = self.qd, np.zeros(self.joints.size)
+        try:
+            return self._motion(load, picks, q, stops)
+        except ValueError:
+            return None
+        finally:
+            self.qd = qd
+
+    def _sampled(self, runs: list[Run], q: np.ndarray, t0: float, end: float) -> np.ndarray:
+        """The head's carriage x every DT s from t0 to end (s): at rest at q before `runs`."""
+        return carriage_x(runs, float(q[0]), t0 + DT * np.arange(int((end - t0) / DT) + 2))
 
     # -- the checks after the lift ------------------------------------------------------
 
@@ -630,7 +777,7 @@ class HeadPlanner:
                          capture_dwell=self.scenario.head_camera.capture_dwell,
                          start_qd=self.qd, rise_on=self.multi,
                          checks=self._checks(load, picks, after or {}, viewed), after=after,
-                         reject=self.scenario.pick_check.reject_W)
+                         reject=self.scenario.pick_check.reject_W, wait=self.wait)
 
     def _refused_together(self, picks: dict[int, GripperPick]) -> dict[int, str]:
         """{slot: why} of the grasps the load cannot take together (see the module docstring):
