@@ -166,6 +166,18 @@ class CameraCarriage:
                                    self.motion, self.head, p_WT=self.p_WT, park_x=park_x,
                                    limits=self.limits)
 
+    def state_at(self, t: float) -> np.ndarray:
+        """Its joint vector at time t (s): in a run, or at rest where the last before t left
+        it."""
+        q = self.q0
+        for run in self.runs:
+            if t < run.t_start:
+                break
+            if t <= run.t_end:
+                return run.traj.sample(t - run.t_start)[0]
+            q = run.traj.end_q
+        return q.copy()
+
     def x_at(self, ts: np.ndarray) -> np.ndarray:
         """Its carriage x (m) at the sorted times ts (s)."""
         return carriage_x(self.runs, float(self.q0[0]), ts)

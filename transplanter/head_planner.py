@@ -129,8 +129,9 @@ class GripperPick:
 class PlannedLoad:
     """A load as planned: its index, the Load (column and rows), the picks by slot, its
     trajectory and its start time (s); what each pick's gripper did after its checks ({slot:
-    planning.head_motion's PLACE, EMPTY or REJECT}; PLACE unchecked) and the attempt (0 the
-    first) each slot's pick is of its cell."""
+    planning.head_motion's PLACE, EMPTY or REJECT}; PLACE unchecked), the attempt (0 the
+    first) each slot's pick is of its cell, and the camera carriage's run that took its views
+    (head.camera_carriage; None: the head took them, or there were none)."""
 
     index: int
     load: Load
@@ -139,6 +140,7 @@ class PlannedLoad:
     t_start: float
     after: dict[int, str] = field(default_factory=dict)
     attempts: dict[int, int] = field(default_factory=dict)
+    views: Run | None = None
 
 
 WAIT_STEP, WAIT_MAX = 0.02, 6.0
@@ -198,6 +200,7 @@ class HeadPlanner:
         self.record_of: dict[tuple[int, int], int] = {}  # each picked cell's index in records
         # (a later attempt's record merges into it)
         self.wait = 0.0  # the head's wait (s) for the camera carriage before the load planned
+        self.views_run: Run | None = None  # the camera carriage's run with that load's views
 
     def _camera_carriage(self) -> CameraCarriage:
         """The head's camera carriage (head.camera_carriage), on the far side of the tray from
@@ -371,7 +374,8 @@ class HeadPlanner:
         index = len(self.planned)
         attempts = {s: self.attempts.get((p.cell.row, p.cell.col), 0) for s, p in picks.items()}
         if traj is not None:
-            self.planned.append(PlannedLoad(index, load, dict(picks), traj, t, after, attempts))
+            self.planned.append(PlannedLoad(index, load, dict(picks), traj, t, after, attempts,
+                                            self.views_run))
         share = breakdown(traj) if traj is not None else None
         n_picks = max(len(picks), 1)
         for slot, row, col in load.cells():
@@ -403,7 +407,7 @@ class HeadPlanner:
                          if self.records[k].breakdown is None), None)
             if last is not None:
                 self.records[last] = replace(self.records[last], breakdown=share)
-        self.wait = 0.0
+        self.wait, self.views_run = 0.0, None
         if traj is None:
             return q, t
         self.qd = traj.segments[-1].qd_end.copy()
@@ -420,7 +424,7 @@ class HeadPlanner:
         where no wait up to WAIT_MAX lets the carriage take them, the head takes the views
         itself. Returns (the load's trajectory, its start time, the head's stops)."""
         car = self.carriage
-        cam = (camera_stops(views, self.layout, self._travel(1))
+        cam = (self._on_axis(camera_stops(views, self.layout, self._travel(1)))
                if any(len(v) for v in views.values()) else [])
         if not cam and traj is None:
             return traj, t, stops
@@ -478,6 +482,8 @@ class HeadPlanner:
             raise RuntimeError(f"the camera carriage cannot keep out of the head's way in the "
                                f"load of column {load.col}")
         car.runs.append(Run(placement.t_start, run))
+        if cam and run.info.views:
+            self.views_run = car.runs[-1]
         if placement.wait is not None:
             self._come_to_rest()
             if prev is not None:
@@ -503,6 +509,19 @@ class HeadPlanner:
             raise RuntimeError(f"the head and its camera carriage come {1e3 * margin:.1f} mm "
                                f"apart (head.carriage_gap {1e3 * self.config.carriage_gap:.0f} "
                                f"mm)")
+
+    def _on_axis(self, stops: list[ViewStop]) -> list[ViewStop]:
+        """The head cameras' stops as the camera carriage takes them: its cameras stand on its
+        modules' axes (no wrist beside them), so each stop moves by the head camera's mount
+        offset (as calibrated), away from the head."""
+        cam = self.base.head
+        d = np.asarray(cam.config.mount_offset, dtype=float) + cam.correction
+
+        def moved(xy) -> tuple[float, float]:
+            return float(xy[0] + d[0]), float(xy[1] + d[1])
+
+        return [ViewStop(moved(s.carriage), {i: moved(p) for i, p in s.tcp.items()})
+                for s in stops]
 
     def _from_rest(self, load: Load, picks: dict[int, GripperPick], q: np.ndarray,
                    stops: list) -> LoadTrajectory | None:

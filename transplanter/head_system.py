@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import bisect
 import functools
+import math
 import time
 import weakref
 from dataclasses import dataclass, field, replace
@@ -157,6 +158,63 @@ def add_desired_states(builder, playback: HeadPlayback, time_step: float, t_end:
     return demux
 
 
+class _CarriageDrawing:
+    """The camera carriage (head.camera_carriage) drawn in Meshcat at its planned states, a
+    beam and a camera over each gripper slot (it moves nothing the plant meets: drawn, not
+    simulated): live by a simulator monitor, and keyed into a recording."""
+
+    PATH = "/camera_carriage"
+
+    def __init__(self, meshcat: Meshcat, planner: HeadPlanner):
+        from pydrake.geometry import Box, Rgba
+
+        self.meshcat, self.planner = meshcat, planner
+        sc = planner.scenario
+        self.z = float(planner.base.p_WT[2]) + sc.head_camera.height_above_tray
+        meshcat.SetObject(f"{self.PATH}/beam", Box(0.04, 0.50, 0.03), Rgba(0.35, 0.40, 0.50, 1))
+        for i in range(planner.joints.n):
+            meshcat.SetObject(f"{self.PATH}/camera{i}", Box(0.02, 0.02, 0.03),
+                              Rgba(0.10, 0.10, 0.12, 1))
+        self.set(0.0, meshcat.SetTransform)
+
+    def poses(self, t: float):
+        """(path, RigidTransform) of the beam and each camera at time t (s)."""
+        from pydrake.math import RigidTransform
+
+        car, j = self.planner.carriage, self.planner.joints
+        q = car.state_at(t)
+        yield f"{self.PATH}/beam", RigidTransform([q[0], q[1], self.z + 0.03])
+        for i in range(j.n):  # its cameras on its modules' axes
+            x, y = j.tcp(q, i, self.planner.layout)[:2]
+            yield f"{self.PATH}/camera{i}", RigidTransform([x, y, self.z + 0.015])
+
+    def set(self, t: float, setter) -> None:
+        for path, X in self.poses(t):
+            setter(path, X)
+
+    def monitor(self, period: float):
+        """A simulator monitor that moves the drawing every `period` s of simulated time."""
+        from pydrake.systems.framework import EventStatus
+
+        last = [-math.inf]
+
+        def monitor(context):
+            t = context.get_time()
+            if t - last[0] >= period:
+                last[0] = t
+                self.set(t, self.meshcat.SetTransform)
+            return EventStatus.DidNothing()
+
+        return monitor
+
+    def record(self, animation, until: float) -> None:
+        """Key the drawing into `animation` (a MeshcatAnimation) at each of its frames to
+        `until` s."""
+        fps = animation.frames_per_second()
+        for frame in range(int(until * fps) + 1):
+            self.set(frame / fps, lambda path, X, k=frame: animation.SetTransform(k, path, X))
+
+
 @dataclass
 class HeadRun:
     """What one head run produced: the planner's records labelled by the audit, the damaged
@@ -240,12 +298,17 @@ def simulate_head(planner: HeadPlanner, truth: WorldModel, X_WT: np.ndarray,
         context = simulator.get_mutable_context()
         if show and record:
             visualizer.StartRecording(False)
+        if show and planner.carriage is not None:
+            draw = _CarriageDrawing(meshcat, planner)
+            simulator.set_monitor(draw.monitor(sc.meshcat_period))
         simulator.Initialize()
         t0 = time.perf_counter()
         simulator.AdvanceTo(until)
         sim_wall = time.perf_counter() - t0
         if show and record:
             visualizer.StopRecording()
+            if planner.carriage is not None:
+                draw.record(visualizer.get_mutable_recording(), until)
             visualizer.PublishRecording()
         log = logger.FindLog(context)
         times = np.array(log.sample_times())

@@ -1,0 +1,193 @@
+"""The camera carriage (head.camera_carriage, planning.camera_carriage): a second carriage takes
+a head's views while the head is away, never nearer the head than head.carriage_gap."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from planning.camera_carriage import (
+    DT,
+    FRAMES,
+    CameraCarriage,
+    Run,
+    carriage_x,
+    frame_times,
+    place_run,
+)
+from planning.head import HeadConfig, HeadJoints, ViewStop
+from planning.head_motion import plan_carriage_views
+from planning.motion import MotionConfig
+from transplanter.scenario import default_scenario
+
+GAP = 0.10
+P_WT = (0.0, 0.0, 0.05)
+
+
+def four_head():
+    """A head of four over a 128-cell tray's rows, its camera carriage on the -x side."""
+    sc = default_scenario(tray_type=128, head={"grippers": 4, "camera_carriage": True},
+                          destination={"place_poses_W": [[0.34, (i - 1.5) * 0.05, 0.025, 0]
+                                                         for i in range(4)]})
+    return sc, HeadJoints(4), sc.head_layout()
+
+
+def carriage(sc, joints, layout) -> CameraCarriage:
+    return CameraCarriage(joints, layout, sc.head, sc.motion, p_WT=P_WT, capture_dwell=0.05,
+                          side=1.0, y=0.0)
+
+
+def head_moves(car: CameraCarriage, xs_times: list[tuple[float, float]]) -> list[Run]:
+    """A 'head' (the carriage's own kinematics, its x limits those of the head's rails) that
+    moves its carriage to each x at each start time (s)."""
+    runs, q = [], car.q0.copy()
+    q[0] = xs_times[0][0]
+    for x, t in xs_times[1:]:
+        traj = plan_carriage_views(car.joints, car.layout, q, [], 0.0, car.motion, car.head,
+                                   p_WT=P_WT, park_x=x, limits=car.joints.limits(car.head))
+        runs.append(Run(t, traj))
+        q = traj.end_q
+    return runs
+
+
+def test_a_run_is_placed_after_the_head_has_left_and_before_it_starts_its_load():
+    sc, joints, layout = four_head()
+    car = carriage(sc, joints, layout)
+    # The head stands over x = 0.20 until t = 0.5, goes to the pots at 0.50 and comes back
+    # for its load at t = 2.0.
+    head = head_moves(car, [(0.20, 0.0), (0.50, 0.5), (0.18, 2.0)])
+    stop = ViewStop((0.15, 0.0), {0: (0.15, layout.slot_offset(0, layout.pick_pitch))})
+    run = car.plan([stop], car.park_x(0.18))
+    frames = frame_times(run, FRAMES)
+    assert len(frames) == 1 and run.info.views == 1
+
+    def timeline(wait):
+        ts = DT * np.arange(int(4.0 / DT))
+        moved = head[:-1] + [Run(head[-1].t_start + (wait or 0.0), head[-1].traj)]
+        return carriage_x(moved, 0.20, ts), head[-1].t_start + (wait or 0.0)
+
+    placed = place_run(run, frames, t_free=0.0, frames_after=0.3, t0=0.0, head=timeline,
+                       carriage_before=np.array([car.q0[0]]), side=1.0, gap=GAP,
+                       speed=car.speed, waits=[None, 0.5, 1.0])
+    assert placed is not None and placed.wait is None  # no wait needed: the head is away long
+    frame = placed.t_start + frames[0]
+    assert 0.3 <= frame <= 2.0
+    # Sampled finely, the two never come nearer than the gap.
+    ts = np.arange(0.0, 4.0, 0.001)
+    gap = carriage_x(head, 0.20, ts) - carriage_x([Run(placed.t_start, run)], car.q0[0], ts)
+    assert gap.min() >= GAP
+    # While the head stands over 0.20 the view at 0.15 cannot be taken: the frame waits for
+    # it to leave (it is 50 mm from the view, less than the gap).
+    leaves = ts[carriage_x(head, 0.20, ts) > 0.15 + GAP][0]
+    assert frame > leaves
+
+
+def test_a_head_that_comes_back_too_soon_waits_and_one_that_never_leaves_takes_no_run():
+    sc, joints, layout = four_head()
+    car = carriage(sc, joints, layout)
+    stop = ViewStop((0.15, 0.0), {0: (0.15, layout.slot_offset(0, layout.pick_pitch))})
+    run = car.plan([stop], car.park_x(0.18))
+    frames = frame_times(run, FRAMES)
+
+    def comes_back(at: float):
+        head = head_moves(car, [(0.20, 0.0), (0.50, 0.1), (0.18, at)])
+
+        def timeline(wait):
+            moved = head[:-1] + [Run(head[-1].t_start + (wait or 0.0), head[-1].traj)]
+            ts = DT * np.arange(int((moved[-1].t_end + 0.5) / DT))
+            return carriage_x(moved, 0.20, ts), moved[-1].t_start
+        return timeline
+
+    kw = dict(t_free=0.0, frames_after=0.0, t0=0.0, carriage_before=np.array([car.q0[0]]),
+              side=1.0, gap=GAP, speed=car.speed)
+    # Back 0.35 s after leaving: too soon for the carriage's 0.6 m to the view and back.
+    placed = place_run(run, frames, head=comes_back(0.45), waits=[None, 0.4, 0.8, 1.6], **kw)
+    assert placed is not None and placed.wait in (0.4, 0.8, 1.6)
+    assert place_run(run, frames, head=comes_back(0.45), waits=[None], **kw) is None
+    # A head that stays over 0.20: the view at 0.15 is never free.
+    stay = head_moves(car, [(0.20, 0.0), (0.21, 0.1)])
+
+    def stays(wait):
+        ts = DT * np.arange(int(5.0 / DT))
+        return carriage_x(stay, 0.20, ts), 4.0 + (wait or 0.0)
+    assert place_run(run, frames, head=stays, waits=[None, 1.0], **kw) is None
+
+
+def test_the_carriage_gap_and_switch_are_checked():
+    with pytest.raises(ValueError, match="head.camera_carriage.*several grippers"):
+        HeadConfig(grippers=1, camera_carriage=True)
+    with pytest.raises(ValueError, match="head.carriage_gap.*at least"):
+        HeadConfig(grippers=4, camera_carriage=True, carriage_gap=0.02)
+    with pytest.raises(ValueError, match="head.camera_carriage.*true or false"):
+        HeadConfig(grippers=4, camera_carriage="yes")
+    assert MotionConfig().x_velocity == CameraCarriage(
+        *four_head()[1:], HeadConfig(grippers=4, camera_carriage=True), MotionConfig(),
+        p_WT=P_WT, capture_dwell=0.05, side=-1.0, y=0.0).speed
+
+
+@pytest.fixture(scope="module")
+def carried_and_not():
+    """A head of two over the first two rows of a 128-cell tray with depth verification, with
+    its camera carriage and without, each tray perceived and planned."""
+    from transplanter.head_system import perceive_tray, plan_tray
+
+    out = {}
+    for on in (True, False):
+        sc = default_scenario(tray_type=128, seed=11, perception="oracle", verify="depth",
+                              head={"grippers": 2, "camera_carriage": on},
+                              destination={"place_poses_W": [[0.34, -0.025, 0.025, 0],
+                                                             [0.34, 0.025, 0.025, 0]]},
+                              max_cells=32)
+        seen = perceive_tray(sc)
+        try:
+            out[on] = plan_tray(sc, seen)
+        finally:
+            seen.sensor.close()
+    return out
+
+
+def test_with_a_camera_carriage_the_head_takes_no_view_and_never_meets_it(carried_and_not):
+    from planning.head_motion import rest_q
+    from transplanter.tray_planner import park_q
+
+    planner = carried_and_not[True]
+    car = planner.carriage
+    # The carriage takes every load's views but where a column lies so near the pot row that
+    # it could not stand over it with the head over the pots: there the head takes them.
+    pots_x = planner.scenario.destination.place_poses_W[0][0]
+    g = planner.gripper  # a view stands over a finger, the trims between the stops
+    reach = (planner.config.carriage_gap + 2 * car.speed * DT + planner.config.trim
+             + 0.5 * g.max_opening + g.finger_thickness)
+    for p in planner.planned:
+        col_x = planner.base.tray.cell(0, p.load.col).centre[0] + planner.base.p_WT[0]
+        if pots_x - col_x > reach:
+            assert p.traj.info.views == 0 and p.views is not None and p.views.traj.info.views
+    assert sum(p.traj.info.views == 0 for p in planner.planned) >= 14
+    # Its loads from the destination's side (+x) outward.
+    cols = [p.load.col for p in planner.planned]
+    assert cols[:16] == sorted(cols[:16], reverse=True)
+    # Sampled every millisecond over the whole tray, never nearer than the gap.
+    end = max(p.t_start + p.traj.duration for p in planner.planned)
+    q0 = rest_q(planner.joints, planner.layout, park_q(planner.scenario))
+    for t in np.arange(0.0, end, 0.001):
+        p = next((p for p in reversed(planner.planned) if p.t_start <= t), None)
+        head_x = q0[0] if p is None else p.traj.sample(t - p.t_start)[0][0]
+        assert head_x - car.state_at(t)[0] >= planner.config.carriage_gap - 1e-9
+    # Each load's views are taken after the load before has lifted its plants, and before the
+    # load starts moving (after the head's wait for them).
+    for prev, load in zip(planner.planned, planner.planned[1:], strict=False):
+        if load.views is None:
+            continue
+        frames = [load.views.t_start + f for f in frame_times(load.views.traj, FRAMES)]
+        lifted = prev.t_start + prev.traj.phase("lift").t_end
+        waited = sum(s.duration for s in load.traj.segments if s.name == "view_wait")
+        assert lifted <= min(frames) and max(frames) <= load.t_start + waited + 1e-9
+
+
+def test_a_camera_carriage_makes_the_heads_tray_shorter(carried_and_not):
+    on, off = (sum(p.traj.duration for p in carried_and_not[k].planned) for k in (True, False))
+    assert sum(p.traj.info.views for p in carried_and_not[False].planned) > 0
+    assert on < off
+    picked = {k: sum(r.grasp is not None for r in carried_and_not[k].records) for k in (True,
+                                                                                       False)}
+    assert picked[True] >= picked[False] - 1
