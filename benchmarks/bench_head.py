@@ -2,7 +2,7 @@
 
     .venv/bin/python benchmarks/bench_head.py [--grippers 1 2 4 8] [--seeds 201 202]
         [--tray-type 128] [--perception lrgn] [--verify depth] [--results docs/results.md]
-        [--motion-only | --what-if]
+        [--camera-carriage] [--motion-only | --what-if]
 
 Each tray (grown from its seed, photographed once by the tray camera) is perceived once and then
 planned by transplanter.head_planner.HeadPlanner for every head size: its loads back to back,
@@ -25,6 +25,12 @@ second table says where a load's time goes: the mean seconds per load of each pa
 camera stops; the rail's spread to the destination's pitch moves within the carry and back
 within the travel, so it takes no time of its own) and the camera stops per load. The
 planning and the simulation are deterministic: one run each, no repeats.
+
+--camera-carriage measures every head of several grippers a second time with its camera
+carriage (head.camera_carriage: a second carriage takes the views of each load's grasps while
+the head is away, the columns picked from the pots outward): its rows' views column says so,
+and the breakdown's captures are then the head's waits for them (carriage stops / load: the
+carriage's views).
 
 --motion-only measures what the head's motion alone costs, the floor under any verification: a
 full tray (every cell, in the loads that cover it) picked at the cell centres (angle 0, a 12 mm
@@ -66,11 +72,12 @@ from transplanter.head_system import perceive_tray, plan_tray, simulate_head  # 
 from transplanter.scenario import Scenario  # noqa: E402
 from transplanter.tray_planner import park_q  # noqa: E402
 
-HEADER = ("grippers", "trays", "seedlings", "picked", "picked %", "damaged", "false accepts",
-          "loads", "refined", "deferred", "load cycle s", "seedlings/h", "per gripper /h",
-          "vs N = 1", "real-time factor")
+HEADER = ("grippers", "views", "trays", "seedlings", "picked", "picked %", "damaged",
+          "false accepts", "loads", "refined", "deferred", "load cycle s", "seedlings/h",
+          "per gripper /h", "vs N = 1", "real-time factor")
 PARTS = tuple(BREAKDOWN)
-BREAKDOWN_HEADER = ("grippers", "loads", "camera stops / load",
+BREAKDOWN_HEADER = ("grippers", "views", "loads", "camera stops / load",
+                    "carriage stops / load",
                     *(f"{k} s" for k in PARTS), "load cycle s")
 POT_PITCH = 0.05
 """Pot row pitch (m): within the rail's reach, wider than a 128-cell plant's crown."""
@@ -82,21 +89,28 @@ POT_Z = 0.025
 source tray (rim at 0.05 m), below the travel height."""
 
 
-def scenario_of(args, seed: int, n: int) -> Scenario:
+def scenario_of(args, seed: int, n: int, carriage: bool = False) -> Scenario:
     pots = [[POT_X, (i - 0.5 * (n - 1)) * POT_PITCH, POT_Z, 0.0] for i in range(n)]
     return Scenario().with_overrides(tray_type=args.tray_type, seed=seed,
                                      perception=args.perception, verify=args.verify,
-                                     head={"grippers": n},
+                                     head={"grippers": n, "camera_carriage": carriage},
                                      destination={"place_poses_W": pots})
 
 
-def run(args, seed: int, ns: list[int], bar) -> dict[int, dict]:
-    """{N: counts} of one tray planned by each head size."""
+def machines(args) -> list[tuple[int, bool]]:
+    """(grippers, camera carriage) of every machine the run measures: each head size, and with
+    --camera-carriage each of several grippers again with its camera carriage."""
+    return [(n, False) for n in args.grippers] + (
+        [(n, True) for n in args.grippers if n > 1] if args.camera_carriage else [])
+
+
+def run(args, seed: int, bar) -> dict[tuple[int, bool], dict]:
+    """{(N, camera carriage): counts} of one tray planned by each machine."""
     seen = perceive_tray(scenario_of(args, seed, 1))
     truth, result = seen.truth, seen.result
     out = {}
-    for n in ns:
-        sc = scenario_of(args, seed, n)
+    for n, carriage in machines(args):
+        sc = scenario_of(args, seed, n, carriage)
         planner = plan_tray(sc, seen)
         loads = planner.planned
         records = label_records(planner.records, truth)
@@ -106,8 +120,10 @@ def run(args, seed: int, ns: list[int], bar) -> dict[int, dict]:
                               planner.gripper)
         span = loads[-1].t_start + loads[-1].traj.duration - loads[0].t_start if loads else 0.0
         parts = {k: sum(breakdown(ld.traj)[k] for ld in loads) for k in PARTS}
-        out[n] = dict(
+        runs = planner.carriage.runs if carriage else ()
+        out[n, carriage] = dict(
             **parts, stops=sum(ld.traj.info.views for ld in loads),
+            carriage_stops=sum(r.traj.info.views for r in runs),
             seedlings=sum(not r.empty for r in records),
             picked=sum(r.outcome == "picked" for r in records),
             damaged=len(executed.damage), false=margin.false_accepts, loads=len(loads),
@@ -269,6 +285,9 @@ def main() -> None:
                     "('head-motion' with --motion-only, 'head-what-if' with --what-if)")
     ap.add_argument("--motion-only", action="store_true",
                     help="the floor of the head's motion alone (see the module docstring)")
+    ap.add_argument("--camera-carriage", action="store_true",
+                    help="each head of several grippers again with its camera carriage "
+                         "(head.camera_carriage) taking its views")
     ap.add_argument("--what-if", action="store_true",
                     help="the checked floor under faster process speeds (WHAT_IF; section "
                          "'head-what-if')")
@@ -279,25 +298,27 @@ def main() -> None:
     if args.motion_only:
         main_motion(args)
         return
-    totals = {n: {} for n in args.grippers}
-    with tqdm(total=len(args.seeds) * len(args.grippers), desc="trays x heads") as bar:
+    totals = {m: {} for m in machines(args)}
+    with tqdm(total=len(args.seeds) * len(totals), desc="trays x machines") as bar:
         for seed in args.seeds:
-            for n, counts in run(args, seed, args.grippers, bar).items():
+            for m, counts in run(args, seed, bar).items():
                 for k, v in counts.items():
-                    totals[n][k] = totals[n].get(k, 0) + v
-    rate = {n: 3600.0 * t["picked"] / t["span"] if t["span"] else 0.0 for n, t in totals.items()}
-    base = rate.get(1)
+                    totals[m][k] = totals[m].get(k, 0) + v
+    rate = {m: 3600.0 * t["picked"] / t["span"] if t["span"] else 0.0 for m, t in totals.items()}
+    base = rate.get((1, False))
+    views = {False: "head", True: "camera carriage"}
     rows = []
-    for n, t in totals.items():
-        rows.append((n, len(args.seeds), t["seedlings"], t["picked"],
+    for (n, carriage), t in totals.items():
+        r = rate[n, carriage]
+        rows.append((n, views[carriage], len(args.seeds), t["seedlings"], t["picked"],
                      f"{100 * t['picked'] / max(t['seedlings'], 1):.1f}", t["damaged"],
                      t["false"], t["loads"], t["refined"], t["deferred"],
-                     f"{t['span'] / max(t['loads'], 1):.2f}", f"{rate[n]:.0f}",
-                     f"{rate[n] / n:.0f}", "-" if not base else f"{rate[n] / base:.2f}",
-                     f"{t['sim_s'] / t['wall_s']:.1f}"))
-    spent = [(n, t["loads"], f"{t['stops'] / max(t['loads'], 1):.1f}",
+                     f"{t['span'] / max(t['loads'], 1):.2f}", f"{r:.0f}", f"{r / n:.0f}",
+                     "-" if not base else f"{r / base:.2f}", f"{t['sim_s'] / t['wall_s']:.1f}"))
+    spent = [(n, views[carriage], t["loads"], f"{t['stops'] / max(t['loads'], 1):.1f}",
+              f"{t['carriage_stops'] / max(t['loads'], 1):.1f}",
               *(f"{t[k] / max(t['loads'], 1):.3f}" for k in PARTS),
-              f"{t['span'] / max(t['loads'], 1):.2f}") for n, t in totals.items()]
+              f"{t['span'] / max(t['loads'], 1):.2f}") for (n, carriage), t in totals.items()]
     text = "\n".join([
         f"Heads of N grippers on {args.tray_type}-cell trays (seeds "
         f"{', '.join(map(str, args.seeds))}), perception {args.perception}, verify "

@@ -6,8 +6,8 @@ per-cell approach `fast_clearance` (a grasp verified at least this far from ever
 descends at V1 down to e_height above the substrate; 0: never), any axis limit of
 planning.motion.MotionConfig by its field name (`z_acceleration`, `z_jerk`, ...) and the head's
 rail and trim-stage limits by their planning.head.HeadConfig names (`rail_velocity`,
-`trim_acceleration`, ...) and its `flying_speed` past its camera stops (they move nothing on a
-one-gripper machine); TUNABLE lists them. The
+`trim_acceleration`, ...), its `flying_speed` past its camera stops and its camera carriage's
+`carriage_gap` (they move nothing on a one-gripper machine); TUNABLE lists them. The
 sweep is the product of the lists, plus the base scenario's own setting (the defaults). A
 setting is a {name: value} mapping applied to a scenario's MotionConfig and HeadConfig; its key
 (setting_key) is its full TUNABLE tuple.
@@ -33,9 +33,11 @@ AXIS_LIMITS = tuple(f"{axis}_{kind}" for axis in ("x", "y", "z", "phi", "finger"
 """MotionConfig's per-axis limit fields (SI: m/s, m/s^2, m/s^3; rad/s... for phi)."""
 
 HEAD_LIMITS = tuple(f"{axis}_{kind}" for axis in ("rail", "trim")
-                    for kind in ("velocity", "acceleration", "jerk")) + ("flying_speed",)
-"""HeadConfig's rail (pitch change) and trim-stage limit fields (SI: m/s, m/s^2, m/s^3) and
-the carriage's speed past its camera stops (m/s)."""
+                    for kind in ("velocity", "acceleration", "jerk")) + ("flying_speed",
+                                                                         "carriage_gap")
+"""HeadConfig's rail (pitch change) and trim-stage limit fields (SI: m/s, m/s^2, m/s^3), the
+carriage's speed past its camera stops (m/s) and the least distance its camera carriage keeps
+from it (m)."""
 
 TUNABLE = SETTING_COLUMNS + ("fast_clearance",) + AXIS_LIMITS + HEAD_LIMITS
 """Every setting name a grid may sweep."""
