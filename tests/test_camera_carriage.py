@@ -191,3 +191,39 @@ def test_a_camera_carriage_makes_the_heads_tray_shorter(carried_and_not):
     picked = {k: sum(r.grasp is not None for r in carried_and_not[k].records) for k in (True,
                                                                                        False)}
     assert picked[True] >= picked[False] - 1
+
+
+def test_meshcat_draws_the_camera_carriage_at_its_planned_views(carried_and_not):
+    from pydrake.geometry import Meshcat, MeshcatParams
+
+    from transplanter.head_system import _CarriageDrawing
+
+    planner = carried_and_not[True]
+    meshcat = Meshcat(MeshcatParams(host="localhost", port=0))
+    drawing = _CarriageDrawing(meshcat, planner)
+    n = planner.joints.n
+    assert all(meshcat.HasPath(f"/camera_carriage/camera{i}") for i in range(n))
+    assert not meshcat.HasPath(f"/camera_carriage/camera{n}")
+    # At each frame of a run one of its cameras stands where the machine's camera log says a
+    # view was taken (the head camera's stop for it, moved by the mount offset: on axis).
+    cam = planner.base.head
+    taken = np.asarray(cam.stops_W) + np.asarray(cam.config.mount_offset) + cam.correction
+    matched = set()
+    for run in car_runs(planner):
+        for seg in run.traj.segments:
+            if seg.name not in FRAMES:
+                continue
+            poses = dict(drawing.poses(run.t_start + seg.t_end))
+            at = np.array([poses[f"/camera_carriage/camera{i}"].translation()[:2]
+                           for i in range(n)])
+            d = np.linalg.norm(at[:, None] - taken[None], axis=2)
+            assert d.min() < 1e-6
+            matched |= set(np.nonzero(d.min(axis=0) < 1e-6)[0])
+    # Every view but those the head took itself (two a stop at most: two grippers) and the
+    # table target's check before the tray was taken by the carriage.
+    head_stops = sum(p.traj.info.views for p in planner.planned)
+    assert len(matched) >= len(taken) - 2 * head_stops - 1 > 0
+
+
+def car_runs(planner):
+    return [r for r in planner.carriage.runs if r.traj.info.views]

@@ -319,6 +319,22 @@ def test_meshcat_shows_and_records_every_gripper_of_the_head(tray128):
     assert len(meshcat.StaticHtml()) > 1_000_000  # the recording, meshes inline
 
 
+def test_meshcat_shows_and_records_a_heads_camera_carriage(tray128):
+    from pydrake.geometry import Meshcat, MeshcatParams
+
+    from transplanter.head_system import simulate_head
+
+    tray, truth = tray128
+    planner = head_planner(tray128, 2, {(0, 5): [centre(truth, (0, 5))]},
+                           head={"camera_carriage": True})
+    plan(planner)
+    meshcat = Meshcat(MeshcatParams(host="localhost", port=0))
+    simulate_head(planner, truth, tray.X_WT, meshcat=meshcat, record=True)
+    assert meshcat.HasPath("/camera_carriage/beam") and meshcat.HasPath(
+        "/camera_carriage/camera1")
+    assert not meshcat.HasPath("/camera_carriage/camera2")
+
+
 def test_the_grippers_turn_to_their_grasps_on_the_way_to_their_views_where_they_clear():
     from planning.head import ViewStop
 
@@ -406,15 +422,17 @@ def test_simulate_runs_a_head_tray_and_its_report_gives_every_pick_its_gripper_a
     assert all(r.check == "picked" for r in run.records if r.grasp is not None)
 
 
-def test_the_shipped_head_scenario_is_the_benchmarks_machine():
+@pytest.mark.parametrize("name, carriage", [("head8", False), ("head8-carriage", True)])
+def test_the_shipped_head_scenarios_are_the_benchmarks_machines(name, carriage):
     """scenarios/head8.yaml, the README's head, loads as eight grippers over the pot row of
-    bench_head (pots 50 mm apart beside the tray, one a gripper)."""
+    bench_head (pots 50 mm apart beside the tray, one a gripper); head8-carriage.yaml as the
+    same head with its camera carriage."""
     from pathlib import Path
 
     from transplanter.scenario import load_scenario
 
-    sc = load_scenario(Path(__file__).resolve().parents[1] / "scenarios" / "head8.yaml")
-    assert sc.head.grippers == 8
+    sc = load_scenario(Path(__file__).resolve().parents[1] / "scenarios" / f"{name}.yaml")
+    assert sc.head.grippers == 8 and sc.head.camera_carriage is carriage
     assert np.allclose(np.asarray(sc.destination.place_poses_W), pot_row(8))
 
 

@@ -430,6 +430,8 @@ class HeadPlanner:
             return traj, t, stops
         x_pick = self._carriages(load, picks)[0][0] if picks else None
         park = cam[-1].carriage[0] if x_pick is None else car.park_x(x_pick)
+        if not cam and car.side * (park - car.q[0]) >= 0.0:  # already out of the way
+            park = float(car.q[0])
         prev = self.planned[-1] if self.planned else None
         t0 = 0.0 if prev is None else prev.t_start
         lifted = (0.0 if prev is None else prev.t_start + max(
