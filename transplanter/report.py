@@ -9,7 +9,8 @@ JSON schema (millimetres and degrees here only; the code is SI):
      "cells": [{"row", "col", "empty", "outcome", "grasp", "clearance_mm", "damage", "time_s",
                 "refined", "tried", "breakdown_s", "insertion_z_mm", "e_z_mm", "soil_z_mm",
                 "canopy_top_z_mm", "place_index", "place_clearance_mm", "gripper", "load"}],
-     "loads": [{"index", "col", "rows", "grippers", "time_s", "camera_stops", "breakdown_s"}],
+     "loads": [{"index", "col", "rows", "grippers", "time_s", "camera_stops",
+                "carriage_stops", "breakdown_s"}],
      "skipped_by_reason": {kind: count}, "skip_reasons": [{"row", "col", "reason"}],
      "timing": {...}, "run": {...}, "faults": {key: level}, "registration": {"stopped",
      "tray_camera", "head_camera", "head_camera_correction_mm", "exposure"}, "scenario": {...}}
@@ -76,7 +77,8 @@ SUMMARY_KEYS = ("cells", "empty", "picked", "skipped", "damaged", "damage_rate",
 CELL_KEYS = ("row", "col", "empty", "outcome", "grasp", "clearance_mm", "damage", "time_s",
              "refined", "tried", "breakdown_s", "insertion_z_mm", "e_z_mm", "soil_z_mm",
              "canopy_top_z_mm", "place_index", "place_clearance_mm", "gripper", "load")
-LOAD_KEYS = ("index", "col", "rows", "grippers", "time_s", "camera_stops", "breakdown_s")
+LOAD_KEYS = ("index", "col", "rows", "grippers", "time_s", "camera_stops", "carriage_stops",
+             "breakdown_s")
 
 
 def _mm(x: float | None) -> float | None:
@@ -156,6 +158,7 @@ def build_report(run) -> dict:
     loads = [{"index": ld.index, "col": ld.load.col, "rows": list(ld.load.rows),
               "grippers": sorted(ld.picks), "time_s": round(ld.traj.duration, 4),
               "camera_stops": ld.traj.info.views,
+              "carriage_stops": 0 if ld.views is None else ld.views.traj.info.views,
               "breakdown_s": _seconds(breakdown(ld.traj))} for ld in run.loads]
     s = run.scenario
     return {
@@ -263,9 +266,11 @@ def _load_parts(loads: list[dict]) -> str:
     n = len(loads)
     means = {k: sum(ld["breakdown_s"][k] for ld in loads) / n for k in loads[0]["breakdown_s"]}
     stops = sum(ld["camera_stops"] for ld in loads) / n
+    carried = sum(ld["carriage_stops"] for ld in loads) / n
+    by = f" (and {carried:.1f} by the camera carriage)" if carried else ""
     return (f"{sum(ld['time_s'] for ld in loads) / n:.2f} s over {n} loads, {stops:.1f} camera "
-            f"stops a load  (" + ", ".join(f"{k} {v:.2f}" for k, v in means.items() if v > 0)
-            + ")")
+            f"stops a load{by}  ("
+            + ", ".join(f"{k} {v:.2f}" for k, v in means.items() if v > 0) + ")")
 
 
 def _factor(x: float | None) -> str:
