@@ -11,8 +11,9 @@ against the head's motion, which is sampled every DT s; a run's place must keep:
   cells the head will find: the load before has left them),
 * its last frame before the head starts the load (the head's trims and angles come from the
   verified grasps),
-* the gap to the head at every instant, before, during and after the run (between two samples
-  each carriage moves at most its axis speed times DT: the gap is asked with that much more).
+* the gap to the head at every instant from the previous load's start to this load's end,
+  before, during and after the run (between two samples each carriage moves at most its axis
+  speed times DT: the gap is asked with that much more, needed_gap).
 
 `place_run` finds the earliest such start, trying the head's waits before its load shortest
 first, or None. World frame, metres and seconds.
@@ -75,41 +76,54 @@ class Placement:
     wait: float | None
 
 
+def needed_gap(gap: float, speed: float) -> float:
+    """The separation (m) asked at the samples for `gap` between two carriages each moving at
+    up to `speed` m/s: what either covers in a sample on top."""
+    return gap + 2.0 * speed * DT
+
+
 def place_run(traj: JointTrajectory, frames: Sequence[float], *, t_free: float,
               frames_after: float, t0: float,
-              head: Callable[[float], tuple[np.ndarray, float]], carriage_before: np.ndarray,
-              side: float, gap: float, speed: float, waits: Sequence[float | None]
-              ) -> Placement | None:
+              head: Callable[[float | None], tuple[np.ndarray, float]],
+              carriage_before: np.ndarray, side: float, gap: float, speed: float,
+              waits: Sequence[float | None]) -> Placement | None:
     """The earliest placement of the carriage's run `traj` (its frames at local times
     `frames`, s) for the first of `waits` (the head's wait, s, or None: no stop; the shortest
     first) that has one. head(wait) gives the head's carriage x (m) every DT s from t0 (s) to
-    the end of its load, with that wait, and when its load starts (s). The run starts at or
-    after t_free; its first frame comes at or after frames_after, its last at or before the
-    load's start; and from t0 on every sample
-    keeps side * (head x - carriage x) at least gap + 2 * speed * DT (speed: the faster
-    carriage's axis speed, m/s), the carriage at carriage_before (its x every DT s from t0, as
-        its earlier runs leave it) before the run and at the run's end after it. None: no wait
-    of `waits` has one."""
-    need = gap + 2.0 * speed * DT
+    the end of its load, with that wait, and when its load starts (s; inf: the head has no
+    load, -inf: it cannot wait so). The run starts at or after t_free; its first frame comes
+    at or after frames_after, its last at or before the load's start; and from t0 to the
+    load's end every sample keeps side * (head x - carriage x) at least needed_gap(gap,
+    speed) (speed: the faster carriage's axis speed, m/s), the carriage at carriage_before
+    (its x every DT s from t0, as its earlier runs leave it) before the run and at the run's
+    end after it. None: no wait of `waits` has one."""
+    need = needed_gap(gap, speed)
     x_run = traj.sample_many(np.arange(0.0, traj.duration + DT, DT))[0][:, 0]
     n = x_run.size
-    x_end = float(traj.end_q[0])
     first, last = (min(frames), max(frames)) if len(frames) else (0.0, 0.0)
     for wait in waits:
         x_head, t_load = head(wait)
+        if t_load == -math.inf or x_head.size <= n:
+            continue
         margin = side * x_head
-        # Before the run the carriage is where its earlier runs leave it; after it at x_end.
+        # Before the run the carriage is where its earlier runs leave it; after it at its end.
         x_before = np.resize(carriage_before, margin.size)
         x_before[carriage_before.size:] = carriage_before[-1]
         before = np.minimum.accumulate(margin - side * x_before)
-        after = np.minimum.accumulate((margin - side * x_end)[::-1])[::-1]
-        k_lo = max(0, int(math.ceil((max(t_free, frames_after - first) - t0) / DT - 1e-9)))
-        k_hi = min(int(math.floor((t_load - last - t0) / DT + 1e-9)), margin.size - n - 1)
-        for k in range(k_lo, k_hi + 1):
-            if k > 0 and before[k - 1] < need:
-                break  # the carriage meets the head before the run: later starts too
-            if after[k + n] >= need and np.min(margin[k:k + n] - side * x_run) >= need:
-                return Placement(t0 + DT * k, wait)
+        after = np.minimum.accumulate((margin - side * float(traj.end_q[0]))[::-1])[::-1]
+        k_lo = max(0, math.ceil((max(t_free, frames_after - first) - t0) / DT - 1e-9))
+        k_hi = margin.size - n - 1
+        if math.isfinite(t_load):
+            k_hi = min(k_hi, math.floor((t_load - last - t0) / DT + 1e-9))
+        if k_hi < k_lo:
+            continue
+        ks = np.arange(k_lo, k_hi + 1)
+        during = (np.lib.stride_tricks.sliding_window_view(margin, n)[ks]
+                  - side * x_run).min(axis=1)
+        clear_before = np.where(ks > 0, before[np.maximum(ks - 1, 0)], math.inf) >= need
+        fits = clear_before & (after[ks + n] >= need) & (during >= need)
+        if fits.any():
+            return Placement(t0 + DT * int(ks[np.argmax(fits)]), wait)
     return None
 
 
@@ -155,9 +169,9 @@ class CameraCarriage:
         return self.runs[-1].t_end if self.runs else 0.0
 
     def park_x(self, head_x: float) -> float:
-        """The x (m) out of the way of the head standing at carriage x head_x (within its
-        rails' reach)."""
-        x = head_x - self.side * (self.head.carriage_gap + 2.0 * self.speed * DT + 1e-4)
+        """The x (m) out of the way of a head whose carriage comes no nearer the carriage's
+        side than x head_x (within its rails' reach)."""
+        x = head_x - self.side * (needed_gap(self.head.carriage_gap, self.speed) + 1e-4)
         return min(max(x, self.limits[0].lower), self.limits[0].upper)
 
     def plan(self, stops: Sequence[ViewStop], park_x: float) -> JointTrajectory:

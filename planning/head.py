@@ -78,7 +78,8 @@ class HeadConfig:
     # its own cameras for registration and the checks after the lift); the columns are then
     # picked from the destination's side outward
     carriage_gap: float = 0.10  # least distance (m) along x between the head's carriage and the
-    # camera carriage (their modules' trims and bodies and the head cameras' mount offset)
+    # camera carriage, room for both carriages' modules (trims, bodies) and the head cameras
+    # beside the wrists; at least the two modules' trims and bodies
 
     def __post_init__(self) -> None:
         require(not isinstance(self.grippers, bool) and 1 <= self.grippers <= 16,

@@ -180,6 +180,10 @@ class HeadPlanner:
             self.loads = [ld for ld in loads if ld.cells()]
             if self.config.camera_carriage:
                 self.carriage = self._camera_carriage()
+                # From the destination's side outward (within a column as they were), so
+                # that the carriage always works behind the head.
+                x_of = {c: float(tray.cell(0, c).centre[0]) for c in range(tray.cols)}
+                self.loads.sort(key=lambda ld: -self.carriage.side * x_of[ld.col])
         else:
             self.loads = [Load(c, (r,)) for r, c in self.base.order]
         dest = tray_standard(scenario.destination_tray_type())
@@ -204,13 +208,9 @@ class HeadPlanner:
 
     def _camera_carriage(self) -> CameraCarriage:
         """The head's camera carriage (head.camera_carriage), on the far side of the tray from
-        the destination, and the loads ordered from the destination's side outward (within a
-        column as they were), so that the carriage always works behind the head."""
+        the destination."""
         base = self.base
-        x_of = {c: float(base.tray.cell(0, c).centre[0] + base.p_WT[0])
-                for c in range(base.tray.cols)}
         side = 1.0 if base.places.xy(0)[0] >= float(base.p_WT[0]) else -1.0
-        self.loads.sort(key=lambda ld: -side * x_of[ld.col])
         return CameraCarriage(self.joints, self.layout, self.config, base.motion,
                               p_WT=base.p_WT,
                               capture_dwell=self.scenario.head_camera.capture_dwell,
@@ -346,27 +346,12 @@ class HeadPlanner:
                                                   if s not in retried}, choose)
             for slot, why in self._refused_together(picks).items():
                 self._refuse(picks.pop(slot), outcome, f"load: {why}")
-        traj = None
         stops = (base.stops(first_view) if not self.multi else [] if self.carriage else
-                 camera_stops(views, self.layout, self._travel(1)))
-        while picks:
-            try:
-                traj = self._motion(load, picks, q, stops)
-                break
-            except GrippersMeet as e:  # one of the two stays up
-                self._refuse(picks.pop(self._yielder(picks, *e.pair)), outcome, f"motion: {e}")
-            except ValueError as e:  # the last gripper of the load stays up
-                self._refuse(picks.pop(max(picks)), outcome, f"motion: {e}")
-        if traj is None and stops:  # a load that picks nothing: its views alone
-            try:
-                traj = plan_head_captures(self.joints, self.layout, q, stops,
-                                          self.scenario.head_camera.capture_dwell,
-                                          base.motion, self.config, p_WT=base.p_WT,
-                                          start_qd=self.qd)
-            except ValueError:  # no stop is reachable: the views could not have been taken
-                traj = None
+                 self._stops(views))
+        traj = self._motion_or_views(load, picks, q, stops, outcome)
         if self.carriage is not None:
-            traj, t, stops = self._carriage_views(load, picks, q, t, views, stops, traj)
+            traj, t, stops = self._carriage_views(load, picks, q, t, views, stops, traj,
+                                                  outcome)
         after: dict[int, str] = {}
         checks: dict[int, str] = {}
         if traj is not None and picks and base.pick_sensor is not None:
@@ -416,30 +401,29 @@ class HeadPlanner:
     # -- the camera carriage ------------------------------------------------------------
 
     def _carriage_views(self, load: Load, picks: dict[int, GripperPick], q: np.ndarray,
-                        t: float, views: dict, stops: list, traj: LoadTrajectory | None):
+                        t: float, views: dict, stops: list, traj: LoadTrajectory | None,
+                        outcome: dict):
         """The camera carriage's run for the load's `views` (by slot; None: registration's),
         placed in time (planning.camera_carriage.place_run) against the head's previous load
         and this one (`traj`, planned from q at t with the head's own `stops`): where the head
         must wait for it, its previous load is brought to rest and the load waits (view_wait);
-        where no wait up to WAIT_MAX lets the carriage take them, the head takes the views
-        itself. Returns (the load's trajectory, its start time, the head's stops)."""
+        where no wait up to WAIT_MAX lets the carriage take them (or its rails do not reach
+        them), the head takes the views itself and the carriage only keeps out of its way.
+        Returns (the load's trajectory, its start time, the head's stops)."""
         car = self.carriage
-        cam = (self._on_axis(camera_stops(views, self.layout, self._travel(1)))
-               if any(len(v) for v in views.values()) else [])
+        cam = (self._on_axis(self._stops(views)) if any(len(v) for v in views.values())
+               else [])
         if not cam and traj is None:
             return traj, t, stops
-        x_pick = self._carriages(load, picks)[0][0] if picks else None
-        park = cam[-1].carriage[0] if x_pick is None else car.park_x(x_pick)
-        if not cam and car.side * (park - car.q[0]) >= 0.0:  # already out of the way
-            park = float(car.q[0])
         prev = self.planned[-1] if self.planned else None
-        t0 = 0.0 if prev is None else prev.t_start
-        lifted = (0.0 if prev is None else prev.t_start + max(
+        t0 = t if prev is None else prev.t_start
+        lifted = t0 if prev is None else prev.t_start + max(
             (sg.t_end for sg in prev.traj.segments if sg.name in ("lift", "lift_free")),
-            default=0.0))
+            default=0.0)
         rested = None if prev is None else come_to_rest(prev.traj, self.base.motion,
                                                          self.config)
         from_rest: list[LoadTrajectory | None] = []
+        span = [0.0]  # the run being placed: how long it takes
 
         def head(wait):
             """The head's carriage x every DT s from t0 to its load's end, and its start."""
@@ -447,11 +431,10 @@ class HeadPlanner:
                                                 else rested)]
             start = t if not done else done[-1].t_end
             if traj is None:
-                end = max(start, car.t_free) + 2.0 * run.duration + 1.0
+                end = max(start, car.t_free) + 2.0 * span[0] + 1.0
                 return self._sampled(done, q, t0, end), math.inf
-            if wait is None:
-                this = traj
-            else:
+            this = traj
+            if wait is not None:
                 if not from_rest:
                     from_rest.append(self._from_rest(load, picks, q, stops))
                 this = from_rest[0]
@@ -460,26 +443,29 @@ class HeadPlanner:
                 start += wait
             return self._sampled(done + [Run(start, this)], q, t0, start + this.duration), start
 
-        # A load that picks nothing neither waits nor gives its views back to the head.
+        # A load that picks nothing neither waits nor is planned again from rest.
         waits = ([None] if np.any(self.qd) or not picks else []) + (
             [k * WAIT_STEP for k in range(int(WAIT_MAX / WAIT_STEP) + 1)] if picks else [])
 
-        def place(run: LoadTrajectory, frames_after: float):
+        def place(stops_cam: list[ViewStop]):
             before = car.x_at(t0 + DT * np.arange(int(max(car.t_free - t0, 0.0) / DT) + 2))
-            return place_run(run, frame_times(run, FRAMES), t_free=car.t_free,
-                             frames_after=frames_after, t0=t0, head=head,
-                             carriage_before=before, side=car.side,
-                             gap=self.config.carriage_gap, speed=car.speed, waits=waits)
+            try:
+                planned = car.plan(stops_cam, self._park(traj, stops_cam))
+            except ValueError:  # a view beyond its rails
+                return None, None
+            span[0] = planned.duration
+            return planned, place_run(
+                planned, frame_times(planned, FRAMES), t_free=car.t_free,
+                frames_after=lifted if stops_cam else t0, t0=t0, head=head,
+                carriage_before=before, side=car.side, gap=self.config.carriage_gap,
+                speed=car.speed, waits=waits)
 
-        run = car.plan(cam, park)
-        placement = place(run, lifted if cam else t0)
-        if placement is None and cam and picks:
-            # The head takes the views itself; the carriage only keeps out of its way.
-            stops = camera_stops(views, self.layout, self._travel(1))
-            traj = self._motion(load, picks, q, stops)
+        run, placement = place(cam)
+        if placement is None and cam:  # the head takes the views itself
+            stops = self._stops(views)
+            traj = self._motion_or_views(load, picks, q, stops, outcome)
             from_rest.clear()
-            run = car.plan([], park)
-            placement = place(run, t0)
+            run, placement = place([])
         if placement is None:
             raise RuntimeError(f"the camera carriage cannot keep out of the head's way in the "
                                f"load of column {load.col}")
@@ -493,6 +479,47 @@ class HeadPlanner:
             self.wait = placement.wait
             traj = self._motion(load, picks, q, stops)
         return traj, t, stops
+
+    def _park(self, traj: LoadTrajectory | None, stops_cam: list[ViewStop]) -> float:
+        """Where the camera carriage waits after its run: out of the way of the head's whole
+        load `traj` (and of its reject bin, where picks are checked), or, with no load, at
+        its last stop (where it stands, with none)."""
+        car = self.carriage
+        if traj is None:
+            return stops_cam[-1].carriage[0] if stops_cam else float(car.q[0])
+        xs = traj.sample_many(np.arange(0.0, traj.duration + DT, DT))[0][:, 0]
+        if self.base.pick_sensor is not None:
+            xs = np.append(xs, self.scenario.pick_check.reject_W[0])
+        nearest = float(xs[np.argmin(car.side * xs)])
+        park = car.park_x(nearest)
+        if not stops_cam and car.side * (park - car.q[0]) >= 0.0:  # already out of the way
+            return float(car.q[0])
+        return park
+
+    def _on_axis(self, stops: list[ViewStop]) -> list[ViewStop]:
+        """The head cameras' stops as the camera carriage takes them: its cameras stand on its
+        modules' axes (no wrist beside them), so each stop moves by the head camera's mount
+        offset (as calibrated)."""
+        cam = self.base.head
+        d = np.asarray(cam.config.mount_offset, dtype=float) + cam.correction
+
+        def moved(xy) -> tuple[float, float]:
+            return float(xy[0] + d[0]), float(xy[1] + d[1])
+
+        return [ViewStop(moved(s.carriage), {i: moved(p) for i, p in s.tcp.items()})
+                for s in stops]
+
+    def _from_rest(self, load: Load, picks: dict[int, GripperPick], q: np.ndarray,
+                   stops: list) -> LoadTrajectory | None:
+        """The load planned from rest at q (None: it cannot be)."""
+        try:
+            return self._motion(load, picks, q, stops, start_qd=np.zeros(self.joints.size))
+        except ValueError:
+            return None
+
+    def _sampled(self, runs: list[Run], q: np.ndarray, t0: float, end: float) -> np.ndarray:
+        """The head's carriage x every DT s from t0 to end (s): at rest at q before `runs`."""
+        return carriage_x(runs, float(q[0]), t0 + DT * np.arange(int((end - t0) / DT) + 2))
 
     def carriage_margin(self, q0: np.ndarray) -> float:
         """The least side * (head x - camera carriage x) (m) every DT s over the planned tray,
@@ -512,33 +539,31 @@ class HeadPlanner:
                                f"apart (head.carriage_gap {1e3 * self.config.carriage_gap:.0f} "
                                f"mm)")
 
-    def _on_axis(self, stops: list[ViewStop]) -> list[ViewStop]:
-        """The head cameras' stops as the camera carriage takes them: its cameras stand on its
-        modules' axes (no wrist beside them), so each stop moves by the head camera's mount
-        offset (as calibrated), away from the head."""
-        cam = self.base.head
-        d = np.asarray(cam.config.mount_offset, dtype=float) + cam.correction
+    def _stops(self, views: dict) -> list[ViewStop]:
+        """The head's camera stops that take `views` ({slot: [TCP (x, y)]}, planning.head)."""
+        return camera_stops(views, self.layout, self._travel(1))
 
-        def moved(xy) -> tuple[float, float]:
-            return float(xy[0] + d[0]), float(xy[1] + d[1])
-
-        return [ViewStop(moved(s.carriage), {i: moved(p) for i, p in s.tcp.items()})
-                for s in stops]
-
-    def _from_rest(self, load: Load, picks: dict[int, GripperPick], q: np.ndarray,
-                   stops: list) -> LoadTrajectory | None:
-        """The load planned from rest at q (None: it cannot be)."""
-        qd, self.qd = self.qd, np.zeros(self.joints.size)
+    def _motion_or_views(self, load: Load, picks: dict[int, GripperPick], q: np.ndarray,
+                         stops: list, outcome: dict) -> LoadTrajectory | None:
+        """The load of `picks` from q after the camera stops `stops` (a gripper that cannot go
+        with the others refused, in turn, until the rest can), or where none picks its views
+        alone (None: no stop is reachable, the views could not have been taken)."""
+        while picks:
+            try:
+                return self._motion(load, picks, q, stops)
+            except GrippersMeet as e:  # one of the two stays up
+                self._refuse(picks.pop(self._yielder(picks, *e.pair)), outcome, f"motion: {e}")
+            except ValueError as e:  # the last gripper of the load stays up
+                self._refuse(picks.pop(max(picks)), outcome, f"motion: {e}")
+        if not stops:
+            return None
         try:
-            return self._motion(load, picks, q, stops)
+            return plan_head_captures(self.joints, self.layout, q, stops,
+                                      self.scenario.head_camera.capture_dwell,
+                                      self.base.motion, self.config, p_WT=self.base.p_WT,
+                                      start_qd=self.qd)
         except ValueError:
             return None
-        finally:
-            self.qd = qd
-
-    def _sampled(self, runs: list[Run], q: np.ndarray, t0: float, end: float) -> np.ndarray:
-        """The head's carriage x every DT s from t0 to end (s): at rest at q before `runs`."""
-        return carriage_x(runs, float(q[0]), t0 + DT * np.arange(int((end - t0) / DT) + 2))
 
     # -- the checks after the lift ------------------------------------------------------
 
@@ -624,7 +649,7 @@ class HeadPlanner:
             cells = tuple(ViewStop(v[0], {}) for v in views.values())
             grippers = tuple(ViewStop(tuple(at - p.plug.offset), {}) for p in lifted.values())
         else:
-            cells = tuple(camera_stops(views, self.layout, self._travel(1)))
+            cells = tuple(self._stops(views))
             shift = at - np.asarray(self._carriages(load, picks)[1])
             grippers = (ViewStop(tuple(at), {s: tuple(np.asarray(p.place.pose[:2]) + shift)
                                               for s, p in lifted.items()}),) if lifted else ()
@@ -780,9 +805,10 @@ class HeadPlanner:
                                  f"outside the head carriage's travel ({name} {lo:g} to {hi:g} m)")
 
     def _motion(self, load: Load, picks: dict[int, GripperPick], q: np.ndarray,
-                stops, after: dict[int, str] | None = None, viewed: set[int] | None = None
-                ) -> LoadTrajectory:
-        """The load of `picks` from rest at q after the camera stops `stops` (plan_load),
+                stops, after: dict[int, str] | None = None, viewed: set[int] | None = None,
+                start_qd: np.ndarray | None = None) -> LoadTrajectory:
+        """The load of `picks` from q (moving at start_qd, default the previous load's end,
+        self.qd; waiting self.wait s first) after the camera stops `stops` (plan_load),
         checked after the lift with a pick sensor (the stops of _checks(after, viewed)),
         `after` what each gripper does then (all PLACE by default)."""
         base = self.base
@@ -796,7 +822,8 @@ class HeadPlanner:
         return plan_load(self.joints, self.layout, q, grips, at_pick, at_place, base.motion,
                          self.config, p_WT=base.p_WT, captures=stops,
                          capture_dwell=self.scenario.head_camera.capture_dwell,
-                         start_qd=self.qd, rise_on=self.multi,
+                         start_qd=self.qd if start_qd is None else start_qd,
+                         rise_on=self.multi,
                          checks=self._checks(load, picks, after or {}, viewed), after=after,
                          reject=self.scenario.pick_check.reject_W, wait=self.wait)
 
