@@ -49,15 +49,22 @@ def head_moves(car: CameraCarriage, xs_times: list[tuple[float, float]]) -> list
     return runs
 
 
+def one_view(car: CameraCarriage, head_x: float):
+    """The carriage's run of one view at x = 0.15 (slot 0's camera), then out of the way of a
+    head at head_x; and its frames' times."""
+    layout = car.layout
+    stop = ViewStop((0.15, 0.0), {0: (0.15, layout.slot_offset(0, layout.pick_pitch))})
+    run = car.plan([stop], car.park_x(head_x))
+    return run, frame_times(run, FRAMES)
+
+
 def test_a_run_is_placed_after_the_head_has_left_and_before_it_starts_its_load():
     sc, joints, layout = four_head()
     car = carriage(sc, joints, layout)
     # The head stands over x = 0.20 until t = 0.5, goes to the pots at 0.50 and comes back
     # for its load at t = 2.0.
     head = head_moves(car, [(0.20, 0.0), (0.50, 0.5), (0.18, 2.0)])
-    stop = ViewStop((0.15, 0.0), {0: (0.15, layout.slot_offset(0, layout.pick_pitch))})
-    run = car.plan([stop], car.park_x(0.18))
-    frames = frame_times(run, FRAMES)
+    run, frames = one_view(car, 0.18)
     assert len(frames) == 1 and run.info.views == 1
 
     def timeline(wait):
@@ -84,9 +91,7 @@ def test_a_run_is_placed_after_the_head_has_left_and_before_it_starts_its_load()
 def test_a_head_that_comes_back_too_soon_waits_and_one_that_never_leaves_takes_no_run():
     sc, joints, layout = four_head()
     car = carriage(sc, joints, layout)
-    stop = ViewStop((0.15, 0.0), {0: (0.15, layout.slot_offset(0, layout.pick_pitch))})
-    run = car.plan([stop], car.park_x(0.18))
-    frames = frame_times(run, FRAMES)
+    run, frames = one_view(car, 0.18)
 
     def comes_back(at: float):
         head = head_moves(car, [(0.20, 0.0), (0.50, 0.1), (0.18, at)])
@@ -118,9 +123,7 @@ def test_a_carriage_in_the_heads_way_must_leave_before_the_head_comes():
     # Parked at 0.15 (its earlier runs' end); the head away at 0.60 until t = 1, over 0.22
     # (0.07 m from the parked carriage: too near) from about 1.3 s, away again from 2 s.
     head = head_moves(car, [(0.60, 0.0), (0.22, 1.0), (0.60, 2.0)])
-    stop = ViewStop((0.15, 0.0), {0: (0.15, layout.slot_offset(0, layout.pick_pitch))})
-    run = car.plan([stop], car.park_x(0.22))
-    frames = frame_times(run, FRAMES)
+    run, frames = one_view(car, 0.22)
 
     def timeline(wait):
         ts = DT * np.arange(int(4.0 / DT))

@@ -136,3 +136,21 @@ def test_a_whole_tray_system_is_freed_once_closed():
     # renderers.
     assert run.planner is not None and len(renderers) == 2
     assert all(r() is None for r in renderers)
+
+
+def test_a_head_run_frees_its_playback_and_its_unseen_carriers():
+    from planning.motion import Segment
+    from transplanter.head_system import HeadPlayback
+    from transplanter.scenario import default_scenario
+    from transplanter.system import simulate
+
+    pots = [[0.34, -0.025, 0.025, 0.0], [0.34, 0.025, 0.025, 0.0]]
+    scenario = default_scenario(tray_type=128, seed=11, perception="oracle", verify="truth",
+                                head={"grippers": 2}, destination={"place_poses_W": pots},
+                                max_cells=4)
+    run = simulate(scenario, progress=False)
+    assert sum(r.grasp is not None for r in run.records) >= 1
+    del run
+    gc.collect()
+    alive = [o for o in gc.get_objects() if isinstance(o, (HeadPlayback, Segment))]
+    assert not alive

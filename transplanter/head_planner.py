@@ -56,6 +56,11 @@ the destination's pitch), recorded "broken"; a plug lifted but not in the grippe
 is recorded "dropped"; those grippers stay up over the release, and their places are left free
 for later loads.
 
+With a camera carriage (head.camera_carriage) the views of a load's grasps are taken by the
+carriage while the head is away (planning.camera_carriage places its runs in time; the head
+waits for them where it must, view_wait, and takes them itself where the carriage cannot), the
+loads ordered from the destination's side outward; the head's own cameras take the checks.
+
 The records (transplanter.tray_planner.CellRecord) give each pick its gripper slot and load;
 its cycle_time and breakdown are its load's shared by the load's picks (they add up to the
 tray's time; a cell picked again: both attempts'). transplanter.head_system executes the loads
@@ -521,19 +526,15 @@ class HeadPlanner:
         """The head's carriage x every DT s from t0 to end (s): at rest at q before `runs`."""
         return carriage_x(runs, float(q[0]), t0 + DT * np.arange(int((end - t0) / DT) + 2))
 
-    def carriage_margin(self, q0: np.ndarray) -> float:
-        """The least side * (head x - camera carriage x) (m) every DT s over the planned tray,
-        the head starting at rest at q0."""
+    def _carriage_kept_apart(self, q0: np.ndarray) -> None:
+        """RuntimeError if the planned head (from rest at q0) and its camera carriage come
+        closer along x than head.carriage_gap at any sample DT s apart over the tray (the
+        placements keep them apart: this checks them)."""
         runs = [Run(p.t_start, p.traj) for p in self.planned]
         end = max([r.t_end for r in runs + self.carriage.runs], default=0.0)
         ts = DT * np.arange(int(end / DT) + 2)
-        gap = carriage_x(runs, float(q0[0]), ts) - self.carriage.x_at(ts)
-        return float(np.min(self.carriage.side * gap))
-
-    def _carriage_kept_apart(self, q0: np.ndarray) -> None:
-        """RuntimeError if the planned head and camera carriage come closer than
-        head.carriage_gap anywhere (the placements keep them apart: this checks them)."""
-        margin = self.carriage_margin(q0)
+        margin = float(np.min(self.carriage.side * (carriage_x(runs, float(q0[0]), ts)
+                                                     - self.carriage.x_at(ts))))
         if margin < self.config.carriage_gap - 1e-9:
             raise RuntimeError(f"the head and its camera carriage come {1e3 * margin:.1f} mm "
                                f"apart (head.carriage_gap {1e3 * self.config.carriage_gap:.0f} "

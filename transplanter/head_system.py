@@ -324,7 +324,7 @@ def simulate_head(planner: HeadPlanner, truth: WorldModel, X_WT: np.ndarray,
         events = sorted((e for c, own in zip(carriers, contexts, strict=True)
                          for e in c.carrier_state(own).events), key=lambda e: e.t)
     finally:
-        release(diagram)
+        release(diagram, *carriers)  # the replayed carriers are in no diagram
     records = label_records(planner.records, truth)
     during = [(r.t_start, r.t_end, (r.row, r.col)) for r in records if r.t_start is not None]
     damage = audit_grippers(DamageAudit(truth, planner.gripper), times,

@@ -59,11 +59,11 @@ class MortalLeafSystem(LeafSystem):
         return super().DeclareInitializationUnrestrictedUpdateEvent(_weak(self, update))
 
 
-def release(diagram) -> None:
+def release(diagram, *outside) -> None:
     """Untie `diagram` from its systems and everything pydrake tied to them (the module
-    docstring), so that all of it is freed once nothing else refers to it. The diagram is not
-    to be used afterwards."""
-    todo, seen = [diagram, *diagram.GetSystems()], set()
+    docstring), and so the systems `outside` it (built but never added to it), so that all of
+    it is freed once nothing else refers to it. None of them is to be used afterwards."""
+    todo, seen = [diagram, *diagram.GetSystems(), *outside], set()
     while todo:
         item = todo.pop()
         if id(item) in seen:
