@@ -313,3 +313,27 @@ def test_a_carriage_on_the_trays_plus_x_side_serves_pots_at_its_minus_x_end():
     carried = [p for p in planner.planned if p.views is not None]
     assert len(carried) >= len(planner.planned) // 2
     assert all(p.traj.info.views == 0 for p in carried)
+
+
+def test_the_timeline_draws_both_carriages_and_simulate_refuses_it_for_one_gripper(
+        carried_and_not, tmp_path, capsys):
+    import cv2
+
+    from transplanter.cli import main
+    from transplanter.head_timeline import write_timeline
+
+    out = tmp_path / "timeline.png"
+    write_timeline(carried_and_not[True], out, "two grippers")
+    image = cv2.imread(str(out))
+    assert image is not None and image.shape[0] > 300 and image.shape[1] > 1000
+    # The two carriages' colours (matplotlib's blue and orange) are both drawn.
+    b, g, r = (image[..., k].astype(int) for k in range(3))
+    assert np.count_nonzero((b > 150) & (r < 80)) > 500  # the head's carriage
+    assert np.count_nonzero((r > 220) & (b < 60) & (g > 100)) > 500  # the camera carriage
+    assert [p.name for p in tmp_path.iterdir()] == ["timeline.png"]  # nothing left beside it
+    for argv, message in ((["--timeline", str(tmp_path / "t.png")], "head.grippers is 1"),
+                          (["--timeline", str(tmp_path / "t.jpg")], "name it *.png"),
+                          (["--timeline", str(out)], "exists; pass --force")):
+        assert main(["simulate", *argv]) == 2
+        err = capsys.readouterr().err
+        assert message in err and len(err.strip().splitlines()) == 1

@@ -4,8 +4,9 @@ With no arguments it runs the built-in default scenario (a 128-cell tray, LRGN p
 verification); a scenario whose `head:` has several grippers runs the head
 (transplanter.head_system). Prints the summary table (transplanter.report); `--report` writes
 the JSON report, `--meshcat` serves Meshcat on localhost and prints its URL, `--record` writes
-the whole cycle as a self-contained HTML recording. Existing output files are kept unless
---force.
+the whole cycle as a self-contained HTML recording, `--timeline` (a head of several grippers)
+a PNG of its carriage's x over the tray beside its camera carriage's. Existing output files
+are kept unless --force.
 """
 
 from __future__ import annotations
@@ -33,6 +34,9 @@ def register(subparsers) -> None:
     p.add_argument("--meshcat", action="store_true", help="serve Meshcat on localhost")
     p.add_argument("--record", type=Path, help="write a self-contained HTML recording")
     p.add_argument("--report", type=Path, help="write the JSON report")
+    p.add_argument("--timeline", type=Path,
+                   help="a head of several grippers: write a PNG of its carriage's x over the "
+                        "tray (and its camera carriage's)")
     p.add_argument("--force", action="store_true", help="overwrite existing output files")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
@@ -60,10 +64,15 @@ def load(args) -> object:
 
 
 def run(args) -> int:
-    check_outputs((args.report, args.record), args.force)
+    check_outputs((args.report, args.record, args.timeline), args.force)
     if args.record is not None and args.record.suffix.lower() not in (".html", ".htm"):
         raise UsageError(f"--record {args.record}: the recording is HTML; name it *.html")
+    if args.timeline is not None and args.timeline.suffix.lower() != ".png":
+        raise UsageError(f"--timeline {args.timeline}: the timeline is a PNG; name it *.png")
     scenario = load(args)
+    if args.timeline is not None and not scenario.head.multi:
+        raise UsageError("--timeline draws a head of several grippers; the scenario's "
+                         "head.grippers is 1")
 
     from planning.atomic import write_text_atomic
     from sim.stock import describe, stock_warnings
@@ -87,4 +96,12 @@ def run(args) -> int:
     if args.record is not None:
         write_text_atomic(args.record, meshcat.StaticHtml())
         print(f"recording: {args.record}")
+    if args.timeline is not None:
+        from transplanter.head_timeline import write_timeline
+
+        s = report["summary"]
+        write_timeline(result.planner, args.timeline,
+                       f"{scenario.head.grippers} grippers, seed {scenario.seed}: "
+                       f"{s['picked']} picked, {s['seedlings_per_hour']:,.0f} seedlings/h")
+        print(f"timeline: {args.timeline}")
     return 0
