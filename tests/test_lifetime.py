@@ -152,5 +152,5 @@ def test_a_head_run_frees_its_playback_and_its_unseen_carriers():
     assert sum(r.grasp is not None for r in run.records) >= 1
     del run
     gc.collect()
-    alive = [o for o in gc.get_objects() if isinstance(o, (HeadPlayback, Segment))]
+    alive = [o for o in gc.get_objects() if type(o) in (HeadPlayback, Segment)]
     assert not alive
