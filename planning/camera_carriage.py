@@ -34,6 +34,7 @@ from planning.motion import JointTrajectory, MotionConfig
 DT = 0.005
 """Seconds between the samples at which the two carriages' separation is checked."""
 
+
 @dataclass(frozen=True)
 class Run:
     """One trajectory of a carriage placed in time: it starts at t_start (s)."""

@@ -74,8 +74,8 @@ class HeadConfig:
     # gripper stays up; 0: every grasp the selector proposes (the gantry gripper's: no limit)
     camera_carriage: bool = False  # a second carriage on the gantry's x rails, on the far side
     # of the tray from the destination, with a camera per gripper slot on a rail and trims like
-    # the head's, takes the views of each load's grasps while the head is away (the head keeps
-    # its own cameras for registration and the checks after the lift); the columns are then
+    # the head's, takes every view of each load (registration's too) while the head is away
+    # (the head keeps its own cameras for the checks after the lift); the columns are then
     # picked from the destination's side outward
     carriage_gap: float = 0.10  # least distance (m) along x between the head's carriage and the
     # camera carriage, room for both carriages' modules (trims, bodies) and the head cameras
