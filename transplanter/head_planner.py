@@ -526,14 +526,19 @@ class HeadPlanner:
         """The head's carriage x every DT s from t0 to end (s): at rest at q before `runs`."""
         return carriage_x(runs, float(q[0]), t0 + DT * np.arange(int((end - t0) / DT) + 2))
 
+    def head_x(self, q0: np.ndarray, ts: np.ndarray) -> np.ndarray:
+        """The head's carriage x (m, world) at the sorted times ts (s) of the planned tray, the
+        head at rest at q0 before its first load."""
+        return carriage_x([Run(p.t_start, p.traj) for p in self.planned], float(q0[0]), ts)
+
     def _carriage_kept_apart(self, q0: np.ndarray) -> None:
         """RuntimeError if the planned head (from rest at q0) and its camera carriage come
         closer along x than head.carriage_gap at any sample DT s apart over the tray (the
         placements keep them apart: this checks them)."""
-        runs = [Run(p.t_start, p.traj) for p in self.planned]
-        end = max([r.t_end for r in runs + self.carriage.runs], default=0.0)
+        end = max([p.t_start + p.traj.duration for p in self.planned]
+                  + [r.t_end for r in self.carriage.runs], default=0.0)
         ts = DT * np.arange(int(end / DT) + 2)
-        margin = float(np.min(self.carriage.side * (carriage_x(runs, float(q0[0]), ts)
+        margin = float(np.min(self.carriage.side * (self.head_x(q0, ts)
                                                      - self.carriage.x_at(ts))))
         if margin < self.config.carriage_gap - 1e-9:
             raise RuntimeError(f"the head and its camera carriage come {1e3 * margin:.1f} mm "

@@ -15,7 +15,7 @@ import os
 import numpy as np
 
 from planning.atomic import atomic_path
-from planning.camera_carriage import FRAMES, Run, carriage_x, frame_times
+from planning.camera_carriage import FRAMES, frame_times
 
 STEP = 0.01
 """Seconds between the samples drawn."""
@@ -28,23 +28,23 @@ def write_timeline(planner, path: str | os.PathLike, title: str = "") -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.patches import Patch
 
     loads = planner.planned
     if not loads:
         raise ValueError("the head planned no load: there is no timeline to draw")
-    runs = [Run(ld.t_start, ld.traj) for ld in loads]
-    end = max(r.t_end for r in runs)
+    q0 = loads[0].traj.start_q
+    end = max(ld.t_start + ld.traj.duration for ld in loads)
     ts = np.arange(0.0, end + STEP, STEP)
-    head = carriage_x(runs, float(runs[0].traj.start_q[0]), ts)
     fig, ax = plt.subplots(figsize=(12, 4.5))
-    for k, r in enumerate(runs):
+    for k, ld in enumerate(loads):
         if k % 2:
-            ax.axvspan(r.t_start, r.t_end, color="0.93", lw=0)
-        for seg in r.traj.segments:
+            ax.axvspan(ld.t_start, ld.t_start + ld.traj.duration, color="0.93", lw=0)
+        for seg in ld.traj.segments:
             if seg.name == "view_wait" and seg.duration > 0:
-                ax.axvspan(r.t_start + seg.t_start, r.t_start + seg.t_end, color="tab:red",
+                ax.axvspan(ld.t_start + seg.t_start, ld.t_start + seg.t_end, color="tab:red",
                            alpha=0.25, lw=0)
-    ax.plot(ts, head, c="tab:blue", lw=1.2, label="head's carriage")
+    ax.plot(ts, planner.head_x(q0, ts), c="tab:blue", lw=1.2, label="head's carriage")
     car = planner.carriage
     if car is not None:
         x = car.x_at(ts)
@@ -55,16 +55,17 @@ def write_timeline(planner, path: str | os.PathLike, title: str = "") -> None:
         shots = [r.t_start + f for r in car.runs for f in frame_times(r.traj, FRAMES)]
         ax.plot(shots, car.x_at(np.asarray(shots)), ".", c="tab:orange", ms=3,
                 label="its frames")
-    shots = [r.t_start + f for r in runs for f in frame_times(r.traj, FRAMES)]
+    shots = [ld.t_start + f for ld in loads for f in frame_times(ld.traj, FRAMES)]
     if shots:
-        ax.plot(shots, carriage_x(runs, head[0], np.asarray(shots)), ".", c="tab:blue", ms=3,
+        ax.plot(shots, planner.head_x(q0, np.asarray(shots)), ".", c="tab:blue", ms=3,
                 label="the head's own frames")
-    ax.axvspan(0, 0, color="tab:red", alpha=0.25, label="the head waits for the views")
+    handles, _ = ax.get_legend_handles_labels()
+    handles.append(Patch(color="tab:red", alpha=0.25, label="the head waits for the views"))
     ax.set_xlabel("time (s)")
     ax.set_ylabel("carriage x (m, world)")
     ax.set_xlim(0.0, end)
     ax.set_title(title or f"{len(loads)} loads, {end:.1f} s")
-    ax.legend(loc="upper right", fontsize=7, ncol=3)
+    ax.legend(handles=handles, loc="upper right", fontsize=7, ncol=3)
     fig.tight_layout()
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=120)
